@@ -1,0 +1,67 @@
+cmake_minimum_required(VERSION 3.20)
+# ITK's CMake config needs the C language enabled.
+project(lungplan VERSION 0.1.0 LANGUAGES C CXX)
+
+set(CMAKE_CXX_STANDARD 20)
+set(CMAKE_CXX_STANDARD_REQUIRED ON)
+set(CMAKE_CXX_EXTENSIONS OFF)
+set(CMAKE_EXPORT_COMPILE_COMMANDS ON)
+if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
+  set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
+endif()
+
+option(LUNGPLAN_WERROR "Treat warnings as errors" OFF)
+option(LUNGPLAN_BUILD_TESTS "Build the unit and CLI tests" ON)
+option(LUNGPLAN_BUILD_BENCH "Build the benchmarks" ON)
+
+find_program(LUNGPLAN_CCACHE ccache)
+if(LUNGPLAN_CCACHE AND NOT CMAKE_CXX_COMPILER_LAUNCHER)
+  set(CMAKE_C_COMPILER_LAUNCHER ${LUNGPLAN_CCACHE})
+  set(CMAKE_CXX_COMPILER_LAUNCHER ${LUNGPLAN_CCACHE})
+endif()
+
+set(CMAKE_RUNTIME_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/bin)
+set(CMAKE_ARCHIVE_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/lib)
+set(CMAKE_LIBRARY_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/lib)
+
+# Warnings for our own targets only (third-party headers are included as SYSTEM).
+add_library(lungplan_warnings INTERFACE)
+target_compile_options(lungplan_warnings INTERFACE -Wall -Wextra -Wpedantic -Wshadow
+  -Wno-missing-field-initializers -Wnon-virtual-dtor -Wcast-align -Wunused -Woverloaded-virtual
+  $<$<BOOL:${LUNGPLAN_WERROR}>:-Werror>)
+
+find_package(Threads REQUIRED)
+find_package(Eigen3 3.3 REQUIRED NO_MODULE)
+find_package(yaml-cpp REQUIRED)
+find_package(nlohmann_json 3.10 REQUIRED)
+find_package(CLI11 REQUIRED)
+find_package(TBB REQUIRED)
+find_package(ZLIB REQUIRED)
+list(APPEND CMAKE_MODULE_PATH ${PROJECT_SOURCE_DIR}/cmake)
+find_package(OpenCVMinimal REQUIRED)
+find_package(ITK 5.2 REQUIRED COMPONENTS ITKCommon ITKIOImageBase ITKIOGDCM ITKIONIFTI
+  ITKIONRRD ITKIOMeta ITKImageGrid)
+find_package(CGAL REQUIRED)
+find_package(assimp REQUIRED)
+find_package(ompl REQUIRED)
+find_path(XXHASH_INCLUDE_DIR xxhash.h REQUIRED)
+find_library(XXHASH_LIBRARY xxhash REQUIRED)
+
+configure_file(core/version.hpp.in ${CMAKE_BINARY_DIR}/generated/core/version.hpp @ONLY)
+
+add_subdirectory(core)
+add_subdirectory(phantom)
+#add_subdirectory(segmentation)
+#add_subdirectory(skeleton)
+#add_subdirectory(planner)
+#add_subdirectory(export)
+add_subdirectory(pipeline)
+add_subdirectory(tools)
+
+if(LUNGPLAN_BUILD_TESTS)
+  enable_testing()
+  #add_subdirectory(tests)
+endif()
+if(LUNGPLAN_BUILD_BENCH)
+  #add_subdirectory(bench)
+endif()

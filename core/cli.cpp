@@ -1,0 +1,62 @@
+#include "core/cli.hpp"
+
+#include <algorithm>
+#include <cstdio>
+#include <iostream>
+#include <memory>
+#include <new>
+
+#include "core/error.hpp"
+
+namespace lungplan::cli {
+
+int run_main(const std::string& tool, const std::function<int()>& body) {
+  try {
+    return body();
+  } catch (const CLI::CallForHelp& e) {
+    return 0;
+  } catch (const CLI::ParseError& e) {
+    if (e.get_exit_code() == 0) return 0;
+    std::cerr << tool << ": error: " << e.what() << "\n  (run '" << tool << " --help' for the options)\n";
+    return int(ExitCode::usage);
+  } catch (const Error& e) {
+    std::cerr << tool << ": error: " << e.full_message() << "\n";
+    return int(e.code());
+  } catch (const std::bad_alloc&) {
+    std::cerr << tool << ": error: out of memory\n";
+    return int(ExitCode::internal);
+  } catch (const std::exception& e) {
+    std::cerr << tool << ": internal error: " << e.what() << "\n";
+    return int(ExitCode::internal);
+  }
+}
+
+void add_parameter_flags(CLI::App& app, const config::SpecTable& table, const std::vector<std::string>& stages,
+                         Overrides& overrides) {
+  for (const auto& spec : table.specs()) {
+    if (spec.flag.empty()) continue;
+    const bool wanted = stages.empty() || std::any_of(spec.stages.begin(), spec.stages.end(), [&](const auto& s) {
+                          return std::find(stages.begin(), stages.end(), s) != stages.end();
+                        });
+    if (!wanted || app.get_option_no_throw("--" + spec.flag)) continue;
+    const std::string help = spec.help + " (" + spec.key + "; " + config::describe(spec) + ")";
+    const std::string key = spec.key;
+    if (spec.kind == config::Kind::boolean) {
+      // --first-only, or --first-only=false
+      app.add_flag_function(
+          "--" + spec.flag, [&overrides, key](std::int64_t count) { overrides[key] = count > 0 ? "true" : "false"; },
+          help);
+    } else {
+      auto* opt = app.add_option_function<std::string>(
+          "--" + spec.flag, [&overrides, key](const std::string& v) { overrides[key] = v; }, help);
+      opt->type_name(spec.kind == config::Kind::vec3 ? "X,Y,Z" : spec.kind == config::Kind::path ? "PATH" : "VALUE");
+    }
+  }
+}
+
+void configure_app(CLI::App& app) {
+  app.set_help_flag("-h,--help", "Print this help and exit");
+  app.get_formatter()->column_width(34);
+}
+
+}  // namespace lungplan::cli

@@ -1,0 +1,167 @@
+#include "core/io.hpp"
+
+#include <Eigen/Geometry>
+#include <algorithm>
+#include <cmath>
+
+#include "core/error.hpp"
+#include "core/fs.hpp"
+#include "core/itk_bridge.hpp"
+#include "core/nifti.hpp"
+#include "core/parallel.hpp"
+
+namespace lungplan::io {
+
+namespace stdfs = std::filesystem;
+
+namespace {
+
+Grid to_grid(const bridge::Geometry& b, const std::string& path) {
+  Grid g;
+  for (int d = 0; d < 3; ++d) {
+    g.size[std::size_t(d)] = b.size[std::size_t(d)];
+    g.spacing[d] = b.spacing[std::size_t(d)];
+    g.origin[d] = b.origin[std::size_t(d)];
+    for (int r = 0; r < 3; ++r) g.direction(r, d) = b.direction[std::size_t(r * 3 + d)];
+  }
+  if (g.spacing.minCoeff() <= 0 || !std::isfinite(g.spacing.sum()))
+    throw_input("'" + path + "' has an invalid voxel spacing");
+  if (std::abs(std::abs(g.direction.determinant()) - 1.0) > 1e-3)
+    throw_input("'" + path + "' has a direction matrix that is not a rotation");
+  if (g.voxel_count() == 0) throw_input("'" + path + "' holds no voxels");
+  return g;
+}
+
+bridge::Geometry to_bridge(const Grid& g) {
+  bridge::Geometry b;
+  for (int d = 0; d < 3; ++d) {
+    b.size[std::size_t(d)] = g.size[std::size_t(d)];
+    b.spacing[std::size_t(d)] = g.spacing[d];
+    b.origin[std::size_t(d)] = g.origin[d];
+    for (int r = 0; r < 3; ++r) b.direction[std::size_t(r * 3 + d)] = g.direction(r, d);
+  }
+  return b;
+}
+
+bool is_nifti_name(const stdfs::path& path) {
+  const std::string n = path.filename().string();
+  auto ends = [&](const std::string& suffix) {
+    return n.size() >= suffix.size() && n.compare(n.size() - suffix.size(), suffix.size(), suffix) == 0;
+  };
+  return ends(".nii") || ends(".nii.gz");
+}
+
+// NIfTI through our parallel writer, every other format through ITK.
+template <class T>
+void write_volume(const stdfs::path& path, const Volume<T>& v, bridge::Type type, NiftiType nifti_type) {
+  if (v.data.size() != v.grid.voxel_count()) throw_internal("volume for '" + path.string() + "' has the wrong number of voxels");
+  fs::AtomicFile file(path);
+  if (is_nifti_name(path)) write_nifti(file.path(), v.grid, nifti_type, v.data.data());
+  else bridge::write_volume(file.path().string(), to_bridge(v.grid), type, v.data.data());
+  file.commit();
+}
+
+double axis_angle_deg(const Vec3& a, const Vec3& b) {
+  const double c = std::clamp(std::abs(a.normalized().dot(b.normalized())), 0.0, 1.0);
+  return std::acos(c) * 180.0 / M_PI;
+}
+
+}  // namespace
+
+bool is_volume_path(const stdfs::path& path) { return bridge::can_read(path.string()); }
+
+CtVolume read_ct(const stdfs::path& path, CtInfo* info) {
+  if (info) *info = CtInfo{}, info->source = path.string();
+  std::error_code ec;
+  if (stdfs::is_directory(path, ec)) {
+    std::vector<std::int16_t> hu;
+    bridge::DicomInfo di;
+    const Grid g = to_grid(bridge::read_dicom_series(path.string(), hu, &di), path.string());
+    CtVolume ct;
+    ct.grid = g;
+    ct.data = std::move(hu);
+    if (info) {
+      info->format = "DICOM";
+      info->modality = di.modality;
+      info->kernel = di.kernel;
+      info->series_description = di.series_description;
+      info->series_uid = di.series_uid;
+      info->files = di.files;
+    }
+    return ct;
+  }
+  std::string format;
+  CtVolume ct(to_grid(bridge::read_header(path.string(), &format), path.string()));
+  bridge::read_voxels(path.string(), bridge::Type::i16, ct.data.data(), ct.data.size(), nullptr);
+  if (info) info->format = format;
+  return ct;
+}
+
+Mask read_mask(const stdfs::path& path) {
+  Mask m(to_grid(bridge::read_header(path.string(), nullptr), path.string()));
+  bool out_of_range = false;
+  bridge::read_voxels(path.string(), bridge::Type::u8, m.data.data(), m.data.size(), &out_of_range);
+  if (out_of_range) throw_input("'" + path.string() + "' is not a mask: it holds values outside the integers 0..255");
+  return m;
+}
+
+FloatVolume read_float(const stdfs::path& path) {
+  FloatVolume v(to_grid(bridge::read_header(path.string(), nullptr), path.string()));
+  bridge::read_voxels(path.string(), bridge::Type::f32, v.data.data(), v.data.size(), nullptr);
+  return v;
+}
+
+Grid read_grid(const stdfs::path& path) { return to_grid(bridge::read_header(path.string(), nullptr), path.string()); }
+
+Mask resample_to_grid(const Mask& src, const Grid& ref, const std::string& name, double max_angle_deg) {
+  if (src.grid.same_as(ref)) return src.clone();
+  // Orientation: each reference axis must match some source axis (up to sign) within the tolerance.
+  for (int d = 0; d < 3; ++d) {
+    double best = 180;
+    for (int e = 0; e < 3; ++e) best = std::min(best, axis_angle_deg(ref.direction.col(d), src.grid.direction.col(e)));
+    if (best > max_angle_deg) {
+      throw_input("mask '" + name + "' is oriented differently from the reference grid (axis " + std::to_string(d) +
+                  " differs by " + std::to_string(best) + " degrees, more than the " + std::to_string(max_angle_deg) +
+                  " allowed); resample it onto the CT first");
+    }
+  }
+  // Overlap of the physical boxes (voxel centres +- half a voxel).
+  auto box = [](const Grid& g) {
+    Eigen::AlignedBox3d b;
+    for (int c = 0; c < 8; ++c) {
+      const Vec3 idx((c & 1) ? double(g.size[0]) - 0.5 : -0.5, (c & 2) ? double(g.size[1]) - 0.5 : -0.5,
+                     (c & 4) ? double(g.size[2]) - 0.5 : -0.5);
+      b.extend(g.to_world(idx));
+    }
+    return b;
+  };
+  const auto a = box(src.grid), b = box(ref);
+  if (!a.intersects(b) || a.intersection(b).volume() <= 0) {
+    throw_input("mask '" + name + "' does not overlap the reference grid: mask covers " + src.grid.describe() +
+                ", reference " + ref.describe());
+  }
+  Mask out(ref, 0);
+  const Mat3 to_src = src.grid.index_to_world_matrix().inverse() * ref.index_to_world_matrix();
+  const Vec3 offset = src.grid.index_to_world_matrix().inverse() * (ref.origin - src.grid.origin);
+  for (std::int64_t k = 0; k < ref.size[2]; ++k)
+    for (std::int64_t j = 0; j < ref.size[1]; ++j)
+      for (std::int64_t i = 0; i < ref.size[0]; ++i) {
+        const Vec3 c = to_src * Vec3(double(i), double(j), double(k)) + offset;
+        const auto si = std::int64_t(std::llround(c.x())), sj = std::int64_t(std::llround(c.y())),
+                   sk = std::int64_t(std::llround(c.z()));
+        if (src.grid.contains(si, sj, sk)) out(i, j, k) = src(si, sj, sk);
+      }
+  return out;
+}
+
+Mask read_mask_on_grid(const stdfs::path& path, const Grid& reference, double max_angle_deg) {
+  Mask m = read_mask(path);
+  if (m.grid.same_as(reference)) return m;
+  return resample_to_grid(m, reference, path.string(), max_angle_deg);
+}
+
+void write(const stdfs::path& path, const Mask& v) { write_volume(path, v, bridge::Type::u8, NiftiType::u8); }
+void write(const stdfs::path& path, const CtVolume& v) { write_volume(path, v, bridge::Type::i16, NiftiType::i16); }
+void write(const stdfs::path& path, const FloatVolume& v) { write_volume(path, v, bridge::Type::f32, NiftiType::f32); }
+
+}  // namespace lungplan::io

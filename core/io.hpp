@@ -1,0 +1,47 @@
+#pragma once
+// Volume I/O (ITK, kept inside core/io.cpp): CT from a DICOM series folder (JPEG Lossless
+// included, through GDCM), NIfTI, NRRD or MetaImage, in Hounsfield units; masks and float maps
+// as NIfTI on the CT's grid. Geometry (origin, spacing, direction) is kept as ITK reports it,
+// in LPS. Every write is atomic (temporary sibling, then rename).
+#include <filesystem>
+#include <string>
+
+#include "core/volume.hpp"
+
+namespace lungplan::io {
+
+struct CtInfo {
+  std::string source;             // file or folder read
+  std::string format;             // "DICOM", "NIfTI", "NRRD", "MetaImage"
+  std::string modality;           // DICOM (0008,0060) when known
+  std::string kernel;             // DICOM (0018,1210) when known
+  std::string series_description; // DICOM (0008,103e) when known
+  std::string series_uid;
+  std::size_t files = 0;          // DICOM files in the series
+};
+
+// Reads a CT volume as HU (rescale slope/intercept applied, rounded, clamped to int16).
+CtVolume read_ct(const std::filesystem::path& path, CtInfo* info = nullptr);
+// Reads a label or binary mask (values 0..255; other values are an input error).
+Mask read_mask(const std::filesystem::path& path);
+// Reads a scalar volume as float32.
+FloatVolume read_float(const std::filesystem::path& path);
+// Reads only the header's geometry.
+Grid read_grid(const std::filesystem::path& path);
+
+// Reads a mask and brings it onto `reference`: unchanged when the grids agree, otherwise
+// resampled by nearest neighbour through physical (LPS) coordinates. Grids that do not overlap,
+// or whose axes differ by more than `max_angle_deg` (beyond a permutation or flip of axes),
+// are an input error that says so.
+Mask read_mask_on_grid(const std::filesystem::path& path, const Grid& reference, double max_angle_deg = 0.5);
+// The same resampling for a mask already in memory.
+Mask resample_to_grid(const Mask& mask, const Grid& reference, const std::string& name, double max_angle_deg = 0.5);
+
+void write(const std::filesystem::path& path, const Mask& volume);
+void write(const std::filesystem::path& path, const CtVolume& volume);
+void write(const std::filesystem::path& path, const FloatVolume& volume);
+
+// Whether a path names a file ITK can read or a folder (for DICOM).
+bool is_volume_path(const std::filesystem::path& path);
+
+}  // namespace lungplan::io

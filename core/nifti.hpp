@@ -1,0 +1,19 @@
+#pragma once
+// A NIfTI-1 writer for the pipeline's own artifacts. ITK reads every format; this writes .nii
+// and .nii.gz faster than ITK can: the gzip stream is compressed in parallel chunks (each a
+// gzip member; concatenated members are one valid gzip file, as zlib, ITK, nibabel and Slicer
+// read them) with zlib's run-length strategy, which on CT noise is twice as fast as level 1
+// for the same size. Geometry goes into both qform and sform (RAS, as NIfTI defines it).
+#include <cstdint>
+#include <filesystem>
+
+#include "core/grid.hpp"
+
+namespace lungplan::io {
+
+enum class NiftiType : std::int16_t { u8 = 2, i16 = 4, f32 = 16 };
+
+// Writes `data` (voxel_count elements of `type`) to `path` (.nii or .nii.gz), not atomically.
+void write_nifti(const std::filesystem::path& path, const Grid& grid, NiftiType type, const void* data);
+
+}  // namespace lungplan::io

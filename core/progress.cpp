@@ -1,0 +1,100 @@
+#include "core/progress.hpp"
+
+#include <sys/resource.h>
+#include <unistd.h>
+
+#include <cstdio>
+#include <fstream>
+#include <mutex>
+#include <sstream>
+
+namespace lungplan {
+
+namespace {
+std::string g_stage = "lungplan";
+bool g_quiet = false;
+std::mutex g_draw_mutex;
+bool stderr_is_tty() {
+  static const bool tty = ::isatty(STDERR_FILENO) != 0;
+  return tty;
+}
+constexpr std::int64_t kShowAfterMs = 1000;
+constexpr std::int64_t kRedrawMs = 200;
+}  // namespace
+
+void Progress::set_stage(std::string stage) { g_stage = std::move(stage); }
+const std::string& Progress::stage() { return g_stage; }
+void Progress::set_quiet(bool quiet) { g_quiet = quiet; }
+
+Progress::Progress(std::string step, std::uint64_t total)
+    : step_(std::move(step)), total_(total), start_(std::chrono::steady_clock::now()) {}
+
+Progress::~Progress() { maybe_draw(true); }
+
+double Progress::elapsed_s() const {
+  return std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
+}
+
+void Progress::advance(std::uint64_t units) {
+  done_.fetch_add(units, std::memory_order_relaxed);
+  maybe_draw(false);
+}
+
+void Progress::set(std::uint64_t done) {
+  done_.store(done, std::memory_order_relaxed);
+  maybe_draw(false);
+}
+
+void Progress::maybe_draw(bool final) {
+  if (g_quiet) return;
+  const auto ms = std::chrono::duration_cast<std::chrono::milliseconds>(std::chrono::steady_clock::now() - start_).count();
+  if (ms < kShowAfterMs) return;
+  const bool tty = stderr_is_tty();
+  if (!final) {
+    if (!tty) return;  // logs get one line, at the end
+    std::int64_t last = last_draw_ms_.load(std::memory_order_relaxed);
+    if (last >= 0 && ms - last < kRedrawMs) return;
+    if (!last_draw_ms_.compare_exchange_strong(last, ms)) return;  // another thread draws
+  }
+  std::lock_guard<std::mutex> lock(g_draw_mutex);
+  std::ostringstream line;
+  line << "[" << g_stage << "] " << step_;
+  if (total_ > 0) {
+    const double pct = final ? 100.0 : 100.0 * double(done_.load()) / double(total_);
+    line << " " << int(pct < 100 ? pct : 100) << "%";
+  } else if (final) {
+    line << " done";
+  }
+  char t[32];
+  std::snprintf(t, sizeof t, " %.1f s", double(ms) / 1000.0);
+  line << t;
+  if (tty) {
+    std::fprintf(stderr, "\r\033[K%s%s", line.str().c_str(), final ? "\n" : "");
+  } else {
+    std::fprintf(stderr, "%s\n", line.str().c_str());
+  }
+  std::fflush(stderr);
+}
+
+std::uint64_t peak_memory_bytes() {
+  std::ifstream status("/proc/self/status");
+  std::string line;
+  while (std::getline(status, line)) {
+    if (line.rfind("VmHWM:", 0) == 0) {
+      std::istringstream is(line.substr(6));
+      std::uint64_t kb = 0;
+      is >> kb;
+      return kb * 1024;
+    }
+  }
+  rusage usage{};
+  getrusage(RUSAGE_SELF, &usage);
+  return std::uint64_t(usage.ru_maxrss) * 1024;
+}
+
+void reset_peak_memory() {
+  std::ofstream clear("/proc/self/clear_refs");
+  if (clear) clear << "5";
+}
+
+}  // namespace lungplan

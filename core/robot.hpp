@@ -1,0 +1,16 @@
+#pragma once
+// The robot's hardware numbers (the paper's Section V), shared by reach, planner, verify and
+// export. Defaults are the paper's.
+namespace lungplan {
+
+struct RobotSettings {
+  double bronchoscope_diameter_mm = 6.0;  // d_bronch
+  double tube_diameter_mm = 2.0;          // d_tube
+  double tube_max_length_mm = 50.0;       // l_tube
+  double tube_max_angle_deg = 45.0;       // theta_tube
+  double needle_diameter_mm = 1.0;        // d_needle
+  double needle_max_length_mm = 120.0;    // l_needle
+  double needle_min_radius_mm = 100.0;    // r_curve
+};
+
+}  // namespace lungplan

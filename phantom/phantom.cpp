@@ -1,0 +1,132 @@
+#include "phantom/phantom.hpp"
+
+#include <fstream>
+#include <iomanip>
+#include <sstream>
+
+#include "core/fs.hpp"
+#include "core/io.hpp"
+#include "core/version.hpp"
+
+namespace lungplan::phantom {
+
+namespace stdfs = std::filesystem;
+
+namespace {
+
+// Builds a Tree from segments whose parent links chain a->b; roots get their own start node.
+Tree tree_from_segments(const std::vector<Segment>& segs, const std::string& kind, double sample_mm,
+                        const std::vector<std::string>& kinds = {}) {
+  Tree t;
+  std::vector<int> end_node(segs.size(), -1);
+  auto add_node = [&](const Vec3& p) {
+    t.nodes.push_back({int(t.nodes.size()), p});
+    return int(t.nodes.size()) - 1;
+  };
+  for (std::size_t i = 0; i < segs.size(); ++i) {
+    const Segment& s = segs[i];
+    TreeEdge e;
+    e.id = int(i);
+    e.parent = s.parent;
+    e.start = s.parent >= 0 ? end_node[std::size_t(s.parent)] : add_node(s.a);
+    e.end = add_node(s.b);
+    end_node[i] = e.end;
+    e.generation = s.generation;
+    e.radius_mm = s.radius;
+    e.wall_mm = s.wall;
+    e.lobe = lobe_name(s.lobe);
+    e.kind = kinds.empty() ? kind : kinds[i];
+    const double len = (s.b - s.a).norm();
+    const int n = sample_mm > 0 ? std::max(1, int(std::ceil(len / sample_mm))) : 1;
+    for (int q = 0; q <= n; ++q) e.centreline.push_back(s.a + (s.b - s.a) * (double(q) / n));
+    t.edges.push_back(std::move(e));
+  }
+  return t;
+}
+
+}  // namespace
+
+Tree airway_truth_tree(const Anatomy& an) {
+  Tree t = tree_from_segments(an.airways, "airway", 0.5);
+  t.root = 0;
+  t.extra["source"] = "lungplan-phantom ground truth";
+  t.extra["generations"] = an.stats.airway_generations;
+  return t;
+}
+
+Tree vessel_truth_tree(const Anatomy& an) {
+  std::vector<Segment> all;
+  std::vector<std::string> kinds;
+  for (const auto* group : {&an.arteries, &an.veins}) {
+    const int offset = int(all.size());
+    for (Segment s : *group) {
+      s.id += offset;
+      if (s.parent >= 0) s.parent += offset;
+      all.push_back(s);
+      kinds.push_back(std::string(group == &an.arteries ? "artery" : "vein") +
+                      (s.radius >= kLargeVesselRadiusMm ? " large" : " small"));
+    }
+  }
+  for (Segment s : an.central_vessels) {
+    s.id = int(all.size());
+    s.parent = -1;
+    s.generation = 0;
+    all.push_back(s);
+    kinds.push_back("great vessel");
+  }
+  Tree t = tree_from_segments(all, "", 0, kinds);
+  t.root = 0;
+  t.extra["source"] = "lungplan-phantom ground truth";
+  t.extra["large_vessel_radius_mm"] = kLargeVesselRadiusMm;
+  return t;
+}
+
+std::vector<std::string> write_phantom(const stdfs::path& dir, const Anatomy& an, const Rendered& r) {
+  std::vector<std::string> files;
+  fs::ensure_dir(dir / "truth");
+  io::write(dir / "ct.nii.gz", r.ct);
+  files.push_back("ct.nii.gz");
+  io::write(dir / "truth/labels.nii.gz", r.labels);
+  files.push_back("truth/labels.nii.gz");
+  io::write(dir / "truth/lobes.nii.gz", r.lobes);
+  files.push_back("truth/lobes.nii.gz");
+  airway_truth_tree(an).write(dir / "truth/airway_tree.json");
+  files.push_back("truth/airway_tree.json");
+  vessel_truth_tree(an).write(dir / "truth/vessels.json");
+  files.push_back("truth/vessels.json");
+
+  json nodules = json::array();
+  std::ostringstream csv;
+  csv << "id,x,y,z\n" << std::setprecision(10);
+  for (const auto& n : an.nodules) {
+    nodules.push_back({{"id", n.id}, {"centre", to_json(n.centre)}, {"radius_mm", n.radius}, {"lobe", lobe_name(n.lobe)}});
+    csv << n.id << "," << n.centre.x() << "," << n.centre.y() << "," << n.centre.z() << "\n";
+  }
+  write_json_atomic(dir / "truth/nodules.json",
+                    {{"format", "lungplan.nodules/1"}, {"coordinate_system", "LPS"}, {"nodules", nodules}});
+  files.push_back("truth/nodules.json");
+  fs::write_text_atomic(dir / "targets.csv", csv.str());
+  files.push_back("targets.csv");
+
+  const json labels = {
+      {"format", "lungplan.labels/1"},
+      {"labels",
+       {{"0", "air outside the body"}, {"1", "soft tissue (skin, muscle, organs, discs, CSF)"}, {"2", "bone"},
+        {"3", "heart and great vessels (mediastinal blood)"}, {"4", "fat"}, {"11", "parenchyma RUL"},
+        {"12", "parenchyma RML"}, {"13", "parenchyma RLL"}, {"14", "parenchyma LUL"}, {"15", "parenchyma LLL"},
+        {"16", "fissure"}, {"20", "airway lumen"}, {"21", "airway wall"},
+        {"30", "large pulmonary vessel (radius >= 1.5 mm)"}, {"31", "small pulmonary vessel"}, {"40", "nodule"}}},
+      {"lobes", {{"1", "RUL"}, {"2", "RML"}, {"3", "RLL"}, {"4", "LUL"}, {"5", "LLL"}}},
+      {"stats",
+       {{"airway_branches", an.stats.airway_branches}, {"airway_generations", an.stats.airway_generations},
+        {"artery_segments", an.stats.artery_segments}, {"vein_segments", an.stats.vein_segments},
+        {"pruned_vessel_segments", an.stats.pruned_vessel_segments}, {"min_airway_diameter_mm", an.min_airway_diameter}}},
+      {"tool_version", kVersion},
+      {"seed", an.settings.seed},
+      {"preset", an.settings.preset}};
+  write_json_atomic(dir / "truth/labels.json", labels);
+  files.push_back("truth/labels.json");
+  return files;
+}
+
+}  // namespace lungplan::phantom

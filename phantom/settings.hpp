@@ -1,0 +1,16 @@
+#pragma once
+#include <cstdint>
+#include <string>
+
+namespace lungplan::phantom {
+
+struct Settings {
+  std::int64_t seed = 1;
+  std::string preset = "full";       // "full": 0.6 x 0.6 x 1.0 mm, 512 x 512 x 350; "small": 1.5 mm, 200^3
+  double noise_hu = 30.0;            // standard deviation of the scanner noise
+  double blur_mm = 0.5;              // Gaussian sigma of the scanner's point spread
+  std::int64_t nodules = 4;          // lesions placed as targets
+  double min_airway_diameter_mm = 0; // airways end below this lumen diameter; 0 = 3 voxels of the preset
+};
+
+}  // namespace lungplan::phantom

@@ -1,0 +1,71 @@
+#pragma once
+// The run configuration: one YAML file, every parameter declared once in config.cpp.
+#include <array>
+#include <filesystem>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "core/cli.hpp"
+#include "core/config.hpp"
+#include "core/robot.hpp"
+#include "export/settings.hpp"
+#include "phantom/settings.hpp"
+#include "planner/settings.hpp"
+#include "segmentation/settings.hpp"
+#include "skeleton/settings.hpp"
+
+namespace lungplan::pipeline {
+
+struct InputMasks {
+  std::optional<std::string> airways;   // airway lumen (Med-MPD bronchialTree)
+  std::optional<std::string> vessels;   // large vessels
+  std::optional<std::string> lung;      // lung interior (pleuralBoundary)
+  std::optional<std::string> fissures;  // lobe boundaries, optional
+  std::optional<std::string> lobes;     // a lobe label volume, optional
+  std::optional<std::string> nodules;   // lesions, optional (their centres become targets)
+};
+
+struct InputSettings {
+  std::optional<std::string> ct;  // DICOM folder or volume file
+  InputMasks masks;
+  phantom::Settings phantom;
+};
+
+struct TargetSettings {
+  std::optional<std::string> file;             // CSV with x,y,z[,id]
+  std::vector<std::array<double, 3>> points;
+  std::string frame = "LPS";
+};
+
+struct Config {
+  std::string workspace = "out/demo";
+  std::int64_t threads = 0;
+  InputSettings input;
+  TargetSettings targets;
+  RobotSettings robot;
+  segmentation::Settings segmentation;
+  skeleton::Settings skeleton;
+  skeleton::ReachSettings reach;
+  planner::Settings planner;
+  exporter::Settings exporting;
+};
+
+enum class InputMode { none, ct, masks, phantom };
+
+struct LoadedConfig {
+  Config config;
+  config::Provenance provenance;
+  std::filesystem::path file;  // empty when built from flags alone
+  InputMode mode = InputMode::none;
+  std::filesystem::path workspace() const { return config.workspace; }
+};
+
+const config::Schema<Config>& schema();
+
+// Loads and validates a config file (when given) and applies command-line overrides.
+// `require_input`: exactly one of input.ct, input.masks, input.phantom must be present.
+LoadedConfig load_config(const std::optional<std::filesystem::path>& file, const cli::Overrides& overrides,
+                         bool require_input);
+
+}  // namespace lungplan::pipeline

@@ -1,0 +1,205 @@
+#include "pipeline/driver.hpp"
+
+#include <algorithm>
+#include <cstdio>
+#include <iomanip>
+#include <sstream>
+
+#include "core/error.hpp"
+#include "core/fs.hpp"
+#include "core/parallel.hpp"
+#include "core/progress.hpp"
+#include "core/version.hpp"
+
+namespace lungplan::pipeline {
+
+namespace stdfs = std::filesystem;
+
+// Defined in stages.cpp.
+std::vector<StageDef> make_stages();
+
+StageContext::StageContext(const LoadedConfig& c, std::string stage)
+    : cfg(c), stage_(std::move(stage)), workspace_(c.config.workspace) {}
+
+stdfs::path StageContext::output(const std::string& rel) {
+  if (std::find(outputs_.begin(), outputs_.end(), rel) == outputs_.end()) outputs_.push_back(rel);
+  const stdfs::path p = workspace_ / rel;
+  fs::ensure_dir(p.parent_path());
+  return p;
+}
+
+const std::vector<StageDef>& stages() {
+  static const std::vector<StageDef> all = make_stages();
+  return all;
+}
+
+const StageDef& find_stage(const std::string& name) {
+  std::string names;
+  for (const auto& s : stages()) {
+    if (s.name == name) return s;
+    names += (names.empty() ? "" : ", ") + s.name;
+  }
+  throw_usage("unknown stage '" + name + "'; the stages are " + names);
+}
+
+namespace {
+
+std::string human_bytes(std::uint64_t b) {
+  std::ostringstream os;
+  os << std::fixed << std::setprecision(b >= (1ull << 30) ? 2 : 0);
+  if (b >= (1ull << 30)) os << double(b) / double(1ull << 30) << " GB";
+  else os << double(b) / double(1ull << 20) << " MB";
+  return os.str();
+}
+
+void note(const std::string& stage, const std::string& text) {
+  std::fprintf(stderr, "[%s] %s\n", stage.c_str(), text.c_str());
+  std::fflush(stderr);
+}
+
+std::vector<const StageDef*> active_stages(const LoadedConfig& cfg) {
+  std::vector<const StageDef*> out;
+  for (const auto& s : stages())
+    if (s.enabled(cfg)) out.push_back(&s);
+  return out;
+}
+
+void execute(const LoadedConfig& cfg, const StageDef& def, const StageKey& key) {
+  const stdfs::path ws(cfg.config.workspace);
+  const stdfs::path dir = ws / def.folders.front();
+  // Forget the previous result first: if this run dies, the stage reads as missing, and no
+  // half-written file is ever trusted.
+  std::error_code ec;
+  stdfs::remove(dir / kManifestName, ec);
+  for (const auto& folder : def.folders) {
+    stdfs::remove_all(ws / folder, ec);
+    fs::ensure_dir(ws / folder);
+  }
+  StageContext ctx(cfg, def.name);
+  Progress::set_stage(def.name);
+  reset_peak_memory();
+  const Stopwatch clock;
+  with_context("running stage '" + def.name + "'", [&] { def.run(ctx); });
+  Manifest m;
+  m.stage = def.name;
+  m.version = kVersion;
+  m.fingerprint = key.fingerprint();
+  m.settings = key.settings;
+  m.external_inputs = key.external_inputs;
+  m.upstream = key.upstream;
+  for (const auto& rel : ctx.outputs()) m.outputs[rel] = hash_file_or_absent(ws / rel);
+  for (const auto& [rel, hash] : m.outputs)
+    if (hash == "absent") throw_internal("stage '" + def.name + "' registered output " + rel + " but did not write it");
+  m.wall_time_s = clock.seconds();
+  m.peak_memory_bytes = peak_memory_bytes();
+  m.finished_at = utc_now_iso8601();
+  m.report = ctx.report;
+  write_manifest(dir, m);
+  std::ostringstream os;
+  os << "done in " << std::fixed << std::setprecision(1) << m.wall_time_s << " s, peak memory "
+     << human_bytes(m.peak_memory_bytes);
+  note(def.name, os.str());
+}
+
+}  // namespace
+
+StageKey stage_key(const LoadedConfig& cfg, const StageDef& def) {
+  StageKey key;
+  key.stage = def.name;
+  key.settings = schema().settings_for_stage(cfg.config, def.name);
+  for (const auto& p : def.external_inputs(cfg)) key.external_inputs[p.string()] = hash_file_or_absent(p);
+  const stdfs::path ws(cfg.config.workspace);
+  for (const auto& up : def.upstream) {
+    const StageDef& u = find_stage(up);
+    if (!u.enabled(cfg)) continue;
+    const auto m = read_manifest(ws / u.folders.front());
+    key.upstream[up] = m ? m->fingerprint : "missing";
+  }
+  return key;
+}
+
+RunSummary run(const LoadedConfig& cfg, const RunOptions& options) {
+  if (options.force && *options.force != "all") find_stage(*options.force);
+  if (options.until) find_stage(*options.until);
+  set_threads(int(cfg.config.threads));
+  fs::ensure_dir(cfg.config.workspace);
+  RunSummary summary;
+  bool forcing = options.force && *options.force == "all";
+  for (const StageDef* def : active_stages(cfg)) {
+    if (options.force && def->name == *options.force) forcing = true;
+    const StageKey key = stage_key(cfg, *def);
+    const Freshness f = check(read_manifest(stdfs::path(cfg.config.workspace) / def->folders.front()), key,
+                              cfg.config.workspace);
+    for (const auto& up : def->upstream) {
+      if (std::find(summary.ran.begin(), summary.ran.end(), up) != summary.ran.end()) forcing = true;
+    }
+    if (f.state == State::fresh && !forcing) {
+      note(def->name, "fresh, skipped");
+      summary.skipped.push_back(def->name);
+    } else {
+      note(def->name, forcing && f.state == State::fresh ? "forced" : state_name(f.state) + ": " + f.reasons.front());
+      if (!options.dry_run) execute(cfg, *def, key);
+      summary.ran.push_back(def->name);
+      if (def->name == "plan" && !options.dry_run) {
+        const auto m = read_manifest(stdfs::path(cfg.config.workspace) / def->folders.front());
+        if (m && m->report.value("targets_found", 0) == 0 && m->report.value("targets", 0) > 0)
+          summary.code = ExitCode::no_plan;
+      }
+    }
+    if (options.until && def->name == *options.until) break;
+  }
+  return summary;
+}
+
+void run_stage(const LoadedConfig& cfg, const std::string& name) {
+  const StageDef& def = find_stage(name);
+  if (!def.enabled(cfg)) throw_usage("stage '" + name + "' does not apply to this config's input");
+  const stdfs::path ws(cfg.config.workspace);
+  for (const auto& up : def.upstream) {
+    const StageDef& u = find_stage(up);
+    if (u.enabled(cfg) && !read_manifest(ws / u.folders.front()))
+      throw_usage("workspace '" + ws.string() + "' has no completed '" + up + "' stage; run 'lungplan run' first");
+  }
+  set_threads(int(cfg.config.threads));
+  fs::ensure_dir(ws);
+  execute(cfg, def, stage_key(cfg, def));
+}
+
+void status(const LoadedConfig& cfg, std::ostream& out) {
+  const stdfs::path ws(cfg.config.workspace);
+  out << "workspace " << ws.string() << "\n";
+  std::map<std::string, State> states;
+  for (const StageDef* def : active_stages(cfg)) {
+    const auto manifest = read_manifest(ws / def->folders.front());
+    Freshness f = check(manifest, stage_key(cfg, *def), ws);
+    for (const auto& up : def->upstream) {
+      const auto it = states.find(up);
+      if (it != states.end() && it->second != State::fresh && f.state == State::fresh) {
+        f.state = State::stale;
+        f.reasons.push_back("upstream stage '" + up + "' is " + state_name(it->second));
+      }
+    }
+    states[def->name] = f.state;
+    out << "\n" << def->name << ": " << state_name(f.state) << "\n";
+    for (const auto& r : f.reasons) out << "  because " << r << "\n";
+    std::vector<std::string> artifacts;
+    if (manifest) {
+      for (const auto& [rel, hash] : manifest->outputs) artifacts.push_back(rel);
+    } else {
+      artifacts = def->expected_outputs(cfg);
+    }
+    for (const auto& rel : artifacts) {
+      std::string st = state_name(f.state);
+      if (manifest) {
+        const std::string now = hash_file_or_absent(ws / rel);
+        if (now == "absent") st = "missing";
+        else if (now != manifest->outputs.at(rel)) st = "stale (modified)";
+      } else if (hash_file_or_absent(ws / rel) != "absent") {
+        st = "stale (no manifest: an interrupted or foreign run)";
+      }
+      out << "  " << std::left << std::setw(44) << rel << " " << st << "\n";
+    }
+  }
+}
+
+}  // namespace lungplan::pipeline

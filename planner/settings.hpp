@@ -1,0 +1,22 @@
+#pragma once
+#include <cstdint>
+#include <string>
+
+namespace lungplan::planner {
+
+struct Settings {
+  std::string planner = "backward";  // "backward" (Algorithms 1-2) or "forward" (the baseline)
+  double time_limit_s = 10;          // per target
+  bool first_only = false;           // stop at the first plan instead of improving cost
+  std::int64_t seed = 1;
+  std::string cost = "risk";         // "risk" (integral of the risk map), "clearance" or "length"
+  double step_mm = 2.0;              // RRT step s along the needle arc
+  double tube_step_mm = 0.5;         // step z along the piercing tube
+  double pr_start = 0.05;            // Pr_start: new target orientation
+  double pr_bias = 0.1;              // Pr_bias: sample from B's cylinders
+  bool geometric_constraints = true; // Fig. 6 sample rejection
+  double forward_start_timeout_s = 3.0;  // forward planner: give up on a start after this
+  double target_margin_mm = 0;       // extra clearance required at the target
+};
+
+}  // namespace lungplan::planner

@@ -1,0 +1,8 @@
+# Thin executables over the stage libraries.
+function(lungplan_tool name)
+  add_executable(${name} ${name}.cpp)
+  target_link_libraries(${name} PRIVATE lungplan::pipeline lungplan_warnings ${ARGN})
+endfunction()
+
+lungplan_tool(lungplan)
+lungplan_tool(lungplan-phantom)
