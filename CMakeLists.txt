@@ -60,7 +60,7 @@ add_subdirectory(tools)
 
 if(LUNGPLAN_BUILD_TESTS)
   enable_testing()
-  #add_subdirectory(tests)
+  add_subdirectory(tests)
 endif()
 if(LUNGPLAN_BUILD_BENCH)
   #add_subdirectory(bench)

@@ -10,11 +10,26 @@
 
 namespace lungplan::cli {
 
+namespace {
+struct ExitRequest {
+  int code;
+};
+}  // namespace
+
+void parse(CLI::App& app, int argc, char** argv) {
+  try {
+    app.parse(argc, argv);
+  } catch (const CLI::ParseError& e) {
+    const int rc = app.exit(e);
+    throw ExitRequest{rc == 0 ? 0 : int(ExitCode::usage)};
+  }
+}
+
 int run_main(const std::string& tool, const std::function<int()>& body) {
   try {
     return body();
-  } catch (const CLI::CallForHelp& e) {
-    return 0;
+  } catch (const ExitRequest& e) {
+    return e.code;
   } catch (const CLI::ParseError& e) {
     if (e.get_exit_code() == 0) return 0;
     std::cerr << tool << ": error: " << e.what() << "\n  (run '" << tool << " --help' for the options)\n";

@@ -16,6 +16,10 @@ namespace lungplan::cli {
 // lungplan::Error -> its code; CLI11 parse errors -> 2 (--help -> 0); anything else -> 1.
 int run_main(const std::string& tool, const std::function<int()>& body);
 
+// Parses the command line; --help prints and ends the program with 0, a parse error prints
+// CLI11's message and ends it with 2 (through run_main).
+void parse(CLI::App& app, int argc, char** argv);
+
 // Flags given on the command line, by parameter key, as text to be parsed by the schema.
 using Overrides = std::map<std::string, std::string>;
 

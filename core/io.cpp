@@ -43,6 +43,16 @@ bridge::Geometry to_bridge(const Grid& g) {
   return b;
 }
 
+bool is_nifti_name(const stdfs::path& path);
+
+// Voxels of a single-file volume: NIfTI through our reader (which detects truncation),
+// anything else, or a NIfTI variant it does not handle, through ITK.
+void read_file_voxels(const stdfs::path& path, bridge::Type type, void* buffer, std::size_t count, bool* out_of_range) {
+  const VoxelOut out = type == bridge::Type::u8 ? VoxelOut::u8 : type == bridge::Type::i16 ? VoxelOut::i16 : VoxelOut::f32;
+  if (is_nifti_name(path) && read_nifti_voxels(path, out, buffer, count, out_of_range)) return;
+  bridge::read_voxels(path.string(), type, buffer, count, out_of_range);
+}
+
 bool is_nifti_name(const stdfs::path& path) {
   const std::string n = path.filename().string();
   auto ends = [&](const std::string& suffix) {
@@ -92,7 +102,7 @@ CtVolume read_ct(const stdfs::path& path, CtInfo* info) {
   }
   std::string format;
   CtVolume ct(to_grid(bridge::read_header(path.string(), &format), path.string()));
-  bridge::read_voxels(path.string(), bridge::Type::i16, ct.data.data(), ct.data.size(), nullptr);
+  read_file_voxels(path, bridge::Type::i16, ct.data.data(), ct.data.size(), nullptr);
   if (info) info->format = format;
   return ct;
 }
@@ -100,14 +110,14 @@ CtVolume read_ct(const stdfs::path& path, CtInfo* info) {
 Mask read_mask(const stdfs::path& path) {
   Mask m(to_grid(bridge::read_header(path.string(), nullptr), path.string()));
   bool out_of_range = false;
-  bridge::read_voxels(path.string(), bridge::Type::u8, m.data.data(), m.data.size(), &out_of_range);
+  read_file_voxels(path, bridge::Type::u8, m.data.data(), m.data.size(), &out_of_range);
   if (out_of_range) throw_input("'" + path.string() + "' is not a mask: it holds values outside the integers 0..255");
   return m;
 }
 
 FloatVolume read_float(const stdfs::path& path) {
   FloatVolume v(to_grid(bridge::read_header(path.string(), nullptr), path.string()));
-  bridge::read_voxels(path.string(), bridge::Type::f32, v.data.data(), v.data.size(), nullptr);
+  read_file_voxels(path, bridge::Type::f32, v.data.data(), v.data.size(), nullptr);
   return v;
 }
 

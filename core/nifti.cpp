@@ -2,6 +2,7 @@
 
 #include <zlib.h>
 
+#include <algorithm>
 #include <cmath>
 #include <cstring>
 #include <fstream>
@@ -122,7 +123,89 @@ std::vector<unsigned char> gzip_member(const unsigned char* in, std::size_t n) {
   return out;
 }
 
+std::uint32_t swap32(std::uint32_t v) { return __builtin_bswap32(v); }
+
+template <class Raw>
+void convert_block(const unsigned char* raw, std::size_t n, double slope, double inter, VoxelOut out, void* dst,
+                   std::size_t offset, bool* out_of_range) {
+  for (std::size_t q = 0; q < n; ++q) {
+    Raw r;
+    std::memcpy(&r, raw + q * sizeof(Raw), sizeof(Raw));
+    const double v = double(r) * slope + inter;
+    switch (out) {
+      case VoxelOut::i16:
+        static_cast<std::int16_t*>(dst)[offset + q] = std::int16_t(std::clamp(std::round(v), -32768.0, 32767.0));
+        break;
+      case VoxelOut::f32: static_cast<float*>(dst)[offset + q] = float(v); break;
+      case VoxelOut::u8:
+        if (v < 0 || v > 255 || v != std::floor(v)) *out_of_range = true;
+        static_cast<std::uint8_t*>(dst)[offset + q] = std::uint8_t(std::clamp(v, 0.0, 255.0));
+        break;
+    }
+  }
+}
+
 }  // namespace
+
+bool read_nifti_voxels(const std::filesystem::path& path, VoxelOut out, void* buffer, std::size_t count,
+                       bool* out_of_range) {
+  gzFile f = gzopen(path.c_str(), "rb");
+  if (!f) return false;
+  struct Closer {
+    gzFile f;
+    ~Closer() { gzclose(f); }
+  } closer{f};
+  gzbuffer(f, 1 << 20);
+  Nifti1Header h;
+  if (gzread(f, &h, sizeof h) != int(sizeof h)) return false;
+  if (h.sizeof_hdr != 348 || swap32(std::uint32_t(h.sizeof_hdr)) == 348) return false;  // NIfTI-2 or big-endian: ITK
+  if (std::memcmp(h.magic, "n+1", 4) != 0) return false;  // a .hdr/.img pair: ITK
+  std::size_t voxels = 1;
+  for (int d = 1; d <= std::max<int>(1, h.dim[0]) && d < 8; ++d) voxels *= std::size_t(std::max<std::int16_t>(1, h.dim[d]));
+  if (voxels != count) return false;
+  std::size_t bytes_per = 0;
+  switch (h.datatype) {
+    case 2: case 256: bytes_per = 1; break;
+    case 4: case 512: bytes_per = 2; break;
+    case 8: case 768: case 16: bytes_per = 4; break;
+    case 64: bytes_per = 8; break;
+    default: return false;
+  }
+  const double slope = (h.scl_slope != 0 && std::isfinite(h.scl_slope)) ? h.scl_slope : 1.0;
+  const double inter = (h.scl_slope != 0 && std::isfinite(h.scl_inter)) ? h.scl_inter : 0.0;
+  // Skip extensions up to the data.
+  const auto offset = std::size_t(h.vox_offset);
+  std::vector<unsigned char> skip(offset > sizeof h ? offset - sizeof h : 0);
+  if (!skip.empty() && gzread(f, skip.data(), unsigned(skip.size())) != int(skip.size()))
+    throw_input("'" + path.string() + "' is truncated: it ends inside its header extensions");
+  bool bad = false;
+  constexpr std::size_t kBlock = std::size_t(4) << 20;
+  std::vector<unsigned char> raw(kBlock * bytes_per);
+  for (std::size_t done = 0; done < count;) {
+    const std::size_t n = std::min(kBlock, count - done);
+    const int got = gzread(f, raw.data(), unsigned(n * bytes_per));
+    if (got < 0 || std::size_t(got) != n * bytes_per) {
+      int err = 0;
+      const char* msg = gzerror(f, &err);
+      throw_input("'" + path.string() + "' is truncated or corrupt: voxel data ends after " +
+                  std::to_string(done * bytes_per + std::size_t(std::max(got, 0))) + " of " +
+                  std::to_string(count * bytes_per) + " bytes" + (err != Z_OK && msg ? std::string(" (") + msg + ")" : ""));
+    }
+    switch (h.datatype) {
+      case 2: convert_block<std::uint8_t>(raw.data(), n, slope, inter, out, buffer, done, &bad); break;
+      case 256: convert_block<std::int8_t>(raw.data(), n, slope, inter, out, buffer, done, &bad); break;
+      case 4: convert_block<std::int16_t>(raw.data(), n, slope, inter, out, buffer, done, &bad); break;
+      case 512: convert_block<std::uint16_t>(raw.data(), n, slope, inter, out, buffer, done, &bad); break;
+      case 8: convert_block<std::int32_t>(raw.data(), n, slope, inter, out, buffer, done, &bad); break;
+      case 768: convert_block<std::uint32_t>(raw.data(), n, slope, inter, out, buffer, done, &bad); break;
+      case 16: convert_block<float>(raw.data(), n, slope, inter, out, buffer, done, &bad); break;
+      case 64: convert_block<double>(raw.data(), n, slope, inter, out, buffer, done, &bad); break;
+    }
+    done += n;
+  }
+  if (out_of_range) *out_of_range = bad;
+  return true;
+}
 
 void write_nifti(const std::filesystem::path& path, const Grid& grid, NiftiType type, const void* data) {
   const Nifti1Header header = make_header(grid, type);

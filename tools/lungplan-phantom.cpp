@@ -20,7 +20,7 @@ int main(int argc, char** argv) {
     app.add_option("--out", out, "Folder to write (ct.nii.gz, targets.csv, truth/)")->required()->type_name("DIR");
     app.add_option("--config", config, "Take input.phantom settings from this config")->type_name("CONFIG");
     cli::add_parameter_flags(app, pipeline::schema(), {"phantom"}, overrides);
-    app.parse(argc, argv);
+    cli::parse(app, argc, argv);
     const auto cfg = pipeline::load_config(config.empty() ? std::nullopt : std::optional<std::filesystem::path>(config),
                                            overrides, false);
     Progress::set_stage("phantom");

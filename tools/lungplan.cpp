@@ -39,7 +39,7 @@ int main(int argc, char** argv) {
     auto* reference = app.add_subcommand("config-reference", "Print (or write) the config reference in Markdown");
     reference->add_option("--out", reference_out, "Write it to this file instead of stdout")->type_name("PATH");
 
-    app.parse(argc, argv);
+    cli::parse(app, argc, argv);
 
     if (reference->parsed()) {
       const std::string md = pipeline::schema().markdown_reference("lungplan configuration reference");

@@ -1,0 +1,25 @@
+find_package(GTest REQUIRED)
+include(GoogleTest)
+
+add_library(lungplan_test_helpers STATIC helpers.cpp)
+target_link_libraries(lungplan_test_helpers PUBLIC GTest::gtest lungplan::core)
+target_compile_definitions(lungplan_test_helpers PUBLIC
+  LUNGPLAN_BIN_DIR="${CMAKE_RUNTIME_OUTPUT_DIRECTORY}"
+  LUNGPLAN_SOURCE_DIR="${PROJECT_SOURCE_DIR}"
+  LUNGPLAN_TEST_TMP="${CMAKE_BINARY_DIR}/test-tmp")
+file(MAKE_DIRECTORY ${CMAKE_BINARY_DIR}/test-tmp)
+
+# One test program per stage, labelled with the stage (ctest -L core, -L planner, ...).
+function(lungplan_test label)
+  set(target test_${label})
+  add_executable(${target} ${ARGN})
+  target_link_libraries(${target} PRIVATE lungplan_test_helpers GTest::gtest_main lungplan_warnings
+    lungplan::pipeline)
+  gtest_discover_tests(${target} PROPERTIES LABELS ${label} DISCOVERY_TIMEOUT 60)
+  # The CLI tests run the executables.
+  add_dependencies(${target} lungplan lungplan-phantom)
+endfunction()
+
+lungplan_test(core test_config.cpp test_io.cpp test_edt.cpp test_morphology.cpp)
+lungplan_test(phantom test_phantom.cpp)
+lungplan_test(pipeline test_pipeline.cpp)

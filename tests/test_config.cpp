@@ -1,0 +1,132 @@
+// The parameter schema: validation messages, overrides, and the generated reference.
+#include <gtest/gtest.h>
+
+#include "core/error.hpp"
+#include "pipeline/config.hpp"
+#include "tests/helpers.hpp"
+
+using namespace lungplan;
+using lungplan::test::TempDir;
+
+namespace {
+
+std::string load_error(const TempDir& dir, const std::string& yaml, const cli::Overrides& overrides = {}) {
+  const auto file = dir / "c.yaml";
+  test::write_text(file, yaml);
+  try {
+    pipeline::load_config(file, overrides, true);
+  } catch (const Error& e) {
+    EXPECT_EQ(e.code(), ExitCode::usage);
+    return e.full_message();
+  }
+  return "";
+}
+
+}  // namespace
+
+TEST(Config, LoadsTypedValuesAndResolvesPathsAgainstTheFile) {
+  TempDir dir("cfg");
+  test::write_text(dir / "c.yaml",
+                   "workspace: out/w\ninput:\n  phantom: {seed: 7, preset: small}\n"
+                   "planner:\n  time_limit: 2.5\n  first_only: yes\ntargets:\n  points: [[1, 2, 3]]\n  frame: RAS\n");
+  const auto cfg = pipeline::load_config(dir / "c.yaml", {}, true);
+  EXPECT_EQ(cfg.mode, pipeline::InputMode::phantom);
+  EXPECT_EQ(cfg.config.input.phantom.seed, 7);
+  EXPECT_EQ(cfg.config.input.phantom.preset, "small");
+  EXPECT_DOUBLE_EQ(cfg.config.planner.time_limit_s, 2.5);
+  EXPECT_TRUE(cfg.config.planner.first_only);
+  ASSERT_EQ(cfg.config.targets.points.size(), 1u);
+  EXPECT_DOUBLE_EQ(cfg.config.targets.points[0][2], 3.0);
+  EXPECT_EQ(cfg.config.targets.frame, "RAS");
+  EXPECT_EQ(std::filesystem::path(cfg.config.workspace), (dir.path() / "out/w").lexically_normal());
+}
+
+TEST(Config, UnknownKeyNamesFileLineAndSuggests) {
+  TempDir dir("cfg");
+  const auto msg = load_error(dir, "workspace: w\ninput:\n  phantom: {seed: 1}\nplanner:\n  time_limt: 3\n");
+  EXPECT_NE(msg.find("c.yaml"), std::string::npos) << msg;
+  EXPECT_NE(msg.find("line 5"), std::string::npos) << msg;
+  EXPECT_NE(msg.find("planner.time_limt"), std::string::npos) << msg;
+  EXPECT_NE(msg.find("did you mean 'planner.time_limit'"), std::string::npos) << msg;
+}
+
+TEST(Config, RightNameInTheWrongSectionIsSuggested) {
+  TempDir dir("cfg");
+  const auto msg = load_error(dir, "workspace: w\ninput:\n  phantom: {seed: 1}\nskeleton:\n  time_limit: 3\n");
+  EXPECT_NE(msg.find("did you mean 'planner.time_limit'"), std::string::npos) << msg;
+}
+
+TEST(Config, WrongTypeAndOutOfRangeNameTheKey) {
+  TempDir dir("cfg");
+  auto msg = load_error(dir, "workspace: w\ninput:\n  phantom: {seed: 1}\nplanner:\n  time_limit: ten\n");
+  EXPECT_NE(msg.find("planner.time_limit"), std::string::npos) << msg;
+  EXPECT_NE(msg.find("expected a number"), std::string::npos) << msg;
+  EXPECT_NE(msg.find("'ten'"), std::string::npos) << msg;
+  msg = load_error(dir, "workspace: w\ninput:\n  phantom: {seed: 1}\nrobot:\n  tube_max_angle_deg: 120\n");
+  EXPECT_NE(msg.find("robot.tube_max_angle_deg"), std::string::npos) << msg;
+  EXPECT_NE(msg.find("[0, 90]"), std::string::npos) << msg;
+  msg = load_error(dir, "workspace: w\ninput:\n  phantom: {seed: 1}\nplanner:\n  planner: sideways\n");
+  EXPECT_NE(msg.find("one of backward|forward"), std::string::npos) << msg;
+  msg = load_error(dir, "workspace: w\ninput:\n  phantom: {seed: 1}\ntargets:\n  points: [[1, 2]]\n");
+  EXPECT_NE(msg.find("targets.points"), std::string::npos) << msg;
+}
+
+TEST(Config, ExactlyOneInputAndAWorkspace) {
+  TempDir dir("cfg");
+  auto msg = load_error(dir, "workspace: w\ninput:\n  phantom: {seed: 1}\n  ct: scan.nii.gz\n");
+  EXPECT_NE(msg.find("exactly one of input.ct, input.masks and input.phantom"), std::string::npos) << msg;
+  msg = load_error(dir, "workspace: w\n");
+  EXPECT_NE(msg.find("give one of input.ct"), std::string::npos) << msg;
+  msg = load_error(dir, "input:\n  phantom: {seed: 1}\n");
+  EXPECT_NE(msg.find("'workspace' is required"), std::string::npos) << msg;
+}
+
+TEST(Config, SyntaxErrorsAndMissingFilesAreUsageErrors) {
+  TempDir dir("cfg");
+  const auto msg = load_error(dir, "workspace: [unclosed\n");
+  EXPECT_NE(msg.find("YAML syntax error"), std::string::npos) << msg;
+  try {
+    pipeline::load_config(dir / "absent.yaml", {}, true);
+    FAIL() << "no error";
+  } catch (const Error& e) {
+    EXPECT_EQ(e.code(), ExitCode::usage);
+    EXPECT_NE(std::string(e.what()).find("absent.yaml"), std::string::npos);
+  }
+}
+
+TEST(Config, FlagsOverrideTheFile) {
+  TempDir dir("cfg");
+  test::write_text(dir / "c.yaml", "workspace: w\ninput:\n  phantom: {seed: 1}\nplanner:\n  time_limit: 2\n  seed: 3\n");
+  const auto cfg = pipeline::load_config(dir / "c.yaml", {{"planner.time_limit", "7"}, {"planner.first_only", "true"}}, true);
+  EXPECT_DOUBLE_EQ(cfg.config.planner.time_limit_s, 7);
+  EXPECT_EQ(cfg.config.planner.seed, 3);
+  EXPECT_TRUE(cfg.config.planner.first_only);
+  const std::string msg = load_error(dir, "workspace: w\ninput:\n  phantom: {seed: 1}\n", {{"planner.time_limit", "-1"}});
+  EXPECT_NE(msg.find("--time-limit"), std::string::npos) << msg;
+  EXPECT_NE(msg.find("[0.001, 86400]"), std::string::npos) << msg;
+}
+
+TEST(Config, DefaultsComeFromTheSettingsStructs) {
+  const auto* spec = pipeline::schema().find("robot.needle_min_radius_mm");
+  ASSERT_NE(spec, nullptr);
+  EXPECT_EQ(spec->default_value.get<double>(), RobotSettings{}.needle_min_radius_mm);
+  EXPECT_EQ(pipeline::schema().find("planner.pr_bias")->default_value.get<double>(), 0.1);
+  EXPECT_EQ(pipeline::schema().find("skeleton.thinning")->kind, config::Kind::choice);
+}
+
+TEST(Config, StageSettingsListOnlyThatStagesParameters) {
+  pipeline::Config c;
+  const json plan = pipeline::schema().settings_for_stage(c, "plan");
+  EXPECT_TRUE(plan.contains("planner.time_limit"));
+  EXPECT_TRUE(plan.contains("robot.tube_max_length_mm"));
+  EXPECT_FALSE(plan.contains("skeleton.thinning"));
+  const json skel = pipeline::schema().settings_for_stage(c, "skeleton");
+  EXPECT_TRUE(skel.contains("skeleton.thinning"));
+  EXPECT_FALSE(skel.contains("planner.time_limit"));
+}
+
+TEST(Config, GeneratedReferenceInDocsIsCurrent) {
+  const std::string generated = pipeline::schema().markdown_reference("lungplan configuration reference");
+  const std::string committed = test::read_text(test::source_dir() / "docs/config-reference.md");
+  EXPECT_EQ(committed, generated) << "run: build/bin/lungplan config-reference --out docs/config-reference.md";
+}

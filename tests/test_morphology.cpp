@@ -1,0 +1,78 @@
+// Connected components against a brute-force flood fill; holes; dilation by the EDT.
+#include <gtest/gtest.h>
+
+#include <random>
+#include <set>
+
+#include "core/morphology.hpp"
+
+using namespace lungplan;
+
+namespace {
+
+Mask random_mask(const Grid& g, double p, unsigned seed) {
+  Mask m(g, 0);
+  std::mt19937 rng(seed);
+  std::bernoulli_distribution b(p);
+  for (auto& v : m.data) v = b(rng);
+  return m;
+}
+
+std::vector<std::uint64_t> brute_sizes(const Mask& m, Connectivity c) {
+  std::vector<char> seen(m.data.size(), 0);
+  std::vector<std::uint64_t> sizes;
+  for (std::size_t n = 0; n < m.data.size(); ++n) {
+    if (!m.data[n] || seen[n]) continue;
+    const Mask region = flood_fill(m.grid, {n}, [&](std::size_t q) { return m.data[q] != 0; }, c);
+    std::uint64_t s = 0;
+    for (std::size_t q = 0; q < region.data.size(); ++q)
+      if (region.data[q]) seen[q] = 1, ++s;
+    sizes.push_back(s);
+  }
+  std::sort(sizes.rbegin(), sizes.rend());
+  return sizes;
+}
+
+}  // namespace
+
+TEST(Morphology, ComponentsMatchFloodFill) {
+  for (unsigned seed = 1; seed <= 8; ++seed) {
+    Grid g;
+    g.size = {17, 13, 11};
+    const Mask m = random_mask(g, 0.25 + 0.02 * seed, seed);
+    for (auto c : {Connectivity::face6, Connectivity::full26}) {
+      const Components cc = connected_components(m, c);
+      EXPECT_EQ(cc.sizes, brute_sizes(m, c)) << "seed " << seed << " conn " << int(c);
+    }
+  }
+}
+
+TEST(Morphology, KeepLargestAndFillHoles) {
+  Grid g;
+  g.size = {12, 12, 12};
+  Mask m(g, 0);
+  for (std::int64_t k = 1; k < 8; ++k)
+    for (std::int64_t j = 1; j < 8; ++j)
+      for (std::int64_t i = 1; i < 8; ++i) m(i, j, k) = 1;
+  m(4, 4, 4) = 0;   // a cavity
+  m(10, 10, 10) = 1;  // a speck
+  EXPECT_EQ(keep_largest_component(m), 7u * 7u * 7u - 1u);
+  EXPECT_EQ(m(10, 10, 10), 0);
+  fill_holes(m);
+  EXPECT_EQ(m(4, 4, 4), 1);
+  EXPECT_EQ(count_nonzero(m), 343u);
+}
+
+TEST(Morphology, DilateAndErodeByBalls) {
+  Grid g;
+  g.size = {21, 21, 21};
+  Mask m(g, 0);
+  m(10, 10, 10) = 1;
+  const Mask d = dilate(m, 3.0);
+  EXPECT_EQ(d(13, 10, 10), 1);
+  EXPECT_EQ(d(12, 12, 10), 1);  // sqrt(8) < 3
+  EXPECT_EQ(d(12, 12, 12), 0);  // sqrt(12) > 3
+  const Mask e = erode(d, 1.0);
+  EXPECT_EQ(e(10, 10, 10), 1);
+  EXPECT_EQ(e(13, 10, 10), 0);
+}

@@ -1,0 +1,133 @@
+// The driver: freshness, reruns of exactly what changed, interrupted stages, bad input.
+#include <gtest/gtest.h>
+
+#include <signal.h>
+#include <sys/wait.h>
+#include <unistd.h>
+
+#include <chrono>
+#include <thread>
+
+#include "core/json.hpp"
+#include "tests/helpers.hpp"
+
+using namespace lungplan;
+using lungplan::test::TempDir;
+
+namespace {
+
+std::string demo_config(const TempDir& dir, const std::string& extra = "") {
+  const auto path = dir / "run.yaml";
+  test::write_text(path, "workspace: ws\ninput:\n  phantom: {seed: 3, preset: small}\n" + extra);
+  return path.string();
+}
+
+std::vector<std::string> ran_stages(const std::string& err) {
+  std::vector<std::string> out;
+  std::size_t pos = 0;
+  while ((pos = err.find("] ", pos)) != std::string::npos) {
+    const std::size_t open = err.rfind('[', pos);
+    const std::size_t eol = err.find('\n', pos);
+    const std::string text = err.substr(pos + 2, eol - pos - 2);
+    if (text.rfind("done in", 0) == 0) out.push_back(err.substr(open + 1, pos - open - 1));
+    pos = eol == std::string::npos ? err.size() : eol;
+  }
+  return out;
+}
+
+}  // namespace
+
+TEST(Pipeline, SecondRunDoesNoStageWork) {
+  TempDir dir("pipe");
+  const std::string cfg = demo_config(dir);
+  const auto first = test::run_tool("lungplan", "run " + cfg + " --until phantom");
+  ASSERT_EQ(first.exit_code, 0) << first.err;
+  EXPECT_EQ(ran_stages(first.err), std::vector<std::string>{"phantom"}) << first.err;
+  const auto second = test::run_tool("lungplan", "run " + cfg + " --until phantom");
+  ASSERT_EQ(second.exit_code, 0) << second.err;
+  EXPECT_TRUE(ran_stages(second.err).empty()) << second.err;
+  EXPECT_NE(second.err.find("[phantom] fresh, skipped"), std::string::npos) << second.err;
+  const auto status = test::run_tool("lungplan", "status " + cfg);
+  EXPECT_EQ(status.exit_code, 0);
+  EXPECT_NE(status.out.find("phantom: fresh"), std::string::npos) << status.out;
+  const json manifest = read_json_file(dir / "ws/phantom/manifest.json");
+  EXPECT_EQ(manifest["stage"], "phantom");
+  EXPECT_GT(manifest["peak_memory_bytes"].get<double>(), 0);
+  EXPECT_EQ(manifest["settings"]["input.phantom.seed"], 3);
+}
+
+TEST(Pipeline, ChangedSettingMakesItsStageStale) {
+  TempDir dir("pipe");
+  ASSERT_EQ(test::run_tool("lungplan", "run " + demo_config(dir) + " --until phantom").exit_code, 0);
+  const std::string changed = demo_config(dir, "");
+  test::write_text(changed, "workspace: ws\ninput:\n  phantom: {seed: 4, preset: small}\n");
+  const auto status = test::run_tool("lungplan", "status " + changed);
+  EXPECT_NE(status.out.find("phantom: stale"), std::string::npos) << status.out;
+  EXPECT_NE(status.out.find("setting input.phantom.seed changed from 3 to 4"), std::string::npos) << status.out;
+  const auto rerun = test::run_tool("lungplan", "run " + changed + " --until phantom");
+  EXPECT_EQ(ran_stages(rerun.err), std::vector<std::string>{"phantom"}) << rerun.err;
+}
+
+TEST(Pipeline, ModifiedArtifactIsStale) {
+  TempDir dir("pipe");
+  const std::string cfg = demo_config(dir);
+  ASSERT_EQ(test::run_tool("lungplan", "run " + cfg + " --until phantom").exit_code, 0);
+  test::write_text(dir / "ws/phantom/targets.csv", "id,x,y,z\n");
+  const auto status = test::run_tool("lungplan", "status " + cfg);
+  EXPECT_NE(status.out.find("output phantom/targets.csv was modified"), std::string::npos) << status.out;
+}
+
+TEST(Pipeline, KilledStageIsRedoneAndNoPartialFileRemains) {
+  TempDir dir("pipe");
+  // The full-size phantom takes long enough to be killed in the middle.
+  const auto cfg = dir / "big.yaml";
+  test::write_text(cfg, "workspace: ws\ninput:\n  phantom: {seed: 3}\n");
+  const pid_t pid = fork();
+  if (pid == 0) {
+    const std::string bin = (test::bin_dir() / "lungplan").string();
+    freopen("/dev/null", "w", stderr);
+    execl(bin.c_str(), bin.c_str(), "run", cfg.c_str(), "--until", "phantom", static_cast<char*>(nullptr));
+    _exit(127);
+  }
+  std::this_thread::sleep_for(std::chrono::milliseconds(2500));
+  kill(pid, SIGKILL);
+  int status = 0;
+  waitpid(pid, &status, 0);
+  ASSERT_TRUE(WIFSIGNALED(status)) << "the stage finished before it could be killed";
+  EXPECT_FALSE(std::filesystem::exists(dir / "ws/phantom/manifest.json"));
+  const auto st = test::run_tool("lungplan", "status " + cfg.string());
+  EXPECT_NE(st.out.find("phantom: missing"), std::string::npos) << st.out;
+  const auto rerun = test::run_tool("lungplan", "run " + cfg.string() + " --until phantom");
+  ASSERT_EQ(rerun.exit_code, 0) << rerun.err;
+  EXPECT_EQ(ran_stages(rerun.err), std::vector<std::string>{"phantom"});
+  for (const auto& e : std::filesystem::recursive_directory_iterator(dir / "ws"))
+    EXPECT_EQ(e.path().filename().string().rfind(".tmp-", 0), std::string::npos) << e.path();
+}
+
+TEST(Pipeline, BadConfigsExitTwoNamingTheKey) {
+  TempDir dir("pipe");
+  auto r = test::run_tool("lungplan", "run " + demo_config(dir, "planner:\n  time_limt: 3\n"));
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_NE(r.err.find("did you mean 'planner.time_limit'"), std::string::npos) << r.err;
+  r = test::run_tool("lungplan", "run " + demo_config(dir, "planner:\n  time_limit: soon\n"));
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_NE(r.err.find("planner.time_limit"), std::string::npos) << r.err;
+  r = test::run_tool("lungplan", "run " + demo_config(dir, "robot:\n  needle_min_radius_mm: -5\n"));
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_NE(r.err.find("robot.needle_min_radius_mm"), std::string::npos) << r.err;
+  r = test::run_tool("lungplan", "run " + (dir / "nope.yaml").string());
+  EXPECT_EQ(r.exit_code, 2);
+  r = test::run_tool("lungplan", "run " + demo_config(dir) + " --until nonsense");
+  EXPECT_EQ(r.exit_code, 2);
+  EXPECT_NE(r.err.find("unknown stage 'nonsense'"), std::string::npos) << r.err;
+  r = test::run_tool("lungplan", "frobnicate");
+  EXPECT_EQ(r.exit_code, 2);
+}
+
+TEST(Pipeline, HelpListsTypesDefaultsAndUnits) {
+  const auto r = test::run_tool("lungplan", "run --help");
+  EXPECT_TRUE(r.err.empty()) << r.err;
+  EXPECT_EQ(r.exit_code, 0);
+  EXPECT_NE(r.out.find("--time-limit"), std::string::npos);
+  EXPECT_NE(r.out.find("real, s, default 10"), std::string::npos) << r.out;
+}
