@@ -51,7 +51,7 @@ configure_file(core/version.hpp.in ${CMAKE_BINARY_DIR}/generated/core/version.hp
 
 add_subdirectory(core)
 add_subdirectory(phantom)
-#add_subdirectory(segmentation)
+add_subdirectory(segmentation)
 #add_subdirectory(skeleton)
 #add_subdirectory(planner)
 #add_subdirectory(export)

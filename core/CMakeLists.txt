@@ -4,6 +4,7 @@ add_library(lungplan_core STATIC
   cli.cpp
   config.cpp
   edt.cpp
+  filters.cpp
   fs.cpp
   grid.cpp
   json.cpp

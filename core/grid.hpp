@@ -2,6 +2,7 @@
 // Voxel grid geometry: size, spacing, origin and direction, as ITK and NIfTI define them.
 // World coordinates are LPS millimetres. Index (i, j, k) has i fastest in memory.
 #include <Eigen/Core>
+#include <Eigen/Geometry>
 #include <Eigen/LU>
 #include <array>
 #include <cstddef>

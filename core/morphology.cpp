@@ -181,7 +181,7 @@ void fill_holes_2d(Mask& mask) {
   const Grid& g = mask.grid;
   const std::int64_t nx = g.size[0], ny = g.size[1], nz = g.size[2];
   parallel_for(0, nz, [&](std::int64_t b, std::int64_t e) {
-    std::vector<std::uint8_t> outside(std::size_t(nx * ny));
+    std::vector<std::uint8_t> outside(static_cast<std::size_t>(nx * ny));
     std::vector<std::int64_t> stack;
     for (std::int64_t k = b; k < e; ++k) {
       std::uint8_t* s = mask.data.data() + k * nx * ny;

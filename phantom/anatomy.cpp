@@ -533,7 +533,9 @@ Anatomy build_anatomy(const Settings& settings) {
         q[d] += sg * (radius + 3.0);
         if (an.lobe_of(q) != l) { ok = false; break; }
       }
-    if (!ok || airway_index.collides(p, p, radius, 1.5) || vessel_index.collides(p, p, radius, 1.0)) continue;
+    // Lobulation reaches 1.24 times the radius (render.cpp); keep that clear of airways and vessels.
+    const double reach = 1.25 * radius;
+    if (!ok || airway_index.collides(p, p, reach, 2.0) || vessel_index.collides(p, p, reach, 1.5)) continue;
     for (const auto& other : an.nodules)
       if ((other.centre - p).norm() < other.radius + radius + 10) ok = false;
     if (!ok) continue;

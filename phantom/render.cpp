@@ -2,6 +2,7 @@
 #include <cmath>
 #include <vector>
 
+#include "core/filters.hpp"
 #include "core/parallel.hpp"
 #include "core/progress.hpp"
 #include "phantom/geometry.hpp"
@@ -115,70 +116,6 @@ class Canvas {
   const Mask& lobes_;
 };
 
-std::vector<float> gaussian_kernel(double sigma_vox) {
-  const int radius = int(std::ceil(3 * sigma_vox));
-  std::vector<float> w(static_cast<std::size_t>(2 * radius + 1));
-  double sum = 0;
-  for (int t = -radius; t <= radius; ++t) sum += w[std::size_t(t + radius)] = float(std::exp(-0.5 * t * t / (sigma_vox * sigma_vox)));
-  for (auto& x : w) x = float(x / sum);
-  return w;
-}
-
-// out[q] = sum_t w[t] in[clamp(q + t - R)], rows of `width` contiguous floats (`width` = 1 for a line).
-void convolve_rows(const float* in, float* out, std::int64_t count, std::int64_t width, const std::vector<float>& w) {
-  const std::int64_t radius = std::int64_t(w.size() / 2);
-  for (std::int64_t q = 0; q < count; ++q) {
-    float* o = out + q * width;
-    std::fill(o, o + width, 0.0f);
-    for (std::int64_t t = -radius; t <= radius; ++t) {
-      const float* src = in + std::clamp<std::int64_t>(q + t, 0, count - 1) * width;
-      const float wt = w[std::size_t(t + radius)];
-      for (std::int64_t i = 0; i < width; ++i) o[i] += wt * src[i];
-    }
-  }
-}
-
-// Separable Gaussian blur in place; sigma in mm. The y and z passes work on whole planes so
-// that the inner loops run over contiguous x.
-void blur(std::vector<float>& v, const Grid& g, double sigma_mm) {
-  const std::int64_t nx = g.size[0], ny = g.size[1], nz = g.size[2];
-  if (const double s = sigma_mm / g.spacing[0]; s >= 0.2 && nx > 2) {
-    const auto w = gaussian_kernel(s);
-    parallel_for(0, ny * nz, [&, w](std::int64_t b, std::int64_t e) {
-      std::vector<float> line(static_cast<std::size_t>(nx));
-      for (std::int64_t r = b; r < e; ++r) {
-        float* row = v.data() + r * nx;
-        std::copy(row, row + nx, line.begin());
-        convolve_rows(line.data(), row, nx, 1, w);
-      }
-    }, 32);
-  }
-  if (const double s = sigma_mm / g.spacing[1]; s >= 0.2 && ny > 2) {
-    const auto w = gaussian_kernel(s);
-    parallel_for(0, nz, [&, w](std::int64_t b, std::int64_t e) {
-      std::vector<float> plane(static_cast<std::size_t>(nx * ny));
-      for (std::int64_t k = b; k < e; ++k) {
-        float* slice = v.data() + k * nx * ny;
-        std::copy(slice, slice + nx * ny, plane.begin());
-        convolve_rows(plane.data(), slice, ny, nx, w);
-      }
-    });
-  }
-  if (const double s = sigma_mm / g.spacing[2]; s >= 0.2 && nz > 2) {
-    const auto w = gaussian_kernel(s);
-    parallel_for(0, ny, [&, w](std::int64_t b, std::int64_t e) {
-      std::vector<float> plane(static_cast<std::size_t>(nx * nz)), result(static_cast<std::size_t>(nx * nz));
-      for (std::int64_t j = b; j < e; ++j) {
-        for (std::int64_t k = 0; k < nz; ++k)
-          std::copy_n(v.data() + (k * ny + j) * nx, nx, plane.data() + k * nx);
-        convolve_rows(plane.data(), result.data(), nz, nx, w);
-        for (std::int64_t k = 0; k < nz; ++k)
-          std::copy_n(result.data() + k * nx, nx, v.data() + (k * ny + j) * nx);
-      }
-    });
-  }
-}
-
 }  // namespace
 
 Rendered render(const Anatomy& an) {
@@ -266,7 +203,10 @@ Rendered render(const Anatomy& an) {
     for (const auto& rib : an.ribs)
       for (std::size_t s = 1; s < rib.size(); ++s)
         tubes.push_back({rib[s - 1], rib[s], an.rib_radius - 1.4, kHuCancellous, 0, kBone});
-    for (const auto& v : an.central_vessels) tubes.push_back({v.a, v.b, v.radius, kHuBlood, 0, kHeartVessels});
+    // The great vessels keep their mediastinal label; their connections into the lungs are
+    // pulmonary vessels wherever they run inside a lung.
+    for (const auto& v : an.central_vessels)
+      tubes.push_back({v.a, v.b, v.radius, kHuBlood, v.generation == -1 ? 0 : 1, kHeartVessels});
     for (const auto* tree : {&an.arteries, &an.veins})
       for (const auto& v : *tree) tubes.push_back({v.a, v.b, v.radius, kHuBlood, 1, kSmallVessel});
     for (const auto& a : an.airways) tubes.push_back({a.a, a.b, a.radius + a.wall, kHuWall, 2, kAirwayWall});
@@ -300,7 +240,7 @@ Rendered render(const Anatomy& an) {
 
   {
     Progress progress("scanner blur and noise");
-    blur(hu, g, an.settings.blur_mm);
+    gaussian_blur(hu, g, an.settings.blur_mm);
     const double sigma = an.settings.noise_hu;
     out.ct = CtVolume(g, 0);
     parallel_for(0, std::int64_t(hu.size()), [&](std::int64_t b, std::int64_t e) {

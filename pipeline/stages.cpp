@@ -6,6 +6,7 @@
 #include "core/fs.hpp"
 #include "core/io.hpp"
 #include "phantom/phantom.hpp"
+#include "segmentation/segment.hpp"
 #include "pipeline/driver.hpp"
 
 namespace lungplan::pipeline {
@@ -27,6 +28,55 @@ void run_phantom(StageContext& ctx) {
   ctx.report["nodules"] = anatomy.nodules.size();
 }
 
+std::vector<stdfs::path> segmentation_inputs(const LoadedConfig& c) {
+  std::vector<stdfs::path> in;
+  const auto& i = c.config.input;
+  if (c.mode == InputMode::ct && i.ct) in.push_back(*i.ct);
+  if (c.mode == InputMode::masks)
+    for (const auto* p : {&i.masks.airways, &i.masks.vessels, &i.masks.lung, &i.masks.fissures, &i.masks.lobes, &i.masks.nodules})
+      if (*p) in.push_back(**p);
+  if (c.mode != InputMode::masks && !c.config.segmentation.fissures.empty()) in.push_back(c.config.segmentation.fissures);
+  return in;
+}
+
+segmentation::ImportPaths import_paths(const InputMasks& m) {
+  segmentation::ImportPaths p;
+  p.airways = *m.airways;
+  if (!m.lung) throw_usage("input.masks needs 'lung' (the lung interior) as well as 'airways'");
+  p.lung = *m.lung;
+  auto opt = [](const std::optional<std::string>& s) {
+    return s ? std::optional<stdfs::path>(*s) : std::nullopt;
+  };
+  p.vessels = opt(m.vessels);
+  p.fissures = opt(m.fissures);
+  p.lobes = opt(m.lobes);
+  p.nodules = opt(m.nodules);
+  return p;
+}
+
+void run_segmentation(StageContext& ctx) {
+  const auto& cfg = ctx.config();
+  const stdfs::path qc = ctx.workspace() / "qc/segmentation";
+  segmentation::Result r;
+  if (ctx.cfg.mode == InputMode::masks) {
+    r = segmentation::import_masks(import_paths(cfg.input.masks), cfg.segmentation, qc);
+    r.report["mode"] = "imported masks";
+  } else {
+    const stdfs::path ct_path = ctx.cfg.mode == InputMode::phantom ? ctx.input("phantom/ct.nii.gz") : stdfs::path(*cfg.input.ct);
+    io::CtInfo info;
+    const CtVolume ct = with_context("reading the CT '" + ct_path.string() + "'", [&] { return io::read_ct(ct_path, &info); });
+    r = segmentation::segment_ct(ct, cfg.segmentation, qc);
+    r.report["mode"] = "segmented from the CT";
+    r.report["ct"] = {{"source", info.source}, {"format", info.format}, {"modality", info.modality}, {"kernel", info.kernel}};
+  }
+  for (const auto& f : segmentation::write_result(r, ctx.workspace() / "segmentation")) ctx.output("segmentation/" + f);
+  if (r.report.contains("qc_images"))
+    for (const auto& f : r.report["qc_images"]) ctx.output("qc/segmentation/" + f.get<std::string>());
+  ctx.report = r.report;
+  ctx.report["lung_labels"] = r.lung_labels;
+  ctx.report["planning_regions_kind"] = r.planning_regions;
+}
+
 }  // namespace
 
 std::vector<StageDef> make_stages() {
@@ -40,6 +90,17 @@ std::vector<StageDef> make_stages() {
                  return std::vector<std::string>{"phantom/ct.nii.gz", "phantom/targets.csv", "phantom/truth/labels.nii.gz"};
                },
                run_phantom});
+  s.push_back({"segmentation",
+               {"segmentation", "qc/segmentation"},
+               {"phantom"},
+               [](const LoadedConfig& c) { return c.mode != InputMode::none; },
+               segmentation_inputs,
+               [](const LoadedConfig&) {
+                 return std::vector<std::string>{"segmentation/lungs.nii.gz", "segmentation/airways.nii.gz",
+                                                 "segmentation/vessels.nii.gz", "segmentation/risk.nii.gz",
+                                                 "segmentation/obstacles.nii.gz"};
+               },
+               run_segmentation});
   return s;
 }
 

@@ -6,3 +6,5 @@ endfunction()
 
 lungplan_tool(lungplan)
 lungplan_tool(lungplan-phantom)
+lungplan_tool(lungplan-segment)
+lungplan_tool(lungplan-eval)

@@ -1,0 +1,385 @@
+// Body, trachea and airway lumen.
+#include <algorithm>
+#include <cmath>
+#include <deque>
+
+#include "core/edt.hpp"
+#include "core/error.hpp"
+#include "core/filters.hpp"
+#include "core/morphology.hpp"
+#include "core/parallel.hpp"
+#include "core/progress.hpp"
+#include "segmentation/internal.hpp"
+
+namespace lungplan::segmentation::detail {
+
+void check_is_ct(const CtVolume& ct) {
+  if (std::abs(ct.grid.direction(2, 2)) < 0.7)
+    throw_input("the volume's third axis is not head-feet (direction " + std::to_string(ct.grid.direction(2, 2)) +
+                "); lungplan segments axial CTs");
+  std::int64_t lo = 32767, hi = -32768, air = 0, distinct_small = 0;
+  std::vector<char> seen(256, 0);
+  for (const auto v : ct.data) {
+    lo = std::min<std::int64_t>(lo, v);
+    hi = std::max<std::int64_t>(hi, v);
+    air += v <= -900;
+    if (v >= 0 && v < 256 && !seen[std::size_t(v)]) seen[std::size_t(v)] = 1, ++distinct_small;
+  }
+  const std::string range = "values " + std::to_string(lo) + " to " + std::to_string(hi);
+  if (lo >= 0 && hi < 256 && distinct_small <= 16)
+    throw_input("the volume looks like a mask or label map (" + range + ", " + std::to_string(distinct_small) +
+                " distinct values), not a CT in Hounsfield units");
+  if (hi - lo < 600)
+    throw_input("the volume's " + range + " span too little for a CT in Hounsfield units (air -1000 to tissue and bone)");
+  if (double(air) < 0.005 * double(ct.data.size()))
+    throw_input("the volume has almost no voxels at or below -900 HU (" + range +
+                "); a chest CT in Hounsfield units shows air around the body and in the lungs");
+}
+
+Mask find_body(const CtVolume& ct) {
+  const Grid& g = ct.grid;
+  const std::int64_t nx = g.size[0], ny = g.size[1], nz = g.size[2];
+  Progress progress("body", std::uint64_t(nz));
+  // Outside air: per axial slice, reached from the slice border through voxels below -960 HU.
+  // Lung parenchyma (about -850) stops it, so lungs cut off by a crop stay inside the body.
+  Mask body(g, 1);
+  parallel_for(0, nz, [&](std::int64_t b, std::int64_t e) {
+    std::vector<std::int64_t> stack;
+    for (std::int64_t k = b; k < e; ++k) {
+      std::uint8_t* s = body.data.data() + k * nx * ny;
+      const std::int16_t* h = ct.data.data() + k * nx * ny;
+      auto push = [&](std::int64_t n) {
+        if (s[n] && h[n] < -960) s[n] = 0, stack.push_back(n);
+      };
+      for (std::int64_t i = 0; i < nx; ++i) push(i), push(i + nx * (ny - 1));
+      for (std::int64_t j = 0; j < ny; ++j) push(nx * j), push(nx - 1 + nx * j);
+      while (!stack.empty()) {
+        const std::int64_t n = stack.back();
+        stack.pop_back();
+        const std::int64_t i = n % nx, j = n / nx;
+        if (i > 0) push(n - 1);
+        if (i + 1 < nx) push(n + 1);
+        if (j > 0) push(n - nx);
+        if (j + 1 < ny) push(n + nx);
+      }
+      progress.advance();
+    }
+  });
+  keep_largest_component(body, Connectivity::face6);
+  fill_holes_2d(body);
+  // In a full field of view, air trapped between the skin and blankets or clothes is not reached
+  // from the border; the torso -- the tissue with thin layers opened away, its holes filled --
+  // leaves it out. A crop (hardly any outside air) is all body.
+  const std::uint64_t inside = count_nonzero(body);
+  if (double(inside) < 0.97 * double(body.data.size())) {
+    Mask tissue(g, 0);
+    for (std::size_t n = 0; n < tissue.data.size(); ++n) tissue.data[n] = body.data[n] && ct.data[n] > -500;
+    Mask torso = dilate(erode(tissue, 6.0), 6.0);
+    tissue = Mask();
+    keep_largest_component(torso, Connectivity::face6);
+    fill_holes_2d(torso);
+    for (std::size_t n = 0; n < body.data.size(); ++n) body.data[n] = body.data[n] && torso.data[n];
+  }
+  return body;
+}
+
+namespace {
+
+struct Blob {
+  double area_mm2 = 0;
+  Vec3 centre = Vec3::Zero();  // world
+  std::size_t seed = 0;        // a voxel of the blob nearest its centroid
+  double roundness = 0;
+};
+
+// Air blobs of one axial slice inside the body.
+std::vector<Blob> slice_blobs(const CtVolume& ct, const Mask& body, std::int64_t k, std::int16_t threshold) {
+  const Grid& g = ct.grid;
+  const std::int64_t nx = g.size[0], ny = g.size[1];
+  std::vector<int> label(std::size_t(nx * ny), -1);
+  std::vector<Blob> blobs;
+  std::vector<std::int64_t> stack, members;
+  const double pixel_area = g.spacing[0] * g.spacing[1];
+  for (std::int64_t start = 0; start < nx * ny; ++start) {
+    const std::size_t n0 = std::size_t(start + k * nx * ny);
+    if (label[std::size_t(start)] >= 0 || !body.data[n0] || ct.data[n0] >= threshold) continue;
+    const int id = int(blobs.size());
+    stack.assign(1, start);
+    members.clear();
+    label[std::size_t(start)] = id;
+    std::int64_t imin = nx, imax = -1, jmin = ny, jmax = -1;
+    while (!stack.empty()) {
+      const std::int64_t n = stack.back();
+      stack.pop_back();
+      members.push_back(n);
+      const std::int64_t i = n % nx, j = n / nx;
+      imin = std::min(imin, i), imax = std::max(imax, i), jmin = std::min(jmin, j), jmax = std::max(jmax, j);
+      for (const std::int64_t m : {i > 0 ? n - 1 : -1, i + 1 < nx ? n + 1 : -1, j > 0 ? n - nx : -1, j + 1 < ny ? n + nx : -1}) {
+        if (m < 0 || label[std::size_t(m)] >= 0) continue;
+        const std::size_t mm = std::size_t(m + k * nx * ny);
+        if (!body.data[mm] || ct.data[mm] >= threshold) continue;
+        label[std::size_t(m)] = id;
+        stack.push_back(m);
+      }
+    }
+    Blob b;
+    b.area_mm2 = double(members.size()) * pixel_area;
+    Vec3 c = Vec3::Zero();
+    for (auto n : members) c += g.to_world(n % nx, n / nx, k);
+    b.centre = c / double(members.size());
+    double best = 1e30;
+    for (auto n : members) {
+      const double d = (g.to_world(n % nx, n / nx, k) - b.centre).squaredNorm();
+      if (d < best) best = d, b.seed = std::size_t(n + k * nx * ny);
+    }
+    const double extent = std::max(double(imax - imin + 1) * g.spacing[0], double(jmax - jmin + 1) * g.spacing[1]);
+    b.roundness = b.area_mm2 / (M_PI * 0.25 * extent * extent);
+    blobs.push_back(b);
+  }
+  return blobs;
+}
+
+}  // namespace
+
+std::optional<std::size_t> find_trachea(const CtVolume& ct, const Mask& body, json& log) {
+  const Grid& g = ct.grid;
+  const std::int64_t nz = g.size[2];
+  // Slices from the top of the body (largest world z) downward.
+  std::vector<std::int64_t> order(static_cast<std::size_t>(nz));
+  for (std::int64_t k = 0; k < nz; ++k) order[std::size_t(k)] = k;
+  const bool up = g.to_world(0, 0, 1).z() > g.to_world(0, 0, 0).z();
+  if (up) std::reverse(order.begin(), order.end());
+  // Body extent and its left-right centre, per slice.
+  const std::int64_t nx = g.size[0], ny = g.size[1];
+  auto body_centre_x = [&](std::int64_t k, double& width) {
+    double lo = 1e30, hi = -1e30;
+    for (std::int64_t j = 0; j < ny; j += 2)
+      for (std::int64_t i = 0; i < nx; i += 2)
+        if (body(i, j, k)) {
+          const double x = g.to_world(i, j, k).x();
+          lo = std::min(lo, x), hi = std::max(hi, x);
+        }
+    width = hi - lo;
+    return 0.5 * (lo + hi);
+  };
+  std::int64_t first = -1, last = -1;
+  for (std::size_t q = 0; q < order.size(); ++q) {
+    bool any = false;
+    const std::int64_t k = order[q];
+    for (std::int64_t n = 0; n < nx * ny && !any; n += 7) any = body.data[std::size_t(n + k * nx * ny)] != 0;
+    if (any) {
+      if (first < 0) first = std::int64_t(q);
+      last = std::int64_t(q);
+    }
+  }
+  if (first < 0) return std::nullopt;
+  // Search the top 45% of the body's height.
+  const std::int64_t search_end = first + std::max<std::int64_t>(8, std::int64_t(0.45 * double(last - first + 1)));
+  struct Track {
+    Vec3 last_centre;
+    double top_z, length_mm = 0;
+    std::vector<Blob> blobs;
+    std::int64_t last_q;
+  };
+  std::vector<Track> tracks;
+  json examined = json::array();
+  const double slice_mm = std::abs(g.to_world(0, 0, 1).z() - g.to_world(0, 0, 0).z());
+  for (std::int64_t q = first; q <= std::min<std::int64_t>(search_end, std::int64_t(order.size()) - 1); ++q) {
+    const std::int64_t k = order[std::size_t(q)];
+    double width = 0;
+    const double cx = body_centre_x(k, width);
+    for (const Blob& b : slice_blobs(ct, body, k, -900)) {
+      const double diameter = 2 * std::sqrt(b.area_mm2 / M_PI);
+      const bool centred = std::abs(b.centre.x() - cx) <= std::max(30.0, 0.2 * width);
+      if (diameter < 8 || diameter > 32 || b.roundness < 0.35 || !centred) continue;
+      Track* match = nullptr;
+      for (auto& t : tracks)
+        if (t.last_q == q - 1 && (t.last_centre - b.centre).head<2>().norm() < 8.0) match = &t;
+      if (!match) {
+        tracks.push_back({b.centre, b.centre.z(), 0, {}, q});
+        match = &tracks.back();
+      }
+      match->last_centre = b.centre;
+      match->length_mm += slice_mm;
+      match->blobs.push_back(b);
+      match->last_q = q;
+      if (match->length_mm >= 20.0) {
+        // Seed a third of the way down the tube found so far.
+        const Blob& s = match->blobs[match->blobs.size() / 3];
+        log["trachea"] = {{"found", true},
+                          {"seed", to_json(g.to_world(g.unlinear(s.seed)[0], g.unlinear(s.seed)[1], g.unlinear(s.seed)[2]))},
+                          {"diameter_mm", 2 * std::sqrt(s.area_mm2 / M_PI)},
+                          {"top_z_mm", match->top_z}};
+        return s.seed;
+      }
+    }
+  }
+  for (const auto& t : tracks)
+    examined.push_back({{"top", to_json(Vec3(t.last_centre.x(), t.last_centre.y(), t.top_z))}, {"length_mm", t.length_mm}});
+  log["trachea"] = {{"found", false}, {"candidate_tubes", examined}};
+  return std::nullopt;
+}
+
+namespace {
+
+// Priority flood from the seed: a voxel's level is the highest HU on its best path, so the
+// region at threshold T is every voxel of level <= T, for all T at once. Returns the voxels in
+// pop order (levels non-decreasing), at most `cap` + 1 of them.
+void priority_flood(const CtVolume& ct, const Mask& body, std::size_t seed, int t_max,
+                    std::size_t cap, std::vector<std::uint32_t>& order, std::vector<std::int16_t>& level_of) {
+  const Grid& g = ct.grid;
+  const int offset = 1024;
+  order.clear();
+  level_of.clear();
+  std::vector<std::vector<std::uint32_t>> buckets(static_cast<std::size_t>(t_max + offset + 1));
+  std::vector<std::uint8_t> visited(g.voxel_count(), 0);
+  auto hu = [&](std::size_t n) { return std::max<int>(ct.data[n], -offset); };
+  buckets[std::size_t(hu(seed) + offset)].push_back(std::uint32_t(seed));
+  visited[seed] = 1;
+  const std::int64_t nx = g.size[0], ny = g.size[1], nz = g.size[2];
+  for (std::size_t b = 0; b < buckets.size() && order.size() <= cap; ++b) {
+    auto& bucket = buckets[b];
+    while (!bucket.empty() && order.size() <= cap) {
+      const std::uint32_t n = bucket.back();
+      bucket.pop_back();
+      order.push_back(n);
+      level_of.push_back(std::int16_t(int(b) - offset));
+      const Index3 p = g.unlinear(n);
+      const std::int64_t nb[6][3] = {{-1, 0, 0}, {1, 0, 0}, {0, -1, 0}, {0, 1, 0}, {0, 0, -1}, {0, 0, 1}};
+      for (const auto& d : nb) {
+        const std::int64_t x = p[0] + d[0], y = p[1] + d[1], z = p[2] + d[2];
+        if (x < 0 || y < 0 || z < 0 || x >= nx || y >= ny || z >= nz) continue;
+        const std::size_t m = std::size_t(x + nx * (y + ny * z));
+        if (visited[m] || !body.data[m]) continue;
+        const int h = hu(m);
+        if (h > t_max) continue;
+        visited[m] = 1;
+        buckets[std::size_t(std::max<int>(int(b), h + offset))].push_back(std::uint32_t(m));
+      }
+    }
+    std::vector<std::uint32_t>().swap(bucket);
+  }
+}
+
+}  // namespace
+
+Mask grow_airways(const CtVolume& ct, const Mask& body, std::size_t seed, const Settings& s, json& log) {
+  const Grid& g = ct.grid;
+  Progress progress("airway region growing");
+  const int t_max = int(s.airway_max_threshold_hu);
+  const std::size_t cap = std::size_t(s.airway_max_volume_ml * 1000.0 / g.voxel_volume_mm3());
+  if (ct.data[seed] > t_max) throw_input("the airway seed is not air (" + std::to_string(ct.data[seed]) + " HU)");
+  const double min_voxels = 5000.0 / g.voxel_volume_mm3();  // growth ratios of tiny regions mean nothing
+  std::vector<std::uint32_t> order;
+  std::vector<std::int16_t> level_of;
+  double chosen = s.airway_start_threshold_hu;
+  std::string stop = "reached the maximum threshold";
+  // Raise the threshold step by step; the first step that makes the lumen explode is a leak and
+  // is rolled back (the explosion-controlled growth of 3D Slicer's airway segmentation).
+  priority_flood(ct, body, seed, t_max, cap, order, level_of);
+  auto volume_at = [&](double t) {
+    return double(std::upper_bound(level_of.begin(), level_of.end(), std::int16_t(std::floor(t))) - level_of.begin());
+  };
+  json steps = json::array();
+  for (double t = chosen + s.airway_threshold_step_hu; t <= s.airway_max_threshold_hu + 1e-9; t += s.airway_threshold_step_hu) {
+    const double before = volume_at(t - s.airway_threshold_step_hu), after = volume_at(t);
+    steps.push_back({{"threshold_hu", t}, {"volume_ml", after * g.voxel_volume_mm3() / 1000.0}});
+    if (after > double(cap)) {
+      stop = "the lumen would exceed " + std::to_string(int(s.airway_max_volume_ml)) + " ml at " + std::to_string(int(t)) +
+             " HU; rolled back";
+      break;
+    }
+    if (before >= min_voxels && after > s.airway_leak_growth * before) {
+      stop = "leak at " + std::to_string(int(t)) + " HU (volume x" + std::to_string(after / before) + "); rolled back";
+      break;
+    }
+    chosen = t;
+  }
+  Mask lumen(g, 0);
+  const std::size_t keep = std::size_t(std::upper_bound(level_of.begin(), level_of.end(), std::int16_t(std::floor(chosen))) - level_of.begin());
+  for (std::size_t q = 0; q < keep; ++q) lumen.data[order[q]] = 1;
+  log["airway_growth"] = {{"threshold_hu", chosen}, {"stop", stop}, {"volume_ml", double(keep) * g.voxel_volume_mm3() / 1000.0},
+                          {"steps", steps}};
+  return lumen;
+}
+
+void refine_airways(const CtVolume& ct, const Mask& low_density, Mask& airways, const Settings& s, json& log) {
+  const Grid& g = ct.grid;
+  Progress progress("airway refinement");
+  // Work inside the box of the low-density region.
+  const Box box = bounding_box(low_density).grown(4, g);
+  if (box.empty()) return;
+  const Grid cg = crop_grid(g, box);
+  const CtVolume hu_c = crop(ct, box);
+  const Mask low_c = crop(low_density, box);
+  Mask air_c = crop(airways, box);
+  // Robust noise estimate in the parenchyma: differences of x-neighbours.
+  std::vector<float> diffs;
+  for (std::size_t n = 1; n < hu_c.data.size(); n += 17)
+    if (low_c.data[n] && low_c.data[n - 1] && !air_c.data[n]) diffs.push_back(std::abs(float(hu_c.data[n] - hu_c.data[n - 1])));
+  double noise = 0;
+  if (!diffs.empty()) {
+    std::nth_element(diffs.begin(), diffs.begin() + std::ptrdiff_t(diffs.size() / 2), diffs.end());
+    noise = 1.4826 * double(diffs[diffs.size() / 2]) / std::sqrt(2.0);
+  }
+  const double contrast = std::max(s.airway_refine_contrast_hu, 4.0 * noise);
+  // Black top-hat: a grey closing over a box about 5 mm wide, minus the image.
+  std::vector<float> closing(hu_c.data.begin(), hu_c.data.end());
+  Index3 r;
+  for (int d = 0; d < 3; ++d) r[std::size_t(d)] = std::max<std::int64_t>(1, std::llround(2.4 / cg.spacing[d]));
+  box_max(closing, cg, r);
+  box_min(closing, cg, r);
+  // Leaks are rolled back level by level: a piece that fails the leak test is grown again,
+  // inside itself only, with a stricter contrast and a darker lumen.
+  const double max_piece = 3000.0 / g.voxel_volume_mm3();  // 3 ml
+  std::size_t added = 0, rejected = 0;
+  Mask allowed(cg, 1);  // where the next level may grow
+  const double levels[][2] = {{1.0, -600}, {1.5, -750}, {2.0, -850}, {2.5, -900}};
+  json per_level = json::array();
+  for (const auto& level : levels) {
+    const float c_level = float(level[0] * contrast);
+    Mask candidate(cg, 0);
+    for (std::size_t n = 0; n < candidate.data.size(); ++n)
+      candidate.data[n] = (allowed.data[n] && !air_c.data[n] && hu_c.data[n] < level[1] &&
+                           closing[n] - float(hu_c.data[n]) >= c_level && (low_c.data[n] || hu_c.data[n] < -750)) ? 1 : 0;
+    std::vector<std::size_t> seeds;
+    for (std::size_t n = 0; n < air_c.data.size(); ++n)
+      if (air_c.data[n]) seeds.push_back(n);
+    Mask grown = flood_fill(cg, seeds, [&](std::size_t n) { return air_c.data[n] || candidate.data[n]; }, Connectivity::face6);
+    for (std::size_t n = 0; n < grown.data.size(); ++n) grown.data[n] = grown.data[n] && !air_c.data[n];
+    // Leak test: each piece added must be small and thin, as small bronchi are.
+    const Components cc = connected_components(grown, Connectivity::full26);
+    const FloatVolume depth = distance_transform(grown, Feature::zero);
+    std::vector<float> max_depth(cc.count(), 0);
+    const std::int64_t cnx = cg.size[0];
+    for (const auto& run : cc.runs)
+      for (std::int32_t i = run.i0; i < run.i1; ++i)
+        max_depth[run.label] = std::max(max_depth[run.label], depth.data[std::size_t(run.row * cnx + i)]);
+    std::vector<char> ok(cc.count());
+    std::size_t level_added = 0, level_rejected = 0;
+    for (std::uint32_t l = 0; l < cc.count(); ++l) {
+      ok[l] = double(cc.sizes[l]) <= max_piece && max_depth[l] <= 2.5;
+      (ok[l] ? level_added : level_rejected) += cc.sizes[l];
+    }
+    std::fill(allowed.data.begin(), allowed.data.end(), 0);
+    for (const auto& run : cc.runs)
+      for (std::int32_t i = run.i0; i < run.i1; ++i) {
+        const std::size_t n = std::size_t(run.row * cnx + i);
+        if (ok[run.label]) air_c.data[n] = 1;
+        else allowed.data[n] = 1;
+      }
+    added += level_added;
+    rejected = level_rejected;
+    per_level.push_back({{"contrast_hu", c_level}, {"max_hu", level[1]},
+                         {"added_ml", double(level_added) * g.voxel_volume_mm3() / 1000.0},
+                         {"leaking_ml", double(level_rejected) * g.voxel_volume_mm3() / 1000.0}});
+    if (level_rejected == 0) break;
+  }
+  std::vector<float>().swap(closing);
+  paste(airways, air_c, box);
+  log["airway_refinement"] = {{"noise_hu", noise}, {"contrast_hu", contrast},
+                              {"added_ml", double(added) * g.voxel_volume_mm3() / 1000.0},
+                              {"rejected_ml", double(rejected) * g.voxel_volume_mm3() / 1000.0}, {"levels", per_level}};
+}
+
+}  // namespace lungplan::segmentation::detail

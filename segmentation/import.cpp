@@ -1,0 +1,234 @@
+// Existing masks into the project's layout, and lobes from fissures.
+#include <algorithm>
+#include <cmath>
+
+#include "core/edt.hpp"
+#include "core/error.hpp"
+#include "core/filters.hpp"
+#include "core/io.hpp"
+#include "core/morphology.hpp"
+#include "core/progress.hpp"
+#include "segmentation/internal.hpp"
+#include "segmentation/segment.hpp"
+
+namespace lungplan::segmentation {
+
+namespace detail {
+
+namespace {
+
+struct Part {
+  std::uint32_t component;
+  std::uint8_t side;  // 1 right, 2 left
+  Vec3 centroid;
+  std::uint64_t size;
+};
+
+}  // namespace
+
+bool lobes_from_fissures(Mask& lungs, const Mask& fissures, std::vector<std::string>& names, json& log) {
+  const Grid& g = lungs.grid;
+  Progress progress("lobes from fissures");
+  const Mask thick = dilate(fissures, 1.5);  // closes small gaps in the fissure surfaces
+  Mask cut(g, 0);
+  for (std::size_t n = 0; n < cut.data.size(); ++n) cut.data[n] = lungs.data[n] && !thick.data[n];
+  const Components cc = connected_components(cut, Connectivity::face6);
+  const std::uint64_t total = count_nonzero(lungs);
+  std::vector<Part> parts;
+  for (std::uint32_t l = 0; l < cc.count(); ++l) {
+    if (double(cc.sizes[l]) < 0.02 * double(total)) break;  // sizes are sorted
+    parts.push_back({l, 0, Vec3::Zero(), cc.sizes[l]});
+  }
+  // Side and centroid of each part.
+  std::vector<Vec3> sum(parts.size(), Vec3::Zero());
+  std::vector<double> count(parts.size(), 0), right(parts.size(), 0);
+  std::vector<int> part_of(cc.count(), -1);
+  for (std::size_t p = 0; p < parts.size(); ++p) part_of[parts[p].component] = int(p);
+  const std::int64_t nx = g.size[0], ny = g.size[1];
+  for (const auto& run : cc.runs) {
+    const int p = part_of[run.label];
+    if (p < 0) continue;
+    const std::int64_t j = run.row % ny, k = run.row / ny;
+    for (std::int32_t i = run.i0; i < run.i1; i += 3) {
+      sum[std::size_t(p)] += g.to_world(i, j, k);
+      count[std::size_t(p)] += 1;
+      right[std::size_t(p)] += lungs.data[std::size_t(run.row * nx + i)] == 1;
+    }
+  }
+  int per_side[3] = {0, 0, 0};
+  for (std::size_t p = 0; p < parts.size(); ++p) {
+    parts[p].centroid = sum[p] / std::max(1.0, count[p]);
+    parts[p].side = right[p] >= 0.5 * count[p] ? 1 : 2;
+    per_side[parts[p].side]++;
+  }
+  if (parts.size() < 2 || (per_side[1] < 2 && per_side[2] < 2)) {
+    log["lobes"] = {{"found", false}, {"parts", parts.size()}, {"reason", "the fissures do not divide either lung"}};
+    return false;
+  }
+  // Names: the right lung's upper lobe is highest, its middle lobe the more anterior (smaller
+  // LPS y) of the other two; the left upper lobe is the higher of two.
+  std::vector<std::pair<int, std::string>> label_of(parts.size());
+  auto order_side = [&](std::uint8_t side) {
+    std::vector<std::size_t> idx;
+    for (std::size_t p = 0; p < parts.size(); ++p)
+      if (parts[p].side == side) idx.push_back(p);
+    std::sort(idx.begin(), idx.end(), [&](std::size_t a, std::size_t b) { return parts[a].centroid.z() > parts[b].centroid.z(); });
+    return idx;
+  };
+  std::vector<std::string> out_names;
+  auto assign = [&](std::size_t p, const std::string& name) {
+    out_names.push_back(name);
+    label_of[p] = {int(out_names.size()), name};
+  };
+  const auto r = order_side(1), l = order_side(2);
+  if (r.size() == 3) {
+    assign(r[0], "RUL");
+    const bool first_anterior = parts[r[1]].centroid.y() < parts[r[2]].centroid.y();
+    assign(first_anterior ? r[1] : r[2], "RML");
+    assign(first_anterior ? r[2] : r[1], "RLL");
+  } else {
+    for (std::size_t q = 0; q < r.size(); ++q) assign(r[q], r.size() == 1 ? "right lung" : "right lobe " + std::to_string(q + 1));
+  }
+  if (l.size() == 2) {
+    assign(l[0], "LUL");
+    assign(l[1], "LLL");
+  } else {
+    for (std::size_t q = 0; q < l.size(); ++q) assign(l[q], l.size() == 1 ? "left lung" : "left lobe " + std::to_string(q + 1));
+  }
+  // Paint the parts, then grow them through the rest of the lung (fissure voxels, specks).
+  Mask lobes(g, 0);
+  std::vector<std::size_t> frontier;
+  for (const auto& run : cc.runs) {
+    const int p = part_of[run.label];
+    if (p < 0) continue;
+    const auto lab = std::uint8_t(label_of[std::size_t(p)].first);
+    for (std::int32_t i = run.i0; i < run.i1; ++i) {
+      const std::size_t n = std::size_t(run.row * nx + i);
+      lobes.data[n] = lab;
+      frontier.push_back(n);
+    }
+  }
+  const std::int64_t nz = g.size[2];
+  while (!frontier.empty()) {
+    std::vector<std::size_t> next;
+    for (const std::size_t n : frontier) {
+      const Index3 p = g.unlinear(n);
+      const std::int64_t nb[6][3] = {{-1, 0, 0}, {1, 0, 0}, {0, -1, 0}, {0, 1, 0}, {0, 0, -1}, {0, 0, 1}};
+      for (const auto& d : nb) {
+        const std::int64_t x = p[0] + d[0], y = p[1] + d[1], z = p[2] + d[2];
+        if (x < 0 || y < 0 || z < 0 || x >= nx || y >= ny || z >= nz) continue;
+        const std::size_t m = std::size_t(x + nx * (y + ny * z));
+        if (lobes.data[m] || !lungs.data[m]) continue;
+        lobes.data[m] = lobes.data[n];
+        next.push_back(m);
+      }
+    }
+    frontier.swap(next);
+  }
+  lungs = std::move(lobes);
+  names = out_names;
+  json sizes = json::object();
+  for (std::size_t q = 0; q < names.size(); ++q) {
+    std::uint64_t c = 0;
+    for (auto v : lungs.data) c += v == q + 1;
+    sizes[names[q]] = double(c) * g.voxel_volume_mm3() / 1e6;
+  }
+  log["lobes"] = {{"found", true}, {"volumes_litres", sizes}};
+  return true;
+}
+
+}  // namespace detail
+
+Result import_masks(const ImportPaths& paths, const Settings& s, const std::filesystem::path& qc_dir) {
+  Result r;
+  Progress progress("importing masks");
+  r.airways = with_context("reading the airway mask '" + paths.airways.string() + "'", [&] { return io::read_mask(paths.airways); });
+  const Grid g = r.airways.grid;
+  r.report["grid"] = g.describe();
+  r.report["reference"] = paths.airways.string();
+  auto on_grid = [&](const std::filesystem::path& p, const std::string& what) {
+    return with_context("reading the " + what + " mask '" + p.string() + "'", [&] { return io::read_mask_on_grid(p, g); });
+  };
+  for (auto& v : r.airways.data) v = v ? 1 : 0;
+  const std::uint64_t airway_voxels = count_nonzero(r.airways);
+  if (airway_voxels == 0) throw_input("the airway mask '" + paths.airways.string() + "' is empty");
+  keep_largest_component(r.airways, Connectivity::full26);
+  r.report["airways"] = {{"voxels", airway_voxels}, {"dropped_voxels_outside_the_largest_tree", airway_voxels - count_nonzero(r.airways)}};
+
+  Mask lung = on_grid(paths.lung, "lung");
+  for (auto& v : lung.data) v = v ? 1 : 0;
+  if (count_nonzero(lung) == 0) throw_input("the lung mask '" + paths.lung.string() + "' is empty");
+  std::string how;
+  r.lungs = detail::label_left_right(lung, how);
+  lung = Mask();
+  const bool two = std::find(r.lungs.data.begin(), r.lungs.data.end(), 2) != r.lungs.data.end();
+  r.lung_labels = two ? std::vector<std::string>{"right lung", "left lung"} : std::vector<std::string>{"lung"};
+  r.planning_regions = "lungs";
+  r.report["lungs"] = {{"how", how}};
+  if (paths.lobes) {
+    Mask lobes = on_grid(*paths.lobes, "lobe");
+    std::uint8_t top = 0;
+    for (std::size_t n = 0; n < lobes.data.size(); ++n) {
+      if (!r.lungs.data[n]) lobes.data[n] = 0;
+      top = std::max(top, lobes.data[n]);
+    }
+    r.lungs = std::move(lobes);
+    r.lung_labels.clear();
+    const char* names[] = {"RUL", "RML", "RLL", "LUL", "LLL"};
+    for (int l = 1; l <= top; ++l) r.lung_labels.push_back(top == 5 ? names[l - 1] : "lobe " + std::to_string(l));
+    r.planning_regions = "lobes";
+    r.report["planning_regions"] = "lobes, from the lobe volume " + paths.lobes->string();
+  }
+  if (paths.fissures) {
+    r.fissures = on_grid(*paths.fissures, "fissure");
+    for (auto& v : r.fissures.data) v = v ? 1 : 0;
+    if (!paths.lobes && detail::lobes_from_fissures(r.lungs, r.fissures, r.lung_labels, r.report)) {
+      r.planning_regions = "lobes";
+      r.report["planning_regions"] = "lobes, the lungs' parts between the fissures of " + paths.fissures->string();
+    }
+  }
+  if (r.planning_regions == "lungs") r.report["planning_regions"] = "left and right lung (no lobes or fissures given)";
+  if (paths.vessels) {
+    r.vessels = on_grid(*paths.vessels, "vessel");
+    for (auto& v : r.vessels.data) v = v ? 1 : 0;
+  } else {
+    r.vessels = Mask(g, 0);
+  }
+  // No CT to find small vessels in: the risk falls from 1 at a vessel to 0 at the falloff distance.
+  {
+    const FloatVolume d = distance_transform(r.vessels);
+    r.risk = FloatVolume(g, 0.0f);
+    const double falloff = s.import_risk_falloff_mm;
+    for (std::size_t n = 0; n < d.data.size(); ++n)
+      if (r.lungs.data[n]) r.risk.data[n] = float(std::clamp(1.0 - double(d.data[n]) / falloff, 0.0, 1.0));
+    r.report["risk"] = {{"source", "proximity to the vessel mask (imported masks carry no small-vessel image)"},
+                        {"falloff_mm", falloff}};
+  }
+  if (paths.nodules) {
+    const Mask nod = on_grid(*paths.nodules, "nodule");
+    const Components cc = connected_components(nod, Connectivity::full26);
+    const std::int64_t ny = g.size[1];
+    for (std::uint32_t l = 0; l < cc.count(); ++l) {
+      Vec3 c = Vec3::Zero();
+      double n = 0;
+      for (const auto& run : cc.runs)
+        if (run.label == l)
+          for (std::int32_t i = run.i0; i < run.i1; ++i) c += g.to_world(i, run.row % ny, run.row / ny), n += 1;
+      r.targets.push_back({"nodule" + std::to_string(l + 1), c / n});
+    }
+    r.report["nodules"] = cc.count();
+  }
+  if (!qc_dir.empty() && s.qc_images) {
+    std::vector<std::pair<std::string, Vec3>> centres;
+    for (const auto& t : r.targets) centres.push_back(t);
+    if (centres.empty()) {
+      const Box b = bounding_box(r.airways);
+      centres.push_back({"airways", g.to_world(Vec3(0.5 * double(b.lo[0] + b.hi[0]), 0.5 * double(b.lo[1] + b.hi[1]),
+                                                    0.5 * double(b.lo[2] + b.hi[2])))});
+    }
+    r.report["qc_images"] = write_qc(qc_dir, nullptr, r, centres);
+  }
+  return r;
+}
+
+}  // namespace lungplan::segmentation

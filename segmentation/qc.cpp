@@ -1,0 +1,163 @@
+// QC images (OpenCV): orthogonal slices with the masks overlaid, and an airway projection.
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
+#include <algorithm>
+#include <cmath>
+
+#include "core/fs.hpp"
+#include "segmentation/segment.hpp"
+
+namespace lungplan::segmentation {
+
+namespace {
+
+struct WorldBox {
+  Vec3 lo, hi;
+};
+
+WorldBox world_box(const Grid& g) {
+  WorldBox b{Vec3::Constant(1e30), Vec3::Constant(-1e30)};
+  for (int c = 0; c < 8; ++c) {
+    const Vec3 p = g.to_world(Vec3((c & 1) ? double(g.size[0] - 1) : 0.0, (c & 2) ? double(g.size[1] - 1) : 0.0,
+                                   (c & 4) ? double(g.size[2] - 1) : 0.0));
+    b.lo = b.lo.cwiseMin(p);
+    b.hi = b.hi.cwiseMax(p);
+  }
+  return b;
+}
+
+const cv::Vec3b kLungColours[] = {{90, 200, 90}, {200, 160, 60}, {60, 140, 230}, {200, 90, 200}, {90, 200, 200}, {160, 160, 255}};
+
+void blend(cv::Vec3b& px, const cv::Vec3b& c, double a) {
+  for (int ch = 0; ch < 3; ++ch) px[ch] = cv::saturate_cast<uchar>((1 - a) * px[ch] + a * c[ch]);
+}
+
+// A slice through `centre` spanned by unit world axes u (columns) and v (rows).
+cv::Mat plane(const CtVolume* ct, const Result& r, const Vec3& centre, const Vec3& u, const Vec3& v) {
+  const Grid& g = r.lungs.empty() ? r.airways.grid : r.lungs.grid;
+  const WorldBox box = world_box(g);
+  auto extent = [&](const Vec3& axis) { return std::abs(axis.dot(box.hi - box.lo)); };
+  const double px = std::max(extent(u), extent(v)) / 512.0;
+  const int w = std::max(1, int(extent(u) / px)), h = std::max(1, int(extent(v) / px));
+  // Start at the box corner along u and v, through the centre along the normal.
+  const Vec3 n = u.cross(v);
+  const Vec3 mid = 0.5 * (box.lo + box.hi);
+  const Vec3 origin = mid + n * n.dot(centre - mid) - u * (0.5 * w * px) - v * (0.5 * h * px);
+  cv::Mat img(h, w, CV_8UC3, cv::Scalar(0, 0, 0));
+  for (int row = 0; row < h; ++row)
+    for (int col = 0; col < w; ++col) {
+      const Vec3 p = origin + u * (col * px) + v * (row * px);
+      const Index3 q = g.nearest_index(p);
+      if (!g.contains(q[0], q[1], q[2])) continue;
+      const std::size_t idx = g.linear(q[0], q[1], q[2]);
+      cv::Vec3b& out = img.at<cv::Vec3b>(row, col);
+      if (ct) {
+        const double grey = std::clamp((double(ct->data[idx]) + 1000.0) / 1400.0, 0.0, 1.0) * 255.0;
+        out = cv::Vec3b(uchar(grey), uchar(grey), uchar(grey));
+      } else {
+        out = r.lungs.empty() || !r.lungs.data[idx] ? cv::Vec3b(20, 20, 20) : cv::Vec3b(70, 70, 70);
+      }
+      if (!r.lungs.empty() && r.lungs.data[idx]) blend(out, kLungColours[(r.lungs.data[idx] - 1) % 6], 0.25);
+      if (!r.risk.empty() && r.risk.data[idx] > 0.2f) blend(out, cv::Vec3b(255, 0, 255), 0.6 * double(r.risk.data[idx]));
+      if (!r.fissures.empty() && r.fissures.data[idx]) blend(out, cv::Vec3b(255, 255, 0), 0.7);
+      if (!r.vessels.empty() && r.vessels.data[idx]) blend(out, cv::Vec3b(40, 40, 255), 0.65);
+      if (!r.airways.empty() && r.airways.data[idx]) blend(out, cv::Vec3b(0, 230, 255), 0.65);
+    }
+  return img;
+}
+
+cv::Mat titled(const cv::Mat& img, const std::string& title) {
+  cv::Mat out(img.rows + 24, img.cols, CV_8UC3, cv::Scalar(30, 30, 30));
+  img.copyTo(out(cv::Rect(0, 24, img.cols, img.rows)));
+  cv::putText(out, title, {6, 17}, cv::FONT_HERSHEY_SIMPLEX, 0.5, {255, 255, 255}, 1, cv::LINE_AA);
+  return out;
+}
+
+cv::Mat side_by_side(const std::vector<cv::Mat>& panels) {
+  int h = 0, w = 0;
+  for (const auto& p : panels) h = std::max(h, p.rows), w += p.cols + 4;
+  cv::Mat out(h, w, CV_8UC3, cv::Scalar(30, 30, 30));
+  int x = 0;
+  for (const auto& p : panels) {
+    p.copyTo(out(cv::Rect(x, 0, p.cols, p.rows)));
+    x += p.cols + 4;
+  }
+  return out;
+}
+
+void write_png(const std::filesystem::path& path, const cv::Mat& img) {
+  fs::AtomicFile f(path);
+  if (!cv::imwrite(f.path().string(), img)) throw std::runtime_error("cannot write " + path.string());
+  f.commit();
+}
+
+// Airways projected along one world axis, coloured by depth; lungs in grey behind.
+cv::Mat projection(const Result& r, const Vec3& u, const Vec3& v, const std::string& title) {
+  const Grid& g = r.airways.grid;
+  const WorldBox box = world_box(g);
+  auto extent = [&](const Vec3& axis) { return std::abs(axis.dot(box.hi - box.lo)); };
+  const double px = std::max(extent(u), extent(v)) / 512.0;
+  const int w = std::max(1, int(extent(u) / px)), h = std::max(1, int(extent(v) / px));
+  const Vec3 n = u.cross(v);
+  const Vec3 origin = 0.5 * (box.lo + box.hi) - u * (0.5 * w * px) - v * (0.5 * h * px);
+  cv::Mat depth(h, w, CV_32F, cv::Scalar(-1e30f)), lung(h, w, CV_8U, cv::Scalar(0));
+  const double dmin = std::min(n.dot(box.lo), n.dot(box.hi));
+  const double drange = std::abs(n.dot(box.hi - box.lo)) + 1e-9;
+  for (std::int64_t k = 0; k < g.size[2]; ++k)
+    for (std::int64_t j = 0; j < g.size[1]; ++j)
+      for (std::int64_t i = 0; i < g.size[0]; ++i) {
+        const std::size_t idx = g.linear(i, j, k);
+        const bool a = r.airways.data[idx] != 0, l = !r.lungs.empty() && r.lungs.data[idx] != 0 && (i + j + k) % 3 == 0;
+        if (!a && !l) continue;
+        const Vec3 p = g.to_world(i, j, k) - origin;
+        const int col = int(p.dot(u) / px), row = int(p.dot(v) / px);
+        if (col < 0 || row < 0 || col >= w || row >= h) continue;
+        if (l) lung.at<uchar>(row, col) = 1;
+        if (a) depth.at<float>(row, col) = std::max(depth.at<float>(row, col), float((n.dot(p + origin) - dmin) / drange));
+      }
+  cv::Mat img(h, w, CV_8UC3, cv::Scalar(0, 0, 0));
+  for (int row = 0; row < h; ++row)
+    for (int col = 0; col < w; ++col) {
+      cv::Vec3b& out = img.at<cv::Vec3b>(row, col);
+      if (lung.at<uchar>(row, col)) out = cv::Vec3b(60, 60, 60);
+      const float d = depth.at<float>(row, col);
+      if (d > -1e29f) out = cv::Vec3b(uchar(40 + 100 * d), uchar(150 + 100 * d), 255);
+    }
+  return titled(img, title);
+}
+
+}  // namespace
+
+std::vector<std::string> write_qc(const std::filesystem::path& dir, const CtVolume* ct, const Result& r,
+                                  const std::vector<std::pair<std::string, Vec3>>& centres) {
+  fs::ensure_dir(dir);
+  std::vector<std::string> files;
+  const Vec3 x = Vec3::UnitX(), y = Vec3::UnitY(), down = -Vec3::UnitZ();
+  Result view;  // masks may be missing (a failure before they exist)
+  const Grid& g = ct ? ct->grid : r.airways.grid;
+  auto or_empty = [&](const Mask& m) { return m.empty() ? Mask(g, 0) : m.clone(); };
+  view.lungs = or_empty(r.lungs);
+  view.airways = or_empty(r.airways);
+  view.vessels = r.vessels.empty() ? Mask() : r.vessels.clone();
+  view.fissures = r.fissures.empty() ? Mask() : r.fissures.clone();
+  view.risk = r.risk.empty() ? FloatVolume() : r.risk.clone();
+  for (const auto& [name, c] : centres) {
+    // Radiological convention: patient right on the image's left, anterior (axial) and head (coronal,
+    // sagittal) at the top.
+    const cv::Mat img = side_by_side({titled(plane(ct, view, c, x, y), name + " axial"),
+                                      titled(plane(ct, view, c, x, down), name + " coronal"),
+                                      titled(plane(ct, view, c, y, down), name + " sagittal")});
+    const std::string file = name + "_slices.png";
+    write_png(dir / file, img);
+    files.push_back(file);
+  }
+  if (!r.airways.empty() && std::any_of(r.airways.data.begin(), r.airways.data.end(), [](auto v) { return v != 0; })) {
+    const cv::Mat img = side_by_side({projection(view, x, down, "airways, front view"), projection(view, y, down, "airways, side view")});
+    write_png(dir / "airway_projection.png", img);
+    files.push_back("airway_projection.png");
+  }
+  return files;
+}
+
+}  // namespace lungplan::segmentation

@@ -1,0 +1,150 @@
+#include "segmentation/segment.hpp"
+
+#include <cmath>
+
+#include "core/error.hpp"
+#include "core/io.hpp"
+#include "core/morphology.hpp"
+#include "core/progress.hpp"
+#include "segmentation/internal.hpp"
+
+namespace lungplan::segmentation {
+
+namespace stdfs = std::filesystem;
+
+namespace {
+
+// Writes the QC images that show a failure, then throws the input error naming them.
+[[noreturn]] void fail_with_qc(const std::string& message, const stdfs::path& qc_dir, const CtVolume& ct,
+                               const Result& partial, const std::vector<std::pair<std::string, Vec3>>& centres) {
+  std::string where;
+  if (!qc_dir.empty()) {
+    try {
+      const auto files = write_qc(qc_dir, &ct, partial, centres);
+      if (!files.empty()) where = "; see " + (qc_dir / files.front()).string();
+    } catch (const std::exception&) {
+      // The message matters more than the picture.
+    }
+  }
+  throw_input(message + where);
+}
+
+Vec3 grid_centre(const Grid& g) {
+  return g.to_world(Vec3(0.5 * double(g.size[0] - 1), 0.5 * double(g.size[1] - 1), 0.5 * double(g.size[2] - 1)));
+}
+
+Vec3 mask_centroid(const Mask& m, std::uint8_t label) {
+  Vec3 c = Vec3::Zero();
+  double n = 0;
+  const Grid& g = m.grid;
+  for (std::int64_t k = 0; k < g.size[2]; k += 2)
+    for (std::int64_t j = 0; j < g.size[1]; j += 2)
+      for (std::int64_t i = 0; i < g.size[0]; i += 2)
+        if (m(i, j, k) == label) c += g.to_world(i, j, k), n += 1;
+  return n > 0 ? Vec3(c / n) : grid_centre(g);
+}
+
+}  // namespace
+
+Result segment_ct(const CtVolume& ct, const Settings& s, const stdfs::path& qc_dir) {
+  const Grid& g = ct.grid;
+  Result r;
+  r.report["grid"] = g.describe();
+  try {
+    detail::check_is_ct(ct);
+  } catch (const Error& e) {
+    fail_with_qc(std::string("not a CT: ") + e.what(), qc_dir, ct, r, {{"centre", grid_centre(g)}});
+  }
+  const Mask body = detail::find_body(ct);
+  r.report["body_ml"] = double(count_nonzero(body)) * g.voxel_volume_mm3() / 1000.0;
+  // The trachea seed: given, or found.
+  std::size_t seed = 0;
+  if (s.trachea_seed) {
+    Vec3 p((*s.trachea_seed)[0], (*s.trachea_seed)[1], (*s.trachea_seed)[2]);
+    if (s.seed_frame == "RAS") p.x() = -p.x(), p.y() = -p.y();
+    const Index3 idx = g.nearest_index(p);
+    if (!g.contains(idx[0], idx[1], idx[2]))
+      fail_with_qc("the trachea seed (" + std::to_string(p.x()) + ", " + std::to_string(p.y()) + ", " + std::to_string(p.z()) +
+                       ") LPS lies outside the volume (" + g.describe() + ")",
+                   qc_dir, ct, r, {{"centre", grid_centre(g)}});
+    seed = g.linear(idx[0], idx[1], idx[2]);
+    r.report["trachea"] = {{"seed", to_json(p)}, {"given", true}};
+    r.airways = body.clone();  // shown in the QC image as the body outline
+    if (!body.data[seed])
+      fail_with_qc("the trachea seed (" + std::to_string(p.x()) + ", " + std::to_string(p.y()) + ", " + std::to_string(p.z()) +
+                       ") LPS lies outside the body; give a point inside the trachea's lumen",
+                   qc_dir, ct, Result{}, {{"seed", p}});
+    if (ct.data[seed] > -500)
+      fail_with_qc("the trachea seed lies in tissue (" + std::to_string(ct.data[seed]) +
+                       " HU), not in the air of the trachea's lumen",
+                   qc_dir, ct, Result{}, {{"seed", p}});
+    r.airways = Mask();
+  } else {
+    const auto found = detail::find_trachea(ct, body, r.report);
+    if (!found) {
+      Result shown;
+      shown.lungs = body.clone();
+      fail_with_qc("no trachea found: looked for a round air-filled tube 8 to 32 mm wide, at least 20 mm long, in the "
+                   "top 45% of the body and centred left-right; give segmentation.airway.seed",
+                   qc_dir, ct, shown, {{"top", grid_centre(g)}});
+    }
+    seed = *found;
+  }
+  const Index3 si = g.unlinear(seed);
+  const Vec3 seed_world = g.to_world(si[0], si[1], si[2]);
+  r.airways = detail::grow_airways(ct, body, seed, s, r.report);
+  if (s.airway_refine) {
+    Mask low(g, 0);
+    for (std::size_t n = 0; n < low.data.size(); ++n) low.data[n] = body.data[n] && ct.data[n] < s.lung_threshold_hu;
+    detail::refine_airways(ct, low, r.airways, s, r.report);
+  }
+  // One connected tree.
+  keep_largest_component(r.airways, Connectivity::face6);
+  r.report["airway_ml"] = double(count_nonzero(r.airways)) * g.voxel_volume_mm3() / 1000.0;
+
+  Mask lung_core;
+  r.lungs = detail::find_lungs(ct, body, r.airways, s, r.report, &lung_core);
+  const bool two = std::find(r.lungs.data.begin(), r.lungs.data.end(), 2) != r.lungs.data.end();
+  if (count_nonzero(r.lungs) == 0) {
+    r.lung_labels = {};
+    r.report["warning"] = "no lung larger than " + std::to_string(int(s.min_lung_volume_ml)) + " ml was found";
+  } else {
+    r.lung_labels = two ? std::vector<std::string>{"right lung", "left lung"} : std::vector<std::string>{"lung"};
+  }
+  r.planning_regions = "lungs";
+  r.report["planning_regions"] = "left and right lung (no fissures were given, lobes are not separated)";
+  if (!s.fissures.empty() && !r.lung_labels.empty()) {
+    r.fissures = with_context("reading the fissure mask '" + s.fissures + "'",
+                              [&] { return io::read_mask_on_grid(s.fissures, g); });
+    for (auto& v : r.fissures.data) v = v ? 1 : 0;
+    if (detail::lobes_from_fissures(r.lungs, r.fissures, r.lung_labels, r.report)) {
+      r.planning_regions = "lobes";
+      r.report["planning_regions"] = "lobes, from the fissure mask " + s.fissures;
+    }
+  }
+  Mask lesions;
+  r.vessels = detail::find_large_vessels(ct, lung_core, r.airways, s, r.report, &lesions);
+  lung_core = Mask();
+  r.risk = detail::vesselness(ct, r.lungs, s, r.report);
+  if (!qc_dir.empty() && s.qc_images) {
+    std::vector<std::pair<std::string, Vec3>> centres = {{"trachea", seed_world}};
+    if (!r.lung_labels.empty()) centres.push_back({"right_lung", mask_centroid(r.lungs, 1)});
+    if (two) centres.push_back({"left_lung", mask_centroid(r.lungs, 2)});
+    const auto files = write_qc(qc_dir, &ct, r, centres);
+    r.report["qc_images"] = files;
+  }
+  return r;
+}
+
+Mask obstacle_volume(const Result& r) {
+  Mask o(r.lungs.grid, kOutsideLung);
+  for (std::size_t n = 0; n < o.data.size(); ++n) {
+    if (r.airways.data[n]) o.data[n] = kObstacleAirway;
+    else if (r.vessels.data[n]) o.data[n] = kObstacleVessel;
+    else if (!r.fissures.empty() && r.fissures.data[n]) o.data[n] = kObstacleFissure;
+    else if (r.lungs.data[n]) o.data[n] = kFree;
+  }
+  return o;
+}
+
+}  // namespace lungplan::segmentation

@@ -1,0 +1,55 @@
+#pragma once
+// lungplan-segment: lungs (lobes where known), airway lumen, large vessels and a small-vessel
+// risk map from a chest CT -- the paper's cost map I_C -- or the same from existing masks.
+#include <filesystem>
+#include <optional>
+#include <string>
+#include <utility>
+#include <vector>
+
+#include "core/json.hpp"
+#include "core/volume.hpp"
+#include "segmentation/settings.hpp"
+
+namespace lungplan::segmentation {
+
+struct Result {
+  Mask lungs;                    // 0 outside, 1.. = lungs or lobes (names in lung_labels)
+  Mask airways;                  // airway lumen, one connected tree
+  Mask vessels;                  // large vessels (obstacles)
+  FloatVolume risk;              // small-vessel risk in [0, 1]
+  Mask fissures;                 // empty when unknown
+  std::vector<std::string> lung_labels;
+  std::string planning_regions;  // "lobes" or "lungs"
+  std::vector<std::pair<std::string, Vec3>> targets;  // nodule centres (LPS) when nodules are known
+  json report = json::object();
+};
+
+// Segments a CT in HU. QC images go to qc_dir (when not empty), also when the segmentation
+// fails: a volume that is not a CT, no trachea, or a seed outside the body are input errors
+// (exit 3) that say what was looked for and name the QC image that shows it.
+Result segment_ct(const CtVolume& ct, const Settings& settings, const std::filesystem::path& qc_dir);
+
+struct ImportPaths {
+  std::filesystem::path airways, lung;
+  std::optional<std::filesystem::path> vessels, fissures, lobes, nodules;
+};
+// Brings existing masks (the Med-MPD layout) into the project's layout on the airway mask's
+// grid: lobes from a lobe volume or from the lung's parts between fissures, risk from proximity
+// to the vessels (no CT to find small vessels in), nodule centres as targets.
+Result import_masks(const ImportPaths& paths, const Settings& settings, const std::filesystem::path& qc_dir);
+
+// Obstacle codes the planner reads: 0 free lung, 1 airway, 2 large vessel, 3 fissure, 4 outside the lungs.
+enum Obstacle : std::uint8_t { kFree = 0, kObstacleAirway = 1, kObstacleVessel = 2, kObstacleFissure = 3, kOutsideLung = 4 };
+Mask obstacle_volume(const Result& r);
+
+// Writes lungs, airways, vessels, risk, obstacles (and fissures, targets.csv) plus labels.json
+// into dir; returns the file names written.
+std::vector<std::string> write_result(const Result& r, const std::filesystem::path& dir);
+
+// QC images: axial, coronal and sagittal slices through `centres` with the masks overlaid, and an
+// airway projection. Returns the files written.
+std::vector<std::string> write_qc(const std::filesystem::path& dir, const CtVolume* ct, const Result& r,
+                                  const std::vector<std::pair<std::string, Vec3>>& centres);
+
+}  // namespace lungplan::segmentation
