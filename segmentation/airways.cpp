@@ -323,6 +323,19 @@ void refine_airways(const CtVolume& ct, const Mask& low_density, Mask& airways, 
     noise = 1.4826 * double(diffs[diffs.size() / 2]) / std::sqrt(2.0);
   }
   const double contrast = std::max(s.airway_refine_contrast_hu, 4.0 * noise);
+  // The parenchyma's typical HU: a piece that is on average as dark as the parenchyma around it,
+  // no darker (lumen) and no brighter (a small lumen's partial volume), is parenchyma.
+  double parenchyma = -850;
+  {
+    std::vector<std::int16_t> sample;
+    for (std::size_t n = 0; n < hu_c.data.size(); n += 13)
+      if (low_c.data[n] && !air_c.data[n]) sample.push_back(hu_c.data[n]);
+    if (!sample.empty()) {
+      std::nth_element(sample.begin(), sample.begin() + std::ptrdiff_t(sample.size() / 2), sample.end());
+      parenchyma = sample[sample.size() / 2];
+    }
+  }
+  const double alike = std::max(50.0, 2.0 * noise);
   // Black top-hat: a grey closing over a box about 5 mm wide, minus the image.
   std::vector<float> closing(hu_c.data.begin(), hu_c.data.end());
   Index3 r;
@@ -334,7 +347,7 @@ void refine_airways(const CtVolume& ct, const Mask& low_density, Mask& airways, 
   const double max_piece = 3000.0 / g.voxel_volume_mm3();  // 3 ml
   std::size_t added = 0, rejected = 0;
   Mask allowed(cg, 1);  // where the next level may grow
-  const double levels[][2] = {{1.0, -600}, {1.5, -750}, {2.0, -850}, {2.5, -900}};
+  const double levels[][2] = {{1.0, -650}, {1.2, -700}, {1.4, -750}, {1.7, -800}, {2.0, -850}};
   json per_level = json::array();
   for (const auto& level : levels) {
     const float c_level = float(level[0] * contrast);
@@ -351,14 +364,18 @@ void refine_airways(const CtVolume& ct, const Mask& low_density, Mask& airways, 
     const Components cc = connected_components(grown, Connectivity::full26);
     const FloatVolume depth = distance_transform(grown, Feature::zero);
     std::vector<float> max_depth(cc.count(), 0);
+    std::vector<double> mean_hu(cc.count(), 0);
     const std::int64_t cnx = cg.size[0];
     for (const auto& run : cc.runs)
-      for (std::int32_t i = run.i0; i < run.i1; ++i)
-        max_depth[run.label] = std::max(max_depth[run.label], depth.data[std::size_t(run.row * cnx + i)]);
+      for (std::int32_t i = run.i0; i < run.i1; ++i) {
+        const std::size_t n = std::size_t(run.row * cnx + i);
+        max_depth[run.label] = std::max(max_depth[run.label], depth.data[n]);
+        mean_hu[run.label] += double(hu_c.data[n]) / double(cc.sizes[run.label]);
+      }
     std::vector<char> ok(cc.count());
     std::size_t level_added = 0, level_rejected = 0;
     for (std::uint32_t l = 0; l < cc.count(); ++l) {
-      ok[l] = double(cc.sizes[l]) <= max_piece && max_depth[l] <= 2.5;
+      ok[l] = double(cc.sizes[l]) <= max_piece && max_depth[l] <= 2.5 && std::abs(mean_hu[l] - parenchyma) > alike;
       (ok[l] ? level_added : level_rejected) += cc.sizes[l];
     }
     std::fill(allowed.data.begin(), allowed.data.end(), 0);
@@ -377,7 +394,7 @@ void refine_airways(const CtVolume& ct, const Mask& low_density, Mask& airways, 
   }
   std::vector<float>().swap(closing);
   paste(airways, air_c, box);
-  log["airway_refinement"] = {{"noise_hu", noise}, {"contrast_hu", contrast},
+  log["airway_refinement"] = {{"noise_hu", noise}, {"contrast_hu", contrast}, {"parenchyma_hu", parenchyma},
                               {"added_ml", double(added) * g.voxel_volume_mm3() / 1000.0},
                               {"rejected_ml", double(rejected) * g.voxel_volume_mm3() / 1000.0}, {"levels", per_level}};
 }

@@ -29,42 +29,93 @@ struct Part {
 bool lobes_from_fissures(Mask& lungs, const Mask& fissures, std::vector<std::string>& names, json& log) {
   const Grid& g = lungs.grid;
   Progress progress("lobes from fissures");
-  const Mask thick = dilate(fissures, 1.5);  // closes small gaps in the fissure surfaces
-  Mask cut(g, 0);
-  for (std::size_t n = 0; n < cut.data.size(); ++n) cut.data[n] = lungs.data[n] && !thick.data[n];
-  const Components cc = connected_components(cut, Connectivity::face6);
-  const std::uint64_t total = count_nonzero(lungs);
+  // Real fissures are incomplete surfaces, so the lung between them is rarely cut in pieces.
+  // Seeds instead: per lung, the regions deeper than R from any fissure, for the R that gives
+  // the most large regions (up to the lobes the lung has); then a seeded watershed on the
+  // distance to the fissures grows them back, meeting at the fissures and, across their gaps,
+  // where the distance has its ridges.
+  const FloatVolume d_fissure = distance_transform(fissures, Feature::nonzero);
+  const std::int64_t nx = g.size[0], ny = g.size[1], nz = g.size[2];
+  Mask seeds(g, 0);  // part index + 1
   std::vector<Part> parts;
-  for (std::uint32_t l = 0; l < cc.count(); ++l) {
-    if (double(cc.sizes[l]) < 0.02 * double(total)) break;  // sizes are sorted
-    parts.push_back({l, 0, Vec3::Zero(), cc.sizes[l]});
-  }
-  // Side and centroid of each part.
-  std::vector<Vec3> sum(parts.size(), Vec3::Zero());
-  std::vector<double> count(parts.size(), 0), right(parts.size(), 0);
-  std::vector<int> part_of(cc.count(), -1);
-  for (std::size_t p = 0; p < parts.size(); ++p) part_of[parts[p].component] = int(p);
-  const std::int64_t nx = g.size[0], ny = g.size[1];
-  for (const auto& run : cc.runs) {
-    const int p = part_of[run.label];
-    if (p < 0) continue;
-    const std::int64_t j = run.row % ny, k = run.row / ny;
-    for (std::int32_t i = run.i0; i < run.i1; i += 3) {
-      sum[std::size_t(p)] += g.to_world(i, j, k);
-      count[std::size_t(p)] += 1;
-      right[std::size_t(p)] += lungs.data[std::size_t(run.row * nx + i)] == 1;
+  int sides_split = 0;
+  json per_side = json::object();
+  for (std::uint8_t side = 1; side <= 2; ++side) {
+    std::uint64_t total = 0;
+    for (auto v : lungs.data) total += v == side;
+    if (total == 0) continue;
+    const int wanted = side == 1 ? 3 : 2;
+    int best_count = 0;
+    double best_r = 0;
+    Components best;
+    for (double r = 5.0; r <= 40.0; r += 2.5) {
+      Mask deep(g, 0);
+      for (std::size_t n = 0; n < deep.data.size(); ++n) deep.data[n] = lungs.data[n] == side && d_fissure.data[n] > r;
+      Components cc = connected_components(deep, Connectivity::face6);
+      int count = 0;
+      for (std::uint32_t l = 0; l < cc.count() && count < wanted; ++l)
+        if (double(cc.sizes[l]) >= 0.03 * double(total)) ++count;
+      if (count > best_count) best_count = count, best_r = r, best = std::move(cc);
+      if (count >= wanted) break;
+    }
+    per_side[side == 1 ? "right" : "left"] = {{"parts", best_count}, {"seed_depth_mm", best_r}};
+    if (best_count < 2) {  // this lung stays whole
+      parts.push_back({0, side, Vec3::Zero(), total});
+      const auto id = std::uint8_t(parts.size());
+      for (std::size_t n = 0; n < seeds.data.size(); ++n)
+        if (lungs.data[n] == side) seeds.data[n] = id;
+      continue;
+    }
+    ++sides_split;
+    for (std::uint32_t l = 0; l < std::uint32_t(best_count); ++l) {
+      parts.push_back({l, side, Vec3::Zero(), best.sizes[l]});
+      const auto id = std::uint8_t(parts.size());
+      for (const auto& run : best.runs)
+        if (run.label == l) std::fill_n(seeds.data.begin() + run.row * nx + run.i0, run.i1 - run.i0, id);
     }
   }
-  int per_side[3] = {0, 0, 0};
-  for (std::size_t p = 0; p < parts.size(); ++p) {
-    parts[p].centroid = sum[p] / std::max(1.0, count[p]);
-    parts[p].side = right[p] >= 0.5 * count[p] ? 1 : 2;
-    per_side[parts[p].side]++;
-  }
-  if (parts.size() < 2 || (per_side[1] < 2 && per_side[2] < 2)) {
-    log["lobes"] = {{"found", false}, {"parts", parts.size()}, {"reason", "the fissures do not divide either lung"}};
+  if (sides_split == 0) {
+    log["lobes"] = {{"found", false}, {"per_side", per_side}, {"reason", "the fissures do not divide either lung"}};
     return false;
   }
+  // Seeded watershed: grow into the lung in order of decreasing distance to the fissures.
+  const float step = 0.25f;
+  float dmax = 0;
+  for (std::size_t n = 0; n < d_fissure.data.size(); ++n)
+    if (lungs.data[n] && std::isfinite(d_fissure.data[n])) dmax = std::max(dmax, d_fissure.data[n]);
+  std::vector<std::vector<std::uint32_t>> buckets(std::size_t(dmax / step) + 2);
+  auto bucket_of = [&](std::size_t n) {
+    const float d = std::isfinite(d_fissure.data[n]) ? d_fissure.data[n] : dmax;
+    return std::size_t(d / step);
+  };
+  Mask lobes = seeds.clone();
+  for (std::size_t n = 0; n < lobes.data.size(); ++n)
+    if (lobes.data[n]) buckets[bucket_of(n)].push_back(std::uint32_t(n));
+  for (std::size_t b = buckets.size(); b-- > 0;) {
+    while (!buckets[b].empty()) {
+      const std::uint32_t n = buckets[b].back();
+      buckets[b].pop_back();
+      const Index3 p = g.unlinear(n);
+      const std::int64_t nb[6][3] = {{-1, 0, 0}, {1, 0, 0}, {0, -1, 0}, {0, 1, 0}, {0, 0, -1}, {0, 0, 1}};
+      for (const auto& d : nb) {
+        const std::int64_t x = p[0] + d[0], y = p[1] + d[1], z = p[2] + d[2];
+        if (x < 0 || y < 0 || z < 0 || x >= nx || y >= ny || z >= nz) continue;
+        const std::size_t m = std::size_t(x + nx * (y + ny * z));
+        // Stay in the seed's own lung.
+        if (lobes.data[m] || lungs.data[m] != parts[lobes.data[n] - 1u].side) continue;
+        lobes.data[m] = lobes.data[n];
+        buckets[std::min(b, bucket_of(m))].push_back(std::uint32_t(m));
+      }
+    }
+  }
+  // Centroids of the parts.
+  std::vector<Vec3> sum(parts.size(), Vec3::Zero());
+  std::vector<double> count(parts.size(), 0);
+  for (std::int64_t k = 0; k < nz; k += 2)
+    for (std::int64_t j = 0; j < ny; j += 2)
+      for (std::int64_t i = 0; i < nx; i += 2)
+        if (const auto v = lobes(i, j, k)) sum[v - 1u] += g.to_world(i, j, k), count[v - 1u] += 1;
+  for (std::size_t p = 0; p < parts.size(); ++p) parts[p].centroid = sum[p] / std::max(1.0, count[p]);
   // Names: the right lung's upper lobe is highest, its middle lobe the more anterior (smaller
   // LPS y) of the other two; the left upper lobe is the higher of two.
   std::vector<std::pair<int, std::string>> label_of(parts.size());
@@ -95,36 +146,9 @@ bool lobes_from_fissures(Mask& lungs, const Mask& fissures, std::vector<std::str
   } else {
     for (std::size_t q = 0; q < l.size(); ++q) assign(l[q], l.size() == 1 ? "left lung" : "left lobe " + std::to_string(q + 1));
   }
-  // Paint the parts, then grow them through the rest of the lung (fissure voxels, specks).
-  Mask lobes(g, 0);
-  std::vector<std::size_t> frontier;
-  for (const auto& run : cc.runs) {
-    const int p = part_of[run.label];
-    if (p < 0) continue;
-    const auto lab = std::uint8_t(label_of[std::size_t(p)].first);
-    for (std::int32_t i = run.i0; i < run.i1; ++i) {
-      const std::size_t n = std::size_t(run.row * nx + i);
-      lobes.data[n] = lab;
-      frontier.push_back(n);
-    }
-  }
-  const std::int64_t nz = g.size[2];
-  while (!frontier.empty()) {
-    std::vector<std::size_t> next;
-    for (const std::size_t n : frontier) {
-      const Index3 p = g.unlinear(n);
-      const std::int64_t nb[6][3] = {{-1, 0, 0}, {1, 0, 0}, {0, -1, 0}, {0, 1, 0}, {0, 0, -1}, {0, 0, 1}};
-      for (const auto& d : nb) {
-        const std::int64_t x = p[0] + d[0], y = p[1] + d[1], z = p[2] + d[2];
-        if (x < 0 || y < 0 || z < 0 || x >= nx || y >= ny || z >= nz) continue;
-        const std::size_t m = std::size_t(x + nx * (y + ny * z));
-        if (lobes.data[m] || !lungs.data[m]) continue;
-        lobes.data[m] = lobes.data[n];
-        next.push_back(m);
-      }
-    }
-    frontier.swap(next);
-  }
+  // Renumber the parts by their names' order.
+  for (auto& v : lobes.data)
+    if (v) v = std::uint8_t(label_of[v - 1u].first);
   lungs = std::move(lobes);
   names = out_names;
   json sizes = json::object();
@@ -133,7 +157,7 @@ bool lobes_from_fissures(Mask& lungs, const Mask& fissures, std::vector<std::str
     for (auto v : lungs.data) c += v == q + 1;
     sizes[names[q]] = double(c) * g.voxel_volume_mm3() / 1e6;
   }
-  log["lobes"] = {{"found", true}, {"volumes_litres", sizes}};
+  log["lobes"] = {{"found", true}, {"volumes_litres", sizes}, {"per_side", per_side}};
   return true;
 }
 

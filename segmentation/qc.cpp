@@ -64,6 +64,9 @@ cv::Mat plane(const CtVolume* ct, const Result& r, const Vec3& centre, const Vec
       if (!r.vessels.empty() && r.vessels.data[idx]) blend(out, cv::Vec3b(40, 40, 255), 0.65);
       if (!r.airways.empty() && r.airways.data[idx]) blend(out, cv::Vec3b(0, 230, 255), 0.65);
     }
+  // A cross marks the centre the slices go through.
+  const cv::Point at(int((centre - origin).dot(u) / px), int((centre - origin).dot(v) / px));
+  cv::drawMarker(img, at, {0, 255, 0}, cv::MARKER_CROSS, 18, 1, cv::LINE_AA);
   return img;
 }
 

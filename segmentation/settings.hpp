@@ -11,7 +11,7 @@ struct Settings {
   double body_threshold_hu = -500;       // tissue above, air below
   double lung_threshold_hu = -400;       // lung parenchyma (with its air) lies below
   double min_lung_volume_ml = 200;       // smaller low-density regions are not lungs
-  double lung_closing_mm = 4;            // smooths the lung boundary and takes vessels in
+  double lung_closing_mm = 8;            // smooths the lung boundary and takes hilar vessels in
   // Airways.
   std::optional<std::array<double, 3>> trachea_seed;  // a point in the trachea lumen; found when absent
   std::string seed_frame = "LPS";

@@ -1,0 +1,143 @@
+// Segmentation: scored on the phantom, run on the real CTs, and refusing bad input clearly.
+#include <gtest/gtest.h>
+
+#include "core/filters.hpp"
+#include "core/io.hpp"
+#include "core/morphology.hpp"
+#include "phantom/eval.hpp"
+#include "phantom/phantom.hpp"
+#include "segmentation/internal.hpp"
+#include "segmentation/segment.hpp"
+#include "tests/helpers.hpp"
+
+using namespace lungplan;
+using lungplan::test::TempDir;
+
+namespace {
+
+Mask labels_of(const Mask& labels, int value) {
+  Mask m(labels.grid, 0);
+  for (std::size_t n = 0; n < m.data.size(); ++n) m.data[n] = labels.data[n] == value;
+  return m;
+}
+
+double total_litres(const Mask& lungs) { return double(count_nonzero(lungs)) * lungs.grid.voxel_volume_mm3() / 1e6; }
+
+}  // namespace
+
+TEST(Segmentation, FullPhantomMeetsTheTargets) {
+  const auto anatomy = phantom::build_anatomy(phantom::Settings{});
+  const auto truth = phantom::render(anatomy);
+  const auto r = segmentation::segment_ct(truth.ct, segmentation::Settings{}, {});
+  EXPECT_GE(phantom::dice(r.lungs, truth.lobes), 0.97);
+  EXPECT_GE(phantom::dice(r.vessels, labels_of(truth.labels, phantom::kLargeVessel)), 0.85);
+  const auto a = phantom::score_airways(r.airways, phantom::airway_truth_tree(anatomy), labels_of(truth.labels, phantom::kAirwayLumen));
+  EXPECT_GE(a.td, 0.95);
+  EXPECT_GE(a.bd, 0.90);
+  EXPECT_GE(a.precision, 0.95);
+  // One connected airway tree; left and right lungs; nodules are not obstacles.
+  Mask air = r.airways.clone();
+  EXPECT_EQ(keep_largest_component(air, Connectivity::face6), count_nonzero(r.airways));
+  EXPECT_EQ(r.lung_labels.size(), 2u);
+  for (const auto& n : anatomy.nodules) EXPECT_EQ(r.vessels.at_world(n.centre), 0) << n.id;
+  for (float v : r.risk.data) ASSERT_TRUE(v >= 0.0f && v <= 1.0f);
+}
+
+TEST(Segmentation, EigenvaluesOfSymmetricMatrices) {
+  const auto e = segmentation::detail::symmetric_eigenvalues(2, 3, -7, 0, 0, 0);
+  EXPECT_NEAR(e[0], 2, 1e-9);
+  EXPECT_NEAR(e[1], 3, 1e-9);
+  EXPECT_NEAR(e[2], -7, 1e-9);
+  // [[4,1,0],[1,4,0],[0,0,1]] has eigenvalues 1, 3, 5.
+  const auto f = segmentation::detail::symmetric_eigenvalues(4, 4, 1, 1, 0, 0);
+  EXPECT_NEAR(f[0], 1, 1e-9);
+  EXPECT_NEAR(f[1], 3, 1e-9);
+  EXPECT_NEAR(f[2], 5, 1e-9);
+}
+
+TEST(SegmentationCli, MaskGivenAsCtIsExitThreeWithQcImage) {
+  TempDir dir("seg");
+  Grid g;
+  g.size = {40, 40, 40};
+  Mask m(g, 0);
+  for (std::size_t n = 0; n < m.data.size(); n += 3) m.data[n] = 1;
+  io::write(dir / "mask.nii.gz", m);
+  const auto r = test::run_tool("lungplan-segment", "--ct " + (dir / "mask.nii.gz").string() + " --out " + (dir / "out").string());
+  EXPECT_EQ(r.exit_code, 3) << r.err;
+  EXPECT_NE(r.err.find("not a CT"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("mask"), std::string::npos) << r.err;
+  EXPECT_TRUE(std::filesystem::exists(dir / "out/qc/centre_slices.png"));
+  EXPECT_FALSE(std::filesystem::exists(dir / "out/lungs.nii.gz"));
+}
+
+TEST(SegmentationCli, SeedOutsideTheBodyAndNoTracheaAreExitThree) {
+  TempDir dir("seg");
+  phantom::Settings ps;
+  ps.preset = "small";
+  const auto rendered = phantom::render(phantom::build_anatomy(ps));
+  io::write(dir / "ct.nii.gz", rendered.ct);
+  auto r = test::run_tool("lungplan-segment", "--ct " + (dir / "ct.nii.gz").string() + " --seed-point 140,140,0 --out " +
+                                                  (dir / "a").string());
+  EXPECT_EQ(r.exit_code, 3) << r.err;
+  EXPECT_NE(r.err.find("outside the body"), std::string::npos) << r.err;
+  EXPECT_TRUE(std::filesystem::exists(dir / "a/qc/seed_slices.png"));
+  // Fill the airways with tissue: no trachea to find.
+  CtVolume ct = rendered.ct.clone();
+  for (std::size_t n = 0; n < ct.data.size(); ++n)
+    if (rendered.labels.data[n] == phantom::kAirwayLumen) ct.data[n] = 40;
+  io::write(dir / "no_trachea.nii.gz", ct);
+  r = test::run_tool("lungplan-segment", "--ct " + (dir / "no_trachea.nii.gz").string() + " --out " + (dir / "b").string());
+  EXPECT_EQ(r.exit_code, 3) << r.err;
+  EXPECT_NE(r.err.find("no trachea found"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("top_slices.png"), std::string::npos) << r.err;
+}
+
+TEST(SegmentationData, RicordChestCt) {
+  LUNGPLAN_REQUIRE_DATA(dicom, "ricord-chest-ct/dicom");
+  TempDir dir("ricord");
+  const CtVolume ct = io::read_ct(dicom);
+  const auto r = segmentation::segment_ct(ct, segmentation::Settings{}, dir / "qc");
+  EXPECT_TRUE(r.report["trachea"]["found"].get<bool>());
+  EXPECT_EQ(r.lung_labels.size(), 2u);
+  const double litres = total_litres(r.lungs);
+  EXPECT_GE(litres, 3.0);
+  EXPECT_LE(litres, 7.0);
+  // One tree and no leak into the parenchyma (a leak would be hundreds of ml).
+  Mask air = r.airways.clone();
+  EXPECT_EQ(keep_largest_component(air, Connectivity::face6), count_nonzero(r.airways));
+  const double airway_ml = double(count_nonzero(r.airways)) * ct.grid.voxel_volume_mm3() / 1000.0;
+  EXPECT_GT(airway_ml, 25.0);
+  EXPECT_LT(airway_ml, 150.0);
+  EXPECT_TRUE(std::filesystem::exists(dir / "qc/airway_projection.png"));
+}
+
+TEST(SegmentationData, TotalSegmentatorCropFindsTracheaAndBronchi) {
+  LUNGPLAN_REQUIRE_DATA(crop, "totalseg-pulmonary-crop/ct.nii.gz");
+  const CtVolume ct = io::read_ct(crop);
+  const auto r = segmentation::segment_ct(ct, segmentation::Settings{}, {});
+  EXPECT_TRUE(r.report["trachea"]["found"].get<bool>());
+  const double airway_ml = double(count_nonzero(r.airways)) * ct.grid.voxel_volume_mm3() / 1000.0;
+  EXPECT_GT(airway_ml, 15.0);
+  EXPECT_LT(airway_ml, 80.0);
+  // The bronchi reach both sides of the carina.
+  const Box b = bounding_box(r.airways);
+  EXPECT_GT(double(b.hi[0] - b.lo[0]) * ct.grid.spacing.x(), 80.0);
+}
+
+TEST(SegmentationData, MedMpdImportFindsLobesAndNoduleTarget) {
+  LUNGPLAN_REQUIRE_DATA(p5, "med-mpd/Patient5");
+  segmentation::ImportPaths paths;
+  paths.airways = p5 / "bronchialTree.nii.gz";
+  paths.lung = p5 / "pleuralBoundary.nii.gz";
+  paths.vessels = p5 / "vessels.nii.gz";
+  paths.fissures = p5 / "fissures.nii.gz";
+  paths.nodules = p5 / "nodule.nii.gz";
+  const auto r = segmentation::import_masks(paths, segmentation::Settings{}, {});
+  EXPECT_EQ(r.planning_regions, "lobes");
+  EXPECT_GE(r.lung_labels.size(), 4u);
+  ASSERT_EQ(r.targets.size(), 1u);
+  // target.txt holds the nodule point in RAS: (68.45, 110.08, -96.33).
+  const Vec3 lps(-68.453, -110.078, -96.328);
+  EXPECT_LT((r.targets[0].second - lps).norm(), 6.0);
+  EXPECT_GT(total_litres(r.lungs), 4.0);
+}
