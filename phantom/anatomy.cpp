@@ -161,7 +161,8 @@ struct Grower {
       ok = inside_lobe(p.pos, end, p.lobe, 0.5 * p.diameter);
       if (!ok) end = p.pos + 0.5 * (end - p.pos);
     }
-    if (!ok || (end - p.pos).norm() < 0.8) return -1;
+    // Branches shorter than they are wide do not occur (Kitaoka: length about three diameters).
+    if (!ok || (end - p.pos).norm() < std::max(1.0 * diameter, 1.0)) return -1;
     VNode n;
     n.pos = end;
     n.parent = parent;
@@ -390,8 +391,19 @@ Anatomy build_anatomy(const Settings& settings) {
     airway_of[i] = s.id;
     an.airways.push_back(s);
   }
-  an.stats.airway_branches = int(an.airways.size());
-  for (const auto& s : an.airways) an.stats.airway_generations = std::max(an.stats.airway_generations, s.generation + 1);
+  // Branches and generations as the lumen shows them: an airway with a single airway child
+  // (its sibling carried on as a vessel only) continues in that child without a bifurcation.
+  {
+    std::vector<int> kids(an.airways.size(), 0), gen(an.airways.size(), 0);
+    for (const auto& s : an.airways)
+      if (s.parent >= 0) kids[std::size_t(s.parent)]++;
+    for (const auto& s : an.airways) {  // parents come before children
+      const bool starts_branch = s.parent < 0 || kids[std::size_t(s.parent)] >= 2;
+      gen[std::size_t(s.id)] = s.parent < 0 ? 0 : gen[std::size_t(s.parent)] + (starts_branch ? 1 : 0);
+      an.stats.airway_branches += starts_branch ? 1 : 0;
+      an.stats.airway_generations = std::max(an.stats.airway_generations, gen[std::size_t(s.id)] + 1);
+    }
+  }
 
   TubeIndex airway_index;
   for (Segment s : an.airways) {

@@ -134,14 +134,25 @@ TreeScore score_tree(const Tree& ex, const Tree& truth, const Mask& labels, doub
     std::unordered_map<int, int> votes;
     std::vector<double> d_here;
     int near = 0;
-    for (const auto& p : t.centreline) {
+    // Which extracted edge it is: vote with the middle part only, since near its ends a branch
+    // shares junctions with its parent, sibling and children.
+    const double parent_r = t.parent >= 0 ? truth.edges[std::size_t(t.parent)].radius_mm : 0.0;
+    const double len = t.length_mm();
+    const double lo = std::min(std::max(parent_r, 0.3 * len), 0.5 * len);
+    const double hi = std::max(len - std::max(t.radius_mm, 0.2 * len), 0.5 * len);
+    double along = 0;
+    for (std::size_t q = 0; q < t.centreline.size(); ++q) {
+      if (q > 0) along += (t.centreline[q] - t.centreline[q - 1]).norm();
       double d = 0;
-      const int i = index.nearest(p, tol, &d);
+      const int i = index.nearest(t.centreline[q], tol, &d);
       if (i < 0) continue;
       ++near;
       d_here.push_back(d);
-      votes[index.tag(i)]++;
+      if (along >= lo - 1e-9 && along <= hi + 1e-9) votes[index.tag(i)]++;
     }
+    if (votes.empty())
+      if (const int i = index.nearest(t.centreline.back(), tol, nullptr); i >= 0) votes[index.tag(i)]++;
+    if (votes.empty()) continue;
     if (t.centreline.empty() || double(near) < 0.8 * double(t.centreline.size())) continue;
     ++s.matched;
     dists.insert(dists.end(), d_here.begin(), d_here.end());
@@ -150,13 +161,16 @@ TreeScore score_tree(const Tree& ex, const Tree& truth, const Mask& labels, doub
       if (v > best_votes) best = edge, best_votes = v;
     const TreeEdge& m = ex.edges[std::size_t(best)];
     radius_err += std::abs(m.radius_mm - t.radius_mm);
+    s.radius_bias_mm += m.radius_mm - t.radius_mm;
     ++radius_n;
     ++s.generations_checked;
     s.generations_right += m.generation == t.generation;
+    s.generation_offsets[m.generation - t.generation]++;
   }
   s.centreline_mean_mm = dists.empty() ? 0 : std::accumulate(dists.begin(), dists.end(), 0.0) / double(dists.size());
   s.centreline_p95_mm = percentile(dists, 0.95);
   s.radius_error_mm = radius_n ? radius_err / radius_n : 0;
+  s.radius_bias_mm = radius_n ? s.radius_bias_mm / radius_n : 0;
   s.radius_error_voxels = s.radius_error_mm / labels.grid.spacing.minCoeff();
   if (!ex.nodes.empty()) {
     const Vec3 root = ex.node(ex.root).position;
@@ -196,8 +210,12 @@ json evaluate(const EvalInputs& in) {
                    {"matched_fraction", t.truth_branches ? double(t.matched) / t.truth_branches : 0.0},
                    {"centreline_mean_mm", t.centreline_mean_mm}, {"centreline_p95_mm", t.centreline_p95_mm},
                    {"radius_error_mm", t.radius_error_mm}, {"radius_error_voxels", t.radius_error_voxels},
+                   {"radius_bias_mm", t.radius_bias_mm},
                    {"generations_right", t.generations_checked ? double(t.generations_right) / t.generations_checked : 0.0},
                    {"root_in_trachea", t.root_in_trachea}};
+    json offsets = json::object();
+    for (const auto& [d, n] : t.generation_offsets) offsets[std::to_string(d)] = n;
+    out["tree"]["generation_offsets"] = offsets;
   }
   return out;
 }
@@ -217,7 +235,8 @@ std::string format_table(const json& s) {
     os << "tree branches (r >= 1 mm) found  " << t["matched_fraction"].get<double>() << "  (" << t["matched"] << " of "
        << t["truth_branches_radius_ge_1mm"] << ")\n";
     os << "centreline distance mean / p95   " << t["centreline_mean_mm"].get<double>() << " / " << t["centreline_p95_mm"].get<double>() << " mm\n";
-    os << "radius error                     " << t["radius_error_mm"].get<double>() << " mm = " << t["radius_error_voxels"].get<double>() << " voxel\n";
+    os << "radius error                     " << t["radius_error_mm"].get<double>() << " mm = " << t["radius_error_voxels"].get<double>()
+       << " voxel (bias " << t["radius_bias_mm"].get<double>() << " mm)\n";
     os << "generations right                " << t["generations_right"].get<double>() << "\n";
     os << "root in trachea                  " << (t["root_in_trachea"].get<bool>() ? "yes" : "no") << "\n";
   }

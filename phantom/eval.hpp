@@ -8,6 +8,7 @@
 //  - for an extracted airway tree: truth branches matched, centreline distance (mean and 95th
 //    percentile), radius error, generations right, and whether the root lies in the trachea.
 #include <filesystem>
+#include <map>
 #include <optional>
 #include <string>
 
@@ -28,9 +29,10 @@ AirwayScore score_airways(const Mask& predicted, const Tree& truth, const Mask& 
 struct TreeScore {
   int truth_branches = 0, matched = 0;          // among truth branches of radius >= min_radius
   double centreline_mean_mm = 0, centreline_p95_mm = 0;
-  double radius_error_mm = 0, radius_error_voxels = 0;
+  double radius_error_mm = 0, radius_error_voxels = 0, radius_bias_mm = 0;
   int generations_checked = 0, generations_right = 0;
   bool root_in_trachea = false;
+  std::map<int, int> generation_offsets;  // extracted minus truth generation -> branches
 };
 TreeScore score_tree(const Tree& extracted, const Tree& truth, const Mask& truth_labels, double min_radius_mm);
 

@@ -46,11 +46,56 @@ Tree tree_from_segments(const std::vector<Segment>& segs, const std::string& kin
 
 }  // namespace
 
+// An airway whose flow went on in one airway only (its sibling was a vessel-only branch) has no
+// bifurcation in its lumen: join it with that child, as a skeleton sees it, and count
+// generations by bifurcations.
+Tree merge_unary(const Tree& in) {
+  const auto children = in.children();
+  Tree t;
+  t.coordinate_system = in.coordinate_system;
+  std::vector<int> new_node(in.nodes.size(), -1);
+  auto node = [&](int old) {
+    if (new_node[std::size_t(old)] < 0) {
+      new_node[std::size_t(old)] = int(t.nodes.size());
+      t.nodes.push_back({int(t.nodes.size()), in.node(old).position});
+    }
+    return new_node[std::size_t(old)];
+  };
+  std::vector<std::pair<int, int>> stack;  // (old edge, new parent edge)
+  for (const auto& e : in.edges)
+    if (e.parent < 0) stack.push_back({e.id, -1});
+  while (!stack.empty()) {
+    const auto [first, parent] = stack.back();
+    stack.pop_back();
+    TreeEdge e = in.edges[std::size_t(first)];
+    e.start = node(e.start);
+    int last = first;
+    double weighted_r = e.radius_mm * e.length_mm(), total = e.length_mm();
+    while (children[std::size_t(last)].size() == 1) {
+      const TreeEdge& c = in.edges[std::size_t(children[std::size_t(last)][0])];
+      e.centreline.insert(e.centreline.end(), c.centreline.begin() + 1, c.centreline.end());
+      weighted_r += c.radius_mm * c.length_mm();
+      total += c.length_mm();
+      last = c.id;
+    }
+    e.radius_mm = total > 0 ? weighted_r / total : e.radius_mm;
+    e.end = node(in.edges[std::size_t(last)].end);
+    e.id = int(t.edges.size());
+    e.parent = parent;
+    e.generation = parent < 0 ? 0 : t.edges[std::size_t(parent)].generation + 1;
+    t.edges.push_back(e);
+    const auto& ch = children[std::size_t(last)];
+    for (auto it = ch.rbegin(); it != ch.rend(); ++it) stack.push_back({*it, e.id});
+  }
+  // Breadth-first numbering is not needed by readers; ids are 0..n-1 in creation order.
+  return t;
+}
+
 Tree airway_truth_tree(const Anatomy& an) {
-  Tree t = tree_from_segments(an.airways, "airway", 0.5);
+  Tree t = merge_unary(tree_from_segments(an.airways, "airway", 0.5));
   t.root = 0;
   t.extra["source"] = "lungplan-phantom ground truth";
-  t.extra["generations"] = an.stats.airway_generations;
+  t.extra["generations"] = t.max_generation() + 1;
   return t;
 }
 

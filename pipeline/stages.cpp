@@ -7,6 +7,9 @@
 #include "core/io.hpp"
 #include "phantom/phantom.hpp"
 #include "segmentation/segment.hpp"
+#include "skeleton/reach.hpp"
+#include "skeleton/thinning.hpp"
+#include "skeleton/tree_builder.hpp"
 #include "pipeline/driver.hpp"
 
 namespace lungplan::pipeline {
@@ -77,6 +80,30 @@ void run_segmentation(StageContext& ctx) {
   ctx.report["planning_regions_kind"] = r.planning_regions;
 }
 
+void run_skeleton(StageContext& ctx) {
+  const Mask airways = io::read_mask(ctx.input("segmentation/airways.nii.gz"));
+  const auto mode = ctx.config().skeleton.thinning == "lee" ? skeleton::ThinningMode::lee : skeleton::ThinningMode::preserve;
+  skeleton::ThinningStats st;
+  const Mask skel = skeleton::thin(airways, mode, &st);
+  io::write(ctx.output("skeleton/skeleton.nii.gz"), skel);
+  json report;
+  const Tree tree = skeleton::build_tree(skel, airways, ctx.config().skeleton, report);
+  tree.write(ctx.output("skeleton/airway_tree.json"));
+  report["thinning"] = {{"mode", ctx.config().skeleton.thinning}, {"sweeps", st.sweeps}, {"removed", st.removed}};
+  ctx.report = report;
+}
+
+void run_reach(StageContext& ctx) {
+  const Tree tree = Tree::read(ctx.input("skeleton/airway_tree.json"));
+  const Mask airways = io::read_mask(ctx.input("segmentation/airways.nii.gz"));
+  const auto reach = skeleton::compute_reach(tree, airways, ctx.config().robot, ctx.config().reach);
+  write_json_atomic(ctx.output("reach/reach.json"), reach.to_json(ctx.config().robot));
+  ctx.report = reach.stats;
+  if (reach.b.empty())
+    throw_input("the bronchoscope (" + std::to_string(ctx.config().robot.bronchoscope_diameter_mm) +
+                " mm) fits in no airway branch: B is empty");
+}
+
 }  // namespace
 
 std::vector<StageDef> make_stages() {
@@ -101,6 +128,20 @@ std::vector<StageDef> make_stages() {
                                                  "segmentation/obstacles.nii.gz"};
                },
                run_segmentation});
+  s.push_back({"skeleton",
+               {"skeleton"},
+               {"segmentation"},
+               [](const LoadedConfig& c) { return c.mode != InputMode::none; },
+               none,
+               [](const LoadedConfig&) { return std::vector<std::string>{"skeleton/skeleton.nii.gz", "skeleton/airway_tree.json"}; },
+               run_skeleton});
+  s.push_back({"reach",
+               {"reach"},
+               {"segmentation", "skeleton"},
+               [](const LoadedConfig& c) { return c.mode != InputMode::none; },
+               none,
+               [](const LoadedConfig&) { return std::vector<std::string>{"reach/reach.json"}; },
+               run_reach});
   return s;
 }
 

@@ -17,10 +17,12 @@ function(lungplan_test label)
     lungplan::pipeline)
   gtest_discover_tests(${target} PROPERTIES LABELS ${label} DISCOVERY_TIMEOUT 60)
   # The CLI tests run the executables.
-  add_dependencies(${target} lungplan lungplan-phantom lungplan-segment lungplan-eval)
+  add_dependencies(${target} lungplan lungplan-phantom lungplan-segment lungplan-eval lungplan-skeleton
+    lungplan-reach)
 endfunction()
 
 lungplan_test(core test_config.cpp test_io.cpp test_edt.cpp test_morphology.cpp)
 lungplan_test(phantom test_phantom.cpp)
 lungplan_test(segmentation test_segmentation.cpp)
+lungplan_test(skeleton test_skeleton.cpp)
 lungplan_test(pipeline test_pipeline.cpp)

@@ -1,0 +1,73 @@
+// lungplan-bench: times lungplan's steps on real data and prints one JSON line per measurement.
+// bench/run.py runs it beside the Python peers (scipy, scikit-image) in one run and reports ratios.
+#include <iostream>
+#include <map>
+
+#include "core/cli.hpp"
+#include "core/edt.hpp"
+#include "core/io.hpp"
+#include "core/parallel.hpp"
+#include "core/progress.hpp"
+#include "skeleton/reach.hpp"
+#include "skeleton/thinning.hpp"
+#include "skeleton/tree_builder.hpp"
+
+using namespace lungplan;
+
+namespace {
+
+template <class Fn>
+double best_of(int repeats, Fn fn) {
+  double best = 1e30;
+  for (int r = 0; r < repeats; ++r) {
+    Stopwatch w;
+    fn();
+    best = std::min(best, w.seconds());
+  }
+  return best;
+}
+
+void emit(const std::string& name, const std::string& input, double seconds, const json& extra = json::object()) {
+  json j{{"bench", name}, {"input", input}, {"seconds", seconds}, {"threads", threads()}};
+  for (const auto& [k, v] : extra.items()) j[k] = v;
+  std::cout << j.dump() << std::endl;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  return cli::run_main("lungplan-bench", [&] {
+    CLI::App app{"lungplan-bench: times lungplan's steps; prints JSON lines (see bench/run.py)."};
+    cli::configure_app(app);
+    std::string what, input;
+    int repeats = 3, n_threads = 0;
+    app.add_option("what", what, "edt | thinning | skeleton")->required();
+    app.add_option("input", input, "Mask (NIfTI)")->required();
+    app.add_option("--repeats", repeats, "Best of this many runs");
+    app.add_option("--threads", n_threads, "Threads (0 = all)");
+    cli::parse(app, argc, argv);
+    Progress::set_quiet(true);
+    set_threads(n_threads);
+    const Mask mask = io::read_mask(input);
+    if (what == "edt") {
+      // Distance to the nearest nonzero voxel, as scipy's distance_transform_edt(~mask).
+      emit("edt", input, best_of(repeats, [&] { (void)distance_transform(mask); }), {{"voxels", mask.data.size()}});
+    } else if (what == "thinning") {
+      for (const auto& [name, mode] : std::map<std::string, skeleton::ThinningMode>{{"lee", skeleton::ThinningMode::lee},
+                                                                                   {"default", skeleton::ThinningMode::preserve}})
+        emit("thinning_" + name, input, best_of(repeats, [&] { (void)skeleton::thin(mask, mode); }));
+    } else if (what == "skeleton") {
+      // The whole skeleton and reach stages' work after reading the mask.
+      const double s = best_of(repeats, [&] {
+        json report;
+        const Mask skel = skeleton::thin(mask, skeleton::ThinningMode::preserve);
+        const Tree t = skeleton::build_tree(skel, mask, skeleton::Settings{}, report);
+        (void)skeleton::compute_reach(t, mask, RobotSettings{}, skeleton::ReachSettings{});
+      });
+      emit("skeleton_and_reach", input, s);
+    } else {
+      throw_usage("unknown benchmark '" + what + "'");
+    }
+    return 0;
+  });
+}

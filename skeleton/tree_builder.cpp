@@ -1,0 +1,497 @@
+#include "skeleton/tree_builder.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <deque>
+#include <map>
+#include <numeric>
+#include <set>
+
+#include "core/edt.hpp"
+#include "core/error.hpp"
+#include "core/filters.hpp"
+#include "core/progress.hpp"
+
+namespace lungplan::skeleton {
+
+namespace {
+
+struct GNode {
+  Vec3 pos;
+  std::vector<int> edges;  // incident edge ids
+  bool alive = true;
+};
+
+struct GEdge {
+  int a = -1, b = -1;
+  std::vector<std::size_t> voxels;  // from a to b, without the nodes' own voxels
+  bool alive = true;
+  double length = 0;
+  double radius = 0;  // mean of the profile
+};
+
+struct Graph {
+  std::vector<GNode> nodes;
+  std::vector<GEdge> edges;
+  int degree(int n) const {
+    int d = 0;
+    for (int e : nodes[std::size_t(n)].edges)
+      if (edges[std::size_t(e)].alive) d += edges[std::size_t(e)].a == edges[std::size_t(e)].b ? 2 : 1;
+    return d;
+  }
+  int other(int e, int n) const { return edges[std::size_t(e)].a == n ? edges[std::size_t(e)].b : edges[std::size_t(e)].a; }
+  std::vector<int> live_edges(int n) const {
+    std::vector<int> out;
+    for (int e : nodes[std::size_t(n)].edges)
+      if (edges[std::size_t(e)].alive && std::find(out.begin(), out.end(), e) == out.end()) out.push_back(e);
+    return out;
+  }
+};
+
+class Builder {
+ public:
+  Builder(const Mask& skel, const Mask& airways, const Settings& s) : skel_(skel), s_(s), g_(skel.grid) {
+    // Radius: exact distance from each skeleton voxel to the nearest background voxel.
+    const Box box = bounding_box(airways).grown(2, g_);
+    box_ = box;
+    depth_ = box.empty() ? FloatVolume() : distance_transform(crop(airways, box), Feature::zero);
+    // The distance from a centreline voxel to the nearest outside voxel centre: the outside voxel
+    // lies beyond the wall by up to a voxel and the centreline voxel off the axis by up to half
+    // one, which on the phantom's truth cancel to within 0.1 mm.
+  }
+
+  double radius_at(std::size_t idx) const {
+    const Index3 p = g_.unlinear(idx);
+    const std::int64_t i = p[0] - box_.lo[0], j = p[1] - box_.lo[1], k = p[2] - box_.lo[2];
+    if (depth_.empty() || !depth_.grid.contains(i, j, k)) return 0;
+    return double(depth_(i, j, k));
+  }
+
+  Graph parse(json& report) {
+    Progress progress("skeleton graph");
+    const std::int64_t nx = g_.size[0], ny = g_.size[1], nz = g_.size[2];
+    std::vector<std::size_t> voxels;
+    for (std::size_t n = 0; n < skel_.data.size(); ++n)
+      if (skel_.data[n]) voxels.push_back(n);
+    if (voxels.empty()) throw_input("the skeleton is empty: the airway mask holds no object voxels");
+    std::map<std::size_t, int> degree;
+    auto neighbours = [&](std::size_t n) {
+      std::vector<std::size_t> out;
+      const Index3 p = g_.unlinear(n);
+      for (int dz = -1; dz <= 1; ++dz)
+        for (int dy = -1; dy <= 1; ++dy)
+          for (int dx = -1; dx <= 1; ++dx) {
+            if (!dx && !dy && !dz) continue;
+            const std::int64_t x = p[0] + dx, y = p[1] + dy, z = p[2] + dz;
+            if (x < 0 || y < 0 || z < 0 || x >= nx || y >= ny || z >= nz) continue;
+            const std::size_t m = g_.linear(x, y, z);
+            if (skel_.data[m]) out.push_back(m);
+          }
+      return out;
+    };
+    std::map<std::size_t, std::vector<std::size_t>> nbrs;
+    for (auto v : voxels) nbrs[v] = neighbours(v);
+    // Nodes: end points and isolated voxels each, junction voxels (three or more neighbours) by cluster.
+    std::map<std::size_t, int> node_of;
+    std::vector<std::vector<std::size_t>> members_of;
+    Graph gr;
+    auto new_node = [&](const std::vector<std::size_t>& members) {
+      Vec3 c = Vec3::Zero();
+      for (auto m : members) c += world(m);
+      gr.nodes.push_back({c / double(members.size()), {}, true});
+      const int id = int(gr.nodes.size()) - 1;
+      for (auto m : members) node_of[m] = id;
+      members_of.push_back(members);
+      return id;
+    };
+    for (auto v : voxels) {
+      if (node_of.count(v)) continue;
+      const std::size_t d = nbrs[v].size();
+      if (d == 2) continue;
+      if (d <= 1) {
+        new_node({v});
+        continue;
+      }
+      // A junction cluster: flood over junction voxels.
+      std::vector<std::size_t> cluster{v}, stack{v};
+      std::set<std::size_t> seen{v};
+      while (!stack.empty()) {
+        const auto c = stack.back();
+        stack.pop_back();
+        for (auto m : nbrs[c])
+          if (nbrs[m].size() >= 3 && !seen.count(m)) seen.insert(m), cluster.push_back(m), stack.push_back(m);
+      }
+      new_node(cluster);
+    }
+    // Edges: walk from each node along regular voxels to the next node.
+    std::set<std::size_t> walked;
+    std::set<std::pair<int, int>> direct;
+    auto trace = [&](int from, std::size_t prev, std::size_t cur) {
+      GEdge e;
+      e.a = from;
+      while (!node_of.count(cur)) {
+        walked.insert(cur);
+        e.voxels.push_back(cur);
+        std::size_t next = cur;
+        for (auto m : nbrs[cur])
+          if (m != prev && !(walked.count(m) && !node_of.count(m)) ) { next = m; break; }
+        if (next == cur) {  // closed on itself: a loop of regular voxels
+          const int n = new_node({cur});
+          e.voxels.pop_back();
+          e.b = n;
+          gr.edges.push_back(e);
+          return;
+        }
+        prev = cur;
+        cur = next;
+      }
+      e.b = node_of[cur];
+      gr.edges.push_back(e);
+    };
+    const std::size_t node_count = gr.nodes.size();
+    for (int n = 0; n < int(node_count); ++n) {
+      const std::vector<std::size_t> members = members_of[std::size_t(n)];
+      for (auto m : members)
+        for (auto nb : nbrs[m]) {
+          if (node_of.count(nb)) {
+            const int o = node_of[nb];
+            if (o != n && !direct.count({std::min(n, o), std::max(n, o)})) {
+              direct.insert({std::min(n, o), std::max(n, o)});
+              gr.edges.push_back({n, o, {}, true, 0, 0});
+            }
+            continue;
+          }
+          if (walked.count(nb)) continue;
+          trace(n, m, nb);
+        }
+    }
+    // Loops with no node on them.
+    for (auto v : voxels) {
+      if (node_of.count(v) || walked.count(v)) continue;
+      const int n = new_node({v});
+      trace(n, v, nbrs[v].front());
+    }
+    for (std::size_t e = 0; e < gr.edges.size(); ++e) {
+      gr.nodes[std::size_t(gr.edges[e].a)].edges.push_back(int(e));
+      gr.nodes[std::size_t(gr.edges[e].b)].edges.push_back(int(e));
+      measure(gr, int(e));
+    }
+    report["skeleton_voxels"] = voxels.size();
+    report["graph_nodes"] = gr.nodes.size();
+    report["graph_edges"] = gr.edges.size();
+    return gr;
+  }
+
+  void measure(Graph& gr, int e) {
+    GEdge& ed = gr.edges[std::size_t(e)];
+    const auto line = centreline(gr, ed);
+    ed.length = 0;
+    for (std::size_t i = 1; i < line.size(); ++i) ed.length += (line[i] - line[i - 1]).norm();
+    double r = 0;
+    for (auto v : ed.voxels) r += radius_at(v);
+    ed.radius = ed.voxels.empty() ? 0.5 * (node_radius(gr, ed.a) + node_radius(gr, ed.b)) : r / double(ed.voxels.size());
+  }
+
+  double node_radius(const Graph& gr, int n) const {
+    const Vec3& p = gr.nodes[std::size_t(n)].pos;
+    const Index3 q = g_.nearest_index(p);
+    return g_.contains(q[0], q[1], q[2]) ? radius_at(g_.linear(q[0], q[1], q[2])) : 0;
+  }
+
+  // Node, voxel path, node; smoothed by a moving average over five points (ends fixed), which
+  // takes out most of the voxel staircase.
+  std::vector<Vec3> centreline(const Graph& gr, const GEdge& e) const {
+    std::vector<Vec3> line{gr.nodes[std::size_t(e.a)].pos};
+    for (auto v : e.voxels) line.push_back(world(v));
+    line.push_back(gr.nodes[std::size_t(e.b)].pos);
+    if (line.size() < 5) return line;
+    std::vector<Vec3> smooth = line;
+    for (std::size_t i = 1; i + 1 < line.size(); ++i) {
+      const std::size_t w = std::min<std::size_t>({2, i, line.size() - 1 - i});
+      Vec3 sum = Vec3::Zero();
+      for (std::size_t q = i - w; q <= i + w; ++q) sum += line[q];
+      smooth[i] = sum / double(2 * w + 1);
+    }
+    return smooth;
+  }
+
+  // Joins the two edges of a node of degree two into one.
+  void merge_through(Graph& gr, int n) {
+    const auto es = gr.live_edges(n);
+    if (es.size() != 2 || es[0] == es[1]) return;
+    GEdge& e1 = gr.edges[std::size_t(es[0])];
+    GEdge& e2 = gr.edges[std::size_t(es[1])];
+    if (e1.a == e1.b || e2.a == e2.b) return;
+    // Orient e1 to end at n and e2 to start at n.
+    if (e1.a == n) std::swap(e1.a, e1.b), std::reverse(e1.voxels.begin(), e1.voxels.end());
+    if (e2.b == n) std::swap(e2.a, e2.b), std::reverse(e2.voxels.begin(), e2.voxels.end());
+    // The node's own voxel joins the path.
+    const Index3 q = g_.nearest_index(gr.nodes[std::size_t(n)].pos);
+    if (g_.contains(q[0], q[1], q[2])) e1.voxels.push_back(g_.linear(q[0], q[1], q[2]));
+    e1.voxels.insert(e1.voxels.end(), e2.voxels.begin(), e2.voxels.end());
+    e1.b = e2.b;
+    e2.alive = false;
+    gr.nodes[std::size_t(e1.b)].edges.push_back(es[0]);
+    gr.nodes[std::size_t(n)].alive = false;
+    measure(gr, es[0]);
+  }
+
+  void merge_all(Graph& gr) {
+    for (int n = 0; n < int(gr.nodes.size()); ++n)
+      if (gr.nodes[std::size_t(n)].alive && gr.degree(n) == 2 && gr.live_edges(n).size() == 2) merge_through(gr, n);
+  }
+
+  // Removes leaf edges shorter than the spur length at their junction. All short leaves of a
+  // junction go at once, so that where a tube ends in a fan of spurs (at a cut face) the
+  // junction becomes the end and no spur is merged into the tube.
+  int prune_spurs(Graph& gr) {
+    int pruned = 0;
+    bool changed = true;
+    while (changed) {
+      changed = false;
+      for (int j = 0; j < int(gr.nodes.size()); ++j) {
+        if (!gr.nodes[std::size_t(j)].alive || gr.degree(j) < 3) continue;
+        const double limit = std::max(s_.min_spur_length_mm, s_.spur_length_factor * node_radius(gr, j));
+        std::vector<int> short_leaves;
+        for (int e : gr.live_edges(j)) {
+          const GEdge& ed = gr.edges[std::size_t(e)];
+          if (ed.a == ed.b) continue;
+          const int leaf = gr.other(e, j);
+          if (gr.degree(leaf) == 1 && ed.length < limit) short_leaves.push_back(e);
+        }
+        if (short_leaves.empty()) continue;
+        // Keep one leaf when only leaves meet here (an isolated star): the longest.
+        if (int(short_leaves.size()) == gr.degree(j)) {
+          std::sort(short_leaves.begin(), short_leaves.end(),
+                    [&](int x, int y) { return gr.edges[std::size_t(x)].length < gr.edges[std::size_t(y)].length; });
+          short_leaves.pop_back();
+        }
+        for (int e : short_leaves) {
+          gr.edges[std::size_t(e)].alive = false;
+          gr.nodes[std::size_t(gr.other(e, j))].alive = false;
+          ++pruned;
+        }
+        changed = true;
+        if (gr.degree(j) == 2) merge_through(gr, j);
+      }
+    }
+    return pruned;
+  }
+
+  Vec3 world(std::size_t idx) const {
+    const Index3 p = g_.unlinear(idx);
+    return g_.to_world(p[0], p[1], p[2]);
+  }
+
+  const Mask& skel_;
+  const Settings& s_;
+  const Grid& g_;
+  Box box_;
+  FloatVolume depth_;
+};
+
+}  // namespace
+
+Tree build_tree(const Mask& skeleton, const Mask& airways, const Settings& s, json& report) {
+  Builder b(skeleton, airways, s);
+  Graph gr = b.parse(report);
+  // Self loops carry no branch.
+  for (auto& e : gr.edges)
+    if (e.alive && e.a == e.b) e.alive = false;
+  b.merge_all(gr);
+  // Components: keep the largest (by centreline length); report the rest.
+  std::vector<int> comp(gr.nodes.size(), -1);
+  int ncomp = 0;
+  for (int n = 0; n < int(gr.nodes.size()); ++n) {
+    if (!gr.nodes[std::size_t(n)].alive || comp[std::size_t(n)] >= 0) continue;
+    std::vector<int> stack{n};
+    comp[std::size_t(n)] = ncomp;
+    while (!stack.empty()) {
+      const int c = stack.back();
+      stack.pop_back();
+      for (int e : gr.live_edges(c)) {
+        const int o = gr.other(e, c);
+        if (comp[std::size_t(o)] < 0) comp[std::size_t(o)] = ncomp, stack.push_back(o);
+      }
+    }
+    ++ncomp;
+  }
+  std::vector<double> comp_len(std::size_t(ncomp), 0);
+  std::vector<int> comp_nodes(std::size_t(ncomp), 0);
+  for (const auto& e : gr.edges)
+    if (e.alive) comp_len[std::size_t(comp[std::size_t(e.a)])] += e.length;
+  for (int n = 0; n < int(gr.nodes.size()); ++n)
+    if (gr.nodes[std::size_t(n)].alive) comp_nodes[std::size_t(comp[std::size_t(n)])]++;
+  int best = 0;
+  for (int c = 1; c < ncomp; ++c)
+    if (comp_len[std::size_t(c)] > comp_len[std::size_t(best)] ||
+        (comp_len[std::size_t(c)] == comp_len[std::size_t(best)] && comp_nodes[std::size_t(c)] > comp_nodes[std::size_t(best)]))
+      best = c;
+  double dropped = 0;
+  for (int c = 0; c < ncomp; ++c)
+    if (c != best) dropped += comp_len[std::size_t(c)];
+  for (int n = 0; n < int(gr.nodes.size()); ++n)
+    if (comp[std::size_t(n)] != best) gr.nodes[std::size_t(n)].alive = false;
+  for (auto& e : gr.edges)
+    if (e.alive && comp[std::size_t(e.a)] != best) e.alive = false;
+  report["components"] = ncomp;
+  report["other_components_length_mm"] = dropped;
+  if (ncomp > 1)
+    report["warning"] = std::to_string(ncomp - 1) + " component(s) apart from the largest were left out (" +
+                        std::to_string(int(dropped)) + " mm of centreline)";
+  int pruned = b.prune_spurs(gr);
+  // Cycles: keep the widest edges (a maximum spanning tree by mean radius); each edge left out
+  // closed a cycle and was its weakest.
+  json cycles = json::array();
+  {
+    std::vector<int> order;
+    for (int e = 0; e < int(gr.edges.size()); ++e)
+      if (gr.edges[std::size_t(e)].alive) order.push_back(e);
+    std::stable_sort(order.begin(), order.end(),
+                     [&](int x, int y) { return gr.edges[std::size_t(x)].radius > gr.edges[std::size_t(y)].radius; });
+    std::vector<int> parent(gr.nodes.size());
+    std::iota(parent.begin(), parent.end(), 0);
+    auto find = [&](int x) {
+      while (parent[std::size_t(x)] != x) x = parent[std::size_t(x)] = parent[std::size_t(parent[std::size_t(x)])];
+      return x;
+    };
+    for (int e : order) {
+      const int ra = find(gr.edges[std::size_t(e)].a), rb = find(gr.edges[std::size_t(e)].b);
+      if (ra != rb) {
+        parent[std::size_t(ra)] = rb;
+        continue;
+      }
+      GEdge& ed = gr.edges[std::size_t(e)];
+      const auto line = b.centreline(gr, ed);
+      cycles.push_back({{"at", to_json(line[line.size() / 2])}, {"length_mm", ed.length}, {"radius_mm", ed.radius}});
+      ed.alive = false;
+    }
+    if (!cycles.empty()) {
+      b.merge_all(gr);
+      pruned += b.prune_spurs(gr);
+    }
+  }
+  report["cycles_broken"] = cycles;
+  // The root: the end point nearest the given point, or the top-most end point.
+  int root = -1;
+  std::optional<Vec3> given;
+  if (s.root) {
+    given = Vec3((*s.root)[0], (*s.root)[1], (*s.root)[2]);
+    if (s.root_frame == "RAS") given->x() = -given->x(), given->y() = -given->y();
+  }
+  for (int n = 0; n < int(gr.nodes.size()); ++n) {
+    if (!gr.nodes[std::size_t(n)].alive || gr.degree(n) != 1) continue;
+    if (root < 0) {
+      root = n;
+      continue;
+    }
+    const Vec3& p = gr.nodes[std::size_t(n)].pos;
+    const Vec3& q = gr.nodes[std::size_t(root)].pos;
+    if (given ? (p - *given).norm() < (q - *given).norm() : p.z() > q.z()) root = n;
+  }
+  if (root < 0) throw_input("the airway skeleton has no end point to root the tree at (no tube-like part)");
+  // Where the trachea is cut by the volume's edge, its flat end thins to a fan of spokes and the
+  // top-most end is a spoke's tip: move the root to the fan's centre while the root's edge and
+  // its sibling leaves there are short next to the trachea's radius.
+  for (int guard = 0; guard < 8 && !given; ++guard) {
+    const auto es = gr.live_edges(root);
+    if (es.size() != 1) break;
+    const int j = gr.other(es[0], root);
+    const double limit = 2.5 * b.node_radius(gr, j);
+    if (gr.edges[std::size_t(es[0])].length >= limit) break;
+    std::vector<int> leaves;
+    int trunks = 0;
+    for (int e : gr.live_edges(j)) {
+      if (e == es[0]) continue;
+      const int o = gr.other(e, j);
+      if (gr.degree(o) == 1 && gr.edges[std::size_t(e)].length < limit) leaves.push_back(e);
+      else ++trunks;
+    }
+    if (trunks != 1) break;
+    gr.edges[std::size_t(es[0])].alive = false;
+    gr.nodes[std::size_t(root)].alive = false;
+    for (int e : leaves) {
+      gr.edges[std::size_t(e)].alive = false;
+      gr.nodes[std::size_t(gr.other(e, j))].alive = false;
+    }
+    pruned += int(leaves.size()) + 1;
+    root = j;
+  }
+  report["spurs_pruned"] = pruned;
+  report["root"] = {{"position", to_json(gr.nodes[std::size_t(root)].pos)},
+                    {"chosen_as", given ? "the end point nearest skeleton.root" : "the top-most end point"}};
+  // Direct the edges away from the root, breadth first, with generations.
+  Tree t;
+  std::map<int, int> node_id;
+  auto tree_node = [&](int n) {
+    if (!node_id.count(n)) {
+      node_id[n] = int(t.nodes.size());
+      t.nodes.push_back({int(t.nodes.size()), gr.nodes[std::size_t(n)].pos});
+    }
+    return node_id[n];
+  };
+  t.root = tree_node(root);
+  std::deque<std::pair<int, int>> queue{{root, -1}};  // node, edge that reached it
+  std::set<int> used;
+  while (!queue.empty()) {
+    const auto [n, via] = queue.front();
+    queue.pop_front();
+    for (int e : gr.live_edges(n)) {
+      if (used.count(e)) continue;
+      used.insert(e);
+      GEdge ed = gr.edges[std::size_t(e)];
+      if (ed.a != n) std::swap(ed.a, ed.b), std::reverse(ed.voxels.begin(), ed.voxels.end());
+      TreeEdge te;
+      te.id = int(t.edges.size());
+      te.parent = via;
+      te.start = tree_node(ed.a);
+      te.end = tree_node(ed.b);
+      te.generation = via < 0 ? 0 : t.edges[std::size_t(via)].generation + 1;
+      te.kind = "airway";
+      te.centreline = b.centreline(gr, ed);
+      te.radius_profile.push_back(b.node_radius(gr, ed.a));
+      for (auto v : ed.voxels) te.radius_profile.push_back(b.radius_at(v));
+      te.radius_profile.push_back(b.node_radius(gr, ed.b));
+      // The branch's radius away from its junctions, where the distance map swells.
+      std::vector<double> mid(te.radius_profile.begin() + std::ptrdiff_t(te.radius_profile.size() / 5),
+                              te.radius_profile.end() - std::ptrdiff_t(te.radius_profile.size() / 5));
+      if (mid.empty()) mid = te.radius_profile;
+      std::nth_element(mid.begin(), mid.begin() + std::ptrdiff_t(mid.size() / 2), mid.end());
+      te.radius_mm = mid[mid.size() / 2];
+      t.edges.push_back(te);
+      queue.push_back({ed.b, te.id});
+    }
+  }
+  if (t.edges.empty()) throw_input("the airway skeleton has no branch (the mask has no tube-like part)");
+  // A spoke of the trachea's cut end may have been merged into the root edge: start the root edge
+  // where its radius first reaches most of its median.
+  for (auto& e : t.edges) {
+    if (e.parent >= 0 || e.radius_profile.size() < 4) continue;
+    std::size_t cut = 0;
+    while (cut + 2 < e.radius_profile.size() && e.radius_profile[cut] < 0.7 * e.radius_mm) ++cut;
+    if (cut == 0) continue;
+    e.centreline.erase(e.centreline.begin(), e.centreline.begin() + std::ptrdiff_t(cut));
+    e.radius_profile.erase(e.radius_profile.begin(), e.radius_profile.begin() + std::ptrdiff_t(cut));
+    t.nodes[std::size_t(e.start)].position = e.centreline.front();
+    report["root"]["trimmed_to"] = to_json(e.centreline.front());
+  }
+  {
+    // A tube is longer than it is wide; a blob's skeleton is a stub inside it.
+    double length = 0, widest = 0;
+    for (const auto& e : t.edges) {
+      length += e.length_mm();
+      for (double r : e.radius_profile) widest = std::max(widest, r);
+    }
+    if (length < 2.0 * widest)
+      throw_input("the airway mask has no tube-like part: its skeleton is " + std::to_string(length) +
+                  " mm long inside a part " + std::to_string(2 * widest) + " mm wide");
+  }
+  int max_gen = 0;
+  for (const auto& e : t.edges) max_gen = std::max(max_gen, e.generation);
+  report["branches"] = t.edges.size();
+  report["generations"] = max_gen + 1;
+  t.extra["stats"] = report;
+  return t;
+}
+
+}  // namespace lungplan::skeleton
