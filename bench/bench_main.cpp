@@ -1,13 +1,20 @@
 // lungplan-bench: times lungplan's steps on real data and prints one JSON line per measurement.
 // bench/run.py runs it beside the Python peers (scipy, scikit-image) in one run and reports ratios.
 #include <iostream>
+#include <iomanip>
 #include <map>
+#include <random>
+#include <sstream>
+
+#include "core/fs.hpp"
 
 #include "core/cli.hpp"
 #include "core/edt.hpp"
 #include "core/io.hpp"
 #include "core/parallel.hpp"
 #include "core/progress.hpp"
+#include "planner/environment.hpp"
+#include "planner/targets.hpp"
 #include "skeleton/reach.hpp"
 #include "skeleton/thinning.hpp"
 #include "skeleton/tree_builder.hpp"
@@ -41,13 +48,45 @@ int main(int argc, char** argv) {
     cli::configure_app(app);
     std::string what, input;
     int repeats = 3, n_threads = 0;
-    app.add_option("what", what, "edt | thinning | skeleton")->required();
-    app.add_option("input", input, "Mask (NIfTI)")->required();
+    app.add_option("what", what, "edt | thinning | skeleton | targets")->required();
+    app.add_option("input", input, "Mask (NIfTI), or a workspace for targets")->required();
+    int count = 60;
+    std::int64_t seed = 1;
+    double margin = 1.0;
+    std::string out_csv;
+    app.add_option("--count", count, "targets: how many");
+    app.add_option("--seed", seed, "targets: random seed");
+    app.add_option("--margin", margin, "targets: clearance beyond the collision distance (mm)");
+    app.add_option("--out", out_csv, "targets: CSV to write");
     app.add_option("--repeats", repeats, "Best of this many runs");
     app.add_option("--threads", n_threads, "Threads (0 = all)");
     cli::parse(app, argc, argv);
     Progress::set_quiet(true);
     set_threads(n_threads);
+    if (what == "targets") {
+      // Random targets in the lungs, each at least `margin` beyond the collision distance from any
+      // obstacle of its region, as the paper's evaluation picks them (per lobe where lobes are known).
+      const auto env = planner::Environment::load(input, RobotSettings{});
+      std::mt19937_64 rng{std::uint64_t(seed)};
+      const Grid& g = env.grid();
+      std::vector<std::size_t> lung;
+      for (std::size_t n = 0; n < env.lungs().data.size(); ++n)
+        if (env.lungs().data[n]) lung.push_back(n);
+      std::uniform_int_distribution<std::size_t> pick(0, lung.size() - 1);
+      std::uniform_real_distribution<double> jitter(-0.5, 0.5);
+      std::ostringstream csv;
+      csv << "id,x,y,z,region\n" << std::setprecision(10);
+      int made = 0;
+      for (int tries = 0; made < count && tries < 1000000; ++tries) {
+        const Index3 q = g.unlinear(lung[pick(rng)]);
+        const Vec3 p = g.to_world(Vec3(double(q[0]) + jitter(rng), double(q[1]) + jitter(rng), double(q[2]) + jitter(rng)));
+        if (!env.target_problem(p, margin).empty()) continue;
+        ++made;
+        csv << "t" << made << "," << p.x() << "," << p.y() << "," << p.z() << "," << env.region_name(env.region_at(p)) << "\n";
+      }
+      fs::write_text_atomic(out_csv.empty() ? "targets.csv" : out_csv, csv.str());
+      return 0;
+    }
     const Mask mask = io::read_mask(input);
     if (what == "edt") {
       // Distance to the nearest nonzero voxel, as scipy's distance_transform_edt(~mask).

@@ -6,6 +6,7 @@
 #include "core/fs.hpp"
 #include "core/io.hpp"
 #include "phantom/phantom.hpp"
+#include "planner/batch.hpp"
 #include "segmentation/segment.hpp"
 #include "skeleton/reach.hpp"
 #include "skeleton/thinning.hpp"
@@ -104,6 +105,35 @@ void run_reach(StageContext& ctx) {
                 " mm) fits in no airway branch: B is empty");
 }
 
+bool has_targets(const LoadedConfig& c) {
+  return c.config.targets.file || !c.config.targets.points.empty() || c.mode == InputMode::phantom ||
+         (c.mode == InputMode::masks && c.config.input.masks.nodules);
+}
+
+std::vector<planner::Target> stage_targets(const StageContext& ctx) {
+  const auto& t = ctx.config().targets;
+  std::vector<planner::Target> out;
+  if (t.file) out = planner::read_targets_csv(*t.file, t.frame);
+  for (std::size_t i = 0; i < t.points.size(); ++i)
+    out.push_back({"point" + std::to_string(i + 1), planner::to_lps(Vec3(t.points[i][0], t.points[i][1], t.points[i][2]), t.frame)});
+  if (!out.empty()) return out;
+  // The nodules found upstream, in LPS.
+  for (const char* rel : {"phantom/targets.csv", "segmentation/targets.csv"})
+    if (std::filesystem::exists(ctx.input(rel))) return planner::read_targets_csv(ctx.input(rel), "LPS");
+  throw_usage("no targets: give targets.file or targets.points");
+}
+
+void run_plan(StageContext& ctx) {
+  const auto& cfg = ctx.config();
+  const auto env = planner::Environment::load(ctx.workspace(), cfg.robot);
+  const auto targets = stage_targets(ctx);
+  const auto r = planner::plan_targets(env, targets, cfg.planner, int(std::max<std::int64_t>(1, cfg.threads == 0 ? 2 : cfg.threads)),
+                                       ctx.workspace() / "plans");
+  for (const auto& f : r.files) ctx.output("plans/" + f);
+  ctx.report = {{"targets", r.targets}, {"targets_found", r.found}, {"invalid_targets", r.invalid}, {"misses", r.misses},
+                {"planner", cfg.planner.planner}};
+}
+
 }  // namespace
 
 std::vector<StageDef> make_stages() {
@@ -142,6 +172,17 @@ std::vector<StageDef> make_stages() {
                none,
                [](const LoadedConfig&) { return std::vector<std::string>{"reach/reach.json"}; },
                run_reach});
+  s.push_back({"plan",
+               {"plans"},
+               {"phantom", "segmentation", "skeleton", "reach"},
+               [](const LoadedConfig& c) { return c.mode != InputMode::none && has_targets(c); },
+               [](const LoadedConfig& c) {
+                 std::vector<stdfs::path> in;
+                 if (c.config.targets.file) in.push_back(*c.config.targets.file);
+                 return in;
+               },
+               [](const LoadedConfig&) { return std::vector<std::string>{"plans/summary.csv"}; },
+               run_plan});
   return s;
 }
 

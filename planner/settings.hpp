@@ -10,7 +10,7 @@ struct Settings {
   bool first_only = false;           // stop at the first plan instead of improving cost
   std::int64_t seed = 1;
   std::string cost = "risk";         // "risk" (integral of the risk map), "clearance" or "length"
-  double step_mm = 2.0;              // RRT step s along the needle arc
+  double step_mm = 5.0;              // RRT step s along the needle arc
   double tube_step_mm = 0.5;         // step z along the piercing tube
   double pr_start = 0.05;            // Pr_start: new target orientation
   double pr_bias = 0.1;              // Pr_bias: sample from B's cylinders

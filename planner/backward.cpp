@@ -1,0 +1,371 @@
+#include "planner/backward.hpp"
+
+#include <ompl/base/PlannerTerminationCondition.h>
+#include <ompl/datastructures/NearestNeighborsGNAT.h>
+#include <ompl/util/RandomNumbers.h>
+
+#include <atomic>
+#include <cmath>
+#include <map>
+#include <mutex>
+#include <thread>
+
+#include "core/error.hpp"
+#include "planner/search.hpp"
+#include "planner/verify.hpp"
+
+namespace lungplan::planner {
+
+namespace {
+
+struct Node {
+  Vec3 p, t;          // position and insertion direction (toward the target)
+  int parent = -1;    // -1 for a target orientation (a root)
+  double dist = 0;    // needle length from here to the target (DistRRT)
+  double cost = 0;    // cost from here to the target
+  Arc arc;            // from the parent backward to here (length = the step)
+};
+
+struct Shared {
+  std::atomic<double> best_cost{INFINITY};
+  std::atomic<bool> stop{false};
+  std::mutex mutex;
+  Plan best;
+  bool found = false;
+  double first_time = 0;
+  std::vector<HistoryPoint> history;
+  std::string last_violation;
+};
+
+// The spheres of B in an OMPL GNAT for radius queries.
+class SphereIndex {
+ public:
+  explicit SphereIndex(const skeleton::Reach& reach) : reach_(reach) {
+    gnat_.setDistanceFunction([this](const int& a, const int& b) { return (centre(a) - centre(b)).norm(); });
+    for (int i = 0; i < int(reach.spheres.size()); ++i) gnat_.add(i);
+    for (const auto& s : reach.spheres) max_radius_ = std::max(max_radius_, s.radius);
+  }
+  // Spheres whose centre lies within r of p.
+  void near(const Vec3& p, double r, std::vector<int>& out) const {
+    probe_ = p;
+    out.clear();
+    if (!reach_.spheres.empty()) gnat_.nearestR(-1, r, out);
+  }
+  double max_radius() const { return max_radius_; }
+
+ private:
+  Vec3 centre(int i) const { return i < 0 ? probe_ : reach_.spheres[std::size_t(i)].centre; }
+  const skeleton::Reach& reach_;
+  mutable Vec3 probe_ = Vec3::Zero();
+  mutable ompl::NearestNeighborsGNAT<int> gnat_;
+  double max_radius_ = 0;
+};
+
+class BackwardSearch {
+ public:
+  BackwardSearch(const Environment& env, const PlanRequest& req, int region, std::uint32_t seed, Shared& shared,
+                 const SphereIndex& spheres)
+      : env_(env), req_(req), s_(req.settings), region_(region), rng_(seed), shared_(shared), spheres_(spheres),
+        cylinders_(env, req.target), kind_(cost_kind(req.settings.cost)), r_min_(env.robot().needle_min_radius_mm) {
+    const auto& f = env.needle_field(region);
+    box_lo_ = f.grid.to_world(0, 0, 0);
+    box_hi_ = f.grid.to_world(f.grid.size[0] - 1, f.grid.size[1] - 1, f.grid.size[2] - 1);
+    const Vec3 lo = box_lo_.cwiseMin(box_hi_), hi = box_lo_.cwiseMax(box_hi_);
+    box_lo_ = lo, box_hi_ = hi;
+  }
+
+  void run(const ompl::base::PlannerTerminationCondition& ptc, double t0_offset, const std::chrono::steady_clock::time_point& start) {
+    start_ = start;
+    (void)t0_offset;
+    add_root();
+    while (!ptc() && !shared_.stop.load(std::memory_order_relaxed)) {
+      ++counters_["iterations"];
+      step();
+    }
+  }
+
+  json counters() const {
+    json j = json::object();
+    for (const auto& [k, v] : counters_) j[k] = v;
+    j["nodes"] = nodes_.size();
+    return j;
+  }
+
+ private:
+  double uniform() { return rng_.uniform01(); }
+
+  Vec3 random_direction() {
+    Vec3 v(rng_.gaussian01(), rng_.gaussian01(), rng_.gaussian01());
+    while (v.norm() < 1e-9) v = Vec3(rng_.gaussian01(), rng_.gaussian01(), rng_.gaussian01());
+    return v.normalized();
+  }
+
+  // Alg. 2, line 4-5: a new orientation of the needle at the target, the root of another tree.
+  void add_root() {
+    Node root;
+    root.p = req_.target;
+    root.t = random_direction();
+    nodes_.push_back(root);
+    ++counters_["roots"];
+  }
+
+  // Alg. 2, line 10: a point of the planning region -- within the needle's length of the target,
+  // since no needle path reaches farther (the paper samples all of R^3).
+  Vec3 sample_region() {
+    const double reach = env_.robot().needle_max_length_mm;
+    const Vec3 lo = box_lo_.cwiseMax(req_.target - Vec3::Constant(reach)), hi = box_hi_.cwiseMin(req_.target + Vec3::Constant(reach));
+    for (int tries = 0; tries < 1000; ++tries) {
+      const Vec3 x(rng_.uniformReal(lo.x(), hi.x()), rng_.uniformReal(lo.y(), hi.y()), rng_.uniformReal(lo.z(), hi.z()));
+      if ((x - req_.target).norm() <= reach && env_.region_at(x) == region_) return x;
+    }
+    return req_.target;
+  }
+
+  // The node that reaches x along the shortest arc (backward from it), within the needle's length.
+  int nearest(const Vec3& x, Arc& arc_out) const {
+    int best = -1;
+    double best_len = INFINITY;
+    const double max_len = env_.robot().needle_max_length_mm;
+    const double bound = shared_.best_cost.load(std::memory_order_relaxed);
+    for (int i = 0; i < int(nodes_.size()); ++i) {
+      const Node& n = nodes_[std::size_t(i)];
+      const double d = (x - n.p).norm();
+      if (d >= best_len || n.dist >= max_len || n.cost >= bound) continue;
+      const auto arc = arc_through(n.p, -n.t, x, r_min_);
+      if (!arc || arc->length >= best_len) continue;
+      best_len = arc->length;
+      best = i;
+      arc_out = *arc;
+    }
+    return best;
+  }
+
+  // Fig. 6: some sphere of B must be reachable backward from the sample (a), see the sample within
+  // its own funnel of the piercing angle bent by the needle's curvature (b), and be near enough
+  // for what is left of the needle and the tube (c).
+  bool geometric_ok(const Vec3& p, const Vec3& t, double dist) {
+    const auto& robot = env_.robot();
+    const double budget = robot.needle_max_length_mm + robot.tube_max_length_mm - dist;
+    if (budget <= 0) return false;
+    spheres_.near(p, budget + spheres_.max_radius(), near_);
+    const double theta = robot.tube_max_angle_deg * M_PI / 180.0;
+    const auto& reach = env_.reach();
+    for (int i : near_) {
+      const auto& sp = reach.spheres[std::size_t(i)];
+      const Vec3 v = p - sp.centre;
+      const double len = v.norm();
+      if (len - sp.radius > budget) continue;                                                   // (c)
+      if (!in_funnel(p, -t, sp.centre, r_min_, sp.radius + robot.tube_max_length_mm)) continue;  // (a)
+      const Vec3& axis = reach.b[std::size_t(sp.cylinder)].direction;
+      const double angle = len > 1e-9 ? std::acos(std::clamp(v.dot(axis) / len, -1.0, 1.0)) : 0.0;
+      const double allowed = theta + len / r_min_ + (len > sp.radius ? std::asin(sp.radius / len) : M_PI);
+      if (angle > allowed) continue;  // (b)
+      return true;
+    }
+    return false;
+  }
+
+  void step() {
+    const double r = uniform();
+    if (r < s_.pr_start) {  // Alg. 2, line 3
+      add_root();
+      return;
+    }
+    const bool biased = r > 1.0 - s_.pr_bias && !cylinders_.empty();  // Alg. 2, line 6
+    auto u01 = [this] { return uniform(); };
+    const Vec3 x = biased ? cylinders_.sample(u01) : sample_region();
+    Arc arc;
+    const int ni = nearest(x, arc);
+    if (ni < 0) {
+      ++counters_["unreachable_samples"];
+      return;
+    }
+    if (biased && connect_to_b(ni, x)) return;
+    const Node& n = nodes_[std::size_t(ni)];
+    const double len = std::min(s_.step_mm, arc.length);
+    if (n.dist + len > env_.robot().needle_max_length_mm) return;
+    Node q;
+    q.p = arc.point(len);
+    q.t = -arc.tangent(len);
+    q.parent = ni;
+    q.dist = n.dist + len;
+    arc.length = len;
+    q.arc = arc;
+    if (env_.region_at(q.p) != region_) {
+      ++counters_["outside_region"];
+      return;
+    }
+    const ArcCheck chk = check_arc(env_, region_, kind_, arc, 0.0, len);  // Alg. 1, line 5
+    if (!chk.free) {
+      ++counters_["collisions"];
+      return;
+    }
+    q.cost = n.cost + chk.cost;
+    if (q.cost >= shared_.best_cost.load(std::memory_order_relaxed)) return;
+    if (s_.geometric_constraints && !geometric_ok(q.p, q.t, q.dist)) {
+      ++counters_["rejected_by_constraints"];
+      return;
+    }
+    nodes_.push_back(q);  // Alg. 1, line 6
+    const int qi = int(nodes_.size()) - 1;
+    if (!in_p(env_, q.p)) return;  // Alg. 1, line 7
+    ++counters_["tube_attempts"];
+    const TubeResult tube = extend_tube(env_, region_, kind_, {q.p, q.t}, s_.tube_step_mm);
+    if (!tube.ok) {
+      std::string key = "tube_" + tube.failure;
+      std::replace(key.begin(), key.end(), ' ', '_');
+      ++counters_[key];
+      return;
+    }
+    const double total = q.cost + tube.exterior_cost;
+    record(qi, tube, total);
+  }
+
+  // Better than the paper: for a sample x in B, turn from the node as sharply as the needle may
+  // until its tangent points at x, and try a tube from there straight to x.
+  bool connect_to_b(int ni, const Vec3& x) {
+    const Node n = nodes_[std::size_t(ni)];
+    const auto tts = turn_toward(n.p, -n.t, x, r_min_);
+    const auto& robot = env_.robot();
+    if (!tts || tts->straight > robot.tube_max_length_mm || tts->arc.length > 4 * s_.step_mm + 20.0) return false;
+    if (n.dist + tts->arc.length > robot.needle_max_length_mm) return false;
+    if (tts->arc.length < 1e-6 && n.parent < 0) return false;  // the target itself cannot start the needle
+    ++counters_["b_connections"];
+    Node q;
+    const double len = tts->arc.length;
+    q.p = tts->arc.point(len);
+    q.t = -tts->arc.tangent(len);
+    q.parent = ni;
+    q.dist = n.dist + len;
+    q.arc = tts->arc;
+    if (len < 1e-6) return false;
+    if (env_.region_at(q.p) != region_) return false;
+    const ArcCheck chk = check_arc(env_, region_, kind_, q.arc, 0.0, len);
+    if (!chk.free) return false;
+    q.cost = n.cost + chk.cost;
+    if (q.cost >= shared_.best_cost.load(std::memory_order_relaxed)) return false;
+    nodes_.push_back(q);
+    const int qi = int(nodes_.size()) - 1;
+    ++counters_["tube_attempts"];
+    const TubeResult tube = extend_tube(env_, region_, kind_, {q.p, q.t}, s_.tube_step_mm);
+    if (!tube.ok) {
+      std::string key = "tube_" + tube.failure;
+      std::replace(key.begin(), key.end(), ' ', '_');
+      ++counters_[key];
+      ++counters_["connect_" + key];
+      return true;
+    }
+    record(qi, tube, q.cost + tube.exterior_cost);
+    return true;
+  }
+
+  // Alg. 1, line 10: a full plan; keep it when it is the cheapest so far.
+  void record(int qi, const TubeResult& tube, double cost) {
+    std::vector<Pose> needle;
+    for (int i = qi; nodes_[std::size_t(i)].parent >= 0; i = nodes_[std::size_t(i)].parent) {
+      const Node& c = nodes_[std::size_t(i)];
+      const int steps = std::max(1, int(std::ceil(c.arc.length / 0.25)));
+      for (int k = steps; k > 0; --k) {
+        const double s = c.arc.length * k / steps;
+        needle.push_back({c.arc.point(s), -c.arc.tangent(s)});
+      }
+    }
+    const Node* root = &nodes_[std::size_t(qi)];
+    while (root->parent >= 0) root = &nodes_[std::size_t(root->parent)];
+    needle.push_back({req_.target, root->t});
+    const double now = std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
+    std::lock_guard<std::mutex> lock(shared_.mutex);
+    if (cost >= shared_.best_cost.load()) return;
+    Plan plan = assemble(env_, req_.id, req_.target, needle, tube);
+    plan.cost = cost;
+    // Every plan is verified, by the independent checker, before it is kept.
+    const Verdict verdict = verify_in_env(env_, plan);
+    if (!verdict.ok) {
+      ++counters_["plans_failing_verification"];
+      shared_.last_violation = verdict.violations.front();
+      return;
+    }
+    plan.details["verification"] = verdict.measures;
+    shared_.best = std::move(plan);
+    if (!shared_.found) shared_.first_time = now;
+    shared_.found = true;
+    shared_.best_cost = cost;
+    shared_.history.push_back({now, cost});
+    ++counters_["plans"];
+    if (s_.first_only) shared_.stop = true;
+  }
+
+  const Environment& env_;
+  const PlanRequest& req_;
+  const Settings& s_;
+  int region_;
+  ompl::RNG rng_;
+  Shared& shared_;
+  const SphereIndex& spheres_;
+  CylinderSampler cylinders_;
+  CostKind kind_;
+  double r_min_;
+  Vec3 box_lo_, box_hi_;
+  std::vector<Node> nodes_;
+  std::vector<int> near_;
+  std::map<std::string, long> counters_;
+  std::chrono::steady_clock::time_point start_;
+};
+
+}  // namespace
+
+Plan plan_backward(const Environment& env, const PlanRequest& req) {
+  const std::string problem = env.target_problem(req.target, req.settings.target_margin_mm);
+  if (!problem.empty()) {
+    const Vec3& t = req.target;
+    throw_input("target " + req.id + " (" + std::to_string(t.x()) + ", " + std::to_string(t.y()) + ", " + std::to_string(t.z()) +
+                ") LPS: " + problem);
+  }
+  const int region = env.region_at(req.target);
+  (void)env.needle_field(region);  // built before the clock starts
+  const SphereIndex spheres(env.reach());
+  Shared shared;
+  const auto start = std::chrono::steady_clock::now();
+  const auto ptc = ompl::base::timedPlannerTerminationCondition(req.settings.time_limit_s);
+  const int n = std::max(1, req.threads);
+  std::vector<std::unique_ptr<BackwardSearch>> searches;
+  for (int i = 0; i < n; ++i)
+    searches.push_back(std::make_unique<BackwardSearch>(env, req, region, std::uint32_t(req.settings.seed) + 7919u * std::uint32_t(i),
+                                                        shared, spheres));
+  if (n == 1) {
+    searches[0]->run(ptc, 0, start);
+  } else {
+    std::vector<std::thread> workers;
+    for (auto& s : searches) workers.emplace_back([&, ptr = s.get()] { ptr->run(ptc, 0, start); });
+    for (auto& w : workers) w.join();
+  }
+  const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  json counters = json::object();
+  for (const auto& s : searches) {
+    const json c = s->counters();  // items() of a temporary would dangle
+    for (const auto& [k, v] : c.items()) {
+      const long sum = counters.value(k, 0L) + v.get<long>();
+      counters[k] = sum;
+    }
+  }
+  Plan out;
+  if (shared.found) {
+    out = std::move(shared.best);
+    out.time_to_first_plan_s = shared.first_time;
+    out.history = shared.history;
+  } else {
+    out.id = req.id;
+    out.target = req.target;
+    out.details["reason"] = diagnose_miss(env, req.target, counters);
+    if (!shared.last_violation.empty()) out.details["last_violation"] = shared.last_violation;
+  }
+  out.planning_time_s = elapsed;
+  out.details["planner"] = "backward";
+  out.details["region"] = env.region_name(region);
+  out.details["seed"] = req.settings.seed;
+  out.details["threads"] = n;
+  out.details["counters"] = counters;
+  return out;
+}
+
+}  // namespace lungplan::planner

@@ -1,0 +1,64 @@
+#include "planner/batch.hpp"
+
+#include <iomanip>
+#include <sstream>
+
+#include "core/error.hpp"
+#include "core/fs.hpp"
+#include "core/progress.hpp"
+#include "planner/backward.hpp"
+#include "planner/forward.hpp"
+
+namespace lungplan::planner {
+
+Plan plan_one(const Environment& env, const std::string& id, const Vec3& target, const Settings& s, int threads) {
+  PlanRequest req;
+  req.id = id;
+  req.target = target;
+  req.settings = s;
+  req.threads = threads;
+  if (s.planner == "forward") return plan_forward(env, req);
+  return plan_backward(env, req);
+}
+
+BatchResult plan_targets(const Environment& env, const std::vector<Target>& targets, const Settings& s, int threads,
+                         const std::filesystem::path& out) {
+  fs::ensure_dir(out);
+  BatchResult r;
+  std::ostringstream csv;
+  csv << "id,found,time_to_first_plan_s,best_cost,planning_time_s,status,reason\n" << std::setprecision(6);
+  Progress progress("planning", targets.size());
+  for (const auto& t : targets) {
+    ++r.targets;
+    Plan plan;
+    std::string status;
+    try {
+      plan = plan_one(env, t.id, t.lps, s, threads);
+      status = plan.found ? "found" : "not_found";
+    } catch (const Error& e) {
+      if (e.code() != ExitCode::input) throw;
+      plan.id = t.id;
+      plan.target = t.lps;
+      plan.details["reason"] = e.what();
+      status = "invalid_target";
+      ++r.invalid;
+    }
+    if (plan.found) ++r.found;
+    else r.misses.push_back({{"id", t.id}, {"status", status}, {"reason", plan.details.value("reason", "")}});
+    json j = plan.to_json(env.robot());
+    if (status == "invalid_target") j["status"] = "invalid_target";
+    const std::string file = t.id + ".json";
+    write_json_atomic(out / file, j);
+    r.files.push_back(file);
+    std::string reason = plan.details.value("reason", "");
+    std::replace(reason.begin(), reason.end(), ',', ';');
+    csv << t.id << "," << (plan.found ? 1 : 0) << "," << (plan.found ? plan.time_to_first_plan_s : 0.0) << ","
+        << (plan.found ? plan.cost : 0.0) << "," << plan.planning_time_s << "," << status << "," << reason << "\n";
+    progress.advance();
+  }
+  fs::write_text_atomic(out / "summary.csv", csv.str());
+  r.files.push_back("summary.csv");
+  return r;
+}
+
+}  // namespace lungplan::planner

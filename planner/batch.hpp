@@ -1,0 +1,27 @@
+#pragma once
+// Planning for a list of targets: one plan file per target and plans/summary.csv.
+#include <filesystem>
+#include <string>
+#include <vector>
+
+#include "planner/environment.hpp"
+#include "planner/plan.hpp"
+#include "planner/settings.hpp"
+#include "planner/targets.hpp"
+
+namespace lungplan::planner {
+
+struct BatchResult {
+  int targets = 0, found = 0, invalid = 0;
+  std::vector<std::string> files;  // written, relative to the output folder
+  json misses = json::array();     // id and reason of every target without a plan
+};
+
+// Plans each target (backward or forward as settings say), writes out_dir/<id>.json (atomically)
+// and out_dir/summary.csv. Targets that cannot be planned for are recorded as invalid.
+BatchResult plan_targets(const Environment& env, const std::vector<Target>& targets, const Settings& settings, int threads,
+                         const std::filesystem::path& out_dir);
+
+Plan plan_one(const Environment& env, const std::string& id, const Vec3& target, const Settings& settings, int threads);
+
+}  // namespace lungplan::planner

@@ -1,0 +1,102 @@
+#include "planner/environment.hpp"
+
+#include <cmath>
+
+#include "core/edt.hpp"
+#include "core/error.hpp"
+#include "core/filters.hpp"
+#include "core/io.hpp"
+#include "segmentation/segment.hpp"
+
+namespace lungplan::planner {
+
+namespace stdfs = std::filesystem;
+
+double DistanceField::lower_bound(const Vec3& p) const {
+  const Vec3 c = grid.to_index(p);
+  const auto i = std::int64_t(std::llround(c.x())), j = std::int64_t(std::llround(c.y())), k = std::int64_t(std::llround(c.z()));
+  if (!grid.contains(i, j, k)) return 0.0;
+  return double(dist(i, j, k)) - (p - grid.to_world(i, j, k)).norm();
+}
+
+DistanceField make_field(const Mask& obstacle, const Box& box) {
+  DistanceField f;
+  f.grid = crop_grid(obstacle.grid, box);
+  f.dist = distance_transform(crop(obstacle, box), Feature::nonzero);
+  return f;
+}
+
+Environment Environment::load(const stdfs::path& ws, const RobotSettings& robot) {
+  Environment env;
+  env.robot_ = robot;
+  const stdfs::path seg = ws / "segmentation";
+  env.lungs_ = io::read_mask(seg / "lungs.nii.gz");
+  const Grid& g = env.lungs_.grid;
+  env.airways_ = io::read_mask_on_grid(seg / "airways.nii.gz", g);
+  env.vessels_ = io::read_mask_on_grid(seg / "vessels.nii.gz", g);
+  env.obstacles_ = io::read_mask_on_grid(seg / "obstacles.nii.gz", g);
+  env.risk_ = io::read_float(seg / "risk.nii.gz");
+  if (!env.risk_.grid.same_as(g)) throw_input("'" + (seg / "risk.nii.gz").string() + "' is not on the lungs' grid");
+  env.tree_ = Tree::read(ws / "skeleton/airway_tree.json");
+  env.reach_ = skeleton::Reach::read(ws / "reach/reach.json");
+  if (stdfs::exists(seg / "labels.json")) env.region_names_ = read_json_file(seg / "labels.json").value("lungs", json::object());
+  // The tube's obstacles: large vessels, anywhere near the lungs.
+  Box box = bounding_box(env.lungs_).grown(std::int64_t(std::ceil(60.0 / g.spacing.minCoeff())), g);
+  if (box.empty()) throw_input("the workspace's lung mask is empty");
+  env.vessels_field_ = make_field(env.vessels_, box);
+  env.airways_field_ = make_field(env.airways_, box);
+  return env;
+}
+
+std::string Environment::region_name(int label) const {
+  const std::string key = std::to_string(label);
+  return region_names_.contains(key) ? region_names_[key].get<std::string>() : "region " + key;
+}
+
+const DistanceField& Environment::needle_field(int region) const {
+  std::lock_guard<std::mutex> lock(*fields_mutex_);
+  auto& slot = needle_fields_[region];
+  if (!slot) {
+    Mask in_region(lungs_.grid, 0);
+    for (std::size_t n = 0; n < in_region.data.size(); ++n) in_region.data[n] = lungs_.data[n] == region;
+    // The region's box, grown so that its outside (an obstacle) surrounds it.
+    const Box box = bounding_box(in_region).grown(3, lungs_.grid);
+    Mask blocked(lungs_.grid, 0);
+    for (std::size_t n = 0; n < blocked.data.size(); ++n)
+      blocked.data[n] = !in_region.data[n] || obstacles_.data[n] != segmentation::kFree;
+    slot = std::make_unique<DistanceField>(make_field(blocked, box));
+  }
+  return *slot;
+}
+
+double Environment::cost_density(CostKind kind, int region, const Vec3& p) const {
+  switch (kind) {
+    case CostKind::risk: return double(risk_at(p));
+    case CostKind::clearance: {
+      // Nearness to obstacles: 1 at the collision distance, falling to 0 five millimetres away.
+      const double c = needle_clearance(region, p);
+      return std::clamp(1.0 - c / 5.0, 0.0, 1.0);
+    }
+    case CostKind::length: return 1.0;
+  }
+  return 0;
+}
+
+std::string Environment::target_problem(const Vec3& t, double margin) const {
+  const Index3 q = grid().nearest_index(t);
+  if (!grid().contains(q[0], q[1], q[2])) return "the target lies outside the volume (" + grid().describe() + ")";
+  const int region = region_at(t);
+  if (region == 0) return "the target lies outside the lungs";
+  const std::uint8_t o = obstacles_.at_world(t, segmentation::kOutsideLung);
+  if (o == segmentation::kObstacleVessel) return "the target lies inside a large vessel";
+  if (o == segmentation::kObstacleAirway) return "the target lies inside an airway";
+  if (o == segmentation::kObstacleFissure) return "the target lies on a fissure";
+  const double c = needle_field(region).lower_bound(t);
+  if (c <= r_voxel() + margin) {
+    return "the target lies " + std::to_string(c) + " mm from an obstacle of " + region_name(region) +
+           ", within the collision distance " + std::to_string(r_voxel() + margin) + " mm";
+  }
+  return "";
+}
+
+}  // namespace lungplan::planner

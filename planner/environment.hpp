@@ -1,0 +1,95 @@
+#pragma once
+// What the planner plans in: the workspace's masks, risk map, airway tree and reach sets, with
+// constant-time clearance lookups from exact distance transforms (instead of the paper's
+// nearest-neighbour search over obstacle voxels).
+//
+// Collision (Eq. 1): a point is in collision when it lies within r_voxel (half the voxel
+// diagonal plus the needle's radius) of an obstacle voxel's centre. The distance transform
+// gives the distance D(c) from each voxel centre c to the nearest obstacle centre; for a point
+// p whose nearest voxel centre is c, the nearest obstacle is at least D(c) - |p - c| away, so
+// the test `D(c) - |p - c| > r_voxel` never accepts a point that is in collision.
+#include <filesystem>
+#include <map>
+#include <memory>
+#include <mutex>
+#include <optional>
+#include <string>
+
+#include "core/filters.hpp"
+#include "core/robot.hpp"
+#include "core/tree.hpp"
+#include "core/volume.hpp"
+#include "skeleton/reach.hpp"
+
+namespace lungplan::planner {
+
+enum class CostKind { risk, clearance, length };
+
+// A distance field over a box of the grid (0 on obstacles; beyond the box, 0).
+struct DistanceField {
+  Grid grid;           // the box
+  FloatVolume dist;    // mm
+  // Lower bound on the distance from p to the nearest obstacle voxel centre.
+  double lower_bound(const Vec3& p) const;
+};
+
+class Environment {
+ public:
+  // Reads segmentation/, skeleton/airway_tree.json and reach/reach.json of a workspace.
+  static Environment load(const std::filesystem::path& workspace, const RobotSettings& robot);
+
+  const Grid& grid() const { return lungs_.grid; }
+  const RobotSettings& robot() const { return robot_; }
+  double r_voxel() const { return grid().half_diagonal() + 0.5 * robot_.needle_diameter_mm; }
+  double r_tube_voxel() const { return grid().half_diagonal() + 0.5 * robot_.tube_diameter_mm; }
+
+  // The planning region (lung or lobe label) at a point, 0 outside.
+  int region_at(const Vec3& p) const { return lungs_.at_world(p, 0); }
+  std::string region_name(int label) const;
+  bool in_airway(const Vec3& p) const { return airways_.at_world(p, 0) != 0; }
+  bool in_lung(const Vec3& p) const { return region_at(p) != 0; }
+  float risk_at(const Vec3& p) const { return risk_.at_world(p, 0.0f); }
+
+  // Needle obstacles for a planning region: airways, large vessels, fissures and everything
+  // outside the region. Built on first use per region (thread-safe).
+  const DistanceField& needle_field(int region) const;
+  // Large vessels alone (the piercing tube's obstacles).
+  const DistanceField& vessel_field() const { return vessels_field_; }
+
+  bool needle_free(int region, const Vec3& p) const { return needle_field(region).lower_bound(p) > r_voxel(); }
+  double needle_clearance(int region, const Vec3& p) const { return needle_field(region).lower_bound(p) - r_voxel(); }
+  bool tube_free(const Vec3& p) const { return vessels_field_.lower_bound(p) > r_tube_voxel(); }
+  // The airway's wall: within this of the lumen a tube is piercing out, even where the lung mask
+  // (the pleura) leaves the tissue around a central bronchus out.
+  bool in_airway_wall(const Vec3& p) const { return airways_field_.lower_bound(p) <= kWallMm; }
+  static constexpr double kWallMm = 2.0;
+  // Cost density at a point for the chosen cost (per mm of path).
+  double cost_density(CostKind kind, int region, const Vec3& p) const;
+
+  // Why a target cannot be planned for ("" when it can).
+  std::string target_problem(const Vec3& target, double margin_mm) const;
+
+  const Tree& airway_tree() const { return tree_; }
+  const skeleton::Reach& reach() const { return reach_; }
+  const Mask& lungs() const { return lungs_; }
+  const Mask& airways() const { return airways_; }
+  const Mask& vessels() const { return vessels_; }
+  const Mask& obstacles() const { return obstacles_; }
+  json region_names() const { return region_names_; }
+
+ private:
+  RobotSettings robot_;
+  Mask lungs_, airways_, vessels_, obstacles_;
+  FloatVolume risk_;
+  Tree tree_;
+  skeleton::Reach reach_;
+  DistanceField vessels_field_;
+  DistanceField airways_field_;
+  json region_names_ = json::object();
+  mutable std::map<int, std::unique_ptr<DistanceField>> needle_fields_;
+  std::unique_ptr<std::mutex> fields_mutex_ = std::make_unique<std::mutex>();
+};
+
+DistanceField make_field(const Mask& obstacle, const Box& box);
+
+}  // namespace lungplan::planner

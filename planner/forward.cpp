@@ -1,0 +1,240 @@
+#include "planner/forward.hpp"
+
+#include <ompl/base/PlannerTerminationCondition.h>
+#include <ompl/util/RandomNumbers.h>
+
+#include <atomic>
+#include <chrono>
+#include <cmath>
+#include <map>
+#include <mutex>
+#include <thread>
+
+#include "core/error.hpp"
+#include "planner/search.hpp"
+#include "planner/verify.hpp"
+
+namespace lungplan::planner {
+
+namespace {
+
+struct FNode {
+  Vec3 p, t;
+  int parent = -1;
+  double dist = 0, cost = 0;
+  Arc arc;  // from the parent forward to here
+};
+
+struct Best {
+  std::atomic<double> cost{INFINITY};
+  std::atomic<bool> stop{false};
+  std::mutex mutex;
+  Plan plan;
+  bool found = false;
+  double first_time = 0;
+  std::vector<HistoryPoint> history;
+};
+
+class ForwardSearch {
+ public:
+  ForwardSearch(const Environment& env, const PlanRequest& req, int region, std::uint32_t seed, Best& best)
+      : env_(env), req_(req), s_(req.settings), region_(region), rng_(seed), best_(best), cylinders_(env.reach()),
+        kind_(cost_kind(req.settings.cost)), r_min_(env.robot().needle_min_radius_mm) {}
+
+  void run(const ompl::base::PlannerTerminationCondition& ptc, std::chrono::steady_clock::time_point start) {
+    start_ = start;
+    if (cylinders_.empty()) return;
+    while (!ptc() && !best_.stop.load()) {
+      TubeResult tube;
+      Pose tip;
+      if (!sample_start(tube, tip)) continue;
+      ++counters_["starts"];
+      grow(ptc, tube, tip);
+    }
+  }
+
+  json counters() const {
+    json j = json::object();
+    for (const auto& [k, v] : counters_) j[k] = v;
+    return j;
+  }
+
+ private:
+  double u() { return rng_.uniform01(); }
+
+  // A bronchoscope tip in B and a tube from it within the piercing angle, validated by the same
+  // tube check the backward planner uses.
+  bool sample_start(TubeResult& tube, Pose& tip) {
+    ++counters_["start_samples"];
+    auto u01 = [this] { return u(); };
+    const Vec3 base = cylinders_.sample(u01);
+    int c = -1;
+    const auto& b = env_.reach().b;
+    for (std::size_t i = 0; i < b.size() && c < 0; ++i)
+      if (skeleton::inside(b[i], base)) c = int(i);
+    if (c < 0) return false;
+    const double theta = env_.robot().tube_max_angle_deg * M_PI / 180.0;
+    // A direction uniform in the cone of half-angle theta around the cylinder's axis.
+    const double cos_t = 1.0 - u() * (1.0 - std::cos(theta));
+    const double sin_t = std::sqrt(std::max(0.0, 1.0 - cos_t * cos_t)), phi = 2 * M_PI * u();
+    const Vec3 axis = b[std::size_t(c)].direction, e1 = perpendicular(axis), e2 = axis.cross(e1);
+    const Vec3 d = (cos_t * axis + sin_t * (std::cos(phi) * e1 + std::sin(phi) * e2)).normalized();
+    tip = {base + u() * env_.robot().tube_max_length_mm * d, d};
+    if (env_.region_at(tip.p) != region_ || !env_.needle_free(region_, tip.p)) return false;
+    tube = extend_tube(env_, region_, kind_, tip, s_.tube_step_mm);
+    if (!tube.ok) {
+      ++counters_["start_tube_" + tube.failure];
+      return false;
+    }
+    return true;
+  }
+
+  // A sample in the needle's reachable workspace from the tube's tip.
+  Vec3 sample_workspace(const Pose& tip) {
+    const double reach = env_.robot().needle_max_length_mm;
+    for (int tries = 0; tries < 200; ++tries) {
+      Vec3 v(rng_.gaussian01(), rng_.gaussian01(), rng_.gaussian01());
+      v = v.normalized() * reach * std::cbrt(u());
+      const Vec3 x = tip.p + v;
+      if (env_.region_at(x) == region_ && in_funnel(tip.p, tip.t, x, r_min_)) return x;
+    }
+    return req_.target;
+  }
+
+  void grow(const ompl::base::PlannerTerminationCondition& ptc, const TubeResult& tube, const Pose& tip) {
+    std::vector<FNode> nodes{{tip.p, tip.t, -1, 0, tube.exterior_cost, Arc{}}};
+    const auto give_up = std::chrono::steady_clock::now() + std::chrono::duration<double>(s_.forward_start_timeout_s);
+    const double max_len = env_.robot().needle_max_length_mm;
+    while (!ptc() && !best_.stop.load() && std::chrono::steady_clock::now() < give_up) {
+      ++counters_["iterations"];
+      const bool goal = u() < s_.pr_bias;
+      const Vec3 x = goal ? req_.target : sample_workspace(tip);
+      int ni = -1;
+      Arc arc;
+      double best_len = INFINITY;
+      const double bound = best_.cost.load();
+      for (int i = 0; i < int(nodes.size()); ++i) {
+        const FNode& n = nodes[std::size_t(i)];
+        if ((x - n.p).norm() >= best_len || n.cost >= bound) continue;
+        const auto a = arc_through(n.p, n.t, x, r_min_);
+        if (!a || a->length >= best_len || n.dist + std::min(a->length, s_.step_mm) > max_len) continue;
+        best_len = a->length;
+        ni = i;
+        arc = *a;
+      }
+      if (ni < 0) continue;
+      const FNode n = nodes[std::size_t(ni)];
+      const bool reaches = goal && arc.length <= s_.step_mm;
+      const double len = std::min(s_.step_mm, arc.length);
+      const ArcCheck chk = check_arc(env_, region_, kind_, arc, 0.0, len);
+      if (!chk.free) {
+        ++counters_["collisions"];
+        continue;
+      }
+      FNode q{arc.point(len), arc.tangent(len), ni, n.dist + len, n.cost + chk.cost, arc};
+      q.arc.length = len;
+      if (reaches) q.p = req_.target;
+      nodes.push_back(q);
+      if (reaches) record(nodes, int(nodes.size()) - 1, tube);
+    }
+    counters_["nodes"] += long(nodes.size());
+  }
+
+  void record(const std::vector<FNode>& nodes, int last, const TubeResult& tube) {
+    std::vector<Pose> needle;
+    for (int i = last; i >= 0; i = nodes[std::size_t(i)].parent) {
+      const FNode& c = nodes[std::size_t(i)];
+      if (c.parent < 0) {
+        needle.push_back({c.p, c.t});
+        break;
+      }
+      const int steps = std::max(1, int(std::ceil(c.arc.length / 0.25)));
+      for (int k = steps; k > 0; --k) {
+        const double s = c.arc.length * k / steps;
+        needle.push_back({c.arc.point(s), c.arc.tangent(s)});
+      }
+    }
+    std::reverse(needle.begin(), needle.end());
+    const double cost = nodes[std::size_t(last)].cost;
+    const double now = std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
+    std::lock_guard<std::mutex> lock(best_.mutex);
+    if (cost >= best_.cost.load()) return;
+    Plan plan = assemble(env_, req_.id, req_.target, needle, tube);
+    plan.cost = cost;
+    const Verdict verdict = verify_in_env(env_, plan);
+    if (!verdict.ok) {
+      ++counters_["plans_failing_verification"];
+      return;
+    }
+    plan.details["verification"] = verdict.measures;
+    best_.plan = std::move(plan);
+    if (!best_.found) best_.first_time = now;
+    best_.found = true;
+    best_.cost = cost;
+    best_.history.push_back({now, cost});
+    ++counters_["plans"];
+    if (s_.first_only) best_.stop = true;
+  }
+
+  const Environment& env_;
+  const PlanRequest& req_;
+  const Settings& s_;
+  int region_;
+  ompl::RNG rng_;
+  Best& best_;
+  CylinderSampler cylinders_;
+  CostKind kind_;
+  double r_min_;
+  std::map<std::string, long> counters_;
+  std::chrono::steady_clock::time_point start_;
+};
+
+}  // namespace
+
+Plan plan_forward(const Environment& env, const PlanRequest& req) {
+  const std::string problem = env.target_problem(req.target, req.settings.target_margin_mm);
+  if (!problem.empty()) throw_input("target " + req.id + ": " + problem);
+  const int region = env.region_at(req.target);
+  (void)env.needle_field(region);
+  Best best;
+  const auto start = std::chrono::steady_clock::now();
+  const auto ptc = ompl::base::timedPlannerTerminationCondition(req.settings.time_limit_s);
+  const int n = std::max(1, req.threads);
+  std::vector<std::unique_ptr<ForwardSearch>> searches;
+  for (int i = 0; i < n; ++i)
+    searches.push_back(std::make_unique<ForwardSearch>(env, req, region, std::uint32_t(req.settings.seed) + 7919u * std::uint32_t(i), best));
+  if (n == 1) {
+    searches[0]->run(ptc, start);
+  } else {
+    std::vector<std::thread> workers;
+    for (auto& s : searches) workers.emplace_back([&, ptr = s.get()] { ptr->run(ptc, start); });
+    for (auto& w : workers) w.join();
+  }
+  json counters = json::object();
+  for (const auto& s : searches) {
+    const json c = s->counters();  // items() of a temporary would dangle
+    for (const auto& [k, v] : c.items()) {
+      const long sum = counters.value(k, 0L) + v.get<long>();
+      counters[k] = sum;
+    }
+  }
+  Plan out;
+  if (best.found) {
+    out = std::move(best.plan);
+    out.time_to_first_plan_s = best.first_time;
+    out.history = best.history;
+  } else {
+    out.id = req.id;
+    out.target = req.target;
+    out.details["reason"] = diagnose_miss(env, req.target, counters);
+  }
+  out.planning_time_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  out.details["planner"] = "forward";
+  out.details["region"] = env.region_name(region);
+  out.details["seed"] = req.settings.seed;
+  out.details["threads"] = n;
+  out.details["counters"] = counters;
+  return out;
+}
+
+}  // namespace lungplan::planner

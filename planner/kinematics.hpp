@@ -1,0 +1,58 @@
+#pragma once
+// Needle kinematics: constant-curvature arcs of at least the minimum radius (a bevel-tip needle
+// under duty-cycled rotation), steering from a pose to a point, and the reachable funnel.
+#include <cmath>
+#include <optional>
+#include <vector>
+
+#include "core/grid.hpp"
+
+namespace lungplan::planner {
+
+struct Pose {
+  Vec3 p = Vec3::Zero();
+  Vec3 t = Vec3::UnitZ();  // unit direction of insertion
+};
+
+// A circular arc (or a straight segment when radius is infinite) from `start` with unit tangent
+// `dir`, bending toward the unit normal `normal`.
+struct Arc {
+  Vec3 start = Vec3::Zero(), dir = Vec3::UnitZ(), normal = Vec3::UnitX();
+  double radius = INFINITY;
+  double length = 0;
+  Vec3 point(double s) const {
+    if (!std::isfinite(radius)) return start + s * dir;
+    const double a = s / radius;
+    return start + radius * std::sin(a) * dir + radius * (1.0 - std::cos(a)) * normal;
+  }
+  Vec3 tangent(double s) const {
+    if (!std::isfinite(radius)) return dir;
+    const double a = s / radius;
+    return std::cos(a) * dir + std::sin(a) * normal;
+  }
+};
+
+// The arc leaving `p` along `d` that passes through `x`, if its radius is at least r_min and it
+// turns by at most a half circle.
+std::optional<Arc> arc_through(const Vec3& p, const Vec3& d, const Vec3& x, double r_min);
+
+// A turn then a straight line: the arc of radius r leaving p along d, up to the point where its
+// tangent passes through x (a planar curve-straight path, as Dubins paths are made). Returns the
+// arc (its length the turn) and the straight length, or nothing when x lies inside the circle.
+struct TurnThenStraight {
+  Arc arc;
+  double straight = 0;
+};
+std::optional<TurnThenStraight> turn_toward(const Vec3& p, const Vec3& d, const Vec3& x, double r);
+
+// Whether x can be reached from pose (p, d) by such an arc: the funnel of the needle's
+// workspace. `slack` widens it by a ball of that radius around x.
+bool in_funnel(const Vec3& p, const Vec3& d, const Vec3& x, double r_min, double slack = 0);
+
+// Unit vector perpendicular to d.
+Vec3 perpendicular(const Vec3& d);
+
+// Frames along a path: z = direction, x transported along the path (no twist).
+std::vector<Mat3> frames_along(const std::vector<Vec3>& directions);
+
+}  // namespace lungplan::planner

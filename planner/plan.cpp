@@ -1,0 +1,128 @@
+#include "planner/plan.hpp"
+
+#include <cmath>
+
+#include "core/error.hpp"
+
+namespace lungplan::planner {
+
+namespace {
+
+double path_length(const std::vector<Pose>& v) {
+  double l = 0;
+  for (std::size_t i = 1; i < v.size(); ++i) l += (v[i].p - v[i - 1].p).norm();
+  return l;
+}
+
+json poses_json(const std::vector<Pose>& poses) {
+  std::vector<Vec3> dirs;
+  for (const auto& q : poses) dirs.push_back(q.t);
+  const auto frames = frames_along(dirs);
+  json out = json::array();
+  for (std::size_t i = 0; i < poses.size(); ++i) {
+    json m = json::array();
+    for (int r = 0; r < 3; ++r) {
+      for (int c = 0; c < 3; ++c) m.push_back(frames[i](r, c));
+      m.push_back(poses[i].p[r]);
+    }
+    for (double v : {0.0, 0.0, 0.0, 1.0}) m.push_back(v);
+    out.push_back(m);
+  }
+  return out;
+}
+
+std::vector<Pose> poses_from(const json& j, const std::string& what) {
+  std::vector<Pose> out;
+  if (!j.is_array()) throw_input(what + " must be a list of poses");
+  for (const auto& m : j) {
+    if (!m.is_array() || m.size() != 16) throw_input(what + ": each pose must be 16 numbers (a 4x4 matrix row by row)");
+    Pose q;
+    for (int r = 0; r < 3; ++r) {
+      q.p[r] = m[std::size_t(r * 4 + 3)].get<double>();
+      q.t[r] = m[std::size_t(r * 4 + 2)].get<double>();
+    }
+    if (std::abs(q.t.norm() - 1.0) > 1e-3) throw_input(what + ": a pose's third column is not a unit direction");
+    out.push_back(q);
+  }
+  return out;
+}
+
+}  // namespace
+
+double Plan::needle_length() const { return path_length(needle); }
+double Plan::tube_length() const { return path_length(tube); }
+
+json Plan::to_json(const RobotSettings& robot) const {
+  json j{{"format", kPlanFormat},
+         {"coordinate_system", "LPS"},
+         {"id", id},
+         {"target", lungplan::to_json(target)},
+         {"status", found ? "found" : "not_found"},
+         {"robot",
+          {{"bronchoscope_diameter_mm", robot.bronchoscope_diameter_mm}, {"tube_diameter_mm", robot.tube_diameter_mm},
+           {"tube_max_length_mm", robot.tube_max_length_mm}, {"tube_max_angle_deg", robot.tube_max_angle_deg},
+           {"needle_diameter_mm", robot.needle_diameter_mm}, {"needle_max_length_mm", robot.needle_max_length_mm},
+           {"needle_min_radius_mm", robot.needle_min_radius_mm}}},
+         {"planning_time_s", planning_time_s}};
+  if (found) {
+    j["cost"] = cost;
+    j["time_to_first_plan_s"] = time_to_first_plan_s;
+    j["stages"] = {{"bronchoscope", poses_json(bronchoscope)}, {"tube", poses_json(tube)}, {"needle", poses_json(needle)}};
+    j["lengths_mm"] = {{"tube", tube_length()}, {"needle", needle_length()}};
+    json h = json::array();
+    for (const auto& p : history) h.push_back({{"time_s", p.time_s}, {"cost", p.cost}});
+    j["history"] = h;
+  }
+  j["details"] = details;
+  return j;
+}
+
+Plan Plan::from_json(const json& j, const std::string& src) {
+  if (!j.is_object() || j.value("format", "") != kPlanFormat)
+    throw_input("'" + src + "' is not a plan of format " + kPlanFormat + " (format " +
+                (j.is_object() && j.contains("format") ? j["format"].dump() : std::string("missing")) + ")");
+  Plan p;
+  try {
+    if (j.value("coordinate_system", "") != "LPS") throw_input("'" + src + "': coordinate_system must be LPS");
+    p.id = j.value("id", "");
+    p.target = vec3_from_json(j.at("target"), src + " target");
+    p.found = j.at("status").get<std::string>() == "found";
+    if (!p.found) return p;
+    p.cost = j.value("cost", 0.0);
+    p.time_to_first_plan_s = j.value("time_to_first_plan_s", 0.0);
+    const auto& st = j.at("stages");
+    for (const char* name : {"bronchoscope", "tube", "needle"})
+      if (!st.contains(name) || st[name].empty()) throw_input("'" + src + "': the plan has no " + name + " stage");
+    p.bronchoscope = poses_from(st.at("bronchoscope"), src + " bronchoscope");
+    p.tube = poses_from(st.at("tube"), src + " tube");
+    p.needle = poses_from(st.at("needle"), src + " needle");
+    for (const auto& h : j.value("history", json::array())) p.history.push_back({h.at("time_s").get<double>(), h.at("cost").get<double>()});
+    p.details = j.value("details", json::object());
+  } catch (const json::exception& e) {
+    throw_input("'" + src + "' is not a valid plan: " + e.what());
+  }
+  return p;
+}
+
+Plan Plan::read(const std::filesystem::path& path) { return from_json(read_json_file(path), path.string()); }
+
+std::vector<Pose> resample(const std::vector<Pose>& poses, double max_step) {
+  std::vector<Pose> out;
+  if (poses.empty()) return out;
+  out.push_back(poses.front());
+  for (std::size_t i = 1; i < poses.size(); ++i) {
+    const Pose& a = poses[i - 1];
+    const Pose& b = poses[i];
+    const double d = (b.p - a.p).norm();
+    const int n = std::max(1, int(std::ceil(d / max_step - 1e-9)));
+    for (int q = 1; q <= n; ++q) {
+      const double s = double(q) / n;
+      Vec3 t = ((1 - s) * a.t + s * b.t);
+      t = t.norm() > 1e-9 ? Vec3(t.normalized()) : b.t;
+      out.push_back({a.p + s * (b.p - a.p), t});
+    }
+  }
+  return out;
+}
+
+}  // namespace lungplan::planner

@@ -1,0 +1,158 @@
+#include "planner/search.hpp"
+
+#include <algorithm>
+#include <cmath>
+
+#include "core/error.hpp"
+#include "skeleton/reach.hpp"
+
+namespace lungplan::planner {
+
+CostKind cost_kind(const std::string& name) {
+  if (name == "risk") return CostKind::risk;
+  if (name == "clearance") return CostKind::clearance;
+  if (name == "length") return CostKind::length;
+  throw_usage("unknown cost '" + name + "'; use risk, clearance or length");
+}
+
+ArcCheck check_arc(const Environment& env, int region, CostKind kind, const Arc& arc, double s0, double s1) {
+  ArcCheck r;
+  const double step = std::min(0.5, 0.5 * env.r_voxel());
+  const int n = std::max(1, int(std::ceil((s1 - s0) / step)));
+  const double ds = (s1 - s0) / n;
+  for (int q = 0; q <= n; ++q) {
+    const Vec3 p = arc.point(s0 + q * ds);
+    if (!env.needle_free(region, p)) return r;
+    const double w = (q == 0 || q == n) ? 0.5 : 1.0;
+    r.cost += w * ds * env.cost_density(kind, region, p);
+  }
+  r.free = true;
+  return r;
+}
+
+bool in_p(const Environment& env, const Vec3& p) {
+  for (const auto& c : env.reach().p)
+    if (skeleton::inside(c, p)) return true;
+  return false;
+}
+
+TubeResult extend_tube(const Environment& env, int region, CostKind kind, const Pose& start, double z) {
+  TubeResult r;
+  const auto& robot = env.robot();
+  const double max_angle = robot.tube_max_angle_deg * M_PI / 180.0;
+  const auto& b = env.reach().b;
+  bool entered = false;
+  r.failure = "no B";
+  for (double s = z; s <= robot.tube_max_length_mm + 1e-9; s += z) {
+    const Vec3 p = start.p - s * start.t;
+    if (!env.in_airway(p)) {
+      if (entered) {
+        r.failure = "left airway";
+        return r;
+      }
+      if (!env.tube_free(p)) {
+        r.failure = s < 10 ? "vessel_near" : s < 25 ? "vessel_mid" : "vessel_far";
+        return r;
+      }
+      // As in the paper, the tube is checked against the large vessels only; how much of it runs
+      // outside the lung mask (around a central bronchus) is recorded.
+      if (!env.in_lung(p) && !env.in_airway_wall(p)) r.outside_lung_mm += z;
+      r.exterior_cost += z * env.cost_density(kind, region, p);
+      continue;
+    }
+    entered = true;
+    for (std::size_t c = 0; c < b.size(); ++c) {
+      if (!skeleton::inside(b[c], p)) continue;
+      // The tube leaves the bronchoscope along t; the bronchoscope points along the cylinder.
+      if (std::acos(std::clamp(start.t.dot(b[c].direction), -1.0, 1.0)) > max_angle) {
+        r.failure = "angle";
+        continue;
+      }
+      r.ok = true;
+      r.cylinder = int(c);
+      r.base = p;
+      r.failure.clear();
+      return r;
+    }
+  }
+  return r;
+}
+
+Plan assemble(const Environment& env, const std::string& id, const Vec3& target, const std::vector<Pose>& needle,
+              const TubeResult& tube) {
+  Plan plan;
+  plan.id = id;
+  plan.target = target;
+  plan.found = true;
+  plan.needle = resample(needle, 0.5);
+  plan.needle.back().p = target;
+  const Pose& n0 = plan.needle.front();
+  plan.tube = resample({{tube.base, n0.t}, n0}, 1.0);
+  const auto& cyl = env.reach().b[std::size_t(tube.cylinder)];
+  const auto path = skeleton::bronchoscope_path(env.airway_tree(), env.reach(), tube.cylinder, tube.base, 2.0);
+  for (std::size_t i = 0; i < path.size(); ++i) {
+    Vec3 d = i + 1 < path.size() ? Vec3(path[i + 1] - path[i]) : cyl.direction;
+    d = d.norm() > 1e-9 ? Vec3(d.normalized()) : cyl.direction;
+    plan.bronchoscope.push_back({path[i], d});
+  }
+  // The tip points along its cylinder's axis.
+  plan.bronchoscope.back().t = cyl.direction;
+  plan.details["cylinder"] = tube.cylinder;
+  plan.details["airway_edge"] = cyl.edge;
+  return plan;
+}
+
+CylinderSampler::CylinderSampler(const skeleton::Reach& reach) : reach_(reach) {
+  double acc = 0;
+  for (const auto& c : reach.b) {
+    const double r = std::max(c.radius, 0.25);
+    acc += M_PI * r * r * c.length;
+    cumulative_.push_back(acc);
+  }
+}
+
+CylinderSampler::CylinderSampler(const Environment& env, const Vec3& target) : reach_(env.reach()) {
+  const double range = env.robot().needle_max_length_mm + env.robot().tube_max_length_mm;
+  double acc = 0;
+  for (const auto& c : reach_.b) {
+    bool useful = skeleton::distance_to_axis(c, target) <= range;
+    if (useful) {
+      // Lung within a few millimetres of the cylinder's wall somewhere along it.
+      bool lung = false;
+      const Vec3 a = perpendicular(c.direction), b = c.direction.cross(a);
+      const double off = c.radius + 0.5 * env.robot().bronchoscope_diameter_mm + 5.0;
+      for (double t = 0; t <= c.length && !lung; t += std::max(1.0, 0.25 * c.length))
+        for (int k = 0; k < 8 && !lung; ++k) {
+          const double ang = k * M_PI / 4;
+          lung = env.in_lung(c.start + t * c.direction + off * (std::cos(ang) * a + std::sin(ang) * b));
+        }
+      useful = lung;
+    }
+    const double r = std::max(c.radius, 0.25);
+    if (useful) acc += M_PI * r * r * c.length;
+    cumulative_.push_back(acc);
+  }
+}
+
+std::string diagnose_miss(const Environment& env, const Vec3& target, const json& counters) {
+  double nearest_p = 1e30;
+  for (const auto& c : env.reach().p) nearest_p = std::min(nearest_p, std::max(0.0, skeleton::distance_to_axis(c, target) - c.radius));
+  const double reach = env.robot().needle_max_length_mm;
+  if (nearest_p > reach) return "nothing of P within the needle's reach (" + std::to_string(int(nearest_p)) + " mm away)";
+  const int nodes = counters.value("nodes", 0);
+  if (nodes < 20) return "walled in: the needle tree could not grow from the target (" + std::to_string(nodes) + " nodes)";
+  const int in_p = counters.value("tube_attempts", 0);
+  if (in_p == 0) return "the needle tree never reached P (obstacles, the lobe's boundary or the curvature limit)";
+  // The tube failure seen most often, in words.
+  const std::pair<const char*, const char*> kinds[] = {
+      {"tube_vessel_near", "a large vessel within 10 mm"}, {"tube_vessel_mid", "a large vessel 10 to 25 mm back"},
+      {"tube_vessel_far", "a large vessel beyond 25 mm"},  {"tube_left_airway", "it crossed an airway and left it again"},
+      {"tube_angle", "a piercing angle above the maximum"}, {"tube_no_B", "it never reached B within its length"}};
+  std::string worst = "none";
+  long most = 0;
+  for (const auto& [k, words] : kinds)
+    if (counters.value(k, 0L) > most) most = counters.value(k, 0L), worst = words;
+  return "every piercing tube tried failed (" + std::to_string(in_p) + " tried), most often because " + worst;
+}
+
+}  // namespace lungplan::planner

@@ -1,0 +1,186 @@
+#include "planner/verify.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <sstream>
+
+#include "planner/environment.hpp"
+#include "segmentation/segment.hpp"
+
+namespace lungplan::planner {
+
+namespace {
+
+// Points every `step` mm along a polyline of poses.
+std::vector<Vec3> dense(const std::vector<Pose>& poses, double step) {
+  std::vector<Vec3> out;
+  if (poses.empty()) return out;
+  out.push_back(poses.front().p);
+  for (std::size_t i = 1; i < poses.size(); ++i) {
+    const Vec3 a = poses[i - 1].p, b = poses[i].p;
+    const int n = std::max(1, int(std::ceil((b - a).norm() / step)));
+    for (int q = 1; q <= n; ++q) out.push_back(a + (b - a) * (double(q) / n));
+  }
+  return out;
+}
+
+// Distance from p to the nearest voxel centre where `hit` holds, looked for within `radius`
+// (returns a value above radius when there is none that near).
+template <class Hit>
+double nearest_voxel(const Grid& g, const Vec3& p, double radius, Hit hit) {
+  const Vec3 c = g.to_index(p);
+  double best = radius + 1.0;
+  std::int64_t r[3];
+  for (int d = 0; d < 3; ++d) r[d] = std::int64_t(std::ceil(radius / g.spacing[d])) + 1;
+  const auto ci = std::int64_t(std::llround(c.x())), cj = std::int64_t(std::llround(c.y())), ck = std::int64_t(std::llround(c.z()));
+  for (std::int64_t k = ck - r[2]; k <= ck + r[2]; ++k)
+    for (std::int64_t j = cj - r[1]; j <= cj + r[1]; ++j)
+      for (std::int64_t i = ci - r[0]; i <= ci + r[0]; ++i) {
+        const bool outside = !g.contains(i, j, k);
+        if (!hit(outside ? std::size_t(-1) : g.linear(i, j, k))) continue;
+        best = std::min(best, (g.to_world(i, j, k) - p).norm());
+      }
+  return best;
+}
+
+std::string fmt(double v) {
+  std::ostringstream os;
+  os.precision(4);
+  os << v;
+  return os.str();
+}
+
+double angle_deg(const Vec3& a, const Vec3& b) {
+  return std::acos(std::clamp(a.normalized().dot(b.normalized()), -1.0, 1.0)) * 180.0 / M_PI;
+}
+
+}  // namespace
+
+Verdict verify(const Plan& plan, const VerifyInputs& in) {
+  Verdict v;
+  auto fail = [&](const std::string& what) {
+    v.ok = false;
+    v.violations.push_back(what);
+  };
+  if (!plan.found) {
+    fail("the plan has no stages (status not_found)");
+    return v;
+  }
+  if (plan.bronchoscope.empty() || plan.tube.empty() || plan.needle.empty()) {
+    fail("a stage is empty");
+    return v;
+  }
+  const Grid& g = in.lungs->grid;
+  const RobotSettings& rb = in.robot;
+  const double r_voxel = g.half_diagonal() + 0.5 * rb.needle_diameter_mm;
+  const double r_tube = g.half_diagonal() + 0.5 * rb.tube_diameter_mm;
+  // Ends and joints.
+  if ((plan.needle.back().p - plan.target).norm() > 1e-3) fail("the needle ends " + fmt((plan.needle.back().p - plan.target).norm()) + " mm from the target");
+  if ((plan.bronchoscope.back().p - plan.tube.front().p).norm() > 0.01) fail("the tube does not start at the bronchoscope's tip");
+  if ((plan.tube.back().p - plan.needle.front().p).norm() > 0.01) fail("the needle does not start at the tube's tip");
+  const Vec3 tube_dir = plan.tube.back().p - plan.tube.front().p;
+  if (tube_dir.norm() < 1e-6) {
+    fail("the tube has no length");
+    return v;
+  }
+  if (angle_deg(plan.needle.front().t, tube_dir) > 1.0) fail("the needle does not leave the tube tangentially (" + fmt(angle_deg(plan.needle.front().t, tube_dir)) + " deg)");
+  for (const auto& q : plan.tube) {
+    const Vec3 w = q.p - plan.tube.front().p;
+    if ((w - w.dot(tube_dir.normalized()) * tube_dir.normalized()).norm() > 0.01) {
+      fail("the tube is not straight");
+      break;
+    }
+  }
+  // Lengths and angle.
+  const double needle_len = plan.needle_length(), tube_len = plan.tube_length();
+  v.measures["needle_length_mm"] = needle_len;
+  v.measures["tube_length_mm"] = tube_len;
+  if (needle_len > rb.needle_max_length_mm + 1e-6) fail("the needle is " + fmt(needle_len) + " mm long, more than " + fmt(rb.needle_max_length_mm));
+  if (tube_len > rb.tube_max_length_mm + 1e-6) fail("the tube is " + fmt(tube_len) + " mm long, more than " + fmt(rb.tube_max_length_mm));
+  const double pierce = angle_deg(plan.bronchoscope.back().t, tube_dir);
+  v.measures["piercing_angle_deg"] = pierce;
+  if (pierce > rb.tube_max_angle_deg + 1e-6) fail("the piercing angle is " + fmt(pierce) + " deg, more than " + fmt(rb.tube_max_angle_deg));
+  // Curvature: the turn of the direction per millimetre, and that the directions follow the path.
+  double kappa = 0;
+  for (std::size_t i = 1; i < plan.needle.size(); ++i) {
+    const Pose& a = plan.needle[i - 1];
+    const Pose& b = plan.needle[i];
+    const double ds = (b.p - a.p).norm();
+    if (ds < 1e-9) continue;
+    kappa = std::max(kappa, angle_deg(a.t, b.t) * M_PI / 180.0 / ds);
+    if (angle_deg(a.t, b.p - a.p) > 2.0 + angle_deg(a.t, b.t)) {
+      fail("needle pose " + std::to_string(i - 1) + " does not point along the needle");
+      break;
+    }
+  }
+  v.measures["needle_min_radius_mm"] = kappa > 0 ? 1.0 / kappa : INFINITY;
+  if (kappa > 1.0 / rb.needle_min_radius_mm * 1.02)
+    fail("the needle bends with a radius of " + fmt(1.0 / kappa) + " mm, sharper than " + fmt(rb.needle_min_radius_mm));
+  // Needle clearance, in the target's region.
+  const int region = in.lungs->at_world(plan.target, 0);
+  if (region == 0) fail("the target lies outside the lungs");
+  double min_clear = INFINITY;
+  for (const Vec3& p : dense(plan.needle, 0.1)) {
+    const double d = nearest_voxel(g, p, r_voxel, [&](std::size_t n) {
+      return n == std::size_t(-1) || in.lungs->data[n] != region || in.obstacles->data[n] != segmentation::kFree;
+    });
+    min_clear = std::min(min_clear, d);
+    if (d <= r_voxel) {
+      fail("the needle passes " + fmt(d) + " mm from an obstacle at (" + fmt(p.x()) + ", " + fmt(p.y()) + ", " + fmt(p.z()) +
+           "), within r_voxel " + fmt(r_voxel));
+      break;
+    }
+  }
+  v.measures["needle_clearance_mm"] = min_clear;
+  // The tube: out of the airway once, free of vessels, in the lung outside the airway.
+  int transitions = 0;
+  double outside_lung = 0;
+  bool inside_airway = true, was_in = false;
+  for (const Vec3& p : dense(plan.tube, 0.1)) {
+    const bool in_air = in.airways->at_world(p, 0) != 0;
+    if (in_air && !inside_airway) {
+      fail("the tube enters an airway again at (" + fmt(p.x()) + ", " + fmt(p.y()) + ", " + fmt(p.z()) + ")");
+      break;
+    }
+    if (!in_air && inside_airway) {
+      if (was_in || transitions == 0) ++transitions;
+      inside_airway = false;
+    }
+    was_in = was_in || in_air;
+    if (!in_air) {
+      if (in.lungs->at_world(p, 0) == 0) outside_lung += 0.1;
+      const double d = nearest_voxel(g, p, r_tube, [&](std::size_t n) { return n != std::size_t(-1) && in.vessels->data[n] != 0; });
+      if (d <= r_tube) {
+        fail("the tube passes " + fmt(d) + " mm from a large vessel at (" + fmt(p.x()) + ", " + fmt(p.y()) + ", " + fmt(p.z()) + ")");
+        break;
+      }
+    }
+  }
+  if (!was_in) fail("the tube never starts in an airway");
+  v.measures["tube_outside_lung_mm"] = outside_lung;
+  // The bronchoscope inside B.
+  for (std::size_t i = 0; i < plan.bronchoscope.size(); ++i) {
+    const Vec3& p = plan.bronchoscope[i].p;
+    const bool ok = std::any_of(in.reach->b.begin(), in.reach->b.end(), [&](const auto& c) { return skeleton::inside(c, p, 0.05); });
+    if (!ok) {
+      fail("bronchoscope pose " + std::to_string(i) + " lies outside B");
+      break;
+    }
+  }
+  // Pose spacing promised by the plan format.
+  auto spacing = [](const std::vector<Pose>& ps) {
+    double m = 0;
+    for (std::size_t i = 1; i < ps.size(); ++i) m = std::max(m, (ps[i].p - ps[i - 1].p).norm());
+    return m;
+  };
+  if (spacing(plan.needle) > 0.5 + 1e-6) fail("needle poses are more than 0.5 mm apart");
+  if (spacing(plan.tube) > 1.0 + 1e-6) fail("tube poses are more than 1 mm apart");
+  if (spacing(plan.bronchoscope) > 2.0 + 1e-6) fail("bronchoscope poses are more than 2 mm apart");
+  return v;
+}
+
+Verdict verify_in_env(const Environment& env, const Plan& plan) {
+  return verify(plan, {&env.lungs(), &env.airways(), &env.vessels(), &env.obstacles(), &env.reach(), env.robot()});
+}
+
+}  // namespace lungplan::planner

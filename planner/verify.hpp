@@ -1,0 +1,43 @@
+#pragma once
+// lungplan-verify: re-checks a plan against the masks with its own dense sampling (0.1 mm),
+// not the planner's code path: no distance transform, the obstacle voxels themselves.
+//  - the needle: length, curvature (never sharper than the minimum radius), every point clear of
+//    airways, large vessels, fissures and everything outside the target's region by r_voxel
+//    (Eq. 1), ending at the target;
+//  - the tube: straight, length, piercing angle against the bronchoscope's tip, free of large
+//    vessels (as the paper checks it), leaving the airway once and never coming back;
+//  - the joints: bronchoscope tip = tube start, tube end = needle start, tangent there;
+//  - the bronchoscope: every pose inside B.
+#include <string>
+#include <vector>
+
+#include "core/json.hpp"
+#include "core/robot.hpp"
+#include "core/volume.hpp"
+#include "planner/plan.hpp"
+#include "skeleton/reach.hpp"
+
+namespace lungplan::planner {
+
+struct VerifyInputs {
+  const Mask* lungs;
+  const Mask* airways;
+  const Mask* vessels;
+  const Mask* obstacles;
+  const skeleton::Reach* reach;
+  RobotSettings robot;
+};
+
+struct Verdict {
+  bool ok = true;
+  std::vector<std::string> violations;
+  json measures = json::object();
+};
+
+Verdict verify(const Plan& plan, const VerifyInputs& in);
+
+class Environment;
+// The same checks on an environment's masks.
+Verdict verify_in_env(const Environment& env, const Plan& plan);
+
+}  // namespace lungplan::planner

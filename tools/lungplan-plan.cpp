@@ -1,0 +1,51 @@
+// lungplan-plan: targets -> three-stage plans on a workspace that `lungplan run` prepared.
+#include <iostream>
+
+#include "core/cli.hpp"
+#include "core/progress.hpp"
+#include "pipeline/config.hpp"
+#include "pipeline/driver.hpp"
+
+using namespace lungplan;
+
+int main(int argc, char** argv) {
+  return cli::run_main("lungplan-plan", [&] {
+    CLI::App app{"lungplan-plan: plans the bronchoscope, piercing tube and steerable needle to each target, backward "
+                 "from the target (or forward, the baseline), on a workspace prepared by `lungplan run`.\n"
+                 "Writes WORKSPACE/plans/<id>.json and plans/summary.csv.\n"
+                 "Exit codes: 0 plans found, 2 usage or config error, 3 a target that cannot be planned for (outside "
+                 "the volume or the lungs, in a vessel), 4 no plan found in the time."};
+    cli::configure_app(app);
+    std::string config, target;
+    cli::Overrides overrides;
+    app.add_option("--config", config, "Run configuration (YAML)")->type_name("CONFIG");
+    app.add_option("--target", target, "One target X,Y,Z (in --frame)")->type_name("X,Y,Z");
+    cli::add_parameter_flags(app, pipeline::schema(), {"plan"}, overrides);
+    cli::parse(app, argc, argv);
+    if (!target.empty()) {
+      if (overrides.count("targets.file")) throw_usage("give --target or --targets, not both");
+      overrides["targets.points"] = "[[" + target + "]]";
+    }
+    auto cfg = pipeline::load_config(config.empty() ? std::nullopt : std::optional<std::filesystem::path>(config), overrides, false);
+    if (cfg.mode == pipeline::InputMode::none) {
+      // A workspace alone: plan on what is there.
+      if (!std::filesystem::exists(std::filesystem::path(cfg.config.workspace) / "reach/reach.json"))
+        throw_usage("workspace '" + cfg.config.workspace + "' has no reach/reach.json; run 'lungplan run' on it first");
+      cfg.mode = pipeline::InputMode::masks;  // the upstream stages are only read
+    }
+    if (!cfg.config.targets.file && cfg.config.targets.points.empty() && !std::filesystem::exists(std::filesystem::path(cfg.config.workspace) / "phantom/targets.csv") &&
+        !std::filesystem::exists(std::filesystem::path(cfg.config.workspace) / "segmentation/targets.csv"))
+      throw_usage("give --target X,Y,Z or --targets FILE.csv");
+    pipeline::run_stage(cfg, "plan");
+    const auto m = pipeline::read_manifest(std::filesystem::path(cfg.config.workspace) / "plans");
+    const int found = m ? m->report.value("targets_found", 0) : 0;
+    const int invalid = m ? m->report.value("invalid_targets", 0) : 0;
+    const int total = m ? m->report.value("targets", 0) : 0;
+    std::cerr << "lungplan-plan: " << found << " of " << total << " target(s) planned";
+    if (m)
+      for (const auto& miss : m->report["misses"]) std::cerr << "\n  " << miss["id"].get<std::string>() << ": " << miss["status"].get<std::string>() << ", " << miss["reason"].get<std::string>();
+    std::cerr << "\n";
+    if (invalid > 0) return int(ExitCode::input);
+    return found > 0 ? 0 : int(ExitCode::no_plan);
+  });
+}
