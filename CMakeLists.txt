@@ -54,7 +54,7 @@ add_subdirectory(phantom)
 add_subdirectory(segmentation)
 add_subdirectory(skeleton)
 add_subdirectory(planner)
-#add_subdirectory(export)
+add_subdirectory(export)
 add_subdirectory(pipeline)
 add_subdirectory(tools)
 

@@ -13,6 +13,7 @@
 #include "core/io.hpp"
 #include "core/parallel.hpp"
 #include "core/progress.hpp"
+#include "export/surface.hpp"
 #include "planner/environment.hpp"
 #include "planner/targets.hpp"
 #include "skeleton/reach.hpp"
@@ -48,7 +49,7 @@ int main(int argc, char** argv) {
     cli::configure_app(app);
     std::string what, input;
     int repeats = 3, n_threads = 0;
-    app.add_option("what", what, "edt | thinning | skeleton | targets")->required();
+    app.add_option("what", what, "edt | thinning | skeleton | mesh | targets")->required();
     app.add_option("input", input, "Mask (NIfTI), or a workspace for targets")->required();
     int count = 60;
     std::int64_t seed = 1;
@@ -104,6 +105,13 @@ int main(int argc, char** argv) {
         (void)skeleton::compute_reach(t, mask, RobotSettings{}, skeleton::ReachSettings{});
       });
       emit("skeleton_and_reach", input, s);
+    } else if (what == "mesh") {
+      // Surface extraction alone (as scikit-image's marching cubes), then with smoothing and decimation.
+      std::size_t tris = 0, kept = 0;
+      const double extract = best_of(repeats, [&] { tris = exporter::extract_surface(mask).size(); });
+      const double full = best_of(repeats, [&] { kept = exporter::surface(mask, 0, exporter::SurfaceOptions{}).size(); });
+      emit("mesh_extract", input, extract, {{"triangles", tris}});
+      emit("mesh_extract_smooth_decimate", input, full, {{"triangles", kept}});
     } else {
       throw_usage("unknown benchmark '" + what + "'");
     }

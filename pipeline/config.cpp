@@ -255,6 +255,10 @@ void declare_planner_and_export(config::Schema<Config>& s) {
         [](Config& c) -> auto& { return c.exporting.cylinders; });
   s.add({.key = "export.images", .help = "Write review images per plan", .stages = ex},
         [](Config& c) -> auto& { return c.exporting.images; });
+  s.add({.key = "export.decimator",
+         .help = "fast = quadric edge collapse in passes; cgal = CGAL's edge collapse (about ten times slower)",
+         .choices = {"fast", "cgal"}, .stages = ex},
+        [](Config& c) -> auto& { return c.exporting.decimator; });
 }
 
 config::Schema<Config> declare_all() {

@@ -5,6 +5,7 @@
 #include "core/error.hpp"
 #include "core/fs.hpp"
 #include "core/io.hpp"
+#include "export/scene.hpp"
 #include "phantom/phantom.hpp"
 #include "planner/batch.hpp"
 #include "segmentation/segment.hpp"
@@ -134,6 +135,15 @@ void run_plan(StageContext& ctx) {
                 {"planner", cfg.planner.planner}};
 }
 
+void run_export(StageContext& ctx) {
+  std::optional<stdfs::path> ct;
+  if (ctx.cfg.mode == InputMode::phantom) ct = ctx.input("phantom/ct.nii.gz");
+  if (ctx.cfg.mode == InputMode::ct) ct = *ctx.config().input.ct;
+  const auto r = exporter::export_workspace(ctx.workspace(), ct ? &*ct : nullptr, ctx.config().exporting, ctx.config().robot);
+  for (const auto& f : r.files) ctx.output(f);
+  ctx.report = r.summary;
+}
+
 }  // namespace
 
 std::vector<StageDef> make_stages() {
@@ -183,6 +193,13 @@ std::vector<StageDef> make_stages() {
                },
                [](const LoadedConfig&) { return std::vector<std::string>{"plans/summary.csv"}; },
                run_plan});
+  s.push_back({"export",
+               {"meshes", "qc/review"},
+               {"segmentation", "reach", "plan"},
+               [](const LoadedConfig& c) { return c.mode != InputMode::none; },
+               none,
+               [](const LoadedConfig&) { return std::vector<std::string>{"meshes/airways.obj", "meshes/scene.glb"}; },
+               run_export});
   return s;
 }
 

@@ -229,7 +229,8 @@ Result import_masks(const ImportPaths& paths, const Settings& s, const std::file
                         {"falloff_mm", falloff}};
   }
   if (paths.nodules) {
-    const Mask nod = on_grid(*paths.nodules, "nodule");
+    Mask nod = on_grid(*paths.nodules, "nodule");
+    for (auto& v : nod.data) v = v ? 1 : 0;
     const Components cc = connected_components(nod, Connectivity::full26);
     const std::int64_t ny = g.size[1];
     for (std::uint32_t l = 0; l < cc.count(); ++l) {
@@ -241,6 +242,7 @@ Result import_masks(const ImportPaths& paths, const Settings& s, const std::file
       r.targets.push_back({"nodule" + std::to_string(l + 1), c / n});
     }
     r.report["nodules"] = cc.count();
+    r.nodules = std::move(nod);
   }
   if (!qc_dir.empty() && s.qc_images) {
     std::vector<std::pair<std::string, Vec3>> centres;

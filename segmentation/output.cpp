@@ -16,6 +16,10 @@ std::vector<std::string> write_result(const Result& r, const std::filesystem::pa
   io::write(dir / "vessels.nii.gz", r.vessels);
   io::write(dir / "risk.nii.gz", r.risk);
   io::write(dir / "obstacles.nii.gz", obstacle_volume(r));
+  if (!r.nodules.empty()) {
+    io::write(dir / "nodules.nii.gz", r.nodules);
+    files.push_back("nodules.nii.gz");
+  }
   if (!r.fissures.empty()) {
     io::write(dir / "fissures.nii.gz", r.fissures);
     files.push_back("fissures.nii.gz");

@@ -6,6 +6,7 @@
 #include <cmath>
 
 #include "core/fs.hpp"
+#include "segmentation/qc.hpp"
 #include "segmentation/segment.hpp"
 
 namespace lungplan::segmentation {
@@ -33,42 +34,58 @@ void blend(cv::Vec3b& px, const cv::Vec3b& c, double a) {
   for (int ch = 0; ch < 3; ++ch) px[ch] = cv::saturate_cast<uchar>((1 - a) * px[ch] + a * c[ch]);
 }
 
-// A slice through `centre` spanned by unit world axes u (columns) and v (rows).
 cv::Mat plane(const CtVolume* ct, const Result& r, const Vec3& centre, const Vec3& u, const Vec3& v) {
+  SliceLayers layers;
+  layers.ct = ct;
+  layers.lungs = r.lungs.empty() ? nullptr : &r.lungs;
+  layers.airways = r.airways.empty() ? nullptr : &r.airways;
+  layers.vessels = r.vessels.empty() ? nullptr : &r.vessels;
+  layers.fissures = r.fissures.empty() ? nullptr : &r.fissures;
+  layers.risk = r.risk.empty() ? nullptr : &r.risk;
   const Grid& g = r.lungs.empty() ? r.airways.grid : r.lungs.grid;
+  SliceView view = render_slice(layers, g, centre, u, v);
+  // A cross marks the centre the slices go through.
+  cv::drawMarker(view.image, view.project(centre), {0, 255, 0}, cv::MARKER_CROSS, 18, 1, cv::LINE_AA);
+  return view.image;
+}
+
+}  // namespace
+
+SliceView render_slice(const SliceLayers& L, const Grid& g, const Vec3& centre, const Vec3& u, const Vec3& v) {
   const WorldBox box = world_box(g);
   auto extent = [&](const Vec3& axis) { return std::abs(axis.dot(box.hi - box.lo)); };
-  const double px = std::max(extent(u), extent(v)) / 512.0;
-  const int w = std::max(1, int(extent(u) / px)), h = std::max(1, int(extent(v) / px));
+  SliceView view;
+  view.u = u, view.v = v;
+  view.px = std::max(g.spacing.minCoeff(), std::max(extent(u), extent(v)) / 512.0);
+  const int w = std::max(1, int(extent(u) / view.px)), h = std::max(1, int(extent(v) / view.px));
   // Start at the box corner along u and v, through the centre along the normal.
   const Vec3 n = u.cross(v);
   const Vec3 mid = 0.5 * (box.lo + box.hi);
-  const Vec3 origin = mid + n * n.dot(centre - mid) - u * (0.5 * w * px) - v * (0.5 * h * px);
+  view.origin = mid + n * n.dot(centre - mid) - u * (0.5 * w * view.px) - v * (0.5 * h * view.px);
   cv::Mat img(h, w, CV_8UC3, cv::Scalar(0, 0, 0));
   for (int row = 0; row < h; ++row)
     for (int col = 0; col < w; ++col) {
-      const Vec3 p = origin + u * (col * px) + v * (row * px);
+      const Vec3 p = view.origin + u * (col * view.px) + v * (row * view.px);
       const Index3 q = g.nearest_index(p);
       if (!g.contains(q[0], q[1], q[2])) continue;
       const std::size_t idx = g.linear(q[0], q[1], q[2]);
       cv::Vec3b& out = img.at<cv::Vec3b>(row, col);
-      if (ct) {
-        const double grey = std::clamp((double(ct->data[idx]) + 1000.0) / 1400.0, 0.0, 1.0) * 255.0;
+      if (L.ct) {
+        const double grey = std::clamp((double(L.ct->data[idx]) + 1000.0) / 1400.0, 0.0, 1.0) * 255.0;
         out = cv::Vec3b(uchar(grey), uchar(grey), uchar(grey));
       } else {
-        out = r.lungs.empty() || !r.lungs.data[idx] ? cv::Vec3b(20, 20, 20) : cv::Vec3b(70, 70, 70);
+        out = !L.lungs || !L.lungs->data[idx] ? cv::Vec3b(20, 20, 20) : cv::Vec3b(70, 70, 70);
       }
-      if (!r.lungs.empty() && r.lungs.data[idx]) blend(out, kLungColours[(r.lungs.data[idx] - 1) % 6], 0.25);
-      if (!r.risk.empty() && r.risk.data[idx] > 0.2f) blend(out, cv::Vec3b(255, 0, 255), 0.6 * double(r.risk.data[idx]));
-      if (!r.fissures.empty() && r.fissures.data[idx]) blend(out, cv::Vec3b(255, 255, 0), 0.7);
-      if (!r.vessels.empty() && r.vessels.data[idx]) blend(out, cv::Vec3b(40, 40, 255), 0.65);
-      if (!r.airways.empty() && r.airways.data[idx]) blend(out, cv::Vec3b(0, 230, 255), 0.65);
+      if (L.lungs && L.lungs->data[idx]) blend(out, kLungColours[(L.lungs->data[idx] - 1) % 6], 0.25);
+      if (L.risk && L.risk->data[idx] > 0.2f) blend(out, cv::Vec3b(255, 0, 255), 0.6 * double(L.risk->data[idx]));
+      if (L.fissures && L.fissures->data[idx]) blend(out, cv::Vec3b(255, 255, 0), 0.7);
+      if (L.vessels && L.vessels->data[idx]) blend(out, cv::Vec3b(40, 40, 255), 0.65);
+      if (L.airways && L.airways->data[idx]) blend(out, cv::Vec3b(0, 230, 255), 0.65);
     }
-  // A cross marks the centre the slices go through.
-  const cv::Point at(int((centre - origin).dot(u) / px), int((centre - origin).dot(v) / px));
-  cv::drawMarker(img, at, {0, 255, 0}, cv::MARKER_CROSS, 18, 1, cv::LINE_AA);
-  return img;
+  view.image = img;
+  return view;
 }
+
 
 cv::Mat titled(const cv::Mat& img, const std::string& title) {
   cv::Mat out(img.rows + 24, img.cols, CV_8UC3, cv::Scalar(30, 30, 30));
@@ -94,6 +111,8 @@ void write_png(const std::filesystem::path& path, const cv::Mat& img) {
   if (!cv::imwrite(f.path().string(), img)) throw std::runtime_error("cannot write " + path.string());
   f.commit();
 }
+
+namespace {
 
 // Airways projected along one world axis, coloured by depth; lungs in grey behind.
 cv::Mat projection(const Result& r, const Vec3& u, const Vec3& v, const std::string& title) {

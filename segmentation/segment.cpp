@@ -124,6 +124,7 @@ Result segment_ct(const CtVolume& ct, const Settings& s, const stdfs::path& qc_d
   }
   Mask lesions;
   r.vessels = detail::find_large_vessels(ct, lung_core, r.airways, s, r.report, &lesions);
+  if (count_nonzero(lesions) > 0) r.nodules = std::move(lesions);
   lung_core = Mask();
   r.risk = detail::vesselness(ct, r.lungs, s, r.report);
   if (!qc_dir.empty() && s.qc_images) {

@@ -19,6 +19,7 @@ struct Result {
   Mask vessels;                  // large vessels (obstacles)
   FloatVolume risk;              // small-vessel risk in [0, 1]
   Mask fissures;                 // empty when unknown
+  Mask nodules;                  // round lesions (targets, not obstacles); empty when none
   std::vector<std::string> lung_labels;
   std::string planning_regions;  // "lobes" or "lungs"
   std::vector<std::pair<std::string, Vec3>> targets;  // nodule centres (LPS) when nodules are known

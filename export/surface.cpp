@@ -1,0 +1,259 @@
+#include "export/surface.hpp"
+
+#include <algorithm>
+#include <map>
+#include <unordered_map>
+
+#include "core/filters.hpp"
+#include "core/parallel.hpp"
+#include "core/progress.hpp"
+
+namespace lungplan::exporter {
+
+void Mesh::append(const Mesh& o) {
+  const int base = int(vertices.size());
+  vertices.insert(vertices.end(), o.vertices.begin(), o.vertices.end());
+  for (auto t : o.triangles) triangles.push_back({t[0] + base, t[1] + base, t[2] + base});
+  if (!o.colours.empty() || !colours.empty()) {
+    colours.resize(std::size_t(base), colour);
+    if (o.colours.empty()) colours.insert(colours.end(), o.vertices.size(), o.colour);
+    else colours.insert(colours.end(), o.colours.begin(), o.colours.end());
+  }
+}
+
+bool Mesh::closed_manifold() const {
+  std::map<std::pair<int, int>, int> directed;
+  for (const auto& t : triangles)
+    for (int e = 0; e < 3; ++e) {
+      if (t[e] == t[(e + 1) % 3]) return false;
+      if (++directed[{t[e], t[(e + 1) % 3]}] > 1) return false;
+    }
+  for (const auto& [e, n] : directed)
+    if (!directed.count({e.second, e.first})) return false;
+  return true;
+}
+
+namespace {
+
+// Cube corners (x, y, z in {0,1}) numbered c = x + 2y + 4z; the 12 edges by their two corners.
+constexpr int kEdge[12][2] = {{0, 1}, {2, 3}, {4, 5}, {6, 7}, {0, 2}, {1, 3}, {4, 6}, {5, 7}, {0, 4}, {1, 5}, {2, 6}, {3, 7}};
+
+int edge_of(int a, int b) {
+  for (int e = 0; e < 12; ++e)
+    if ((kEdge[e][0] == a && kEdge[e][1] == b) || (kEdge[e][0] == b && kEdge[e][1] == a)) return e;
+  return -1;
+}
+
+// Faces as corner cycles, counter-clockwise seen from outside the cube.
+constexpr int kFace[6][4] = {{0, 4, 6, 2}, {1, 3, 7, 5}, {0, 1, 5, 4}, {2, 6, 7, 3}, {0, 2, 3, 1}, {4, 5, 7, 6}};
+
+struct Table {
+  std::array<std::vector<std::vector<int>>, 256> loops;  // per configuration, loops of edge ids
+  Table() {
+    for (int cfg = 0; cfg < 256; ++cfg) {
+      auto in = [&](int c) { return (cfg >> c) & 1; };
+      // Directed segments on the faces: from the crossing where the boundary (ccw) enters the
+      // inside to where it leaves, so that the inside lies to the left seen from outside.
+      std::map<int, int> next;  // edge -> edge
+      for (const auto& f : kFace) {
+        int crossings[4], n = 0;
+        for (int k = 0; k < 4; ++k) {
+          const int a = f[k], b = f[(k + 1) % 4];
+          if (in(a) != in(b)) crossings[n++] = k;
+        }
+        if (n == 0) continue;
+        // Crossing k lies on face side (f[k], f[k+1]): "leaving" when f[k] is inside. Each
+        // segment joins a leaving crossing to the next entering one, cutting off the outside
+        // corners between them (an ambiguous face thus joins its inside corners, the same way
+        // from both cubes that share it).
+        std::vector<int> enter, leave;
+        for (int q = 0; q < n; ++q) {
+          const int k = crossings[q];
+          (in(f[k]) ? leave : enter).push_back(k);
+        }
+        for (int k : leave) {
+          // The next entering crossing after k (ccw), unless the face is ambiguous.
+          int best = -1;
+          for (int step = 1; step <= 4; ++step) {
+            const int kk = (k + step) % 4;
+            if (std::find(enter.begin(), enter.end(), kk) != enter.end()) {
+              best = kk;
+              break;
+            }
+          }
+          next[edge_of(f[k], f[(k + 1) % 4])] = edge_of(f[best], f[(best + 1) % 4]);
+        }
+      }
+      // Loops -> triangle fans.
+      std::map<int, int> remaining = next;
+      while (!remaining.empty()) {
+        std::vector<int> loop;
+        int e = remaining.begin()->first;
+        while (remaining.count(e)) {
+          loop.push_back(e);
+          const int n2 = remaining[e];
+          remaining.erase(e);
+          e = n2;
+        }
+        // The loop runs clockwise seen from outside the object: store it the other way round.
+        std::reverse(loop.begin(), loop.end());
+        loops[std::size_t(cfg)].push_back(loop);
+      }
+    }
+  }
+};
+
+const Table& table() {
+  static const Table t;
+  return t;
+}
+
+}  // namespace
+
+Mesh extract_surface(const Mask& mask, int label) {
+  const Grid& g = mask.grid;
+  Mesh m;
+  const Box box = [&] {
+    if (label == 0) return bounding_box(mask);
+    Mask sel(g, 0);
+    for (std::size_t n = 0; n < sel.data.size(); ++n) sel.data[n] = mask.data[n] == label;
+    return bounding_box(sel);
+  }();
+  if (box.empty()) return m;
+  auto inside = [&](std::int64_t i, std::int64_t j, std::int64_t k) -> int {
+    if (!g.contains(i, j, k)) return 0;
+    const std::uint8_t v = mask(i, j, k);
+    return label == 0 ? v != 0 : v == label;
+  };
+  // Cubes between voxel centres, one layer beyond the box so the surface closes at the border.
+  const std::int64_t i0 = box.lo[0] - 1, j0 = box.lo[1] - 1, k0 = box.lo[2] - 1;
+  const std::int64_t ni = box.hi[0] - box.lo[0] + 2, nj = box.hi[1] - box.lo[1] + 2, nk = box.hi[2] - box.lo[2] + 2;
+  // Vertices on grid edges between voxel centres, keyed by (lower voxel, axis). Per k-slab in
+  // parallel, welded afterwards by key.
+  const auto& tab = table();
+  // A loop of three is a triangle; a longer one (not planar in general, and partly lying on a
+  // face the neighbouring cube shares) is fanned around its centroid, a vertex of its own.
+  struct Slab {
+    std::vector<std::array<std::uint64_t, 3>> tris;  // as keys; kCentre + n for the slab's centre n
+    std::vector<Vec3> centres;
+  };
+  constexpr std::uint64_t kCentre = std::uint64_t(1) << 62;
+  std::vector<Slab> slabs(static_cast<std::size_t>(nk));
+  const std::uint64_t sx = std::uint64_t(ni + 2), sy = std::uint64_t(nj + 2);
+  auto key = [&](std::int64_t i, std::int64_t j, std::int64_t k, int axis) {
+    return ((std::uint64_t(k - k0 + 1) * sy + std::uint64_t(j - j0 + 1)) * sx + std::uint64_t(i - i0 + 1)) * 3 + std::uint64_t(axis);
+  };
+  parallel_for(0, nk, [&](std::int64_t b, std::int64_t e) {
+    for (std::int64_t kk = b; kk < e; ++kk) {
+      Slab& s = slabs[std::size_t(kk)];
+      const std::int64_t k = k0 + kk;
+      for (std::int64_t j = j0; j < j0 + nj; ++j)
+        for (std::int64_t i = i0; i < i0 + ni; ++i) {
+          int cfg = 0;
+          for (int c = 0; c < 8; ++c) cfg |= inside(i + (c & 1), j + ((c >> 1) & 1), k + ((c >> 2) & 1)) << c;
+          if (cfg == 0 || cfg == 255) continue;
+          for (const auto& loop : tab.loops[std::size_t(cfg)]) {
+            std::vector<std::uint64_t> keys;
+            Vec3 c = Vec3::Zero();
+            for (const int edge : loop) {
+              const int a = kEdge[edge][0], bb = kEdge[edge][1];
+              const int lo = std::min(a, bb);
+              const int axis = (a ^ bb) == 1 ? 0 : (a ^ bb) == 2 ? 1 : 2;
+              keys.push_back(key(i + (lo & 1), j + ((lo >> 1) & 1), k + ((lo >> 2) & 1), axis));
+              Vec3 q{double(i + (lo & 1)), double(j + ((lo >> 1) & 1)), double(k + ((lo >> 2) & 1))};
+              q[axis] += 0.5;
+              c += q;
+            }
+            if (keys.size() == 3) {
+              s.tris.push_back({keys[0], keys[1], keys[2]});
+              continue;
+            }
+            const std::uint64_t centre = kCentre + s.centres.size();
+            s.centres.push_back(c / double(keys.size()));
+            for (std::size_t q = 0; q < keys.size(); ++q) s.tris.push_back({centre, keys[q], keys[(q + 1) % keys.size()]});
+          }
+        }
+    }
+  }, 4);
+  std::unordered_map<std::uint64_t, int> index;
+  std::size_t total = 0;
+  for (const auto& s : slabs) total += s.tris.size();
+  index.reserve(total);
+  m.triangles.reserve(total);
+  for (const auto& s : slabs) {
+    const int centre_base = int(m.vertices.size());
+    for (const auto& c : s.centres) m.vertices.push_back(g.to_world(c));
+    for (const auto& tk : s.tris) {
+      std::array<int, 3> t;
+      for (int q = 0; q < 3; ++q) {
+        if (tk[q] >= kCentre) {
+          t[q] = centre_base + int(tk[q] - kCentre);
+          continue;
+        }
+        auto [it, added] = index.try_emplace(tk[q], int(m.vertices.size()));
+        if (added) {
+          const std::uint64_t kq = tk[q] / 3;
+          const int axis = int(tk[q] % 3);
+          const std::int64_t i = std::int64_t(kq % sx) - 1 + i0, j = std::int64_t((kq / sx) % sy) - 1 + j0,
+                             k = std::int64_t(kq / (sx * sy)) - 1 + k0;
+          Vec3 c{double(i), double(j), double(k)};
+          c[axis] += 0.5;  // the edge's midpoint
+          m.vertices.push_back(g.to_world(c));
+        }
+        t[q] = it->second;
+      }
+      m.triangles.push_back(t);
+    }
+  }
+  // Index space may be left-handed (a flipped axis): keep the triangles facing outward in LPS.
+  if (g.index_to_world_matrix().determinant() < 0)
+    for (auto& t : m.triangles) std::swap(t[1], t[2]);
+  return m;
+}
+
+void smooth(Mesh& m, int iterations) {
+  if (iterations <= 0 || m.vertices.empty()) return;
+  std::vector<std::vector<int>> nb(m.vertices.size());
+  for (const auto& t : m.triangles)
+    for (int e = 0; e < 3; ++e) {
+      nb[std::size_t(t[e])].push_back(t[(e + 1) % 3]);
+      nb[std::size_t(t[(e + 1) % 3])].push_back(t[e]);
+    }
+  for (auto& v : nb) {
+    std::sort(v.begin(), v.end());
+    v.erase(std::unique(v.begin(), v.end()), v.end());
+  }
+  std::vector<Vec3> tmp(m.vertices.size());
+  auto pass = [&](double factor) {
+    parallel_for(0, std::int64_t(m.vertices.size()), [&](std::int64_t b, std::int64_t e) {
+      for (std::int64_t i = b; i < e; ++i) {
+        const auto& n = nb[std::size_t(i)];
+        if (n.empty()) {
+          tmp[std::size_t(i)] = m.vertices[std::size_t(i)];
+          continue;
+        }
+        Vec3 c = Vec3::Zero();
+        for (int q : n) c += m.vertices[std::size_t(q)];
+        c /= double(n.size());
+        tmp[std::size_t(i)] = m.vertices[std::size_t(i)] + factor * (c - m.vertices[std::size_t(i)]);
+      }
+    }, 4096);
+    m.vertices.swap(tmp);
+  };
+  for (int it = 0; it < iterations; ++it) {
+    pass(0.5);    // lambda
+    pass(-0.53);  // mu: undoes the shrinking
+  }
+}
+
+Mesh surface(const Mask& mask, int label, const SurfaceOptions& o) {
+  Mesh m = extract_surface(mask, label);
+  smooth(m, o.smoothing_iterations);
+  if (o.keep_ratio < 1.0) {
+    if (o.cgal) decimate(m, o.keep_ratio);
+    else decimate_fast(m, o.keep_ratio);
+  }
+  return m;
+}
+
+}  // namespace lungplan::exporter

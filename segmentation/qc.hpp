@@ -1,0 +1,36 @@
+#pragma once
+// Slice rendering for QC and review images (OpenCV).
+#include <opencv2/core.hpp>
+
+#include "core/volume.hpp"
+
+namespace lungplan::segmentation {
+
+// What a slice shows; null layers are left out.
+struct SliceLayers {
+  const CtVolume* ct = nullptr;
+  const Mask* lungs = nullptr;
+  const Mask* airways = nullptr;
+  const Mask* vessels = nullptr;
+  const Mask* fissures = nullptr;
+  const FloatVolume* risk = nullptr;
+};
+
+// The view of a slice: pixel (col, row) shows world origin + u * col * px + v * row * px.
+struct SliceView {
+  cv::Mat image;
+  Vec3 origin = Vec3::Zero(), u = Vec3::UnitX(), v = Vec3::UnitY();
+  double px = 1;
+  cv::Point project(const Vec3& p) const {
+    return {int((p - origin).dot(u) / px), int((p - origin).dot(v) / px)};
+  }
+};
+
+// A slice through `centre` spanned by unit world axes u (columns) and v (rows), covering the grid.
+SliceView render_slice(const SliceLayers& layers, const Grid& grid, const Vec3& centre, const Vec3& u, const Vec3& v);
+
+cv::Mat titled(const cv::Mat& img, const std::string& title);
+cv::Mat side_by_side(const std::vector<cv::Mat>& panels);
+void write_png(const std::filesystem::path& path, const cv::Mat& img);
+
+}  // namespace lungplan::segmentation

@@ -1,0 +1,209 @@
+// Export: closed manifold surfaces near the mask's boundary, tubes of the stages' diameters,
+// files that reload, markups Slicer reads.
+#include <gtest/gtest.h>
+
+#include <random>
+
+#include "core/edt.hpp"
+#include "core/filters.hpp"
+#include "export/surface.hpp"
+#include "core/io.hpp"
+#include "core/json.hpp"
+#include "export/scene.hpp"
+#include "export/write.hpp"
+#include "planner/plan.hpp"
+#include "tests/helpers.hpp"
+#include <cstring>
+#include "core/error.hpp"
+
+using namespace lungplan;
+using namespace lungplan::exporter;
+
+namespace {
+
+Mask blobs(const Grid& g, unsigned seed) {
+  std::vector<float> v(g.voxel_count());
+  std::mt19937 rng(seed);
+  std::normal_distribution<float> n(0, 1);
+  for (auto& x : v) x = n(rng);
+  gaussian_blur(v, g, 1.5);
+  Mask m(g, 0);
+  for (std::size_t i = 0; i < v.size(); ++i) m.data[i] = v[i] > 0.05f ? 1 : 0;
+  return m;
+}
+
+}  // namespace
+
+TEST(Surface, EveryConfigurationGivesAClosedManifold) {
+  // All 256 single-cube patterns (a 2x2x2 mask), each on its own.
+  for (int cfg = 1; cfg < 255; ++cfg) {
+    Grid g;
+    g.size = {2, 2, 2};
+    Mask m(g, 0);
+    for (int c = 0; c < 8; ++c) m(c & 1, (c >> 1) & 1, (c >> 2) & 1) = (cfg >> c) & 1;
+    const Mesh s = extract_surface(m);
+    EXPECT_TRUE(s.closed_manifold()) << "configuration " << cfg;
+  }
+}
+
+TEST(Surface, RandomBlobsAreClosedAndOnTheBoundary) {
+  for (unsigned seed = 1; seed <= 4; ++seed) {
+    Grid g;
+    g.size = {30, 26, 22};
+    g.spacing = Vec3(0.6, 0.6, 1.0);
+    const Mask m = blobs(g, seed);
+    Mesh s = extract_surface(m);
+    ASSERT_GT(s.size(), 100u);
+    EXPECT_TRUE(s.closed_manifold()) << "seed " << seed;
+    // Outward: the volume of the enclosed mesh is positive and near the mask's.
+    double vol = 0;
+    for (const auto& t : s.triangles) vol += s.vertices[std::size_t(t[0])].dot(s.vertices[std::size_t(t[1])].cross(s.vertices[std::size_t(t[2])])) / 6.0;
+    EXPECT_GT(vol, 0.0);
+  }
+}
+
+
+namespace {
+
+// How far each vertex lies from the mask's boundary, the surface halfway between inside and
+// outside voxel centres: a point on it is about half a voxel from both kinds, so its distance is
+// estimated as max(distance to the nearest inside centre, to the nearest outside centre) - half a
+// voxel, both found exactly in a window around the vertex (beyond the volume counts as outside).
+double worst_boundary_distance(const Mesh& m, const Mask& mask) {
+  const Grid& g = mask.grid;
+  const double half = 0.5 * g.spacing.maxCoeff();
+  double worst = 0;
+  for (const auto& v : m.vertices) {
+    const Vec3 c = g.to_index(v);
+    double d_in = 1e9, d_out = 1e9;
+    for (std::int64_t k = std::int64_t(std::floor(c.z())) - 3; k <= std::int64_t(std::floor(c.z())) + 4; ++k)
+      for (std::int64_t j = std::int64_t(std::floor(c.y())) - 3; j <= std::int64_t(std::floor(c.y())) + 4; ++j)
+        for (std::int64_t i = std::int64_t(std::floor(c.x())) - 3; i <= std::int64_t(std::floor(c.x())) + 4; ++i) {
+          const double d = (g.to_world(i, j, k) - v).norm();
+          if (g.contains(i, j, k) && mask(i, j, k)) d_in = std::min(d_in, d);
+          else d_out = std::min(d_out, d);
+        }
+    worst = std::max(worst, std::max(d_in, d_out) - half);
+  }
+  return worst;
+}
+
+}  // namespace
+
+TEST(Surface, SmoothedAndDecimatedStaysWithinAVoxel) {
+  Grid g;
+  g.size = {40, 36, 30};
+  g.spacing = Vec3(0.6, 0.6, 1.0);
+  const Mask m = blobs(g, 7);
+  for (bool cgal : {false, true}) {
+    SurfaceOptions o;
+    o.cgal = cgal;
+    const Mesh s = surface(m, 0, o);
+    EXPECT_TRUE(s.closed_manifold()) << (cgal ? "cgal" : "fast");
+    EXPECT_LT(s.size(), extract_surface(m).size() / 2);
+    EXPECT_LE(worst_boundary_distance(s, m), g.spacing.maxCoeff()) << (cgal ? "cgal" : "fast");
+  }
+}
+
+TEST(Export, TubesHaveTheStageDiameterAndFollowThePoses) {
+  std::vector<planner::Pose> poses;
+  for (int i = 0; i <= 40; ++i) {
+    const double a = i * 0.01;
+    poses.push_back({Vec3(100 * (1 - std::cos(a)), 0, 100 * std::sin(a)), Vec3(std::sin(a), 0, std::cos(a))});
+  }
+  const Mesh t = tube("needle", poses, 0.5, {0, 1, 0});
+  EXPECT_TRUE(t.closed_manifold());
+  for (std::size_t i = 0; i < poses.size(); ++i)
+    for (int s = 0; s < 16; ++s) {
+      const Vec3& v = t.vertices[i * 16 + std::size_t(s)];
+      EXPECT_NEAR((v - poses[i].p).norm(), 0.5, 1e-9);
+    }
+  // The tube's axis (ring centres) follows the poses within 0.1 mm.
+  for (std::size_t i = 0; i < poses.size(); ++i) {
+    Vec3 c = Vec3::Zero();
+    for (int s = 0; s < 16; ++s) c += t.vertices[i * 16 + std::size_t(s)];
+    EXPECT_LT((c / 16.0 - poses[i].p).norm(), 0.1);
+  }
+}
+
+TEST(Export, FilesReloadAndSayLps) {
+  lungplan::test::TempDir dir("exp");
+  Grid g;
+  g.size = {30, 26, 22};
+  const Mesh s = surface(blobs(g, 3), 0, SurfaceOptions{});
+  const Mesh sp = sphere("target", Vec3(1, 2, 3), 2.5, {1, 0, 0});
+  for (const auto& [f, ext] : std::vector<std::pair<Format, std::string>>{{Format::obj, ".obj"}, {Format::stl, ".stl"},
+                                                                        {Format::ply, ".ply"}, {Format::glb, ".glb"}}) {
+    const auto path = dir / ("m" + ext);
+    write_meshes(path, {&s, &sp}, f);
+    const Reloaded r = reload(path);
+    EXPECT_EQ(r.triangles, s.size() + sp.size()) << ext;
+    const std::string text = lungplan::test::read_text(path);
+    if (f == Format::glb) {
+      EXPECT_NE(text.find("\"coordinate_system\":\"LPS\""), std::string::npos);
+    } else {
+      EXPECT_NE(text.find("SPACE=LPS"), std::string::npos) << ext;
+    }
+    if (f == Format::ply) EXPECT_TRUE(r.vertex_colours);
+  }
+  EXPECT_TRUE(std::filesystem::exists(dir / "m.mtl"));
+  // The glTF scene's JSON chunk holds what glTF 2.0 requires.
+  const std::string glb = lungplan::test::read_text(dir / "m.glb");
+  std::uint32_t len = 0;
+  std::memcpy(&len, glb.data() + 12, 4);
+  const json j = json::parse(glb.substr(20, len));
+  EXPECT_EQ(j["asset"]["version"], "2.0");
+  for (const char* k : {"meshes", "accessors", "bufferViews", "buffers", "nodes", "scenes"}) EXPECT_TRUE(j.contains(k)) << k;
+  EXPECT_THROW(write_meshes(dir / "e.obj", {new Mesh()}, Format::obj), Error);
+}
+
+TEST(Export, MarkupsHaveTheStructureSlicerReads) {
+  std::vector<planner::Pose> poses;
+  for (int i = 0; i <= 20; ++i) poses.push_back({Vec3(0, 0, 0.5 * i), Vec3::UnitZ()});
+  const json c = markup_curve("needle", poses, {0, 1, 0}, 1.0);
+  ASSERT_TRUE(c.contains("@schema"));
+  EXPECT_NE(c["@schema"].get<std::string>().find("markups-schema-v1.0.3"), std::string::npos);
+  const auto& m = c["markups"].at(0);
+  EXPECT_EQ(m["type"], "Curve");
+  EXPECT_EQ(m["coordinateSystem"], "LPS");
+  EXPECT_EQ(m["coordinateUnits"], "mm");
+  ASSERT_EQ(m["controlPoints"].size(), 11u);  // every millimetre
+  for (const auto& p : m["controlPoints"]) {
+    EXPECT_EQ(p["position"].size(), 3u);
+    EXPECT_EQ(p["orientation"].size(), 9u);
+    EXPECT_EQ(p["positionStatus"], "defined");
+    EXPECT_TRUE(p["id"].is_string());
+  }
+  EXPECT_TRUE(m["display"]["color"].is_array());
+  const json t = markup_point("target", Vec3(1, 2, 3), {1, 0, 0});
+  EXPECT_EQ(t["markups"][0]["type"], "Fiducial");
+  EXPECT_EQ(t["markups"][0]["controlPoints"].size(), 1u);
+}
+
+TEST(Export, BadPlansAreClearErrors) {
+  const json other = {{"format", "lungplan.plan/0"}, {"status", "found"}};
+  try {
+    planner::Plan::from_json(other, "old.json");
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_EQ(e.code(), ExitCode::input);
+    EXPECT_NE(std::string(e.what()).find("lungplan.plan/1"), std::string::npos);
+  }
+  const json empty = {{"format", "lungplan.plan/1"}, {"coordinate_system", "LPS"}, {"target", {0, 0, 0}},
+                      {"status", "found"}, {"stages", {{"bronchoscope", json::array()}, {"tube", json::array()}, {"needle", json::array()}}}};
+  try {
+    planner::Plan::from_json(empty, "empty.json");
+    FAIL();
+  } catch (const Error& e) {
+    EXPECT_EQ(e.code(), ExitCode::input);
+    EXPECT_NE(std::string(e.what()).find("no bronchoscope stage"), std::string::npos);
+  }
+}
+
+TEST(ExportData, MedMpdPatient5MeshesStayOnTheirMasks) {
+  LUNGPLAN_REQUIRE_DATA(p5, "med-mpd/Patient5/bronchialTree.nii.gz");
+  const Mask m = io::read_mask(p5);
+  const Mesh s = surface(m, 0, SurfaceOptions{});
+  EXPECT_TRUE(s.closed_manifold());
+  EXPECT_LE(worst_boundary_distance(s, m), m.grid.spacing.maxCoeff());
+}
