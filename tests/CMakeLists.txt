@@ -18,7 +18,7 @@ function(lungplan_test label)
   gtest_discover_tests(${target} PROPERTIES LABELS ${label} DISCOVERY_TIMEOUT 60)
   # The CLI tests run the executables.
   add_dependencies(${target} lungplan lungplan-phantom lungplan-segment lungplan-eval lungplan-skeleton
-    lungplan-reach)
+    lungplan-reach lungplan-plan lungplan-verify lungplan-export)
 endfunction()
 
 lungplan_test(core test_config.cpp test_io.cpp test_edt.cpp test_morphology.cpp)

@@ -131,3 +131,72 @@ TEST(Pipeline, HelpListsTypesDefaultsAndUnits) {
   EXPECT_NE(r.out.find("--time-limit"), std::string::npos);
   EXPECT_NE(r.out.find("real, s, default 10"), std::string::npos) << r.out;
 }
+
+namespace {
+
+std::string small_run(const TempDir& dir, const std::string& extra = "") {
+  const auto path = dir / "small.yaml";
+  test::write_text(path, "workspace: ws\ninput:\n  phantom: {seed: 3, preset: small}\nplanner:\n  time_limit: 1\n  first_only: true\n" + extra);
+  return path.string();
+}
+
+}  // namespace
+
+TEST(Pipeline, EveryStageOnTheSmallPhantomAndOnlyWhatChangedReruns) {
+  TempDir dir("full");
+  const std::string cfg = small_run(dir);
+  const auto first = test::run_tool("lungplan", "run " + cfg);
+  ASSERT_EQ(first.exit_code, 0) << first.err;
+  EXPECT_EQ(ran_stages(first.err), (std::vector<std::string>{"phantom", "segmentation", "skeleton", "reach", "plan", "export"}))
+      << first.err;
+  const auto verify = test::run_tool("lungplan-verify", "--workspace " + (dir / "ws").string());
+  EXPECT_EQ(verify.exit_code, 0) << verify.out;
+  EXPECT_NE(verify.out.find("0 invalid"), std::string::npos) << verify.out;
+  EXPECT_TRUE(std::filesystem::exists(dir / "ws/meshes/scene.glb"));
+  EXPECT_TRUE(std::filesystem::exists(dir / "ws/meshes/airways.stl"));
+  EXPECT_TRUE(std::filesystem::exists(dir / "ws/qc/segmentation/airway_projection.png"));
+  // A planner setting: the plan and what comes after it.
+  test::write_text(cfg, test::read_text(cfg) + "  seed: 9\n");
+  auto again = test::run_tool("lungplan", "run " + cfg);
+  ASSERT_EQ(again.exit_code, 0) << again.err;
+  EXPECT_EQ(ran_stages(again.err), (std::vector<std::string>{"plan", "export"})) << again.err;
+  // A skeleton setting: the skeleton and everything after it; phantom and segmentation stay.
+  test::write_text(cfg, test::read_text(cfg) + "skeleton:\n  min_spur_length_mm: 2.5\n");
+  again = test::run_tool("lungplan", "run " + cfg);
+  EXPECT_EQ(ran_stages(again.err), (std::vector<std::string>{"skeleton", "reach", "plan", "export"})) << again.err;
+  again = test::run_tool("lungplan", "run " + cfg);
+  EXPECT_TRUE(ran_stages(again.err).empty()) << again.err;
+  // --force reruns a stage and those after it.
+  again = test::run_tool("lungplan", "run " + cfg + " --force reach");
+  EXPECT_EQ(ran_stages(again.err), (std::vector<std::string>{"reach", "plan", "export"})) << again.err;
+}
+
+TEST(PlanCli, BadTargetsAreExitThreeAndNoPlanIsExitFour) {
+  TempDir dir("plancli");
+  ASSERT_EQ(test::run_tool("lungplan", "run " + small_run(dir) + " --until reach").exit_code, 0);
+  const std::string ws = "--workspace " + (dir / "ws").string();
+  auto r = test::run_tool("lungplan-plan", ws + " --target 0,0,400");
+  EXPECT_EQ(r.exit_code, 3) << r.err;
+  EXPECT_NE(r.err.find("outside the volume"), std::string::npos) << r.err;
+  r = test::run_tool("lungplan-plan", ws + " --target 0,0,140");  // in the trachea, above the lungs
+  EXPECT_EQ(r.exit_code, 3) << r.err;
+  EXPECT_NE(r.err.find("outside the lungs"), std::string::npos) << r.err;
+  // RAS flips x and y: the same point as LPS (55, 0, -40) in the left lung.
+  r = test::run_tool("lungplan-plan", ws + " --target -55,0,-40 --frame RAS --time-limit 0.001");
+  EXPECT_EQ(r.exit_code, 4) << r.err;
+  const json plan = read_json_file(dir / "ws/plans/point1.json");
+  EXPECT_EQ(plan["status"], "not_found");
+  EXPECT_NEAR(plan["target"][0].get<double>(), 55.0, 1e-9);
+  EXPECT_FALSE(plan.contains("stages"));
+  r = test::run_tool("lungplan-plan", ws + " --target 1,2");
+  EXPECT_EQ(r.exit_code, 2) << r.err;
+}
+
+TEST(Docs, ReadmeTestCommandIsWhatCiRuns) {
+  const std::string readme = test::read_text(test::source_dir() / "README.md");
+  const std::string ci = test::read_text(test::source_dir() / ".ci/run");
+  const std::string command = "scripts/setup && ctest --test-dir build --output-on-failure -j2";
+  EXPECT_NE(readme.find(command), std::string::npos);
+  EXPECT_NE(ci.find(command), std::string::npos);
+  EXPECT_NE(readme.find("scripts/setup && build/bin/lungplan run configs/demo.yaml"), std::string::npos);
+}

@@ -5,6 +5,8 @@
 
 #include "planner/kinematics.hpp"
 #include "planner/plan.hpp"
+#include "planner/verify.hpp"
+#include "segmentation/segment.hpp"
 #include "tests/helpers.hpp"
 
 using namespace lungplan;
@@ -16,7 +18,11 @@ TEST(Kinematics, ArcThroughReachesThePointWithTheRightRadius) {
   int checked = 0;
   for (int i = 0; i < 2000; ++i) {
     const Vec3 p(n(rng), n(rng), n(rng)), d = Vec3(n(rng), n(rng), n(rng)).normalized();
-    const Vec3 x = p + 40.0 * Vec3(n(rng), n(rng), n(rng)).normalized();
+    // Points roughly ahead (the funnel is narrow): within 25 degrees of the direction.
+    const Vec3 side = perpendicular(d);
+    const double ang = 0.43 * std::abs(n(rng)), rot = 6.283 * std::abs(n(rng));
+    const Vec3 w = std::cos(rot) * side + std::sin(rot) * d.cross(side);
+    const Vec3 x = p + 40.0 * (std::cos(ang) * d + std::sin(ang) * w);
     const auto arc = arc_through(p, d, x, 100.0);
     if (!arc) continue;
     ++checked;
@@ -25,7 +31,7 @@ TEST(Kinematics, ArcThroughReachesThePointWithTheRightRadius) {
     EXPECT_NEAR(arc->tangent(0).dot(d), 1.0, 1e-9);
     EXPECT_TRUE(in_funnel(p, d, x, 100.0));
   }
-  EXPECT_GT(checked, 100);
+  EXPECT_GT(checked, 300);
   // Behind the needle or too sharp: no arc.
   EXPECT_FALSE(arc_through(Vec3::Zero(), Vec3::UnitZ(), Vec3(0, 0, -10), 100.0));
   EXPECT_FALSE(arc_through(Vec3::Zero(), Vec3::UnitZ(), Vec3(30, 0, 5), 100.0));
@@ -38,7 +44,10 @@ TEST(Kinematics, TurnThenStraightPointsAtTheTarget) {
   int checked = 0;
   for (int i = 0; i < 2000; ++i) {
     const Vec3 p(n(rng), n(rng), n(rng)), d = Vec3(n(rng), n(rng), n(rng)).normalized();
-    const Vec3 x = p + 60.0 * Vec3(n(rng), n(rng), n(rng)).normalized();
+    const Vec3 side = perpendicular(d);
+    const double ang = 0.6 * std::abs(n(rng)), rot = 6.283 * std::abs(n(rng));
+    const Vec3 w = std::cos(rot) * side + std::sin(rot) * d.cross(side);
+    const Vec3 x = p + 60.0 * (std::cos(ang) * d + std::sin(ang) * w);
     const auto tts = turn_toward(p, d, x, 100.0);
     if (!tts) continue;
     ++checked;
@@ -46,4 +55,117 @@ TEST(Kinematics, TurnThenStraightPointsAtTheTarget) {
     EXPECT_LT((end + tts->straight * t - x).norm(), 1e-6) << i;
   }
   EXPECT_GT(checked, 500);
+}
+
+namespace {
+
+// A small world: a vertical airway, one vessel, a B cylinder in the airway, and a valid plan
+// leaving it through the wall at 30 degrees and curving (radius 200 mm) to a target.
+struct World {
+  Mask lungs, airways, vessels, obstacles;
+  skeleton::Reach reach;
+  RobotSettings robot;
+  Plan plan;
+
+  World() {
+    Grid g;
+    g.size = {100, 100, 160};
+    lungs = Mask(g, 1);
+    airways = Mask(g, 0);
+    vessels = Mask(g, 0);
+    for (std::int64_t k = 80; k < 160; ++k)
+      for (std::int64_t j = 0; j < 100; ++j)
+        for (std::int64_t i = 0; i < 100; ++i)
+          if (std::hypot(double(i) - 50, double(j) - 50) <= 6) airways(i, j, k) = 1;
+    add_vessel(Vec3(20, 50, 40));
+    skeleton::Cylinder c;
+    c.edge = 0;
+    c.start = Vec3(50, 50, 159);
+    c.direction = -Vec3::UnitZ();
+    c.length = 70;
+    c.end = c.start + c.length * c.direction;
+    c.radius = 3;
+    reach.b = {c};
+    robot = RobotSettings{};
+    robot.needle_min_radius_mm = 100;
+    // Bronchoscope down the axis to z = 95.
+    for (double z = 159; z >= 95; z -= 1.0) plan.bronchoscope.push_back({Vec3(50, 50, z), -Vec3::UnitZ()});
+    const double a = 30.0 * M_PI / 180.0;
+    const Vec3 d = Vec3(std::sin(a), 0, -std::cos(a));
+    const Vec3 tip0 = Vec3(50, 50, 95);
+    for (double s = 0; s <= 20 + 1e-9; s += 0.5) plan.tube.push_back({tip0 + s * d, d});
+    // Needle: an arc of radius 200 mm bending toward +x, 40 mm long.
+    const Vec3 start = plan.tube.back().p, bend = Vec3(std::cos(a), 0, std::sin(a));  // toward the centre
+    Arc arc;
+    arc.start = start, arc.dir = d, arc.normal = bend, arc.radius = 200, arc.length = 40;
+    for (double s = 0; s <= 40 + 1e-9; s += 0.25) plan.needle.push_back({arc.point(s), arc.tangent(s)});
+    plan.target = plan.needle.back().p;
+    plan.found = true;
+    plan.id = "t";
+    rebuild_obstacles();
+  }
+  void add_vessel(const Vec3& c) {
+    for (std::int64_t k = 0; k < 160; ++k)
+      for (std::int64_t j = 0; j < 100; ++j)
+        for (std::int64_t i = 0; i < 100; ++i)
+          if ((Vec3(double(i), double(j), double(k)) - c).norm() <= 4) vessels(i, j, k) = 1;
+    rebuild_obstacles();
+  }
+  void rebuild_obstacles() {
+    obstacles = Mask(lungs.grid, segmentation::kFree);
+    for (std::size_t n = 0; n < obstacles.data.size(); ++n)
+      obstacles.data[n] = airways.data[n] ? segmentation::kObstacleAirway : vessels.data[n] ? segmentation::kObstacleVessel : segmentation::kFree;
+  }
+  Verdict check(const Plan& p) const { return verify(p, {&lungs, &airways, &vessels, &obstacles, &reach, robot}); }
+};
+
+bool mentions(const Verdict& v, const std::string& what) {
+  for (const auto& m : v.violations)
+    if (m.find(what) != std::string::npos) return true;
+  return false;
+}
+
+}  // namespace
+
+TEST(Verify, AcceptsAValidPlanAndRejectsBrokenOnes) {
+  World w;
+  const Verdict ok = w.check(w.plan);
+  ASSERT_TRUE(ok.ok) << (ok.violations.empty() ? "" : ok.violations.front());
+  EXPECT_NEAR(ok.measures["piercing_angle_deg"].get<double>(), 30.0, 0.01);
+
+  // A kink sharper than the minimum radius: the needle turns 10 degrees at once.
+  Plan kink = w.plan;
+  const std::size_t half = kink.needle.size() / 2;
+  const Eigen::AngleAxisd turn(10.0 * M_PI / 180.0, Vec3::UnitY());
+  for (std::size_t i = half + 1; i < kink.needle.size(); ++i) {
+    kink.needle[i].p = kink.needle[half].p + turn * (w.plan.needle[i].p - w.plan.needle[half].p);
+    kink.needle[i].t = turn * w.plan.needle[i].t;
+  }
+  kink.target = kink.needle.back().p;
+  EXPECT_TRUE(mentions(w.check(kink), "sharper than")) << w.check(kink).violations.size();
+
+  // A needle through a vessel.
+  World wv;
+  wv.add_vessel(w.plan.needle[w.plan.needle.size() / 2].p);
+  EXPECT_TRUE(mentions(wv.check(wv.plan), "from an obstacle"));
+
+  // A tube 60 mm long.
+  Plan long_tube = w.plan;
+  const Vec3 d = long_tube.tube.back().t;
+  long_tube.tube.clear();
+  const Vec3 base = w.plan.tube.back().p - 60.0 * d;
+  for (double s = 0; s <= 60 + 1e-9; s += 0.5) long_tube.tube.push_back({base + s * d, d});
+  long_tube.bronchoscope.back().p = base;
+  EXPECT_TRUE(mentions(w.check(long_tube), "mm long, more than 50"));
+
+  // A piercing angle of 50 degrees: the bronchoscope's tip turned away by 20 more degrees.
+  Plan steep = w.plan;
+  steep.bronchoscope.back().t = Eigen::AngleAxisd(20.0 * M_PI / 180.0, Vec3::UnitY()) * Vec3(-Vec3::UnitZ());
+  const Verdict vs = w.check(steep);
+  EXPECT_TRUE(mentions(vs, "piercing angle is 50")) << (vs.violations.empty() ? "" : vs.violations.front());
+
+  // A bronchoscope outside B, and a tube that comes back into the airway.
+  Plan outside = w.plan;
+  outside.bronchoscope.front().p = Vec3(50, 58, 159);
+  EXPECT_TRUE(mentions(w.check(outside), "outside B"));
 }
