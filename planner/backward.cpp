@@ -66,7 +66,8 @@ class BackwardSearch {
   BackwardSearch(const Environment& env, const PlanRequest& req, int region, std::uint32_t seed, Shared& shared,
                  const SphereIndex& spheres)
       : env_(env), req_(req), s_(req.settings), region_(region), rng_(seed), shared_(shared), spheres_(spheres),
-        cylinders_(env, req.target), kind_(cost_kind(req.settings.cost)), r_min_(env.robot().needle_min_radius_mm) {
+        cylinders_(env, req.target), kind_(cost_kind(req.settings.cost)), r_min_(env.robot().needle_min_radius_mm),
+        grid_(req.target, env.robot().needle_max_length_mm + 1.0, std::clamp(req.settings.step_mm, 4.0, 12.0)) {
     const auto& f = env.needle_field(region);
     box_lo_ = f.grid.to_world(0, 0, 0);
     box_hi_ = f.grid.to_world(f.grid.size[0] - 1, f.grid.size[1] - 1, f.grid.size[2] - 1);
@@ -105,7 +106,7 @@ class BackwardSearch {
     Node root;
     root.p = req_.target;
     root.t = random_direction();
-    nodes_.push_back(root);
+    add_node(root);
     ++counters_["roots"];
   }
 
@@ -127,17 +128,26 @@ class BackwardSearch {
     double best_len = INFINITY;
     const double max_len = env_.robot().needle_max_length_mm;
     const double bound = shared_.best_cost.load(std::memory_order_relaxed);
-    for (int i = 0; i < int(nodes_.size()); ++i) {
-      const Node& n = nodes_[std::size_t(i)];
-      const double d = (x - n.p).norm();
-      if (d >= best_len || n.dist >= max_len || n.cost >= bound) continue;
-      const auto arc = arc_through(n.p, -n.t, x, r_min_);
-      if (!arc || arc->length >= best_len) continue;
-      best_len = arc->length;
-      best = i;
-      arc_out = *arc;
-    }
+    grid_.search(
+        x,
+        [&](int i) {
+          const Node& n = nodes_[std::size_t(i)];
+          // The lowest index wins ties, as a scan in order would.
+          const double d = (x - n.p).norm();
+          if (d > best_len || n.dist >= max_len || n.cost >= bound) return;
+          const auto arc = arc_through(n.p, -n.t, x, r_min_);
+          if (!arc || arc->length > best_len || (arc->length == best_len && i > best)) return;
+          best_len = arc->length;
+          best = i;
+          arc_out = *arc;
+        },
+        [&] { return best_len; });
     return best;
+  }
+
+  void add_node(const Node& q) {
+    nodes_.push_back(q);
+    grid_.insert(int(nodes_.size()) - 1, q.p);
   }
 
   // Fig. 6: some sphere of B must be reachable backward from the sample (a), see the sample within
@@ -206,7 +216,7 @@ class BackwardSearch {
       ++counters_["rejected_by_constraints"];
       return;
     }
-    nodes_.push_back(q);  // Alg. 1, line 6
+    add_node(q);  // Alg. 1, line 6
     const int qi = int(nodes_.size()) - 1;
     if (!in_p(env_, q.p)) return;  // Alg. 1, line 7
     ++counters_["tube_attempts"];
@@ -244,7 +254,7 @@ class BackwardSearch {
     if (!chk.free) return false;
     q.cost = n.cost + chk.cost;
     if (q.cost >= shared_.best_cost.load(std::memory_order_relaxed)) return false;
-    nodes_.push_back(q);
+    add_node(q);
     const int qi = int(nodes_.size()) - 1;
     ++counters_["tube_attempts"];
     const TubeResult tube = extend_tube(env_, region_, kind_, {q.p, q.t}, s_.tube_step_mm);
@@ -307,6 +317,7 @@ class BackwardSearch {
   double r_min_;
   Vec3 box_lo_, box_hi_;
   std::vector<Node> nodes_;
+  PointGrid grid_;
   std::vector<int> near_;
   std::map<std::string, long> counters_;
   std::chrono::steady_clock::time_point start_;

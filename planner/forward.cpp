@@ -103,6 +103,8 @@ class ForwardSearch {
 
   void grow(const ompl::base::PlannerTerminationCondition& ptc, const TubeResult& tube, const Pose& tip) {
     std::vector<FNode> nodes{{tip.p, tip.t, -1, 0, tube.exterior_cost, Arc{}}};
+    PointGrid grid(tip.p, env_.robot().needle_max_length_mm + 1.0, std::clamp(s_.step_mm, 4.0, 12.0));
+    grid.insert(0, tip.p);
     const auto give_up = std::chrono::steady_clock::now() + std::chrono::duration<double>(s_.forward_start_timeout_s);
     const double max_len = env_.robot().needle_max_length_mm;
     while (!ptc() && !best_.stop.load() && std::chrono::steady_clock::now() < give_up) {
@@ -113,15 +115,18 @@ class ForwardSearch {
       Arc arc;
       double best_len = INFINITY;
       const double bound = best_.cost.load();
-      for (int i = 0; i < int(nodes.size()); ++i) {
-        const FNode& n = nodes[std::size_t(i)];
-        if ((x - n.p).norm() >= best_len || n.cost >= bound) continue;
-        const auto a = arc_through(n.p, n.t, x, r_min_);
-        if (!a || a->length >= best_len || n.dist + std::min(a->length, s_.step_mm) > max_len) continue;
-        best_len = a->length;
-        ni = i;
-        arc = *a;
-      }
+      grid.search(
+          x,
+          [&](int i) {
+            const FNode& n = nodes[std::size_t(i)];
+            if ((x - n.p).norm() > best_len || n.cost >= bound) return;
+            const auto a = arc_through(n.p, n.t, x, r_min_);
+            if (!a || a->length > best_len || (a->length == best_len && i > ni) || n.dist + std::min(a->length, s_.step_mm) > max_len) return;
+            best_len = a->length;
+            ni = i;
+            arc = *a;
+          },
+          [&] { return best_len; });
       if (ni < 0) continue;
       const FNode n = nodes[std::size_t(ni)];
       const bool reaches = goal && arc.length <= s_.step_mm;
@@ -135,6 +140,7 @@ class ForwardSearch {
       q.arc.length = len;
       if (reaches) q.p = req_.target;
       nodes.push_back(q);
+      grid.insert(int(nodes.size()) - 1, q.p);
       if (reaches) record(nodes, int(nodes.size()) - 1, tube);
     }
     counters_["nodes"] += long(nodes.size());
@@ -226,7 +232,9 @@ Plan plan_forward(const Environment& env, const PlanRequest& req) {
   } else {
     out.id = req.id;
     out.target = req.target;
-    out.details["reason"] = diagnose_miss(env, req.target, counters);
+    const long starts = counters.value("starts", 0L), samples = counters.value("start_samples", 0L);
+    out.details["reason"] = starts == 0 ? "no valid start (bronchoscope tip in B and piercing tube) in " + std::to_string(samples) + " samples"
+                                        : "no needle tree from " + std::to_string(starts) + " start(s) reached the target";
   }
   out.planning_time_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   out.details["planner"] = "forward";

@@ -155,4 +155,26 @@ std::string diagnose_miss(const Environment& env, const Vec3& target, const json
   return "every piercing tube tried failed (" + std::to_string(in_p) + " tried), most often because " + worst;
 }
 
+PointGrid::PointGrid(const Vec3& centre, double half_width, double cell)
+    : lo_(centre - Vec3::Constant(half_width)), cell_(cell), n_(std::max(1, int(std::ceil(2 * half_width / cell)))) {
+  cells_.resize(std::size_t(n_) * std::size_t(n_) * std::size_t(n_));
+}
+
+std::array<int, 3> PointGrid::cell_of(const Vec3& p) const {
+  std::array<int, 3> c{};
+  for (int a = 0; a < 3; ++a) c[std::size_t(a)] = std::clamp(int(std::floor((p[a] - lo_[a]) / cell_)), 0, n_ - 1);
+  return c;
+}
+
+void PointGrid::insert(int id, const Vec3& p) {
+  const auto c = cell_of(p);
+  cells_[(std::size_t(c[2]) * std::size_t(n_) + std::size_t(c[1])) * std::size_t(n_) + std::size_t(c[0])].push_back(id);
+  ++count_;
+}
+
+void PointGrid::clear() {
+  for (auto& c : cells_) c.clear();
+  count_ = 0;
+}
+
 }  // namespace lungplan::planner

@@ -1,6 +1,8 @@
 #pragma once
 // The pieces both planners share, so that their comparison is fair: needle arcs and their
 // collision checks and cost, the piercing tube's extension into B, and the assembly of a plan.
+#include <array>
+#include <cmath>
 #include <functional>
 #include <optional>
 #include <string>
@@ -68,6 +70,53 @@ Vec3 CylinderSampler::sample(Rng& u) const {
   const double rad = r * std::sqrt(u()), ang = 2 * M_PI * u();
   const Vec3 a = perpendicular(c.direction), b = c.direction.cross(a);
   return c.start + u() * c.length * c.direction + rad * (std::cos(ang) * a + std::sin(ang) * b);
+}
+
+// Tree nodes bucketed in a uniform grid of cells around a centre, for "the node that reaches x
+// along the shortest arc": cells are visited in rings of growing Chebyshev distance and the search
+// stops once a ring lies farther than the best arc so far (an arc is never shorter than its
+// chord). It returns what a scan over every node returns, in far less time once trees are large.
+class PointGrid {
+ public:
+  PointGrid(const Vec3& centre, double half_width, double cell);
+  void insert(int id, const Vec3& p);
+  void clear();
+  // Calls visit(id) for nodes in rings around x while ring_lower_bound < bound(); `bound` is
+  // re-read after each ring (the caller lowers it as it finds better nodes).
+  template <class Visit, class Bound>
+  void search(const Vec3& x, Visit visit, Bound bound) const;
+
+ private:
+  std::array<int, 3> cell_of(const Vec3& p) const;
+  Vec3 lo_;
+  double cell_;
+  int n_;
+  std::vector<std::vector<int>> cells_;
+  std::size_t count_ = 0;
+};
+
+template <class Visit, class Bound>
+void PointGrid::search(const Vec3& x, Visit visit, Bound bound) const {
+  if (count_ == 0) return;
+  const auto c = cell_of(x);
+  for (int r = 0; r < n_; ++r) {
+    if (r > 0 && double(r - 1) * cell_ >= bound()) return;
+    const int z0 = std::max(0, c[2] - r), z1 = std::min(n_ - 1, c[2] + r);
+    const int y0 = std::max(0, c[1] - r), y1 = std::min(n_ - 1, c[1] + r);
+    if (c[0] - r < 0 && c[0] + r >= n_ && c[1] - r < 0 && c[1] + r >= n_ && c[2] - r < 0 && c[2] + r >= n_ && r > 0) {
+      // The ring lies wholly outside the grid: nothing farther exists.
+      return;
+    }
+    for (int z = z0; z <= z1; ++z)
+      for (int y = y0; y <= y1; ++y) {
+        const bool face = std::abs(z - c[2]) == r || std::abs(y - c[1]) == r;
+        const int step = face ? 1 : 2 * r;
+        for (int xi = c[0] - r; xi <= c[0] + r; xi += std::max(1, step)) {
+          if (xi < 0 || xi >= n_) continue;
+          for (int id : cells_[(std::size_t(z) * std::size_t(n_) + std::size_t(y)) * std::size_t(n_) + std::size_t(xi)]) visit(id);
+        }
+      }
+  }
 }
 
 // Summary of a target's difficulty for a plan that was not found.

@@ -6,6 +6,7 @@
 #include <unistd.h>
 
 #include <chrono>
+#include <map>
 #include <thread>
 
 #include "core/json.hpp"
@@ -190,6 +191,32 @@ TEST(PlanCli, BadTargetsAreExitThreeAndNoPlanIsExitFour) {
   EXPECT_FALSE(plan.contains("stages"));
   r = test::run_tool("lungplan-plan", ws + " --target 1,2");
   EXPECT_EQ(r.exit_code, 2) << r.err;
+}
+
+TEST(PlanCli, OneThreadAndASeedReplayTheSamePlans) {
+  TempDir dir("replay");
+  const std::string cfg = small_run(dir);
+  ASSERT_EQ(test::run_tool("lungplan", "run " + cfg + " --until reach").exit_code, 0);
+  const auto plans = [&](int seed) {
+    const auto r = test::run_tool("lungplan-plan", "--config " + cfg + " --threads 1 --seed " + std::to_string(seed));
+    // 3: some of the small phantom's nodules are too small for the lesion detector and read as
+    // vessel (a known limitation); the others are planned.
+    EXPECT_TRUE(r.exit_code == 0 || r.exit_code == 3 || r.exit_code == 4) << r.err;
+    std::map<std::string, json> out;
+    for (const auto& e : std::filesystem::directory_iterator(dir / "ws/plans")) {
+      if (e.path().extension() != ".json" || e.path().filename() == "manifest.json") continue;
+      const json p = read_json_file(e.path());
+      if (p["status"] == "found") out[p["id"].get<std::string>()] = p["stages"];
+    }
+    return out;
+  };
+  const auto first = plans(7);
+  ASSERT_FALSE(first.empty()) << "no target of the small phantom was planned";
+  EXPECT_EQ(plans(7), first);
+  const auto other = plans(8);
+  bool differs = other.size() != first.size();
+  for (const auto& [id, stages] : other) differs = differs || !first.count(id) || first.at(id) != stages;
+  EXPECT_TRUE(differs) << "another seed gave the very same plans";
 }
 
 TEST(Docs, ReadmeTestCommandIsWhatCiRuns) {
