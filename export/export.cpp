@@ -30,7 +30,8 @@ std::vector<std::pair<Format, std::string>> formats(const Settings& s) {
   return f;
 }
 
-// An orthographic software rendering (z-buffer, Lambert shading): no display needed.
+}  // namespace
+
 cv::Mat render(const std::vector<const Mesh*>& meshes, const Vec3& view, const Vec3& up, const std::string& title) {
   // Seen from -view: patient right on the image's left from the front, anterior on the right from the right.
   const Vec3 d = view.normalized(), right = d.cross(up).normalized(), u = right.cross(d).normalized();
@@ -84,6 +85,8 @@ cv::Mat render(const std::vector<const Mesh*>& meshes, const Vec3& view, const V
   }
   return segmentation::titled(img, title);
 }
+
+namespace {
 
 void draw_path(segmentation::SliceView& v, const std::vector<planner::Pose>& poses, std::array<float, 3> c, int thickness) {
   std::vector<cv::Point> pts;

@@ -57,7 +57,7 @@ void decimate_fast(Mesh& m, double keep_ratio) {
   // Faces around each vertex, as one flat array (vf_start[v] .. vf_start[v + 1]).
   std::vector<int> vf_start, vf_flat;
   std::vector<char> lock;
-  std::vector<int> na, nb;
+  std::vector<int> na, nb, common;
   for (int pass = 0; pass < 40 && m.triangles.size() > target; ++pass) {
     vf_start.assign(m.vertices.size() + 1, 0);
     for (const auto& t : m.triangles)
@@ -115,7 +115,7 @@ void decimate_fast(Mesh& m, double keep_ratio) {
       // vertex that moved or went: what they see is current.
       ring(ec.a, na);
       ring(ec.b, nb);
-      std::vector<int> common;
+      common.clear();
       std::set_intersection(na.begin(), na.end(), nb.begin(), nb.end(), std::back_inserter(common));
       int shared = 0;
       for (auto [f, fe] = faces_of(ec.a); f != fe; ++f) {
@@ -164,6 +164,8 @@ void decimate_fast(Mesh& m, double keep_ratio) {
     // Apply: drop dead faces, remap vertices, compact.
     std::vector<int> index(m.vertices.size(), -1);
     Mesh next;
+    next.vertices.reserve(m.vertices.size());
+    next.triangles.reserve(faces);
     for (std::size_t f = 0; f < m.triangles.size(); ++f) {
       if (face_dead[f]) continue;
       std::array<int, 3> t{};

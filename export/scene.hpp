@@ -5,6 +5,8 @@
 #include <string>
 #include <vector>
 
+#include <opencv2/core.hpp>
+
 #include "core/json.hpp"
 #include "core/robot.hpp"
 #include "export/mesh.hpp"
@@ -28,6 +30,12 @@ std::vector<Mesh> plan_meshes(const planner::Plan& plan, const RobotSettings& ro
 // target as a point. Returns the JSON of one file.
 json markup_curve(const std::string& name, const std::vector<planner::Pose>& poses, std::array<float, 3> colour, double spacing);
 json markup_point(const std::string& name, const Vec3& p, std::array<float, 3> colour);
+
+// An orthographic software rendering of meshes (z-buffer, Lambert shading; no display needed),
+// 512 x 512 plus a title bar. `view` is the direction looked in: UnitY (toward posterior) is the
+// view from the front, patient right on the image's left; UnitX the view from the patient's
+// right, anterior on the image's right.
+cv::Mat render(const std::vector<const Mesh*>& meshes, const Vec3& view, const Vec3& up, const std::string& title);
 
 struct ExportReport {
   std::vector<std::string> files;  // relative to the workspace

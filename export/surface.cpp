@@ -213,21 +213,44 @@ Mesh extract_surface(const Mask& mask, int label) {
 
 void smooth(Mesh& m, int iterations) {
   if (iterations <= 0 || m.vertices.empty()) return;
-  std::vector<std::vector<int>> nb(m.vertices.size());
+  // Neighbours of each vertex as one flat array (start[v] .. start[v + 1]), deduplicated.
+  const std::size_t nv = m.vertices.size();
+  std::vector<std::int64_t> start(nv + 1, 0);
   for (const auto& t : m.triangles)
-    for (int e = 0; e < 3; ++e) {
-      nb[std::size_t(t[e])].push_back(t[(e + 1) % 3]);
-      nb[std::size_t(t[(e + 1) % 3])].push_back(t[e]);
-    }
-  for (auto& v : nb) {
-    std::sort(v.begin(), v.end());
-    v.erase(std::unique(v.begin(), v.end()), v.end());
+    for (int v : t) start[std::size_t(v) + 1] += 2;
+  for (std::size_t v = 0; v < nv; ++v) start[v + 1] += start[v];
+  std::vector<int> flat(std::size_t(start.back()));
+  {
+    std::vector<std::int64_t> fill(start.begin(), start.end() - 1);
+    for (const auto& t : m.triangles)
+      for (int e = 0; e < 3; ++e) {
+        flat[std::size_t(fill[std::size_t(t[e])]++)] = t[(e + 1) % 3];
+        flat[std::size_t(fill[std::size_t(t[e])]++)] = t[(e + 2) % 3];
+      }
   }
+  std::vector<int> count(nv, 0);
+  parallel_for(0, std::int64_t(nv), [&](std::int64_t b, std::int64_t e) {
+    for (std::int64_t v = b; v < e; ++v) {
+      int* lo = flat.data() + start[std::size_t(v)];
+      int* hi = flat.data() + start[std::size_t(v) + 1];
+      std::sort(lo, hi);
+      count[std::size_t(v)] = int(std::unique(lo, hi) - lo);
+    }
+  }, 4096);
+  struct Neighbours {
+    const int* begin_;
+    int size_;
+    bool empty() const { return size_ == 0; }
+    std::size_t size() const { return std::size_t(size_); }
+    const int* begin() const { return begin_; }
+    const int* end() const { return begin_ + size_; }
+  };
+  auto neighbours = [&](std::size_t v) { return Neighbours{flat.data() + start[v], count[v]}; };
   std::vector<Vec3> tmp(m.vertices.size());
   auto pass = [&](double factor) {
     parallel_for(0, std::int64_t(m.vertices.size()), [&](std::int64_t b, std::int64_t e) {
       for (std::int64_t i = b; i < e; ++i) {
-        const auto& n = nb[std::size_t(i)];
+        const Neighbours n = neighbours(std::size_t(i));
         if (n.empty()) {
           tmp[std::size_t(i)] = m.vertices[std::size_t(i)];
           continue;

@@ -144,7 +144,9 @@ TEST(Export, FilesReloadAndSayLps) {
     } else {
       EXPECT_NE(text.find("SPACE=LPS"), std::string::npos) << ext;
     }
-    if (f == Format::ply) EXPECT_TRUE(r.vertex_colours);
+    if (f == Format::ply) {
+      EXPECT_TRUE(r.vertex_colours);
+    }
   }
   EXPECT_TRUE(std::filesystem::exists(dir / "m.mtl"));
   // The glTF scene's JSON chunk holds what glTF 2.0 requires.
@@ -206,4 +208,41 @@ TEST(ExportData, MedMpdPatient5MeshesStayOnTheirMasks) {
   const Mesh s = surface(m, 0, SurfaceOptions{});
   EXPECT_TRUE(s.closed_manifold());
   EXPECT_LE(worst_boundary_distance(s, m), m.grid.spacing.maxCoeff());
+}
+
+// The review renders: a sphere at the patient's left (+x, LPS) appears on the image's right from
+// the front, one at anterior (-y) on the image's right from the patient's right, the head (+z) at
+// the top, and the nearer of two overlapping meshes hides the farther.
+TEST(Export, RendersAreOrientedAsAViewerSeesThePatient) {
+  const Mesh left = sphere("left", {60, 0, 0}, 10, {1, 0, 0});
+  const Mesh right = sphere("right", {-60, 0, 0}, 10, {0, 0, 1});
+  const Mesh head = sphere("head", {0, 0, 80}, 10, {0, 1, 0});
+  const Mesh front = sphere("front", {0, -40, 0}, 10, {1, 0, 1});
+  const std::vector<const Mesh*> all{&left, &right, &head, &front};
+  auto centroid = [](const cv::Mat& img, cv::Vec3b bgr_hint) {
+    // Mean position of the pixels whose dominant channel matches the hint's.
+    double sx = 0, sy = 0, n = 0;
+    for (int y = 0; y < img.rows; ++y)
+      for (int x = 0; x < img.cols; ++x) {
+        const cv::Vec3b p = img.at<cv::Vec3b>(y, x);
+        bool match = true;
+        for (int c = 0; c < 3; ++c) match = match && ((bgr_hint[c] > 0) == (p[c] > 60));
+        if (match) sx += x, sy += y, n += 1;
+      }
+    return n > 0 ? cv::Point2d(sx / n, sy / n) : cv::Point2d(-1, -1);
+  };
+  const cv::Mat from_front = render(all, Vec3::UnitY(), Vec3::UnitZ(), "front");
+  const cv::Point2d red = centroid(from_front, {0, 0, 255}), blue = centroid(from_front, {255, 0, 0}),
+                    green = centroid(from_front, {0, 255, 0});
+  ASSERT_GE(red.x, 0);
+  ASSERT_GE(blue.x, 0);
+  ASSERT_GE(green.x, 0);
+  EXPECT_GT(red.x, blue.x + 100) << "the patient's left belongs on the image's right in a view from the front";
+  EXPECT_LT(green.y, red.y - 50) << "the head belongs at the top";
+  const cv::Mat from_right = render(all, Vec3::UnitX(), Vec3::UnitZ(), "right");
+  const cv::Point2d white = centroid(from_right, {255, 0, 255}), head_px = centroid(from_right, {0, 255, 0});
+  ASSERT_GE(white.x, 0);
+  EXPECT_GT(white.x, head_px.x + 40) << "anterior belongs on the image's right in a view from the patient's right";
+  // From the right, the blue sphere at -x hides the red one behind it at +x.
+  EXPECT_LT(centroid(from_right, {0, 0, 255}).x, 0) << "a hidden sphere was drawn";
 }
