@@ -106,11 +106,23 @@ int main(int argc, char** argv) {
       });
       emit("skeleton_and_reach", input, s);
     } else if (what == "mesh") {
-      // Surface extraction alone (as scikit-image's marching cubes), then with smoothing and decimation.
-      std::size_t tris = 0, kept = 0;
-      const double extract = best_of(repeats, [&] { tris = exporter::extract_surface(mask).size(); });
+      // Surface extraction alone (as scikit-image's marching cubes), then the export's smoothing
+      // and decimation (each phase timed on its own), then the whole of it.
+      exporter::Mesh extracted, smoothed, decimated;
+      const double extract = best_of(repeats, [&] { extracted = exporter::extract_surface(mask); });
+      const double smooth = best_of(repeats, [&] {
+        smoothed = extracted;
+        exporter::smooth(smoothed, exporter::SurfaceOptions{}.smoothing_iterations);
+      });
+      const double decimate = best_of(repeats, [&] {
+        decimated = smoothed;
+        exporter::decimate_fast(decimated, exporter::SurfaceOptions{}.keep_ratio);
+      });
+      std::size_t kept = 0;
       const double full = best_of(repeats, [&] { kept = exporter::surface(mask, 0, exporter::SurfaceOptions{}).size(); });
-      emit("mesh_extract", input, extract, {{"triangles", tris}});
+      emit("mesh_extract", input, extract, {{"triangles", extracted.size()}});
+      emit("mesh_smooth", input, smooth);
+      emit("mesh_decimate", input, decimate, {{"triangles", decimated.size()}});
       emit("mesh_extract_smooth_decimate", input, full, {{"triangles", kept}});
     } else {
       throw_usage("unknown benchmark '" + what + "'");

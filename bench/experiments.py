@@ -1,0 +1,451 @@
+#!/usr/bin/python3
+"""The paper's planning experiments (Section V) on a prepared workspace, every variant in one run.
+
+    /usr/bin/python3 bench/experiments.py --workspace out/med-mpd-p5 --name med-mpd-p5
+
+Random targets inside the lungs (at least --margin mm beyond the collision distance; per lobe
+where the workspace has lobes), R repetitions with different seeds, a time limit per run, and
+the variants: the backward planner, the forward baseline, and the backward planner without the
+B bias (pr_bias 0) and without the geometric constraints. Runs are interleaved (target chunk by
+chunk, every variant and seed in turn) so that a noisy machine slows all variants alike.
+
+Everything goes to --out/NAME/: targets.csv, runs.csv (one row per variant, seed and target),
+plans/<variant>/s<seed>/<id>.json, summary.json, report.md with the plots (PNG), and OMPL
+benchmark logs (ompl/<target>.log) that ompl_benchmark_statistics and Planner Arena read.
+Interrupt it at any time: the next run picks up every finished target, including those of the
+interrupted chunk, and only plans what is missing. --report-only redoes the analysis.
+"""
+
+import argparse
+import csv
+import json
+import math
+import os
+import shutil
+import socket
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+VARIANTS = {
+    "backward": {"planner": "backward"},
+    "forward": {"planner": "forward"},
+    "backward_no_bias": {"planner": "backward", "pr_bias": 0.0},
+    "backward_no_constraints": {"planner": "backward", "geometric_constraints": False},
+}
+RUN_FIELDS = ["variant", "seed", "target", "region", "status", "found", "time_to_first_plan_s", "cost",
+              "planning_time_s", "history", "reason"]
+
+
+def die(msg, code=2):
+    print(f"experiments.py: {msg}", file=sys.stderr)
+    sys.exit(code)
+
+
+def read_csv(path):
+    with open(path, newline="") as f:
+        return list(csv.DictReader(f))
+
+
+def write_csv_atomic(path, rows, fields):
+    tmp = path.with_name(f".tmp-{os.getpid()}-{path.name}")
+    with open(tmp, "w", newline="") as f:
+        w = csv.DictWriter(f, fieldnames=fields)
+        w.writeheader()
+        for r in rows:
+            w.writerow({k: r.get(k, "") for k in fields})
+    os.replace(tmp, path)
+
+
+def write_text_atomic(path, text):
+    tmp = path.with_name(f".tmp-{os.getpid()}-{path.name}")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+class Runner:
+    def __init__(self, args):
+        self.args = args
+        self.bin = Path(args.bin).resolve()
+        self.ws = Path(args.workspace).resolve()
+        self.out = (Path(args.out) / args.name).resolve()
+        self.variants = [v.strip() for v in args.variants.split(",") if v.strip()]
+        for v in self.variants:
+            if v not in VARIANTS:
+                die(f"--variants: unknown variant '{v}' (known: {', '.join(VARIANTS)})")
+        for sub in ("segmentation/lungs.nii.gz", "reach/reach.json", "skeleton/airway_tree.json"):
+            if not (self.ws / sub).exists():
+                die(f"--workspace {self.ws}: no {sub}; run 'lungplan run CONFIG --until reach' first", 3)
+        for tool in ("lungplan-plan", "lungplan-verify", "lungplan-bench"):
+            if not (self.bin / tool).exists():
+                die(f"--bin {self.bin}: no {tool}; build first (scripts/setup)", 3)
+        self.out.mkdir(parents=True, exist_ok=True)
+        self.runs_path = self.out / "runs.csv"
+        self.rows = {}
+        if self.runs_path.exists():
+            for r in read_csv(self.runs_path):
+                self.rows[(r["variant"], int(r["seed"]), r["target"])] = r
+
+    # ---- targets ------------------------------------------------------------------------------
+    def targets(self):
+        path = self.out / "targets.csv"
+        if not path.exists():
+            cmd = [str(self.bin / "lungplan-bench"), "targets", str(self.ws), "--count", str(self.args.targets),
+                   "--seed", str(self.args.target_seed), "--margin", str(self.args.margin), "--out", str(path)]
+            subprocess.run(cmd, check=True)
+        t = read_csv(path)
+        if len(t) < self.args.targets:
+            print(f"experiments.py: only {len(t)} targets could be placed", file=sys.stderr)
+        return t
+
+    # ---- running ------------------------------------------------------------------------------
+    def variant_ws(self, variant):
+        """A workspace per variant whose upstream stages are links to the source workspace's."""
+        w = self.out / "work" / variant
+        w.mkdir(parents=True, exist_ok=True)
+        for sub in ("segmentation", "skeleton", "reach"):
+            link = w / sub
+            if not link.exists():
+                link.symlink_to(self.ws / sub, target_is_directory=True)
+        cfg = {"workspace": ".", "threads": self.args.threads,
+               "planner": {"time_limit": self.args.time_limit, **{k: v for k, v in VARIANTS[variant].items()}}}
+        lines = ["# written by bench/experiments.py", f"workspace: {cfg['workspace']}", f"threads: {cfg['threads']}",
+                 "planner:"]
+        for k, v in cfg["planner"].items():
+            lines.append(f"  {k}: {str(v).lower() if isinstance(v, bool) else v}")
+        write_text_atomic(w / "config.yaml", "\n".join(lines) + "\n")
+        return w
+
+    def harvest(self, variant, seed_hint=None):
+        """Rows from the plan files in a variant's workspace (a finished or an interrupted chunk)."""
+        plans = self.out / "work" / variant / "plans"
+        if not plans.is_dir():
+            return 0
+        got = 0
+        for f in sorted(plans.glob("*.json")):
+            if f.name == "manifest.json":
+                continue
+            try:
+                j = json.loads(f.read_text())
+            except (OSError, json.JSONDecodeError):
+                continue
+            d = j.get("details", {})
+            seed = int(d.get("seed", seed_hint if seed_hint is not None else -1))
+            key = (variant, seed, j["id"])
+            if key in self.rows or seed < 0:
+                continue
+            dest = self.out / "plans" / variant / f"s{seed}"
+            dest.mkdir(parents=True, exist_ok=True)
+            shutil.copyfile(f, dest / f.name)
+            found = j.get("status") == "found"
+            hist = ";".join(f"{h['time_s']:.4f}:{h['cost']:.6g}" for h in j.get("history", []))
+            self.rows[key] = {
+                "variant": variant, "seed": seed, "target": j["id"], "region": d.get("region", ""),
+                "status": j.get("status", ""), "found": int(found),
+                "time_to_first_plan_s": j.get("time_to_first_plan_s", "") if found else "",
+                "cost": j.get("cost", "") if found else "", "planning_time_s": j.get("planning_time_s", ""),
+                "history": hist, "reason": str(d.get("reason", "")).replace("\n", " ")}
+            got += 1
+        if got:
+            write_csv_atomic(self.runs_path, list(self.rows.values()), RUN_FIELDS)
+        return got
+
+    def run(self):
+        targets = self.targets()
+        seeds = list(range(1, self.args.repeats + 1))
+        for v in self.variants:
+            self.variant_ws(v)
+            self.harvest(v)  # what an interrupted run left
+        chunks = [targets[i:i + self.args.chunk] for i in range(0, len(targets), self.args.chunk)]
+        total = len(targets) * len(seeds) * len(self.variants)
+        started = time.time()
+        done_before = sum(1 for k in self.rows if k[0] in self.variants and k[1] in seeds)
+        for chunk in chunks:
+            for seed in seeds:
+                for v in self.variants:
+                    todo = [t for t in chunk if (v, seed, t["id"]) not in self.rows]
+                    if not todo:
+                        continue
+                    w = self.variant_ws(v)
+                    tcsv = w / "chunk.csv"
+                    write_csv_atomic(tcsv, todo, ["id", "x", "y", "z"])
+                    cmd = [str(self.bin / "lungplan-plan"), "--config", str(w / "config.yaml"), "--targets", str(tcsv),
+                           "--seed", str(seed)]
+                    p = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                    if p.returncode not in (0, 3, 4):
+                        die(f"{' '.join(cmd)} failed ({p.returncode}):\n{p.stderr[-2000:]}", 1)
+                    self.harvest(v, seed)
+                    done = sum(1 for k in self.rows if k[0] in self.variants and k[1] in seeds)
+                    rate = (time.time() - started) / max(1, done - done_before)
+                    print(f"[experiments] {self.args.name}: {done}/{total} runs, about "
+                          f"{rate * (total - done) / 60:.0f} min left", file=sys.stderr, flush=True)
+
+    # ---- verification -------------------------------------------------------------------------
+    def verify(self):
+        files = sorted(str(p) for p in (self.out / "plans").glob("*/s*/*.json"))
+        found = [f for f in files if json.loads(Path(f).read_text()).get("status") == "found"]
+        if not found:
+            return {"checked": 0, "invalid": 0}
+        p = subprocess.run([str(self.bin / "lungplan-verify"), "--workspace", str(self.ws), "-q", *found],
+                           stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        invalid = [line for line in p.stdout.splitlines() if "INVALID" in line]
+        if p.returncode not in (0, 1):
+            die(f"lungplan-verify failed ({p.returncode}): {p.stderr[-2000:]}", 1)
+        return {"checked": len(found), "invalid": len(invalid), "invalid_files": invalid,
+                "summary": p.stdout.strip().splitlines()[-1] if p.stdout.strip() else ""}
+
+
+# ---- analysis ---------------------------------------------------------------------------------
+def history(row):
+    if not row["history"]:
+        return []
+    return [(float(a), float(b)) for a, b in (h.split(":") for h in row["history"].split(";"))]
+
+
+def cost_at(hist, t):
+    c = None
+    for (ht, hc) in hist:
+        if ht <= t:
+            c = hc
+    return c
+
+
+def mean_or_none(xs):
+    return statistics.fmean(xs) if xs else None
+
+
+def fmt(x, digits=2):
+    return "n/a" if x is None else f"{x:.{digits}f}"
+
+
+def analyse(rows, variants, seeds, target_ids, time_limit):
+    by = {}
+    for r in rows:
+        by[(r["variant"], int(r["seed"]), r["target"])] = r
+    res = {"variants": {}, "time_limit_s": time_limit, "targets": len(target_ids), "seeds": seeds}
+    complete = {v: all((v, s, t) in by for s in seeds for t in target_ids) for v in variants}
+    for v in variants:
+        solved_any = [t for t in target_ids if any(by.get((v, s, t), {}).get("found") in ("1", 1) for s in seeds)]
+        per_seed = []
+        for s in seeds:
+            per_seed.append(sum(1 for t in target_ids if by.get((v, s, t), {}).get("found") in ("1", 1)))
+        ttf = [float(by[(v, s, t)]["time_to_first_plan_s"]) for s in seeds for t in target_ids
+               if by.get((v, s, t), {}).get("found") in ("1", 1)]
+        res["variants"][v] = {"complete": complete[v], "targets_with_a_plan": len(solved_any),
+                              "solved_targets": solved_any, "successes_per_seed": per_seed,
+                              "runs_found": len(ttf), "runs": sum(1 for s in seeds for t in target_ids if (v, s, t) in by),
+                              "time_to_first_mean_s": mean_or_none(ttf),
+                              "time_to_first_median_s": statistics.median(ttf) if ttf else None}
+
+    def found(v, s, t):
+        return by.get((v, s, t), {}).get("found") in ("1", 1)
+
+    # Pairwise against the backward planner: time to first plan on the runs both solved.
+    res["pairs"] = {}
+    if "backward" in variants:
+        for v in variants:
+            if v == "backward":
+                continue
+            both = [(s, t) for s in seeds for t in target_ids if found("backward", s, t) and found(v, s, t)]
+            tb = [float(by[("backward", s, t)]["time_to_first_plan_s"]) for s, t in both]
+            to = [float(by[(v, s, t)]["time_to_first_plan_s"]) for s, t in both]
+            sb = set(res["variants"]["backward"]["solved_targets"])
+            so = set(res["variants"][v]["solved_targets"])
+            res["pairs"][v] = {"runs_both_solved": len(both),
+                               "backward_mean_s": mean_or_none(tb), "other_mean_s": mean_or_none(to),
+                               "backward_median_s": statistics.median(tb) if tb else None,
+                               "other_median_s": statistics.median(to) if to else None,
+                               "factor_mean": (mean_or_none(to) / mean_or_none(tb)) if tb and mean_or_none(tb) > 0 else None,
+                               "backward_final_cost_mean": mean_or_none([float(by[("backward", s, t)]["cost"]) for s, t in both]),
+                               "other_final_cost_mean": mean_or_none([float(by[(v, s, t)]["cost"]) for s, t in both]),
+                               "solved_only_by_other": sorted(so - sb), "solved_only_by_backward": sorted(sb - so)}
+    # Average cost over time (Fig. 8b) on the runs whose target every variant solved with the same
+    # seed, from the moment each run has a plan.
+    grid = [time_limit * i / 100 for i in range(1, 101)]
+    common = [(s, t) for s in seeds for t in target_ids if all(found(v, s, t) for v in variants)]
+    res["cost_common_runs"] = len(common)
+    cost_curves = {}
+    for v in variants:
+        curve = []
+        for tt in grid:
+            vals = [c for c in (cost_at(history(by[(v, s, t)]), tt) for s, t in common) if c is not None]
+            curve.append((mean_or_none(vals), len(vals)))
+        cost_curves[v] = curve
+        finals = [float(by[(v, s, t)]["cost"]) for s, t in common]
+        first = [history(by[(v, s, t)])[0][1] for s, t in common if history(by[(v, s, t)])]
+        res["variants"][v]["common_first_cost_mean"] = mean_or_none(first)
+        res["variants"][v]["common_final_cost_mean"] = mean_or_none(finals)
+    # Success over time, per seed.
+    succ = {}
+    for v in variants:
+        per = []
+        for s in seeds:
+            times = sorted(float(by[(v, s, t)]["time_to_first_plan_s"]) for t in target_ids if found(v, s, t))
+            per.append([sum(1 for x in times if x <= tt) / max(1, len(target_ids)) for tt in grid])
+        succ[v] = per
+    return res, grid, succ, cost_curves
+
+
+def plots(out, name, grid, succ, cost_curves, variants):
+    try:
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+    except ImportError:
+        print("experiments.py: matplotlib missing (apt-get install python3-matplotlib): no plots", file=sys.stderr)
+        return []
+    colours = {"backward": "tab:blue", "forward": "tab:red", "backward_no_bias": "tab:orange",
+               "backward_no_constraints": "tab:green"}
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for v in variants:
+        per = succ[v]
+        mean = [statistics.fmean(c[i] for c in per) * 100 for i in range(len(grid))]
+        lo = [min(c[i] for c in per) * 100 for i in range(len(grid))]
+        hi = [max(c[i] for c in per) * 100 for i in range(len(grid))]
+        ax.plot(grid, mean, label=v, color=colours.get(v))
+        ax.fill_between(grid, lo, hi, color=colours.get(v), alpha=0.2, linewidth=0)
+    ax.set_xlabel("planning time (s)")
+    ax.set_ylabel("targets with a plan (%)")
+    ax.set_title(f"{name}: success over time (band: min-max over seeds)")
+    ax.set_ylim(0, 100)
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    f1 = out / "success_over_time.png"
+    fig.savefig(f1, dpi=120)
+    plt.close(fig)
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for v in variants:
+        # Only where every common run has a plan, so the mean is over the same runs throughout.
+        full = max((n for c, n in cost_curves[v]), default=0)
+        xs = [g for g, (c, n) in zip(grid, cost_curves[v]) if c is not None and n == full]
+        ys = [c for c, n in cost_curves[v] if c is not None and n == full]
+        if xs:
+            ax.plot(xs, ys, label=v, color=colours.get(v))
+    ax.set_xlabel("planning time (s)")
+    if not ax.lines:
+        ax.text(0.5, 0.5, "no target solved by every variant", ha="center", transform=ax.transAxes)
+    ax.set_ylabel("mean plan cost")
+    ax.set_title(f"{name}: average cost over time (targets all variants solved)")
+    ax.grid(alpha=0.3)
+    if ax.lines:
+        ax.legend()
+    fig.tight_layout()
+    f2 = out / "cost_over_time.png"
+    fig.savefig(f2, dpi=120)
+    plt.close(fig)
+    return [f1.name, f2.name]
+
+
+def ompl_logs(out, name, rows, variants, seeds, target_ids, time_limit):
+    """One OMPL benchmark log per target: each variant a planner, each seed a run."""
+    d = out / "ompl"
+    d.mkdir(exist_ok=True)
+    status = "status|Unknown status|Invalid start|Invalid goal|Unrecognized goal type|Timeout|" \
+             "Approximate solution|Exact solution|Crash|Abort"
+    by = {(r["variant"], int(r["seed"]), r["target"]): r for r in rows}
+    for t in target_ids:
+        lines = ["OMPL version 1.5.2", f"Experiment {name}-{t}", "1 experiment properties", f"target = {t}",
+                 f"Running on {socket.gethostname()}", f"Starting at {time.strftime('%Y-%m-%dT%H:%M:%S')}",
+                 "<<<|", f"lungplan bench/experiments.py, target {t}", "|>>>", "<<<|", "|>>>",
+                 f"{seeds[0]} is the random seed", f"{time_limit} seconds per run", "0 MB per run",
+                 f"{len(seeds)} runs per planner", "0 seconds spent to collect the data", "1 enum type", status,
+                 f"{len(variants)} planners"]
+        for v in variants:
+            lines += [f"lungplan_{v}", "0 common properties", "5 properties for each run", "best cost REAL",
+                      "solved BOOLEAN", "status ENUM", "time REAL", "time to first plan REAL"]
+            runs = [by[(v, s, t)] for s in seeds if (v, s, t) in by]
+            lines.append(f"{len(runs)} runs")
+            for r in runs:
+                ok = r["found"] in ("1", 1)
+                lines.append(f"{r['cost'] if ok else ''}; {1 if ok else 0}; {6 if ok else 4}; "
+                             f"{r['planning_time_s']}; {r['time_to_first_plan_s'] if ok else ''}; ")
+            lines += ["2 progress properties for each run", "best cost REAL", "time REAL", f"{len(runs)} runs"]
+            for r in runs:
+                lines.append("".join(f"{c},{tt},;" for tt, c in history(r)))
+            lines.append(".")
+        write_text_atomic(d / f"{t}.log", "\n".join(lines) + "\n")
+
+
+def report(runner):
+    args = runner.args
+    out = runner.out
+    targets = read_csv(out / "targets.csv")
+    target_ids = [t["id"] for t in targets]
+    seeds = list(range(1, args.repeats + 1))
+    variants = runner.variants
+    rows = [r for r in runner.rows.values() if r["variant"] in variants and int(r["seed"]) in seeds]
+    res, grid, succ, cost_curves = analyse(rows, variants, seeds, target_ids, args.time_limit)
+    res["verification"] = runner.verify()
+    res["workspace"] = str(runner.ws)
+    res["settings"] = {"time_limit_s": args.time_limit, "threads": args.threads, "repeats": args.repeats,
+                       "margin_mm": args.margin, "target_seed": args.target_seed}
+    write_text_atomic(out / "summary.json", json.dumps(res, indent=2) + "\n")
+    pngs = plots(out, args.name, grid, succ, cost_curves, variants)
+    ompl_logs(out, args.name, rows, variants, seeds, target_ids, args.time_limit)
+    regions = {}
+    for t in targets:
+        regions[t.get("region", "")] = regions.get(t.get("region", ""), 0) + 1
+    md = [f"# Planning experiments: {args.name}", "",
+          f"Workspace `{runner.ws}`; {len(target_ids)} random targets ({args.margin} mm beyond the collision "
+          f"distance; " + ", ".join(f"{n} in {k}" for k, n in sorted(regions.items())) + f"); {len(seeds)} seeds; "
+          f"{args.time_limit} s per run; {args.threads} threads. Generated by `bench/experiments.py` on "
+          f"{time.strftime('%Y-%m-%d')}.", "",
+          "| variant | runs | targets with a plan | successes per seed | time to first plan, mean (s) | median (s) | first cost, mean | final cost, mean |",
+          "| --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for v in variants:
+        r = res["variants"][v]
+        md.append(f"| {v} | {r['runs']} | {r['targets_with_a_plan']} of {len(target_ids)} | "
+                  f"{', '.join(str(x) for x in r['successes_per_seed'])} | {fmt(r['time_to_first_mean_s'], 3)} | "
+                  f"{fmt(r['time_to_first_median_s'], 3)} | {fmt(r['common_first_cost_mean'], 3)} | "
+                  f"{fmt(r['common_final_cost_mean'], 3)} |")
+    md += ["", "Against the backward planner, on the runs (target and seed) both solved:", "",
+           "| variant | runs both solved | backward mean (s) | variant mean (s) | factor (mean) | backward median (s) | variant median (s) | final cost, backward | final cost, variant | targets only the variant solved |",
+           "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    for v, p in res["pairs"].items():
+        md.append(f"| {v} | {p['runs_both_solved']} | {fmt(p['backward_mean_s'], 3)} | {fmt(p['other_mean_s'], 3)} | "
+                  f"{fmt(p['factor_mean'], 1)} | {fmt(p['backward_median_s'], 3)} | {fmt(p['other_median_s'], 3)} | "
+                  f"{fmt(p['backward_final_cost_mean'], 3)} | {fmt(p['other_final_cost_mean'], 3)} | "
+                  f"{', '.join(p['solved_only_by_other']) or 'none'} |")
+    ver = res["verification"]
+    md += ["", f"Verification: {ver['checked']} plans from every variant re-checked by `lungplan-verify`, "
+               f"{ver['invalid']} invalid.", "",
+           f"Costs (first, final, and over time) are averaged over the {res['cost_common_runs']} runs whose target "
+           "every variant solved with the same seed; the cost curve starts once every one of them has a plan.", ""]
+    for p in pngs:
+        md.append(f"![{p}]({p})")
+        md.append("")
+    md += ["Raw data: `runs.csv` (one row per variant, seed and target, with the cost history), `summary.json`, "
+           "`plans/`, and OMPL benchmark logs in `ompl/` (`ompl_benchmark_statistics ompl/*.log`)."]
+    write_text_atomic(out / "report.md", "\n".join(md) + "\n")
+    print(f"experiments.py: report in {out / 'report.md'}", file=sys.stderr)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--workspace", required=True, help="workspace prepared by 'lungplan run CONFIG --until reach'")
+    ap.add_argument("--name", required=True, help="results go to OUT/NAME")
+    ap.add_argument("--out", default="bench/results", help="results folder (default bench/results)")
+    ap.add_argument("--bin", default="build/bin", help="lungplan executables (default build/bin)")
+    ap.add_argument("--targets", type=int, default=60, help="random targets (default 60)")
+    ap.add_argument("--target-seed", type=int, default=1, help="seed for placing the targets")
+    ap.add_argument("--margin", type=float, default=1.0, help="mm beyond the collision distance (default 1)")
+    ap.add_argument("--repeats", type=int, default=3, help="seeds per target (default 3)")
+    ap.add_argument("--time-limit", type=float, default=10.0, help="s per run (default 10)")
+    ap.add_argument("--threads", type=int, default=2, help="planner threads (default 2)")
+    ap.add_argument("--chunk", type=int, default=5, help="targets per planner call (default 5)")
+    ap.add_argument("--variants", default=",".join(VARIANTS), help="comma-separated (default: all four)")
+    ap.add_argument("--report-only", action="store_true", help="only redo the analysis from runs.csv")
+    args = ap.parse_args()
+    if args.targets < 1 or args.repeats < 1 or args.time_limit <= 0 or args.chunk < 1:
+        die("--targets, --repeats, --chunk must be at least 1 and --time-limit positive")
+    runner = Runner(args)
+    if not args.report_only:
+        runner.run()
+    report(runner)
+
+
+if __name__ == "__main__":
+    main()
