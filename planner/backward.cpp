@@ -130,11 +130,11 @@ class BackwardSearch {
     const double bound = shared_.best_cost.load(std::memory_order_relaxed);
     grid_.search(
         x,
-        [&](int i) {
+        [&](int i, double d) {
+          if (d > best_len) return;
           const Node& n = nodes_[std::size_t(i)];
           // The lowest index wins ties, as a scan in order would.
-          const double d = (x - n.p).norm();
-          if (d > best_len || n.dist >= max_len || n.cost >= bound) return;
+          if (n.dist >= max_len || n.cost >= bound) return;
           const auto arc = arc_through(n.p, -n.t, x, r_min_);
           if (!arc || arc->length > best_len || (arc->length == best_len && i > best)) return;
           best_len = arc->length;

@@ -117,9 +117,9 @@ class ForwardSearch {
       const double bound = best_.cost.load();
       grid.search(
           x,
-          [&](int i) {
+          [&](int i, double d) {
             const FNode& n = nodes[std::size_t(i)];
-            if ((x - n.p).norm() > best_len || n.cost >= bound) return;
+            if (d > best_len || n.cost >= bound) return;
             const auto a = arc_through(n.p, n.t, x, r_min_);
             if (!a || a->length > best_len || (a->length == best_len && i > ni) || n.dist + std::min(a->length, s_.step_mm) > max_len) return;
             best_len = a->length;

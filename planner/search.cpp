@@ -157,7 +157,9 @@ std::string diagnose_miss(const Environment& env, const Vec3& target, const json
 
 PointGrid::PointGrid(const Vec3& centre, double half_width, double cell)
     : lo_(centre - Vec3::Constant(half_width)), cell_(cell), n_(std::max(1, int(std::ceil(2 * half_width / cell)))) {
-  cells_.resize(std::size_t(n_) * std::size_t(n_) * std::size_t(n_));
+  const std::size_t cells = std::size_t(n_) * std::size_t(n_) * std::size_t(n_);
+  cells_.resize(cells);
+  occupied_.assign((cells + 63) / 64, 0);
 }
 
 std::array<int, 3> PointGrid::cell_of(const Vec3& p) const {
@@ -168,12 +170,18 @@ std::array<int, 3> PointGrid::cell_of(const Vec3& p) const {
 
 void PointGrid::insert(int id, const Vec3& p) {
   const auto c = cell_of(p);
-  cells_[(std::size_t(c[2]) * std::size_t(n_) + std::size_t(c[1])) * std::size_t(n_) + std::size_t(c[0])].push_back(id);
+  const std::size_t ci = index(c[0], c[1], c[2]);
+  cells_[ci].push_back({p, id});
+  if (count_ < kScanBelow) first_.push_back({p, id});
+  occupied_[ci >> 6] |= std::uint64_t(1) << (ci & 63);
   ++count_;
 }
 
 void PointGrid::clear() {
-  for (auto& c : cells_) c.clear();
+  for (std::size_t w = 0; w < occupied_.size(); ++w)
+    for (std::uint64_t bits = occupied_[w]; bits; bits &= bits - 1) cells_[w * 64 + std::size_t(__builtin_ctzll(bits))].clear();
+  std::fill(occupied_.begin(), occupied_.end(), 0);
+  first_.clear();
   count_ = 0;
 }
 

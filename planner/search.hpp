@@ -3,6 +3,7 @@
 // collision checks and cost, the piercing tube's extension into B, and the assembly of a plan.
 #include <array>
 #include <cmath>
+#include <cstdint>
 #include <functional>
 #include <optional>
 #include <string>
@@ -81,17 +82,28 @@ class PointGrid {
   PointGrid(const Vec3& centre, double half_width, double cell);
   void insert(int id, const Vec3& p);
   void clear();
-  // Calls visit(id) for nodes in rings around x while ring_lower_bound < bound(); `bound` is
-  // re-read after each ring (the caller lowers it as it finds better nodes).
+  // Calls visit(id, distance from x) for nodes in rings of cells around x while the ring's lower
+  // bound on the distance is below bound(), re-read after each ring (the caller lowers it as it
+  // finds better nodes); stops as soon as every node has been visited.
   template <class Visit, class Bound>
   void search(const Vec3& x, Visit visit, Bound bound) const;
 
  private:
+  struct Entry {
+    Vec3 p;
+    int id;
+  };
   std::array<int, 3> cell_of(const Vec3& p) const;
+  std::size_t index(int x, int y, int z) const { return (std::size_t(z) * std::size_t(n_) + std::size_t(y)) * std::size_t(n_) + std::size_t(x); }
+  bool occupied(std::size_t c) const { return (occupied_[c >> 6] >> (c & 63)) & 1u; }
   Vec3 lo_;
   double cell_;
   int n_;
-  std::vector<std::vector<int>> cells_;
+  std::vector<std::vector<Entry>> cells_;  // positions kept with the ids: no lookups to test distance
+  std::vector<std::uint64_t> occupied_;    // one bit per cell: empty cells cost a bit test
+  // While the tree is small, a scan of every node beats walking rings of empty cells.
+  static constexpr std::size_t kScanBelow = 4096;
+  std::vector<Entry> first_;  // the first kScanBelow nodes, in insertion order
   std::size_t count_ = 0;
 };
 
@@ -99,21 +111,28 @@ template <class Visit, class Bound>
 void PointGrid::search(const Vec3& x, Visit visit, Bound bound) const {
   if (count_ == 0) return;
   const auto c = cell_of(x);
-  for (int r = 0; r < n_; ++r) {
+  if (count_ <= kScanBelow) {
+    for (const Entry& e : first_) visit(e.id, (x - e.p).norm());
+    return;
+  }
+  std::size_t seen = 0;
+  const auto visit_cell = [&](std::size_t ci) {
+    if (!occupied(ci)) return;
+    for (const Entry& e : cells_[ci]) visit(e.id, (x - e.p).norm());
+    seen += cells_[ci].size();
+  };
+  for (int r = 0; r < n_ && seen < count_; ++r) {
     if (r > 0 && double(r - 1) * cell_ >= bound()) return;
     const int z0 = std::max(0, c[2] - r), z1 = std::min(n_ - 1, c[2] + r);
     const int y0 = std::max(0, c[1] - r), y1 = std::min(n_ - 1, c[1] + r);
-    if (c[0] - r < 0 && c[0] + r >= n_ && c[1] - r < 0 && c[1] + r >= n_ && c[2] - r < 0 && c[2] + r >= n_ && r > 0) {
-      // The ring lies wholly outside the grid: nothing farther exists.
-      return;
-    }
+    const int x0 = std::max(0, c[0] - r), x1 = std::min(n_ - 1, c[0] + r);
     for (int z = z0; z <= z1; ++z)
       for (int y = y0; y <= y1; ++y) {
-        const bool face = std::abs(z - c[2]) == r || std::abs(y - c[1]) == r;
-        const int step = face ? 1 : 2 * r;
-        for (int xi = c[0] - r; xi <= c[0] + r; xi += std::max(1, step)) {
-          if (xi < 0 || xi >= n_) continue;
-          for (int id : cells_[(std::size_t(z) * std::size_t(n_) + std::size_t(y)) * std::size_t(n_) + std::size_t(xi)]) visit(id);
+        if (std::abs(z - c[2]) == r || std::abs(y - c[1]) == r) {
+          for (int xi = x0; xi <= x1; ++xi) visit_cell(index(xi, y, z));
+        } else {
+          if (c[0] - r >= 0) visit_cell(index(c[0] - r, y, z));
+          if (r > 0 && c[0] + r < n_) visit_cell(index(c[0] + r, y, z));
         }
       }
   }
