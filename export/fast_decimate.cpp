@@ -1,11 +1,12 @@
 // A fast decimation: Garland-Heckbert quadric edge collapse in passes. Each pass prices every
-// edge, takes the cheapest quarter, and collapses those whose ends lie in no ring of an earlier
-// collapse of the pass (so that no collapse sees a stale neighbourhood), keeping the surface
+// edge, takes the cheapest eighth, and collapses those whose ends lie in no ring of an earlier
+// collapse of the pass (so that no collapse sees a stale neighbourhood), in two halves of the
+// mesh at once (split at a median plane that turns each pass), keeping the surface
 // manifold: an edge collapses only when its ends share exactly the two neighbours of its two
 // faces (the link condition) and no face turns over. CGAL's edge collapse does the same job
 // about ten times slower on these meshes (docs/export.md); export.decimator chooses.
-#include <Eigen/Dense>
 #include <algorithm>
+#include <array>
 #include <cmath>
 
 #include "core/parallel.hpp"
@@ -15,7 +16,24 @@ namespace lungplan::exporter {
 
 namespace {
 
-using Quadric = Eigen::Matrix4d;
+// A symmetric 4x4 quadric, its upper triangle row by row (10 numbers instead of 16).
+struct Quadric {
+  std::array<double, 10> q{};
+  static Quadric plane(double a, double b, double c, double d, double w) {
+    return {{{w * a * a, w * a * b, w * a * c, w * a * d, w * b * b, w * b * c, w * b * d, w * c * c, w * c * d, w * d * d}}};
+  }
+  Quadric& operator+=(const Quadric& o) {
+    for (std::size_t i = 0; i < 10; ++i) q[i] += o.q[i];
+    return *this;
+  }
+  friend Quadric operator+(Quadric a, const Quadric& b) { return a += b; }
+  // The error v^T Q v at v = (x, y, z, 1).
+  double operator()(const Vec3& v) const {
+    const double x = v.x(), y = v.y(), z = v.z();
+    return x * (q[0] * x + 2 * (q[1] * y + q[2] * z + q[3])) + y * (q[4] * y + 2 * (q[5] * z + q[6])) +
+           z * (q[7] * z + 2 * q[8]) + q[9];
+  }
+};
 
 struct EdgeCost {
   float cost;
@@ -28,7 +46,7 @@ void decimate_fast(Mesh& m, double keep_ratio) {
   const std::size_t target = std::size_t(double(m.triangles.size()) * keep_ratio);
   if (m.triangles.size() < 100 || keep_ratio >= 1.0) return;
   const std::size_t nv = m.vertices.size();
-  std::vector<Quadric> q(nv, Quadric::Zero());
+  std::vector<Quadric> q(nv);
   auto normal = [&](const std::array<int, 3>& t, const std::vector<Vec3>& v) {
     return Vec3((v[std::size_t(t[1])] - v[std::size_t(t[0])]).cross(v[std::size_t(t[2])] - v[std::size_t(t[0])]));
   };
@@ -37,14 +55,10 @@ void decimate_fast(Mesh& m, double keep_ratio) {
     const double len = n.norm();
     if (len < 1e-12) continue;
     n /= len;
-    const Eigen::Vector4d p(n.x(), n.y(), n.z(), -n.dot(m.vertices[std::size_t(t[0])]));
-    const Quadric k = p * p.transpose() * len;
+    const Quadric k = Quadric::plane(n.x(), n.y(), n.z(), -n.dot(m.vertices[std::size_t(t[0])]), len);
     for (int v : t) q[std::size_t(v)] += k;
   }
-  auto err = [&](const Quadric& k, const Vec3& x) {
-    const Eigen::Vector4d h(x.x(), x.y(), x.z(), 1.0);
-    return h.dot(k * h);
-  };
+  auto err = [](const Quadric& k, const Vec3& x) { return k(x); };
   auto place = [&](int a, int b, double& cost) {
     const Quadric k = q[std::size_t(a)] + q[std::size_t(b)];
     const Vec3 pa = m.vertices[std::size_t(a)], pb = m.vertices[std::size_t(b)], mid = 0.5 * (pa + pb);
@@ -57,7 +71,6 @@ void decimate_fast(Mesh& m, double keep_ratio) {
   // Faces around each vertex, as one flat array (vf_start[v] .. vf_start[v + 1]).
   std::vector<int> vf_start, vf_flat;
   std::vector<char> lock;
-  std::vector<int> na, nb, common;
   for (int pass = 0; pass < 40 && m.triangles.size() > target; ++pass) {
     vf_start.assign(m.vertices.size() + 1, 0);
     for (const auto& t : m.triangles)
@@ -86,7 +99,7 @@ void decimate_fast(Mesh& m, double keep_ratio) {
       }
     }, 4096);
     const std::size_t want = std::min(edges.size(), std::max<std::size_t>(1, (m.triangles.size() - target) / 2 + 1));
-    const std::size_t take = std::min(edges.size(), std::max(want, edges.size() / 4));
+    const std::size_t take = std::min(edges.size(), std::max(want, edges.size() / 8));
     std::nth_element(edges.begin(), edges.begin() + std::ptrdiff_t(take - 1), edges.end(),
                      [](const EdgeCost& x, const EdgeCost& y) { return x.cost < y.cost; });
     edges.resize(take);
@@ -97,96 +110,129 @@ void decimate_fast(Mesh& m, double keep_ratio) {
     std::vector<char> face_dead(m.triangles.size(), 0);
     std::vector<int> remap(m.vertices.size());
     for (std::size_t i = 0; i < remap.size(); ++i) remap[i] = int(i);
-    std::size_t faces = m.triangles.size();
-    std::size_t collapsed = 0;
-    auto ring = [&](int v, std::vector<int>& out) {
-      out.clear();
-      const auto [fb, fe] = faces_of(v);
-      for (const int* f = fb; f != fe; ++f)
-        for (int w : m.triangles[std::size_t(*f)])
-          if (w != v) out.push_back(w);
-      std::sort(out.begin(), out.end());
-      out.erase(std::unique(out.begin(), out.end()), out.end());
-    };
-    for (const auto& ec : edges) {
-      if (faces <= target) break;
-      if (lock[std::size_t(ec.a)] || lock[std::size_t(ec.b)]) continue;
-      // Unlocked ends are not in the ring of any collapse of this pass, so their faces hold no
-      // vertex that moved or went: what they see is current.
-      ring(ec.a, na);
-      ring(ec.b, nb);
-      common.clear();
-      std::set_intersection(na.begin(), na.end(), nb.begin(), nb.end(), std::back_inserter(common));
-      int shared = 0;
-      for (auto [f, fe] = faces_of(ec.a); f != fe; ++f) {
-        const auto& t = m.triangles[std::size_t(*f)];
-        shared += (t[0] == ec.b || t[1] == ec.b || t[2] == ec.b);
-      }
-      if (shared != 2 || common.size() != 2) continue;
-      double c;
-      const Vec3 x = place(ec.a, ec.b, c);
-      bool flips = false;
-      for (int v : {ec.a, ec.b}) {
-        for (auto [fp, fe] = faces_of(v); fp != fe; ++fp) {
-          const auto& t = m.triangles[std::size_t(*fp)];
-          const bool on_edge = (t[0] == ec.a || t[1] == ec.a || t[2] == ec.a) && (t[0] == ec.b || t[1] == ec.b || t[2] == ec.b);
-          if (on_edge) continue;
-          std::array<Vec3, 3> p;
-          for (int k = 0; k < 3; ++k) {
-            const int w = t[std::size_t(k)];
-            p[std::size_t(k)] = (w == ec.a || w == ec.b) ? x : m.vertices[std::size_t(w)];
-          }
-          const Vec3 before = normal(t, m.vertices), after = (p[1] - p[0]).cross(p[2] - p[0]);
-          if (before.dot(after) <= 0.2 * before.norm() * after.norm()) {
-            flips = true;
-            break;
-          }
-        }
-        if (flips) break;
-      }
-      if (flips) continue;
-      // Collapse b into a; lock the neighbourhood for the rest of this pass.
-      m.vertices[std::size_t(ec.a)] = x;
-      q[std::size_t(ec.a)] += q[std::size_t(ec.b)];
-      remap[std::size_t(ec.b)] = ec.a;
-      for (auto [fp, fe] = faces_of(ec.b); fp != fe; ++fp) {
-        const auto& t = m.triangles[std::size_t(*fp)];
-        if (t[0] == ec.a || t[1] == ec.a || t[2] == ec.a) {
-          face_dead[std::size_t(*fp)] = 1;
-          --faces;
-        }
-      }
-      lock[std::size_t(ec.a)] = lock[std::size_t(ec.b)] = 1;
-      for (int w : na) lock[std::size_t(w)] = 1;
-      for (int w : nb) lock[std::size_t(w)] = 1;
-      ++collapsed;
+    // The collapses run on two halves of the mesh at once: split at the median along an axis
+    // that turns with each pass, each half collapses only edges whose whole neighbourhood lies on
+    // its side, so the halves never touch the same vertex or face. The split, not the thread
+    // count, decides what collapses: any number of threads gives the same mesh.
+    const int axis = pass % 3;
+    std::vector<char> side(m.vertices.size(), 0);
+    {
+      std::vector<double> coord;
+      coord.reserve(m.vertices.size());
+      for (const auto& t : m.triangles)
+        for (int v : t)
+          if (!side[std::size_t(v)]) side[std::size_t(v)] = 1, coord.push_back(m.vertices[std::size_t(v)][axis]);
+      std::nth_element(coord.begin(), coord.begin() + std::ptrdiff_t(coord.size() / 2), coord.end());
+      const double split = coord[coord.size() / 2];
+      for (std::size_t v = 0; v < side.size(); ++v) side[v] = m.vertices[v][axis] < split ? 0 : 1;
     }
-    // Apply: drop dead faces, remap vertices, compact.
-    std::vector<int> index(m.vertices.size(), -1);
-    Mesh next;
-    next.vertices.reserve(m.vertices.size());
-    next.triangles.reserve(faces);
+    const std::size_t excess = m.triangles.size() - target;
+    std::array<std::size_t, 2> removed{}, collapses{};
+    auto run_side = [&](int k) {
+      std::vector<int> mark(m.vertices.size(), 0);
+      int stamp_counter = 0;
+      const std::size_t budget = (excess + 1) / 2;
+      auto own = [&](int v) {
+        for (auto [f, fe] = faces_of(v); f != fe; ++f)
+          for (int w : m.triangles[std::size_t(*f)])
+            if (side[std::size_t(w)] != k) return false;
+        return true;
+      };
+      for (const auto& ec : edges) {
+        if (removed[std::size_t(k)] >= budget) break;
+        if (side[std::size_t(ec.a)] != k || side[std::size_t(ec.b)] != k) continue;
+        if (lock[std::size_t(ec.a)] || lock[std::size_t(ec.b)]) continue;
+        if (!own(ec.a) || !own(ec.b)) continue;
+        // Unlocked ends are not in the ring of any collapse of this pass, so their faces hold no
+        // vertex that moved or went: what they see is current. The link condition: the rings of
+        // a and b share exactly two vertices (counted with stamps, no sorting).
+        const int stamp_a = ++stamp_counter, stamp_b = ++stamp_counter;
+        for (auto [f, fe] = faces_of(ec.a); f != fe; ++f)
+          for (int w : m.triangles[std::size_t(*f)])
+            if (w != ec.a) mark[std::size_t(w)] = stamp_a;
+        std::size_t common = 0;
+        for (auto [f, fe] = faces_of(ec.b); f != fe; ++f)
+          for (int w : m.triangles[std::size_t(*f)])
+            if (w != ec.b && w != ec.a && mark[std::size_t(w)] == stamp_a) {
+              mark[std::size_t(w)] = stamp_b;
+              ++common;
+            }
+        int shared = 0;
+        for (auto [f, fe] = faces_of(ec.a); f != fe; ++f) {
+          const auto& t = m.triangles[std::size_t(*f)];
+          shared += (t[0] == ec.b || t[1] == ec.b || t[2] == ec.b);
+        }
+        if (shared != 2 || common != 2) continue;
+        double c;
+        const Vec3 x = place(ec.a, ec.b, c);
+        bool flips = false;
+        for (int v : {ec.a, ec.b}) {
+          for (auto [fp, fe] = faces_of(v); fp != fe; ++fp) {
+            const auto& t = m.triangles[std::size_t(*fp)];
+            const bool on_edge = (t[0] == ec.a || t[1] == ec.a || t[2] == ec.a) && (t[0] == ec.b || t[1] == ec.b || t[2] == ec.b);
+            if (on_edge) continue;
+            std::array<Vec3, 3> p;
+            for (std::size_t c3 = 0; c3 < 3; ++c3) {
+              const int w = t[c3];
+              p[c3] = (w == ec.a || w == ec.b) ? x : m.vertices[std::size_t(w)];
+            }
+            const Vec3 before = normal(t, m.vertices), after = (p[1] - p[0]).cross(p[2] - p[0]);
+            if (before.dot(after) <= 0.2 * before.norm() * after.norm()) {
+              flips = true;
+              break;
+            }
+          }
+          if (flips) break;
+        }
+        if (flips) continue;
+        // Collapse b into a; lock the neighbourhood for the rest of this pass.
+        m.vertices[std::size_t(ec.a)] = x;
+        q[std::size_t(ec.a)] += q[std::size_t(ec.b)];
+        remap[std::size_t(ec.b)] = ec.a;
+        for (auto [fp, fe] = faces_of(ec.b); fp != fe; ++fp) {
+          const auto& t = m.triangles[std::size_t(*fp)];
+          if (t[0] == ec.a || t[1] == ec.a || t[2] == ec.a) {
+            face_dead[std::size_t(*fp)] = 1;
+            ++removed[std::size_t(k)];
+          }
+        }
+        lock[std::size_t(ec.a)] = lock[std::size_t(ec.b)] = 1;
+        for (int v : {ec.a, ec.b})
+          for (auto [fp, fe] = faces_of(v); fp != fe; ++fp)
+            for (int w : m.triangles[std::size_t(*fp)]) lock[std::size_t(w)] = 1;
+        ++collapses[std::size_t(k)];
+      }
+    };
+    parallel_for(0, 2, [&](std::int64_t b, std::int64_t e) {
+      for (std::int64_t k = b; k < e; ++k) run_side(int(k));
+    });
+    const std::size_t collapsed = collapses[0] + collapses[1];
+    // Apply: drop dead faces and point the others at the vertex their collapsed corner went to
+    // (b went to a, which no later collapse of the pass touched). Vertices are renumbered once,
+    // at the end.
+    std::size_t kept = 0;
     for (std::size_t f = 0; f < m.triangles.size(); ++f) {
       if (face_dead[f]) continue;
-      std::array<int, 3> t{};
-      for (int k = 0; k < 3; ++k) {
-        const int v = remap[std::size_t(m.triangles[f][std::size_t(k)])];
-        if (index[std::size_t(v)] < 0) {
-          index[std::size_t(v)] = int(next.vertices.size());
-          next.vertices.push_back(m.vertices[std::size_t(v)]);
-        }
-        t[std::size_t(k)] = index[std::size_t(v)];
-      }
-      next.triangles.push_back(t);
+      auto t = m.triangles[f];
+      for (int& v : t) v = remap[std::size_t(v)];
+      m.triangles[kept++] = t;
     }
-    std::vector<Quadric> q2(next.vertices.size());
-    for (std::size_t v = 0; v < index.size(); ++v)
-      if (index[v] >= 0) q2[std::size_t(index[v])] = q[v];
-    q.swap(q2);
-    m.vertices.swap(next.vertices);
-    m.triangles.swap(next.triangles);
+    m.triangles.resize(kept);
     if (collapsed == 0) break;
   }
+  // Renumber the vertices the faces still use.
+  std::vector<int> index(m.vertices.size(), -1);
+  std::vector<Vec3> used;
+  used.reserve(m.triangles.size() / 2 + 2);
+  for (auto& t : m.triangles)
+    for (int& v : t) {
+      if (index[std::size_t(v)] < 0) {
+        index[std::size_t(v)] = int(used.size());
+        used.push_back(m.vertices[std::size_t(v)]);
+      }
+      v = index[std::size_t(v)];
+    }
+  m.vertices.swap(used);
 }
 
 }  // namespace lungplan::exporter

@@ -6,6 +6,7 @@
 
 #include "core/edt.hpp"
 #include "core/filters.hpp"
+#include "core/parallel.hpp"
 #include "export/surface.hpp"
 #include "core/io.hpp"
 #include "core/json.hpp"
@@ -103,6 +104,16 @@ TEST(Surface, SmoothedAndDecimatedStaysWithinAVoxel) {
     EXPECT_LT(s.size(), extract_surface(m).size() / 2);
     EXPECT_LE(worst_boundary_distance(s, m), g.spacing.maxCoeff()) << (cgal ? "cgal" : "fast");
   }
+  // The fast decimator collapses two halves of the mesh in parallel: the thread count must not
+  // change the mesh.
+  SurfaceOptions o;
+  set_threads(1);
+  const Mesh one = surface(m, 0, o);
+  set_threads(2);
+  const Mesh two = surface(m, 0, o);
+  set_threads(0);
+  EXPECT_EQ(one.triangles, two.triangles);
+  EXPECT_EQ(one.vertices, two.vertices);
 }
 
 TEST(Export, TubesHaveTheStageDiameterAndFollowThePoses) {
