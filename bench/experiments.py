@@ -29,6 +29,8 @@ import sys
 import time
 from pathlib import Path
 
+import numpy as np
+
 VARIANTS = {
     "backward": {"planner": "backward"},
     "forward": {"planner": "forward"},
@@ -369,6 +371,28 @@ def ompl_logs(out, name, rows, variants, seeds, target_ids, time_limit):
         write_text_atomic(d / f"{t}.log", "\n".join(lines) + "\n")
 
 
+def backward_misses(ws, out_dir, rows, seeds, target_ids, targets):
+    """The targets no seed of the backward planner solved, with the reason and the distance to B."""
+    if "backward" not in {r["variant"] for r in rows}:
+        return []
+    reach = json.loads((ws / "reach" / "reach.json").read_text())
+    axes = [(np.array(c["start"], float), np.array(c["direction"], float), float(c["length_mm"])) for c in reach["B"]]
+    by = {(r["variant"], int(r["seed"]), r["target"]): r for r in rows}
+    out = []
+    for t in target_ids:
+        runs = [by[("backward", s, t)] for s in seeds if ("backward", s, t) in by]
+        if not runs or any(r["found"] in ("1", 1) for r in runs):
+            continue
+        plan_file = out_dir / "plans" / "backward" / f"s{runs[0]['seed']}" / f"{t}.json"
+        robot = json.loads(plan_file.read_text()).get("robot", {}) if plan_file.exists() else {}
+        p = np.array([float(targets[t]["x"]), float(targets[t]["y"]), float(targets[t]["z"])])
+        d = min(np.linalg.norm(p - (a + np.clip(np.dot(p - a, u), 0.0, n) * u)) for a, u, n in axes) if axes else float("nan")
+        out.append({"target": t, "region": runs[0]["region"], "b_mm": d, "reason": runs[0]["reason"] or runs[0]["status"],
+                    "needle_mm": float(robot.get("needle_max_length_mm", float("nan"))),
+                    "tube_mm": float(robot.get("tube_max_length_mm", float("nan")))})
+    return out
+
+
 def report(runner):
     args = runner.args
     out = runner.out
@@ -409,6 +433,14 @@ def report(runner):
                   f"{fmt(p['factor_mean'], 1)} | {fmt(p['backward_median_s'], 3)} | {fmt(p['other_median_s'], 3)} | "
                   f"{fmt(p['backward_final_cost_mean'], 3)} | {fmt(p['other_final_cost_mean'], 3)} | "
                   f"{', '.join(p['solved_only_by_other']) or 'none'} |")
+    misses = backward_misses(runner.ws, out, rows, seeds, target_ids, {t["id"]: t for t in targets})
+    if misses:
+        md += ["", "Targets the backward planner solved with no seed, with its reason (from the plan file) and the "
+                   "distance from the target to the nearest axis of B (needle at most "
+                   f"{misses[0]['needle_mm']:.0f} mm, tube at most {misses[0]['tube_mm']:.0f} mm):", "",
+               "| target | region | nearest B axis (mm) | reason |", "| --- | --- | --- | --- |"]
+        for m in misses:
+            md.append(f"| {m['target']} | {m['region']} | {m['b_mm']:.0f} | {m['reason']} |")
     ver = res["verification"]
     md += ["", f"Verification: {ver['checked']} plans from every variant re-checked by `lungplan-verify`, "
                f"{ver['invalid']} invalid.", "",

@@ -85,6 +85,8 @@ class BackwardSearch {
     }
   }
 
+  // How far from the target the needle trees got (mm).
+  double extent() const { return extent_; }
   json counters() const {
     json j = json::object();
     for (const auto& [k, v] : counters_) j[k] = v;
@@ -148,6 +150,7 @@ class BackwardSearch {
   void add_node(const Node& q) {
     nodes_.push_back(q);
     grid_.insert(int(nodes_.size()) - 1, q.p);
+    extent_ = std::max(extent_, (q.p - req_.target).norm());
   }
 
   // Fig. 6: some sphere of B must be reachable backward from the sample (a), see the sample within
@@ -320,6 +323,7 @@ class BackwardSearch {
   PointGrid grid_;
   std::vector<int> near_;
   std::map<std::string, long> counters_;
+  double extent_ = 0;
   std::chrono::steady_clock::time_point start_;
 };
 
@@ -352,7 +356,9 @@ Plan plan_backward(const Environment& env, const PlanRequest& req) {
   }
   const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
   json counters = json::object();
+  double extent = 0;
   for (const auto& s : searches) {
+    extent = std::max(extent, s->extent());
     const json c = s->counters();  // items() of a temporary would dangle
     for (const auto& [k, v] : c.items()) {
       const long sum = counters.value(k, 0L) + v.get<long>();
@@ -367,7 +373,7 @@ Plan plan_backward(const Environment& env, const PlanRequest& req) {
   } else {
     out.id = req.id;
     out.target = req.target;
-    out.details["reason"] = diagnose_miss(env, req.target, counters);
+    out.details["reason"] = diagnose_miss(env, req.target, counters, extent);
     if (!shared.last_violation.empty()) out.details["last_violation"] = shared.last_violation;
   }
   out.planning_time_s = elapsed;
@@ -376,6 +382,7 @@ Plan plan_backward(const Environment& env, const PlanRequest& req) {
   out.details["seed"] = req.settings.seed;
   out.details["threads"] = n;
   out.details["counters"] = counters;
+  out.details["tree_extent_mm"] = extent;
   return out;
 }
 

@@ -134,7 +134,7 @@ CylinderSampler::CylinderSampler(const Environment& env, const Vec3& target) : r
   }
 }
 
-std::string diagnose_miss(const Environment& env, const Vec3& target, const json& counters) {
+std::string diagnose_miss(const Environment& env, const Vec3& target, const json& counters, double tree_extent_mm) {
   double nearest_p = 1e30;
   for (const auto& c : env.reach().p) nearest_p = std::min(nearest_p, std::max(0.0, skeleton::distance_to_axis(c, target) - c.radius));
   const double reach = env.robot().needle_max_length_mm;
@@ -152,7 +152,16 @@ std::string diagnose_miss(const Environment& env, const Vec3& target, const json
   long most = 0;
   for (const auto& [k, words] : kinds)
     if (counters.value(k, 0L) > most) most = counters.value(k, 0L), worst = words;
-  return "every piercing tube tried failed (" + std::to_string(in_p) + " tried), most often because " + worst;
+  double nearest_b = 1e30;
+  for (const auto& c : env.reach().b) nearest_b = std::min(nearest_b, skeleton::distance_to_axis(c, target));
+  const auto mm = [](double x) { return std::to_string(int(std::lround(x))); };
+  const std::string where = "the needle trees got " + mm(tree_extent_mm) + " mm from the target, B's nearest axis is " +
+                            mm(nearest_b) + " mm away";
+  // Hemmed in: the trees stay near the target, well short of where a tube from B could start.
+  if (tree_extent_mm < std::max(15.0, 0.5 * (nearest_b - env.robot().tube_max_length_mm)))
+    return "walled in by obstacles (vessels, fissure, airway or the lobe's boundary): " + where + "; of " +
+           std::to_string(in_p) + " tubes tried, most failed because " + worst;
+  return "every piercing tube tried failed (" + std::to_string(in_p) + " tried), most often because " + worst + "; " + where;
 }
 
 PointGrid::PointGrid(const Vec3& centre, double half_width, double cell)

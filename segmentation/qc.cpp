@@ -126,6 +126,10 @@ cv::Mat projection(const Result& r, const Vec3& u, const Vec3& v, const std::str
   cv::Mat depth(h, w, CV_32F, cv::Scalar(-1e30f)), lung(h, w, CV_8U, cv::Scalar(0));
   const double dmin = std::min(n.dot(box.lo), n.dot(box.hi));
   const double drange = std::abs(n.dot(box.hi - box.lo)) + 1e-9;
+  // Half the extent of a voxel along u and v (a little less, so that neighbours do not overlap).
+  const Mat3 m = g.index_to_world_matrix();
+  const auto half = [&](const Vec3& axis) { return 0.499 * (m.transpose() * axis).cwiseAbs().sum(); };
+  const double hu = half(u), hv = half(v);
   for (std::int64_t k = 0; k < g.size[2]; ++k)
     for (std::int64_t j = 0; j < g.size[1]; ++j)
       for (std::int64_t i = 0; i < g.size[0]; ++i) {
@@ -133,10 +137,15 @@ cv::Mat projection(const Result& r, const Vec3& u, const Vec3& v, const std::str
         const bool a = r.airways.data[idx] != 0, l = !r.lungs.empty() && r.lungs.data[idx] != 0 && (i + j + k) % 3 == 0;
         if (!a && !l) continue;
         const Vec3 p = g.to_world(i, j, k) - origin;
-        const int col = int(p.dot(u) / px), row = int(p.dot(v) / px);
-        if (col < 0 || row < 0 || col >= w || row >= h) continue;
-        if (l) lung.at<uchar>(row, col) = 1;
-        if (a) depth.at<float>(row, col) = std::max(depth.at<float>(row, col), float((n.dot(p + origin) - dmin) / drange));
+        // The voxel's whole footprint, so that slices thicker than a pixel leave no gaps.
+        const int c0 = std::max(0, int(std::floor((p.dot(u) - hu) / px))), c1 = std::min(w - 1, int(std::floor((p.dot(u) + hu) / px)));
+        const int r0 = std::max(0, int(std::floor((p.dot(v) - hv) / px))), r1 = std::min(h - 1, int(std::floor((p.dot(v) + hv) / px)));
+        const float d = float((n.dot(p + origin) - dmin) / drange);
+        for (int row = r0; row <= r1; ++row)
+          for (int col = c0; col <= c1; ++col) {
+            if (l) lung.at<uchar>(row, col) = 1;
+            if (a) depth.at<float>(row, col) = std::max(depth.at<float>(row, col), d);
+          }
       }
   cv::Mat img(h, w, CV_8UC3, cv::Scalar(0, 0, 0));
   for (int row = 0; row < h; ++row)
