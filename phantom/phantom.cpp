@@ -94,6 +94,17 @@ Tree merge_unary(const Tree& in) {
 Tree airway_truth_tree(const Anatomy& an) {
   Tree t = merge_unary(tree_from_segments(an.airways, "airway", 0.5));
   t.root = 0;
+  // The trachea starts above the scan: the truth is what the scan holds, so the root edge begins
+  // at its first point inside the grid (and the root node moves there).
+  for (auto& e : t.edges) {
+    if (e.parent >= 0) continue;
+    std::size_t first = 0;
+    while (first + 1 < e.centreline.size() && !an.grid.contains_world(e.centreline[first])) ++first;
+    if (first == 0) continue;
+    e.centreline.erase(e.centreline.begin(), e.centreline.begin() + std::ptrdiff_t(first));
+    if (!e.radius_profile.empty()) e.radius_profile.erase(e.radius_profile.begin(), e.radius_profile.begin() + std::ptrdiff_t(first));
+    t.nodes[std::size_t(e.start)].position = e.centreline.front();
+  }
   t.extra["source"] = "lungplan-phantom ground truth";
   t.extra["generations"] = t.max_generation() + 1;
   return t;

@@ -8,6 +8,7 @@
 #include "core/morphology.hpp"
 #include "core/parallel.hpp"
 #include "phantom/geometry.hpp"
+#include "phantom/eval.hpp"
 #include "phantom/phantom.hpp"
 
 using namespace lungplan;
@@ -144,4 +145,45 @@ TEST(Phantom, NodulesAreTargetsInsideTheLungs) {
     EXPECT_GE(2 * n.radius, 5.0);
     EXPECT_LE(2 * n.radius, 20.0);
   }
+}
+
+// The scoring tool on the truth itself, then on the truth with one lobe's bronchi removed: the
+// drop must be exactly the share of the truth tree that lies in that lobe.
+TEST(Scoring, TruthIsPerfectAndARemovedLobeDropsByItsShare) {
+  const Anatomy anatomy = build_anatomy(small(1));
+  const Rendered& r = small_rendered();
+  const Tree truth = airway_truth_tree(anatomy);
+  Mask lumen(r.labels.grid, 0);
+  for (std::size_t n = 0; n < lumen.data.size(); ++n) lumen.data[n] = r.labels.data[n] == kAirwayLumen;
+  EXPECT_DOUBLE_EQ(dice(lumen, lumen), 1.0);
+  const AirwayScore whole = score_airways(lumen, truth, lumen);
+  EXPECT_DOUBLE_EQ(whole.td, 1.0);
+  EXPECT_DOUBLE_EQ(whole.bd, 1.0);
+  EXPECT_DOUBLE_EQ(whole.precision, 1.0);
+
+  const int lobe = 5;  // LLL
+  Mask damaged = lumen.clone();
+  for (std::size_t n = 0; n < damaged.data.size(); ++n)
+    if (r.lobes.data[n] == lobe) damaged.data[n] = 0;
+  // What it should be: each centreline point weighs half of each segment next to it.
+  double total = 0, kept = 0;
+  int branches = 0, kept_branches = 0;
+  for (const auto& e : truth.edges) {
+    double t = 0, k = 0;
+    for (std::size_t i = 0; i < e.centreline.size(); ++i) {
+      double w = 0;
+      if (i > 0) w += 0.5 * (e.centreline[i] - e.centreline[i - 1]).norm();
+      if (i + 1 < e.centreline.size()) w += 0.5 * (e.centreline[i + 1] - e.centreline[i]).norm();
+      t += w;
+      if (r.lobes.at_world(e.centreline[i], 0) != lobe) k += w;
+    }
+    total += t, kept += k, ++branches;
+    kept_branches += t > 0 && k >= 0.8 * t;
+  }
+  ASSERT_LT(kept / total, 0.95) << "the lobe holds too little of the tree for a meaningful test";
+  const AirwayScore cut = score_airways(damaged, truth, lumen);
+  EXPECT_NEAR(cut.td, kept / total, 1e-9);
+  EXPECT_DOUBLE_EQ(cut.bd, double(kept_branches) / branches);
+  EXPECT_DOUBLE_EQ(cut.precision, 1.0);
+  EXPECT_LT(dice(damaged, lumen), 1.0);
 }
