@@ -26,17 +26,6 @@ struct Node {
   Arc arc;            // from the parent backward to here (length = the step)
 };
 
-struct Shared {
-  std::atomic<double> best_cost{INFINITY};
-  std::atomic<bool> stop{false};
-  std::mutex mutex;
-  Plan best;
-  bool found = false;
-  double first_time = 0;
-  std::vector<HistoryPoint> history;
-  std::string last_violation;
-};
-
 // The spheres of B in an OMPL GNAT for radius queries.
 class SphereIndex {
  public:
@@ -63,7 +52,7 @@ class SphereIndex {
 
 class BackwardSearch {
  public:
-  BackwardSearch(const Environment& env, const PlanRequest& req, int region, std::uint32_t seed, Shared& shared,
+  BackwardSearch(const Environment& env, const PlanRequest& req, int region, std::uint32_t seed, BestPlan& shared,
                  const SphereIndex& spheres)
       : env_(env), req_(req), s_(req.settings), region_(region), rng_(seed), shared_(shared), spheres_(spheres),
         cylinders_(env, req.target), kind_(cost_kind(req.settings.cost)), r_min_(env.robot().needle_min_radius_mm),
@@ -129,7 +118,7 @@ class BackwardSearch {
     int best = -1;
     double best_len = INFINITY;
     const double max_len = env_.robot().needle_max_length_mm;
-    const double bound = shared_.best_cost.load(std::memory_order_relaxed);
+    const double bound = shared_.cost.load(std::memory_order_relaxed);
     grid_.search(
         x,
         [&](int i, double d) {
@@ -214,7 +203,7 @@ class BackwardSearch {
       return;
     }
     q.cost = n.cost + chk.cost;
-    if (q.cost >= shared_.best_cost.load(std::memory_order_relaxed)) return;
+    if (q.cost >= shared_.cost.load(std::memory_order_relaxed)) return;
     if (s_.geometric_constraints && !geometric_ok(q.p, q.t, q.dist)) {
       ++counters_["rejected_by_constraints"];
       return;
@@ -222,16 +211,22 @@ class BackwardSearch {
     add_node(q);  // Alg. 1, line 6
     const int qi = int(nodes_.size()) - 1;
     if (!in_p(env_, q.p)) return;  // Alg. 1, line 7
+    try_tube(q, qi, false);
+  }
+
+  // Alg. 1, lines 8-10: a piercing tube back from node qi (q); a plan when it reaches B. A
+  // failure is counted by its kind, and for a direct connection to B also as connect_<kind>.
+  void try_tube(const Node& q, int qi, bool connection) {
     ++counters_["tube_attempts"];
     const TubeResult tube = extend_tube(env_, region_, kind_, {q.p, q.t}, s_.tube_step_mm);
     if (!tube.ok) {
       std::string key = "tube_" + tube.failure;
       std::replace(key.begin(), key.end(), ' ', '_');
       ++counters_[key];
+      if (connection) ++counters_["connect_" + key];
       return;
     }
-    const double total = q.cost + tube.exterior_cost;
-    record(qi, tube, total);
+    record(qi, tube, q.cost + tube.exterior_cost);
   }
 
   // Better than the paper: for a sample x in B, turn from the node as sharply as the needle may
@@ -256,19 +251,10 @@ class BackwardSearch {
     const ArcCheck chk = check_arc(env_, region_, kind_, q.arc, 0.0, len);
     if (!chk.free) return false;
     q.cost = n.cost + chk.cost;
-    if (q.cost >= shared_.best_cost.load(std::memory_order_relaxed)) return false;
+    if (q.cost >= shared_.cost.load(std::memory_order_relaxed)) return false;
     add_node(q);
     const int qi = int(nodes_.size()) - 1;
-    ++counters_["tube_attempts"];
-    const TubeResult tube = extend_tube(env_, region_, kind_, {q.p, q.t}, s_.tube_step_mm);
-    if (!tube.ok) {
-      std::string key = "tube_" + tube.failure;
-      std::replace(key.begin(), key.end(), ' ', '_');
-      ++counters_[key];
-      ++counters_["connect_" + key];
-      return true;
-    }
-    record(qi, tube, q.cost + tube.exterior_cost);
+    try_tube(q, qi, true);
     return true;
   }
 
@@ -287,25 +273,7 @@ class BackwardSearch {
     while (root->parent >= 0) root = &nodes_[std::size_t(root->parent)];
     needle.push_back({req_.target, root->t});
     const double now = std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
-    std::lock_guard<std::mutex> lock(shared_.mutex);
-    if (cost >= shared_.best_cost.load()) return;
-    Plan plan = assemble(env_, req_.id, req_.target, needle, tube);
-    plan.cost = cost;
-    // Every plan is verified, by the independent checker, before it is kept.
-    const Verdict verdict = verify_in_env(env_, plan);
-    if (!verdict.ok) {
-      ++counters_["plans_failing_verification"];
-      shared_.last_violation = verdict.violations.front();
-      return;
-    }
-    plan.details["verification"] = verdict.measures;
-    shared_.best = std::move(plan);
-    if (!shared_.found) shared_.first_time = now;
-    shared_.found = true;
-    shared_.best_cost = cost;
-    shared_.history.push_back({now, cost});
-    ++counters_["plans"];
-    if (s_.first_only) shared_.stop = true;
+    shared_.offer(env_, req_, needle, tube, cost, now, counters_);
   }
 
   const Environment& env_;
@@ -313,7 +281,7 @@ class BackwardSearch {
   const Settings& s_;
   int region_;
   ompl::RNG rng_;
-  Shared& shared_;
+  BestPlan& shared_;
   const SphereIndex& spheres_;
   CylinderSampler cylinders_;
   CostKind kind_;
@@ -339,7 +307,7 @@ Plan plan_backward(const Environment& env, const PlanRequest& req) {
   const int region = env.region_at(req.target);
   (void)env.needle_field(region);  // built before the clock starts
   const SphereIndex spheres(env.reach());
-  Shared shared;
+  BestPlan shared;
   const auto start = std::chrono::steady_clock::now();
   const auto ptc = ompl::base::timedPlannerTerminationCondition(req.settings.time_limit_s);
   const int n = std::max(1, req.threads);
@@ -367,7 +335,7 @@ Plan plan_backward(const Environment& env, const PlanRequest& req) {
   }
   Plan out;
   if (shared.found) {
-    out = std::move(shared.best);
+    out = std::move(shared.plan);
     out.time_to_first_plan_s = shared.first_time;
     out.history = shared.history;
   } else {

@@ -25,19 +25,9 @@ struct FNode {
   Arc arc;  // from the parent forward to here
 };
 
-struct Best {
-  std::atomic<double> cost{INFINITY};
-  std::atomic<bool> stop{false};
-  std::mutex mutex;
-  Plan plan;
-  bool found = false;
-  double first_time = 0;
-  std::vector<HistoryPoint> history;
-};
-
 class ForwardSearch {
  public:
-  ForwardSearch(const Environment& env, const PlanRequest& req, int region, std::uint32_t seed, Best& best)
+  ForwardSearch(const Environment& env, const PlanRequest& req, int region, std::uint32_t seed, BestPlan& best)
       : env_(env), req_(req), s_(req.settings), region_(region), rng_(seed), best_(best), cylinders_(env.reach()),
         kind_(cost_kind(req.settings.cost)), r_min_(env.robot().needle_min_radius_mm) {}
 
@@ -163,23 +153,7 @@ class ForwardSearch {
     std::reverse(needle.begin(), needle.end());
     const double cost = nodes[std::size_t(last)].cost;
     const double now = std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
-    std::lock_guard<std::mutex> lock(best_.mutex);
-    if (cost >= best_.cost.load()) return;
-    Plan plan = assemble(env_, req_.id, req_.target, needle, tube);
-    plan.cost = cost;
-    const Verdict verdict = verify_in_env(env_, plan);
-    if (!verdict.ok) {
-      ++counters_["plans_failing_verification"];
-      return;
-    }
-    plan.details["verification"] = verdict.measures;
-    best_.plan = std::move(plan);
-    if (!best_.found) best_.first_time = now;
-    best_.found = true;
-    best_.cost = cost;
-    best_.history.push_back({now, cost});
-    ++counters_["plans"];
-    if (s_.first_only) best_.stop = true;
+    best_.offer(env_, req_, needle, tube, cost, now, counters_);
   }
 
   const Environment& env_;
@@ -187,7 +161,7 @@ class ForwardSearch {
   const Settings& s_;
   int region_;
   ompl::RNG rng_;
-  Best& best_;
+  BestPlan& best_;
   CylinderSampler cylinders_;
   CostKind kind_;
   double r_min_;
@@ -202,7 +176,7 @@ Plan plan_forward(const Environment& env, const PlanRequest& req) {
   if (!problem.empty()) throw_input("target " + req.id + ": " + problem);
   const int region = env.region_at(req.target);
   (void)env.needle_field(region);
-  Best best;
+  BestPlan best;
   const auto start = std::chrono::steady_clock::now();
   const auto ptc = ompl::base::timedPlannerTerminationCondition(req.settings.time_limit_s);
   const int n = std::max(1, req.threads);

@@ -4,6 +4,7 @@
 #include <cmath>
 
 #include "core/error.hpp"
+#include "planner/verify.hpp"
 #include "skeleton/reach.hpp"
 
 namespace lungplan::planner {
@@ -192,6 +193,29 @@ void PointGrid::clear() {
   std::fill(occupied_.begin(), occupied_.end(), 0);
   first_.clear();
   count_ = 0;
+}
+
+void BestPlan::offer(const Environment& env, const PlanRequest& req, const std::vector<Pose>& needle,
+                     const TubeResult& tube, double candidate_cost, double now, std::map<std::string, long>& counters) {
+  std::lock_guard<std::mutex> lock(mutex);
+  if (candidate_cost >= cost.load()) return;
+  Plan candidate = assemble(env, req.id, req.target, needle, tube);
+  candidate.cost = candidate_cost;
+  // Every plan is verified, by the independent checker, before it is kept.
+  const Verdict verdict = verify_in_env(env, candidate);
+  if (!verdict.ok) {
+    ++counters["plans_failing_verification"];
+    last_violation = verdict.violations.front();
+    return;
+  }
+  candidate.details["verification"] = verdict.measures;
+  plan = std::move(candidate);
+  if (!found) first_time = now;
+  found = true;
+  cost = candidate_cost;
+  history.push_back({now, candidate_cost});
+  ++counters["plans"];
+  if (req.settings.first_only) stop = true;
 }
 
 }  // namespace lungplan::planner

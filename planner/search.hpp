@@ -2,12 +2,16 @@
 // The pieces both planners share, so that their comparison is fair: needle arcs and their
 // collision checks and cost, the piercing tube's extension into B, and the assembly of a plan.
 #include <array>
+#include <atomic>
 #include <cmath>
 #include <cstdint>
 #include <functional>
+#include <map>
+#include <mutex>
 #include <optional>
 #include <string>
 
+#include "planner/backward.hpp"
 #include "planner/environment.hpp"
 #include "planner/kinematics.hpp"
 #include "planner/plan.hpp"
@@ -44,6 +48,23 @@ bool in_p(const Environment& env, const Vec3& p);
 // A complete plan from its parts: the needle as a list of poses from its start to the target.
 Plan assemble(const Environment& env, const std::string& id, const Vec3& target, const std::vector<Pose>& needle,
               const TubeResult& tube);
+
+// The cheapest plan so far, shared by the threads of one planner call (backward or forward).
+struct BestPlan {
+  std::atomic<double> cost{INFINITY};
+  std::atomic<bool> stop{false};
+  std::mutex mutex;
+  Plan plan;
+  bool found = false;
+  double first_time = 0;
+  std::vector<HistoryPoint> history;
+  std::string last_violation;
+  // A candidate at `now` s: assembled and verified by the independent checker, and kept when it
+  // is still the cheapest. Counts "plans" or "plans_failing_verification"; with first_only, a
+  // kept plan stops every thread.
+  void offer(const Environment& env, const PlanRequest& req, const std::vector<Pose>& needle, const TubeResult& tube,
+             double candidate_cost, double now, std::map<std::string, long>& counters);
+};
 
 // Uniform samples from the volume of B's cylinders.
 class CylinderSampler {
