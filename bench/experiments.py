@@ -6,7 +6,8 @@
 Random targets inside the lungs (at least --margin mm beyond the collision distance; per lobe
 where the workspace has lobes), R repetitions with different seeds, a time limit per run, and
 the variants: the backward planner, the forward baseline, and the backward planner without the
-B bias (pr_bias 0) and without the geometric constraints. Runs are interleaved (target chunk by
+B bias (pr_bias 0), without the geometric constraints and without aiming the tubes at B (the
+paper's tube along the node's tangent only). Runs are interleaved (target chunk by
 chunk, every variant and seed in turn) so that a noisy machine slows all variants alike.
 
 Everything goes to --out/NAME/: targets.csv, runs.csv (one row per variant, seed and target),
@@ -36,6 +37,7 @@ VARIANTS = {
     "forward": {"planner": "forward"},
     "backward_no_bias": {"planner": "backward", "pr_bias": 0.0},
     "backward_no_constraints": {"planner": "backward", "geometric_constraints": False},
+    "backward_no_aim": {"planner": "backward", "aim_tubes": False},
 }
 RUN_FIELDS = ["variant", "seed", "target", "region", "status", "found", "time_to_first_plan_s", "cost",
               "planning_time_s", "history", "reason"]
@@ -468,7 +470,7 @@ def main():
     ap.add_argument("--time-limit", type=float, default=10.0, help="s per run (default 10)")
     ap.add_argument("--threads", type=int, default=2, help="planner threads (default 2)")
     ap.add_argument("--chunk", type=int, default=5, help="targets per planner call (default 5)")
-    ap.add_argument("--variants", default=",".join(VARIANTS), help="comma-separated (default: all four)")
+    ap.add_argument("--variants", default=",".join(VARIANTS), help="comma-separated (default: all)")
     ap.add_argument("--report-only", action="store_true", help="only redo the analysis from runs.csv")
     args = ap.parse_args()
     if args.targets < 1 or args.repeats < 1 or args.time_limit <= 0 or args.chunk < 1:

@@ -62,6 +62,7 @@ class BackwardSearch {
     box_hi_ = f.grid.to_world(f.grid.size[0] - 1, f.grid.size[1] - 1, f.grid.size[2] - 1);
     const Vec3 lo = box_lo_.cwiseMin(box_hi_), hi = box_lo_.cwiseMax(box_hi_);
     box_lo_ = lo, box_hi_ = hi;
+    if (s_.aim_tubes) make_aim_points();
   }
 
   void run(const ompl::base::PlannerTerminationCondition& ptc, double t0_offset, const std::chrono::steady_clock::time_point& start) {
@@ -93,13 +94,128 @@ class BackwardSearch {
   }
 
   // Alg. 2, line 4-5: a new orientation of the needle at the target, the root of another tree.
+  // With aiming, every other root instead points straight back at a point of B's axes from
+  // which the tube's angle allows it, and a straight needle and tube along that line are tried.
   void add_root() {
     Node root;
     root.p = req_.target;
-    root.t = random_direction();
+    const bool aimed = !root_aims_.empty() && uniform() < 0.5;
+    const AimPoint* aim = nullptr;
+    if (aimed) {
+      aim = &aims_[root_aims_[std::min(root_aims_.size() - 1, std::size_t(uniform() * double(root_aims_.size())))]];
+      root.t = (req_.target - aim->x).normalized();
+    } else {
+      root.t = random_direction();
+    }
     add_node(root);
     ++counters_["roots"];
+    if (aim) straight_to_b(int(nodes_.size()) - 1, *aim);
   }
+
+  // Better than the paper: points on the axes of the cylinders of B that serve this target, 1 mm
+  // apart, and those a straight line from the target reaches within the piercing angle.
+  struct AimPoint {
+    Vec3 x;
+    int cylinder;
+  };
+  void make_aim_points() {
+    const auto useful = useful_cylinders(env_, req_.target);
+    const auto& b = env_.reach().b;
+    const auto& robot = env_.robot();
+    const double cos_max = std::cos(robot.tube_max_angle_deg * M_PI / 180.0);
+    for (std::size_t c = 0; c < b.size(); ++c) {
+      if (!useful[c]) continue;
+      const int n = std::max(1, int(std::ceil(b[c].length)));
+      for (int k = 0; k <= n; ++k) {
+        const Vec3 x = b[c].start + (b[c].length * k / n) * b[c].direction;
+        const Vec3 v = req_.target - x;
+        const double d = v.norm();
+        if (d > 1e-6 && d <= robot.needle_max_length_mm + robot.tube_max_length_mm && v.dot(b[c].direction) >= cos_max * d)
+          root_aims_.push_back(aims_.size());
+        aims_.push_back({x, int(c)});
+      }
+    }
+  }
+
+  // A straight needle back from the target (root ri) toward aim point a, as long as it stays free
+  // (at most the needle's length), then the tube from its end on to B.
+  void straight_to_b(int ri, const AimPoint& a) {
+    const Node root = nodes_[std::size_t(ri)];
+    const auto& robot = env_.robot();
+    const Vec3 d = -root.t;
+    const double total = (a.x - root.p).norm();
+    const double step = std::min(0.5, 0.5 * env_.r_voxel());
+    double free_to = 0;
+    const double limit = std::min(robot.needle_max_length_mm, total);
+    while (free_to + step <= limit) {
+      const Vec3 p = root.p + (free_to + step) * d;
+      if (env_.region_at(p) != region_ || !env_.needle_free(region_, p)) break;
+      free_to += step;
+    }
+    const double len = free_to - step;  // the needle ends a step short of the first collision
+    // What stops it must be the airway the tube then pierces: a vessel would stop the tube too.
+    const bool at_airway = free_to + step > limit || env_.in_airway_wall(root.p + (free_to + step) * d);
+    if (len < 1.0 || total - len > robot.tube_max_length_mm || !at_airway) {
+      ++counters_["aim_straight_blocked"];
+      return;
+    }
+    ++counters_["aim_straight"];
+    Node q;
+    q.arc.start = root.p;
+    q.arc.dir = d;
+    q.arc.normal = perpendicular(d);
+    q.arc.length = len;
+    q.p = q.arc.point(len);
+    q.t = root.t;
+    q.parent = ri;
+    q.dist = len;
+    const ArcCheck chk = check_arc(env_, region_, kind_, q.arc, 0.0, len);
+    if (!chk.free) return;
+    q.cost = chk.cost;
+    if (q.cost >= shared_.cost.load(std::memory_order_relaxed)) return;
+    add_node(q);
+    try_tube(q, int(nodes_.size()) - 1, "aim_");
+  }
+
+  // Better than the paper: from a new node in P, the aim point of B reached by the shortest turn
+  // (then a straight tube) within the piercing angle, the tube's length and the needle's, and a
+  // connection to it. The paper only draws the tube along the node's own tangent, which must hit
+  // one of B's cylinders by chance: they are narrow (the room left for the bronchoscope's axis).
+  void aim_from(int ni) {
+    const Node n = nodes_[std::size_t(ni)];
+    const auto& robot = env_.robot();
+    const double max_turn = std::min(robot.needle_max_length_mm - n.dist, 4 * s_.step_mm + 20.0);
+    if (max_turn <= 0) return;
+    const double cos_max = std::cos(robot.tube_max_angle_deg * M_PI / 180.0);
+    const double reach2 = std::pow(robot.tube_max_length_mm + max_turn, 2);
+    const auto& b = env_.reach().b;
+    const Vec3 d = -n.t;
+    // The shortest turn per cylinder; the few shortest of those are tried, since a turn that
+    // collides often has a free neighbour toward another branch.
+    best_turn_.assign(b.size(), std::nullopt);
+    for (const AimPoint& a : aims_) {
+      if ((a.x - n.p).squaredNorm() > reach2) continue;
+      auto& best = best_turn_[std::size_t(a.cylinder)];
+      const auto tts = turn_toward(n.p, d, a.x, r_min_);
+      if (!tts || tts->straight > robot.tube_max_length_mm || tts->arc.length > max_turn) continue;
+      if (best && tts->arc.length >= best->length) continue;
+      if (-tts->arc.tangent(tts->arc.length).dot(b[std::size_t(a.cylinder)].direction) < cos_max) continue;
+      best = tts->arc;
+    }
+    candidates_.clear();
+    for (const auto& t : best_turn_)
+      if (t) candidates_.push_back(*t);
+    if (candidates_.empty()) return;
+    const std::size_t tries = std::min<std::size_t>(candidates_.size(), kAimTries);
+    std::partial_sort(candidates_.begin(), candidates_.begin() + std::ptrdiff_t(tries), candidates_.end(),
+                      [](const Arc& x, const Arc& y) { return x.length < y.length; });
+    for (std::size_t i = 0; i < tries; ++i) {
+      ++counters_["aims"];
+      // A turn of zero: the node's own tube, tried already, points at B.
+      if (candidates_[i].length >= 1e-6 && connect_along(ni, candidates_[i], "aim_")) return;
+    }
+  }
+  static constexpr std::size_t kAimTries = 3;
 
   // Alg. 2, line 10: a point of the planning region -- within the needle's length of the target,
   // since no needle path reaches farther (the paper samples all of R^3).
@@ -211,22 +327,26 @@ class BackwardSearch {
     add_node(q);  // Alg. 1, line 6
     const int qi = int(nodes_.size()) - 1;
     if (!in_p(env_, q.p)) return;  // Alg. 1, line 7
-    try_tube(q, qi, false);
+    try_tube(q, qi, "");
+    if (!aims_.empty()) aim_from(qi);
   }
 
   // Alg. 1, lines 8-10: a piercing tube back from node qi (q); a plan when it reaches B. A
-  // failure is counted by its kind, and for a direct connection to B also as connect_<kind>.
-  void try_tube(const Node& q, int qi, bool connection) {
+  // failure is counted by its kind, and for a tube aimed at B also with the prefix (connect_,
+  // aim_).
+  bool try_tube(const Node& q, int qi, const std::string& prefix) {
     ++counters_["tube_attempts"];
     const TubeResult tube = extend_tube(env_, region_, kind_, {q.p, q.t}, s_.tube_step_mm);
     if (!tube.ok) {
       std::string key = "tube_" + tube.failure;
       std::replace(key.begin(), key.end(), ' ', '_');
       ++counters_[key];
-      if (connection) ++counters_["connect_" + key];
-      return;
+      if (!prefix.empty()) ++counters_[prefix + key];
+      return false;
     }
+    if (!prefix.empty()) ++counters_[prefix + "tube_ok"];
     record(qi, tube, q.cost + tube.exterior_cost);
+    return true;
   }
 
   // Better than the paper: for a sample x in B, turn from the node as sharply as the needle may
@@ -237,25 +357,36 @@ class BackwardSearch {
     const auto& robot = env_.robot();
     if (!tts || tts->straight > robot.tube_max_length_mm || tts->arc.length > 4 * s_.step_mm + 20.0) return false;
     if (n.dist + tts->arc.length > robot.needle_max_length_mm) return false;
-    if (tts->arc.length < 1e-6 && n.parent < 0) return false;  // the target itself cannot start the needle
+    if (tts->arc.length < 1e-6) return false;  // the target itself cannot start the needle
     ++counters_["b_connections"];
+    connect_along(ni, tts->arc, "connect_");
+    return true;
+  }
+
+  // The turn `arc` from node ni as a new node, when it is free, and a tube from its end; whether
+  // the tube reached B.
+  bool connect_along(int ni, const Arc& arc, const char* prefix) {
+    const Node& n = nodes_[std::size_t(ni)];
     Node q;
-    const double len = tts->arc.length;
-    q.p = tts->arc.point(len);
-    q.t = -tts->arc.tangent(len);
+    const double len = arc.length;
+    q.p = arc.point(len);
+    q.t = -arc.tangent(len);
     q.parent = ni;
     q.dist = n.dist + len;
-    q.arc = tts->arc;
-    if (len < 1e-6) return false;
-    if (env_.region_at(q.p) != region_) return false;
+    q.arc = arc;
+    if (env_.region_at(q.p) != region_) {
+      ++counters_[std::string(prefix) + "outside_region"];
+      return false;
+    }
     const ArcCheck chk = check_arc(env_, region_, kind_, q.arc, 0.0, len);
-    if (!chk.free) return false;
+    if (!chk.free) {
+      ++counters_[std::string(prefix) + "arc_collisions"];
+      return false;
+    }
     q.cost = n.cost + chk.cost;
     if (q.cost >= shared_.cost.load(std::memory_order_relaxed)) return false;
     add_node(q);
-    const int qi = int(nodes_.size()) - 1;
-    try_tube(q, qi, true);
-    return true;
+    return try_tube(q, int(nodes_.size()) - 1, prefix);
   }
 
   // Alg. 1, line 10: a full plan; keep it when it is the cheapest so far.
@@ -290,6 +421,10 @@ class BackwardSearch {
   std::vector<Node> nodes_;
   PointGrid grid_;
   std::vector<int> near_;
+  std::vector<AimPoint> aims_;         // points of B's useful axes
+  std::vector<std::size_t> root_aims_;  // those a straight line from the target reaches
+  std::vector<std::optional<Arc>> best_turn_;  // aim_from's scratch: per cylinder
+  std::vector<Arc> candidates_;
   std::map<std::string, long> counters_;
   double extent_ = 0;
   std::chrono::steady_clock::time_point start_;

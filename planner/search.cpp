@@ -37,6 +37,42 @@ bool in_p(const Environment& env, const Vec3& p) {
   return false;
 }
 
+std::optional<Vec3> segment_in_cylinder(const skeleton::Cylinder& c, const Vec3& a, const Vec3& b) {
+  // Closest points of the segment a-b and the axis segment (Ericson, Real-Time Collision
+  // Detection, 5.1.9), then the point of a-b nearest to a that lies inside, searched on the
+  // sub-segment around the closest point.
+  const Vec3 d1 = b - a, d2 = c.end - c.start, r = a - c.start;
+  const double aa = d1.squaredNorm(), ee = d2.squaredNorm(), f = d2.dot(r);
+  double s = 0, t = 0;
+  if (aa < 1e-18) {
+    t = ee > 1e-18 ? std::clamp(f / ee, 0.0, 1.0) : 0.0;
+  } else {
+    const double cc = d1.dot(r);
+    if (ee < 1e-18) {
+      s = std::clamp(-cc / aa, 0.0, 1.0);
+    } else {
+      const double bb = d1.dot(d2), den = aa * ee - bb * bb;
+      s = den > 1e-18 ? std::clamp((bb * f - cc * ee) / den, 0.0, 1.0) : 0.0;
+      t = (bb * s + f) / ee;
+      if (t < 0) {
+        t = 0, s = std::clamp(-cc / aa, 0.0, 1.0);
+      } else if (t > 1) {
+        t = 1, s = std::clamp((bb - cc) / aa, 0.0, 1.0);
+      }
+    }
+  }
+  const Vec3 near = a + s * d1;
+  if ((near - (c.start + t * d2)).norm() > c.radius) return std::nullopt;
+  // The first point inside along a-b: bisect between a (or the last point outside) and `near`.
+  if (skeleton::inside(c, a)) return a;
+  double lo = 0, hi = s;
+  for (int i = 0; i < 30; ++i) {
+    const double mid = 0.5 * (lo + hi);
+    (skeleton::inside(c, a + mid * d1) ? hi : lo) = mid;
+  }
+  return a + hi * d1;
+}
+
 TubeResult extend_tube(const Environment& env, int region, CostKind kind, const Pose& start, double z) {
   TubeResult r;
   const auto& robot = env.robot();
@@ -62,8 +98,12 @@ TubeResult extend_tube(const Environment& env, int region, CostKind kind, const 
       continue;
     }
     entered = true;
+    // B's cylinders are often thinner than the step (the bronchoscope's axis has little room), so
+    // the step's whole segment is tested against each axis, not just its end.
+    const Vec3 prev = start.p - (s - z) * start.t;
     for (std::size_t c = 0; c < b.size(); ++c) {
-      if (!skeleton::inside(b[c], p)) continue;
+      const auto hit = segment_in_cylinder(b[c], prev, p);
+      if (!hit) continue;
       // The tube leaves the bronchoscope along t; the bronchoscope points along the cylinder.
       if (std::acos(std::clamp(start.t.dot(b[c].direction), -1.0, 1.0)) > max_angle) {
         r.failure = "angle";
@@ -71,7 +111,7 @@ TubeResult extend_tube(const Environment& env, int region, CostKind kind, const 
       }
       r.ok = true;
       r.cylinder = int(c);
-      r.base = p;
+      r.base = *hit;
       r.failure.clear();
       return r;
     }
@@ -112,25 +152,33 @@ CylinderSampler::CylinderSampler(const skeleton::Reach& reach) : reach_(reach) {
   }
 }
 
-CylinderSampler::CylinderSampler(const Environment& env, const Vec3& target) : reach_(env.reach()) {
+std::vector<bool> useful_cylinders(const Environment& env, const Vec3& target) {
   const double range = env.robot().needle_max_length_mm + env.robot().tube_max_length_mm;
+  const auto& b = env.reach().b;
+  std::vector<bool> out(b.size(), false);
+  for (std::size_t i = 0; i < b.size(); ++i) {
+    const auto& c = b[i];
+    if (skeleton::distance_to_axis(c, target) > range) continue;
+    // Lung within a few millimetres of the cylinder's wall somewhere along it.
+    bool lung = false;
+    const Vec3 a = perpendicular(c.direction), e = c.direction.cross(a);
+    const double off = c.radius + 0.5 * env.robot().bronchoscope_diameter_mm + 5.0;
+    for (double t = 0; t <= c.length && !lung; t += std::max(1.0, 0.25 * c.length))
+      for (int k = 0; k < 8 && !lung; ++k) {
+        const double ang = k * M_PI / 4;
+        lung = env.in_lung(c.start + t * c.direction + off * (std::cos(ang) * a + std::sin(ang) * e));
+      }
+    out[i] = lung;
+  }
+  return out;
+}
+
+CylinderSampler::CylinderSampler(const Environment& env, const Vec3& target) : reach_(env.reach()) {
+  const auto useful = useful_cylinders(env, target);
   double acc = 0;
-  for (const auto& c : reach_.b) {
-    bool useful = skeleton::distance_to_axis(c, target) <= range;
-    if (useful) {
-      // Lung within a few millimetres of the cylinder's wall somewhere along it.
-      bool lung = false;
-      const Vec3 a = perpendicular(c.direction), b = c.direction.cross(a);
-      const double off = c.radius + 0.5 * env.robot().bronchoscope_diameter_mm + 5.0;
-      for (double t = 0; t <= c.length && !lung; t += std::max(1.0, 0.25 * c.length))
-        for (int k = 0; k < 8 && !lung; ++k) {
-          const double ang = k * M_PI / 4;
-          lung = env.in_lung(c.start + t * c.direction + off * (std::cos(ang) * a + std::sin(ang) * b));
-        }
-      useful = lung;
-    }
-    const double r = std::max(c.radius, 0.25);
-    if (useful) acc += M_PI * r * r * c.length;
+  for (std::size_t i = 0; i < reach_.b.size(); ++i) {
+    const double r = std::max(reach_.b[i].radius, 0.25);
+    if (useful[i]) acc += M_PI * r * r * reach_.b[i].length;
     cumulative_.push_back(acc);
   }
 }

@@ -42,6 +42,9 @@ struct TubeResult {
 };
 TubeResult extend_tube(const Environment& env, int region, CostKind kind, const Pose& needle_start, double z_step);
 
+// The first point of segment a-b inside cylinder c, if any (exact, not sampled).
+std::optional<Vec3> segment_in_cylinder(const skeleton::Cylinder& c, const Vec3& a, const Vec3& b);
+
 // Whether a point lies in the piercing region P (a superset test for attempting a tube).
 bool in_p(const Environment& env, const Vec3& p);
 
@@ -66,13 +69,16 @@ struct BestPlan {
              double candidate_cost, double now, std::map<std::string, long>& counters);
 };
 
+// The cylinders of B useful for a target: within reach of the needle and the tube, and lying
+// against lung parenchyma (not in the trachea's mediastinum, where no tube can pierce into the
+// lung). One flag per cylinder of B.
+std::vector<bool> useful_cylinders(const Environment& env, const Vec3& target);
+
 // Uniform samples from the volume of B's cylinders.
 class CylinderSampler {
  public:
   explicit CylinderSampler(const skeleton::Reach& reach);
-  // Only the cylinders useful for a target (better than the paper's all of B): within reach of the
-  // needle and the tube, and lying against lung parenchyma (not in the trachea's mediastinum,
-  // where no tube can pierce into the lung).
+  // Only the cylinders useful for a target (better than the paper's all of B).
   CylinderSampler(const Environment& env, const Vec3& target);
   template <class Rng>
   Vec3 sample(Rng& uniform01) const;

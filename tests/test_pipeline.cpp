@@ -182,8 +182,11 @@ TEST(PlanCli, BadTargetsAreExitThreeAndNoPlanIsExitFour) {
   r = test::run_tool("lungplan-plan", ws + " --target 0,0,140");  // in the trachea, above the lungs
   EXPECT_EQ(r.exit_code, 3) << r.err;
   EXPECT_NE(r.err.find("outside the lungs"), std::string::npos) << r.err;
-  // RAS flips x and y: the same point as LPS (55, 0, -40) in the left lung.
-  r = test::run_tool("lungplan-plan", ws + " --target -55,0,-40 --frame RAS --time-limit 0.001");
+  // RAS flips x and y: the same point as LPS (55, 0, -40) in the left lung. Aimed tubes can find a
+  // plan in the first millisecond, so the paper's tube along the tangent alone is given that long.
+  const auto paper = dir / "paper.yaml";
+  test::write_text(paper, "workspace: " + (dir / "ws").string() + "\nplanner:\n  aim_tubes: false\n");
+  r = test::run_tool("lungplan-plan", "--config " + paper.string() + " --target -55,0,-40 --frame RAS --time-limit 0.001");
   EXPECT_EQ(r.exit_code, 4) << r.err;
   const json plan = read_json_file(dir / "ws/plans/point1.json");
   EXPECT_EQ(plan["status"], "not_found");
