@@ -1,10 +1,12 @@
 #include "core/morphology.hpp"
 
 #include <algorithm>
+#include <atomic>
 #include <deque>
 #include <numeric>
 
 #include "core/edt.hpp"
+#include "core/filters.hpp"
 #include "core/parallel.hpp"
 
 namespace lungplan {
@@ -206,6 +208,58 @@ void fill_holes_2d(Mask& mask) {
         if (!outside[std::size_t(n)]) s[n] = 1;
     }
   });
+}
+
+std::uint64_t fill_small_holes(Mask& mask, double max_area_mm2) {
+  const Box box = bounding_box(mask);
+  if (box.empty() || max_area_mm2 <= 0) return 0;
+  const Grid& g = mask.grid;
+  const std::int64_t nx = g.size[0], ny = g.size[1];
+  std::atomic<std::uint64_t> filled{0};
+  for (int normal = 0; normal < 3; ++normal) {
+    const int ua = (normal + 1) % 3, va = (normal + 2) % 3;
+    const std::int64_t nu = box.hi[ua] - box.lo[ua] + 1, nv = box.hi[va] - box.lo[va] + 1;
+    const auto max_pixels = std::uint64_t(max_area_mm2 / (g.spacing[ua] * g.spacing[va]));
+    parallel_for(box.lo[normal], box.hi[normal] + 1, [&](std::int64_t b, std::int64_t e) {
+      std::vector<std::int32_t> seen(std::size_t(nu * nv));
+      std::vector<std::int64_t> stack, component;
+      for (std::int64_t w = b; w < e; ++w) {
+        std::fill(seen.begin(), seen.end(), 0);
+        auto voxel = [&](std::int64_t u, std::int64_t v) {
+          std::int64_t c[3];
+          c[normal] = w, c[ua] = box.lo[ua] + u, c[va] = box.lo[va] + v;
+          return std::size_t(c[0] + nx * (c[1] + ny * c[2]));
+        };
+        for (std::int64_t start = 0; start < nu * nv; ++start) {
+          if (seen[std::size_t(start)] || mask.data[voxel(start % nu, start / nu)]) continue;
+          // One background component of the slice: flood it, note whether it reaches the border.
+          bool border = false;
+          component.clear();
+          stack.assign(1, start);
+          seen[std::size_t(start)] = 1;
+          while (!stack.empty()) {
+            const std::int64_t n = stack.back();
+            stack.pop_back();
+            component.push_back(n);
+            const std::int64_t u = n % nu, v = n / nu;
+            border = border || u == 0 || v == 0 || u == nu - 1 || v == nv - 1;
+            const std::int64_t next[4][2] = {{u - 1, v}, {u + 1, v}, {u, v - 1}, {u, v + 1}};
+            for (const auto& q : next) {
+              if (q[0] < 0 || q[1] < 0 || q[0] >= nu || q[1] >= nv) continue;
+              const std::int64_t m = q[0] + nu * q[1];
+              if (seen[std::size_t(m)] || mask.data[voxel(q[0], q[1])]) continue;
+              seen[std::size_t(m)] = 1;
+              stack.push_back(m);
+            }
+          }
+          if (border || component.size() > max_pixels) continue;
+          for (std::int64_t n : component) mask.data[voxel(n % nu, n / nu)] = 1;
+          filled += component.size();
+        }
+      }
+    });
+  }
+  return filled.load();
 }
 
 Mask dilate(const Mask& mask, double radius_mm) {

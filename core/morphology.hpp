@@ -41,6 +41,10 @@ Mask flood_fill(const Grid& grid, const std::vector<std::size_t>& seeds, const s
 void fill_holes(Mask& mask);
 // Per axial slice (k), fills background not 4-connected to the slice's border.
 void fill_holes_2d(Mask& mask);
+// Fills the small holes of a mask in the planes of all three axes: background pockets of at most
+// max_area_mm2 that the mask encloses in a slice (4-connected, not touching the border of the
+// mask's bounding box). Returns the number of voxels filled.
+std::uint64_t fill_small_holes(Mask& mask, double max_area_mm2);
 
 // Voxels within radius_mm of the mask (dilation by a ball) / at least radius_mm inside it.
 Mask dilate(const Mask& mask, double radius_mm);

@@ -98,8 +98,11 @@ Result segment_ct(const CtVolume& ct, const Settings& s, const stdfs::path& qc_d
     for (std::size_t n = 0; n < low.data.size(); ++n) low.data[n] = body.data[n] && ct.data[n] < s.lung_threshold_hu;
     detail::refine_airways(ct, low, r.airways, s, r.report);
   }
-  // One connected tree.
+  // One connected tree, without the small pockets noise and mucus leave inside the lumen (they
+  // would stop the perpendicular rays that measure where the bronchoscope fits).
   keep_largest_component(r.airways, Connectivity::face6);
+  r.report["airway_holes_filled_ml"] =
+      double(fill_small_holes(r.airways, s.airway_hole_mm2)) * g.voxel_volume_mm3() / 1000.0;
   r.report["airway_ml"] = double(count_nonzero(r.airways)) * g.voxel_volume_mm3() / 1000.0;
 
   Mask lung_core;

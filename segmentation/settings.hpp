@@ -21,6 +21,7 @@ struct Settings {
   double airway_leak_growth = 1.6;          // a step growing the volume by more is a leak
   double airway_max_volume_ml = 400;        // a lumen larger than this is a leak
   bool airway_refine = true;                // local growth toward smaller bronchi
+  double airway_hole_mm2 = 20.0;            // pockets inside the lumen up to this area (per slice) are filled
   double airway_refine_contrast_hu = 120;   // lumen must be this much darker than its wall
   // Vessels and risk.
   double vessel_threshold_hu = -400;        // vessel blood and walls lie above (inside the lung)

@@ -76,3 +76,44 @@ TEST(Morphology, DilateAndErodeByBalls) {
   EXPECT_EQ(e(10, 10, 10), 1);
   EXPECT_EQ(e(13, 10, 10), 0);
 }
+
+// Pockets a slice of the mask encloses are filled up to the area limit, in whichever plane
+// encloses them; notches open to the outside and large enclosed regions stay.
+TEST(Morphology, FillSmallHolesInAnyPlane) {
+  Grid g;
+  g.size = {40, 40, 40};
+  g.spacing = Vec3(0.5, 0.5, 1.0);
+  Mask m(g, 0);
+  // A tube along x (radius 6 voxels in y and z), 30 voxels long.
+  for (std::int64_t k = 0; k < 40; ++k)
+    for (std::int64_t j = 0; j < 40; ++j)
+      for (std::int64_t i = 5; i < 35; ++i)
+        if ((j - 20) * (j - 20) + (k - 20) * (k - 20) <= 36) m(i, j, k) = 1;
+  // A tunnel along the whole tube's axis: open at both ends in 3D and in the axial and coronal
+  // slices, enclosed only in each sagittal (x-normal) slice, 2 x 1 voxels = 0.5 mm2.
+  for (std::int64_t i = 5; i < 35; ++i) m(i, 20, 20) = m(i, 21, 20) = 0;
+  // A notch from the wall inward in one slice: open to the outside.
+  for (std::int64_t j = 14; j <= 18; ++j) m(10, j, 20) = 0;
+  // A large pocket: 3 x 3 x 3 voxels, at least 2.25 mm2 in every plane.
+  for (std::int64_t k = 16; k <= 18; ++k)
+    for (std::int64_t j = 16; j <= 18; ++j)
+      for (std::int64_t i = 29; i <= 31; ++i) m(i, j, k) = 0;
+  Mask filled = m.clone();
+  const std::uint64_t n = fill_small_holes(filled, 2.0);
+  for (std::int64_t i = 5; i < 35; ++i) {
+    if (i == 10) continue;
+    EXPECT_EQ(filled(i, 20, 20), 1) << i;
+    EXPECT_EQ(filled(i, 21, 20), 1) << i;
+  }
+  EXPECT_EQ(filled(10, 14, 20), 0);  // the notch
+  EXPECT_EQ(filled(30, 17, 17), 0);  // the large pocket
+  EXPECT_EQ(filled(4, 20, 20), 0);   // outside the tube
+  EXPECT_GE(n, 2u * 28u);
+  // A larger limit fills the large pocket too; 0 fills nothing.
+  Mask all = m.clone();
+  fill_small_holes(all, 10.0);
+  EXPECT_EQ(all(30, 17, 17), 1);
+  Mask none = m.clone();
+  EXPECT_EQ(fill_small_holes(none, 0.0), 0u);
+  EXPECT_EQ(none.data, m.data);
+}
