@@ -137,6 +137,10 @@ void declare_segmentation(config::Schema<Config>& s) {
   s.add({.key = "segmentation.airway.refine", .help = "Grow locally toward smaller bronchi after the global pass",
          .stages = seg},
         [](Config& c) -> auto& { return c.segmentation.airway_refine; });
+  s.add({.key = "segmentation.airway.hole_mm2",
+         .help = "Pockets the lumen encloses in a slice (axial, coronal or sagittal) up to this area are filled; 0 = none",
+         .unit = "mm2", .min = 0, .max = 1000, .stages = seg},
+        [](Config& c) -> auto& { return c.segmentation.airway_hole_mm2; });
   s.add({.key = "segmentation.airway.refine_contrast_hu",
          .help = "In refinement, lumen must be this much darker than its surroundings", .unit = "HU", .min = 10,
          .max = 1000, .stages = seg},
@@ -180,6 +184,10 @@ void declare_skeleton_and_reach(config::Schema<Config>& s) {
   s.add({.key = "skeleton.min_spur_length_mm", .help = "Spurs shorter than this are always pruned", .unit = "mm",
          .min = 0, .max = 20, .stages = sk},
         [](Config& c) -> auto& { return c.skeleton.min_spur_length_mm; });
+  s.add({.key = "skeleton.split_junctions",
+         .help = "Split a junction where thinning joined two close bifurcations (a pair of its children leaves together)",
+         .stages = sk},
+        [](Config& c) -> auto& { return c.skeleton.split_junctions; });
   s.add({.key = "skeleton.root", .help = "A point near the trachea's upper end; the top-most endpoint when absent",
          .unit = "mm", .flag = "root", .stages = sk},
         [](Config& c) -> auto& { return c.skeleton.root; });
@@ -229,6 +237,10 @@ void declare_planner_and_export(config::Schema<Config>& s) {
   s.add({.key = "planner.geometric_constraints", .help = "Reject samples that cannot reach B (Fig. 6)",
          .stages = pl},
         [](Config& c) -> auto& { return c.planner.geometric_constraints; });
+  s.add({.key = "planner.aim_tubes",
+         .help = "Backward planner: aim piercing tubes at B's axes from new nodes and target orientations (not in the paper)",
+         .stages = pl},
+        [](Config& c) -> auto& { return c.planner.aim_tubes; });
   s.add({.key = "planner.forward_start_timeout", .help = "Forward planner: give up on a start pose after this",
          .unit = "s", .min = 0.01, .max = 3600, .stages = pl},
         [](Config& c) -> auto& { return c.planner.forward_start_timeout_s; });

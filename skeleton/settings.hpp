@@ -9,6 +9,7 @@ struct Settings {
   std::string thinning = "default";           // "lee" or "default" (Lee with its even-width flaw fixed)
   double spur_length_factor = 1.5;            // spurs shorter than this times the local radius are pruned
   double min_spur_length_mm = 2.0;            // and always those shorter than this
+  bool split_junctions = true;                // split junctions where thinning joined two bifurcations
   std::optional<std::array<double, 3>> root;  // a point near the trachea end; found when absent
   std::string root_frame = "LPS";
 };

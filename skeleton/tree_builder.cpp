@@ -278,6 +278,95 @@ class Builder {
     return pruned;
   }
 
+  // Thinning joins two bifurcations that lie closer than about a radius apart into one junction,
+  // which then has three children, and the deeper pair would count a generation too few. Such a
+  // pair leaves the junction together, down the short branch between the two: a little way out
+  // (1.5 junction radii) its two centrelines are still much closer to each other than to the
+  // third child's. That pair moves to a new node where they part, joined to the junction by a
+  // short edge. A true trifurcation's three children part at once and stay. Returns the splits.
+  int split_merged_junctions(Graph& gr, int root) {
+    std::vector<int> via(gr.nodes.size(), -2);
+    via[std::size_t(root)] = -1;
+    std::deque<int> queue{root};
+    std::vector<int> order;
+    while (!queue.empty()) {
+      const int n = queue.front();
+      queue.pop_front();
+      order.push_back(n);
+      for (int e : gr.live_edges(n)) {
+        const int o = gr.other(e, n);
+        if (o != n && via[std::size_t(o)] == -2) via[std::size_t(o)] = e, queue.push_back(o);
+      }
+    }
+    int splits = 0;
+    for (int n : order) {
+      for (int guard = 0; guard < 8; ++guard) {
+        std::vector<int> kids;
+        for (int e : gr.live_edges(n))
+          if (e != via[std::size_t(n)] && gr.edges[std::size_t(e)].a != gr.edges[std::size_t(e)].b) kids.push_back(e);
+        if (kids.size() < 3) break;
+        const double out = std::max(1.5 * node_radius(gr, n), 2.0 * g_.spacing.maxCoeff());
+        // Each child's point `out` along it from the junction (its voxel index), when it is that long.
+        struct Probe {
+          int edge;
+          std::size_t voxel;
+          Vec3 p;
+        };
+        std::vector<Probe> probes;
+        for (int e : kids) {
+          GEdge& ed = gr.edges[std::size_t(e)];
+          if (ed.a != n) std::swap(ed.a, ed.b), std::reverse(ed.voxels.begin(), ed.voxels.end());
+          Vec3 prev = gr.nodes[std::size_t(n)].pos;
+          double along = 0;
+          for (std::size_t i = 0; i < ed.voxels.size(); ++i) {
+            const Vec3 w = world(ed.voxels[i]);
+            along += (w - prev).norm();
+            prev = w;
+            if (along >= out) {
+              if (i + 1 < ed.voxels.size()) probes.push_back({e, i, w});
+              break;
+            }
+          }
+        }
+        if (probes.size() < 3) break;
+        std::size_t pa = 0, pb = 1;
+        double best = 1e30;
+        for (std::size_t i = 0; i < probes.size(); ++i)
+          for (std::size_t j = i + 1; j < probes.size(); ++j)
+            if (const double d = (probes[i].p - probes[j].p).norm(); d < best) best = d, pa = i, pb = j;
+        double others = 1e30;
+        for (std::size_t c = 0; c < probes.size(); ++c)
+          if (c != pa && c != pb)
+            others = std::min({others, (probes[c].p - probes[pa].p).norm(), (probes[c].p - probes[pb].p).norm()});
+        if (best >= 0.5 * others) break;
+        // The pair's new node, where they part; the short edge to it runs along the first child.
+        const Probe a = probes[pa], b = probes[pb];
+        gr.nodes.push_back({0.5 * (a.p + b.p), {}, true});
+        const int m = int(gr.nodes.size()) - 1;
+        GEdge link;
+        link.a = n, link.b = m;
+        link.voxels.assign(gr.edges[std::size_t(a.edge)].voxels.begin(),
+                           gr.edges[std::size_t(a.edge)].voxels.begin() + std::ptrdiff_t(a.voxel));
+        gr.edges.push_back(link);
+        const int le = int(gr.edges.size()) - 1;
+        auto& ne = gr.nodes[std::size_t(n)].edges;
+        for (const Probe& q : {a, b}) {
+          GEdge& ed = gr.edges[std::size_t(q.edge)];
+          ed.voxels.erase(ed.voxels.begin(), ed.voxels.begin() + std::ptrdiff_t(q.voxel + 1));
+          ed.a = m;
+          ne.erase(std::remove(ne.begin(), ne.end(), q.edge), ne.end());
+          gr.nodes[std::size_t(m)].edges.push_back(q.edge);
+          measure(gr, q.edge);
+        }
+        ne.push_back(le);
+        gr.nodes[std::size_t(m)].edges.push_back(le);
+        measure(gr, le);
+        ++splits;
+      }
+    }
+    return splits;
+  }
+
   Vec3 world(std::size_t idx) const {
     const Index3 p = g_.unlinear(idx);
     return g_.to_world(p[0], p[1], p[2]);
@@ -418,6 +507,7 @@ Tree build_tree(const Mask& skeleton, const Mask& airways, const Settings& s, js
     root = j;
   }
   report["spurs_pruned"] = pruned;
+  report["junctions_split"] = s.split_junctions ? b.split_merged_junctions(gr, root) : 0;
   report["root"] = {{"position", to_json(gr.nodes[std::size_t(root)].pos)},
                     {"chosen_as", given ? "the end point nearest skeleton.root" : "the top-most end point"}};
   // Direct the edges away from the root, breadth first, with generations.

@@ -2,6 +2,7 @@
 // reach (B and P), and bad input.
 #include <gtest/gtest.h>
 
+#include <cstdio>
 #include <random>
 
 #include "core/filters.hpp"
@@ -145,8 +146,13 @@ TEST(Tree, PhantomTruthLumenGivesTheTruthTree) {
   EXPECT_LE(s.centreline_mean_mm, 0.5);
   EXPECT_LE(s.radius_error_voxels, 0.5);
   EXPECT_TRUE(s.root_in_trachea);
-  // The issue asks for 95 %; thinning moves some junctions along thin branches (measured 94.8 %).
-  EXPECT_GE(double(s.generations_right) / s.generations_checked, 0.94);
+  // Generations right for 95 % of the matched branches: without splitting the junctions where
+  // thinning joins two close bifurcations this was 94.8 %.
+  const double right = double(s.generations_right) / s.generations_checked;
+  std::printf("matched %d of %d, generations right %d of %d (%.1f %%)\n", s.matched, s.truth_branches, s.generations_right,
+              s.generations_checked, 100 * right);
+  EXPECT_GE(right, 0.95);
+  EXPECT_GT(report.value("junctions_split", 0), 0);
   // Edges are directed away from the root and numbered breadth first.
   for (const auto& e : tree.edges) {
     if (e.parent < 0) EXPECT_EQ(e.start, tree.root);
