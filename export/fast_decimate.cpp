@@ -1,6 +1,7 @@
 // A fast decimation: Garland-Heckbert quadric edge collapse in passes. Each pass prices every
-// edge, takes the cheapest eighth, and collapses those whose ends lie in no ring of an earlier
-// collapse of the pass (so that no collapse sees a stale neighbourhood), in two halves of the
+// edge, takes the cheapest eighth (or as many as are still to go), and collapses them in order
+// unless an end was already an end of a collapse of the pass (faces are read through the pass's
+// collapses, so no collapse sees a stale neighbourhood), in two halves of the
 // mesh at once (split at a median plane that turns each pass), keeping the surface
 // manifold: an edge collapses only when its ends share exactly the two neighbours of its two
 // faces (the link condition) and no face turns over. CGAL's edge collapse does the same job
@@ -126,49 +127,63 @@ void decimate_fast(Mesh& m, double keep_ratio) {
       const double split = coord[coord.size() / 2];
       for (std::size_t v = 0; v < side.size(); ++v) side[v] = m.vertices[v][axis] < split ? 0 : 1;
     }
+    // Vertices whose faces lie wholly on their side: the only ones a half may collapse.
+    std::vector<char> inner(m.vertices.size(), 0);
+    parallel_for(0, std::int64_t(m.vertices.size()), [&](std::int64_t b, std::int64_t e) {
+      for (std::int64_t v = b; v < e; ++v) {
+        bool in = true;
+        for (auto [f, fe] = faces_of(int(v)); f != fe && in; ++f)
+          for (int w : m.triangles[std::size_t(*f)]) in = in && side[std::size_t(w)] == side[std::size_t(v)];
+        inner[std::size_t(v)] = in;
+      }
+    }, 8192);
     const std::size_t excess = m.triangles.size() - target;
     std::array<std::size_t, 2> removed{}, collapses{};
+    // A face as it stands now: its corners through this pass's collapses (b went to a, and a,
+    // locked, goes nowhere else this pass), or nothing when it died.
+    auto current = [&](int f, std::array<int, 3>& t) {
+      if (face_dead[std::size_t(f)]) return false;
+      t = m.triangles[std::size_t(f)];
+      for (int& v : t) v = remap[std::size_t(v)];
+      return true;
+    };
     auto run_side = [&](int k) {
       std::vector<int> mark(m.vertices.size(), 0);
       int stamp_counter = 0;
       const std::size_t budget = (excess + 1) / 2;
-      auto own = [&](int v) {
-        for (auto [f, fe] = faces_of(v); f != fe; ++f)
-          for (int w : m.triangles[std::size_t(*f)])
-            if (side[std::size_t(w)] != k) return false;
-        return true;
-      };
+      std::array<int, 3> t;
       for (const auto& ec : edges) {
         if (removed[std::size_t(k)] >= budget) break;
         if (side[std::size_t(ec.a)] != k || side[std::size_t(ec.b)] != k) continue;
         if (lock[std::size_t(ec.a)] || lock[std::size_t(ec.b)]) continue;
-        if (!own(ec.a) || !own(ec.b)) continue;
-        // Unlocked ends are not in the ring of any collapse of this pass, so their faces hold no
-        // vertex that moved or went: what they see is current. The link condition: the rings of
-        // a and b share exactly two vertices (counted with stamps, no sorting).
+        if (!inner[std::size_t(ec.a)] || !inner[std::size_t(ec.b)]) continue;
+        // Only the ends of this pass's collapses are locked: the survivor's face list lacks the
+        // faces it took over, and the other end is gone. Every other vertex's faces, read
+        // through `current`, are what they are now. The link condition: the rings of a and b
+        // share exactly two vertices (counted with stamps, no sorting).
         const int stamp_a = ++stamp_counter, stamp_b = ++stamp_counter;
         for (auto [f, fe] = faces_of(ec.a); f != fe; ++f)
-          for (int w : m.triangles[std::size_t(*f)])
-            if (w != ec.a) mark[std::size_t(w)] = stamp_a;
+          if (current(*f, t))
+            for (int w : t)
+              if (w != ec.a) mark[std::size_t(w)] = stamp_a;
         std::size_t common = 0;
         for (auto [f, fe] = faces_of(ec.b); f != fe; ++f)
-          for (int w : m.triangles[std::size_t(*f)])
-            if (w != ec.b && w != ec.a && mark[std::size_t(w)] == stamp_a) {
-              mark[std::size_t(w)] = stamp_b;
-              ++common;
-            }
+          if (current(*f, t))
+            for (int w : t)
+              if (w != ec.b && w != ec.a && mark[std::size_t(w)] == stamp_a) {
+                mark[std::size_t(w)] = stamp_b;
+                ++common;
+              }
         int shared = 0;
-        for (auto [f, fe] = faces_of(ec.a); f != fe; ++f) {
-          const auto& t = m.triangles[std::size_t(*f)];
-          shared += (t[0] == ec.b || t[1] == ec.b || t[2] == ec.b);
-        }
+        for (auto [f, fe] = faces_of(ec.a); f != fe; ++f)
+          if (current(*f, t)) shared += (t[0] == ec.b || t[1] == ec.b || t[2] == ec.b);
         if (shared != 2 || common != 2) continue;
         double c;
         const Vec3 x = place(ec.a, ec.b, c);
         bool flips = false;
         for (int v : {ec.a, ec.b}) {
-          for (auto [fp, fe] = faces_of(v); fp != fe; ++fp) {
-            const auto& t = m.triangles[std::size_t(*fp)];
+          for (auto [fp, fe] = faces_of(v); fp != fe && !flips; ++fp) {
+            if (!current(*fp, t)) continue;
             const bool on_edge = (t[0] == ec.a || t[1] == ec.a || t[2] == ec.a) && (t[0] == ec.b || t[1] == ec.b || t[2] == ec.b);
             if (on_edge) continue;
             std::array<Vec3, 3> p;
@@ -177,29 +192,23 @@ void decimate_fast(Mesh& m, double keep_ratio) {
               p[c3] = (w == ec.a || w == ec.b) ? x : m.vertices[std::size_t(w)];
             }
             const Vec3 before = normal(t, m.vertices), after = (p[1] - p[0]).cross(p[2] - p[0]);
-            if (before.dot(after) <= 0.2 * before.norm() * after.norm()) {
-              flips = true;
-              break;
-            }
+            flips = before.dot(after) <= 0.2 * before.norm() * after.norm();
           }
           if (flips) break;
         }
         if (flips) continue;
-        // Collapse b into a; lock the neighbourhood for the rest of this pass.
+        // Collapse b into a; lock both for the rest of this pass.
         m.vertices[std::size_t(ec.a)] = x;
         q[std::size_t(ec.a)] += q[std::size_t(ec.b)];
-        remap[std::size_t(ec.b)] = ec.a;
         for (auto [fp, fe] = faces_of(ec.b); fp != fe; ++fp) {
-          const auto& t = m.triangles[std::size_t(*fp)];
+          if (!current(*fp, t)) continue;
           if (t[0] == ec.a || t[1] == ec.a || t[2] == ec.a) {
             face_dead[std::size_t(*fp)] = 1;
             ++removed[std::size_t(k)];
           }
         }
+        remap[std::size_t(ec.b)] = ec.a;
         lock[std::size_t(ec.a)] = lock[std::size_t(ec.b)] = 1;
-        for (int v : {ec.a, ec.b})
-          for (auto [fp, fe] = faces_of(v); fp != fe; ++fp)
-            for (int w : m.triangles[std::size_t(*fp)]) lock[std::size_t(w)] = 1;
         ++collapses[std::size_t(k)];
       }
     };

@@ -1,6 +1,8 @@
 #include "export/surface.hpp"
 
 #include <algorithm>
+#include <cstdint>
+#include <cstring>
 #include <map>
 #include <unordered_map>
 
@@ -147,8 +149,38 @@ Mesh extract_surface(const Mask& mask, int label) {
     for (std::int64_t kk = b; kk < e; ++kk) {
       Slab& s = slabs[std::size_t(kk)];
       const std::int64_t k = k0 + kk;
-      for (std::int64_t j = j0; j < j0 + nj; ++j)
+      for (std::int64_t j = j0; j < j0 + nj; ++j) {
+        // Rows of the four voxel lines the cubes of this row span, when all lie in the volume:
+        // eight cubes at once are skipped where those lines are uniform (all outside or all
+        // inside), which is most of the box.
+        const bool rows_in = j >= 0 && k >= 0 && j + 1 < g.size[1] && k + 1 < g.size[2];
+        const std::uint8_t* rows[4] = {nullptr, nullptr, nullptr, nullptr};
+        if (rows_in)
+          for (int r = 0; r < 4; ++r) rows[r] = &mask(0, j + (r & 1), k + (r >> 1));
         for (std::int64_t i = i0; i < i0 + ni; ++i) {
+          if (rows_in && i >= 0 && i + 8 < g.size[0] && i + 8 < i0 + ni) {
+            int uniform = 0;  // 1 all outside, 2 all inside
+            std::uint64_t w[4];
+            std::uint8_t last[4];
+            for (int r = 0; r < 4; ++r) std::memcpy(&w[r], rows[r] + i, 8), last[r] = rows[r][i + 8];
+            constexpr std::uint64_t ones = 0x0101010101010101ull, highs = 0x8080808080808080ull;
+            if ((w[0] | w[1] | w[2] | w[3]) == 0 && (last[0] | last[1] | last[2] | last[3]) == 0) {
+              uniform = 1;
+            } else if (label == 0) {
+              bool all = true;
+              for (int r = 0; r < 4; ++r) all = all && ((w[r] - ones) & ~w[r] & highs) == 0 && last[r] != 0;
+              uniform = all ? 2 : 0;
+            } else {
+              const std::uint64_t lw = ones * std::uint64_t(std::uint8_t(label));
+              bool all = true;
+              for (int r = 0; r < 4; ++r) all = all && w[r] == lw && last[r] == std::uint8_t(label);
+              uniform = all ? 2 : 0;
+            }
+            if (uniform) {
+              i += 7;
+              continue;
+            }
+          }
           int cfg = 0;
           for (int c = 0; c < 8; ++c) cfg |= inside(i + (c & 1), j + ((c >> 1) & 1), k + ((c >> 2) & 1)) << c;
           if (cfg == 0 || cfg == 255) continue;
@@ -173,6 +205,7 @@ Mesh extract_surface(const Mask& mask, int label) {
             for (std::size_t q = 0; q < keys.size(); ++q) s.tris.push_back({centre, keys[q], keys[(q + 1) % keys.size()]});
           }
         }
+      }
     }
   }, 4);
   std::unordered_map<std::uint64_t, int> index;

@@ -63,6 +63,39 @@ TEST(Surface, RandomBlobsAreClosedAndOnTheBoundary) {
   }
 }
 
+// The extraction skips eight cubes at a time where the voxel lines they span are uniform: moving
+// the mask along x by 1 to 7 voxels (which moves those runs against the 8-voxel chunks) gives
+// the same surface, moved, for a plain mask and for one label of a labelled one.
+TEST(Surface, SkippingUniformRunsChangesNothing) {
+  for (unsigned seed = 1; seed <= 2; ++seed) {
+    Grid g;
+    g.size = {41, 20, 18};
+    const Mask base = blobs(g, seed + 10);
+    Mask labelled(g, 0);
+    for (std::size_t n = 0; n < base.data.size(); ++n) labelled.data[n] = base.data[n] ? std::uint8_t(1 + (n % 7 < 3)) : 0;
+    for (int label : {0, 2}) {
+      const Mask& src = label == 0 ? base : labelled;
+      const Mesh ref = extract_surface(src, label);
+      ASSERT_GT(ref.size(), 100u);
+      for (std::int64_t shift = 1; shift <= 7; ++shift) {
+        Grid gs = g;
+        gs.size[0] += shift;
+        Mask moved(gs, 0);
+        for (std::int64_t k = 0; k < g.size[2]; ++k)
+          for (std::int64_t j = 0; j < g.size[1]; ++j)
+            for (std::int64_t i = 0; i < g.size[0]; ++i) moved(i + shift, j, k) = src(i, j, k);
+        const Mesh got = extract_surface(moved, label);
+        ASSERT_EQ(got.size(), ref.size()) << "seed " << seed << " label " << label << " shift " << shift;
+        Vec3 a = Vec3::Zero(), b = Vec3::Zero();
+        for (const auto& v : ref.vertices) a += v;
+        for (const auto& v : got.vertices) b += v - Vec3(double(shift), 0, 0);
+        EXPECT_EQ(got.vertices.size(), ref.vertices.size());
+        EXPECT_LT((a - b).norm(), 1e-6 * double(ref.vertices.size())) << "shift " << shift;
+        EXPECT_TRUE(got.closed_manifold());
+      }
+    }
+  }
+}
 
 namespace {
 
