@@ -133,8 +133,9 @@ Mesh extract_surface(const Mask& mask, int label) {
   // Vertices on grid edges between voxel centres, keyed by (lower voxel, axis). Per k-slab in
   // parallel, welded afterwards by key.
   const auto& tab = table();
-  // A loop of three is a triangle; a longer one (not planar in general, and partly lying on a
-  // face the neighbouring cube shares) is fanned around its centroid, a vertex of its own.
+  // A loop of three is a triangle, of four two triangles; a longer one (not planar in general,
+  // and partly lying on a face the neighbouring cube shares) is fanned around its centroid, a
+  // vertex of its own.
   struct Slab {
     std::vector<std::array<std::uint64_t, 3>> tris;  // as keys; kCentre + n for the slab's centre n
     std::vector<Vec3> centres;
@@ -186,6 +187,7 @@ Mesh extract_surface(const Mask& mask, int label) {
           if (cfg == 0 || cfg == 255) continue;
           for (const auto& loop : tab.loops[std::size_t(cfg)]) {
             std::vector<std::uint64_t> keys;
+            std::vector<Vec3> at;  // the loop's points in index space
             Vec3 c = Vec3::Zero();
             for (const int edge : loop) {
               const int a = kEdge[edge][0], bb = kEdge[edge][1];
@@ -195,9 +197,25 @@ Mesh extract_surface(const Mask& mask, int label) {
               Vec3 q{double(i + (lo & 1)), double(j + ((lo >> 1) & 1)), double(k + ((lo >> 2) & 1))};
               q[axis] += 0.5;
               c += q;
+              at.push_back(q);
             }
             if (keys.size() == 3) {
               s.tris.push_back({keys[0], keys[1], keys[2]});
+              continue;
+            }
+            if (keys.size() == 4) {
+              // Two triangles across the shorter diagonal (inside the cube, so shared with no
+              // other cube): half the triangles of a fan, on the flat stretches that make up most
+              // of a surface.
+              const Vec3 sp = g.spacing;
+              const bool d02 = (at[0] - at[2]).cwiseProduct(sp).squaredNorm() <= (at[1] - at[3]).cwiseProduct(sp).squaredNorm();
+              if (d02) {
+                s.tris.push_back({keys[0], keys[1], keys[2]});
+                s.tris.push_back({keys[0], keys[2], keys[3]});
+              } else {
+                s.tris.push_back({keys[0], keys[1], keys[3]});
+                s.tris.push_back({keys[1], keys[2], keys[3]});
+              }
               continue;
             }
             const std::uint64_t centre = kCentre + s.centres.size();
