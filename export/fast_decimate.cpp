@@ -10,6 +10,8 @@
 #include <array>
 #include <cmath>
 
+#include <tbb/parallel_sort.h>
+
 #include "core/parallel.hpp"
 #include "export/surface.hpp"
 
@@ -104,7 +106,8 @@ void decimate_fast(Mesh& m, double keep_ratio) {
     std::nth_element(edges.begin(), edges.begin() + std::ptrdiff_t(take - 1), edges.end(),
                      [](const EdgeCost& x, const EdgeCost& y) { return x.cost < y.cost; });
     edges.resize(take);
-    std::sort(edges.begin(), edges.end(), [](const EdgeCost& x, const EdgeCost& y) {
+    // A total order, so the parallel sort gives one result whatever the threads.
+    tbb::parallel_sort(edges.begin(), edges.end(), [](const EdgeCost& x, const EdgeCost& y) {
       return x.cost < y.cost || (x.cost == y.cost && (x.a < y.a || (x.a == y.a && x.b < y.b)));
     });
     lock.assign(m.vertices.size(), 0);
