@@ -301,14 +301,16 @@ def plots(out, name, grid, succ, cost_curves, variants):
         print("experiments.py: matplotlib missing (apt-get install python3-matplotlib): no plots", file=sys.stderr)
         return []
     colours = {"backward": "tab:blue", "forward": "tab:red", "backward_no_bias": "tab:orange",
-               "backward_no_constraints": "tab:green"}
+               "backward_no_constraints": "tab:green", "backward_no_aim": "tab:purple"}
     fig, ax = plt.subplots(figsize=(6, 4))
     for v in variants:
         per = succ[v]
         mean = [statistics.fmean(c[i] for c in per) * 100 for i in range(len(grid))]
         lo = [min(c[i] for c in per) * 100 for i in range(len(grid))]
         hi = [max(c[i] for c in per) * 100 for i in range(len(grid))]
-        ax.plot(grid, mean, label=v, color=colours.get(v))
+        # The backward planner on top, thicker, since an ablation can coincide with it.
+        ax.plot(grid, mean, label=v, color=colours.get(v), linewidth=2.5 if v == "backward" else 1.5,
+                zorder=3 if v == "backward" else 2)
         ax.fill_between(grid, lo, hi, color=colours.get(v), alpha=0.2, linewidth=0)
     ax.set_xlabel("planning time (s)")
     ax.set_ylabel("targets with a plan (%)")
@@ -327,7 +329,8 @@ def plots(out, name, grid, succ, cost_curves, variants):
         xs = [g for g, (c, n) in zip(grid, cost_curves[v]) if c is not None and n == full]
         ys = [c for c, n in cost_curves[v] if c is not None and n == full]
         if xs:
-            ax.plot(xs, ys, label=v, color=colours.get(v))
+            ax.plot(xs, ys, label=v, color=colours.get(v), linewidth=2.5 if v == "backward" else 1.5,
+                    zorder=3 if v == "backward" else 2)
     ax.set_xlabel("planning time (s)")
     if not ax.lines:
         ax.text(0.5, 0.5, "no target solved by every variant", ha="center", transform=ax.transAxes)
