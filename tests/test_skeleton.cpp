@@ -149,7 +149,8 @@ TEST(Tree, PhantomTruthLumenGivesTheTruthTree) {
   // Generations right for 95 % of the matched branches: without splitting the junctions where
   // thinning joins two close bifurcations this was 94.8 %.
   const double right = double(s.generations_right) / s.generations_checked;
-  std::printf("matched %d of %d, generations right %d of %d (%.1f %%)\n", s.matched, s.truth_branches, s.generations_right,
+  std::printf("matched %d of %d, centreline mean %.3f mm, radius error %.3f voxel, generations right %d of %d (%.1f %%)\n",
+              s.matched, s.truth_branches, s.centreline_mean_mm, s.radius_error_voxels, s.generations_right,
               s.generations_checked, 100 * right);
   EXPECT_GE(right, 0.95);
   EXPECT_GT(report.value("junctions_split", 0), 0);
