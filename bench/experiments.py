@@ -232,9 +232,10 @@ def analyse(rows, variants, seeds, target_ids, time_limit):
     complete = {v: all((v, s, t) in by for s in seeds for t in target_ids) for v in variants}
     for v in variants:
         solved_any = [t for t in target_ids if any(by.get((v, s, t), {}).get("found") in ("1", 1) for s in seeds)]
-        per_seed = []
+        per_seed = []  # None for a seed this variant was not run with
         for s in seeds:
-            per_seed.append(sum(1 for t in target_ids if by.get((v, s, t), {}).get("found") in ("1", 1)))
+            ran = any((v, s, t) in by for t in target_ids)
+            per_seed.append(sum(1 for t in target_ids if by.get((v, s, t), {}).get("found") in ("1", 1)) if ran else None)
         ttf = [float(by[(v, s, t)]["time_to_first_plan_s"]) for s in seeds for t in target_ids
                if by.get((v, s, t), {}).get("found") in ("1", 1)]
         res["variants"][v] = {"complete": complete[v], "targets_with_a_plan": len(solved_any),
@@ -286,6 +287,8 @@ def analyse(rows, variants, seeds, target_ids, time_limit):
     for v in variants:
         per = []
         for s in seeds:
+            if not any((v, s, t) in by for t in target_ids):
+                continue  # not run with this seed
             times = sorted(float(by[(v, s, t)]["time_to_first_plan_s"]) for t in target_ids if found(v, s, t))
             per.append([sum(1 for x in times if x <= tt) / max(1, len(target_ids)) for tt in grid])
         succ[v] = per
@@ -427,7 +430,7 @@ def report(runner):
     for v in variants:
         r = res["variants"][v]
         md.append(f"| {v} | {r['runs']} | {r['targets_with_a_plan']} of {len(target_ids)} | "
-                  f"{', '.join(str(x) for x in r['successes_per_seed'])} | {fmt(r['time_to_first_mean_s'], 3)} | "
+                  f"{', '.join('-' if x is None else str(x) for x in r['successes_per_seed'])} | {fmt(r['time_to_first_mean_s'], 3)} | "
                   f"{fmt(r['time_to_first_median_s'], 3)} | {fmt(r['common_first_cost_mean'], 3)} | "
                   f"{fmt(r['common_final_cost_mean'], 3)} |")
     md += ["", "Against the backward planner, on the runs (target and seed) both solved:", "",
