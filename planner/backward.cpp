@@ -55,7 +55,7 @@ class BackwardSearch {
   BackwardSearch(const Environment& env, const PlanRequest& req, int region, std::uint32_t seed, BestPlan& shared,
                  const SphereIndex& spheres)
       : env_(env), req_(req), s_(req.settings), region_(region), rng_(seed), shared_(shared), spheres_(spheres),
-        cylinders_(env, req.target), kind_(cost_kind(req.settings.cost)), r_min_(env.robot().needle_min_radius_mm),
+        useful_(useful_cylinders(env, req.target)), cylinders_(env.reach(), useful_), kind_(cost_kind(req.settings.cost)), r_min_(env.robot().needle_min_radius_mm),
         grid_(req.target, env.robot().needle_max_length_mm + 1.0, std::clamp(req.settings.step_mm, 4.0, 12.0)) {
     const auto& f = env.needle_field(region);
     box_lo_ = f.grid.to_world(0, 0, 0);
@@ -119,12 +119,11 @@ class BackwardSearch {
     int cylinder;
   };
   void make_aim_points() {
-    const auto useful = useful_cylinders(env_, req_.target);
     const auto& b = env_.reach().b;
     const auto& robot = env_.robot();
     const double cos_max = std::cos(robot.tube_max_angle_deg * M_PI / 180.0);
     for (std::size_t c = 0; c < b.size(); ++c) {
-      if (!useful[c]) continue;
+      if (!useful_[c]) continue;
       const int n = std::max(1, int(std::ceil(b[c].length)));
       for (int k = 0; k <= n; ++k) {
         const Vec3 x = b[c].start + (b[c].length * k / n) * b[c].direction;
@@ -184,7 +183,7 @@ class BackwardSearch {
   void aim_from(int ni) {
     const Node n = nodes_[std::size_t(ni)];
     const auto& robot = env_.robot();
-    const double max_turn = std::min(robot.needle_max_length_mm - n.dist, 4 * s_.step_mm + 20.0);
+    const double max_turn = std::min(robot.needle_max_length_mm - n.dist, max_turn_mm());
     if (max_turn <= 0) return;
     const double cos_max = std::cos(robot.tube_max_angle_deg * M_PI / 180.0);
     const double reach2 = std::pow(robot.tube_max_length_mm + max_turn, 2);
@@ -216,6 +215,9 @@ class BackwardSearch {
     }
   }
   static constexpr std::size_t kAimTries = 3;
+
+  // The longest turn toward B tried from a node, by a connection or by aiming (mm).
+  double max_turn_mm() const { return 4 * s_.step_mm + 20.0; }
 
   // Alg. 2, line 10: a point of the planning region -- within the needle's length of the target,
   // since no needle path reaches farther (the paper samples all of R^3).
@@ -355,9 +357,10 @@ class BackwardSearch {
     const Node n = nodes_[std::size_t(ni)];
     const auto tts = turn_toward(n.p, -n.t, x, r_min_);
     const auto& robot = env_.robot();
-    if (!tts || tts->straight > robot.tube_max_length_mm || tts->arc.length > 4 * s_.step_mm + 20.0) return false;
+    if (!tts || tts->straight > robot.tube_max_length_mm || tts->arc.length > max_turn_mm()) return false;
     if (n.dist + tts->arc.length > robot.needle_max_length_mm) return false;
-    if (tts->arc.length < 1e-6) return false;  // the target itself cannot start the needle
+    // A turn of zero adds no node (and the target itself cannot start the needle).
+    if (tts->arc.length < 1e-6) return false;
     ++counters_["b_connections"];
     connect_along(ni, tts->arc, "connect_");
     return true;
@@ -414,6 +417,7 @@ class BackwardSearch {
   ompl::RNG rng_;
   BestPlan& shared_;
   const SphereIndex& spheres_;
+  std::vector<bool> useful_;  // the cylinders of B that serve this target (before cylinders_)
   CylinderSampler cylinders_;
   CostKind kind_;
   double r_min_;

@@ -143,11 +143,11 @@ Plan assemble(const Environment& env, const std::string& id, const Vec3& target,
   return plan;
 }
 
-CylinderSampler::CylinderSampler(const skeleton::Reach& reach) : reach_(reach) {
+CylinderSampler::CylinderSampler(const skeleton::Reach& reach, const std::vector<bool>& only) : reach_(reach) {
   double acc = 0;
-  for (const auto& c : reach.b) {
-    const double r = std::max(c.radius, 0.25);
-    acc += M_PI * r * r * c.length;
+  for (std::size_t i = 0; i < reach.b.size(); ++i) {
+    const double r = std::max(reach.b[i].radius, 0.25);
+    if (only.empty() || only[i]) acc += M_PI * r * r * reach.b[i].length;
     cumulative_.push_back(acc);
   }
 }
@@ -171,16 +171,6 @@ std::vector<bool> useful_cylinders(const Environment& env, const Vec3& target) {
     out[i] = lung;
   }
   return out;
-}
-
-CylinderSampler::CylinderSampler(const Environment& env, const Vec3& target) : reach_(env.reach()) {
-  const auto useful = useful_cylinders(env, target);
-  double acc = 0;
-  for (std::size_t i = 0; i < reach_.b.size(); ++i) {
-    const double r = std::max(reach_.b[i].radius, 0.25);
-    if (useful[i]) acc += M_PI * r * r * reach_.b[i].length;
-    cumulative_.push_back(acc);
-  }
 }
 
 std::string diagnose_miss(const Environment& env, const Vec3& target, const json& counters, double tree_extent_mm) {

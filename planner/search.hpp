@@ -77,9 +77,9 @@ std::vector<bool> useful_cylinders(const Environment& env, const Vec3& target);
 // Uniform samples from the volume of B's cylinders.
 class CylinderSampler {
  public:
-  explicit CylinderSampler(const skeleton::Reach& reach);
-  // Only the cylinders useful for a target (better than the paper's all of B).
-  CylinderSampler(const Environment& env, const Vec3& target);
+  // From all of B, or only from the cylinders flagged in `only` (one flag per cylinder; the
+  // backward planner passes useful_cylinders, better than the paper's all of B).
+  explicit CylinderSampler(const skeleton::Reach& reach, const std::vector<bool>& only = {});
   template <class Rng>
   Vec3 sample(Rng& uniform01) const;
   bool empty() const { return cumulative_.empty() || cumulative_.back() <= 0; }
