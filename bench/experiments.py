@@ -14,7 +14,9 @@ Everything goes to --out/NAME/: targets.csv, runs.csv (one row per variant, seed
 plans/<variant>/s<seed>/<id>.json, summary.json, report.md with the plots (PNG), and OMPL
 benchmark logs (ompl/<target>.log) that ompl_benchmark_statistics and Planner Arena read.
 Interrupt it at any time: the next run picks up every finished target, including those of the
-interrupted chunk, and only plans what is missing. --report-only redoes the analysis.
+interrupted chunk, and only plans what is missing. --report-only redoes the analysis. After a
+change to a planner, --redo VARIANTS drops those variants' runs first (give it once: a resumed
+run with --redo would start them over again).
 """
 
 import argparse
@@ -91,6 +93,17 @@ class Runner:
         if self.runs_path.exists():
             for r in read_csv(self.runs_path):
                 self.rows[(r["variant"], int(r["seed"]), r["target"])] = r
+        redo = [v.strip() for v in args.redo.split(",") if v.strip()]
+        for v in redo:
+            if v not in VARIANTS:
+                die(f"--redo: unknown variant '{v}' (known: {', '.join(VARIANTS)})")
+        if redo and not args.report_only:
+            # After a change to a planner: forget its runs, kept plans and the last chunk's files.
+            self.rows = {k: r for k, r in self.rows.items() if k[0] not in redo}
+            for v in redo:
+                shutil.rmtree(self.out / "plans" / v, ignore_errors=True)
+                shutil.rmtree(self.out / "work" / v / "plans", ignore_errors=True)
+            write_csv_atomic(self.runs_path, list(self.rows.values()), RUN_FIELDS)
 
     # ---- targets ------------------------------------------------------------------------------
     def targets(self):
@@ -478,6 +491,8 @@ def main():
     ap.add_argument("--chunk", type=int, default=5, help="targets per planner call (default 5)")
     ap.add_argument("--variants", default=",".join(VARIANTS), help="comma-separated (default: all)")
     ap.add_argument("--report-only", action="store_true", help="only redo the analysis from runs.csv")
+    ap.add_argument("--redo", default="", help="comma-separated variants whose earlier runs are dropped and run again "
+                    "(after a change to the planner)")
     args = ap.parse_args()
     if args.targets < 1 or args.repeats < 1 or args.time_limit <= 0 or args.chunk < 1:
         die("--targets, --repeats, --chunk must be at least 1 and --time-limit positive")

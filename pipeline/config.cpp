@@ -241,6 +241,11 @@ void declare_planner_and_export(config::Schema<Config>& s) {
          .help = "Backward planner: aim piercing tubes at B's axes from new nodes and target orientations (not in the paper)",
          .stages = pl},
         [](Config& c) -> auto& { return c.planner.aim_tubes; });
+  s.add({.key = "planner.pr_shot",
+         .help = "Backward planner with aim_tubes: probability of a one-arc shot from the target to an aim point of B, "
+                 "taken from the region samples (not in the paper)",
+         .min = 0, .max = 1, .stages = pl},
+        [](Config& c) -> auto& { return c.planner.pr_shot; });
   s.add({.key = "planner.forward_start_timeout", .help = "Forward planner: give up on a start pose after this",
          .unit = "s", .min = 0.01, .max = 3600, .stages = pl},
         [](Config& c) -> auto& { return c.planner.forward_start_timeout_s; });

@@ -85,6 +85,12 @@ class BackwardSearch {
   }
 
  private:
+  // A point of an axis of B (see make_aim_points).
+  struct AimPoint {
+    Vec3 x;
+    int cylinder;
+  };
+
   double uniform() { return rng_.uniform01(); }
 
   Vec3 random_direction() {
@@ -112,16 +118,106 @@ class BackwardSearch {
     if (aim) straight_to_b(int(nodes_.size()) - 1, *aim);
   }
 
+  // Better than the paper (Pr_shot): one needle arc from the target and a straight tube from its
+  // end to a point of B's axes, for targets too far from B for a tree to wander to it. The tube
+  // leaves the aim point leaning from the line to the target (by at most what the needle's bend
+  // can make up) and is walked outward while it stays clear of vessels; one of the points where
+  // the needle can start there (inside the target's region, clear, with an arc to the target of
+  // at least the minimum radius) is picked. The ways round a fissure or a vessel are narrow, so
+  // half the shots lean a little differently from one of the best shots so far: those whose arc
+  // got farthest before it collided.
+  struct Shot {
+    std::size_t aim;  // index into aims_
+    Vec3 dir;         // of the tube, from the aim point
+    double score;     // the arc's free fraction (1 when only the tube failed)
+  };
+  void shoot() {
+    ++counters_["shots"];
+    const auto& robot = env_.robot();
+    std::size_t ai;
+    Vec3 dir;
+    if (!shot_pool_.empty() && uniform() < 0.5) {
+      const Shot& base = shot_pool_[std::min(shot_pool_.size() - 1, std::size_t(uniform() * double(shot_pool_.size())))];
+      const long k = long(base.aim) + long(std::floor(uniform() * 7.0)) - 3;
+      ai = std::size_t(std::clamp(k, 0L, long(aims_.size()) - 1));
+      dir = (base.dir + 0.03 * Vec3(rng_.gaussian01(), rng_.gaussian01(), rng_.gaussian01())).normalized();
+      ++counters_["shots_near_best"];
+    } else {
+      ai = shot_aims_[std::min(shot_aims_.size() - 1, std::size_t(uniform() * double(shot_aims_.size())))];
+      const Vec3 w = (req_.target - aims_[ai].x).normalized();
+      const double d0 = (req_.target - aims_[ai].x).norm();
+      const double lean = uniform() * std::asin(std::min(1.0, d0 / (2.0 * r_min_)));
+      dir = std::cos(lean) * w + std::sin(lean) * perpendicular_random(w);
+    }
+    const AimPoint& a = aims_[ai];
+    const double d0 = (req_.target - a.x).norm();
+    if (dir.dot(env_.reach().b[std::size_t(a.cylinder)].direction) < std::cos(robot.tube_max_angle_deg * M_PI / 180.0)) {
+      ++counters_["shot_angle"];
+      return;
+    }
+    const double step = s_.tube_step_mm, max_len = std::min(robot.tube_max_length_mm, d0 - 1.0);
+    shot_starts_.clear();
+    for (double len = step; len <= max_len + 1e-9; len += step) {
+      const Vec3 x = a.x + len * dir;
+      if (!env_.tube_free(x)) break;
+      if (env_.region_at(x) != region_ || !env_.needle_free(region_, x)) continue;
+      const auto arc = arc_through(x, dir, req_.target, r_min_);
+      if (arc && arc->length >= 1.0 && arc->length <= robot.needle_max_length_mm) shot_starts_.push_back(*arc);
+    }
+    if (shot_starts_.empty()) {
+      ++counters_["shot_no_start"];
+      return;
+    }
+    const Arc fwd = shot_starts_[std::min(shot_starts_.size() - 1, std::size_t(uniform() * double(shot_starts_.size())))];
+    // The cost integral is the same either way along the arc; from the tube's end, a collision
+    // near the obstacle the shot goes round is found sooner.
+    const ArcCheck chk = check_arc(env_, region_, kind_, fwd, 0.0, fwd.length);
+    if (!chk.free) {
+      ++counters_["shot_collisions"];
+      keep_shot({ai, dir, chk.free_to / fwd.length});
+      return;
+    }
+    if (chk.cost >= shared_.cost.load(std::memory_order_relaxed)) return;
+    Node root;
+    root.p = req_.target;
+    root.t = fwd.tangent(fwd.length);
+    add_node(root);
+    ++counters_["roots"];
+    Node q;
+    q.arc = reversed(fwd);
+    q.p = fwd.start;
+    q.t = dir;
+    q.parent = int(nodes_.size()) - 1;
+    q.dist = fwd.length;
+    q.cost = chk.cost;
+    add_node(q);
+    if (!try_tube(q, int(nodes_.size()) - 1, "shot_")) keep_shot({ai, dir, 1.0});
+  }
+
+  // The best few shots that missed, for shoot() to lean from.
+  void keep_shot(const Shot& s) {
+    static constexpr std::size_t kPool = 8;
+    if (shot_pool_.size() < kPool) {
+      shot_pool_.push_back(s);
+      return;
+    }
+    auto worst = std::min_element(shot_pool_.begin(), shot_pool_.end(), [](const Shot& x, const Shot& y) { return x.score < y.score; });
+    if (s.score > worst->score) *worst = s;
+  }
+
+  // A random unit vector perpendicular to unit vector d.
+  Vec3 perpendicular_random(const Vec3& d) {
+    const Vec3 e1 = perpendicular(d), e2 = d.cross(e1);
+    const double phi = 2.0 * M_PI * uniform();
+    return std::cos(phi) * e1 + std::sin(phi) * e2;
+  }
+
   // Better than the paper: points on the axes of the cylinders of B that serve this target, 1 mm
   // apart, and those a straight line from the target reaches within the piercing angle.
-  struct AimPoint {
-    Vec3 x;
-    int cylinder;
-  };
   void make_aim_points() {
     const auto& b = env_.reach().b;
     const auto& robot = env_.robot();
-    const double cos_max = std::cos(robot.tube_max_angle_deg * M_PI / 180.0);
+    const double max_angle = robot.tube_max_angle_deg * M_PI / 180.0, cos_max = std::cos(max_angle);
     for (std::size_t c = 0; c < b.size(); ++c) {
       if (!useful_[c]) continue;
       const int n = std::max(1, int(std::ceil(b[c].length)));
@@ -129,8 +225,11 @@ class BackwardSearch {
         const Vec3 x = b[c].start + (b[c].length * k / n) * b[c].direction;
         const Vec3 v = req_.target - x;
         const double d = v.norm();
-        if (d > 1e-6 && d <= robot.needle_max_length_mm + robot.tube_max_length_mm && v.dot(b[c].direction) >= cos_max * d)
-          root_aims_.push_back(aims_.size());
+        const bool in_range = d > 1e-6 && d <= robot.needle_max_length_mm + robot.tube_max_length_mm;
+        if (in_range && v.dot(b[c].direction) >= cos_max * d) root_aims_.push_back(aims_.size());
+        // A shot's tube may lean from the line to the target by what the needle's bend allows.
+        const double lean = std::asin(std::min(1.0, d / (2.0 * r_min_)));
+        if (in_range && v.dot(b[c].direction) >= std::cos(std::min(M_PI, max_angle + lean)) * d) shot_aims_.push_back(aims_.size());
         aims_.push_back({x, int(c)});
       }
     }
@@ -291,6 +390,10 @@ class BackwardSearch {
       add_root();
       return;
     }
+    if (r < s_.pr_start + s_.pr_shot && !shot_aims_.empty()) {
+      shoot();
+      return;
+    }
     const bool biased = r > 1.0 - s_.pr_bias && !cylinders_.empty();  // Alg. 2, line 6
     auto u01 = [this] { return uniform(); };
     const Vec3 x = biased ? cylinders_.sample(u01) : sample_region();
@@ -427,6 +530,9 @@ class BackwardSearch {
   std::vector<int> near_;
   std::vector<AimPoint> aims_;         // points of B's useful axes
   std::vector<std::size_t> root_aims_;  // those a straight line from the target reaches
+  std::vector<std::size_t> shot_aims_;  // those a shot (shoot()) may reach
+  std::vector<Arc> shot_starts_;        // shoot()'s scratch
+  std::vector<Shot> shot_pool_;         // the best shots that missed
   std::vector<std::optional<Arc>> best_turn_;  // aim_from's scratch: per cylinder
   std::vector<Arc> candidates_;
   std::map<std::string, long> counters_;

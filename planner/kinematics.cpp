@@ -28,6 +28,14 @@ std::optional<Arc> arc_through(const Vec3& p, const Vec3& d, const Vec3& x, doub
   return a;
 }
 
+Arc reversed(const Arc& a) {
+  Arc r = a;
+  r.start = a.point(a.length);
+  r.dir = -a.tangent(a.length);
+  if (std::isfinite(a.radius)) r.normal = ((a.start + a.radius * a.normal) - r.start) / a.radius;
+  return r;
+}
+
 std::optional<TurnThenStraight> turn_toward(const Vec3& p, const Vec3& d, const Vec3& x, double r) {
   const Vec3 v = x - p;
   const double a = v.dot(d);

@@ -36,6 +36,9 @@ struct Arc {
 // turns by at most a half circle.
 std::optional<Arc> arc_through(const Vec3& p, const Vec3& d, const Vec3& x, double r_min);
 
+// The same arc run the other way: from its end, with the reversed tangent, to its start.
+Arc reversed(const Arc& a);
+
 // A turn then a straight line: the arc of radius r leaving p along d, up to the point where its
 // tangent passes through x (a planar curve-straight path, as Dubins paths are made). Returns the
 // arc (its length the turn) and the straight length, or nothing when x lies inside the circle.

@@ -24,6 +24,7 @@ ArcCheck check_arc(const Environment& env, int region, CostKind kind, const Arc&
   for (int q = 0; q <= n; ++q) {
     const Vec3 p = arc.point(s0 + q * ds);
     if (!env.needle_free(region, p)) return r;
+    r.free_to = s0 + q * ds;
     const double w = (q == 0 || q == n) ? 0.5 : 1.0;
     r.cost += w * ds * env.cost_density(kind, region, p);
   }

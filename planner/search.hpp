@@ -25,6 +25,7 @@ CostKind cost_kind(const std::string& name);
 struct ArcCheck {
   bool free = false;
   double cost = 0;
+  double free_to = 0;  // arc length up to the last free sample
 };
 ArcCheck check_arc(const Environment& env, int region, CostKind kind, const Arc& arc, double s0, double s1);
 

@@ -16,6 +16,7 @@ struct Settings {
   double pr_bias = 0.1;              // Pr_bias: sample from B's cylinders
   bool geometric_constraints = true; // Fig. 6 sample rejection
   bool aim_tubes = true;             // aim piercing tubes at B (not in the paper)
+  double pr_shot = 0.2;              // with aim_tubes: one-arc shots from the target to B
   double forward_start_timeout_s = 3.0;  // forward planner: give up on a start after this
   double target_margin_mm = 0;       // extra clearance required at the target
 };

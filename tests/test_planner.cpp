@@ -30,6 +30,13 @@ TEST(Kinematics, ArcThroughReachesThePointWithTheRightRadius) {
     EXPECT_GE(arc->radius, 100.0);
     EXPECT_NEAR(arc->tangent(0).dot(d), 1.0, 1e-9);
     EXPECT_TRUE(in_funnel(p, d, x, 100.0));
+    // Run backward, the same arc goes from x to p, its tangents reversed.
+    const Arc back = reversed(*arc);
+    EXPECT_LT((back.point(0) - x).norm(), 1e-9);
+    EXPECT_LT((back.point(back.length) - p).norm(), 1e-6);
+    EXPECT_NEAR(back.tangent(back.length).dot(-d), 1.0, 1e-9);
+    const double mid = 0.3 * arc->length;
+    EXPECT_LT((back.point(arc->length - mid) - arc->point(mid)).norm(), 1e-6);
   }
   EXPECT_GT(checked, 300);
   // Behind the needle or too sharp: no arc.
