@@ -3,6 +3,7 @@
 #include <algorithm>
 #include <atomic>
 #include <deque>
+#include <limits>
 #include <numeric>
 
 #include "core/edt.hpp"
@@ -179,87 +180,76 @@ void fill_holes(Mask& mask) {
     if (!touches[run.label]) std::fill_n(mask.data.begin() + run.row * nx + run.i0, run.i1 - run.i0, std::uint8_t(1));
 }
 
-void fill_holes_2d(Mask& mask) {
+namespace {
+
+// Fills the background components of the slices of `box` normal to axis `normal` that do not reach
+// the box's edge (the mask's holes in that slice) and have at most max_pixels pixels; returns the
+// voxels filled. Outside the mask's bounding box all is background, joined to the slice's border,
+// so the box stands for the whole slice.
+std::uint64_t fill_slice_holes(Mask& mask, int normal, const Box& box, std::uint64_t max_pixels) {
   const Grid& g = mask.grid;
-  const std::int64_t nx = g.size[0], ny = g.size[1], nz = g.size[2];
-  parallel_for(0, nz, [&](std::int64_t b, std::int64_t e) {
-    std::vector<std::uint8_t> outside(static_cast<std::size_t>(nx * ny));
-    std::vector<std::int64_t> stack;
-    for (std::int64_t k = b; k < e; ++k) {
-      std::uint8_t* s = mask.data.data() + k * nx * ny;
-      std::fill(outside.begin(), outside.end(), 0);
-      stack.clear();
-      auto push = [&](std::int64_t i, std::int64_t j) {
-        const std::int64_t n = i + nx * j;
-        if (!s[n] && !outside[std::size_t(n)]) outside[std::size_t(n)] = 1, stack.push_back(n);
+  const std::int64_t nx = g.size[0], ny = g.size[1];
+  const int ua = (normal + 1) % 3, va = (normal + 2) % 3;
+  const std::int64_t nu = box.hi[ua] - box.lo[ua] + 1, nv = box.hi[va] - box.lo[va] + 1;
+  std::atomic<std::uint64_t> filled{0};
+  parallel_for(box.lo[normal], box.hi[normal] + 1, [&](std::int64_t b, std::int64_t e) {
+    std::vector<std::uint8_t> seen(std::size_t(nu * nv));
+    std::vector<std::int64_t> stack, component;
+    for (std::int64_t w = b; w < e; ++w) {
+      std::fill(seen.begin(), seen.end(), 0);
+      auto voxel = [&](std::int64_t u, std::int64_t v) {
+        std::int64_t c[3];
+        c[normal] = w, c[ua] = box.lo[ua] + u, c[va] = box.lo[va] + v;
+        return std::size_t(c[0] + nx * (c[1] + ny * c[2]));
       };
-      for (std::int64_t i = 0; i < nx; ++i) push(i, 0), push(i, ny - 1);
-      for (std::int64_t j = 0; j < ny; ++j) push(0, j), push(nx - 1, j);
-      while (!stack.empty()) {
-        const std::int64_t n = stack.back();
-        stack.pop_back();
-        const std::int64_t i = n % nx, j = n / nx;
-        if (i > 0) push(i - 1, j);
-        if (i + 1 < nx) push(i + 1, j);
-        if (j > 0) push(i, j - 1);
-        if (j + 1 < ny) push(i, j + 1);
+      for (std::int64_t start = 0; start < nu * nv; ++start) {
+        if (seen[std::size_t(start)] || mask.data[voxel(start % nu, start / nu)]) continue;
+        // One background component of the slice: flood it, note whether it reaches the border.
+        bool border = false;
+        component.clear();
+        stack.assign(1, start);
+        seen[std::size_t(start)] = 1;
+        while (!stack.empty()) {
+          const std::int64_t n = stack.back();
+          stack.pop_back();
+          component.push_back(n);
+          const std::int64_t u = n % nu, v = n / nu;
+          border = border || u == 0 || v == 0 || u == nu - 1 || v == nv - 1;
+          const std::int64_t next[4][2] = {{u - 1, v}, {u + 1, v}, {u, v - 1}, {u, v + 1}};
+          for (const auto& q : next) {
+            if (q[0] < 0 || q[1] < 0 || q[0] >= nu || q[1] >= nv) continue;
+            const std::int64_t m = q[0] + nu * q[1];
+            if (seen[std::size_t(m)] || mask.data[voxel(q[0], q[1])]) continue;
+            seen[std::size_t(m)] = 1;
+            stack.push_back(m);
+          }
+        }
+        if (border || component.size() > max_pixels) continue;
+        for (std::int64_t n : component) mask.data[voxel(n % nu, n / nu)] = 1;
+        filled += component.size();
       }
-      for (std::int64_t n = 0; n < nx * ny; ++n)
-        if (!outside[std::size_t(n)]) s[n] = 1;
     }
   });
+  return filled.load();
+}
+
+}  // namespace
+
+void fill_holes_2d(Mask& mask) {
+  const Box box = bounding_box(mask);
+  if (!box.empty()) fill_slice_holes(mask, 2, box, std::numeric_limits<std::uint64_t>::max());
 }
 
 std::uint64_t fill_small_holes(Mask& mask, double max_area_mm2) {
   const Box box = bounding_box(mask);
   if (box.empty() || max_area_mm2 <= 0) return 0;
   const Grid& g = mask.grid;
-  const std::int64_t nx = g.size[0], ny = g.size[1];
-  std::atomic<std::uint64_t> filled{0};
+  std::uint64_t filled = 0;
   for (int normal = 0; normal < 3; ++normal) {
     const int ua = (normal + 1) % 3, va = (normal + 2) % 3;
-    const std::int64_t nu = box.hi[ua] - box.lo[ua] + 1, nv = box.hi[va] - box.lo[va] + 1;
-    const auto max_pixels = std::uint64_t(max_area_mm2 / (g.spacing[ua] * g.spacing[va]));
-    parallel_for(box.lo[normal], box.hi[normal] + 1, [&](std::int64_t b, std::int64_t e) {
-      std::vector<std::int32_t> seen(std::size_t(nu * nv));
-      std::vector<std::int64_t> stack, component;
-      for (std::int64_t w = b; w < e; ++w) {
-        std::fill(seen.begin(), seen.end(), 0);
-        auto voxel = [&](std::int64_t u, std::int64_t v) {
-          std::int64_t c[3];
-          c[normal] = w, c[ua] = box.lo[ua] + u, c[va] = box.lo[va] + v;
-          return std::size_t(c[0] + nx * (c[1] + ny * c[2]));
-        };
-        for (std::int64_t start = 0; start < nu * nv; ++start) {
-          if (seen[std::size_t(start)] || mask.data[voxel(start % nu, start / nu)]) continue;
-          // One background component of the slice: flood it, note whether it reaches the border.
-          bool border = false;
-          component.clear();
-          stack.assign(1, start);
-          seen[std::size_t(start)] = 1;
-          while (!stack.empty()) {
-            const std::int64_t n = stack.back();
-            stack.pop_back();
-            component.push_back(n);
-            const std::int64_t u = n % nu, v = n / nu;
-            border = border || u == 0 || v == 0 || u == nu - 1 || v == nv - 1;
-            const std::int64_t next[4][2] = {{u - 1, v}, {u + 1, v}, {u, v - 1}, {u, v + 1}};
-            for (const auto& q : next) {
-              if (q[0] < 0 || q[1] < 0 || q[0] >= nu || q[1] >= nv) continue;
-              const std::int64_t m = q[0] + nu * q[1];
-              if (seen[std::size_t(m)] || mask.data[voxel(q[0], q[1])]) continue;
-              seen[std::size_t(m)] = 1;
-              stack.push_back(m);
-            }
-          }
-          if (border || component.size() > max_pixels) continue;
-          for (std::int64_t n : component) mask.data[voxel(n % nu, n / nu)] = 1;
-          filled += component.size();
-        }
-      }
-    });
+    filled += fill_slice_holes(mask, normal, box, std::uint64_t(max_area_mm2 / (g.spacing[ua] * g.spacing[va])));
   }
-  return filled.load();
+  return filled;
 }
 
 Mask dilate(const Mask& mask, double radius_mm) {

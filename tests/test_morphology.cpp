@@ -116,4 +116,14 @@ TEST(Morphology, FillSmallHolesInAnyPlane) {
   Mask none = m.clone();
   EXPECT_EQ(fill_small_holes(none, 0.0), 0u);
   EXPECT_EQ(none.data, m.data);
+  // fill_holes_2d: axial (z-normal) slices only, any size. The tunnel is open in the axial slice,
+  // the notch too. The large pocket is enclosed in its axial slices 17 and 18 and filled there;
+  // in slice 16 its row j = 16 is the tube's edge, so it opens to the outside.
+  Mask axial = m.clone();
+  fill_holes_2d(axial);
+  EXPECT_EQ(axial(30, 17, 17), 1);
+  EXPECT_EQ(axial(30, 17, 16), 0);
+  EXPECT_EQ(axial(20, 20, 20), 0);
+  EXPECT_EQ(axial(10, 14, 20), 0);
+  EXPECT_EQ(count_nonzero(axial), count_nonzero(m) + 18u);
 }
