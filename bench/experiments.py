@@ -408,7 +408,18 @@ def backward_misses(ws, out_dir, rows, seeds, target_ids, targets):
         robot = json.loads(plan_file.read_text()).get("robot", {}) if plan_file.exists() else {}
         p = np.array([float(targets[t]["x"]), float(targets[t]["y"]), float(targets[t]["z"])])
         d = min(np.linalg.norm(p - (a + np.clip(np.dot(p - a, u), 0.0, n) * u)) for a, u, n in axes) if axes else float("nan")
-        out.append({"target": t, "region": runs[0]["region"], "b_mm": d, "reason": runs[0]["reason"] or runs[0]["status"],
+        reason = runs[0]["reason"] or runs[0]["status"]
+        # Candidates the verifier rejected, over every seed (the reason quotes the first seed's run).
+        rejected, violation = 0, ""
+        for r in runs:
+            f = out_dir / "plans" / "backward" / f"s{r['seed']}" / f"{t}.json"
+            if f.exists():
+                dp = json.loads(f.read_text()).get("details", {})
+                rejected += dp.get("counters", {}).get("plans_failing_verification", 0)
+                violation = violation or dp.get("last_violation", "")
+        if rejected and "failed verification" not in reason:
+            reason += f"; over the {len(runs)} seeds, {rejected} plan(s) that reached B failed verification ({violation})"
+        out.append({"target": t, "region": runs[0]["region"], "b_mm": d, "reason": reason,
                     "needle_mm": float(robot.get("needle_max_length_mm", float("nan"))),
                     "tube_mm": float(robot.get("tube_max_length_mm", float("nan")))})
     return out
@@ -456,9 +467,10 @@ def report(runner):
                   f"{', '.join(p['solved_only_by_other']) or 'none'} |")
     misses = backward_misses(runner.ws, out, rows, seeds, target_ids, {t["id"]: t for t in targets})
     if misses:
+        lengths = "" if math.isnan(misses[0]["needle_mm"]) else (
+            f" (needle at most {misses[0]['needle_mm']:.0f} mm, tube at most {misses[0]['tube_mm']:.0f} mm)")
         md += ["", "Targets the backward planner solved with no seed, with its reason (from the plan file) and the "
-                   "distance from the target to the nearest axis of B (needle at most "
-                   f"{misses[0]['needle_mm']:.0f} mm, tube at most {misses[0]['tube_mm']:.0f} mm):", "",
+                   f"distance from the target to the nearest axis of B{lengths}:", "",
                "| target | region | nearest B axis (mm) | reason |", "| --- | --- | --- | --- |"]
         for m in misses:
             md.append(f"| {m['target']} | {m['region']} | {m['b_mm']:.0f} | {m['reason']} |")

@@ -586,7 +586,7 @@ Plan plan_backward(const Environment& env, const PlanRequest& req) {
   } else {
     out.id = req.id;
     out.target = req.target;
-    out.details["reason"] = diagnose_miss(env, req.target, counters, extent);
+    out.details["reason"] = diagnose_miss(env, req.target, counters, extent, shared.last_violation);
     if (!shared.last_violation.empty()) out.details["last_violation"] = shared.last_violation;
   }
   out.planning_time_s = elapsed;

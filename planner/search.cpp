@@ -174,7 +174,8 @@ std::vector<bool> useful_cylinders(const Environment& env, const Vec3& target) {
   return out;
 }
 
-std::string diagnose_miss(const Environment& env, const Vec3& target, const json& counters, double tree_extent_mm) {
+std::string diagnose_miss(const Environment& env, const Vec3& target, const json& counters, double tree_extent_mm,
+                          const std::string& last_violation) {
   double nearest_p = 1e30;
   for (const auto& c : env.reach().p) nearest_p = std::min(nearest_p, std::max(0.0, skeleton::distance_to_axis(c, target) - c.radius));
   const double reach = env.robot().needle_max_length_mm;
@@ -201,7 +202,12 @@ std::string diagnose_miss(const Environment& env, const Vec3& target, const json
   if (tree_extent_mm < std::max(15.0, 0.5 * (nearest_b - env.robot().tube_max_length_mm)))
     return "walled in by obstacles (vessels, fissure, airway or the lobe's boundary): " + where + "; of " +
            std::to_string(in_p) + " tubes tried, most failed because " + worst;
-  return "every piercing tube tried failed (" + std::to_string(in_p) + " tried), most often because " + worst + "; " + where;
+  std::string out = "every piercing tube tried failed (" + std::to_string(in_p) + " tried), most often because " + worst + "; " + where;
+  // Candidates the planner's own checks passed and the verifier's denser sampling did not.
+  if (const long rejected = counters.value("plans_failing_verification", 0L); rejected > 0)
+    out += "; " + std::to_string(rejected) + " plan(s) that reached B failed verification" +
+           (last_violation.empty() ? "" : " (" + last_violation + ")");
+  return out;
 }
 
 PointGrid::PointGrid(const Vec3& centre, double half_width, double cell)

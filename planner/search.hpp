@@ -167,7 +167,9 @@ void PointGrid::search(const Vec3& x, Visit visit, Bound bound) const {
 }
 
 // Summary of a target's difficulty for a plan that was not found; tree_extent_mm is how far
-// from the target the needle trees got.
-std::string diagnose_miss(const Environment& env, const Vec3& target, const json& counters, double tree_extent_mm);
+// from the target the needle trees got; last_violation, the verifier's objection to the last
+// candidate it rejected, if any.
+std::string diagnose_miss(const Environment& env, const Vec3& target, const json& counters, double tree_extent_mm,
+                          const std::string& last_violation = "");
 
 }  // namespace lungplan::planner
