@@ -222,6 +222,32 @@ TEST(PlanCli, OneThreadAndASeedReplayTheSamePlans) {
   EXPECT_TRUE(differs) << "another seed gave the very same plans";
 }
 
+// The "the Med-MPD nodule targets are planned too": Patient1's nodule lies 92 mm from B,
+// behind the fissure, and only a narrow family of plans reaches it (docs/planner.md, one-arc shots).
+TEST(PlanData, MedMpdNodulesArePlannedAndVerified) {
+  LUNGPLAN_REQUIRE_DATA(p1, "med-mpd/Patient1/bronchialTree.nii.gz");
+  LUNGPLAN_REQUIRE_DATA(p5, "med-mpd/Patient5/bronchialTree.nii.gz");
+  for (const auto& tree : {p1, p5}) {
+    const auto patient = tree.parent_path();
+    TempDir dir("nodules");
+    const auto cfg = dir / "run.yaml";
+    std::string masks;
+    for (const auto& [key, file] : std::map<std::string, std::string>{{"airways", "bronchialTree"}, {"vessels", "vessels"},
+                                                                       {"lung", "pleuralBoundary"}, {"fissures", "fissures"},
+                                                                       {"nodules", "nodule"}})
+      masks += "    " + key + ": " + (patient / (file + ".nii.gz")).string() + "\n";
+    test::write_text(cfg, "workspace: ws\nthreads: 2\ninput:\n  masks:\n" + masks +
+                              "planner:\n  time_limit: 10\n  first_only: true\n");
+    const auto r = test::run_tool("lungplan", "run " + cfg.string() + " --until plan");
+    EXPECT_EQ(r.exit_code, 0) << patient << "\n" << r.err;
+    const json plan = read_json_file(dir / "ws/plans/nodule1.json");
+    ASSERT_EQ(plan["status"], "found") << patient << ": " << plan["details"].value("reason", "");
+    EXPECT_LT(plan["time_to_first_plan_s"].get<double>(), 10.0);
+    const auto v = test::run_tool("lungplan-verify", "--workspace " + (dir / "ws").string() + " " + (dir / "ws/plans/nodule1.json").string());
+    EXPECT_EQ(v.exit_code, 0) << patient << "\n" << v.out << v.err;
+  }
+}
+
 TEST(Docs, ReadmeTestCommandIsWhatCiRuns) {
   const std::string readme = test::read_text(test::source_dir() / "README.md");
   const std::string ci = test::read_text(test::source_dir() / ".ci/run");
