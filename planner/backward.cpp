@@ -92,6 +92,11 @@ class BackwardSearch {
   };
 
   double uniform() { return rng_.uniform01(); }
+  // A uniform index below n (n > 0).
+  std::size_t pick(std::size_t n) { return std::min(n - 1, std::size_t(uniform() * double(n))); }
+  // How far a tube from a point d mm from the target may lean off the line to it: what an arc of
+  // the minimum radius can turn back (radians).
+  double max_lean(double d) const { return std::asin(std::min(1.0, d / (2.0 * r_min_))); }
 
   Vec3 random_direction() {
     Vec3 v(rng_.gaussian01(), rng_.gaussian01(), rng_.gaussian01());
@@ -108,7 +113,7 @@ class BackwardSearch {
     const bool aimed = !root_aims_.empty() && uniform() < 0.5;
     const AimPoint* aim = nullptr;
     if (aimed) {
-      aim = &aims_[root_aims_[std::min(root_aims_.size() - 1, std::size_t(uniform() * double(root_aims_.size())))]];
+      aim = &aims_[root_aims_[pick(root_aims_.size())]];
       root.t = (req_.target - aim->x).normalized();
     } else {
       root.t = random_direction();
@@ -137,17 +142,16 @@ class BackwardSearch {
     std::size_t ai;
     Vec3 dir;
     if (!shot_pool_.empty() && uniform() < 0.5) {
-      const Shot& base = shot_pool_[std::min(shot_pool_.size() - 1, std::size_t(uniform() * double(shot_pool_.size())))];
+      const Shot& base = shot_pool_[pick(shot_pool_.size())];
       const long k = long(base.aim) + long(std::floor(uniform() * 7.0)) - 3;
       ai = std::size_t(std::clamp(k, 0L, long(aims_.size()) - 1));
       dir = (base.dir + 0.03 * Vec3(rng_.gaussian01(), rng_.gaussian01(), rng_.gaussian01())).normalized();
       ++counters_["shots_near_best"];
     } else {
-      ai = shot_aims_[std::min(shot_aims_.size() - 1, std::size_t(uniform() * double(shot_aims_.size())))];
-      const Vec3 w = (req_.target - aims_[ai].x).normalized();
-      const double d0 = (req_.target - aims_[ai].x).norm();
-      const double lean = uniform() * std::asin(std::min(1.0, d0 / (2.0 * r_min_)));
-      dir = std::cos(lean) * w + std::sin(lean) * perpendicular_random(w);
+      ai = shot_aims_[pick(shot_aims_.size())];
+      const Vec3 v = req_.target - aims_[ai].x;
+      const double lean = uniform() * max_lean(v.norm());
+      dir = tilted(v.normalized(), std::cos(lean), std::sin(lean), 2.0 * M_PI * uniform());
     }
     const AimPoint& a = aims_[ai];
     const double d0 = (req_.target - a.x).norm();
@@ -168,7 +172,7 @@ class BackwardSearch {
       ++counters_["shot_no_start"];
       return;
     }
-    const Arc fwd = shot_starts_[std::min(shot_starts_.size() - 1, std::size_t(uniform() * double(shot_starts_.size())))];
+    const Arc fwd = shot_starts_[pick(shot_starts_.size())];
     // The cost integral is the same either way along the arc; from the tube's end, a collision
     // near the obstacle the shot goes round is found sooner.
     const ArcCheck chk = check_arc(env_, region_, kind_, fwd, 0.0, fwd.length);
@@ -205,13 +209,6 @@ class BackwardSearch {
     if (s.score > worst->score) *worst = s;
   }
 
-  // A random unit vector perpendicular to unit vector d.
-  Vec3 perpendicular_random(const Vec3& d) {
-    const Vec3 e1 = perpendicular(d), e2 = d.cross(e1);
-    const double phi = 2.0 * M_PI * uniform();
-    return std::cos(phi) * e1 + std::sin(phi) * e2;
-  }
-
   // Better than the paper: points on the axes of the cylinders of B that serve this target, 1 mm
   // apart, and those a straight line from the target reaches within the piercing angle.
   void make_aim_points() {
@@ -228,8 +225,8 @@ class BackwardSearch {
         const bool in_range = d > 1e-6 && d <= robot.needle_max_length_mm + robot.tube_max_length_mm;
         if (in_range && v.dot(b[c].direction) >= cos_max * d) root_aims_.push_back(aims_.size());
         // A shot's tube may lean from the line to the target by what the needle's bend allows.
-        const double lean = std::asin(std::min(1.0, d / (2.0 * r_min_)));
-        if (in_range && v.dot(b[c].direction) >= std::cos(std::min(M_PI, max_angle + lean)) * d) shot_aims_.push_back(aims_.size());
+        if (in_range && v.dot(b[c].direction) >= std::cos(std::min(M_PI, max_angle + max_lean(d))) * d)
+          shot_aims_.push_back(aims_.size());
         aims_.push_back({x, int(c)});
       }
     }

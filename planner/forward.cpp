@@ -67,8 +67,7 @@ class ForwardSearch {
     // A direction uniform in the cone of half-angle theta around the cylinder's axis.
     const double cos_t = 1.0 - u() * (1.0 - std::cos(theta));
     const double sin_t = std::sqrt(std::max(0.0, 1.0 - cos_t * cos_t)), phi = 2 * M_PI * u();
-    const Vec3 axis = b[std::size_t(c)].direction, e1 = perpendicular(axis), e2 = axis.cross(e1);
-    const Vec3 d = (cos_t * axis + sin_t * (std::cos(phi) * e1 + std::sin(phi) * e2)).normalized();
+    const Vec3 d = tilted(b[std::size_t(c)].direction, cos_t, sin_t, phi).normalized();
     tip = {base + u() * env_.robot().tube_max_length_mm * d, d};
     if (env_.region_at(tip.p) != region_ || !env_.needle_free(region_, tip.p)) return false;
     tube = extend_tube(env_, region_, kind_, tip, s_.tube_step_mm);

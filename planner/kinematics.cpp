@@ -82,6 +82,11 @@ Vec3 perpendicular(const Vec3& d) {
   return d.cross(a).normalized();
 }
 
+Vec3 tilted(const Vec3& axis, double cos_a, double sin_a, double phi) {
+  const Vec3 e1 = perpendicular(axis), e2 = axis.cross(e1);
+  return cos_a * axis + sin_a * (std::cos(phi) * e1 + std::sin(phi) * e2);
+}
+
 std::vector<Mat3> frames_along(const std::vector<Vec3>& dirs) {
   std::vector<Mat3> out;
   if (dirs.empty()) return out;

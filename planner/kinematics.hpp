@@ -55,6 +55,10 @@ bool in_funnel(const Vec3& p, const Vec3& d, const Vec3& x, double r_min, double
 // Unit vector perpendicular to d.
 Vec3 perpendicular(const Vec3& d);
 
+// The unit vector axis tilted by the angle whose cosine and sine are given, toward the azimuth
+// phi (radians) measured round the axis from perpendicular(axis).
+Vec3 tilted(const Vec3& axis, double cos_a, double sin_a, double phi);
+
 // Frames along a path: z = direction, x transported along the path (no twist).
 std::vector<Mat3> frames_along(const std::vector<Vec3>& directions);
 
