@@ -404,19 +404,18 @@ def backward_misses(ws, out_dir, rows, seeds, target_ids, targets):
         runs = [by[("backward", s, t)] for s in seeds if ("backward", s, t) in by]
         if not runs or any(r["found"] in ("1", 1) for r in runs):
             continue
-        plan_file = out_dir / "plans" / "backward" / f"s{runs[0]['seed']}" / f"{t}.json"
-        robot = json.loads(plan_file.read_text()).get("robot", {}) if plan_file.exists() else {}
+        files = [out_dir / "plans" / "backward" / f"s{r['seed']}" / f"{t}.json" for r in runs]
+        plans = [json.loads(f.read_text()) if f.exists() else {} for f in files]
+        robot = plans[0].get("robot", {})
         p = np.array([float(targets[t]["x"]), float(targets[t]["y"]), float(targets[t]["z"])])
         d = min(np.linalg.norm(p - (a + np.clip(np.dot(p - a, u), 0.0, n) * u)) for a, u, n in axes) if axes else float("nan")
         reason = runs[0]["reason"] or runs[0]["status"]
         # Candidates the verifier rejected, over every seed (the reason quotes the first seed's run).
         rejected, violation = 0, ""
-        for r in runs:
-            f = out_dir / "plans" / "backward" / f"s{r['seed']}" / f"{t}.json"
-            if f.exists():
-                dp = json.loads(f.read_text()).get("details", {})
-                rejected += dp.get("counters", {}).get("plans_failing_verification", 0)
-                violation = violation or dp.get("last_violation", "")
+        for plan in plans:
+            dp = plan.get("details", {})
+            rejected += dp.get("counters", {}).get("plans_failing_verification", 0)
+            violation = violation or dp.get("last_violation", "")
         if rejected and "failed verification" not in reason:
             reason += f"; over the {len(runs)} seeds, {rejected} plan(s) that reached B failed verification ({violation})"
         out.append({"target": t, "region": runs[0]["region"], "b_mm": d, "reason": reason,
