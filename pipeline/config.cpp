@@ -246,6 +246,11 @@ void declare_planner_and_export(config::Schema<Config>& s) {
                  "taken from the region samples (not in the paper)",
          .min = 0, .max = 1, .stages = pl},
         [](Config& c) -> auto& { return c.planner.pr_shot; });
+  s.add({.key = "planner.tube_avoids_fissures",
+         .help = "Piercing tubes keep clear of the fissures as well as the large vessels, so a tube never crosses "
+                 "from one lobe into another (the paper checks vessels only)",
+         .flag = "tube-avoids-fissures", .stages = pl},
+        [](Config& c) -> auto& { return c.planner.tube_avoids_fissures; });
   s.add({.key = "planner.forward_start_timeout", .help = "Forward planner: give up on a start pose after this",
          .unit = "s", .min = 0.01, .max = 3600, .stages = pl},
         [](Config& c) -> auto& { return c.planner.forward_start_timeout_s; });

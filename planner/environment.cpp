@@ -26,9 +26,10 @@ DistanceField make_field(const Mask& obstacle, const Box& box) {
   return f;
 }
 
-Environment Environment::load(const stdfs::path& ws, const RobotSettings& robot) {
+Environment Environment::load(const stdfs::path& ws, const RobotSettings& robot, bool tube_avoids_fissures) {
   Environment env;
   env.robot_ = robot;
+  env.tube_avoids_fissures_ = tube_avoids_fissures;
   const stdfs::path seg = ws / "segmentation";
   env.lungs_ = io::read_mask(seg / "lungs.nii.gz");
   const Grid& g = env.lungs_.grid;
@@ -40,10 +41,17 @@ Environment Environment::load(const stdfs::path& ws, const RobotSettings& robot)
   env.tree_ = Tree::read(ws / "skeleton/airway_tree.json");
   env.reach_ = skeleton::Reach::read(ws / "reach/reach.json");
   if (stdfs::exists(seg / "labels.json")) env.region_names_ = read_json_file(seg / "labels.json").value("lungs", json::object());
-  // The tube's obstacles: large vessels, anywhere near the lungs.
+  // The tube's obstacles: large vessels (and fissures), anywhere near the lungs.
   Box box = bounding_box(env.lungs_).grown(std::int64_t(std::ceil(60.0 / g.spacing.minCoeff())), g);
   if (box.empty()) throw_input("the workspace's lung mask is empty");
-  env.vessels_field_ = make_field(env.vessels_, box);
+  if (tube_avoids_fissures) {
+    Mask blocked(g, 0);
+    for (std::size_t n = 0; n < blocked.data.size(); ++n)
+      blocked.data[n] = env.vessels_.data[n] != 0 || env.obstacles_.data[n] == segmentation::kObstacleFissure;
+    env.tube_field_ = make_field(blocked, box);
+  } else {
+    env.tube_field_ = make_field(env.vessels_, box);
+  }
   env.airways_field_ = make_field(env.airways_, box);
   return env;
 }

@@ -35,8 +35,10 @@ struct DistanceField {
 
 class Environment {
  public:
-  // Reads segmentation/, skeleton/airway_tree.json and reach/reach.json of a workspace.
-  static Environment load(const std::filesystem::path& workspace, const RobotSettings& robot);
+  // Reads segmentation/, skeleton/airway_tree.json and reach/reach.json of a workspace. The
+  // tube's obstacles are the large vessels, and the fissures too with tube_avoids_fissures.
+  static Environment load(const std::filesystem::path& workspace, const RobotSettings& robot,
+                          bool tube_avoids_fissures = false);
 
   const Grid& grid() const { return lungs_.grid; }
   const RobotSettings& robot() const { return robot_; }
@@ -53,12 +55,12 @@ class Environment {
   // Needle obstacles for a planning region: airways, large vessels, fissures and everything
   // outside the region. Built on first use per region (thread-safe).
   const DistanceField& needle_field(int region) const;
-  // Large vessels alone (the piercing tube's obstacles).
-  const DistanceField& vessel_field() const { return vessels_field_; }
+  // The piercing tube's obstacles: large vessels (and fissures when the tube avoids them).
+  bool tube_avoids_fissures() const { return tube_avoids_fissures_; }
 
   bool needle_free(int region, const Vec3& p) const { return needle_field(region).lower_bound(p) > r_voxel(); }
   double needle_clearance(int region, const Vec3& p) const { return needle_field(region).lower_bound(p) - r_voxel(); }
-  bool tube_free(const Vec3& p) const { return vessels_field_.lower_bound(p) > r_tube_voxel(); }
+  bool tube_free(const Vec3& p) const { return tube_field_.lower_bound(p) > r_tube_voxel(); }
   // The airway's wall: within this of the lumen a tube is piercing out, even where the lung mask
   // (the pleura) leaves the tissue around a central bronchus out.
   bool in_airway_wall(const Vec3& p) const { return airways_field_.lower_bound(p) <= kWallMm; }
@@ -83,8 +85,9 @@ class Environment {
   FloatVolume risk_;
   Tree tree_;
   skeleton::Reach reach_;
-  DistanceField vessels_field_;
+  DistanceField tube_field_;
   DistanceField airways_field_;
+  bool tube_avoids_fissures_ = false;
   json region_names_ = json::object();
   mutable std::map<int, std::unique_ptr<DistanceField>> needle_fields_;
   std::unique_ptr<std::mutex> fields_mutex_ = std::make_unique<std::mutex>();

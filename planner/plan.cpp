@@ -63,6 +63,7 @@ json Plan::to_json(const RobotSettings& robot) const {
            {"tube_max_length_mm", robot.tube_max_length_mm}, {"tube_max_angle_deg", robot.tube_max_angle_deg},
            {"needle_diameter_mm", robot.needle_diameter_mm}, {"needle_max_length_mm", robot.needle_max_length_mm},
            {"needle_min_radius_mm", robot.needle_min_radius_mm}}},
+         {"constraints", {{"tube_avoids_fissures", tube_avoids_fissures}}},
          {"planning_time_s", planning_time_s}};
   if (found) {
     j["cost"] = cost;
@@ -87,6 +88,7 @@ Plan Plan::from_json(const json& j, const std::string& src) {
     p.id = j.value("id", "");
     p.target = vec3_from_json(j.at("target"), src + " target");
     p.found = j.at("status").get<std::string>() == "found";
+    if (j.contains("constraints")) p.tube_avoids_fissures = j["constraints"].value("tube_avoids_fissures", false);
     if (!p.found) return p;
     p.cost = j.value("cost", 0.0);
     p.time_to_first_plan_s = j.value("time_to_first_plan_s", 0.0);

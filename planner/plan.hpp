@@ -28,6 +28,7 @@ struct Plan {
   double planning_time_s = 0;
   std::vector<Pose> bronchoscope, tube, needle;
   std::vector<HistoryPoint> history;
+  bool tube_avoids_fissures = false;  // planned (and verified) with the fissures as tube obstacles
   json details = json::object();  // planner, seed, counters, reasons when not found
 
   double needle_length() const;

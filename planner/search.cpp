@@ -126,6 +126,7 @@ Plan assemble(const Environment& env, const std::string& id, const Vec3& target,
   plan.id = id;
   plan.target = target;
   plan.found = true;
+  plan.tube_avoids_fissures = env.tube_avoids_fissures();
   plan.needle = resample(needle, 0.5);
   plan.needle.back().p = target;
   const Pose& n0 = plan.needle.front();
@@ -185,9 +186,10 @@ std::string diagnose_miss(const Environment& env, const Vec3& target, const json
   const int in_p = counters.value("tube_attempts", 0);
   if (in_p == 0) return "the needle tree never reached P (obstacles, the lobe's boundary or the curvature limit)";
   // The tube failure seen most often, in words.
-  const std::pair<const char*, const char*> kinds[] = {
-      {"tube_vessel_near", "a large vessel within 10 mm"}, {"tube_vessel_mid", "a large vessel 10 to 25 mm back"},
-      {"tube_vessel_far", "a large vessel beyond 25 mm"},  {"tube_left_airway", "it crossed an airway and left it again"},
+  const std::string obstacle = env.tube_avoids_fissures() ? "a large vessel or a fissure" : "a large vessel";
+  const std::pair<const char*, std::string> kinds[] = {
+      {"tube_vessel_near", obstacle + " within 10 mm"}, {"tube_vessel_mid", obstacle + " 10 to 25 mm back"},
+      {"tube_vessel_far", obstacle + " beyond 25 mm"},  {"tube_left_airway", "it crossed an airway and left it again"},
       {"tube_angle", "a piercing angle above the maximum"}, {"tube_no_B", "it never reached B within its length"}};
   std::string worst = "none";
   long most = 0;

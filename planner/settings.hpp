@@ -17,6 +17,7 @@ struct Settings {
   bool geometric_constraints = true; // Fig. 6 sample rejection
   bool aim_tubes = true;             // aim piercing tubes at B (not in the paper)
   double pr_shot = 0.2;              // with aim_tubes: one-arc shots from the target to B
+  bool tube_avoids_fissures = false; // the tube's obstacles include the fissures (the paper: vessels only)
   double forward_start_timeout_s = 3.0;  // forward planner: give up on a start after this
   double target_margin_mm = 0;       // extra clearance required at the target
 };

@@ -133,9 +133,9 @@ Verdict verify(const Plan& plan, const VerifyInputs& in) {
   }
   v.measures["needle_clearance_mm"] = min_clear;
   // The tube: out of the airway once, free of vessels, in the lung outside the airway.
-  int transitions = 0;
+  int transitions = 0, fissure_crossings = 0;
   double outside_lung = 0;
-  bool inside_airway = true, was_in = false;
+  bool inside_airway = true, was_in = false, near_fissure = false;
   for (const Vec3& p : dense(plan.tube, 0.1)) {
     const bool in_air = in.airways->at_world(p, 0) != 0;
     if (in_air && !inside_airway) {
@@ -154,8 +154,21 @@ Verdict verify(const Plan& plan, const VerifyInputs& in) {
         fail("the tube passes " + fmt(d) + " mm from a large vessel at (" + fmt(p.x()) + ", " + fmt(p.y()) + ", " + fmt(p.z()) + ")");
         break;
       }
+      // Fissures: counted always (a reviewer sees a tube crossing into another lobe), a violation
+      // when the plan was made with the tube avoiding them.
+      const double df = nearest_voxel(g, p, r_tube, [&](std::size_t n) {
+        return n != std::size_t(-1) && in.obstacles->data[n] == segmentation::kObstacleFissure;
+      });
+      if (df <= r_tube && !near_fissure) {
+        ++fissure_crossings;
+        if (plan.tube_avoids_fissures)
+          fail("the tube passes " + fmt(df) + " mm from a fissure at (" + fmt(p.x()) + ", " + fmt(p.y()) + ", " + fmt(p.z()) +
+               "), and the plan was made with the tube avoiding fissures");
+      }
+      near_fissure = df <= r_tube;
     }
   }
+  v.measures["tube_fissure_crossings"] = fissure_crossings;
   if (!was_in) fail("the tube never starts in an airway");
   v.measures["tube_outside_lung_mm"] = outside_lung;
   // The bronchoscope inside B.

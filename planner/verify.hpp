@@ -5,7 +5,8 @@
 //    airways, large vessels, fissures and everything outside the target's region by r_voxel
 //    (Eq. 1), ending at the target;
 //  - the tube: straight, length, piercing angle against the bronchoscope's tip, free of large
-//    vessels (as the paper checks it), leaving the airway once and never coming back;
+//    vessels (as the paper checks it; of fissures too when the plan says the tube avoids them),
+//    leaving the airway once and never coming back;
 //  - the joints: bronchoscope tip = tube start, tube end = needle start, tangent there;
 //  - the bronchoscope: every pose inside B.
 #include <string>

@@ -176,3 +176,23 @@ TEST(Verify, AcceptsAValidPlanAndRejectsBrokenOnes) {
   outside.bronchoscope.front().p = Vec3(50, 58, 159);
   EXPECT_TRUE(mentions(w.check(outside), "outside B"));
 }
+
+TEST(Verify, CountsFissureCrossingsAndRejectsThemWhenTheTubeAvoidsFissures) {
+  World w;
+  EXPECT_EQ(w.check(w.plan).measures["tube_fissure_crossings"].get<int>(), 0);
+  // A fissure sheet at x = 57 across the tube (which crosses it 14 mm out, at z = 83, outside the
+  // airway), three millimetres short of the needle's start.
+  for (std::int64_t k = 70; k < 95; ++k)
+    for (std::int64_t j = 0; j < 100; ++j)
+      if (!w.airways(57, j, k)) w.obstacles(57, j, k) = segmentation::kObstacleFissure;
+  const Verdict crossing = w.check(w.plan);
+  EXPECT_TRUE(crossing.ok) << (crossing.violations.empty() ? "" : crossing.violations.front());
+  EXPECT_EQ(crossing.measures["tube_fissure_crossings"].get<int>(), 1);
+  Plan avoiding = w.plan;
+  avoiding.tube_avoids_fissures = true;
+  EXPECT_TRUE(mentions(w.check(avoiding), "from a fissure"));
+  // The constraint travels with the plan file.
+  const Plan reread = Plan::from_json(avoiding.to_json(w.robot), "test");
+  EXPECT_TRUE(reread.tube_avoids_fissures);
+  EXPECT_FALSE(Plan::from_json(w.plan.to_json(w.robot), "test").tube_avoids_fissures);
+}
