@@ -1,5 +1,6 @@
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <future>
 #include <opencv2/imgproc.hpp>
 
@@ -95,6 +96,25 @@ void draw_path(segmentation::SliceView& v, const std::vector<planner::Pose>& pos
 }
 
 }  // namespace
+
+std::string review_caption(const planner::Plan& plan) {
+  const json m = plan.details.value("verification", json::object());
+  auto num = [&](const char* key, double fallback) { return m.contains(key) && m[key].is_number() ? m[key].get<double>() : fallback; };
+  auto fixed = [](double v, int digits) {
+    char buf[32];
+    std::snprintf(buf, sizeof buf, "%.*f", digits, v);
+    return std::string(buf);
+  };
+  std::string c = plan.id + ": tube " + fixed(num("tube_length_mm", plan.tube_length()), 1) + " mm, needle " +
+                  fixed(num("needle_length_mm", plan.needle_length()), 1) + " mm";
+  if (m.contains("piercing_angle_deg")) c += ", piercing " + fixed(num("piercing_angle_deg", 0), 0) + " deg";
+  if (m.contains("needle_clearance_mm")) c += ", needle clearance " + fixed(num("needle_clearance_mm", 0), 1) + " mm";
+  c += ", cost " + fixed(plan.cost, 2);
+  if (const int f = int(num("tube_fissure_crossings", 0)); f > 0)
+    c += ", tube crosses " + std::to_string(f) + (f == 1 ? " fissure" : " fissures");
+  if (const double out = num("tube_outside_lung_mm", 0); out >= 1.0) c += ", tube " + fixed(out, 0) + " mm outside the lung";
+  return c;
+}
 
 ExportReport export_workspace(const stdfs::path& ws, const stdfs::path* ct_path, const Settings& s, const RobotSettings& robot) {
   ExportReport out;
@@ -238,7 +258,7 @@ ExportReport export_workspace(const stdfs::path& ws, const stdfs::path* ct_path,
       cv::Mat sheet(row.rows + renders.rows + 4, std::max(row.cols, renders.cols), CV_8UC3, cv::Scalar(30, 30, 30));
       row.copyTo(sheet(cv::Rect(0, 0, row.cols, row.rows)));
       renders.copyTo(sheet(cv::Rect(0, row.rows + 4, renders.cols, renders.rows)));
-      segmentation::write_png(review / (plan.id + ".png"), sheet);
+      segmentation::write_png(review / (plan.id + ".png"), segmentation::titled(sheet, review_caption(plan)));
       out.files.push_back("qc/review/" + plan.id + ".png");
       progress.advance();
     }

@@ -37,6 +37,11 @@ json markup_point(const std::string& name, const Vec3& p, std::array<float, 3> c
 // right, anterior on the image's right.
 cv::Mat render(const std::vector<const Mesh*>& meshes, const Vec3& view, const Vec3& up, const std::string& title);
 
+// The review sheet's caption: the plan's lengths, piercing angle, needle clearance, cost and
+// what the tube crosses (fissures, tissue outside the lung), from the verifier's measures in the
+// plan file where it has them.
+std::string review_caption(const planner::Plan& plan);
+
 struct ExportReport {
   std::vector<std::string> files;  // relative to the workspace
   json summary = json::object();

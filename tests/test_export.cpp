@@ -170,6 +170,22 @@ TEST(Export, TubesHaveTheStageDiameterAndFollowThePoses) {
   }
 }
 
+TEST(Export, ReviewCaptionSaysWhatTheReviewerChecks) {
+  planner::Plan plan;
+  plan.id = "t7";
+  plan.found = true;
+  plan.cost = 0.3141;
+  for (int i = 0; i <= 20; ++i) plan.tube.push_back({Vec3(0, 0, i), Vec3::UnitZ()});
+  for (int i = 20; i <= 50; ++i) plan.needle.push_back({Vec3(0, 0, i), Vec3::UnitZ()});
+  // Without the verifier's measures: the lengths from the poses.
+  EXPECT_EQ(review_caption(plan), "t7: tube 20.0 mm, needle 30.0 mm, cost 0.31");
+  plan.details["verification"] = {{"tube_length_mm", 20.04}, {"needle_length_mm", 30.0}, {"piercing_angle_deg", 21.6},
+                                  {"needle_clearance_mm", 1.26}, {"tube_fissure_crossings", 1}, {"tube_outside_lung_mm", 3.2}};
+  EXPECT_EQ(review_caption(plan),
+            "t7: tube 20.0 mm, needle 30.0 mm, piercing 22 deg, needle clearance 1.3 mm, cost 0.31, tube crosses 1 fissure, "
+            "tube 3 mm outside the lung");
+}
+
 TEST(Export, FilesReloadAndSayLps) {
   lungplan::test::TempDir dir("exp");
   Grid g;
