@@ -245,6 +245,28 @@ TEST(PlanData, MedMpdNodulesArePlannedAndVerified) {
     EXPECT_LT(plan["time_to_first_plan_s"].get<double>(), 10.0);
     const auto v = test::run_tool("lungplan-verify", "--workspace " + (dir / "ws").string() + " " + (dir / "ws/plans/nodule1.json").string());
     EXPECT_EQ(v.exit_code, 0) << patient << "\n" << v.out << v.err;
+    // P1's only tubes cross the fissure (the paper checks tubes against vessels only); with the
+    // tube avoiding fissures, a plan has none, or there is no plan and the reason says why.
+    const int crossings = plan["details"]["verification"]["tube_fissure_crossings"].get<int>();
+    const bool is_p1 = patient.filename() == "Patient1";
+    if (is_p1) {
+      EXPECT_GE(crossings, 1);
+    }
+    const auto again = test::run_tool("lungplan-plan", "--config " + cfg.string() + " --workspace " + (dir / "ws").string() +
+                                                         " --tube-avoids-fissures --time-limit 3");
+    const json strict = read_json_file(dir / "ws/plans/nodule1.json");
+    EXPECT_TRUE(strict["constraints"]["tube_avoids_fissures"].get<bool>());
+    if (strict["status"] == "found") {
+      EXPECT_EQ(again.exit_code, 0);
+      EXPECT_EQ(strict["details"]["verification"]["tube_fissure_crossings"].get<int>(), 0);
+      EXPECT_EQ(test::run_tool("lungplan-verify", "--workspace " + (dir / "ws").string()).exit_code, 0);
+    } else {
+      EXPECT_EQ(again.exit_code, 4);
+      EXPECT_NE(strict["details"].value("reason", "").find("fissure"), std::string::npos) << strict["details"].dump();
+    }
+    if (!is_p1) {
+      EXPECT_EQ(strict["status"], "found") << "P5 nodule: planned with tubes clear of fissures";
+    }
   }
 }
 
