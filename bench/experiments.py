@@ -7,7 +7,8 @@ Random targets inside the lungs (at least --margin mm beyond the collision dista
 where the workspace has lobes), R repetitions with different seeds, a time limit per run, and
 the variants: the backward planner, the forward baseline, and the backward planner without the
 B bias (pr_bias 0), without the geometric constraints and without aiming the tubes at B (the
-paper's tube along the node's tangent only). Runs are interleaved (target chunk by
+paper's tube along the node's tangent only), plus a probe with more one-arc shots (pr_shot 0.5,
+backward_more_shots). Runs are interleaved (target chunk by
 chunk, every variant and seed in turn) so that a noisy machine slows all variants alike.
 
 Everything goes to --out/NAME/: targets.csv, runs.csv (one row per variant, seed and target),
@@ -40,7 +41,10 @@ VARIANTS = {
     "backward_no_bias": {"planner": "backward", "pr_bias": 0.0},
     "backward_no_constraints": {"planner": "backward", "geometric_constraints": False},
     "backward_no_aim": {"planner": "backward", "aim_tubes": False},
+    # Not an ablation: a probe of a larger share of one-arc shots than the default 0.2.
+    "backward_more_shots": {"planner": "backward", "pr_shot": 0.5},
 }
+PROBES = {"backward_more_shots"}  # variants a default run leaves out
 RUN_FIELDS = ["variant", "seed", "target", "region", "status", "found", "time_to_first_plan_s", "cost",
               "planning_time_s", "history", "reason"]
 
@@ -317,7 +321,8 @@ def plots(out, name, grid, succ, cost_curves, variants):
         print("experiments.py: matplotlib missing (apt-get install python3-matplotlib): no plots", file=sys.stderr)
         return []
     colours = {"backward": "tab:blue", "forward": "tab:red", "backward_no_bias": "tab:orange",
-               "backward_no_constraints": "tab:green", "backward_no_aim": "tab:purple"}
+               "backward_no_constraints": "tab:green", "backward_no_aim": "tab:purple",
+               "backward_more_shots": "tab:brown"}
     fig, ax = plt.subplots(figsize=(6, 4))
     for v in variants:
         per = succ[v]
@@ -500,7 +505,8 @@ def main():
     ap.add_argument("--time-limit", type=float, default=10.0, help="s per run (default 10)")
     ap.add_argument("--threads", type=int, default=2, help="planner threads (default 2)")
     ap.add_argument("--chunk", type=int, default=5, help="targets per planner call (default 5)")
-    ap.add_argument("--variants", default=",".join(VARIANTS), help="comma-separated (default: all)")
+    ap.add_argument("--variants", default=",".join(v for v in VARIANTS if v not in PROBES),
+                    help="comma-separated (default: all but the probes: " + ", ".join(PROBES) + ")")
     ap.add_argument("--report-only", action="store_true", help="only redo the analysis from runs.csv")
     ap.add_argument("--redo", default="", help="comma-separated variants whose earlier runs are dropped and run again "
                     "(after a change to the planner)")
