@@ -97,33 +97,6 @@ void draw_path(segmentation::SliceView& v, const std::vector<planner::Pose>& pos
 
 }  // namespace
 
-namespace {
-
-// The sheet under its caption, broken after commas into as many lines as its width needs.
-cv::Mat captioned(const cv::Mat& sheet, const std::string& caption) {
-  constexpr double kScale = 0.5;
-  constexpr int kLine = 22;
-  std::vector<std::string> lines(1);
-  std::size_t from = 0;
-  while (from < caption.size()) {
-    std::size_t to = caption.find(", ", from);
-    to = to == std::string::npos ? caption.size() : to + 2;
-    const std::string piece = caption.substr(from, to - from);
-    int base = 0;
-    const int width = cv::getTextSize(lines.back() + piece, cv::FONT_HERSHEY_SIMPLEX, kScale, 1, &base).width;
-    if (!lines.back().empty() && width > sheet.cols - 12) lines.emplace_back();
-    lines.back() += piece;
-    from = to;
-  }
-  cv::Mat out(sheet.rows + kLine * int(lines.size()) + 4, sheet.cols, CV_8UC3, cv::Scalar(30, 30, 30));
-  sheet.copyTo(out(cv::Rect(0, out.rows - sheet.rows, sheet.cols, sheet.rows)));
-  for (std::size_t i = 0; i < lines.size(); ++i)
-    cv::putText(out, lines[i], {6, 17 + kLine * int(i)}, cv::FONT_HERSHEY_SIMPLEX, kScale, {255, 255, 255}, 1, cv::LINE_AA);
-  return out;
-}
-
-}  // namespace
-
 std::string review_caption(const planner::Plan& plan) {
   const json m = plan.details.value("verification", json::object());
   auto num = [&](const char* key, double fallback) { return m.contains(key) && m[key].is_number() ? m[key].get<double>() : fallback; };
@@ -285,7 +258,7 @@ ExportReport export_workspace(const stdfs::path& ws, const stdfs::path* ct_path,
       cv::Mat sheet(row.rows + renders.rows + 4, std::max(row.cols, renders.cols), CV_8UC3, cv::Scalar(30, 30, 30));
       row.copyTo(sheet(cv::Rect(0, 0, row.cols, row.rows)));
       renders.copyTo(sheet(cv::Rect(0, row.rows + 4, renders.cols, renders.rows)));
-      segmentation::write_png(review / (plan.id + ".png"), captioned(sheet, review_caption(plan)));
+      segmentation::write_png(review / (plan.id + ".png"), segmentation::titled(sheet, review_caption(plan)));
       out.files.push_back("qc/review/" + plan.id + ".png");
       progress.advance();
     }

@@ -88,9 +88,26 @@ SliceView render_slice(const SliceLayers& L, const Grid& g, const Vec3& centre, 
 
 
 cv::Mat titled(const cv::Mat& img, const std::string& title) {
-  cv::Mat out(img.rows + 24, img.cols, CV_8UC3, cv::Scalar(30, 30, 30));
-  img.copyTo(out(cv::Rect(0, 24, img.cols, img.rows)));
-  cv::putText(out, title, {6, 17}, cv::FONT_HERSHEY_SIMPLEX, 0.5, {255, 255, 255}, 1, cv::LINE_AA);
+  constexpr double kScale = 0.5;
+  constexpr int kBar = 24, kLine = 22;
+  // Lines broken after ", " wherever the next piece would run past the image's right edge.
+  std::vector<std::string> lines(1);
+  for (std::size_t from = 0; from < title.size();) {
+    std::size_t to = title.find(", ", from);
+    to = to == std::string::npos ? title.size() : to + 2;
+    const std::string piece = title.substr(from, to - from);
+    int baseline = 0;
+    if (!lines.back().empty() &&
+        cv::getTextSize(lines.back() + piece, cv::FONT_HERSHEY_SIMPLEX, kScale, 1, &baseline).width > img.cols - 12)
+      lines.emplace_back();
+    lines.back() += piece;
+    from = to;
+  }
+  const int bar = kBar + kLine * (int(lines.size()) - 1);
+  cv::Mat out(img.rows + bar, img.cols, CV_8UC3, cv::Scalar(30, 30, 30));
+  img.copyTo(out(cv::Rect(0, bar, img.cols, img.rows)));
+  for (std::size_t i = 0; i < lines.size(); ++i)
+    cv::putText(out, lines[i], {6, 17 + kLine * int(i)}, cv::FONT_HERSHEY_SIMPLEX, kScale, {255, 255, 255}, 1, cv::LINE_AA);
   return out;
 }
 

@@ -29,6 +29,7 @@ struct SliceView {
 // A slice through `centre` spanned by unit world axes u (columns) and v (rows), covering the grid.
 SliceView render_slice(const SliceLayers& layers, const Grid& grid, const Vec3& centre, const Vec3& u, const Vec3& v);
 
+// The image under a title bar; a title wider than the image is broken after its commas.
 cv::Mat titled(const cv::Mat& img, const std::string& title);
 cv::Mat side_by_side(const std::vector<cv::Mat>& panels);
 void write_png(const std::filesystem::path& path, const cv::Mat& img);

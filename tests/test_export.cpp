@@ -13,6 +13,7 @@
 #include "export/scene.hpp"
 #include "export/write.hpp"
 #include "planner/plan.hpp"
+#include "segmentation/qc.hpp"
 #include "tests/helpers.hpp"
 #include <cstring>
 #include "core/error.hpp"
@@ -184,6 +185,15 @@ TEST(Export, ReviewCaptionSaysWhatTheReviewerChecks) {
   EXPECT_EQ(review_caption(plan),
             "t7: tube 20.0 mm, needle 30.0 mm, piercing 22 deg, needle clearance 1.3 mm, cost 0.31, tube crosses 1 fissure, "
             "tube 3 mm outside the lung");
+}
+
+TEST(Export, LongTitlesWrapAfterCommas) {
+  const cv::Mat img(50, 200, CV_8UC3, cv::Scalar(0, 0, 0));
+  EXPECT_EQ(segmentation::titled(img, "t7: tube 20.0 mm").rows, 50 + 24);
+  const std::string caption = "t7: tube 20.0 mm, needle 30.0 mm, piercing 22 deg, cost 0.31";
+  const cv::Mat wrapped = segmentation::titled(img, caption);
+  EXPECT_GT(wrapped.rows, 50 + 24 + 22);  // three lines at least in 200 pixels
+  EXPECT_EQ(wrapped.cols, 200);
 }
 
 TEST(Export, FilesReloadAndSayLps) {
