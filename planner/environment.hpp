@@ -64,6 +64,8 @@ class Environment {
   // The airway's wall: within this of the lumen a tube is piercing out, even where the lung mask
   // (the pleura) leaves the tissue around a central bronchus out.
   bool in_airway_wall(const Vec3& p) const { return airways_field_.lower_bound(p) <= kWallMm; }
+  // A lower bound on the distance from p to the nearest airway voxel centre (mm).
+  double airway_distance(const Vec3& p) const { return airways_field_.lower_bound(p); }
   static constexpr double kWallMm = 2.0;
   // Cost density at a point for the chosen cost (per mm of path).
   double cost_density(CostKind kind, int region, const Vec3& p) const;

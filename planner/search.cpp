@@ -39,39 +39,31 @@ bool in_p(const Environment& env, const Vec3& p) {
 }
 
 std::optional<Vec3> segment_in_cylinder(const skeleton::Cylinder& c, const Vec3& a, const Vec3& b) {
-  // Closest points of the segment a-b and the axis segment (Ericson, Real-Time Collision
-  // Detection, 5.1.9), then the point of a-b nearest to a that lies inside, searched on the
-  // sub-segment around the closest point.
-  const Vec3 d1 = b - a, d2 = c.end - c.start, r = a - c.start;
-  const double aa = d1.squaredNorm(), ee = d2.squaredNorm(), f = d2.dot(r);
-  double s = 0, t = 0;
-  if (aa < 1e-18) {
-    t = ee > 1e-18 ? std::clamp(f / ee, 0.0, 1.0) : 0.0;
+  // The segment a + s (b - a), s in [0, 1]: the part between the cylinder's two end planes, then
+  // the part within its radius of the axis line (a quadratic in s); the first s of both.
+  const Vec3 d = b - a, w = a - c.start, u = c.direction;
+  double lo = 0, hi = 1;
+  const double w_u = w.dot(u), d_u = d.dot(u);
+  if (std::abs(d_u) < 1e-12) {
+    if (w_u < 0 || w_u > c.length) return std::nullopt;
   } else {
-    const double cc = d1.dot(r);
-    if (ee < 1e-18) {
-      s = std::clamp(-cc / aa, 0.0, 1.0);
-    } else {
-      const double bb = d1.dot(d2), den = aa * ee - bb * bb;
-      s = den > 1e-18 ? std::clamp((bb * f - cc * ee) / den, 0.0, 1.0) : 0.0;
-      t = (bb * s + f) / ee;
-      if (t < 0) {
-        t = 0, s = std::clamp(-cc / aa, 0.0, 1.0);
-      } else if (t > 1) {
-        t = 1, s = std::clamp((bb - cc) / aa, 0.0, 1.0);
-      }
-    }
+    double s0 = -w_u / d_u, s1 = (c.length - w_u) / d_u;
+    if (s0 > s1) std::swap(s0, s1);
+    lo = std::max(lo, s0), hi = std::min(hi, s1);
   }
-  const Vec3 near = a + s * d1;
-  if ((near - (c.start + t * d2)).norm() > c.radius) return std::nullopt;
-  // The first point inside along a-b: bisect between a (or the last point outside) and `near`.
-  if (skeleton::inside(c, a)) return a;
-  double lo = 0, hi = s;
-  for (int i = 0; i < 30; ++i) {
-    const double mid = 0.5 * (lo + hi);
-    (skeleton::inside(c, a + mid * d1) ? hi : lo) = mid;
+  if (lo > hi) return std::nullopt;
+  const Vec3 wp = w - w_u * u, dp = d - d_u * u;
+  const double qa = dp.squaredNorm(), qb = wp.dot(dp), qc = wp.squaredNorm() - c.radius * c.radius;
+  if (qa < 1e-18) {
+    if (qc > 0) return std::nullopt;
+  } else {
+    const double disc = qb * qb - qa * qc;
+    if (disc < 0) return std::nullopt;
+    const double root = std::sqrt(disc);
+    lo = std::max(lo, (-qb - root) / qa), hi = std::min(hi, (-qb + root) / qa);
+    if (lo > hi) return std::nullopt;
   }
-  return a + hi * d1;
+  return a + lo * d;
 }
 
 TubeResult extend_tube(const Environment& env, int region, CostKind kind, const Pose& start, double z) {
@@ -81,7 +73,16 @@ TubeResult extend_tube(const Environment& env, int region, CostKind kind, const 
   const auto& b = env.reach().b;
   bool entered = false;
   r.failure = "no B";
-  for (double s = z; s <= robot.tube_max_length_mm + 1e-9; s += z) {
+  // Steps of z, but finer where an airway voxel is within reach of the step before the tube has
+  // entered the airway: a small airway it clips between two samples z apart is found here rather
+  // than by the verifier.
+  const double h = env.grid().half_diagonal(), fine = std::min(z, 0.05);
+  double prev_s = 0;
+  for (double s = 0; s < robot.tube_max_length_mm - 1e-9;) {
+    const double dz = entered || env.airway_distance(start.p - s * start.t) > z + h ? z : fine;
+    prev_s = s;
+    s = std::min(s + dz, robot.tube_max_length_mm);
+    const double step = s - prev_s;
     const Vec3 p = start.p - s * start.t;
     if (!env.in_airway(p)) {
       if (entered) {
@@ -94,14 +95,14 @@ TubeResult extend_tube(const Environment& env, int region, CostKind kind, const 
       }
       // As in the paper, the tube is checked against the large vessels only; how much of it runs
       // outside the lung mask (around a central bronchus) is recorded.
-      if (!env.in_lung(p) && !env.in_airway_wall(p)) r.outside_lung_mm += z;
-      r.exterior_cost += z * env.cost_density(kind, region, p);
+      if (!env.in_lung(p) && !env.in_airway_wall(p)) r.outside_lung_mm += step;
+      r.exterior_cost += step * env.cost_density(kind, region, p);
       continue;
     }
     entered = true;
     // B's cylinders are often thinner than the step (the bronchoscope's axis has little room), so
     // the step's whole segment is tested against each axis, not just its end.
-    const Vec3 prev = start.p - (s - z) * start.t;
+    const Vec3 prev = start.p - prev_s * start.t;
     for (std::size_t c = 0; c < b.size(); ++c) {
       const auto hit = segment_in_cylinder(b[c], prev, p);
       if (!hit) continue;

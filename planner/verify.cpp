@@ -176,7 +176,8 @@ Verdict verify(const Plan& plan, const VerifyInputs& in) {
     const Vec3& p = plan.bronchoscope[i].p;
     const bool ok = std::any_of(in.reach->b.begin(), in.reach->b.end(), [&](const auto& c) { return skeleton::inside(c, p, 0.05); });
     if (!ok) {
-      fail("bronchoscope pose " + std::to_string(i) + " lies outside B");
+      fail("bronchoscope pose " + std::to_string(i) + " of " + std::to_string(plan.bronchoscope.size()) + " at (" +
+           fmt(p.x()) + ", " + fmt(p.y()) + ", " + fmt(p.z()) + ") lies outside B");
       break;
     }
   }

@@ -5,6 +5,7 @@
 
 #include "planner/kinematics.hpp"
 #include "planner/plan.hpp"
+#include "planner/search.hpp"
 #include "planner/verify.hpp"
 #include "segmentation/segment.hpp"
 #include "tests/helpers.hpp"
@@ -133,6 +134,51 @@ bool mentions(const Verdict& v, const std::string& what) {
 }
 
 }  // namespace
+
+// The tube reaches B where its segment first enters a flat-ended cylinder, as the verifier's
+// skeleton::inside sees it: checked against dense sampling, and beyond the end planes (where a
+// capsule would still count) nothing is found.
+TEST(Search, SegmentInCylinderMatchesDenseSampling) {
+  skeleton::Cylinder c;
+  c.start = Vec3(1, 2, 3);
+  c.direction = Vec3(1, 1, 0).normalized();
+  c.length = 3.5;
+  c.end = c.start + c.length * c.direction;
+  c.radius = 0.45;
+  std::mt19937 rng(11);
+  std::normal_distribution<double> n(0, 1);
+  int hits = 0, misses = 0;
+  for (int i = 0; i < 3000; ++i) {
+    const Vec3 mid = c.start + (c.length * 0.5 + 2.5 * n(rng)) * c.direction + 0.6 * Vec3(n(rng), n(rng), n(rng));
+    const Vec3 d = Vec3(n(rng), n(rng), n(rng)).normalized();
+    const Vec3 a = mid - 1.5 * d, b = mid + 1.5 * d;
+    std::optional<double> first;
+    for (int k = 0; k <= 30000 && !first; ++k)
+      if (skeleton::inside(c, a + (k / 30000.0) * (b - a))) first = k / 30000.0;
+    const auto hit = segment_in_cylinder(c, a, b);
+    if (!first) {
+      // A graze thinner than the sampling may be found exactly; it must lie on the cylinder.
+      if (hit) {
+        EXPECT_TRUE(skeleton::inside(c, *hit, 1e-6));
+      }
+      ++misses;
+      continue;
+    }
+    ++hits;
+    ASSERT_TRUE(hit) << "segment " << i;
+    EXPECT_TRUE(skeleton::inside(c, *hit, 1e-6));
+    EXPECT_LT(((*hit - a).norm() / 3.0) - *first, 1e-4);
+    EXPECT_GT(((*hit - a).norm() / 3.0) - *first, -1.0 / 30000.0 - 1e-9);
+  }
+  EXPECT_GT(hits, 300);
+  EXPECT_GT(misses, 300);
+  // Past the end plane, within the radius of the end point: outside the flat end.
+  const Vec3 beyond = c.end + 0.17 * c.direction;
+  EXPECT_FALSE(segment_in_cylinder(c, beyond + Vec3(0, 0, -1), beyond + Vec3(0, 0, 1)));
+  // Starting inside: the start itself.
+  const Vec3 in = c.start + 1.0 * c.direction;
+  EXPECT_LT((*segment_in_cylinder(c, in, in + Vec3(0, 0, 2)) - in).norm(), 1e-12);
+}
 
 TEST(Verify, AcceptsAValidPlanAndRejectsBrokenOnes) {
   World w;
