@@ -78,6 +78,7 @@ TubeResult extend_tube(const Environment& env, int region, CostKind kind, const 
   // than by the verifier.
   const double h = env.grid().half_diagonal(), fine = std::min(z, 0.05);
   double prev_s = 0;
+  bool in_lumen = false;  // a sample of the lumen seen at the fine spacing
   for (double s = 0; s < robot.tube_max_length_mm - 1e-9;) {
     const double dz = entered || env.airway_distance(start.p - s * start.t) > z + h ? z : fine;
     prev_s = s;
@@ -103,7 +104,9 @@ TubeResult extend_tube(const Environment& env, int region, CostKind kind, const 
     // B's cylinders are often thinner than the step (the bronchoscope's axis has little room), so
     // the step's whole segment is tested against each axis, not just its end.
     const Vec3 prev = start.p - prev_s * start.t;
-    for (std::size_t c = 0; c < b.size(); ++c) {
+    int chosen = -1;
+    Vec3 base;
+    for (std::size_t c = 0; c < b.size() && chosen < 0; ++c) {
       const auto hit = segment_in_cylinder(b[c], prev, p);
       if (!hit) continue;
       // The tube leaves the bronchoscope along t; the bronchoscope points along the cylinder.
@@ -111,9 +114,25 @@ TubeResult extend_tube(const Environment& env, int region, CostKind kind, const 
         r.failure = "angle";
         continue;
       }
+      chosen = int(c), base = *hit;
+    }
+    // Inside the airway the tube must stay in the lumen up to its base: a wall it slips through
+    // between two samples (where a bronchus bends, or between two branches) is looked for every
+    // 0.05 mm, as far as the base when there is one.
+    const Vec3 to = chosen >= 0 ? base : p;
+    const int sub = std::max(1, int(std::ceil((to - prev).norm() / fine)));
+    for (int k = 1; k <= sub; ++k) {
+      const bool in = env.in_airway(prev + (double(k) / sub) * (to - prev));
+      if (in) in_lumen = true;
+      else if (in_lumen) {
+        r.failure = "left airway";
+        return r;
+      }
+    }
+    if (chosen >= 0) {
       r.ok = true;
-      r.cylinder = int(c);
-      r.base = *hit;
+      r.cylinder = chosen;
+      r.base = base;
       r.failure.clear();
       return r;
     }
