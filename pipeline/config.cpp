@@ -246,6 +246,19 @@ void declare_planner_and_export(config::Schema<Config>& s) {
                  "taken from the region samples (not in the paper)",
          .min = 0, .max = 1, .stages = pl},
         [](Config& c) -> auto& { return c.planner.pr_shot; });
+  s.add({.key = "planner.tube_sweep",
+         .help = "Backward planner with aim_tubes: when the trees have found nothing, sweep every tube from B on a "
+                 "lattice and try one-piece needles from its ends; its counts explain a miss (not in the paper)",
+         .stages = pl},
+        [](Config& c) -> auto& { return c.planner.tube_sweep; });
+  s.add({.key = "planner.sweep_after_iterations",
+         .help = "Iterations of the first search with no plan before the tube sweep (iterations, not seconds, so that "
+                 "one thread stays deterministic)",
+         .min = 0, .max = 1e12, .stages = pl},
+        [](Config& c) -> auto& { return c.planner.sweep_after_iterations; });
+  s.add({.key = "planner.sweep_angle_deg", .help = "The tube sweep's spacing of tube directions", .unit = "deg",
+         .min = 0.25, .max = 15, .stages = pl},
+        [](Config& c) -> auto& { return c.planner.sweep_angle_deg; });
   s.add({.key = "planner.tube_avoids_fissures",
          .help = "Piercing tubes keep clear of the fissures as well as the large vessels, so a tube never crosses "
                  "from one lobe into another (the paper checks vessels only)",

@@ -12,6 +12,7 @@
 
 #include "core/error.hpp"
 #include "planner/search.hpp"
+#include "planner/sweep.hpp"
 #include "planner/verify.hpp"
 
 namespace lungplan::planner {
@@ -69,11 +70,21 @@ class BackwardSearch {
     start_ = start;
     (void)t0_offset;
     add_root();
+    long iterations = 0;
     while (!ptc() && !shared_.stop.load(std::memory_order_relaxed)) {
       ++counters_["iterations"];
       step();
+      // The first search (so that one thread stays deterministic) sweeps the tubes once when the
+      // trees have found nothing after a while: counted in iterations, not seconds.
+      if (sweeps_ && ++iterations == s_.sweep_after_iterations && !std::isfinite(shared_.cost.load())) sweep(ptc);
     }
   }
+
+  // The tube sweep's findings, when it ran to the end.
+  const std::optional<SweepResult>& sweep_result() const { return sweep_; }
+
+  // Whether this search runs the tube sweep (one of them does).
+  void set_sweeps(bool on) { sweeps_ = on; }
 
   // How far from the target the needle trees got (mm).
   double extent() const { return extent_; }
@@ -121,6 +132,24 @@ class BackwardSearch {
     add_node(root);
     ++counters_["roots"];
     if (aim) straight_to_b(int(nodes_.size()) - 1, *aim);
+  }
+
+  // The tube sweep (planner/sweep.hpp) as a last resort: the first verified plan it finds is
+  // offered; the trees go on growing after it, toward cheaper plans.
+  void sweep(const ompl::base::PlannerTerminationCondition& ptc) {
+    ++counters_["sweeps"];
+    const auto t0 = std::chrono::steady_clock::now();
+    SweepResult res = sweep_tubes(
+        env_, region_, kind_, req_.target, s_.sweep_angle_deg,
+        [&](const SweepCandidate& c) {
+          ++counters_["sweep_candidates"];
+          const double now = std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
+          shared_.offer(env_, req_, c.needle, c.tube, c.cost, now, counters_);
+          return std::isfinite(shared_.cost.load());
+        },
+        [&] { return ptc() || shared_.stop.load(std::memory_order_relaxed); });
+    counters_["sweep_ms"] = long(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+    if (res.complete) sweep_ = std::move(res);
   }
 
   // Better than the paper (Pr_shot): one needle arc from the target and a straight tube from its
@@ -533,6 +562,8 @@ class BackwardSearch {
   std::vector<std::optional<Arc>> best_turn_;  // aim_from's scratch: per cylinder
   std::vector<Arc> candidates_;
   std::map<std::string, long> counters_;
+  bool sweeps_ = false;
+  std::optional<SweepResult> sweep_;
   double extent_ = 0;
   std::chrono::steady_clock::time_point start_;
 };
@@ -557,6 +588,7 @@ Plan plan_backward(const Environment& env, const PlanRequest& req) {
   for (int i = 0; i < n; ++i)
     searches.push_back(std::make_unique<BackwardSearch>(env, req, region, std::uint32_t(req.settings.seed) + 7919u * std::uint32_t(i),
                                                         shared, spheres));
+  searches[0]->set_sweeps(req.settings.tube_sweep && req.settings.aim_tubes);
   if (n == 1) {
     searches[0]->run(ptc, 0, start);
   } else {
@@ -583,7 +615,10 @@ Plan plan_backward(const Environment& env, const PlanRequest& req) {
   } else {
     out.id = req.id;
     out.target = req.target;
-    out.details["reason"] = diagnose_miss(env, req.target, counters, extent, shared.last_violation);
+    // The sweep's account when it ran to the end, the trees' otherwise.
+    const auto& swept = searches[0]->sweep_result();
+    out.details["reason"] = swept && !shared.found ? swept->explain(env) + (shared.last_violation.empty() ? "" : "; a plan failed verification (" + shared.last_violation + ")")
+                                                   : diagnose_miss(env, req.target, counters, extent, shared.last_violation);
     if (!shared.last_violation.empty()) out.details["last_violation"] = shared.last_violation;
   }
   out.planning_time_s = elapsed;

@@ -16,7 +16,10 @@ struct Settings {
   double pr_bias = 0.1;              // Pr_bias: sample from B's cylinders
   bool geometric_constraints = true; // Fig. 6 sample rejection
   bool aim_tubes = true;             // aim piercing tubes at B (not in the paper)
-  double pr_shot = 0.2;              // with aim_tubes: one-arc shots from the target to B
+  double pr_shot = 0.5;              // with aim_tubes: one-arc shots from the target to B
+  bool tube_sweep = true;            // with aim_tubes: sweep B's tubes when the trees find nothing (planner/sweep.hpp)
+  std::int64_t sweep_after_iterations = 20000;  // of the first search, before the sweep
+  double sweep_angle_deg = 2.0;      // the sweep's spacing of tube directions
   bool tube_avoids_fissures = false; // the tube's obstacles include the fissures (the paper: vessels only)
   double forward_start_timeout_s = 3.0;  // forward planner: give up on a start after this
   double target_margin_mm = 0;       // extra clearance required at the target

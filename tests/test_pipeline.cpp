@@ -10,6 +10,10 @@
 #include <thread>
 
 #include "core/json.hpp"
+#include "planner/plan.hpp"
+#include "planner/sweep.hpp"
+#include "planner/targets.hpp"
+#include "planner/verify.hpp"
 #include "tests/helpers.hpp"
 
 using namespace lungplan;
@@ -220,6 +224,69 @@ TEST(PlanCli, OneThreadAndASeedReplayTheSamePlans) {
   bool differs = other.size() != first.size();
   for (const auto& [id, stages] : other) differs = differs || !first.count(id) || first.at(id) != stages;
   EXPECT_TRUE(differs) << "another seed gave the very same plans";
+}
+
+// The tube sweep on the small phantom: for a nodule it finds needles whose plans the verifier
+// accepts, its counts nest (every tube end within reach is a tube end), it gives the same counts
+// twice, and a point the needle cannot reach from any tube end is explained as such.
+TEST(PlanSweep, FindsVerifiedPlansAndExplainsWhatItCannotReach) {
+  TempDir dir("sweep");
+  ASSERT_EQ(test::run_tool("lungplan", "run " + small_run(dir) + " --until reach").exit_code, 0);
+  const auto env = planner::Environment::load(dir / "ws", RobotSettings{});
+  const auto targets = planner::read_targets_csv(dir / "ws/phantom/targets.csv", "LPS");
+  int planned = 0;
+  for (const auto& t : targets) {
+    if (!env.target_problem(t.lps, 0).empty()) continue;
+    const int region = env.region_at(t.lps);
+    int candidates = 0, valid = 0;
+    const auto run = [&] {
+      return planner::sweep_tubes(env, region, planner::CostKind::risk, t.lps, 3.0,
+                                  [&](const planner::SweepCandidate& c) {
+                                    ++candidates;
+                                    const auto plan = planner::assemble(env, t.id, t.lps, c.needle, c.tube);
+                                    const auto verdict = planner::verify_in_env(env, plan);
+                                    valid += verdict.ok;
+                                    if (!verdict.ok) ADD_FAILURE() << t.id << ": " << verdict.violations.front();
+                                    return candidates >= 5;
+                                  },
+                                  [] { return false; });
+    };
+    const auto res = run();
+    EXPECT_LE(res.within_reach, res.tube_ends);
+    EXPECT_LE(res.tube_ends, res.tubes * 100);
+    if (candidates > 0) {
+      ++planned;
+      EXPECT_EQ(valid, candidates) << t.id << ": every needle the sweep passes on makes a valid plan";
+    } else {
+      EXPECT_TRUE(res.complete);
+      EXPECT_FALSE(res.explain(env).empty());
+    }
+    candidates = valid = 0;
+    const auto again = run();
+    EXPECT_EQ(again.tubes, res.tubes);
+    EXPECT_EQ(again.tube_ends, res.tube_ends);
+    EXPECT_EQ(again.needles_checked, res.needles_checked);
+  }
+  EXPECT_GT(planned, 0) << "the sweep planned none of the phantom's nodules";
+  // With a needle of 5 mm the tube ends lie beyond its reach (for a target with tube ends), and
+  // the explanation says so.
+  RobotSettings stiff;
+  stiff.needle_max_length_mm = 5.0;
+  const auto env2 = planner::Environment::load(dir / "ws", stiff);
+  int explained = 0;
+  for (const auto& t : targets) {
+    if (!env2.target_problem(t.lps, 0).empty()) continue;
+    const auto res = planner::sweep_tubes(env2, env2.region_at(t.lps), planner::CostKind::risk, t.lps, 3.0,
+                                          [](const planner::SweepCandidate&) { return true; }, [] { return false; });
+    EXPECT_TRUE(res.complete);
+    if (res.tips == 0) {
+      EXPECT_NE(res.explain(env2).find("no cylinder of B"), std::string::npos) << res.explain(env2);
+    } else if (res.tube_ends > 0 && res.within_reach == 0) {
+      ++explained;
+      EXPECT_NE(res.explain(env2).find("within the needle's reach even with no obstacles"), std::string::npos) << res.explain(env2);
+    }
+  }
+  EXPECT_GT(explained, 0);
 }
 
 // The "the Med-MPD nodule targets are planned too": Patient1's nodule lies 92 mm from B,

@@ -1,0 +1,52 @@
+#pragma once
+// The tube sweep (not in the paper): every piercing tube from B toward a target, on a lattice of
+// bronchoscope tips (1 mm along B's axes) and tube directions (every `angle_step_deg` within
+// theta_tube of the cylinder's axis), walked out of the airway while clear of vessels. Each point
+// where such a tube may end (inside the target's region, clear of the needle's obstacles) is a
+// needle start; the shortest needle from it to the target with no obstacles at all (a turn of the
+// minimum radius, then straight: the Dubins bound for a free final direction) says whether it is
+// within l_needle. For those that are, the planner's two one-piece needles (one arc tangent to the
+// tube; the turn then straight) are checked against the obstacles.
+//
+// It serves twice: as the backward planner's last resort for a target its trees have not reached
+// (a plan the sweep finds is verified and offered like any other), and to say why a target was
+// missed: no tube end within the needle's reach even in an empty lung is a much stronger reason
+// than "no tube reached B", and the obstacle the needles ran into names what walls the target in.
+#include <functional>
+#include <map>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "planner/environment.hpp"
+#include "planner/kinematics.hpp"
+#include "planner/search.hpp"
+
+namespace lungplan::planner {
+
+struct SweepCandidate {
+  std::vector<Pose> needle;  // from the tube's end to the target
+  TubeResult tube;
+  double cost = 0;           // needle and tube (the planner's cost)
+};
+
+struct SweepResult {
+  long tips = 0;                  // bronchoscope tips on B's axes
+  long tubes = 0;                 // tube directions walked
+  long tube_ends = 0;             // points where a tube may end and the needle start
+  long within_reach = 0;          // of those, with an obstacle-free needle of at most l_needle
+  long needles_checked = 0;
+  double shortest_needle_mm = INFINITY;  // the best obstacle-free bound over every tube end
+  std::map<std::string, long> blocked_by;  // what the checked needles ran into
+  bool complete = false;          // the whole lattice was swept (not stopped)
+  // Words for a miss's reason, from the counts above.
+  std::string explain(const Environment& env) const;
+};
+
+// Sweeps the lattice for `target` in planning region `region`. Every needle that is free of
+// obstacles and whose tube, rechecked by extend_tube, reaches B is passed to `found`; the sweep
+// stops when `found` returns true or `stop` does.
+SweepResult sweep_tubes(const Environment& env, int region, CostKind kind, const Vec3& target, double angle_step_deg,
+                        const std::function<bool(const SweepCandidate&)>& found, const std::function<bool()>& stop);
+
+}  // namespace lungplan::planner
