@@ -180,7 +180,7 @@ std::string SweepResult::explain(const Environment& env) const {
     if (v > most) most = v, worst = k;
   return "walled in: " + std::to_string(within_reach) + " tube ends are within the needle's reach, and every one-piece needle from them (" +
          std::to_string(needles_checked) + " checked) runs into an obstacle, most often " + (worst.empty() ? "none" : worst) +
-         " (" + std::to_string(most) + ")";
+         " (" + std::to_string(most) + "; " + lattice + ")";
 }
 
 }  // namespace lungplan::planner
