@@ -7,8 +7,9 @@ Random targets inside the lungs (at least --margin mm beyond the collision dista
 where the workspace has lobes), R repetitions with different seeds, a time limit per run, and
 the variants: the backward planner, the forward baseline, and the backward planner without the
 B bias (pr_bias 0), without the geometric constraints and without aiming the tubes at B (the
-paper's tube along the node's tangent only), plus a probe with more one-arc shots (pr_shot 0.5,
-backward_more_shots). Runs are interleaved (target chunk by
+paper's tube along the node's tangent only; without aiming there are no shots either), each of
+these three with the share of one-arc shots the planner had before stop 14 (pr_shot 0.2) and
+compared with the backward planner at that share (backward_few_shots). Runs are interleaved (target chunk by
 chunk, every variant and seed in turn) so that a noisy machine slows all variants alike.
 
 Everything goes to --out/NAME/: targets.csv, runs.csv (one row per variant, seed and target),
@@ -38,13 +39,18 @@ import numpy as np
 VARIANTS = {
     "backward": {"planner": "backward"},
     "forward": {"planner": "forward"},
-    "backward_no_bias": {"planner": "backward", "pr_bias": 0.0},
-    "backward_no_constraints": {"planner": "backward", "geometric_constraints": False},
+    # The backward planner with the default share of one-arc shots before stop 14 (0.2 instead of
+    # 0.5): the ablation was run against it and keeps that share, so each of them leaves out one
+    # thing only.
+    "backward_few_shots": {"planner": "backward", "pr_shot": 0.2},
+    "backward_no_bias": {"planner": "backward", "pr_shot": 0.2, "pr_bias": 0.0},
+    "backward_no_constraints": {"planner": "backward", "pr_shot": 0.2, "geometric_constraints": False},
     "backward_no_aim": {"planner": "backward", "aim_tubes": False},
-    # Not an ablation: a probe of a larger share of one-arc shots than the default 0.2.
-    "backward_more_shots": {"planner": "backward", "pr_shot": 0.5},
 }
-PROBES = {"backward_more_shots"}  # variants a default run leaves out
+# What each variant is compared with (the backward planner unless named here).
+REFERENCE = {"backward_no_bias": "backward_few_shots", "backward_no_constraints": "backward_few_shots",
+             "backward_no_aim": "backward_few_shots"}
+PROBES = set()  # variants a default run leaves out
 RUN_FIELDS = ["variant", "seed", "target", "region", "status", "found", "time_to_first_plan_s", "cost",
               "planning_time_s", "history", "reason"]
 
@@ -264,25 +270,26 @@ def analyse(rows, variants, seeds, target_ids, time_limit):
     def found(v, s, t):
         return by.get((v, s, t), {}).get("found") in ("1", 1)
 
-    # Pairwise against the backward planner: time to first plan on the runs both solved.
+    # Pairwise against the reference (the backward planner unless REFERENCE names another): time to
+    # first plan on the runs both solved.
     res["pairs"] = {}
-    if "backward" in variants:
-        for v in variants:
-            if v == "backward":
-                continue
-            both = [(s, t) for s in seeds for t in target_ids if found("backward", s, t) and found(v, s, t)]
-            tb = [float(by[("backward", s, t)]["time_to_first_plan_s"]) for s, t in both]
-            to = [float(by[(v, s, t)]["time_to_first_plan_s"]) for s, t in both]
-            sb = set(res["variants"]["backward"]["solved_targets"])
-            so = set(res["variants"][v]["solved_targets"])
-            res["pairs"][v] = {"runs_both_solved": len(both),
-                               "backward_mean_s": mean_or_none(tb), "other_mean_s": mean_or_none(to),
-                               "backward_median_s": statistics.median(tb) if tb else None,
-                               "other_median_s": statistics.median(to) if to else None,
-                               "factor_mean": (mean_or_none(to) / mean_or_none(tb)) if tb and mean_or_none(tb) > 0 else None,
-                               "backward_final_cost_mean": mean_or_none([float(by[("backward", s, t)]["cost"]) for s, t in both]),
-                               "other_final_cost_mean": mean_or_none([float(by[(v, s, t)]["cost"]) for s, t in both]),
-                               "solved_only_by_other": sorted(so - sb), "solved_only_by_backward": sorted(sb - so)}
+    for v in variants:
+        ref = REFERENCE.get(v, "backward")
+        if v == ref or ref not in variants:
+            continue
+        both = [(s, t) for s in seeds for t in target_ids if found(ref, s, t) and found(v, s, t)]
+        tb = [float(by[(ref, s, t)]["time_to_first_plan_s"]) for s, t in both]
+        to = [float(by[(v, s, t)]["time_to_first_plan_s"]) for s, t in both]
+        sb = set(res["variants"][ref]["solved_targets"])
+        so = set(res["variants"][v]["solved_targets"])
+        res["pairs"][v] = {"reference": ref, "runs_both_solved": len(both),
+                           "backward_mean_s": mean_or_none(tb), "other_mean_s": mean_or_none(to),
+                           "backward_median_s": statistics.median(tb) if tb else None,
+                           "other_median_s": statistics.median(to) if to else None,
+                           "factor_mean": (mean_or_none(to) / mean_or_none(tb)) if tb and mean_or_none(tb) > 0 else None,
+                           "backward_final_cost_mean": mean_or_none([float(by[(ref, s, t)]["cost"]) for s, t in both]),
+                           "other_final_cost_mean": mean_or_none([float(by[(v, s, t)]["cost"]) for s, t in both]),
+                           "solved_only_by_other": sorted(so - sb), "solved_only_by_backward": sorted(sb - so)}
     # Average cost over time (Fig. 8b) on the runs whose target every variant solved with the same
     # seed, from the moment each run has a plan.
     grid = [time_limit * i / 100 for i in range(1, 101)]
@@ -322,7 +329,7 @@ def plots(out, name, grid, succ, cost_curves, variants):
         return []
     colours = {"backward": "tab:blue", "forward": "tab:red", "backward_no_bias": "tab:orange",
                "backward_no_constraints": "tab:green", "backward_no_aim": "tab:purple",
-               "backward_more_shots": "tab:brown"}
+               "backward_few_shots": "tab:brown"}
     fig, ax = plt.subplots(figsize=(6, 4))
     for v in variants:
         per = succ[v]
@@ -461,11 +468,12 @@ def report(runner):
                   f"{', '.join('-' if x is None else str(x) for x in r['successes_per_seed'])} | {fmt(r['time_to_first_mean_s'], 3)} | "
                   f"{fmt(r['time_to_first_median_s'], 3)} | {fmt(r['common_first_cost_mean'], 3)} | "
                   f"{fmt(r['common_final_cost_mean'], 3)} |")
-    md += ["", "Against the backward planner, on the runs (target and seed) both solved:", "",
-           "| variant | runs both solved | backward mean (s) | variant mean (s) | factor (mean) | backward median (s) | variant median (s) | final cost, backward | final cost, variant | targets only the variant solved |",
-           "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
+    md += ["", "Against the backward planner (the ablation: against it with the shots it had before stop 14), on "
+               "the runs (target and seed) both solved:", "",
+           "| variant | against | runs both solved | reference mean (s) | variant mean (s) | factor (mean) | reference median (s) | variant median (s) | final cost, reference | final cost, variant | targets only the variant solved |",
+           "| --- | --- | --- | --- | --- | --- | --- | --- | --- | --- | --- |"]
     for v, p in res["pairs"].items():
-        md.append(f"| {v} | {p['runs_both_solved']} | {fmt(p['backward_mean_s'], 3)} | {fmt(p['other_mean_s'], 3)} | "
+        md.append(f"| {v} | {p['reference']} | {p['runs_both_solved']} | {fmt(p['backward_mean_s'], 3)} | {fmt(p['other_mean_s'], 3)} | "
                   f"{fmt(p['factor_mean'], 1)} | {fmt(p['backward_median_s'], 3)} | {fmt(p['other_median_s'], 3)} | "
                   f"{fmt(p['backward_final_cost_mean'], 3)} | {fmt(p['other_final_cost_mean'], 3)} | "
                   f"{', '.join(p['solved_only_by_other']) or 'none'} |")
@@ -506,7 +514,7 @@ def main():
     ap.add_argument("--threads", type=int, default=2, help="planner threads (default 2)")
     ap.add_argument("--chunk", type=int, default=5, help="targets per planner call (default 5)")
     ap.add_argument("--variants", default=",".join(v for v in VARIANTS if v not in PROBES),
-                    help="comma-separated (default: all but the probes: " + ", ".join(PROBES) + ")")
+                    help="comma-separated (default: all of " + ", ".join(v for v in VARIANTS if v not in PROBES) + ")")
     ap.add_argument("--report-only", action="store_true", help="only redo the analysis from runs.csv")
     ap.add_argument("--redo", default="", help="comma-separated variants whose earlier runs are dropped and run again "
                     "(after a change to the planner)")
