@@ -172,7 +172,9 @@ std::string SweepResult::explain(const Environment& env) const {
   if (tube_ends == 0) return "no piercing tube from B ends inside the target's region clear of obstacles (" + lattice + ")";
   if (within_reach == 0)
     return "no tube end lies within the needle's reach even with no obstacles: the shortest needle would be " +
-           (std::isfinite(shortest_needle_mm) ? mm(shortest_needle_mm) + " mm" : std::string("a loop")) + " (l_needle " +
+           (std::isfinite(shortest_needle_mm) ? mm(shortest_needle_mm) + " mm"
+                                            : std::string("a loop: from every tube end the target lies inside the needle's "
+                                                          "turning circle or behind it")) + " (l_needle " +
            mm(robot.needle_max_length_mm) + " mm; " + std::to_string(tube_ends) + " tube ends, " + lattice + ")";
   std::string worst;
   long most = 0;
