@@ -105,7 +105,19 @@ SweepResult sweep_tubes(const Environment& env, int region, CostKind kind, const
           if (env.region_at(p) != region || !env.needle_free(region, p)) continue;
           ++r.tube_ends;
           const auto tts = turn_toward(p, d, target, r_min);
-          if (!tts) continue;
+          if (!tts) {
+            // Inside the turning circle on the target's side the shortest needle turns away and
+            // back (two arcs), at least as long as the straight distance; elsewhere (behind, a
+            // turn of more than half a circle) it is longer than any needle.
+            const Vec3 v = target - p, w = v - v.dot(d) * d;
+            const bool inside = w.norm() > 1e-9 && (target - (p + r_min * w.normalized())).norm() < r_min;
+            if (!inside) continue;
+            r.shortest_needle_mm = std::min(r.shortest_needle_mm, v.norm());
+            if (v.norm() > l_needle) continue;
+            ++r.within_reach;
+            ++r.two_arcs_only;  // no one-piece needle reaches it; the sweep does not try two arcs
+            continue;
+          }
           const double bound = tts->arc.length + tts->straight;
           r.shortest_needle_mm = std::min(r.shortest_needle_mm, bound);
           if (bound > l_needle) continue;
@@ -172,15 +184,19 @@ std::string SweepResult::explain(const Environment& env) const {
   if (tube_ends == 0) return "no piercing tube from B ends inside the target's region clear of obstacles (" + lattice + ")";
   if (within_reach == 0)
     return "no tube end lies within the needle's reach even with no obstacles: the shortest needle would be " +
-           (std::isfinite(shortest_needle_mm) ? mm(shortest_needle_mm) + " mm"
-                                            : std::string("a loop: from every tube end the target lies inside the needle's "
-                                                          "turning circle or behind it")) + " (l_needle " +
-           mm(robot.needle_max_length_mm) + " mm; " + std::to_string(tube_ends) + " tube ends, " + lattice + ")";
+           (std::isfinite(shortest_needle_mm) ? "at least " + mm(shortest_needle_mm) + " mm"
+                                            : std::string("longer than half a circle of the minimum radius")) +
+           " (l_needle " + mm(robot.needle_max_length_mm) + " mm; " + std::to_string(tube_ends) + " tube ends, " + lattice + ")";
+  if (within_reach == two_arcs_only)
+    return "every one of the " + std::to_string(within_reach) +
+           " tube ends within the needle's reach has the target inside the needle's turning circle: only a needle of two "
+           "or more arcs (turning away, then back) could reach it, which the sweep does not try (" + lattice + ")";
   std::string worst;
   long most = 0;
   for (const auto& [k, v] : blocked_by)
     if (v > most) most = v, worst = k;
-  return "walled in: " + std::to_string(within_reach) + " tube ends are within the needle's reach, and every one-piece needle from them (" +
+  const std::string two = two_arcs_only ? " (" + std::to_string(two_arcs_only) + " of them only for a needle of two or more arcs)" : "";
+  return "walled in: " + std::to_string(within_reach) + " tube ends are within the needle's reach" + two + ", and every one-piece needle from them (" +
          std::to_string(needles_checked) + " checked) runs into an obstacle, most often " + (worst.empty() ? "none" : worst) +
          " (" + std::to_string(most) + "; " + lattice + ")";
 }

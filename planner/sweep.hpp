@@ -3,9 +3,10 @@
 // bronchoscope tips (1 mm along B's axes) and tube directions (every `angle_step_deg` within
 // theta_tube of the cylinder's axis), walked out of the airway while clear of vessels. Each point
 // where such a tube may end (inside the target's region, clear of the needle's obstacles) is a
-// needle start; the shortest needle from it to the target with no obstacles at all (a turn of the
-// minimum radius, then straight: the Dubins bound for a free final direction) says whether it is
-// within l_needle. For those that are, the planner's two one-piece needles (one arc tangent to the
+// needle start; a lower bound on the shortest needle from it to the target with no obstacles at
+// all says whether it is within l_needle: the turn of the minimum radius then straight (the
+// Dubins path for a free final direction), or, for a target inside that turning circle (reached
+// only by turning away and back), the straight distance. For those that are, the planner's two one-piece needles (one arc tangent to the
 // tube; the turn then straight) are checked against the obstacles.
 //
 // It serves twice: as the backward planner's last resort for a target its trees have not reached
@@ -35,6 +36,7 @@ struct SweepResult {
   long tubes = 0;                 // tube directions walked
   long tube_ends = 0;             // points where a tube may end and the needle start
   long within_reach = 0;          // of those, with an obstacle-free needle of at most l_needle
+  long two_arcs_only = 0;         // of those, with the target inside the needle's turning circle
   long needles_checked = 0;
   double shortest_needle_mm = INFINITY;  // the best obstacle-free bound over every tube end
   std::map<std::string, long> blocked_by;  // what the checked needles ran into
