@@ -268,8 +268,8 @@ TEST(PlanSweep, FindsVerifiedPlansAndExplainsWhatItCannotReach) {
     EXPECT_EQ(again.needles_checked, res.needles_checked);
   }
   EXPECT_GT(planned, 0) << "the sweep planned none of the phantom's nodules";
-  // With a needle of 5 mm the tube ends lie beyond its reach (for a target with tube ends), and
-  // the explanation says so.
+  // With a needle of 5 mm the tube ends lie beyond its reach, or only a needle turning away and
+  // back could serve the few close by, and the explanation says so.
   RobotSettings stiff;
   stiff.needle_max_length_mm = 5.0;
   const auto env2 = planner::Environment::load(dir / "ws", stiff);
@@ -284,7 +284,12 @@ TEST(PlanSweep, FindsVerifiedPlansAndExplainsWhatItCannotReach) {
     } else if (res.tube_ends > 0 && res.within_reach == 0) {
       ++explained;
       EXPECT_NE(res.explain(env2).find("within the needle's reach even with no obstacles"), std::string::npos) << res.explain(env2);
+    } else if (res.within_reach > 0 && res.within_reach == res.two_arcs_only) {
+      // A tube passing close by, with the target inside the needle's turning circle.
+      ++explained;
+      EXPECT_NE(res.explain(env2).find("two or more arcs"), std::string::npos) << res.explain(env2);
     }
+    EXPECT_LE(res.two_arcs_only, res.within_reach);
   }
   EXPECT_GT(explained, 0);
 }
