@@ -70,13 +70,12 @@ class BackwardSearch {
     start_ = start;
     (void)t0_offset;
     add_root();
-    long iterations = 0;
     while (!ptc() && !shared_.stop.load(std::memory_order_relaxed)) {
-      ++counters_["iterations"];
+      const long iterations = ++counters_["iterations"];
       step();
       // The first search (so that one thread stays deterministic) sweeps the tubes once when the
       // trees have found nothing after a while: counted in iterations, not seconds.
-      if (sweeps_ && ++iterations == s_.sweep_after_iterations && !std::isfinite(shared_.cost.load())) sweep(ptc);
+      if (sweeps_ && iterations == s_.sweep_after_iterations && !std::isfinite(shared_.cost.load())) sweep(ptc);
     }
   }
 
@@ -617,7 +616,7 @@ Plan plan_backward(const Environment& env, const PlanRequest& req) {
     out.target = req.target;
     // The sweep's account when it ran to the end, the trees' otherwise.
     const auto& swept = searches[0]->sweep_result();
-    out.details["reason"] = swept && !shared.found ? swept->explain(env) + (shared.last_violation.empty() ? "" : "; a plan failed verification (" + shared.last_violation + ")")
+    out.details["reason"] = swept ? swept->explain(env) + (shared.last_violation.empty() ? "" : "; a plan failed verification (" + shared.last_violation + ")")
                                                    : diagnose_miss(env, req.target, counters, extent, shared.last_violation);
     if (!shared.last_violation.empty()) out.details["last_violation"] = shared.last_violation;
   }
