@@ -66,6 +66,72 @@ std::optional<TurnThenStraight> turn_toward(const Vec3& p, const Vec3& d, const 
   return out;
 }
 
+double shortest_needle(const Pose& from, const Vec3& x, double r) {
+  if (const auto tts = turn_toward(from.p, from.t, x, r)) return tts->arc.length + tts->straight;
+  const Vec3 v = x - from.p;
+  const double a = v.dot(from.t), h = (v - a * from.t).norm();
+  if (h < 1e-9 || a * a + (h - r) * (h - r) >= r * r) return INFINITY;  // behind, not inside
+  // In the plane (a along the tangent, h toward x): after turning away by q the returning circle's
+  // centre is (2r sin q, r (2 cos q - 1)); x lies on it where a sin q + (h + r) cos q = K.
+  const double rho = std::hypot(a, h + r), phi = std::atan2(a, h + r), k = (rho * rho + 3 * r * r) / (4 * r);
+  const double q = phi + std::acos(std::clamp(k / rho, -1.0, 1.0));
+  const double cx = 2 * r * std::sin(q), cy = r * (2 * std::cos(q) - 1);
+  const double jx = r * std::sin(q), jy = -r * (1 - std::cos(q));  // the joint of the two arcs
+  double g = std::atan2(h - cy, a - cx) - std::atan2(jy - cy, jx - cx);  // counter-clockwise round the centre
+  while (g < 0) g += 2 * M_PI;
+  return r * (q + g);
+}
+
+std::vector<std::vector<Arc>> one_piece_needles(const Pose& from, const Vec3& x, double r_min, double max_length) {
+  std::vector<std::vector<Arc>> out;
+  const auto tts = turn_toward(from.p, from.t, x, r_min);
+  if (!tts || tts->arc.length + tts->straight > max_length) return out;
+  if (const auto one = arc_through(from.p, from.t, x, r_min); one && one->length <= max_length && one->length >= 1.0)
+    out.push_back({*one});
+  if (tts->arc.length + tts->straight >= 1.0) {
+    Arc straight;
+    straight.start = tts->arc.point(tts->arc.length);
+    straight.dir = tts->arc.tangent(tts->arc.length);
+    straight.length = tts->straight;
+    if (tts->arc.length > 1e-9)
+      out.push_back({tts->arc, straight});
+    else
+      out.push_back({straight});
+  }
+  return out;
+}
+
+std::vector<std::vector<Arc>> two_arc_needles(const Pose& from, const Vec3& x, double r_min, double max_length, int planes,
+                                              int larger) {
+  constexpr double kLeast = 2.0 * M_PI / 180.0, kLarger = 6.0 * M_PI / 180.0;
+  std::vector<std::vector<Arc>> out;
+  const Vec3 v = x - from.p, w = v - v.dot(from.t) * from.t;
+  const Vec3 away = w.norm() > 1e-9 ? Vec3(-w.normalized()) : perpendicular(from.t), side = from.t.cross(away);
+  planes = std::max(1, planes);
+  for (int k = 0; k < planes; ++k) {
+    // 0, -a, a, -2a, 2a, ... round the tangent, a = 360 / planes.
+    const double psi = 2.0 * M_PI / planes * ((k + 1) / 2) * (k % 2 ? -1 : 1);
+    Arc first;
+    first.start = from.p;
+    first.dir = from.t;
+    first.normal = std::cos(psi) * away + std::sin(psi) * side;
+    first.radius = r_min;
+    int found = 0;
+    for (double turn = kLeast; r_min * turn < max_length && found <= larger; turn += found ? kLarger : kLeast) {
+      first.length = r_min * turn;
+      auto rest = one_piece_needles({first.point(first.length), first.tangent(first.length)}, x, r_min,
+                                    max_length - first.length);
+      if (rest.empty()) continue;
+      ++found;
+      for (auto& pieces : rest) {
+        pieces.insert(pieces.begin(), first);
+        out.push_back(std::move(pieces));
+      }
+    }
+  }
+  return out;
+}
+
 bool in_funnel(const Vec3& p, const Vec3& d, const Vec3& x, double r_min, double slack) {
   const Vec3 v = x - p;
   const double along = v.dot(d);

@@ -48,6 +48,24 @@ struct TurnThenStraight {
 };
 std::optional<TurnThenStraight> turn_toward(const Vec3& p, const Vec3& d, const Vec3& x, double r);
 
+// The length of the shortest path from pose `from` to x with curvature at most 1/r (a free final
+// direction): planar, in the plane of the tangent and x, and either a turn then straight (x outside
+// the turning circle) or a turn away and a turn back of radius r ending at x (inside it), as Bui,
+// Soueres, Boissonnat and Laumond (1994) showed for Dubins paths to a point. INFINITY when the
+// turn would exceed half a circle (x behind).
+double shortest_needle(const Pose& from, const Vec3& x, double r);
+
+// Needles from a pose to x with a free final direction, each a list of pieces joined tangentially
+// (radius at least r_min, in all at most max_length and at least 1 mm long).
+// One piece: the arc through x, and the turn of radius r_min then straight.
+std::vector<std::vector<Arc>> one_piece_needles(const Pose& from, const Vec3& x, double r_min, double max_length);
+// Two arcs, for x inside the turning circle (reached only by turning away and back) or a way round
+// an obstacle: a first turn of radius r_min, in `planes` planes round the tangent (from straight
+// away from x to straight toward it), by the least angle in 2 degree steps after which a one-piece
+// needle reaches x, and by `larger` more angles 6 degrees apart; then that one-piece needle.
+std::vector<std::vector<Arc>> two_arc_needles(const Pose& from, const Vec3& x, double r_min, double max_length,
+                                              int planes = 8, int larger = 2);
+
 // Whether x can be reached from pose (p, d) by such an arc: the funnel of the needle's
 // workspace. `slack` widens it by a ball of that radius around x.
 bool in_funnel(const Vec3& p, const Vec3& d, const Vec3& x, double r_min, double slack = 0);

@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <random>
 
 #include "segmentation/segment.hpp"
 #include "skeleton/reach.hpp"
@@ -59,6 +60,28 @@ void append_arc(std::vector<Pose>& out, const Arc& a) {
   }
 }
 
+// A quick test before check_arc: sphere tracing through the needle's clearance (no point within
+// a free point's clearance of it can be in collision), so that most blocked needles cost a few
+// lookups. Returns the arc length where it met an obstacle, or a negative value when free.
+double first_blocked(const Environment& env, int region, const Arc& a) {
+  double s = 0;
+  for (;;) {
+    const double c = env.needle_clearance(region, a.point(s));
+    if (c <= 0) return s;
+    if (s >= a.length) return -1;
+    s = std::min(a.length, s + std::max(c, 0.1));
+  }
+}
+
+// A fixed shuffle of 0..n-1 (its own generator, so that the sweep does not depend on the seed).
+std::vector<std::size_t> shuffled(std::size_t n) {
+  std::vector<std::size_t> order(n);
+  for (std::size_t i = 0; i < n; ++i) order[i] = i;
+  std::mt19937_64 rng(0x5eedULL);
+  for (std::size_t i = n; i > 1; --i) std::swap(order[i - 1], order[rng() % i]);
+  return order;
+}
+
 }  // namespace
 
 SweepResult sweep_tubes(const Environment& env, int region, CostKind kind, const Vec3& target, double angle_step_deg,
@@ -75,6 +98,44 @@ SweepResult sweep_tubes(const Environment& env, int region, CostKind kind, const
   // same needle.
   constexpr int kCheckEvery = 4;
   std::vector<Pose> needle;
+  // Checks a needle of one or more pieces from tube end `start`; true when `found` takes it.
+  // `blocked` counts what the blocked ones ran into.
+  const auto try_needle = [&](const Pose& start, const std::vector<Arc>& pieces, std::map<std::string, long>& blocked,
+                              bool two_arcs) {
+    for (const auto& piece : pieces) {
+      if (piece.length <= 0) continue;
+      if (const double s = first_blocked(env, region, piece); s >= 0) {
+        ++blocked[obstacle_near(env, region, piece.point(s))];
+        return false;
+      }
+    }
+    double cost = 0;
+    for (const auto& piece : pieces) {
+      if (piece.length <= 0) continue;
+      const ArcCheck chk = check_arc(env, region, kind, piece, 0.0, piece.length);
+      if (!chk.free) {
+        ++blocked[obstacle_near(env, region, piece.point(std::min(piece.length, chk.free_to + 0.5)))];
+        return false;
+      }
+      cost += chk.cost;
+    }
+    SweepCandidate cand;
+    cand.tube = extend_tube(env, region, kind, start, z);
+    if (!cand.tube.ok) {
+      ++blocked["the tube's recheck"];
+      return false;
+    }
+    needle.clear();
+    for (const auto& piece : pieces)
+      if (piece.length > 0) append_arc(needle, piece);
+    needle.back().p = target;
+    cand.needle = needle;
+    cand.cost = cost + cand.tube.exterior_cost;
+    cand.two_arcs = two_arcs;
+    return found(cand);
+  };
+  // Tube ends for the needles of two arcs, 2 mm apart along each tube.
+  std::vector<Pose> two_arc_starts;
   for (std::size_t ci = 0; ci < b.size(); ++ci) {
     if (!useful[ci]) continue;
     const auto& cyl = b[ci];
@@ -93,7 +154,7 @@ SweepResult sweep_tubes(const Environment& env, int region, CostKind kind, const
         if ((to_target - along * d).norm() > l_needle || to_target.dot(d) < 0) continue;
         ++r.tubes;
         bool out_of_airway = false;
-        int ends_on_tube = 0;
+        int ends_on_tube = 0, reachable_on_tube = 0;
         for (double s = z; s <= l_tube + 1e-9; s += z) {
           const Vec3 p = tip + s * d;
           if (env.in_airway(p)) {
@@ -104,71 +165,41 @@ SweepResult sweep_tubes(const Environment& env, int region, CostKind kind, const
           if (!env.tube_free(p)) break;
           if (env.region_at(p) != region || !env.needle_free(region, p)) continue;
           ++r.tube_ends;
-          const auto tts = turn_toward(p, d, target, r_min);
-          if (!tts) {
-            // Inside the turning circle on the target's side the shortest needle turns away and
-            // back (two arcs), at least as long as the straight distance; elsewhere (behind, a
-            // turn of more than half a circle) it is longer than any needle.
-            const Vec3 v = target - p, w = v - v.dot(d) * d;
-            const bool inside = w.norm() > 1e-9 && (target - (p + r_min * w.normalized())).norm() < r_min;
-            if (!inside) continue;
-            r.shortest_needle_mm = std::min(r.shortest_needle_mm, v.norm());
-            if (v.norm() > l_needle) continue;
-            ++r.within_reach;
-            ++r.two_arcs_only;  // no one-piece needle reaches it; the sweep does not try two arcs
-            continue;
-          }
-          const double bound = tts->arc.length + tts->straight;
+          // The shortest needle with no obstacles at all (turning away and back when the target
+          // lies inside the turning circle) says whether the target is within reach from here.
+          const double bound = shortest_needle({p, d}, target, r_min);
           r.shortest_needle_mm = std::min(r.shortest_needle_mm, bound);
           if (bound > l_needle) continue;
           ++r.within_reach;
+          if (reachable_on_tube++ % kCheckEvery == 0) two_arc_starts.push_back({p, d});
+          if (!turn_toward(p, d, target, r_min)) {
+            ++r.two_arcs_only;
+            continue;
+          }
           if (ends_on_tube++ % kCheckEvery != 0) continue;
           // The two one-piece needles: an arc tangent to the tube, or the turn then straight.
-          std::optional<Arc> arcs[2][2];
-          if (const auto one = arc_through(p, d, target, r_min); one && one->length <= l_needle && one->length >= 1.0) arcs[0][0] = *one;
-          if (bound >= 1.0) {
-            Arc straight;
-            straight.start = tts->arc.point(tts->arc.length);
-            straight.dir = tts->arc.tangent(tts->arc.length);
-            straight.length = tts->straight;
-            if (tts->arc.length > 1e-9) arcs[1][0] = tts->arc;
-            arcs[1][1] = straight;
-          }
-          for (const auto& pieces : arcs) {
-            if (!pieces[0] && !pieces[1]) continue;
+          for (const auto& pieces : one_piece_needles({p, d}, target, r_min, l_needle)) {
             ++r.needles_checked;
-            double cost = 0;
-            bool free = true;
-            for (const auto& piece : pieces) {
-              if (!piece || piece->length <= 0) continue;
-              const ArcCheck chk = check_arc(env, region, kind, *piece, 0.0, piece->length);
-              if (!chk.free) {
-                ++r.blocked_by[obstacle_near(env, region, piece->point(std::min(piece->length, chk.free_to + 0.5)))];
-                free = false;
-                break;
-              }
-              cost += chk.cost;
-            }
-            if (!free) continue;
-            SweepCandidate cand;
-            cand.tube = extend_tube(env, region, kind, {p, d}, z);
-            if (!cand.tube.ok) {
-              ++r.blocked_by["the tube's recheck"];
-              continue;
-            }
-            needle.clear();
-            for (const auto& piece : pieces)
-              if (piece && piece->length > 0) append_arc(needle, *piece);
-            needle.back().p = target;
-            cand.needle = needle;
-            cand.cost = cost + cand.tube.exterior_cost;
-            if (found(cand)) return r;
+            if (try_needle({p, d}, pieces, r.blocked_by, false)) return r;
           }
         }
       }
     }
   }
   r.complete = true;
+  // Needles of two arcs (two_arc_needles). Tube ends are taken in a fixed shuffled order, so that
+  // a stop part way leaves them sampled across the whole lattice rather than from the first
+  // cylinders only.
+  r.two_arc_starts = long(two_arc_starts.size());
+  for (const std::size_t i : shuffled(two_arc_starts.size())) {
+    if (stop()) return r;
+    ++r.two_arc_starts_tried;
+    for (const auto& pieces : two_arc_needles(two_arc_starts[i], target, r_min, l_needle)) {
+      ++r.two_arc_needles_checked;
+      if (try_needle(two_arc_starts[i], pieces, r.two_arc_blocked_by, true)) return r;
+    }
+  }
+  r.two_arcs_complete = true;
   return r;
 }
 
@@ -187,18 +218,28 @@ std::string SweepResult::explain(const Environment& env) const {
            (std::isfinite(shortest_needle_mm) ? "at least " + mm(shortest_needle_mm) + " mm"
                                             : std::string("longer than half a circle of the minimum radius")) +
            " (l_needle " + mm(robot.needle_max_length_mm) + " mm; " + std::to_string(tube_ends) + " tube ends, " + lattice + ")";
+  const auto most_often = [](const std::map<std::string, long>& blocked) {
+    std::string worst;
+    long most = 0;
+    for (const auto& [k, v] : blocked)
+      if (v > most) most = v, worst = k;
+    return worst.empty() ? std::string("none") : worst + " (" + std::to_string(most) + ")";
+  };
+  std::string out = "walled in: " + std::to_string(within_reach) + " tube ends are within the needle's reach";
   if (within_reach == two_arcs_only)
-    return "every one of the " + std::to_string(within_reach) +
-           " tube ends within the needle's reach has the target inside the needle's turning circle: only a needle of two "
-           "or more arcs (turning away, then back) could reach it, which the sweep does not try (" + lattice + ")";
-  std::string worst;
-  long most = 0;
-  for (const auto& [k, v] : blocked_by)
-    if (v > most) most = v, worst = k;
-  const std::string two = two_arcs_only ? " (" + std::to_string(two_arcs_only) + " of them only for a needle of two or more arcs)" : "";
-  return "walled in: " + std::to_string(within_reach) + " tube ends are within the needle's reach" + two + ", and every one-piece needle from them (" +
-         std::to_string(needles_checked) + " checked) runs into an obstacle, most often " + (worst.empty() ? "none" : worst) +
-         " (" + std::to_string(most) + "; " + lattice + ")";
+    out += ", all with the target inside the needle's turning circle, so that only a needle of two or more arcs (turning away, then back) reaches it";
+  else
+    out += (two_arcs_only ? " (" + std::to_string(two_arcs_only) + " of them only for a needle of two or more arcs)" : std::string()) +
+           ", and every one-piece needle from them (" + std::to_string(needles_checked) +
+           " checked) runs into an obstacle, most often " + most_often(blocked_by);
+  if (two_arc_starts_tried > 0) {
+    out += "; every needle of two arcs (" + std::to_string(two_arc_needles_checked) + " checked, from " +
+           (two_arcs_complete ? "all " + std::to_string(two_arc_starts) + " tube ends 2 mm apart"
+                              : std::to_string(two_arc_starts_tried) + " of " + std::to_string(two_arc_starts) +
+                                    " tube ends 2 mm apart before the time ran out") +
+           ") runs into an obstacle, most often " + most_often(two_arc_blocked_by);
+  }
+  return out + " (" + lattice + ")";
 }
 
 }  // namespace lungplan::planner

@@ -3,11 +3,15 @@
 // bronchoscope tips (1 mm along B's axes) and tube directions (every `angle_step_deg` within
 // theta_tube of the cylinder's axis), walked out of the airway while clear of vessels. Each point
 // where such a tube may end (inside the target's region, clear of the needle's obstacles) is a
-// needle start; a lower bound on the shortest needle from it to the target with no obstacles at
-// all says whether it is within l_needle: the turn of the minimum radius then straight (the
-// Dubins path for a free final direction), or, for a target inside that turning circle (reached
-// only by turning away and back), the straight distance. For those that are, the planner's two one-piece needles (one arc tangent to the
-// tube; the turn then straight) are checked against the obstacles.
+// needle start; the shortest needle from it to the target with no obstacles at all
+// (shortest_needle: the turn of the minimum radius then straight, or, for a target inside that
+// turning circle, the turn away and the turn back) says whether it is within l_needle. For those
+// that are, the planner's two
+// one-piece needles (one arc tangent to the tube; the turn then straight) are checked against the
+// obstacles. When none is free, needles of two arcs follow from the same ends (2 mm apart along a
+// tube): a first turn of the minimum radius, in eight planes round the tube's axis, by the least
+// angle after which a one-piece needle reaches the target and by two larger angles, then that
+// one-piece needle. They serve targets inside the turning circle and ways round an obstacle.
 //
 // It serves twice: as the backward planner's last resort for a target its trees have not reached
 // (a plan the sweep finds is verified and offered like any other), and to say why a target was
@@ -29,6 +33,7 @@ struct SweepCandidate {
   std::vector<Pose> needle;  // from the tube's end to the target
   TubeResult tube;
   double cost = 0;           // needle and tube (the planner's cost)
+  bool two_arcs = false;     // from the sweep's second part (a turn, then a one-piece needle)
 };
 
 struct SweepResult {
@@ -40,7 +45,12 @@ struct SweepResult {
   long needles_checked = 0;
   double shortest_needle_mm = INFINITY;  // the best obstacle-free bound over every tube end
   std::map<std::string, long> blocked_by;  // what the checked needles ran into
-  bool complete = false;          // the whole lattice was swept (not stopped)
+  bool complete = false;          // the whole lattice was swept for one-piece needles (not stopped)
+  long two_arc_starts = 0;        // tube ends within reach that the needles of two arcs start from
+  long two_arc_starts_tried = 0;  // of those, tried before the sweep stopped
+  long two_arc_needles_checked = 0;
+  std::map<std::string, long> two_arc_blocked_by;
+  bool two_arcs_complete = false;  // every such tube end was tried
   // Words for a miss's reason, from the counts above.
   std::string explain(const Environment& env) const;
 };

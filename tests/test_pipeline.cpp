@@ -226,28 +226,32 @@ TEST(PlanCli, OneThreadAndASeedReplayTheSamePlans) {
   EXPECT_TRUE(differs) << "another seed gave the very same plans";
 }
 
-// The tube sweep on the small phantom: for a nodule it finds needles whose plans the verifier
-// accepts, its counts nest (every tube end within reach is a tube end), it gives the same counts
+// The tube sweep on the small phantom: for a nodule it finds needles (of one arc and of two) whose
+// plans the verifier accepts, its counts nest (every tube end within reach is a tube end), it gives the same counts
 // twice, and a point the needle cannot reach from any tube end is explained as such.
 TEST(PlanSweep, FindsVerifiedPlansAndExplainsWhatItCannotReach) {
   TempDir dir("sweep");
   ASSERT_EQ(test::run_tool("lungplan", "run " + small_run(dir) + " --until reach").exit_code, 0);
   const auto env = planner::Environment::load(dir / "ws", RobotSettings{});
   const auto targets = planner::read_targets_csv(dir / "ws/phantom/targets.csv", "LPS");
-  int planned = 0;
+  int planned = 0, two_arcs = 0;
   for (const auto& t : targets) {
     if (!env.target_problem(t.lps, 0).empty()) continue;
     const int region = env.region_at(t.lps);
-    int candidates = 0, valid = 0;
+    int candidates = 0, valid = 0, one_piece = 0;
+    // The first five one-piece needles are verified, the rest passed over until a needle of two
+    // arcs comes (or the sweep ends).
     const auto run = [&] {
       return planner::sweep_tubes(env, region, planner::CostKind::risk, t.lps, 3.0,
                                   [&](const planner::SweepCandidate& c) {
+                                    if (!c.two_arcs && ++one_piece > 5) return false;
                                     ++candidates;
                                     const auto plan = planner::assemble(env, t.id, t.lps, c.needle, c.tube);
                                     const auto verdict = planner::verify_in_env(env, plan);
                                     valid += verdict.ok;
                                     if (!verdict.ok) ADD_FAILURE() << t.id << ": " << verdict.violations.front();
-                                    return candidates >= 5;
+                                    two_arcs += c.two_arcs && verdict.ok;
+                                    return c.two_arcs;
                                   },
                                   [] { return false; });
     };
@@ -259,15 +263,18 @@ TEST(PlanSweep, FindsVerifiedPlansAndExplainsWhatItCannotReach) {
       EXPECT_EQ(valid, candidates) << t.id << ": every needle the sweep passes on makes a valid plan";
     } else {
       EXPECT_TRUE(res.complete);
+      EXPECT_TRUE(res.two_arcs_complete);
       EXPECT_FALSE(res.explain(env).empty());
     }
-    candidates = valid = 0;
+    candidates = valid = one_piece = 0;
     const auto again = run();
     EXPECT_EQ(again.tubes, res.tubes);
     EXPECT_EQ(again.tube_ends, res.tube_ends);
     EXPECT_EQ(again.needles_checked, res.needles_checked);
+    EXPECT_EQ(again.two_arc_needles_checked, res.two_arc_needles_checked);
   }
   EXPECT_GT(planned, 0) << "the sweep planned none of the phantom's nodules";
+  EXPECT_GT(two_arcs, 0) << "no needle of two arcs from the sweep made a valid plan";
   // With a needle of 5 mm the tube ends lie beyond its reach, or only a needle turning away and
   // back could serve the few close by, and the explanation says so.
   RobotSettings stiff;

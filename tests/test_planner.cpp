@@ -65,6 +65,71 @@ TEST(Kinematics, TurnThenStraightPointsAtTheTarget) {
   EXPECT_GT(checked, 500);
 }
 
+// Needles of two arcs and the shortest needle to a point: every piece joins the last one
+// tangentially with a radius of at least r_min and the needle ends at the point; the shortest
+// needle is no longer than any of them, agrees with a fine search over the first turn, and for a
+// point inside the turning circle (no one-piece needle) two arcs reach it within a few mm of it.
+TEST(Kinematics, TwoArcNeedlesReachPointsInsideTheTurningCircle) {
+  std::mt19937 rng(5);
+  std::normal_distribution<double> n(0, 1);
+  const double r = 100.0, l_max = 120.0;
+  int inside = 0, outside = 0;
+  for (int i = 0; i < 400; ++i) {
+    const Pose from{Vec3(n(rng), n(rng), n(rng)), Vec3(n(rng), n(rng), n(rng)).normalized()};
+    const Vec3 side = perpendicular(from.t);
+    const double ang = 0.8 * std::abs(n(rng)), rot = 6.283 * std::abs(n(rng)), dist = 10.0 + 50.0 * std::abs(n(rng));
+    const Vec3 w = std::cos(rot) * side + std::sin(rot) * from.t.cross(side);
+    const Vec3 x = from.p + dist * (std::cos(ang) * from.t + std::sin(ang) * w);
+    const double best = shortest_needle(from, x, r);
+    const bool in_circle = !turn_toward(from.p, from.t, x, r) && std::isfinite(best);
+    (in_circle ? inside : outside) += 1;
+    const auto two = two_arc_needles(from, x, r, l_max);
+    double shortest_two = INFINITY;
+    for (const auto& pieces : two) {
+      ASSERT_EQ(pieces.size() >= 2, true);
+      double length = 0;
+      Pose at = from;
+      for (const auto& piece : pieces) {
+        EXPECT_LT((piece.start - at.p).norm(), 1e-6) << i;
+        EXPECT_NEAR(piece.dir.dot(at.t), 1.0, 1e-9) << i;
+        EXPECT_GE(piece.radius, r - 1e-9);
+        at = {piece.point(piece.length), piece.tangent(piece.length)};
+        length += piece.length;
+      }
+      EXPECT_LT((at.p - x).norm(), 1e-6) << i;
+      EXPECT_LE(length, l_max + 1e-9);
+      EXPECT_GE(length, best - 1e-6) << i;
+      shortest_two = std::min(shortest_two, length);
+    }
+    for (const auto& pieces : one_piece_needles(from, x, r, l_max)) {
+      double length = 0;
+      for (const auto& piece : pieces) length += piece.length;
+      EXPECT_GE(length, best - 1e-6) << i;
+    }
+    if (!in_circle) continue;
+    EXPECT_TRUE(one_piece_needles(from, x, r, l_max).empty());
+    // A fine search over the first turn away (in the plane of the tangent and x).
+    const Vec3 v = x - from.p, away = -(v - v.dot(from.t) * from.t).normalized();
+    double fine = INFINITY;
+    for (double q = 0.0005; q < M_PI; q += 0.0005) {
+      Arc first{from.p, from.t, away, r, r * q};
+      if (const auto tts = turn_toward(first.point(first.length), first.tangent(first.length), x, r))
+        fine = std::min(fine, first.length + tts->arc.length + tts->straight);
+    }
+    // (Needles of interest are short; a long way round may turn more than the search does.)
+    if (std::min(best, fine) < 2.0 * l_max) {
+      EXPECT_NEAR(best, fine, 0.2) << i;
+    }
+    if (best < l_max - 15.0) {
+      EXPECT_LT(shortest_two, best + 10.0) << i;
+    }
+  }
+  EXPECT_GT(inside, 50);
+  EXPECT_GT(outside, 50);
+  // A point straight behind is out of any needle's reach.
+  EXPECT_FALSE(std::isfinite(shortest_needle({Vec3::Zero(), Vec3::UnitZ()}, Vec3(0, 0, -10), r)));
+}
+
 namespace {
 
 // A small world: a vertical airway, one vessel, a B cylinder in the airway, and a valid plan
