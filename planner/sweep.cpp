@@ -2,7 +2,9 @@
 
 #include <algorithm>
 #include <cmath>
+#include <queue>
 #include <random>
+#include <unordered_set>
 
 #include "segmentation/segment.hpp"
 #include "skeleton/reach.hpp"
@@ -101,7 +103,7 @@ SweepResult sweep_tubes(const Environment& env, int region, CostKind kind, const
   // Checks a needle of one or more pieces from tube end `start`; true when `found` takes it.
   // `blocked` counts what the blocked ones ran into.
   const auto try_needle = [&](const Pose& start, const std::vector<Arc>& pieces, std::map<std::string, long>& blocked,
-                              bool two_arcs) {
+                              int part) {
     for (const auto& piece : pieces) {
       if (piece.length <= 0) continue;
       if (const double s = first_blocked(env, region, piece); s >= 0) {
@@ -131,7 +133,7 @@ SweepResult sweep_tubes(const Environment& env, int region, CostKind kind, const
     needle.back().p = target;
     cand.needle = needle;
     cand.cost = cost + cand.tube.exterior_cost;
-    cand.two_arcs = two_arcs;
+    cand.part = part;
     return found(cand);
   };
   // Tube ends for the needles of two arcs, 2 mm apart along each tube.
@@ -180,7 +182,7 @@ SweepResult sweep_tubes(const Environment& env, int region, CostKind kind, const
           // The two one-piece needles: an arc tangent to the tube, or the turn then straight.
           for (const auto& pieces : one_piece_needles({p, d}, target, r_min, l_needle)) {
             ++r.needles_checked;
-            if (try_needle({p, d}, pieces, r.blocked_by, false)) return r;
+            if (try_needle({p, d}, pieces, r.blocked_by, 1)) return r;
           }
         }
       }
@@ -196,10 +198,83 @@ SweepResult sweep_tubes(const Environment& env, int region, CostKind kind, const
     ++r.two_arc_starts_tried;
     for (const auto& pieces : two_arc_needles(two_arc_starts[i], target, r_min, l_needle)) {
       ++r.two_arc_needles_checked;
-      if (try_needle(two_arc_starts[i], pieces, r.two_arc_blocked_by, true)) return r;
+      if (try_needle(two_arc_starts[i], pieces, r.two_arc_blocked_by, 2)) return r;
     }
   }
   r.two_arcs_complete = true;
+  // Needles of many pieces: a best-first search over pieces 5 mm long (straight, or of the minimum
+  // radius in sixteen planes round the tangent) from the same tube ends, ordered by the length so
+  // far plus the shortest needle from there to the target with no obstacles (a bound that never
+  // overestimates, so no needle within l_needle is pruned), each piece free of obstacles. From
+  // every pose it takes from the queue a needle is tried: its pieces, then a one-piece needle to
+  // the target. A pose in the same cell as one seen before (1 mm, and 0.09 in each component of
+  // its direction, about 5 degrees) is dropped, so the search ends when no new pose is within reach.
+  struct State {
+    Pose pose;
+    double used = 0;
+    int parent = -1;
+    Arc piece;  // from the parent's pose to this one
+  };
+  constexpr double kPiece = 5.0, kCell = 1.0, kBin = 0.09;
+  constexpr int kPlanes = 16;
+  constexpr std::size_t kMaxStates = 4'000'000;
+  std::vector<State> states;
+  using Entry = std::pair<double, int>;  // (bound, state)
+  std::priority_queue<Entry, std::vector<Entry>, std::greater<>> open;
+  std::unordered_set<std::uint64_t> seen;
+  const auto key = [](const Pose& q) {
+    const auto c = [](double x, double unit) { return std::uint64_t(std::int64_t(std::floor(x / unit)) & 0xfff); };
+    return c(q.p.x(), kCell) | c(q.p.y(), kCell) << 12 | c(q.p.z(), kCell) << 24 | c(q.t.x() + 1.0, kBin) << 36 |
+           c(q.t.y() + 1.0, kBin) << 44 | c(q.t.z() + 1.0, kBin) << 52;
+  };
+  for (const Pose& start : two_arc_starts) {
+    if (!seen.insert(key(start)).second) continue;
+    states.push_back({start, 0.0, -1, Arc{}});
+    open.push({shortest_needle(start, target, r_min), int(states.size()) - 1});
+  }
+  std::vector<Arc> chain;
+  while (!open.empty()) {
+    if (stop()) return r;
+    const int at = open.top().second;
+    open.pop();
+    ++r.lattice_states;
+    const State st = states[std::size_t(at)];
+    if (st.parent >= 0) {
+      chain.clear();
+      for (int k = at; states[std::size_t(k)].parent >= 0; k = states[std::size_t(k)].parent) chain.push_back(states[std::size_t(k)].piece);
+      std::reverse(chain.begin(), chain.end());
+      int root = at;
+      while (states[std::size_t(root)].parent >= 0) root = states[std::size_t(root)].parent;
+      for (auto& rest : one_piece_needles(st.pose, target, r_min, l_needle - st.used)) {
+        rest.insert(rest.begin(), chain.begin(), chain.end());
+        ++r.lattice_needles_checked;
+        if (try_needle(states[std::size_t(root)].pose, rest, r.lattice_blocked_by, 3)) return r;
+      }
+    }
+    if (states.size() >= kMaxStates) {
+      r.lattice_capped = true;
+      continue;
+    }
+    const Vec3 away = perpendicular(st.pose.t), side = st.pose.t.cross(away);
+    for (int k = -1; k < kPlanes; ++k) {
+      Arc piece;
+      piece.start = st.pose.p;
+      piece.dir = st.pose.t;
+      piece.length = kPiece;
+      if (k >= 0) {
+        piece.radius = r_min;
+        piece.normal = std::cos(2 * M_PI * k / kPlanes) * away + std::sin(2 * M_PI * k / kPlanes) * side;
+      }
+      const Pose next{piece.point(kPiece), piece.tangent(kPiece)};
+      const double bound = st.used + kPiece + shortest_needle(next, target, r_min);
+      if (bound > l_needle) continue;
+      if (!seen.insert(key(next)).second) continue;
+      if (first_blocked(env, region, piece) >= 0) continue;
+      states.push_back({next, st.used + kPiece, at, piece});
+      open.push({bound, int(states.size()) - 1});
+    }
+  }
+  r.lattice_complete = !r.lattice_capped;
   return r;
 }
 
@@ -239,6 +314,13 @@ std::string SweepResult::explain(const Environment& env) const {
                                     " tube ends 2 mm apart before the time ran out") +
            ") runs into an obstacle, most often " + most_often(two_arc_blocked_by);
   }
+  if (lattice_states > 0)
+    out += "; a search over needles of 5 mm pieces from those ends " +
+           std::string(lattice_complete ? "ran out of poses within reach"
+                                  : lattice_capped ? "reached its cap of poses"
+                                                   : "was stopped by the time limit") + " after " +
+           std::to_string(lattice_states) + " poses, and every needle it tried (" + std::to_string(lattice_needles_checked) +
+           ") runs into an obstacle, most often " + most_often(lattice_blocked_by);
   return out + " (" + lattice + ")";
 }
 

@@ -12,6 +12,9 @@
 // tube): a first turn of the minimum radius, in eight planes round the tube's axis, by the least
 // angle after which a one-piece needle reaches the target and by two larger angles, then that
 // one-piece needle. They serve targets inside the turning circle and ways round an obstacle.
+// Last, a best-first search over needles of 5 mm pieces from those ends (straight, or of the
+// minimum radius in sixteen planes), pruned by the shortest needle from each pose to the target,
+// tries the needles with more bends, until no new pose within reach is left.
 //
 // It serves twice: as the backward planner's last resort for a target its trees have not reached
 // (a plan the sweep finds is verified and offered like any other), and to say why a target was
@@ -33,7 +36,8 @@ struct SweepCandidate {
   std::vector<Pose> needle;  // from the tube's end to the target
   TubeResult tube;
   double cost = 0;           // needle and tube (the planner's cost)
-  bool two_arcs = false;     // from the sweep's second part (a turn, then a one-piece needle)
+  // Which part of the sweep made it: 1 one-piece needles, 2 two arcs, 3 the search over pieces.
+  int part = 1;
 };
 
 struct SweepResult {
@@ -51,6 +55,11 @@ struct SweepResult {
   long two_arc_needles_checked = 0;
   std::map<std::string, long> two_arc_blocked_by;
   bool two_arcs_complete = false;  // every such tube end was tried
+  long lattice_states = 0;         // poses the search over pieces took from its queue
+  long lattice_needles_checked = 0;
+  std::map<std::string, long> lattice_blocked_by;
+  bool lattice_capped = false;     // it reached its cap of poses
+  bool lattice_complete = false;   // it ran out of poses within reach (not stopped, not capped)
   // Words for a miss's reason, from the counts above.
   std::string explain(const Environment& env) const;
 };

@@ -226,7 +226,7 @@ TEST(PlanCli, OneThreadAndASeedReplayTheSamePlans) {
   EXPECT_TRUE(differs) << "another seed gave the very same plans";
 }
 
-// The tube sweep on the small phantom: for a nodule it finds needles (of one arc and of two) whose
+// The tube sweep on the small phantom: for a nodule it finds needles (of one arc, of two and of many 5 mm pieces) whose
 // plans the verifier accepts, its counts nest (every tube end within reach is a tube end), it gives the same counts
 // twice, and a point the needle cannot reach from any tube end is explained as such.
 TEST(PlanSweep, FindsVerifiedPlansAndExplainsWhatItCannotReach) {
@@ -234,24 +234,26 @@ TEST(PlanSweep, FindsVerifiedPlansAndExplainsWhatItCannotReach) {
   ASSERT_EQ(test::run_tool("lungplan", "run " + small_run(dir) + " --until reach").exit_code, 0);
   const auto env = planner::Environment::load(dir / "ws", RobotSettings{});
   const auto targets = planner::read_targets_csv(dir / "ws/phantom/targets.csv", "LPS");
-  int planned = 0, two_arcs = 0;
+  int planned = 0;
+  std::array<int, 4> parts_verified{};
   for (const auto& t : targets) {
     if (!env.target_problem(t.lps, 0).empty()) continue;
     const int region = env.region_at(t.lps);
-    int candidates = 0, valid = 0, one_piece = 0;
-    // The first five one-piece needles are verified, the rest passed over until a needle of two
-    // arcs comes (or the sweep ends).
+    int candidates = 0, valid = 0;
+    std::array<int, 4> passed{};
+    // The first five needles of each part of the sweep are verified and the rest passed over, until
+    // the search over pieces (its last part) gives one or the sweep ends.
     const auto run = [&] {
       return planner::sweep_tubes(env, region, planner::CostKind::risk, t.lps, 3.0,
                                   [&](const planner::SweepCandidate& c) {
-                                    if (!c.two_arcs && ++one_piece > 5) return false;
+                                    if (++passed[std::size_t(c.part)] > 5) return false;
                                     ++candidates;
                                     const auto plan = planner::assemble(env, t.id, t.lps, c.needle, c.tube);
                                     const auto verdict = planner::verify_in_env(env, plan);
                                     valid += verdict.ok;
-                                    if (!verdict.ok) ADD_FAILURE() << t.id << ": " << verdict.violations.front();
-                                    two_arcs += c.two_arcs && verdict.ok;
-                                    return c.two_arcs;
+                                    if (!verdict.ok) ADD_FAILURE() << t.id << " (part " << c.part << "): " << verdict.violations.front();
+                                    if (verdict.ok) ++parts_verified[std::size_t(c.part)];
+                                    return c.part == 3;
                                   },
                                   [] { return false; });
     };
@@ -264,17 +266,21 @@ TEST(PlanSweep, FindsVerifiedPlansAndExplainsWhatItCannotReach) {
     } else {
       EXPECT_TRUE(res.complete);
       EXPECT_TRUE(res.two_arcs_complete);
+      EXPECT_TRUE(res.lattice_complete);
       EXPECT_FALSE(res.explain(env).empty());
     }
-    candidates = valid = one_piece = 0;
+    candidates = valid = 0;
+    passed = {};
     const auto again = run();
     EXPECT_EQ(again.tubes, res.tubes);
     EXPECT_EQ(again.tube_ends, res.tube_ends);
     EXPECT_EQ(again.needles_checked, res.needles_checked);
     EXPECT_EQ(again.two_arc_needles_checked, res.two_arc_needles_checked);
+    EXPECT_EQ(again.lattice_needles_checked, res.lattice_needles_checked);
   }
   EXPECT_GT(planned, 0) << "the sweep planned none of the phantom's nodules";
-  EXPECT_GT(two_arcs, 0) << "no needle of two arcs from the sweep made a valid plan";
+  EXPECT_GT(parts_verified[2], 0) << "no needle of two arcs from the sweep made a valid plan";
+  EXPECT_GT(parts_verified[3], 0) << "no needle of the search over pieces made a valid plan";
   // With a needle of 5 mm the tube ends lie beyond its reach, or only a needle turning away and
   // back could serve the few close by, and the explanation says so.
   RobotSettings stiff;
