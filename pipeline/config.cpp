@@ -248,7 +248,8 @@ void declare_planner_and_export(config::Schema<Config>& s) {
         [](Config& c) -> auto& { return c.planner.pr_shot; });
   s.add({.key = "planner.tube_sweep",
          .help = "Backward planner with aim_tubes: when the trees have found nothing, sweep every tube from B on a "
-                 "lattice and try one-piece needles from its ends; its counts explain a miss (not in the paper)",
+                 "lattice and try needles of one arc, of two and of many pieces from its ends; its counts explain a miss "
+                 "(not in the paper)",
          .stages = pl},
         [](Config& c) -> auto& { return c.planner.tube_sweep; });
   s.add({.key = "planner.sweep_after_iterations",
