@@ -525,11 +525,8 @@ class BackwardSearch {
     std::vector<Pose> needle;
     for (int i = qi; nodes_[std::size_t(i)].parent >= 0; i = nodes_[std::size_t(i)].parent) {
       const Node& c = nodes_[std::size_t(i)];
-      const int steps = std::max(1, int(std::ceil(c.arc.length / 0.25)));
-      for (int k = steps; k > 0; --k) {
-        const double s = c.arc.length * k / steps;
-        needle.push_back({c.arc.point(s), -c.arc.tangent(s)});
-      }
+      const auto samples = pose_samples(c.arc.length);
+      for (auto s = samples.rbegin(); s != samples.rend(); ++s) needle.push_back({c.arc.point(*s), -c.arc.tangent(*s)});
     }
     const Node* root = &nodes_[std::size_t(qi)];
     while (root->parent >= 0) root = &nodes_[std::size_t(root->parent)];

@@ -143,11 +143,8 @@ class ForwardSearch {
         needle.push_back({c.p, c.t});
         break;
       }
-      const int steps = std::max(1, int(std::ceil(c.arc.length / 0.25)));
-      for (int k = steps; k > 0; --k) {
-        const double s = c.arc.length * k / steps;
-        needle.push_back({c.arc.point(s), c.arc.tangent(s)});
-      }
+      const auto samples = pose_samples(c.arc.length);
+      for (auto s = samples.rbegin(); s != samples.rend(); ++s) needle.push_back({c.arc.point(*s), c.arc.tangent(*s)});
     }
     std::reverse(needle.begin(), needle.end());
     const double cost = nodes[std::size_t(last)].cost;

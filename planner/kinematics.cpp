@@ -143,6 +143,13 @@ bool in_funnel(const Vec3& p, const Vec3& d, const Vec3& x, double r_min, double
   return perp - slack <= reach || along + slack >= r_min;
 }
 
+std::vector<double> pose_samples(double length) {
+  const int steps = std::max(1, int(std::ceil(length / 0.25)));
+  std::vector<double> out(static_cast<std::size_t>(steps));
+  for (int k = 1; k <= steps; ++k) out[std::size_t(k - 1)] = length * k / steps;
+  return out;
+}
+
 Vec3 perpendicular(const Vec3& d) {
   const Vec3 a = std::abs(d.x()) < 0.9 ? Vec3::UnitX() : Vec3::UnitY();
   return d.cross(a).normalized();

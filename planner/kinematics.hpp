@@ -70,6 +70,10 @@ std::vector<std::vector<Arc>> two_arc_needles(const Pose& from, const Vec3& x, d
 // workspace. `slack` widens it by a ball of that radius around x.
 bool in_funnel(const Vec3& p, const Vec3& d, const Vec3& x, double r_min, double slack = 0);
 
+// Arc lengths at which a plan samples an arc into poses: at most 0.25 mm apart, from the first
+// step past 0 to the arc's end.
+std::vector<double> pose_samples(double length);
+
 // Unit vector perpendicular to d.
 Vec3 perpendicular(const Vec3& d);
 

@@ -55,11 +55,8 @@ std::string obstacle_near(const Environment& env, int region, const Vec3& p) {
 }
 
 void append_arc(std::vector<Pose>& out, const Arc& a) {
-  const int steps = std::max(1, int(std::ceil(a.length / 0.25)));
-  for (int k = out.empty() ? 0 : 1; k <= steps; ++k) {
-    const double s = a.length * k / steps;
-    out.push_back({a.point(s), a.tangent(s)});
-  }
+  if (out.empty()) out.push_back({a.start, a.dir});
+  for (const double s : pose_samples(a.length)) out.push_back({a.point(s), a.tangent(s)});
 }
 
 // A quick test before check_arc: sphere tracing through the needle's clearance (no point within
