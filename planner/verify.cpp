@@ -1,6 +1,7 @@
 #include "planner/verify.hpp"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <sstream>
 
@@ -24,12 +25,14 @@ std::vector<Vec3> dense(const std::vector<Pose>& poses, double step) {
   return out;
 }
 
-// Distance from p to the nearest voxel centre where `hit` holds, looked for within `radius`
-// (returns a value above radius when there is none that near).
-template <class Hit>
-double nearest_voxel(const Grid& g, const Vec3& p, double radius, Hit hit) {
+// Distances from p to the nearest voxel centre of each of K kinds, looked for within `radius` in
+// one scan (a value above radius when there is none that near). `kinds` gives a voxel's kinds as
+// bits (bit k for kind k; the index is -1 outside the grid).
+template <std::size_t K, class Kinds>
+std::array<double, K> nearest_voxels(const Grid& g, const Vec3& p, double radius, Kinds kinds) {
   const Vec3 c = g.to_index(p);
-  double best = radius + 1.0;
+  std::array<double, K> best;
+  best.fill(radius + 1.0);
   std::int64_t r[3];
   for (int d = 0; d < 3; ++d) r[d] = std::int64_t(std::ceil(radius / g.spacing[d])) + 1;
   const auto ci = std::int64_t(std::llround(c.x())), cj = std::int64_t(std::llround(c.y())), ck = std::int64_t(std::llround(c.z()));
@@ -37,10 +40,18 @@ double nearest_voxel(const Grid& g, const Vec3& p, double radius, Hit hit) {
     for (std::int64_t j = cj - r[1]; j <= cj + r[1]; ++j)
       for (std::int64_t i = ci - r[0]; i <= ci + r[0]; ++i) {
         const bool outside = !g.contains(i, j, k);
-        if (!hit(outside ? std::size_t(-1) : g.linear(i, j, k))) continue;
-        best = std::min(best, (g.to_world(i, j, k) - p).norm());
+        const unsigned bits = kinds(outside ? std::size_t(-1) : g.linear(i, j, k));
+        if (!bits) continue;
+        const double d = (g.to_world(i, j, k) - p).norm();
+        for (std::size_t q = 0; q < K; ++q)
+          if (bits >> q & 1u) best[q] = std::min(best[q], d);
       }
   return best;
+}
+
+template <class Hit>
+double nearest_voxel(const Grid& g, const Vec3& p, double radius, Hit hit) {
+  return nearest_voxels<1>(g, p, radius, [&](std::size_t n) { return hit(n) ? 1u : 0u; })[0];
 }
 
 std::string fmt(double v) {
@@ -149,16 +160,18 @@ Verdict verify(const Plan& plan, const VerifyInputs& in) {
     was_in = was_in || in_air;
     if (!in_air) {
       if (in.lungs->at_world(p, 0) == 0) outside_lung += 0.1;
-      const double d = nearest_voxel(g, p, r_tube, [&](std::size_t n) { return n != std::size_t(-1) && in.vessels->data[n] != 0; });
+      // Large vessels (kind 0) and fissures (kind 1) round the tube, in one scan.
+      const auto near = nearest_voxels<2>(g, p, r_tube, [&](std::size_t n) {
+        if (n == std::size_t(-1)) return 0u;
+        return (in.vessels->data[n] != 0 ? 1u : 0u) | (in.obstacles->data[n] == segmentation::kObstacleFissure ? 2u : 0u);
+      });
+      const double d = near[0], df = near[1];
       if (d <= r_tube) {
         fail("the tube passes " + fmt(d) + " mm from a large vessel at (" + fmt(p.x()) + ", " + fmt(p.y()) + ", " + fmt(p.z()) + ")");
         break;
       }
       // Fissures: counted always (a reviewer sees a tube crossing into another lobe), a violation
       // when the plan was made with the tube avoiding them.
-      const double df = nearest_voxel(g, p, r_tube, [&](std::size_t n) {
-        return n != std::size_t(-1) && in.obstacles->data[n] == segmentation::kObstacleFissure;
-      });
       if (df <= r_tube && !near_fissure) {
         ++fissure_crossings;
         if (plan.tube_avoids_fissures)
