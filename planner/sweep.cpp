@@ -210,11 +210,23 @@ SweepResult sweep_tubes(const Environment& env, int region, CostKind kind, const
     Pose pose;
     double used = 0;
     int parent = -1;
-    Arc piece;  // from the parent's pose to this one
+    int plane = -1;  // of the piece from the parent's pose to this one (-1 straight)
   };
   constexpr double kPiece = 5.0, kCell = 1.0, kBin = 0.09;
   constexpr int kPlanes = 16;
-  constexpr std::size_t kMaxStates = 4'000'000;
+  constexpr std::size_t kMaxStates = 2'000'000;  // about 250 MB with the queue and the cells
+  const auto piece_from = [&](const Pose& from, int plane) {
+    Arc piece;
+    piece.start = from.p;
+    piece.dir = from.t;
+    piece.length = kPiece;
+    if (plane >= 0) {
+      const Vec3 away = perpendicular(from.t), side = from.t.cross(away);
+      piece.radius = r_min;
+      piece.normal = std::cos(2 * M_PI * plane / kPlanes) * away + std::sin(2 * M_PI * plane / kPlanes) * side;
+    }
+    return piece;
+  };
   std::vector<State> states;
   using Entry = std::pair<double, int>;  // (bound, state)
   std::priority_queue<Entry, std::vector<Entry>, std::greater<>> open;
@@ -226,7 +238,7 @@ SweepResult sweep_tubes(const Environment& env, int region, CostKind kind, const
   };
   for (const Pose& start : two_arc_starts) {
     if (!seen.insert(key(start)).second) continue;
-    states.push_back({start, 0.0, -1, Arc{}});
+    states.push_back({start, 0.0, -1, -1});
     open.push({shortest_needle(start, target, r_min), int(states.size()) - 1});
   }
   std::vector<Arc> chain;
@@ -238,7 +250,8 @@ SweepResult sweep_tubes(const Environment& env, int region, CostKind kind, const
     const State st = states[std::size_t(at)];
     if (st.parent >= 0) {
       chain.clear();
-      for (int k = at; states[std::size_t(k)].parent >= 0; k = states[std::size_t(k)].parent) chain.push_back(states[std::size_t(k)].piece);
+      for (int k = at; states[std::size_t(k)].parent >= 0; k = states[std::size_t(k)].parent)
+        chain.push_back(piece_from(states[std::size_t(states[std::size_t(k)].parent)].pose, states[std::size_t(k)].plane));
       std::reverse(chain.begin(), chain.end());
       int root = at;
       while (states[std::size_t(root)].parent >= 0) root = states[std::size_t(root)].parent;
@@ -252,22 +265,14 @@ SweepResult sweep_tubes(const Environment& env, int region, CostKind kind, const
       r.lattice_capped = true;
       continue;
     }
-    const Vec3 away = perpendicular(st.pose.t), side = st.pose.t.cross(away);
     for (int k = -1; k < kPlanes; ++k) {
-      Arc piece;
-      piece.start = st.pose.p;
-      piece.dir = st.pose.t;
-      piece.length = kPiece;
-      if (k >= 0) {
-        piece.radius = r_min;
-        piece.normal = std::cos(2 * M_PI * k / kPlanes) * away + std::sin(2 * M_PI * k / kPlanes) * side;
-      }
+      const Arc piece = piece_from(st.pose, k);
       const Pose next{piece.point(kPiece), piece.tangent(kPiece)};
       const double bound = st.used + kPiece + shortest_needle(next, target, r_min);
       if (bound > l_needle) continue;
       if (!seen.insert(key(next)).second) continue;
       if (first_blocked(env, region, piece) >= 0) continue;
-      states.push_back({next, st.used + kPiece, at, piece});
+      states.push_back({next, st.used + kPiece, at, k});
       open.push({bound, int(states.size()) - 1});
     }
   }
