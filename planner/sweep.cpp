@@ -133,7 +133,8 @@ SweepResult sweep_tubes(const Environment& env, int region, CostKind kind, const
     cand.part = part;
     return found(cand);
   };
-  // Tube ends for the needles of two arcs, 2 mm apart along each tube.
+  // Tube ends within reach, 2 mm apart along each tube: where the needles of two arcs and the
+  // search over pieces start.
   std::vector<Pose> two_arc_starts;
   for (std::size_t ci = 0; ci < b.size(); ++ci) {
     if (!useful[ci]) continue;
