@@ -142,6 +142,8 @@ class BackwardSearch {
         env_, region_, kind_, req_.target, s_.sweep_angle_deg,
         [&](const SweepCandidate& c) {
           ++counters_["sweep_candidates"];
+          // Which part of the sweep made it (1 one piece, 2 two arcs, 3 the search over pieces).
+          ++counters_["sweep_candidates_part" + std::to_string(c.part)];
           const double now = std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
           shared_.offer(env_, req_, c.needle, c.tube, c.cost, now, counters_);
           return std::isfinite(shared_.cost.load());
