@@ -98,10 +98,12 @@ SweepResult sweep_tubes(const Environment& env, int region, CostKind kind, const
   constexpr int kCheckEvery = 4;
   std::vector<Pose> needle;
   // Checks a needle of one or more pieces from tube end `start`; true when `found` takes it.
-  // `blocked` counts what the blocked ones ran into.
+  // `blocked` counts what the blocked ones ran into. The first `traced` pieces have passed
+  // first_blocked already (the search over pieces traces each piece as it adds it).
   const auto try_needle = [&](const Pose& start, const std::vector<Arc>& pieces, std::map<std::string, long>& blocked,
-                              int part) {
-    for (const auto& piece : pieces) {
+                              int part, std::size_t traced = 0) {
+    for (std::size_t i = traced; i < pieces.size(); ++i) {
+      const Arc& piece = pieces[i];
       if (piece.length <= 0) continue;
       if (const double s = first_blocked(env, region, piece); s >= 0) {
         ++blocked[obstacle_near(env, region, piece.point(s))];
@@ -251,15 +253,14 @@ SweepResult sweep_tubes(const Environment& env, int region, CostKind kind, const
     const State st = states[std::size_t(at)];
     if (st.parent >= 0) {
       chain.clear();
-      for (int k = at; states[std::size_t(k)].parent >= 0; k = states[std::size_t(k)].parent)
-        chain.push_back(piece_from(states[std::size_t(states[std::size_t(k)].parent)].pose, states[std::size_t(k)].plane));
+      int root = at;  // the tube end the chain of pieces starts from
+      for (; states[std::size_t(root)].parent >= 0; root = states[std::size_t(root)].parent)
+        chain.push_back(piece_from(states[std::size_t(states[std::size_t(root)].parent)].pose, states[std::size_t(root)].plane));
       std::reverse(chain.begin(), chain.end());
-      int root = at;
-      while (states[std::size_t(root)].parent >= 0) root = states[std::size_t(root)].parent;
       for (auto& rest : one_piece_needles(st.pose, target, r_min, l_needle - st.used)) {
         rest.insert(rest.begin(), chain.begin(), chain.end());
         ++r.lattice_needles_checked;
-        if (try_needle(states[std::size_t(root)].pose, rest, r.lattice_blocked_by, 3)) return r;
+        if (try_needle(states[std::size_t(root)].pose, rest, r.lattice_blocked_by, 3, chain.size())) return r;
       }
     }
     if (states.size() >= kMaxStates) {
