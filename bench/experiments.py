@@ -37,18 +37,26 @@ from pathlib import Path
 import numpy as np
 
 VARIANTS = {
+    # The backward planner as configured by default: the tube kept in the target's lobe
+    # (planner.tube_region lobe).
     "backward": {"planner": "backward"},
-    "forward": {"planner": "forward"},
+    # The same under the paper's tube rule (clear of large vessels only), the rule every variant
+    # below was run under: the baseline the lobe rule is compared with.
+    "backward_vessels": {"planner": "backward", "tube_region": "vessels"},
+    "forward": {"planner": "forward", "tube_region": "vessels"},
     # The backward planner with the default share of one-arc shots before stop 14 (0.2 instead of
     # 0.5): the ablation was run against it and keeps that share, so each of them leaves out one
     # thing only.
-    "backward_few_shots": {"planner": "backward", "pr_shot": 0.2},
-    "backward_no_bias": {"planner": "backward", "pr_shot": 0.2, "pr_bias": 0.0},
-    "backward_no_constraints": {"planner": "backward", "pr_shot": 0.2, "geometric_constraints": False},
-    "backward_no_aim": {"planner": "backward", "aim_tubes": False},
+    "backward_few_shots": {"planner": "backward", "pr_shot": 0.2, "tube_region": "vessels"},
+    "backward_no_bias": {"planner": "backward", "pr_shot": 0.2, "pr_bias": 0.0, "tube_region": "vessels"},
+    "backward_no_constraints": {"planner": "backward", "pr_shot": 0.2, "geometric_constraints": False,
+                                "tube_region": "vessels"},
+    "backward_no_aim": {"planner": "backward", "aim_tubes": False, "tube_region": "vessels"},
 }
-# What each variant is compared with (the backward planner unless named here).
-REFERENCE = {"backward_no_bias": "backward_few_shots", "backward_no_constraints": "backward_few_shots",
+# What each variant is compared with (the backward planner unless named here): each with the
+# variant that differs from it in one thing, under the same tube rule.
+REFERENCE = {"backward_vessels": "backward", "forward": "backward_vessels", "backward_few_shots": "backward_vessels",
+             "backward_no_bias": "backward_few_shots", "backward_no_constraints": "backward_few_shots",
              "backward_no_aim": "backward_few_shots"}
 PROBES = set()  # variants a default run leaves out
 RUN_FIELDS = ["variant", "seed", "target", "region", "status", "found", "time_to_first_plan_s", "cost",
@@ -329,7 +337,7 @@ def plots(out, name, grid, succ, cost_curves, variants):
         return []
     colours = {"backward": "tab:blue", "forward": "tab:red", "backward_no_bias": "tab:orange",
                "backward_no_constraints": "tab:green", "backward_no_aim": "tab:purple",
-               "backward_few_shots": "tab:brown"}
+               "backward_few_shots": "tab:brown", "backward_vessels": "tab:cyan"}
     fig, ax = plt.subplots(figsize=(6, 4))
     for v in variants:
         per = succ[v]

@@ -112,7 +112,13 @@ std::string review_caption(const planner::Plan& plan) {
   c += ", cost " + fixed(plan.cost, 2);
   if (const int f = int(num("tube_fissure_crossings", 0)); f > 0)
     c += ", tube crosses " + std::to_string(f) + (f == 1 ? " fissure" : " fissures");
-  if (const double out = num("tube_outside_lung_mm", 0); out >= 1.0) c += ", tube " + fixed(out, 0) + " mm outside the lung";
+  // The tube outside the lung or the target's lobe beyond the airway wall (0 under the lobe rule),
+  // always shown, with the rule it was planned under.
+  if (m.contains("tube_outside_region_mm"))
+    c += ", tube outside the lobe " + fixed(num("tube_outside_region_mm", 0), 1) + " mm beyond the airway wall (rule " +
+         m.value("tube_region_rule", std::string("vessels")) + ")";
+  else if (const double out = num("tube_outside_lung_mm", 0); out >= 1.0)
+    c += ", tube " + fixed(out, 0) + " mm outside the lung";
   return c;
 }
 

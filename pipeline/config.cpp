@@ -260,9 +260,20 @@ void declare_planner_and_export(config::Schema<Config>& s) {
   s.add({.key = "planner.sweep_angle_deg", .help = "The tube sweep's spacing of tube directions", .unit = "deg",
          .min = 0.25, .max = 15, .stages = pl},
         [](Config& c) -> auto& { return c.planner.sweep_angle_deg; });
+  s.add({.key = "planner.tube_region",
+         .help = "Where the piercing tube may run outside the airway lumen: lobe = inside the target's planning region "
+                 "(lobe, or lung) beyond the airway wall and clear of the fissures, so it never tunnels through the "
+                 "hilum or mediastinum; vessels = anywhere clear of the large vessels (the paper's letter)",
+         .choices = {"lobe", "vessels"}, .flag = "tube-region", .stages = pl},
+        [](Config& c) -> auto& { return c.planner.tube_region; });
+  s.add({.key = "planner.airway_wall_mm",
+         .help = "Under tube_region lobe: the bronchial wall round the lumen, where the tube may lie outside the "
+                 "lung mask (segmental and lobar bronchi have walls of about 1-1.5 mm on CT)",
+         .unit = "mm", .min = 0, .max = 5, .flag = "airway-wall", .stages = pl},
+        [](Config& c) -> auto& { return c.planner.airway_wall_mm; });
   s.add({.key = "planner.tube_avoids_fissures",
-         .help = "Piercing tubes keep clear of the fissures as well as the large vessels, so a tube never crosses "
-                 "from one lobe into another (the paper checks vessels only)",
+         .help = "Under tube_region vessels: piercing tubes keep clear of the fissures as well as the large vessels "
+                 "(always so under lobe)",
          .flag = "tube-avoids-fissures", .stages = pl},
         [](Config& c) -> auto& { return c.planner.tube_avoids_fissures; });
   s.add({.key = "planner.forward_start_timeout", .help = "Forward planner: give up on a start pose after this",

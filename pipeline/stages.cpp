@@ -126,7 +126,7 @@ std::vector<planner::Target> stage_targets(const StageContext& ctx) {
 
 void run_plan(StageContext& ctx) {
   const auto& cfg = ctx.config();
-  const auto env = planner::Environment::load(ctx.workspace(), cfg.robot, cfg.planner.tube_avoids_fissures);
+  const auto env = planner::Environment::load(ctx.workspace(), cfg.robot, cfg.planner.tube_rule());
   const auto targets = stage_targets(ctx);
   const auto r = planner::plan_targets(env, targets, cfg.planner, int(std::max<std::int64_t>(1, cfg.threads == 0 ? 2 : cfg.threads)),
                                        ctx.workspace() / "plans");

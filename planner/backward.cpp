@@ -194,6 +194,8 @@ class BackwardSearch {
     for (double len = step; len <= max_len + 1e-9; len += step) {
       const Vec3 x = a.x + len * dir;
       if (!env_.tube_free(x)) break;
+      // Under the lobe rule a tube that has left the region beyond the airway wall goes no further.
+      if (!env_.in_airway(x) && env_.tube_block(region_, x) == TubeBlock::region) break;
       if (env_.region_at(x) != region_ || !env_.needle_free(region_, x)) continue;
       const auto arc = arc_through(x, dir, req_.target, r_min_);
       if (arc && arc->length >= 1.0 && arc->length <= robot.needle_max_length_mm) shot_starts_.push_back(*arc);

@@ -43,7 +43,7 @@ BatchResult plan_targets(const Environment& env, const std::vector<Target>& targ
       status = "invalid_target";
       ++r.invalid;
     }
-    plan.tube_avoids_fissures = env.tube_avoids_fissures();  // what every plan file says it was planned under
+    plan.tube_rule = env.tube_rule();  // what every plan file says it was planned under
     if (plan.found) ++r.found;
     else r.misses.push_back({{"id", t.id}, {"status", status}, {"reason", plan.details.value("reason", "")}});
     json j = plan.to_json(env.robot());

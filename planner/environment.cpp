@@ -19,6 +19,13 @@ double DistanceField::lower_bound(const Vec3& p) const {
   return double(dist(i, j, k)) - (p - grid.to_world(i, j, k)).norm();
 }
 
+double DistanceField::upper_bound(const Vec3& p) const {
+  const Vec3 c = grid.to_index(p);
+  const auto i = std::int64_t(std::llround(c.x())), j = std::int64_t(std::llround(c.y())), k = std::int64_t(std::llround(c.z()));
+  if (!grid.contains(i, j, k)) return INFINITY;
+  return double(dist(i, j, k)) + (p - grid.to_world(i, j, k)).norm();
+}
+
 DistanceField make_field(const Mask& obstacle, const Box& box) {
   DistanceField f;
   f.grid = crop_grid(obstacle.grid, box);
@@ -26,10 +33,10 @@ DistanceField make_field(const Mask& obstacle, const Box& box) {
   return f;
 }
 
-Environment Environment::load(const stdfs::path& ws, const RobotSettings& robot, bool tube_avoids_fissures) {
+Environment Environment::load(const stdfs::path& ws, const RobotSettings& robot, const TubeRule& tube_rule) {
   Environment env;
   env.robot_ = robot;
-  env.tube_avoids_fissures_ = tube_avoids_fissures;
+  env.tube_rule_ = tube_rule;
   const stdfs::path seg = ws / "segmentation";
   env.lungs_ = io::read_mask(seg / "lungs.nii.gz");
   const Grid& g = env.lungs_.grid;
@@ -44,7 +51,7 @@ Environment Environment::load(const stdfs::path& ws, const RobotSettings& robot,
   // The tube's obstacles: large vessels (and fissures), anywhere near the lungs.
   Box box = bounding_box(env.lungs_).grown(std::int64_t(std::ceil(60.0 / g.spacing.minCoeff())), g);
   if (box.empty()) throw_input("the workspace's lung mask is empty");
-  if (tube_avoids_fissures) {
+  if (tube_rule.fissures_blocked()) {
     Mask blocked(g, 0);
     for (std::size_t n = 0; n < blocked.data.size(); ++n)
       blocked.data[n] = env.vessels_.data[n] != 0 || env.obstacles_.data[n] == segmentation::kObstacleFissure;
@@ -75,6 +82,31 @@ const DistanceField& Environment::needle_field(int region) const {
     slot = std::make_unique<DistanceField>(make_field(blocked, box));
   }
   return *slot;
+}
+
+TubeBlock Environment::tube_block(int region, const Vec3& p) const {
+  if (!tube_free(p)) return TubeBlock::obstacle;
+  if (tube_rule_.region == TubeRegion::lobe && region_at(p) != region && !in_airway(p) && !within_tube_wall(p))
+    return TubeBlock::region;
+  return TubeBlock::none;
+}
+
+std::optional<Vec3> Environment::tube_leaves_region(int region, const Vec3& a, const Vec3& b) const {
+  if (tube_rule_.region != TubeRegion::lobe) return std::nullopt;
+  constexpr double kStep = 0.05;
+  const double len = (b - a).norm();
+  if (len < 1e-12) return std::nullopt;
+  const Vec3 u = (b - a) / len;
+  const DistanceField& inside = needle_field(region);  // 0 outside the region: a lower bound on leaving it
+  const double h = grid().half_diagonal();
+  for (double s = 0; s < len;) {
+    // Every point within `deep` of this one has its nearest voxel centre in the region.
+    const double deep = inside.lower_bound(a + s * u) - h;
+    s = std::min(len, s + std::max(kStep, deep));
+    const Vec3 p = a + s * u;
+    if (region_at(p) != region && !in_airway(p) && !within_tube_wall(p)) return p;
+  }
+  return std::nullopt;
 }
 
 double Environment::cost_density(CostKind kind, int region, const Vec3& p) const {

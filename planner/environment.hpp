@@ -19,6 +19,7 @@
 #include "core/robot.hpp"
 #include "core/tree.hpp"
 #include "core/volume.hpp"
+#include "planner/settings.hpp"
 #include "skeleton/reach.hpp"
 
 namespace lungplan::planner {
@@ -31,14 +32,19 @@ struct DistanceField {
   FloatVolume dist;    // mm
   // Lower bound on the distance from p to the nearest obstacle voxel centre.
   double lower_bound(const Vec3& p) const;
+  // Upper bound on it (infinite beyond the box).
+  double upper_bound(const Vec3& p) const;
 };
+
+// What stops a piercing tube at a point outside the lumen.
+enum class TubeBlock { none, obstacle, region };
 
 class Environment {
  public:
   // Reads segmentation/, skeleton/airway_tree.json and reach/reach.json of a workspace. The
-  // tube's obstacles are the large vessels, and the fissures too with tube_avoids_fissures.
+  // tube's obstacles are the large vessels, and the fissures too when the rule blocks them.
   static Environment load(const std::filesystem::path& workspace, const RobotSettings& robot,
-                          bool tube_avoids_fissures = false);
+                          const TubeRule& tube_rule = {});
 
   const Grid& grid() const { return lungs_.grid; }
   const RobotSettings& robot() const { return robot_; }
@@ -55,12 +61,24 @@ class Environment {
   // Needle obstacles for a planning region: airways, large vessels, fissures and everything
   // outside the region. Built on first use per region (thread-safe).
   const DistanceField& needle_field(int region) const;
-  // The piercing tube's obstacles: large vessels (and fissures when the tube avoids them).
-  bool tube_avoids_fissures() const { return tube_avoids_fissures_; }
+  // The piercing tube's rule: its obstacles are the large vessels, and the fissures when the rule
+  // blocks them; under TubeRegion::lobe it stays in the target's region beyond the airway wall.
+  const TubeRule& tube_rule() const { return tube_rule_; }
+  bool tube_avoids_fissures() const { return tube_rule_.fissures_blocked(); }
 
   bool needle_free(int region, const Vec3& p) const { return needle_field(region).lower_bound(p) > r_voxel(); }
   double needle_clearance(int region, const Vec3& p) const { return needle_field(region).lower_bound(p) - r_voxel(); }
   bool tube_free(const Vec3& p) const { return tube_field_.lower_bound(p) > r_tube_voxel(); }
+  // A point of the tube outside the lumen: clear of the tube's obstacles, and under the lobe rule
+  // inside `region` or within the airway wall (for sure: the verifier's exact test then agrees).
+  TubeBlock tube_block(int region, const Vec3& p) const;
+  // The first point of the segment a -> b (a excluded) where the lobe rule fails, sampled every
+  // 0.05 mm except where the region's distance field shows the whole stretch inside; nullopt when
+  // none does (always under TubeRegion::vessels).
+  std::optional<Vec3> tube_leaves_region(int region, const Vec3& a, const Vec3& b) const;
+  // Within the rule's airway wall of the lumen, for sure (the nearest lumen voxel centre at most
+  // airway_wall_mm away).
+  bool within_tube_wall(const Vec3& p) const { return airways_field_.upper_bound(p) <= tube_rule_.airway_wall_mm; }
   // The airway's wall: within this of the lumen a tube is piercing out, even where the lung mask
   // (the pleura) leaves the tissue around a central bronchus out.
   bool in_airway_wall(const Vec3& p) const { return airways_field_.lower_bound(p) <= kWallMm; }
@@ -89,7 +107,7 @@ class Environment {
   skeleton::Reach reach_;
   DistanceField tube_field_;
   DistanceField airways_field_;
-  bool tube_avoids_fissures_ = false;
+  TubeRule tube_rule_;
   json region_names_ = json::object();
   mutable std::map<int, std::unique_ptr<DistanceField>> needle_fields_;
   std::unique_ptr<std::mutex> fields_mutex_ = std::make_unique<std::mutex>();

@@ -63,7 +63,10 @@ json Plan::to_json(const RobotSettings& robot) const {
            {"tube_max_length_mm", robot.tube_max_length_mm}, {"tube_max_angle_deg", robot.tube_max_angle_deg},
            {"needle_diameter_mm", robot.needle_diameter_mm}, {"needle_max_length_mm", robot.needle_max_length_mm},
            {"needle_min_radius_mm", robot.needle_min_radius_mm}}},
-         {"constraints", {{"tube_avoids_fissures", tube_avoids_fissures}}},
+         {"constraints",
+          {{"tube_region", tube_rule.region},
+           {"tube_avoids_fissures", tube_rule.fissures_blocked()},
+           {"airway_wall_mm", tube_rule.airway_wall_mm}}},
          {"planning_time_s", planning_time_s}};
   if (found) {
     j["cost"] = cost;
@@ -88,7 +91,19 @@ Plan Plan::from_json(const json& j, const std::string& src) {
     p.id = j.value("id", "");
     p.target = vec3_from_json(j.at("target"), src + " target");
     p.found = j.at("status").get<std::string>() == "found";
-    if (j.contains("constraints")) p.tube_avoids_fissures = j["constraints"].value("tube_avoids_fissures", false);
+    // Files from before the tube rule were planned under `vessels`.
+    p.tube_rule = {TubeRegion::vessels, false, kDefaultAirwayWallMm};
+    if (j.contains("constraints")) {
+      const json& c = j["constraints"];
+      if (!c.is_object()) throw_input("'" + src + "': constraints must be an object");
+      p.tube_rule.avoids_fissures = c.value("tube_avoids_fissures", false);
+      if (c.contains("tube_region")) {
+        const std::string r = c["tube_region"].get<std::string>();
+        if (r != "lobe" && r != "vessels") throw_input("'" + src + "': constraints.tube_region '" + r + "' is not lobe or vessels");
+        p.tube_rule.region = c["tube_region"].get<TubeRegion>();
+      }
+      p.tube_rule.airway_wall_mm = c.value("airway_wall_mm", kDefaultAirwayWallMm);
+    }
     if (!p.found) return p;
     p.cost = j.value("cost", 0.0);
     p.time_to_first_plan_s = j.value("time_to_first_plan_s", 0.0);

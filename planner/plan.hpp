@@ -10,6 +10,7 @@
 #include "core/json.hpp"
 #include "core/robot.hpp"
 #include "planner/kinematics.hpp"
+#include "planner/settings.hpp"
 
 namespace lungplan::planner {
 
@@ -28,7 +29,9 @@ struct Plan {
   double planning_time_s = 0;
   std::vector<Pose> bronchoscope, tube, needle;
   std::vector<HistoryPoint> history;
-  bool tube_avoids_fissures = false;  // planned (and verified) with the fissures as tube obstacles
+  // The tube rule it was planned (and is verified) under; a file without one was planned under
+  // `vessels` (before the rule existed).
+  TubeRule tube_rule;
   json details = json::object();  // planner, seed, counters, reasons when not found
 
   double needle_length() const;

@@ -94,9 +94,12 @@ TubeResult extend_tube(const Environment& env, int region, CostKind kind, const 
         r.failure = s < 10 ? "vessel_near" : s < 25 ? "vessel_mid" : "vessel_far";
         return r;
       }
-      // As in the paper, the tube is checked against the large vessels only; how much of it runs
-      // outside the lung mask (around a central bronchus) is recorded.
-      if (!env.in_lung(p) && !env.in_airway_wall(p)) r.outside_lung_mm += step;
+      // The tube rule: under `lobe` the whole stretch up to here stays in the target's region
+      // (or the airway wall); under `vessels` (the paper) the large vessels alone stop it.
+      if (env.tube_leaves_region(region, start.p - prev_s * start.t, p)) {
+        r.failure = "left region";
+        return r;
+      }
       r.exterior_cost += step * env.cost_density(kind, region, p);
       continue;
     }
@@ -146,7 +149,7 @@ Plan assemble(const Environment& env, const std::string& id, const Vec3& target,
   plan.id = id;
   plan.target = target;
   plan.found = true;
-  plan.tube_avoids_fissures = env.tube_avoids_fissures();
+  plan.tube_rule = env.tube_rule();
   plan.needle = resample(needle, 0.5);
   plan.needle.back().p = target;
   const Pose& n0 = plan.needle.front();
@@ -210,7 +213,8 @@ std::string diagnose_miss(const Environment& env, const Vec3& target, const json
   const std::pair<const char*, std::string> kinds[] = {
       {"tube_vessel_near", obstacle + " within 10 mm"}, {"tube_vessel_mid", obstacle + " 10 to 25 mm back"},
       {"tube_vessel_far", obstacle + " beyond 25 mm"},  {"tube_left_airway", "it crossed an airway and left it again"},
-      {"tube_angle", "a piercing angle above the maximum"}, {"tube_no_B", "it never reached B within its length"}};
+      {"tube_angle", "a piercing angle above the maximum"}, {"tube_no_B", "it never reached B within its length"},
+      {"tube_left_region", "it left the lung or the target's lobe beyond the airway wall (tube_region lobe)"}};
   std::string worst = "none";
   long most = 0;
   for (const auto& [k, words] : kinds)

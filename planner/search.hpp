@@ -30,16 +30,15 @@ struct ArcCheck {
 ArcCheck check_arc(const Environment& env, int region, CostKind kind, const Arc& arc, double s0, double s1);
 
 // The piercing tube backward from the needle's start pose: straight along -t in steps, free of
-// large vessels and inside the lung until it enters the airway lumen, which it must not leave
-// again, up to the tube's maximum length; success when a point lies in a cylinder of B with a
-// piercing angle of at most theta_tube.
+// the tube's obstacles and, under the lobe rule, inside the target's region (or the airway wall)
+// until it enters the airway lumen, which it must not leave again, up to the tube's maximum
+// length; success when a point lies in a cylinder of B with a piercing angle of at most theta_tube.
 struct TubeResult {
   bool ok = false;
   int cylinder = -1;
   Vec3 base = Vec3::Zero();  // tube start (the bronchoscope's tip)
   double exterior_cost = 0;  // cost of the part outside the airway
-  double outside_lung_mm = 0;  // length of it outside the lung mask and the airway wall
-  std::string failure;       // "vessel", "outside lung", "left airway", "angle", "no B"
+  std::string failure;       // "vessel_near|mid|far", "left region", "left airway", "angle", "no B"
 };
 TubeResult extend_tube(const Environment& env, int region, CostKind kind, const Pose& needle_start, double z_step);
 

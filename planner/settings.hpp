@@ -2,7 +2,31 @@
 #include <cstdint>
 #include <string>
 
+#include <nlohmann/json.hpp>
+
 namespace lungplan::planner {
+
+// Where the piercing tube may run once it has left the airway lumen.
+//  - lobe: inside the target's planning region (its lobe, or its lung where lobes are not
+//    known), except within the airway wall round the lumen, and clear of the fissures; so a tube
+//    never tunnels through the hilum or the mediastinum and never crosses the pleura.
+//  - vessels: anywhere clear of the large vessels (the letter of the paper's Section IV).
+enum class TubeRegion { lobe, vessels };
+NLOHMANN_JSON_SERIALIZE_ENUM(TubeRegion, {{TubeRegion::lobe, "lobe"}, {TubeRegion::vessels, "vessels"}})
+
+// The bronchial wall that the tube pierces lies outside the lumen mask and, round the central
+// bronchi, outside the lung mask too (the mask ends at the pleura). Segmental and lobar bronchi
+// have walls of about 1-1.5 mm on CT (main bronchi about 2 mm), so 1.5 mm of tube beyond the
+// lumen is allowed anywhere; beyond that, the lobe rule applies.
+inline constexpr double kDefaultAirwayWallMm = 1.5;
+
+// The tube's rule as one value: what the environment checks and what a plan file records.
+struct TubeRule {
+  TubeRegion region = TubeRegion::lobe;
+  bool avoids_fissures = false;  // under `vessels`: the fissures are tube obstacles too (always under `lobe`)
+  double airway_wall_mm = kDefaultAirwayWallMm;
+  bool fissures_blocked() const { return region == TubeRegion::lobe || avoids_fissures; }
+};
 
 struct Settings {
   std::string planner = "backward";  // "backward" (Algorithms 1-2) or "forward" (the baseline)
@@ -20,9 +44,12 @@ struct Settings {
   bool tube_sweep = true;            // with aim_tubes: sweep B's tubes when the trees find nothing (planner/sweep.hpp)
   std::int64_t sweep_after_iterations = 20000;  // of the first search, before the sweep
   double sweep_angle_deg = 2.0;      // the sweep's spacing of tube directions
-  bool tube_avoids_fissures = false; // the tube's obstacles include the fissures (the paper: vessels only)
+  TubeRegion tube_region = TubeRegion::lobe;  // where the tube may run outside the lumen (TubeRegion)
+  bool tube_avoids_fissures = false; // under tube_region vessels: the fissures are tube obstacles too
+  double airway_wall_mm = kDefaultAirwayWallMm;  // tube allowed beyond the lumen anywhere (TubeRule)
   double forward_start_timeout_s = 3.0;  // forward planner: give up on a start after this
   double target_margin_mm = 0;       // extra clearance required at the target
+  TubeRule tube_rule() const { return {tube_region, tube_avoids_fissures, airway_wall_mm}; }
 };
 
 }  // namespace lungplan::planner

@@ -72,6 +72,20 @@ double first_blocked(const Environment& env, int region, const Arc& a) {
   }
 }
 
+// Whether the tube from `tip` along d, past arc length s0 where the lobe rule stopped it, would
+// reach a needle start in the region (clear of the tube's and the needle's obstacles, without
+// entering an airway again) within l_tube: such a tube reaches the target's region only after
+// leaving it.
+bool reaches_region_later(const Environment& env, int region, const Vec3& tip, const Vec3& d, double s0, double l_tube,
+                          double z) {
+  for (double s = s0 + z; s <= l_tube + 1e-9; s += z) {
+    const Vec3 p = tip + s * d;
+    if (env.in_airway(p) || !env.tube_free(p)) return false;
+    if (env.region_at(p) == region && env.needle_free(region, p)) return true;
+  }
+  return false;
+}
+
 // A fixed shuffle of 0..n-1 (its own generator, so that the sweep does not depend on the seed).
 std::vector<std::size_t> shuffled(std::size_t n) {
   std::vector<std::size_t> order(n);
@@ -165,6 +179,12 @@ SweepResult sweep_tubes(const Environment& env, int region, CostKind kind, const
           }
           out_of_airway = true;
           if (!env.tube_free(p)) break;
+          if (env.tube_leaves_region(region, p - z * d, p)) {
+            // The lobe rule ends this tube; whether it would have reached the region later says
+            // what the rule cost.
+            if (ends_on_tube == 0 && reaches_region_later(env, region, tip, d, s, l_tube, z)) ++r.tubes_leaving_lung_first;
+            break;
+          }
           if (env.region_at(p) != region || !env.needle_free(region, p)) continue;
           ++r.tube_ends;
           // The shortest needle with no obstacles at all (turning away and back when the target
@@ -285,18 +305,27 @@ SweepResult sweep_tubes(const Environment& env, int region, CostKind kind, const
 std::string SweepResult::explain(const Environment& env) const {
   const auto& robot = env.robot();
   const auto mm = [](double x) { return std::to_string(int(std::lround(x))); };
+  const bool lobe_rule = env.tube_rule().region == TubeRegion::lobe;
   const std::string lattice = "tubes swept from " + std::to_string(tips) + " bronchoscope tips on B's axes, " +
                               std::to_string(tubes) + " directions in all, clear of " +
-                              (env.tube_avoids_fissures() ? "large vessels and fissures" : "large vessels");
+                              (env.tube_avoids_fissures() ? "large vessels and fissures" : "large vessels") +
+                              (lobe_rule ? " and inside the target's region beyond the airway wall" : "");
+  // What the lobe rule cost (tube_region lobe): tubes that reach the region only from outside it.
+  const std::string left_first = std::to_string(tubes_leaving_lung_first) + " tube(s) reach it only after leaving the "
+                                 "lung or the target's lobe beyond the airway wall (tube_region lobe)";
   if (tips == 0)
     return "no cylinder of B that lies against the lung comes within l_needle + l_tube (" +
            mm(robot.needle_max_length_mm + robot.tube_max_length_mm) + " mm) of the target";
+  if (tube_ends == 0 && tubes_leaving_lung_first > 0)
+    return "every tube that reaches the target's lobe from B leaves the lung first: " + left_first + ", and no other "
+           "tube ends inside the target's region clear of obstacles (" + lattice + ")";
   if (tube_ends == 0) return "no piercing tube from B ends inside the target's region clear of obstacles (" + lattice + ")";
   if (within_reach == 0)
     return "no tube end lies within the needle's reach even with no obstacles: the shortest needle would be " +
            (std::isfinite(shortest_needle_mm) ? "at least " + mm(shortest_needle_mm) + " mm"
                                             : std::string("longer than half a circle of the minimum radius")) +
-           " (l_needle " + mm(robot.needle_max_length_mm) + " mm; " + std::to_string(tube_ends) + " tube ends, " + lattice + ")";
+           " (l_needle " + mm(robot.needle_max_length_mm) + " mm; " + std::to_string(tube_ends) + " tube ends" +
+           (tubes_leaving_lung_first > 0 ? "; " + left_first : std::string()) + ", " + lattice + ")";
   const auto most_often = [](const std::map<std::string, long>& blocked) {
     std::string worst;
     long most = 0;
@@ -325,6 +354,7 @@ std::string SweepResult::explain(const Environment& env) const {
                                                    : "was stopped by the time limit") + " after " +
            std::to_string(lattice_states) + " poses, and every needle it tried (" + std::to_string(lattice_needles_checked) +
            ") runs into an obstacle, most often " + most_often(lattice_blocked_by);
+  if (tubes_leaving_lung_first > 0) out += "; " + left_first;
   return out + " (" + lattice + ")";
 }
 

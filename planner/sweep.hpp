@@ -1,7 +1,8 @@
 #pragma once
 // The tube sweep (not in the paper): every piercing tube from B toward a target, on a lattice of
 // bronchoscope tips (1 mm along B's axes) and tube directions (every `angle_step_deg` within
-// theta_tube of the cylinder's axis), walked out of the airway while clear of vessels. Each point
+// theta_tube of the cylinder's axis), walked out of the airway while the tube rule holds (clear of
+// vessels; under `lobe` in the target's region beyond the airway wall, clear of fissures). Each point
 // where such a tube may end (inside the target's region, clear of the needle's obstacles) is a
 // needle start; the shortest needle from it to the target with no obstacles at all
 // (shortest_needle: the turn of the minimum radius then straight, or, for a target inside that
@@ -44,6 +45,7 @@ struct SweepResult {
   long tips = 0;                  // bronchoscope tips on B's axes
   long tubes = 0;                 // tube directions walked
   long tube_ends = 0;             // points where a tube may end and the needle start
+  long tubes_leaving_lung_first = 0;  // tubes the lobe rule stopped that would reach the region later
   long within_reach = 0;          // of those, with an obstacle-free needle of at most l_needle
   long two_arcs_only = 0;         // of those, with the target inside the needle's turning circle
   long needles_checked = 0;

@@ -143,10 +143,15 @@ Verdict verify(const Plan& plan, const VerifyInputs& in) {
     }
   }
   v.measures["needle_clearance_mm"] = min_clear;
-  // The tube: out of the airway once, free of vessels, in the lung outside the airway.
+  // The tube: out of the airway once, free of vessels; under the lobe rule inside the target's
+  // region beyond the airway wall and clear of the fissures.
+  const bool lobe_rule = plan.tube_rule.region == TubeRegion::lobe || in.tube_region == TubeRegion::lobe;
+  const bool fissures_blocked = lobe_rule || plan.tube_rule.fissures_blocked();
+  const double wall = in.airway_wall_mm;
+  v.measures["tube_region_rule"] = lobe_rule ? "lobe" : "vessels";
   int transitions = 0, fissure_crossings = 0;
-  double outside_lung = 0;
-  bool inside_airway = true, was_in = false, near_fissure = false;
+  double outside_lung = 0, outside_region = 0;
+  bool inside_airway = true, was_in = false, near_fissure = false, reported_region = false;
   for (const Vec3& p : dense(plan.tube, 0.1)) {
     const bool in_air = in.airways->at_world(p, 0) != 0;
     if (in_air && !inside_airway) {
@@ -159,24 +164,37 @@ Verdict verify(const Plan& plan, const VerifyInputs& in) {
     }
     was_in = was_in || in_air;
     if (!in_air) {
-      if (in.lungs->at_world(p, 0) == 0) outside_lung += 0.1;
-      // Large vessels (kind 0) and fissures (kind 1) round the tube, in one scan.
-      const auto near = nearest_voxels<2>(g, p, r_tube, [&](std::size_t n) {
+      const int label = in.lungs->at_world(p, 0);
+      if (label == 0) outside_lung += 0.1;
+      // Large vessels (kind 0), fissures (kind 1) and the lumen (kind 2) round the tube, in one scan.
+      const auto near = nearest_voxels<3>(g, p, std::max(r_tube, wall), [&](std::size_t n) {
         if (n == std::size_t(-1)) return 0u;
-        return (in.vessels->data[n] != 0 ? 1u : 0u) | (in.obstacles->data[n] == segmentation::kObstacleFissure ? 2u : 0u);
+        return (in.vessels->data[n] != 0 ? 1u : 0u) | (in.obstacles->data[n] == segmentation::kObstacleFissure ? 2u : 0u) |
+               (in.airways->data[n] != 0 ? 4u : 0u);
       });
-      const double d = near[0], df = near[1];
+      const double d = near[0], df = near[1], da = near[2];
+      const std::string at = " at (" + fmt(p.x()) + ", " + fmt(p.y()) + ", " + fmt(p.z()) + ")";
       if (d <= r_tube) {
-        fail("the tube passes " + fmt(d) + " mm from a large vessel at (" + fmt(p.x()) + ", " + fmt(p.y()) + ", " + fmt(p.z()) + ")");
+        fail("the tube passes " + fmt(d) + " mm from a large vessel" + at);
         break;
       }
+      // Outside the target's region beyond the airway wall: the hilum, the mediastinum, another
+      // lobe. Measured always; a violation under the lobe rule.
+      if (label != region && da > wall) {
+        outside_region += 0.1;
+        if (lobe_rule && !reported_region) {
+          reported_region = true;
+          fail("the tube runs outside " + std::string(label == 0 ? "the lung" : "the target's lobe") + at + ", more than " +
+               fmt(wall) + " mm (the airway wall) from the lumen (tube_region lobe)");
+        }
+      }
       // Fissures: counted always (a reviewer sees a tube crossing into another lobe), a violation
-      // when the plan was made with the tube avoiding them.
+      // when the rule keeps the tube clear of them.
       if (df <= r_tube && !near_fissure) {
         ++fissure_crossings;
-        if (plan.tube_avoids_fissures)
-          fail("the tube passes " + fmt(df) + " mm from a fissure at (" + fmt(p.x()) + ", " + fmt(p.y()) + ", " + fmt(p.z()) +
-               "), and the plan was made with the tube avoiding fissures");
+        if (fissures_blocked)
+          fail("the tube passes " + fmt(df) + " mm from a fissure" + at + ", and the tube must keep clear of fissures (" +
+               (lobe_rule ? "tube_region lobe" : "the plan was made with the tube avoiding fissures") + ")");
       }
       near_fissure = df <= r_tube;
     }
@@ -184,6 +202,7 @@ Verdict verify(const Plan& plan, const VerifyInputs& in) {
   v.measures["tube_fissure_crossings"] = fissure_crossings;
   if (!was_in) fail("the tube never starts in an airway");
   v.measures["tube_outside_lung_mm"] = outside_lung;
+  v.measures["tube_outside_region_mm"] = outside_region;
   // The bronchoscope inside B.
   for (std::size_t i = 0; i < plan.bronchoscope.size(); ++i) {
     const Vec3& p = plan.bronchoscope[i].p;
@@ -207,7 +226,8 @@ Verdict verify(const Plan& plan, const VerifyInputs& in) {
 }
 
 Verdict verify_in_env(const Environment& env, const Plan& plan) {
-  return verify(plan, {&env.lungs(), &env.airways(), &env.vessels(), &env.obstacles(), &env.reach(), env.robot()});
+  return verify(plan, {&env.lungs(), &env.airways(), &env.vessels(), &env.obstacles(), &env.reach(), env.robot(),
+                       env.tube_rule().region, env.tube_rule().airway_wall_mm});
 }
 
 }  // namespace lungplan::planner

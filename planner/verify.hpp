@@ -5,8 +5,10 @@
 //    airways, large vessels, fissures and everything outside the target's region by r_voxel
 //    (Eq. 1), ending at the target;
 //  - the tube: straight, length, piercing angle against the bronchoscope's tip, free of large
-//    vessels (as the paper checks it; of fissures too when the plan says the tube avoids them),
-//    leaving the airway once and never coming back;
+//    vessels (as the paper checks it), leaving the airway once and never coming back; under the
+//    lobe rule (the plan's, or the verifier's own, which is `lobe` unless told otherwise) every
+//    point outside the lumen inside the target's region or within the airway wall, and clear of
+//    the fissures (of fissures too under `vessels` when the plan says the tube avoids them);
 //  - the joints: bronchoscope tip = tube start, tube end = needle start, tangent there;
 //  - the bronchoscope: every pose inside B.
 #include <string>
@@ -27,6 +29,10 @@ struct VerifyInputs {
   const Mask* obstacles;
   const skeleton::Reach* reach;
   RobotSettings robot;
+  // The rule every plan must meet whatever it says of itself: the stricter of this and the plan's
+  // own rule is enforced, with this wall thickness.
+  TubeRegion tube_region = TubeRegion::lobe;
+  double airway_wall_mm = kDefaultAirwayWallMm;
 };
 
 struct Verdict {

@@ -185,6 +185,13 @@ TEST(Export, ReviewCaptionSaysWhatTheReviewerChecks) {
   EXPECT_EQ(review_caption(plan),
             "t7: tube 20.0 mm, needle 30.0 mm, piercing 22 deg, needle clearance 1.3 mm, cost 0.31, tube crosses 1 fissure, "
             "tube 3 mm outside the lung");
+  // With the tube rule's measures (plans since planner.tube_region): always shown, with the rule.
+  plan.details["verification"]["tube_outside_region_mm"] = 0.0;
+  plan.details["verification"]["tube_region_rule"] = "lobe";
+  plan.details["verification"]["tube_fissure_crossings"] = 0;
+  EXPECT_EQ(review_caption(plan),
+            "t7: tube 20.0 mm, needle 30.0 mm, piercing 22 deg, needle clearance 1.3 mm, cost 0.31, tube outside the lobe "
+            "0.0 mm beyond the airway wall (rule lobe)");
 }
 
 TEST(Export, LongTitlesWrapAfterCommas) {

@@ -3,6 +3,7 @@
 
 #include <random>
 
+#include "core/error.hpp"
 #include "planner/kinematics.hpp"
 #include "planner/plan.hpp"
 #include "planner/search.hpp"
@@ -163,16 +164,8 @@ struct World {
     robot.needle_min_radius_mm = 100;
     // Bronchoscope down the axis to z = 95.
     for (double z = 159; z >= 95; z -= 1.0) plan.bronchoscope.push_back({Vec3(50, 50, z), -Vec3::UnitZ()});
-    const double a = 30.0 * M_PI / 180.0;
-    const Vec3 d = Vec3(std::sin(a), 0, -std::cos(a));
-    const Vec3 tip0 = Vec3(50, 50, 95);
-    for (double s = 0; s <= 20 + 1e-9; s += 0.5) plan.tube.push_back({tip0 + s * d, d});
-    // Needle: an arc of radius 200 mm bending toward +x, 40 mm long.
-    const Vec3 start = plan.tube.back().p, bend = Vec3(std::cos(a), 0, std::sin(a));  // toward the centre
-    Arc arc;
-    arc.start = start, arc.dir = d, arc.normal = bend, arc.radius = 200, arc.length = 40;
-    for (double s = 0; s <= 40 + 1e-9; s += 0.25) plan.needle.push_back({arc.point(s), arc.tangent(s)});
-    plan.target = plan.needle.back().p;
+    // Tube 20 mm long, 30 degrees off the axis; needle an arc of radius 200 mm, 40 mm long.
+    set_tube(20);
     plan.found = true;
     plan.id = "t";
     rebuild_obstacles();
@@ -189,7 +182,31 @@ struct World {
     for (std::size_t n = 0; n < obstacles.data.size(); ++n)
       obstacles.data[n] = airways.data[n] ? segmentation::kObstacleAirway : vessels.data[n] ? segmentation::kObstacleVessel : segmentation::kFree;
   }
-  Verdict check(const Plan& p) const { return verify(p, {&lungs, &airways, &vessels, &obstacles, &reach, robot}); }
+  Verdict check(const Plan& p, TubeRegion rule = TubeRegion::lobe) const {
+    return verify(p, {&lungs, &airways, &vessels, &obstacles, &reach, robot, rule});
+  }
+  // A straight tube of `length` mm from the bronchoscope's tip, 30 degrees off its axis, and the
+  // needle's 40 mm arc from its end.
+  void set_tube(double length) {
+    const double a = 30.0 * M_PI / 180.0;
+    const Vec3 d = Vec3(std::sin(a), 0, -std::cos(a)), tip0 = Vec3(50, 50, 95);
+    plan.tube.clear();
+    plan.needle.clear();
+    for (double s = 0; s <= length + 1e-9; s += 0.5) plan.tube.push_back({tip0 + s * d, d});
+    Arc arc;
+    arc.start = plan.tube.back().p, arc.dir = d, arc.normal = Vec3(std::cos(a), 0, std::sin(a)), arc.radius = 200, arc.length = 40;
+    for (double s = 0; s <= 40 + 1e-9; s += 0.25) plan.needle.push_back({arc.point(s), arc.tangent(s)});
+    plan.target = plan.needle.back().p;
+  }
+  // Tissue that is not lung (label 0) in a sleeve round the bronchus, radii r0 to r1 from its axis.
+  void sleeve(double r0, double r1) {
+    for (std::int64_t k = 0; k < 160; ++k)
+      for (std::int64_t j = 0; j < 100; ++j)
+        for (std::int64_t i = 0; i < 100; ++i) {
+          const double r = std::hypot(double(i) - 50, double(j) - 50);
+          if (r > r0 && r <= r1 && !airways(i, j, k)) lungs(i, j, k) = 0;
+        }
+  }
 };
 
 bool mentions(const Verdict& v, const std::string& what) {
@@ -296,14 +313,74 @@ TEST(Verify, CountsFissureCrossingsAndRejectsThemWhenTheTubeAvoidsFissures) {
   for (std::int64_t k = 70; k < 95; ++k)
     for (std::int64_t j = 0; j < 100; ++j)
       if (!w.airways(57, j, k)) w.obstacles(57, j, k) = segmentation::kObstacleFissure;
-  const Verdict crossing = w.check(w.plan);
+  // Under the paper's rule (vessels) a crossing is counted, not rejected; under lobe (the
+  // verifier's default) it is rejected whatever the plan says.
+  w.plan.tube_rule = {TubeRegion::vessels, false};
+  const Verdict crossing = w.check(w.plan, TubeRegion::vessels);
   EXPECT_TRUE(crossing.ok) << (crossing.violations.empty() ? "" : crossing.violations.front());
   EXPECT_EQ(crossing.measures["tube_fissure_crossings"].get<int>(), 1);
+  EXPECT_TRUE(mentions(w.check(w.plan), "from a fissure"));
   Plan avoiding = w.plan;
-  avoiding.tube_avoids_fissures = true;
-  EXPECT_TRUE(mentions(w.check(avoiding), "from a fissure"));
+  avoiding.tube_rule.avoids_fissures = true;
+  EXPECT_TRUE(mentions(w.check(avoiding, TubeRegion::vessels), "from a fissure"));
   // The constraint travels with the plan file.
   const Plan reread = Plan::from_json(avoiding.to_json(w.robot), "test");
-  EXPECT_TRUE(reread.tube_avoids_fissures);
-  EXPECT_FALSE(Plan::from_json(w.plan.to_json(w.robot), "test").tube_avoids_fissures);
+  EXPECT_TRUE(reread.tube_rule.fissures_blocked());
+  EXPECT_EQ(reread.tube_rule.region, TubeRegion::vessels);
+  EXPECT_FALSE(Plan::from_json(w.plan.to_json(w.robot), "test").tube_rule.fissures_blocked());
+  Plan lobe = w.plan;
+  lobe.tube_rule = {};
+  const Plan lobe_read = Plan::from_json(lobe.to_json(w.robot), "test");
+  EXPECT_EQ(lobe_read.tube_rule.region, TubeRegion::lobe);
+  EXPECT_TRUE(lobe_read.tube_rule.fissures_blocked());
+  // A plan file from before the rule was planned under vessels.
+  json old = w.plan.to_json(w.robot);
+  old.erase("constraints");
+  EXPECT_EQ(Plan::from_json(old, "old").tube_rule.region, TubeRegion::vessels);
+  old["constraints"] = {{"tube_region", "hilum"}};
+  EXPECT_THROW(Plan::from_json(old, "bad"), lungplan::Error);
+}
+
+// The tube rule (planner.tube_region): a tube that runs 10 mm through tissue outside the lung
+// (the hilum: a sleeve round the bronchus beyond its wall) is rejected under lobe and accepted
+// under vessels; a tube outside the lung mask only within the airway wall is accepted under both.
+TEST(Verify, TubeThroughTheHilumIsRejectedUnderTheLobeRule) {
+  World w;
+  w.set_tube(40);
+  // The tube leaves the lumen (radius 6) 12 mm from its base; the sleeve from 7.6 to 12.6 mm off
+  // the axis holds 10 mm of it (the radius grows by sin 30 = 0.5 mm per mm of tube).
+  w.sleeve(7.6, 12.6);
+  w.plan.tube_rule = {TubeRegion::vessels, false};
+  const Verdict vessels = w.check(w.plan, TubeRegion::vessels);
+  ASSERT_TRUE(vessels.ok) << (vessels.violations.empty() ? "" : vessels.violations.front());
+  // (Nearest-voxel labels widen the 5 mm sleeve by up to a voxel, 2 mm along the tube.)
+  EXPECT_NEAR(vessels.measures["tube_outside_region_mm"].get<double>(), 10.0, 2.0);
+  EXPECT_NEAR(vessels.measures["tube_outside_lung_mm"].get<double>(), 10.0, 2.0);
+  EXPECT_EQ(vessels.measures["tube_region_rule"], "vessels");
+  const Verdict lobe = w.check(w.plan);
+  EXPECT_FALSE(lobe.ok);
+  EXPECT_TRUE(mentions(lobe, "the tube runs outside the lung")) << (lobe.violations.empty() ? "" : lobe.violations.front());
+  EXPECT_EQ(lobe.measures["tube_region_rule"], "lobe");
+  // A plan made under lobe is held to it even by a verifier told vessels.
+  Plan strict = w.plan;
+  strict.tube_rule = {};
+  EXPECT_TRUE(mentions(w.check(strict, TubeRegion::vessels), "the tube runs outside the lung"));
+  // Another lobe beyond the wall is outside the target's region too.
+  World w2;
+  w2.set_tube(40);
+  for (std::size_t n = 0; n < w2.lungs.data.size(); ++n) {
+    const auto ijk = w2.lungs.grid.unlinear(n);
+    const double r = std::hypot(double(ijk[0]) - 50, double(ijk[1]) - 50);
+    if (r > 7.6 && r <= 12.6) w2.lungs.data[n] = 2;
+  }
+  EXPECT_TRUE(mentions(w2.check(w2.plan), "outside the target's lobe"));
+  // Outside the lung mask only within the wall (one voxel beyond the lumen, under 1.5 mm from the
+  // nearest lumen voxel's centre): allowed under both.
+  World w3;
+  w3.set_tube(40);
+  w3.sleeve(6.0, 7.0);
+  const Verdict wall = w3.check(w3.plan);
+  EXPECT_TRUE(wall.ok) << (wall.violations.empty() ? "" : wall.violations.front());
+  EXPECT_GT(wall.measures["tube_outside_lung_mm"].get<double>(), 0.0);
+  EXPECT_EQ(wall.measures["tube_outside_region_mm"].get<double>(), 0.0);
 }

@@ -23,6 +23,18 @@ int main(int argc, char** argv) {
     app.add_option("--workspace", workspace, "Workspace holding segmentation/ and reach/")->required()->type_name("DIR");
     app.add_option("plans", plans, "Plan files (default: every plan in WORKSPACE/plans)")->type_name("PLAN.json");
     app.add_flag("-q,--quiet", quiet, "Only the summary");
+    // The tube rule every plan must meet, whatever the plan says of itself (the stricter of the
+    // two is enforced).
+    app.add_option_function<std::string>(
+           "--tube-region", [&](const std::string& v) { overrides["planner.tube_region"] = v; },
+           "Tube rule to enforce at least: lobe (inside the target's region beyond the airway wall, clear of "
+           "fissures) or vessels (clear of large vessels only); a plan made under lobe is checked under lobe "
+           "(planner.tube_region; choice, default lobe)")
+        ->type_name("VALUE");
+    app.add_option_function<std::string>(
+           "--airway-wall", [&](const std::string& v) { overrides["planner.airway_wall_mm"] = v; },
+           "The airway wall's thickness under lobe (planner.airway_wall_mm; real, mm, default 1.5)")
+        ->type_name("VALUE");
     cli::add_parameter_flags(app, pipeline::schema(), {"reach"}, overrides);
     cli::parse(app, argc, argv);
     const auto cfg = pipeline::load_config(std::nullopt, overrides, false);
@@ -56,7 +68,8 @@ int main(int argc, char** argv) {
         robot.needle_max_length_mm = r.value("needle_max_length_mm", robot.needle_max_length_mm);
         robot.needle_min_radius_mm = r.value("needle_min_radius_mm", robot.needle_min_radius_mm);
       }
-      const auto v = planner::verify(plan, {&lungs, &airways, &vessels, &obstacles, &reach, robot});
+      const auto v = planner::verify(plan, {&lungs, &airways, &vessels, &obstacles, &reach, robot,
+                                            cfg.config.planner.tube_region, cfg.config.planner.airway_wall_mm});
       ++checked;
       if (!v.ok) ++bad;
       if (!quiet || !v.ok) {
