@@ -1,5 +1,13 @@
 #include "core/cli.hpp"
 
+#include <signal.h>
+#include <unistd.h>
+
+#include <cstring>
+#include <filesystem>
+
+#include "core/fs.hpp"
+
 #include <algorithm>
 #include <cstdio>
 #include <iostream>
@@ -25,7 +33,47 @@ void parse(CLI::App& app, int argc, char** argv) {
   }
 }
 
+namespace {
+
+char g_tool[64] = "lungplan";
+
+// SIGINT and SIGTERM: remove the temporary files of the writes in flight, say what was
+// interrupted, and exit 128 + the signal. The stage's manifest was removed when it started, so
+// the interrupted stage reads as missing and reruns; the workspace lock goes with the process.
+extern "C" void on_interrupt(int sig) {
+  fs::remove_live_temps_signal_safe();
+  const auto put = [](const char* text) {
+    std::size_t n = 0;
+    while (text[n]) ++n;
+    if (::write(2, text, n) < 0) {
+      // Nothing more can be said.
+    }
+  };
+  put("\n");
+  put(g_tool);
+  put(": interrupted by ");
+  put(sig == SIGINT ? "SIGINT" : "SIGTERM");
+  put(" during ");
+  put(fs::activity_signal_safe());
+  put("; its temporary files are removed and it will run again next time\n");
+  ::_exit(128 + sig);
+}
+
+void install_interrupt_handlers(const std::string& tool) {
+  const std::size_t n = std::min(tool.size(), sizeof g_tool - 1);
+  std::memcpy(g_tool, tool.data(), n);
+  g_tool[n] = 0;
+  struct sigaction sa {};
+  sa.sa_handler = on_interrupt;
+  sigemptyset(&sa.sa_mask);
+  sigaction(SIGINT, &sa, nullptr);
+  sigaction(SIGTERM, &sa, nullptr);
+}
+
+}  // namespace
+
 int run_main(const std::string& tool, const std::function<int()>& body) {
+  install_interrupt_handlers(tool);
   try {
     return body();
   } catch (const ExitRequest& e) {
@@ -38,8 +86,15 @@ int run_main(const std::string& tool, const std::function<int()>& body) {
     std::cerr << tool << ": error: " << e.full_message() << "\n";
     return int(e.code());
   } catch (const std::bad_alloc&) {
-    std::cerr << tool << ": error: out of memory\n";
-    return int(ExitCode::internal);
+    std::cerr << tool << ": error: out of memory during " << fs::activity_signal_safe()
+              << " (the input is larger than this machine's memory allows)\n";
+    return int(ExitCode::input);
+  } catch (const std::filesystem::filesystem_error& e) {
+    std::cerr << tool << ": error: during " << fs::activity_signal_safe() << ": " << e.what() << "\n";
+    return int(ExitCode::input);
+  } catch (const YAML::Exception& e) {
+    std::cerr << tool << ": error: " << e.what() << "\n";
+    return int(ExitCode::usage);
   } catch (const std::exception& e) {
     std::cerr << tool << ": internal error: " << e.what() << "\n";
     return int(ExitCode::internal);

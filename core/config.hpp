@@ -145,8 +145,15 @@ class Schema : public SpecTable {
       const std::string what = prefix.empty() ? "the document" : "section '" + prefix + "'";
       throw_config(file, node.Mark(), what + " must be a mapping of keys to values");
     }
+    std::set<std::string> seen;
     for (const auto& kv : node) {
-      const std::string name = kv.first.as<std::string>();
+      if (!kv.first.IsScalar())
+        throw_config(file, kv.first.Mark(), "a key must be a plain name, not a list or a mapping" +
+                                                (prefix.empty() ? std::string() : " (in section '" + prefix + "')"));
+      const std::string name = kv.first.Scalar();
+      if (!seen.insert(name).second)
+        throw_config(file, kv.first.Mark(), "key '" + (prefix.empty() ? name : prefix + "." + name) +
+                                                "' is given twice in the same mapping; give it once");
       const std::string key = prefix.empty() ? name : prefix + "." + name;
       const std::string where = location(file, kv.first.Mark()) + ", key '" + key + "'";
       if (const Spec* spec = find(key)) {

@@ -1,5 +1,7 @@
 #include "core/fs.hpp"
 
+#include <fcntl.h>
+#include <sys/file.h>
 #include <unistd.h>
 #include <xxhash.h>
 
@@ -7,7 +9,10 @@
 #include <array>
 #include <atomic>
 #include <cstdio>
+#include <cstring>
+#include <ctime>
 #include <fstream>
+#include <mutex>
 #include <memory>
 #include <vector>
 
@@ -22,8 +27,51 @@ stdfs::path temp_sibling(const stdfs::path& final_path) {
   return final_path.parent_path() / name;
 }
 
+namespace {
+
+// The table of live temporary paths (slots of fixed size, so that a signal handler reads them
+// without allocating). A slot whose first byte is 0 is free.
+constexpr std::size_t kSlots = 256, kPathMax = 4096;
+char g_temps[kSlots][kPathMax];
+std::mutex g_temps_mutex;
+char g_activity[256] = "lungplan";
+
+int register_temp(const stdfs::path& p) {
+  const std::string s = p.string();
+  if (s.size() + 1 > kPathMax) return -1;
+  std::lock_guard<std::mutex> lock(g_temps_mutex);
+  for (std::size_t i = 0; i < kSlots; ++i)
+    if (g_temps[i][0] == 0) {
+      std::memcpy(g_temps[i], s.c_str(), s.size() + 1);
+      return int(i);
+    }
+  return -1;  // more writes at once than slots: this one is not removed on a signal
+}
+
+void unregister_temp(int slot) {
+  if (slot < 0) return;
+  std::lock_guard<std::mutex> lock(g_temps_mutex);
+  g_temps[slot][0] = 0;
+}
+
+}  // namespace
+
+void remove_live_temps_signal_safe() {
+  for (auto& slot : g_temps)
+    if (slot[0] != 0) ::unlink(slot);
+}
+
+void set_activity(std::string_view what) {
+  const std::size_t n = std::min(what.size(), sizeof g_activity - 1);
+  std::memcpy(g_activity, what.data(), n);
+  g_activity[n] = 0;
+}
+
+const char* activity_signal_safe() { return g_activity; }
+
 AtomicFile::AtomicFile(stdfs::path final_path) : final_(std::move(final_path)), tmp_(temp_sibling(final_)) {
   if (!final_.parent_path().empty()) ensure_dir(final_.parent_path());
+  slot_ = register_temp(tmp_);
 }
 
 AtomicFile::~AtomicFile() {
@@ -31,13 +79,52 @@ AtomicFile::~AtomicFile() {
     std::error_code ec;
     stdfs::remove(tmp_, ec);
   }
+  unregister_temp(slot_);
 }
 
 void AtomicFile::commit() {
   std::error_code ec;
   stdfs::rename(tmp_, final_, ec);
-  if (ec) throw_internal("cannot move '" + tmp_.string() + "' to '" + final_.string() + "': " + ec.message());
+  if (ec) throw_input("cannot move '" + tmp_.string() + "' to '" + final_.string() + "': " + ec.message());
   committed_ = true;
+  unregister_temp(slot_);
+  slot_ = -1;
+}
+
+void lock_workspace(const stdfs::path& workspace, std::string_view tool) {
+  static int held = -1;  // one workspace a process; the lock lasts until it exits
+  if (held >= 0) return;
+  ensure_dir(workspace);
+  const stdfs::path file = workspace / ".lock";
+  const int fd = ::open(file.c_str(), O_RDWR | O_CREAT | O_CLOEXEC, 0644);
+  if (fd < 0) throw_input("cannot open the workspace lock '" + file.string() + "': " + std::strerror(errno));
+  if (::flock(fd, LOCK_EX | LOCK_NB) != 0) {
+    char who[512] = {};
+    const ssize_t n = ::pread(fd, who, sizeof who - 1, 0);
+    std::string holder = n > 0 ? std::string(who, std::size_t(n)) : std::string("another process");
+    while (!holder.empty() && (holder.back() == '\n' || holder.back() == ' ')) holder.pop_back();
+    ::close(fd);
+    throw_usage("workspace '" + workspace.string() + "' is in use by " + holder +
+                "; wait for that run to end, or give another workspace");
+  }
+  char when[64] = {};
+  const std::time_t now = std::time(nullptr);
+  std::tm tm{};
+  gmtime_r(&now, &tm);
+  std::strftime(when, sizeof when, "%Y-%m-%dT%H:%M:%SZ", &tm);
+  const std::string text = std::string(tool) + " (pid " + std::to_string(::getpid()) + ", since " + when + ")\n";
+  if (::ftruncate(fd, 0) == 0 && ::pwrite(fd, text.data(), text.size(), 0) < 0) {
+    // The lock holds without its note.
+  }
+  held = fd;
+}
+
+void require_writable(const stdfs::path& dir) {
+  const stdfs::path probe = temp_sibling(dir / "write-probe");
+  const int fd = ::open(probe.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0644);
+  if (fd < 0) throw_input("cannot write in '" + dir.string() + "': " + std::strerror(errno));
+  ::close(fd);
+  ::unlink(probe.c_str());
 }
 
 void write_text_atomic(const stdfs::path& path, std::string_view text) {
@@ -46,7 +133,7 @@ void write_text_atomic(const stdfs::path& path, std::string_view text) {
     std::ofstream out(file.path(), std::ios::binary);
     out.write(text.data(), static_cast<std::streamsize>(text.size()));
     out.flush();
-    if (!out) throw_internal("cannot write '" + path.string() + "'");
+    if (!out) throw_input("cannot write '" + path.string() + "' (disk full or read-only?)");
   }
   file.commit();
 }
@@ -64,7 +151,7 @@ std::string read_text(const stdfs::path& path) {
 void ensure_dir(const stdfs::path& dir) {
   std::error_code ec;
   stdfs::create_directories(dir, ec);
-  if (ec) throw_internal("cannot create folder '" + dir.string() + "': " + ec.message());
+  if (ec) throw_input("cannot create folder '" + dir.string() + "': " + ec.message());
 }
 
 void remove_stale_temps(const stdfs::path& dir) {

@@ -31,6 +31,7 @@ class AtomicFile {
   stdfs::path final_;
   stdfs::path tmp_;
   bool committed_ = false;
+  int slot_ = -1;  // in the table of live temporary paths
 };
 
 void write_text_atomic(const stdfs::path& path, std::string_view text);
@@ -38,6 +39,21 @@ std::string read_text(const stdfs::path& path);  // input error naming the file 
 void ensure_dir(const stdfs::path& dir);
 // Removes leftovers of interrupted writes (.tmp-* files) in a folder.
 void remove_stale_temps(const stdfs::path& dir);
+
+// Every temporary file an AtomicFile has not yet committed or removed, for interrupt(): a signal
+// handler may only unlink() paths it already holds, so they live in a fixed table.
+void remove_live_temps_signal_safe();
+// What an interrupted process says it was doing ("stage 'plan'"), kept for the signal handler.
+void set_activity(std::string_view what);
+const char* activity_signal_safe();
+
+// An exclusive lock on a workspace (WORKSPACE/.lock, flock) held until the process ends: a second
+// run on the same workspace gets a usage error naming the holder (tool, pid, start time).
+void lock_workspace(const stdfs::path& workspace, std::string_view tool);
+
+// A folder a stage is about to write: an input error naming it now when nothing can be written
+// there (read-only, full), instead of after the stage's work.
+void require_writable(const stdfs::path& dir);
 
 // XXH3-64 of a file's bytes, or of a folder's sorted file names and contents.
 std::uint64_t hash_path(const stdfs::path& path);

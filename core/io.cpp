@@ -16,6 +16,10 @@ namespace stdfs = std::filesystem;
 
 namespace {
 
+// Limits a volume's header must meet before anything is allocated from it.
+constexpr double kMinSpacingMm = 1e-3, kMaxSpacingMm = 1e3;
+constexpr double kMaxVoxels = 2e9;  // 2 GB as a mask; real chest CTs hold about 1e8
+
 Grid to_grid(const bridge::Geometry& b, const std::string& path) {
   Grid g;
   for (int d = 0; d < 3; ++d) {
@@ -24,11 +28,17 @@ Grid to_grid(const bridge::Geometry& b, const std::string& path) {
     g.origin[d] = b.origin[std::size_t(d)];
     for (int r = 0; r < 3; ++r) g.direction(r, d) = b.direction[std::size_t(r * 3 + d)];
   }
-  if (g.spacing.minCoeff() <= 0 || !std::isfinite(g.spacing.sum()))
-    throw_input("'" + path + "' has an invalid voxel spacing");
-  if (std::abs(std::abs(g.direction.determinant()) - 1.0) > 1e-3)
+  if (!std::isfinite(g.spacing.sum()) || g.spacing.minCoeff() < kMinSpacingMm || g.spacing.maxCoeff() > kMaxSpacingMm)
+    throw_input("'" + path + "' has a voxel spacing of (" + std::to_string(g.spacing.x()) + ", " + std::to_string(g.spacing.y()) +
+                ", " + std::to_string(g.spacing.z()) + ") mm; each must be finite, from 0.001 to 1000 mm");
+  if (!g.origin.allFinite()) throw_input("'" + path + "' has an origin that is not finite");
+  if (!g.direction.allFinite() || !(std::abs(std::abs(g.direction.determinant()) - 1.0) <= 1e-3))
     throw_input("'" + path + "' has a direction matrix that is not a rotation");
-  if (g.voxel_count() == 0) throw_input("'" + path + "' holds no voxels");
+  for (int d = 0; d < 3; ++d)
+    if (g.size[std::size_t(d)] < 1) throw_input("'" + path + "' holds no voxels");
+  if (double(g.size[0]) * double(g.size[1]) * double(g.size[2]) > kMaxVoxels)
+    throw_input("'" + path + "' claims " + std::to_string(g.size[0]) + " x " + std::to_string(g.size[1]) + " x " +
+                std::to_string(g.size[2]) + " voxels, more than lungplan reads (" + std::to_string(std::int64_t(kMaxVoxels)) + ")");
   return g;
 }
 
@@ -44,6 +54,23 @@ bridge::Geometry to_bridge(const Grid& g) {
 }
 
 bool is_nifti_name(const stdfs::path& path);
+
+// Before ITK opens a file: it exists and is a regular file or a folder (a FIFO would hang the
+// reader), and a NIfTI header is sound (ITK aborts on a NaN sform and reads a bad vox_offset).
+void check_volume_path(const stdfs::path& path) {
+  std::error_code ec;
+  const auto st = stdfs::status(path, ec);
+  if (ec || !stdfs::exists(st)) throw_input("'" + path.string() + "': no such file or folder");
+  if (stdfs::is_directory(st)) return;
+  if (!stdfs::is_regular_file(st))
+    throw_input("'" + path.string() + "' is not a regular file (a FIFO, socket or device cannot be read as a volume)");
+  if (is_nifti_name(path)) validate_nifti(path);
+}
+
+bridge::Geometry checked_header(const stdfs::path& path, std::string* format) {
+  check_volume_path(path);
+  return bridge::read_header(path.string(), format);
+}
 
 // Voxels of a single-file volume: NIfTI through our reader (which detects truncation),
 // anything else, or a NIfTI variant it does not handle, through ITK.
@@ -82,6 +109,7 @@ bool is_volume_path(const stdfs::path& path) { return bridge::can_read(path.stri
 
 CtVolume read_ct(const stdfs::path& path, CtInfo* info) {
   if (info) *info = CtInfo{}, info->source = path.string();
+  check_volume_path(path);
   std::error_code ec;
   if (stdfs::is_directory(path, ec)) {
     std::vector<std::int16_t> hu;
@@ -101,14 +129,14 @@ CtVolume read_ct(const stdfs::path& path, CtInfo* info) {
     return ct;
   }
   std::string format;
-  CtVolume ct(to_grid(bridge::read_header(path.string(), &format), path.string()));
+  CtVolume ct(to_grid(checked_header(path, &format), path.string()));
   read_file_voxels(path, bridge::Type::i16, ct.data.data(), ct.data.size(), nullptr);
   if (info) info->format = format;
   return ct;
 }
 
 Mask read_mask(const stdfs::path& path) {
-  Mask m(to_grid(bridge::read_header(path.string(), nullptr), path.string()));
+  Mask m(to_grid(checked_header(path, nullptr), path.string()));
   bool out_of_range = false;
   read_file_voxels(path, bridge::Type::u8, m.data.data(), m.data.size(), &out_of_range);
   if (out_of_range) throw_input("'" + path.string() + "' is not a mask: it holds values outside the integers 0..255");
@@ -116,12 +144,12 @@ Mask read_mask(const stdfs::path& path) {
 }
 
 FloatVolume read_float(const stdfs::path& path) {
-  FloatVolume v(to_grid(bridge::read_header(path.string(), nullptr), path.string()));
+  FloatVolume v(to_grid(checked_header(path, nullptr), path.string()));
   read_file_voxels(path, bridge::Type::f32, v.data.data(), v.data.size(), nullptr);
   return v;
 }
 
-Grid read_grid(const stdfs::path& path) { return to_grid(bridge::read_header(path.string(), nullptr), path.string()); }
+Grid read_grid(const stdfs::path& path) { return to_grid(checked_header(path, nullptr), path.string()); }
 
 Mask resample_to_grid(const Mask& src, const Grid& ref, const std::string& name, double max_angle_deg) {
   if (src.grid.same_as(ref)) return src.clone();

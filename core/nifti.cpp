@@ -145,7 +145,155 @@ void convert_block(const unsigned char* raw, std::size_t n, double slope, double
   }
 }
 
+std::uint16_t swap16(std::uint16_t v) { return __builtin_bswap16(v); }
+template <class T>
+void swap_in_place(T& v) {
+  static_assert(sizeof(T) == 2 || sizeof(T) == 4);
+  if constexpr (sizeof(T) == 2) {
+    std::uint16_t u;
+    std::memcpy(&u, &v, 2);
+    u = swap16(u);
+    std::memcpy(&v, &u, 2);
+  } else {
+    std::uint32_t u;
+    std::memcpy(&u, &v, 4);
+    u = swap32(u);
+    std::memcpy(&v, &u, 4);
+  }
+}
+
+// A big-endian header in host (little-endian) order: every numeric field the reader and the
+// validation use.
+void swap_header(Nifti1Header& h) {
+  swap_in_place(h.sizeof_hdr);
+  for (auto& d : h.dim) swap_in_place(d);
+  swap_in_place(h.datatype);
+  swap_in_place(h.bitpix);
+  for (auto& p : h.pixdim) swap_in_place(p);
+  for (float* f : {&h.vox_offset, &h.scl_slope, &h.scl_inter, &h.quatern_b, &h.quatern_c, &h.quatern_d, &h.qoffset_x,
+                   &h.qoffset_y, &h.qoffset_z})
+    swap_in_place(*f);
+  for (float* row : {h.srow_x, h.srow_y, h.srow_z})
+    for (int c = 0; c < 4; ++c) swap_in_place(row[c]);
+  swap_in_place(h.qform_code);
+  swap_in_place(h.sform_code);
+}
+
+std::size_t bytes_per_voxel(std::int16_t datatype) {
+  switch (datatype) {
+    case 2: case 256: return 1;
+    case 4: case 512: return 2;
+    case 8: case 768: case 16: return 4;
+    case 64: return 8;
+    default: return 0;
+  }
+}
+
+// The header of a NIfTI-1 file in host order; `swapped` says the file is big-endian. False when
+// it is not NIfTI-1 at all (NIfTI-2: left to ITK); an input error when it is one, but broken.
+bool read_header(gzFile f, const std::string& path, Nifti1Header& h, bool& swapped) {
+  const int got = gzread(f, &h, sizeof h);
+  if (got != int(sizeof h)) {
+    int err = 0;
+    const char* msg = gzerror(f, &err);
+    throw_input("'" + path + "' is not a NIfTI file: " +
+                (err != Z_OK && msg ? std::string("its gzip stream is corrupt (") + msg + ")"
+                                    : "it ends after " + std::to_string(std::max(got, 0)) + " bytes, inside the 348-byte header"));
+  }
+  swapped = false;
+  if (h.sizeof_hdr != 348) {
+    if (swap32(std::uint32_t(h.sizeof_hdr)) == 348) {
+      swapped = true;
+      swap_header(h);
+    } else if (h.sizeof_hdr == 540 || swap32(std::uint32_t(h.sizeof_hdr)) == 540) {
+      return false;  // NIfTI-2
+    } else {
+      throw_input("'" + path + "' is not a NIfTI file: sizeof_hdr is " + std::to_string(h.sizeof_hdr) + ", not 348 (NIfTI-1) or 540 (NIfTI-2)");
+    }
+  }
+  return true;
+}
+
 }  // namespace
+
+void validate_nifti(const std::filesystem::path& path) {
+  const std::string name = path.string();
+  gzFile f = gzopen(path.c_str(), "rb");
+  if (!f) throw_input("cannot open '" + name + "'");
+  struct Closer {
+    gzFile f;
+    ~Closer() { gzclose(f); }
+  } closer{f};
+  Nifti1Header h;
+  bool swapped = false;
+  if (!read_header(f, name, h, swapped)) return;
+  const auto field = [&](const std::string& what) { return "'" + name + "': header field " + what; };
+  const std::string fn = path.filename().string();
+  const bool pair = fn.size() > 4 && (fn.compare(fn.size() - 4, 4, ".hdr") == 0);
+  if (std::memcmp(h.magic, "n+1", 4) != 0 && !(pair && std::memcmp(h.magic, "ni1", 4) == 0)) {
+    std::string shown;
+    for (char c : h.magic) shown += (c >= 32 && c < 127) ? std::string(1, c) : "\\x" + std::to_string(int(static_cast<unsigned char>(c)));
+    throw_input(field("magic") + " is '" + shown + "', not 'n+1' (a single-file NIfTI-1 volume)");
+  }
+  if (h.dim[0] < 1 || h.dim[0] > 7) throw_input(field("dim[0]") + " is " + std::to_string(h.dim[0]) + "; 1 to 7 dimensions are allowed");
+  double voxels = 1;
+  for (int d = 1; d <= h.dim[0]; ++d) {
+    if (h.dim[d] < 1) throw_input(field("dim[" + std::to_string(d) + "]") + " is " + std::to_string(h.dim[d]) + "; sizes must be at least 1");
+    voxels *= double(h.dim[d]);
+  }
+  const std::size_t bpv = bytes_per_voxel(h.datatype);
+  if (bpv == 0) throw_input(field("datatype") + " is " + std::to_string(h.datatype) + ", not a scalar type lungplan reads (uint8, int8, int16, uint16, int32, uint32, float32, float64)");
+  if (h.bitpix != std::int16_t(8 * bpv))
+    throw_input(field("bitpix") + " is " + std::to_string(h.bitpix) + " but datatype " + std::to_string(h.datatype) + " has " + std::to_string(8 * bpv) + " bits");
+  // Spacing in mm (xyzt_units: 1 m, 2 mm, 3 micron; 0 unknown, taken as mm).
+  const int unit = h.xyzt_units & 7;
+  const double to_mm = unit == 1 ? 1000.0 : unit == 3 ? 0.001 : 1.0;
+  for (int d = 1; d <= std::min<int>(3, h.dim[0]); ++d) {
+    const double sp = double(h.pixdim[d]) * to_mm;
+    if (!std::isfinite(sp) || std::abs(sp) < 1e-3 || std::abs(sp) > 1e3)
+      throw_input(field("pixdim[" + std::to_string(d) + "]") + " gives a voxel size of " + std::to_string(sp) +
+                  " mm; a finite size from 0.001 to 1000 mm is needed");
+  }
+  if (h.qform_code > 0) {
+    for (const auto& [what, v] : std::initializer_list<std::pair<const char*, float>>{
+             {"quatern_b", h.quatern_b}, {"quatern_c", h.quatern_c}, {"quatern_d", h.quatern_d},
+             {"qoffset_x", h.qoffset_x}, {"qoffset_y", h.qoffset_y}, {"qoffset_z", h.qoffset_z}})
+      if (!std::isfinite(v)) throw_input(field(what) + " is not a finite number (qform_code " + std::to_string(h.qform_code) + ")");
+    const double n2 = double(h.quatern_b) * h.quatern_b + double(h.quatern_c) * h.quatern_c + double(h.quatern_d) * h.quatern_d;
+    if (n2 > 1.0 + 1e-4) throw_input(field("quatern_b/c/d") + " is not a rotation (b^2 + c^2 + d^2 = " + std::to_string(n2) + " > 1)");
+  }
+  if (h.sform_code > 0) {
+    Mat3 a;
+    const float* rows[3] = {h.srow_x, h.srow_y, h.srow_z};
+    const char* names[3] = {"srow_x", "srow_y", "srow_z"};
+    for (int r = 0; r < 3; ++r)
+      for (int c = 0; c < 4; ++c) {
+        if (!std::isfinite(rows[r][c])) throw_input(field(std::string(names[r]) + "[" + std::to_string(c) + "]") + " is not a finite number (sform_code " + std::to_string(h.sform_code) + ")");
+        if (c < 3) a(r, c) = rows[r][c];
+      }
+    const double scale = a.colwise().norm().prod();
+    if (!(std::abs(a.determinant()) > 1e-6 * scale) || scale <= 0)
+      throw_input(field("srow_x/y/z") + ": the sform's 3x3 part is not invertible (its axes are parallel or zero)");
+  }
+  if (pair) return;  // the voxels are in the .img beside it (read by ITK)
+  if (!std::isfinite(h.vox_offset) || h.vox_offset < 352 || h.vox_offset != std::floor(h.vox_offset))
+    throw_input(field("vox_offset") + " is " + std::to_string(h.vox_offset) + "; a single-file NIfTI-1 volume has its voxels at byte 352 or later");
+  // The voxel count against the file's size, before anything is allocated: an uncompressed file
+  // holds header and voxels; DEFLATE shrinks at most about 1032:1.
+  const double need = double(h.vox_offset) + voxels * double(bpv);
+  std::error_code ec;
+  const double size = double(std::filesystem::file_size(path, ec));
+  if (ec) throw_input("cannot read the size of '" + name + "'");
+  const bool gz = gzdirect(f) == 0;
+  if (!gz && need > size)
+    throw_input("'" + name + "' is truncated: its header claims " + std::to_string(std::uint64_t(voxels)) + " voxels (" +
+                std::to_string(std::uint64_t(need)) + " bytes with the header) but the file holds " + std::to_string(std::uint64_t(size)) + " bytes");
+  if (gz && need > 1032.0 * size + 1024.0)
+    throw_input("'" + name + "' is truncated or its header is wrong: it claims " + std::to_string(std::uint64_t(voxels)) +
+                " voxels (" + std::to_string(std::uint64_t(need)) + " bytes), more than a gzip file of " +
+                std::to_string(std::uint64_t(size)) + " bytes can hold");
+  (void)swapped;
+}
 
 bool read_nifti_voxels(const std::filesystem::path& path, VoxelOut out, void* buffer, std::size_t count,
                        bool* out_of_range) {
@@ -157,20 +305,16 @@ bool read_nifti_voxels(const std::filesystem::path& path, VoxelOut out, void* bu
   } closer{f};
   gzbuffer(f, 1 << 20);
   Nifti1Header h;
-  if (gzread(f, &h, sizeof h) != int(sizeof h)) return false;
-  if (h.sizeof_hdr != 348 || swap32(std::uint32_t(h.sizeof_hdr)) == 348) return false;  // NIfTI-2 or big-endian: ITK
+  bool swapped = false;
+  if (!read_header(f, path.string(), h, swapped)) return false;  // NIfTI-2: ITK
   if (std::memcmp(h.magic, "n+1", 4) != 0) return false;  // a .hdr/.img pair: ITK
   std::size_t voxels = 1;
   for (int d = 1; d <= std::max<int>(1, h.dim[0]) && d < 8; ++d) voxels *= std::size_t(std::max<std::int16_t>(1, h.dim[d]));
   if (voxels != count) return false;
-  std::size_t bytes_per = 0;
-  switch (h.datatype) {
-    case 2: case 256: bytes_per = 1; break;
-    case 4: case 512: bytes_per = 2; break;
-    case 8: case 768: case 16: bytes_per = 4; break;
-    case 64: bytes_per = 8; break;
-    default: return false;
-  }
+  const std::size_t bytes_per = bytes_per_voxel(h.datatype);
+  if (bytes_per == 0) return false;
+  if (!std::isfinite(h.vox_offset) || h.vox_offset < 352)
+    throw_input("'" + path.string() + "': header field vox_offset is " + std::to_string(h.vox_offset) + ", before the end of the header (352)");
   const double slope = (h.scl_slope != 0 && std::isfinite(h.scl_slope)) ? h.scl_slope : 1.0;
   const double inter = (h.scl_slope != 0 && std::isfinite(h.scl_inter)) ? h.scl_inter : 0.0;
   // Skip extensions up to the data.
@@ -191,6 +335,9 @@ bool read_nifti_voxels(const std::filesystem::path& path, VoxelOut out, void* bu
                   std::to_string(done * bytes_per + std::size_t(std::max(got, 0))) + " of " +
                   std::to_string(count * bytes_per) + " bytes" + (err != Z_OK && msg ? std::string(" (") + msg + ")" : ""));
     }
+    if (swapped && bytes_per > 1) {
+      for (std::size_t q = 0; q < n; ++q) std::reverse(raw.data() + q * bytes_per, raw.data() + (q + 1) * bytes_per);
+    }
     switch (h.datatype) {
       case 2: convert_block<std::uint8_t>(raw.data(), n, slope, inter, out, buffer, done, &bad); break;
       case 256: convert_block<std::int8_t>(raw.data(), n, slope, inter, out, buffer, done, &bad); break;
@@ -203,6 +350,17 @@ bool read_nifti_voxels(const std::filesystem::path& path, VoxelOut out, void* bu
     }
     done += n;
   }
+  // Read on to the end, so that zlib checks every gzip member's CRC-32 and length: a flipped
+  // byte or a wrong trailer is an input error, not a silently different mask.
+  for (;;) {
+    const int got = gzread(f, raw.data(), unsigned(std::min<std::size_t>(raw.size(), 1 << 20)));
+    if (got > 0) continue;
+    int err = 0;
+    const char* msg = gzerror(f, &err);
+    if (got < 0 || (err != Z_OK && err != Z_BUF_ERROR))
+      throw_input("'" + path.string() + "' is corrupt: its gzip data fails the check (" + (msg ? msg : "unknown zlib error") + ")");
+    break;
+  }
   if (out_of_range) *out_of_range = bad;
   return true;
 }
@@ -213,7 +371,7 @@ void write_nifti(const std::filesystem::path& path, const Grid& grid, NiftiType 
   std::vector<unsigned char> head(352, 0);
   std::memcpy(head.data(), &header, sizeof header);  // then 4 zero bytes: no extensions
   std::ofstream out(path, std::ios::binary);
-  if (!out) throw_internal("cannot write '" + path.string() + "'");
+  if (!out) throw_input("cannot write '" + path.string() + "'");
   const std::string name = path.filename().string();
   const bool gz = name.size() > 3 && name.compare(name.size() - 3, 3, ".gz") == 0;
   const auto* src = static_cast<const unsigned char*>(data);
@@ -234,7 +392,7 @@ void write_nifti(const std::filesystem::path& path, const Grid& grid, NiftiType 
     for (const auto& p : parts) out.write(reinterpret_cast<const char*>(p.data()), std::streamsize(p.size()));
   }
   out.flush();
-  if (!out) throw_internal("cannot write '" + path.string() + "' (disk full?)");
+  if (!out) throw_input("cannot write '" + path.string() + "' (disk full or read-only?)");
 }
 
 }  // namespace lungplan::io

@@ -16,12 +16,19 @@ enum class NiftiType : std::int16_t { u8 = 2, i16 = 4, f32 = 16 };
 enum class VoxelOut { u8, i16, f32 };
 
 // Reads the voxels of a .nii or .nii.gz file (geometry comes from ITK's reading of the same
-// header), converted to `out` with scl_slope/scl_inter applied. Unlike ITK's reader, a file
-// whose voxel data ends early is an input error. Returns false when the file is not a NIfTI-1
+// header), converted to `out` with scl_slope/scl_inter applied, little- or big-endian. Unlike
+// ITK's reader, a file whose voxel data ends early, or whose gzip CRC-32 or length fails, is an
+// input error. Returns false when the file is not a NIfTI-1
 // file of a common voxel type, so the caller can fall back to ITK. Masks (u8): values outside
 // the integers 0..255 set *out_of_range.
 bool read_nifti_voxels(const std::filesystem::path& path, VoxelOut out, void* buffer, std::size_t count,
                        bool* out_of_range);
+
+// Checks a NIfTI-1 header before anything reads or allocates from it (ITK aborts on some broken
+// ones): magic, dimensions, datatype and bitpix, finite spacing from 0.001 to 1000 mm, finite
+// qform and sform with an invertible sform, vox_offset at 352 or later, and a voxel count the
+// file's size can hold. An input error naming the file and the field; NIfTI-2 files pass.
+void validate_nifti(const std::filesystem::path& path);
 
 // Writes `data` (voxel_count elements of `type`) to `path` (.nii or .nii.gz), not atomically.
 void write_nifti(const std::filesystem::path& path, const Grid& grid, NiftiType type, const void* data);

@@ -1,5 +1,7 @@
 #include "core/progress.hpp"
 
+#include "core/fs.hpp"
+
 #include <sys/resource.h>
 #include <unistd.h>
 
@@ -22,7 +24,10 @@ constexpr std::int64_t kShowAfterMs = 1000;
 constexpr std::int64_t kRedrawMs = 200;
 }  // namespace
 
-void Progress::set_stage(std::string stage) { g_stage = std::move(stage); }
+void Progress::set_stage(std::string stage) {
+  fs::set_activity("stage '" + stage + "'");
+  g_stage = std::move(stage);
+}
 const std::string& Progress::stage() { return g_stage; }
 void Progress::set_quiet(bool quiet) { g_quiet = quiet; }
 

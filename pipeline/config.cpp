@@ -357,6 +357,15 @@ LoadedConfig load_config(const std::optional<std::filesystem::path>& file, const
   out.mode = ct ? InputMode::ct : masks ? InputMode::masks : phantom ? InputMode::phantom : InputMode::none;
   if (masks && !out.config.input.masks.airways)
     throw_usage(where + ": input.masks needs at least 'airways' (and normally 'lung' and 'vessels')");
+  // The workspace: a folder of its own, never the file system's root, never a file.
+  {
+    const std::filesystem::path ws = std::filesystem::absolute(out.config.workspace).lexically_normal();
+    if (ws == ws.root_path() || ws.relative_path().empty())
+      throw_usage(where + ": workspace '" + out.config.workspace + "' is the file system's root; give a folder of its own");
+    std::error_code ec;
+    if (std::filesystem::exists(ws, ec) && !std::filesystem::is_directory(ws, ec))
+      throw_usage(where + ": workspace '" + out.config.workspace + "' exists and is not a folder");
+  }
   if (out.config.segmentation.airway_start_threshold_hu > out.config.segmentation.airway_max_threshold_hu)
     throw_usage(where + ": segmentation.airway.start_threshold_hu must not exceed max_threshold_hu");
   if (out.config.segmentation.vesselness_min_scale_mm > out.config.segmentation.vesselness_max_scale_mm)

@@ -1,5 +1,7 @@
 #include "pipeline/driver.hpp"
 
+#include <errno.h>
+
 #include <algorithm>
 #include <cstdio>
 #include <iomanip>
@@ -17,6 +19,7 @@ namespace stdfs = std::filesystem;
 
 // Defined in stages.cpp.
 std::vector<StageDef> make_stages();
+void check_config_targets(const LoadedConfig& cfg);  // usage errors for bad target ids
 
 StageContext::StageContext(const LoadedConfig& c, std::string stage)
     : cfg(c), stage_(std::move(stage)), workspace_(c.config.workspace) {}
@@ -64,6 +67,41 @@ std::vector<const StageDef*> active_stages(const LoadedConfig& cfg) {
   return out;
 }
 
+// A path inside folder (both made absolute and normal, links resolved where they exist).
+bool inside(const stdfs::path& p, const stdfs::path& folder) {
+  std::error_code ec;
+  const stdfs::path a = stdfs::weakly_canonical(stdfs::absolute(p), ec), f = stdfs::weakly_canonical(stdfs::absolute(folder), ec);
+  auto fi = f.begin();
+  auto ai = a.begin();
+  for (; fi != f.end(); ++fi, ++ai) {
+    if (fi->empty()) continue;  // a trailing separator
+    if (ai == a.end() || *ai != *fi) return false;
+  }
+  return true;
+}
+
+// A stage clears its folders before it runs: no input of any stage may lie in one of them, or it
+// would be deleted (after being read, or before). Checked before anything runs.
+void refuse_inputs_in_stage_folders(const LoadedConfig& cfg) {
+  const stdfs::path ws(cfg.config.workspace);
+  for (const auto& def : stages()) {
+    if (!def.enabled(cfg)) continue;
+    for (const auto& in : def.external_inputs(cfg))
+      for (const auto& owner : stages())
+        for (const auto& folder : owner.folders)
+          if (inside(in, ws / folder))
+            throw_usage("input '" + in.string() + "' lies inside the workspace folder '" + (ws / folder).string() +
+                        "', which stage '" + owner.name + "' clears and rewrites; move the file out of the workspace");
+  }
+}
+
+// Before a run writes anything: the lock, and inputs that a stage would clear.
+void prepare_workspace(const LoadedConfig& cfg) {
+  refuse_inputs_in_stage_folders(cfg);
+  check_config_targets(cfg);
+  fs::lock_workspace(cfg.config.workspace, program_invocation_short_name);
+}
+
 void execute(const LoadedConfig& cfg, const StageDef& def, const StageKey& key) {
   const stdfs::path ws(cfg.config.workspace);
   const stdfs::path dir = ws / def.folders.front();
@@ -74,6 +112,7 @@ void execute(const LoadedConfig& cfg, const StageDef& def, const StageKey& key) 
   for (const auto& folder : def.folders) {
     stdfs::remove_all(ws / folder, ec);
     fs::ensure_dir(ws / folder);
+    fs::require_writable(ws / folder);
   }
   StageContext ctx(cfg, def.name);
   Progress::set_stage(def.name);
@@ -123,6 +162,7 @@ RunSummary run(const LoadedConfig& cfg, const RunOptions& options) {
   if (options.until) find_stage(*options.until);
   set_threads(int(cfg.config.threads));
   fs::ensure_dir(cfg.config.workspace);
+  if (!options.dry_run) prepare_workspace(cfg);
   RunSummary summary;
   bool forcing = options.force && *options.force == "all";
   for (const StageDef* def : active_stages(cfg)) {
@@ -162,6 +202,7 @@ void run_stage(const LoadedConfig& cfg, const std::string& name) {
   }
   set_threads(int(cfg.config.threads));
   fs::ensure_dir(ws);
+  prepare_workspace(cfg);
   execute(cfg, def, stage_key(cfg, def));
 }
 

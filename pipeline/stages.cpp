@@ -111,13 +111,20 @@ bool has_targets(const LoadedConfig& c) {
          (c.mode == InputMode::masks && c.config.input.masks.nodules);
 }
 
-std::vector<planner::Target> stage_targets(const StageContext& ctx) {
-  const auto& t = ctx.config().targets;
+// The targets the config gives itself (a file, points), ids checked; empty when it gives none.
+std::vector<planner::Target> config_targets(const Config& cfg) {
+  const auto& t = cfg.targets;
   std::vector<planner::Target> out;
   if (t.file) out = planner::read_targets_csv(*t.file, t.frame);
   for (std::size_t i = 0; i < t.points.size(); ++i)
-    out.push_back({"point" + std::to_string(i + 1), planner::to_lps(Vec3(t.points[i][0], t.points[i][1], t.points[i][2]), t.frame)});
-  if (!out.empty()) return out;
+    out.push_back({"point" + std::to_string(i + 1), planner::to_lps(Vec3(t.points[i][0], t.points[i][1], t.points[i][2]), t.frame),
+                   "targets.points[" + std::to_string(i) + "]"});
+  planner::check_target_ids(out);  // a file's ids and the points' together
+  return out;
+}
+
+std::vector<planner::Target> stage_targets(const StageContext& ctx) {
+  if (auto out = config_targets(ctx.config()); !out.empty()) return out;
   // The nodules found upstream, in LPS.
   for (const char* rel : {"phantom/targets.csv", "segmentation/targets.csv"})
     if (std::filesystem::exists(ctx.input(rel))) return planner::read_targets_csv(ctx.input(rel), "LPS");
@@ -145,6 +152,10 @@ void run_export(StageContext& ctx) {
 }
 
 }  // namespace
+
+void check_config_targets(const LoadedConfig& cfg) {
+  if (cfg.mode != InputMode::none) config_targets(cfg.config);
+}
 
 std::vector<StageDef> make_stages() {
   std::vector<StageDef> s;

@@ -23,6 +23,9 @@ Plan plan_one(const Environment& env, const std::string& id, const Vec3& target,
 
 BatchResult plan_targets(const Environment& env, const std::vector<Target>& targets, const Settings& s, int threads,
                          const std::filesystem::path& out) {
+  // Each id names a file in `out` and nothing else, and no two the same one: checked before any
+  // planning, whoever calls.
+  check_target_ids(targets);
   fs::ensure_dir(out);
   BatchResult r;
   std::ostringstream csv;

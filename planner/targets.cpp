@@ -1,6 +1,8 @@
 #include "planner/targets.hpp"
 
 #include <algorithm>
+#include <cctype>
+#include <map>
 #include <sstream>
 
 #include "core/error.hpp"
@@ -11,6 +13,28 @@ namespace lungplan::planner {
 Vec3 to_lps(const Vec3& p, const std::string& frame) {
   if (frame == "RAS") return {-p.x(), -p.y(), p.z()};
   return p;
+}
+
+std::string target_id_problem(const std::string& id) {
+  if (id.empty()) return "it is empty";
+  if (id.size() > 100) return "it is longer than 100 characters";
+  if (id.front() == '.') return "it starts with a dot";
+  for (const char c : id)
+    if (!(std::isalnum(static_cast<unsigned char>(c)) || c == '-' || c == '_' || c == '.'))
+      return std::string("it holds the character '") + (c >= 32 && c < 127 ? std::string(1, c) : "\\x" + std::to_string(int(static_cast<unsigned char>(c)))) + "'";
+  if (id == "manifest" || id == "summary") return "the plan stage writes a file of that name itself";
+  return "";
+}
+
+void check_target_ids(const std::vector<Target>& targets) {
+  std::map<std::string, std::string> seen;
+  for (const auto& t : targets) {
+    const std::string where = t.where.empty() ? "target '" + t.id + "'" : t.where;
+    if (const auto why = target_id_problem(t.id); !why.empty())
+      throw_usage(where + ": target id '" + t.id + "' cannot name a plan file: " + why + "; an id may hold " + kTargetIdRule);
+    const auto [it, fresh] = seen.emplace(t.id, where);
+    if (!fresh) throw_usage(where + ": target id '" + t.id + "' is given twice (first at " + it->second + "); ids must be unique");
+  }
 }
 
 std::vector<Target> read_targets_csv(const std::filesystem::path& path, const std::string& frame) {
@@ -56,9 +80,11 @@ std::vector<Target> read_targets_csv(const std::filesystem::path& path, const st
     Target t;
     t.lps = to_lps(Vec3(num(cx), num(cy), num(cz)), frame);
     t.id = cid >= 0 && cid < int(cells.size()) && !cells[std::size_t(cid)].empty() ? cells[std::size_t(cid)] : "target" + std::to_string(out.size() + 1);
+    t.where = "targets file '" + path.string() + "', line " + std::to_string(row);
     out.push_back(t);
   }
   if (out.empty()) throw_input("targets file '" + path.string() + "' holds no targets");
+  check_target_ids(out);
   return out;
 }
 

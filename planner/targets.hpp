@@ -12,8 +12,19 @@ namespace lungplan::planner {
 struct Target {
   std::string id;
   Vec3 lps = Vec3::Zero();
+  std::string where;  // "targets file 'f.csv', line 3", for messages
 };
 
+// A target id names its plan file (plans/<id>.json): letters, digits, '-', '_' and '.', not
+// starting with a dot, at most 100 characters, and not a name the stage writes itself.
+inline constexpr const char* kTargetIdRule =
+    "letters, digits, '-', '_' and '.', not starting with '.', at most 100 characters, and not 'manifest' or 'summary'";
+// "" when the id is acceptable, else why not.
+std::string target_id_problem(const std::string& id);
+// Usage errors naming the row: an id that breaks the rule, or one given twice.
+void check_target_ids(const std::vector<Target>& targets);
+
+// Reads the CSV; ids are checked as above (a usage error naming the line).
 std::vector<Target> read_targets_csv(const std::filesystem::path& path, const std::string& frame);
 Vec3 to_lps(const Vec3& p, const std::string& frame);
 

@@ -28,3 +28,10 @@ lungplan_test(skeleton test_skeleton.cpp)
 lungplan_test(planner test_planner.cpp)
 lungplan_test(export test_export.cpp)
 lungplan_test(pipeline test_pipeline.cpp)
+
+# Hostile inputs and faults (tests/hostile/run.py): broken volumes, configs, targets and plan
+# files, two runs on one workspace, signals, each thrown at the real executables.
+add_test(NAME Hostile.InputsAndFaults
+  COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/hostile/run.py --bin ${CMAKE_RUNTIME_OUTPUT_DIRECTORY}
+          --work ${CMAKE_BINARY_DIR}/test-tmp/hostile)
+set_tests_properties(Hostile.InputsAndFaults PROPERTIES LABELS hostile TIMEOUT 900)

@@ -321,36 +321,42 @@ TEST(PlanData, MedMpdNodulesArePlannedAndVerified) {
                                                                        {"lung", "pleuralBoundary"}, {"fissures", "fissures"},
                                                                        {"nodules", "nodule"}})
       masks += "    " + key + ": " + (patient / (file + ".nii.gz")).string() + "\n";
+    // First under the paper's tube rule (vessels), then under the default (lobe).
     test::write_text(cfg, "workspace: ws\nthreads: 2\ninput:\n  masks:\n" + masks +
-                              "planner:\n  time_limit: 10\n  first_only: true\n");
+                              "planner:\n  time_limit: 10\n  first_only: true\n  tube_region: vessels\n");
     const auto r = test::run_tool("lungplan", "run " + cfg.string() + " --until plan");
     EXPECT_EQ(r.exit_code, 0) << patient << "\n" << r.err;
     const json plan = read_json_file(dir / "ws/plans/nodule1.json");
     ASSERT_EQ(plan["status"], "found") << patient << ": " << plan["details"].value("reason", "");
     EXPECT_LT(plan["time_to_first_plan_s"].get<double>(), 10.0);
-    const auto v = test::run_tool("lungplan-verify", "--workspace " + (dir / "ws").string() + " " + (dir / "ws/plans/nodule1.json").string());
+    const std::string ws = (dir / "ws").string(), file = (dir / "ws/plans/nodule1.json").string();
+    const auto v = test::run_tool("lungplan-verify", "--workspace " + ws + " --tube-region vessels " + file);
     EXPECT_EQ(v.exit_code, 0) << patient << "\n" << v.out << v.err;
-    // P1's only tubes cross the fissure (the paper checks tubes against vessels only); with the
-    // tube avoiding fissures, a plan has none, or there is no plan and the reason says why.
+    // P1's only tubes cross the fissure (the paper checks tubes against vessels only); under the
+    // lobe rule a plan has none and no tube outside the lobe beyond the airway wall, or there is no
+    // plan and the reason says why.
     const int crossings = plan["details"]["verification"]["tube_fissure_crossings"].get<int>();
     const bool is_p1 = patient.filename() == "Patient1";
     if (is_p1) {
       EXPECT_GE(crossings, 1);
+      EXPECT_NE(test::run_tool("lungplan-verify", "--workspace " + ws + " " + file).exit_code, 0)
+          << "a tube across the fissure passes the verifier's default (lobe) rule";
     }
-    const auto again = test::run_tool("lungplan-plan", "--config " + cfg.string() + " --workspace " + (dir / "ws").string() +
-                                                         " --tube-avoids-fissures --time-limit 3");
+    const auto again = test::run_tool("lungplan-plan", "--config " + cfg.string() + " --workspace " + ws +
+                                                         " --tube-region lobe --time-limit 3");
     const json strict = read_json_file(dir / "ws/plans/nodule1.json");
+    EXPECT_EQ(strict["constraints"]["tube_region"], "lobe");
     EXPECT_TRUE(strict["constraints"]["tube_avoids_fissures"].get<bool>());
     if (strict["status"] == "found") {
       EXPECT_EQ(again.exit_code, 0);
       EXPECT_EQ(strict["details"]["verification"]["tube_fissure_crossings"].get<int>(), 0);
-      EXPECT_EQ(test::run_tool("lungplan-verify", "--workspace " + (dir / "ws").string()).exit_code, 0);
+      EXPECT_EQ(strict["details"]["verification"]["tube_outside_region_mm"].get<double>(), 0.0);
+      EXPECT_LE(strict["details"]["verification"]["tube_outside_lung_mm"].get<double>(), 1.5 + 0.5);
+      EXPECT_EQ(test::run_tool("lungplan-verify", "--workspace " + ws).exit_code, 0);
     } else {
       EXPECT_EQ(again.exit_code, 4);
-      EXPECT_NE(strict["details"].value("reason", "").find("fissure"), std::string::npos) << strict["details"].dump();
-    }
-    if (!is_p1) {
-      EXPECT_EQ(strict["status"], "found") << "P5 nodule: planned with tubes clear of fissures";
+      const std::string reason = strict["details"].value("reason", "");
+      EXPECT_TRUE(reason.find("fissure") != std::string::npos || reason.find("lung") != std::string::npos) << reason;
     }
   }
 }

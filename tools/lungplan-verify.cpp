@@ -6,6 +6,7 @@
 #include "planner/plan.hpp"
 #include "planner/verify.hpp"
 #include "pipeline/config.hpp"
+#include "pipeline/workspace.hpp"
 
 using namespace lungplan;
 
@@ -13,8 +14,10 @@ int main(int argc, char** argv) {
   return cli::run_main("lungplan-verify", [&] {
     CLI::App app{"lungplan-verify: re-checks plans with its own 0.1 mm sampling against the masks (curvature, "
                  "lengths, piercing angle, tangency at the joints, needle clearance, tube free of vessels and leaving "
-                 "the airway once, bronchoscope inside B).\nExit codes: 0 every plan valid, 1 a plan violates a "
-                 "constraint, 2 usage error, 3 unreadable input."};
+                 "the airway once, under the lobe rule inside the target's lobe, bronchoscope inside B), against the "
+                 "workspace's robot, whatever the plan file states; every file is checked, whatever its status.\n"
+                 "Exit codes: 0 every plan valid, 2 usage error, 3 a plan file that violates a constraint, is not a "
+                 "plan, or unreadable input."};
     cli::configure_app(app);
     std::string workspace;
     std::vector<std::string> plans;
@@ -38,6 +41,8 @@ int main(int argc, char** argv) {
     cli::add_parameter_flags(app, pipeline::schema(), {"reach"}, overrides);
     cli::parse(app, argc, argv);
     const auto cfg = pipeline::load_config(std::nullopt, overrides, false);
+    using pipeline::Config;
+    config::Provenance from_ws_given;
     const std::filesystem::path ws(workspace);
     if (plans.empty() && std::filesystem::is_directory(ws / "plans"))
       for (const auto& e : std::filesystem::directory_iterator(ws / "plans"))
@@ -49,35 +54,56 @@ int main(int argc, char** argv) {
     const Mask vessels = io::read_mask_on_grid(ws / "segmentation/vessels.nii.gz", lungs.grid);
     const Mask obstacles = io::read_mask_on_grid(ws / "segmentation/obstacles.nii.gz", lungs.grid);
     const auto reach = skeleton::Reach::read(ws / "reach/reach.json");
-    int bad = 0, checked = 0, skipped = 0;
+    // The robot every plan is held to: the one the workspace's plan stage ran with (its manifest),
+    // with any robot flag given here on top; never the numbers a plan file states of itself.
+    RobotSettings robot = cfg.config.robot;
+    if (const auto m = pipeline::read_manifest(ws / "plans")) {
+      Config from_ws = cfg.config;
+      for (const auto& [key, value] : m->settings.items())
+        if (key.rfind("robot.", 0) == 0 && !cfg.provenance.given.count(key) && value.is_number())
+          pipeline::schema().apply_override(from_ws, key, value.dump(), from_ws_given);
+      robot = from_ws.robot;
+    }
+    const json robot_json = planner::Plan{}.to_json(robot)["robot"];
+    int bad = 0, checked = 0, without = 0;
     for (const auto& file : plans) {
-      const json j = read_json_file(file);
-      if (j.value("status", "") != "found") {
-        ++skipped;
-        continue;
+      std::vector<std::string> violations;
+      planner::Verdict v;
+      try {
+        const json j = read_json_file(file);
+        const planner::Plan plan = planner::Plan::from_json(j, file);
+        // What the plan claims of the robot must be the workspace's robot.
+        for (const auto& [key, value] : robot_json.items()) {
+          const json claimed = j.contains("robot") && j["robot"].is_object() ? j["robot"].value(key, json()) : json();
+          if (!claimed.is_number() || std::abs(claimed.get<double>() - value.get<double>()) > 1e-9)
+            violations.push_back("the plan states robot." + key + " = " + (claimed.is_null() ? "nothing" : claimed.dump()) +
+                                 ", but the workspace's robot has " + value.dump());
+        }
+        const std::string status = j.value("status", "");
+        if (status == "found") {
+          v = planner::verify(plan, {&lungs, &airways, &vessels, &obstacles, &reach, robot, cfg.config.planner.tube_region,
+                                     cfg.config.planner.airway_wall_mm});
+        } else if (status == "not_found" || status == "invalid_target") {
+          ++without;
+          if (j.contains("stages")) violations.push_back("status '" + status + "' but the file holds stages");
+        } else {
+          violations.push_back("status " + (j.contains("status") ? j["status"].dump() : std::string("missing")) +
+                               "; a plan's status is found, not_found or invalid_target");
+        }
+      } catch (const Error& e) {
+        if (e.code() != ExitCode::input) throw;
+        violations.push_back(std::string("not a plan file: ") + e.what());
       }
-      const planner::Plan plan = planner::Plan::from_json(j, file);
-      RobotSettings robot = cfg.config.robot;
-      if (j.contains("robot")) {
-        const auto& r = j["robot"];
-        robot.bronchoscope_diameter_mm = r.value("bronchoscope_diameter_mm", robot.bronchoscope_diameter_mm);
-        robot.tube_diameter_mm = r.value("tube_diameter_mm", robot.tube_diameter_mm);
-        robot.tube_max_length_mm = r.value("tube_max_length_mm", robot.tube_max_length_mm);
-        robot.tube_max_angle_deg = r.value("tube_max_angle_deg", robot.tube_max_angle_deg);
-        robot.needle_diameter_mm = r.value("needle_diameter_mm", robot.needle_diameter_mm);
-        robot.needle_max_length_mm = r.value("needle_max_length_mm", robot.needle_max_length_mm);
-        robot.needle_min_radius_mm = r.value("needle_min_radius_mm", robot.needle_min_radius_mm);
-      }
-      const auto v = planner::verify(plan, {&lungs, &airways, &vessels, &obstacles, &reach, robot,
-                                            cfg.config.planner.tube_region, cfg.config.planner.airway_wall_mm});
+      violations.insert(violations.end(), v.violations.begin(), v.violations.end());
+      const bool ok = violations.empty();
       ++checked;
-      if (!v.ok) ++bad;
-      if (!quiet || !v.ok) {
-        std::cout << file << ": " << (v.ok ? "valid" : "INVALID") << "\n";
-        for (const auto& m : v.violations) std::cout << "  " << m << "\n";
+      if (!ok) ++bad;
+      if (!quiet || !ok) {
+        std::cout << file << ": " << (ok ? "valid" : "INVALID") << "\n";
+        for (const auto& m : violations) std::cout << "  " << m << "\n";
       }
     }
-    std::cout << checked << " plan(s) checked, " << bad << " invalid, " << skipped << " without a plan\n";
-    return bad ? int(ExitCode::internal) : 0;
+    std::cout << checked << " plan file(s) checked, " << bad << " invalid, " << without << " without a plan\n";
+    return bad ? int(ExitCode::input) : 0;
   });
 }

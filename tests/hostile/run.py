@@ -1,0 +1,373 @@
+#!/usr/bin/python3
+"""Hostile inputs and faults, each made here and thrown at the real executables.
+
+    /usr/bin/python3 tests/hostile/run.py --bin build/bin --work build/test-tmp/hostile [--only NAME]
+
+Every case checks the exit code, that the message names the file, key or field at fault, and that
+nothing outside the workspace (or already in it) was touched. The volume cases go through
+`lungplan-skeleton --airways FILE --out DIR`, the quickest tool that reads a mask; the run cases
+through `lungplan run` on the small phantom prepared once. Ends with the line 'N passed, N failed'.
+"""
+
+import argparse
+import gzip
+import json
+import os
+import resource
+import shutil
+import signal
+import struct
+import subprocess
+import sys
+import time
+import zlib
+from pathlib import Path
+
+import nibabel as nib
+import numpy as np
+
+RESULTS = []
+
+
+def check(name, ok, detail=""):
+    RESULTS.append((name, bool(ok)))
+    print(f"{'ok  ' if ok else 'FAIL'} {name}" + ("" if ok else f": {detail}"), flush=True)
+
+
+def run(args, timeout=120, cwd=None):
+    """Runs a command; returns (exit code, stdout, stderr, seconds, peak RSS in MB)."""
+    t0 = time.time()
+    p = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, cwd=cwd, text=True)
+    try:
+        out, err = p.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        p.kill()
+        out, err = p.communicate()
+        return None, out, err + f"\n(timed out after {timeout} s)", time.time() - t0, 0.0
+    # The child's own peak RSS (ru_maxrss of RUSAGE_CHILDREN is the largest child so far).
+    return p.returncode, out, err, time.time() - t0, 0.0
+
+
+def run_measured(args, timeout=60):
+    """As run(), with the child's own peak memory from wait4."""
+    t0 = time.time()
+    p = subprocess.Popen(args, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    deadline = t0 + timeout
+    while True:
+        pid, status, usage = os.wait4(p.pid, os.WNOHANG)
+        if pid:
+            break
+        if time.time() > deadline:
+            p.kill()
+            pid, status, usage = os.wait4(p.pid, 0)
+            return None, "", "timed out", time.time() - t0, usage.ru_maxrss / 1024
+        time.sleep(0.01)
+    out, err = p.stdout.read(), p.stderr.read()
+    code = os.waitstatus_to_exitcode(status)
+    return code, out, err, time.time() - t0, usage.ru_maxrss / 1024
+
+
+def tree_snapshot(root):
+    """Every path below root with its size and mtime (to see that nothing was touched)."""
+    snap = {}
+    for dirpath, dirnames, filenames in os.walk(root):
+        for n in dirnames + filenames:
+            p = Path(dirpath) / n
+            try:
+                st = p.lstat()
+                snap[str(p.relative_to(root))] = (st.st_size, st.st_mtime_ns)
+            except FileNotFoundError:
+                pass
+    return snap
+
+
+# ---- volumes ------------------------------------------------------------------------------------
+def airway_mask():
+    """A small airway: a trachea that splits in two, 1 mm voxels."""
+    m = np.zeros((32, 32, 48), np.uint8)
+    z, y, x = np.meshgrid(np.arange(48), np.arange(32), np.arange(32), indexing="ij")
+    z, y, x = z.transpose(2, 1, 0), y.transpose(2, 1, 0), x.transpose(2, 1, 0)
+    m[((x - 16) ** 2 + (y - 16) ** 2 <= 9) & (z >= 24)] = 1
+    for side in (-1, 1):
+        cx = 16 + side * (24 - z) * 0.4
+        m[((x - cx) ** 2 + (y - 16) ** 2 <= 4) & (z < 25) & (z > 4)] = 1
+    return m
+
+
+def nifti_bytes(data, affine=None, endian="<"):
+    hdr = nib.Nifti1Header(endianness=endian)
+    img = nib.Nifti1Image(data.astype(data.dtype.newbyteorder(endian)), affine if affine is not None else np.diag([-1.0, -1, 1, 1]), hdr)
+    img.set_sform(img.affine, 1)
+    img.set_qform(img.affine, 1)
+    return img.to_bytes()
+
+
+def patch(raw, offset, fmt, *values, endian="<"):
+    b = bytearray(raw)
+    struct.pack_into(endian + fmt, b, offset, *values)
+    return bytes(b)
+
+
+def skeleton_case(work, name, file_bytes, suffix, expect_code, expect_words, gz=True, timeout=60, measure=False):
+    d = work / "volumes" / name
+    shutil.rmtree(d, ignore_errors=True)
+    d.mkdir(parents=True)
+    f = d / f"airways{suffix}"
+    f.write_bytes(gzip.compress(file_bytes) if gz and suffix.endswith(".gz") else file_bytes)
+    return skeleton_run(d, f, name, expect_code, expect_words, timeout, measure)
+
+
+def skeleton_run(d, f, name, expect_code, expect_words, timeout=60, measure=False):
+    out = d / "out"
+    before = tree_snapshot(d)
+    args = [str(BIN / "lungplan-skeleton"), "--airways", str(f), "--out", str(out)]
+    code, so, se, secs, rss = (run_measured(args, timeout) if measure else run(args, timeout))
+    msg = se.strip().splitlines()[-1] if se.strip() else ""
+    words_ok = all(w.lower() in se.lower() for w in expect_words)
+    wrote = [p for p in (out.iterdir() if out.exists() else []) if not p.name.startswith(".")]
+    check(f"volume/{name}: exit {expect_code}", code == expect_code, f"exit {code}; {se[-600:]}")
+    if expect_code != 0:
+        check(f"volume/{name}: message names {expect_words}", words_ok, msg)
+        check(f"volume/{name}: no artifact written", not any(p.name.endswith((".nii.gz", ".json")) for p in wrote), str(wrote))
+        after = tree_snapshot(d)
+        check(f"volume/{name}: input untouched", all(after.get(k) == v for k, v in before.items()), "")
+    return code, se, secs, rss
+
+
+def volume_cases(work):
+    m = airway_mask()
+    good = nifti_bytes(m)
+    # A valid file reads, and the same mask stored big-endian (int16) gives the same skeleton.
+    code, _, _, _ = skeleton_case(work, "valid", good, ".nii.gz", 0, [])
+    code_be, _, _, _ = skeleton_case(work, "valid_big_endian", nifti_bytes(m.astype(np.int16), endian=">"), ".nii", 0, [], gz=False)
+    if code == 0 and code_be == 0:
+        a = np.asarray(nib.load(work / "volumes/valid/out/skeleton.nii.gz").dataobj)
+        b = np.asarray(nib.load(work / "volumes/valid_big_endian/out/skeleton.nii.gz").dataobj)
+        check("volume/big_endian: same skeleton as little-endian", a.shape == b.shape and (a == b).all(),
+              f"{int((a != b).sum())} voxels differ")
+    # NaN and Inf in the sform (ITK aborted on these).
+    srow_x = 280
+    for label, v in (("nan", float("nan")), ("inf", float("inf"))):
+        skeleton_case(work, f"sform_{label}", patch(good, srow_x, "f", v), ".nii.gz", 3, ["airways.nii.gz", "srow_x"])
+    # A NaN qform origin (was read as 0).
+    qoffset_x = 268
+    skeleton_case(work, "qform_origin_nan", patch(good, qoffset_x, "f", float("nan")), ".nii.gz", 3, ["airways.nii.gz", "qoffset_x"])
+    # vox_offset inside the header (the mask was read shifted).
+    vox_offset = 108
+    for v in (0.0, 100.0):
+        skeleton_case(work, f"vox_offset_{int(v)}", patch(good, vox_offset, "f", v), ".nii.gz", 3, ["airways.nii.gz", "vox_offset"])
+    # A garbage magic (was read as Analyze).
+    skeleton_case(work, "garbage_magic", patch(good, 344, "4s", b"zz9\0"), ".nii.gz", 3, ["airways.nii.gz", "magic"])
+    # Voxel sizes of 1e30 and 1e-30 mm.
+    pixdim1 = 80
+    for v in (1e30, 1e-30):
+        skeleton_case(work, f"spacing_{v:g}", patch(good, pixdim1, "f", v), ".nii.gz", 3, ["airways.nii.gz", "pixdim"])
+    # gzip: a wrong CRC-32, a wrong length, a flipped byte in the compressed data.
+    gz = bytearray(gzip.compress(good))
+    bad_crc = bytearray(gz)
+    bad_crc[-8] ^= 0xFF
+    skeleton_case(work, "gzip_crc", bytes(bad_crc), ".nii.gz", 3, ["airways.nii.gz", "gzip"], gz=False)
+    bad_len = bytearray(gz)
+    bad_len[-1] ^= 0x01
+    skeleton_case(work, "gzip_length", bytes(bad_len), ".nii.gz", 3, ["airways.nii.gz"], gz=False)
+    flipped = bytearray(gz)
+    flipped[len(flipped) // 2] ^= 0x10
+    skeleton_case(work, "gzip_flipped_byte", bytes(flipped), ".nii.gz", 3, ["airways.nii.gz"], gz=False)
+    # A truncated big-endian file (40 % of the voxels missing).
+    be = nifti_bytes(m.astype(np.int16), endian=">")
+    cut = 352 + int((len(be) - 352) * 0.6)
+    skeleton_case(work, "truncated_big_endian", be[:cut], ".nii", 3, ["airways.nii", "truncated"], gz=False)
+    skeleton_case(work, "truncated_little_endian", good[:cut], ".nii", 3, ["airways.nii", "truncated"], gz=False)
+    skeleton_case(work, "empty_file", b"", ".nii.gz", 3, ["airways.nii.gz"], gz=False)
+    # A header bomb: 4e9 voxels claimed in a file of a few kB; refused before allocating.
+    bomb = patch(good, 40, "8h", 3, 2000, 2000, 1000, 1, 1, 1, 1)
+    bomb = bomb[:352] + bytes(4096)
+    code, se, secs, rss = skeleton_case(work, "header_bomb", bomb, ".nii.gz", 3, ["airways.nii.gz", "voxels"], measure=True)
+    check("volume/header_bomb: within 1 s", secs < 1.0, f"{secs:.2f} s")
+    check("volume/header_bomb: peak memory under 100 MB", 0 < rss < 100, f"{rss:.0f} MB")
+    print(f"     header bomb: exit {code} in {secs:.2f} s, peak {rss:.0f} MB", flush=True)
+    # A FIFO where a file is expected (a reader would wait for ever).
+    d = work / "volumes" / "fifo"
+    shutil.rmtree(d, ignore_errors=True)
+    d.mkdir(parents=True)
+    os.mkfifo(d / "airways.nii.gz")
+    skeleton_run(d, d / "airways.nii.gz", "fifo", 3, ["airways.nii.gz", "not a regular file"], timeout=20)
+
+
+# ---- runs ---------------------------------------------------------------------------------------
+def write(path, text):
+    path.parent.mkdir(parents=True, exist_ok=True)
+    path.write_text(text)
+    return path
+
+
+SMALL = "input:\n  phantom: {seed: 3, preset: small}\nplanner:\n  time_limit: 1\n  first_only: true\n"
+
+
+def prepared(work):
+    """The small phantom run through reach, once; each case copies it."""
+    base = work / "base"
+    if not (base / "ws/reach/manifest.json").exists():
+        shutil.rmtree(base, ignore_errors=True)
+        cfg = write(base / "run.yaml", "workspace: ws\n" + SMALL)
+        code, _, err, _, _ = run([str(BIN / "lungplan"), "run", str(cfg), "--until", "reach"], timeout=600)
+        if code != 0:
+            raise SystemExit(f"hostile: preparing the small phantom failed ({code}):\n{err[-2000:]}")
+    return base
+
+
+def case_dir(work, name):
+    base = prepared(work)
+    d = work / "runs" / name
+    shutil.rmtree(d, ignore_errors=True)
+    d.mkdir(parents=True)
+    shutil.copytree(base / "ws", d / "ws", symlinks=True)
+    return d
+
+
+def run_case(work, name, config_text, expect_code, expect_words, targets=None, args=(), timeout=300):
+    d = case_dir(work, name)
+    if targets is not None:
+        write(d / "targets.csv", targets)
+    cfg = write(d / "run.yaml", config_text)
+    outside = work / "runs"  # everything beside this case's folder
+    before_out = tree_snapshot(outside)
+    before_ws = tree_snapshot(d / "ws")
+    code, so, se, _, _ = run([str(BIN / "lungplan"), "run", str(cfg), *args], timeout=timeout)
+    check(f"run/{name}: exit {expect_code}", code == expect_code, f"exit {code}; {se[-800:]}")
+    check(f"run/{name}: message names {expect_words}", all(w.lower() in se.lower() for w in expect_words), se[-400:])
+    # Nothing outside this case's folder, and nothing already in its workspace, was touched.
+    after_out = tree_snapshot(outside)
+    foreign = [k for k in set(after_out) ^ set(before_out) if not k.startswith(name + "/") and k != name]
+    check(f"run/{name}: nothing written outside its folder", not foreign, str(foreign[:5]))
+    if expect_code != 0:
+        after_ws = tree_snapshot(d / "ws")
+        changed = [k for k, v in before_ws.items() if after_ws.get(k) != v and k != ".lock"]
+        check(f"run/{name}: workspace untouched", not changed, str(changed[:5]))
+    return d, code, se
+
+
+def run_cases(work):
+    ws_cfg = "workspace: ws\n" + SMALL
+    targets_cfg = ws_cfg + "targets:\n  file: targets.csv\n"
+    row = "-20,10,30"
+    # Target ids that would name a file elsewhere, twice, or a name the stage writes.
+    for name, ident, words in (("id_parent", "../../x", ["line 2", "../../x"]),
+                               ("id_absolute", "/tmp/lungplan-hostile-x", ["line 2", "/tmp/lungplan-hostile-x"]),
+                               ("id_manifest", "manifest", ["line 2", "manifest"]),
+                               ("id_summary", "summary", ["line 2", "summary"]),
+                               ("id_dot", ".hidden", ["line 2", ".hidden"])):
+        run_case(work, name, targets_cfg, 2, words, targets=f"id,x,y,z\n{ident},{row}\n")
+    check("run/id_absolute: no file at the absolute path", not Path("/tmp/lungplan-hostile-x.json").exists())
+    run_case(work, "id_duplicate", targets_cfg, 2, ["line 3", "twice"], targets=f"id,x,y,z\na,{row}\na,{row}\n")
+    # The workspace: the root, a file.
+    run_case(work, "workspace_root", "workspace: /\n" + SMALL, 2, ["workspace", "root"])
+    d = case_dir(work, "workspace_file")
+    write(d / "afile", "x")
+    cfg = write(d / "run.yaml", "workspace: afile\n" + SMALL)
+    code, _, se, _, _ = run([str(BIN / "lungplan"), "run", str(cfg)])
+    check("run/workspace_file: exit 2", code == 2, f"exit {code}; {se[-400:]}")
+    check("run/workspace_file: message names it", "afile" in se and "not a folder" in se, se[-300:])
+    check("run/workspace_file: the file is kept", (d / "afile").read_text() == "x")
+    # Masks kept inside the workspace's segmentation/: refused, and kept.
+    d = case_dir(work, "masks_in_workspace")
+    seg = d / "ws/segmentation"
+    cfg = write(d / "run.yaml", "workspace: ws\ninput:\n  masks:\n    airways: ws/segmentation/airways.nii.gz\n"
+                                "    lung: ws/segmentation/lungs.nii.gz\n")
+    before = (seg / "airways.nii.gz").read_bytes()
+    code, _, se, _, _ = run([str(BIN / "lungplan"), "run", str(cfg)])
+    check("run/masks_in_workspace: exit 2", code == 2, f"exit {code}; {se[-400:]}")
+    check("run/masks_in_workspace: message names the input", "airways.nii.gz" in se and "inside the workspace" in se, se[-300:])
+    check("run/masks_in_workspace: the mask is kept", (seg / "airways.nii.gz").exists() and (seg / "airways.nii.gz").read_bytes() == before)
+    # YAML: a key given twice, a complex key.
+    run_case(work, "yaml_duplicate_key", ws_cfg + "planner:\n  time_limit: 2\n", 2, ["planner", "twice"])
+    run_case(work, "yaml_complex_key", ws_cfg + "? [a, b]\n: 1\n", 2, ["run.yaml", "plain name"])
+
+
+def verify_cases(work):
+    base = prepared(work)
+    d = case_dir(work, "verify")
+    cfg = write(d / "run.yaml", "workspace: ws\n" + SMALL)
+    code, _, se, _, _ = run([str(BIN / "lungplan"), "run", str(cfg), "--until", "plan"], timeout=600)
+    plans = sorted(p for p in (d / "ws/plans").glob("*.json") if p.name != "manifest.json")
+    found = [p for p in plans if json.loads(p.read_text()).get("status") == "found"]
+    if code != 0 or not found:
+        check("verify: a plan to tamper with", False, f"exit {code}; {se[-400:]}")
+        return
+    plan = json.loads(found[0].read_text())
+    v = BIN / "lungplan-verify"
+    code, out, _, _, _ = run([str(v), "--workspace", str(d / "ws"), str(found[0])])
+    check("verify/untouched: valid", code == 0, out[-300:])
+
+    def tampered(name, edit, words, expect=3):
+        j = json.loads(json.dumps(plan))
+        edit(j)
+        f = write(d / f"{name}.json", json.dumps(j) if not isinstance(j, str) else j)
+        code, out, err, _, _ = run([str(v), "--workspace", str(d / "ws"), str(f)])
+        check(f"verify/{name}: exit {expect}", code == expect, f"exit {code}; {out[-300:]}{err[-300:]}")
+        check(f"verify/{name}: says why", all(w in out + err for w in words), (out + err)[-300:])
+
+    tampered("loosened_tube_angle", lambda j: j["robot"].update(tube_max_angle_deg=179), ["INVALID", "tube_max_angle_deg"])
+    tampered("negative_diameter", lambda j: j["robot"].update(needle_diameter_mm=-1), ["INVALID", "needle_diameter_mm"])
+    tampered("status_missing", lambda j: j.pop("status"), ["INVALID", "status"])
+    tampered("status_odd", lambda j: j.update(status="Found"), ["INVALID", "status"])
+    f = write(d / "not_a_plan.json", json.dumps({"hello": 1}))
+    code, out, err, _, _ = run([str(v), "--workspace", str(d / "ws"), str(f)])
+    check("verify/not_a_plan: exit 3", code == 3, f"exit {code}; {out}{err}")
+    check("verify/not_a_plan: says so", "not a plan" in out + err, out + err)
+
+
+def fault_cases(work):
+    # Two runs on one workspace: the second is refused, naming the holder.
+    d = case_dir(work, "lock")
+    cfg = write(d / "run.yaml", "workspace: ws\n" + SMALL)
+    first = subprocess.Popen([str(BIN / "lungplan"), "run", str(cfg), "--force", "plan"], stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True)
+    time.sleep(1.0)
+    code, _, se, _, _ = run([str(BIN / "lungplan"), "run", str(cfg), "--force", "plan"])
+    check("fault/lock: second run exit 2", code == 2, f"exit {code}; {se[-300:]}")
+    check("fault/lock: names the holder", "in use by" in se and f"pid {first.pid}" in se, se[-300:])
+    first.communicate(timeout=300)
+    check("fault/lock: the first run finished", first.returncode == 0, str(first.returncode))
+    # SIGINT and SIGTERM in the middle of a stage: exit 130 / 143, a line saying so, no temporary
+    # file left, and the next run does the stage again.
+    for sig, expect in ((signal.SIGINT, 130), (signal.SIGTERM, 143)):
+        name = signal.Signals(sig).name.lower()
+        d = case_dir(work, name)
+        cfg = write(d / "run.yaml", "workspace: ws\n" + SMALL.replace("time_limit: 1", "time_limit: 5").replace(
+            "first_only: true", "first_only: false"))
+        p = subprocess.Popen([str(BIN / "lungplan"), "run", str(cfg), "--force", "plan"], stdout=subprocess.PIPE,
+                             stderr=subprocess.PIPE, text=True)
+        time.sleep(2.5)
+        p.send_signal(sig)
+        _, err = p.communicate(timeout=60)
+        check(f"fault/{name}: exit {expect}", p.returncode == expect, f"exit {p.returncode}; {err[-300:]}")
+        check(f"fault/{name}: says the stage was interrupted", "interrupted" in err and "stage 'plan'" in err, err[-300:])
+        temps = [k for k in tree_snapshot(d / "ws") if ".tmp-" in k]
+        check(f"fault/{name}: no temporary file left", not temps, str(temps))
+        status = run([str(BIN / "lungplan"), "status", str(cfg)])[1]
+        check(f"fault/{name}: the plan stage reads as not fresh", "plan: missing" in status, status[-300:])
+
+
+def main():
+    global BIN
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--bin", default="build/bin")
+    ap.add_argument("--work", default="build/test-tmp/hostile")
+    ap.add_argument("--only", default="", help="volumes, runs, verify or faults")
+    a = ap.parse_args()
+    BIN = Path(a.bin).resolve()
+    work = Path(a.work).resolve()
+    work.mkdir(parents=True, exist_ok=True)
+    groups = {"volumes": volume_cases, "runs": run_cases, "verify": verify_cases, "faults": fault_cases}
+    for name, fn in groups.items():
+        if not a.only or a.only == name:
+            fn(work)
+    passed = sum(1 for _, ok in RESULTS if ok)
+    failed = len(RESULTS) - passed
+    print(f"{passed} passed, {failed} failed")
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
