@@ -77,7 +77,7 @@ AtomicFile::AtomicFile(stdfs::path final_path) : final_(std::move(final_path)), 
 AtomicFile::~AtomicFile() {
   if (!committed_) {
     std::error_code ec;
-    stdfs::remove(tmp_, ec);
+    stdfs::remove_all(tmp_, ec);  // a file, or a folder of files (an OBJ with its MTL)
   }
   unregister_temp(slot_);
 }

@@ -172,7 +172,7 @@ void write_typed(const std::string& path, const Geometry& g, const T* data) {
   try {
     writer->Update();
   } catch (const itk::ExceptionObject& e) {
-    throw_internal("cannot write '" + path + "': " + describe_itk(e));
+    throw_input("cannot write '" + path + "': " + describe_itk(e));
   }
 }
 

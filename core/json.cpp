@@ -15,7 +15,7 @@ json read_json_file(const std::filesystem::path& path) {
   const std::string text = fs::read_text(path);
   try {
     return json::parse(text);
-  } catch (const json::parse_error& e) {
+  } catch (const json::exception& e) {  // syntax, and numbers beyond a double's range
     throw_input("'" + path.string() + "' is not valid JSON: " + e.what());
   }
 }

@@ -4,6 +4,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
 #include <cstring>
 #include <fstream>
 #include <string>
@@ -132,14 +133,16 @@ void convert_block(const unsigned char* raw, std::size_t n, double slope, double
     Raw r;
     std::memcpy(&r, raw + q * sizeof(Raw), sizeof(Raw));
     const double v = double(r) * slope + inter;
+    // NaN converts to no integer: 0 for a CT, out of range for a mask; the float output keeps it.
+    const double finite = std::isnan(v) ? 0.0 : v;
     switch (out) {
       case VoxelOut::i16:
-        static_cast<std::int16_t*>(dst)[offset + q] = std::int16_t(std::clamp(std::round(v), -32768.0, 32767.0));
+        static_cast<std::int16_t*>(dst)[offset + q] = std::int16_t(std::clamp(std::round(finite), -32768.0, 32767.0));
         break;
       case VoxelOut::f32: static_cast<float*>(dst)[offset + q] = float(v); break;
       case VoxelOut::u8:
-        if (v < 0 || v > 255 || v != std::floor(v)) *out_of_range = true;
-        static_cast<std::uint8_t*>(dst)[offset + q] = std::uint8_t(std::clamp(v, 0.0, 255.0));
+        if (!(v >= 0 && v <= 255 && v == std::floor(v))) *out_of_range = true;
+        static_cast<std::uint8_t*>(dst)[offset + q] = std::uint8_t(std::clamp(finite, 0.0, 255.0));
         break;
     }
   }
@@ -285,13 +288,17 @@ void validate_nifti(const std::filesystem::path& path) {
   const double size = double(std::filesystem::file_size(path, ec));
   if (ec) throw_input("cannot read the size of '" + name + "'");
   const bool gz = gzdirect(f) == 0;
+  const auto count = [](double x) {  // header counts can exceed any integer type
+    char buf[64];
+    std::snprintf(buf, sizeof buf, "%.0f", x);
+    return std::string(buf);
+  };
   if (!gz && need > size)
-    throw_input("'" + name + "' is truncated: its header claims " + std::to_string(std::uint64_t(voxels)) + " voxels (" +
-                std::to_string(std::uint64_t(need)) + " bytes with the header) but the file holds " + std::to_string(std::uint64_t(size)) + " bytes");
+    throw_input("'" + name + "' is truncated: its header claims " + count(voxels) + " voxels (" + count(need) +
+                " bytes with the header) but the file holds " + count(size) + " bytes");
   if (gz && need > 1032.0 * size + 1024.0)
-    throw_input("'" + name + "' is truncated or its header is wrong: it claims " + std::to_string(std::uint64_t(voxels)) +
-                " voxels (" + std::to_string(std::uint64_t(need)) + " bytes), more than a gzip file of " +
-                std::to_string(std::uint64_t(size)) + " bytes can hold");
+    throw_input("'" + name + "' is truncated or its header is wrong: it claims " + count(voxels) + " voxels (" +
+                count(need) + " bytes), more than a gzip file of " + count(size) + " bytes can hold");
   (void)swapped;
 }
 
@@ -324,7 +331,7 @@ bool read_nifti_voxels(const std::filesystem::path& path, VoxelOut out, void* bu
     throw_input("'" + path.string() + "' is truncated: it ends inside its header extensions");
   bool bad = false;
   constexpr std::size_t kBlock = std::size_t(4) << 20;
-  std::vector<unsigned char> raw(kBlock * bytes_per);
+  std::vector<unsigned char> raw(std::max<std::size_t>(std::min(kBlock, count), 4096) * bytes_per);
   for (std::size_t done = 0; done < count;) {
     const std::size_t n = std::min(kBlock, count - done);
     const int got = gzread(f, raw.data(), unsigned(n * bytes_per));

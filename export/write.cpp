@@ -81,7 +81,7 @@ std::string read_all(const stdfs::path& p) { return fs::read_text(p); }
 void write_all(const stdfs::path& p, const std::string& s) {
   std::ofstream out(p, std::ios::binary);
   out.write(s.data(), std::streamsize(s.size()));
-  if (!out) throw_internal("cannot write '" + p.string() + "'");
+  if (!out) throw_input("cannot write '" + p.string() + "' (disk full or read-only?)");
 }
 
 // Says LPS in the file where its format allows.
@@ -142,12 +142,17 @@ std::vector<std::string> write_meshes(const stdfs::path& path, const std::vector
   // folder, then move both files into place.
   const stdfs::path tmp_dir = fs::temp_sibling(path);
   fs::ensure_dir(tmp_dir);
+  // The temporary folder goes however this ends (a full disk fails any step below).
+  struct RemoveDir {
+    const stdfs::path& dir;
+    ~RemoveDir() {
+      std::error_code ec;
+      stdfs::remove_all(dir, ec);
+    }
+  } remove_dir{tmp_dir};
   const stdfs::path tmp = tmp_dir / path.filename();
-  if (exporter.Export(scene.get(), id, tmp.string(), aiProcess_ValidateDataStructure) != AI_SUCCESS) {
-    std::error_code ec;
-    stdfs::remove_all(tmp_dir, ec);
-    throw_internal("assimp could not write '" + path.string() + "': " + exporter.GetErrorString());
-  }
+  if (exporter.Export(scene.get(), id, tmp.string(), aiProcess_ValidateDataStructure) != AI_SUCCESS)
+    throw_input("assimp could not write '" + path.string() + "': " + exporter.GetErrorString());
   mark_lps(tmp, format);
   if (format == Format::obj) {
     const stdfs::path mtl = tmp_dir / (path.stem().string() + ".mtl");
@@ -157,8 +162,6 @@ std::vector<std::string> write_meshes(const stdfs::path& path, const std::vector
     }
   }
   stdfs::rename(tmp, path);
-  std::error_code ec;
-  stdfs::remove_all(tmp_dir, ec);
   return files;
 }
 

@@ -5,8 +5,10 @@
 #include <algorithm>
 #include <cmath>
 
+#include "core/error.hpp"
 #include "core/fs.hpp"
 #include "segmentation/qc.hpp"
+
 #include "segmentation/segment.hpp"
 
 namespace lungplan::segmentation {
@@ -125,7 +127,7 @@ cv::Mat side_by_side(const std::vector<cv::Mat>& panels) {
 
 void write_png(const std::filesystem::path& path, const cv::Mat& img) {
   fs::AtomicFile f(path);
-  if (!cv::imwrite(f.path().string(), img)) throw std::runtime_error("cannot write " + path.string());
+  if (!cv::imwrite(f.path().string(), img)) throw_input("cannot write '" + path.string() + "' (disk full or read-only?)");
   f.commit();
 }
 

@@ -349,17 +349,61 @@ def fault_cases(work):
         check(f"fault/{name}: the plan stage reads as not fresh", "plan: missing" in status, status[-300:])
 
 
+def disk_cases(work):
+    """A full disk during the export (a tmpfs just larger than the workspace), and a read-only
+    plans/ (as the user nobody: root writes anywhere). Both need root; skipped, saying so, without."""
+    if os.geteuid() != 0:
+        print("skip disk cases: they need root (mount, setpriv)", flush=True)
+        return
+    # Full disk.
+    d = case_dir(work, "disk_full")
+    mnt = d / "small"
+    mnt.mkdir()
+    used = sum(p.stat().st_size for p in (d / "ws").rglob("*") if p.is_file())
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={used + 512 * 1024}", "tmpfs", str(mnt)]).returncode != 0:
+        print("skip disk_full: cannot mount a tmpfs here", flush=True)
+    else:
+        try:
+            shutil.copytree(d / "ws", mnt / "ws", symlinks=True)
+            cfg = write(mnt / "run.yaml", "workspace: ws\n" + SMALL)
+            code, _, se, _, _ = run([str(BIN / "lungplan"), "run", str(cfg)], timeout=600)
+            check("disk/full: exit 3", code == 3, f"exit {code}; {se[-400:]}")
+            check("disk/full: names the stage and the write", "stage '" in se and ("cannot" in se or "No space" in se), se[-400:])
+            temps = [k for k in tree_snapshot(mnt / "ws") if ".tmp-" in k]
+            check("disk/full: no temporary file left", not temps, str(temps[:5]))
+        finally:
+            subprocess.run(["umount", str(mnt)])
+    # A read-only plans/: found out before planning, not after the time limit.
+    if not shutil.which("setpriv"):
+        print("skip read-only plans/: no setpriv", flush=True)
+        return
+    d = case_dir(work, "plans_read_only")
+    cfg = write(d / "run.yaml", "workspace: ws\n" + SMALL.replace("time_limit: 1", "time_limit: 10").replace(
+        "first_only: true", "first_only: false"))
+    (d / "ws/plans").mkdir(exist_ok=True)
+    (d / "ws/plans/keep.txt").write_text("x")
+    subprocess.run(["chown", "-R", "65534:65534", str(d)])
+    os.chmod(d / "ws/plans", 0o555)
+    code, _, se, secs, _ = run(["setpriv", "--reuid=65534", "--regid=65534", "--clear-groups", str(BIN / "lungplan"), "run",
+                                str(cfg), "--force", "plan"], timeout=300)
+    check("disk/plans_read_only: exit 3", code == 3, f"exit {code}; {se[-400:]}")
+    check("disk/plans_read_only: names the folder", "plans" in se and "cannot" in se, se[-300:])
+    check("disk/plans_read_only: before planning (under 10 s)", secs < 10, f"{secs:.1f} s")
+    os.chmod(d / "ws/plans", 0o755)
+
+
 def main():
     global BIN
     ap = argparse.ArgumentParser()
     ap.add_argument("--bin", default="build/bin")
     ap.add_argument("--work", default="build/test-tmp/hostile")
-    ap.add_argument("--only", default="", help="volumes, runs, verify or faults")
+    ap.add_argument("--only", default="", help="volumes, runs, verify, faults or disk")
     a = ap.parse_args()
     BIN = Path(a.bin).resolve()
     work = Path(a.work).resolve()
     work.mkdir(parents=True, exist_ok=True)
-    groups = {"volumes": volume_cases, "runs": run_cases, "verify": verify_cases, "faults": fault_cases}
+    groups = {"volumes": volume_cases, "runs": run_cases, "verify": verify_cases, "faults": fault_cases,
+              "disk": disk_cases}
     for name, fn in groups.items():
         if not a.only or a.only == name:
             fn(work)

@@ -1,0 +1,27 @@
+#pragma once
+// The fuzz targets' shared part: the input as a file (the readers take paths), in a folder of the
+// process's own under /tmp (or $TMPDIR).
+#include <unistd.h>
+
+#include <cstdint>
+#include <cstdlib>
+#include <filesystem>
+#include <fstream>
+#include <string>
+
+namespace lungplan::fuzz {
+
+inline std::filesystem::path input_file(const char* name, const std::uint8_t* data, std::size_t size) {
+  static const std::filesystem::path dir = [] {
+    const char* tmp = std::getenv("TMPDIR");
+    auto d = std::filesystem::path(tmp ? tmp : "/tmp") / ("lungplan-fuzz-" + std::to_string(::getpid()));
+    std::filesystem::create_directories(d);
+    return d;
+  }();
+  const auto path = dir / name;
+  std::ofstream out(path, std::ios::binary | std::ios::trunc);
+  out.write(reinterpret_cast<const char*>(data), std::streamsize(size));
+  return path;
+}
+
+}  // namespace lungplan::fuzz
