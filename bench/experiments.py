@@ -52,13 +52,17 @@ VARIANTS = {
     "backward_no_constraints": {"planner": "backward", "pr_shot": 0.2, "geometric_constraints": False,
                                 "tube_region": "vessels"},
     "backward_no_aim": {"planner": "backward", "aim_tubes": False, "tube_region": "vessels"},
+    # The cohort issue's thinner robot (a 4 mm bronchoscope, which enters lobar and segmental
+    # bronchi, and a 150 mm needle) under the lobe rule: run on a workspace whose reach stage had
+    # the same robot (configs/med-mpd-p5-thin.yaml), left out of default runs.
+    "backward_thin": {"planner": "backward", "robot.bronchoscope_diameter_mm": 4.0, "robot.needle_max_length_mm": 150.0},
 }
 # What each variant is compared with (the backward planner unless named here): each with the
 # variant that differs from it in one thing, under the same tube rule.
 REFERENCE = {"backward_vessels": "backward", "forward": "backward_vessels", "backward_few_shots": "backward_vessels",
              "backward_no_bias": "backward_few_shots", "backward_no_constraints": "backward_few_shots",
              "backward_no_aim": "backward_few_shots"}
-PROBES = set()  # variants a default run leaves out
+PROBES = {"backward_thin"}  # variants a default run leaves out
 RUN_FIELDS = ["variant", "seed", "target", "region", "status", "found", "time_to_first_plan_s", "cost",
               "planning_time_s", "history", "reason"]
 
@@ -144,12 +148,20 @@ class Runner:
             link = w / sub
             if not link.exists():
                 link.symlink_to(self.ws / sub, target_is_directory=True)
+        settings = VARIANTS[variant]
         cfg = {"workspace": ".", "threads": self.args.threads,
-               "planner": {"time_limit": self.args.time_limit, **{k: v for k, v in VARIANTS[variant].items()}}}
+               "planner": {"time_limit": self.args.time_limit, **{k: v for k, v in settings.items() if "." not in k}}}
         lines = ["# written by bench/experiments.py", f"workspace: {cfg['workspace']}", f"threads: {cfg['threads']}",
                  "planner:"]
         for k, v in cfg["planner"].items():
             lines.append(f"  {k}: {str(v).lower() if isinstance(v, bool) else v}")
+        # Keys of other sections (robot.*: a variant of the robot, whose workspace's reach stage was
+        # run with the same numbers).
+        for section in sorted({k.split(".")[0] for k in settings if "." in k}):
+            lines.append(f"{section}:")
+            for k, v in settings.items():
+                if k.startswith(section + "."):
+                    lines.append(f"  {k.split('.', 1)[1]}: {v}")
         write_text_atomic(w / "config.yaml", "\n".join(lines) + "\n")
         return w
 
@@ -344,7 +356,7 @@ def plots(out, name, grid, succ, cost_curves, variants):
         return []
     colours = {"backward": "tab:blue", "forward": "tab:red", "backward_no_bias": "tab:orange",
                "backward_no_constraints": "tab:green", "backward_no_aim": "tab:purple",
-               "backward_few_shots": "tab:brown", "backward_vessels": "tab:cyan"}
+               "backward_few_shots": "tab:brown", "backward_vessels": "tab:cyan", "backward_thin": "tab:olive"}
     fig, ax = plt.subplots(figsize=(6, 4))
     for v in variants:
         per = succ[v]

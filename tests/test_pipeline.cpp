@@ -358,6 +358,9 @@ TEST(PlanData, MedMpdNodulesArePlannedAndVerified) {
       const std::string reason = strict["details"].value("reason", "");
       EXPECT_TRUE(reason.find("fissure") != std::string::npos || reason.find("lung") != std::string::npos) << reason;
     }
+    if (!is_p1) {
+      EXPECT_EQ(strict["status"], "found") << "P5 nodule: planned with the tube in its lobe";
+    }
   }
 }
 
