@@ -360,6 +360,8 @@ def plots(out, name, grid, succ, cost_curves, variants):
     fig, ax = plt.subplots(figsize=(6, 4))
     for v in variants:
         per = succ[v]
+        if not per:
+            continue  # a variant this patient was not run with
         mean = [statistics.fmean(c[i] for c in per) * 100 for i in range(len(grid))]
         lo = [min(c[i] for c in per) * 100 for i in range(len(grid))]
         hi = [max(c[i] for c in per) * 100 for i in range(len(grid))]

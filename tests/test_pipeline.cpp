@@ -157,6 +157,21 @@ TEST(Pipeline, EveryStageOnTheSmallPhantomAndOnlyWhatChangedReruns) {
   const auto verify = test::run_tool("lungplan-verify", "--workspace " + (dir / "ws").string());
   EXPECT_EQ(verify.exit_code, 0) << verify.out;
   EXPECT_NE(verify.out.find("0 invalid"), std::string::npos) << verify.out;
+  // The default tube rule (lobe): every found plan says so and has no tube outside its lobe
+  // beyond the airway wall, nor across a fissure.
+  int found = 0;
+  for (const auto& e : std::filesystem::directory_iterator(dir / "ws/plans")) {
+    if (e.path().extension() != ".json" || e.path().filename() == "manifest.json") continue;
+    const json plan = read_json_file(e.path());
+    EXPECT_EQ(plan["constraints"]["tube_region"], "lobe") << e.path();
+    if (plan["status"] != "found") continue;
+    ++found;
+    const json& m = plan["details"]["verification"];
+    EXPECT_EQ(m["tube_outside_region_mm"].get<double>(), 0.0) << e.path();
+    EXPECT_LE(m["tube_outside_lung_mm"].get<double>(), plan["constraints"]["airway_wall_mm"].get<double>() + 0.5) << e.path();
+    EXPECT_EQ(m["tube_fissure_crossings"].get<int>(), 0) << e.path();
+  }
+  EXPECT_GT(found, 0);
   EXPECT_TRUE(std::filesystem::exists(dir / "ws/meshes/scene.glb"));
   EXPECT_TRUE(std::filesystem::exists(dir / "ws/meshes/airways.stl"));
   EXPECT_TRUE(std::filesystem::exists(dir / "ws/qc/segmentation/airway_projection.png"));
