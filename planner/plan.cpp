@@ -82,7 +82,7 @@ json Plan::to_json(const RobotSettings& robot) const {
 }
 
 Plan Plan::from_json(const json& j, const std::string& src) {
-  if (!j.is_object() || j.value("format", "") != kPlanFormat)
+  if (!j.is_object() || !j.contains("format") || !j["format"].is_string() || j["format"].get<std::string>() != kPlanFormat)
     throw_input("'" + src + "' is not a plan of format " + kPlanFormat + " (format " +
                 (j.is_object() && j.contains("format") ? j["format"].dump() : std::string("missing")) + ")");
   Plan p;
