@@ -231,23 +231,27 @@ class Runner:
 
     # ---- verification -------------------------------------------------------------------------
     def verify(self):
-        # Each variant's plans under the tube rule it was planned with (lungplan-verify enforces
-        # lobe unless told otherwise).
+        # Each variant's plans in its own workspace (whose plan stage ran with the variant's robot,
+        # which lungplan-verify holds the plans to), under the tube rule it was planned with
+        # (lungplan-verify enforces lobe unless told otherwise).
         checked, invalid, summaries = 0, [], []
-        for rule in ("lobe", "vessels"):
-            variants = [v for v in VARIANTS if VARIANTS[v].get("tube_region", "lobe") == rule]
-            files = sorted(str(p) for v in variants for p in (self.out / "plans" / v).glob("s*/*.json"))
+        for v in VARIANTS:
+            rule = VARIANTS[v].get("tube_region", "lobe")
+            files = sorted(str(p) for p in (self.out / "plans" / v).glob("s*/*.json"))
             found = [f for f in files if json.loads(Path(f).read_text()).get("status") == "found"]
             if not found:
                 continue
-            p = subprocess.run([str(self.bin / "lungplan-verify"), "--workspace", str(self.ws), "--tube-region", rule,
+            ws = self.out / "work" / v
+            if not (ws / "plans" / "manifest.json").exists():
+                ws = self.ws
+            p = subprocess.run([str(self.bin / "lungplan-verify"), "--workspace", str(ws), "--tube-region", rule,
                                 "-q", *found], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
             invalid += [line for line in p.stdout.splitlines() if "INVALID" in line]
             if p.returncode not in (0, 1, 3):  # 1: an invalid plan, before lungplan-verify said 3
                 die(f"lungplan-verify failed ({p.returncode}): {p.stderr[-2000:]}", 1)
             checked += len(found)
             if p.stdout.strip():
-                summaries.append(f"{rule}: {p.stdout.strip().splitlines()[-1]}")
+                summaries.append(f"{v} ({rule}): {p.stdout.strip().splitlines()[-1]}")
         return {"checked": checked, "invalid": len(invalid), "invalid_files": invalid, "summary": "; ".join(summaries)}
 
 

@@ -56,14 +56,14 @@ int main(int argc, char** argv) {
     const auto reach = skeleton::Reach::read(ws / "reach/reach.json");
     // The robot every plan is held to: the one the workspace's plan stage ran with (its manifest),
     // with any robot flag given here on top; never the numbers a plan file states of itself.
-    RobotSettings robot = cfg.config.robot;
-    if (const auto m = pipeline::read_manifest(ws / "plans")) {
-      Config from_ws = cfg.config;
-      for (const auto& [key, value] : m->settings.items())
-        if (key.rfind("robot.", 0) == 0 && !cfg.provenance.given.count(key) && value.is_number())
-          pipeline::schema().apply_override(from_ws, key, value.dump(), from_ws_given);
-      robot = from_ws.robot;
-    }
+    // (Without a plan stage, the reach stage's robot numbers, as far as it has them.)
+    Config from_ws = cfg.config;
+    for (const char* stage : {"reach", "plans"})
+      if (const auto m = pipeline::read_manifest(ws / stage))
+        for (const auto& [key, value] : m->settings.items())
+          if (key.rfind("robot.", 0) == 0 && !cfg.provenance.given.count(key) && value.is_number())
+            pipeline::schema().apply_override(from_ws, key, value.dump(), from_ws_given);
+    const RobotSettings robot = from_ws.robot;
     const json robot_json = planner::Plan{}.to_json(robot)["robot"];
     int bad = 0, checked = 0, without = 0;
     for (const auto& file : plans) {
