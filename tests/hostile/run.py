@@ -27,6 +27,9 @@ import nibabel as nib
 import numpy as np
 
 RESULTS = []
+# Set by scripts/sanitize: the executables run under ASan, slower and larger, so the checks of
+# time and memory are left out (everything else holds).
+SANITIZED = os.environ.get("LUNGPLAN_SANITIZED") == "1"
 
 
 def check(name, ok, detail=""):
@@ -183,8 +186,11 @@ def volume_cases(work):
     bomb = patch(good, 40, "8h", 3, 2000, 2000, 1000, 1, 1, 1, 1)
     bomb = bomb[:352] + bytes(4096)
     code, se, secs, rss = skeleton_case(work, "header_bomb", bomb, ".nii.gz", 3, ["airways.nii.gz", "voxels"], measure=True)
-    check("volume/header_bomb: within 1 s", secs < 1.0, f"{secs:.2f} s")
-    check("volume/header_bomb: peak memory under 100 MB", 0 < rss < 100, f"{rss:.0f} MB")
+    if SANITIZED:
+        print("     (sanitized build: the header bomb's time and memory are not judged)", flush=True)
+    else:
+        check("volume/header_bomb: within 1 s", secs < 1.0, f"{secs:.2f} s")
+        check("volume/header_bomb: peak memory under 100 MB", 0 < rss < 100, f"{rss:.0f} MB")
     print(f"     header bomb: exit {code} in {secs:.2f} s, peak {rss:.0f} MB", flush=True)
     # A FIFO where a file is expected (a reader would wait for ever).
     d = work / "volumes" / "fifo"
@@ -388,7 +394,8 @@ def disk_cases(work):
                                 str(cfg), "--force", "plan"], timeout=300)
     check("disk/plans_read_only: exit 3", code == 3, f"exit {code}; {se[-400:]}")
     check("disk/plans_read_only: names the folder", "plans" in se and "cannot" in se, se[-300:])
-    check("disk/plans_read_only: before planning (under 10 s)", secs < 10, f"{secs:.1f} s")
+    if not SANITIZED:
+        check("disk/plans_read_only: before planning (under 10 s)", secs < 10, f"{secs:.1f} s")
     os.chmod(d / "ws/plans", 0o755)
 
 
