@@ -84,10 +84,13 @@ const DistanceField& Environment::needle_field(int region) const {
   return *slot;
 }
 
+bool Environment::outside_tube_region(int region, const Vec3& p) const {
+  return region_at(p) != region && !in_airway(p) && !within_tube_wall(p);
+}
+
 TubeBlock Environment::tube_block(int region, const Vec3& p) const {
   if (!tube_free(p)) return TubeBlock::obstacle;
-  if (tube_rule_.region == TubeRegion::lobe && region_at(p) != region && !in_airway(p) && !within_tube_wall(p))
-    return TubeBlock::region;
+  if (tube_rule_.region == TubeRegion::lobe && outside_tube_region(region, p)) return TubeBlock::region;
   return TubeBlock::none;
 }
 
@@ -104,7 +107,7 @@ std::optional<Vec3> Environment::tube_leaves_region(int region, const Vec3& a, c
     const double deep = inside.lower_bound(a + s * u) - h;
     s = std::min(len, s + std::max(kStep, deep));
     const Vec3 p = a + s * u;
-    if (region_at(p) != region && !in_airway(p) && !within_tube_wall(p)) return p;
+    if (outside_tube_region(region, p)) return p;
   }
   return std::nullopt;
 }

@@ -108,6 +108,8 @@ class Environment {
   DistanceField tube_field_;
   DistanceField airways_field_;
   TubeRule tube_rule_;
+  // The lobe rule's test at one point: outside the region, the lumen and the airway wall.
+  bool outside_tube_region(int region, const Vec3& p) const;
   json region_names_ = json::object();
   mutable std::map<int, std::unique_ptr<DistanceField>> needle_fields_;
   std::unique_ptr<std::mutex> fields_mutex_ = std::make_unique<std::mutex>();
