@@ -214,6 +214,11 @@ void declare_planner_and_export(config::Schema<Config>& s) {
   s.add({.key = "planner.time_limit", .help = "Planning time per target", .unit = "s", .min = 0.001, .max = 86400,
          .flag = "time-limit", .stages = pl},
         [](Config& c) -> auto& { return c.planner.time_limit_s; });
+  s.add({.key = "planner.iteration_limit",
+         .help = "Iterations of each search thread before it stops, 0 = none (only the time limit); with one thread a "
+                 "run that stops on iterations replays exactly, however fast the machine",
+         .min = 0, .max = 1e12, .flag = "iteration-limit", .stages = pl},
+        [](Config& c) -> auto& { return c.planner.iteration_limit; });
   s.add({.key = "planner.first_only", .help = "Stop at the first plan instead of improving its cost",
          .flag = "first-only", .stages = pl},
         [](Config& c) -> auto& { return c.planner.first_only; });

@@ -71,6 +71,7 @@ class BackwardSearch {
     (void)t0_offset;
     add_root();
     while (!ptc() && !shared_.stop.load(std::memory_order_relaxed)) {
+      if (s_.iteration_limit > 0 && counters_["iterations"] >= s_.iteration_limit) break;
       const long iterations = ++counters_["iterations"];
       step();
       // The first search (so that one thread stays deterministic) sweeps the tubes once when the

@@ -34,7 +34,7 @@ class ForwardSearch {
   void run(const ompl::base::PlannerTerminationCondition& ptc, std::chrono::steady_clock::time_point start) {
     start_ = start;
     if (cylinders_.empty()) return;
-    while (!ptc() && !best_.stop.load()) {
+    while (!ptc() && !best_.stop.load() && !out_of_iterations()) {
       TubeResult tube;
       Pose tip;
       if (!sample_start(tube, tip)) continue;
@@ -51,6 +51,7 @@ class ForwardSearch {
 
  private:
   double u() { return rng_.uniform01(); }
+  bool out_of_iterations() { return s_.iteration_limit > 0 && counters_["iterations"] >= s_.iteration_limit; }
 
   // A bronchoscope tip in B and a tube from it within the piercing angle, validated by the same
   // tube check the backward planner uses.
@@ -96,7 +97,7 @@ class ForwardSearch {
     grid.insert(0, tip.p);
     const auto give_up = std::chrono::steady_clock::now() + std::chrono::duration<double>(s_.forward_start_timeout_s);
     const double max_len = env_.robot().needle_max_length_mm;
-    while (!ptc() && !best_.stop.load() && std::chrono::steady_clock::now() < give_up) {
+    while (!ptc() && !best_.stop.load() && !out_of_iterations() && std::chrono::steady_clock::now() < give_up) {
       ++counters_["iterations"];
       const bool goal = u() < s_.pr_bias;
       const Vec3 x = goal ? req_.target : sample_workspace(tip);
@@ -169,7 +170,11 @@ class ForwardSearch {
 
 Plan plan_forward(const Environment& env, const PlanRequest& req) {
   const std::string problem = env.target_problem(req.target, req.settings.target_margin_mm);
-  if (!problem.empty()) throw_input("target " + req.id + ": " + problem);
+  if (!problem.empty()) {
+    const Vec3& t = req.target;
+    throw_input("target " + req.id + " (" + std::to_string(t.x()) + ", " + std::to_string(t.y()) + ", " + std::to_string(t.z()) +
+                ") LPS: " + problem);
+  }
   const int region = env.region_at(req.target);
   (void)env.needle_field(region);
   BestPlan best;

@@ -31,6 +31,7 @@ struct TubeRule {
 struct Settings {
   std::string planner = "backward";  // "backward" (Algorithms 1-2) or "forward" (the baseline)
   double time_limit_s = 10;          // per target
+  std::int64_t iteration_limit = 0;  // per search thread; 0 = only the time limit
   bool first_only = false;           // stop at the first plan instead of improving cost
   std::int64_t seed = 1;
   std::string cost = "risk";         // "risk" (integral of the risk map), "clearance" or "length"
