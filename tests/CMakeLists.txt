@@ -35,3 +35,11 @@ add_test(NAME Hostile.InputsAndFaults
   COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/hostile/run.py --bin ${CMAKE_RUNTIME_OUTPUT_DIRECTORY}
           --work ${CMAKE_BINARY_DIR}/test-tmp/hostile)
 set_tests_properties(Hostile.InputsAndFaults PROPERTIES LABELS hostile TIMEOUT 900)
+
+# Golden artifacts (tests/golden/check.py): the small phantom through every stage with one thread
+# and fixed seeds, every artifact's content compared with tests/golden/phantom.json. A refactoring
+# leaves them all as they are.
+add_test(NAME Golden.PhantomArtifacts
+  COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/golden/check.py --bin ${CMAKE_RUNTIME_OUTPUT_DIRECTORY}
+          --work ${CMAKE_BINARY_DIR}/test-tmp/golden)
+set_tests_properties(Golden.PhantomArtifacts PROPERTIES LABELS golden TIMEOUT 900)

@@ -1,0 +1,134 @@
+#!/usr/bin/python3
+"""Golden artifacts: the small phantom through every stage with one thread and fixed seeds, each
+artifact's content reduced to a digest and compared with tests/golden/phantom.json.
+
+    /usr/bin/python3 tests/golden/check.py --bin build/bin --work build/test-tmp/golden [--update]
+
+What is pinned, per file of every stage folder (manifests and the lock aside, which hold times):
+- NIfTI volumes (.nii.gz): the SHA-256 of the decompressed bytes (header and voxels), so that a
+  change of compressor alone does not count as a change of content;
+- JSON: the SHA-256 of the document re-serialized with sorted keys after removing every member
+  that measures time (keys ending in _s that name a time, in _ms, or in _at);
+- CSV: the same with the timing columns removed;
+- everything else (meshes, PNG, GLB): the SHA-256 of the bytes.
+A refactoring must leave every digest as it is. --update rewrites the golden file after a change
+that is meant to alter results; say why in the commit.
+"""
+
+import argparse
+import csv
+import gzip
+import hashlib
+import io
+import json
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parent
+GOLDEN = HERE / "phantom.json"
+
+# The runs pinned: name -> (config text, extra lungplan arguments). Each runs in its own
+# workspace. One thread and fixed seeds: the guide's rule that they replay a run exactly.
+BASE = """workspace: ws
+threads: 1
+input:
+  phantom: {seed: 3, preset: small}
+planner:
+  time_limit: 30
+  seed: 7
+  first_only: true
+"""
+RUNS = {
+    "backward": BASE,
+    # A target low in the left lung that the trees do not reach in 2000 iterations: the tube sweep
+    # runs and finds its plan (iterations, not seconds, decide when).
+    "sweep": BASE + "  sweep_after_iterations: 2000\ntargets:\n  points: [[60, 60, -100]]\n",
+    # The forward baseline stops on iterations (one start of 20000), not on the clock.
+    "forward": BASE + "  planner: forward\n  iteration_limit: 20000\n  forward_start_timeout: 3600\n",
+}
+RUN_STAGES = {"backward": None, "sweep": "plan", "forward": "plan"}
+
+
+def is_timing(key):
+    return ("time" in key and key.endswith("_s")) or key.endswith("_ms") or key.endswith("_at")
+
+
+def strip(value):
+    if isinstance(value, dict):
+        return {k: strip(v) for k, v in value.items() if not is_timing(k)}
+    if isinstance(value, list):
+        return [strip(v) for v in value]
+    return value
+
+
+def digest(path):
+    data = path.read_bytes()
+    name = path.name
+    if name.endswith(".nii.gz"):
+        data = gzip.decompress(data)
+    elif name.endswith(".json"):
+        data = json.dumps(strip(json.loads(data)), sort_keys=True).encode()
+    elif name.endswith(".csv"):
+        rows = list(csv.reader(io.StringIO(data.decode())))
+        keep = [i for i, h in enumerate(rows[0]) if not is_timing(h)] if rows else []
+        data = "\n".join(",".join(r[i] for i in keep if i < len(r)) for r in rows).encode()
+    return hashlib.sha256(data).hexdigest()
+
+
+def digests(ws):
+    out = {}
+    for p in sorted(ws.rglob("*")):
+        if p.is_file() and p.name not in ("manifest.json", ".lock"):
+            out[str(p.relative_to(ws))] = digest(p)
+    return out
+
+
+def main():
+    ap = argparse.ArgumentParser()
+    ap.add_argument("--bin", required=True, type=Path)
+    ap.add_argument("--work", required=True, type=Path)
+    ap.add_argument("--update", action="store_true")
+    ap.add_argument("--only", choices=sorted(RUNS))
+    args = ap.parse_args()
+    args.bin = args.bin.resolve()
+    got = {}
+    for name, text in RUNS.items():
+        if args.only and name != args.only:
+            continue
+        d = args.work / name
+        shutil.rmtree(d, ignore_errors=True)
+        d.mkdir(parents=True)
+        (d / "run.yaml").write_text(text)
+        cmd = [str(args.bin / "lungplan"), "run", "run.yaml"]
+        if RUN_STAGES[name]:
+            cmd += ["--until", RUN_STAGES[name]]
+        r = subprocess.run(cmd, cwd=d, capture_output=True, text=True, timeout=600)
+        if r.returncode not in (0, 4):
+            print(f"FAIL {name}: lungplan exited {r.returncode}\n{r.stderr[-3000:]}")
+            return 1
+        got[name] = digests(d / "ws")
+    if args.update:
+        old = json.loads(GOLDEN.read_text()) if GOLDEN.exists() else {}
+        old.update(got)
+        GOLDEN.write_text(json.dumps(old, indent=1, sort_keys=True) + "\n")
+        print(f"wrote {GOLDEN}: {sum(len(v) for v in got.values())} artifacts")
+        return 0
+    want = json.loads(GOLDEN.read_text())
+    failed = 0
+    for name, files in got.items():
+        expected = want.get(name, {})
+        for rel in sorted(set(files) | set(expected)):
+            a, b = expected.get(rel), files.get(rel)
+            if a != b:
+                failed += 1
+                what = "new" if a is None else "missing" if b is None else "changed"
+                print(f"FAIL {name}/{rel}: {what}")
+        print(f"{name}: {len(files)} artifacts compared")
+    print(f"{failed} differences")
+    return 1 if failed else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
