@@ -51,12 +51,12 @@ class SphereIndex {
   double max_radius_ = 0;
 };
 
-class BackwardSearch {
+class BackwardSearch final : public Search {
  public:
-  BackwardSearch(const Environment& env, const PlanRequest& req, int region, std::uint32_t seed, BestPlan& shared,
+  BackwardSearch(const Environment& env, const PlanRequest& req, int region, const SearchSeed& seed, BestPlan& shared,
                  const SphereIndex& spheres)
-      : env_(env), req_(req), s_(req.settings), region_(region), rng_(seed), shared_(shared), spheres_(spheres),
-        useful_(useful_cylinders(env, req.target)), cylinders_(env.reach(), useful_), kind_(cost_kind(req.settings.cost)), r_min_(env.robot().needle_min_radius_mm),
+      : env_(env), req_(req), s_(req.settings), region_(region), rng_(seed.seed), shared_(shared), spheres_(spheres),
+        useful_(useful_cylinders(env, req.target)), cylinders_(env.reach(), useful_), kind_(req.settings.cost), r_min_(env.robot().needle_min_radius_mm),
         grid_(req.target, env.robot().needle_max_length_mm + 1.0, std::clamp(req.settings.step_mm, 4.0, 12.0)) {
     const auto& f = env.needle_field(region);
     box_lo_ = f.grid.to_world(0, 0, 0);
@@ -64,11 +64,10 @@ class BackwardSearch {
     const Vec3 lo = box_lo_.cwiseMin(box_hi_), hi = box_lo_.cwiseMax(box_hi_);
     box_lo_ = lo, box_hi_ = hi;
     if (s_.aim_tubes) make_aim_points();
+    start_ = seed.start;
   }
 
-  void run(const ompl::base::PlannerTerminationCondition& ptc, double t0_offset, const std::chrono::steady_clock::time_point& start) {
-    start_ = start;
-    (void)t0_offset;
+  void run(const ompl::base::PlannerTerminationCondition& ptc) override {
     add_root();
     while (!ptc() && !shared_.stop.load(std::memory_order_relaxed)) {
       if (s_.iteration_limit > 0 && counters_["iterations"] >= s_.iteration_limit) break;
@@ -88,7 +87,7 @@ class BackwardSearch {
 
   // How far from the target the needle trees got (mm).
   double extent() const { return extent_; }
-  json counters() const {
+  json counters() const override {
     json j = json::object();
     for (const auto& [k, v] : counters_) j[k] = v;
     j["nodes"] = nodes_.size();
@@ -569,67 +568,51 @@ class BackwardSearch {
   std::chrono::steady_clock::time_point start_;
 };
 
+class BackwardPlanner final : public Planner {
+ public:
+  explicit BackwardPlanner(const Environment& env) : Planner(env, PlannerKind::backward) {}
+
+  // The spheres of B indexed before the clock starts, with the region's distance field.
+  void setup() override {
+    Planner::setup();
+    spheres_ = std::make_unique<SphereIndex>(env_.reach());
+  }
+
+ protected:
+  std::unique_ptr<Search> make_search(const SearchSeed& seed, BestPlan& best) override {
+    if (!spheres_) throw_internal("the backward planner's solve() was called before its setup()");
+    auto search = std::make_unique<BackwardSearch>(env_, req_, region_, seed, best, *spheres_);
+    // The first search runs the tube sweep (in iterations, so that one thread stays deterministic).
+    if (seed.index == 0) search->set_sweeps(req_.settings.tube_sweep && req_.settings.aim_tubes);
+    return search;
+  }
+
+  // The sweep's account when it ran to the end, the trees' otherwise.
+  std::string explain_miss(const json& counters, const BestPlan& best) const override {
+    const auto& swept = search(0).sweep_result();
+    if (!swept) return diagnose_miss(env_, req_.target, counters, extent(), best.last_violation);
+    return swept->explain(env_) + (best.last_violation.empty() ? "" : "; a plan failed verification (" + best.last_violation + ")");
+  }
+
+  void add_details(Plan& out, const BestPlan& best) const override {
+    if (!best.found && !best.last_violation.empty()) out.details["last_violation"] = best.last_violation;
+    out.details["tree_extent_mm"] = extent();
+  }
+
+ private:
+  const BackwardSearch& search(std::size_t i) const { return static_cast<const BackwardSearch&>(*searches()[i]); }
+  // How far from the target the needle trees got (mm), over every thread.
+  double extent() const {
+    double e = 0;
+    for (std::size_t i = 0; i < searches().size(); ++i) e = std::max(e, search(i).extent());
+    return e;
+  }
+
+  std::unique_ptr<SphereIndex> spheres_;
+};
+
 }  // namespace
 
-Plan plan_backward(const Environment& env, const PlanRequest& req) {
-  const std::string problem = env.target_problem(req.target, req.settings.target_margin_mm);
-  if (!problem.empty()) {
-    const Vec3& t = req.target;
-    throw_input("target " + req.id + " (" + std::to_string(t.x()) + ", " + std::to_string(t.y()) + ", " + std::to_string(t.z()) +
-                ") LPS: " + problem);
-  }
-  const int region = env.region_at(req.target);
-  (void)env.needle_field(region);  // built before the clock starts
-  const SphereIndex spheres(env.reach());
-  BestPlan shared;
-  const auto start = std::chrono::steady_clock::now();
-  const auto ptc = ompl::base::timedPlannerTerminationCondition(req.settings.time_limit_s);
-  const int n = std::max(1, req.threads);
-  std::vector<std::unique_ptr<BackwardSearch>> searches;
-  for (int i = 0; i < n; ++i)
-    searches.push_back(std::make_unique<BackwardSearch>(env, req, region, std::uint32_t(req.settings.seed) + 7919u * std::uint32_t(i),
-                                                        shared, spheres));
-  searches[0]->set_sweeps(req.settings.tube_sweep && req.settings.aim_tubes);
-  if (n == 1) {
-    searches[0]->run(ptc, 0, start);
-  } else {
-    std::vector<std::thread> workers;
-    for (auto& s : searches) workers.emplace_back([&, ptr = s.get()] { ptr->run(ptc, 0, start); });
-    for (auto& w : workers) w.join();
-  }
-  const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-  json counters = json::object();
-  double extent = 0;
-  for (const auto& s : searches) {
-    extent = std::max(extent, s->extent());
-    const json c = s->counters();  // items() of a temporary would dangle
-    for (const auto& [k, v] : c.items()) {
-      const long sum = counters.value(k, 0L) + v.get<long>();
-      counters[k] = sum;
-    }
-  }
-  Plan out;
-  if (shared.found) {
-    out = std::move(shared.plan);
-    out.time_to_first_plan_s = shared.first_time;
-    out.history = shared.history;
-  } else {
-    out.id = req.id;
-    out.target = req.target;
-    // The sweep's account when it ran to the end, the trees' otherwise.
-    const auto& swept = searches[0]->sweep_result();
-    out.details["reason"] = swept ? swept->explain(env) + (shared.last_violation.empty() ? "" : "; a plan failed verification (" + shared.last_violation + ")")
-                                                   : diagnose_miss(env, req.target, counters, extent, shared.last_violation);
-    if (!shared.last_violation.empty()) out.details["last_violation"] = shared.last_violation;
-  }
-  out.planning_time_s = elapsed;
-  out.details["planner"] = "backward";
-  out.details["region"] = env.region_name(region);
-  out.details["seed"] = req.settings.seed;
-  out.details["threads"] = n;
-  out.details["counters"] = counters;
-  out.details["tree_extent_mm"] = extent;
-  return out;
-}
+std::unique_ptr<Planner> make_backward_planner(const Environment& env) { return std::make_unique<BackwardPlanner>(env); }
 
 }  // namespace lungplan::planner

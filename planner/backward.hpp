@@ -8,24 +8,12 @@
 // Anytime: after a plan it keeps growing the same trees and keeps the cheapest plan (better than
 // the paper's restart: it does not throw the explored trees away), never extending a node whose
 // cost alone already exceeds the best plan's.
-#include <string>
+#include <memory>
 
-#include "planner/environment.hpp"
-#include "planner/plan.hpp"
-#include "planner/settings.hpp"
+#include "planner/planner.hpp"
 
 namespace lungplan::planner {
 
-struct PlanRequest {
-  std::string id;
-  Vec3 target = Vec3::Zero();  // LPS
-  Settings settings;
-  int threads = 1;
-};
-
-// Plans for one target within settings.time_limit_s. A target that cannot be planned for
-// (outside the volume or the lungs, in an obstacle) is an input error; no plan in the time is a
-// Plan with found = false and the reason in details["reason"].
-Plan plan_backward(const Environment& env, const PlanRequest& request);
+std::unique_ptr<Planner> make_backward_planner(const Environment& env);
 
 }  // namespace lungplan::planner

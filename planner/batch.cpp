@@ -6,20 +6,9 @@
 #include "core/error.hpp"
 #include "core/fs.hpp"
 #include "core/progress.hpp"
-#include "planner/backward.hpp"
-#include "planner/forward.hpp"
+#include "planner/planner.hpp"
 
 namespace lungplan::planner {
-
-Plan plan_one(const Environment& env, const std::string& id, const Vec3& target, const Settings& s, int threads) {
-  PlanRequest req;
-  req.id = id;
-  req.target = target;
-  req.settings = s;
-  req.threads = threads;
-  if (s.planner == "forward") return plan_forward(env, req);
-  return plan_backward(env, req);
-}
 
 BatchResult plan_targets(const Environment& env, const std::vector<Target>& targets, const Settings& s, int threads,
                          const std::filesystem::path& out) {
@@ -36,7 +25,7 @@ BatchResult plan_targets(const Environment& env, const std::vector<Target>& targ
     Plan plan;
     std::string status;
     try {
-      plan = plan_one(env, t.id, t.lps, s, threads);
+      plan = planner::plan(env, {t.id, t.lps, s, threads});
       status = plan.found ? "found" : "not_found";
     } catch (const Error& e) {
       if (e.code() != ExitCode::input) throw;

@@ -22,6 +22,4 @@ struct BatchResult {
 BatchResult plan_targets(const Environment& env, const std::vector<Target>& targets, const Settings& settings, int threads,
                          const std::filesystem::path& out_dir);
 
-Plan plan_one(const Environment& env, const std::string& id, const Vec3& target, const Settings& settings, int threads);
-
 }  // namespace lungplan::planner

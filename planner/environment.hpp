@@ -24,8 +24,6 @@
 
 namespace lungplan::planner {
 
-enum class CostKind { risk, clearance, length };
-
 // A distance field over a box of the grid (0 on obstacles; beyond the box, 0).
 struct DistanceField {
   Grid grid;           // the box

@@ -25,14 +25,13 @@ struct FNode {
   Arc arc;  // from the parent forward to here
 };
 
-class ForwardSearch {
+class ForwardSearch final : public Search {
  public:
-  ForwardSearch(const Environment& env, const PlanRequest& req, int region, std::uint32_t seed, BestPlan& best)
-      : env_(env), req_(req), s_(req.settings), region_(region), rng_(seed), best_(best), cylinders_(env.reach()),
-        kind_(cost_kind(req.settings.cost)), r_min_(env.robot().needle_min_radius_mm) {}
+  ForwardSearch(const Environment& env, const PlanRequest& req, int region, const SearchSeed& seed, BestPlan& best)
+      : env_(env), req_(req), s_(req.settings), region_(region), rng_(seed.seed), best_(best), cylinders_(env.reach()),
+        kind_(req.settings.cost), r_min_(env.robot().needle_min_radius_mm), start_(seed.start) {}
 
-  void run(const ompl::base::PlannerTerminationCondition& ptc, std::chrono::steady_clock::time_point start) {
-    start_ = start;
+  void run(const ompl::base::PlannerTerminationCondition& ptc) override {
     if (cylinders_.empty()) return;
     while (!ptc() && !best_.stop.load() && !out_of_iterations()) {
       TubeResult tube;
@@ -43,7 +42,7 @@ class ForwardSearch {
     }
   }
 
-  json counters() const {
+  json counters() const override {
     json j = json::object();
     for (const auto& [k, v] : counters_) j[k] = v;
     return j;
@@ -166,58 +165,23 @@ class ForwardSearch {
   std::chrono::steady_clock::time_point start_;
 };
 
+class ForwardPlanner final : public Planner {
+ public:
+  explicit ForwardPlanner(const Environment& env) : Planner(env, PlannerKind::forward) {}
+
+ protected:
+  std::unique_ptr<Search> make_search(const SearchSeed& seed, BestPlan& best) override {
+    return std::make_unique<ForwardSearch>(env_, req_, region_, seed, best);
+  }
+  std::string explain_miss(const json& counters, const BestPlan&) const override {
+    const long starts = counters.value("starts", 0L), samples = counters.value("start_samples", 0L);
+    return starts == 0 ? "no valid start (bronchoscope tip in B and piercing tube) in " + std::to_string(samples) + " samples"
+                       : "no needle tree from " + std::to_string(starts) + " start(s) reached the target";
+  }
+};
+
 }  // namespace
 
-Plan plan_forward(const Environment& env, const PlanRequest& req) {
-  const std::string problem = env.target_problem(req.target, req.settings.target_margin_mm);
-  if (!problem.empty()) {
-    const Vec3& t = req.target;
-    throw_input("target " + req.id + " (" + std::to_string(t.x()) + ", " + std::to_string(t.y()) + ", " + std::to_string(t.z()) +
-                ") LPS: " + problem);
-  }
-  const int region = env.region_at(req.target);
-  (void)env.needle_field(region);
-  BestPlan best;
-  const auto start = std::chrono::steady_clock::now();
-  const auto ptc = ompl::base::timedPlannerTerminationCondition(req.settings.time_limit_s);
-  const int n = std::max(1, req.threads);
-  std::vector<std::unique_ptr<ForwardSearch>> searches;
-  for (int i = 0; i < n; ++i)
-    searches.push_back(std::make_unique<ForwardSearch>(env, req, region, std::uint32_t(req.settings.seed) + 7919u * std::uint32_t(i), best));
-  if (n == 1) {
-    searches[0]->run(ptc, start);
-  } else {
-    std::vector<std::thread> workers;
-    for (auto& s : searches) workers.emplace_back([&, ptr = s.get()] { ptr->run(ptc, start); });
-    for (auto& w : workers) w.join();
-  }
-  json counters = json::object();
-  for (const auto& s : searches) {
-    const json c = s->counters();  // items() of a temporary would dangle
-    for (const auto& [k, v] : c.items()) {
-      const long sum = counters.value(k, 0L) + v.get<long>();
-      counters[k] = sum;
-    }
-  }
-  Plan out;
-  if (best.found) {
-    out = std::move(best.plan);
-    out.time_to_first_plan_s = best.first_time;
-    out.history = best.history;
-  } else {
-    out.id = req.id;
-    out.target = req.target;
-    const long starts = counters.value("starts", 0L), samples = counters.value("start_samples", 0L);
-    out.details["reason"] = starts == 0 ? "no valid start (bronchoscope tip in B and piercing tube) in " + std::to_string(samples) + " samples"
-                                        : "no needle tree from " + std::to_string(starts) + " start(s) reached the target";
-  }
-  out.planning_time_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-  out.details["planner"] = "forward";
-  out.details["region"] = env.region_name(region);
-  out.details["seed"] = req.settings.seed;
-  out.details["threads"] = n;
-  out.details["counters"] = counters;
-  return out;
-}
+std::unique_ptr<Planner> make_forward_planner(const Environment& env) { return std::make_unique<ForwardPlanner>(env); }
 
 }  // namespace lungplan::planner

@@ -4,10 +4,12 @@
 // with goal bias Pr_bias, samples constrained to the needle's reachable workspace; give up on a
 // start after planner.forward_start_timeout seconds and sample another. It shares collision,
 // kinematics, cost, tube checks and verification with the backward planner.
-#include "planner/backward.hpp"
+#include <memory>
+
+#include "planner/planner.hpp"
 
 namespace lungplan::planner {
 
-Plan plan_forward(const Environment& env, const PlanRequest& request);
+std::unique_ptr<Planner> make_forward_planner(const Environment& env);
 
 }  // namespace lungplan::planner

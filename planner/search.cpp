@@ -9,13 +9,6 @@
 
 namespace lungplan::planner {
 
-CostKind cost_kind(const std::string& name) {
-  if (name == "risk") return CostKind::risk;
-  if (name == "clearance") return CostKind::clearance;
-  if (name == "length") return CostKind::length;
-  throw_usage("unknown cost '" + name + "'; use risk, clearance or length");
-}
-
 ArcCheck check_arc(const Environment& env, int region, CostKind kind, const Arc& arc, double s0, double s1) {
   ArcCheck r;
   const double step = std::min(0.5, 0.5 * env.r_voxel());

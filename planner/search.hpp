@@ -11,15 +11,13 @@
 #include <optional>
 #include <string>
 
-#include "planner/backward.hpp"
 #include "planner/environment.hpp"
 #include "planner/kinematics.hpp"
 #include "planner/plan.hpp"
+#include "planner/planner.hpp"
 #include "planner/settings.hpp"
 
 namespace lungplan::planner {
-
-CostKind cost_kind(const std::string& name);
 
 // Collision and cost along an arc from s0 to s1, sampled at most `step` apart.
 struct ArcCheck {

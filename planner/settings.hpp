@@ -6,6 +6,16 @@
 
 namespace lungplan::planner {
 
+// The planners (planner/planner.hpp): backward = Algorithms 1-2 of the paper, forward = the
+// baseline after Kuntz et al. A new planner is one class and one value here.
+enum class PlannerKind { backward, forward };
+NLOHMANN_JSON_SERIALIZE_ENUM(PlannerKind, {{PlannerKind::backward, "backward"}, {PlannerKind::forward, "forward"}})
+
+// What a plan's cost integrates along the needle (and the tube outside the airway): the risk
+// map, the inverse of the clearance, or plain length.
+enum class CostKind { risk, clearance, length };
+NLOHMANN_JSON_SERIALIZE_ENUM(CostKind, {{CostKind::risk, "risk"}, {CostKind::clearance, "clearance"}, {CostKind::length, "length"}})
+
 // Where the piercing tube may run once it has left the airway lumen.
 //  - lobe: inside the target's planning region (its lobe, or its lung where lobes are not
 //    known), except within the airway wall round the lumen, and clear of the fissures; so a tube
@@ -29,12 +39,12 @@ struct TubeRule {
 };
 
 struct Settings {
-  std::string planner = "backward";  // "backward" (Algorithms 1-2) or "forward" (the baseline)
+  PlannerKind planner = PlannerKind::backward;
   double time_limit_s = 10;          // per target
   std::int64_t iteration_limit = 0;  // per search thread; 0 = only the time limit
   bool first_only = false;           // stop at the first plan instead of improving cost
   std::int64_t seed = 1;
-  std::string cost = "risk";         // "risk" (integral of the risk map), "clearance" or "length"
+  CostKind cost = CostKind::risk;
   double step_mm = 5.0;              // RRT step s along the needle arc
   double tube_step_mm = 0.5;         // step z along the piercing tube
   double pr_start = 0.05;            // Pr_start: new target orientation

@@ -1,0 +1,98 @@
+#include "planner/planner.hpp"
+
+#include <ompl/base/PlannerTerminationCondition.h>
+
+#include <thread>
+
+#include "core/error.hpp"
+#include "planner/backward.hpp"
+#include "planner/forward.hpp"
+#include "planner/search.hpp"
+
+namespace lungplan::planner {
+
+void Planner::set_problem(const PlanRequest& request) {
+  const std::string problem = env_.target_problem(request.target, request.settings.target_margin_mm);
+  if (!problem.empty()) {
+    const Vec3& t = request.target;
+    throw_input("target " + request.id + " (" + std::to_string(t.x()) + ", " + std::to_string(t.y()) + ", " +
+                std::to_string(t.z()) + ") LPS: " + problem);
+  }
+  clear();
+  req_ = request;
+  region_ = env_.region_at(req_.target);
+}
+
+void Planner::setup() { (void)env_.needle_field(region_); }
+
+namespace {
+
+// The threads' counters, summed name by name.
+json merged_counters(const std::vector<std::unique_ptr<Search>>& searches) {
+  json counters = json::object();
+  for (const auto& s : searches) {
+    const json c = s->counters();  // items() of a temporary would dangle
+    for (const auto& [k, v] : c.items()) {
+      const long sum = counters.value(k, 0L) + v.get<long>();
+      counters[k] = sum;
+    }
+  }
+  return counters;
+}
+
+}  // namespace
+
+Plan Planner::solve(const ompl::base::PlannerTerminationCondition& ptc) {
+  BestPlan best;
+  const auto start = std::chrono::steady_clock::now();
+  const int n = std::max(1, req_.threads);
+  clear();
+  for (int i = 0; i < n; ++i)
+    searches_.push_back(make_search({i, std::uint32_t(req_.settings.seed) + 7919u * std::uint32_t(i), start}, best));
+  if (n == 1) {
+    searches_[0]->run(ptc);
+  } else {
+    std::vector<std::thread> workers;
+    for (auto& s : searches_) workers.emplace_back([&ptc, ptr = s.get()] { ptr->run(ptc); });
+    for (auto& w : workers) w.join();
+  }
+  const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
+  const json counters = merged_counters(searches_);
+  Plan out;
+  if (best.found) {
+    out = std::move(best.plan);
+    out.time_to_first_plan_s = best.first_time;
+    out.history = best.history;
+  } else {
+    out.id = req_.id;
+    out.target = req_.target;
+    out.details["reason"] = explain_miss(counters, best);
+  }
+  out.planning_time_s = elapsed;
+  out.details["planner"] = kind_;
+  out.details["region"] = env_.region_name(region_);
+  out.details["seed"] = req_.settings.seed;
+  out.details["threads"] = n;
+  out.details["counters"] = counters;
+  add_details(out, best);
+  return out;
+}
+
+Plan Planner::solve() { return solve(ompl::base::timedPlannerTerminationCondition(req_.settings.time_limit_s)); }
+
+std::unique_ptr<Planner> make_planner(PlannerKind kind, const Environment& env) {
+  switch (kind) {
+    case PlannerKind::backward: return make_backward_planner(env);
+    case PlannerKind::forward: return make_forward_planner(env);
+  }
+  throw_internal("unknown planner kind " + std::to_string(int(kind)));
+}
+
+Plan plan(const Environment& env, const PlanRequest& request) {
+  const auto planner = make_planner(request.settings.planner, env);
+  planner->set_problem(request);
+  planner->setup();
+  return planner->solve();
+}
+
+}  // namespace lungplan::planner
