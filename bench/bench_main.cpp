@@ -67,7 +67,7 @@ int main(int argc, char** argv) {
     if (what == "targets") {
       // Random targets in the lungs, each at least `margin` beyond the collision distance from any
       // obstacle of its region, as the paper's evaluation picks them (per lobe where lobes are known).
-      const auto env = planner::Environment::load(input, RobotSettings{});
+      const auto env = planner::Environment::load(Workspace(input), RobotSettings{});
       std::mt19937_64 rng{std::uint64_t(seed)};
       const Grid& g = env.grid();
       std::vector<std::size_t> lung;

@@ -1,6 +1,7 @@
 # lungplan::core: geometry, volumes, config schema, files, progress, distance transform,
 # morphology. ITK is confined to lungplan::io (core/io.cpp).
 add_library(lungplan_core STATIC
+  artifacts.cpp
   cli.cpp
   config.cpp
   edt.cpp

@@ -15,6 +15,7 @@
 
 namespace lungplan::exporter {
 
+namespace a = artifacts;
 namespace stdfs = std::filesystem;
 
 namespace {
@@ -122,17 +123,18 @@ std::string review_caption(const planner::Plan& plan) {
   return c;
 }
 
-ExportReport export_workspace(const stdfs::path& ws, const stdfs::path* ct_path, const Settings& s, const RobotSettings& robot) {
+ExportReport export_workspace(const Workspace& ws, const stdfs::path* ct_path, const Settings& s, const RobotSettings& robot) {
   ExportReport out;
-  const stdfs::path seg = ws / "segmentation", dir = ws / "meshes";
+  const stdfs::path dir = ws.folder(a::meshes_dir);
+  const auto mesh_rel = [](const std::string& file) { return rel(a::meshes_dir, file); };
   fs::ensure_dir(dir);
-  const Mask lungs = io::read_mask(seg / "lungs.nii.gz");
-  const Mask airways = io::read_mask_on_grid(seg / "airways.nii.gz", lungs.grid);
-  const Mask vessels = io::read_mask_on_grid(seg / "vessels.nii.gz", lungs.grid);
-  const bool have_nodules = stdfs::exists(seg / "nodules.nii.gz");
-  const Mask nodules = have_nodules ? io::read_mask_on_grid(seg / "nodules.nii.gz", lungs.grid) : Mask();
-  const FloatVolume risk = io::read_float(seg / "risk.nii.gz");
-  json names = stdfs::exists(seg / "labels.json") ? read_json_file(seg / "labels.json").value("lungs", json::object()) : json::object();
+  const Mask lungs = io::read_mask(ws(a::lungs));
+  const Mask airways = io::read_mask_on_grid(ws(a::airways), lungs.grid);
+  const Mask vessels = io::read_mask_on_grid(ws(a::vessels), lungs.grid);
+  const bool have_nodules = stdfs::exists(ws(a::nodules));
+  const Mask nodules = have_nodules ? io::read_mask_on_grid(ws(a::nodules), lungs.grid) : Mask();
+  const FloatVolume risk = io::read_float(ws(a::risk));
+  json names = stdfs::exists(ws(a::label_names)) ? read_json_file(ws(a::label_names)).value("lungs", json::object()) : json::object();
   SurfaceOptions so;
   so.smoothing_iterations = int(s.smoothing_iterations);
   so.keep_ratio = s.decimation_ratio;
@@ -179,11 +181,11 @@ ExportReport export_workspace(const stdfs::path& ws, const stdfs::path* ct_path,
     counts[m.name] = m.triangles.size();
     scene.push_back(&m);
     for (const auto& [f, ext] : formats(s))
-      for (const auto& file : write_meshes(dir / (m.name + ext), {&m}, f)) out.files.push_back("meshes/" + file);
+      for (const auto& file : write_meshes(dir / (m.name + ext), {&m}, f)) out.files.push_back(mesh_rel(file));
   }
   std::vector<Mesh> extras;
   if (s.cylinders) {
-    const auto reach = skeleton::Reach::read(ws / "reach/reach.json");
+    const auto reach = skeleton::Reach::read(ws(a::reach));
     Mesh b, p;
     b.name = "B";
     p.name = "P";
@@ -195,12 +197,10 @@ ExportReport export_workspace(const stdfs::path& ws, const stdfs::path* ct_path,
   }
   // Plans.
   std::vector<planner::Plan> plans;
-  if (stdfs::is_directory(ws / "plans"))
-    for (const auto& e : stdfs::directory_iterator(ws / "plans"))
-      if (e.path().extension() == ".json" && e.path().filename() != "manifest.json") {
-        const json j = read_json_file(e.path());
-        if (j.value("status", "") == "found") plans.push_back(planner::Plan::from_json(j, e.path().string()));
-      }
+  for (const auto& file : ws.plan_files()) {
+    const json j = read_json_file(file);
+    if (j.value("status", "") == "found") plans.push_back(planner::Plan::from_json(j, file.string()));
+  }
   std::sort(plans.begin(), plans.end(), [](const auto& a, const auto& b) { return a.id < b.id; });
   std::vector<std::vector<Mesh>> plan_sets;
   for (const auto& plan : plans) {
@@ -210,29 +210,29 @@ ExportReport export_workspace(const stdfs::path& ws, const stdfs::path* ct_path,
     std::vector<const Mesh*> ptrs;
     for (const auto& m : plan_sets.back()) ptrs.push_back(&m);
     for (const auto& [f, ext] : formats(s))
-      for (const auto& file : write_meshes(dir / ("plan_" + plan.id + ext), ptrs, f)) out.files.push_back("meshes/" + file);
+      for (const auto& file : write_meshes(dir / ("plan_" + plan.id + ext), ptrs, f)) out.files.push_back(mesh_rel(file));
     const std::pair<const char*, std::pair<const std::vector<planner::Pose>*, std::array<float, 3>>> stages[] = {
         {"bronchoscope", {&plan.bronchoscope, kBronch}}, {"tube", {&plan.tube, kTube}}, {"needle", {&plan.needle, kNeedle}}};
     for (const auto& [stage, what] : stages) {
-      const std::string file = "meshes/plan_" + plan.id + "_" + stage + ".mrk.json";
-      write_json_atomic(ws / file, markup_curve(plan.id + "_" + stage, *what.first, what.second, 1.0));
-      out.files.push_back(file);
+      const std::string file = "plan_" + plan.id + "_" + stage + ".mrk.json";
+      write_json_atomic(dir / file, markup_curve(plan.id + "_" + stage, *what.first, what.second, 1.0));
+      out.files.push_back(mesh_rel(file));
     }
-    const std::string target_file = "meshes/plan_" + plan.id + "_target.mrk.json";
-    write_json_atomic(ws / target_file, markup_point(plan.id + "_target", plan.target, kTarget));
-    out.files.push_back(target_file);
+    const std::string target_file = "plan_" + plan.id + "_target.mrk.json";
+    write_json_atomic(dir / target_file, markup_point(plan.id + "_target", plan.target, kTarget));
+    out.files.push_back(mesh_rel(target_file));
   }
   if (s.gltf) {
     std::vector<const Mesh*> all = scene;
     for (const auto& set : plan_sets)
       for (const auto& m : set) all.push_back(&m);
     for (const auto& m : extras) all.push_back(&m);
-    for (const auto& file : write_meshes(dir / "scene.glb", all, Format::glb)) out.files.push_back("meshes/" + file);
+    for (const auto& file : write_meshes(dir / a::scene.name, all, Format::glb)) out.files.push_back(mesh_rel(file));
   }
   // Review images.
   if (s.images && !plans.empty()) {
     Progress progress("review images", plans.size());
-    const stdfs::path review = ws / "qc/review";
+    const stdfs::path review = ws.folder(a::review_dir);
     fs::ensure_dir(review);
     CtVolume ct;
     if (ct_path && stdfs::exists(*ct_path)) ct = io::read_ct(*ct_path);
@@ -265,7 +265,7 @@ ExportReport export_workspace(const stdfs::path& ws, const stdfs::path* ct_path,
       row.copyTo(sheet(cv::Rect(0, 0, row.cols, row.rows)));
       renders.copyTo(sheet(cv::Rect(0, row.rows + 4, renders.cols, renders.rows)));
       segmentation::write_png(review / (plan.id + ".png"), segmentation::titled(sheet, review_caption(plan)));
-      out.files.push_back("qc/review/" + plan.id + ".png");
+      out.files.push_back(rel(a::review_dir, plan.id + ".png"));
       progress.advance();
     }
   }

@@ -7,6 +7,7 @@
 
 #include <opencv2/core.hpp>
 
+#include "core/artifacts.hpp"
 #include "core/json.hpp"
 #include "core/robot.hpp"
 #include "export/mesh.hpp"
@@ -48,7 +49,7 @@ struct ExportReport {
 };
 
 // Everything, from a workspace's segmentation/, reach/ and plans/ into meshes/ and qc/review/.
-ExportReport export_workspace(const std::filesystem::path& workspace, const std::filesystem::path* ct_path,
+ExportReport export_workspace(const Workspace& workspace, const std::filesystem::path* ct_path,
                               const Settings& settings, const RobotSettings& robot);
 
 }  // namespace lungplan::exporter

@@ -1,5 +1,7 @@
 #include "phantom/eval.hpp"
 
+#include "core/artifacts.hpp"
+
 #include <algorithm>
 #include <cmath>
 #include <iomanip>
@@ -187,15 +189,16 @@ TreeScore score_tree(const Tree& ex, const Tree& truth, const Mask& labels, doub
 }
 
 json evaluate(const EvalInputs& in) {
-  const Mask labels = io::read_mask(in.truth_dir / "truth/labels.nii.gz");
-  const Mask lobes = io::read_mask_on_grid(in.truth_dir / "truth/lobes.nii.gz", labels.grid);
-  const Tree truth = Tree::read(in.truth_dir / "truth/airway_tree.json");
+  namespace art = artifacts;
+  const Mask labels = io::read_mask(in.truth_dir / art::truth_labels.name);
+  const Mask lobes = io::read_mask_on_grid(in.truth_dir / art::truth_lobes.name, labels.grid);
+  const Tree truth = Tree::read(in.truth_dir / art::truth_airway_tree.name);
   json out;
   out["format"] = "lungplan.eval/1";
-  auto seg = [&](const std::string& name) { return io::read_mask_on_grid(in.segmentation_dir / name, labels.grid); };
-  const Mask lungs = seg("lungs.nii.gz");
-  const Mask airways = seg("airways.nii.gz");
-  const Mask vessels = seg("vessels.nii.gz");
+  auto seg = [&](const Artifact& art) { return io::read_mask_on_grid(in.segmentation_dir / art.name, labels.grid); };
+  const Mask lungs = seg(art::lungs);
+  const Mask airways = seg(art::airways);
+  const Mask vessels = seg(art::vessels);
   out["dice"] = {{"lungs", dice(lungs, lobes)},
                  {"airways", dice(airways, label_mask(labels, {kAirwayLumen}))},
                  {"large_vessels", dice(vessels, label_mask(labels, {kLargeVessel}))}};

@@ -4,6 +4,7 @@
 #include <iomanip>
 #include <sstream>
 
+#include "core/artifacts.hpp"
 #include "core/fs.hpp"
 #include "core/io.hpp"
 #include "core/version.hpp"
@@ -138,18 +139,19 @@ Tree vessel_truth_tree(const Anatomy& an) {
 }
 
 std::vector<std::string> write_phantom(const stdfs::path& dir, const Anatomy& an, const Rendered& r) {
+  namespace a = artifacts;
   std::vector<std::string> files;
-  fs::ensure_dir(dir / "truth");
-  io::write(dir / "ct.nii.gz", r.ct);
-  files.push_back("ct.nii.gz");
-  io::write(dir / "truth/labels.nii.gz", r.labels);
-  files.push_back("truth/labels.nii.gz");
-  io::write(dir / "truth/lobes.nii.gz", r.lobes);
-  files.push_back("truth/lobes.nii.gz");
-  airway_truth_tree(an).write(dir / "truth/airway_tree.json");
-  files.push_back("truth/airway_tree.json");
-  vessel_truth_tree(an).write(dir / "truth/vessels.json");
-  files.push_back("truth/vessels.json");
+  const auto put = [&](const Artifact& art) {
+    files.emplace_back(art.name);
+    const stdfs::path p = dir / art.name;
+    fs::ensure_dir(p.parent_path());
+    return p;
+  };
+  io::write(put(a::ct), r.ct);
+  io::write(put(a::truth_labels), r.labels);
+  io::write(put(a::truth_lobes), r.lobes);
+  airway_truth_tree(an).write(put(a::truth_airway_tree));
+  vessel_truth_tree(an).write(put(a::truth_vessels));
 
   json nodules = json::array();
   std::ostringstream csv;
@@ -158,11 +160,9 @@ std::vector<std::string> write_phantom(const stdfs::path& dir, const Anatomy& an
     nodules.push_back({{"id", n.id}, {"centre", to_json(n.centre)}, {"radius_mm", n.radius}, {"lobe", lobe_name(n.lobe)}});
     csv << n.id << "," << n.centre.x() << "," << n.centre.y() << "," << n.centre.z() << "\n";
   }
-  write_json_atomic(dir / "truth/nodules.json",
+  write_json_atomic(put(a::truth_nodules),
                     {{"format", "lungplan.nodules/1"}, {"coordinate_system", "LPS"}, {"nodules", nodules}});
-  files.push_back("truth/nodules.json");
-  fs::write_text_atomic(dir / "targets.csv", csv.str());
-  files.push_back("targets.csv");
+  fs::write_text_atomic(put(a::phantom_targets), csv.str());
 
   const json labels = {
       {"format", "lungplan.labels/1"},
@@ -180,8 +180,7 @@ std::vector<std::string> write_phantom(const stdfs::path& dir, const Anatomy& an
       {"tool_version", kVersion},
       {"seed", an.settings.seed},
       {"preset", an.settings.preset}};
-  write_json_atomic(dir / "truth/labels.json", labels);
-  files.push_back("truth/labels.json");
+  write_json_atomic(put(a::truth_label_names), labels);
   return files;
 }
 

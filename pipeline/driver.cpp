@@ -22,11 +22,11 @@ std::vector<StageDef> make_stages();
 void check_config_targets(const LoadedConfig& cfg);  // usage errors for bad target ids
 
 StageContext::StageContext(const LoadedConfig& c, std::string stage)
-    : cfg(c), stage_(std::move(stage)), workspace_(c.config.workspace) {}
+    : cfg(c), stage_(std::move(stage)), ws_(c.config.workspace) {}
 
 stdfs::path StageContext::output(const std::string& rel) {
   if (std::find(outputs_.begin(), outputs_.end(), rel) == outputs_.end()) outputs_.push_back(rel);
-  const stdfs::path p = workspace_ / rel;
+  const stdfs::path p = ws_.root() / rel;
   fs::ensure_dir(p.parent_path());
   return p;
 }
@@ -227,7 +227,7 @@ void status(const LoadedConfig& cfg, std::ostream& out) {
     if (manifest) {
       for (const auto& [rel, hash] : manifest->outputs) artifacts.push_back(rel);
     } else {
-      artifacts = def->expected_outputs(cfg);
+      for (const auto& a : def->expected_outputs) artifacts.push_back(a.rel());
     }
     for (const auto& rel : artifacts) {
       std::string st = state_name(f.state);

@@ -7,6 +7,7 @@
 #include <string>
 #include <vector>
 
+#include "core/artifacts.hpp"
 #include "pipeline/config.hpp"
 #include "pipeline/workspace.hpp"
 
@@ -18,28 +19,30 @@ class StageContext {
   StageContext(const LoadedConfig& cfg, std::string stage);
   const LoadedConfig& cfg;
   const Config& config() const { return cfg.config; }
-  const std::filesystem::path& workspace() const { return workspace_; }
+  const std::filesystem::path& workspace() const { return ws_.root(); }
+  const Workspace& ws() const { return ws_; }
   const std::string& stage() const { return stage_; }
   // Registers a workspace-relative output and returns its absolute path. Write it atomically.
   std::filesystem::path output(const std::string& rel);
-  // Absolute path of a workspace-relative file produced upstream.
-  std::filesystem::path input(const std::string& rel) const { return workspace_ / rel; }
+  std::filesystem::path output(const Artifact& a) { return output(a.rel()); }
+  // Absolute path of an artifact produced upstream.
+  std::filesystem::path input(const Artifact& a) const { return ws_(a); }
   const std::vector<std::string>& outputs() const { return outputs_; }
   json report = json::object();
 
  private:
   std::string stage_;
-  std::filesystem::path workspace_;
+  Workspace ws_;
   std::vector<std::string> outputs_;
 };
 
 struct StageDef {
   std::string name;
-  std::vector<std::string> folders;   // folders the stage owns; the first holds its manifest
+  std::vector<std::string_view> folders;  // folders the stage owns; the first holds its manifest
   std::vector<std::string> upstream;  // stages whose outputs it reads
   std::function<bool(const LoadedConfig&)> enabled;
   std::function<std::vector<std::filesystem::path>(const LoadedConfig&)> external_inputs;
-  std::function<std::vector<std::string>(const LoadedConfig&)> expected_outputs;
+  std::vector<Artifact> expected_outputs;  // listed by `lungplan status` before the stage has run
   std::function<void(StageContext&)> run;
 };
 

@@ -17,6 +17,7 @@
 namespace lungplan::pipeline {
 
 namespace stdfs = std::filesystem;
+namespace a = artifacts;
 
 namespace {
 
@@ -25,8 +26,8 @@ std::vector<stdfs::path> none(const LoadedConfig&) { return {}; }
 void run_phantom(StageContext& ctx) {
   const auto anatomy = phantom::build_anatomy(ctx.config().input.phantom);
   const auto rendered = phantom::render(anatomy);
-  const stdfs::path dir = ctx.workspace() / "phantom";
-  for (const auto& rel : phantom::write_phantom(dir, anatomy, rendered)) ctx.output("phantom/" + rel);
+  for (const auto& name : phantom::write_phantom(ctx.ws().folder(a::phantom_dir), anatomy, rendered))
+    ctx.output(rel(a::phantom_dir, name));
   ctx.report["grid"] = anatomy.grid.describe();
   ctx.report["airway_branches"] = anatomy.stats.airway_branches;
   ctx.report["airway_generations"] = anatomy.stats.airway_generations;
@@ -61,45 +62,45 @@ segmentation::ImportPaths import_paths(const InputMasks& m) {
 
 void run_segmentation(StageContext& ctx) {
   const auto& cfg = ctx.config();
-  const stdfs::path qc = ctx.workspace() / "qc/segmentation";
+  const stdfs::path qc = ctx.ws().folder(a::segmentation_qc_dir);
   segmentation::Result r;
   if (ctx.cfg.mode == InputMode::masks) {
     r = segmentation::import_masks(import_paths(cfg.input.masks), cfg.segmentation, qc);
     r.report["mode"] = "imported masks";
   } else {
-    const stdfs::path ct_path = ctx.cfg.mode == InputMode::phantom ? ctx.input("phantom/ct.nii.gz") : stdfs::path(*cfg.input.ct);
+    const stdfs::path ct_path = ctx.cfg.mode == InputMode::phantom ? ctx.input(a::ct) : stdfs::path(*cfg.input.ct);
     io::CtInfo info;
     const CtVolume ct = with_context("reading the CT '" + ct_path.string() + "'", [&] { return io::read_ct(ct_path, &info); });
     r = segmentation::segment_ct(ct, cfg.segmentation, qc);
     r.report["mode"] = "segmented from the CT";
     r.report["ct"] = {{"source", info.source}, {"format", info.format}, {"modality", info.modality}, {"kernel", info.kernel}};
   }
-  for (const auto& f : segmentation::write_result(r, ctx.workspace() / "segmentation")) ctx.output("segmentation/" + f);
+  for (const auto& f : segmentation::write_result(r, ctx.ws().folder(a::segmentation_dir))) ctx.output(rel(a::segmentation_dir, f));
   if (r.report.contains("qc_images"))
-    for (const auto& f : r.report["qc_images"]) ctx.output("qc/segmentation/" + f.get<std::string>());
+    for (const auto& f : r.report["qc_images"]) ctx.output(rel(a::segmentation_qc_dir, f.get<std::string>()));
   ctx.report = r.report;
   ctx.report["lung_labels"] = r.lung_labels;
   ctx.report["planning_regions_kind"] = r.planning_regions;
 }
 
 void run_skeleton(StageContext& ctx) {
-  const Mask airways = io::read_mask(ctx.input("segmentation/airways.nii.gz"));
+  const Mask airways = io::read_mask(ctx.input(a::airways));
   const auto mode = ctx.config().skeleton.thinning == "lee" ? skeleton::ThinningMode::lee : skeleton::ThinningMode::preserve;
   skeleton::ThinningStats st;
   const Mask skel = skeleton::thin(airways, mode, &st);
-  io::write(ctx.output("skeleton/skeleton.nii.gz"), skel);
+  io::write(ctx.output(a::skeleton_mask), skel);
   json report;
   const Tree tree = skeleton::build_tree(skel, airways, ctx.config().skeleton, report);
-  tree.write(ctx.output("skeleton/airway_tree.json"));
+  tree.write(ctx.output(a::airway_tree));
   report["thinning"] = {{"mode", ctx.config().skeleton.thinning}, {"sweeps", st.sweeps}, {"removed", st.removed}};
   ctx.report = report;
 }
 
 void run_reach(StageContext& ctx) {
-  const Tree tree = Tree::read(ctx.input("skeleton/airway_tree.json"));
-  const Mask airways = io::read_mask(ctx.input("segmentation/airways.nii.gz"));
+  const Tree tree = Tree::read(ctx.input(a::airway_tree));
+  const Mask airways = io::read_mask(ctx.input(a::airways));
   const auto reach = skeleton::compute_reach(tree, airways, ctx.config().robot, ctx.config().reach);
-  write_json_atomic(ctx.output("reach/reach.json"), reach.to_json(ctx.config().robot));
+  write_json_atomic(ctx.output(a::reach), reach.to_json(ctx.config().robot));
   ctx.report = reach.stats;
   if (reach.b.empty())
     throw_input("the bronchoscope (" + std::to_string(ctx.config().robot.bronchoscope_diameter_mm) +
@@ -126,27 +127,27 @@ std::vector<planner::Target> config_targets(const Config& cfg) {
 std::vector<planner::Target> stage_targets(const StageContext& ctx) {
   if (auto out = config_targets(ctx.config()); !out.empty()) return out;
   // The nodules found upstream, in LPS.
-  for (const char* rel : {"phantom/targets.csv", "segmentation/targets.csv"})
-    if (std::filesystem::exists(ctx.input(rel))) return planner::read_targets_csv(ctx.input(rel), "LPS");
+  for (const auto& found : {a::phantom_targets, a::segmentation_targets})
+    if (std::filesystem::exists(ctx.input(found))) return planner::read_targets_csv(ctx.input(found), "LPS");
   throw_usage("no targets: give targets.file or targets.points");
 }
 
 void run_plan(StageContext& ctx) {
   const auto& cfg = ctx.config();
-  const auto env = planner::Environment::load(ctx.workspace(), cfg.robot, cfg.planner.tube_rule());
+  const auto env = planner::Environment::load(ctx.ws(), cfg.robot, cfg.planner.tube_rule());
   const auto targets = stage_targets(ctx);
   const auto r = planner::plan_targets(env, targets, cfg.planner, int(std::max<std::int64_t>(1, cfg.threads == 0 ? 2 : cfg.threads)),
-                                       ctx.workspace() / "plans");
-  for (const auto& f : r.files) ctx.output("plans/" + f);
+                                       ctx.ws().folder(a::plans_dir));
+  for (const auto& f : r.files) ctx.output(rel(a::plans_dir, f));
   ctx.report = {{"targets", r.targets}, {"targets_found", r.found}, {"invalid_targets", r.invalid}, {"misses", r.misses},
                 {"planner", cfg.planner.planner}};
 }
 
 void run_export(StageContext& ctx) {
   std::optional<stdfs::path> ct;
-  if (ctx.cfg.mode == InputMode::phantom) ct = ctx.input("phantom/ct.nii.gz");
+  if (ctx.cfg.mode == InputMode::phantom) ct = ctx.input(a::ct);
   if (ctx.cfg.mode == InputMode::ct) ct = *ctx.config().input.ct;
-  const auto r = exporter::export_workspace(ctx.workspace(), ct ? &*ct : nullptr, ctx.config().exporting, ctx.config().robot);
+  const auto r = exporter::export_workspace(ctx.ws(), ct ? &*ct : nullptr, ctx.config().exporting, ctx.config().robot);
   for (const auto& f : r.files) ctx.output(f);
   ctx.report = r.summary;
 }
@@ -160,41 +161,35 @@ void check_config_targets(const LoadedConfig& cfg) {
 std::vector<StageDef> make_stages() {
   std::vector<StageDef> s;
   s.push_back({"phantom",
-               {"phantom"},
+               {a::phantom_dir},
                {},
                [](const LoadedConfig& c) { return c.mode == InputMode::phantom; },
                none,
-               [](const LoadedConfig&) {
-                 return std::vector<std::string>{"phantom/ct.nii.gz", "phantom/targets.csv", "phantom/truth/labels.nii.gz"};
-               },
+               {a::ct, a::phantom_targets, a::truth_labels},
                run_phantom});
   s.push_back({"segmentation",
-               {"segmentation", "qc/segmentation"},
+               {a::segmentation_dir, a::segmentation_qc_dir},
                {"phantom"},
                [](const LoadedConfig& c) { return c.mode != InputMode::none; },
                segmentation_inputs,
-               [](const LoadedConfig&) {
-                 return std::vector<std::string>{"segmentation/lungs.nii.gz", "segmentation/airways.nii.gz",
-                                                 "segmentation/vessels.nii.gz", "segmentation/risk.nii.gz",
-                                                 "segmentation/obstacles.nii.gz"};
-               },
+               {a::lungs, a::airways, a::vessels, a::risk, a::obstacles},
                run_segmentation});
   s.push_back({"skeleton",
-               {"skeleton"},
+               {a::skeleton_dir},
                {"segmentation"},
                [](const LoadedConfig& c) { return c.mode != InputMode::none; },
                none,
-               [](const LoadedConfig&) { return std::vector<std::string>{"skeleton/skeleton.nii.gz", "skeleton/airway_tree.json"}; },
+               {a::skeleton_mask, a::airway_tree},
                run_skeleton});
   s.push_back({"reach",
-               {"reach"},
+               {a::reach_dir},
                {"segmentation", "skeleton"},
                [](const LoadedConfig& c) { return c.mode != InputMode::none; },
                none,
-               [](const LoadedConfig&) { return std::vector<std::string>{"reach/reach.json"}; },
+               {a::reach},
                run_reach});
   s.push_back({"plan",
-               {"plans"},
+               {a::plans_dir},
                {"phantom", "segmentation", "skeleton", "reach"},
                [](const LoadedConfig& c) { return c.mode != InputMode::none && has_targets(c); },
                [](const LoadedConfig& c) {
@@ -202,14 +197,14 @@ std::vector<StageDef> make_stages() {
                  if (c.config.targets.file) in.push_back(*c.config.targets.file);
                  return in;
                },
-               [](const LoadedConfig&) { return std::vector<std::string>{"plans/summary.csv"}; },
+               {a::plan_summary},
                run_plan});
   s.push_back({"export",
-               {"meshes", "qc/review"},
+               {a::meshes_dir, a::review_dir},
                {"segmentation", "reach", "plan"},
                [](const LoadedConfig& c) { return c.mode != InputMode::none; },
                none,
-               [](const LoadedConfig&) { return std::vector<std::string>{"meshes/airways.obj", "meshes/scene.glb"}; },
+               {a::airways_obj, a::scene},
                run_export});
   return s;
 }

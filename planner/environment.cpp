@@ -33,21 +33,21 @@ DistanceField make_field(const Mask& obstacle, const Box& box) {
   return f;
 }
 
-Environment Environment::load(const stdfs::path& ws, const RobotSettings& robot, const TubeRule& tube_rule) {
+Environment Environment::load(const Workspace& ws, const RobotSettings& robot, const TubeRule& tube_rule) {
+  namespace a = artifacts;
   Environment env;
   env.robot_ = robot;
   env.tube_rule_ = tube_rule;
-  const stdfs::path seg = ws / "segmentation";
-  env.lungs_ = io::read_mask(seg / "lungs.nii.gz");
+  env.lungs_ = io::read_mask(ws(a::lungs));
   const Grid& g = env.lungs_.grid;
-  env.airways_ = io::read_mask_on_grid(seg / "airways.nii.gz", g);
-  env.vessels_ = io::read_mask_on_grid(seg / "vessels.nii.gz", g);
-  env.obstacles_ = io::read_mask_on_grid(seg / "obstacles.nii.gz", g);
-  env.risk_ = io::read_float(seg / "risk.nii.gz");
-  if (!env.risk_.grid.same_as(g)) throw_input("'" + (seg / "risk.nii.gz").string() + "' is not on the lungs' grid");
-  env.tree_ = Tree::read(ws / "skeleton/airway_tree.json");
-  env.reach_ = skeleton::Reach::read(ws / "reach/reach.json");
-  if (stdfs::exists(seg / "labels.json")) env.region_names_ = read_json_file(seg / "labels.json").value("lungs", json::object());
+  env.airways_ = io::read_mask_on_grid(ws(a::airways), g);
+  env.vessels_ = io::read_mask_on_grid(ws(a::vessels), g);
+  env.obstacles_ = io::read_mask_on_grid(ws(a::obstacles), g);
+  env.risk_ = io::read_float(ws(a::risk));
+  if (!env.risk_.grid.same_as(g)) throw_input("'" + ws(a::risk).string() + "' is not on the lungs' grid");
+  env.tree_ = Tree::read(ws(a::airway_tree));
+  env.reach_ = skeleton::Reach::read(ws(a::reach));
+  if (stdfs::exists(ws(a::label_names))) env.region_names_ = read_json_file(ws(a::label_names)).value("lungs", json::object());
   // The tube's obstacles: large vessels (and fissures), anywhere near the lungs.
   Box box = bounding_box(env.lungs_).grown(std::int64_t(std::ceil(60.0 / g.spacing.minCoeff())), g);
   if (box.empty()) throw_input("the workspace's lung mask is empty");

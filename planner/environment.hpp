@@ -15,6 +15,7 @@
 #include <optional>
 #include <string>
 
+#include "core/artifacts.hpp"
 #include "core/filters.hpp"
 #include "core/robot.hpp"
 #include "core/tree.hpp"
@@ -41,7 +42,7 @@ class Environment {
  public:
   // Reads segmentation/, skeleton/airway_tree.json and reach/reach.json of a workspace. The
   // tube's obstacles are the large vessels, and the fissures too when the rule blocks them.
-  static Environment load(const std::filesystem::path& workspace, const RobotSettings& robot,
+  static Environment load(const Workspace& workspace, const RobotSettings& robot,
                           const TubeRule& tube_rule = {});
 
   const Grid& grid() const { return lungs_.grid; }

@@ -2,6 +2,7 @@
 #include <iomanip>
 #include <sstream>
 
+#include "core/artifacts.hpp"
 #include "core/fs.hpp"
 #include "core/io.hpp"
 #include "segmentation/segment.hpp"
@@ -9,21 +10,20 @@
 namespace lungplan::segmentation {
 
 std::vector<std::string> write_result(const Result& r, const std::filesystem::path& dir) {
+  namespace a = artifacts;
   fs::ensure_dir(dir);
-  std::vector<std::string> files = {"lungs.nii.gz", "airways.nii.gz", "vessels.nii.gz", "risk.nii.gz", "obstacles.nii.gz"};
-  io::write(dir / "lungs.nii.gz", r.lungs);
-  io::write(dir / "airways.nii.gz", r.airways);
-  io::write(dir / "vessels.nii.gz", r.vessels);
-  io::write(dir / "risk.nii.gz", r.risk);
-  io::write(dir / "obstacles.nii.gz", obstacle_volume(r));
-  if (!r.nodules.empty()) {
-    io::write(dir / "nodules.nii.gz", r.nodules);
-    files.push_back("nodules.nii.gz");
-  }
-  if (!r.fissures.empty()) {
-    io::write(dir / "fissures.nii.gz", r.fissures);
-    files.push_back("fissures.nii.gz");
-  }
+  std::vector<std::string> files;
+  const auto put = [&](const Artifact& art) {
+    files.emplace_back(art.name);
+    return dir / art.name;
+  };
+  io::write(put(a::lungs), r.lungs);
+  io::write(put(a::airways), r.airways);
+  io::write(put(a::vessels), r.vessels);
+  io::write(put(a::risk), r.risk);
+  io::write(put(a::obstacles), obstacle_volume(r));
+  if (!r.nodules.empty()) io::write(put(a::nodules), r.nodules);
+  if (!r.fissures.empty()) io::write(put(a::fissures), r.fissures);
   json lungs = json::object();
   for (std::size_t i = 0; i < r.lung_labels.size(); ++i) lungs[std::to_string(i + 1)] = r.lung_labels[i];
   const json labels = {{"format", "lungplan.segmentation-labels/1"},
@@ -34,14 +34,12 @@ std::vector<std::string> write_result(const Result& r, const std::filesystem::pa
                        {"airways", "0/1 lumen"},
                        {"vessels", "0/1 large vessels"},
                        {"risk", "float32 small-vessel risk in [0, 1]"}};
-  write_json_atomic(dir / "labels.json", labels);
-  files.push_back("labels.json");
+  write_json_atomic(put(a::label_names), labels);
   if (!r.targets.empty()) {
     std::ostringstream csv;
     csv << "id,x,y,z\n" << std::setprecision(10);
     for (const auto& [id, p] : r.targets) csv << id << "," << p.x() << "," << p.y() << "," << p.z() << "\n";
-    fs::write_text_atomic(dir / "targets.csv", csv.str());
-    files.push_back("targets.csv");
+    fs::write_text_atomic(put(a::segmentation_targets), csv.str());
   }
   return files;
 }

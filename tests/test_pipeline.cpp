@@ -247,7 +247,7 @@ TEST(PlanCli, OneThreadAndASeedReplayTheSamePlans) {
 TEST(PlanSweep, FindsVerifiedPlansAndExplainsWhatItCannotReach) {
   TempDir dir("sweep");
   ASSERT_EQ(test::run_tool("lungplan", "run " + small_run(dir) + " --until reach").exit_code, 0);
-  const auto env = planner::Environment::load(dir / "ws", RobotSettings{});
+  const auto env = planner::Environment::load(Workspace(dir / "ws"), RobotSettings{});
   const auto targets = planner::read_targets_csv(dir / "ws/phantom/targets.csv", "LPS");
   int planned = 0;
   std::array<int, 4> parts_verified{};
@@ -300,7 +300,7 @@ TEST(PlanSweep, FindsVerifiedPlansAndExplainsWhatItCannotReach) {
   // back could serve the few close by, and the explanation says so.
   RobotSettings stiff;
   stiff.needle_max_length_mm = 5.0;
-  const auto env2 = planner::Environment::load(dir / "ws", stiff);
+  const auto env2 = planner::Environment::load(Workspace(dir / "ws"), stiff);
   int explained = 0;
   for (const auto& t : targets) {
     if (!env2.target_problem(t.lps, 0).empty()) continue;

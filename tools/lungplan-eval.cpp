@@ -1,6 +1,8 @@
 // lungplan-eval: scores a workspace (or a folder of masks) against a phantom's ground truth.
 #include <iostream>
 
+#include "core/artifacts.hpp"
+#include "core/artifacts.hpp"
 #include "core/cli.hpp"
 #include "core/fs.hpp"
 #include "phantom/eval.hpp"
@@ -23,13 +25,13 @@ int main(int argc, char** argv) {
         ->type_name("FILE");
     app.add_option("--json", json_out, "Also write the scores as JSON here")->type_name("FILE");
     cli::parse(app, argc, argv);
-    const std::filesystem::path ws(workspace);
+    const Workspace ws{std::filesystem::path(workspace)};
     phantom::EvalInputs in;
     if (workspace.empty() && (truth.empty() || seg.empty())) throw_usage("give --workspace, or --truth and --segmentation");
-    in.truth_dir = truth.empty() ? ws / "phantom" : std::filesystem::path(truth);
-    in.segmentation_dir = seg.empty() ? ws / "segmentation" : std::filesystem::path(seg);
+    in.truth_dir = truth.empty() ? ws.folder(artifacts::phantom_dir) : std::filesystem::path(truth);
+    in.segmentation_dir = seg.empty() ? ws.folder(artifacts::segmentation_dir) : std::filesystem::path(seg);
     if (!tree.empty()) in.tree = tree;
-    else if (!workspace.empty()) in.tree = ws / "skeleton/airway_tree.json";
+    else if (!workspace.empty()) in.tree = ws(artifacts::airway_tree);
     const json score = phantom::evaluate(in);
     std::cout << phantom::format_table(score);
     if (!json_out.empty()) write_json_atomic(json_out, score);

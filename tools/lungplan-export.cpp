@@ -30,7 +30,7 @@ int main(int argc, char** argv) {
     // A workspace alone (or another folder in the same layout): no manifest, just the files.
     Progress::set_stage("export");
     const std::filesystem::path review_ct(ct);
-    const auto r = exporter::export_workspace(cfg.config.workspace, ct.empty() ? nullptr : &review_ct, cfg.config.exporting,
+    const auto r = exporter::export_workspace(Workspace(cfg.config.workspace), ct.empty() ? nullptr : &review_ct, cfg.config.exporting,
                                               cfg.config.robot);
     std::cerr << "lungplan-export: " << r.files.size() << " files in " << cfg.config.workspace << "/meshes\n";
     return 0;

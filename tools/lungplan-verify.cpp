@@ -1,6 +1,7 @@
 // lungplan-verify: re-checks plan files against a workspace's masks, independently of the planner.
 #include <iostream>
 
+#include "core/artifacts.hpp"
 #include "core/cli.hpp"
 #include "core/io.hpp"
 #include "planner/plan.hpp"
@@ -43,23 +44,23 @@ int main(int argc, char** argv) {
     const auto cfg = pipeline::load_config(std::nullopt, overrides, false);
     using pipeline::Config;
     config::Provenance from_ws_given;
-    const std::filesystem::path ws(workspace);
-    if (plans.empty() && std::filesystem::is_directory(ws / "plans"))
-      for (const auto& e : std::filesystem::directory_iterator(ws / "plans"))
-        if (e.path().extension() == ".json" && e.path().filename() != "manifest.json") plans.push_back(e.path().string());
+    namespace a = artifacts;
+    const Workspace ws{std::filesystem::path(workspace)};
+    if (plans.empty())
+      for (const auto& f : ws.plan_files()) plans.push_back(f.string());
     std::sort(plans.begin(), plans.end());
-    if (plans.empty()) throw_usage("no plan files given and none in " + (ws / "plans").string());
-    const Mask lungs = io::read_mask(ws / "segmentation/lungs.nii.gz");
-    const Mask airways = io::read_mask_on_grid(ws / "segmentation/airways.nii.gz", lungs.grid);
-    const Mask vessels = io::read_mask_on_grid(ws / "segmentation/vessels.nii.gz", lungs.grid);
-    const Mask obstacles = io::read_mask_on_grid(ws / "segmentation/obstacles.nii.gz", lungs.grid);
-    const auto reach = skeleton::Reach::read(ws / "reach/reach.json");
+    if (plans.empty()) throw_usage("no plan files given and none in " + ws.folder(a::plans_dir).string());
+    const Mask lungs = io::read_mask(ws(a::lungs));
+    const Mask airways = io::read_mask_on_grid(ws(a::airways), lungs.grid);
+    const Mask vessels = io::read_mask_on_grid(ws(a::vessels), lungs.grid);
+    const Mask obstacles = io::read_mask_on_grid(ws(a::obstacles), lungs.grid);
+    const auto reach = skeleton::Reach::read(ws(a::reach));
     // The robot every plan is held to: the one the workspace's plan stage ran with (its manifest),
     // with any robot flag given here on top; never the numbers a plan file states of itself.
     // (Without a plan stage, the reach stage's robot numbers, as far as it has them.)
     Config from_ws = cfg.config;
-    for (const char* stage : {"reach", "plans"})
-      if (const auto m = pipeline::read_manifest(ws / stage))
+    for (const auto folder : {a::reach_dir, a::plans_dir})
+      if (const auto m = pipeline::read_manifest(ws.folder(folder)))
         for (const auto& [key, value] : m->settings.items())
           if (key.rfind("robot.", 0) == 0 && !cfg.provenance.given.count(key) && value.is_number())
             pipeline::schema().apply_override(from_ws, key, value.dump(), from_ws_given);

@@ -1,0 +1,89 @@
+#pragma once
+// Every artifact's place, written once. An artifact is a file of a stage's folder; in a workspace
+// it lies at ROOT/folder/name, and a stage tool run alone (`--out DIR`) writes the same names into
+// DIR. Renaming or moving an artifact is one line of the table below; no other file spells a
+// workspace-relative path.
+#include <filesystem>
+#include <string>
+#include <string_view>
+#include <vector>
+
+namespace lungplan {
+
+struct Artifact {
+  std::string_view folder;  // the stage folder, relative to the workspace root
+  std::string_view name;    // the file, relative to the stage folder
+  // Workspace-relative path, as manifests record it.
+  std::string rel() const { return std::string(folder) + "/" + std::string(name); }
+};
+
+// Workspace-relative path of a file of a stage folder that the table does not name one by one
+// (meshes, plan files, review images).
+inline std::string rel(std::string_view folder, std::string_view name) { return std::string(folder) + "/" + std::string(name); }
+
+namespace artifacts {
+// Stage folders (each stage clears its own before it runs).
+inline constexpr std::string_view phantom_dir = "phantom";
+inline constexpr std::string_view segmentation_dir = "segmentation";
+inline constexpr std::string_view segmentation_qc_dir = "qc/segmentation";
+inline constexpr std::string_view skeleton_dir = "skeleton";
+inline constexpr std::string_view reach_dir = "reach";
+inline constexpr std::string_view plans_dir = "plans";
+inline constexpr std::string_view meshes_dir = "meshes";
+inline constexpr std::string_view review_dir = "qc/review";
+
+// The phantom: a synthetic CT, its nodules as targets, and the truth it was drawn from.
+inline constexpr Artifact ct{phantom_dir, "ct.nii.gz"};
+inline constexpr Artifact phantom_targets{phantom_dir, "targets.csv"};
+inline constexpr Artifact truth_labels{phantom_dir, "truth/labels.nii.gz"};
+inline constexpr Artifact truth_label_names{phantom_dir, "truth/labels.json"};
+inline constexpr Artifact truth_lobes{phantom_dir, "truth/lobes.nii.gz"};
+inline constexpr Artifact truth_airway_tree{phantom_dir, "truth/airway_tree.json"};
+inline constexpr Artifact truth_vessels{phantom_dir, "truth/vessels.json"};
+inline constexpr Artifact truth_nodules{phantom_dir, "truth/nodules.json"};
+
+// Segmentation: masks on one grid (uint8) and the risk map (float).
+inline constexpr Artifact lungs{segmentation_dir, "lungs.nii.gz"};
+inline constexpr Artifact airways{segmentation_dir, "airways.nii.gz"};
+inline constexpr Artifact vessels{segmentation_dir, "vessels.nii.gz"};
+inline constexpr Artifact risk{segmentation_dir, "risk.nii.gz"};
+inline constexpr Artifact obstacles{segmentation_dir, "obstacles.nii.gz"};
+inline constexpr Artifact nodules{segmentation_dir, "nodules.nii.gz"};
+inline constexpr Artifact fissures{segmentation_dir, "fissures.nii.gz"};
+inline constexpr Artifact label_names{segmentation_dir, "labels.json"};
+inline constexpr Artifact segmentation_targets{segmentation_dir, "targets.csv"};
+
+// Skeleton and reach.
+inline constexpr Artifact skeleton_mask{skeleton_dir, "skeleton.nii.gz"};
+inline constexpr Artifact airway_tree{skeleton_dir, "airway_tree.json"};
+inline constexpr Artifact reach{reach_dir, "reach.json"};
+
+// Plans: one <id>.json per target and the summary.
+inline constexpr Artifact plan_summary{plans_dir, "summary.csv"};
+inline constexpr std::string_view plan_extension = ".json";
+
+// Export.
+inline constexpr Artifact airways_obj{meshes_dir, "airways.obj"};
+inline constexpr Artifact scene{meshes_dir, "scene.glb"};
+}  // namespace artifacts
+
+// A workspace folder: where each artifact of each stage lies.
+class Workspace {
+ public:
+  Workspace() = default;
+  explicit Workspace(std::filesystem::path root) : root_(std::move(root)) {}
+  const std::filesystem::path& root() const { return root_; }
+  std::filesystem::path operator()(const Artifact& a) const { return root_ / a.folder / a.name; }
+  std::filesystem::path folder(std::string_view f) const { return root_ / f; }
+  // A plan file of the plan stage.
+  std::filesystem::path plan(const std::string& id) const {
+    return root_ / artifacts::plans_dir / (id + std::string(artifacts::plan_extension));
+  }
+  // Every plan file of the plan stage, sorted (none when it has not run).
+  std::vector<std::filesystem::path> plan_files() const;
+
+ private:
+  std::filesystem::path root_;
+};
+
+}  // namespace lungplan
