@@ -21,14 +21,38 @@ namespace stdfs = std::filesystem;
 std::vector<StageDef> make_stages();
 void check_config_targets(const LoadedConfig& cfg);  // usage errors for bad target ids
 
-StageContext::StageContext(const LoadedConfig& c, std::string stage)
-    : cfg(c), stage_(std::move(stage)), ws_(c.config.workspace) {}
+StageContext::StageContext(const LoadedConfig& c, const StageDef& def, StageIo io)
+    : cfg(c), def_(def), io_(std::move(io)), ws_(c.config.workspace), root_(io_.alone_out ? *io_.alone_out : ws_.root()) {}
+
+const std::string& StageContext::stage() const { return def_.name; }
+
+stdfs::path StageContext::folder(std::string_view f) const {
+  if (!io_.alone_out) return ws_.folder(f);
+  return f == def_.folders.front() ? *io_.alone_out : *io_.alone_out / "qc";
+}
 
 stdfs::path StageContext::output(const std::string& rel) {
-  if (std::find(outputs_.begin(), outputs_.end(), rel) == outputs_.end()) outputs_.push_back(rel);
-  const stdfs::path p = ws_.root() / rel;
+  stdfs::path p;
+  for (const auto f : def_.folders)
+    if (rel.size() > f.size() && rel.compare(0, f.size(), f) == 0 && rel[f.size()] == '/') {
+      p = folder(f) / rel.substr(f.size() + 1);
+      break;
+    }
+  if (p.empty()) throw_internal("stage '" + def_.name + "' wrote " + rel + ", outside its folders");
+  const std::string recorded = p.lexically_relative(root_).generic_string();
+  if (std::find(outputs_.begin(), outputs_.end(), recorded) == outputs_.end()) outputs_.push_back(recorded);
   fs::ensure_dir(p.parent_path());
   return p;
+}
+
+std::optional<stdfs::path> StageContext::given(const Artifact& a) const {
+  const auto it = io_.given.find(a.rel());
+  return it == io_.given.end() ? std::nullopt : std::optional<stdfs::path>(it->second);
+}
+
+stdfs::path StageContext::input(const Artifact& a) const {
+  if (auto g = given(a)) return *g;
+  return ws_(a);
 }
 
 const std::vector<StageDef>& stages() {
@@ -102,19 +126,24 @@ void prepare_workspace(const LoadedConfig& cfg) {
   fs::lock_workspace(cfg.config.workspace, program_invocation_short_name);
 }
 
-void execute(const LoadedConfig& cfg, const StageDef& def, const StageKey& key) {
+ExitCode execute(const LoadedConfig& cfg, const StageDef& def, const StageKey& key, const StageIo& io = {}) {
   const stdfs::path ws(cfg.config.workspace);
-  const stdfs::path dir = ws / def.folders.front();
+  const stdfs::path dir = io.alone_out ? *io.alone_out : ws / def.folders.front();
   // Forget the previous result first: if this run dies, the stage reads as missing, and no
   // half-written file is ever trusted.
   std::error_code ec;
   stdfs::remove(dir / kManifestName, ec);
-  for (const auto& folder : def.folders) {
-    stdfs::remove_all(ws / folder, ec);
-    fs::ensure_dir(ws / folder);
-    fs::require_writable(ws / folder);
+  if (io.alone_out) {
+    fs::ensure_dir(dir);
+    fs::require_writable(dir);
+  } else {
+    for (const auto& folder : def.folders) {
+      stdfs::remove_all(ws / folder, ec);
+      fs::ensure_dir(ws / folder);
+      fs::require_writable(ws / folder);
+    }
   }
-  StageContext ctx(cfg, def.name);
+  StageContext ctx(cfg, def, io);
   Progress::set_stage(def.name);
   reset_peak_memory();
   const Stopwatch clock;
@@ -126,7 +155,7 @@ void execute(const LoadedConfig& cfg, const StageDef& def, const StageKey& key) 
   m.settings = key.settings;
   m.external_inputs = key.external_inputs;
   m.upstream = key.upstream;
-  for (const auto& rel : ctx.outputs()) m.outputs[rel] = hash_file_or_absent(ws / rel);
+  for (const auto& rel : ctx.outputs()) m.outputs[rel] = hash_file_or_absent(ctx.root() / rel);
   for (const auto& [rel, hash] : m.outputs)
     if (hash == "absent") throw_internal("stage '" + def.name + "' registered output " + rel + " but did not write it");
   m.wall_time_s = clock.seconds();
@@ -138,15 +167,19 @@ void execute(const LoadedConfig& cfg, const StageDef& def, const StageKey& key) 
   os << "done in " << std::fixed << std::setprecision(1) << m.wall_time_s << " s, peak memory "
      << human_bytes(m.peak_memory_bytes);
   note(def.name, os.str());
+  return ctx.outcome;
 }
 
 }  // namespace
 
-StageKey stage_key(const LoadedConfig& cfg, const StageDef& def) {
+StageKey stage_key(const LoadedConfig& cfg, const StageDef& def, const StageIo& io) {
   StageKey key;
   key.stage = def.name;
   key.settings = schema().settings_for_stage(cfg.config, def.name);
   for (const auto& p : def.external_inputs(cfg)) key.external_inputs[p.string()] = hash_file_or_absent(p);
+  // Files given in place of upstream artifacts are inputs from outside, like the config's own.
+  for (const auto& [rel, p] : io.given) key.external_inputs[p.string()] = hash_file_or_absent(p);
+  if (io.alone_out) return key;
   const stdfs::path ws(cfg.config.workspace);
   for (const auto& up : def.upstream) {
     const StageDef& u = find_stage(up);
@@ -178,32 +211,36 @@ RunSummary run(const LoadedConfig& cfg, const RunOptions& options) {
       summary.skipped.push_back(def->name);
     } else {
       note(def->name, forcing && f.state == State::fresh ? "forced" : state_name(f.state) + ": " + f.reasons.front());
-      if (!options.dry_run) execute(cfg, *def, key);
-      summary.ran.push_back(def->name);
-      if (def->name == "plan" && !options.dry_run) {
-        const auto m = read_manifest(stdfs::path(cfg.config.workspace) / def->folders.front());
-        if (m && m->report.value("targets_found", 0) == 0 && m->report.value("targets", 0) > 0)
-          summary.code = ExitCode::no_plan;
+      if (!options.dry_run) {
+        const ExitCode code = execute(cfg, *def, key);
+        if (summary.code == ExitCode::ok) summary.code = code;
       }
+      summary.ran.push_back(def->name);
     }
     if (options.until && def->name == *options.until) break;
   }
   return summary;
 }
 
-void run_stage(const LoadedConfig& cfg, const std::string& name) {
+ExitCode run_stage(const LoadedConfig& cfg, const std::string& name, const StageIo& io) {
   const StageDef& def = find_stage(name);
+  set_threads(int(cfg.config.threads));
+  if (io.alone_out) {
+    fs::ensure_dir(*io.alone_out);
+    fs::lock_workspace(*io.alone_out, program_invocation_short_name);
+    return execute(cfg, def, stage_key(cfg, def, io), io);
+  }
   if (!def.enabled(cfg)) throw_usage("stage '" + name + "' does not apply to this config's input");
   const stdfs::path ws(cfg.config.workspace);
-  for (const auto& up : def.upstream) {
-    const StageDef& u = find_stage(up);
-    if (u.enabled(cfg) && !read_manifest(ws / u.folders.front()))
-      throw_usage("workspace '" + ws.string() + "' has no completed '" + up + "' stage; run 'lungplan run' first");
-  }
-  set_threads(int(cfg.config.threads));
+  if (!io.upstream_unchecked)
+    for (const auto& up : def.upstream) {
+      const StageDef& u = find_stage(up);
+      if (u.enabled(cfg) && !read_manifest(ws / u.folders.front()))
+        throw_usage("workspace '" + ws.string() + "' has no completed '" + up + "' stage; run 'lungplan run' first");
+    }
   fs::ensure_dir(ws);
   prepare_workspace(cfg);
-  execute(cfg, def, stage_key(cfg, def));
+  return execute(cfg, def, stage_key(cfg, def, io), io);
 }
 
 void status(const LoadedConfig& cfg, std::ostream& out) {

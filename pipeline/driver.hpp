@@ -2,37 +2,61 @@
 // The stage graph and the driver behind `lungplan run` and `lungplan status`.
 #include <filesystem>
 #include <functional>
+#include <map>
 #include <optional>
 #include <ostream>
 #include <string>
 #include <vector>
 
 #include "core/artifacts.hpp"
+#include "core/error.hpp"
 #include "pipeline/config.hpp"
 #include "pipeline/workspace.hpp"
 
 namespace lungplan::pipeline {
 
-// What a running stage sees: the config, its workspace, and where it registers its outputs.
+struct StageDef;
+
+// Where one run of a stage reads and writes. In a workspace (the default) every artifact lies at
+// its place (core/artifacts.hpp). A stage tool run alone (`--out DIR`) reads the files given on
+// its command line instead of upstream artifacts, and writes its artifacts, under the same names,
+// and its manifest into DIR (the stage's qc folder into DIR/qc); DIR is not cleared.
+struct StageIo {
+  std::optional<std::filesystem::path> alone_out;
+  std::map<std::string, std::filesystem::path> given;  // artifact (workspace-relative) -> the file given
+  bool upstream_unchecked = false;  // read upstream artifacts from the workspace even without their manifests
+};
+
+// What a running stage sees: the config, where its inputs are, where it registers its outputs,
+// and the report and exit code it leaves.
 class StageContext {
  public:
-  StageContext(const LoadedConfig& cfg, std::string stage);
+  StageContext(const LoadedConfig& cfg, const StageDef& def, StageIo io);
   const LoadedConfig& cfg;
   const Config& config() const { return cfg.config; }
-  const std::filesystem::path& workspace() const { return ws_.root(); }
   const Workspace& ws() const { return ws_; }
-  const std::string& stage() const { return stage_; }
-  // Registers a workspace-relative output and returns its absolute path. Write it atomically.
+  const std::string& stage() const;
+  // Where the stage's folder f lies in this run.
+  std::filesystem::path folder(std::string_view f) const;
+  // Registers an output (workspace-relative: one of the stage's folders, then the file) and
+  // returns where to write it. Write it atomically.
   std::filesystem::path output(const std::string& rel);
   std::filesystem::path output(const Artifact& a) { return output(a.rel()); }
-  // Absolute path of an artifact produced upstream.
-  std::filesystem::path input(const Artifact& a) const { return ws_(a); }
+  // An artifact produced upstream (or the file given for it).
+  std::filesystem::path input(const Artifact& a) const;
+  // The file given for an artifact on a tool's command line, if any.
+  std::optional<std::filesystem::path> given(const Artifact& a) const;
+  // Outputs are recorded relative to this: the workspace, or DIR when the tool runs alone.
+  const std::filesystem::path& root() const { return root_; }
   const std::vector<std::string>& outputs() const { return outputs_; }
   json report = json::object();
+  ExitCode outcome = ExitCode::ok;  // the stage's verdict on its result (the plan stage: no plan)
 
  private:
-  std::string stage_;
+  const StageDef& def_;
+  StageIo io_;
   Workspace ws_;
+  std::filesystem::path root_;
   std::vector<std::string> outputs_;
 };
 
@@ -59,16 +83,17 @@ struct RunOptions {
 
 struct RunSummary {
   std::vector<std::string> ran, skipped;
-  ExitCode code = ExitCode::ok;  // no_plan when the plan stage ran and found no plan for any target
+  ExitCode code = ExitCode::ok;  // the first stage verdict other than ok (the plan stage's, planner::BatchResult)
 };
 
 RunSummary run(const LoadedConfig& cfg, const RunOptions& options);
-// Runs one stage now (the stage executables); upstream stages must be present.
-void run_stage(const LoadedConfig& cfg, const std::string& stage);
+// Runs one stage now (the stage executables), in the workspace (upstream stages must be present)
+// or alone; returns the stage's exit code (0 unless its result says otherwise).
+ExitCode run_stage(const LoadedConfig& cfg, const std::string& stage, const StageIo& io = {});
 // Lists each artifact as fresh, stale or missing, and why.
 void status(const LoadedConfig& cfg, std::ostream& out);
 
 // The key a stage would run under now.
-StageKey stage_key(const LoadedConfig& cfg, const StageDef& def);
+StageKey stage_key(const LoadedConfig& cfg, const StageDef& def, const StageIo& io = {});
 
 }  // namespace lungplan::pipeline

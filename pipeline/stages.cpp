@@ -26,7 +26,7 @@ std::vector<stdfs::path> none(const LoadedConfig&) { return {}; }
 void run_phantom(StageContext& ctx) {
   const auto anatomy = phantom::build_anatomy(ctx.config().input.phantom);
   const auto rendered = phantom::render(anatomy);
-  for (const auto& name : phantom::write_phantom(ctx.ws().folder(a::phantom_dir), anatomy, rendered))
+  for (const auto& name : phantom::write_phantom(ctx.folder(a::phantom_dir), anatomy, rendered))
     ctx.output(rel(a::phantom_dir, name));
   ctx.report["grid"] = anatomy.grid.describe();
   ctx.report["airway_branches"] = anatomy.stats.airway_branches;
@@ -62,7 +62,7 @@ segmentation::ImportPaths import_paths(const InputMasks& m) {
 
 void run_segmentation(StageContext& ctx) {
   const auto& cfg = ctx.config();
-  const stdfs::path qc = ctx.ws().folder(a::segmentation_qc_dir);
+  const stdfs::path qc = ctx.folder(a::segmentation_qc_dir);
   segmentation::Result r;
   if (ctx.cfg.mode == InputMode::masks) {
     r = segmentation::import_masks(import_paths(cfg.input.masks), cfg.segmentation, qc);
@@ -75,7 +75,7 @@ void run_segmentation(StageContext& ctx) {
     r.report["mode"] = "segmented from the CT";
     r.report["ct"] = {{"source", info.source}, {"format", info.format}, {"modality", info.modality}, {"kernel", info.kernel}};
   }
-  for (const auto& f : segmentation::write_result(r, ctx.ws().folder(a::segmentation_dir))) ctx.output(rel(a::segmentation_dir, f));
+  for (const auto& f : segmentation::write_result(r, ctx.folder(a::segmentation_dir))) ctx.output(rel(a::segmentation_dir, f));
   if (r.report.contains("qc_images"))
     for (const auto& f : r.report["qc_images"]) ctx.output(rel(a::segmentation_qc_dir, f.get<std::string>()));
   ctx.report = r.report;
@@ -137,16 +137,17 @@ void run_plan(StageContext& ctx) {
   const auto env = planner::Environment::load(ctx.ws(), cfg.robot, cfg.planner.tube_rule());
   const auto targets = stage_targets(ctx);
   const auto r = planner::plan_targets(env, targets, cfg.planner, int(std::max<std::int64_t>(1, cfg.threads == 0 ? 2 : cfg.threads)),
-                                       ctx.ws().folder(a::plans_dir));
+                                       ctx.folder(a::plans_dir));
   for (const auto& f : r.files) ctx.output(rel(a::plans_dir, f));
+  ctx.outcome = r.exit_code();
   ctx.report = {{"targets", r.targets}, {"targets_found", r.found}, {"invalid_targets", r.invalid}, {"misses", r.misses},
                 {"planner", cfg.planner.planner}};
 }
 
 void run_export(StageContext& ctx) {
-  std::optional<stdfs::path> ct;
-  if (ctx.cfg.mode == InputMode::phantom) ct = ctx.input(a::ct);
-  if (ctx.cfg.mode == InputMode::ct) ct = *ctx.config().input.ct;
+  std::optional<stdfs::path> ct = ctx.given(a::ct);  // lungplan-export --review-ct
+  if (!ct && ctx.cfg.mode == InputMode::phantom) ct = ctx.input(a::ct);
+  if (!ct && ctx.cfg.mode == InputMode::ct) ct = *ctx.config().input.ct;
   const auto r = exporter::export_workspace(ctx.ws(), ct ? &*ct : nullptr, ctx.config().exporting, ctx.config().robot);
   for (const auto& f : r.files) ctx.output(f);
   ctx.report = r.summary;

@@ -75,6 +75,8 @@ void write_manifest(const stdfs::path& stage_dir, const Manifest& m) {
 std::string hash_file_or_absent(const stdfs::path& path) {
   std::error_code ec;
   if (!stdfs::exists(path, ec)) return "absent";
+  // A FIFO or a device is never read here (it could block or never end); its reader refuses it.
+  if (!stdfs::is_regular_file(path, ec) && !stdfs::is_directory(path, ec)) return "not a regular file";
   return fs::hex64(fs::hash_path(path));
 }
 

@@ -4,6 +4,7 @@
 #include <string>
 #include <vector>
 
+#include "core/error.hpp"
 #include "planner/environment.hpp"
 #include "planner/plan.hpp"
 #include "planner/settings.hpp"
@@ -15,6 +16,13 @@ struct BatchResult {
   int targets = 0, found = 0, invalid = 0;
   std::vector<std::string> files;  // written, relative to the output folder
   json misses = json::array();     // id and reason of every target without a plan
+  // The one exit-code rule of planning, for `lungplan run` and `lungplan-plan` alike: 0 when some
+  // target got a plan (or there were none), 3 when every target was unusable (outside the volume
+  // or the lungs, in an obstacle), 4 when the planner ran and found no plan for any target.
+  ExitCode exit_code() const {
+    if (found > 0 || targets == 0) return ExitCode::ok;
+    return invalid == targets ? ExitCode::input : ExitCode::no_plan;
+  }
 };
 
 // Plans each target (backward or forward as settings say), writes out_dir/<id>.json (atomically)

@@ -387,3 +387,34 @@ TEST(Docs, ReadmeTestCommandIsWhatCiRuns) {
   EXPECT_NE(ci.find(command), std::string::npos);
   EXPECT_NE(readme.find("scripts/setup && build/bin/lungplan run configs/demo.yaml"), std::string::npos);
 }
+
+// One run per stage: a stage tool run alone runs the same stage body as `lungplan run`, so its
+// artifacts are byte for byte the workspace's, and it leaves a manifest beside them naming the
+// file it was given.
+TEST(StageTools, AloneRunsTheStageItselfAndWritesAManifest) {
+  TempDir dir("alone");
+  ASSERT_EQ(test::run_tool("lungplan", "run " + small_run(dir) + " --until skeleton").exit_code, 0);
+  const auto airways = dir / "ws/segmentation/airways.nii.gz";
+  const auto r = test::run_tool("lungplan-skeleton", "--airways " + airways.string() + " --out " + (dir / "alone").string());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  for (const char* f : {"skeleton.nii.gz", "airway_tree.json"})
+    EXPECT_EQ(test::read_text(dir / "alone" / f), test::read_text(dir / "ws/skeleton" / f)) << f;
+  const json m = read_json_file(dir / "alone/manifest.json");
+  EXPECT_EQ(m["stage"], "skeleton");
+  EXPECT_TRUE(m["outputs"].contains("skeleton.nii.gz")) << m.dump();
+  EXPECT_TRUE(m["outputs"].contains("airway_tree.json")) << m.dump();
+  EXPECT_TRUE(m["external_inputs"].contains(airways.string())) << m.dump();
+  EXPECT_EQ(m["fingerprint"].get<std::string>().empty(), false);
+}
+
+// One exit-code rule for planning, the same from `lungplan run` and `lungplan-plan`: every target
+// unusable is 3 from both.
+TEST(PlanCli, EveryTargetInvalidIsExitThreeFromRunAndFromThePlanTool) {
+  TempDir dir("allinvalid");
+  const std::string cfg = small_run(dir, "targets:\n  points: [[0, 0, 400]]\n");
+  const auto run = test::run_tool("lungplan", "run " + cfg + " --until plan");
+  EXPECT_EQ(run.exit_code, 3) << run.err;
+  const auto plan = test::run_tool("lungplan-plan", "--config " + cfg);
+  EXPECT_EQ(plan.exit_code, 3) << plan.err;
+  EXPECT_NE(plan.err.find("outside the volume"), std::string::npos) << plan.err;
+}

@@ -1,6 +1,7 @@
 // lungplan-export: masks and plans -> OBJ / STL / PLY / glTF meshes, Slicer markups, review images.
 #include <iostream>
 
+#include "core/artifacts.hpp"
 #include "core/cli.hpp"
 #include "core/progress.hpp"
 #include "export/scene.hpp"
@@ -23,16 +24,13 @@ int main(int argc, char** argv) {
     cli::add_parameter_flags(app, pipeline::schema(), {"export"}, overrides);
     cli::parse(app, argc, argv);
     auto cfg = pipeline::load_config(config.empty() ? std::nullopt : std::optional<std::filesystem::path>(config), overrides, false);
-    if (cfg.mode != pipeline::InputMode::none) {
-      pipeline::run_stage(cfg, "export");
-      return 0;
+    pipeline::StageIo io;
+    if (!ct.empty()) io.given[artifacts::ct.rel()] = ct;
+    if (cfg.mode == pipeline::InputMode::none) {
+      // A workspace alone (or another folder in the same layout): its artifacts are read as they are.
+      cfg.mode = pipeline::InputMode::masks;
+      io.upstream_unchecked = true;
     }
-    // A workspace alone (or another folder in the same layout): no manifest, just the files.
-    Progress::set_stage("export");
-    const std::filesystem::path review_ct(ct);
-    const auto r = exporter::export_workspace(Workspace(cfg.config.workspace), ct.empty() ? nullptr : &review_ct, cfg.config.exporting,
-                                              cfg.config.robot);
-    std::cerr << "lungplan-export: " << r.files.size() << " files in " << cfg.config.workspace << "/meshes\n";
-    return 0;
+    return int(pipeline::run_stage(cfg, "export", io));
   });
 }

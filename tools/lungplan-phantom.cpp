@@ -6,6 +6,7 @@
 #include "core/progress.hpp"
 #include "phantom/phantom.hpp"
 #include "pipeline/config.hpp"
+#include "pipeline/driver.hpp"
 
 using namespace lungplan;
 
@@ -23,19 +24,10 @@ int main(int argc, char** argv) {
     cli::parse(app, argc, argv);
     const auto cfg = pipeline::load_config(config.empty() ? std::nullopt : std::optional<std::filesystem::path>(config),
                                            overrides, false);
-    Progress::set_stage("phantom");
-    const auto anatomy = [&] {
-      Progress step("anatomy");
-      return phantom::build_anatomy(cfg.config.input.phantom);
-    }();
-    const auto rendered = phantom::render(anatomy);
-    {
-      Progress step("writing");
-      phantom::write_phantom(out, anatomy, rendered);
-    }
-    std::cerr << "lungplan-phantom: " << anatomy.grid.describe() << "; " << anatomy.stats.airway_branches
-              << " airway branches in " << anatomy.stats.airway_generations << " generations, "
-              << anatomy.nodules.size() << " nodules; wrote " << out << "\n";
-    return 0;
+    pipeline::StageIo io;
+    io.alone_out = out;
+    const ExitCode code = pipeline::run_stage(cfg, "phantom", io);
+    std::cerr << "lungplan-phantom: wrote " << out << "\n";
+    return int(code);
   });
 }

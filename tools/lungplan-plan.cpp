@@ -1,6 +1,7 @@
 // lungplan-plan: targets -> three-stage plans on a workspace that `lungplan run` prepared.
 #include <iostream>
 
+#include "core/artifacts.hpp"
 #include "core/cli.hpp"
 #include "core/progress.hpp"
 #include "pipeline/config.hpp"
@@ -27,25 +28,28 @@ int main(int argc, char** argv) {
       overrides["targets.points"] = "[[" + target + "]]";
     }
     auto cfg = pipeline::load_config(config.empty() ? std::nullopt : std::optional<std::filesystem::path>(config), overrides, false);
+    const Workspace ws(cfg.config.workspace);
+    namespace a = artifacts;
+    pipeline::StageIo io;
     if (cfg.mode == pipeline::InputMode::none) {
-      // A workspace alone: plan on what is there.
-      if (!std::filesystem::exists(std::filesystem::path(cfg.config.workspace) / "reach/reach.json"))
-        throw_usage("workspace '" + cfg.config.workspace + "' has no reach/reach.json; run 'lungplan run' on it first");
+      // A workspace alone: plan on what is there, whether or not a pipeline run made it.
+      if (!std::filesystem::exists(ws(a::reach)))
+        throw_usage("workspace '" + cfg.config.workspace + "' has no " + a::reach.rel() + "; run 'lungplan run' on it first");
       cfg.mode = pipeline::InputMode::masks;  // the upstream stages are only read
+      io.upstream_unchecked = true;
     }
-    if (!cfg.config.targets.file && cfg.config.targets.points.empty() && !std::filesystem::exists(std::filesystem::path(cfg.config.workspace) / "phantom/targets.csv") &&
-        !std::filesystem::exists(std::filesystem::path(cfg.config.workspace) / "segmentation/targets.csv"))
+    if (!cfg.config.targets.file && cfg.config.targets.points.empty() && !std::filesystem::exists(ws(a::phantom_targets)) &&
+        !std::filesystem::exists(ws(a::segmentation_targets)))
       throw_usage("give --target X,Y,Z or --targets FILE.csv");
-    pipeline::run_stage(cfg, "plan");
-    const auto m = pipeline::read_manifest(std::filesystem::path(cfg.config.workspace) / "plans");
-    const int found = m ? m->report.value("targets_found", 0) : 0;
-    const int invalid = m ? m->report.value("invalid_targets", 0) : 0;
-    const int total = m ? m->report.value("targets", 0) : 0;
-    std::cerr << "lungplan-plan: " << found << " of " << total << " target(s) planned";
+    const ExitCode code = pipeline::run_stage(cfg, "plan", io);
+    const auto m = pipeline::read_manifest(ws.folder(a::plans_dir));
+    std::cerr << "lungplan-plan: " << (m ? m->report.value("targets_found", 0) : 0) << " of "
+              << (m ? m->report.value("targets", 0) : 0) << " target(s) planned";
     if (m)
-      for (const auto& miss : m->report["misses"]) std::cerr << "\n  " << miss["id"].get<std::string>() << ": " << miss["status"].get<std::string>() << ", " << miss["reason"].get<std::string>();
+      for (const auto& miss : m->report["misses"])
+        std::cerr << "\n  " << miss["id"].get<std::string>() << ": " << miss["status"].get<std::string>() << ", "
+                  << miss["reason"].get<std::string>();
     std::cerr << "\n";
-    if (invalid > 0) return int(ExitCode::input);
-    return found > 0 ? 0 : int(ExitCode::no_plan);
+    return int(code);
   });
 }

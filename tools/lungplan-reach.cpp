@@ -27,17 +27,15 @@ int main(int argc, char** argv) {
     cli::parse(app, argc, argv);
     const auto cfg = pipeline::load_config(config.empty() ? std::nullopt : std::optional<std::filesystem::path>(config),
                                            overrides, false);
-    if (out.empty()) {
-      pipeline::run_stage(cfg, "reach");
-      return 0;
+    pipeline::StageIo io;
+    if (!out.empty()) {
+      if (tree_path.empty() || airways.empty()) throw_usage("--out needs --tree and --airways");
+      io.alone_out = out;
+      io.given[artifacts::airway_tree.rel()] = tree_path;
+      io.given[artifacts::airways.rel()] = airways;
     }
-    if (tree_path.empty() || airways.empty()) throw_usage("--out needs --tree and --airways");
-    Progress::set_stage("reach");
-    const Tree tree = Tree::read(tree_path);
-    const Mask mask = io::read_mask(airways);
-    const auto reach = skeleton::compute_reach(tree, mask, cfg.config.robot, cfg.config.reach);
-    write_json_atomic(std::filesystem::path(out) / "reach.json", reach.to_json(cfg.config.robot));
-    std::cerr << "lungplan-reach: B has " << reach.b.size() << " cylinders; wrote " << out << "\n";
-    return 0;
+    const ExitCode code = pipeline::run_stage(cfg, "reach", io);
+    if (!out.empty()) std::cerr << "lungplan-reach: wrote " << out << "\n";
+    return int(code);
   });
 }

@@ -26,33 +26,14 @@ int main(int argc, char** argv) {
     cli::parse(app, argc, argv);
     const auto cfg = pipeline::load_config(config.empty() ? std::nullopt : std::optional<std::filesystem::path>(config),
                                            overrides, false);
-    if (out.empty()) {
-      if (cfg.mode == pipeline::InputMode::none) throw_usage("give --ct, masks (--airways, --lung, ...), or --config");
-      pipeline::run_stage(cfg, "segmentation");
-      return 0;
-    }
-    Progress::set_stage("segmentation");
-    segmentation::Result r;
-    if (cfg.mode == pipeline::InputMode::ct) {
-      const CtVolume ct = io::read_ct(*cfg.config.input.ct);
-      r = segmentation::segment_ct(ct, cfg.config.segmentation, std::filesystem::path(out) / "qc");
-    } else if (cfg.mode == pipeline::InputMode::masks) {
-      const auto& m = cfg.config.input.masks;
-      segmentation::ImportPaths p;
-      p.airways = *m.airways;
-      if (!m.lung) throw_usage("--lung is needed with --airways");
-      p.lung = *m.lung;
-      if (m.vessels) p.vessels = *m.vessels;
-      if (m.fissures) p.fissures = *m.fissures;
-      if (m.lobes) p.lobes = *m.lobes;
-      if (m.nodules) p.nodules = *m.nodules;
-      r = segmentation::import_masks(p, cfg.config.segmentation, std::filesystem::path(out) / "qc");
-    } else {
+    if (out.empty() && cfg.mode == pipeline::InputMode::none)
+      throw_usage("give --ct, masks (--airways, --lung, ...), or --config");
+    if (!out.empty() && cfg.mode != pipeline::InputMode::ct && cfg.mode != pipeline::InputMode::masks)
       throw_usage("--out needs --ct or masks (--airways, --lung, ...)");
-    }
-    segmentation::write_result(r, out);
-    write_json_atomic(std::filesystem::path(out) / "report.json", r.report);
-    std::cerr << "lungplan-segment: wrote " << out << "\n";
-    return 0;
+    pipeline::StageIo io;
+    if (!out.empty()) io.alone_out = out;
+    const ExitCode code = pipeline::run_stage(cfg, "segmentation", io);
+    if (!out.empty()) std::cerr << "lungplan-segment: wrote " << out << "\n";
+    return int(code);
   });
 }
