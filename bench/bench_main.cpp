@@ -63,7 +63,7 @@ int main(int argc, char** argv) {
     app.add_option("--threads", n_threads, "Threads (0 = all)");
     cli::parse(app, argc, argv);
     Progress::set_quiet(true);
-    set_threads(n_threads);
+    const ThreadLimit limit(n_threads);
     if (what == "targets") {
       // Random targets in the lungs, each at least `margin` beyond the collision distance from any
       // obstacle of its region, as the paper's evaluation picks them (per lobe where lobes are known).

@@ -92,6 +92,16 @@ class Schema : public SpecTable {
     using Member = std::remove_reference_t<decltype(access(std::declval<Root&>()))>;
     using Value = typename std::conditional_t<detail::is_optional<Member>::value,
                                               detail::is_optional<Member>, std::type_identity<Member>>::type;
+    if constexpr (std::is_enum_v<Value>) {
+      // The choices of an enum are its JSON names (NLOHMANN_JSON_SERIALIZE_ENUM), declared once
+      // with the enum; an enum value outside the table serializes as the table's first name.
+      if (spec.choices.empty())
+        for (int i = 0; i < 64; ++i) {
+          const std::string name = json(Value(i)).template get<std::string>();
+          if (i > 0 && name == spec.choices.front()) break;
+          spec.choices.push_back(name);
+        }
+    }
     if (spec.kind == Kind::automatic) spec.kind = spec.choices.empty() ? detail::deduce_kind<Value>() : Kind::choice;
     spec.nullable = detail::is_optional<Member>::value;
     Root defaults{};

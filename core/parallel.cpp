@@ -9,20 +9,19 @@
 
 namespace lungplan {
 
-namespace {
-std::unique_ptr<tbb::global_control> g_control;
-int g_threads = 0;
-}  // namespace
+struct ThreadLimit::Control {
+  tbb::global_control control;
+};
 
-void set_threads(int n) {
+ThreadLimit::ThreadLimit(int n) {
   const int hw = int(std::max(1u, std::thread::hardware_concurrency()));
-  g_threads = n <= 0 ? hw : n;
-  g_control = std::make_unique<tbb::global_control>(tbb::global_control::max_allowed_parallelism, std::size_t(g_threads));
+  control_.reset(new Control{{tbb::global_control::max_allowed_parallelism, std::size_t(n <= 0 ? hw : n)}});
 }
 
+ThreadLimit::~ThreadLimit() = default;
+
 int threads() {
-  if (g_threads == 0) return int(std::max(1u, std::thread::hardware_concurrency()));
-  return g_threads;
+  return int(std::max<std::size_t>(1, tbb::global_control::active_value(tbb::global_control::max_allowed_parallelism)));
 }
 
 void parallel_for(std::int64_t begin, std::int64_t end, const std::function<void(std::int64_t, std::int64_t)>& body,

@@ -138,7 +138,7 @@ ExportReport export_workspace(const Workspace& ws, const stdfs::path* ct_path, c
   SurfaceOptions so;
   so.smoothing_iterations = int(s.smoothing_iterations);
   so.keep_ratio = s.decimation_ratio;
-  so.cgal = s.decimator == "cgal";
+  so.cgal = s.decimator == Decimator::cgal;
   // Anatomy surfaces, two at a time.
   struct Job {
     std::string name;

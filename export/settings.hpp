@@ -2,7 +2,13 @@
 #include <cstdint>
 #include <string>
 
+#include <nlohmann/json.hpp>
+
 namespace lungplan::exporter {
+
+// fast: quadric collapse in passes (export/fast_decimate.cpp); cgal: CGAL's edge collapse.
+enum class Decimator { fast, cgal };
+NLOHMANN_JSON_SERIALIZE_ENUM(Decimator, {{Decimator::fast, "fast"}, {Decimator::cgal, "cgal"}})
 
 struct Settings {
   bool obj = true;
@@ -13,7 +19,7 @@ struct Settings {
   double decimation_ratio = 0.25;   // keep this fraction of the marching-cubes triangles
   bool cylinders = false;           // also export B and P as meshes
   bool images = true;               // review images per plan
-  std::string decimator = "fast";   // "fast" (quadric collapse in passes) or "cgal" (CGAL's edge collapse)
+  Decimator decimator = Decimator::fast;
 };
 
 }  // namespace lungplan::exporter

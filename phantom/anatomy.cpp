@@ -27,16 +27,17 @@ bool Ellipsoid::inside(const Vec3& p, double grow) const {
   return q.squaredNorm() <= 1.0;
 }
 
-Grid preset_grid(const std::string& preset) {
+Grid preset_grid(Preset preset) {
   Grid g;
-  if (preset == "small") {
-    g.size = {200, 200, 200};
-    g.spacing = Vec3(1.5, 1.5, 1.5);
-  } else if (preset == "full") {
-    g.size = {512, 512, 350};
-    g.spacing = Vec3(0.6, 0.6, 1.0);
-  } else {
-    throw_usage("unknown phantom preset '" + preset + "'; use full or small");
+  switch (preset) {
+    case Preset::small:
+      g.size = {200, 200, 200};
+      g.spacing = Vec3(1.5, 1.5, 1.5);
+      break;
+    case Preset::full:
+      g.size = {512, 512, 350};
+      g.spacing = Vec3(0.6, 0.6, 1.0);
+      break;
   }
   // Centre the grid on the thorax's origin.
   for (int d = 0; d < 3; ++d) g.origin[d] = -0.5 * double(g.size[std::size_t(d)] - 1) * g.spacing[d];

@@ -96,7 +96,7 @@ struct Anatomy {
   double body_rho(const Vec3& p) const;                 // elliptical radius of the body outline, 1 = skin
 };
 
-Grid preset_grid(const std::string& preset);
+Grid preset_grid(Preset preset);
 Anatomy build_anatomy(const Settings& settings);
 
 }  // namespace lungplan::phantom

@@ -157,7 +157,7 @@ std::vector<std::string> write_phantom(const stdfs::path& dir, const Anatomy& an
   std::ostringstream csv;
   csv << "id,x,y,z\n" << std::setprecision(10);
   for (const auto& n : an.nodules) {
-    nodules.push_back({{"id", n.id}, {"centre", to_json(n.centre)}, {"radius_mm", n.radius}, {"lobe", lobe_name(n.lobe)}});
+    nodules.push_back({{"id", n.id}, {"centre", lungplan::to_json(n.centre)}, {"radius_mm", n.radius}, {"lobe", lobe_name(n.lobe)}});
     csv << n.id << "," << n.centre.x() << "," << n.centre.y() << "," << n.centre.z() << "\n";
   }
   write_json_atomic(put(a::truth_nodules),

@@ -2,11 +2,17 @@
 #include <cstdint>
 #include <string>
 
+#include <nlohmann/json.hpp>
+
 namespace lungplan::phantom {
+
+// full: 0.6 x 0.6 x 1.0 mm, 512 x 512 x 350; small: 1.5 mm, 200^3 (for tests).
+enum class Preset { full, small };
+NLOHMANN_JSON_SERIALIZE_ENUM(Preset, {{Preset::full, "full"}, {Preset::small, "small"}})
 
 struct Settings {
   std::int64_t seed = 1;
-  std::string preset = "full";       // "full": 0.6 x 0.6 x 1.0 mm, 512 x 512 x 350; "small": 1.5 mm, 200^3
+  Preset preset = Preset::full;
   double noise_hu = 30.0;            // standard deviation of the scanner noise
   double blur_mm = 0.5;              // Gaussian sigma of the scanner's point spread
   std::int64_t nodules = 4;          // lesions placed as targets

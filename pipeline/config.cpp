@@ -1,5 +1,7 @@
 #include "pipeline/config.hpp"
 
+#include <algorithm>
+
 #include "core/error.hpp"
 
 namespace lungplan::pipeline {
@@ -46,7 +48,7 @@ void declare_input(config::Schema<Config>& s) {
         [](Config& c) -> auto& { return c.input.phantom.seed; });
   s.add({.key = "input.phantom.preset",
          .help = "Grid: full = 0.6 x 0.6 x 1.0 mm, 512 x 512 x 350 (the paper's scanner); small = 1.5 mm, 200^3",
-         .choices = {"full", "small"}, .flag = "preset", .stages = ph},
+         .flag = "preset", .stages = ph},
         [](Config& c) -> auto& { return c.input.phantom.preset; });
   s.add({.key = "input.phantom.noise_hu", .help = "Standard deviation of the scanner noise", .unit = "HU",
          .min = 0, .max = 200, .stages = ph},
@@ -70,8 +72,7 @@ void declare_targets_and_robot(config::Schema<Config>& s) {
         [](Config& c) -> auto& { return c.targets.file; });
   s.add({.key = "targets.points", .help = "Targets given inline", .unit = "mm", .stages = pl},
         [](Config& c) -> auto& { return c.targets.points; });
-  s.add({.key = "targets.frame", .help = "Frame of the target coordinates", .choices = {"LPS", "RAS"},
-         .flag = "frame", .stages = pl},
+  s.add({.key = "targets.frame", .help = "Frame of the target coordinates", .flag = "frame", .stages = pl},
         [](Config& c) -> auto& { return c.targets.frame; });
 
   const S robot = {"reach", "plan", "export"};
@@ -115,8 +116,7 @@ void declare_segmentation(config::Schema<Config>& s) {
   s.add({.key = "segmentation.airway.seed", .help = "A point in the trachea lumen; found automatically when absent",
          .unit = "mm", .flag = "seed-point", .stages = seg},
         [](Config& c) -> auto& { return c.segmentation.trachea_seed; });
-  s.add({.key = "segmentation.airway.seed_frame", .help = "Frame of the seed point", .choices = {"LPS", "RAS"},
-         .stages = seg},
+  s.add({.key = "segmentation.airway.seed_frame", .help = "Frame of the seed point", .stages = seg},
         [](Config& c) -> auto& { return c.segmentation.seed_frame; });
   s.add({.key = "segmentation.airway.start_threshold_hu", .help = "Region growing starts at this threshold",
          .unit = "HU", .min = -1100, .max = -500, .stages = seg},
@@ -176,7 +176,7 @@ void declare_skeleton_and_reach(config::Schema<Config>& s) {
   s.add({.key = "skeleton.thinning",
          .help = "lee = Lee et al. 1994 exactly as ITK/Fiji/scikit-image; default = the same without its erasure "
                  "of even-width parts",
-         .choices = {"default", "lee"}, .flag = "thinning", .stages = sk},
+         .flag = "thinning", .stages = sk},
         [](Config& c) -> auto& { return c.skeleton.thinning; });
   s.add({.key = "skeleton.spur_length_factor", .help = "Spurs shorter than this times the local radius are pruned",
          .min = 0, .max = 10, .stages = sk},
@@ -191,7 +191,7 @@ void declare_skeleton_and_reach(config::Schema<Config>& s) {
   s.add({.key = "skeleton.root", .help = "A point near the trachea's upper end; the top-most endpoint when absent",
          .unit = "mm", .flag = "root", .stages = sk},
         [](Config& c) -> auto& { return c.skeleton.root; });
-  s.add({.key = "skeleton.root_frame", .help = "Frame of skeleton.root", .choices = {"LPS", "RAS"}, .stages = sk},
+  s.add({.key = "skeleton.root_frame", .help = "Frame of skeleton.root", .stages = sk},
         [](Config& c) -> auto& { return c.skeleton.root_frame; });
 
   const S re = {"reach"};
@@ -209,7 +209,7 @@ void declare_skeleton_and_reach(config::Schema<Config>& s) {
 void declare_planner_and_export(config::Schema<Config>& s) {
   const S pl = {"plan"};
   s.add({.key = "planner.planner", .help = "backward = Algorithms 1-2; forward = the baseline after Kuntz et al.",
-         .choices = {"backward", "forward"}, .flag = "planner", .stages = pl},
+         .flag = "planner", .stages = pl},
         [](Config& c) -> auto& { return c.planner.planner; });
   s.add({.key = "planner.time_limit", .help = "Planning time per target", .unit = "s", .min = 0.001, .max = 86400,
          .flag = "time-limit", .stages = pl},
@@ -225,7 +225,7 @@ void declare_planner_and_export(config::Schema<Config>& s) {
   s.add({.key = "planner.seed", .help = "Random seed", .min = 0, .max = 4294967295.0, .flag = "seed", .stages = pl},
         [](Config& c) -> auto& { return c.planner.seed; });
   s.add({.key = "planner.cost", .help = "Plan cost: integral of the risk map, of inverse clearance, or length",
-         .choices = {"risk", "clearance", "length"}, .flag = "cost", .stages = pl},
+         .flag = "cost", .stages = pl},
         [](Config& c) -> auto& { return c.planner.cost; });
   s.add({.key = "planner.step_mm", .help = "RRT step s along the needle arc", .unit = "mm", .min = 0.1, .max = 50,
          .stages = pl},
@@ -269,7 +269,7 @@ void declare_planner_and_export(config::Schema<Config>& s) {
          .help = "Where the piercing tube may run outside the airway lumen: lobe = inside the target's planning region "
                  "(lobe, or lung) beyond the airway wall and clear of the fissures, so it never tunnels through the "
                  "hilum or mediastinum; vessels = anywhere clear of the large vessels (the paper's letter)",
-         .choices = {"lobe", "vessels"}, .flag = "tube-region", .stages = pl},
+         .flag = "tube-region", .stages = pl},
         [](Config& c) -> auto& { return c.planner.tube_region; });
   s.add({.key = "planner.airway_wall_mm",
          .help = "Under tube_region lobe: the bronchial wall round the lumen, where the tube may lie outside the "
@@ -309,7 +309,7 @@ void declare_planner_and_export(config::Schema<Config>& s) {
         [](Config& c) -> auto& { return c.exporting.images; });
   s.add({.key = "export.decimator",
          .help = "fast = quadric edge collapse in passes; cgal = CGAL's edge collapse (about ten times slower)",
-         .choices = {"fast", "cgal"}, .stages = ex},
+         .stages = ex},
         [](Config& c) -> auto& { return c.exporting.decimator; });
 }
 
@@ -321,6 +321,10 @@ config::Schema<Config> declare_all() {
   declare_segmentation(s);
   declare_skeleton_and_reach(s);
   declare_planner_and_export(s);
+  for (const auto& spec : s.specs())
+    for (const auto& stage : spec.stages)
+      if (std::find(kStageNames.begin(), kStageNames.end(), stage) == kStageNames.end())
+        throw_internal("parameter " + spec.key + " names stage '" + stage + "', which does not exist");
   return s;
 }
 

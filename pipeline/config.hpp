@@ -6,6 +6,7 @@
 #include <string>
 #include <vector>
 
+#include "core/frame.hpp"
 #include "core/cli.hpp"
 #include "core/config.hpp"
 #include "core/robot.hpp"
@@ -35,7 +36,7 @@ struct InputSettings {
 struct TargetSettings {
   std::optional<std::string> file;             // CSV with x,y,z[,id]
   std::vector<std::array<double, 3>> points;
-  std::string frame = "LPS";
+  Frame frame = Frame::LPS;
 };
 
 struct Config {
@@ -60,6 +61,12 @@ struct LoadedConfig {
   InputMode mode = InputMode::none;
   std::filesystem::path workspace() const { return config.workspace; }
 };
+
+// The stages in run order (pipeline/stages.cpp defines each). A parameter's `stages` must name
+// them: schema() refuses a declaration naming another, since a typo would silently leave the
+// parameter out of that stage's fingerprint.
+inline constexpr std::array<std::string_view, 6> kStageNames = {"phantom", "segmentation", "skeleton",
+                                                                "reach",   "plan",         "export"};
 
 const config::Schema<Config>& schema();
 

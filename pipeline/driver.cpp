@@ -56,7 +56,14 @@ stdfs::path StageContext::input(const Artifact& a) const {
 }
 
 const std::vector<StageDef>& stages() {
-  static const std::vector<StageDef> all = make_stages();
+  static const std::vector<StageDef> all = [] {
+    auto s = make_stages();
+    // The schema checks its parameters' stages against kStageNames: the two lists are one.
+    if (s.size() != kStageNames.size()) throw_internal("the stage table and kStageNames differ in length");
+    for (std::size_t i = 0; i < s.size(); ++i)
+      if (s[i].name != kStageNames[i]) throw_internal("stage " + s[i].name + " is not kStageNames[" + std::to_string(i) + "]");
+    return s;
+  }();
   return all;
 }
 
@@ -193,7 +200,7 @@ StageKey stage_key(const LoadedConfig& cfg, const StageDef& def, const StageIo& 
 RunSummary run(const LoadedConfig& cfg, const RunOptions& options) {
   if (options.force && *options.force != "all") find_stage(*options.force);
   if (options.until) find_stage(*options.until);
-  set_threads(int(cfg.config.threads));
+  const ThreadLimit limit(int(cfg.config.threads));
   fs::ensure_dir(cfg.config.workspace);
   if (!options.dry_run) prepare_workspace(cfg);
   RunSummary summary;
@@ -224,7 +231,7 @@ RunSummary run(const LoadedConfig& cfg, const RunOptions& options) {
 
 ExitCode run_stage(const LoadedConfig& cfg, const std::string& name, const StageIo& io) {
   const StageDef& def = find_stage(name);
-  set_threads(int(cfg.config.threads));
+  const ThreadLimit limit(int(cfg.config.threads));
   if (io.alone_out) {
     fs::ensure_dir(*io.alone_out);
     fs::lock_workspace(*io.alone_out, program_invocation_short_name);

@@ -5,6 +5,7 @@
 #include "core/error.hpp"
 #include "core/fs.hpp"
 #include "core/io.hpp"
+#include "core/parallel.hpp"
 #include "export/scene.hpp"
 #include "phantom/phantom.hpp"
 #include "planner/batch.hpp"
@@ -85,7 +86,7 @@ void run_segmentation(StageContext& ctx) {
 
 void run_skeleton(StageContext& ctx) {
   const Mask airways = io::read_mask(ctx.input(a::airways));
-  const auto mode = ctx.config().skeleton.thinning == "lee" ? skeleton::ThinningMode::lee : skeleton::ThinningMode::preserve;
+  const auto mode = ctx.config().skeleton.thinning;
   skeleton::ThinningStats st;
   const Mask skel = skeleton::thin(airways, mode, &st);
   io::write(ctx.output(a::skeleton_mask), skel);
@@ -118,7 +119,7 @@ std::vector<planner::Target> config_targets(const Config& cfg) {
   std::vector<planner::Target> out;
   if (t.file) out = planner::read_targets_csv(*t.file, t.frame);
   for (std::size_t i = 0; i < t.points.size(); ++i)
-    out.push_back({"point" + std::to_string(i + 1), planner::to_lps(Vec3(t.points[i][0], t.points[i][1], t.points[i][2]), t.frame),
+    out.push_back({"point" + std::to_string(i + 1), to_lps(Vec3(t.points[i][0], t.points[i][1], t.points[i][2]), t.frame),
                    "targets.points[" + std::to_string(i) + "]"});
   planner::check_target_ids(out);  // a file's ids and the points' together
   return out;
@@ -128,7 +129,7 @@ std::vector<planner::Target> stage_targets(const StageContext& ctx) {
   if (auto out = config_targets(ctx.config()); !out.empty()) return out;
   // The nodules found upstream, in LPS.
   for (const auto& found : {a::phantom_targets, a::segmentation_targets})
-    if (std::filesystem::exists(ctx.input(found))) return planner::read_targets_csv(ctx.input(found), "LPS");
+    if (std::filesystem::exists(ctx.input(found))) return planner::read_targets_csv(ctx.input(found), Frame::LPS);
   throw_usage("no targets: give targets.file or targets.points");
 }
 
@@ -136,7 +137,7 @@ void run_plan(StageContext& ctx) {
   const auto& cfg = ctx.config();
   const auto env = planner::Environment::load(ctx.ws(), cfg.robot, cfg.planner.tube_rule());
   const auto targets = stage_targets(ctx);
-  const auto r = planner::plan_targets(env, targets, cfg.planner, int(std::max<std::int64_t>(1, cfg.threads == 0 ? 2 : cfg.threads)),
+  const auto r = planner::plan_targets(env, targets, cfg.planner, threads(),
                                        ctx.folder(a::plans_dir));
   for (const auto& f : r.files) ctx.output(rel(a::plans_dir, f));
   ctx.outcome = r.exit_code();

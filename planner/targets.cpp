@@ -10,11 +10,6 @@
 
 namespace lungplan::planner {
 
-Vec3 to_lps(const Vec3& p, const std::string& frame) {
-  if (frame == "RAS") return {-p.x(), -p.y(), p.z()};
-  return p;
-}
-
 std::string target_id_problem(const std::string& id) {
   if (id.empty()) return "it is empty";
   if (id.size() > 100) return "it is longer than 100 characters";
@@ -37,7 +32,7 @@ void check_target_ids(const std::vector<Target>& targets) {
   }
 }
 
-std::vector<Target> read_targets_csv(const std::filesystem::path& path, const std::string& frame) {
+std::vector<Target> read_targets_csv(const std::filesystem::path& path, Frame frame) {
   const std::string text = fs::read_text(path);
   std::istringstream in(text);
   std::string line;

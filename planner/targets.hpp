@@ -5,6 +5,7 @@
 #include <string>
 #include <vector>
 
+#include "core/frame.hpp"
 #include "core/grid.hpp"
 
 namespace lungplan::planner {
@@ -25,7 +26,6 @@ std::string target_id_problem(const std::string& id);
 void check_target_ids(const std::vector<Target>& targets);
 
 // Reads the CSV; ids are checked as above (a usage error naming the line).
-std::vector<Target> read_targets_csv(const std::filesystem::path& path, const std::string& frame);
-Vec3 to_lps(const Vec3& p, const std::string& frame);
+std::vector<Target> read_targets_csv(const std::filesystem::path& path, Frame frame);
 
 }  // namespace lungplan::planner

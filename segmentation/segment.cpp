@@ -61,7 +61,7 @@ Result segment_ct(const CtVolume& ct, const Settings& s, const stdfs::path& qc_d
   std::size_t seed = 0;
   if (s.trachea_seed) {
     Vec3 p((*s.trachea_seed)[0], (*s.trachea_seed)[1], (*s.trachea_seed)[2]);
-    if (s.seed_frame == "RAS") p.x() = -p.x(), p.y() = -p.y();
+    p = to_lps(p, s.seed_frame);
     const Index3 idx = g.nearest_index(p);
     if (!g.contains(idx[0], idx[1], idx[2]))
       fail_with_qc("the trachea seed (" + std::to_string(p.x()) + ", " + std::to_string(p.y()) + ", " + std::to_string(p.z()) +

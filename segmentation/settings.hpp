@@ -4,6 +4,8 @@
 #include <optional>
 #include <string>
 
+#include "core/frame.hpp"
+
 namespace lungplan::segmentation {
 
 struct Settings {
@@ -14,7 +16,7 @@ struct Settings {
   double lung_closing_mm = 8;            // smooths the lung boundary and takes hilar vessels in
   // Airways.
   std::optional<std::array<double, 3>> trachea_seed;  // a point in the trachea lumen; found when absent
-  std::string seed_frame = "LPS";
+  Frame seed_frame = Frame::LPS;
   double airway_start_threshold_hu = -950;  // region growing starts here and rises
   double airway_max_threshold_hu = -700;    // and never goes above this
   double airway_threshold_step_hu = 10;

@@ -3,15 +3,25 @@
 #include <optional>
 #include <string>
 
+#include "core/frame.hpp"
+
 namespace lungplan::skeleton {
 
+enum class ThinningMode {
+  preserve,  // the default: the sequential re-check keeps a voxel whose object neighbours are at
+             // most three and all touch one another (a line's end, staircase ends included), so
+             // no component vanishes and no branch loses its tip
+  lee,       // exactly Lee et al. as the reference implementations (erases even-width objects)
+};
+NLOHMANN_JSON_SERIALIZE_ENUM(ThinningMode, {{ThinningMode::preserve, "default"}, {ThinningMode::lee, "lee"}})
+
 struct Settings {
-  std::string thinning = "default";           // "lee" or "default" (Lee with its even-width flaw fixed)
+  ThinningMode thinning = ThinningMode::preserve;  // default: Lee with its even-width flaw fixed; lee: as published
   double spur_length_factor = 1.5;            // spurs shorter than this times the local radius are pruned
   double min_spur_length_mm = 2.0;            // and always those shorter than this
   bool split_junctions = true;                // split junctions where thinning joined two bifurcations
   std::optional<std::array<double, 3>> root;  // a point near the trachea end; found when absent
-  std::string root_frame = "LPS";
+  Frame root_frame = Frame::LPS;
 };
 
 struct ReachSettings {

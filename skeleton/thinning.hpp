@@ -4,16 +4,10 @@
 // scikit-image's skeletonize compute it: six border directions in their order, the Euler
 // invariance table, the octree simple-point test and the sequential re-check, with x the fastest
 // index. Only surface voxels are visited, not the whole grid.
+#include "skeleton/settings.hpp"
 #include "core/volume.hpp"
 
 namespace lungplan::skeleton {
-
-enum class ThinningMode {
-  lee,       // exactly Lee et al. as the reference implementations (erases even-width objects)
-  preserve,  // the default: the sequential re-check keeps a voxel whose object neighbours are at
-             // most three and all touch one another (a line's end, staircase ends included), so
-             // no component vanishes and no branch loses its tip
-};
 
 struct ThinningStats {
   int sweeps = 0;

@@ -452,7 +452,7 @@ Tree build_tree(const Mask& skeleton, const Mask& airways, const Settings& s, js
       }
       GEdge& ed = gr.edges[std::size_t(e)];
       const auto line = b.centreline(gr, ed);
-      cycles.push_back({{"at", to_json(line[line.size() / 2])}, {"length_mm", ed.length}, {"radius_mm", ed.radius}});
+      cycles.push_back({{"at", lungplan::to_json(line[line.size() / 2])}, {"length_mm", ed.length}, {"radius_mm", ed.radius}});
       ed.alive = false;
     }
     if (!cycles.empty()) {
@@ -466,7 +466,7 @@ Tree build_tree(const Mask& skeleton, const Mask& airways, const Settings& s, js
   std::optional<Vec3> given;
   if (s.root) {
     given = Vec3((*s.root)[0], (*s.root)[1], (*s.root)[2]);
-    if (s.root_frame == "RAS") given->x() = -given->x(), given->y() = -given->y();
+    *given = to_lps(*given, s.root_frame);
   }
   for (int n = 0; n < int(gr.nodes.size()); ++n) {
     if (!gr.nodes[std::size_t(n)].alive || gr.degree(n) != 1) continue;
@@ -508,7 +508,7 @@ Tree build_tree(const Mask& skeleton, const Mask& airways, const Settings& s, js
   }
   report["spurs_pruned"] = pruned;
   report["junctions_split"] = s.split_junctions ? b.split_merged_junctions(gr, root) : 0;
-  report["root"] = {{"position", to_json(gr.nodes[std::size_t(root)].pos)},
+  report["root"] = {{"position", lungplan::to_json(gr.nodes[std::size_t(root)].pos)},
                     {"chosen_as", given ? "the end point nearest skeleton.root" : "the top-most end point"}};
   // Direct the edges away from the root, breadth first, with generations.
   Tree t;
@@ -563,7 +563,7 @@ Tree build_tree(const Mask& skeleton, const Mask& airways, const Settings& s, js
     e.centreline.erase(e.centreline.begin(), e.centreline.begin() + std::ptrdiff_t(cut));
     e.radius_profile.erase(e.radius_profile.begin(), e.radius_profile.begin() + std::ptrdiff_t(cut));
     t.nodes[std::size_t(e.start)].position = e.centreline.front();
-    report["root"]["trimmed_to"] = to_json(e.centreline.front());
+    report["root"]["trimmed_to"] = lungplan::to_json(e.centreline.front());
   }
   {
     // A tube is longer than it is wide; a blob's skeleton is a stub inside it.

@@ -32,12 +32,12 @@ TEST(Config, LoadsTypedValuesAndResolvesPathsAgainstTheFile) {
   const auto cfg = pipeline::load_config(dir / "c.yaml", {}, true);
   EXPECT_EQ(cfg.mode, pipeline::InputMode::phantom);
   EXPECT_EQ(cfg.config.input.phantom.seed, 7);
-  EXPECT_EQ(cfg.config.input.phantom.preset, "small");
+  EXPECT_EQ(cfg.config.input.phantom.preset, phantom::Preset::small);
   EXPECT_DOUBLE_EQ(cfg.config.planner.time_limit_s, 2.5);
   EXPECT_TRUE(cfg.config.planner.first_only);
   ASSERT_EQ(cfg.config.targets.points.size(), 1u);
   EXPECT_DOUBLE_EQ(cfg.config.targets.points[0][2], 3.0);
-  EXPECT_EQ(cfg.config.targets.frame, "RAS");
+  EXPECT_EQ(cfg.config.targets.frame, Frame::RAS);
   EXPECT_EQ(std::filesystem::path(cfg.config.workspace), (dir.path() / "out/w").lexically_normal());
 }
 

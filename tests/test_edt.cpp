@@ -66,11 +66,14 @@ TEST(Edt, SameResultForAnyThreadCount) {
   g.size = {61, 47, 33};
   g.spacing = Vec3(0.55, 0.55, 0.7);
   const Mask m = random_mask(g, 0.01, 9);
-  set_threads(1);
-  const FloatVolume one = distance_transform(m);
-  set_threads(2);
-  const FloatVolume two = distance_transform(m);
-  set_threads(0);
+  const FloatVolume one = [&] {
+    const ThreadLimit limit(1);
+    return distance_transform(m);
+  }();
+  const FloatVolume two = [&] {
+    const ThreadLimit limit(2);
+    return distance_transform(m);
+  }();
   EXPECT_EQ(one.data, two.data);
 }
 

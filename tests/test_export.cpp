@@ -141,11 +141,14 @@ TEST(Surface, SmoothedAndDecimatedStaysWithinAVoxel) {
   // The fast decimator collapses two halves of the mesh in parallel: the thread count must not
   // change the mesh.
   SurfaceOptions o;
-  set_threads(1);
-  const Mesh one = surface(m, 0, o);
-  set_threads(2);
-  const Mesh two = surface(m, 0, o);
-  set_threads(0);
+  const Mesh one = [&] {
+    const ThreadLimit limit(1);
+    return surface(m, 0, o);
+  }();
+  const Mesh two = [&] {
+    const ThreadLimit limit(2);
+    return surface(m, 0, o);
+  }();
   EXPECT_EQ(one.triangles, two.triangles);
   EXPECT_EQ(one.vertices, two.vertices);
 }

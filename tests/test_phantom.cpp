@@ -18,7 +18,7 @@ namespace {
 
 Settings small(std::int64_t seed) {
   Settings s;
-  s.preset = "small";
+  s.preset = phantom::Preset::small;
   s.seed = seed;
   return s;
 }
@@ -53,11 +53,14 @@ std::vector<double> hu_of(const Rendered& r, std::initializer_list<int> labels, 
 }  // namespace
 
 TEST(Phantom, SameSeedSameVolumeAnyThreadCount) {
-  set_threads(1);
-  const Rendered a = render(build_anatomy(small(5)));
-  set_threads(2);
-  const Rendered b = render(build_anatomy(small(5)));
-  set_threads(0);
+  const Rendered a = [&] {
+    const ThreadLimit limit(1);
+    return render(build_anatomy(small(5)));
+  }();
+  const Rendered b = [&] {
+    const ThreadLimit limit(2);
+    return render(build_anatomy(small(5)));
+  }();
   EXPECT_EQ(a.ct.data, b.ct.data);
   EXPECT_EQ(a.labels.data, b.labels.data);
 }

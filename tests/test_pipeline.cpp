@@ -248,7 +248,7 @@ TEST(PlanSweep, FindsVerifiedPlansAndExplainsWhatItCannotReach) {
   TempDir dir("sweep");
   ASSERT_EQ(test::run_tool("lungplan", "run " + small_run(dir) + " --until reach").exit_code, 0);
   const auto env = planner::Environment::load(Workspace(dir / "ws"), RobotSettings{});
-  const auto targets = planner::read_targets_csv(dir / "ws/phantom/targets.csv", "LPS");
+  const auto targets = planner::read_targets_csv(dir / "ws/phantom/targets.csv", Frame::LPS);
   int planned = 0;
   std::array<int, 4> parts_verified{};
   for (const auto& t : targets) {

@@ -73,7 +73,7 @@ TEST(SegmentationCli, MaskGivenAsCtIsExitThreeWithQcImage) {
 TEST(SegmentationCli, SeedOutsideTheBodyAndNoTracheaAreExitThree) {
   TempDir dir("seg");
   phantom::Settings ps;
-  ps.preset = "small";
+  ps.preset = phantom::Preset::small;
   const auto rendered = phantom::render(phantom::build_anatomy(ps));
   io::write(dir / "ct.nii.gz", rendered.ct);
   auto r = test::run_tool("lungplan-segment", "--ct " + (dir / "ct.nii.gz").string() + " --seed-point 140,140,0 --out " +
