@@ -379,16 +379,9 @@ class Builder {
   FloatVolume depth_;
 };
 
-}  // namespace
-
-Tree build_tree(const Mask& skeleton, const Mask& airways, const Settings& s, json& report) {
-  Builder b(skeleton, airways, s);
-  Graph gr = b.parse(report);
-  // Self loops carry no branch.
-  for (auto& e : gr.edges)
-    if (e.alive && e.a == e.b) e.alive = false;
-  b.merge_all(gr);
-  // Components: keep the largest (by centreline length); report the rest.
+// The largest connected component of the skeleton's graph (by centreline length, then nodes);
+// the others are dropped and reported.
+void keep_largest_component(Graph& gr, json& report) {
   std::vector<int> comp(gr.nodes.size(), -1);
   int ncomp = 0;
   for (int n = 0; n < int(gr.nodes.size()); ++n) {
@@ -428,42 +421,47 @@ Tree build_tree(const Mask& skeleton, const Mask& airways, const Settings& s, js
   if (ncomp > 1)
     report["warning"] = std::to_string(ncomp - 1) + " component(s) apart from the largest were left out (" +
                         std::to_string(int(dropped)) + " mm of centreline)";
-  int pruned = b.prune_spurs(gr);
-  // Cycles: keep the widest edges (a maximum spanning tree by mean radius); each edge left out
-  // closed a cycle and was its weakest.
+}
+
+// Cycles: keep the widest edges (a maximum spanning tree by mean radius); each edge left out
+// closed a cycle and was its weakest. Returns the spurs pruned after the cut.
+int break_cycles(Builder& b, Graph& gr, json& report) {
   json cycles = json::array();
-  {
-    std::vector<int> order;
-    for (int e = 0; e < int(gr.edges.size()); ++e)
-      if (gr.edges[std::size_t(e)].alive) order.push_back(e);
-    std::stable_sort(order.begin(), order.end(),
-                     [&](int x, int y) { return gr.edges[std::size_t(x)].radius > gr.edges[std::size_t(y)].radius; });
-    std::vector<int> parent(gr.nodes.size());
-    std::iota(parent.begin(), parent.end(), 0);
-    auto find = [&](int x) {
-      while (parent[std::size_t(x)] != x) x = parent[std::size_t(x)] = parent[std::size_t(parent[std::size_t(x)])];
-      return x;
-    };
-    for (int e : order) {
-      const int ra = find(gr.edges[std::size_t(e)].a), rb = find(gr.edges[std::size_t(e)].b);
-      if (ra != rb) {
-        parent[std::size_t(ra)] = rb;
-        continue;
-      }
-      GEdge& ed = gr.edges[std::size_t(e)];
-      const auto line = b.centreline(gr, ed);
-      cycles.push_back({{"at", lungplan::to_json(line[line.size() / 2])}, {"length_mm", ed.length}, {"radius_mm", ed.radius}});
-      ed.alive = false;
+  int pruned = 0;
+  std::vector<int> order;
+  for (int e = 0; e < int(gr.edges.size()); ++e)
+    if (gr.edges[std::size_t(e)].alive) order.push_back(e);
+  std::stable_sort(order.begin(), order.end(),
+                   [&](int x, int y) { return gr.edges[std::size_t(x)].radius > gr.edges[std::size_t(y)].radius; });
+  std::vector<int> parent(gr.nodes.size());
+  std::iota(parent.begin(), parent.end(), 0);
+  auto find = [&](int x) {
+    while (parent[std::size_t(x)] != x) x = parent[std::size_t(x)] = parent[std::size_t(parent[std::size_t(x)])];
+    return x;
+  };
+  for (int e : order) {
+    const int ra = find(gr.edges[std::size_t(e)].a), rb = find(gr.edges[std::size_t(e)].b);
+    if (ra != rb) {
+      parent[std::size_t(ra)] = rb;
+      continue;
     }
-    if (!cycles.empty()) {
-      b.merge_all(gr);
-      pruned += b.prune_spurs(gr);
-    }
+    GEdge& ed = gr.edges[std::size_t(e)];
+    const auto line = b.centreline(gr, ed);
+    cycles.push_back({{"at", lungplan::to_json(line[line.size() / 2])}, {"length_mm", ed.length}, {"radius_mm", ed.radius}});
+    ed.alive = false;
+  }
+  if (!cycles.empty()) {
+    b.merge_all(gr);
+    pruned += b.prune_spurs(gr);
   }
   report["cycles_broken"] = cycles;
-  // The root: the end point nearest the given point, or the top-most end point.
+  return pruned;
+}
+
+// The root: the end point nearest skeleton.root when given (in its frame), else the top-most end
+// point. `given` is set to the given point in LPS.
+int find_root(const Graph& gr, const Settings& s, std::optional<Vec3>& given) {
   int root = -1;
-  std::optional<Vec3> given;
   if (s.root) {
     given = Vec3((*s.root)[0], (*s.root)[1], (*s.root)[2]);
     *given = to_lps(*given, s.root_frame);
@@ -479,10 +477,15 @@ Tree build_tree(const Mask& skeleton, const Mask& airways, const Settings& s, js
     if (given ? (p - *given).norm() < (q - *given).norm() : p.z() > q.z()) root = n;
   }
   if (root < 0) throw_input("the airway skeleton has no end point to root the tree at (no tube-like part)");
-  // Where the trachea is cut by the volume's edge, its flat end thins to a fan of spokes and the
-  // top-most end is a spoke's tip: move the root to the fan's centre while the root's edge and
-  // its sibling leaves there are short next to the trachea's radius.
-  for (int guard = 0; guard < 8 && !given; ++guard) {
+  return root;
+}
+
+// Where the trachea is cut by the volume's edge, its flat end thins to a fan of spokes and the
+// top-most end is a spoke's tip: move the root to the fan's centre while the root's edge and its
+// sibling leaves there are short next to the trachea's radius. Returns the edges pruned.
+int recentre_root_on_cut_trachea(const Builder& b, Graph& gr, int& root) {
+  int pruned = 0;
+  for (int guard = 0; guard < 8; ++guard) {
     const auto es = gr.live_edges(root);
     if (es.size() != 1) break;
     const int j = gr.other(es[0], root);
@@ -506,11 +509,12 @@ Tree build_tree(const Mask& skeleton, const Mask& airways, const Settings& s, js
     pruned += int(leaves.size()) + 1;
     root = j;
   }
-  report["spurs_pruned"] = pruned;
-  report["junctions_split"] = s.split_junctions ? b.split_merged_junctions(gr, root) : 0;
-  report["root"] = {{"position", lungplan::to_json(gr.nodes[std::size_t(root)].pos)},
-                    {"chosen_as", given ? "the end point nearest skeleton.root" : "the top-most end point"}};
-  // Direct the edges away from the root, breadth first, with generations.
+  return pruned;
+}
+
+// The tree: edges directed away from the root, breadth first, with generations and each branch's
+// radius away from its junctions.
+Tree direct_edges(const Builder& b, const Graph& gr, int root) {
   Tree t;
   std::map<int, int> node_id;
   auto tree_node = [&](int n) {
@@ -552,9 +556,12 @@ Tree build_tree(const Mask& skeleton, const Mask& airways, const Settings& s, js
       queue.push_back({ed.b, te.id});
     }
   }
-  if (t.edges.empty()) throw_input("the airway skeleton has no branch (the mask has no tube-like part)");
-  // A spoke of the trachea's cut end may have been merged into the root edge: start the root edge
-  // where its radius first reaches most of its median.
+  return t;
+}
+
+// A spoke of the trachea's cut end may have been merged into the root edge: start the root edge
+// where its radius first reaches most of its median.
+void trim_root_edge(Tree& t, json& report) {
   for (auto& e : t.edges) {
     if (e.parent >= 0 || e.radius_profile.size() < 4) continue;
     std::size_t cut = 0;
@@ -565,17 +572,45 @@ Tree build_tree(const Mask& skeleton, const Mask& airways, const Settings& s, js
     t.nodes[std::size_t(e.start)].position = e.centreline.front();
     report["root"]["trimmed_to"] = lungplan::to_json(e.centreline.front());
   }
-  {
-    // A tube is longer than it is wide; a blob's skeleton is a stub inside it.
-    double length = 0, widest = 0;
-    for (const auto& e : t.edges) {
-      length += e.length_mm();
-      for (double r : e.radius_profile) widest = std::max(widest, r);
-    }
-    if (length < 2.0 * widest)
-      throw_input("the airway mask has no tube-like part: its skeleton is " + std::to_string(length) +
-                  " mm long inside a part " + std::to_string(2 * widest) + " mm wide");
+}
+
+// A tube is longer than it is wide; a blob's skeleton is a stub inside it.
+void require_tube_like(const Tree& t) {
+  double length = 0, widest = 0;
+  for (const auto& e : t.edges) {
+    length += e.length_mm();
+    for (double r : e.radius_profile) widest = std::max(widest, r);
   }
+  if (length < 2.0 * widest)
+    throw_input("the airway mask has no tube-like part: its skeleton is " + std::to_string(length) +
+                " mm long inside a part " + std::to_string(2 * widest) + " mm wide");
+}
+
+}  // namespace
+
+// Section III-B's tree from the skeleton: parse the voxels into a graph, keep the largest
+// component, break cycles, prune spurs, root it in the trachea and direct it.
+Tree build_tree(const Mask& skeleton, const Mask& airways, const Settings& s, json& report) {
+  Builder b(skeleton, airways, s);
+  Graph gr = b.parse(report);
+  // Self loops carry no branch.
+  for (auto& e : gr.edges)
+    if (e.alive && e.a == e.b) e.alive = false;
+  b.merge_all(gr);
+  keep_largest_component(gr, report);
+  int pruned = b.prune_spurs(gr);
+  pruned += break_cycles(b, gr, report);
+  std::optional<Vec3> given;
+  int root = find_root(gr, s, given);
+  if (!given) pruned += recentre_root_on_cut_trachea(b, gr, root);
+  report["spurs_pruned"] = pruned;
+  report["junctions_split"] = s.split_junctions ? b.split_merged_junctions(gr, root) : 0;
+  report["root"] = {{"position", lungplan::to_json(gr.nodes[std::size_t(root)].pos)},
+                    {"chosen_as", given ? "the end point nearest skeleton.root" : "the top-most end point"}};
+  Tree t = direct_edges(b, gr, root);
+  if (t.edges.empty()) throw_input("the airway skeleton has no branch (the mask has no tube-like part)");
+  trim_root_edge(t, report);
+  require_tube_like(t);
   int max_gen = 0;
   for (const auto& e : t.edges) max_gen = std::max(max_gen, e.generation);
   report["branches"] = t.edges.size();
