@@ -97,209 +97,275 @@ std::vector<std::size_t> shuffled(std::size_t n) {
 
 }  // namespace
 
-SweepResult sweep_tubes(const Environment& env, int region, CostKind kind, const Vec3& target, double angle_step_deg,
-                        const std::function<bool(const SweepCandidate&)>& found, const std::function<bool()>& stop) {
-  SweepResult r;
-  const auto& robot = env.robot();
-  const double r_min = robot.needle_min_radius_mm, l_needle = robot.needle_max_length_mm, l_tube = robot.tube_max_length_mm;
-  const double max_angle = robot.tube_max_angle_deg * M_PI / 180.0;
-  const std::vector<Vec3> cone = cone_directions(max_angle, std::max(0.1, angle_step_deg) * M_PI / 180.0);
-  const std::vector<bool> useful = useful_cylinders(env, target);
-  const auto& b = env.reach().b;
-  const double z = 0.5;
-  // Needles are checked at tube ends 2 mm apart along a tube: neighbouring ends give nearly the
-  // same needle.
-  constexpr int kCheckEvery = 4;
-  std::vector<Pose> needle;
-  // Checks a needle of one or more pieces from tube end `start`; true when `found` takes it.
-  // `blocked` counts what the blocked ones ran into. The first `traced` pieces have passed
-  // first_blocked already (the search over pieces traces each piece as it adds it).
-  const auto try_needle = [&](const Pose& start, const std::vector<Arc>& pieces, std::map<std::string, long>& blocked,
-                              int part, std::size_t traced = 0) {
-    for (std::size_t i = traced; i < pieces.size(); ++i) {
-      const Arc& piece = pieces[i];
-      if (piece.length <= 0) continue;
-      if (const double s = first_blocked(env, region, piece); s >= 0) {
-        ++blocked[obstacle_near(env, region, piece.point(s))];
-        return false;
-      }
-    }
-    double cost = 0;
-    for (const auto& piece : pieces) {
-      if (piece.length <= 0) continue;
-      const ArcCheck chk = check_arc(env, region, kind, piece, 0.0, piece.length);
-      if (!chk.free) {
-        ++blocked[obstacle_near(env, region, piece.point(std::min(piece.length, chk.free_to + 0.5)))];
-        return false;
-      }
-      cost += chk.cost;
-    }
-    SweepCandidate cand;
-    cand.tube = extend_tube(env, region, kind, start, z);
-    if (!cand.tube.ok) {
-      ++blocked["the tube's recheck"];
-      return false;
-    }
-    needle.clear();
-    for (const auto& piece : pieces)
-      if (piece.length > 0) append_arc(needle, piece);
-    needle.back().p = target;
-    cand.needle = needle;
-    cand.cost = cost + cand.tube.exterior_cost;
-    cand.part = part;
-    return found(cand);
-  };
-  // Tube ends within reach, 2 mm apart along each tube: where the needles of two arcs and the
-  // search over pieces start.
-  std::vector<Pose> two_arc_starts;
-  for (std::size_t ci = 0; ci < b.size(); ++ci) {
-    if (!useful[ci]) continue;
-    const auto& cyl = b[ci];
-    const Vec3 u = cyl.direction, e1 = perpendicular(u), e2 = u.cross(e1);
-    const int n = std::max(1, int(std::ceil(cyl.length)));
-    for (int q = 0; q <= n; ++q) {
-      if (stop()) return r;
-      const Vec3 tip = cyl.start + (cyl.length * q / n) * u;
-      ++r.tips;
-      const Vec3 to_target = target - tip;
-      if (to_target.norm() > l_needle + l_tube) continue;
-      for (const Vec3& c : cone) {
-        const Vec3 d = c.x() * e1 + c.y() * e2 + c.z() * u;
-        // No tube end along d comes within l_needle of the target, or the target lies behind.
-        const double along = std::clamp(to_target.dot(d), 0.0, l_tube);
-        if ((to_target - along * d).norm() > l_needle || to_target.dot(d) < 0) continue;
-        ++r.tubes;
-        bool out_of_airway = false;
-        int ends_on_tube = 0, reachable_on_tube = 0;
-        for (double s = z; s <= l_tube + 1e-9; s += z) {
-          const Vec3 p = tip + s * d;
-          if (env.in_airway(p)) {
-            if (out_of_airway) break;  // it would enter an airway again
-            continue;
-          }
-          out_of_airway = true;
-          if (!env.tube_free(p)) break;
-          if (env.tube_leaves_region(region, p - z * d, p)) {
-            // The lobe rule ends this tube; whether it would have reached the region later says
-            // what the rule cost.
-            if (ends_on_tube == 0 && reaches_region_later(env, region, tip, d, s, l_tube, z)) ++r.tubes_leaving_lung_first;
-            break;
-          }
-          if (env.region_at(p) != region || !env.needle_free(region, p)) continue;
-          ++r.tube_ends;
-          // The shortest needle with no obstacles at all (turning away and back when the target
-          // lies inside the turning circle) says whether the target is within reach from here.
-          const double bound = shortest_needle({p, d}, target, r_min);
-          r.shortest_needle_mm = std::min(r.shortest_needle_mm, bound);
-          if (bound > l_needle) continue;
-          ++r.within_reach;
-          if (reachable_on_tube++ % kCheckEvery == 0) two_arc_starts.push_back({p, d});
-          if (!turn_toward(p, d, target, r_min)) {
-            ++r.two_arcs_only;
-            continue;
-          }
-          if (ends_on_tube++ % kCheckEvery != 0) continue;
-          // The two one-piece needles: an arc tangent to the tube, or the turn then straight.
-          for (const auto& pieces : one_piece_needles({p, d}, target, r_min, l_needle)) {
-            ++r.needles_checked;
-            if (try_needle({p, d}, pieces, r.blocked_by, 1)) return r;
-          }
-        }
-      }
-    }
+namespace {
+
+// The sweep's three parts over one target, sharing the lattice's tube ends and the result.
+class Sweep {
+ public:
+  Sweep(const Environment& env, int region, CostKind kind, const Vec3& target, double angle_step_deg,
+        const std::function<bool(const SweepCandidate&)>& found, const std::function<bool()>& stop)
+      : env_(env), region_(region), kind_(kind), target_(target), found_(found), stop_(stop),
+        r_min_(env.robot().needle_min_radius_mm), l_needle_(env.robot().needle_max_length_mm),
+        l_tube_(env.robot().tube_max_length_mm),
+        cone_(cone_directions(env.robot().tube_max_angle_deg * M_PI / 180.0, std::max(0.1, angle_step_deg) * M_PI / 180.0)),
+        useful_(useful_cylinders(env, target)) {}
+
+  // Each part ends the sweep when it was stopped or a needle was taken; otherwise it says it
+  // finished, and the next part runs.
+  SweepResult run() {
+    if (one_piece_part()) return r_;
+    r_.complete = true;
+    if (two_arc_part()) return r_;
+    r_.two_arcs_complete = true;
+    if (lattice_part()) return r_;
+    r_.lattice_complete = !r_.lattice_capped;
+    return r_;
   }
-  r.complete = true;
-  // Needles of two arcs (two_arc_needles). Tube ends are taken in a fixed shuffled order, so that
-  // a stop part way leaves them sampled across the whole lattice rather than from the first
-  // cylinders only.
-  r.two_arc_starts = long(two_arc_starts.size());
-  for (const std::size_t i : shuffled(two_arc_starts.size())) {
-    if (stop()) return r;
-    ++r.two_arc_starts_tried;
-    for (const auto& pieces : two_arc_needles(two_arc_starts[i], target, r_min, l_needle)) {
-      ++r.two_arc_needles_checked;
-      if (try_needle(two_arc_starts[i], pieces, r.two_arc_blocked_by, 2)) return r;
-    }
-  }
-  r.two_arcs_complete = true;
-  // Needles of many pieces: a best-first search over pieces 5 mm long (straight, or of the minimum
-  // radius in sixteen planes round the tangent) from the same tube ends, ordered by the length so
-  // far plus the shortest needle from there to the target with no obstacles (a bound that never
-  // overestimates, so no needle within l_needle is pruned), each piece free of obstacles. From
-  // every pose it takes from the queue a needle is tried: its pieces, then a one-piece needle to
-  // the target. A pose in the same cell as one seen before (1 mm, and 0.09 in each component of
-  // its direction, about 5 degrees) is dropped, so the search ends when no new pose is within reach.
+
+ private:
+  // Tube ends are walked every z mm; needles are checked at tube ends 2 mm apart along a tube
+  // (every kCheckEvery-th): neighbouring ends give nearly the same needle.
+  static constexpr double kZ = 0.5;
+  static constexpr int kCheckEvery = 4;
+  // The search over pieces: pieces kPiece mm long, straight or of the minimum radius in kPlanes
+  // planes round the tangent; a pose in the same cell as one seen before (kCell mm, and kBin in
+  // each component of its direction, about 5 degrees) is dropped; at most kMaxStates poses (about
+  // 250 MB with the queue and the cells).
+  static constexpr double kPiece = 5.0, kCell = 1.0, kBin = 0.09;
+  static constexpr int kPlanes = 16;
+  static constexpr std::size_t kMaxStates = 2'000'000;
+
   struct State {
     Pose pose;
     double used = 0;
     int parent = -1;
     int plane = -1;  // of the piece from the parent's pose to this one (-1 straight)
   };
-  constexpr double kPiece = 5.0, kCell = 1.0, kBin = 0.09;
-  constexpr int kPlanes = 16;
-  constexpr std::size_t kMaxStates = 2'000'000;  // about 250 MB with the queue and the cells
-  const auto piece_from = [&](const Pose& from, int plane) {
+
+  // Checks a needle of one or more pieces from tube end `start`; true when `found` takes it.
+  // `blocked` counts what the blocked ones ran into. The first `traced` pieces have passed
+  // first_blocked already (the search over pieces traces each piece as it adds it).
+  bool try_needle(const Pose& start, const std::vector<Arc>& pieces, std::map<std::string, long>& blocked, int part,
+                  std::size_t traced = 0) {
+    for (std::size_t i = traced; i < pieces.size(); ++i) {
+      const Arc& piece = pieces[i];
+      if (piece.length <= 0) continue;
+      if (const double s = first_blocked(env_, region_, piece); s >= 0) {
+        ++blocked[obstacle_near(env_, region_, piece.point(s))];
+        return false;
+      }
+    }
+    double cost = 0;
+    for (const auto& piece : pieces) {
+      if (piece.length <= 0) continue;
+      const ArcCheck chk = check_arc(env_, region_, kind_, piece, 0.0, piece.length);
+      if (!chk.free) {
+        ++blocked[obstacle_near(env_, region_, piece.point(std::min(piece.length, chk.free_to + 0.5)))];
+        return false;
+      }
+      cost += chk.cost;
+    }
+    SweepCandidate cand;
+    cand.tube = extend_tube(env_, region_, kind_, start, kZ);
+    if (!cand.tube.ok) {
+      ++blocked["the tube's recheck"];
+      return false;
+    }
+    needle_.clear();
+    for (const auto& piece : pieces)
+      if (piece.length > 0) append_arc(needle_, piece);
+    needle_.back().p = target_;
+    cand.needle = needle_;
+    cand.cost = cost + cand.tube.exterior_cost;
+    cand.part = part;
+    return found_(cand);
+  }
+
+  // Part 1: every tube from every tip on B's useful axes (1 mm apart) in the cone of the piercing
+  // angle, walked outward; at its ends within reach, the two one-piece needles. The tube ends
+  // within reach are kept for parts 2 and 3.
+  bool one_piece_part() {
+    const auto& b = env_.reach().b;
+    for (std::size_t ci = 0; ci < b.size(); ++ci) {
+      if (!useful_[ci]) continue;
+      const auto& cyl = b[ci];
+      const Vec3 u = cyl.direction, e1 = perpendicular(u), e2 = u.cross(e1);
+      const int n = std::max(1, int(std::ceil(cyl.length)));
+      for (int q = 0; q <= n; ++q) {
+        if (stop_()) return true;
+        const Vec3 tip = cyl.start + (cyl.length * q / n) * u;
+        ++r_.tips;
+        const Vec3 to_target = target_ - tip;
+        if (to_target.norm() > l_needle_ + l_tube_) continue;
+        for (const Vec3& c : cone_) {
+          const Vec3 d = c.x() * e1 + c.y() * e2 + c.z() * u;
+          // No tube end along d comes within l_needle of the target, or the target lies behind.
+          const double along = std::clamp(to_target.dot(d), 0.0, l_tube_);
+          if ((to_target - along * d).norm() > l_needle_ || to_target.dot(d) < 0) continue;
+          ++r_.tubes;
+          if (walk_tube(tip, d)) return true;
+        }
+      }
+    }
+    return false;
+  }
+
+  // One tube of part 1, from `tip` along d; true when a needle from one of its ends was taken.
+  bool walk_tube(const Vec3& tip, const Vec3& d) {
+    bool out_of_airway = false;
+    int ends_on_tube = 0, reachable_on_tube = 0;
+    for (double s = kZ; s <= l_tube_ + 1e-9; s += kZ) {
+      const Vec3 p = tip + s * d;
+      if (env_.in_airway(p)) {
+        if (out_of_airway) break;  // it would enter an airway again
+        continue;
+      }
+      out_of_airway = true;
+      if (!env_.tube_free(p)) break;
+      if (env_.tube_leaves_region(region_, p - kZ * d, p)) {
+        // The lobe rule ends this tube; whether it would have reached the region later says what
+        // the rule cost.
+        if (ends_on_tube == 0 && reaches_region_later(env_, region_, tip, d, s, l_tube_, kZ)) ++r_.tubes_leaving_lung_first;
+        break;
+      }
+      if (env_.region_at(p) != region_ || !env_.needle_free(region_, p)) continue;
+      ++r_.tube_ends;
+      // The shortest needle with no obstacles at all (turning away and back when the target lies
+      // inside the turning circle) says whether the target is within reach from here.
+      const double bound = shortest_needle({p, d}, target_, r_min_);
+      r_.shortest_needle_mm = std::min(r_.shortest_needle_mm, bound);
+      if (bound > l_needle_) continue;
+      ++r_.within_reach;
+      if (reachable_on_tube++ % kCheckEvery == 0) two_arc_starts_.push_back({p, d});
+      if (!turn_toward(p, d, target_, r_min_)) {
+        ++r_.two_arcs_only;
+        continue;
+      }
+      if (ends_on_tube++ % kCheckEvery != 0) continue;
+      // The two one-piece needles: an arc tangent to the tube, or the turn then straight.
+      for (const auto& pieces : one_piece_needles({p, d}, target_, r_min_, l_needle_)) {
+        ++r_.needles_checked;
+        if (try_needle({p, d}, pieces, r_.blocked_by, 1)) return true;
+      }
+    }
+    return false;
+  }
+
+  // Part 2: needles of two arcs (two_arc_needles) from the kept tube ends, taken in a fixed
+  // shuffled order so that a stop part way leaves them sampled across the whole lattice rather
+  // than from the first cylinders only.
+  bool two_arc_part() {
+    r_.two_arc_starts = long(two_arc_starts_.size());
+    for (const std::size_t i : shuffled(two_arc_starts_.size())) {
+      if (stop_()) return true;
+      ++r_.two_arc_starts_tried;
+      for (const auto& pieces : two_arc_needles(two_arc_starts_[i], target_, r_min_, l_needle_)) {
+        ++r_.two_arc_needles_checked;
+        if (try_needle(two_arc_starts_[i], pieces, r_.two_arc_blocked_by, 2)) return true;
+      }
+    }
+    return false;
+  }
+
+  // Part 3: needles of many pieces, a best-first search over pieces from the same tube ends,
+  // ordered by the length so far plus the shortest needle from there to the target with no
+  // obstacles (a bound that never overestimates, so no needle within l_needle is pruned), each
+  // piece free of obstacles. From every pose taken from the queue a needle is tried: its pieces,
+  // then a one-piece needle to the target. The search ends when no new pose is within reach.
+  bool lattice_part() {
+    for (const Pose& start : two_arc_starts_) {
+      if (!seen_.insert(cell_key(start)).second) continue;
+      states_.push_back({start, 0.0, -1, -1});
+      open_.push({shortest_needle(start, target_, r_min_), int(states_.size()) - 1});
+    }
+    while (!open_.empty()) {
+      if (stop_()) return true;
+      const int at = open_.top().second;
+      open_.pop();
+      ++r_.lattice_states;
+      const State st = states_[std::size_t(at)];
+      if (st.parent >= 0 && try_chain(st, at)) return true;
+      if (states_.size() >= kMaxStates) {
+        r_.lattice_capped = true;
+        continue;
+      }
+      expand(st, at);
+    }
+    return false;
+  }
+
+  // The needle of state `at`'s chain of pieces, finished by a one-piece needle to the target.
+  bool try_chain(const State& st, int at) {
+    chain_.clear();
+    int root = at;  // the tube end the chain of pieces starts from
+    for (; states_[std::size_t(root)].parent >= 0; root = states_[std::size_t(root)].parent)
+      chain_.push_back(piece_from(states_[std::size_t(states_[std::size_t(root)].parent)].pose, states_[std::size_t(root)].plane));
+    std::reverse(chain_.begin(), chain_.end());
+    for (auto& rest : one_piece_needles(st.pose, target_, r_min_, l_needle_ - st.used)) {
+      rest.insert(rest.begin(), chain_.begin(), chain_.end());
+      ++r_.lattice_needles_checked;
+      if (try_needle(states_[std::size_t(root)].pose, rest, r_.lattice_blocked_by, 3, chain_.size())) return true;
+    }
+    return false;
+  }
+
+  // The free pieces from state `at` whose ends are new and still within reach, queued.
+  void expand(const State& st, int at) {
+    for (int k = -1; k < kPlanes; ++k) {
+      const Arc piece = piece_from(st.pose, k);
+      const Pose next{piece.point(kPiece), piece.tangent(kPiece)};
+      const double bound = st.used + kPiece + shortest_needle(next, target_, r_min_);
+      if (bound > l_needle_) continue;
+      if (!seen_.insert(cell_key(next)).second) continue;
+      if (first_blocked(env_, region_, piece) >= 0) continue;
+      states_.push_back({next, st.used + kPiece, at, k});
+      open_.push({bound, int(states_.size()) - 1});
+    }
+  }
+
+  Arc piece_from(const Pose& from, int plane) const {
     Arc piece;
     piece.start = from.p;
     piece.dir = from.t;
     piece.length = kPiece;
     if (plane >= 0) {
       const Vec3 away = perpendicular(from.t), side = from.t.cross(away);
-      piece.radius = r_min;
+      piece.radius = r_min_;
       piece.normal = std::cos(2 * M_PI * plane / kPlanes) * away + std::sin(2 * M_PI * plane / kPlanes) * side;
     }
     return piece;
-  };
-  std::vector<State> states;
-  using Entry = std::pair<double, int>;  // (bound, state)
-  std::priority_queue<Entry, std::vector<Entry>, std::greater<>> open;
-  std::unordered_set<std::uint64_t> seen;
-  const auto key = [](const Pose& q) {
+  }
+
+  static std::uint64_t cell_key(const Pose& q) {
     const auto c = [](double x, double unit) { return std::uint64_t(std::int64_t(std::floor(x / unit)) & 0xfff); };
     return c(q.p.x(), kCell) | c(q.p.y(), kCell) << 12 | c(q.p.z(), kCell) << 24 | c(q.t.x() + 1.0, kBin) << 36 |
            c(q.t.y() + 1.0, kBin) << 44 | c(q.t.z() + 1.0, kBin) << 52;
-  };
-  for (const Pose& start : two_arc_starts) {
-    if (!seen.insert(key(start)).second) continue;
-    states.push_back({start, 0.0, -1, -1});
-    open.push({shortest_needle(start, target, r_min), int(states.size()) - 1});
   }
-  std::vector<Arc> chain;
-  while (!open.empty()) {
-    if (stop()) return r;
-    const int at = open.top().second;
-    open.pop();
-    ++r.lattice_states;
-    const State st = states[std::size_t(at)];
-    if (st.parent >= 0) {
-      chain.clear();
-      int root = at;  // the tube end the chain of pieces starts from
-      for (; states[std::size_t(root)].parent >= 0; root = states[std::size_t(root)].parent)
-        chain.push_back(piece_from(states[std::size_t(states[std::size_t(root)].parent)].pose, states[std::size_t(root)].plane));
-      std::reverse(chain.begin(), chain.end());
-      for (auto& rest : one_piece_needles(st.pose, target, r_min, l_needle - st.used)) {
-        rest.insert(rest.begin(), chain.begin(), chain.end());
-        ++r.lattice_needles_checked;
-        if (try_needle(states[std::size_t(root)].pose, rest, r.lattice_blocked_by, 3, chain.size())) return r;
-      }
-    }
-    if (states.size() >= kMaxStates) {
-      r.lattice_capped = true;
-      continue;
-    }
-    for (int k = -1; k < kPlanes; ++k) {
-      const Arc piece = piece_from(st.pose, k);
-      const Pose next{piece.point(kPiece), piece.tangent(kPiece)};
-      const double bound = st.used + kPiece + shortest_needle(next, target, r_min);
-      if (bound > l_needle) continue;
-      if (!seen.insert(key(next)).second) continue;
-      if (first_blocked(env, region, piece) >= 0) continue;
-      states.push_back({next, st.used + kPiece, at, k});
-      open.push({bound, int(states.size()) - 1});
-    }
-  }
-  r.lattice_complete = !r.lattice_capped;
-  return r;
+
+  const Environment& env_;
+  int region_;
+  CostKind kind_;
+  Vec3 target_;
+  const std::function<bool(const SweepCandidate&)>& found_;
+  const std::function<bool()>& stop_;
+  double r_min_, l_needle_, l_tube_;
+  std::vector<Vec3> cone_;
+  std::vector<bool> useful_;
+  SweepResult r_;
+  std::vector<Pose> needle_;           // try_needle's scratch
+  std::vector<Pose> two_arc_starts_;   // tube ends within reach, 2 mm apart along each tube
+  std::vector<State> states_;          // the search over pieces
+  using Entry = std::pair<double, int>;  // (bound, state)
+  std::priority_queue<Entry, std::vector<Entry>, std::greater<>> open_;
+  std::unordered_set<std::uint64_t> seen_;
+  std::vector<Arc> chain_;
+};
+
+}  // namespace
+
+SweepResult sweep_tubes(const Environment& env, int region, CostKind kind, const Vec3& target, double angle_step_deg,
+                        const std::function<bool(const SweepCandidate&)>& found, const std::function<bool()>& stop) {
+  return Sweep(env, region, kind, target, angle_step_deg, found, stop).run();
 }
 
 std::string SweepResult::explain(const Environment& env) const {
