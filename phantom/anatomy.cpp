@@ -302,99 +302,121 @@ struct Central {
   Vec3 top{0, -8, 200}, carina{0, 2, 40}, right1{-20, 4, 22}, right2{-26, 6, 2}, left{32, 8, 8};
 };
 
-}  // namespace
-
-Anatomy build_anatomy(const Settings& settings) {
-  Anatomy an;
-  an.settings = settings;
-  an.grid = preset_grid(settings.preset);
-  an.min_airway_diameter = settings.min_airway_diameter_mm > 0 ? settings.min_airway_diameter_mm
-                                                               : 3.0 * an.grid.spacing.minCoeff();
-  set_shapes(an);
-  std::mt19937_64 rng(std::uint64_t(settings.seed) * 0x9E3779B97F4A7C15ull + 12345);
-  std::uniform_real_distribution<double> uni(-1.0, 1.0);
-
-  // The seed perturbs the lung shapes and fissures a little, and (through the region points'
-  // jitter) every split of the trees.
-  auto jitter = [&](double amount) { return amount * uni(rng); };
-  an.right.ax += jitter(3), an.right.ay += jitter(4), an.right.z_apex += jitter(4), an.right.dome += jitter(4);
-  an.left.ax += jitter(3), an.left.ay += jitter(4), an.left.z_apex += jitter(4), an.left.dome += jitter(4);
-  an.right_oblique.normal = (an.right_oblique.normal + Vec3(0, jitter(0.06), jitter(0.06))).normalized();
-  an.left_oblique.normal = (an.left_oblique.normal + Vec3(0, jitter(0.06), jitter(0.06))).normalized();
-
-  const double step = 2.0, margin = 2.0;
-  std::vector<Points> lobe_pts(6);
-  double lung_volume = 0;
-  for (int l = kRUL; l <= kLLL; ++l) {
-    lobe_pts[std::size_t(l)] = lobe_points(an, l, step, margin);
-    // Jitter the sample points so that each seed splits its regions differently.
-    for (auto& p : lobe_pts[std::size_t(l)]) p += Vec3(jitter(0.9), jitter(0.9), jitter(0.9));
-    lung_volume += double(lobe_pts[std::size_t(l)].size());
+// The phantom's anatomy built step by step. The steps run in a fixed order and draw from one
+// generator, so a seed gives one anatomy.
+class AnatomyBuilder {
+ public:
+  explicit AnatomyBuilder(const Settings& settings)
+      : settings(settings), rng(std::uint64_t(settings.seed) * 0x9E3779B97F4A7C15ull + 12345), uni(-1.0, 1.0) {
+    an.settings = settings;
+    an.grid = preset_grid(settings.preset);
+    an.min_airway_diameter = settings.min_airway_diameter_mm > 0 ? settings.min_airway_diameter_mm
+                                                                 : 3.0 * an.grid.spacing.minCoeff();
+    set_shapes(an);
   }
-  for (int l = kRUL; l <= kLLL; ++l)
-    if (lobe_pts[std::size_t(l)].size() < 100) throw_internal(std::string("phantom lobe ") + lobe_name(l) + " is empty");
-  auto vol = [&](std::initializer_list<int> lobes) {
+
+  Anatomy build() {
+    perturb_shapes();
+    sample_lobes();
+    grow_bronchi();
+    airway_segments();
+    count_branches();
+    index_airways();
+    place_arteries();
+    grow_and_place_veins();
+    connect_great_vessels();
+    place_nodules();
+    place_ribs();
+    return std::move(an);
+  }
+
+ private:
+  double jitter(double amount) { return amount * uni(rng); }
+  double vol(std::initializer_list<int> lobes) const {
     double v = 0;
     for (int l : lobes) v += double(lobe_pts[std::size_t(l)].size());
     return v;
-  };
+  }
 
-  // --- Bronchial tree: the central airways are fixed, each lobe is filled by Kitaoka growth.
-  std::vector<VNode> nodes;
-  const Central c;
-  const double d_trachea = 18.0;
-  auto add = [&](Vec3 pos, int parent, double diameter, int lobe) {
-    VNode n;
-    n.pos = pos, n.parent = parent, n.diameter = diameter, n.lobe = lobe, n.airway = true;
-    n.generation = parent < 0 ? -1 : nodes[std::size_t(parent)].generation + 1;
-    const Vec3 d = parent < 0 ? Vec3::UnitZ() : (pos - nodes[std::size_t(parent)].pos).normalized();
-    n.normal = Grower::perpendicular(d);
-    nodes.push_back(n);
-    return int(nodes.size()) - 1;
-  };
-  const double v_right = vol({kRUL, kRML, kRLL}), v_left = vol({kLUL, kLLL});
-  const int n_top = add(c.top, -1, d_trachea, kNoLobe);
-  const int n_carina = add(c.carina, n_top, d_trachea, kNoLobe);
-  nodes[std::size_t(n_carina)].normal = Vec3::UnitY();  // the carina's branching plane is coronal
-  const int n_right1 = add(c.right1, n_carina, d_trachea * std::pow(v_right / lung_volume, 1 / 2.8), kNoLobe);
-  const int n_left = add(c.left, n_carina, d_trachea * std::pow(v_left / lung_volume, 1 / 2.8), kNoLobe);
-  const int n_right2 = add(c.right2, n_right1,
-                           nodes[std::size_t(n_right1)].diameter * std::pow(vol({kRML, kRLL}) / v_right, 1 / 2.8), kNoLobe);
-  Grower grower{an, nodes, step * step * step, an.min_airway_diameter, 0.5, true};
-  struct LobeRoot { int parent; int lobe; double parent_volume; };
-  const LobeRoot roots[] = {{n_right1, kRUL, v_right}, {n_right2, kRML, vol({kRML, kRLL})},
-                            {n_right2, kRLL, vol({kRML, kRLL})}, {n_left, kLUL, v_left}, {n_left, kLLL, v_left}};
-  for (const auto& r : roots) {
-    const Points& pts = lobe_pts[std::size_t(r.lobe)];
-    const Vec3 parent_dir = (nodes[std::size_t(r.parent)].pos - nodes[std::size_t(nodes[std::size_t(r.parent)].parent)].pos).normalized();
-    // The lobar bronchus: from the hilum toward the lobe's centroid.
-    nodes[std::size_t(r.parent)].lobe = r.lobe;  // so that add_child checks against this lobe
-    const int child = grower.add_child(r.parent, pts, double(pts.size()) / r.parent_volume, parent_dir);
-    nodes[std::size_t(r.parent)].lobe = kNoLobe;
-    if (child < 0) throw_internal(std::string("phantom: no lobar bronchus fits lobe ") + lobe_name(r.lobe));
-    grower.split(child, pts);
+  // The seed perturbs the lung shapes and fissures a little, and (through the region points'
+  // jitter) every split of the trees.
+  void perturb_shapes() {
+    an.right.ax += jitter(3), an.right.ay += jitter(4), an.right.z_apex += jitter(4), an.right.dome += jitter(4);
+    an.left.ax += jitter(3), an.left.ay += jitter(4), an.left.z_apex += jitter(4), an.left.dome += jitter(4);
+    an.right_oblique.normal = (an.right_oblique.normal + Vec3(0, jitter(0.06), jitter(0.06))).normalized();
+    an.left_oblique.normal = (an.left_oblique.normal + Vec3(0, jitter(0.06), jitter(0.06))).normalized();
+  }
+
+  // Each lobe's sample points (2 mm apart, jittered): the space the trees fill.
+  void sample_lobes() {
+    for (int l = kRUL; l <= kLLL; ++l) {
+      lobe_pts[std::size_t(l)] = lobe_points(an, l, step, margin);
+      // Jitter the sample points so that each seed splits its regions differently.
+      for (auto& p : lobe_pts[std::size_t(l)]) p += Vec3(jitter(0.9), jitter(0.9), jitter(0.9));
+      lung_volume += double(lobe_pts[std::size_t(l)].size());
+    }
+    for (int l = kRUL; l <= kLLL; ++l)
+      if (lobe_pts[std::size_t(l)].size() < 100) throw_internal(std::string("phantom lobe ") + lobe_name(l) + " is empty");
+  }
+
+  // Bronchial tree: the central airways are fixed, each lobe is filled by Kitaoka growth.
+  void grow_bronchi() {
+    auto add = [&](Vec3 pos, int parent, double diameter, int lobe) {
+      VNode n;
+      n.pos = pos, n.parent = parent, n.diameter = diameter, n.lobe = lobe, n.airway = true;
+      n.generation = parent < 0 ? -1 : nodes[std::size_t(parent)].generation + 1;
+      const Vec3 d = parent < 0 ? Vec3::UnitZ() : (pos - nodes[std::size_t(parent)].pos).normalized();
+      n.normal = Grower::perpendicular(d);
+      nodes.push_back(n);
+      return int(nodes.size()) - 1;
+    };
+    const double v_right = vol({kRUL, kRML, kRLL}), v_left = vol({kLUL, kLLL});
+    const int n_top = add(c.top, -1, d_trachea, kNoLobe);
+    const int n_carina = add(c.carina, n_top, d_trachea, kNoLobe);
+    nodes[std::size_t(n_carina)].normal = Vec3::UnitY();  // the carina's branching plane is coronal
+    const int n_right1 = add(c.right1, n_carina, d_trachea * std::pow(v_right / lung_volume, 1 / 2.8), kNoLobe);
+    const int n_left = add(c.left, n_carina, d_trachea * std::pow(v_left / lung_volume, 1 / 2.8), kNoLobe);
+    const int n_right2 = add(c.right2, n_right1,
+                             nodes[std::size_t(n_right1)].diameter * std::pow(vol({kRML, kRLL}) / v_right, 1 / 2.8), kNoLobe);
+    Grower grower{an, nodes, step * step * step, an.min_airway_diameter, 0.5, true};
+    struct LobeRoot { int parent; int lobe; double parent_volume; };
+    const LobeRoot roots[] = {{n_right1, kRUL, v_right}, {n_right2, kRML, vol({kRML, kRLL})},
+                              {n_right2, kRLL, vol({kRML, kRLL})}, {n_left, kLUL, v_left}, {n_left, kLLL, v_left}};
+    for (const auto& r : roots) {
+      const Points& pts = lobe_pts[std::size_t(r.lobe)];
+      const Vec3 parent_dir = (nodes[std::size_t(r.parent)].pos - nodes[std::size_t(nodes[std::size_t(r.parent)].parent)].pos).normalized();
+      // The lobar bronchus: from the hilum toward the lobe's centroid.
+      nodes[std::size_t(r.parent)].lobe = r.lobe;  // so that add_child checks against this lobe
+      const int child = grower.add_child(r.parent, pts, double(pts.size()) / r.parent_volume, parent_dir);
+      nodes[std::size_t(r.parent)].lobe = kNoLobe;
+      if (child < 0) throw_internal(std::string("phantom: no lobar bronchus fits lobe ") + lobe_name(r.lobe));
+      grower.split(child, pts);
+    }
   }
 
   // Airway segments (generation 0 = trachea).
-  std::vector<int> airway_of(nodes.size(), -1);
-  for (std::size_t i = 1; i < nodes.size(); ++i) {
-    const VNode& n = nodes[i];
-    if (!n.airway) continue;
-    Segment s;
-    s.id = int(an.airways.size());
-    s.parent = airway_of[std::size_t(n.parent)];
-    s.generation = n.generation;
-    s.lobe = n.lobe;
-    s.a = nodes[std::size_t(n.parent)].pos;
-    s.b = n.pos;
-    s.radius = 0.5 * n.diameter;
-    s.wall = 0.1 * n.diameter + 0.3;
-    airway_of[i] = s.id;
-    an.airways.push_back(s);
+  void airway_segments() {
+    std::vector<int> airway_of(nodes.size(), -1);
+    for (std::size_t i = 1; i < nodes.size(); ++i) {
+      const VNode& n = nodes[i];
+      if (!n.airway) continue;
+      Segment s;
+      s.id = int(an.airways.size());
+      s.parent = airway_of[std::size_t(n.parent)];
+      s.generation = n.generation;
+      s.lobe = n.lobe;
+      s.a = nodes[std::size_t(n.parent)].pos;
+      s.b = n.pos;
+      s.radius = 0.5 * n.diameter;
+      s.wall = 0.1 * n.diameter + 0.3;
+      airway_of[i] = s.id;
+      an.airways.push_back(s);
+    }
   }
-  // Branches and generations as the lumen shows them: an airway with a single airway child
-  // (its sibling carried on as a vessel only) continues in that child without a bifurcation.
-  {
+
+  // Branches and generations as the lumen shows them: an airway with a single airway child (its
+  // sibling carried on as a vessel only) continues in that child without a bifurcation.
+  void count_branches() {
     std::vector<int> kids(an.airways.size(), 0), gen(an.airways.size(), 0);
     for (const auto& s : an.airways)
       if (s.parent >= 0) kids[std::size_t(s.parent)]++;
@@ -406,170 +428,196 @@ Anatomy build_anatomy(const Settings& settings) {
     }
   }
 
-  TubeIndex airway_index;
-  for (Segment s : an.airways) {
-    s.radius += s.wall;
-    airway_index.add(s);
-  }
-  const double gap = 0.5;
-
-  // --- Arteries: beside each bronchus, then on alone toward the periphery.
-  std::vector<Vec3> artery_node(nodes.size());
-  std::vector<int> artery_of(nodes.size(), -1);
-  std::vector<char> artery_dead(nodes.size(), 0);
-  TubeIndex vessel_index;
-  auto artery_radius = [](const VNode& n) { return 0.45 * n.diameter; };
-  for (std::size_t i = 1; i < nodes.size(); ++i) {
-    const VNode& n = nodes[i];
-    const VNode& p = nodes[std::size_t(n.parent)];
-    if (n.lobe == kNoLobe) continue;  // central airways: the great vessels take their place
-    if (p.lobe != kNoLobe && (artery_dead[std::size_t(n.parent)] || artery_of[std::size_t(n.parent)] < 0)) {
-      artery_dead[i] = 1;
-      continue;
+  // The airways with their walls, for the vessels and nodules to keep clear of.
+  void index_airways() {
+    for (Segment s : an.airways) {
+      s.radius += s.wall;
+      airway_index.add(s);
     }
-    const double r = artery_radius(n);
-    const Vec3 dir = (n.pos - p.pos).normalized();
-    const Vec3 side = dir.cross(n.normal).normalized();
-    const double offset = n.airway ? 0.5 * n.diameter + (0.1 * n.diameter + 0.3) + r + gap + 0.3 : 0.0;
-    bool placed = false;
-    for (int t = 0; t < 12 && !placed; ++t) {
-      const Vec3 off = n.airway ? Vec3(Eigen::AngleAxisd(t * M_PI / 6.0, dir) * side * offset)
-                                : Vec3(Eigen::AngleAxisd(t * M_PI / 3.0, dir) * side * (t == 0 ? 0.0 : 0.5 * t * r));
-      const Vec3 b = n.pos + off;
-      // The lobar artery starts beside the lobar bronchus, at the hilum.
-      const Vec3 a = p.lobe == kNoLobe ? Vec3(p.pos + Eigen::AngleAxisd(t * M_PI / 6.0, dir) * side * offset)
-                                       : artery_node[std::size_t(n.parent)];
-      if (an.lobe_of(b) != n.lobe && p.lobe != kNoLobe) continue;
-      if (airway_index.collides(a, b, r, gap)) continue;
-      artery_node[i] = b;
-      Segment s;
-      s.id = int(an.arteries.size());
-      s.parent = p.lobe == kNoLobe ? -1 : artery_of[std::size_t(n.parent)];
-      s.generation = n.generation;
-      s.lobe = n.lobe;
-      s.a = a, s.b = b, s.radius = r;
-      artery_of[i] = s.id;
-      an.arteries.push_back(s);
-      vessel_index.add(s);
-      placed = true;
-    }
-    if (!placed) artery_dead[i] = 1, ++an.stats.pruned_vessel_segments;
   }
 
-  // --- Veins: their own space-filling trees, from an ostium near each hilum.
-  std::vector<VNode> vnodes;
-  Grower vgrower{an, vnodes, step * step * step, 1e9, 0.5, false};
-  const Vec3 ostium_offset[] = {{0, 0, 0}, {-6, -16, -8}, {-4, -18, -6}, {-6, 6, -14}, {6, -16, -8}, {4, 6, -14}};
-  for (int l = kRUL; l <= kLLL; ++l) {
-    const Points& pts = lobe_pts[std::size_t(l)];
-    const Vec3 ostium = (l == kRUL ? c.right1 : l <= kRLL ? c.right2 : c.left) + ostium_offset[l];
-    // The lobe's vein starts at the lobe's point nearest its ostium and heads for the centroid.
-    Vec3 start = pts.front();
-    for (const auto& q : pts)
-      if ((q - ostium).squaredNorm() < (start - ostium).squaredNorm()) start = q;
-    const Vec3 to_c = (centroid(pts) - start).normalized();
-    VNode root;
-    root.pos = start;
-    root.lobe = l;
-    root.diameter = 0.9 * d_trachea * std::pow(double(pts.size()) / lung_volume, 1 / 2.8);
-    root.generation = 1;
-    root.normal = Grower::perpendicular(to_c);
-    vnodes.push_back(root);
-    const int child = vgrower.add_child(int(vnodes.size()) - 1, pts, 1.0, to_c);
-    if (child >= 0) vgrower.split(child, pts);
-  }
-  std::vector<int> vein_of(vnodes.size(), -1);
-  std::vector<char> vein_dead(vnodes.size(), 0);
-  for (std::size_t i = 0; i < vnodes.size(); ++i) {
-    const VNode& n = vnodes[i];
-    if (n.parent < 0) continue;
-    const VNode& p = vnodes[std::size_t(n.parent)];
-    const bool root_edge = p.parent < 0;
-    if (!root_edge && (vein_dead[std::size_t(n.parent)] || vein_of[std::size_t(n.parent)] < 0)) {
-      vein_dead[i] = 1;
-      continue;
-    }
-    const double r = 0.45 * n.diameter;
-    const Vec3 a = root_edge ? p.pos : an.veins[std::size_t(vein_of[std::size_t(n.parent)])].b;
-    const Vec3 dir = (n.pos - a).normalized();
-    const Vec3 side = Grower::perpendicular(dir);
-    bool placed = false;
-    for (int t = 0; t < 7 && !placed; ++t) {
-      const Vec3 shift = t == 0 ? Vec3(Vec3::Zero()) : Vec3(Eigen::AngleAxisd(t * M_PI / 3.0, dir) * side * (0.8 * r + 0.6 * t));
-      const Vec3 b = n.pos + shift;
-      if (!root_edge && an.lobe_of(b) != n.lobe) continue;
-      if (airway_index.collides(a, b, r, gap) || vessel_index.collides(a, b, r, 0.2)) continue;
-      Segment s;
-      s.id = int(an.veins.size());
-      s.parent = root_edge ? -1 : vein_of[std::size_t(n.parent)];
-      s.generation = n.generation;
-      s.lobe = n.lobe;
-      s.a = a, s.b = b, s.radius = r;
-      vein_of[i] = s.id;
-      an.veins.push_back(s);
-      placed = true;
-    }
-    if (!placed) vein_dead[i] = 1, ++an.stats.pruned_vessel_segments;
-  }
-  for (const auto& v : an.veins) vessel_index.add(v);
-  an.stats.artery_segments = int(an.arteries.size());
-  an.stats.vein_segments = int(an.veins.size());
-
-  // --- Connections from the great vessels to each lobe's vessel roots, where they fit.
-  const Vec3 rpa_end(-16, -18, 10), lpa_end(30, -2, 35), atrium(12, -10, -45);
-  auto connect = [&](const Vec3& from, const Vec3& to, double r) {
-    if (airway_index.collides(from, to, r, gap)) return;
-    Segment s;
-    s.id = int(an.central_vessels.size());
-    s.generation = -2;
-    s.a = from, s.b = to, s.radius = r;
-    an.central_vessels.push_back(s);
-  };
-  for (const auto& s : an.arteries)
-    if (s.parent < 0) connect(s.lobe <= kRLL ? rpa_end : lpa_end, s.a, s.radius);
-  for (const auto& s : an.veins)
-    if (s.parent < 0) connect(atrium, s.a, s.radius);
-
-  // --- Nodules: soft-tissue lesions in the lobes, clear of airways and vessels.
-  std::uniform_int_distribution<int> pick_lobe(kRUL, kLLL);
-  std::uniform_real_distribution<double> unit(0.0, 1.0);
-  int attempts = 0;
-  while (int(an.nodules.size()) < settings.nodules && attempts++ < 20000) {
-    const int l = pick_lobe(rng);
-    const Points& pts = lobe_pts[std::size_t(l)];
-    const Vec3 p = pts[std::size_t(unit(rng) * double(pts.size() - 1))];
-    const double radius = 2.5 + 7.5 * unit(rng);
-    bool ok = true;
-    for (int d = 0; d < 3 && ok; ++d)
-      for (double sg : {-1.0, 1.0}) {
-        Vec3 q = p;
-        q[d] += sg * (radius + 3.0);
-        if (an.lobe_of(q) != l) { ok = false; break; }
+  // Arteries: beside each bronchus, then on alone toward the periphery.
+  void place_arteries() {
+    std::vector<Vec3> artery_node(nodes.size());
+    std::vector<int> artery_of(nodes.size(), -1);
+    std::vector<char> artery_dead(nodes.size(), 0);
+    auto artery_radius = [](const VNode& n) { return 0.45 * n.diameter; };
+    for (std::size_t i = 1; i < nodes.size(); ++i) {
+      const VNode& n = nodes[i];
+      const VNode& p = nodes[std::size_t(n.parent)];
+      if (n.lobe == kNoLobe) continue;  // central airways: the great vessels take their place
+      if (p.lobe != kNoLobe && (artery_dead[std::size_t(n.parent)] || artery_of[std::size_t(n.parent)] < 0)) {
+        artery_dead[i] = 1;
+        continue;
       }
-    // Lobulation reaches 1.24 times the radius (render.cpp); keep that clear of airways and vessels.
-    const double reach = 1.25 * radius;
-    if (!ok || airway_index.collides(p, p, reach, 2.0) || vessel_index.collides(p, p, reach, 1.5)) continue;
-    for (const auto& other : an.nodules)
-      if ((other.centre - p).norm() < other.radius + radius + 10) ok = false;
-    if (!ok) continue;
-    Nodule nod;
-    nod.id = "nodule" + std::to_string(an.nodules.size() + 1);
-    nod.centre = p, nod.radius = radius, nod.lobe = l, nod.shape_seed = rng();
-    an.nodules.push_back(nod);
+      const double r = artery_radius(n);
+      const Vec3 dir = (n.pos - p.pos).normalized();
+      const Vec3 side = dir.cross(n.normal).normalized();
+      const double offset = n.airway ? 0.5 * n.diameter + (0.1 * n.diameter + 0.3) + r + gap + 0.3 : 0.0;
+      bool placed = false;
+      for (int t = 0; t < 12 && !placed; ++t) {
+        const Vec3 off = n.airway ? Vec3(Eigen::AngleAxisd(t * M_PI / 6.0, dir) * side * offset)
+                                  : Vec3(Eigen::AngleAxisd(t * M_PI / 3.0, dir) * side * (t == 0 ? 0.0 : 0.5 * t * r));
+        const Vec3 b = n.pos + off;
+        // The lobar artery starts beside the lobar bronchus, at the hilum.
+        const Vec3 a = p.lobe == kNoLobe ? Vec3(p.pos + Eigen::AngleAxisd(t * M_PI / 6.0, dir) * side * offset)
+                                         : artery_node[std::size_t(n.parent)];
+        if (an.lobe_of(b) != n.lobe && p.lobe != kNoLobe) continue;
+        if (airway_index.collides(a, b, r, gap)) continue;
+        artery_node[i] = b;
+        Segment s;
+        s.id = int(an.arteries.size());
+        s.parent = p.lobe == kNoLobe ? -1 : artery_of[std::size_t(n.parent)];
+        s.generation = n.generation;
+        s.lobe = n.lobe;
+        s.a = a, s.b = b, s.radius = r;
+        artery_of[i] = s.id;
+        an.arteries.push_back(s);
+        vessel_index.add(s);
+        placed = true;
+      }
+      if (!placed) artery_dead[i] = 1, ++an.stats.pruned_vessel_segments;
+    }
   }
 
-  // --- Ribs: eleven pairs curving from the spine round to the front, descending.
-  for (int side : {-1, 1})
-    for (int n = 0; n < 11; ++n) {
-      std::vector<Vec3> rib;
-      const double z0 = 92 - 17.0 * n;
-      for (int s = 0; s <= 24; ++s) {
-        const double th = (0.08 + 0.72 * s / 24.0) * M_PI;
-        rib.emplace_back(side * 128.0 * std::sin(th), 5 + 92.0 * std::cos(th), z0 - 40.0 * (th / M_PI) * (th / M_PI));
-      }
-      an.ribs.push_back(std::move(rib));
+  // Veins: their own space-filling trees, from an ostium near each hilum.
+  void grow_and_place_veins() {
+    std::vector<VNode> vnodes;
+    Grower vgrower{an, vnodes, step * step * step, 1e9, 0.5, false};
+    const Vec3 ostium_offset[] = {{0, 0, 0}, {-6, -16, -8}, {-4, -18, -6}, {-6, 6, -14}, {6, -16, -8}, {4, 6, -14}};
+    for (int l = kRUL; l <= kLLL; ++l) {
+      const Points& pts = lobe_pts[std::size_t(l)];
+      const Vec3 ostium = (l == kRUL ? c.right1 : l <= kRLL ? c.right2 : c.left) + ostium_offset[l];
+      // The lobe's vein starts at the lobe's point nearest its ostium and heads for the centroid.
+      Vec3 start = pts.front();
+      for (const auto& q : pts)
+        if ((q - ostium).squaredNorm() < (start - ostium).squaredNorm()) start = q;
+      const Vec3 to_c = (centroid(pts) - start).normalized();
+      VNode root;
+      root.pos = start;
+      root.lobe = l;
+      root.diameter = 0.9 * d_trachea * std::pow(double(pts.size()) / lung_volume, 1 / 2.8);
+      root.generation = 1;
+      root.normal = Grower::perpendicular(to_c);
+      vnodes.push_back(root);
+      const int child = vgrower.add_child(int(vnodes.size()) - 1, pts, 1.0, to_c);
+      if (child >= 0) vgrower.split(child, pts);
     }
-  return an;
-}
+    std::vector<int> vein_of(vnodes.size(), -1);
+    std::vector<char> vein_dead(vnodes.size(), 0);
+    for (std::size_t i = 0; i < vnodes.size(); ++i) {
+      const VNode& n = vnodes[i];
+      if (n.parent < 0) continue;
+      const VNode& p = vnodes[std::size_t(n.parent)];
+      const bool root_edge = p.parent < 0;
+      if (!root_edge && (vein_dead[std::size_t(n.parent)] || vein_of[std::size_t(n.parent)] < 0)) {
+        vein_dead[i] = 1;
+        continue;
+      }
+      const double r = 0.45 * n.diameter;
+      const Vec3 a = root_edge ? p.pos : an.veins[std::size_t(vein_of[std::size_t(n.parent)])].b;
+      const Vec3 dir = (n.pos - a).normalized();
+      const Vec3 side = Grower::perpendicular(dir);
+      bool placed = false;
+      for (int t = 0; t < 7 && !placed; ++t) {
+        const Vec3 shift = t == 0 ? Vec3(Vec3::Zero()) : Vec3(Eigen::AngleAxisd(t * M_PI / 3.0, dir) * side * (0.8 * r + 0.6 * t));
+        const Vec3 b = n.pos + shift;
+        if (!root_edge && an.lobe_of(b) != n.lobe) continue;
+        if (airway_index.collides(a, b, r, gap) || vessel_index.collides(a, b, r, 0.2)) continue;
+        Segment s;
+        s.id = int(an.veins.size());
+        s.parent = root_edge ? -1 : vein_of[std::size_t(n.parent)];
+        s.generation = n.generation;
+        s.lobe = n.lobe;
+        s.a = a, s.b = b, s.radius = r;
+        vein_of[i] = s.id;
+        an.veins.push_back(s);
+        placed = true;
+      }
+      if (!placed) vein_dead[i] = 1, ++an.stats.pruned_vessel_segments;
+    }
+    for (const auto& v : an.veins) vessel_index.add(v);
+    an.stats.artery_segments = int(an.arteries.size());
+    an.stats.vein_segments = int(an.veins.size());
+  }
+
+  // Connections from the great vessels to each lobe's vessel roots, where they fit.
+  void connect_great_vessels() {
+    const Vec3 rpa_end(-16, -18, 10), lpa_end(30, -2, 35), atrium(12, -10, -45);
+    auto connect = [&](const Vec3& from, const Vec3& to, double r) {
+      if (airway_index.collides(from, to, r, gap)) return;
+      Segment s;
+      s.id = int(an.central_vessels.size());
+      s.generation = -2;
+      s.a = from, s.b = to, s.radius = r;
+      an.central_vessels.push_back(s);
+    };
+    for (const auto& s : an.arteries)
+      if (s.parent < 0) connect(s.lobe <= kRLL ? rpa_end : lpa_end, s.a, s.radius);
+    for (const auto& s : an.veins)
+      if (s.parent < 0) connect(atrium, s.a, s.radius);
+  }
+
+  // Nodules: soft-tissue lesions in the lobes, clear of airways and vessels.
+  void place_nodules() {
+    std::uniform_int_distribution<int> pick_lobe(kRUL, kLLL);
+    std::uniform_real_distribution<double> unit(0.0, 1.0);
+    int attempts = 0;
+    while (int(an.nodules.size()) < settings.nodules && attempts++ < 20000) {
+      const int l = pick_lobe(rng);
+      const Points& pts = lobe_pts[std::size_t(l)];
+      const Vec3 p = pts[std::size_t(unit(rng) * double(pts.size() - 1))];
+      const double radius = 2.5 + 7.5 * unit(rng);
+      bool ok = true;
+      for (int d = 0; d < 3 && ok; ++d)
+        for (double sg : {-1.0, 1.0}) {
+          Vec3 q = p;
+          q[d] += sg * (radius + 3.0);
+          if (an.lobe_of(q) != l) { ok = false; break; }
+        }
+      // Lobulation reaches 1.24 times the radius (render.cpp); keep that clear of airways and vessels.
+      const double reach = 1.25 * radius;
+      if (!ok || airway_index.collides(p, p, reach, 2.0) || vessel_index.collides(p, p, reach, 1.5)) continue;
+      for (const auto& other : an.nodules)
+        if ((other.centre - p).norm() < other.radius + radius + 10) ok = false;
+      if (!ok) continue;
+      Nodule nod;
+      nod.id = "nodule" + std::to_string(an.nodules.size() + 1);
+      nod.centre = p, nod.radius = radius, nod.lobe = l, nod.shape_seed = rng();
+      an.nodules.push_back(nod);
+    }
+  }
+
+  // Ribs: eleven pairs curving from the spine round to the front, descending.
+  void place_ribs() {
+    for (int side : {-1, 1})
+      for (int n = 0; n < 11; ++n) {
+        std::vector<Vec3> rib;
+        const double z0 = 92 - 17.0 * n;
+        for (int s = 0; s <= 24; ++s) {
+          const double th = (0.08 + 0.72 * s / 24.0) * M_PI;
+          rib.emplace_back(side * 128.0 * std::sin(th), 5 + 92.0 * std::cos(th), z0 - 40.0 * (th / M_PI) * (th / M_PI));
+        }
+        an.ribs.push_back(std::move(rib));
+      }
+  }
+
+  static constexpr double step = 2.0, margin = 2.0;  // lobe sample spacing and its margin from the pleura (mm)
+  static constexpr double d_trachea = 18.0;          // tracheal lumen diameter (mm)
+  static constexpr double gap = 0.5;                 // vessels' clearance from airway walls (mm)
+  const Settings& settings;
+  Anatomy an;
+  std::mt19937_64 rng;
+  std::uniform_real_distribution<double> uni;
+  std::vector<Points> lobe_pts = std::vector<Points>(6);
+  double lung_volume = 0;
+  const Central c;
+  std::vector<VNode> nodes;  // the bronchial tree's nodes
+  TubeIndex airway_index, vessel_index;
+};
+
+}  // namespace
+
+Anatomy build_anatomy(const Settings& settings) { return AnatomyBuilder(settings).build(); }
 
 }  // namespace lungplan::phantom
