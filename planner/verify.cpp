@@ -65,165 +65,211 @@ double angle_deg(const Vec3& a, const Vec3& b) {
   return std::acos(std::clamp(a.normalized().dot(b.normalized()), -1.0, 1.0)) * 180.0 / M_PI;
 }
 
-}  // namespace
+// The checks of one plan, each a method; the measures and violations gather in v.
+class Checker {
+ public:
+  Checker(const Plan& plan, const VerifyInputs& in)
+      : plan(plan), in(in), g(in.lungs->grid), rb(in.robot), r_voxel(g.half_diagonal() + 0.5 * rb.needle_diameter_mm),
+        r_tube(g.half_diagonal() + 0.5 * rb.tube_diameter_mm), region(in.lungs->at_world(plan.target, 0)) {}
 
-Verdict verify(const Plan& plan, const VerifyInputs& in) {
-  Verdict v;
-  auto fail = [&](const std::string& what) {
+  Verdict run() {
+    if (!plan.found) {
+      fail("the plan has no stages (status not_found)");
+      return v;
+    }
+    if (plan.bronchoscope.empty() || plan.tube.empty() || plan.needle.empty()) {
+      fail("a stage is empty");
+      return v;
+    }
+    tube_dir = plan.tube.back().p - plan.tube.front().p;
+    if (!joints()) return v;
+    lengths_and_angle();
+    curvature();
+    needle_clearance();
+    tube();
+    bronchoscope();
+    pose_spacing();
+    return v;
+  }
+
+ private:
+  void fail(const std::string& what) {
     v.ok = false;
     v.violations.push_back(what);
-  };
-  if (!plan.found) {
-    fail("the plan has no stages (status not_found)");
-    return v;
   }
-  if (plan.bronchoscope.empty() || plan.tube.empty() || plan.needle.empty()) {
-    fail("a stage is empty");
-    return v;
-  }
-  const Grid& g = in.lungs->grid;
-  const RobotSettings& rb = in.robot;
-  const double r_voxel = g.half_diagonal() + 0.5 * rb.needle_diameter_mm;
-  const double r_tube = g.half_diagonal() + 0.5 * rb.tube_diameter_mm;
-  // Ends and joints.
-  if ((plan.needle.back().p - plan.target).norm() > 1e-3) fail("the needle ends " + fmt((plan.needle.back().p - plan.target).norm()) + " mm from the target");
-  if ((plan.bronchoscope.back().p - plan.tube.front().p).norm() > 0.01) fail("the tube does not start at the bronchoscope's tip");
-  if ((plan.tube.back().p - plan.needle.front().p).norm() > 0.01) fail("the needle does not start at the tube's tip");
-  const Vec3 tube_dir = plan.tube.back().p - plan.tube.front().p;
-  if (tube_dir.norm() < 1e-6) {
-    fail("the tube has no length");
-    return v;
-  }
-  if (angle_deg(plan.needle.front().t, tube_dir) > 1.0) fail("the needle does not leave the tube tangentially (" + fmt(angle_deg(plan.needle.front().t, tube_dir)) + " deg)");
-  for (const auto& q : plan.tube) {
-    const Vec3 w = q.p - plan.tube.front().p;
-    if ((w - w.dot(tube_dir.normalized()) * tube_dir.normalized()).norm() > 0.01) {
-      fail("the tube is not straight");
-      break;
+
+  // Ends and joints: the needle ends at the target, the stages meet, the tube is straight and
+  // the needle leaves it tangentially. False when the tube has no length (nothing else can be
+  // measured).
+  bool joints() {
+    if ((plan.needle.back().p - plan.target).norm() > 1e-3) fail("the needle ends " + fmt((plan.needle.back().p - plan.target).norm()) + " mm from the target");
+    if ((plan.bronchoscope.back().p - plan.tube.front().p).norm() > 0.01) fail("the tube does not start at the bronchoscope's tip");
+    if ((plan.tube.back().p - plan.needle.front().p).norm() > 0.01) fail("the needle does not start at the tube's tip");
+    if (tube_dir.norm() < 1e-6) {
+      fail("the tube has no length");
+      return false;
     }
-  }
-  // Lengths and angle.
-  const double needle_len = plan.needle_length(), tube_len = plan.tube_length();
-  v.measures["needle_length_mm"] = needle_len;
-  v.measures["tube_length_mm"] = tube_len;
-  if (needle_len > rb.needle_max_length_mm + 1e-6) fail("the needle is " + fmt(needle_len) + " mm long, more than " + fmt(rb.needle_max_length_mm));
-  if (tube_len > rb.tube_max_length_mm + 1e-6) fail("the tube is " + fmt(tube_len) + " mm long, more than " + fmt(rb.tube_max_length_mm));
-  const double pierce = angle_deg(plan.bronchoscope.back().t, tube_dir);
-  v.measures["piercing_angle_deg"] = pierce;
-  if (pierce > rb.tube_max_angle_deg + 1e-6) fail("the piercing angle is " + fmt(pierce) + " deg, more than " + fmt(rb.tube_max_angle_deg));
-  // Curvature: the turn of the direction per millimetre, and that the directions follow the path.
-  double kappa = 0;
-  for (std::size_t i = 1; i < plan.needle.size(); ++i) {
-    const Pose& a = plan.needle[i - 1];
-    const Pose& b = plan.needle[i];
-    const double ds = (b.p - a.p).norm();
-    if (ds < 1e-9) continue;
-    kappa = std::max(kappa, angle_deg(a.t, b.t) * M_PI / 180.0 / ds);
-    if (angle_deg(a.t, b.p - a.p) > 2.0 + angle_deg(a.t, b.t)) {
-      fail("needle pose " + std::to_string(i - 1) + " does not point along the needle");
-      break;
-    }
-  }
-  v.measures["needle_min_radius_mm"] = kappa > 0 ? 1.0 / kappa : INFINITY;
-  if (kappa > 1.0 / rb.needle_min_radius_mm * 1.02)
-    fail("the needle bends with a radius of " + fmt(1.0 / kappa) + " mm, sharper than " + fmt(rb.needle_min_radius_mm));
-  // Needle clearance, in the target's region.
-  const int region = in.lungs->at_world(plan.target, 0);
-  if (region == 0) fail("the target lies outside the lungs");
-  double min_clear = INFINITY;
-  for (const Vec3& p : dense(plan.needle, 0.1)) {
-    const double d = nearest_voxel(g, p, r_voxel, [&](std::size_t n) {
-      return n == std::size_t(-1) || in.lungs->data[n] != region || in.obstacles->data[n] != segmentation::kFree;
-    });
-    min_clear = std::min(min_clear, d);
-    if (d <= r_voxel) {
-      fail("the needle passes " + fmt(d) + " mm from an obstacle at (" + fmt(p.x()) + ", " + fmt(p.y()) + ", " + fmt(p.z()) +
-           "), within r_voxel " + fmt(r_voxel));
-      break;
-    }
-  }
-  v.measures["needle_clearance_mm"] = min_clear;
-  // The tube: out of the airway once, free of vessels; under the lobe rule inside the target's
-  // region beyond the airway wall and clear of the fissures.
-  const bool lobe_rule = plan.tube_rule.region == TubeRegion::lobe || in.tube_region == TubeRegion::lobe;
-  const bool fissures_blocked = lobe_rule || plan.tube_rule.fissures_blocked();
-  const double wall = in.airway_wall_mm;
-  v.measures["tube_region_rule"] = lobe_rule ? "lobe" : "vessels";
-  int transitions = 0, fissure_crossings = 0;
-  double outside_lung = 0, outside_region = 0;
-  bool inside_airway = true, was_in = false, near_fissure = false, reported_region = false;
-  for (const Vec3& p : dense(plan.tube, 0.1)) {
-    const bool in_air = in.airways->at_world(p, 0) != 0;
-    if (in_air && !inside_airway) {
-      fail("the tube enters an airway again at (" + fmt(p.x()) + ", " + fmt(p.y()) + ", " + fmt(p.z()) + ")");
-      break;
-    }
-    if (!in_air && inside_airway) {
-      if (was_in || transitions == 0) ++transitions;
-      inside_airway = false;
-    }
-    was_in = was_in || in_air;
-    if (!in_air) {
-      const int label = in.lungs->at_world(p, 0);
-      if (label == 0) outside_lung += 0.1;
-      // Large vessels (kind 0), fissures (kind 1) and the lumen (kind 2) round the tube, in one scan.
-      const auto near = nearest_voxels<3>(g, p, std::max(r_tube, wall), [&](std::size_t n) {
-        if (n == std::size_t(-1)) return 0u;
-        return (in.vessels->data[n] != 0 ? 1u : 0u) | (in.obstacles->data[n] == segmentation::kObstacleFissure ? 2u : 0u) |
-               (in.airways->data[n] != 0 ? 4u : 0u);
-      });
-      const double d = near[0], df = near[1], da = near[2];
-      const std::string at = " at (" + fmt(p.x()) + ", " + fmt(p.y()) + ", " + fmt(p.z()) + ")";
-      if (d <= r_tube) {
-        fail("the tube passes " + fmt(d) + " mm from a large vessel" + at);
+    if (angle_deg(plan.needle.front().t, tube_dir) > 1.0) fail("the needle does not leave the tube tangentially (" + fmt(angle_deg(plan.needle.front().t, tube_dir)) + " deg)");
+    for (const auto& q : plan.tube) {
+      const Vec3 w = q.p - plan.tube.front().p;
+      if ((w - w.dot(tube_dir.normalized()) * tube_dir.normalized()).norm() > 0.01) {
+        fail("the tube is not straight");
         break;
       }
-      // Outside the target's region beyond the airway wall: the hilum, the mediastinum, another
-      // lobe. Measured always; a violation under the lobe rule.
-      if (label != region && da > wall) {
-        outside_region += 0.1;
-        if (lobe_rule && !reported_region) {
-          reported_region = true;
-          fail("the tube runs outside " + std::string(label == 0 ? "the lung" : "the target's lobe") + at + ", more than " +
-               fmt(wall) + " mm (the airway wall) from the lumen (tube_region lobe)");
+    }
+    return true;
+  }
+
+  // Lengths and the piercing angle against the robot's limits.
+  void lengths_and_angle() {
+    const double needle_len = plan.needle_length(), tube_len = plan.tube_length();
+    v.measures["needle_length_mm"] = needle_len;
+    v.measures["tube_length_mm"] = tube_len;
+    if (needle_len > rb.needle_max_length_mm + 1e-6) fail("the needle is " + fmt(needle_len) + " mm long, more than " + fmt(rb.needle_max_length_mm));
+    if (tube_len > rb.tube_max_length_mm + 1e-6) fail("the tube is " + fmt(tube_len) + " mm long, more than " + fmt(rb.tube_max_length_mm));
+    const double pierce = angle_deg(plan.bronchoscope.back().t, tube_dir);
+    v.measures["piercing_angle_deg"] = pierce;
+    if (pierce > rb.tube_max_angle_deg + 1e-6) fail("the piercing angle is " + fmt(pierce) + " deg, more than " + fmt(rb.tube_max_angle_deg));
+  }
+
+  // Curvature: the turn of the direction per millimetre, and that the directions follow the path.
+  void curvature() {
+    double kappa = 0;
+    for (std::size_t i = 1; i < plan.needle.size(); ++i) {
+      const Pose& a = plan.needle[i - 1];
+      const Pose& b = plan.needle[i];
+      const double ds = (b.p - a.p).norm();
+      if (ds < 1e-9) continue;
+      kappa = std::max(kappa, angle_deg(a.t, b.t) * M_PI / 180.0 / ds);
+      if (angle_deg(a.t, b.p - a.p) > 2.0 + angle_deg(a.t, b.t)) {
+        fail("needle pose " + std::to_string(i - 1) + " does not point along the needle");
+        break;
+      }
+    }
+    v.measures["needle_min_radius_mm"] = kappa > 0 ? 1.0 / kappa : INFINITY;
+    if (kappa > 1.0 / rb.needle_min_radius_mm * 1.02)
+      fail("the needle bends with a radius of " + fmt(1.0 / kappa) + " mm, sharper than " + fmt(rb.needle_min_radius_mm));
+  }
+
+  // Needle clearance (Eq. 1), in the target's region.
+  void needle_clearance() {
+    if (region == 0) fail("the target lies outside the lungs");
+    double min_clear = INFINITY;
+    for (const Vec3& p : dense(plan.needle, 0.1)) {
+      const double d = nearest_voxel(g, p, r_voxel, [&](std::size_t n) {
+        return n == std::size_t(-1) || in.lungs->data[n] != region || in.obstacles->data[n] != segmentation::kFree;
+      });
+      min_clear = std::min(min_clear, d);
+      if (d <= r_voxel) {
+        fail("the needle passes " + fmt(d) + " mm from an obstacle at (" + fmt(p.x()) + ", " + fmt(p.y()) + ", " + fmt(p.z()) +
+             "), within r_voxel " + fmt(r_voxel));
+        break;
+      }
+    }
+    v.measures["needle_clearance_mm"] = min_clear;
+  }
+
+  // The tube: out of the airway once, free of vessels; under the lobe rule inside the target's
+  // region beyond the airway wall and clear of the fissures.
+  void tube() {
+    const bool lobe_rule = plan.tube_rule.region == TubeRegion::lobe || in.tube_region == TubeRegion::lobe;
+    const bool fissures_blocked = lobe_rule || plan.tube_rule.fissures_blocked();
+    const double wall = in.airway_wall_mm;
+    v.measures["tube_region_rule"] = lobe_rule ? "lobe" : "vessels";
+    int transitions = 0, fissure_crossings = 0;
+    double outside_lung = 0, outside_region = 0;
+    bool inside_airway = true, was_in = false, near_fissure = false, reported_region = false;
+    for (const Vec3& p : dense(plan.tube, 0.1)) {
+      const bool in_air = in.airways->at_world(p, 0) != 0;
+      if (in_air && !inside_airway) {
+        fail("the tube enters an airway again at (" + fmt(p.x()) + ", " + fmt(p.y()) + ", " + fmt(p.z()) + ")");
+        break;
+      }
+      if (!in_air && inside_airway) {
+        if (was_in || transitions == 0) ++transitions;
+        inside_airway = false;
+      }
+      was_in = was_in || in_air;
+      if (!in_air) {
+        const int label = in.lungs->at_world(p, 0);
+        if (label == 0) outside_lung += 0.1;
+        // Large vessels (kind 0), fissures (kind 1) and the lumen (kind 2) round the tube, in one scan.
+        const auto near = nearest_voxels<3>(g, p, std::max(r_tube, wall), [&](std::size_t n) {
+          if (n == std::size_t(-1)) return 0u;
+          return (in.vessels->data[n] != 0 ? 1u : 0u) | (in.obstacles->data[n] == segmentation::kObstacleFissure ? 2u : 0u) |
+                 (in.airways->data[n] != 0 ? 4u : 0u);
+        });
+        const double d = near[0], df = near[1], da = near[2];
+        const std::string at = " at (" + fmt(p.x()) + ", " + fmt(p.y()) + ", " + fmt(p.z()) + ")";
+        if (d <= r_tube) {
+          fail("the tube passes " + fmt(d) + " mm from a large vessel" + at);
+          break;
         }
+        // Outside the target's region beyond the airway wall: the hilum, the mediastinum, another
+        // lobe. Measured always; a violation under the lobe rule.
+        if (label != region && da > wall) {
+          outside_region += 0.1;
+          if (lobe_rule && !reported_region) {
+            reported_region = true;
+            fail("the tube runs outside " + std::string(label == 0 ? "the lung" : "the target's lobe") + at + ", more than " +
+                 fmt(wall) + " mm (the airway wall) from the lumen (tube_region lobe)");
+          }
+        }
+        // Fissures: counted always (a reviewer sees a tube crossing into another lobe), a violation
+        // when the rule keeps the tube clear of them.
+        if (df <= r_tube && !near_fissure) {
+          ++fissure_crossings;
+          if (fissures_blocked)
+            fail("the tube passes " + fmt(df) + " mm from a fissure" + at + ", and the tube must keep clear of fissures (" +
+                 (lobe_rule ? "tube_region lobe" : "the plan was made with the tube avoiding fissures") + ")");
+        }
+        near_fissure = df <= r_tube;
       }
-      // Fissures: counted always (a reviewer sees a tube crossing into another lobe), a violation
-      // when the rule keeps the tube clear of them.
-      if (df <= r_tube && !near_fissure) {
-        ++fissure_crossings;
-        if (fissures_blocked)
-          fail("the tube passes " + fmt(df) + " mm from a fissure" + at + ", and the tube must keep clear of fissures (" +
-               (lobe_rule ? "tube_region lobe" : "the plan was made with the tube avoiding fissures") + ")");
-      }
-      near_fissure = df <= r_tube;
     }
+    v.measures["tube_fissure_crossings"] = fissure_crossings;
+    if (!was_in) fail("the tube never starts in an airway");
+    v.measures["tube_outside_lung_mm"] = outside_lung;
+    v.measures["tube_outside_region_mm"] = outside_region;
   }
-  v.measures["tube_fissure_crossings"] = fissure_crossings;
-  if (!was_in) fail("the tube never starts in an airway");
-  v.measures["tube_outside_lung_mm"] = outside_lung;
-  v.measures["tube_outside_region_mm"] = outside_region;
+
   // The bronchoscope inside B.
-  for (std::size_t i = 0; i < plan.bronchoscope.size(); ++i) {
-    const Vec3& p = plan.bronchoscope[i].p;
-    const bool ok = std::any_of(in.reach->b.begin(), in.reach->b.end(), [&](const auto& c) { return skeleton::inside(c, p, 0.05); });
-    if (!ok) {
-      fail("bronchoscope pose " + std::to_string(i) + " of " + std::to_string(plan.bronchoscope.size()) + " at (" +
-           fmt(p.x()) + ", " + fmt(p.y()) + ", " + fmt(p.z()) + ") lies outside B");
-      break;
+  void bronchoscope() {
+    for (std::size_t i = 0; i < plan.bronchoscope.size(); ++i) {
+      const Vec3& p = plan.bronchoscope[i].p;
+      const bool ok = std::any_of(in.reach->b.begin(), in.reach->b.end(), [&](const auto& c) { return skeleton::inside(c, p, 0.05); });
+      if (!ok) {
+        fail("bronchoscope pose " + std::to_string(i) + " of " + std::to_string(plan.bronchoscope.size()) + " at (" +
+             fmt(p.x()) + ", " + fmt(p.y()) + ", " + fmt(p.z()) + ") lies outside B");
+        break;
+      }
     }
   }
+
   // Pose spacing promised by the plan format.
-  auto spacing = [](const std::vector<Pose>& ps) {
-    double m = 0;
-    for (std::size_t i = 1; i < ps.size(); ++i) m = std::max(m, (ps[i].p - ps[i - 1].p).norm());
-    return m;
-  };
-  if (spacing(plan.needle) > 0.5 + 1e-6) fail("needle poses are more than 0.5 mm apart");
-  if (spacing(plan.tube) > 1.0 + 1e-6) fail("tube poses are more than 1 mm apart");
-  if (spacing(plan.bronchoscope) > 2.0 + 1e-6) fail("bronchoscope poses are more than 2 mm apart");
-  return v;
-}
+  void pose_spacing() {
+    auto spacing = [](const std::vector<Pose>& ps) {
+      double m = 0;
+      for (std::size_t i = 1; i < ps.size(); ++i) m = std::max(m, (ps[i].p - ps[i - 1].p).norm());
+      return m;
+    };
+    if (spacing(plan.needle) > 0.5 + 1e-6) fail("needle poses are more than 0.5 mm apart");
+    if (spacing(plan.tube) > 1.0 + 1e-6) fail("tube poses are more than 1 mm apart");
+    if (spacing(plan.bronchoscope) > 2.0 + 1e-6) fail("bronchoscope poses are more than 2 mm apart");
+  }
+
+  const Plan& plan;
+  const VerifyInputs& in;
+  const Grid& g;
+  const RobotSettings& rb;
+  const double r_voxel, r_tube;
+  const int region;
+  Vec3 tube_dir = Vec3::Zero();
+  Verdict v;
+};
+
+}  // namespace
+
+Verdict verify(const Plan& plan, const VerifyInputs& in) { return Checker(plan, in).run(); }
 
 Verdict verify_in_env(const Environment& env, const Plan& plan) {
   return verify(plan, {&env.lungs(), &env.airways(), &env.vessels(), &env.obstacles(), &env.reach(), env.robot(),
