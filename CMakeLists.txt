@@ -28,6 +28,8 @@ set(CMAKE_LIBRARY_OUTPUT_DIRECTORY ${CMAKE_BINARY_DIR}/lib)
 add_library(lungplan_warnings INTERFACE)
 target_compile_options(lungplan_warnings INTERFACE -Wall -Wextra -Wpedantic -Wshadow
   -Wno-missing-field-initializers -Wnon-virtual-dtor -Wcast-align -Wunused -Woverloaded-virtual
+  # GCC 12 reports a false overlap in libstdc++'s string concatenation (GCC bug 105329).
+  $<$<CXX_COMPILER_ID:GNU>:-Wno-restrict>
   $<$<BOOL:${LUNGPLAN_WERROR}>:-Werror>)
 
 find_package(Threads REQUIRED)

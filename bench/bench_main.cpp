@@ -1,15 +1,14 @@
 // lungplan-bench: times lungplan's steps on real data and prints one JSON line per measurement.
 // bench/run.py runs it beside the Python peers (scipy, scikit-image) in one run and reports ratios.
-#include <iostream>
 #include <iomanip>
+#include <iostream>
 #include <map>
 #include <random>
 #include <sstream>
 
-#include "core/fs.hpp"
-
 #include "core/cli.hpp"
 #include "core/edt.hpp"
+#include "core/fs.hpp"
 #include "core/io.hpp"
 #include "core/parallel.hpp"
 #include "core/progress.hpp"
@@ -80,10 +79,12 @@ int main(int argc, char** argv) {
       int made = 0;
       for (int tries = 0; made < count && tries < 1000000; ++tries) {
         const Index3 q = g.unlinear(lung[pick(rng)]);
-        const Vec3 p = g.to_world(Vec3(double(q[0]) + jitter(rng), double(q[1]) + jitter(rng), double(q[2]) + jitter(rng)));
+        const Vec3 p =
+            g.to_world(Vec3(double(q[0]) + jitter(rng), double(q[1]) + jitter(rng), double(q[2]) + jitter(rng)));
         if (!env.target_problem(p, margin).empty()) continue;
         ++made;
-        csv << "t" << made << "," << p.x() << "," << p.y() << "," << p.z() << "," << env.region_name(env.region_at(p)) << "\n";
+        csv << "t" << made << "," << p.x() << "," << p.y() << "," << p.z() << "," << env.region_name(env.region_at(p))
+            << "\n";
       }
       fs::write_text_atomic(out_csv.empty() ? "targets.csv" : out_csv, csv.str());
       return 0;
@@ -93,8 +94,8 @@ int main(int argc, char** argv) {
       // Distance to the nearest nonzero voxel, as scipy's distance_transform_edt(~mask).
       emit("edt", input, best_of(repeats, [&] { (void)distance_transform(mask); }), {{"voxels", mask.data.size()}});
     } else if (what == "thinning") {
-      for (const auto& [name, mode] : std::map<std::string, skeleton::ThinningMode>{{"lee", skeleton::ThinningMode::lee},
-                                                                                   {"default", skeleton::ThinningMode::preserve}})
+      for (const auto& [name, mode] : std::map<std::string, skeleton::ThinningMode>{
+               {"lee", skeleton::ThinningMode::lee}, {"default", skeleton::ThinningMode::preserve}})
         emit("thinning_" + name, input, best_of(repeats, [&] { (void)skeleton::thin(mask, mode); }));
     } else if (what == "skeleton") {
       // The whole skeleton and reach stages' work after reading the mask.
@@ -119,7 +120,8 @@ int main(int argc, char** argv) {
         exporter::decimate_fast(decimated, exporter::SurfaceOptions{}.keep_ratio);
       });
       std::size_t kept = 0;
-      const double full = best_of(repeats, [&] { kept = exporter::surface(mask, 0, exporter::SurfaceOptions{}).size(); });
+      const double full =
+          best_of(repeats, [&] { kept = exporter::surface(mask, 0, exporter::SurfaceOptions{}).size(); });
       emit("mesh_extract", input, extract, {{"triangles", extracted.size()}});
       emit("mesh_smooth", input, smooth);
       emit("mesh_decimate", input, decimate, {{"triangles", decimated.size()}});

@@ -19,7 +19,9 @@ struct Artifact {
 
 // Workspace-relative path of a file of a stage folder that the table does not name one by one
 // (meshes, plan files, review images).
-inline std::string rel(std::string_view folder, std::string_view name) { return std::string(folder) + "/" + std::string(name); }
+inline std::string rel(std::string_view folder, std::string_view name) {
+  return std::string(folder) + "/" + std::string(name);
+}
 
 namespace artifacts {
 // Stage folders (each stage clears its own before it runs).

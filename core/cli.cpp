@@ -3,18 +3,16 @@
 #include <signal.h>
 #include <unistd.h>
 
-#include <cstring>
-#include <filesystem>
-
-#include "core/fs.hpp"
-
 #include <algorithm>
 #include <cstdio>
+#include <cstring>
+#include <filesystem>
 #include <iostream>
 #include <memory>
 #include <new>
 
 #include "core/error.hpp"
+#include "core/fs.hpp"
 
 namespace lungplan::cli {
 
@@ -105,7 +103,8 @@ void add_parameter_flags(CLI::App& app, const config::SpecTable& table, const st
                          Overrides& overrides) {
   for (const auto& spec : table.specs()) {
     if (spec.flag.empty()) continue;
-    const bool wanted = stages.empty() || spec.stages.empty() || std::any_of(spec.stages.begin(), spec.stages.end(), [&](const auto& s) {
+    const bool wanted = stages.empty() || spec.stages.empty() ||
+                        std::any_of(spec.stages.begin(), spec.stages.end(), [&](const auto& s) {
                           return std::find(stages.begin(), stages.end(), s) != stages.end();
                         });
     if (!wanted || app.get_option_no_throw("--" + spec.flag)) continue;

@@ -1,12 +1,12 @@
 #pragma once
 // The shell of every executable: error reporting with context, documented exit codes, and
 // command-line flags generated from the parameter declarations.
-#include <CLI/CLI.hpp>
-
 #include <functional>
 #include <map>
 #include <string>
 #include <vector>
+
+#include <CLI/CLI.hpp>
 
 #include "core/config.hpp"
 

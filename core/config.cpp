@@ -13,15 +13,24 @@ namespace stdfs = std::filesystem;
 
 std::string kind_name(Kind kind) {
   switch (kind) {
-    case Kind::boolean: return "bool";
-    case Kind::integer: return "integer";
-    case Kind::real: return "real";
-    case Kind::string: return "string";
-    case Kind::path: return "path";
-    case Kind::choice: return "choice";
-    case Kind::vec3: return "[x, y, z]";
-    case Kind::vec3_list: return "list of [x, y, z]";
-    case Kind::automatic: break;
+    case Kind::boolean:
+      return "bool";
+    case Kind::integer:
+      return "integer";
+    case Kind::real:
+      return "real";
+    case Kind::string:
+      return "string";
+    case Kind::path:
+      return "path";
+    case Kind::choice:
+      return "choice";
+    case Kind::vec3:
+      return "[x, y, z]";
+    case Kind::vec3_list:
+      return "list of [x, y, z]";
+    case Kind::automatic:
+      break;
   }
   return "?";
 }
@@ -57,15 +66,32 @@ std::string range_text(const Spec& spec) {
 std::string accepted(const Spec& spec) {
   std::string what;
   switch (spec.kind) {
-    case Kind::boolean: what = "true or false"; break;
-    case Kind::integer: what = "an integer"; break;
-    case Kind::real: what = "a number"; break;
-    case Kind::string: what = "a string"; break;
-    case Kind::path: what = "a file or folder path"; break;
-    case Kind::choice: what = "one of " + range_text(spec); break;
-    case Kind::vec3: what = "three numbers [x, y, z]"; break;
-    case Kind::vec3_list: what = "a list of [x, y, z] points"; break;
-    case Kind::automatic: break;
+    case Kind::boolean:
+      what = "true or false";
+      break;
+    case Kind::integer:
+      what = "an integer";
+      break;
+    case Kind::real:
+      what = "a number";
+      break;
+    case Kind::string:
+      what = "a string";
+      break;
+    case Kind::path:
+      what = "a file or folder path";
+      break;
+    case Kind::choice:
+      what = "one of " + range_text(spec);
+      break;
+    case Kind::vec3:
+      what = "three numbers [x, y, z]";
+      break;
+    case Kind::vec3_list:
+      what = "a list of [x, y, z] points";
+      break;
+    case Kind::automatic:
+      break;
   }
   if ((spec.kind == Kind::integer || spec.kind == Kind::real) && (spec.min || spec.max))
     what += " in " + range_text(spec);
@@ -133,8 +159,7 @@ std::string describe(const Spec& spec) {
 }
 
 json convert(const Spec& spec, const YAML::Node& n, const std::string& where, const stdfs::path& base_dir) {
-  if (spec.nullable && (n.IsNull() || (n.IsScalar() && (n.Scalar() == "~" || n.Scalar() == "null"))))
-    return nullptr;
+  if (spec.nullable && (n.IsNull() || (n.IsScalar() && (n.Scalar() == "~" || n.Scalar() == "null")))) return nullptr;
   switch (spec.kind) {
     case Kind::boolean: {
       if (!n.IsScalar()) bad(spec, where, scalar_text(n));
@@ -185,7 +210,8 @@ json convert(const Spec& spec, const YAML::Node& n, const std::string& where, co
       for (const auto& item : n) out.push_back(vec3_of(spec, item, where + "[" + std::to_string(i++) + "]"));
       return out;
     }
-    case Kind::automatic: break;
+    case Kind::automatic:
+      break;
   }
   throw std::logic_error("unhandled parameter kind");
 }
@@ -267,9 +293,9 @@ std::string SpecTable::markdown_reference(const std::string& title) const {
     for (const auto& st : s.stages) stages += (stages.empty() ? "" : ", ") + st;
     std::string range = range_text(s);
     std::replace(range.begin(), range.end(), '|', '/');
-    md << "| `" << s.key << "` | " << kind_name(s.kind) << (s.nullable ? " (optional)" : "") << " | " << s.unit
-       << " | " << default_text(s) << " | " << range << " | " << (s.flag.empty() ? "" : "`--" + s.flag + "`")
-       << " | " << stages << " | " << s.help << " |\n";
+    md << "| `" << s.key << "` | " << kind_name(s.kind) << (s.nullable ? " (optional)" : "") << " | " << s.unit << " | "
+       << default_text(s) << " | " << range << " | " << (s.flag.empty() ? "" : "`--" + s.flag + "`") << " | " << stages
+       << " | " << s.help << " |\n";
   }
   return md.str();
 }
@@ -293,7 +319,8 @@ YAML::Node load_yaml_file(const stdfs::path& path) {
     if (doc.IsNull()) return YAML::Node(YAML::NodeType::Map);
     return doc;
   } catch (const YAML::ParserException& e) {
-    throw_usage("config '" + path.string() + "', line " + std::to_string(e.mark.line + 1) + ": YAML syntax error: " + e.msg);
+    throw_usage("config '" + path.string() + "', line " + std::to_string(e.mark.line + 1) +
+                ": YAML syntax error: " + e.msg);
   } catch (const YAML::BadFile&) {
     throw_usage("config '" + path.string() + "': cannot be read");
   }

@@ -6,8 +6,6 @@
 // command-line flags and --help, the resolved settings recorded in each stage's manifest, and
 // the generated reference in docs/config-reference.md. The default is the bound member's own
 // initializer, so it is written down once as well.
-#include <yaml-cpp/yaml.h>
-
 #include <array>
 #include <filesystem>
 #include <functional>
@@ -18,6 +16,8 @@
 #include <type_traits>
 #include <vector>
 
+#include <yaml-cpp/yaml.h>
+
 #include "core/error.hpp"
 #include "core/json.hpp"
 
@@ -26,17 +26,17 @@ namespace lungplan::config {
 enum class Kind { automatic, boolean, integer, real, string, path, choice, vec3, vec3_list };
 
 struct Spec {
-  std::string key;                  // dotted path in the YAML file, e.g. "planner.time_limit"
-  std::string help;                 // one sentence
-  std::string unit;                 // "mm", "s", "HU", "deg", "" for none
-  Kind kind = Kind::automatic;      // deduced from the member's type; set for paths
-  std::optional<double> min;        // inclusive bounds for numbers
+  std::string key;              // dotted path in the YAML file, e.g. "planner.time_limit"
+  std::string help;             // one sentence
+  std::string unit;             // "mm", "s", "HU", "deg", "" for none
+  Kind kind = Kind::automatic;  // deduced from the member's type; set for paths
+  std::optional<double> min;    // inclusive bounds for numbers
   std::optional<double> max;
-  std::vector<std::string> choices; // allowed strings (makes the parameter a choice)
-  std::string flag;                 // command-line flag without dashes; "" = none
-  std::vector<std::string> stages;  // stages whose results depend on this parameter
-  bool nullable = false;            // deduced: std::optional members may be absent
-  json default_value;               // read from a default-constructed settings object
+  std::vector<std::string> choices;  // allowed strings (makes the parameter a choice)
+  std::string flag;                  // command-line flag without dashes; "" = none
+  std::vector<std::string> stages;   // stages whose results depend on this parameter
+  bool nullable = false;             // deduced: std::optional members may be absent
+  json default_value;                // read from a default-constructed settings object
 };
 
 std::string kind_name(Kind kind);
@@ -49,18 +49,30 @@ json convert(const Spec& spec, const YAML::Node& value, const std::string& where
 std::string did_you_mean(std::string_view wrong, const std::vector<std::string>& candidates);
 
 namespace detail {
-template <class T> struct is_optional : std::false_type {};
-template <class T> struct is_optional<std::optional<T>> : std::true_type { using type = T; };
+template <class T>
+struct is_optional : std::false_type {};
+template <class T>
+struct is_optional<std::optional<T>> : std::true_type {
+  using type = T;
+};
 template <class T>
 constexpr Kind deduce_kind() {
-  if constexpr (std::is_same_v<T, bool>) return Kind::boolean;
-  else if constexpr (std::is_enum_v<T>) return Kind::choice;
-  else if constexpr (std::is_integral_v<T>) return Kind::integer;
-  else if constexpr (std::is_floating_point_v<T>) return Kind::real;
-  else if constexpr (std::is_same_v<T, std::string>) return Kind::string;
-  else if constexpr (std::is_same_v<T, std::array<double, 3>>) return Kind::vec3;
-  else if constexpr (std::is_same_v<T, std::vector<std::array<double, 3>>>) return Kind::vec3_list;
-  else static_assert(sizeof(T) == 0, "unsupported parameter type");
+  if constexpr (std::is_same_v<T, bool>)
+    return Kind::boolean;
+  else if constexpr (std::is_enum_v<T>)
+    return Kind::choice;
+  else if constexpr (std::is_integral_v<T>)
+    return Kind::integer;
+  else if constexpr (std::is_floating_point_v<T>)
+    return Kind::real;
+  else if constexpr (std::is_same_v<T, std::string>)
+    return Kind::string;
+  else if constexpr (std::is_same_v<T, std::array<double, 3>>)
+    return Kind::vec3;
+  else if constexpr (std::is_same_v<T, std::vector<std::array<double, 3>>>)
+    return Kind::vec3_list;
+  else
+    static_assert(sizeof(T) == 0, "unsupported parameter type");
 }
 }  // namespace detail
 
@@ -80,7 +92,7 @@ class SpecTable {
 
 // What a YAML file or a flag set, beyond the defaults.
 struct Provenance {
-  std::set<std::string> given;     // keys and sections present in the file or on the command line
+  std::set<std::string> given;  // keys and sections present in the file or on the command line
 };
 
 template <class Root>
@@ -90,8 +102,8 @@ class Schema : public SpecTable {
   template <class Access>
   void add(Spec spec, Access access) {
     using Member = std::remove_reference_t<decltype(access(std::declval<Root&>()))>;
-    using Value = typename std::conditional_t<detail::is_optional<Member>::value,
-                                              detail::is_optional<Member>, std::type_identity<Member>>::type;
+    using Value = typename std::conditional_t<detail::is_optional<Member>::value, detail::is_optional<Member>,
+                                              std::type_identity<Member>>::type;
     if constexpr (std::is_enum_v<Value>) {
       // The choices of an enum are its JSON names (NLOHMANN_JSON_SERIALIZE_ENUM), declared once
       // with the enum; an enum value outside the table serializes as the table's first name.
@@ -112,8 +124,8 @@ class Schema : public SpecTable {
   }
 
   // Validates a whole YAML document and applies it to `root`. Paths resolve against base_dir.
-  void apply_yaml(Root& root, const YAML::Node& doc, const std::string& file,
-                  const std::filesystem::path& base_dir, Provenance& prov) const {
+  void apply_yaml(Root& root, const YAML::Node& doc, const std::string& file, const std::filesystem::path& base_dir,
+                  Provenance& prov) const {
     walk(root, doc, "", file, base_dir, prov);
   }
   // One command-line override, `text` parsed as a YAML value; paths resolve against the CWD.
@@ -126,7 +138,8 @@ class Schema : public SpecTable {
     } catch (const YAML::Exception&) {
       node = YAML::Node(text);
     }
-    set_value(root, *spec, convert(*spec, node, "command line, " + flag_or_key(*spec), std::filesystem::current_path()));
+    set_value(root, *spec,
+              convert(*spec, node, "command line, " + flag_or_key(*spec), std::filesystem::current_path()));
     prov.given.insert(key);
   }
   json get(const Root& root, const std::string& key) const { return get_[index_of(key)](root); }
@@ -158,12 +171,14 @@ class Schema : public SpecTable {
     std::set<std::string> seen;
     for (const auto& kv : node) {
       if (!kv.first.IsScalar())
-        throw_config(file, kv.first.Mark(), "a key must be a plain name, not a list or a mapping" +
-                                                (prefix.empty() ? std::string() : " (in section '" + prefix + "')"));
+        throw_config(file, kv.first.Mark(),
+                     "a key must be a plain name, not a list or a mapping" +
+                         (prefix.empty() ? std::string() : " (in section '" + prefix + "')"));
       const std::string name = kv.first.Scalar();
       if (!seen.insert(name).second)
-        throw_config(file, kv.first.Mark(), "key '" + (prefix.empty() ? name : prefix + "." + name) +
-                                                "' is given twice in the same mapping; give it once");
+        throw_config(file, kv.first.Mark(),
+                     "key '" + (prefix.empty() ? name : prefix + "." + name) +
+                         "' is given twice in the same mapping; give it once");
       const std::string key = prefix.empty() ? name : prefix + "." + name;
       const std::string where = location(file, kv.first.Mark()) + ", key '" + key + "'";
       if (const Spec* spec = find(key)) {

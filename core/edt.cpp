@@ -63,26 +63,29 @@ FloatVolume squared_distance_transform(const Mask& mask, Feature feature) {
   const bool want_nonzero = feature == Feature::nonzero;
   // Axis x: distance to the nearest feature along the row, by two scans.
   const double sx = g.spacing[0];
-  parallel_for(0, ny * nz, [&](std::int64_t b, std::int64_t e) {
-    for (std::int64_t row = b; row < e; ++row) {
-      const std::size_t base = std::size_t(row * nx);
-      const std::uint8_t* m = mask.data.data() + base;
-      float* o = out.data.data() + base;
-      std::int64_t last = -1;
-      for (std::int64_t i = 0; i < nx; ++i) {
-        if ((m[i] != 0) == want_nonzero) last = i;
-        if (last >= 0) o[i] = float(double(i - last) * double(i - last) * sx * sx);
-      }
-      last = -1;
-      for (std::int64_t i = nx - 1; i >= 0; --i) {
-        if ((m[i] != 0) == want_nonzero) last = i;
-        if (last >= 0) {
-          const float dd = float(double(last - i) * double(last - i) * sx * sx);
-          if (dd < o[i]) o[i] = dd;
+  parallel_for(
+      0, ny * nz,
+      [&](std::int64_t b, std::int64_t e) {
+        for (std::int64_t row = b; row < e; ++row) {
+          const std::size_t base = std::size_t(row * nx);
+          const std::uint8_t* m = mask.data.data() + base;
+          float* o = out.data.data() + base;
+          std::int64_t last = -1;
+          for (std::int64_t i = 0; i < nx; ++i) {
+            if ((m[i] != 0) == want_nonzero) last = i;
+            if (last >= 0) o[i] = float(double(i - last) * double(i - last) * sx * sx);
+          }
+          last = -1;
+          for (std::int64_t i = nx - 1; i >= 0; --i) {
+            if ((m[i] != 0) == want_nonzero) last = i;
+            if (last >= 0) {
+              const float dd = float(double(last - i) * double(last - i) * sx * sx);
+              if (dd < o[i]) o[i] = dd;
+            }
+          }
         }
-      }
-    }
-  }, 16);
+      },
+      16);
   // Axes y and z: the parabola envelope along each line.
   auto axis_pass = [&](std::int64_t n, std::int64_t stride, double spacing, std::int64_t lines_outer,
                        std::int64_t outer_stride, std::int64_t lines_inner) {
@@ -105,15 +108,18 @@ FloatVolume squared_distance_transform(const Mask& mask, Feature feature) {
       }
     });
   };
-  if (ny > 1) axis_pass(ny, nx, g.spacing[1], nz, nx * ny, nx);       // lines along y, one slab per k
-  if (nz > 1) axis_pass(nz, nx * ny, g.spacing[2], ny, nx, nx);       // lines along z, one row per j
+  if (ny > 1) axis_pass(ny, nx, g.spacing[1], nz, nx * ny, nx);  // lines along y, one slab per k
+  if (nz > 1) axis_pass(nz, nx * ny, g.spacing[2], ny, nx, nx);  // lines along z, one row per j
   return out;
 }
 
 void take_sqrt(FloatVolume& v) {
-  parallel_for(0, std::int64_t(v.data.size()), [&](std::int64_t b, std::int64_t e) {
-    for (std::int64_t i = b; i < e; ++i) v.data[std::size_t(i)] = std::sqrt(v.data[std::size_t(i)]);
-  }, 1 << 16);
+  parallel_for(
+      0, std::int64_t(v.data.size()),
+      [&](std::int64_t b, std::int64_t e) {
+        for (std::int64_t i = b; i < e; ++i) v.data[std::size_t(i)] = std::sqrt(v.data[std::size_t(i)]);
+      },
+      1 << 16);
 }
 
 FloatVolume distance_transform(const Mask& mask, Feature feature) {

@@ -56,15 +56,18 @@ template <class Better>
 void box_extreme(std::vector<float>& v, const Grid& g, const Index3& radius, Better better) {
   const std::int64_t nx = g.size[0], ny = g.size[1], nz = g.size[2];
   if (radius[0] > 0) {
-    parallel_for(0, ny * nz, [&](std::int64_t b, std::int64_t e) {
-      std::vector<float> line(static_cast<std::size_t>(nx));
-      std::vector<std::int64_t> dq;
-      for (std::int64_t r = b; r < e; ++r) {
-        float* row = v.data() + r * nx;
-        std::copy(row, row + nx, line.begin());
-        running_extreme(line.data(), row, nx, radius[0], better, dq);
-      }
-    }, 64);
+    parallel_for(
+        0, ny * nz,
+        [&](std::int64_t b, std::int64_t e) {
+          std::vector<float> line(static_cast<std::size_t>(nx));
+          std::vector<std::int64_t> dq;
+          for (std::int64_t r = b; r < e; ++r) {
+            float* row = v.data() + r * nx;
+            std::copy(row, row + nx, line.begin());
+            running_extreme(line.data(), row, nx, radius[0], better, dq);
+          }
+        },
+        64);
   }
   // y and z: gather lines into contiguous buffers.
   auto strided = [&](std::int64_t n, std::int64_t stride, std::int64_t r, std::int64_t outer, std::int64_t outer_stride,
@@ -92,14 +95,17 @@ void gaussian_blur(std::vector<float>& v, const Grid& g, const Vec3& sigma_mm) {
   const std::int64_t nx = g.size[0], ny = g.size[1], nz = g.size[2];
   if (const double s = sigma_mm[0] / g.spacing[0]; s >= 0.2 && nx > 2) {
     const auto w = gaussian_kernel(s);
-    parallel_for(0, ny * nz, [&, w](std::int64_t b, std::int64_t e) {
-      std::vector<float> line(static_cast<std::size_t>(nx));
-      for (std::int64_t r = b; r < e; ++r) {
-        float* row = v.data() + r * nx;
-        std::copy(row, row + nx, line.begin());
-        convolve_rows(line.data(), row, nx, 1, w);
-      }
-    }, 32);
+    parallel_for(
+        0, ny * nz,
+        [&, w](std::int64_t b, std::int64_t e) {
+          std::vector<float> line(static_cast<std::size_t>(nx));
+          for (std::int64_t r = b; r < e; ++r) {
+            float* row = v.data() + r * nx;
+            std::copy(row, row + nx, line.begin());
+            convolve_rows(line.data(), row, nx, 1, w);
+          }
+        },
+        32);
   }
   // The y and z passes work on whole planes so that the inner loops run over contiguous x.
   if (const double s = sigma_mm[1] / g.spacing[1]; s >= 0.2 && ny > 2) {

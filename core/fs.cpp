@@ -3,7 +3,6 @@
 #include <fcntl.h>
 #include <sys/file.h>
 #include <unistd.h>
-#include <xxhash.h>
 
 #include <algorithm>
 #include <array>
@@ -12,9 +11,11 @@
 #include <cstring>
 #include <ctime>
 #include <fstream>
-#include <mutex>
 #include <memory>
+#include <mutex>
 #include <vector>
+
+#include <xxhash.h>
 
 #include "core/error.hpp"
 
@@ -22,8 +23,8 @@ namespace lungplan::fs {
 
 stdfs::path temp_sibling(const stdfs::path& final_path) {
   static std::atomic<unsigned> counter{0};
-  const std::string name = ".tmp-" + std::to_string(::getpid()) + "-" + std::to_string(counter++) +
-                           "-" + final_path.filename().string();
+  const std::string name =
+      ".tmp-" + std::to_string(::getpid()) + "-" + std::to_string(counter++) + "-" + final_path.filename().string();
   return final_path.parent_path() / name;
 }
 
@@ -141,8 +142,8 @@ void write_text_atomic(const stdfs::path& path, std::string_view text) {
 std::string read_text(const stdfs::path& path) {
   std::ifstream in(path, std::ios::binary);
   if (!in) {
-    throw_input("cannot read '" + path.string() + "': " +
-                (stdfs::exists(path) ? "permission denied or not a file" : "no such file"));
+    throw_input("cannot read '" + path.string() +
+                "': " + (stdfs::exists(path) ? "permission denied or not a file" : "no such file"));
   }
   std::string text((std::istreambuf_iterator<char>(in)), std::istreambuf_iterator<char>());
   return text;

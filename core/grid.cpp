@@ -21,8 +21,8 @@ bool Grid::same_as(const Grid& o, double tol_mm, double tol_dir) const {
 std::string Grid::describe() const {
   std::ostringstream os;
   os.precision(4);
-  os << size[0] << " x " << size[1] << " x " << size[2] << " voxels of " << spacing.x() << " x " << spacing.y()
-     << " x " << spacing.z() << " mm, origin (" << origin.x() << ", " << origin.y() << ", " << origin.z() << ")";
+  os << size[0] << " x " << size[1] << " x " << size[2] << " voxels of " << spacing.x() << " x " << spacing.y() << " x "
+     << spacing.z() << " mm, origin (" << origin.x() << ", " << origin.y() << ", " << origin.z() << ")";
   return os.str();
 }
 

@@ -1,13 +1,14 @@
 #pragma once
 // Voxel grid geometry: size, spacing, origin and direction, as ITK and NIfTI define them.
 // World coordinates are LPS millimetres. Index (i, j, k) has i fastest in memory.
-#include <Eigen/Core>
-#include <Eigen/Geometry>
-#include <Eigen/LU>
 #include <array>
 #include <cstddef>
 #include <cstdint>
 #include <string>
+
+#include <Eigen/Core>
+#include <Eigen/Geometry>
+#include <Eigen/LU>
 
 namespace lungplan {
 
@@ -22,8 +23,7 @@ struct Grid {
   Mat3 direction = Mat3::Identity();  // columns: world direction of i, j, k
 
   std::size_t voxel_count() const {
-    return static_cast<std::size_t>(size[0]) * static_cast<std::size_t>(size[1]) *
-           static_cast<std::size_t>(size[2]);
+    return static_cast<std::size_t>(size[0]) * static_cast<std::size_t>(size[1]) * static_cast<std::size_t>(size[2]);
   }
   std::size_t linear(std::int64_t i, std::int64_t j, std::int64_t k) const {
     return static_cast<std::size_t>(i + size[0] * (j + size[1] * k));
@@ -39,15 +39,11 @@ struct Grid {
   }
   // Index-to-world matrix M, world = origin + M * index.
   Mat3 index_to_world_matrix() const { return direction * spacing.asDiagonal(); }
-  Vec3 to_world(const Vec3& continuous_index) const {
-    return origin + index_to_world_matrix() * continuous_index;
-  }
+  Vec3 to_world(const Vec3& continuous_index) const { return origin + index_to_world_matrix() * continuous_index; }
   Vec3 to_world(std::int64_t i, std::int64_t j, std::int64_t k) const {
     return to_world(Vec3(double(i), double(j), double(k)));
   }
-  Vec3 to_index(const Vec3& world) const {
-    return index_to_world_matrix().inverse() * (world - origin);
-  }
+  Vec3 to_index(const Vec3& world) const { return index_to_world_matrix().inverse() * (world - origin); }
   // Nearest voxel to a world point (may lie outside the grid).
   Index3 nearest_index(const Vec3& world) const;
   bool contains_world(const Vec3& world) const {

@@ -1,8 +1,9 @@
 #include "core/io.hpp"
 
-#include <Eigen/Geometry>
 #include <algorithm>
 #include <cmath>
+
+#include <Eigen/Geometry>
 
 #include "core/error.hpp"
 #include "core/fs.hpp"
@@ -29,8 +30,9 @@ Grid to_grid(const bridge::Geometry& b, const std::string& path) {
     for (int r = 0; r < 3; ++r) g.direction(r, d) = b.direction[std::size_t(r * 3 + d)];
   }
   if (!std::isfinite(g.spacing.sum()) || g.spacing.minCoeff() < kMinSpacingMm || g.spacing.maxCoeff() > kMaxSpacingMm)
-    throw_input("'" + path + "' has a voxel spacing of (" + std::to_string(g.spacing.x()) + ", " + std::to_string(g.spacing.y()) +
-                ", " + std::to_string(g.spacing.z()) + ") mm; each must be finite, from 0.001 to 1000 mm");
+    throw_input("'" + path + "' has a voxel spacing of (" + std::to_string(g.spacing.x()) + ", " +
+                std::to_string(g.spacing.y()) + ", " + std::to_string(g.spacing.z()) +
+                ") mm; each must be finite, from 0.001 to 1000 mm");
   if (!g.origin.allFinite()) throw_input("'" + path + "' has an origin that is not finite");
   if (!g.direction.allFinite() || !(std::abs(std::abs(g.direction.determinant()) - 1.0) <= 1e-3))
     throw_input("'" + path + "' has a direction matrix that is not a rotation");
@@ -38,7 +40,8 @@ Grid to_grid(const bridge::Geometry& b, const std::string& path) {
     if (g.size[std::size_t(d)] < 1) throw_input("'" + path + "' holds no voxels");
   if (double(g.size[0]) * double(g.size[1]) * double(g.size[2]) > kMaxVoxels)
     throw_input("'" + path + "' claims " + std::to_string(g.size[0]) + " x " + std::to_string(g.size[1]) + " x " +
-                std::to_string(g.size[2]) + " voxels, more than lungplan reads (" + std::to_string(std::int64_t(kMaxVoxels)) + ")");
+                std::to_string(g.size[2]) + " voxels, more than lungplan reads (" +
+                std::to_string(std::int64_t(kMaxVoxels)) + ")");
   return g;
 }
 
@@ -75,7 +78,9 @@ bridge::Geometry checked_header(const stdfs::path& path, std::string* format) {
 // Voxels of a single-file volume: NIfTI through our reader (which detects truncation),
 // anything else, or a NIfTI variant it does not handle, through ITK.
 void read_file_voxels(const stdfs::path& path, bridge::Type type, void* buffer, std::size_t count, bool* out_of_range) {
-  const VoxelOut out = type == bridge::Type::u8 ? VoxelOut::u8 : type == bridge::Type::i16 ? VoxelOut::i16 : VoxelOut::f32;
+  const VoxelOut out = type == bridge::Type::u8    ? VoxelOut::u8
+                       : type == bridge::Type::i16 ? VoxelOut::i16
+                                                   : VoxelOut::f32;
   if (is_nifti_name(path) && read_nifti_voxels(path, out, buffer, count, out_of_range)) return;
   bridge::read_voxels(path.string(), type, buffer, count, out_of_range);
 }
@@ -91,10 +96,13 @@ bool is_nifti_name(const stdfs::path& path) {
 // NIfTI through our parallel writer, every other format through ITK.
 template <class T>
 void write_volume(const stdfs::path& path, const Volume<T>& v, bridge::Type type, NiftiType nifti_type) {
-  if (v.data.size() != v.grid.voxel_count()) throw_internal("volume for '" + path.string() + "' has the wrong number of voxels");
+  if (v.data.size() != v.grid.voxel_count())
+    throw_internal("volume for '" + path.string() + "' has the wrong number of voxels");
   fs::AtomicFile file(path);
-  if (is_nifti_name(path)) write_nifti(file.path(), v.grid, nifti_type, v.data.data());
-  else bridge::write_volume(file.path().string(), to_bridge(v.grid), type, v.data.data());
+  if (is_nifti_name(path))
+    write_nifti(file.path(), v.grid, nifti_type, v.data.data());
+  else
+    bridge::write_volume(file.path().string(), to_bridge(v.grid), type, v.data.data());
   file.commit();
 }
 

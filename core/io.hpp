@@ -11,13 +11,13 @@
 namespace lungplan::io {
 
 struct CtInfo {
-  std::string source;             // file or folder read
-  std::string format;             // "DICOM", "NIfTI", "NRRD", "MetaImage"
-  std::string modality;           // DICOM (0008,0060) when known
-  std::string kernel;             // DICOM (0018,1210) when known
-  std::string series_description; // DICOM (0008,103e) when known
+  std::string source;              // file or folder read
+  std::string format;              // "DICOM", "NIfTI", "NRRD", "MetaImage"
+  std::string modality;            // DICOM (0008,0060) when known
+  std::string kernel;              // DICOM (0018,1210) when known
+  std::string series_description;  // DICOM (0008,103e) when known
   std::string series_uid;
-  std::size_t files = 0;          // DICOM files in the series
+  std::size_t files = 0;  // DICOM files in the series
 };
 
 // Reads a CT volume as HU (rescale slope/intercept applied, rounded, clamped to int16).

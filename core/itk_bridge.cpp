@@ -1,6 +1,11 @@
 // The only translation unit that includes ITK (see itk_bridge.hpp).
 #include "core/itk_bridge.hpp"
 
+#include <algorithm>
+#include <cmath>
+#include <filesystem>
+#include <mutex>
+
 #include <itkGDCMImageIO.h>
 #include <itkGDCMImageIOFactory.h>
 #include <itkGDCMSeriesFileNames.h>
@@ -13,11 +18,6 @@
 #include <itkMetaImageIOFactory.h>
 #include <itkNiftiImageIOFactory.h>
 #include <itkNrrdImageIOFactory.h>
-
-#include <algorithm>
-#include <cmath>
-#include <filesystem>
-#include <mutex>
 
 #include "core/error.hpp"
 
@@ -73,9 +73,11 @@ itk::ImageIOBase::Pointer open_io(const std::string& path) {
 
 Geometry geometry_of_io(const itk::ImageIOBase& io, const std::string& path) {
   const unsigned dims = io.GetNumberOfDimensions();
-  if (dims < 2 || dims > 3) throw_input("'" + path + "' has " + std::to_string(dims) + " dimensions; a 3D volume is needed");
+  if (dims < 2 || dims > 3)
+    throw_input("'" + path + "' has " + std::to_string(dims) + " dimensions; a 3D volume is needed");
   if (io.GetNumberOfComponents() != 1)
-    throw_input("'" + path + "' has " + std::to_string(io.GetNumberOfComponents()) + " components per voxel; a scalar volume is needed");
+    throw_input("'" + path + "' has " + std::to_string(io.GetNumberOfComponents()) +
+                " components per voxel; a scalar volume is needed");
   Geometry g;
   for (unsigned d = 0; d < 3; ++d) {
     g.size[d] = d < dims ? std::int64_t(io.GetDimensions(d)) : 1;
@@ -112,14 +114,30 @@ void read_all(itk::ImageIOBase& io, Out* out, std::size_t count, const std::stri
   io.SetIORegion(region);
   try {
     switch (io.GetComponentType()) {
-      case IOComponent::UCHAR: read_converted<std::uint8_t>(io, out, count, convert); break;
-      case IOComponent::CHAR: read_converted<std::int8_t>(io, out, count, convert); break;
-      case IOComponent::USHORT: read_converted<std::uint16_t>(io, out, count, convert); break;
-      case IOComponent::SHORT: read_converted<std::int16_t>(io, out, count, convert); break;
-      case IOComponent::UINT: read_converted<std::uint32_t>(io, out, count, convert); break;
-      case IOComponent::INT: read_converted<std::int32_t>(io, out, count, convert); break;
-      case IOComponent::FLOAT: read_converted<float>(io, out, count, convert); break;
-      case IOComponent::DOUBLE: read_converted<double>(io, out, count, convert); break;
+      case IOComponent::UCHAR:
+        read_converted<std::uint8_t>(io, out, count, convert);
+        break;
+      case IOComponent::CHAR:
+        read_converted<std::int8_t>(io, out, count, convert);
+        break;
+      case IOComponent::USHORT:
+        read_converted<std::uint16_t>(io, out, count, convert);
+        break;
+      case IOComponent::SHORT:
+        read_converted<std::int16_t>(io, out, count, convert);
+        break;
+      case IOComponent::UINT:
+        read_converted<std::uint32_t>(io, out, count, convert);
+        break;
+      case IOComponent::INT:
+        read_converted<std::int32_t>(io, out, count, convert);
+        break;
+      case IOComponent::FLOAT:
+        read_converted<float>(io, out, count, convert);
+        break;
+      case IOComponent::DOUBLE:
+        read_converted<double>(io, out, count, convert);
+        break;
       default:
         throw_input("'" + path + "' has an unsupported voxel type " +
                     itk::ImageIOBase::GetComponentTypeAsString(io.GetComponentType()));
@@ -234,7 +252,8 @@ Geometry read_dicom_series(const std::string& folder, std::vector<std::int16_t>&
     auto files = names->GetFileNames(uid);
     if (files.size() > best_files.size()) best_files = files, best_uid = uid;
   }
-  if (best_files.size() < 2) throw_input("DICOM folder '" + folder + "' has a series of only one slice; a volume is needed");
+  if (best_files.size() < 2)
+    throw_input("DICOM folder '" + folder + "' has a series of only one slice; a volume is needed");
   using Image = itk::Image<float, 3>;
   auto gdcm_io = itk::GDCMImageIO::New();
   auto reader = itk::ImageSeriesReader<Image>::New();
@@ -273,9 +292,15 @@ Geometry read_dicom_series(const std::string& folder, std::vector<std::int16_t>&
 void write_volume(const std::string& path, const Geometry& g, Type type, const void* data) {
   register_factories();
   switch (type) {
-    case Type::u8: write_typed(path, g, static_cast<const std::uint8_t*>(data)); break;
-    case Type::i16: write_typed(path, g, static_cast<const std::int16_t*>(data)); break;
-    case Type::f32: write_typed(path, g, static_cast<const float*>(data)); break;
+    case Type::u8:
+      write_typed(path, g, static_cast<const std::uint8_t*>(data));
+      break;
+    case Type::i16:
+      write_typed(path, g, static_cast<const std::int16_t*>(data));
+      break;
+    case Type::f32:
+      write_typed(path, g, static_cast<const float*>(data));
+      break;
   }
 }
 

@@ -30,7 +30,10 @@ struct UnionFind {
   void unite(std::uint32_t a, std::uint32_t b) {
     a = find(a), b = find(b);
     if (a == b) return;
-    if (a < b) parent[b] = a; else parent[a] = b;
+    if (a < b)
+      parent[b] = a;
+    else
+      parent[a] = b;
   }
 };
 
@@ -42,19 +45,26 @@ Components connected_components(const Mask& mask, Connectivity conn) {
   const std::int64_t rows = ny * nz;
   // Runs of each row, found in parallel; row_start[r] indexes the first run of row r.
   std::vector<std::vector<Components::Run>> per_row(static_cast<std::size_t>(rows));
-  parallel_for(0, rows, [&](std::int64_t b, std::int64_t e) {
-    for (std::int64_t r = b; r < e; ++r) {
-      const std::uint8_t* m = mask.data.data() + r * nx;
-      for (std::int64_t i = 0; i < nx;) {
-        if (!m[i]) { ++i; continue; }
-        const std::int64_t i0 = i;
-        while (i < nx && m[i]) ++i;
-        per_row[std::size_t(r)].push_back({r, std::int32_t(i0), std::int32_t(i), 0});
-      }
-    }
-  }, 64);
+  parallel_for(
+      0, rows,
+      [&](std::int64_t b, std::int64_t e) {
+        for (std::int64_t r = b; r < e; ++r) {
+          const std::uint8_t* m = mask.data.data() + r * nx;
+          for (std::int64_t i = 0; i < nx;) {
+            if (!m[i]) {
+              ++i;
+              continue;
+            }
+            const std::int64_t i0 = i;
+            while (i < nx && m[i]) ++i;
+            per_row[std::size_t(r)].push_back({r, std::int32_t(i0), std::int32_t(i), 0});
+          }
+        }
+      },
+      64);
   std::vector<std::size_t> row_start(std::size_t(rows) + 1, 0);
-  for (std::int64_t r = 0; r < rows; ++r) row_start[std::size_t(r) + 1] = row_start[std::size_t(r)] + per_row[std::size_t(r)].size();
+  for (std::int64_t r = 0; r < rows; ++r)
+    row_start[std::size_t(r) + 1] = row_start[std::size_t(r)] + per_row[std::size_t(r)].size();
   Components cc;
   cc.runs.reserve(row_start.back());
   for (auto& v : per_row) {
@@ -73,7 +83,10 @@ Components connected_components(const Mask& mask, Connectivity conn) {
       const auto& ra = cc.runs[a];
       const auto& rb = cc.runs[b];
       if (ra.i0 < rb.i1 + reach && rb.i0 < ra.i1 + reach) uf.unite(std::uint32_t(a), std::uint32_t(b));
-      if (ra.i1 < rb.i1) ++a; else ++b;
+      if (ra.i1 < rb.i1)
+        ++a;
+      else
+        ++b;
     }
   };
   for (std::int64_t k = 0; k < nz; ++k)

@@ -18,7 +18,7 @@ struct Components {
   std::vector<std::size_t> first_voxel;  // linear index of each component's first voxel in raster order
   // Label (0-based, as ordered above) of every foreground run, for painting.
   struct Run {
-    std::int64_t row;  // j + ny * k
+    std::int64_t row;     // j + ny * k
     std::int32_t i0, i1;  // [i0, i1)
     std::uint32_t label;
   };

@@ -1,7 +1,5 @@
 #include "core/nifti.hpp"
 
-#include <zlib.h>
-
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
@@ -9,6 +7,8 @@
 #include <fstream>
 #include <string>
 #include <vector>
+
+#include <zlib.h>
 
 #include "core/error.hpp"
 #include "core/parallel.hpp"
@@ -139,7 +139,9 @@ void convert_block(const unsigned char* raw, std::size_t n, double slope, double
       case VoxelOut::i16:
         static_cast<std::int16_t*>(dst)[offset + q] = std::int16_t(std::clamp(std::round(finite), -32768.0, 32767.0));
         break;
-      case VoxelOut::f32: static_cast<float*>(dst)[offset + q] = float(v); break;
+      case VoxelOut::f32:
+        static_cast<float*>(dst)[offset + q] = float(v);
+        break;
       case VoxelOut::u8:
         if (!(v >= 0 && v <= 255 && v == std::floor(v))) *out_of_range = true;
         static_cast<std::uint8_t*>(dst)[offset + q] = std::uint8_t(std::clamp(finite, 0.0, 255.0));
@@ -184,11 +186,20 @@ void swap_header(Nifti1Header& h) {
 
 std::size_t bytes_per_voxel(std::int16_t datatype) {
   switch (datatype) {
-    case 2: case 256: return 1;
-    case 4: case 512: return 2;
-    case 8: case 768: case 16: return 4;
-    case 64: return 8;
-    default: return 0;
+    case 2:
+    case 256:
+      return 1;
+    case 4:
+    case 512:
+      return 2;
+    case 8:
+    case 768:
+    case 16:
+      return 4;
+    case 64:
+      return 8;
+    default:
+      return 0;
   }
 }
 
@@ -200,8 +211,9 @@ bool read_header(gzFile f, const std::string& path, Nifti1Header& h, bool& swapp
     int err = 0;
     const char* msg = gzerror(f, &err);
     throw_input("'" + path + "' is not a NIfTI file: " +
-                (err != Z_OK && msg ? std::string("its gzip stream is corrupt (") + msg + ")"
-                                    : "it ends after " + std::to_string(std::max(got, 0)) + " bytes, inside the 348-byte header"));
+                (err != Z_OK && msg
+                     ? std::string("its gzip stream is corrupt (") + msg + ")"
+                     : "it ends after " + std::to_string(std::max(got, 0)) + " bytes, inside the 348-byte header"));
   }
   swapped = false;
   if (h.sizeof_hdr != 348) {
@@ -211,7 +223,8 @@ bool read_header(gzFile f, const std::string& path, Nifti1Header& h, bool& swapp
     } else if (h.sizeof_hdr == 540 || swap32(std::uint32_t(h.sizeof_hdr)) == 540) {
       return false;  // NIfTI-2
     } else {
-      throw_input("'" + path + "' is not a NIfTI file: sizeof_hdr is " + std::to_string(h.sizeof_hdr) + ", not 348 (NIfTI-1) or 540 (NIfTI-2)");
+      throw_input("'" + path + "' is not a NIfTI file: sizeof_hdr is " + std::to_string(h.sizeof_hdr) +
+                  ", not 348 (NIfTI-1) or 540 (NIfTI-2)");
     }
   }
   return true;
@@ -235,19 +248,26 @@ void validate_nifti(const std::filesystem::path& path) {
   const bool pair = fn.size() > 4 && (fn.compare(fn.size() - 4, 4, ".hdr") == 0);
   if (std::memcmp(h.magic, "n+1", 4) != 0 && !(pair && std::memcmp(h.magic, "ni1", 4) == 0)) {
     std::string shown;
-    for (char c : h.magic) shown += (c >= 32 && c < 127) ? std::string(1, c) : "\\x" + std::to_string(int(static_cast<unsigned char>(c)));
+    for (char c : h.magic)
+      shown += (c >= 32 && c < 127) ? std::string(1, c) : "\\x" + std::to_string(int(static_cast<unsigned char>(c)));
     throw_input(field("magic") + " is '" + shown + "', not 'n+1' (a single-file NIfTI-1 volume)");
   }
-  if (h.dim[0] < 1 || h.dim[0] > 7) throw_input(field("dim[0]") + " is " + std::to_string(h.dim[0]) + "; 1 to 7 dimensions are allowed");
+  if (h.dim[0] < 1 || h.dim[0] > 7)
+    throw_input(field("dim[0]") + " is " + std::to_string(h.dim[0]) + "; 1 to 7 dimensions are allowed");
   double voxels = 1;
   for (int d = 1; d <= h.dim[0]; ++d) {
-    if (h.dim[d] < 1) throw_input(field("dim[" + std::to_string(d) + "]") + " is " + std::to_string(h.dim[d]) + "; sizes must be at least 1");
+    if (h.dim[d] < 1)
+      throw_input(field("dim[" + std::to_string(d) + "]") + " is " + std::to_string(h.dim[d]) +
+                  "; sizes must be at least 1");
     voxels *= double(h.dim[d]);
   }
   const std::size_t bpv = bytes_per_voxel(h.datatype);
-  if (bpv == 0) throw_input(field("datatype") + " is " + std::to_string(h.datatype) + ", not a scalar type lungplan reads (uint8, int8, int16, uint16, int32, uint32, float32, float64)");
+  if (bpv == 0)
+    throw_input(field("datatype") + " is " + std::to_string(h.datatype) +
+                ", not a scalar type lungplan reads (uint8, int8, int16, uint16, int32, uint32, float32, float64)");
   if (h.bitpix != std::int16_t(8 * bpv))
-    throw_input(field("bitpix") + " is " + std::to_string(h.bitpix) + " but datatype " + std::to_string(h.datatype) + " has " + std::to_string(8 * bpv) + " bits");
+    throw_input(field("bitpix") + " is " + std::to_string(h.bitpix) + " but datatype " + std::to_string(h.datatype) +
+                " has " + std::to_string(8 * bpv) + " bits");
   // Spacing in mm (xyzt_units: 1 m, 2 mm, 3 micron; 0 unknown, taken as mm).
   const int unit = h.xyzt_units & 7;
   const double to_mm = unit == 1 ? 1000.0 : unit == 3 ? 0.001 : 1.0;
@@ -258,12 +278,18 @@ void validate_nifti(const std::filesystem::path& path) {
                   " mm; a finite size from 0.001 to 1000 mm is needed");
   }
   if (h.qform_code > 0) {
-    for (const auto& [what, v] : std::initializer_list<std::pair<const char*, float>>{
-             {"quatern_b", h.quatern_b}, {"quatern_c", h.quatern_c}, {"quatern_d", h.quatern_d},
-             {"qoffset_x", h.qoffset_x}, {"qoffset_y", h.qoffset_y}, {"qoffset_z", h.qoffset_z}})
-      if (!std::isfinite(v)) throw_input(field(what) + " is not a finite number (qform_code " + std::to_string(h.qform_code) + ")");
-    const double n2 = double(h.quatern_b) * h.quatern_b + double(h.quatern_c) * h.quatern_c + double(h.quatern_d) * h.quatern_d;
-    if (n2 > 1.0 + 1e-4) throw_input(field("quatern_b/c/d") + " is not a rotation (b^2 + c^2 + d^2 = " + std::to_string(n2) + " > 1)");
+    for (const auto& [what, v] : std::initializer_list<std::pair<const char*, float>>{{"quatern_b", h.quatern_b},
+                                                                                      {"quatern_c", h.quatern_c},
+                                                                                      {"quatern_d", h.quatern_d},
+                                                                                      {"qoffset_x", h.qoffset_x},
+                                                                                      {"qoffset_y", h.qoffset_y},
+                                                                                      {"qoffset_z", h.qoffset_z}})
+      if (!std::isfinite(v))
+        throw_input(field(what) + " is not a finite number (qform_code " + std::to_string(h.qform_code) + ")");
+    const double n2 =
+        double(h.quatern_b) * h.quatern_b + double(h.quatern_c) * h.quatern_c + double(h.quatern_d) * h.quatern_d;
+    if (n2 > 1.0 + 1e-4)
+      throw_input(field("quatern_b/c/d") + " is not a rotation (b^2 + c^2 + d^2 = " + std::to_string(n2) + " > 1)");
   }
   if (h.sform_code > 0) {
     Mat3 a;
@@ -271,7 +297,9 @@ void validate_nifti(const std::filesystem::path& path) {
     const char* names[3] = {"srow_x", "srow_y", "srow_z"};
     for (int r = 0; r < 3; ++r)
       for (int c = 0; c < 4; ++c) {
-        if (!std::isfinite(rows[r][c])) throw_input(field(std::string(names[r]) + "[" + std::to_string(c) + "]") + " is not a finite number (sform_code " + std::to_string(h.sform_code) + ")");
+        if (!std::isfinite(rows[r][c]))
+          throw_input(field(std::string(names[r]) + "[" + std::to_string(c) + "]") +
+                      " is not a finite number (sform_code " + std::to_string(h.sform_code) + ")");
         if (c < 3) a(r, c) = rows[r][c];
       }
     const double scale = a.colwise().norm().prod();
@@ -280,7 +308,8 @@ void validate_nifti(const std::filesystem::path& path) {
   }
   if (pair) return;  // the voxels are in the .img beside it (read by ITK)
   if (!std::isfinite(h.vox_offset) || h.vox_offset < 352 || h.vox_offset != std::floor(h.vox_offset))
-    throw_input(field("vox_offset") + " is " + std::to_string(h.vox_offset) + "; a single-file NIfTI-1 volume has its voxels at byte 352 or later");
+    throw_input(field("vox_offset") + " is " + std::to_string(h.vox_offset) +
+                "; a single-file NIfTI-1 volume has its voxels at byte 352 or later");
   // The voxel count against the file's size, before anything is allocated: an uncompressed file
   // holds header and voxels; DEFLATE shrinks at most about 1032:1.
   const double need = double(h.vox_offset) + voxels * double(bpv);
@@ -314,14 +343,16 @@ bool read_nifti_voxels(const std::filesystem::path& path, VoxelOut out, void* bu
   Nifti1Header h;
   bool swapped = false;
   if (!read_header(f, path.string(), h, swapped)) return false;  // NIfTI-2: ITK
-  if (std::memcmp(h.magic, "n+1", 4) != 0) return false;  // a .hdr/.img pair: ITK
+  if (std::memcmp(h.magic, "n+1", 4) != 0) return false;         // a .hdr/.img pair: ITK
   std::size_t voxels = 1;
-  for (int d = 1; d <= std::max<int>(1, h.dim[0]) && d < 8; ++d) voxels *= std::size_t(std::max<std::int16_t>(1, h.dim[d]));
+  for (int d = 1; d <= std::max<int>(1, h.dim[0]) && d < 8; ++d)
+    voxels *= std::size_t(std::max<std::int16_t>(1, h.dim[d]));
   if (voxels != count) return false;
   const std::size_t bytes_per = bytes_per_voxel(h.datatype);
   if (bytes_per == 0) return false;
   if (!std::isfinite(h.vox_offset) || h.vox_offset < 352)
-    throw_input("'" + path.string() + "': header field vox_offset is " + std::to_string(h.vox_offset) + ", before the end of the header (352)");
+    throw_input("'" + path.string() + "': header field vox_offset is " + std::to_string(h.vox_offset) +
+                ", before the end of the header (352)");
   const double slope = (h.scl_slope != 0 && std::isfinite(h.scl_slope)) ? h.scl_slope : 1.0;
   const double inter = (h.scl_slope != 0 && std::isfinite(h.scl_inter)) ? h.scl_inter : 0.0;
   // Skip extensions up to the data.
@@ -340,20 +371,37 @@ bool read_nifti_voxels(const std::filesystem::path& path, VoxelOut out, void* bu
       const char* msg = gzerror(f, &err);
       throw_input("'" + path.string() + "' is truncated or corrupt: voxel data ends after " +
                   std::to_string(done * bytes_per + std::size_t(std::max(got, 0))) + " of " +
-                  std::to_string(count * bytes_per) + " bytes" + (err != Z_OK && msg ? std::string(" (") + msg + ")" : ""));
+                  std::to_string(count * bytes_per) + " bytes" +
+                  (err != Z_OK && msg ? std::string(" (") + msg + ")" : ""));
     }
     if (swapped && bytes_per > 1) {
       for (std::size_t q = 0; q < n; ++q) std::reverse(raw.data() + q * bytes_per, raw.data() + (q + 1) * bytes_per);
     }
     switch (h.datatype) {
-      case 2: convert_block<std::uint8_t>(raw.data(), n, slope, inter, out, buffer, done, &bad); break;
-      case 256: convert_block<std::int8_t>(raw.data(), n, slope, inter, out, buffer, done, &bad); break;
-      case 4: convert_block<std::int16_t>(raw.data(), n, slope, inter, out, buffer, done, &bad); break;
-      case 512: convert_block<std::uint16_t>(raw.data(), n, slope, inter, out, buffer, done, &bad); break;
-      case 8: convert_block<std::int32_t>(raw.data(), n, slope, inter, out, buffer, done, &bad); break;
-      case 768: convert_block<std::uint32_t>(raw.data(), n, slope, inter, out, buffer, done, &bad); break;
-      case 16: convert_block<float>(raw.data(), n, slope, inter, out, buffer, done, &bad); break;
-      case 64: convert_block<double>(raw.data(), n, slope, inter, out, buffer, done, &bad); break;
+      case 2:
+        convert_block<std::uint8_t>(raw.data(), n, slope, inter, out, buffer, done, &bad);
+        break;
+      case 256:
+        convert_block<std::int8_t>(raw.data(), n, slope, inter, out, buffer, done, &bad);
+        break;
+      case 4:
+        convert_block<std::int16_t>(raw.data(), n, slope, inter, out, buffer, done, &bad);
+        break;
+      case 512:
+        convert_block<std::uint16_t>(raw.data(), n, slope, inter, out, buffer, done, &bad);
+        break;
+      case 8:
+        convert_block<std::int32_t>(raw.data(), n, slope, inter, out, buffer, done, &bad);
+        break;
+      case 768:
+        convert_block<std::uint32_t>(raw.data(), n, slope, inter, out, buffer, done, &bad);
+        break;
+      case 16:
+        convert_block<float>(raw.data(), n, slope, inter, out, buffer, done, &bad);
+        break;
+      case 64:
+        convert_block<double>(raw.data(), n, slope, inter, out, buffer, done, &bad);
+        break;
     }
     done += n;
   }
@@ -365,7 +413,8 @@ bool read_nifti_voxels(const std::filesystem::path& path, VoxelOut out, void* bu
     int err = 0;
     const char* msg = gzerror(f, &err);
     if (got < 0 || (err != Z_OK && err != Z_BUF_ERROR))
-      throw_input("'" + path.string() + "' is corrupt: its gzip data fails the check (" + (msg ? msg : "unknown zlib error") + ")");
+      throw_input("'" + path.string() + "' is corrupt: its gzip data fails the check (" +
+                  (msg ? msg : "unknown zlib error") + ")");
     break;
   }
   if (out_of_range) *out_of_range = bad;

@@ -1,11 +1,11 @@
 #include "core/parallel.hpp"
 
+#include <memory>
+#include <thread>
+
 #include <tbb/blocked_range.h>
 #include <tbb/global_control.h>
 #include <tbb/parallel_for.h>
-
-#include <memory>
-#include <thread>
 
 namespace lungplan {
 

@@ -1,7 +1,5 @@
 #include "core/progress.hpp"
 
-#include "core/fs.hpp"
-
 #include <sys/resource.h>
 #include <unistd.h>
 
@@ -9,6 +7,8 @@
 #include <fstream>
 #include <mutex>
 #include <sstream>
+
+#include "core/fs.hpp"
 
 namespace lungplan {
 
@@ -52,7 +52,8 @@ void Progress::set(std::uint64_t done) {
 
 void Progress::maybe_draw(bool final) {
   if (g_quiet) return;
-  const auto ms = std::chrono::duration_cast<std::chrono::milliseconds>(std::chrono::steady_clock::now() - start_).count();
+  const auto ms =
+      std::chrono::duration_cast<std::chrono::milliseconds>(std::chrono::steady_clock::now() - start_).count();
   if (ms < kShowAfterMs) return;
   const bool tty = stderr_is_tty();
   if (!final) {

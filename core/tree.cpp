@@ -19,17 +19,25 @@ json Tree::to_json() const {
   for (const auto& e : edges) {
     json line = json::array();
     for (const auto& p : e.centreline) line.push_back(lungplan::to_json(p));
-    json ej{{"id", e.id},          {"parent", e.parent},   {"start", e.start},
-            {"end", e.end},        {"generation", e.generation}, {"length_mm", e.length_mm()},
-            {"radius_mm", e.radius_mm}, {"centreline", line}};
+    json ej{{"id", e.id},
+            {"parent", e.parent},
+            {"start", e.start},
+            {"end", e.end},
+            {"generation", e.generation},
+            {"length_mm", e.length_mm()},
+            {"radius_mm", e.radius_mm},
+            {"centreline", line}};
     if (!e.radius_profile.empty()) ej["radius_profile"] = e.radius_profile;
     if (e.wall_mm > 0) ej["wall_mm"] = e.wall_mm;
     if (!e.lobe.empty()) ej["lobe"] = e.lobe;
     if (!e.kind.empty()) ej["kind"] = e.kind;
     edges_j.push_back(std::move(ej));
   }
-  json j{{"format", kTreeFormat}, {"coordinate_system", coordinate_system}, {"root", root},
-         {"nodes", nodes_j},      {"edges", edges_j}};
+  json j{{"format", kTreeFormat},
+         {"coordinate_system", coordinate_system},
+         {"root", root},
+         {"nodes", nodes_j},
+         {"edges", edges_j}};
   for (const auto& [k, v] : extra.items()) j[k] = v;
   return j;
 }
@@ -43,7 +51,8 @@ Tree Tree::from_json(const json& j, const std::string& source) {
     t.coordinate_system = j.at("coordinate_system").get<std::string>();
     if (t.coordinate_system != "LPS") throw_input("'" + source + "' is in " + t.coordinate_system + "; LPS expected");
     t.root = j.at("root").get<int>();
-    for (const auto& n : j.at("nodes")) t.nodes.push_back({n.at("id").get<int>(), vec3_from_json(n.at("position"), source + " node")});
+    for (const auto& n : j.at("nodes"))
+      t.nodes.push_back({n.at("id").get<int>(), vec3_from_json(n.at("position"), source + " node")});
     for (const auto& e : j.at("edges")) {
       TreeEdge te;
       te.id = e.at("id").get<int>();

@@ -21,14 +21,14 @@ struct TreeNode {
 
 struct TreeEdge {
   int id = 0;
-  int parent = -1;           // parent edge, -1 for the root edge(s)
-  int start = 0, end = 0;    // node ids; start is nearer the root
-  int generation = 0;        // 0 = trachea
-  double radius_mm = 0;      // mean lumen radius
-  double wall_mm = 0;        // wall thickness (truth only; 0 when unknown)
-  std::string lobe;          // "RUL".."LLL", "" for central airways or when unknown
-  std::string kind;          // free label ("airway", "artery", "vein", ...)
-  std::vector<Vec3> centreline;      // from start to end, LPS mm
+  int parent = -1;                     // parent edge, -1 for the root edge(s)
+  int start = 0, end = 0;              // node ids; start is nearer the root
+  int generation = 0;                  // 0 = trachea
+  double radius_mm = 0;                // mean lumen radius
+  double wall_mm = 0;                  // wall thickness (truth only; 0 when unknown)
+  std::string lobe;                    // "RUL".."LLL", "" for central airways or when unknown
+  std::string kind;                    // free label ("airway", "artery", "vein", ...)
+  std::vector<Vec3> centreline;        // from start to end, LPS mm
   std::vector<double> radius_profile;  // per centreline point, mm (may be empty)
   double length_mm() const;
 };

@@ -27,9 +27,7 @@ struct Volume {
     return v;
   }
   T& operator()(std::int64_t i, std::int64_t j, std::int64_t k) { return data[grid.linear(i, j, k)]; }
-  const T& operator()(std::int64_t i, std::int64_t j, std::int64_t k) const {
-    return data[grid.linear(i, j, k)];
-  }
+  const T& operator()(std::int64_t i, std::int64_t j, std::int64_t k) const { return data[grid.linear(i, j, k)]; }
   // Value at the voxel nearest to a world point, or `outside` beyond the grid.
   T at_world(const Vec3& world, T outside = T{}) const {
     const Index3 n = grid.nearest_index(world);

@@ -2,6 +2,7 @@
 #include <cmath>
 #include <cstdio>
 #include <future>
+
 #include <opencv2/imgproc.hpp>
 
 #include "core/error.hpp"
@@ -55,7 +56,8 @@ cv::Mat render(const std::vector<const Mesh*>& meshes, const Vec3& view, const V
         const Vec3& v = m->vertices[std::size_t(t[std::size_t(k)])];
         p[k] = Vec3(10 + (v.dot(right) - lo.x()) * scale, 10 + (hi.y() - v.dot(u)) * scale, v.dot(d));
       }
-      const Vec3 wn = (m->vertices[std::size_t(t[1])] - m->vertices[std::size_t(t[0])]).cross(m->vertices[std::size_t(t[2])] - m->vertices[std::size_t(t[0])]);
+      const Vec3 wn = (m->vertices[std::size_t(t[1])] - m->vertices[std::size_t(t[0])])
+                          .cross(m->vertices[std::size_t(t[2])] - m->vertices[std::size_t(t[0])]);
       if (wn.norm() < 1e-12) continue;
       const double shade = 0.35 + 0.65 * std::abs(wn.normalized().dot(d));
       const auto c = m->colours.size() == m->vertices.size() ? m->colours[std::size_t(t[0])] : m->colour;
@@ -90,7 +92,8 @@ cv::Mat render(const std::vector<const Mesh*>& meshes, const Vec3& view, const V
 
 namespace {
 
-void draw_path(segmentation::SliceView& v, const std::vector<planner::Pose>& poses, std::array<float, 3> c, int thickness) {
+void draw_path(segmentation::SliceView& v, const std::vector<planner::Pose>& poses, std::array<float, 3> c,
+               int thickness) {
   std::vector<cv::Point> pts;
   for (const auto& q : poses) pts.push_back(v.project(q.p));
   cv::polylines(v.image, pts, false, cv::Scalar(255 * c[2], 255 * c[1], 255 * c[0]), thickness, cv::LINE_AA);
@@ -100,7 +103,9 @@ void draw_path(segmentation::SliceView& v, const std::vector<planner::Pose>& pos
 
 std::string review_caption(const planner::Plan& plan) {
   const json m = plan.details.value("verification", json::object());
-  auto num = [&](const char* key, double fallback) { return m.contains(key) && m[key].is_number() ? m[key].get<double>() : fallback; };
+  auto num = [&](const char* key, double fallback) {
+    return m.contains(key) && m[key].is_number() ? m[key].get<double>() : fallback;
+  };
   auto fixed = [](double v, int digits) {
     char buf[32];
     std::snprintf(buf, sizeof buf, "%.*f", digits, v);
@@ -123,7 +128,8 @@ std::string review_caption(const planner::Plan& plan) {
   return c;
 }
 
-ExportReport export_workspace(const Workspace& ws, const stdfs::path* ct_path, const Settings& s, const RobotSettings& robot) {
+ExportReport export_workspace(const Workspace& ws, const stdfs::path* ct_path, const Settings& s,
+                              const RobotSettings& robot) {
   ExportReport out;
   const stdfs::path dir = ws.folder(a::meshes_dir);
   const auto mesh_rel = [](const std::string& file) { return rel(a::meshes_dir, file); };
@@ -134,7 +140,8 @@ ExportReport export_workspace(const Workspace& ws, const stdfs::path* ct_path, c
   const bool have_nodules = stdfs::exists(ws(a::nodules));
   const Mask nodules = have_nodules ? io::read_mask_on_grid(ws(a::nodules), lungs.grid) : Mask();
   const FloatVolume risk = io::read_float(ws(a::risk));
-  json names = stdfs::exists(ws(a::label_names)) ? read_json_file(ws(a::label_names)).value("lungs", json::object()) : json::object();
+  json names = stdfs::exists(ws(a::label_names)) ? read_json_file(ws(a::label_names)).value("lungs", json::object())
+                                                 : json::object();
   SurfaceOptions so;
   so.smoothing_iterations = int(s.smoothing_iterations);
   so.keep_ratio = s.decimation_ratio;
@@ -151,7 +158,8 @@ ExportReport export_workspace(const Workspace& ws, const stdfs::path* ct_path, c
   std::uint8_t top = 0;
   for (auto v : lungs.data) top = std::max(top, v);
   for (int l = 1; l <= top; ++l) {
-    std::string n = names.contains(std::to_string(l)) ? names[std::to_string(l)].get<std::string>() : "lung " + std::to_string(l);
+    std::string n =
+        names.contains(std::to_string(l)) ? names[std::to_string(l)].get<std::string>() : "lung " + std::to_string(l);
     std::replace(n.begin(), n.end(), ' ', '_');
     jobs.push_back({"lungs_" + n, &lungs, l, kLung, 0.25f});
   }
@@ -210,9 +218,12 @@ ExportReport export_workspace(const Workspace& ws, const stdfs::path* ct_path, c
     std::vector<const Mesh*> ptrs;
     for (const auto& m : plan_sets.back()) ptrs.push_back(&m);
     for (const auto& [f, ext] : formats(s))
-      for (const auto& file : write_meshes(dir / ("plan_" + plan.id + ext), ptrs, f)) out.files.push_back(mesh_rel(file));
+      for (const auto& file : write_meshes(dir / ("plan_" + plan.id + ext), ptrs, f))
+        out.files.push_back(mesh_rel(file));
     const std::pair<const char*, std::pair<const std::vector<planner::Pose>*, std::array<float, 3>>> stages[] = {
-        {"bronchoscope", {&plan.bronchoscope, kBronch}}, {"tube", {&plan.tube, kTube}}, {"needle", {&plan.needle, kNeedle}}};
+        {"bronchoscope", {&plan.bronchoscope, kBronch}},
+        {"tube", {&plan.tube, kTube}},
+        {"needle", {&plan.needle, kNeedle}}};
     for (const auto& [stage, what] : stages) {
       const std::string file = "plan_" + plan.id + "_" + stage + ".mrk.json";
       write_json_atomic(dir / file, markup_curve(plan.id + "_" + stage, *what.first, what.second, 1.0));
@@ -246,8 +257,8 @@ ExportReport export_workspace(const Workspace& ws, const stdfs::path* ct_path, c
       const auto& plan = plans[i];
       std::vector<cv::Mat> slices;
       const std::pair<const char*, std::pair<Vec3, Vec3>> views[] = {{"axial", {Vec3::UnitX(), Vec3::UnitY()}},
-                                                                       {"coronal", {Vec3::UnitX(), -Vec3::UnitZ()}},
-                                                                       {"sagittal", {Vec3::UnitY(), -Vec3::UnitZ()}}};
+                                                                     {"coronal", {Vec3::UnitX(), -Vec3::UnitZ()}},
+                                                                     {"sagittal", {Vec3::UnitY(), -Vec3::UnitZ()}}};
       for (const auto& [name, axes] : views) {
         auto v = segmentation::render_slice(layers, g, plan.target, axes.first, axes.second);
         draw_path(v, plan.bronchoscope, kBronch, 3);
@@ -258,8 +269,9 @@ ExportReport export_workspace(const Workspace& ws, const stdfs::path* ct_path, c
       }
       std::vector<const Mesh*> view_meshes = scene;
       for (const auto& m : plan_sets[i]) view_meshes.push_back(&m);
-      const cv::Mat renders = segmentation::side_by_side({render(view_meshes, Vec3::UnitY(), Vec3::UnitZ(), plan.id + " 3D, from the front"),
-                                                          render(view_meshes, Vec3::UnitX(), Vec3::UnitZ(), plan.id + " 3D, from the right")});
+      const cv::Mat renders = segmentation::side_by_side(
+          {render(view_meshes, Vec3::UnitY(), Vec3::UnitZ(), plan.id + " 3D, from the front"),
+           render(view_meshes, Vec3::UnitX(), Vec3::UnitZ(), plan.id + " 3D, from the right")});
       const cv::Mat row = segmentation::side_by_side(slices);
       cv::Mat sheet(row.rows + renders.rows + 4, std::max(row.cols, renders.cols), CV_8UC3, cv::Scalar(30, 30, 30));
       row.copyTo(sheet(cv::Rect(0, 0, row.cols, row.rows)));

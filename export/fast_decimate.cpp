@@ -23,7 +23,8 @@ namespace {
 struct Quadric {
   std::array<double, 10> q{};
   static Quadric plane(double a, double b, double c, double d, double w) {
-    return {{{w * a * a, w * a * b, w * a * c, w * a * d, w * b * b, w * b * c, w * b * d, w * c * c, w * c * d, w * d * d}}};
+    return {{{w * a * a, w * a * b, w * a * c, w * a * d, w * b * b, w * b * c, w * b * d, w * c * c, w * c * d,
+              w * d * d}}};
   }
   Quadric& operator+=(const Quadric& o) {
     for (std::size_t i = 0; i < 10; ++i) q[i] += o.q[i];
@@ -86,7 +87,8 @@ void decimate_fast(Mesh& m, double keep_ratio) {
         for (int v : m.triangles[std::size_t(f)]) vf_flat[std::size_t(fill[std::size_t(v)]++)] = f;
     }
     auto faces_of = [&](int v) {
-      return std::pair<const int*, const int*>(vf_flat.data() + vf_start[std::size_t(v)], vf_flat.data() + vf_start[std::size_t(v) + 1]);
+      return std::pair<const int*, const int*>(vf_flat.data() + vf_start[std::size_t(v)],
+                                               vf_flat.data() + vf_start[std::size_t(v) + 1]);
     };
     // Price every edge once.
     std::vector<EdgeCost> edges;
@@ -94,13 +96,16 @@ void decimate_fast(Mesh& m, double keep_ratio) {
     for (const auto& t : m.triangles)
       for (int e = 0; e < 3; ++e)
         if (t[e] < t[(e + 1) % 3]) edges.push_back({0.0f, t[e], t[(e + 1) % 3]});
-    parallel_for(0, std::int64_t(edges.size()), [&](std::int64_t b, std::int64_t e) {
-      for (std::int64_t i = b; i < e; ++i) {
-        double c;
-        place(edges[std::size_t(i)].a, edges[std::size_t(i)].b, c);
-        edges[std::size_t(i)].cost = float(c);
-      }
-    }, 4096);
+    parallel_for(
+        0, std::int64_t(edges.size()),
+        [&](std::int64_t b, std::int64_t e) {
+          for (std::int64_t i = b; i < e; ++i) {
+            double c;
+            place(edges[std::size_t(i)].a, edges[std::size_t(i)].b, c);
+            edges[std::size_t(i)].cost = float(c);
+          }
+        },
+        4096);
     const std::size_t want = std::min(edges.size(), std::max<std::size_t>(1, (m.triangles.size() - target) / 2 + 1));
     const std::size_t take = std::min(edges.size(), std::max(want, edges.size() / 8));
     std::nth_element(edges.begin(), edges.begin() + std::ptrdiff_t(take - 1), edges.end(),
@@ -132,14 +137,17 @@ void decimate_fast(Mesh& m, double keep_ratio) {
     }
     // Vertices whose faces lie wholly on their side: the only ones a half may collapse.
     std::vector<char> inner(m.vertices.size(), 0);
-    parallel_for(0, std::int64_t(m.vertices.size()), [&](std::int64_t b, std::int64_t e) {
-      for (std::int64_t v = b; v < e; ++v) {
-        bool in = true;
-        for (auto [f, fe] = faces_of(int(v)); f != fe && in; ++f)
-          for (int w : m.triangles[std::size_t(*f)]) in = in && side[std::size_t(w)] == side[std::size_t(v)];
-        inner[std::size_t(v)] = in;
-      }
-    }, 8192);
+    parallel_for(
+        0, std::int64_t(m.vertices.size()),
+        [&](std::int64_t b, std::int64_t e) {
+          for (std::int64_t v = b; v < e; ++v) {
+            bool in = true;
+            for (auto [f, fe] = faces_of(int(v)); f != fe && in; ++f)
+              for (int w : m.triangles[std::size_t(*f)]) in = in && side[std::size_t(w)] == side[std::size_t(v)];
+            inner[std::size_t(v)] = in;
+          }
+        },
+        8192);
     const std::size_t excess = m.triangles.size() - target;
     std::array<std::size_t, 2> removed{}, collapses{};
     // A face as it stands now: its corners through this pass's collapses (b went to a, and a,
@@ -187,7 +195,8 @@ void decimate_fast(Mesh& m, double keep_ratio) {
         for (int v : {ec.a, ec.b}) {
           for (auto [fp, fe] = faces_of(v); fp != fe && !flips; ++fp) {
             if (!current(*fp, t)) continue;
-            const bool on_edge = (t[0] == ec.a || t[1] == ec.a || t[2] == ec.a) && (t[0] == ec.b || t[1] == ec.b || t[2] == ec.b);
+            const bool on_edge =
+                (t[0] == ec.a || t[1] == ec.a || t[2] == ec.a) && (t[0] == ec.b || t[1] == ec.b || t[2] == ec.b);
             if (on_edge) continue;
             std::array<Vec3, 3> p;
             for (std::size_t c3 = 0; c3 < 3; ++c3) {

@@ -11,8 +11,8 @@ namespace lungplan::exporter {
 struct Mesh {
   std::string name;
   std::vector<Vec3> vertices;
-  std::vector<std::array<int, 3>> triangles;  // counter-clockwise seen from outside
-  std::vector<std::array<float, 3>> colours;  // per vertex, RGB in [0, 1] (may be empty)
+  std::vector<std::array<int, 3>> triangles;      // counter-clockwise seen from outside
+  std::vector<std::array<float, 3>> colours;      // per vertex, RGB in [0, 1] (may be empty)
   std::array<float, 3> colour{0.8f, 0.8f, 0.8f};  // the material's
   float opacity = 1.0f;
 

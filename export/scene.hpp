@@ -25,11 +25,13 @@ Mesh cylinder(const std::string& name, const skeleton::Cylinder& c, std::array<f
 
 // The plan's meshes: bronchoscope (blue), tube (cyan), needle (green, lighter where the risk along
 // it is lower, as the paper's Fig. 1) and the target (red).
-std::vector<Mesh> plan_meshes(const planner::Plan& plan, const RobotSettings& robot, const std::vector<float>& needle_risk);
+std::vector<Mesh> plan_meshes(const planner::Plan& plan, const RobotSettings& robot,
+                              const std::vector<float>& needle_risk);
 
 // 3D Slicer markups (.mrk.json, schema markups-schema-v1.0.3): a curve per stage and the
 // target as a point. Returns the JSON of one file.
-json markup_curve(const std::string& name, const std::vector<planner::Pose>& poses, std::array<float, 3> colour, double spacing);
+json markup_curve(const std::string& name, const std::vector<planner::Pose>& poses, std::array<float, 3> colour,
+                  double spacing);
 json markup_point(const std::string& name, const Vec3& p, std::array<float, 3> colour);
 
 // An orthographic software rendering of meshes (z-buffer, Lambert shading; no display needed),

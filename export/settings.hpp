@@ -16,9 +16,9 @@ struct Settings {
   bool ply = true;
   bool gltf = true;
   std::int64_t smoothing_iterations = 3;
-  double decimation_ratio = 0.25;   // keep this fraction of the marching-cubes triangles
-  bool cylinders = false;           // also export B and P as meshes
-  bool images = true;               // review images per plan
+  double decimation_ratio = 0.25;  // keep this fraction of the marching-cubes triangles
+  bool cylinders = false;          // also export B and P as meshes
+  bool images = true;              // review images per plan
   Decimator decimator = Decimator::fast;
 };
 

@@ -18,8 +18,10 @@ void Mesh::append(const Mesh& o) {
   for (auto t : o.triangles) triangles.push_back({t[0] + base, t[1] + base, t[2] + base});
   if (!o.colours.empty() || !colours.empty()) {
     colours.resize(std::size_t(base), colour);
-    if (o.colours.empty()) colours.insert(colours.end(), o.vertices.size(), o.colour);
-    else colours.insert(colours.end(), o.colours.begin(), o.colours.end());
+    if (o.colours.empty())
+      colours.insert(colours.end(), o.vertices.size(), o.colour);
+    else
+      colours.insert(colours.end(), o.colours.begin(), o.colours.end());
   }
 }
 
@@ -38,7 +40,8 @@ bool Mesh::closed_manifold() const {
 namespace {
 
 // Cube corners (x, y, z in {0,1}) numbered c = x + 2y + 4z; the 12 edges by their two corners.
-constexpr int kEdge[12][2] = {{0, 1}, {2, 3}, {4, 5}, {6, 7}, {0, 2}, {1, 3}, {4, 6}, {5, 7}, {0, 4}, {1, 5}, {2, 6}, {3, 7}};
+constexpr int kEdge[12][2] = {{0, 1}, {2, 3}, {4, 5}, {6, 7}, {0, 2}, {1, 3},
+                              {4, 6}, {5, 7}, {0, 4}, {1, 5}, {2, 6}, {3, 7}};
 
 int edge_of(int a, int b) {
   for (int e = 0; e < 12; ++e)
@@ -144,88 +147,94 @@ Mesh extract_surface(const Mask& mask, int label) {
   std::vector<Slab> slabs(static_cast<std::size_t>(nk));
   const std::uint64_t sx = std::uint64_t(ni + 2), sy = std::uint64_t(nj + 2);
   auto key = [&](std::int64_t i, std::int64_t j, std::int64_t k, int axis) {
-    return ((std::uint64_t(k - k0 + 1) * sy + std::uint64_t(j - j0 + 1)) * sx + std::uint64_t(i - i0 + 1)) * 3 + std::uint64_t(axis);
+    return ((std::uint64_t(k - k0 + 1) * sy + std::uint64_t(j - j0 + 1)) * sx + std::uint64_t(i - i0 + 1)) * 3 +
+           std::uint64_t(axis);
   };
-  parallel_for(0, nk, [&](std::int64_t b, std::int64_t e) {
-    for (std::int64_t kk = b; kk < e; ++kk) {
-      Slab& s = slabs[std::size_t(kk)];
-      const std::int64_t k = k0 + kk;
-      for (std::int64_t j = j0; j < j0 + nj; ++j) {
-        // Rows of the four voxel lines the cubes of this row span, when all lie in the volume:
-        // eight cubes at once are skipped where those lines are uniform (all outside or all
-        // inside), which is most of the box.
-        const bool rows_in = j >= 0 && k >= 0 && j + 1 < g.size[1] && k + 1 < g.size[2];
-        const std::uint8_t* rows[4] = {nullptr, nullptr, nullptr, nullptr};
-        if (rows_in)
-          for (int r = 0; r < 4; ++r) rows[r] = &mask(0, j + (r & 1), k + (r >> 1));
-        for (std::int64_t i = i0; i < i0 + ni; ++i) {
-          if (rows_in && i >= 0 && i + 8 < g.size[0] && i + 8 < i0 + ni) {
-            int uniform = 0;  // 1 all outside, 2 all inside
-            std::uint64_t w[4];
-            std::uint8_t last[4];
-            for (int r = 0; r < 4; ++r) std::memcpy(&w[r], rows[r] + i, 8), last[r] = rows[r][i + 8];
-            constexpr std::uint64_t ones = 0x0101010101010101ull, highs = 0x8080808080808080ull;
-            if ((w[0] | w[1] | w[2] | w[3]) == 0 && (last[0] | last[1] | last[2] | last[3]) == 0) {
-              uniform = 1;
-            } else if (label == 0) {
-              bool all = true;
-              for (int r = 0; r < 4; ++r) all = all && ((w[r] - ones) & ~w[r] & highs) == 0 && last[r] != 0;
-              uniform = all ? 2 : 0;
-            } else {
-              const std::uint64_t lw = ones * std::uint64_t(std::uint8_t(label));
-              bool all = true;
-              for (int r = 0; r < 4; ++r) all = all && w[r] == lw && last[r] == std::uint8_t(label);
-              uniform = all ? 2 : 0;
-            }
-            if (uniform) {
-              i += 7;
-              continue;
-            }
-          }
-          int cfg = 0;
-          for (int c = 0; c < 8; ++c) cfg |= inside(i + (c & 1), j + ((c >> 1) & 1), k + ((c >> 2) & 1)) << c;
-          if (cfg == 0 || cfg == 255) continue;
-          for (const auto& loop : tab.loops[std::size_t(cfg)]) {
-            std::vector<std::uint64_t> keys;
-            std::vector<Vec3> at;  // the loop's points in index space
-            Vec3 c = Vec3::Zero();
-            for (const int edge : loop) {
-              const int a = kEdge[edge][0], bb = kEdge[edge][1];
-              const int lo = std::min(a, bb);
-              const int axis = (a ^ bb) == 1 ? 0 : (a ^ bb) == 2 ? 1 : 2;
-              keys.push_back(key(i + (lo & 1), j + ((lo >> 1) & 1), k + ((lo >> 2) & 1), axis));
-              Vec3 q{double(i + (lo & 1)), double(j + ((lo >> 1) & 1)), double(k + ((lo >> 2) & 1))};
-              q[axis] += 0.5;
-              c += q;
-              at.push_back(q);
-            }
-            if (keys.size() == 3) {
-              s.tris.push_back({keys[0], keys[1], keys[2]});
-              continue;
-            }
-            if (keys.size() == 4) {
-              // Two triangles across the shorter diagonal (inside the cube, so shared with no
-              // other cube): half the triangles of a fan, on the flat stretches that make up most
-              // of a surface.
-              const Vec3 sp = g.spacing;
-              const bool d02 = (at[0] - at[2]).cwiseProduct(sp).squaredNorm() <= (at[1] - at[3]).cwiseProduct(sp).squaredNorm();
-              if (d02) {
-                s.tris.push_back({keys[0], keys[1], keys[2]});
-                s.tris.push_back({keys[0], keys[2], keys[3]});
-              } else {
-                s.tris.push_back({keys[0], keys[1], keys[3]});
-                s.tris.push_back({keys[1], keys[2], keys[3]});
+  parallel_for(
+      0, nk,
+      [&](std::int64_t b, std::int64_t e) {
+        for (std::int64_t kk = b; kk < e; ++kk) {
+          Slab& s = slabs[std::size_t(kk)];
+          const std::int64_t k = k0 + kk;
+          for (std::int64_t j = j0; j < j0 + nj; ++j) {
+            // Rows of the four voxel lines the cubes of this row span, when all lie in the volume:
+            // eight cubes at once are skipped where those lines are uniform (all outside or all
+            // inside), which is most of the box.
+            const bool rows_in = j >= 0 && k >= 0 && j + 1 < g.size[1] && k + 1 < g.size[2];
+            const std::uint8_t* rows[4] = {nullptr, nullptr, nullptr, nullptr};
+            if (rows_in)
+              for (int r = 0; r < 4; ++r) rows[r] = &mask(0, j + (r & 1), k + (r >> 1));
+            for (std::int64_t i = i0; i < i0 + ni; ++i) {
+              if (rows_in && i >= 0 && i + 8 < g.size[0] && i + 8 < i0 + ni) {
+                int uniform = 0;  // 1 all outside, 2 all inside
+                std::uint64_t w[4];
+                std::uint8_t last[4];
+                for (int r = 0; r < 4; ++r) std::memcpy(&w[r], rows[r] + i, 8), last[r] = rows[r][i + 8];
+                constexpr std::uint64_t ones = 0x0101010101010101ull, highs = 0x8080808080808080ull;
+                if ((w[0] | w[1] | w[2] | w[3]) == 0 && (last[0] | last[1] | last[2] | last[3]) == 0) {
+                  uniform = 1;
+                } else if (label == 0) {
+                  bool all = true;
+                  for (int r = 0; r < 4; ++r) all = all && ((w[r] - ones) & ~w[r] & highs) == 0 && last[r] != 0;
+                  uniform = all ? 2 : 0;
+                } else {
+                  const std::uint64_t lw = ones * std::uint64_t(std::uint8_t(label));
+                  bool all = true;
+                  for (int r = 0; r < 4; ++r) all = all && w[r] == lw && last[r] == std::uint8_t(label);
+                  uniform = all ? 2 : 0;
+                }
+                if (uniform) {
+                  i += 7;
+                  continue;
+                }
               }
-              continue;
+              int cfg = 0;
+              for (int c = 0; c < 8; ++c) cfg |= inside(i + (c & 1), j + ((c >> 1) & 1), k + ((c >> 2) & 1)) << c;
+              if (cfg == 0 || cfg == 255) continue;
+              for (const auto& loop : tab.loops[std::size_t(cfg)]) {
+                std::vector<std::uint64_t> keys;
+                std::vector<Vec3> at;  // the loop's points in index space
+                Vec3 c = Vec3::Zero();
+                for (const int edge : loop) {
+                  const int a = kEdge[edge][0], bb = kEdge[edge][1];
+                  const int lo = std::min(a, bb);
+                  const int axis = (a ^ bb) == 1 ? 0 : (a ^ bb) == 2 ? 1 : 2;
+                  keys.push_back(key(i + (lo & 1), j + ((lo >> 1) & 1), k + ((lo >> 2) & 1), axis));
+                  Vec3 q{double(i + (lo & 1)), double(j + ((lo >> 1) & 1)), double(k + ((lo >> 2) & 1))};
+                  q[axis] += 0.5;
+                  c += q;
+                  at.push_back(q);
+                }
+                if (keys.size() == 3) {
+                  s.tris.push_back({keys[0], keys[1], keys[2]});
+                  continue;
+                }
+                if (keys.size() == 4) {
+                  // Two triangles across the shorter diagonal (inside the cube, so shared with no
+                  // other cube): half the triangles of a fan, on the flat stretches that make up most
+                  // of a surface.
+                  const Vec3 sp = g.spacing;
+                  const bool d02 =
+                      (at[0] - at[2]).cwiseProduct(sp).squaredNorm() <= (at[1] - at[3]).cwiseProduct(sp).squaredNorm();
+                  if (d02) {
+                    s.tris.push_back({keys[0], keys[1], keys[2]});
+                    s.tris.push_back({keys[0], keys[2], keys[3]});
+                  } else {
+                    s.tris.push_back({keys[0], keys[1], keys[3]});
+                    s.tris.push_back({keys[1], keys[2], keys[3]});
+                  }
+                  continue;
+                }
+                const std::uint64_t centre = kCentre + s.centres.size();
+                s.centres.push_back(c / double(keys.size()));
+                for (std::size_t q = 0; q < keys.size(); ++q)
+                  s.tris.push_back({centre, keys[q], keys[(q + 1) % keys.size()]});
+              }
             }
-            const std::uint64_t centre = kCentre + s.centres.size();
-            s.centres.push_back(c / double(keys.size()));
-            for (std::size_t q = 0; q < keys.size(); ++q) s.tris.push_back({centre, keys[q], keys[(q + 1) % keys.size()]});
           }
         }
-      }
-    }
-  }, 4);
+      },
+      4);
   std::unordered_map<std::uint64_t, int> index;
   std::size_t total = 0;
   for (const auto& s : slabs) total += s.tris.size();
@@ -280,14 +289,17 @@ void smooth(Mesh& m, int iterations) {
       }
   }
   std::vector<int> count(nv, 0);
-  parallel_for(0, std::int64_t(nv), [&](std::int64_t b, std::int64_t e) {
-    for (std::int64_t v = b; v < e; ++v) {
-      int* lo = flat.data() + start[std::size_t(v)];
-      int* hi = flat.data() + start[std::size_t(v) + 1];
-      std::sort(lo, hi);
-      count[std::size_t(v)] = int(std::unique(lo, hi) - lo);
-    }
-  }, 4096);
+  parallel_for(
+      0, std::int64_t(nv),
+      [&](std::int64_t b, std::int64_t e) {
+        for (std::int64_t v = b; v < e; ++v) {
+          int* lo = flat.data() + start[std::size_t(v)];
+          int* hi = flat.data() + start[std::size_t(v) + 1];
+          std::sort(lo, hi);
+          count[std::size_t(v)] = int(std::unique(lo, hi) - lo);
+        }
+      },
+      4096);
   struct Neighbours {
     const int* begin_;
     int size_;
@@ -299,19 +311,22 @@ void smooth(Mesh& m, int iterations) {
   auto neighbours = [&](std::size_t v) { return Neighbours{flat.data() + start[v], count[v]}; };
   std::vector<Vec3> tmp(m.vertices.size());
   auto pass = [&](double factor) {
-    parallel_for(0, std::int64_t(m.vertices.size()), [&](std::int64_t b, std::int64_t e) {
-      for (std::int64_t i = b; i < e; ++i) {
-        const Neighbours n = neighbours(std::size_t(i));
-        if (n.empty()) {
-          tmp[std::size_t(i)] = m.vertices[std::size_t(i)];
-          continue;
-        }
-        Vec3 c = Vec3::Zero();
-        for (int q : n) c += m.vertices[std::size_t(q)];
-        c /= double(n.size());
-        tmp[std::size_t(i)] = m.vertices[std::size_t(i)] + factor * (c - m.vertices[std::size_t(i)]);
-      }
-    }, 4096);
+    parallel_for(
+        0, std::int64_t(m.vertices.size()),
+        [&](std::int64_t b, std::int64_t e) {
+          for (std::int64_t i = b; i < e; ++i) {
+            const Neighbours n = neighbours(std::size_t(i));
+            if (n.empty()) {
+              tmp[std::size_t(i)] = m.vertices[std::size_t(i)];
+              continue;
+            }
+            Vec3 c = Vec3::Zero();
+            for (int q : n) c += m.vertices[std::size_t(q)];
+            c /= double(n.size());
+            tmp[std::size_t(i)] = m.vertices[std::size_t(i)] + factor * (c - m.vertices[std::size_t(i)]);
+          }
+        },
+        4096);
     m.vertices.swap(tmp);
   };
   for (int it = 0; it < iterations; ++it) {
@@ -324,8 +339,10 @@ Mesh surface(const Mask& mask, int label, const SurfaceOptions& o) {
   Mesh m = extract_surface(mask, label);
   smooth(m, o.smoothing_iterations);
   if (o.keep_ratio < 1.0) {
-    if (o.cgal) decimate(m, o.keep_ratio);
-    else decimate_fast(m, o.keep_ratio);
+    if (o.cgal)
+      decimate(m, o.keep_ratio);
+    else
+      decimate_fast(m, o.keep_ratio);
   }
   return m;
 }

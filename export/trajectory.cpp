@@ -4,7 +4,8 @@
 
 namespace lungplan::exporter {
 
-Mesh tube(const std::string& name, const std::vector<planner::Pose>& poses, double r, std::array<float, 3> colour, int sides) {
+Mesh tube(const std::string& name, const std::vector<planner::Pose>& poses, double r, std::array<float, 3> colour,
+          int sides) {
   Mesh m;
   m.name = name;
   m.colour = colour;
@@ -24,7 +25,8 @@ Mesh tube(const std::string& name, const std::vector<planner::Pose>& poses, doub
   const int n = int(poses.size());
   for (int i = 0; i + 1 < n; ++i)
     for (int s = 0; s < sides; ++s) {
-      const int a = i * sides + s, b = i * sides + (s + 1) % sides, c = (i + 1) * sides + s, d = (i + 1) * sides + (s + 1) % sides;
+      const int a = i * sides + s, b = i * sides + (s + 1) % sides, c = (i + 1) * sides + s,
+                d = (i + 1) * sides + (s + 1) % sides;
       m.triangles.push_back({a, b, d});
       m.triangles.push_back({a, d, c});
     }
@@ -76,7 +78,8 @@ Mesh cylinder(const std::string& name, const skeleton::Cylinder& c, std::array<f
 std::vector<Mesh> plan_meshes(const planner::Plan& plan, const RobotSettings& robot, const std::vector<float>& risk) {
   std::vector<Mesh> out;
   const std::string id = plan.id;
-  out.push_back(tube(id + "_bronchoscope", plan.bronchoscope, 0.5 * robot.bronchoscope_diameter_mm, {0.15f, 0.35f, 1.0f}));
+  out.push_back(
+      tube(id + "_bronchoscope", plan.bronchoscope, 0.5 * robot.bronchoscope_diameter_mm, {0.15f, 0.35f, 1.0f}));
   out.push_back(tube(id + "_tube", plan.tube, 0.5 * robot.tube_diameter_mm, {0.0f, 0.9f, 0.9f}));
   Mesh needle = tube(id + "_needle", plan.needle, 0.5 * robot.needle_diameter_mm, {0.1f, 0.7f, 0.1f});
   // Shade by the risk along the needle: light green where low, dark green where high.
@@ -95,12 +98,26 @@ std::vector<Mesh> plan_meshes(const planner::Plan& plan, const RobotSettings& ro
 namespace {
 
 json display(std::array<float, 3> c) {
-  return {{"visibility", true},      {"opacity", 1.0},         {"color", {c[0], c[1], c[2]}},
-          {"selectedColor", {c[0], c[1], c[2]}}, {"activeColor", {0.4, 1.0, 0.0}}, {"propertiesLabelVisibility", false},
-          {"pointLabelsVisibility", false}, {"textScale", 3.0}, {"glyphType", "Sphere3D"}, {"glyphScale", 1.0},
-          {"glyphSize", 2.0}, {"useGlyphScale", true}, {"sliceProjection", false}, {"lineThickness", 0.5},
-          {"lineColorFadingStart", 1.0}, {"lineColorFadingEnd", 10.0}, {"lineColorFadingSaturation", 1.0},
-          {"lineColorFadingHueOffset", 0.0}, {"handlesInteractive", false}, {"snapMode", "toVisibleSurface"}};
+  return {{"visibility", true},
+          {"opacity", 1.0},
+          {"color", {c[0], c[1], c[2]}},
+          {"selectedColor", {c[0], c[1], c[2]}},
+          {"activeColor", {0.4, 1.0, 0.0}},
+          {"propertiesLabelVisibility", false},
+          {"pointLabelsVisibility", false},
+          {"textScale", 3.0},
+          {"glyphType", "Sphere3D"},
+          {"glyphScale", 1.0},
+          {"glyphSize", 2.0},
+          {"useGlyphScale", true},
+          {"sliceProjection", false},
+          {"lineThickness", 0.5},
+          {"lineColorFadingStart", 1.0},
+          {"lineColorFadingEnd", 10.0},
+          {"lineColorFadingSaturation", 1.0},
+          {"lineColorFadingHueOffset", 0.0},
+          {"handlesInteractive", false},
+          {"snapMode", "toVisibleSurface"}};
 }
 
 json control_point(int n, const std::string& label, const Vec3& p) {
@@ -117,32 +134,38 @@ json control_point(int n, const std::string& label, const Vec3& p) {
 }
 
 json markups_file(json markup) {
-  return {{"@schema", "https://raw.githubusercontent.com/slicer/slicer/master/Modules/Loadable/Markups/Resources/Schema/markups-schema-v1.0.3.json#"},
+  return {{"@schema",
+           "https://raw.githubusercontent.com/slicer/slicer/master/Modules/Loadable/Markups/Resources/Schema/"
+           "markups-schema-v1.0.3.json#"},
           {"markups", json::array({std::move(markup)})}};
 }
 
 }  // namespace
 
-json markup_curve(const std::string& name, const std::vector<planner::Pose>& poses, std::array<float, 3> colour, double spacing) {
+json markup_curve(const std::string& name, const std::vector<planner::Pose>& poses, std::array<float, 3> colour,
+                  double spacing) {
   json points = json::array();
   double since = 1e9;
   for (std::size_t i = 0; i < poses.size(); ++i) {
     if (i > 0) since += (poses[i].p - poses[i - 1].p).norm();
     if (i == 0 || i + 1 == poses.size() || since >= spacing) {
-      points.push_back(control_point(int(points.size()) + 1, name + "-" + std::to_string(points.size() + 1), poses[i].p));
+      points.push_back(
+          control_point(int(points.size()) + 1, name + "-" + std::to_string(points.size() + 1), poses[i].p));
       since = 0;
     }
   }
-  return markups_file({{"type", "Curve"},
-                       {"coordinateSystem", "LPS"},
-                       {"coordinateUnits", "mm"},
-                       {"locked", true},
-                       {"fixedNumberOfControlPoints", false},
-                       {"labelFormat", "%N-%d"},
-                       {"lastUsedControlPointNumber", points.size()},
-                       {"controlPoints", points},
-                       {"measurements", json::array({{{"name", "length"}, {"enabled", true}, {"units", "mm"}, {"printFormat", "%-#4.4g%s"}}})},
-                       {"display", display(colour)}});
+  return markups_file(
+      {{"type", "Curve"},
+       {"coordinateSystem", "LPS"},
+       {"coordinateUnits", "mm"},
+       {"locked", true},
+       {"fixedNumberOfControlPoints", false},
+       {"labelFormat", "%N-%d"},
+       {"lastUsedControlPointNumber", points.size()},
+       {"controlPoints", points},
+       {"measurements",
+        json::array({{{"name", "length"}, {"enabled", true}, {"units", "mm"}, {"printFormat", "%-#4.4g%s"}}})},
+       {"display", display(colour)}});
 }
 
 json markup_point(const std::string& name, const Vec3& p, std::array<float, 3> colour) {

@@ -1,14 +1,14 @@
 // The only file that includes assimp.
 #include "export/write.hpp"
 
+#include <cstring>
+#include <fstream>
+#include <memory>
+
 #include <assimp/Exporter.hpp>
 #include <assimp/Importer.hpp>
 #include <assimp/postprocess.h>
 #include <assimp/scene.h>
-
-#include <cstring>
-#include <fstream>
-#include <memory>
 
 #include "core/error.hpp"
 #include "core/fs.hpp"
@@ -42,7 +42,8 @@ std::unique_ptr<aiScene> make_scene(const std::vector<const Mesh*>& meshes) {
     // Smooth normals, for viewers that want them.
     std::vector<Vec3> normals(m.vertices.size(), Vec3::Zero());
     for (const auto& t : m.triangles) {
-      const Vec3 n = (m.vertices[std::size_t(t[1])] - m.vertices[std::size_t(t[0])]).cross(m.vertices[std::size_t(t[2])] - m.vertices[std::size_t(t[0])]);
+      const Vec3 n = (m.vertices[std::size_t(t[1])] - m.vertices[std::size_t(t[0])])
+                         .cross(m.vertices[std::size_t(t[2])] - m.vertices[std::size_t(t[0])]);
       for (int v : t) normals[std::size_t(v)] += n;
     }
     am->mNormals = new aiVector3D[m.vertices.size()];
@@ -108,7 +109,8 @@ void mark_lps(const stdfs::path& tmp, Format format) {
       std::uint32_t json_len;
       std::memcpy(&json_len, s.data() + 12, 4);
       json j = json::parse(s.substr(20, json_len));
-      j["asset"]["extras"] = {{"coordinate_system", "LPS"}, {"units", "mm"},
+      j["asset"]["extras"] = {{"coordinate_system", "LPS"},
+                              {"units", "mm"},
                               {"note", "lungplan: coordinates are LPS millimetres, aligned with the CT"}};
       std::string text = j.dump();
       while (text.size() % 4) text.push_back(' ');
@@ -134,7 +136,10 @@ std::vector<std::string> write_meshes(const stdfs::path& path, const std::vector
   for (const Mesh* m : meshes)
     if (m->triangles.empty()) throw_input("mesh '" + m->name + "' is empty (its mask has no voxels)");
   const auto scene = make_scene(meshes);
-  const char* id = format == Format::obj ? "obj" : format == Format::stl ? "stlb" : format == Format::ply ? "plyb" : "glb2";
+  const char* id = format == Format::obj   ? "obj"
+                   : format == Format::stl ? "stlb"
+                   : format == Format::ply ? "plyb"
+                                           : "glb2";
   std::vector<std::string> files{path.filename().string()};
   fs::ensure_dir(path.parent_path());
   Assimp::Exporter exporter;

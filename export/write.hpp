@@ -15,7 +15,8 @@ enum class Format { obj, stl, ply, glb };
 
 // Writes one file holding the meshes (atomically); for OBJ also its .mtl beside it.
 // Returns the files written (names relative to the file's folder).
-std::vector<std::string> write_meshes(const std::filesystem::path& path, const std::vector<const Mesh*>& meshes, Format format);
+std::vector<std::string> write_meshes(const std::filesystem::path& path, const std::vector<const Mesh*>& meshes,
+                                      Format format);
 
 // Reads a mesh file back through assimp (for tests): total vertices and triangles.
 struct Reloaded {

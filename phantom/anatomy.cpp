@@ -1,10 +1,11 @@
 #include "phantom/anatomy.hpp"
 
-#include <Eigen/Geometry>
 #include <algorithm>
 #include <cmath>
 #include <random>
 #include <unordered_map>
+
+#include <Eigen/Geometry>
 
 #include "core/error.hpp"
 #include "phantom/geometry.hpp"
@@ -13,12 +14,18 @@ namespace lungplan::phantom {
 
 const char* lobe_name(int lobe) {
   switch (lobe) {
-    case kRUL: return "RUL";
-    case kRML: return "RML";
-    case kRLL: return "RLL";
-    case kLUL: return "LUL";
-    case kLLL: return "LLL";
-    default: return "";
+    case kRUL:
+      return "RUL";
+    case kRML:
+      return "RML";
+    case kRLL:
+      return "RLL";
+    case kLUL:
+      return "LUL";
+    case kLLL:
+      return "LLL";
+    default:
+      return "";
   }
 }
 
@@ -122,10 +129,10 @@ struct VNode {
 struct Grower {
   const Anatomy& an;
   std::vector<VNode>& nodes;
-  double cell_volume;       // mm^3 per region point
+  double cell_volume;  // mm^3 per region point
   double min_airway_diameter;
   double min_vessel_diameter;
-  bool airways;             // false for venous trees
+  bool airways;  // false for venous trees
   std::size_t min_points = 6;
 
   static Vec3 perpendicular(const Vec3& d) {
@@ -238,7 +245,10 @@ struct TubeIndex {
       if (it == cells.end()) return;
       for (int id : it->second) {
         const Segment& t = tubes[std::size_t(id)];
-        if (segment_segment_distance(a, b, t.a, t.b) < r + t.radius + gap) { hit = true; return; }
+        if (segment_segment_distance(a, b, t.a, t.b) < r + t.radius + gap) {
+          hit = true;
+          return;
+        }
       }
     });
     return hit;
@@ -258,7 +268,10 @@ Points lobe_points(const Anatomy& an, int lobe, double step, double margin) {
           for (double sg : {-margin, margin}) {
             Vec3 q = p;
             q[d] += sg;
-            if (an.lobe_of(q) != lobe) { deep = false; break; }
+            if (an.lobe_of(q) != lobe) {
+              deep = false;
+              break;
+            }
           }
         if (deep) pts.push_back(p);
       }
@@ -287,15 +300,15 @@ void set_shapes(Anatomy& an) {
     s.a = a, s.b = b, s.radius = r;
     an.central_vessels.push_back(s);
   };
-  tube({10, -30, -20}, {8, -28, 55}, 14);   // ascending aorta, in front of the trachea
-  tube({8, -28, 55}, {34, 0, 70}, 12);      // arch, to the left of the trachea
+  tube({10, -30, -20}, {8, -28, 55}, 14);  // ascending aorta, in front of the trachea
+  tube({8, -28, 55}, {34, 0, 70}, 12);     // arch, to the left of the trachea
   tube({34, 0, 70}, {26, 38, 55}, 12);
-  tube({26, 38, 55}, {24, 42, -150}, 12);   // descending aorta
-  tube({5, -45, -25}, {2, -30, 15}, 13);    // pulmonary trunk
-  tube({2, -30, 15}, {-16, -18, 10}, 10);   // right pulmonary artery
-  tube({2, -30, 15}, {15, -18, 38}, 10);    // left pulmonary artery, over the left main bronchus
+  tube({26, 38, 55}, {24, 42, -150}, 12);  // descending aorta
+  tube({5, -45, -25}, {2, -30, 15}, 13);   // pulmonary trunk
+  tube({2, -30, 15}, {-16, -18, 10}, 10);  // right pulmonary artery
+  tube({2, -30, 15}, {15, -18, 38}, 10);   // left pulmonary artery, over the left main bronchus
   tube({15, -18, 38}, {30, -2, 35}, 9);
-  tube({-18, -22, 30}, {-16, -20, 150}, 9); // superior vena cava
+  tube({-18, -22, 30}, {-16, -20, 150}, 9);  // superior vena cava
 }
 
 struct Central {
@@ -306,12 +319,11 @@ struct Central {
 // generator, so a seed gives one anatomy.
 class AnatomyBuilder {
  public:
-  explicit AnatomyBuilder(const Settings& settings)
-      : settings(settings), rng(std::uint64_t(settings.seed) * 0x9E3779B97F4A7C15ull + 12345), uni(-1.0, 1.0) {
-    an.settings = settings;
-    an.grid = preset_grid(settings.preset);
-    an.min_airway_diameter = settings.min_airway_diameter_mm > 0 ? settings.min_airway_diameter_mm
-                                                                 : 3.0 * an.grid.spacing.minCoeff();
+  explicit AnatomyBuilder(const Settings& s)
+      : settings(s), rng(std::uint64_t(s.seed) * 0x9E3779B97F4A7C15ull + 12345), uni(-1.0, 1.0) {
+    an.settings = s;
+    an.grid = preset_grid(s.preset);
+    an.min_airway_diameter = s.min_airway_diameter_mm > 0 ? s.min_airway_diameter_mm : 3.0 * an.grid.spacing.minCoeff();
     set_shapes(an);
   }
 
@@ -356,7 +368,8 @@ class AnatomyBuilder {
       lung_volume += double(lobe_pts[std::size_t(l)].size());
     }
     for (int l = kRUL; l <= kLLL; ++l)
-      if (lobe_pts[std::size_t(l)].size() < 100) throw_internal(std::string("phantom lobe ") + lobe_name(l) + " is empty");
+      if (lobe_pts[std::size_t(l)].size() < 100)
+        throw_internal(std::string("phantom lobe ") + lobe_name(l) + " is empty");
   }
 
   // Bronchial tree: the central airways are fixed, each lobe is filled by Kitaoka growth.
@@ -376,15 +389,24 @@ class AnatomyBuilder {
     nodes[std::size_t(n_carina)].normal = Vec3::UnitY();  // the carina's branching plane is coronal
     const int n_right1 = add(c.right1, n_carina, d_trachea * std::pow(v_right / lung_volume, 1 / 2.8), kNoLobe);
     const int n_left = add(c.left, n_carina, d_trachea * std::pow(v_left / lung_volume, 1 / 2.8), kNoLobe);
-    const int n_right2 = add(c.right2, n_right1,
-                             nodes[std::size_t(n_right1)].diameter * std::pow(vol({kRML, kRLL}) / v_right, 1 / 2.8), kNoLobe);
+    const int n_right2 =
+        add(c.right2, n_right1, nodes[std::size_t(n_right1)].diameter * std::pow(vol({kRML, kRLL}) / v_right, 1 / 2.8),
+            kNoLobe);
     Grower grower{an, nodes, step * step * step, an.min_airway_diameter, 0.5, true};
-    struct LobeRoot { int parent; int lobe; double parent_volume; };
-    const LobeRoot roots[] = {{n_right1, kRUL, v_right}, {n_right2, kRML, vol({kRML, kRLL})},
-                              {n_right2, kRLL, vol({kRML, kRLL})}, {n_left, kLUL, v_left}, {n_left, kLLL, v_left}};
+    struct LobeRoot {
+      int parent;
+      int lobe;
+      double parent_volume;
+    };
+    const LobeRoot roots[] = {{n_right1, kRUL, v_right},
+                              {n_right2, kRML, vol({kRML, kRLL})},
+                              {n_right2, kRLL, vol({kRML, kRLL})},
+                              {n_left, kLUL, v_left},
+                              {n_left, kLLL, v_left}};
     for (const auto& r : roots) {
       const Points& pts = lobe_pts[std::size_t(r.lobe)];
-      const Vec3 parent_dir = (nodes[std::size_t(r.parent)].pos - nodes[std::size_t(nodes[std::size_t(r.parent)].parent)].pos).normalized();
+      const Vec3 parent_dir =
+          (nodes[std::size_t(r.parent)].pos - nodes[std::size_t(nodes[std::size_t(r.parent)].parent)].pos).normalized();
       // The lobar bronchus: from the hilum toward the lobe's centroid.
       nodes[std::size_t(r.parent)].lobe = r.lobe;  // so that add_child checks against this lobe
       const int child = grower.add_child(r.parent, pts, double(pts.size()) / r.parent_volume, parent_dir);
@@ -520,7 +542,8 @@ class AnatomyBuilder {
       const Vec3 side = Grower::perpendicular(dir);
       bool placed = false;
       for (int t = 0; t < 7 && !placed; ++t) {
-        const Vec3 shift = t == 0 ? Vec3(Vec3::Zero()) : Vec3(Eigen::AngleAxisd(t * M_PI / 3.0, dir) * side * (0.8 * r + 0.6 * t));
+        const Vec3 shift =
+            t == 0 ? Vec3(Vec3::Zero()) : Vec3(Eigen::AngleAxisd(t * M_PI / 3.0, dir) * side * (0.8 * r + 0.6 * t));
         const Vec3 b = n.pos + shift;
         if (!root_edge && an.lobe_of(b) != n.lobe) continue;
         if (airway_index.collides(a, b, r, gap) || vessel_index.collides(a, b, r, 0.2)) continue;
@@ -573,7 +596,10 @@ class AnatomyBuilder {
         for (double sg : {-1.0, 1.0}) {
           Vec3 q = p;
           q[d] += sg * (radius + 3.0);
-          if (an.lobe_of(q) != l) { ok = false; break; }
+          if (an.lobe_of(q) != l) {
+            ok = false;
+            break;
+          }
         }
       // Lobulation reaches 1.24 times the radius (render.cpp); keep that clear of airways and vessels.
       const double reach = 1.25 * radius;

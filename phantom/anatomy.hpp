@@ -23,13 +23,13 @@ enum Label : std::uint8_t {
   kAir = 0,
   kSoftTissue = 1,
   kBone = 2,
-  kHeartVessels = 3,   // heart and mediastinal great vessels
+  kHeartVessels = 3,  // heart and mediastinal great vessels
   kFat = 4,
   kParenchymaRUL = 11,  // + lobe - 1
   kFissure = 16,
   kAirwayLumen = 20,
   kAirwayWall = 21,
-  kLargeVessel = 30,   // pulmonary vessels of radius >= large_vessel_radius
+  kLargeVessel = 30,  // pulmonary vessels of radius >= large_vessel_radius
   kSmallVessel = 31,
   kNodule = 40,
 };
@@ -40,9 +40,9 @@ struct Segment {  // a straight tube piece of a tree
   int parent = -1;
   int generation = 0;
   int lobe = kNoLobe;
-  Vec3 a, b;           // from a (proximal) to b (distal)
-  double radius = 0;   // lumen (airways) or vessel radius
-  double wall = 0;     // airway wall thickness
+  Vec3 a, b;          // from a (proximal) to b (distal)
+  double radius = 0;  // lumen (airways) or vessel radius
+  double wall = 0;    // airway wall thickness
 };
 
 struct Nodule {
@@ -92,8 +92,8 @@ struct Anatomy {
 
   // Geometry queries used by both the generator and the renderer.
   bool in_lung(const Vec3& p, bool right_side) const;  // lung shape minus mediastinal organs
-  int lobe_of(const Vec3& p) const;                     // 0 outside both lungs
-  double body_rho(const Vec3& p) const;                 // elliptical radius of the body outline, 1 = skin
+  int lobe_of(const Vec3& p) const;                    // 0 outside both lungs
+  double body_rho(const Vec3& p) const;                // elliptical radius of the body outline, 1 = skin
 };
 
 Grid preset_grid(Preset preset);

@@ -1,7 +1,5 @@
 #include "phantom/eval.hpp"
 
-#include "core/artifacts.hpp"
-
 #include <algorithm>
 #include <cmath>
 #include <iomanip>
@@ -9,6 +7,7 @@
 #include <sstream>
 #include <unordered_map>
 
+#include "core/artifacts.hpp"
 #include "core/error.hpp"
 #include "core/io.hpp"
 #include "core/morphology.hpp"
@@ -43,7 +42,8 @@ std::vector<double> point_weights(const TreeEdge& e) {
 // Nearest-point queries on a cloud of points (uniform hash grid).
 class PointIndex {
  public:
-  PointIndex(std::vector<Vec3> pts, std::vector<int> tags, double cell) : pts_(std::move(pts)), tags_(std::move(tags)), cell_(cell) {
+  PointIndex(std::vector<Vec3> pts, std::vector<int> tags, double cell)
+      : pts_(std::move(pts)), tags_(std::move(tags)), cell_(cell) {
     for (std::size_t i = 0; i < pts_.size(); ++i) cells_[key(cell_of(pts_[i]))].push_back(int(i));
   }
   // Nearest point within max_dist: its index, or -1.
@@ -69,9 +69,12 @@ class PointIndex {
 
  private:
   Index3 cell_of(const Vec3& p) const {
-    return {std::int64_t(std::floor(p.x() / cell_)), std::int64_t(std::floor(p.y() / cell_)), std::int64_t(std::floor(p.z() / cell_))};
+    return {std::int64_t(std::floor(p.x() / cell_)), std::int64_t(std::floor(p.y() / cell_)),
+            std::int64_t(std::floor(p.z() / cell_))};
   }
-  static std::int64_t key(const Index3& c) { return (c[0] + 100000) + 200000 * ((c[1] + 100000) + 200000 * (c[2] + 100000)); }
+  static std::int64_t key(const Index3& c) {
+    return (c[0] + 100000) + 200000 * ((c[1] + 100000) + 200000 * (c[2] + 100000));
+  }
   std::vector<Vec3> pts_;
   std::vector<int> tags_;
   double cell_;
@@ -119,6 +122,8 @@ AirwayScore score_airways(const Mask& predicted, const Tree& truth, const Mask& 
   return s;
 }
 
+// Long because matching the extracted branches to the truth and scoring them share the voting
+// tables; the two halves are marked below.
 TreeScore score_tree(const Tree& ex, const Tree& truth, const Mask& labels, double min_radius) {
   TreeScore s;
   std::vector<Vec3> pts;
@@ -203,19 +208,27 @@ json evaluate(const EvalInputs& in) {
                  {"airways", dice(airways, label_mask(labels, {kAirwayLumen}))},
                  {"large_vessels", dice(vessels, label_mask(labels, {kLargeVessel}))}};
   const AirwayScore a = score_airways(airways, truth, label_mask(labels, {kAirwayLumen}));
-  out["airways"] = {{"tree_length_detected", a.td}, {"branches_detected", a.bd}, {"precision", a.precision},
-                    {"branches", a.branches}, {"branches_found", a.branches_detected},
-                    {"length_mm", a.length_mm}, {"length_detected_mm", a.length_detected_mm}};
+  out["airways"] = {{"tree_length_detected", a.td},
+                    {"branches_detected", a.bd},
+                    {"precision", a.precision},
+                    {"branches", a.branches},
+                    {"branches_found", a.branches_detected},
+                    {"length_mm", a.length_mm},
+                    {"length_detected_mm", a.length_detected_mm}};
   if (in.tree && stdfs::exists(*in.tree)) {
     const Tree ex = Tree::read(*in.tree);
     const TreeScore t = score_tree(ex, truth, labels, 1.0);
-    out["tree"] = {{"truth_branches_radius_ge_1mm", t.truth_branches}, {"matched", t.matched},
-                   {"matched_fraction", t.truth_branches ? double(t.matched) / t.truth_branches : 0.0},
-                   {"centreline_mean_mm", t.centreline_mean_mm}, {"centreline_p95_mm", t.centreline_p95_mm},
-                   {"radius_error_mm", t.radius_error_mm}, {"radius_error_voxels", t.radius_error_voxels},
-                   {"radius_bias_mm", t.radius_bias_mm},
-                   {"generations_right", t.generations_checked ? double(t.generations_right) / t.generations_checked : 0.0},
-                   {"root_in_trachea", t.root_in_trachea}};
+    out["tree"] = {
+        {"truth_branches_radius_ge_1mm", t.truth_branches},
+        {"matched", t.matched},
+        {"matched_fraction", t.truth_branches ? double(t.matched) / t.truth_branches : 0.0},
+        {"centreline_mean_mm", t.centreline_mean_mm},
+        {"centreline_p95_mm", t.centreline_p95_mm},
+        {"radius_error_mm", t.radius_error_mm},
+        {"radius_error_voxels", t.radius_error_voxels},
+        {"radius_bias_mm", t.radius_bias_mm},
+        {"generations_right", t.generations_checked ? double(t.generations_right) / t.generations_checked : 0.0},
+        {"root_in_trachea", t.root_in_trachea}};
     json offsets = json::object();
     for (const auto& [d, n] : t.generation_offsets) offsets[std::to_string(d)] = n;
     out["tree"]["generation_offsets"] = offsets;
@@ -227,19 +240,22 @@ std::string format_table(const json& s) {
   std::ostringstream os;
   os << std::fixed << std::setprecision(3);
   os << "measure                          value\n";
-  for (const auto& [k, v] : s["dice"].items()) os << "dice " << std::left << std::setw(28) << k << v.get<double>() << "\n";
+  for (const auto& [k, v] : s["dice"].items())
+    os << "dice " << std::left << std::setw(28) << k << v.get<double>() << "\n";
   const auto& a = s["airways"];
   os << "airway tree length detected (TD) " << a["tree_length_detected"].get<double>() << "\n";
-  os << "airway branches detected (BD)    " << a["branches_detected"].get<double>() << "  (" << a["branches_found"] << " of "
-     << a["branches"] << ")\n";
+  os << "airway branches detected (BD)    " << a["branches_detected"].get<double>() << "  (" << a["branches_found"]
+     << " of " << a["branches"] << ")\n";
   os << "airway precision                 " << a["precision"].get<double>() << "\n";
   if (s.contains("tree")) {
     const auto& t = s["tree"];
     os << "tree branches (r >= 1 mm) found  " << t["matched_fraction"].get<double>() << "  (" << t["matched"] << " of "
        << t["truth_branches_radius_ge_1mm"] << ")\n";
-    os << "centreline distance mean / p95   " << t["centreline_mean_mm"].get<double>() << " / " << t["centreline_p95_mm"].get<double>() << " mm\n";
-    os << "radius error                     " << t["radius_error_mm"].get<double>() << " mm = " << t["radius_error_voxels"].get<double>()
-       << " voxel (bias " << t["radius_bias_mm"].get<double>() << " mm)\n";
+    os << "centreline distance mean / p95   " << t["centreline_mean_mm"].get<double>() << " / "
+       << t["centreline_p95_mm"].get<double>() << " mm\n";
+    os << "radius error                     " << t["radius_error_mm"].get<double>()
+       << " mm = " << t["radius_error_voxels"].get<double>() << " voxel (bias " << t["radius_bias_mm"].get<double>()
+       << " mm)\n";
     os << "generations right                " << t["generations_right"].get<double>() << "\n";
     os << "root in trachea                  " << (t["root_in_trachea"].get<bool>() ? "yes" : "no") << "\n";
   }

@@ -27,7 +27,7 @@ struct AirwayScore {
 AirwayScore score_airways(const Mask& predicted, const Tree& truth, const Mask& truth_lumen);
 
 struct TreeScore {
-  int truth_branches = 0, matched = 0;          // among truth branches of radius >= min_radius
+  int truth_branches = 0, matched = 0;  // among truth branches of radius >= min_radius
   double centreline_mean_mm = 0, centreline_p95_mm = 0;
   double radius_error_mm = 0, radius_error_voxels = 0, radius_bias_mm = 0;
   int generations_checked = 0, generations_right = 0;
@@ -39,8 +39,8 @@ TreeScore score_tree(const Tree& extracted, const Tree& truth, const Mask& truth
 double dice(const Mask& a, const Mask& b);
 
 struct EvalInputs {
-  std::filesystem::path truth_dir;   // a phantom folder (ct.nii.gz, truth/)
-  std::filesystem::path segmentation_dir;  // lungs, airways, vessels .nii.gz
+  std::filesystem::path truth_dir;            // a phantom folder (ct.nii.gz, truth/)
+  std::filesystem::path segmentation_dir;     // lungs, airways, vessels .nii.gz
   std::optional<std::filesystem::path> tree;  // airway_tree.json
 };
 json evaluate(const EvalInputs& in);

@@ -30,8 +30,10 @@ inline double segment_segment_distance(const Vec3& p1, const Vec3& q1, const Vec
       const double b = d1.dot(d2), denom = a * e - b * b;
       s = denom > eps ? std::clamp((b * f - c * e) / denom, 0.0, 1.0) : 0.0;
       t = (b * s + f) / e;
-      if (t < 0) t = 0, s = std::clamp(-c / a, 0.0, 1.0);
-      else if (t > 1) t = 1, s = std::clamp((b - c) / a, 0.0, 1.0);
+      if (t < 0)
+        t = 0, s = std::clamp(-c / a, 0.0, 1.0);
+      else if (t > 1)
+        t = 1, s = std::clamp((b - c) / a, 0.0, 1.0);
     }
   }
   return ((p1 + s * d1) - (p2 + t * d2)).norm();

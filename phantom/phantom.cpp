@@ -103,7 +103,8 @@ Tree airway_truth_tree(const Anatomy& an) {
     while (first + 1 < e.centreline.size() && !an.grid.contains_world(e.centreline[first])) ++first;
     if (first == 0) continue;
     e.centreline.erase(e.centreline.begin(), e.centreline.begin() + std::ptrdiff_t(first));
-    if (!e.radius_profile.empty()) e.radius_profile.erase(e.radius_profile.begin(), e.radius_profile.begin() + std::ptrdiff_t(first));
+    if (!e.radius_profile.empty())
+      e.radius_profile.erase(e.radius_profile.begin(), e.radius_profile.begin() + std::ptrdiff_t(first));
     t.nodes[std::size_t(e.start)].position = e.centreline.front();
   }
   t.extra["source"] = "lungplan-phantom ground truth";
@@ -157,29 +158,43 @@ std::vector<std::string> write_phantom(const stdfs::path& dir, const Anatomy& an
   std::ostringstream csv;
   csv << "id,x,y,z\n" << std::setprecision(10);
   for (const auto& n : an.nodules) {
-    nodules.push_back({{"id", n.id}, {"centre", lungplan::to_json(n.centre)}, {"radius_mm", n.radius}, {"lobe", lobe_name(n.lobe)}});
+    nodules.push_back(
+        {{"id", n.id}, {"centre", lungplan::to_json(n.centre)}, {"radius_mm", n.radius}, {"lobe", lobe_name(n.lobe)}});
     csv << n.id << "," << n.centre.x() << "," << n.centre.y() << "," << n.centre.z() << "\n";
   }
   write_json_atomic(put(a::truth_nodules),
                     {{"format", "lungplan.nodules/1"}, {"coordinate_system", "LPS"}, {"nodules", nodules}});
   fs::write_text_atomic(put(a::phantom_targets), csv.str());
 
-  const json labels = {
-      {"format", "lungplan.labels/1"},
-      {"labels",
-       {{"0", "air outside the body"}, {"1", "soft tissue (skin, muscle, organs, discs, CSF)"}, {"2", "bone"},
-        {"3", "heart and great vessels (mediastinal blood)"}, {"4", "fat"}, {"11", "parenchyma RUL"},
-        {"12", "parenchyma RML"}, {"13", "parenchyma RLL"}, {"14", "parenchyma LUL"}, {"15", "parenchyma LLL"},
-        {"16", "fissure"}, {"20", "airway lumen"}, {"21", "airway wall"},
-        {"30", "large pulmonary vessel (radius >= 1.5 mm)"}, {"31", "small pulmonary vessel"}, {"40", "nodule"}}},
-      {"lobes", {{"1", "RUL"}, {"2", "RML"}, {"3", "RLL"}, {"4", "LUL"}, {"5", "LLL"}}},
-      {"stats",
-       {{"airway_branches", an.stats.airway_branches}, {"airway_generations", an.stats.airway_generations},
-        {"artery_segments", an.stats.artery_segments}, {"vein_segments", an.stats.vein_segments},
-        {"pruned_vessel_segments", an.stats.pruned_vessel_segments}, {"min_airway_diameter_mm", an.min_airway_diameter}}},
-      {"tool_version", kVersion},
-      {"seed", an.settings.seed},
-      {"preset", an.settings.preset}};
+  const json labels = {{"format", "lungplan.labels/1"},
+                       {"labels",
+                        {{"0", "air outside the body"},
+                         {"1", "soft tissue (skin, muscle, organs, discs, CSF)"},
+                         {"2", "bone"},
+                         {"3", "heart and great vessels (mediastinal blood)"},
+                         {"4", "fat"},
+                         {"11", "parenchyma RUL"},
+                         {"12", "parenchyma RML"},
+                         {"13", "parenchyma RLL"},
+                         {"14", "parenchyma LUL"},
+                         {"15", "parenchyma LLL"},
+                         {"16", "fissure"},
+                         {"20", "airway lumen"},
+                         {"21", "airway wall"},
+                         {"30", "large pulmonary vessel (radius >= 1.5 mm)"},
+                         {"31", "small pulmonary vessel"},
+                         {"40", "nodule"}}},
+                       {"lobes", {{"1", "RUL"}, {"2", "RML"}, {"3", "RLL"}, {"4", "LUL"}, {"5", "LLL"}}},
+                       {"stats",
+                        {{"airway_branches", an.stats.airway_branches},
+                         {"airway_generations", an.stats.airway_generations},
+                         {"artery_segments", an.stats.artery_segments},
+                         {"vein_segments", an.stats.vein_segments},
+                         {"pruned_vessel_segments", an.stats.pruned_vessel_segments},
+                         {"min_airway_diameter_mm", an.min_airway_diameter}}},
+                       {"tool_version", kVersion},
+                       {"seed", an.settings.seed},
+                       {"preset", an.settings.preset}};
   write_json_atomic(put(a::truth_label_names), labels);
   return files;
 }

@@ -9,9 +9,9 @@
 namespace lungplan::phantom {
 
 struct Rendered {
-  CtVolume ct;   // HU, int16
-  Mask labels;   // Label values (anatomy.hpp)
-  Mask lobes;    // 0 outside the lungs, 1..5 = RUL, RML, RLL, LUL, LLL (everything inside the lung shape)
+  CtVolume ct;  // HU, int16
+  Mask labels;  // Label values (anatomy.hpp)
+  Mask lobes;   // 0 outside the lungs, 1..5 = RUL, RML, RLL, LUL, LLL (everything inside the lung shape)
 };
 
 // Draws the anatomy on its grid: tissue HU with partial volume at tube edges, the scanner's

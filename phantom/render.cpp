@@ -29,7 +29,8 @@ double hash_normal(std::uint64_t key) {
 // Smooth random texture: hashed values on a coarse lattice, trilinearly interpolated.
 double texture(const Vec3& p, std::uint64_t seed, double cell) {
   const Vec3 q = p / cell + Vec3::Constant(512.0);
-  const auto i0 = std::int64_t(std::floor(q.x())), j0 = std::int64_t(std::floor(q.y())), k0 = std::int64_t(std::floor(q.z()));
+  const auto i0 = std::int64_t(std::floor(q.x())), j0 = std::int64_t(std::floor(q.y())),
+             k0 = std::int64_t(std::floor(q.z()));
   const double fx = q.x() - double(i0), fy = q.y() - double(j0), fz = q.z() - double(k0);
   double v = 0;
   for (int c = 0; c < 8; ++c) {
@@ -65,15 +66,17 @@ class Canvas {
     std::vector<std::vector<int>> per_slab(static_cast<std::size_t>(slabs));
     for (std::size_t t = 0; t < tubes.size(); ++t) {
       const double reach = tubes[t].r + g_.spacing.maxCoeff();
-      const double zlo = std::min(tubes[t].a.z(), tubes[t].b.z()) - reach, zhi = std::max(tubes[t].a.z(), tubes[t].b.z()) + reach;
-      const std::int64_t k0 = std::max<std::int64_t>(0, std::int64_t(std::floor((zlo - g_.origin.z()) / g_.spacing.z())));
-      const std::int64_t k1 = std::min<std::int64_t>(nz - 1, std::int64_t(std::ceil((zhi - g_.origin.z()) / g_.spacing.z())));
+      const double zlo = std::min(tubes[t].a.z(), tubes[t].b.z()) - reach,
+                   zhi = std::max(tubes[t].a.z(), tubes[t].b.z()) + reach;
+      const std::int64_t k0 =
+          std::max<std::int64_t>(0, std::int64_t(std::floor((zlo - g_.origin.z()) / g_.spacing.z())));
+      const std::int64_t k1 =
+          std::min<std::int64_t>(nz - 1, std::int64_t(std::ceil((zhi - g_.origin.z()) / g_.spacing.z())));
       for (std::int64_t s = k0 / slab; s <= k1 / slab && k0 <= k1; ++s) per_slab[std::size_t(s)].push_back(int(t));
     }
     parallel_for(0, slabs, [&](std::int64_t b, std::int64_t e) {
       for (std::int64_t s = b; s < e; ++s)
-        for (int t : per_slab[std::size_t(s)])
-          draw_one(tubes[std::size_t(t)], s * slab, std::min(nz, (s + 1) * slab));
+        for (int t : per_slab[std::size_t(s)]) draw_one(tubes[std::size_t(t)], s * slab, std::min(nz, (s + 1) * slab));
     });
   }
 
@@ -84,7 +87,8 @@ class Canvas {
     std::int64_t b0[3], b1[3];
     for (int d = 0; d < 3; ++d) {
       b0[d] = std::max<std::int64_t>(0, std::int64_t(std::floor((lo[d] - g_.origin[d]) / g_.spacing[d])));
-      b1[d] = std::min<std::int64_t>(g_.size[std::size_t(d)] - 1, std::int64_t(std::ceil((hi[d] - g_.origin[d]) / g_.spacing[d])));
+      b1[d] = std::min<std::int64_t>(g_.size[std::size_t(d)] - 1,
+                                     std::int64_t(std::ceil((hi[d] - g_.origin[d]) / g_.spacing[d])));
     }
     b0[2] = std::max(b0[2], kz0);
     b1[2] = std::min(b1[2], kz1 - 1);
@@ -118,6 +122,8 @@ class Canvas {
 
 }  // namespace
 
+// Long because it is one pass over the voxels, each labelled by the first structure that claims it
+// (fissures, spine, sternum, vessels, nodules) in that order; the structures are marked below.
 Rendered render(const Anatomy& an) {
   const Grid& g = an.grid;
   const std::uint64_t seed = std::uint64_t(an.settings.seed);
@@ -142,9 +148,12 @@ Rendered render(const Anatomy& an) {
             const double depth = (1.0 - rho) * r_local;
             float h;
             std::uint8_t label;
-            if (depth < sk) h = kHuSkin, label = kSoftTissue;
-            else if (depth < fat) h = kHuFat, label = kFat;
-            else if (depth < muscle) h = kHuMuscle, label = kSoftTissue;
+            if (depth < sk)
+              h = kHuSkin, label = kSoftTissue;
+            else if (depth < fat)
+              h = kHuFat, label = kFat;
+            else if (depth < muscle)
+              h = kHuMuscle, label = kSoftTissue;
             else if (const int lobe = an.lobe_of(p); lobe != kNoLobe) {
               out.lobes.data[n] = std::uint8_t(lobe);
               h = float(kHuParenchyma + 18.0 * texture(p, seed, 5.0) + 8.0 * texture(p, seed + 7, 2.0));
@@ -179,8 +188,10 @@ Rendered render(const Anatomy& an) {
               label = disc ? kSoftTissue : kBone;
             }
             const double rc = std::hypot(p.x(), p.y() - 96.0);
-            if (rc < 7.0) h = kHuCsf, label = kSoftTissue;
-            else if (rc < 11.5) h = kHuCortical, label = kBone;
+            if (rc < 7.0)
+              h = kHuCsf, label = kSoftTissue;
+            else if (rc < 11.5)
+              h = kHuCortical, label = kBone;
             // Sternum.
             if (std::abs(p.x()) < 14 && p.y() > -100 && p.y() < -88 && p.z() > -60 && p.z() < 85) {
               const bool shell = std::abs(p.x()) > 12.5 || p.y() < -98.5 || p.y() > -89.5;
@@ -199,7 +210,8 @@ Rendered render(const Anatomy& an) {
     Progress progress("tubes");
     std::vector<Tube> tubes;
     for (const auto& rib : an.ribs)
-      for (std::size_t s = 1; s < rib.size(); ++s) tubes.push_back({rib[s - 1], rib[s], an.rib_radius, kHuCortical, 0, kBone});
+      for (std::size_t s = 1; s < rib.size(); ++s)
+        tubes.push_back({rib[s - 1], rib[s], an.rib_radius, kHuCortical, 0, kBone});
     for (const auto& rib : an.ribs)
       for (std::size_t s = 1; s < rib.size(); ++s)
         tubes.push_back({rib[s - 1], rib[s], an.rib_radius - 1.4, kHuCancellous, 0, kBone});
@@ -221,15 +233,19 @@ Rendered render(const Anatomy& an) {
     const double ph[3] = {double(h & 0xFFFF) / 65536.0 * 6.283, double((h >> 16) & 0xFFFF) / 65536.0 * 6.283,
                           double((h >> 32) & 0xFFFF) / 65536.0 * 6.283};
     const Vec3 lo = g.to_index(nod.centre - Vec3::Constant(rmax)), hi = g.to_index(nod.centre + Vec3::Constant(rmax));
-    for (auto k = std::max<std::int64_t>(0, std::int64_t(lo.z())); k <= std::min<std::int64_t>(nz - 1, std::int64_t(hi.z()) + 1); ++k)
-      for (auto j = std::max<std::int64_t>(0, std::int64_t(lo.y())); j <= std::min<std::int64_t>(ny - 1, std::int64_t(hi.y()) + 1); ++j)
-        for (auto i = std::max<std::int64_t>(0, std::int64_t(lo.x())); i <= std::min<std::int64_t>(nx - 1, std::int64_t(hi.x()) + 1); ++i) {
+    for (auto k = std::max<std::int64_t>(0, std::int64_t(lo.z()));
+         k <= std::min<std::int64_t>(nz - 1, std::int64_t(hi.z()) + 1); ++k)
+      for (auto j = std::max<std::int64_t>(0, std::int64_t(lo.y()));
+           j <= std::min<std::int64_t>(ny - 1, std::int64_t(hi.y()) + 1); ++j)
+        for (auto i = std::max<std::int64_t>(0, std::int64_t(lo.x()));
+             i <= std::min<std::int64_t>(nx - 1, std::int64_t(hi.x()) + 1); ++i) {
           const Vec3 p = g.to_world(i, j, k);
           const Vec3 v = p - nod.centre;
           const double d = v.norm();
           const Vec3 u = d > 1e-9 ? Vec3(v / d) : Vec3::UnitX();
-          const double r = nod.radius * (1.0 + 0.08 * (std::sin(3 * u.x() + ph[0]) + std::sin(4 * u.y() + ph[1]) +
-                                                        std::sin(5 * u.z() + ph[2])));
+          const double r =
+              nod.radius *
+              (1.0 + 0.08 * (std::sin(3 * u.x() + ph[0]) + std::sin(4 * u.y() + ph[1]) + std::sin(5 * u.z() + ph[2])));
           const double cover = std::clamp((r - d) / g.spacing.minCoeff() + 0.5, 0.0, 1.0);
           if (cover <= 0) continue;
           const std::size_t n = g.linear(i, j, k);
@@ -243,12 +259,15 @@ Rendered render(const Anatomy& an) {
     gaussian_blur(hu, g, an.settings.blur_mm);
     const double sigma = an.settings.noise_hu;
     out.ct = CtVolume(g, 0);
-    parallel_for(0, std::int64_t(hu.size()), [&](std::int64_t b, std::int64_t e) {
-      for (std::int64_t n = b; n < e; ++n) {
-        const double v = double(hu[std::size_t(n)]) + sigma * hash_normal((seed << 40) ^ std::uint64_t(n));
-        out.ct.data[std::size_t(n)] = std::int16_t(std::clamp(std::lround(v), -1024L, 3071L));
-      }
-    }, 1 << 16);
+    parallel_for(
+        0, std::int64_t(hu.size()),
+        [&](std::int64_t b, std::int64_t e) {
+          for (std::int64_t n = b; n < e; ++n) {
+            const double v = double(hu[std::size_t(n)]) + sigma * hash_normal((seed << 40) ^ std::uint64_t(n));
+            out.ct.data[std::size_t(n)] = std::int16_t(std::clamp(std::lround(v), -1024L, 3071L));
+          }
+        },
+        1 << 16);
   }
   return out;
 }

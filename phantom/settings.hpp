@@ -13,10 +13,10 @@ NLOHMANN_JSON_SERIALIZE_ENUM(Preset, {{Preset::full, "full"}, {Preset::small, "s
 struct Settings {
   std::int64_t seed = 1;
   Preset preset = Preset::full;
-  double noise_hu = 30.0;            // standard deviation of the scanner noise
-  double blur_mm = 0.5;              // Gaussian sigma of the scanner's point spread
-  std::int64_t nodules = 4;          // lesions placed as targets
-  double min_airway_diameter_mm = 0; // airways end below this lumen diameter; 0 = 3 voxels of the preset
+  double noise_hu = 30.0;             // standard deviation of the scanner noise
+  double blur_mm = 0.5;               // Gaussian sigma of the scanner's point spread
+  std::int64_t nodules = 4;           // lesions placed as targets
+  double min_airway_diameter_mm = 0;  // airways end below this lumen diameter; 0 = 3 voxels of the preset
 };
 
 }  // namespace lungplan::phantom

@@ -12,305 +12,609 @@ using config::Kind;
 using S = std::vector<std::string>;
 
 void declare_top(config::Schema<Config>& s) {
-  s.add({.key = "workspace", .help = "Folder this run writes", .kind = Kind::path, .flag = "workspace"},
-        [](Config& c) -> auto& { return c.workspace; });
-  s.add({.key = "threads", .help = "Worker threads, 0 = all cores; one thread and a seed replay a run exactly",
-         .min = 0, .max = 256, .flag = "threads", .stages = {"plan"}},
-        [](Config& c) -> auto& { return c.threads; });
+  s.add(
+      {.key = "workspace", .help = "Folder this run writes", .kind = Kind::path, .flag = "workspace"},
+      [](Config & c) -> auto& { return c.workspace; });
+  s.add(
+      {.key = "threads",
+       .help = "Worker threads, 0 = all cores; one thread and a seed replay a run exactly",
+       .min = 0,
+       .max = 256,
+       .flag = "threads",
+       .stages = {"plan"}},
+      [](Config & c) -> auto& { return c.threads; });
 }
 
 void declare_input(config::Schema<Config>& s) {
   const S seg = {"segmentation"};
-  s.add({.key = "input.ct", .help = "CT to segment: a DICOM series folder or a .nii/.nii.gz/.nrrd/.mha file",
-         .kind = Kind::path, .flag = "ct", .stages = seg},
-        [](Config& c) -> auto& { return c.input.ct; });
-  s.add({.key = "input.masks.airways", .help = "Existing airway lumen mask (Med-MPD bronchialTree)",
-         .kind = Kind::path, .flag = "airways", .stages = seg},
-        [](Config& c) -> auto& { return c.input.masks.airways; });
-  s.add({.key = "input.masks.vessels", .help = "Existing large-vessel mask", .kind = Kind::path,
-         .flag = "vessels", .stages = seg},
-        [](Config& c) -> auto& { return c.input.masks.vessels; });
-  s.add({.key = "input.masks.lung", .help = "Existing lung interior mask (Med-MPD pleuralBoundary)",
-         .kind = Kind::path, .flag = "lung", .stages = seg},
-        [](Config& c) -> auto& { return c.input.masks.lung; });
-  s.add({.key = "input.masks.fissures", .help = "Existing fissure mask; lobes are the lung's parts between fissures",
-         .kind = Kind::path, .flag = "fissures", .stages = seg},
-        [](Config& c) -> auto& { return c.input.masks.fissures; });
-  s.add({.key = "input.masks.lobes", .help = "Existing lobe label volume (labels 1 and up)", .kind = Kind::path,
-         .flag = "lobes", .stages = seg},
-        [](Config& c) -> auto& { return c.input.masks.lobes; });
-  s.add({.key = "input.masks.nodules", .help = "Existing nodule mask; each nodule's centre becomes a target",
-         .kind = Kind::path, .flag = "nodules", .stages = seg},
-        [](Config& c) -> auto& { return c.input.masks.nodules; });
+  s.add(
+      {.key = "input.ct",
+       .help = "CT to segment: a DICOM series folder or a .nii/.nii.gz/.nrrd/.mha file",
+       .kind = Kind::path,
+       .flag = "ct",
+       .stages = seg},
+      [](Config & c) -> auto& { return c.input.ct; });
+  s.add(
+      {.key = "input.masks.airways",
+       .help = "Existing airway lumen mask (Med-MPD bronchialTree)",
+       .kind = Kind::path,
+       .flag = "airways",
+       .stages = seg},
+      [](Config & c) -> auto& { return c.input.masks.airways; });
+  s.add(
+      {.key = "input.masks.vessels",
+       .help = "Existing large-vessel mask",
+       .kind = Kind::path,
+       .flag = "vessels",
+       .stages = seg},
+      [](Config & c) -> auto& { return c.input.masks.vessels; });
+  s.add(
+      {.key = "input.masks.lung",
+       .help = "Existing lung interior mask (Med-MPD pleuralBoundary)",
+       .kind = Kind::path,
+       .flag = "lung",
+       .stages = seg},
+      [](Config & c) -> auto& { return c.input.masks.lung; });
+  s.add(
+      {.key = "input.masks.fissures",
+       .help = "Existing fissure mask; lobes are the lung's parts between fissures",
+       .kind = Kind::path,
+       .flag = "fissures",
+       .stages = seg},
+      [](Config & c) -> auto& { return c.input.masks.fissures; });
+  s.add(
+      {.key = "input.masks.lobes",
+       .help = "Existing lobe label volume (labels 1 and up)",
+       .kind = Kind::path,
+       .flag = "lobes",
+       .stages = seg},
+      [](Config & c) -> auto& { return c.input.masks.lobes; });
+  s.add(
+      {.key = "input.masks.nodules",
+       .help = "Existing nodule mask; each nodule's centre becomes a target",
+       .kind = Kind::path,
+       .flag = "nodules",
+       .stages = seg},
+      [](Config & c) -> auto& { return c.input.masks.nodules; });
   const S ph = {"phantom"};
-  s.add({.key = "input.phantom.seed", .help = "Seed of the synthetic chest CT", .min = 0, .max = 2147483647.0,
-         .flag = "phantom-seed", .stages = ph},
-        [](Config& c) -> auto& { return c.input.phantom.seed; });
-  s.add({.key = "input.phantom.preset",
-         .help = "Grid: full = 0.6 x 0.6 x 1.0 mm, 512 x 512 x 350 (the paper's scanner); small = 1.5 mm, 200^3",
-         .flag = "preset", .stages = ph},
-        [](Config& c) -> auto& { return c.input.phantom.preset; });
-  s.add({.key = "input.phantom.noise_hu", .help = "Standard deviation of the scanner noise", .unit = "HU",
-         .min = 0, .max = 200, .stages = ph},
-        [](Config& c) -> auto& { return c.input.phantom.noise_hu; });
-  s.add({.key = "input.phantom.blur_mm", .help = "Gaussian sigma of the scanner point spread", .unit = "mm",
-         .min = 0, .max = 3, .stages = ph},
-        [](Config& c) -> auto& { return c.input.phantom.blur_mm; });
-  s.add({.key = "input.phantom.nodules", .help = "Number of nodules (targets) placed", .min = 0, .max = 20,
-         .stages = ph},
-        [](Config& c) -> auto& { return c.input.phantom.nodules; });
-  s.add({.key = "input.phantom.min_airway_diameter_mm",
-         .help = "Airways end below this lumen diameter; 0 = three voxels of the preset", .unit = "mm", .min = 0,
-         .max = 10, .stages = ph},
-        [](Config& c) -> auto& { return c.input.phantom.min_airway_diameter_mm; });
+  s.add(
+      {.key = "input.phantom.seed",
+       .help = "Seed of the synthetic chest CT",
+       .min = 0,
+       .max = 2147483647.0,
+       .flag = "phantom-seed",
+       .stages = ph},
+      [](Config & c) -> auto& { return c.input.phantom.seed; });
+  s.add(
+      {.key = "input.phantom.preset",
+       .help = "Grid: full = 0.6 x 0.6 x 1.0 mm, 512 x 512 x 350 (the paper's scanner); small = 1.5 mm, 200^3",
+       .flag = "preset",
+       .stages = ph},
+      [](Config & c) -> auto& { return c.input.phantom.preset; });
+  s.add(
+      {.key = "input.phantom.noise_hu",
+       .help = "Standard deviation of the scanner noise",
+       .unit = "HU",
+       .min = 0,
+       .max = 200,
+       .stages = ph},
+      [](Config & c) -> auto& { return c.input.phantom.noise_hu; });
+  s.add(
+      {.key = "input.phantom.blur_mm",
+       .help = "Gaussian sigma of the scanner point spread",
+       .unit = "mm",
+       .min = 0,
+       .max = 3,
+       .stages = ph},
+      [](Config & c) -> auto& { return c.input.phantom.blur_mm; });
+  s.add(
+      {.key = "input.phantom.nodules", .help = "Number of nodules (targets) placed", .min = 0, .max = 20, .stages = ph},
+      [](Config & c) -> auto& { return c.input.phantom.nodules; });
+  s.add(
+      {.key = "input.phantom.min_airway_diameter_mm",
+       .help = "Airways end below this lumen diameter; 0 = three voxels of the preset",
+       .unit = "mm",
+       .min = 0,
+       .max = 10,
+       .stages = ph},
+      [](Config & c) -> auto& { return c.input.phantom.min_airway_diameter_mm; });
 }
 
 void declare_targets_and_robot(config::Schema<Config>& s) {
   const S pl = {"plan"};
-  s.add({.key = "targets.file", .help = "CSV of targets with columns x,y,z and an optional id", .kind = Kind::path,
-         .flag = "targets", .stages = pl},
-        [](Config& c) -> auto& { return c.targets.file; });
-  s.add({.key = "targets.points", .help = "Targets given inline", .unit = "mm", .stages = pl},
-        [](Config& c) -> auto& { return c.targets.points; });
-  s.add({.key = "targets.frame", .help = "Frame of the target coordinates", .flag = "frame", .stages = pl},
-        [](Config& c) -> auto& { return c.targets.frame; });
+  s.add(
+      {.key = "targets.file",
+       .help = "CSV of targets with columns x,y,z and an optional id",
+       .kind = Kind::path,
+       .flag = "targets",
+       .stages = pl},
+      [](Config & c) -> auto& { return c.targets.file; });
+  s.add(
+      {.key = "targets.points", .help = "Targets given inline", .unit = "mm", .stages = pl},
+      [](Config & c) -> auto& { return c.targets.points; });
+  s.add(
+      {.key = "targets.frame", .help = "Frame of the target coordinates", .flag = "frame", .stages = pl},
+      [](Config & c) -> auto& { return c.targets.frame; });
 
   const S robot = {"reach", "plan", "export"};
-  s.add({.key = "robot.bronchoscope_diameter_mm", .help = "Bronchoscope diameter d_bronch", .unit = "mm",
-         .min = 0.5, .max = 20, .stages = robot},
-        [](Config& c) -> auto& { return c.robot.bronchoscope_diameter_mm; });
-  s.add({.key = "robot.tube_diameter_mm", .help = "Piercing tube diameter d_tube", .unit = "mm", .min = 0.1,
-         .max = 10, .stages = robot},
-        [](Config& c) -> auto& { return c.robot.tube_diameter_mm; });
-  s.add({.key = "robot.tube_max_length_mm", .help = "Piercing tube maximum length l_tube", .unit = "mm",
-         .min = 1, .max = 200, .stages = robot},
-        [](Config& c) -> auto& { return c.robot.tube_max_length_mm; });
-  s.add({.key = "robot.tube_max_angle_deg", .help = "Maximum piercing angle theta_tube", .unit = "deg", .min = 0,
-         .max = 90, .stages = robot},
-        [](Config& c) -> auto& { return c.robot.tube_max_angle_deg; });
-  s.add({.key = "robot.needle_diameter_mm", .help = "Needle diameter d_needle", .unit = "mm", .min = 0.1,
-         .max = 5, .stages = robot},
-        [](Config& c) -> auto& { return c.robot.needle_diameter_mm; });
-  s.add({.key = "robot.needle_max_length_mm", .help = "Needle maximum insertion length l_needle", .unit = "mm",
-         .min = 1, .max = 500, .stages = robot},
-        [](Config& c) -> auto& { return c.robot.needle_max_length_mm; });
-  s.add({.key = "robot.needle_min_radius_mm", .help = "Needle minimum radius of curvature r_curve", .unit = "mm",
-         .min = 1, .max = 10000, .stages = robot},
-        [](Config& c) -> auto& { return c.robot.needle_min_radius_mm; });
+  s.add(
+      {.key = "robot.bronchoscope_diameter_mm",
+       .help = "Bronchoscope diameter d_bronch",
+       .unit = "mm",
+       .min = 0.5,
+       .max = 20,
+       .stages = robot},
+      [](Config & c) -> auto& { return c.robot.bronchoscope_diameter_mm; });
+  s.add(
+      {.key = "robot.tube_diameter_mm",
+       .help = "Piercing tube diameter d_tube",
+       .unit = "mm",
+       .min = 0.1,
+       .max = 10,
+       .stages = robot},
+      [](Config & c) -> auto& { return c.robot.tube_diameter_mm; });
+  s.add(
+      {.key = "robot.tube_max_length_mm",
+       .help = "Piercing tube maximum length l_tube",
+       .unit = "mm",
+       .min = 1,
+       .max = 200,
+       .stages = robot},
+      [](Config & c) -> auto& { return c.robot.tube_max_length_mm; });
+  s.add(
+      {.key = "robot.tube_max_angle_deg",
+       .help = "Maximum piercing angle theta_tube",
+       .unit = "deg",
+       .min = 0,
+       .max = 90,
+       .stages = robot},
+      [](Config & c) -> auto& { return c.robot.tube_max_angle_deg; });
+  s.add(
+      {.key = "robot.needle_diameter_mm",
+       .help = "Needle diameter d_needle",
+       .unit = "mm",
+       .min = 0.1,
+       .max = 5,
+       .stages = robot},
+      [](Config & c) -> auto& { return c.robot.needle_diameter_mm; });
+  s.add(
+      {.key = "robot.needle_max_length_mm",
+       .help = "Needle maximum insertion length l_needle",
+       .unit = "mm",
+       .min = 1,
+       .max = 500,
+       .stages = robot},
+      [](Config & c) -> auto& { return c.robot.needle_max_length_mm; });
+  s.add(
+      {.key = "robot.needle_min_radius_mm",
+       .help = "Needle minimum radius of curvature r_curve",
+       .unit = "mm",
+       .min = 1,
+       .max = 10000,
+       .stages = robot},
+      [](Config & c) -> auto& { return c.robot.needle_min_radius_mm; });
 }
 
 void declare_segmentation(config::Schema<Config>& s) {
   const S seg = {"segmentation"};
-  s.add({.key = "segmentation.body_threshold_hu", .help = "Tissue lies above, air below", .unit = "HU",
-         .min = -1000, .max = 200, .stages = seg},
-        [](Config& c) -> auto& { return c.segmentation.body_threshold_hu; });
-  s.add({.key = "segmentation.lung_threshold_hu", .help = "Lung parenchyma lies below", .unit = "HU",
-         .min = -1000, .max = 0, .stages = seg},
-        [](Config& c) -> auto& { return c.segmentation.lung_threshold_hu; });
-  s.add({.key = "segmentation.min_lung_volume_ml", .help = "Smaller low-density regions are not lungs",
-         .unit = "ml", .min = 1, .max = 5000, .stages = seg},
-        [](Config& c) -> auto& { return c.segmentation.min_lung_volume_ml; });
-  s.add({.key = "segmentation.lung_closing_mm", .help = "Closing radius that smooths the lung boundary",
-         .unit = "mm", .min = 0, .max = 20, .stages = seg},
-        [](Config& c) -> auto& { return c.segmentation.lung_closing_mm; });
-  s.add({.key = "segmentation.airway.seed", .help = "A point in the trachea lumen; found automatically when absent",
-         .unit = "mm", .flag = "seed-point", .stages = seg},
-        [](Config& c) -> auto& { return c.segmentation.trachea_seed; });
-  s.add({.key = "segmentation.airway.seed_frame", .help = "Frame of the seed point", .stages = seg},
-        [](Config& c) -> auto& { return c.segmentation.seed_frame; });
-  s.add({.key = "segmentation.airway.start_threshold_hu", .help = "Region growing starts at this threshold",
-         .unit = "HU", .min = -1100, .max = -500, .stages = seg},
-        [](Config& c) -> auto& { return c.segmentation.airway_start_threshold_hu; });
-  s.add({.key = "segmentation.airway.max_threshold_hu", .help = "Region growing never goes above this threshold",
-         .unit = "HU", .min = -1000, .max = -300, .stages = seg},
-        [](Config& c) -> auto& { return c.segmentation.airway_max_threshold_hu; });
-  s.add({.key = "segmentation.airway.threshold_step_hu", .help = "Threshold increment per growing step",
-         .unit = "HU", .min = 1, .max = 100, .stages = seg},
-        [](Config& c) -> auto& { return c.segmentation.airway_threshold_step_hu; });
-  s.add({.key = "segmentation.airway.leak_growth",
-         .help = "A step that multiplies the lumen volume by more than this is a leak and is rolled back",
-         .min = 1.05, .max = 10, .stages = seg},
-        [](Config& c) -> auto& { return c.segmentation.airway_leak_growth; });
-  s.add({.key = "segmentation.airway.max_volume_ml", .help = "A lumen larger than this is a leak", .unit = "ml",
-         .min = 10, .max = 2000, .stages = seg},
-        [](Config& c) -> auto& { return c.segmentation.airway_max_volume_ml; });
-  s.add({.key = "segmentation.airway.refine", .help = "Grow locally toward smaller bronchi after the global pass",
-         .stages = seg},
-        [](Config& c) -> auto& { return c.segmentation.airway_refine; });
-  s.add({.key = "segmentation.airway.hole_mm2",
-         .help = "Pockets the lumen encloses in a slice (axial, coronal or sagittal) up to this area are filled; 0 = none",
-         .unit = "mm2", .min = 0, .max = 1000, .stages = seg},
-        [](Config& c) -> auto& { return c.segmentation.airway_hole_mm2; });
-  s.add({.key = "segmentation.airway.refine_contrast_hu",
-         .help = "In refinement, lumen must be this much darker than its surroundings", .unit = "HU", .min = 10,
-         .max = 1000, .stages = seg},
-        [](Config& c) -> auto& { return c.segmentation.airway_refine_contrast_hu; });
-  s.add({.key = "segmentation.vessels.threshold_hu", .help = "Vessels lie above this inside the lung", .unit = "HU",
-         .min = -900, .max = 300, .stages = seg},
-        [](Config& c) -> auto& { return c.segmentation.vessel_threshold_hu; });
-  s.add({.key = "segmentation.vessels.large_radius_mm", .help = "Vessels at least this thick are obstacles",
-         .unit = "mm", .min = 0.3, .max = 10, .stages = seg},
-        [](Config& c) -> auto& { return c.segmentation.large_vessel_radius_mm; });
-  s.add({.key = "segmentation.vessels.min_scale_mm", .help = "Smallest vesselness scale (Frangi)", .unit = "mm",
-         .min = 0.1, .max = 10, .stages = seg},
-        [](Config& c) -> auto& { return c.segmentation.vesselness_min_scale_mm; });
-  s.add({.key = "segmentation.vessels.max_scale_mm", .help = "Largest vesselness scale (Frangi)", .unit = "mm",
-         .min = 0.1, .max = 20, .stages = seg},
-        [](Config& c) -> auto& { return c.segmentation.vesselness_max_scale_mm; });
-  s.add({.key = "segmentation.vessels.scales", .help = "Number of vesselness scales, spaced geometrically",
-         .min = 1, .max = 12, .stages = seg},
-        [](Config& c) -> auto& { return c.segmentation.vesselness_scales; });
-  s.add({.key = "segmentation.fissures", .help = "A fissure mask on the CT's grid; lobes are the parts between",
-         .kind = Kind::path, .stages = seg},
-        [](Config& c) -> auto& { return c.segmentation.fissures; });
-  s.add({.key = "segmentation.import_risk_falloff_mm",
-         .help = "Imported masks without a CT: risk falls from 1 at a vessel to 0 at this distance", .unit = "mm",
-         .min = 0.1, .max = 50, .stages = seg},
-        [](Config& c) -> auto& { return c.segmentation.import_risk_falloff_mm; });
-  s.add({.key = "segmentation.qc_images", .help = "Write QC images to qc/", .stages = seg},
-        [](Config& c) -> auto& { return c.segmentation.qc_images; });
+  s.add(
+      {.key = "segmentation.body_threshold_hu",
+       .help = "Tissue lies above, air below",
+       .unit = "HU",
+       .min = -1000,
+       .max = 200,
+       .stages = seg},
+      [](Config & c) -> auto& { return c.segmentation.body_threshold_hu; });
+  s.add(
+      {.key = "segmentation.lung_threshold_hu",
+       .help = "Lung parenchyma lies below",
+       .unit = "HU",
+       .min = -1000,
+       .max = 0,
+       .stages = seg},
+      [](Config & c) -> auto& { return c.segmentation.lung_threshold_hu; });
+  s.add(
+      {.key = "segmentation.min_lung_volume_ml",
+       .help = "Smaller low-density regions are not lungs",
+       .unit = "ml",
+       .min = 1,
+       .max = 5000,
+       .stages = seg},
+      [](Config & c) -> auto& { return c.segmentation.min_lung_volume_ml; });
+  s.add(
+      {.key = "segmentation.lung_closing_mm",
+       .help = "Closing radius that smooths the lung boundary",
+       .unit = "mm",
+       .min = 0,
+       .max = 20,
+       .stages = seg},
+      [](Config & c) -> auto& { return c.segmentation.lung_closing_mm; });
+  s.add(
+      {.key = "segmentation.airway.seed",
+       .help = "A point in the trachea lumen; found automatically when absent",
+       .unit = "mm",
+       .flag = "seed-point",
+       .stages = seg},
+      [](Config & c) -> auto& { return c.segmentation.trachea_seed; });
+  s.add(
+      {.key = "segmentation.airway.seed_frame", .help = "Frame of the seed point", .stages = seg},
+      [](Config & c) -> auto& { return c.segmentation.seed_frame; });
+  s.add(
+      {.key = "segmentation.airway.start_threshold_hu",
+       .help = "Region growing starts at this threshold",
+       .unit = "HU",
+       .min = -1100,
+       .max = -500,
+       .stages = seg},
+      [](Config & c) -> auto& { return c.segmentation.airway_start_threshold_hu; });
+  s.add(
+      {.key = "segmentation.airway.max_threshold_hu",
+       .help = "Region growing never goes above this threshold",
+       .unit = "HU",
+       .min = -1000,
+       .max = -300,
+       .stages = seg},
+      [](Config & c) -> auto& { return c.segmentation.airway_max_threshold_hu; });
+  s.add(
+      {.key = "segmentation.airway.threshold_step_hu",
+       .help = "Threshold increment per growing step",
+       .unit = "HU",
+       .min = 1,
+       .max = 100,
+       .stages = seg},
+      [](Config & c) -> auto& { return c.segmentation.airway_threshold_step_hu; });
+  s.add(
+      {.key = "segmentation.airway.leak_growth",
+       .help = "A step that multiplies the lumen volume by more than this is a leak and is rolled back",
+       .min = 1.05,
+       .max = 10,
+       .stages = seg},
+      [](Config & c) -> auto& { return c.segmentation.airway_leak_growth; });
+  s.add(
+      {.key = "segmentation.airway.max_volume_ml",
+       .help = "A lumen larger than this is a leak",
+       .unit = "ml",
+       .min = 10,
+       .max = 2000,
+       .stages = seg},
+      [](Config & c) -> auto& { return c.segmentation.airway_max_volume_ml; });
+  s.add(
+      {.key = "segmentation.airway.refine",
+       .help = "Grow locally toward smaller bronchi after the global pass",
+       .stages = seg},
+      [](Config & c) -> auto& { return c.segmentation.airway_refine; });
+  s.add(
+      {.key = "segmentation.airway.hole_mm2",
+       .help =
+           "Pockets the lumen encloses in a slice (axial, coronal or sagittal) up to this area are filled; 0 = none",
+       .unit = "mm2",
+       .min = 0,
+       .max = 1000,
+       .stages = seg},
+      [](Config & c) -> auto& { return c.segmentation.airway_hole_mm2; });
+  s.add(
+      {.key = "segmentation.airway.refine_contrast_hu",
+       .help = "In refinement, lumen must be this much darker than its surroundings",
+       .unit = "HU",
+       .min = 10,
+       .max = 1000,
+       .stages = seg},
+      [](Config & c) -> auto& { return c.segmentation.airway_refine_contrast_hu; });
+  s.add(
+      {.key = "segmentation.vessels.threshold_hu",
+       .help = "Vessels lie above this inside the lung",
+       .unit = "HU",
+       .min = -900,
+       .max = 300,
+       .stages = seg},
+      [](Config & c) -> auto& { return c.segmentation.vessel_threshold_hu; });
+  s.add(
+      {.key = "segmentation.vessels.large_radius_mm",
+       .help = "Vessels at least this thick are obstacles",
+       .unit = "mm",
+       .min = 0.3,
+       .max = 10,
+       .stages = seg},
+      [](Config & c) -> auto& { return c.segmentation.large_vessel_radius_mm; });
+  s.add(
+      {.key = "segmentation.vessels.min_scale_mm",
+       .help = "Smallest vesselness scale (Frangi)",
+       .unit = "mm",
+       .min = 0.1,
+       .max = 10,
+       .stages = seg},
+      [](Config & c) -> auto& { return c.segmentation.vesselness_min_scale_mm; });
+  s.add(
+      {.key = "segmentation.vessels.max_scale_mm",
+       .help = "Largest vesselness scale (Frangi)",
+       .unit = "mm",
+       .min = 0.1,
+       .max = 20,
+       .stages = seg},
+      [](Config & c) -> auto& { return c.segmentation.vesselness_max_scale_mm; });
+  s.add(
+      {.key = "segmentation.vessels.scales",
+       .help = "Number of vesselness scales, spaced geometrically",
+       .min = 1,
+       .max = 12,
+       .stages = seg},
+      [](Config & c) -> auto& { return c.segmentation.vesselness_scales; });
+  s.add(
+      {.key = "segmentation.fissures",
+       .help = "A fissure mask on the CT's grid; lobes are the parts between",
+       .kind = Kind::path,
+       .stages = seg},
+      [](Config & c) -> auto& { return c.segmentation.fissures; });
+  s.add(
+      {.key = "segmentation.import_risk_falloff_mm",
+       .help = "Imported masks without a CT: risk falls from 1 at a vessel to 0 at this distance",
+       .unit = "mm",
+       .min = 0.1,
+       .max = 50,
+       .stages = seg},
+      [](Config & c) -> auto& { return c.segmentation.import_risk_falloff_mm; });
+  s.add(
+      {.key = "segmentation.qc_images", .help = "Write QC images to qc/", .stages = seg},
+      [](Config & c) -> auto& { return c.segmentation.qc_images; });
 }
 
 void declare_skeleton_and_reach(config::Schema<Config>& s) {
   const S sk = {"skeleton"};
-  s.add({.key = "skeleton.thinning",
-         .help = "lee = Lee et al. 1994 exactly as ITK/Fiji/scikit-image; default = the same without its erasure "
-                 "of even-width parts",
-         .flag = "thinning", .stages = sk},
-        [](Config& c) -> auto& { return c.skeleton.thinning; });
-  s.add({.key = "skeleton.spur_length_factor", .help = "Spurs shorter than this times the local radius are pruned",
-         .min = 0, .max = 10, .stages = sk},
-        [](Config& c) -> auto& { return c.skeleton.spur_length_factor; });
-  s.add({.key = "skeleton.min_spur_length_mm", .help = "Spurs shorter than this are always pruned", .unit = "mm",
-         .min = 0, .max = 20, .stages = sk},
-        [](Config& c) -> auto& { return c.skeleton.min_spur_length_mm; });
-  s.add({.key = "skeleton.split_junctions",
-         .help = "Split a junction where thinning joined two close bifurcations (a pair of its children leaves together)",
-         .stages = sk},
-        [](Config& c) -> auto& { return c.skeleton.split_junctions; });
-  s.add({.key = "skeleton.root", .help = "A point near the trachea's upper end; the top-most endpoint when absent",
-         .unit = "mm", .flag = "root", .stages = sk},
-        [](Config& c) -> auto& { return c.skeleton.root; });
-  s.add({.key = "skeleton.root_frame", .help = "Frame of skeleton.root", .stages = sk},
-        [](Config& c) -> auto& { return c.skeleton.root_frame; });
+  s.add(
+      {.key = "skeleton.thinning",
+       .help = "lee = Lee et al. 1994 exactly as ITK/Fiji/scikit-image; default = the same without its erasure "
+               "of even-width parts",
+       .flag = "thinning",
+       .stages = sk},
+      [](Config & c) -> auto& { return c.skeleton.thinning; });
+  s.add(
+      {.key = "skeleton.spur_length_factor",
+       .help = "Spurs shorter than this times the local radius are pruned",
+       .min = 0,
+       .max = 10,
+       .stages = sk},
+      [](Config & c) -> auto& { return c.skeleton.spur_length_factor; });
+  s.add(
+      {.key = "skeleton.min_spur_length_mm",
+       .help = "Spurs shorter than this are always pruned",
+       .unit = "mm",
+       .min = 0,
+       .max = 20,
+       .stages = sk},
+      [](Config & c) -> auto& { return c.skeleton.min_spur_length_mm; });
+  s.add(
+      {.key = "skeleton.split_junctions",
+       .help = "Split a junction where thinning joined two close bifurcations (a pair of its children leaves together)",
+       .stages = sk},
+      [](Config & c) -> auto& { return c.skeleton.split_junctions; });
+  s.add(
+      {.key = "skeleton.root",
+       .help = "A point near the trachea's upper end; the top-most endpoint when absent",
+       .unit = "mm",
+       .flag = "root",
+       .stages = sk},
+      [](Config & c) -> auto& { return c.skeleton.root; });
+  s.add(
+      {.key = "skeleton.root_frame", .help = "Frame of skeleton.root", .stages = sk},
+      [](Config & c) -> auto& { return c.skeleton.root_frame; });
 
   const S re = {"reach"};
-  s.add({.key = "reach.axis_step_mm", .help = "Spacing of the radius probes along each cylinder axis", .unit = "mm",
-         .min = 0.05, .max = 5, .stages = re},
-        [](Config& c) -> auto& { return c.reach.axis_step_mm; });
-  s.add({.key = "reach.rays", .help = "Directions probed in each plane perpendicular to the axis", .min = 8,
-         .max = 720, .stages = re},
-        [](Config& c) -> auto& { return c.reach.rays; });
-  s.add({.key = "reach.sphere_spacing_mm", .help = "Spacing of B's spheres; 0 = r_voxel of Eq. 1", .unit = "mm",
-         .min = 0, .max = 10, .stages = re},
-        [](Config& c) -> auto& { return c.reach.sphere_spacing_mm; });
+  s.add(
+      {.key = "reach.axis_step_mm",
+       .help = "Spacing of the radius probes along each cylinder axis",
+       .unit = "mm",
+       .min = 0.05,
+       .max = 5,
+       .stages = re},
+      [](Config & c) -> auto& { return c.reach.axis_step_mm; });
+  s.add(
+      {.key = "reach.rays",
+       .help = "Directions probed in each plane perpendicular to the axis",
+       .min = 8,
+       .max = 720,
+       .stages = re},
+      [](Config & c) -> auto& { return c.reach.rays; });
+  s.add(
+      {.key = "reach.sphere_spacing_mm",
+       .help = "Spacing of B's spheres; 0 = r_voxel of Eq. 1",
+       .unit = "mm",
+       .min = 0,
+       .max = 10,
+       .stages = re},
+      [](Config & c) -> auto& { return c.reach.sphere_spacing_mm; });
 }
 
 void declare_planner_and_export(config::Schema<Config>& s) {
   const S pl = {"plan"};
-  s.add({.key = "planner.planner", .help = "backward = Algorithms 1-2; forward = the baseline after Kuntz et al.",
-         .flag = "planner", .stages = pl},
-        [](Config& c) -> auto& { return c.planner.planner; });
-  s.add({.key = "planner.time_limit", .help = "Planning time per target", .unit = "s", .min = 0.001, .max = 86400,
-         .flag = "time-limit", .stages = pl},
-        [](Config& c) -> auto& { return c.planner.time_limit_s; });
-  s.add({.key = "planner.iteration_limit",
-         .help = "Iterations of each search thread before it stops, 0 = none (only the time limit); with one thread a "
-                 "run that stops on iterations replays exactly, however fast the machine",
-         .min = 0, .max = 1e12, .flag = "iteration-limit", .stages = pl},
-        [](Config& c) -> auto& { return c.planner.iteration_limit; });
-  s.add({.key = "planner.first_only", .help = "Stop at the first plan instead of improving its cost",
-         .flag = "first-only", .stages = pl},
-        [](Config& c) -> auto& { return c.planner.first_only; });
-  s.add({.key = "planner.seed", .help = "Random seed", .min = 0, .max = 4294967295.0, .flag = "seed", .stages = pl},
-        [](Config& c) -> auto& { return c.planner.seed; });
-  s.add({.key = "planner.cost", .help = "Plan cost: integral of the risk map, of inverse clearance, or length",
-         .flag = "cost", .stages = pl},
-        [](Config& c) -> auto& { return c.planner.cost; });
-  s.add({.key = "planner.step_mm", .help = "RRT step s along the needle arc", .unit = "mm", .min = 0.1, .max = 50,
-         .stages = pl},
-        [](Config& c) -> auto& { return c.planner.step_mm; });
-  s.add({.key = "planner.tube_step_mm", .help = "Step z along the piercing tube", .unit = "mm", .min = 0.05,
-         .max = 5, .stages = pl},
-        [](Config& c) -> auto& { return c.planner.tube_step_mm; });
-  s.add({.key = "planner.pr_start", .help = "Pr_start: probability of a new target orientation", .min = 0, .max = 1,
-         .stages = pl},
-        [](Config& c) -> auto& { return c.planner.pr_start; });
-  s.add({.key = "planner.pr_bias", .help = "Pr_bias: probability of sampling from B's cylinders (forward: the target)",
-         .min = 0, .max = 1, .stages = pl},
-        [](Config& c) -> auto& { return c.planner.pr_bias; });
-  s.add({.key = "planner.geometric_constraints", .help = "Reject samples that cannot reach B (Fig. 6)",
-         .stages = pl},
-        [](Config& c) -> auto& { return c.planner.geometric_constraints; });
-  s.add({.key = "planner.aim_tubes",
-         .help = "Backward planner: aim piercing tubes at B's axes from new nodes and target orientations (not in the paper)",
-         .stages = pl},
-        [](Config& c) -> auto& { return c.planner.aim_tubes; });
-  s.add({.key = "planner.pr_shot",
-         .help = "Backward planner with aim_tubes: probability of a one-arc shot from the target to an aim point of B, "
-                 "taken from the region samples (not in the paper)",
-         .min = 0, .max = 1, .stages = pl},
-        [](Config& c) -> auto& { return c.planner.pr_shot; });
-  s.add({.key = "planner.tube_sweep",
-         .help = "Backward planner with aim_tubes: when the trees have found nothing, sweep every tube from B on a "
-                 "lattice and try needles of one arc, of two and of many pieces from its ends; its counts explain a miss "
-                 "(not in the paper)",
-         .stages = pl},
-        [](Config& c) -> auto& { return c.planner.tube_sweep; });
-  s.add({.key = "planner.sweep_after_iterations",
-         .help = "Iterations of the first search with no plan before the tube sweep (iterations, not seconds, so that "
-                 "one thread stays deterministic)",
-         .min = 0, .max = 1e12, .stages = pl},
-        [](Config& c) -> auto& { return c.planner.sweep_after_iterations; });
-  s.add({.key = "planner.sweep_angle_deg", .help = "The tube sweep's spacing of tube directions", .unit = "deg",
-         .min = 0.25, .max = 15, .stages = pl},
-        [](Config& c) -> auto& { return c.planner.sweep_angle_deg; });
-  s.add({.key = "planner.tube_region",
-         .help = "Where the piercing tube may run outside the airway lumen: lobe = inside the target's planning region "
-                 "(lobe, or lung) beyond the airway wall and clear of the fissures, so it never tunnels through the "
-                 "hilum or mediastinum; vessels = anywhere clear of the large vessels (the paper's letter)",
-         .flag = "tube-region", .stages = pl},
-        [](Config& c) -> auto& { return c.planner.tube_region; });
-  s.add({.key = "planner.airway_wall_mm",
-         .help = "Under tube_region lobe: the bronchial wall round the lumen, where the tube may lie outside the "
-                 "lung mask (segmental and lobar bronchi have walls of about 1-1.5 mm on CT)",
-         .unit = "mm", .min = 0, .max = 5, .flag = "airway-wall", .stages = pl},
-        [](Config& c) -> auto& { return c.planner.airway_wall_mm; });
-  s.add({.key = "planner.tube_avoids_fissures",
-         .help = "Under tube_region vessels: piercing tubes keep clear of the fissures as well as the large vessels "
-                 "(always so under lobe)",
-         .flag = "tube-avoids-fissures", .stages = pl},
-        [](Config& c) -> auto& { return c.planner.tube_avoids_fissures; });
-  s.add({.key = "planner.forward_start_timeout", .help = "Forward planner: give up on a start pose after this",
-         .unit = "s", .min = 0.01, .max = 3600, .stages = pl},
-        [](Config& c) -> auto& { return c.planner.forward_start_timeout_s; });
-  s.add({.key = "planner.target_margin_mm", .help = "Extra clearance a target needs beyond the collision distance",
-         .unit = "mm", .min = 0, .max = 20, .stages = pl},
-        [](Config& c) -> auto& { return c.planner.target_margin_mm; });
+  s.add(
+      {.key = "planner.planner",
+       .help = "backward = Algorithms 1-2; forward = the baseline after Kuntz et al.",
+       .flag = "planner",
+       .stages = pl},
+      [](Config & c) -> auto& { return c.planner.planner; });
+  s.add(
+      {.key = "planner.time_limit",
+       .help = "Planning time per target",
+       .unit = "s",
+       .min = 0.001,
+       .max = 86400,
+       .flag = "time-limit",
+       .stages = pl},
+      [](Config & c) -> auto& { return c.planner.time_limit_s; });
+  s.add(
+      {.key = "planner.iteration_limit",
+       .help = "Iterations of each search thread before it stops, 0 = none (only the time limit); with one thread a "
+               "run that stops on iterations replays exactly, however fast the machine",
+       .min = 0,
+       .max = 1e12,
+       .flag = "iteration-limit",
+       .stages = pl},
+      [](Config & c) -> auto& { return c.planner.iteration_limit; });
+  s.add(
+      {.key = "planner.first_only",
+       .help = "Stop at the first plan instead of improving its cost",
+       .flag = "first-only",
+       .stages = pl},
+      [](Config & c) -> auto& { return c.planner.first_only; });
+  s.add(
+      {.key = "planner.seed", .help = "Random seed", .min = 0, .max = 4294967295.0, .flag = "seed", .stages = pl},
+      [](Config & c) -> auto& { return c.planner.seed; });
+  s.add(
+      {.key = "planner.cost",
+       .help = "Plan cost: integral of the risk map, of inverse clearance, or length",
+       .flag = "cost",
+       .stages = pl},
+      [](Config & c) -> auto& { return c.planner.cost; });
+  s.add(
+      {.key = "planner.step_mm",
+       .help = "RRT step s along the needle arc",
+       .unit = "mm",
+       .min = 0.1,
+       .max = 50,
+       .stages = pl},
+      [](Config & c) -> auto& { return c.planner.step_mm; });
+  s.add(
+      {.key = "planner.tube_step_mm",
+       .help = "Step z along the piercing tube",
+       .unit = "mm",
+       .min = 0.05,
+       .max = 5,
+       .stages = pl},
+      [](Config & c) -> auto& { return c.planner.tube_step_mm; });
+  s.add(
+      {.key = "planner.pr_start",
+       .help = "Pr_start: probability of a new target orientation",
+       .min = 0,
+       .max = 1,
+       .stages = pl},
+      [](Config & c) -> auto& { return c.planner.pr_start; });
+  s.add(
+      {.key = "planner.pr_bias",
+       .help = "Pr_bias: probability of sampling from B's cylinders (forward: the target)",
+       .min = 0,
+       .max = 1,
+       .stages = pl},
+      [](Config & c) -> auto& { return c.planner.pr_bias; });
+  s.add(
+      {.key = "planner.geometric_constraints", .help = "Reject samples that cannot reach B (Fig. 6)", .stages = pl},
+      [](Config & c) -> auto& { return c.planner.geometric_constraints; });
+  s.add(
+      {.key = "planner.aim_tubes",
+       .help =
+           "Backward planner: aim piercing tubes at B's axes from new nodes and target orientations (not in the paper)",
+       .stages = pl},
+      [](Config & c) -> auto& { return c.planner.aim_tubes; });
+  s.add(
+      {.key = "planner.pr_shot",
+       .help = "Backward planner with aim_tubes: probability of a one-arc shot from the target to an aim point of B, "
+               "taken from the region samples (not in the paper)",
+       .min = 0,
+       .max = 1,
+       .stages = pl},
+      [](Config & c) -> auto& { return c.planner.pr_shot; });
+  s.add(
+      {.key = "planner.tube_sweep",
+       .help = "Backward planner with aim_tubes: when the trees have found nothing, sweep every tube from B on a "
+               "lattice and try needles of one arc, of two and of many pieces from its ends; its counts explain a miss "
+               "(not in the paper)",
+       .stages = pl},
+      [](Config & c) -> auto& { return c.planner.tube_sweep; });
+  s.add(
+      {.key = "planner.sweep_after_iterations",
+       .help = "Iterations of the first search with no plan before the tube sweep (iterations, not seconds, so that "
+               "one thread stays deterministic)",
+       .min = 0,
+       .max = 1e12,
+       .stages = pl},
+      [](Config & c) -> auto& { return c.planner.sweep_after_iterations; });
+  s.add(
+      {.key = "planner.sweep_angle_deg",
+       .help = "The tube sweep's spacing of tube directions",
+       .unit = "deg",
+       .min = 0.25,
+       .max = 15,
+       .stages = pl},
+      [](Config & c) -> auto& { return c.planner.sweep_angle_deg; });
+  s.add(
+      {.key = "planner.tube_region",
+       .help = "Where the piercing tube may run outside the airway lumen: lobe = inside the target's planning region "
+               "(lobe, or lung) beyond the airway wall and clear of the fissures, so it never tunnels through the "
+               "hilum or mediastinum; vessels = anywhere clear of the large vessels (the paper's letter)",
+       .flag = "tube-region",
+       .stages = pl},
+      [](Config & c) -> auto& { return c.planner.tube_region; });
+  s.add(
+      {.key = "planner.airway_wall_mm",
+       .help = "Under tube_region lobe: the bronchial wall round the lumen, where the tube may lie outside the "
+               "lung mask (segmental and lobar bronchi have walls of about 1-1.5 mm on CT)",
+       .unit = "mm",
+       .min = 0,
+       .max = 5,
+       .flag = "airway-wall",
+       .stages = pl},
+      [](Config & c) -> auto& { return c.planner.airway_wall_mm; });
+  s.add(
+      {.key = "planner.tube_avoids_fissures",
+       .help = "Under tube_region vessels: piercing tubes keep clear of the fissures as well as the large vessels "
+               "(always so under lobe)",
+       .flag = "tube-avoids-fissures",
+       .stages = pl},
+      [](Config & c) -> auto& { return c.planner.tube_avoids_fissures; });
+  s.add(
+      {.key = "planner.forward_start_timeout",
+       .help = "Forward planner: give up on a start pose after this",
+       .unit = "s",
+       .min = 0.01,
+       .max = 3600,
+       .stages = pl},
+      [](Config & c) -> auto& { return c.planner.forward_start_timeout_s; });
+  s.add(
+      {.key = "planner.target_margin_mm",
+       .help = "Extra clearance a target needs beyond the collision distance",
+       .unit = "mm",
+       .min = 0,
+       .max = 20,
+       .stages = pl},
+      [](Config & c) -> auto& { return c.planner.target_margin_mm; });
 
   const S ex = {"export"};
-  s.add({.key = "export.obj", .help = "Write OBJ meshes with materials", .stages = ex},
-        [](Config& c) -> auto& { return c.exporting.obj; });
-  s.add({.key = "export.stl", .help = "Write binary STL meshes", .stages = ex},
-        [](Config& c) -> auto& { return c.exporting.stl; });
-  s.add({.key = "export.ply", .help = "Write PLY meshes with vertex colours", .stages = ex},
-        [](Config& c) -> auto& { return c.exporting.ply; });
-  s.add({.key = "export.gltf", .help = "Write one GLB scene holding everything", .stages = ex},
-        [](Config& c) -> auto& { return c.exporting.gltf; });
-  s.add({.key = "export.smoothing_iterations", .help = "Smoothing passes over each anatomy surface", .min = 0,
-         .max = 100, .stages = ex},
-        [](Config& c) -> auto& { return c.exporting.smoothing_iterations; });
-  s.add({.key = "export.decimation_ratio", .help = "Fraction of the extracted triangles kept", .min = 0.01,
-         .max = 1, .stages = ex},
-        [](Config& c) -> auto& { return c.exporting.decimation_ratio; });
-  s.add({.key = "export.cylinders", .help = "Also export B and P as meshes", .stages = ex},
-        [](Config& c) -> auto& { return c.exporting.cylinders; });
-  s.add({.key = "export.images", .help = "Write review images per plan", .stages = ex},
-        [](Config& c) -> auto& { return c.exporting.images; });
-  s.add({.key = "export.decimator",
-         .help = "fast = quadric edge collapse in passes; cgal = CGAL's edge collapse (about ten times slower)",
-         .stages = ex},
-        [](Config& c) -> auto& { return c.exporting.decimator; });
+  s.add(
+      {.key = "export.obj", .help = "Write OBJ meshes with materials", .stages = ex},
+      [](Config & c) -> auto& { return c.exporting.obj; });
+  s.add(
+      {.key = "export.stl", .help = "Write binary STL meshes", .stages = ex},
+      [](Config & c) -> auto& { return c.exporting.stl; });
+  s.add(
+      {.key = "export.ply", .help = "Write PLY meshes with vertex colours", .stages = ex},
+      [](Config & c) -> auto& { return c.exporting.ply; });
+  s.add(
+      {.key = "export.gltf", .help = "Write one GLB scene holding everything", .stages = ex},
+      [](Config & c) -> auto& { return c.exporting.gltf; });
+  s.add(
+      {.key = "export.smoothing_iterations",
+       .help = "Smoothing passes over each anatomy surface",
+       .min = 0,
+       .max = 100,
+       .stages = ex},
+      [](Config & c) -> auto& { return c.exporting.smoothing_iterations; });
+  s.add(
+      {.key = "export.decimation_ratio",
+       .help = "Fraction of the extracted triangles kept",
+       .min = 0.01,
+       .max = 1,
+       .stages = ex},
+      [](Config & c) -> auto& { return c.exporting.decimation_ratio; });
+  s.add(
+      {.key = "export.cylinders", .help = "Also export B and P as meshes", .stages = ex},
+      [](Config & c) -> auto& { return c.exporting.cylinders; });
+  s.add(
+      {.key = "export.images", .help = "Write review images per plan", .stages = ex},
+      [](Config & c) -> auto& { return c.exporting.images; });
+  s.add(
+      {.key = "export.decimator",
+       .help = "fast = quadric edge collapse in passes; cgal = CGAL's edge collapse (about ten times slower)",
+       .stages = ex},
+      [](Config & c) -> auto& { return c.exporting.decimator; });
 }
 
 config::Schema<Config> declare_all() {
@@ -370,7 +674,8 @@ LoadedConfig load_config(const std::optional<std::filesystem::path>& file, const
   {
     const std::filesystem::path ws = std::filesystem::absolute(out.config.workspace).lexically_normal();
     if (ws == ws.root_path() || ws.relative_path().empty())
-      throw_usage(where + ": workspace '" + out.config.workspace + "' is the file system's root; give a folder of its own");
+      throw_usage(where + ": workspace '" + out.config.workspace +
+                  "' is the file system's root; give a folder of its own");
     std::error_code ec;
     if (std::filesystem::exists(ws, ec) && !std::filesystem::is_directory(ws, ec))
       throw_usage(where + ": workspace '" + out.config.workspace + "' exists and is not a folder");

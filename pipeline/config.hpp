@@ -6,9 +6,9 @@
 #include <string>
 #include <vector>
 
-#include "core/frame.hpp"
 #include "core/cli.hpp"
 #include "core/config.hpp"
+#include "core/frame.hpp"
 #include "core/robot.hpp"
 #include "export/settings.hpp"
 #include "phantom/settings.hpp"
@@ -34,7 +34,7 @@ struct InputSettings {
 };
 
 struct TargetSettings {
-  std::optional<std::string> file;             // CSV with x,y,z[,id]
+  std::optional<std::string> file;  // CSV with x,y,z[,id]
   std::vector<std::array<double, 3>> points;
   Frame frame = Frame::LPS;
 };

@@ -22,7 +22,11 @@ std::vector<StageDef> make_stages();
 void check_config_targets(const LoadedConfig& cfg);  // usage errors for bad target ids
 
 StageContext::StageContext(const LoadedConfig& c, const StageDef& def, StageIo io)
-    : cfg(c), def_(def), io_(std::move(io)), ws_(c.config.workspace), root_(io_.alone_out ? *io_.alone_out : ws_.root()) {}
+    : cfg(c),
+      def_(def),
+      io_(std::move(io)),
+      ws_(c.config.workspace),
+      root_(io_.alone_out ? *io_.alone_out : ws_.root()) {}
 
 const std::string& StageContext::stage() const { return def_.name; }
 
@@ -61,7 +65,8 @@ const std::vector<StageDef>& stages() {
     // The schema checks its parameters' stages against kStageNames: the two lists are one.
     if (s.size() != kStageNames.size()) throw_internal("the stage table and kStageNames differ in length");
     for (std::size_t i = 0; i < s.size(); ++i)
-      if (s[i].name != kStageNames[i]) throw_internal("stage " + s[i].name + " is not kStageNames[" + std::to_string(i) + "]");
+      if (s[i].name != kStageNames[i])
+        throw_internal("stage " + s[i].name + " is not kStageNames[" + std::to_string(i) + "]");
     return s;
   }();
   return all;
@@ -81,8 +86,10 @@ namespace {
 std::string human_bytes(std::uint64_t b) {
   std::ostringstream os;
   os << std::fixed << std::setprecision(b >= (1ull << 30) ? 2 : 0);
-  if (b >= (1ull << 30)) os << double(b) / double(1ull << 30) << " GB";
-  else os << double(b) / double(1ull << 20) << " MB";
+  if (b >= (1ull << 30))
+    os << double(b) / double(1ull << 30) << " GB";
+  else
+    os << double(b) / double(1ull << 20) << " MB";
   return os.str();
 }
 
@@ -101,7 +108,8 @@ std::vector<const StageDef*> active_stages(const LoadedConfig& cfg) {
 // A path inside folder (both made absolute and normal, links resolved where they exist).
 bool inside(const stdfs::path& p, const stdfs::path& folder) {
   std::error_code ec;
-  const stdfs::path a = stdfs::weakly_canonical(stdfs::absolute(p), ec), f = stdfs::weakly_canonical(stdfs::absolute(folder), ec);
+  const stdfs::path a = stdfs::weakly_canonical(stdfs::absolute(p), ec),
+                    f = stdfs::weakly_canonical(stdfs::absolute(folder), ec);
   auto fi = f.begin();
   auto ai = a.begin();
   for (; fi != f.end(); ++fi, ++ai) {
@@ -208,8 +216,8 @@ RunSummary run(const LoadedConfig& cfg, const RunOptions& options) {
   for (const StageDef* def : active_stages(cfg)) {
     if (options.force && def->name == *options.force) forcing = true;
     const StageKey key = stage_key(cfg, *def);
-    const Freshness f = check(read_manifest(stdfs::path(cfg.config.workspace) / def->folders.front()), key,
-                              cfg.config.workspace);
+    const Freshness f =
+        check(read_manifest(stdfs::path(cfg.config.workspace) / def->folders.front()), key, cfg.config.workspace);
     for (const auto& up : def->upstream) {
       if (std::find(summary.ran.begin(), summary.ran.end(), up) != summary.ran.end()) forcing = true;
     }
@@ -277,8 +285,10 @@ void status(const LoadedConfig& cfg, std::ostream& out) {
       std::string st = state_name(f.state);
       if (manifest) {
         const std::string now = hash_file_or_absent(ws / rel);
-        if (now == "absent") st = "missing";
-        else if (now != manifest->outputs.at(rel)) st = "stale (modified)";
+        if (now == "absent")
+          st = "missing";
+        else if (now != manifest->outputs.at(rel))
+          st = "stale (modified)";
       } else if (hash_file_or_absent(ws / rel) != "absent") {
         st = "stale (no manifest: an interrupted or foreign run)";
       }

@@ -63,7 +63,7 @@ class StageContext {
 struct StageDef {
   std::string name;
   std::vector<std::string_view> folders;  // folders the stage owns; the first holds its manifest
-  std::vector<std::string> upstream;  // stages whose outputs it reads
+  std::vector<std::string> upstream;      // stages whose outputs it reads
   std::function<bool(const LoadedConfig&)> enabled;
   std::function<std::vector<std::filesystem::path>(const LoadedConfig&)> external_inputs;
   std::vector<Artifact> expected_outputs;  // listed by `lungplan status` before the stage has run

@@ -8,12 +8,12 @@
 #include "core/parallel.hpp"
 #include "export/scene.hpp"
 #include "phantom/phantom.hpp"
+#include "pipeline/driver.hpp"
 #include "planner/batch.hpp"
 #include "segmentation/segment.hpp"
 #include "skeleton/reach.hpp"
 #include "skeleton/thinning.hpp"
 #include "skeleton/tree_builder.hpp"
-#include "pipeline/driver.hpp"
 
 namespace lungplan::pipeline {
 
@@ -40,9 +40,11 @@ std::vector<stdfs::path> segmentation_inputs(const LoadedConfig& c) {
   const auto& i = c.config.input;
   if (c.mode == InputMode::ct && i.ct) in.push_back(*i.ct);
   if (c.mode == InputMode::masks)
-    for (const auto* p : {&i.masks.airways, &i.masks.vessels, &i.masks.lung, &i.masks.fissures, &i.masks.lobes, &i.masks.nodules})
+    for (const auto* p :
+         {&i.masks.airways, &i.masks.vessels, &i.masks.lung, &i.masks.fissures, &i.masks.lobes, &i.masks.nodules})
       if (*p) in.push_back(**p);
-  if (c.mode != InputMode::masks && !c.config.segmentation.fissures.empty()) in.push_back(c.config.segmentation.fissures);
+  if (c.mode != InputMode::masks && !c.config.segmentation.fissures.empty())
+    in.push_back(c.config.segmentation.fissures);
   return in;
 }
 
@@ -51,9 +53,7 @@ segmentation::ImportPaths import_paths(const InputMasks& m) {
   p.airways = *m.airways;
   if (!m.lung) throw_usage("input.masks needs 'lung' (the lung interior) as well as 'airways'");
   p.lung = *m.lung;
-  auto opt = [](const std::optional<std::string>& s) {
-    return s ? std::optional<stdfs::path>(*s) : std::nullopt;
-  };
+  auto opt = [](const std::optional<std::string>& s) { return s ? std::optional<stdfs::path>(*s) : std::nullopt; };
   p.vessels = opt(m.vessels);
   p.fissures = opt(m.fissures);
   p.lobes = opt(m.lobes);
@@ -71,12 +71,15 @@ void run_segmentation(StageContext& ctx) {
   } else {
     const stdfs::path ct_path = ctx.cfg.mode == InputMode::phantom ? ctx.input(a::ct) : stdfs::path(*cfg.input.ct);
     io::CtInfo info;
-    const CtVolume ct = with_context("reading the CT '" + ct_path.string() + "'", [&] { return io::read_ct(ct_path, &info); });
+    const CtVolume ct =
+        with_context("reading the CT '" + ct_path.string() + "'", [&] { return io::read_ct(ct_path, &info); });
     r = segmentation::segment_ct(ct, cfg.segmentation, qc);
     r.report["mode"] = "segmented from the CT";
-    r.report["ct"] = {{"source", info.source}, {"format", info.format}, {"modality", info.modality}, {"kernel", info.kernel}};
+    r.report["ct"] = {
+        {"source", info.source}, {"format", info.format}, {"modality", info.modality}, {"kernel", info.kernel}};
   }
-  for (const auto& f : segmentation::write_result(r, ctx.folder(a::segmentation_dir))) ctx.output(rel(a::segmentation_dir, f));
+  for (const auto& f : segmentation::write_result(r, ctx.folder(a::segmentation_dir)))
+    ctx.output(rel(a::segmentation_dir, f));
   if (r.report.contains("qc_images"))
     for (const auto& f : r.report["qc_images"]) ctx.output(rel(a::segmentation_qc_dir, f.get<std::string>()));
   ctx.report = r.report;
@@ -119,7 +122,8 @@ std::vector<planner::Target> config_targets(const Config& cfg) {
   std::vector<planner::Target> out;
   if (t.file) out = planner::read_targets_csv(*t.file, t.frame);
   for (std::size_t i = 0; i < t.points.size(); ++i)
-    out.push_back({"point" + std::to_string(i + 1), to_lps(Vec3(t.points[i][0], t.points[i][1], t.points[i][2]), t.frame),
+    out.push_back({"point" + std::to_string(i + 1),
+                   to_lps(Vec3(t.points[i][0], t.points[i][1], t.points[i][2]), t.frame),
                    "targets.points[" + std::to_string(i) + "]"});
   planner::check_target_ids(out);  // a file's ids and the points' together
   return out;
@@ -137,11 +141,13 @@ void run_plan(StageContext& ctx) {
   const auto& cfg = ctx.config();
   const auto env = planner::Environment::load(ctx.ws(), cfg.robot, cfg.planner.tube_rule());
   const auto targets = stage_targets(ctx);
-  const auto r = planner::plan_targets(env, targets, cfg.planner, threads(),
-                                       ctx.folder(a::plans_dir));
+  const auto r = planner::plan_targets(env, targets, cfg.planner, threads(), ctx.folder(a::plans_dir));
   for (const auto& f : r.files) ctx.output(rel(a::plans_dir, f));
   ctx.outcome = r.exit_code();
-  ctx.report = {{"targets", r.targets}, {"targets_found", r.found}, {"invalid_targets", r.invalid}, {"misses", r.misses},
+  ctx.report = {{"targets", r.targets},
+                {"targets_found", r.found},
+                {"invalid_targets", r.invalid},
+                {"misses", r.misses},
                 {"planner", cfg.planner.planner}};
 }
 

@@ -11,18 +11,12 @@ namespace lungplan::pipeline {
 namespace stdfs = std::filesystem;
 
 json Manifest::to_json() const {
-  return json{{"format", kManifestFormat},
-              {"stage", stage},
-              {"tool_version", version},
-              {"fingerprint", fingerprint},
-              {"settings", settings},
-              {"external_inputs", external_inputs},
-              {"upstream", upstream},
-              {"outputs", outputs},
-              {"wall_time_s", wall_time_s},
-              {"peak_memory_bytes", peak_memory_bytes},
-              {"finished_at", finished_at},
-              {"report", report}};
+  return json{{"format", kManifestFormat},  {"stage", stage},
+              {"tool_version", version},    {"fingerprint", fingerprint},
+              {"settings", settings},       {"external_inputs", external_inputs},
+              {"upstream", upstream},       {"outputs", outputs},
+              {"wall_time_s", wall_time_s}, {"peak_memory_bytes", peak_memory_bytes},
+              {"finished_at", finished_at}, {"report", report}};
 }
 
 Manifest Manifest::from_json(const json& j) {
@@ -44,15 +38,21 @@ Manifest Manifest::from_json(const json& j) {
 
 std::string state_name(State s) {
   switch (s) {
-    case State::fresh: return "fresh";
-    case State::stale: return "stale";
-    case State::missing: return "missing";
+    case State::fresh:
+      return "fresh";
+    case State::stale:
+      return "stale";
+    case State::missing:
+      return "missing";
   }
   return "?";
 }
 
 std::string StageKey::fingerprint() const {
-  const json j{{"version", kVersion}, {"stage", stage}, {"settings", settings}, {"external_inputs", external_inputs},
+  const json j{{"version", kVersion},
+               {"stage", stage},
+               {"settings", settings},
+               {"external_inputs", external_inputs},
                {"upstream", upstream}};
   return fs::hex64(fs::hash_bytes(j.dump()));
 }
@@ -90,27 +90,34 @@ Freshness check(const std::optional<Manifest>& manifest, const StageKey& key, co
   const Manifest& m = *manifest;
   if (m.version != kVersion) f.reasons.push_back("tool version changed from " + m.version + " to " + kVersion);
   for (const auto& [k, v] : key.settings.items()) {
-    if (!m.settings.contains(k)) f.reasons.push_back("setting " + k + " is new (" + v.dump() + ")");
-    else if (m.settings[k] != v) f.reasons.push_back("setting " + k + " changed from " + m.settings[k].dump() + " to " + v.dump());
+    if (!m.settings.contains(k))
+      f.reasons.push_back("setting " + k + " is new (" + v.dump() + ")");
+    else if (m.settings[k] != v)
+      f.reasons.push_back("setting " + k + " changed from " + m.settings[k].dump() + " to " + v.dump());
   }
   for (const auto& [k, v] : m.settings.items())
     if (!key.settings.contains(k)) f.reasons.push_back("setting " + k + " was removed");
   for (const auto& [path, hash] : key.external_inputs) {
     const auto it = m.external_inputs.find(path);
-    if (it == m.external_inputs.end()) f.reasons.push_back("input " + path + " is new");
-    else if (it->second != hash) f.reasons.push_back("input " + path + (hash == "absent" ? " is missing" : " changed"));
+    if (it == m.external_inputs.end())
+      f.reasons.push_back("input " + path + " is new");
+    else if (it->second != hash)
+      f.reasons.push_back("input " + path + (hash == "absent" ? " is missing" : " changed"));
   }
   for (const auto& [path, hash] : m.external_inputs)
     if (!key.external_inputs.count(path)) f.reasons.push_back("input " + path + " is no longer used");
   for (const auto& [stage, fp] : key.upstream) {
     const auto it = m.upstream.find(stage);
-    if (it == m.upstream.end() || it->second != fp) f.reasons.push_back("upstream stage '" + stage + "' was rerun or changed");
+    if (it == m.upstream.end() || it->second != fp)
+      f.reasons.push_back("upstream stage '" + stage + "' was rerun or changed");
   }
   if (f.reasons.empty() && m.fingerprint != key.fingerprint()) f.reasons.push_back("fingerprint differs");
   for (const auto& [rel, hash] : m.outputs) {
     const std::string now = hash_file_or_absent(workspace / rel);
-    if (now == "absent") f.reasons.push_back("output " + rel + " is missing");
-    else if (now != hash) f.reasons.push_back("output " + rel + " was modified");
+    if (now == "absent")
+      f.reasons.push_back("output " + rel + " is missing");
+    else if (now != hash)
+      f.reasons.push_back("output " + rel + " was modified");
   }
   f.state = f.reasons.empty() ? State::fresh : State::stale;
   return f;

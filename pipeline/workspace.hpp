@@ -22,12 +22,12 @@ struct Manifest {
   std::string version;
   std::string fingerprint;
   json settings = json::object();
-  std::map<std::string, std::string> external_inputs;     // absolute path -> hash
-  std::map<std::string, std::string> upstream;            // stage -> fingerprint
-  std::map<std::string, std::string> outputs;             // workspace-relative path -> hash
+  std::map<std::string, std::string> external_inputs;  // absolute path -> hash
+  std::map<std::string, std::string> upstream;         // stage -> fingerprint
+  std::map<std::string, std::string> outputs;          // workspace-relative path -> hash
   double wall_time_s = 0;
   std::uint64_t peak_memory_bytes = 0;
-  std::string finished_at;  // UTC, ISO 8601
+  std::string finished_at;       // UTC, ISO 8601
   json report = json::object();  // stage-specific summary (counts, choices made)
 
   json to_json() const;

@@ -1,14 +1,14 @@
 #include "planner/backward.hpp"
 
-#include <ompl/base/PlannerTerminationCondition.h>
-#include <ompl/datastructures/NearestNeighborsGNAT.h>
-#include <ompl/util/RandomNumbers.h>
-
 #include <atomic>
 #include <cmath>
 #include <map>
 #include <mutex>
 #include <thread>
+
+#include <ompl/base/PlannerTerminationCondition.h>
+#include <ompl/datastructures/NearestNeighborsGNAT.h>
+#include <ompl/util/RandomNumbers.h>
 
 #include "core/error.hpp"
 #include "planner/search.hpp"
@@ -20,11 +20,11 @@ namespace lungplan::planner {
 namespace {
 
 struct Node {
-  Vec3 p, t;          // position and insertion direction (toward the target)
-  int parent = -1;    // -1 for a target orientation (a root)
-  double dist = 0;    // needle length from here to the target (DistRRT)
-  double cost = 0;    // cost from here to the target
-  Arc arc;            // from the parent backward to here (length = the step)
+  Vec3 p, t;        // position and insertion direction (toward the target)
+  int parent = -1;  // -1 for a target orientation (a root)
+  double dist = 0;  // needle length from here to the target (DistRRT)
+  double cost = 0;  // cost from here to the target
+  Arc arc;          // from the parent backward to here (length = the step)
 };
 
 // The spheres of B in an OMPL GNAT for radius queries.
@@ -55,8 +55,17 @@ class BackwardSearch final : public Search {
  public:
   BackwardSearch(const Environment& env, const PlanRequest& req, int region, const SearchSeed& seed, BestPlan& shared,
                  const SphereIndex& spheres)
-      : env_(env), req_(req), s_(req.settings), region_(region), rng_(seed.seed), shared_(shared), spheres_(spheres),
-        useful_(useful_cylinders(env, req.target)), cylinders_(env.reach(), useful_), kind_(req.settings.cost), r_min_(env.robot().needle_min_radius_mm),
+      : env_(env),
+        req_(req),
+        s_(req.settings),
+        region_(region),
+        rng_(seed.seed),
+        shared_(shared),
+        spheres_(spheres),
+        useful_(useful_cylinders(env, req.target)),
+        cylinders_(env.reach(), useful_),
+        kind_(req.settings.cost),
+        r_min_(env.robot().needle_min_radius_mm),
         grid_(req.target, env.robot().needle_max_length_mm + 1.0, std::clamp(req.settings.step_mm, 4.0, 12.0)) {
     const auto& f = env.needle_field(region);
     box_lo_ = f.grid.to_world(0, 0, 0);
@@ -149,7 +158,8 @@ class BackwardSearch final : public Search {
           return std::isfinite(shared_.cost.load());
         },
         [&] { return ptc() || shared_.stop.load(std::memory_order_relaxed); });
-    counters_["sweep_ms"] = long(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+    counters_["sweep_ms"] =
+        long(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
     if (res.complete) sweep_ = std::move(res);
   }
 
@@ -166,6 +176,8 @@ class BackwardSearch final : public Search {
     Vec3 dir;         // of the tube, from the aim point
     double score;     // the arc's free fraction (1 when only the tube failed)
   };
+  // Long because one shot is one sequence (pick an aim point, lean the tube, walk it, pick a start,
+  // check the arc, keep the miss) over shared scratch; its steps are marked below.
   void shoot() {
     ++counters_["shots"];
     const auto& robot = env_.robot();
@@ -185,7 +197,8 @@ class BackwardSearch final : public Search {
     }
     const AimPoint& a = aims_[ai];
     const double d0 = (req_.target - a.x).norm();
-    if (dir.dot(env_.reach().b[std::size_t(a.cylinder)].direction) < std::cos(robot.tube_max_angle_deg * M_PI / 180.0)) {
+    if (dir.dot(env_.reach().b[std::size_t(a.cylinder)].direction) <
+        std::cos(robot.tube_max_angle_deg * M_PI / 180.0)) {
       ++counters_["shot_angle"];
       return;
     }
@@ -237,7 +250,8 @@ class BackwardSearch final : public Search {
       shot_pool_.push_back(s);
       return;
     }
-    auto worst = std::min_element(shot_pool_.begin(), shot_pool_.end(), [](const Shot& x, const Shot& y) { return x.score < y.score; });
+    auto worst = std::min_element(shot_pool_.begin(), shot_pool_.end(),
+                                  [](const Shot& x, const Shot& y) { return x.score < y.score; });
     if (s.score > worst->score) *worst = s;
   }
 
@@ -351,9 +365,11 @@ class BackwardSearch final : public Search {
   // since no needle path reaches farther (the paper samples all of R^3).
   Vec3 sample_region() {
     const double reach = env_.robot().needle_max_length_mm;
-    const Vec3 lo = box_lo_.cwiseMax(req_.target - Vec3::Constant(reach)), hi = box_hi_.cwiseMin(req_.target + Vec3::Constant(reach));
+    const Vec3 lo = box_lo_.cwiseMax(req_.target - Vec3::Constant(reach)),
+               hi = box_hi_.cwiseMin(req_.target + Vec3::Constant(reach));
     for (int tries = 0; tries < 1000; ++tries) {
-      const Vec3 x(rng_.uniformReal(lo.x(), hi.x()), rng_.uniformReal(lo.y(), hi.y()), rng_.uniformReal(lo.z(), hi.z()));
+      const Vec3 x(rng_.uniformReal(lo.x(), hi.x()), rng_.uniformReal(lo.y(), hi.y()),
+                   rng_.uniformReal(lo.z(), hi.z()));
       if ((x - req_.target).norm() <= reach && env_.region_at(x) == region_) return x;
     }
     return req_.target;
@@ -402,7 +418,7 @@ class BackwardSearch final : public Search {
       const auto& sp = reach.spheres[std::size_t(i)];
       const Vec3 v = p - sp.centre;
       const double len = v.norm();
-      if (len - sp.radius > budget) continue;                                                   // (c)
+      if (len - sp.radius > budget) continue;                                                    // (c)
       if (!in_funnel(p, -t, sp.centre, r_min_, sp.radius + robot.tube_max_length_mm)) continue;  // (a)
       const Vec3& axis = reach.b[std::size_t(sp.cylinder)].direction;
       const double angle = len > 1e-9 ? std::acos(std::clamp(v.dot(axis) / len, -1.0, 1.0)) : 0.0;
@@ -554,11 +570,11 @@ class BackwardSearch final : public Search {
   std::vector<Node> nodes_;
   PointGrid grid_;
   std::vector<int> near_;
-  std::vector<AimPoint> aims_;         // points of B's useful axes
-  std::vector<std::size_t> root_aims_;  // those a straight line from the target reaches
-  std::vector<std::size_t> shot_aims_;  // those a shot (shoot()) may reach
-  std::vector<Arc> shot_starts_;        // shoot()'s scratch
-  std::vector<Shot> shot_pool_;         // the best shots that missed
+  std::vector<AimPoint> aims_;                 // points of B's useful axes
+  std::vector<std::size_t> root_aims_;         // those a straight line from the target reaches
+  std::vector<std::size_t> shot_aims_;         // those a shot (shoot()) may reach
+  std::vector<Arc> shot_starts_;               // shoot()'s scratch
+  std::vector<Shot> shot_pool_;                // the best shots that missed
   std::vector<std::optional<Arc>> best_turn_;  // aim_from's scratch: per cylinder
   std::vector<Arc> candidates_;
   std::map<std::string, long> counters_;
@@ -591,7 +607,8 @@ class BackwardPlanner final : public Planner {
   std::string explain_miss(const json& counters, const BestPlan& best) const override {
     const auto& swept = search(0).sweep_result();
     if (!swept) return diagnose_miss(env_, req_.target, counters, extent(), best.last_violation);
-    return swept->explain(env_) + (best.last_violation.empty() ? "" : "; a plan failed verification (" + best.last_violation + ")");
+    return swept->explain(env_) +
+           (best.last_violation.empty() ? "" : "; a plan failed verification (" + best.last_violation + ")");
   }
 
   void add_details(Plan& out, const BestPlan& best) const override {
@@ -613,6 +630,8 @@ class BackwardPlanner final : public Planner {
 
 }  // namespace
 
-std::unique_ptr<Planner> make_backward_planner(const Environment& env) { return std::make_unique<BackwardPlanner>(env); }
+std::unique_ptr<Planner> make_backward_planner(const Environment& env) {
+  return std::make_unique<BackwardPlanner>(env);
+}
 
 }  // namespace lungplan::planner

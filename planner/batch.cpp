@@ -36,8 +36,10 @@ BatchResult plan_targets(const Environment& env, const std::vector<Target>& targ
       ++r.invalid;
     }
     plan.tube_rule = env.tube_rule();  // what every plan file says it was planned under
-    if (plan.found) ++r.found;
-    else r.misses.push_back({{"id", t.id}, {"status", status}, {"reason", plan.details.value("reason", "")}});
+    if (plan.found)
+      ++r.found;
+    else
+      r.misses.push_back({{"id", t.id}, {"status", status}, {"reason", plan.details.value("reason", "")}});
     json j = plan.to_json(env.robot());
     if (status == "invalid_target") j["status"] = "invalid_target";
     const std::string file = t.id + ".json";

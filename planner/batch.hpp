@@ -27,7 +27,7 @@ struct BatchResult {
 
 // Plans each target (backward or forward as settings say), writes out_dir/<id>.json (atomically)
 // and out_dir/summary.csv. Targets that cannot be planned for are recorded as invalid.
-BatchResult plan_targets(const Environment& env, const std::vector<Target>& targets, const Settings& settings, int threads,
-                         const std::filesystem::path& out_dir);
+BatchResult plan_targets(const Environment& env, const std::vector<Target>& targets, const Settings& settings,
+                         int threads, const std::filesystem::path& out_dir);
 
 }  // namespace lungplan::planner

@@ -14,14 +14,16 @@ namespace stdfs = std::filesystem;
 
 double DistanceField::lower_bound(const Vec3& p) const {
   const Vec3 c = grid.to_index(p);
-  const auto i = std::int64_t(std::llround(c.x())), j = std::int64_t(std::llround(c.y())), k = std::int64_t(std::llround(c.z()));
+  const auto i = std::int64_t(std::llround(c.x())), j = std::int64_t(std::llround(c.y())),
+             k = std::int64_t(std::llround(c.z()));
   if (!grid.contains(i, j, k)) return 0.0;
   return double(dist(i, j, k)) - (p - grid.to_world(i, j, k)).norm();
 }
 
 double DistanceField::upper_bound(const Vec3& p) const {
   const Vec3 c = grid.to_index(p);
-  const auto i = std::int64_t(std::llround(c.x())), j = std::int64_t(std::llround(c.y())), k = std::int64_t(std::llround(c.z()));
+  const auto i = std::int64_t(std::llround(c.x())), j = std::int64_t(std::llround(c.y())),
+             k = std::int64_t(std::llround(c.z()));
   if (!grid.contains(i, j, k)) return INFINITY;
   return double(dist(i, j, k)) + (p - grid.to_world(i, j, k)).norm();
 }
@@ -47,7 +49,8 @@ Environment Environment::load(const Workspace& ws, const RobotSettings& robot, c
   if (!env.risk_.grid.same_as(g)) throw_input("'" + ws(a::risk).string() + "' is not on the lungs' grid");
   env.tree_ = Tree::read(ws(a::airway_tree));
   env.reach_ = skeleton::Reach::read(ws(a::reach));
-  if (stdfs::exists(ws(a::label_names))) env.region_names_ = read_json_file(ws(a::label_names)).value("lungs", json::object());
+  if (stdfs::exists(ws(a::label_names)))
+    env.region_names_ = read_json_file(ws(a::label_names)).value("lungs", json::object());
   // The tube's obstacles: large vessels (and fissures), anywhere near the lungs.
   Box box = bounding_box(env.lungs_).grown(std::int64_t(std::ceil(60.0 / g.spacing.minCoeff())), g);
   if (box.empty()) throw_input("the workspace's lung mask is empty");
@@ -114,13 +117,15 @@ std::optional<Vec3> Environment::tube_leaves_region(int region, const Vec3& a, c
 
 double Environment::cost_density(CostKind kind, int region, const Vec3& p) const {
   switch (kind) {
-    case CostKind::risk: return double(risk_at(p));
+    case CostKind::risk:
+      return double(risk_at(p));
     case CostKind::clearance: {
       // Nearness to obstacles: 1 at the collision distance, falling to 0 five millimetres away.
       const double c = needle_clearance(region, p);
       return std::clamp(1.0 - c / 5.0, 0.0, 1.0);
     }
-    case CostKind::length: return 1.0;
+    case CostKind::length:
+      return 1.0;
   }
   return 0;
 }

@@ -27,8 +27,8 @@ namespace lungplan::planner {
 
 // A distance field over a box of the grid (0 on obstacles; beyond the box, 0).
 struct DistanceField {
-  Grid grid;           // the box
-  FloatVolume dist;    // mm
+  Grid grid;         // the box
+  FloatVolume dist;  // mm
   // Lower bound on the distance from p to the nearest obstacle voxel centre.
   double lower_bound(const Vec3& p) const;
   // Upper bound on it (infinite beyond the box).
@@ -42,8 +42,7 @@ class Environment {
  public:
   // Reads segmentation/, skeleton/airway_tree.json and reach/reach.json of a workspace. The
   // tube's obstacles are the large vessels, and the fissures too when the rule blocks them.
-  static Environment load(const Workspace& workspace, const RobotSettings& robot,
-                          const TubeRule& tube_rule = {});
+  static Environment load(const Workspace& workspace, const RobotSettings& robot, const TubeRule& tube_rule = {});
 
   const Grid& grid() const { return lungs_.grid; }
   const RobotSettings& robot() const { return robot_; }

@@ -1,14 +1,14 @@
 #include "planner/forward.hpp"
 
-#include <ompl/base/PlannerTerminationCondition.h>
-#include <ompl/util/RandomNumbers.h>
-
 #include <atomic>
 #include <chrono>
 #include <cmath>
 #include <map>
 #include <mutex>
 #include <thread>
+
+#include <ompl/base/PlannerTerminationCondition.h>
+#include <ompl/util/RandomNumbers.h>
 
 #include "core/error.hpp"
 #include "planner/search.hpp"
@@ -28,8 +28,16 @@ struct FNode {
 class ForwardSearch final : public Search {
  public:
   ForwardSearch(const Environment& env, const PlanRequest& req, int region, const SearchSeed& seed, BestPlan& best)
-      : env_(env), req_(req), s_(req.settings), region_(region), rng_(seed.seed), best_(best), cylinders_(env.reach()),
-        kind_(req.settings.cost), r_min_(env.robot().needle_min_radius_mm), start_(seed.start) {}
+      : env_(env),
+        req_(req),
+        s_(req.settings),
+        region_(region),
+        rng_(seed.seed),
+        best_(best),
+        cylinders_(env.reach()),
+        kind_(req.settings.cost),
+        r_min_(env.robot().needle_min_radius_mm),
+        start_(seed.start) {}
 
   void run(const ompl::base::PlannerTerminationCondition& ptc) override {
     if (cylinders_.empty()) return;
@@ -110,7 +118,9 @@ class ForwardSearch final : public Search {
             const FNode& n = nodes[std::size_t(i)];
             if (d > best_len || n.cost >= bound) return;
             const auto a = arc_through(n.p, n.t, x, r_min_);
-            if (!a || a->length > best_len || (a->length == best_len && i > ni) || n.dist + std::min(a->length, s_.step_mm) > max_len) return;
+            if (!a || a->length > best_len || (a->length == best_len && i > ni) ||
+                n.dist + std::min(a->length, s_.step_mm) > max_len)
+              return;
             best_len = a->length;
             ni = i;
             arc = *a;
@@ -175,8 +185,9 @@ class ForwardPlanner final : public Planner {
   }
   std::string explain_miss(const json& counters, const BestPlan&) const override {
     const long starts = counters.value("starts", 0L), samples = counters.value("start_samples", 0L);
-    return starts == 0 ? "no valid start (bronchoscope tip in B and piercing tube) in " + std::to_string(samples) + " samples"
-                       : "no needle tree from " + std::to_string(starts) + " start(s) reached the target";
+    return starts == 0
+               ? "no valid start (bronchoscope tip in B and piercing tube) in " + std::to_string(samples) + " samples"
+               : "no needle tree from " + std::to_string(starts) + " start(s) reached the target";
   }
 };
 

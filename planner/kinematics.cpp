@@ -76,7 +76,7 @@ double shortest_needle(const Pose& from, const Vec3& x, double r) {
   const double rho = std::hypot(a, h + r), phi = std::atan2(a, h + r), k = (rho * rho + 3 * r * r) / (4 * r);
   const double q = phi + std::acos(std::clamp(k / rho, -1.0, 1.0));
   const double cx = 2 * r * std::sin(q), cy = r * (2 * std::cos(q) - 1);
-  const double jx = r * std::sin(q), jy = -r * (1 - std::cos(q));  // the joint of the two arcs
+  const double jx = r * std::sin(q), jy = -r * (1 - std::cos(q));        // the joint of the two arcs
   double g = std::atan2(h - cy, a - cx) - std::atan2(jy - cy, jx - cx);  // counter-clockwise round the centre
   while (g < 0) g += 2 * M_PI;
   return r * (q + g);
@@ -101,8 +101,8 @@ std::vector<std::vector<Arc>> one_piece_needles(const Pose& from, const Vec3& x,
   return out;
 }
 
-std::vector<std::vector<Arc>> two_arc_needles(const Pose& from, const Vec3& x, double r_min, double max_length, int planes,
-                                              int larger) {
+std::vector<std::vector<Arc>> two_arc_needles(const Pose& from, const Vec3& x, double r_min, double max_length,
+                                              int planes, int larger) {
   constexpr double kLeast = 2.0 * M_PI / 180.0, kLarger = 6.0 * M_PI / 180.0;
   std::vector<std::vector<Arc>> out;
   const Vec3 v = x - from.p, w = v - v.dot(from.t) * from.t;

@@ -59,9 +59,12 @@ json Plan::to_json(const RobotSettings& robot) const {
          {"target", lungplan::to_json(target)},
          {"status", found ? "found" : "not_found"},
          {"robot",
-          {{"bronchoscope_diameter_mm", robot.bronchoscope_diameter_mm}, {"tube_diameter_mm", robot.tube_diameter_mm},
-           {"tube_max_length_mm", robot.tube_max_length_mm}, {"tube_max_angle_deg", robot.tube_max_angle_deg},
-           {"needle_diameter_mm", robot.needle_diameter_mm}, {"needle_max_length_mm", robot.needle_max_length_mm},
+          {{"bronchoscope_diameter_mm", robot.bronchoscope_diameter_mm},
+           {"tube_diameter_mm", robot.tube_diameter_mm},
+           {"tube_max_length_mm", robot.tube_max_length_mm},
+           {"tube_max_angle_deg", robot.tube_max_angle_deg},
+           {"needle_diameter_mm", robot.needle_diameter_mm},
+           {"needle_max_length_mm", robot.needle_max_length_mm},
            {"needle_min_radius_mm", robot.needle_min_radius_mm}}},
          {"constraints",
           {{"tube_region", tube_rule.region},
@@ -71,7 +74,8 @@ json Plan::to_json(const RobotSettings& robot) const {
   if (found) {
     j["cost"] = cost;
     j["time_to_first_plan_s"] = time_to_first_plan_s;
-    j["stages"] = {{"bronchoscope", poses_json(bronchoscope)}, {"tube", poses_json(tube)}, {"needle", poses_json(needle)}};
+    j["stages"] = {
+        {"bronchoscope", poses_json(bronchoscope)}, {"tube", poses_json(tube)}, {"needle", poses_json(needle)}};
     j["lengths_mm"] = {{"tube", tube_length()}, {"needle", needle_length()}};
     json h = json::array();
     for (const auto& p : history) h.push_back({{"time_s", p.time_s}, {"cost", p.cost}});
@@ -82,7 +86,8 @@ json Plan::to_json(const RobotSettings& robot) const {
 }
 
 Plan Plan::from_json(const json& j, const std::string& src) {
-  if (!j.is_object() || !j.contains("format") || !j["format"].is_string() || j["format"].get<std::string>() != kPlanFormat)
+  if (!j.is_object() || !j.contains("format") || !j["format"].is_string() ||
+      j["format"].get<std::string>() != kPlanFormat)
     throw_input("'" + src + "' is not a plan of format " + kPlanFormat + " (format " +
                 (j.is_object() && j.contains("format") ? j["format"].dump() : std::string("missing")) + ")");
   Plan p;
@@ -99,7 +104,8 @@ Plan Plan::from_json(const json& j, const std::string& src) {
       p.tube_rule.avoids_fissures = c.value("tube_avoids_fissures", false);
       if (c.contains("tube_region")) {
         const std::string r = c["tube_region"].get<std::string>();
-        if (r != "lobe" && r != "vessels") throw_input("'" + src + "': constraints.tube_region '" + r + "' is not lobe or vessels");
+        if (r != "lobe" && r != "vessels")
+          throw_input("'" + src + "': constraints.tube_region '" + r + "' is not lobe or vessels");
         p.tube_rule.region = c["tube_region"].get<TubeRegion>();
       }
       p.tube_rule.airway_wall_mm = c.value("airway_wall_mm", kDefaultAirwayWallMm);
@@ -113,7 +119,8 @@ Plan Plan::from_json(const json& j, const std::string& src) {
     p.bronchoscope = poses_from(st.at("bronchoscope"), src + " bronchoscope");
     p.tube = poses_from(st.at("tube"), src + " tube");
     p.needle = poses_from(st.at("needle"), src + " needle");
-    for (const auto& h : j.value("history", json::array())) p.history.push_back({h.at("time_s").get<double>(), h.at("cost").get<double>()});
+    for (const auto& h : j.value("history", json::array()))
+      p.history.push_back({h.at("time_s").get<double>(), h.at("cost").get<double>()});
     p.details = j.value("details", json::object());
   } catch (const json::exception& e) {
     throw_input("'" + src + "' is not a valid plan: " + e.what());

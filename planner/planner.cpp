@@ -1,8 +1,8 @@
 #include "planner/planner.hpp"
 
-#include <ompl/base/PlannerTerminationCondition.h>
-
 #include <thread>
+
+#include <ompl/base/PlannerTerminationCondition.h>
 
 #include "core/error.hpp"
 #include "planner/backward.hpp"
@@ -82,8 +82,10 @@ Plan Planner::solve() { return solve(ompl::base::timedPlannerTerminationConditio
 
 std::unique_ptr<Planner> make_planner(PlannerKind kind, const Environment& env) {
   switch (kind) {
-    case PlannerKind::backward: return make_backward_planner(env);
-    case PlannerKind::forward: return make_forward_planner(env);
+    case PlannerKind::backward:
+      return make_backward_planner(env);
+    case PlannerKind::forward:
+      return make_forward_planner(env);
   }
   throw_internal("unknown planner kind " + std::to_string(int(kind)));
 }

@@ -46,8 +46,8 @@ class Search {
 
 // What a search is made with.
 struct SearchSeed {
-  int index = 0;             // 0 for the first search (the one that runs the deterministic extras)
-  std::uint32_t seed = 0;    // settings.seed + 7919 * index
+  int index = 0;                                // 0 for the first search (the one that runs the deterministic extras)
+  std::uint32_t seed = 0;                       // settings.seed + 7919 * index
   std::chrono::steady_clock::time_point start;  // when solve() started: the clock of the plans' times
 };
 

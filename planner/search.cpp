@@ -59,6 +59,8 @@ std::optional<Vec3> segment_in_cylinder(const skeleton::Cylinder& c, const Vec3&
   return a + lo * d;
 }
 
+// Long because it is one walk along the tube whose state (in the airway yet, the last free step,
+// the exterior cost) every step reads; the verifier checks the same rules independently.
 TubeResult extend_tube(const Environment& env, int region, CostKind kind, const Pose& start, double z) {
   TubeResult r;
   const auto& robot = env.robot();
@@ -119,7 +121,8 @@ TubeResult extend_tube(const Environment& env, int region, CostKind kind, const 
     const int sub = std::max(1, int(std::ceil((to - prev).norm() / fine)));
     for (int k = 1; k <= sub; ++k) {
       const bool in = env.in_airway(prev + (double(k) / sub) * (to - prev));
-      if (in) in_lumen = true;
+      if (in)
+        in_lumen = true;
       else if (in_lumen) {
         r.failure = "left airway";
         return r;
@@ -194,19 +197,25 @@ std::vector<bool> useful_cylinders(const Environment& env, const Vec3& target) {
 std::string diagnose_miss(const Environment& env, const Vec3& target, const json& counters, double tree_extent_mm,
                           const std::string& last_violation) {
   double nearest_p = 1e30;
-  for (const auto& c : env.reach().p) nearest_p = std::min(nearest_p, std::max(0.0, skeleton::distance_to_axis(c, target) - c.radius));
+  for (const auto& c : env.reach().p)
+    nearest_p = std::min(nearest_p, std::max(0.0, skeleton::distance_to_axis(c, target) - c.radius));
   const double reach = env.robot().needle_max_length_mm;
-  if (nearest_p > reach) return "nothing of P within the needle's reach (" + std::to_string(int(nearest_p)) + " mm away)";
+  if (nearest_p > reach)
+    return "nothing of P within the needle's reach (" + std::to_string(int(nearest_p)) + " mm away)";
   const int nodes = counters.value("nodes", 0);
-  if (nodes < 20) return "walled in: the needle tree could not grow from the target (" + std::to_string(nodes) + " nodes)";
+  if (nodes < 20)
+    return "walled in: the needle tree could not grow from the target (" + std::to_string(nodes) + " nodes)";
   const int in_p = counters.value("tube_attempts", 0);
   if (in_p == 0) return "the needle tree never reached P (obstacles, the lobe's boundary or the curvature limit)";
   // The tube failure seen most often, in words.
   const std::string obstacle = env.tube_avoids_fissures() ? "a large vessel or a fissure" : "a large vessel";
   const std::pair<const char*, std::string> kinds[] = {
-      {"tube_vessel_near", obstacle + " within 10 mm"}, {"tube_vessel_mid", obstacle + " 10 to 25 mm back"},
-      {"tube_vessel_far", obstacle + " beyond 25 mm"},  {"tube_left_airway", "it crossed an airway and left it again"},
-      {"tube_angle", "a piercing angle above the maximum"}, {"tube_no_B", "it never reached B within its length"},
+      {"tube_vessel_near", obstacle + " within 10 mm"},
+      {"tube_vessel_mid", obstacle + " 10 to 25 mm back"},
+      {"tube_vessel_far", obstacle + " beyond 25 mm"},
+      {"tube_left_airway", "it crossed an airway and left it again"},
+      {"tube_angle", "a piercing angle above the maximum"},
+      {"tube_no_B", "it never reached B within its length"},
       {"tube_left_region", "it left the lung or the target's lobe beyond the airway wall (tube_region lobe)"}};
   std::string worst = "none";
   long most = 0;
@@ -221,7 +230,8 @@ std::string diagnose_miss(const Environment& env, const Vec3& target, const json
   if (tree_extent_mm < std::max(15.0, 0.5 * (nearest_b - env.robot().tube_max_length_mm)))
     return "walled in by obstacles (vessels, fissure, airway or the lobe's boundary): " + where + "; of " +
            std::to_string(in_p) + " tubes tried, most failed because " + worst;
-  std::string out = "every piercing tube tried failed (" + std::to_string(in_p) + " tried), most often because " + worst + "; " + where;
+  std::string out = "every piercing tube tried failed (" + std::to_string(in_p) + " tried), most often because " +
+                    worst + "; " + where;
   // Candidates the planner's own checks passed and the verifier's denser sampling did not.
   if (const long rejected = counters.value("plans_failing_verification", 0L); rejected > 0)
     out += "; " + std::to_string(rejected) + " plan(s) that reached B failed verification" +
@@ -253,7 +263,8 @@ void PointGrid::insert(int id, const Vec3& p) {
 
 void PointGrid::clear() {
   for (std::size_t w = 0; w < occupied_.size(); ++w)
-    for (std::uint64_t bits = occupied_[w]; bits; bits &= bits - 1) cells_[w * 64 + std::size_t(__builtin_ctzll(bits))].clear();
+    for (std::uint64_t bits = occupied_[w]; bits; bits &= bits - 1)
+      cells_[w * 64 + std::size_t(__builtin_ctzll(bits))].clear();
   std::fill(occupied_.begin(), occupied_.end(), 0);
   first_.clear();
   count_ = 0;

@@ -90,7 +90,8 @@ class CylinderSampler {
 template <class Rng>
 Vec3 CylinderSampler::sample(Rng& u) const {
   const double pick = u() * cumulative_.back();
-  const std::size_t i = std::size_t(std::lower_bound(cumulative_.begin(), cumulative_.end(), pick) - cumulative_.begin());
+  const std::size_t i =
+      std::size_t(std::lower_bound(cumulative_.begin(), cumulative_.end(), pick) - cumulative_.begin());
   const auto& c = reach_.b[std::min(i, reach_.b.size() - 1)];
   const double r = std::max(c.radius, 0.0);
   const double rad = r * std::sqrt(u()), ang = 2 * M_PI * u();
@@ -119,7 +120,9 @@ class PointGrid {
     int id;
   };
   std::array<int, 3> cell_of(const Vec3& p) const;
-  std::size_t index(int x, int y, int z) const { return (std::size_t(z) * std::size_t(n_) + std::size_t(y)) * std::size_t(n_) + std::size_t(x); }
+  std::size_t index(int x, int y, int z) const {
+    return (std::size_t(z) * std::size_t(n_) + std::size_t(y)) * std::size_t(n_) + std::size_t(x);
+  }
   bool occupied(std::size_t c) const { return (occupied_[c >> 6] >> (c & 63)) & 1u; }
   Vec3 lo_;
   double cell_;

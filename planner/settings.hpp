@@ -14,7 +14,9 @@ NLOHMANN_JSON_SERIALIZE_ENUM(PlannerKind, {{PlannerKind::backward, "backward"}, 
 // What a plan's cost integrates along the needle (and the tube outside the airway): the risk
 // map, the inverse of the clearance, or plain length.
 enum class CostKind { risk, clearance, length };
-NLOHMANN_JSON_SERIALIZE_ENUM(CostKind, {{CostKind::risk, "risk"}, {CostKind::clearance, "clearance"}, {CostKind::length, "length"}})
+NLOHMANN_JSON_SERIALIZE_ENUM(CostKind, {{CostKind::risk, "risk"},
+                                        {CostKind::clearance, "clearance"},
+                                        {CostKind::length, "length"}})
 
 // Where the piercing tube may run once it has left the airway lumen.
 //  - lobe: inside the target's planning region (its lobe, or its lung where lobes are not
@@ -45,21 +47,21 @@ struct Settings {
   bool first_only = false;           // stop at the first plan instead of improving cost
   std::int64_t seed = 1;
   CostKind cost = CostKind::risk;
-  double step_mm = 5.0;              // RRT step s along the needle arc
-  double tube_step_mm = 0.5;         // step z along the piercing tube
-  double pr_start = 0.05;            // Pr_start: new target orientation
-  double pr_bias = 0.1;              // Pr_bias: sample from B's cylinders
-  bool geometric_constraints = true; // Fig. 6 sample rejection
-  bool aim_tubes = true;             // aim piercing tubes at B (not in the paper)
-  double pr_shot = 0.5;              // with aim_tubes: one-arc shots from the target to B
-  bool tube_sweep = true;            // with aim_tubes: sweep B's tubes when the trees find nothing (planner/sweep.hpp)
-  std::int64_t sweep_after_iterations = 20000;  // of the first search, before the sweep
-  double sweep_angle_deg = 2.0;      // the sweep's spacing of tube directions
-  TubeRegion tube_region = TubeRegion::lobe;  // where the tube may run outside the lumen (TubeRegion)
-  bool tube_avoids_fissures = false; // under tube_region vessels: the fissures are tube obstacles too
+  double step_mm = 5.0;               // RRT step s along the needle arc
+  double tube_step_mm = 0.5;          // step z along the piercing tube
+  double pr_start = 0.05;             // Pr_start: new target orientation
+  double pr_bias = 0.1;               // Pr_bias: sample from B's cylinders
+  bool geometric_constraints = true;  // Fig. 6 sample rejection
+  bool aim_tubes = true;              // aim piercing tubes at B (not in the paper)
+  double pr_shot = 0.5;               // with aim_tubes: one-arc shots from the target to B
+  bool tube_sweep = true;             // with aim_tubes: sweep B's tubes when the trees find nothing (planner/sweep.hpp)
+  std::int64_t sweep_after_iterations = 20000;   // of the first search, before the sweep
+  double sweep_angle_deg = 2.0;                  // the sweep's spacing of tube directions
+  TubeRegion tube_region = TubeRegion::lobe;     // where the tube may run outside the lumen (TubeRegion)
+  bool tube_avoids_fissures = false;             // under tube_region vessels: the fissures are tube obstacles too
   double airway_wall_mm = kDefaultAirwayWallMm;  // tube allowed beyond the lumen anywhere (TubeRule)
-  double forward_start_timeout_s = 3.0;  // forward planner: give up on a start after this
-  double target_margin_mm = 0;       // extra clearance required at the target
+  double forward_start_timeout_s = 3.0;          // forward planner: give up on a start after this
+  double target_margin_mm = 0;                   // extra clearance required at the target
   TubeRule tube_rule() const { return {tube_region, tube_avoids_fissures, airway_wall_mm}; }
 };
 

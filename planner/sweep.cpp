@@ -104,10 +104,17 @@ class Sweep {
  public:
   Sweep(const Environment& env, int region, CostKind kind, const Vec3& target, double angle_step_deg,
         const std::function<bool(const SweepCandidate&)>& found, const std::function<bool()>& stop)
-      : env_(env), region_(region), kind_(kind), target_(target), found_(found), stop_(stop),
-        r_min_(env.robot().needle_min_radius_mm), l_needle_(env.robot().needle_max_length_mm),
+      : env_(env),
+        region_(region),
+        kind_(kind),
+        target_(target),
+        found_(found),
+        stop_(stop),
+        r_min_(env.robot().needle_min_radius_mm),
+        l_needle_(env.robot().needle_max_length_mm),
         l_tube_(env.robot().tube_max_length_mm),
-        cone_(cone_directions(env.robot().tube_max_angle_deg * M_PI / 180.0, std::max(0.1, angle_step_deg) * M_PI / 180.0)),
+        cone_(cone_directions(env.robot().tube_max_angle_deg * M_PI / 180.0,
+                              std::max(0.1, angle_step_deg) * M_PI / 180.0)),
         useful_(useful_cylinders(env, target)) {}
 
   // Each part ends the sweep when it was stopped or a needle was taken; otherwise it says it
@@ -225,7 +232,8 @@ class Sweep {
       if (env_.tube_leaves_region(region_, p - kZ * d, p)) {
         // The lobe rule ends this tube; whether it would have reached the region later says what
         // the rule cost.
-        if (ends_on_tube == 0 && reaches_region_later(env_, region_, tip, d, s, l_tube_, kZ)) ++r_.tubes_leaving_lung_first;
+        if (ends_on_tube == 0 && reaches_region_later(env_, region_, tip, d, s, l_tube_, kZ))
+          ++r_.tubes_leaving_lung_first;
         break;
       }
       if (env_.region_at(p) != region_ || !env_.needle_free(region_, p)) continue;
@@ -299,7 +307,8 @@ class Sweep {
     chain_.clear();
     int root = at;  // the tube end the chain of pieces starts from
     for (; states_[std::size_t(root)].parent >= 0; root = states_[std::size_t(root)].parent)
-      chain_.push_back(piece_from(states_[std::size_t(states_[std::size_t(root)].parent)].pose, states_[std::size_t(root)].plane));
+      chain_.push_back(
+          piece_from(states_[std::size_t(states_[std::size_t(root)].parent)].pose, states_[std::size_t(root)].plane));
     std::reverse(chain_.begin(), chain_.end());
     for (auto& rest : one_piece_needles(st.pose, target_, r_min_, l_needle_ - st.used)) {
       rest.insert(rest.begin(), chain_.begin(), chain_.end());
@@ -352,9 +361,9 @@ class Sweep {
   std::vector<Vec3> cone_;
   std::vector<bool> useful_;
   SweepResult r_;
-  std::vector<Pose> needle_;           // try_needle's scratch
-  std::vector<Pose> two_arc_starts_;   // tube ends within reach, 2 mm apart along each tube
-  std::vector<State> states_;          // the search over pieces
+  std::vector<Pose> needle_;             // try_needle's scratch
+  std::vector<Pose> two_arc_starts_;     // tube ends within reach, 2 mm apart along each tube
+  std::vector<State> states_;            // the search over pieces
   using Entry = std::pair<double, int>;  // (bound, state)
   std::priority_queue<Entry, std::vector<Entry>, std::greater<>> open_;
   std::unordered_set<std::uint64_t> seen_;
@@ -368,6 +377,8 @@ SweepResult sweep_tubes(const Environment& env, int region, CostKind kind, const
   return Sweep(env, region, kind, target, angle_step_deg, found, stop).run();
 }
 
+// Long because it writes the miss's account from the sweep's counts part by part, in the order a
+// reader needs them; each part is one sentence.
 std::string SweepResult::explain(const Environment& env) const {
   const auto& robot = env.robot();
   const auto mm = [](double x) { return std::to_string(int(std::lround(x))); };
@@ -377,19 +388,23 @@ std::string SweepResult::explain(const Environment& env) const {
                               (env.tube_avoids_fissures() ? "large vessels and fissures" : "large vessels") +
                               (lobe_rule ? " and inside the target's region beyond the airway wall" : "");
   // What the lobe rule cost (tube_region lobe): tubes that reach the region only from outside it.
-  const std::string left_first = std::to_string(tubes_leaving_lung_first) + " tube(s) reach it only after leaving the "
+  const std::string left_first = std::to_string(tubes_leaving_lung_first) +
+                                 " tube(s) reach it only after leaving the "
                                  "lung or the target's lobe beyond the airway wall (tube_region lobe)";
   if (tips == 0)
     return "no cylinder of B that lies against the lung comes within l_needle + l_tube (" +
            mm(robot.needle_max_length_mm + robot.tube_max_length_mm) + " mm) of the target";
   if (tube_ends == 0 && tubes_leaving_lung_first > 0)
-    return "every tube that reaches the target's lobe from B leaves the lung first: " + left_first + ", and no other "
-           "tube ends inside the target's region clear of obstacles (" + lattice + ")";
-  if (tube_ends == 0) return "no piercing tube from B ends inside the target's region clear of obstacles (" + lattice + ")";
+    return "every tube that reaches the target's lobe from B leaves the lung first: " + left_first +
+           ", and no other "
+           "tube ends inside the target's region clear of obstacles (" +
+           lattice + ")";
+  if (tube_ends == 0)
+    return "no piercing tube from B ends inside the target's region clear of obstacles (" + lattice + ")";
   if (within_reach == 0)
     return "no tube end lies within the needle's reach even with no obstacles: the shortest needle would be " +
            (std::isfinite(shortest_needle_mm) ? "at least " + mm(shortest_needle_mm) + " mm"
-                                            : std::string("longer than half a circle of the minimum radius")) +
+                                              : std::string("longer than half a circle of the minimum radius")) +
            " (l_needle " + mm(robot.needle_max_length_mm) + " mm; " + std::to_string(tube_ends) + " tube ends" +
            (tubes_leaving_lung_first > 0 ? "; " + left_first : std::string()) + ", " + lattice + ")";
   const auto most_often = [](const std::map<std::string, long>& blocked) {
@@ -401,9 +416,12 @@ std::string SweepResult::explain(const Environment& env) const {
   };
   std::string out = "walled in: " + std::to_string(within_reach) + " tube ends are within the needle's reach";
   if (within_reach == two_arcs_only)
-    out += ", all with the target inside the needle's turning circle, so that only a needle of two or more arcs (turning away, then back) reaches it";
+    out +=
+        ", all with the target inside the needle's turning circle, so that only a needle of two or more arcs (turning "
+        "away, then back) reaches it";
   else
-    out += (two_arcs_only ? " (" + std::to_string(two_arcs_only) + " of them only for a needle of two or more arcs)" : std::string()) +
+    out += (two_arcs_only ? " (" + std::to_string(two_arcs_only) + " of them only for a needle of two or more arcs)"
+                          : std::string()) +
            ", and every one-piece needle from them (" + std::to_string(needles_checked) +
            " checked) runs into an obstacle, most often " + most_often(blocked_by);
   if (two_arc_starts_tried > 0) {
@@ -416,10 +434,11 @@ std::string SweepResult::explain(const Environment& env) const {
   if (lattice_states > 0)
     out += "; a search over needles of 5 mm pieces from those ends " +
            std::string(lattice_complete ? "ran out of poses within reach"
-                                  : lattice_capped ? "reached its cap of poses"
-                                                   : "was stopped by the time limit") + " after " +
-           std::to_string(lattice_states) + " poses, and every needle it tried (" + std::to_string(lattice_needles_checked) +
-           ") runs into an obstacle, most often " + most_often(lattice_blocked_by);
+                       : lattice_capped ? "reached its cap of poses"
+                                        : "was stopped by the time limit") +
+           " after " + std::to_string(lattice_states) + " poses, and every needle it tried (" +
+           std::to_string(lattice_needles_checked) + ") runs into an obstacle, most often " +
+           most_often(lattice_blocked_by);
   if (tubes_leaving_lung_first > 0) out += "; " + left_first;
   return out + " (" + lattice + ")";
 }

@@ -36,32 +36,32 @@ namespace lungplan::planner {
 struct SweepCandidate {
   std::vector<Pose> needle;  // from the tube's end to the target
   TubeResult tube;
-  double cost = 0;           // needle and tube (the planner's cost)
+  double cost = 0;  // needle and tube (the planner's cost)
   // Which part of the sweep made it: 1 one-piece needles, 2 two arcs, 3 the search over pieces.
   int part = 1;
 };
 
 struct SweepResult {
-  long tips = 0;                  // bronchoscope tips on B's axes
-  long tubes = 0;                 // tube directions walked
-  long tube_ends = 0;             // points where a tube may end and the needle start
+  long tips = 0;                      // bronchoscope tips on B's axes
+  long tubes = 0;                     // tube directions walked
+  long tube_ends = 0;                 // points where a tube may end and the needle start
   long tubes_leaving_lung_first = 0;  // tubes the lobe rule stopped that would reach the region later
-  long within_reach = 0;          // of those, with an obstacle-free needle of at most l_needle
-  long two_arcs_only = 0;         // of those, with the target inside the needle's turning circle
+  long within_reach = 0;              // of those, with an obstacle-free needle of at most l_needle
+  long two_arcs_only = 0;             // of those, with the target inside the needle's turning circle
   long needles_checked = 0;
-  double shortest_needle_mm = INFINITY;  // the best obstacle-free bound over every tube end
+  double shortest_needle_mm = INFINITY;    // the best obstacle-free bound over every tube end
   std::map<std::string, long> blocked_by;  // what the checked needles ran into
-  bool complete = false;          // the whole lattice was swept for one-piece needles (not stopped)
-  long two_arc_starts = 0;        // tube ends within reach that the needles of two arcs start from
-  long two_arc_starts_tried = 0;  // of those, tried before the sweep stopped
+  bool complete = false;                   // the whole lattice was swept for one-piece needles (not stopped)
+  long two_arc_starts = 0;                 // tube ends within reach that the needles of two arcs start from
+  long two_arc_starts_tried = 0;           // of those, tried before the sweep stopped
   long two_arc_needles_checked = 0;
   std::map<std::string, long> two_arc_blocked_by;
   bool two_arcs_complete = false;  // every such tube end was tried
   long lattice_states = 0;         // poses the search over pieces took from its queue
   long lattice_needles_checked = 0;
   std::map<std::string, long> lattice_blocked_by;
-  bool lattice_capped = false;     // it reached its cap of poses
-  bool lattice_complete = false;   // it ran out of poses within reach (not stopped, not capped)
+  bool lattice_capped = false;    // it reached its cap of poses
+  bool lattice_complete = false;  // it ran out of poses within reach (not stopped, not capped)
   // Words for a miss's reason, from the counts above.
   std::string explain(const Environment& env) const;
 };

@@ -16,7 +16,9 @@ std::string target_id_problem(const std::string& id) {
   if (id.front() == '.') return "it starts with a dot";
   for (const char c : id)
     if (!(std::isalnum(static_cast<unsigned char>(c)) || c == '-' || c == '_' || c == '.'))
-      return std::string("it holds the character '") + (c >= 32 && c < 127 ? std::string(1, c) : "\\x" + std::to_string(int(static_cast<unsigned char>(c)))) + "'";
+      return std::string("it holds the character '") +
+             (c >= 32 && c < 127 ? std::string(1, c) : "\\x" + std::to_string(int(static_cast<unsigned char>(c)))) +
+             "'";
   if (id == "manifest" || id == "summary") return "the plan stage writes a file of that name itself";
   return "";
 }
@@ -26,9 +28,12 @@ void check_target_ids(const std::vector<Target>& targets) {
   for (const auto& t : targets) {
     const std::string where = t.where.empty() ? "target '" + t.id + "'" : t.where;
     if (const auto why = target_id_problem(t.id); !why.empty())
-      throw_usage(where + ": target id '" + t.id + "' cannot name a plan file: " + why + "; an id may hold " + kTargetIdRule);
+      throw_usage(where + ": target id '" + t.id + "' cannot name a plan file: " + why + "; an id may hold " +
+                  kTargetIdRule);
     const auto [it, fresh] = seen.emplace(t.id, where);
-    if (!fresh) throw_usage(where + ": target id '" + t.id + "' is given twice (first at " + it->second + "); ids must be unique");
+    if (!fresh)
+      throw_usage(where + ": target id '" + t.id + "' is given twice (first at " + it->second +
+                  "); ids must be unique");
   }
 }
 
@@ -41,7 +46,8 @@ std::vector<Target> read_targets_csv(const std::filesystem::path& path, Frame fr
     std::string cell;
     std::istringstream ss(s);
     while (std::getline(ss, cell, ',')) {
-      cell.erase(std::remove_if(cell.begin(), cell.end(), [](char c) { return c == ' ' || c == '\r' || c == '"'; }), cell.end());
+      cell.erase(std::remove_if(cell.begin(), cell.end(), [](char c) { return c == ' ' || c == '\r' || c == '"'; }),
+                 cell.end());
       out.push_back(cell);
     }
     return out;
@@ -54,7 +60,8 @@ std::vector<Target> read_targets_csv(const std::filesystem::path& path, Frame fr
   };
   const int cx = column("x"), cy = column("y"), cz = column("z"), cid = column("id");
   if (cx < 0 || cy < 0 || cz < 0)
-    throw_input("targets file '" + path.string() + "' needs a header with columns x,y,z (and optionally id); got '" + line + "'");
+    throw_input("targets file '" + path.string() + "' needs a header with columns x,y,z (and optionally id); got '" +
+                line + "'");
   std::vector<Target> out;
   int row = 1;
   while (std::getline(in, line)) {
@@ -62,19 +69,23 @@ std::vector<Target> read_targets_csv(const std::filesystem::path& path, Frame fr
     if (line.find_first_not_of(" \r\t") == std::string::npos) continue;
     const auto cells = split(line);
     auto num = [&](int c) {
-      if (c >= int(cells.size())) throw_input("targets file '" + path.string() + "', line " + std::to_string(row) + ": too few columns");
+      if (c >= int(cells.size()))
+        throw_input("targets file '" + path.string() + "', line " + std::to_string(row) + ": too few columns");
       try {
         std::size_t used = 0;
         const double v = std::stod(cells[std::size_t(c)], &used);
         if (used != cells[std::size_t(c)].size()) throw std::invalid_argument("");
         return v;
       } catch (const std::exception&) {
-        throw_input("targets file '" + path.string() + "', line " + std::to_string(row) + ": '" + cells[std::size_t(c)] + "' is not a number");
+        throw_input("targets file '" + path.string() + "', line " + std::to_string(row) + ": '" +
+                    cells[std::size_t(c)] + "' is not a number");
       }
     };
     Target t;
     t.lps = to_lps(Vec3(num(cx), num(cy), num(cz)), frame);
-    t.id = cid >= 0 && cid < int(cells.size()) && !cells[std::size_t(cid)].empty() ? cells[std::size_t(cid)] : "target" + std::to_string(out.size() + 1);
+    t.id = cid >= 0 && cid < int(cells.size()) && !cells[std::size_t(cid)].empty()
+               ? cells[std::size_t(cid)]
+               : "target" + std::to_string(out.size() + 1);
     t.where = "targets file '" + path.string() + "', line " + std::to_string(row);
     out.push_back(t);
   }

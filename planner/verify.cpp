@@ -35,7 +35,8 @@ std::array<double, K> nearest_voxels(const Grid& g, const Vec3& p, double radius
   best.fill(radius + 1.0);
   std::int64_t r[3];
   for (int d = 0; d < 3; ++d) r[d] = std::int64_t(std::ceil(radius / g.spacing[d])) + 1;
-  const auto ci = std::int64_t(std::llround(c.x())), cj = std::int64_t(std::llround(c.y())), ck = std::int64_t(std::llround(c.z()));
+  const auto ci = std::int64_t(std::llround(c.x())), cj = std::int64_t(std::llround(c.y())),
+             ck = std::int64_t(std::llround(c.z()));
   for (std::int64_t k = ck - r[2]; k <= ck + r[2]; ++k)
     for (std::int64_t j = cj - r[1]; j <= cj + r[1]; ++j)
       for (std::int64_t i = ci - r[0]; i <= ci + r[0]; ++i) {
@@ -68,9 +69,14 @@ double angle_deg(const Vec3& a, const Vec3& b) {
 // The checks of one plan, each a method; the measures and violations gather in v.
 class Checker {
  public:
-  Checker(const Plan& plan, const VerifyInputs& in)
-      : plan(plan), in(in), g(in.lungs->grid), rb(in.robot), r_voxel(g.half_diagonal() + 0.5 * rb.needle_diameter_mm),
-        r_tube(g.half_diagonal() + 0.5 * rb.tube_diameter_mm), region(in.lungs->at_world(plan.target, 0)) {}
+  Checker(const Plan& p, const VerifyInputs& inputs)
+      : plan(p),
+        in(inputs),
+        g(inputs.lungs->grid),
+        rb(inputs.robot),
+        r_voxel(g.half_diagonal() + 0.5 * rb.needle_diameter_mm),
+        r_tube(g.half_diagonal() + 0.5 * rb.tube_diameter_mm),
+        region(inputs.lungs->at_world(p.target, 0)) {}
 
   Verdict run() {
     if (!plan.found) {
@@ -102,14 +108,18 @@ class Checker {
   // the needle leaves it tangentially. False when the tube has no length (nothing else can be
   // measured).
   bool joints() {
-    if ((plan.needle.back().p - plan.target).norm() > 1e-3) fail("the needle ends " + fmt((plan.needle.back().p - plan.target).norm()) + " mm from the target");
-    if ((plan.bronchoscope.back().p - plan.tube.front().p).norm() > 0.01) fail("the tube does not start at the bronchoscope's tip");
+    if ((plan.needle.back().p - plan.target).norm() > 1e-3)
+      fail("the needle ends " + fmt((plan.needle.back().p - plan.target).norm()) + " mm from the target");
+    if ((plan.bronchoscope.back().p - plan.tube.front().p).norm() > 0.01)
+      fail("the tube does not start at the bronchoscope's tip");
     if ((plan.tube.back().p - plan.needle.front().p).norm() > 0.01) fail("the needle does not start at the tube's tip");
     if (tube_dir.norm() < 1e-6) {
       fail("the tube has no length");
       return false;
     }
-    if (angle_deg(plan.needle.front().t, tube_dir) > 1.0) fail("the needle does not leave the tube tangentially (" + fmt(angle_deg(plan.needle.front().t, tube_dir)) + " deg)");
+    if (angle_deg(plan.needle.front().t, tube_dir) > 1.0)
+      fail("the needle does not leave the tube tangentially (" + fmt(angle_deg(plan.needle.front().t, tube_dir)) +
+           " deg)");
     for (const auto& q : plan.tube) {
       const Vec3 w = q.p - plan.tube.front().p;
       if ((w - w.dot(tube_dir.normalized()) * tube_dir.normalized()).norm() > 0.01) {
@@ -125,11 +135,14 @@ class Checker {
     const double needle_len = plan.needle_length(), tube_len = plan.tube_length();
     v.measures["needle_length_mm"] = needle_len;
     v.measures["tube_length_mm"] = tube_len;
-    if (needle_len > rb.needle_max_length_mm + 1e-6) fail("the needle is " + fmt(needle_len) + " mm long, more than " + fmt(rb.needle_max_length_mm));
-    if (tube_len > rb.tube_max_length_mm + 1e-6) fail("the tube is " + fmt(tube_len) + " mm long, more than " + fmt(rb.tube_max_length_mm));
+    if (needle_len > rb.needle_max_length_mm + 1e-6)
+      fail("the needle is " + fmt(needle_len) + " mm long, more than " + fmt(rb.needle_max_length_mm));
+    if (tube_len > rb.tube_max_length_mm + 1e-6)
+      fail("the tube is " + fmt(tube_len) + " mm long, more than " + fmt(rb.tube_max_length_mm));
     const double pierce = angle_deg(plan.bronchoscope.back().t, tube_dir);
     v.measures["piercing_angle_deg"] = pierce;
-    if (pierce > rb.tube_max_angle_deg + 1e-6) fail("the piercing angle is " + fmt(pierce) + " deg, more than " + fmt(rb.tube_max_angle_deg));
+    if (pierce > rb.tube_max_angle_deg + 1e-6)
+      fail("the piercing angle is " + fmt(pierce) + " deg, more than " + fmt(rb.tube_max_angle_deg));
   }
 
   // Curvature: the turn of the direction per millimetre, and that the directions follow the path.
@@ -148,7 +161,8 @@ class Checker {
     }
     v.measures["needle_min_radius_mm"] = kappa > 0 ? 1.0 / kappa : INFINITY;
     if (kappa > 1.0 / rb.needle_min_radius_mm * 1.02)
-      fail("the needle bends with a radius of " + fmt(1.0 / kappa) + " mm, sharper than " + fmt(rb.needle_min_radius_mm));
+      fail("the needle bends with a radius of " + fmt(1.0 / kappa) + " mm, sharper than " +
+           fmt(rb.needle_min_radius_mm));
   }
 
   // Needle clearance (Eq. 1), in the target's region.
@@ -161,8 +175,8 @@ class Checker {
       });
       min_clear = std::min(min_clear, d);
       if (d <= r_voxel) {
-        fail("the needle passes " + fmt(d) + " mm from an obstacle at (" + fmt(p.x()) + ", " + fmt(p.y()) + ", " + fmt(p.z()) +
-             "), within r_voxel " + fmt(r_voxel));
+        fail("the needle passes " + fmt(d) + " mm from an obstacle at (" + fmt(p.x()) + ", " + fmt(p.y()) + ", " +
+             fmt(p.z()) + "), within r_voxel " + fmt(r_voxel));
         break;
       }
     }
@@ -171,6 +185,8 @@ class Checker {
 
   // The tube: out of the airway once, free of vessels; under the lobe rule inside the target's
   // region beyond the airway wall and clear of the fissures.
+  // Long because it is one walk along the tube carrying the state of every rule it checks (in the
+  // airway yet, near a fissure, outside the region, reported once).
   void tube() {
     const bool lobe_rule = plan.tube_rule.region == TubeRegion::lobe || in.tube_region == TubeRegion::lobe;
     const bool fissures_blocked = lobe_rule || plan.tube_rule.fissures_blocked();
@@ -196,7 +212,8 @@ class Checker {
         // Large vessels (kind 0), fissures (kind 1) and the lumen (kind 2) round the tube, in one scan.
         const auto near = nearest_voxels<3>(g, p, std::max(r_tube, wall), [&](std::size_t n) {
           if (n == std::size_t(-1)) return 0u;
-          return (in.vessels->data[n] != 0 ? 1u : 0u) | (in.obstacles->data[n] == segmentation::kObstacleFissure ? 2u : 0u) |
+          return (in.vessels->data[n] != 0 ? 1u : 0u) |
+                 (in.obstacles->data[n] == segmentation::kObstacleFissure ? 2u : 0u) |
                  (in.airways->data[n] != 0 ? 4u : 0u);
         });
         const double d = near[0], df = near[1], da = near[2];
@@ -211,8 +228,8 @@ class Checker {
           outside_region += 0.1;
           if (lobe_rule && !reported_region) {
             reported_region = true;
-            fail("the tube runs outside " + std::string(label == 0 ? "the lung" : "the target's lobe") + at + ", more than " +
-                 fmt(wall) + " mm (the airway wall) from the lumen (tube_region lobe)");
+            fail("the tube runs outside " + std::string(label == 0 ? "the lung" : "the target's lobe") + at +
+                 ", more than " + fmt(wall) + " mm (the airway wall) from the lumen (tube_region lobe)");
           }
         }
         // Fissures: counted always (a reviewer sees a tube crossing into another lobe), a violation
@@ -220,7 +237,8 @@ class Checker {
         if (df <= r_tube && !near_fissure) {
           ++fissure_crossings;
           if (fissures_blocked)
-            fail("the tube passes " + fmt(df) + " mm from a fissure" + at + ", and the tube must keep clear of fissures (" +
+            fail("the tube passes " + fmt(df) + " mm from a fissure" + at +
+                 ", and the tube must keep clear of fissures (" +
                  (lobe_rule ? "tube_region lobe" : "the plan was made with the tube avoiding fissures") + ")");
         }
         near_fissure = df <= r_tube;
@@ -236,7 +254,8 @@ class Checker {
   void bronchoscope() {
     for (std::size_t i = 0; i < plan.bronchoscope.size(); ++i) {
       const Vec3& p = plan.bronchoscope[i].p;
-      const bool ok = std::any_of(in.reach->b.begin(), in.reach->b.end(), [&](const auto& c) { return skeleton::inside(c, p, 0.05); });
+      const bool ok = std::any_of(in.reach->b.begin(), in.reach->b.end(),
+                                  [&](const auto& c) { return skeleton::inside(c, p, 0.05); });
       if (!ok) {
         fail("bronchoscope pose " + std::to_string(i) + " of " + std::to_string(plan.bronchoscope.size()) + " at (" +
              fmt(p.x()) + ", " + fmt(p.y()) + ", " + fmt(p.z()) + ") lies outside B");

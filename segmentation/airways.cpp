@@ -30,7 +30,8 @@ void check_is_ct(const CtVolume& ct) {
     throw_input("the volume looks like a mask or label map (" + range + ", " + std::to_string(distinct_small) +
                 " distinct values), not a CT in Hounsfield units");
   if (hi - lo < 600)
-    throw_input("the volume's " + range + " span too little for a CT in Hounsfield units (air -1000 to tissue and bone)");
+    throw_input("the volume's " + range +
+                " span too little for a CT in Hounsfield units (air -1000 to tissue and bone)");
   if (double(air) < 0.005 * double(ct.data.size()))
     throw_input("the volume has almost no voxels at or below -900 HU (" + range +
                 "); a chest CT in Hounsfield units shows air around the body and in the lungs");
@@ -114,7 +115,8 @@ std::vector<Blob> slice_blobs(const CtVolume& ct, const Mask& body, std::int64_t
       members.push_back(n);
       const std::int64_t i = n % nx, j = n / nx;
       imin = std::min(imin, i), imax = std::max(imax, i), jmin = std::min(jmin, j), jmax = std::max(jmax, j);
-      for (const std::int64_t m : {i > 0 ? n - 1 : -1, i + 1 < nx ? n + 1 : -1, j > 0 ? n - nx : -1, j + 1 < ny ? n + nx : -1}) {
+      for (const std::int64_t m :
+           {i > 0 ? n - 1 : -1, i + 1 < nx ? n + 1 : -1, j > 0 ? n - nx : -1, j + 1 < ny ? n + nx : -1}) {
         if (m < 0 || label[std::size_t(m)] >= 0) continue;
         const std::size_t mm = std::size_t(m + k * nx * ny);
         if (!body.data[mm] || ct.data[mm] >= threshold) continue;
@@ -141,6 +143,8 @@ std::vector<Blob> slice_blobs(const CtVolume& ct, const Mask& body, std::int64_t
 
 }  // namespace
 
+// Long because the slice search and the tube tracking share per-slice extents of the body; its
+// steps are marked below.
 std::optional<std::size_t> find_trachea(const CtVolume& ct, const Mask& body, json& log) {
   const Grid& g = ct.grid;
   const std::int64_t nz = g.size[2];
@@ -206,16 +210,18 @@ std::optional<std::size_t> find_trachea(const CtVolume& ct, const Mask& body, js
       if (match->length_mm >= 20.0) {
         // Seed a third of the way down the tube found so far.
         const Blob& s = match->blobs[match->blobs.size() / 3];
-        log["trachea"] = {{"found", true},
-                          {"seed", to_json(g.to_world(g.unlinear(s.seed)[0], g.unlinear(s.seed)[1], g.unlinear(s.seed)[2]))},
-                          {"diameter_mm", 2 * std::sqrt(s.area_mm2 / M_PI)},
-                          {"top_z_mm", match->top_z}};
+        log["trachea"] = {
+            {"found", true},
+            {"seed", to_json(g.to_world(g.unlinear(s.seed)[0], g.unlinear(s.seed)[1], g.unlinear(s.seed)[2]))},
+            {"diameter_mm", 2 * std::sqrt(s.area_mm2 / M_PI)},
+            {"top_z_mm", match->top_z}};
         return s.seed;
       }
     }
   }
   for (const auto& t : tracks)
-    examined.push_back({{"top", to_json(Vec3(t.last_centre.x(), t.last_centre.y(), t.top_z))}, {"length_mm", t.length_mm}});
+    examined.push_back(
+        {{"top", to_json(Vec3(t.last_centre.x(), t.last_centre.y(), t.top_z))}, {"length_mm", t.length_mm}});
   log["trachea"] = {{"found", false}, {"candidate_tubes", examined}};
   return std::nullopt;
 }
@@ -225,8 +231,8 @@ namespace {
 // Priority flood from the seed: a voxel's level is the highest HU on its best path, so the
 // region at threshold T is every voxel of level <= T, for all T at once. Returns the voxels in
 // pop order (levels non-decreasing), at most `cap` + 1 of them.
-void priority_flood(const CtVolume& ct, const Mask& body, std::size_t seed, int t_max,
-                    std::size_t cap, std::vector<std::uint32_t>& order, std::vector<std::int16_t>& level_of) {
+void priority_flood(const CtVolume& ct, const Mask& body, std::size_t seed, int t_max, std::size_t cap,
+                    std::vector<std::uint32_t>& order, std::vector<std::int16_t>& level_of) {
   const Grid& g = ct.grid;
   const int offset = 1024;
   order.clear();
@@ -281,12 +287,13 @@ Mask grow_airways(const CtVolume& ct, const Mask& body, std::size_t seed, const 
     return double(std::upper_bound(level_of.begin(), level_of.end(), std::int16_t(std::floor(t))) - level_of.begin());
   };
   json steps = json::array();
-  for (double t = chosen + s.airway_threshold_step_hu; t <= s.airway_max_threshold_hu + 1e-9; t += s.airway_threshold_step_hu) {
+  for (double t = chosen + s.airway_threshold_step_hu; t <= s.airway_max_threshold_hu + 1e-9;
+       t += s.airway_threshold_step_hu) {
     const double before = volume_at(t - s.airway_threshold_step_hu), after = volume_at(t);
     steps.push_back({{"threshold_hu", t}, {"volume_ml", after * g.voxel_volume_mm3() / 1000.0}});
     if (after > double(cap)) {
-      stop = "the lumen would exceed " + std::to_string(int(s.airway_max_volume_ml)) + " ml at " + std::to_string(int(t)) +
-             " HU; rolled back";
+      stop = "the lumen would exceed " + std::to_string(int(s.airway_max_volume_ml)) + " ml at " +
+             std::to_string(int(t)) + " HU; rolled back";
       break;
     }
     if (before >= min_voxels && after > s.airway_leak_growth * before) {
@@ -296,13 +303,19 @@ Mask grow_airways(const CtVolume& ct, const Mask& body, std::size_t seed, const 
     chosen = t;
   }
   Mask lumen(g, 0);
-  const std::size_t keep = std::size_t(std::upper_bound(level_of.begin(), level_of.end(), std::int16_t(std::floor(chosen))) - level_of.begin());
+  const std::size_t keep = std::size_t(
+      std::upper_bound(level_of.begin(), level_of.end(), std::int16_t(std::floor(chosen))) - level_of.begin());
   for (std::size_t q = 0; q < keep; ++q) lumen.data[order[q]] = 1;
-  log["airway_growth"] = {{"threshold_hu", chosen}, {"stop", stop}, {"volume_ml", double(keep) * g.voxel_volume_mm3() / 1000.0},
+  log["airway_growth"] = {{"threshold_hu", chosen},
+                          {"stop", stop},
+                          {"volume_ml", double(keep) * g.voxel_volume_mm3() / 1000.0},
                           {"steps", steps}};
   return lumen;
 }
 
+// Long because its steps (noise estimate, parenchyma level, top-hat, leak-checked growth) share
+// working volumes over the low-density box, and splitting would hand each step several volumes; the
+// steps are marked below.
 void refine_airways(const CtVolume& ct, const Mask& low_density, Mask& airways, const Settings& s, json& log) {
   const Grid& g = ct.grid;
   Progress progress("airway refinement");
@@ -316,7 +329,8 @@ void refine_airways(const CtVolume& ct, const Mask& low_density, Mask& airways, 
   // Robust noise estimate in the parenchyma: differences of x-neighbours.
   std::vector<float> diffs;
   for (std::size_t n = 1; n < hu_c.data.size(); n += 17)
-    if (low_c.data[n] && low_c.data[n - 1] && !air_c.data[n]) diffs.push_back(std::abs(float(hu_c.data[n] - hu_c.data[n - 1])));
+    if (low_c.data[n] && low_c.data[n - 1] && !air_c.data[n])
+      diffs.push_back(std::abs(float(hu_c.data[n] - hu_c.data[n - 1])));
   double noise = 0;
   if (!diffs.empty()) {
     std::nth_element(diffs.begin(), diffs.begin() + std::ptrdiff_t(diffs.size() / 2), diffs.end());
@@ -354,11 +368,14 @@ void refine_airways(const CtVolume& ct, const Mask& low_density, Mask& airways, 
     Mask candidate(cg, 0);
     for (std::size_t n = 0; n < candidate.data.size(); ++n)
       candidate.data[n] = (allowed.data[n] && !air_c.data[n] && hu_c.data[n] < level[1] &&
-                           closing[n] - float(hu_c.data[n]) >= c_level && (low_c.data[n] || hu_c.data[n] < -750)) ? 1 : 0;
+                           closing[n] - float(hu_c.data[n]) >= c_level && (low_c.data[n] || hu_c.data[n] < -750))
+                              ? 1
+                              : 0;
     std::vector<std::size_t> seeds;
     for (std::size_t n = 0; n < air_c.data.size(); ++n)
       if (air_c.data[n]) seeds.push_back(n);
-    Mask grown = flood_fill(cg, seeds, [&](std::size_t n) { return air_c.data[n] || candidate.data[n]; }, Connectivity::face6);
+    Mask grown = flood_fill(
+        cg, seeds, [&](std::size_t n) { return air_c.data[n] || candidate.data[n]; }, Connectivity::face6);
     for (std::size_t n = 0; n < grown.data.size(); ++n) grown.data[n] = grown.data[n] && !air_c.data[n];
     // Leak test: each piece added must be small and thin, as small bronchi are.
     const Components cc = connected_components(grown, Connectivity::full26);
@@ -382,21 +399,27 @@ void refine_airways(const CtVolume& ct, const Mask& low_density, Mask& airways, 
     for (const auto& run : cc.runs)
       for (std::int32_t i = run.i0; i < run.i1; ++i) {
         const std::size_t n = std::size_t(run.row * cnx + i);
-        if (ok[run.label]) air_c.data[n] = 1;
-        else allowed.data[n] = 1;
+        if (ok[run.label])
+          air_c.data[n] = 1;
+        else
+          allowed.data[n] = 1;
       }
     added += level_added;
     rejected = level_rejected;
-    per_level.push_back({{"contrast_hu", c_level}, {"max_hu", level[1]},
+    per_level.push_back({{"contrast_hu", c_level},
+                         {"max_hu", level[1]},
                          {"added_ml", double(level_added) * g.voxel_volume_mm3() / 1000.0},
                          {"leaking_ml", double(level_rejected) * g.voxel_volume_mm3() / 1000.0}});
     if (level_rejected == 0) break;
   }
   std::vector<float>().swap(closing);
   paste(airways, air_c, box);
-  log["airway_refinement"] = {{"noise_hu", noise}, {"contrast_hu", contrast}, {"parenchyma_hu", parenchyma},
+  log["airway_refinement"] = {{"noise_hu", noise},
+                              {"contrast_hu", contrast},
+                              {"parenchyma_hu", parenchyma},
                               {"added_ml", double(added) * g.voxel_volume_mm3() / 1000.0},
-                              {"rejected_ml", double(rejected) * g.voxel_volume_mm3() / 1000.0}, {"levels", per_level}};
+                              {"rejected_ml", double(rejected) * g.voxel_volume_mm3() / 1000.0},
+                              {"levels", per_level}};
 }
 
 }  // namespace lungplan::segmentation::detail

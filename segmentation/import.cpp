@@ -26,6 +26,8 @@ struct Part {
 
 }  // namespace
 
+// Long because the seed search, the seeded watershed and the naming of the parts share the distance
+// map and labels over the whole lung; its steps are marked below.
 bool lobes_from_fissures(Mask& lungs, const Mask& fissures, std::vector<std::string>& names, json& log) {
   const Grid& g = lungs.grid;
   Progress progress("lobes from fissures");
@@ -123,7 +125,8 @@ bool lobes_from_fissures(Mask& lungs, const Mask& fissures, std::vector<std::str
     std::vector<std::size_t> idx;
     for (std::size_t p = 0; p < parts.size(); ++p)
       if (parts[p].side == side) idx.push_back(p);
-    std::sort(idx.begin(), idx.end(), [&](std::size_t a, std::size_t b) { return parts[a].centroid.z() > parts[b].centroid.z(); });
+    std::sort(idx.begin(), idx.end(),
+              [&](std::size_t a, std::size_t b) { return parts[a].centroid.z() > parts[b].centroid.z(); });
     return idx;
   };
   std::vector<std::string> out_names;
@@ -138,13 +141,15 @@ bool lobes_from_fissures(Mask& lungs, const Mask& fissures, std::vector<std::str
     assign(first_anterior ? r[1] : r[2], "RML");
     assign(first_anterior ? r[2] : r[1], "RLL");
   } else {
-    for (std::size_t q = 0; q < r.size(); ++q) assign(r[q], r.size() == 1 ? "right lung" : "right lobe " + std::to_string(q + 1));
+    for (std::size_t q = 0; q < r.size(); ++q)
+      assign(r[q], r.size() == 1 ? "right lung" : "right lobe " + std::to_string(q + 1));
   }
   if (l.size() == 2) {
     assign(l[0], "LUL");
     assign(l[1], "LLL");
   } else {
-    for (std::size_t q = 0; q < l.size(); ++q) assign(l[q], l.size() == 1 ? "left lung" : "left lobe " + std::to_string(q + 1));
+    for (std::size_t q = 0; q < l.size(); ++q)
+      assign(l[q], l.size() == 1 ? "left lung" : "left lobe " + std::to_string(q + 1));
   }
   // Renumber the parts by their names' order.
   for (auto& v : lobes.data)
@@ -163,21 +168,26 @@ bool lobes_from_fissures(Mask& lungs, const Mask& fissures, std::vector<std::str
 
 }  // namespace detail
 
+// Long because each imported mask is read, checked against the first one's grid and recorded in
+// order, with the error naming its key; one block per mask.
 Result import_masks(const ImportPaths& paths, const Settings& s, const std::filesystem::path& qc_dir) {
   Result r;
   Progress progress("importing masks");
-  r.airways = with_context("reading the airway mask '" + paths.airways.string() + "'", [&] { return io::read_mask(paths.airways); });
+  r.airways = with_context("reading the airway mask '" + paths.airways.string() + "'",
+                           [&] { return io::read_mask(paths.airways); });
   const Grid g = r.airways.grid;
   r.report["grid"] = g.describe();
   r.report["reference"] = paths.airways.string();
   auto on_grid = [&](const std::filesystem::path& p, const std::string& what) {
-    return with_context("reading the " + what + " mask '" + p.string() + "'", [&] { return io::read_mask_on_grid(p, g); });
+    return with_context("reading the " + what + " mask '" + p.string() + "'",
+                        [&] { return io::read_mask_on_grid(p, g); });
   };
   for (auto& v : r.airways.data) v = v ? 1 : 0;
   const std::uint64_t airway_voxels = count_nonzero(r.airways);
   if (airway_voxels == 0) throw_input("the airway mask '" + paths.airways.string() + "' is empty");
   keep_largest_component(r.airways, Connectivity::full26);
-  r.report["airways"] = {{"voxels", airway_voxels}, {"dropped_voxels_outside_the_largest_tree", airway_voxels - count_nonzero(r.airways)}};
+  r.report["airways"] = {{"voxels", airway_voxels},
+                         {"dropped_voxels_outside_the_largest_tree", airway_voxels - count_nonzero(r.airways)}};
 
   Mask lung = on_grid(paths.lung, "lung");
   for (auto& v : lung.data) v = v ? 1 : 0;

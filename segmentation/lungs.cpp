@@ -33,7 +33,8 @@ bool split_lungs(const Mask& both, Mask& labels) {
     // Multi-source breadth-first growth of the two cores through the mask.
     labels = paint_components(both.grid, cc, [](std::uint32_t l) { return l < 2; });
     for (const auto& run : cc.runs)
-      if (run.label == 1) std::fill_n(labels.data.begin() + run.row * both.grid.size[0] + run.i0, run.i1 - run.i0, std::uint8_t(2));
+      if (run.label == 1)
+        std::fill_n(labels.data.begin() + run.row * both.grid.size[0] + run.i0, run.i1 - run.i0, std::uint8_t(2));
     std::vector<std::size_t> frontier;
     for (std::size_t n = 0; n < labels.data.size(); ++n)
       if (labels.data[n]) frontier.push_back(n);
@@ -78,7 +79,8 @@ Mask label_left_right(const Mask& lung, std::string& how) {
   Mask labels(g, 0);
   if (cc.count() >= 2 && double(cc.sizes[1]) > 0.08 * double(cc.sizes[0])) {
     for (const auto& run : cc.runs)
-      if (run.label < 2) std::fill_n(labels.data.begin() + run.row * g.size[0] + run.i0, run.i1 - run.i0, std::uint8_t(run.label + 1));
+      if (run.label < 2)
+        std::fill_n(labels.data.begin() + run.row * g.size[0] + run.i0, run.i1 - run.i0, std::uint8_t(run.label + 1));
     how = "two separate regions";
   } else if (cc.count() >= 1) {
     const Mask one = paint_components(g, cc, [](std::uint32_t l) { return l == 0; });
@@ -106,16 +108,20 @@ Mask find_lungs(const CtVolume& ct, const Mask& body, const Mask& airways, const
   const double min_voxels = s.min_lung_volume_ml * 1000.0 / g.voxel_volume_mm3();
   std::vector<std::uint32_t> big;
   for (std::uint32_t l = 0; l < cc.count() && l < 4; ++l)
-    if (double(cc.sizes[l]) >= min_voxels && (big.empty() || double(cc.sizes[l]) > 0.08 * double(cc.sizes[0]))) big.push_back(l);
+    if (double(cc.sizes[l]) >= min_voxels && (big.empty() || double(cc.sizes[l]) > 0.08 * double(cc.sizes[0])))
+      big.push_back(l);
   if (big.empty()) {
     log["lungs"] = {{"found", 0}};
     if (core) *core = Mask(g, 0);
     return Mask(g, 0);
   }
   std::string how;
-  Mask labels = label_left_right(paint_components(g, cc, [&](std::uint32_t l) {
-    return std::find(big.begin(), big.end(), l) != big.end() && (l == big[0] || (big.size() > 1 && l == big[1]));
-  }), how);
+  Mask labels = label_left_right(paint_components(g, cc,
+                                                  [&](std::uint32_t l) {
+                                                    return std::find(big.begin(), big.end(), l) != big.end() &&
+                                                           (l == big[0] || (big.size() > 1 && l == big[1]));
+                                                  }),
+                                 how);
   low = Mask();
   const bool two = std::find(labels.data.begin(), labels.data.end(), 2) != labels.data.end();
   // Smooth each lung and take in its vessels and bronchi: closing, then filling holes.
@@ -152,6 +158,8 @@ Mask find_lungs(const CtVolume& ct, const Mask& body, const Mask& airways, const
   return out;
 }
 
+// Long because its steps (airway-wall zone, lesions, the ball opening, sheets) share the candidate
+// mask and the Hessian over the lung; they are marked below.
 Mask find_large_vessels(const CtVolume& ct, const Mask& lung_core, const Mask& airways, const Settings& s, json& log,
                         Mask* lesions) {
   const Grid& g = ct.grid;
@@ -202,13 +210,15 @@ Mask find_large_vessels(const CtVolume& ct, const Mask& lung_core, const Mask& a
       }
     for (const auto& run : cc.runs)
       for (std::int32_t i = run.i0; i < run.i1; ++i)
-        extent[run.label] = std::max(extent[run.label], (cg.to_world(i, run.row % cny, run.row / cny) - sum[run.label] / cnt[run.label]).norm());
+        extent[run.label] = std::max(
+            extent[run.label], (cg.to_world(i, run.row % cny, run.row / cny) - sum[run.label] / cnt[run.label]).norm());
     const Mask blob_cores = paint_components(cg, cc, [&](std::uint32_t l) {
       return extent[l] <= 1.6 * std::max(0.0, rmax[l] - r_blob) + 2.0 * cg.spacing.maxCoeff();
     });
     // The lesion: the vessel voxels within its radius of a compact core.
     const FloatVolume to_core = distance_transform(blob_cores, Feature::nonzero);
-    for (std::size_t n = 0; n < lesion.data.size(); ++n) lesion.data[n] = vessel.data[n] && to_core.data[n] <= r_blob + 1.0;
+    for (std::size_t n = 0; n < lesion.data.size(); ++n)
+      lesion.data[n] = vessel.data[n] && to_core.data[n] <= r_blob + 1.0;
   }
   // Opening by a ball of the large-vessel radius: what a ball that thick fits in.
   const double r = std::max(0.0, s.large_vessel_radius_mm - 0.5 * cg.spacing.minCoeff());
@@ -236,7 +246,8 @@ Mask find_large_vessels(const CtVolume& ct, const Mask& lung_core, const Mask& a
       };
       const double v0 = at(0, 0, 0), nrm = sigma * sigma;
       const auto l = symmetric_eigenvalues(
-          nrm * (at(1, 0, 0) - 2 * v0 + at(-1, 0, 0)) / (sp[0] * sp[0]), nrm * (at(0, 1, 0) - 2 * v0 + at(0, -1, 0)) / (sp[1] * sp[1]),
+          nrm * (at(1, 0, 0) - 2 * v0 + at(-1, 0, 0)) / (sp[0] * sp[0]),
+          nrm * (at(0, 1, 0) - 2 * v0 + at(0, -1, 0)) / (sp[1] * sp[1]),
           nrm * (at(0, 0, 1) - 2 * v0 + at(0, 0, -1)) / (sp[2] * sp[2]),
           nrm * (at(1, 1, 0) - at(1, -1, 0) - at(-1, 1, 0) + at(-1, -1, 0)) / (4 * sp[0] * sp[1]),
           nrm * (at(1, 0, 1) - at(1, 0, -1) - at(-1, 0, 1) + at(-1, 0, -1)) / (4 * sp[0] * sp[2]),
@@ -247,7 +258,8 @@ Mask find_large_vessels(const CtVolume& ct, const Mask& lung_core, const Mask& a
   const FloatVolume to_centre = squared_distance_transform(centre, Feature::nonzero);
   const float reach = float((r + 0.5 * cg.spacing.maxCoeff()) * (r + 0.5 * cg.spacing.maxCoeff()));
   Mask large(cg, 0);
-  for (std::size_t n = 0; n < large.data.size(); ++n) large.data[n] = vessel.data[n] && !lesion.data[n] && to_centre.data[n] <= reach;
+  for (std::size_t n = 0; n < large.data.size(); ++n)
+    large.data[n] = vessel.data[n] && !lesion.data[n] && to_centre.data[n] <= reach;
   // Specks are noise, not vessels.
   const Components cc = connected_components(large, Connectivity::full26);
   const double min_voxels = 20.0 / g.voxel_volume_mm3();
@@ -284,6 +296,8 @@ std::array<double, 3> symmetric_eigenvalues(double a, double b, double c, double
   return ev;
 }
 
+// Long because it is Frangi's filter as published, per scale and per voxel, the eigenvalues and the
+// response in one loop.
 FloatVolume vesselness(const CtVolume& ct, const Mask& lungs, const Settings& s, json& log) {
   const Grid& g = ct.grid;
   FloatVolume risk(g, 0.0f);
@@ -302,9 +316,10 @@ FloatVolume vesselness(const CtVolume& ct, const Mask& lungs, const Settings& s,
   const std::int64_t nx = cg.size[0], ny = cg.size[1], nz = cg.size[2];
   const Vec3 sp = cg.spacing;
   for (int q = 0; q < scales; ++q) {
-    const double sigma = scales == 1 ? s.vesselness_min_scale_mm
-                                     : s.vesselness_min_scale_mm * std::pow(s.vesselness_max_scale_mm / s.vesselness_min_scale_mm,
-                                                                            double(q) / (scales - 1));
+    const double sigma =
+        scales == 1 ? s.vesselness_min_scale_mm
+                    : s.vesselness_min_scale_mm *
+                          std::pow(s.vesselness_max_scale_mm / s.vesselness_min_scale_mm, double(q) / (scales - 1));
     std::vector<float> img(std::size_t(cg.voxel_count()));
     {
       const CtVolume hu = crop(ct, box);
@@ -312,30 +327,40 @@ FloatVolume vesselness(const CtVolume& ct, const Mask& lungs, const Settings& s,
     }
     gaussian_blur(img, cg, sigma);
     const double norm = sigma * sigma;
-    parallel_for(0, std::int64_t(inside.size()), [&](std::int64_t b, std::int64_t e) {
-      for (std::int64_t t = b; t < e; ++t) {
-        const std::size_t n = inside[std::size_t(t)];
-        const Index3 p = cg.unlinear(n);
-        const std::int64_t i = std::clamp<std::int64_t>(p[0], 1, nx - 2), j = std::clamp<std::int64_t>(p[1], 1, ny - 2),
-                           k = std::clamp<std::int64_t>(p[2], 1, nz - 2);
-        auto at = [&](std::int64_t x, std::int64_t y, std::int64_t z) { return double(img[std::size_t(x + nx * (y + ny * z))]); };
-        const double v0 = at(i, j, k);
-        const double hxx = (at(i + 1, j, k) - 2 * v0 + at(i - 1, j, k)) / (sp[0] * sp[0]);
-        const double hyy = (at(i, j + 1, k) - 2 * v0 + at(i, j - 1, k)) / (sp[1] * sp[1]);
-        const double hzz = (at(i, j, k + 1) - 2 * v0 + at(i, j, k - 1)) / (sp[2] * sp[2]);
-        const double hxy = (at(i + 1, j + 1, k) - at(i + 1, j - 1, k) - at(i - 1, j + 1, k) + at(i - 1, j - 1, k)) / (4 * sp[0] * sp[1]);
-        const double hxz = (at(i + 1, j, k + 1) - at(i + 1, j, k - 1) - at(i - 1, j, k + 1) + at(i - 1, j, k - 1)) / (4 * sp[0] * sp[2]);
-        const double hyz = (at(i, j + 1, k + 1) - at(i, j + 1, k - 1) - at(i, j - 1, k + 1) + at(i, j - 1, k - 1)) / (4 * sp[1] * sp[2]);
-        const auto l = symmetric_eigenvalues(norm * hxx, norm * hyy, norm * hzz, norm * hxy, norm * hxz, norm * hyz);
-        if (l[1] >= 0 || l[2] >= 0) continue;  // not a bright tube
-        const double ra = std::abs(l[1]) / std::abs(l[2]);
-        const double rb = std::abs(l[0]) / std::sqrt(std::abs(l[1] * l[2]));
-        const double ss = l[0] * l[0] + l[1] * l[1] + l[2] * l[2];
-        const double v = (1 - std::exp(-ra * ra / (2 * alpha * alpha))) * std::exp(-rb * rb / (2 * beta * beta)) *
-                         (1 - std::exp(-ss / (2 * c * c)));
-        best[std::size_t(t)] = std::max(best[std::size_t(t)], float(v));
-      }
-    }, 4096);
+    parallel_for(
+        0, std::int64_t(inside.size()),
+        [&](std::int64_t b, std::int64_t e) {
+          for (std::int64_t t = b; t < e; ++t) {
+            const std::size_t n = inside[std::size_t(t)];
+            const Index3 p = cg.unlinear(n);
+            const std::int64_t i = std::clamp<std::int64_t>(p[0], 1, nx - 2),
+                               j = std::clamp<std::int64_t>(p[1], 1, ny - 2),
+                               k = std::clamp<std::int64_t>(p[2], 1, nz - 2);
+            auto at = [&](std::int64_t x, std::int64_t y, std::int64_t z) {
+              return double(img[std::size_t(x + nx * (y + ny * z))]);
+            };
+            const double v0 = at(i, j, k);
+            const double hxx = (at(i + 1, j, k) - 2 * v0 + at(i - 1, j, k)) / (sp[0] * sp[0]);
+            const double hyy = (at(i, j + 1, k) - 2 * v0 + at(i, j - 1, k)) / (sp[1] * sp[1]);
+            const double hzz = (at(i, j, k + 1) - 2 * v0 + at(i, j, k - 1)) / (sp[2] * sp[2]);
+            const double hxy = (at(i + 1, j + 1, k) - at(i + 1, j - 1, k) - at(i - 1, j + 1, k) + at(i - 1, j - 1, k)) /
+                               (4 * sp[0] * sp[1]);
+            const double hxz = (at(i + 1, j, k + 1) - at(i + 1, j, k - 1) - at(i - 1, j, k + 1) + at(i - 1, j, k - 1)) /
+                               (4 * sp[0] * sp[2]);
+            const double hyz = (at(i, j + 1, k + 1) - at(i, j + 1, k - 1) - at(i, j - 1, k + 1) + at(i, j - 1, k - 1)) /
+                               (4 * sp[1] * sp[2]);
+            const auto l =
+                symmetric_eigenvalues(norm * hxx, norm * hyy, norm * hzz, norm * hxy, norm * hxz, norm * hyz);
+            if (l[1] >= 0 || l[2] >= 0) continue;  // not a bright tube
+            const double ra = std::abs(l[1]) / std::abs(l[2]);
+            const double rb = std::abs(l[0]) / std::sqrt(std::abs(l[1] * l[2]));
+            const double ss = l[0] * l[0] + l[1] * l[1] + l[2] * l[2];
+            const double v = (1 - std::exp(-ra * ra / (2 * alpha * alpha))) * std::exp(-rb * rb / (2 * beta * beta)) *
+                             (1 - std::exp(-ss / (2 * c * c)));
+            best[std::size_t(t)] = std::max(best[std::size_t(t)], float(v));
+          }
+        },
+        4096);
     progress.advance();
   }
   FloatVolume part(cg, 0.0f);
@@ -343,7 +368,8 @@ FloatVolume vesselness(const CtVolume& ct, const Mask& lungs, const Settings& s,
   paste(risk, part, box);
   double mean = 0;
   for (float v : best) mean += v;
-  log["risk"] = {{"source", "multiscale Frangi vesselness"}, {"scales", scales},
+  log["risk"] = {{"source", "multiscale Frangi vesselness"},
+                 {"scales", scales},
                  {"mean_in_lung", best.empty() ? 0.0 : mean / double(best.size())}};
   return risk;
 }

@@ -26,14 +26,15 @@ std::vector<std::string> write_result(const Result& r, const std::filesystem::pa
   if (!r.fissures.empty()) io::write(put(a::fissures), r.fissures);
   json lungs = json::object();
   for (std::size_t i = 0; i < r.lung_labels.size(); ++i) lungs[std::to_string(i + 1)] = r.lung_labels[i];
-  const json labels = {{"format", "lungplan.segmentation-labels/1"},
-                       {"lungs", lungs},
-                       {"planning_regions", r.planning_regions},
-                       {"obstacles", {{"0", "free lung"}, {"1", "airway"}, {"2", "large vessel"}, {"3", "fissure"},
-                                      {"4", "outside the lungs"}}},
-                       {"airways", "0/1 lumen"},
-                       {"vessels", "0/1 large vessels"},
-                       {"risk", "float32 small-vessel risk in [0, 1]"}};
+  const json labels = {
+      {"format", "lungplan.segmentation-labels/1"},
+      {"lungs", lungs},
+      {"planning_regions", r.planning_regions},
+      {"obstacles",
+       {{"0", "free lung"}, {"1", "airway"}, {"2", "large vessel"}, {"3", "fissure"}, {"4", "outside the lungs"}}},
+      {"airways", "0/1 lumen"},
+      {"vessels", "0/1 large vessels"},
+      {"risk", "float32 small-vessel risk in [0, 1]"}};
   write_json_atomic(put(a::label_names), labels);
   if (!r.targets.empty()) {
     std::ostringstream csv;

@@ -1,14 +1,14 @@
 // QC images (OpenCV): orthogonal slices with the masks overlaid, and an airway projection.
-#include <opencv2/imgcodecs.hpp>
-#include <opencv2/imgproc.hpp>
+#include "segmentation/qc.hpp"
 
 #include <algorithm>
 #include <cmath>
 
+#include <opencv2/imgcodecs.hpp>
+#include <opencv2/imgproc.hpp>
+
 #include "core/error.hpp"
 #include "core/fs.hpp"
-#include "segmentation/qc.hpp"
-
 #include "segmentation/segment.hpp"
 
 namespace lungplan::segmentation {
@@ -30,7 +30,8 @@ WorldBox world_box(const Grid& g) {
   return b;
 }
 
-const cv::Vec3b kLungColours[] = {{90, 200, 90}, {200, 160, 60}, {60, 140, 230}, {200, 90, 200}, {90, 200, 200}, {160, 160, 255}};
+const cv::Vec3b kLungColours[] = {{90, 200, 90},  {200, 160, 60}, {60, 140, 230},
+                                  {200, 90, 200}, {90, 200, 200}, {160, 160, 255}};
 
 void blend(cv::Vec3b& px, const cv::Vec3b& c, double a) {
   for (int ch = 0; ch < 3; ++ch) px[ch] = cv::saturate_cast<uchar>((1 - a) * px[ch] + a * c[ch]);
@@ -88,7 +89,6 @@ SliceView render_slice(const SliceLayers& L, const Grid& g, const Vec3& centre, 
   return view;
 }
 
-
 cv::Mat titled(const cv::Mat& img, const std::string& title) {
   constexpr double kScale = 0.5;
   constexpr int kBar = 24, kLine = 22;
@@ -109,7 +109,8 @@ cv::Mat titled(const cv::Mat& img, const std::string& title) {
   cv::Mat out(img.rows + bar, img.cols, CV_8UC3, cv::Scalar(30, 30, 30));
   img.copyTo(out(cv::Rect(0, bar, img.cols, img.rows)));
   for (std::size_t i = 0; i < lines.size(); ++i)
-    cv::putText(out, lines[i], {6, 17 + kLine * int(i)}, cv::FONT_HERSHEY_SIMPLEX, kScale, {255, 255, 255}, 1, cv::LINE_AA);
+    cv::putText(out, lines[i], {6, 17 + kLine * int(i)}, cv::FONT_HERSHEY_SIMPLEX, kScale, {255, 255, 255}, 1,
+                cv::LINE_AA);
   return out;
 }
 
@@ -127,7 +128,8 @@ cv::Mat side_by_side(const std::vector<cv::Mat>& panels) {
 
 void write_png(const std::filesystem::path& path, const cv::Mat& img) {
   fs::AtomicFile f(path);
-  if (!cv::imwrite(f.path().string(), img)) throw_input("cannot write '" + path.string() + "' (disk full or read-only?)");
+  if (!cv::imwrite(f.path().string(), img))
+    throw_input("cannot write '" + path.string() + "' (disk full or read-only?)");
   f.commit();
 }
 
@@ -157,8 +159,10 @@ cv::Mat projection(const Result& r, const Vec3& u, const Vec3& v, const std::str
         if (!a && !l) continue;
         const Vec3 p = g.to_world(i, j, k) - origin;
         // The voxel's whole footprint, so that slices thicker than a pixel leave no gaps.
-        const int c0 = std::max(0, int(std::floor((p.dot(u) - hu) / px))), c1 = std::min(w - 1, int(std::floor((p.dot(u) + hu) / px)));
-        const int r0 = std::max(0, int(std::floor((p.dot(v) - hv) / px))), r1 = std::min(h - 1, int(std::floor((p.dot(v) + hv) / px)));
+        const int c0 = std::max(0, int(std::floor((p.dot(u) - hu) / px))),
+                  c1 = std::min(w - 1, int(std::floor((p.dot(u) + hu) / px)));
+        const int r0 = std::max(0, int(std::floor((p.dot(v) - hv) / px))),
+                  r1 = std::min(h - 1, int(std::floor((p.dot(v) + hv) / px)));
         const float d = float((n.dot(p + origin) - dmin) / drange);
         for (int row = r0; row <= r1; ++row)
           for (int col = c0; col <= c1; ++col) {
@@ -203,7 +207,8 @@ std::vector<std::string> write_qc(const std::filesystem::path& dir, const CtVolu
     files.push_back(file);
   }
   if (!r.airways.empty() && std::any_of(r.airways.data.begin(), r.airways.data.end(), [](auto v) { return v != 0; })) {
-    const cv::Mat img = side_by_side({projection(view, x, down, "airways, front view"), projection(view, y, down, "airways, side view")});
+    const cv::Mat img = side_by_side(
+        {projection(view, x, down, "airways, front view"), projection(view, y, down, "airways, side view")});
     write_png(dir / "airway_projection.png", img);
     files.push_back("airway_projection.png");
   }

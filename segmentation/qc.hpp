@@ -1,5 +1,7 @@
 #pragma once
 // Slice rendering for QC and review images (OpenCV).
+#include <filesystem>
+
 #include <opencv2/core.hpp>
 
 #include "core/volume.hpp"
@@ -21,9 +23,7 @@ struct SliceView {
   cv::Mat image;
   Vec3 origin = Vec3::Zero(), u = Vec3::UnitX(), v = Vec3::UnitY();
   double px = 1;
-  cv::Point project(const Vec3& p) const {
-    return {int((p - origin).dot(u) / px), int((p - origin).dot(v) / px)};
-  }
+  cv::Point project(const Vec3& p) const { return {int((p - origin).dot(u) / px), int((p - origin).dot(v) / px)}; }
 };
 
 // A slice through `centre` spanned by unit world axes u (columns) and v (rows), covering the grid.

@@ -46,6 +46,9 @@ Vec3 mask_centroid(const Mask& m, std::uint8_t label) {
 
 }  // namespace
 
+// Long because it is the segmentation's sequence of steps (seed, lumen, lungs, vessels, risk, qc),
+// each a call, with the log and working masks passed from one to the next; it reads as the method's
+// outline.
 Result segment_ct(const CtVolume& ct, const Settings& s, const stdfs::path& qc_dir) {
   const Grid& g = ct.grid;
   Result r;
@@ -64,15 +67,15 @@ Result segment_ct(const CtVolume& ct, const Settings& s, const stdfs::path& qc_d
     p = to_lps(p, s.seed_frame);
     const Index3 idx = g.nearest_index(p);
     if (!g.contains(idx[0], idx[1], idx[2]))
-      fail_with_qc("the trachea seed (" + std::to_string(p.x()) + ", " + std::to_string(p.y()) + ", " + std::to_string(p.z()) +
-                       ") LPS lies outside the volume (" + g.describe() + ")",
+      fail_with_qc("the trachea seed (" + std::to_string(p.x()) + ", " + std::to_string(p.y()) + ", " +
+                       std::to_string(p.z()) + ") LPS lies outside the volume (" + g.describe() + ")",
                    qc_dir, ct, r, {{"centre", grid_centre(g)}});
     seed = g.linear(idx[0], idx[1], idx[2]);
     r.report["trachea"] = {{"seed", to_json(p)}, {"given", true}};
     r.airways = body.clone();  // shown in the QC image as the body outline
     if (!body.data[seed])
-      fail_with_qc("the trachea seed (" + std::to_string(p.x()) + ", " + std::to_string(p.y()) + ", " + std::to_string(p.z()) +
-                       ") LPS lies outside the body; give a point inside the trachea's lumen",
+      fail_with_qc("the trachea seed (" + std::to_string(p.x()) + ", " + std::to_string(p.y()) + ", " +
+                       std::to_string(p.z()) + ") LPS lies outside the body; give a point inside the trachea's lumen",
                    qc_dir, ct, Result{}, {{"seed", p}});
     if (ct.data[seed] > -500)
       fail_with_qc("the trachea seed lies in tissue (" + std::to_string(ct.data[seed]) +
@@ -84,9 +87,10 @@ Result segment_ct(const CtVolume& ct, const Settings& s, const stdfs::path& qc_d
     if (!found) {
       Result shown;
       shown.lungs = body.clone();
-      fail_with_qc("no trachea found: looked for a round air-filled tube 8 to 32 mm wide, at least 20 mm long, in the "
-                   "top 45% of the body and centred left-right; give segmentation.airway.seed",
-                   qc_dir, ct, shown, {{"top", grid_centre(g)}});
+      fail_with_qc(
+          "no trachea found: looked for a round air-filled tube 8 to 32 mm wide, at least 20 mm long, in the "
+          "top 45% of the body and centred left-right; give segmentation.airway.seed",
+          qc_dir, ct, shown, {{"top", grid_centre(g)}});
     }
     seed = *found;
   }
@@ -143,10 +147,14 @@ Result segment_ct(const CtVolume& ct, const Settings& s, const stdfs::path& qc_d
 Mask obstacle_volume(const Result& r) {
   Mask o(r.lungs.grid, kOutsideLung);
   for (std::size_t n = 0; n < o.data.size(); ++n) {
-    if (r.airways.data[n]) o.data[n] = kObstacleAirway;
-    else if (r.vessels.data[n]) o.data[n] = kObstacleVessel;
-    else if (!r.fissures.empty() && r.fissures.data[n]) o.data[n] = kObstacleFissure;
-    else if (r.lungs.data[n]) o.data[n] = kFree;
+    if (r.airways.data[n])
+      o.data[n] = kObstacleAirway;
+    else if (r.vessels.data[n])
+      o.data[n] = kObstacleVessel;
+    else if (!r.fissures.empty() && r.fissures.data[n])
+      o.data[n] = kObstacleFissure;
+    else if (r.lungs.data[n])
+      o.data[n] = kFree;
   }
   return o;
 }

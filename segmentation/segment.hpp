@@ -14,14 +14,14 @@
 namespace lungplan::segmentation {
 
 struct Result {
-  Mask lungs;                    // 0 outside, 1.. = lungs or lobes (names in lung_labels)
-  Mask airways;                  // airway lumen, one connected tree
-  Mask vessels;                  // large vessels (obstacles)
-  FloatVolume risk;              // small-vessel risk in [0, 1]
-  Mask fissures;                 // empty when unknown
-  Mask nodules;                  // round lesions (targets, not obstacles); empty when none
+  Mask lungs;        // 0 outside, 1.. = lungs or lobes (names in lung_labels)
+  Mask airways;      // airway lumen, one connected tree
+  Mask vessels;      // large vessels (obstacles)
+  FloatVolume risk;  // small-vessel risk in [0, 1]
+  Mask fissures;     // empty when unknown
+  Mask nodules;      // round lesions (targets, not obstacles); empty when none
   std::vector<std::string> lung_labels;
-  std::string planning_regions;  // "lobes" or "lungs"
+  std::string planning_regions;                       // "lobes" or "lungs"
   std::vector<std::pair<std::string, Vec3>> targets;  // nodule centres (LPS) when nodules are known
   json report = json::object();
 };
@@ -41,7 +41,13 @@ struct ImportPaths {
 Result import_masks(const ImportPaths& paths, const Settings& settings, const std::filesystem::path& qc_dir);
 
 // Obstacle codes the planner reads: 0 free lung, 1 airway, 2 large vessel, 3 fissure, 4 outside the lungs.
-enum Obstacle : std::uint8_t { kFree = 0, kObstacleAirway = 1, kObstacleVessel = 2, kObstacleFissure = 3, kOutsideLung = 4 };
+enum Obstacle : std::uint8_t {
+  kFree = 0,
+  kObstacleAirway = 1,
+  kObstacleVessel = 2,
+  kObstacleFissure = 3,
+  kOutsideLung = 4
+};
 Mask obstacle_volume(const Result& r);
 
 // Writes lungs, airways, vessels, risk, obstacles (and fissures, targets.csv) plus labels.json

@@ -10,29 +10,29 @@ namespace lungplan::segmentation {
 
 struct Settings {
   // Body and lungs.
-  double body_threshold_hu = -500;       // tissue above, air below
-  double lung_threshold_hu = -400;       // lung parenchyma (with its air) lies below
-  double min_lung_volume_ml = 200;       // smaller low-density regions are not lungs
-  double lung_closing_mm = 8;            // smooths the lung boundary and takes hilar vessels in
+  double body_threshold_hu = -500;  // tissue above, air below
+  double lung_threshold_hu = -400;  // lung parenchyma (with its air) lies below
+  double min_lung_volume_ml = 200;  // smaller low-density regions are not lungs
+  double lung_closing_mm = 8;       // smooths the lung boundary and takes hilar vessels in
   // Airways.
   std::optional<std::array<double, 3>> trachea_seed;  // a point in the trachea lumen; found when absent
   Frame seed_frame = Frame::LPS;
   double airway_start_threshold_hu = -950;  // region growing starts here and rises
   double airway_max_threshold_hu = -700;    // and never goes above this
   double airway_threshold_step_hu = 10;
-  double airway_leak_growth = 1.6;          // a step growing the volume by more is a leak
-  double airway_max_volume_ml = 400;        // a lumen larger than this is a leak
-  bool airway_refine = true;                // local growth toward smaller bronchi
-  double airway_hole_mm2 = 20.0;            // pockets inside the lumen up to this area (per slice) are filled
-  double airway_refine_contrast_hu = 120;   // lumen must be this much darker than its wall
+  double airway_leak_growth = 1.6;         // a step growing the volume by more is a leak
+  double airway_max_volume_ml = 400;       // a lumen larger than this is a leak
+  bool airway_refine = true;               // local growth toward smaller bronchi
+  double airway_hole_mm2 = 20.0;           // pockets inside the lumen up to this area (per slice) are filled
+  double airway_refine_contrast_hu = 120;  // lumen must be this much darker than its wall
   // Vessels and risk.
-  double vessel_threshold_hu = -400;        // vessel blood and walls lie above (inside the lung)
-  double large_vessel_radius_mm = 1.5;      // vessels at least this thick are obstacles
+  double vessel_threshold_hu = -400;    // vessel blood and walls lie above (inside the lung)
+  double large_vessel_radius_mm = 1.5;  // vessels at least this thick are obstacles
   double vesselness_min_scale_mm = 0.5;
   double vesselness_max_scale_mm = 3.0;
   std::int64_t vesselness_scales = 4;
-  std::string fissures;                     // optional fissure mask (NIfTI); empty = none
-  double import_risk_falloff_mm = 5;        // imported masks: risk from proximity to vessels
+  std::string fissures;               // optional fissure mask (NIfTI); empty = none
+  double import_risk_falloff_mm = 5;  // imported masks: risk from proximity to vessels
   bool qc_images = true;
 };
 

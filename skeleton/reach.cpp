@@ -12,8 +12,13 @@ namespace lungplan::skeleton {
 namespace {
 
 json cyl_json(const Cylinder& c) {
-  return {{"edge", c.edge}, {"piece", c.piece},           {"start", lungplan::to_json(c.start)}, {"end", lungplan::to_json(c.end)},
-          {"direction", lungplan::to_json(c.direction)}, {"length_mm", c.length}, {"radius_mm", c.radius}};
+  return {{"edge", c.edge},
+          {"piece", c.piece},
+          {"start", lungplan::to_json(c.start)},
+          {"end", lungplan::to_json(c.end)},
+          {"direction", lungplan::to_json(c.direction)},
+          {"length_mm", c.length},
+          {"radius_mm", c.radius}};
 }
 
 Cylinder cyl_from(const json& j, const std::string& src) {
@@ -39,19 +44,24 @@ json Reach::to_json(const RobotSettings& robot) const {
   json jb = json::array(), jp = json::array(), js = json::array();
   for (const auto& c : b) jb.push_back(cyl_json(c));
   for (const auto& c : p) jp.push_back(cyl_json(c));
-  for (const auto& s : spheres) js.push_back({{"cylinder", s.cylinder}, {"centre", lungplan::to_json(s.centre)}, {"radius_mm", s.radius}});
+  for (const auto& s : spheres)
+    js.push_back({{"cylinder", s.cylinder}, {"centre", lungplan::to_json(s.centre)}, {"radius_mm", s.radius}});
   return {{"format", kReachFormat},
           {"coordinate_system", "LPS"},
-          {"robot", {{"bronchoscope_diameter_mm", robot.bronchoscope_diameter_mm}, {"tube_diameter_mm", robot.tube_diameter_mm},
-                     {"tube_max_length_mm", robot.tube_max_length_mm}, {"tube_max_angle_deg", robot.tube_max_angle_deg},
-                     {"needle_diameter_mm", robot.needle_diameter_mm}}},
+          {"robot",
+           {{"bronchoscope_diameter_mm", robot.bronchoscope_diameter_mm},
+            {"tube_diameter_mm", robot.tube_diameter_mm},
+            {"tube_max_length_mm", robot.tube_max_length_mm},
+            {"tube_max_angle_deg", robot.tube_max_angle_deg},
+            {"needle_diameter_mm", robot.needle_diameter_mm}}},
           {"r_voxel_mm", r_voxel},
           {"B", jb},
           {"P", jp},
           {"spheres", js},
           {"edge_radius_mm", edge_radius},
           {"edge_reach_mm", edge_reach},
-          {"edge_axes", [&] {
+          {"edge_axes",
+           [&] {
              json axes = json::array();
              for (const auto& a : edge_axes) {
                json pts = json::array();
@@ -64,14 +74,16 @@ json Reach::to_json(const RobotSettings& robot) const {
 }
 
 Reach Reach::from_json(const json& j, const std::string& src) {
-  if (j.value("format", "") != kReachFormat) throw_input("'" + src + "' is not a " + std::string(kReachFormat) + " file");
+  if (j.value("format", "") != kReachFormat)
+    throw_input("'" + src + "' is not a " + std::string(kReachFormat) + " file");
   Reach r;
   try {
     r.r_voxel = j.at("r_voxel_mm").get<double>();
     for (const auto& c : j.at("B")) r.b.push_back(cyl_from(c, src));
     for (const auto& c : j.at("P")) r.p.push_back(cyl_from(c, src));
     for (const auto& s : j.at("spheres"))
-      r.spheres.push_back({s.at("cylinder").get<int>(), vec3_from_json(s.at("centre"), src), s.at("radius_mm").get<double>()});
+      r.spheres.push_back(
+          {s.at("cylinder").get<int>(), vec3_from_json(s.at("centre"), src), s.at("radius_mm").get<double>()});
     r.edge_radius = j.at("edge_radius_mm").get<std::vector<double>>();
     r.edge_reach = j.at("edge_reach_mm").get<std::vector<double>>();
     for (const auto& a : j.at("edge_axes")) {
@@ -123,7 +135,8 @@ bool inside(const Cylinder& c, const Vec3& p, double tol) {
 namespace {
 
 // Douglas-Peucker: the corners of a polyline within `tol` of it.
-void simplify(const std::vector<Vec3>& line, std::size_t i0, std::size_t i1, double tol, std::vector<std::size_t>& keep) {
+void simplify(const std::vector<Vec3>& line, std::size_t i0, std::size_t i1, double tol,
+              std::vector<std::size_t>& keep) {
   double worst = 0;
   std::size_t at = i0;
   const Vec3 a = line[i0], b = line[i1];
@@ -156,6 +169,8 @@ std::vector<Vec3> straight_pieces(const Tree& tree, const TreeEdge& e) {
 
 }  // namespace
 
+// Long because it is one depth-first walk of the tree (Section III-C) whose stack, pieces and B, P
+// and spheres grow together; its steps are marked below.
 Reach compute_reach(const Tree& tree, const Mask& airways, const RobotSettings& robot, const ReachSettings& s) {
   Progress progress("cylinders and reach", tree.edges.size());
   Reach r;
@@ -227,21 +242,24 @@ Reach compute_reach(const Tree& tree, const Mask& airways, const RobotSettings& 
     }
     r.edge_reach[std::size_t(id)] = reached;
     if (through)
-      for (auto it = children[std::size_t(id)].rbegin(); it != children[std::size_t(id)].rend(); ++it) stack.push_back(*it);
+      for (auto it = children[std::size_t(id)].rbegin(); it != children[std::size_t(id)].rend(); ++it)
+        stack.push_back(*it);
   }
   double total = 0;
   for (const auto& c : r.b) total += c.length;
   int edges_reached = 0;
   for (double x : r.edge_reach) edges_reached += x > 0;
   r.stats = {{"edges", tree.edges.size()}, {"edges_reached", edges_reached}, {"B_cylinders", r.b.size()},
-             {"B_length_mm", total}, {"spheres", r.spheres.size()}, {"r_voxel_mm", r.r_voxel}};
+             {"B_length_mm", total},       {"spheres", r.spheres.size()},    {"r_voxel_mm", r.r_voxel}};
   return r;
 }
 
-std::vector<Vec3> bronchoscope_path(const Tree& tree, const Reach& reach, int cylinder, const Vec3& tip, double max_step) {
+std::vector<Vec3> bronchoscope_path(const Tree& tree, const Reach& reach, int cylinder, const Vec3& tip,
+                                    double max_step) {
   const Cylinder& c = reach.b.at(std::size_t(cylinder));
   std::vector<int> chain;
-  for (int e = tree.edges[std::size_t(c.edge)].parent; e >= 0; e = tree.edges[std::size_t(e)].parent) chain.push_back(e);
+  for (int e = tree.edges[std::size_t(c.edge)].parent; e >= 0; e = tree.edges[std::size_t(e)].parent)
+    chain.push_back(e);
   std::reverse(chain.begin(), chain.end());
   std::vector<Vec3> corners;
   for (int e : chain) {

@@ -25,9 +25,9 @@ inline constexpr const char* kReachFormat = "lungplan.reach/1";
 
 struct Cylinder {
   int edge = -1;
-  int piece = 0;  // index of the straight piece of the edge's axis
+  int piece = 0;                                  // index of the straight piece of the edge's axis
   Vec3 start = Vec3::Zero(), end = Vec3::Zero();  // axis from start to end
-  Vec3 direction = Vec3::UnitZ();                  // unit, start -> the edge's end node
+  Vec3 direction = Vec3::UnitZ();                 // unit, start -> the edge's end node
   double length = 0;
   double radius = 0;
 };
@@ -39,13 +39,13 @@ struct Sphere {
 };
 
 struct Reach {
-  std::vector<Cylinder> b;        // bronchoscope-reachable set B
-  std::vector<Cylinder> p;        // piercing region P, one per B cylinder (same index)
-  std::vector<Sphere> spheres;    // along B's axes
-  std::vector<double> edge_radius;  // cylinder radius of every tree edge (the paper's definition)
-  std::vector<double> edge_reach;   // how far along each edge the bronchoscope gets (mm; 0 = not at all)
+  std::vector<Cylinder> b;                   // bronchoscope-reachable set B
+  std::vector<Cylinder> p;                   // piercing region P, one per B cylinder (same index)
+  std::vector<Sphere> spheres;               // along B's axes
+  std::vector<double> edge_radius;           // cylinder radius of every tree edge (the paper's definition)
+  std::vector<double> edge_reach;            // how far along each edge the bronchoscope gets (mm; 0 = not at all)
   std::vector<std::vector<Vec3>> edge_axes;  // corners of each edge's piecewise-straight axis
-  double r_voxel = 0;             // Eq. 1
+  double r_voxel = 0;                        // Eq. 1
   json stats = json::object();
 
   json to_json(const RobotSettings& robot) const;
@@ -67,6 +67,7 @@ bool inside(const Cylinder& c, const Vec3& p, double tolerance = 0);
 // The bronchoscope's path from the trachea to `tip`, a point of B cylinder `cylinder`: the
 // axes of the edges from the root down to that cylinder's edge, then along it to the tip.
 // Positions at most max_step apart.
-std::vector<Vec3> bronchoscope_path(const Tree& tree, const Reach& reach, int cylinder, const Vec3& tip, double max_step);
+std::vector<Vec3> bronchoscope_path(const Tree& tree, const Reach& reach, int cylinder, const Vec3& tip,
+                                    double max_step);
 
 }  // namespace lungplan::skeleton

@@ -28,14 +28,14 @@ const Offsets kOff;
 
 // Euler characteristic changes, column delta-G26 of Lee et al.'s Table 2, for the odd indices.
 constexpr int kEulerOdd[128] = {
-    1, -1, -1, 1, -3, -1, -1, 1, -1, 1, 1, -1, 3, 1, 1, -1, -3, -1, 3, 1, 1, -1, 3, 1, -1, 1, 1, -1, 3, 1, 1, -1,
-    -3, 3, -1, 1, 1, 3, -1, 1, -1, 1, 1, -1, 3, 1, 1, -1, 1, 3, 3, 1, 5, 3, 3, 1, -1, 1, 1, -1, 3, 1, 1, -1,
+    1,  -1, -1, 1, -3, -1, -1, 1, -1, 1, 1, -1, 3, 1, 1, -1, -3, -1, 3, 1, 1, -1, 3, 1, -1, 1, 1, -1, 3, 1, 1, -1,
+    -3, 3,  -1, 1, 1,  3,  -1, 1, -1, 1, 1, -1, 3, 1, 1, -1, 1,  3,  3, 1, 5, 3,  3, 1, -1, 1, 1, -1, 3, 1, 1, -1,
     -7, -1, -1, 1, -3, -1, -1, 1, -1, 1, 1, -1, 3, 1, 1, -1, -3, -1, 3, 1, 1, -1, 3, 1, -1, 1, 1, -1, 3, 1, 1, -1,
-    -3, 3, -1, 1, 1, 3, -1, 1, -1, 1, 1, -1, 3, 1, 1, -1, 1, 3, 3, 1, 5, 3, 3, 1, -1, 1, 1, -1, 3, 1, 1, -1};
+    -3, 3,  -1, 1, 1,  3,  -1, 1, -1, 1, 1, -1, 3, 1, 1, -1, 1,  3,  3, 1, 5, 3,  3, 1, -1, 1, 1, -1, 3, 1, 1, -1};
 
 // The seven neighbours of each octant, in the order that builds the table index (bit 7 first).
-constexpr int kOctant[8][7] = {{2, 1, 11, 10, 5, 4, 14},   {0, 9, 3, 12, 1, 10, 4},   {8, 7, 17, 16, 5, 4, 14},
-                               {6, 15, 7, 16, 3, 12, 4},   {20, 23, 19, 22, 11, 14, 10}, {18, 21, 9, 12, 19, 22, 10},
+constexpr int kOctant[8][7] = {{2, 1, 11, 10, 5, 4, 14},     {0, 9, 3, 12, 1, 10, 4},      {8, 7, 17, 16, 5, 4, 14},
+                               {6, 15, 7, 16, 3, 12, 4},     {20, 23, 19, 22, 11, 14, 10}, {18, 21, 9, 12, 19, 22, 10},
                                {26, 23, 17, 14, 25, 22, 16}, {24, 25, 15, 16, 21, 22, 12}};
 
 bool euler_invariant(std::uint32_t nb) {
@@ -97,6 +97,9 @@ bool end_like(std::uint32_t nb) {
 
 }  // namespace
 
+// Long because it is Lee et al.'s sweep loop as the reference implementations write it (border
+// directions, candidates, sequential re-check), kept in one piece so that it can be read against
+// them.
 Mask thin(const Mask& mask, ThinningMode mode, ThinningStats* stats) {
   const Grid& g = mask.grid;
   Mask out(g, 0);
@@ -111,9 +114,11 @@ Mask thin(const Mask& mask, ThinningMode mode, ThinningStats* stats) {
   for (std::int64_t k = 0; k < nz - 2; ++k)
     for (std::int64_t j = 0; j < ny - 2; ++j)
       for (std::int64_t i = 0; i < nx - 2; ++i)
-        img[std::size_t((i + 1) + sy * (j + 1) + sz * (k + 1))] = mask(box.lo[0] + i, box.lo[1] + j, box.lo[2] + k) ? 1 : 0;
+        img[std::size_t((i + 1) + sy * (j + 1) + sz * (k + 1))] =
+            mask(box.lo[0] + i, box.lo[1] + j, box.lo[2] + k) ? 1 : 0;
   std::array<std::int64_t, 27> off{};
-  for (int n = 0; n < 27; ++n) off[std::size_t(n)] = kOff.dp[std::size_t(n)] * sz + kOff.dr[std::size_t(n)] * sy + kOff.dc[std::size_t(n)];
+  for (int n = 0; n < 27; ++n)
+    off[std::size_t(n)] = kOff.dp[std::size_t(n)] * sz + kOff.dr[std::size_t(n)] * sy + kOff.dc[std::size_t(n)];
   auto neighbourhood = [&](std::int64_t idx) {
     std::uint32_t nb = 0;
     for (int n = 0; n < 27; ++n) nb |= std::uint32_t(img[std::size_t(idx + off[std::size_t(n)])]) << n;

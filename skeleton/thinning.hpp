@@ -4,8 +4,8 @@
 // scikit-image's skeletonize compute it: six border directions in their order, the Euler
 // invariance table, the octree simple-point test and the sequential re-check, with x the fastest
 // index. Only surface voxels are visited, not the whole grid.
-#include "skeleton/settings.hpp"
 #include "core/volume.hpp"
+#include "skeleton/settings.hpp"
 
 namespace lungplan::skeleton {
 

@@ -39,7 +39,9 @@ struct Graph {
       if (edges[std::size_t(e)].alive) d += edges[std::size_t(e)].a == edges[std::size_t(e)].b ? 2 : 1;
     return d;
   }
-  int other(int e, int n) const { return edges[std::size_t(e)].a == n ? edges[std::size_t(e)].b : edges[std::size_t(e)].a; }
+  int other(int e, int n) const {
+    return edges[std::size_t(e)].a == n ? edges[std::size_t(e)].b : edges[std::size_t(e)].a;
+  }
   std::vector<int> live_edges(int n) const {
     std::vector<int> out;
     for (int e : nodes[std::size_t(n)].edges)
@@ -67,6 +69,8 @@ class Builder {
     return double(depth_(i, j, k));
   }
 
+  // Long because nodes and edges are found in one pass over the skeleton's voxels sharing the
+  // voxel-to-node map; the three passes are marked below.
   Graph parse(json& report) {
     Progress progress("skeleton graph");
     const std::int64_t nx = g_.size[0], ny = g_.size[1], nz = g_.size[2];
@@ -134,7 +138,10 @@ class Builder {
         e.voxels.push_back(cur);
         std::size_t next = cur;
         for (auto m : nbrs[cur])
-          if (m != prev && !(walked.count(m) && !node_of.count(m)) ) { next = m; break; }
+          if (m != prev && !(walked.count(m) && !node_of.count(m))) {
+            next = m;
+            break;
+          }
         if (next == cur) {  // closed on itself: a loop of regular voxels
           const int n = new_node({cur});
           e.voxels.pop_back();
@@ -189,7 +196,8 @@ class Builder {
     for (std::size_t i = 1; i < line.size(); ++i) ed.length += (line[i] - line[i - 1]).norm();
     double r = 0;
     for (auto v : ed.voxels) r += radius_at(v);
-    ed.radius = ed.voxels.empty() ? 0.5 * (node_radius(gr, ed.a) + node_radius(gr, ed.b)) : r / double(ed.voxels.size());
+    ed.radius =
+        ed.voxels.empty() ? 0.5 * (node_radius(gr, ed.a) + node_radius(gr, ed.b)) : r / double(ed.voxels.size());
   }
 
   double node_radius(const Graph& gr, int n) const {
@@ -284,6 +292,8 @@ class Builder {
   // (1.5 junction radii) its two centrelines are still much closer to each other than to the
   // third child's. That pair moves to a new node where they part, joined to the junction by a
   // short edge. A true trifurcation's three children part at once and stay. Returns the splits.
+  // Long because each junction's test and its rewiring of the graph share the children's sample
+  // points; the two halves are marked below.
   int split_merged_junctions(Graph& gr, int root) {
     std::vector<int> via(gr.nodes.size(), -2);
     via[std::size_t(root)] = -1;
@@ -407,7 +417,8 @@ void keep_largest_component(Graph& gr, json& report) {
   int best = 0;
   for (int c = 1; c < ncomp; ++c)
     if (comp_len[std::size_t(c)] > comp_len[std::size_t(best)] ||
-        (comp_len[std::size_t(c)] == comp_len[std::size_t(best)] && comp_nodes[std::size_t(c)] > comp_nodes[std::size_t(best)]))
+        (comp_len[std::size_t(c)] == comp_len[std::size_t(best)] &&
+         comp_nodes[std::size_t(c)] > comp_nodes[std::size_t(best)]))
       best = c;
   double dropped = 0;
   for (int c = 0; c < ncomp; ++c)
@@ -447,7 +458,8 @@ int break_cycles(Builder& b, Graph& gr, json& report) {
     }
     GEdge& ed = gr.edges[std::size_t(e)];
     const auto line = b.centreline(gr, ed);
-    cycles.push_back({{"at", lungplan::to_json(line[line.size() / 2])}, {"length_mm", ed.length}, {"radius_mm", ed.radius}});
+    cycles.push_back(
+        {{"at", lungplan::to_json(line[line.size() / 2])}, {"length_mm", ed.length}, {"radius_mm", ed.radius}});
     ed.alive = false;
   }
   if (!cycles.empty()) {
@@ -496,8 +508,10 @@ int recentre_root_on_cut_trachea(const Builder& b, Graph& gr, int& root) {
     for (int e : gr.live_edges(j)) {
       if (e == es[0]) continue;
       const int o = gr.other(e, j);
-      if (gr.degree(o) == 1 && gr.edges[std::size_t(e)].length < limit) leaves.push_back(e);
-      else ++trunks;
+      if (gr.degree(o) == 1 && gr.edges[std::size_t(e)].length < limit)
+        leaves.push_back(e);
+      else
+        ++trunks;
     }
     if (trunks != 1) break;
     gr.edges[std::size_t(es[0])].alive = false;

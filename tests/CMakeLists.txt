@@ -43,3 +43,7 @@ add_test(NAME Golden.PhantomArtifacts
   COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/golden/check.py --bin ${CMAKE_RUNTIME_OUTPUT_DIRECTORY}
           --work ${CMAKE_BINARY_DIR}/test-tmp/golden)
 set_tests_properties(Golden.PhantomArtifacts PROPERTIES LABELS golden TIMEOUT 900)
+
+# No function in the stage libraries longer than one screen without a reason written above it.
+add_test(NAME Code.FunctionLengths COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/scripts/function-lengths)
+set_tests_properties(Code.FunctionLengths PROPERTIES LABELS code)

@@ -31,7 +31,8 @@ stdfs::path source_dir() { return LUNGPLAN_SOURCE_DIR; }
 
 CommandResult run_tool(const std::string& tool, const std::string& args, const std::string& env) {
   static int counter = 0;
-  const stdfs::path tmp = stdfs::path(LUNGPLAN_TEST_TMP) / ("cmd-" + std::to_string(::getpid()) + "-" + std::to_string(counter++));
+  const stdfs::path tmp =
+      stdfs::path(LUNGPLAN_TEST_TMP) / ("cmd-" + std::to_string(::getpid()) + "-" + std::to_string(counter++));
   const std::string out = tmp.string() + ".out", err = tmp.string() + ".err";
   const std::string cmd = env + " " + (bin_dir() / tool).string() + " " + args + " >" + out + " 2>" + err;
   const int status = std::system(cmd.c_str());
@@ -53,9 +54,7 @@ std::optional<stdfs::path> data_dir() {
 
 std::string python() { return "/usr/bin/python3"; }
 
-void write_text(const stdfs::path& path, const std::string& text) {
-  std::ofstream(path, std::ios::binary) << text;
-}
+void write_text(const stdfs::path& path, const std::string& text) { std::ofstream(path, std::ios::binary) << text; }
 
 std::string read_text(const stdfs::path& path) {
   std::ifstream in(path, std::ios::binary);

@@ -1,11 +1,11 @@
 #pragma once
 // Shared test helpers: temporary folders, running the executables, finding the real data.
-#include <gtest/gtest.h>
-
 #include <filesystem>
 #include <optional>
 #include <random>
 #include <string>
+
+#include <gtest/gtest.h>
 
 namespace lungplan::test {
 
@@ -36,9 +36,9 @@ stdfs::path source_dir();
 
 // ../shared/data as told by LUNGPLAN_DATA, when present.
 std::optional<stdfs::path> data_dir();
-#define LUNGPLAN_REQUIRE_DATA(var, rel)                                                          \
-  const auto var##_root = ::lungplan::test::data_dir();                                           \
-  if (!var##_root || !std::filesystem::exists(*var##_root / (rel)))                               \
+#define LUNGPLAN_REQUIRE_DATA(var, rel)                                                                 \
+  const auto var##_root = ::lungplan::test::data_dir();                                                 \
+  if (!var##_root || !std::filesystem::exists(*var##_root / (rel)))                                     \
     GTEST_SKIP() << "real data not found: set LUNGPLAN_DATA to ../shared/data (needs " << (rel) << ")"; \
   const std::filesystem::path var = *var##_root / (rel)
 

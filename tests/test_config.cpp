@@ -96,12 +96,15 @@ TEST(Config, SyntaxErrorsAndMissingFilesAreUsageErrors) {
 
 TEST(Config, FlagsOverrideTheFile) {
   TempDir dir("cfg");
-  test::write_text(dir / "c.yaml", "workspace: w\ninput:\n  phantom: {seed: 1}\nplanner:\n  time_limit: 2\n  seed: 3\n");
-  const auto cfg = pipeline::load_config(dir / "c.yaml", {{"planner.time_limit", "7"}, {"planner.first_only", "true"}}, true);
+  test::write_text(dir / "c.yaml",
+                   "workspace: w\ninput:\n  phantom: {seed: 1}\nplanner:\n  time_limit: 2\n  seed: 3\n");
+  const auto cfg =
+      pipeline::load_config(dir / "c.yaml", {{"planner.time_limit", "7"}, {"planner.first_only", "true"}}, true);
   EXPECT_DOUBLE_EQ(cfg.config.planner.time_limit_s, 7);
   EXPECT_EQ(cfg.config.planner.seed, 3);
   EXPECT_TRUE(cfg.config.planner.first_only);
-  const std::string msg = load_error(dir, "workspace: w\ninput:\n  phantom: {seed: 1}\n", {{"planner.time_limit", "-1"}});
+  const std::string msg =
+      load_error(dir, "workspace: w\ninput:\n  phantom: {seed: 1}\n", {{"planner.time_limit", "-1"}});
   EXPECT_NE(msg.find("--time-limit"), std::string::npos) << msg;
   EXPECT_NE(msg.find("[0.001, 86400]"), std::string::npos) << msg;
 }

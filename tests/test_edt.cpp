@@ -1,8 +1,8 @@
 // The exact EDT against brute force and against scipy.ndimage.distance_transform_edt.
-#include <gtest/gtest.h>
-
 #include <cmath>
 #include <random>
+
+#include <gtest/gtest.h>
 
 #include "core/edt.hpp"
 #include "core/io.hpp"

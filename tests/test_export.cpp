@@ -1,22 +1,22 @@
 // Export: closed manifold surfaces near the mask's boundary, tubes of the stages' diameters,
 // files that reload, markups Slicer reads.
-#include <gtest/gtest.h>
-
+#include <cstring>
 #include <random>
 
+#include <gtest/gtest.h>
+
 #include "core/edt.hpp"
+#include "core/error.hpp"
 #include "core/filters.hpp"
-#include "core/parallel.hpp"
-#include "export/surface.hpp"
 #include "core/io.hpp"
 #include "core/json.hpp"
+#include "core/parallel.hpp"
 #include "export/scene.hpp"
+#include "export/surface.hpp"
 #include "export/write.hpp"
 #include "planner/plan.hpp"
 #include "segmentation/qc.hpp"
 #include "tests/helpers.hpp"
-#include <cstring>
-#include "core/error.hpp"
 
 using namespace lungplan;
 using namespace lungplan::exporter;
@@ -59,7 +59,9 @@ TEST(Surface, RandomBlobsAreClosedAndOnTheBoundary) {
     EXPECT_TRUE(s.closed_manifold()) << "seed " << seed;
     // Outward: the volume of the enclosed mesh is positive and near the mask's.
     double vol = 0;
-    for (const auto& t : s.triangles) vol += s.vertices[std::size_t(t[0])].dot(s.vertices[std::size_t(t[1])].cross(s.vertices[std::size_t(t[2])])) / 6.0;
+    for (const auto& t : s.triangles)
+      vol +=
+          s.vertices[std::size_t(t[0])].dot(s.vertices[std::size_t(t[1])].cross(s.vertices[std::size_t(t[2])])) / 6.0;
     EXPECT_GT(vol, 0.0);
   }
 }
@@ -73,7 +75,8 @@ TEST(Surface, SkippingUniformRunsChangesNothing) {
     g.size = {41, 20, 18};
     const Mask base = blobs(g, seed + 10);
     Mask labelled(g, 0);
-    for (std::size_t n = 0; n < base.data.size(); ++n) labelled.data[n] = base.data[n] ? std::uint8_t(1 + (n % 7 < 3)) : 0;
+    for (std::size_t n = 0; n < base.data.size(); ++n)
+      labelled.data[n] = base.data[n] ? std::uint8_t(1 + (n % 7 < 3)) : 0;
     for (int label : {0, 2}) {
       const Mask& src = label == 0 ? base : labelled;
       const Mesh ref = extract_surface(src, label);
@@ -115,8 +118,10 @@ double worst_boundary_distance(const Mesh& m, const Mask& mask) {
       for (std::int64_t j = std::int64_t(std::floor(c.y())) - 3; j <= std::int64_t(std::floor(c.y())) + 4; ++j)
         for (std::int64_t i = std::int64_t(std::floor(c.x())) - 3; i <= std::int64_t(std::floor(c.x())) + 4; ++i) {
           const double d = (g.to_world(i, j, k) - v).norm();
-          if (g.contains(i, j, k) && mask(i, j, k)) d_in = std::min(d_in, d);
-          else d_out = std::min(d_out, d);
+          if (g.contains(i, j, k) && mask(i, j, k))
+            d_in = std::min(d_in, d);
+          else
+            d_out = std::min(d_out, d);
         }
     worst = std::max(worst, std::max(d_in, d_out) - half);
   }
@@ -183,18 +188,21 @@ TEST(Export, ReviewCaptionSaysWhatTheReviewerChecks) {
   for (int i = 20; i <= 50; ++i) plan.needle.push_back({Vec3(0, 0, i), Vec3::UnitZ()});
   // Without the verifier's measures: the lengths from the poses.
   EXPECT_EQ(review_caption(plan), "t7: tube 20.0 mm, needle 30.0 mm, cost 0.31");
-  plan.details["verification"] = {{"tube_length_mm", 20.04}, {"needle_length_mm", 30.0}, {"piercing_angle_deg", 21.6},
-                                  {"needle_clearance_mm", 1.26}, {"tube_fissure_crossings", 1}, {"tube_outside_lung_mm", 3.2}};
-  EXPECT_EQ(review_caption(plan),
-            "t7: tube 20.0 mm, needle 30.0 mm, piercing 22 deg, needle clearance 1.3 mm, cost 0.31, tube crosses 1 fissure, "
-            "tube 3 mm outside the lung");
+  plan.details["verification"] = {{"tube_length_mm", 20.04},     {"needle_length_mm", 30.0},
+                                  {"piercing_angle_deg", 21.6},  {"needle_clearance_mm", 1.26},
+                                  {"tube_fissure_crossings", 1}, {"tube_outside_lung_mm", 3.2}};
+  EXPECT_EQ(
+      review_caption(plan),
+      "t7: tube 20.0 mm, needle 30.0 mm, piercing 22 deg, needle clearance 1.3 mm, cost 0.31, tube crosses 1 fissure, "
+      "tube 3 mm outside the lung");
   // With the tube rule's measures (plans since planner.tube_region): always shown, with the rule.
   plan.details["verification"]["tube_outside_region_mm"] = 0.0;
   plan.details["verification"]["tube_region_rule"] = "lobe";
   plan.details["verification"]["tube_fissure_crossings"] = 0;
-  EXPECT_EQ(review_caption(plan),
-            "t7: tube 20.0 mm, needle 30.0 mm, piercing 22 deg, needle clearance 1.3 mm, cost 0.31, tube outside the lobe "
-            "0.0 mm beyond the airway wall (rule lobe)");
+  EXPECT_EQ(
+      review_caption(plan),
+      "t7: tube 20.0 mm, needle 30.0 mm, piercing 22 deg, needle clearance 1.3 mm, cost 0.31, tube outside the lobe "
+      "0.0 mm beyond the airway wall (rule lobe)");
 }
 
 TEST(Export, LongTitlesWrapAfterCommas) {
@@ -212,8 +220,8 @@ TEST(Export, FilesReloadAndSayLps) {
   g.size = {30, 26, 22};
   const Mesh s = surface(blobs(g, 3), 0, SurfaceOptions{});
   const Mesh sp = sphere("target", Vec3(1, 2, 3), 2.5, {1, 0, 0});
-  for (const auto& [f, ext] : std::vector<std::pair<Format, std::string>>{{Format::obj, ".obj"}, {Format::stl, ".stl"},
-                                                                        {Format::ply, ".ply"}, {Format::glb, ".glb"}}) {
+  for (const auto& [f, ext] : std::vector<std::pair<Format, std::string>>{
+           {Format::obj, ".obj"}, {Format::stl, ".stl"}, {Format::ply, ".ply"}, {Format::glb, ".glb"}}) {
     const auto path = dir / ("m" + ext);
     write_meshes(path, {&s, &sp}, f);
     const Reloaded r = reload(path);
@@ -235,7 +243,8 @@ TEST(Export, FilesReloadAndSayLps) {
   std::memcpy(&len, glb.data() + 12, 4);
   const json j = json::parse(glb.substr(20, len));
   EXPECT_EQ(j["asset"]["version"], "2.0");
-  for (const char* k : {"meshes", "accessors", "bufferViews", "buffers", "nodes", "scenes"}) EXPECT_TRUE(j.contains(k)) << k;
+  for (const char* k : {"meshes", "accessors", "bufferViews", "buffers", "nodes", "scenes"})
+    EXPECT_TRUE(j.contains(k)) << k;
   EXPECT_THROW(write_meshes(dir / "e.obj", {new Mesh()}, Format::obj), Error);
 }
 
@@ -271,8 +280,12 @@ TEST(Export, BadPlansAreClearErrors) {
     EXPECT_EQ(e.code(), ExitCode::input);
     EXPECT_NE(std::string(e.what()).find("lungplan.plan/1"), std::string::npos);
   }
-  const json empty = {{"format", "lungplan.plan/1"}, {"coordinate_system", "LPS"}, {"target", {0, 0, 0}},
-                      {"status", "found"}, {"stages", {{"bronchoscope", json::array()}, {"tube", json::array()}, {"needle", json::array()}}}};
+  const json empty = {
+      {"format", "lungplan.plan/1"},
+      {"coordinate_system", "LPS"},
+      {"target", {0, 0, 0}},
+      {"status", "found"},
+      {"stages", {{"bronchoscope", json::array()}, {"tube", json::array()}, {"needle", json::array()}}}};
   try {
     planner::Plan::from_json(empty, "empty.json");
     FAIL();

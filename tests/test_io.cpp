@@ -1,9 +1,9 @@
 // Volume I/O: round trips keep geometry, bad files are input errors, masks resample by world position.
-#include <gtest/gtest.h>
-
-#include <Eigen/Geometry>
 #include <fstream>
 #include <random>
+
+#include <Eigen/Geometry>
+#include <gtest/gtest.h>
 
 #include "core/error.hpp"
 #include "core/io.hpp"
@@ -142,8 +142,8 @@ TEST(Io, CropOnAnotherGridIsResampledThroughWorldCoordinates) {
   crop.direction = Mat3::Identity();
   crop.origin = ref.to_world(Vec3(5 + 9, 7 + 7, 3));  // its index 0 is the crop's far corner in x and y
   Mask m(crop, 0);
-  m(0, 0, 0) = 1;                    // world = ref index (14, 14, 3)
-  m(9, 7, 5) = 2;                    // world = ref index (5, 7, 8)
+  m(0, 0, 0) = 1;  // world = ref index (14, 14, 3)
+  m(9, 7, 5) = 2;  // world = ref index (5, 7, 8)
   io::write(dir / "crop.nii.gz", m);
   const Mask on_ref = io::read_mask_on_grid(dir / "crop.nii.gz", ref);
   EXPECT_TRUE(on_ref.grid.same_as(ref));
@@ -185,7 +185,7 @@ TEST(IoData, RicordDicomSeriesReadsAsHounsfieldUnits) {
   const auto [lo, hi] = std::minmax_element(ct.data.begin(), ct.data.end());
   EXPECT_LE(*lo, -1000);
   EXPECT_GE(*lo, -3100);
-  EXPECT_GE(*hi, 500);   // bone
+  EXPECT_GE(*hi, 500);  // bone
   EXPECT_LE(*hi, 4000);
   // Outside air in the corner voxel.
   EXPECT_LT(ct(2, 2, 127), -900);

@@ -1,8 +1,8 @@
 // Connected components against a brute-force flood fill; holes; dilation by the EDT.
-#include <gtest/gtest.h>
-
 #include <random>
 #include <set>
+
+#include <gtest/gtest.h>
 
 #include "core/morphology.hpp"
 
@@ -23,7 +23,8 @@ std::vector<std::uint64_t> brute_sizes(const Mask& m, Connectivity c) {
   std::vector<std::uint64_t> sizes;
   for (std::size_t n = 0; n < m.data.size(); ++n) {
     if (!m.data[n] || seen[n]) continue;
-    const Mask region = flood_fill(m.grid, {n}, [&](std::size_t q) { return m.data[q] != 0; }, c);
+    const Mask region = flood_fill(
+        m.grid, {n}, [&](std::size_t q) { return m.data[q] != 0; }, c);
     std::uint64_t s = 0;
     for (std::size_t q = 0; q < region.data.size(); ++q)
       if (region.data[q]) seen[q] = 1, ++s;
@@ -54,7 +55,7 @@ TEST(Morphology, KeepLargestAndFillHoles) {
   for (std::int64_t k = 1; k < 8; ++k)
     for (std::int64_t j = 1; j < 8; ++j)
       for (std::int64_t i = 1; i < 8; ++i) m(i, j, k) = 1;
-  m(4, 4, 4) = 0;   // a cavity
+  m(4, 4, 4) = 0;     // a cavity
   m(10, 10, 10) = 1;  // a speck
   EXPECT_EQ(keep_largest_component(m), 7u * 7u * 7u - 1u);
   EXPECT_EQ(m(10, 10, 10), 0);

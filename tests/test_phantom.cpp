@@ -1,14 +1,14 @@
 // The phantom: determinism, realistic HU per tissue, and a truth tree with the promised shape.
-#include <gtest/gtest.h>
-
 #include <algorithm>
 #include <cmath>
 #include <map>
 
+#include <gtest/gtest.h>
+
 #include "core/morphology.hpp"
 #include "core/parallel.hpp"
-#include "phantom/geometry.hpp"
 #include "phantom/eval.hpp"
+#include "phantom/geometry.hpp"
 #include "phantom/phantom.hpp"
 
 using namespace lungplan;
@@ -79,10 +79,10 @@ TEST(Phantom, TissueHounsfieldUnitsAreRealistic) {
   EXPECT_LT(median(hu_of(r, {kAir}, 6)), -980);
   EXPECT_NEAR(median(hu_of(r, {kFat}, 4)), -100, 20);
   EXPECT_NEAR(median(hu_of(r, {kSoftTissue}, 4)), 40, 20);
-  EXPECT_NEAR(median(hu_of(r, {kParenchymaRUL, kParenchymaRUL + 1, kParenchymaRUL + 2, kParenchymaRUL + 3,
-                                kParenchymaRUL + 4},
-                             4)),
-              -850, 25);
+  EXPECT_NEAR(
+      median(hu_of(r, {kParenchymaRUL, kParenchymaRUL + 1, kParenchymaRUL + 2, kParenchymaRUL + 3, kParenchymaRUL + 4},
+                   4)),
+      -850, 25);
   EXPECT_NEAR(median(hu_of(r, {kHeartVessels}, 4)), 40, 20);
   const auto bone = hu_of(r, {kBone}, 1.5);
   ASSERT_FALSE(bone.empty());

@@ -1,6 +1,4 @@
 // The driver: freshness, reruns of exactly what changed, interrupted stages, bad input.
-#include <gtest/gtest.h>
-
 #include <signal.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -8,6 +6,8 @@
 #include <chrono>
 #include <map>
 #include <thread>
+
+#include <gtest/gtest.h>
 
 #include "core/json.hpp"
 #include "planner/plan.hpp"
@@ -141,7 +141,10 @@ namespace {
 
 std::string small_run(const TempDir& dir, const std::string& extra = "") {
   const auto path = dir / "small.yaml";
-  test::write_text(path, "workspace: ws\ninput:\n  phantom: {seed: 3, preset: small}\nplanner:\n  time_limit: 1\n  first_only: true\n" + extra);
+  test::write_text(
+      path,
+      "workspace: ws\ninput:\n  phantom: {seed: 3, preset: small}\nplanner:\n  time_limit: 1\n  first_only: true\n" +
+          extra);
   return path.string();
 }
 
@@ -152,7 +155,8 @@ TEST(Pipeline, EveryStageOnTheSmallPhantomAndOnlyWhatChangedReruns) {
   const std::string cfg = small_run(dir);
   const auto first = test::run_tool("lungplan", "run " + cfg);
   ASSERT_EQ(first.exit_code, 0) << first.err;
-  EXPECT_EQ(ran_stages(first.err), (std::vector<std::string>{"phantom", "segmentation", "skeleton", "reach", "plan", "export"}))
+  EXPECT_EQ(ran_stages(first.err),
+            (std::vector<std::string>{"phantom", "segmentation", "skeleton", "reach", "plan", "export"}))
       << first.err;
   const auto verify = test::run_tool("lungplan-verify", "--workspace " + (dir / "ws").string());
   EXPECT_EQ(verify.exit_code, 0) << verify.out;
@@ -168,7 +172,8 @@ TEST(Pipeline, EveryStageOnTheSmallPhantomAndOnlyWhatChangedReruns) {
     ++found;
     const json& m = plan["details"]["verification"];
     EXPECT_EQ(m["tube_outside_region_mm"].get<double>(), 0.0) << e.path();
-    EXPECT_LE(m["tube_outside_lung_mm"].get<double>(), plan["constraints"]["airway_wall_mm"].get<double>() + 0.5) << e.path();
+    EXPECT_LE(m["tube_outside_lung_mm"].get<double>(), plan["constraints"]["airway_wall_mm"].get<double>() + 0.5)
+        << e.path();
     EXPECT_EQ(m["tube_fissure_crossings"].get<int>(), 0) << e.path();
   }
   EXPECT_GT(found, 0);
@@ -205,7 +210,8 @@ TEST(PlanCli, BadTargetsAreExitThreeAndNoPlanIsExitFour) {
   // plan in the first millisecond, so the paper's tube along the tangent alone is given that long.
   const auto paper = dir / "paper.yaml";
   test::write_text(paper, "workspace: " + (dir / "ws").string() + "\nplanner:\n  aim_tubes: false\n");
-  r = test::run_tool("lungplan-plan", "--config " + paper.string() + " --target -55,0,-40 --frame RAS --time-limit 0.001");
+  r = test::run_tool("lungplan-plan",
+                     "--config " + paper.string() + " --target -55,0,-40 --frame RAS --time-limit 0.001");
   EXPECT_EQ(r.exit_code, 4) << r.err;
   const json plan = read_json_file(dir / "ws/plans/point1.json");
   EXPECT_EQ(plan["status"], "not_found");
@@ -259,18 +265,19 @@ TEST(PlanSweep, FindsVerifiedPlansAndExplainsWhatItCannotReach) {
     // The first five needles of each part of the sweep are verified and the rest passed over, until
     // the search over pieces (its last part) gives one or the sweep ends.
     const auto run = [&] {
-      return planner::sweep_tubes(env, region, planner::CostKind::risk, t.lps, 3.0,
-                                  [&](const planner::SweepCandidate& c) {
-                                    if (++passed[std::size_t(c.part)] > 5) return false;
-                                    ++candidates;
-                                    const auto plan = planner::assemble(env, t.id, t.lps, c.needle, c.tube);
-                                    const auto verdict = planner::verify_in_env(env, plan);
-                                    valid += verdict.ok;
-                                    if (!verdict.ok) ADD_FAILURE() << t.id << " (part " << c.part << "): " << verdict.violations.front();
-                                    if (verdict.ok) ++parts_verified[std::size_t(c.part)];
-                                    return c.part == 3;
-                                  },
-                                  [] { return false; });
+      return planner::sweep_tubes(
+          env, region, planner::CostKind::risk, t.lps, 3.0,
+          [&](const planner::SweepCandidate& c) {
+            if (++passed[std::size_t(c.part)] > 5) return false;
+            ++candidates;
+            const auto plan = planner::assemble(env, t.id, t.lps, c.needle, c.tube);
+            const auto verdict = planner::verify_in_env(env, plan);
+            valid += verdict.ok;
+            if (!verdict.ok) ADD_FAILURE() << t.id << " (part " << c.part << "): " << verdict.violations.front();
+            if (verdict.ok) ++parts_verified[std::size_t(c.part)];
+            return c.part == 3;
+          },
+          [] { return false; });
     };
     const auto res = run();
     EXPECT_LE(res.within_reach, res.tube_ends);
@@ -304,14 +311,16 @@ TEST(PlanSweep, FindsVerifiedPlansAndExplainsWhatItCannotReach) {
   int explained = 0;
   for (const auto& t : targets) {
     if (!env2.target_problem(t.lps, 0).empty()) continue;
-    const auto res = planner::sweep_tubes(env2, env2.region_at(t.lps), planner::CostKind::risk, t.lps, 3.0,
-                                          [](const planner::SweepCandidate&) { return true; }, [] { return false; });
+    const auto res = planner::sweep_tubes(
+        env2, env2.region_at(t.lps), planner::CostKind::risk, t.lps, 3.0,
+        [](const planner::SweepCandidate&) { return true; }, [] { return false; });
     EXPECT_TRUE(res.complete);
     if (res.tips == 0) {
       EXPECT_NE(res.explain(env2).find("no cylinder of B"), std::string::npos) << res.explain(env2);
     } else if (res.tube_ends > 0 && res.within_reach == 0) {
       ++explained;
-      EXPECT_NE(res.explain(env2).find("within the needle's reach even with no obstacles"), std::string::npos) << res.explain(env2);
+      EXPECT_NE(res.explain(env2).find("within the needle's reach even with no obstacles"), std::string::npos)
+          << res.explain(env2);
     } else if (res.within_reach > 0 && res.within_reach == res.two_arcs_only) {
       // A tube passing close by, with the target inside the needle's turning circle.
       ++explained;
@@ -332,9 +341,11 @@ TEST(PlanData, MedMpdNodulesArePlannedAndVerified) {
     TempDir dir("nodules");
     const auto cfg = dir / "run.yaml";
     std::string masks;
-    for (const auto& [key, file] : std::map<std::string, std::string>{{"airways", "bronchialTree"}, {"vessels", "vessels"},
-                                                                       {"lung", "pleuralBoundary"}, {"fissures", "fissures"},
-                                                                       {"nodules", "nodule"}})
+    for (const auto& [key, file] : std::map<std::string, std::string>{{"airways", "bronchialTree"},
+                                                                      {"vessels", "vessels"},
+                                                                      {"lung", "pleuralBoundary"},
+                                                                      {"fissures", "fissures"},
+                                                                      {"nodules", "nodule"}})
       masks += "    " + key + ": " + (patient / (file + ".nii.gz")).string() + "\n";
     // First under the paper's tube rule (vessels), then under the default (lobe).
     test::write_text(cfg, "workspace: ws\nthreads: 2\ninput:\n  masks:\n" + masks +
@@ -357,8 +368,8 @@ TEST(PlanData, MedMpdNodulesArePlannedAndVerified) {
       EXPECT_NE(test::run_tool("lungplan-verify", "--workspace " + ws + " " + file).exit_code, 0)
           << "a tube across the fissure passes the verifier's default (lobe) rule";
     }
-    const auto again = test::run_tool("lungplan-plan", "--config " + cfg.string() + " --workspace " + ws +
-                                                         " --tube-region lobe --time-limit 3");
+    const auto again = test::run_tool(
+        "lungplan-plan", "--config " + cfg.string() + " --workspace " + ws + " --tube-region lobe --time-limit 3");
     const json strict = read_json_file(dir / "ws/plans/nodule1.json");
     EXPECT_EQ(strict["constraints"]["tube_region"], "lobe");
     EXPECT_TRUE(strict["constraints"]["tube_avoids_fissures"].get<bool>());
@@ -395,7 +406,8 @@ TEST(StageTools, AloneRunsTheStageItselfAndWritesAManifest) {
   TempDir dir("alone");
   ASSERT_EQ(test::run_tool("lungplan", "run " + small_run(dir) + " --until skeleton").exit_code, 0);
   const auto airways = dir / "ws/segmentation/airways.nii.gz";
-  const auto r = test::run_tool("lungplan-skeleton", "--airways " + airways.string() + " --out " + (dir / "alone").string());
+  const auto r =
+      test::run_tool("lungplan-skeleton", "--airways " + airways.string() + " --out " + (dir / "alone").string());
   ASSERT_EQ(r.exit_code, 0) << r.err;
   for (const char* f : {"skeleton.nii.gz", "airway_tree.json"})
     EXPECT_EQ(test::read_text(dir / "alone" / f), test::read_text(dir / "ws/skeleton" / f)) << f;

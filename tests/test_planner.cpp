@@ -1,7 +1,7 @@
 // Planner: kinematics, plan files, the verifier against broken plans, and planning on real data.
-#include <gtest/gtest.h>
-
 #include <random>
+
+#include <gtest/gtest.h>
 
 #include "core/error.hpp"
 #include "planner/kinematics.hpp"
@@ -180,7 +180,9 @@ struct World {
   void rebuild_obstacles() {
     obstacles = Mask(lungs.grid, segmentation::kFree);
     for (std::size_t n = 0; n < obstacles.data.size(); ++n)
-      obstacles.data[n] = airways.data[n] ? segmentation::kObstacleAirway : vessels.data[n] ? segmentation::kObstacleVessel : segmentation::kFree;
+      obstacles.data[n] = airways.data[n]   ? segmentation::kObstacleAirway
+                          : vessels.data[n] ? segmentation::kObstacleVessel
+                                            : segmentation::kFree;
   }
   Verdict check(const Plan& p, TubeRegion rule = TubeRegion::lobe) const {
     return verify(p, {&lungs, &airways, &vessels, &obstacles, &reach, robot, rule});
@@ -194,7 +196,8 @@ struct World {
     plan.needle.clear();
     for (double s = 0; s <= length + 1e-9; s += 0.5) plan.tube.push_back({tip0 + s * d, d});
     Arc arc;
-    arc.start = plan.tube.back().p, arc.dir = d, arc.normal = Vec3(std::cos(a), 0, std::sin(a)), arc.radius = 200, arc.length = 40;
+    arc.start = plan.tube.back().p, arc.dir = d, arc.normal = Vec3(std::cos(a), 0, std::sin(a)), arc.radius = 200,
+    arc.length = 40;
     for (double s = 0; s <= 40 + 1e-9; s += 0.25) plan.needle.push_back({arc.point(s), arc.tangent(s)});
     plan.target = plan.needle.back().p;
   }
@@ -359,7 +362,8 @@ TEST(Verify, TubeThroughTheHilumIsRejectedUnderTheLobeRule) {
   EXPECT_EQ(vessels.measures["tube_region_rule"], "vessels");
   const Verdict lobe = w.check(w.plan);
   EXPECT_FALSE(lobe.ok);
-  EXPECT_TRUE(mentions(lobe, "the tube runs outside the lung")) << (lobe.violations.empty() ? "" : lobe.violations.front());
+  EXPECT_TRUE(mentions(lobe, "the tube runs outside the lung"))
+      << (lobe.violations.empty() ? "" : lobe.violations.front());
   EXPECT_EQ(lobe.measures["tube_region_rule"], "lobe");
   // A plan made under lobe is held to it even by a verifier told vessels.
   Plan strict = w.plan;

@@ -31,7 +31,8 @@ TEST(Segmentation, FullPhantomMeetsTheTargets) {
   const auto r = segmentation::segment_ct(truth.ct, segmentation::Settings{}, {});
   EXPECT_GE(phantom::dice(r.lungs, truth.lobes), 0.97);
   EXPECT_GE(phantom::dice(r.vessels, labels_of(truth.labels, phantom::kLargeVessel)), 0.85);
-  const auto a = phantom::score_airways(r.airways, phantom::airway_truth_tree(anatomy), labels_of(truth.labels, phantom::kAirwayLumen));
+  const auto a = phantom::score_airways(r.airways, phantom::airway_truth_tree(anatomy),
+                                        labels_of(truth.labels, phantom::kAirwayLumen));
   EXPECT_GE(a.td, 0.95);
   EXPECT_GE(a.bd, 0.90);
   EXPECT_GE(a.precision, 0.95);
@@ -62,7 +63,8 @@ TEST(SegmentationCli, MaskGivenAsCtIsExitThreeWithQcImage) {
   Mask m(g, 0);
   for (std::size_t n = 0; n < m.data.size(); n += 3) m.data[n] = 1;
   io::write(dir / "mask.nii.gz", m);
-  const auto r = test::run_tool("lungplan-segment", "--ct " + (dir / "mask.nii.gz").string() + " --out " + (dir / "out").string());
+  const auto r =
+      test::run_tool("lungplan-segment", "--ct " + (dir / "mask.nii.gz").string() + " --out " + (dir / "out").string());
   EXPECT_EQ(r.exit_code, 3) << r.err;
   EXPECT_NE(r.err.find("not a CT"), std::string::npos) << r.err;
   EXPECT_NE(r.err.find("mask"), std::string::npos) << r.err;
@@ -76,8 +78,8 @@ TEST(SegmentationCli, SeedOutsideTheBodyAndNoTracheaAreExitThree) {
   ps.preset = phantom::Preset::small;
   const auto rendered = phantom::render(phantom::build_anatomy(ps));
   io::write(dir / "ct.nii.gz", rendered.ct);
-  auto r = test::run_tool("lungplan-segment", "--ct " + (dir / "ct.nii.gz").string() + " --seed-point 140,140,0 --out " +
-                                                  (dir / "a").string());
+  auto r = test::run_tool("lungplan-segment", "--ct " + (dir / "ct.nii.gz").string() +
+                                                  " --seed-point 140,140,0 --out " + (dir / "a").string());
   EXPECT_EQ(r.exit_code, 3) << r.err;
   EXPECT_NE(r.err.find("outside the body"), std::string::npos) << r.err;
   EXPECT_TRUE(std::filesystem::exists(dir / "a/qc/seed_slices.png"));
@@ -86,7 +88,8 @@ TEST(SegmentationCli, SeedOutsideTheBodyAndNoTracheaAreExitThree) {
   for (std::size_t n = 0; n < ct.data.size(); ++n)
     if (rendered.labels.data[n] == phantom::kAirwayLumen) ct.data[n] = 40;
   io::write(dir / "no_trachea.nii.gz", ct);
-  r = test::run_tool("lungplan-segment", "--ct " + (dir / "no_trachea.nii.gz").string() + " --out " + (dir / "b").string());
+  r = test::run_tool("lungplan-segment",
+                     "--ct " + (dir / "no_trachea.nii.gz").string() + " --out " + (dir / "b").string());
   EXPECT_EQ(r.exit_code, 3) << r.err;
   EXPECT_NE(r.err.find("no trachea found"), std::string::npos) << r.err;
   EXPECT_NE(r.err.find("top_slices.png"), std::string::npos) << r.err;

@@ -1,9 +1,9 @@
 // Thinning against scikit-image, the default mode's fix, the tree against the phantom's truth,
 // reach (B and P), and bad input.
-#include <gtest/gtest.h>
-
 #include <cstdio>
 #include <random>
+
+#include <gtest/gtest.h>
 
 #include "core/filters.hpp"
 #include "core/io.hpp"
@@ -149,15 +149,18 @@ TEST(Tree, PhantomTruthLumenGivesTheTruthTree) {
   // Generations right for 95 % of the matched branches: without splitting the junctions where
   // thinning joins two close bifurcations this was 94.8 %.
   const double right = double(s.generations_right) / s.generations_checked;
-  std::printf("matched %d of %d, centreline mean %.3f mm, radius error %.3f voxel, generations right %d of %d (%.1f %%)\n",
-              s.matched, s.truth_branches, s.centreline_mean_mm, s.radius_error_voxels, s.generations_right,
-              s.generations_checked, 100 * right);
+  std::printf(
+      "matched %d of %d, centreline mean %.3f mm, radius error %.3f voxel, generations right %d of %d (%.1f %%)\n",
+      s.matched, s.truth_branches, s.centreline_mean_mm, s.radius_error_voxels, s.generations_right,
+      s.generations_checked, 100 * right);
   EXPECT_GE(right, 0.95);
   EXPECT_GT(report.value("junctions_split", 0), 0);
   // Edges are directed away from the root and numbered breadth first.
   for (const auto& e : tree.edges) {
-    if (e.parent < 0) EXPECT_EQ(e.start, tree.root);
-    else EXPECT_EQ(tree.edges[std::size_t(e.parent)].end, e.start);
+    if (e.parent < 0)
+      EXPECT_EQ(e.start, tree.root);
+    else
+      EXPECT_EQ(tree.edges[std::size_t(e.parent)].end, e.start);
   }
   // B: non-empty and inside the lumen.
   const Reach reach = compute_reach(tree, lumen, RobotSettings{}, ReachSettings{});
@@ -199,7 +202,8 @@ TEST(SkeletonCli, EmptyMaskNoTubeAndDisjointBlobs) {
   Grid g;
   g.size = {30, 30, 30};
   io::write(dir / "empty.nii.gz", Mask(g, 0));
-  auto r = test::run_tool("lungplan-skeleton", "--airways " + (dir / "empty.nii.gz").string() + " --out " + (dir / "a").string());
+  auto r = test::run_tool("lungplan-skeleton",
+                          "--airways " + (dir / "empty.nii.gz").string() + " --out " + (dir / "a").string());
   EXPECT_EQ(r.exit_code, 3) << r.err;
   EXPECT_NE(r.err.find("empty"), std::string::npos) << r.err;
   Mask cube(g, 0);
@@ -207,14 +211,16 @@ TEST(SkeletonCli, EmptyMaskNoTubeAndDisjointBlobs) {
     for (std::int64_t j = 10; j < 18; ++j)
       for (std::int64_t i = 10; i < 18; ++i) cube(i, j, k) = 1;
   io::write(dir / "cube.nii.gz", cube);
-  r = test::run_tool("lungplan-skeleton", "--airways " + (dir / "cube.nii.gz").string() + " --out " + (dir / "b").string());
+  r = test::run_tool("lungplan-skeleton",
+                     "--airways " + (dir / "cube.nii.gz").string() + " --out " + (dir / "b").string());
   EXPECT_EQ(r.exit_code, 3) << r.err;
   EXPECT_NE(r.err.find("tube-like"), std::string::npos) << r.err;
   Mask two(g, 0);
   for (std::int64_t k = 2; k < 28; ++k) two(6, 6, k) = two(7, 6, k) = two(20, 20, k) = 1;
   for (std::int64_t k = 2; k < 12; ++k) two(22, 22, k) = 1;
   io::write(dir / "two.nii.gz", two);
-  r = test::run_tool("lungplan-skeleton", "--airways " + (dir / "two.nii.gz").string() + " --out " + (dir / "c").string());
+  r = test::run_tool("lungplan-skeleton",
+                     "--airways " + (dir / "two.nii.gz").string() + " --out " + (dir / "c").string());
   EXPECT_EQ(r.exit_code, 0) << r.err;
   const Tree t = Tree::read(dir / "c/airway_tree.json");
   EXPECT_EQ(t.extra["stats"]["components"], 3);

@@ -12,18 +12,21 @@ using namespace lungplan;
 
 int main(int argc, char** argv) {
   return cli::run_main("lungplan-export", [&] {
-    CLI::App app{"lungplan-export: surfaces of the airways, vessels, lungs (lobes) and nodules, tubes along each plan's "
-                 "stages, 3D Slicer markups and review images, from a workspace. Meshes are in LPS millimetres (Slicer "
-                 "loads them aligned with the CT).\nExit codes: 0 success, 2 usage or config error, 3 unusable input "
-                 "(an empty mask, a plan of another format)."};
+    CLI::App app{
+        "lungplan-export: surfaces of the airways, vessels, lungs (lobes) and nodules, tubes along each plan's "
+        "stages, 3D Slicer markups and review images, from a workspace. Meshes are in LPS millimetres (Slicer "
+        "loads them aligned with the CT).\nExit codes: 0 success, 2 usage or config error, 3 unusable input "
+        "(an empty mask, a plan of another format)."};
     cli::configure_app(app);
     std::string config, ct;
     cli::Overrides overrides;
     app.add_option("--config", config, "Run configuration (YAML)")->type_name("CONFIG");
-    app.add_option("--review-ct", ct, "CT to draw the review images on (default: the workspace's own)")->type_name("PATH");
+    app.add_option("--review-ct", ct, "CT to draw the review images on (default: the workspace's own)")
+        ->type_name("PATH");
     cli::add_parameter_flags(app, pipeline::schema(), {"export"}, overrides);
     cli::parse(app, argc, argv);
-    auto cfg = pipeline::load_config(config.empty() ? std::nullopt : std::optional<std::filesystem::path>(config), overrides, false);
+    auto cfg = pipeline::load_config(config.empty() ? std::nullopt : std::optional<std::filesystem::path>(config),
+                                     overrides, false);
     pipeline::StageIo io;
     if (!ct.empty()) io.given[artifacts::ct.rel()] = ct;
     if (cfg.mode == pipeline::InputMode::none) {

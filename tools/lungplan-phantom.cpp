@@ -12,8 +12,9 @@ using namespace lungplan;
 
 int main(int argc, char** argv) {
   return cli::run_main("lungplan-phantom", [&] {
-    CLI::App app{"lungplan-phantom: a synthetic chest CT in HU with its ground truth (labels, lobes, airway and "
-                 "vessel trees, nodule targets).\nExit codes: 0 success, 2 usage error."};
+    CLI::App app{
+        "lungplan-phantom: a synthetic chest CT in HU with its ground truth (labels, lobes, airway and "
+        "vessel trees, nodule targets).\nExit codes: 0 success, 2 usage error."};
     cli::configure_app(app);
     std::string out;
     std::string config;

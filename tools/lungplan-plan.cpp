@@ -11,11 +11,12 @@ using namespace lungplan;
 
 int main(int argc, char** argv) {
   return cli::run_main("lungplan-plan", [&] {
-    CLI::App app{"lungplan-plan: plans the bronchoscope, piercing tube and steerable needle to each target, backward "
-                 "from the target (or forward, the baseline), on a workspace prepared by `lungplan run`.\n"
-                 "Writes WORKSPACE/plans/<id>.json and plans/summary.csv.\n"
-                 "Exit codes: 0 plans found, 2 usage or config error, 3 a target that cannot be planned for (outside "
-                 "the volume or the lungs, in a vessel), 4 no plan found in the time."};
+    CLI::App app{
+        "lungplan-plan: plans the bronchoscope, piercing tube and steerable needle to each target, backward "
+        "from the target (or forward, the baseline), on a workspace prepared by `lungplan run`.\n"
+        "Writes WORKSPACE/plans/<id>.json and plans/summary.csv.\n"
+        "Exit codes: 0 plans found, 2 usage or config error, 3 a target that cannot be planned for (outside "
+        "the volume or the lungs, in a vessel), 4 no plan found in the time."};
     cli::configure_app(app);
     std::string config, target;
     cli::Overrides overrides;
@@ -27,19 +28,21 @@ int main(int argc, char** argv) {
       if (overrides.count("targets.file")) throw_usage("give --target or --targets, not both");
       overrides["targets.points"] = "[[" + target + "]]";
     }
-    auto cfg = pipeline::load_config(config.empty() ? std::nullopt : std::optional<std::filesystem::path>(config), overrides, false);
+    auto cfg = pipeline::load_config(config.empty() ? std::nullopt : std::optional<std::filesystem::path>(config),
+                                     overrides, false);
     const Workspace ws(cfg.config.workspace);
     namespace a = artifacts;
     pipeline::StageIo io;
     if (cfg.mode == pipeline::InputMode::none) {
       // A workspace alone: plan on what is there, whether or not a pipeline run made it.
       if (!std::filesystem::exists(ws(a::reach)))
-        throw_usage("workspace '" + cfg.config.workspace + "' has no " + a::reach.rel() + "; run 'lungplan run' on it first");
+        throw_usage("workspace '" + cfg.config.workspace + "' has no " + a::reach.rel() +
+                    "; run 'lungplan run' on it first");
       cfg.mode = pipeline::InputMode::masks;  // the upstream stages are only read
       io.upstream_unchecked = true;
     }
-    if (!cfg.config.targets.file && cfg.config.targets.points.empty() && !std::filesystem::exists(ws(a::phantom_targets)) &&
-        !std::filesystem::exists(ws(a::segmentation_targets)))
+    if (!cfg.config.targets.file && cfg.config.targets.points.empty() &&
+        !std::filesystem::exists(ws(a::phantom_targets)) && !std::filesystem::exists(ws(a::segmentation_targets)))
       throw_usage("give --target X,Y,Z or --targets FILE.csv");
     const ExitCode code = pipeline::run_stage(cfg, "plan", io);
     const auto m = pipeline::read_manifest(ws.folder(a::plans_dir));

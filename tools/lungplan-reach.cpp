@@ -12,10 +12,11 @@ using namespace lungplan;
 
 int main(int argc, char** argv) {
   return cli::run_main("lungplan-reach", [&] {
-    CLI::App app{"lungplan-reach: fits a cylinder to each airway branch and finds the set B the bronchoscope can "
-                 "reach and the region P the piercing tube can reach from it.\n  Alone:     lungplan-reach --tree "
-                 "airway_tree.json --airways MASK.nii.gz --out DIR\n  Workspace: lungplan-reach --config RUN.yaml\n"
-                 "Exit codes: 0 success, 2 usage or config error, 3 unusable input."};
+    CLI::App app{
+        "lungplan-reach: fits a cylinder to each airway branch and finds the set B the bronchoscope can "
+        "reach and the region P the piercing tube can reach from it.\n  Alone:     lungplan-reach --tree "
+        "airway_tree.json --airways MASK.nii.gz --out DIR\n  Workspace: lungplan-reach --config RUN.yaml\n"
+        "Exit codes: 0 success, 2 usage or config error, 3 unusable input."};
     cli::configure_app(app);
     std::string config, tree_path, airways, out;
     cli::Overrides overrides;

@@ -12,11 +12,12 @@ using namespace lungplan;
 
 int main(int argc, char** argv) {
   return cli::run_main("lungplan-segment", [&] {
-    CLI::App app{"lungplan-segment: lungs (lobes where known), airway lumen, large vessels and a small-vessel risk map "
-                 "from a chest CT, or the same from existing masks.\n"
-                 "With --config or --workspace it runs the workspace's segmentation stage; with --out it writes to a "
-                 "folder of its own.\nExit codes: 0 success, 2 usage or config error, 3 unusable input (not a CT, no "
-                 "trachea, a seed outside the body)."};
+    CLI::App app{
+        "lungplan-segment: lungs (lobes where known), airway lumen, large vessels and a small-vessel risk map "
+        "from a chest CT, or the same from existing masks.\n"
+        "With --config or --workspace it runs the workspace's segmentation stage; with --out it writes to a "
+        "folder of its own.\nExit codes: 0 success, 2 usage or config error, 3 unusable input (not a CT, no "
+        "trachea, a seed outside the body)."};
     cli::configure_app(app);
     std::string config, out;
     cli::Overrides overrides;

@@ -1,8 +1,8 @@
 // lungplan-skeleton: airway mask -> 3D thinning -> skeleton volume and directed airway tree.
 #include <iostream>
 
-#include "core/cli.hpp"
 #include "core/artifacts.hpp"
+#include "core/cli.hpp"
 #include "pipeline/config.hpp"
 #include "pipeline/driver.hpp"
 
@@ -10,11 +10,13 @@ using namespace lungplan;
 
 int main(int argc, char** argv) {
   return cli::run_main("lungplan-skeleton", [&] {
-    CLI::App app{"lungplan-skeleton: thins an airway mask to its medial axis and parses it into a directed tree "
-                 "rooted in the trachea.\n  Alone:     lungplan-skeleton --airways MASK.nii.gz --out DIR  (writes "
-                 "DIR/skeleton.nii.gz, DIR/airway_tree.json and DIR/manifest.json)\n  Workspace: lungplan-skeleton --config RUN.yaml "
-                 "(or --workspace DIR)\nExit codes: 0 success, 2 usage or config error, 3 unusable input (an empty "
-                 "mask, no tube-like part)."};
+    CLI::App app{
+        "lungplan-skeleton: thins an airway mask to its medial axis and parses it into a directed tree "
+        "rooted in the trachea.\n  Alone:     lungplan-skeleton --airways MASK.nii.gz --out DIR  (writes "
+        "DIR/skeleton.nii.gz, DIR/airway_tree.json and DIR/manifest.json)\n  Workspace: lungplan-skeleton --config "
+        "RUN.yaml "
+        "(or --workspace DIR)\nExit codes: 0 success, 2 usage or config error, 3 unusable input (an empty "
+        "mask, no tube-like part)."};
     cli::configure_app(app);
     std::string config, airways, out;
     cli::Overrides overrides;

@@ -4,27 +4,30 @@
 #include "core/artifacts.hpp"
 #include "core/cli.hpp"
 #include "core/io.hpp"
-#include "planner/plan.hpp"
-#include "planner/verify.hpp"
 #include "pipeline/config.hpp"
 #include "pipeline/workspace.hpp"
+#include "planner/plan.hpp"
+#include "planner/verify.hpp"
 
 using namespace lungplan;
 
 int main(int argc, char** argv) {
   return cli::run_main("lungplan-verify", [&] {
-    CLI::App app{"lungplan-verify: re-checks plans with its own 0.1 mm sampling against the masks (curvature, "
-                 "lengths, piercing angle, tangency at the joints, needle clearance, tube free of vessels and leaving "
-                 "the airway once, under the lobe rule inside the target's lobe, bronchoscope inside B), against the "
-                 "workspace's robot, whatever the plan file states; every file is checked, whatever its status.\n"
-                 "Exit codes: 0 every plan valid, 2 usage error, 3 a plan file that violates a constraint, is not a "
-                 "plan, or unreadable input."};
+    CLI::App app{
+        "lungplan-verify: re-checks plans with its own 0.1 mm sampling against the masks (curvature, "
+        "lengths, piercing angle, tangency at the joints, needle clearance, tube free of vessels and leaving "
+        "the airway once, under the lobe rule inside the target's lobe, bronchoscope inside B), against the "
+        "workspace's robot, whatever the plan file states; every file is checked, whatever its status.\n"
+        "Exit codes: 0 every plan valid, 2 usage error, 3 a plan file that violates a constraint, is not a "
+        "plan, or unreadable input."};
     cli::configure_app(app);
     std::string workspace;
     std::vector<std::string> plans;
     bool quiet = false;
     cli::Overrides overrides;
-    app.add_option("--workspace", workspace, "Workspace holding segmentation/ and reach/")->required()->type_name("DIR");
+    app.add_option("--workspace", workspace, "Workspace holding segmentation/ and reach/")
+        ->required()
+        ->type_name("DIR");
     app.add_option("plans", plans, "Plan files (default: every plan in WORKSPACE/plans)")->type_name("PLAN.json");
     app.add_flag("-q,--quiet", quiet, "Only the summary");
     // The tube rule every plan must meet, whatever the plan says of itself (the stricter of the
@@ -77,13 +80,14 @@ int main(int argc, char** argv) {
         for (const auto& [key, value] : robot_json.items()) {
           const json claimed = j.contains("robot") && j["robot"].is_object() ? j["robot"].value(key, json()) : json();
           if (!claimed.is_number() || std::abs(claimed.get<double>() - value.get<double>()) > 1e-9)
-            violations.push_back("the plan states robot." + key + " = " + (claimed.is_null() ? "nothing" : claimed.dump()) +
-                                 ", but the workspace's robot has " + value.dump());
+            violations.push_back("the plan states robot." + key + " = " +
+                                 (claimed.is_null() ? "nothing" : claimed.dump()) + ", but the workspace's robot has " +
+                                 value.dump());
         }
         const std::string status = j.value("status", "");
         if (status == "found") {
-          v = planner::verify(plan, {&lungs, &airways, &vessels, &obstacles, &reach, robot, cfg.config.planner.tube_region,
-                                     cfg.config.planner.airway_wall_mm});
+          v = planner::verify(plan, {&lungs, &airways, &vessels, &obstacles, &reach, robot,
+                                     cfg.config.planner.tube_region, cfg.config.planner.airway_wall_mm});
         } else if (status == "not_found" || status == "invalid_target") {
           ++without;
           if (j.contains("stages")) violations.push_back("status '" + status + "' but the file holds stages");

@@ -12,8 +12,9 @@ using namespace lungplan;
 
 int main(int argc, char** argv) {
   return cli::run_main("lungplan", [&] {
-    CLI::App app{"lungplan: scan-to-plan pipeline for a three-stage steerable-needle lung robot.\n"
-                 "Exit codes: 0 success, 2 usage or config error, 3 unusable input data, 4 no plan found."};
+    CLI::App app{
+        "lungplan: scan-to-plan pipeline for a three-stage steerable-needle lung robot.\n"
+        "Exit codes: 0 success, 2 usage or config error, 3 unusable input data, 4 no plan found."};
     cli::configure_app(app);
     app.require_subcommand(1);
     std::string config_path;
@@ -43,8 +44,10 @@ int main(int argc, char** argv) {
 
     if (reference->parsed()) {
       const std::string md = pipeline::schema().markdown_reference("lungplan configuration reference");
-      if (reference_out.empty()) std::cout << md;
-      else fs::write_text_atomic(reference_out, md);
+      if (reference_out.empty())
+        std::cout << md;
+      else
+        fs::write_text_atomic(reference_out, md);
       return 0;
     }
     const auto cfg = pipeline::load_config(std::filesystem::path(config_path), overrides, true);
