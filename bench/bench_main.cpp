@@ -96,7 +96,7 @@ int main(int argc, char** argv) {
     } else if (what == "thinning") {
       for (const auto& [name, mode] : std::map<std::string, skeleton::ThinningMode>{
                {"lee", skeleton::ThinningMode::lee}, {"default", skeleton::ThinningMode::preserve}})
-        emit("thinning_" + name, input, best_of(repeats, [&] { (void)skeleton::thin(mask, mode); }));
+        emit("thinning_" + name, input, best_of(repeats, [&, m = mode] { (void)skeleton::thin(mask, m); }));
     } else if (what == "skeleton") {
       // The whole skeleton and reach stages' work after reading the mask.
       const double s = best_of(repeats, [&] {

@@ -110,7 +110,8 @@ std::vector<std::vector<Arc>> two_arc_needles(const Pose& from, const Vec3& x, d
   planes = std::max(1, planes);
   for (int k = 0; k < planes; ++k) {
     // 0, -a, a, -2a, 2a, ... round the tangent, a = 360 / planes.
-    const double psi = 2.0 * M_PI / planes * ((k + 1) / 2) * (k % 2 ? -1 : 1);
+    const int step = (k + 1) / 2;  // 0, 1, 1, 2, 2, ...
+    const double psi = 2.0 * M_PI / planes * step * (k % 2 ? -1 : 1);
     Arc first;
     first.start = from.p;
     first.dir = from.t;

@@ -139,7 +139,8 @@ void simplify(const std::vector<Vec3>& line, std::size_t i0, std::size_t i1, dou
               std::vector<std::size_t>& keep) {
   double worst = 0;
   std::size_t at = i0;
-  const Vec3 a = line[i0], b = line[i1];
+  const Vec3& a = line[i0];
+  const Vec3& b = line[i1];
   for (std::size_t i = i0 + 1; i < i1; ++i) {
     const Vec3 ab = b - a;
     const double l2 = ab.squaredNorm();

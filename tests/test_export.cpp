@@ -317,7 +317,7 @@ TEST(Export, RendersAreOrientedAsAViewerSeesThePatient) {
     double sx = 0, sy = 0, n = 0;
     for (int y = 0; y < img.rows; ++y)
       for (int x = 0; x < img.cols; ++x) {
-        const cv::Vec3b p = img.at<cv::Vec3b>(y, x);
+        const cv::Vec3b& p = img.at<cv::Vec3b>(y, x);
         bool match = true;
         for (int c = 0; c < 3; ++c) match = match && ((bgr_hint[c] > 0) == (p[c] > 60));
         if (match) sx += x, sy += y, n += 1;
