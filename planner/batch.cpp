@@ -51,8 +51,8 @@ BatchResult plan_targets(const Environment& env, const std::vector<Target>& targ
         << (plan.found ? plan.cost : 0.0) << "," << plan.planning_time_s << "," << status << "," << reason << "\n";
     progress.advance();
   }
-  fs::write_text_atomic(out / "summary.csv", csv.str());
-  r.files.push_back("summary.csv");
+  fs::write_text_atomic(out / artifacts::plan_summary.name, csv.str());
+  r.files.emplace_back(artifacts::plan_summary.name);
   return r;
 }
 
