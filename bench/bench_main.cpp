@@ -61,7 +61,7 @@ int main(int argc, char** argv) {
     app.add_option("--repeats", repeats, "Best of this many runs");
     app.add_option("--threads", n_threads, "Threads (0 = all)");
     cli::parse(app, argc, argv);
-    Progress::set_quiet(true);
+    const ProgressScope quiet("bench", true);
     const ThreadLimit limit(n_threads);
     if (what == "targets") {
       // Random targets in the lungs, each at least `margin` beyond the collision distance from any

@@ -35,6 +35,7 @@ namespace {
 constexpr std::size_t kSlots = 256, kPathMax = 4096;
 char g_temps[kSlots][kPathMax];
 std::mutex g_temps_mutex;
+// What the process is doing, for the signal handler's message (set by ProgressScope).
 char g_activity[256] = "lungplan";
 
 int register_temp(const stdfs::path& p) {

@@ -13,9 +13,10 @@
 namespace lungplan {
 
 namespace {
-std::string g_stage = "lungplan";
-bool g_quiet = false;
+// The innermost ProgressScope alive (null: none), read by the drawing threads under the mutex.
 std::mutex g_draw_mutex;
+const ProgressScope* g_scope = nullptr;
+const char* const kNoStage = "lungplan";
 bool stderr_is_tty() {
   static const bool tty = ::isatty(STDERR_FILENO) != 0;
   return tty;
@@ -24,12 +25,23 @@ constexpr std::int64_t kShowAfterMs = 1000;
 constexpr std::int64_t kRedrawMs = 200;
 }  // namespace
 
-void Progress::set_stage(std::string stage) {
-  fs::set_activity("stage '" + stage + "'");
-  g_stage = std::move(stage);
+ProgressScope::ProgressScope(std::string stage) : ProgressScope(std::move(stage), std::nullopt) {}
+
+ProgressScope::ProgressScope(std::string stage, bool quiet) : ProgressScope(std::move(stage), std::optional(quiet)) {}
+
+ProgressScope::ProgressScope(std::string stage, std::optional<bool> quiet) : stage_(std::move(stage)) {
+  const std::lock_guard<std::mutex> lock(g_draw_mutex);
+  previous_ = g_scope;
+  quiet_ = quiet ? *quiet : previous_ != nullptr && previous_->quiet_;
+  g_scope = this;
+  fs::set_activity("stage '" + stage_ + "'");
 }
-const std::string& Progress::stage() { return g_stage; }
-void Progress::set_quiet(bool quiet) { g_quiet = quiet; }
+
+ProgressScope::~ProgressScope() {
+  const std::lock_guard<std::mutex> lock(g_draw_mutex);
+  g_scope = previous_;
+  fs::set_activity(previous_ != nullptr ? "stage '" + previous_->stage_ + "'" : std::string(kNoStage));
+}
 
 Progress::Progress(std::string step, std::uint64_t total)
     : step_(std::move(step)), total_(total), start_(std::chrono::steady_clock::now()) {}
@@ -51,7 +63,6 @@ void Progress::set(std::uint64_t done) {
 }
 
 void Progress::maybe_draw(bool final) {
-  if (g_quiet) return;
   const auto ms =
       std::chrono::duration_cast<std::chrono::milliseconds>(std::chrono::steady_clock::now() - start_).count();
   if (ms < kShowAfterMs) return;
@@ -63,8 +74,9 @@ void Progress::maybe_draw(bool final) {
     if (!last_draw_ms_.compare_exchange_strong(last, ms)) return;  // another thread draws
   }
   std::lock_guard<std::mutex> lock(g_draw_mutex);
+  if (g_scope != nullptr && g_scope->quiet()) return;
   std::ostringstream line;
-  line << "[" << g_stage << "] " << step_;
+  line << "[" << (g_scope != nullptr ? g_scope->stage() : std::string(kNoStage)) << "] " << step_;
   if (total_ > 0) {
     const double pct = final ? 100.0 : 100.0 * double(done_.load()) / double(total_);
     line << " " << int(pct < 100 ? pct : 100) << "%";

@@ -5,6 +5,7 @@
 #include <atomic>
 #include <chrono>
 #include <cstdint>
+#include <optional>
 #include <string>
 
 namespace lungplan {
@@ -21,12 +22,6 @@ class Progress {
   void set(std::uint64_t done);
   double elapsed_s() const;
 
-  // The stage name shown in front of each step; set by the stage runner.
-  static void set_stage(std::string stage);
-  static const std::string& stage();
-  // Silences all progress output (tests, --quiet).
-  static void set_quiet(bool quiet);
-
  private:
   void maybe_draw(bool final);
   std::string step_;
@@ -34,6 +29,30 @@ class Progress {
   std::atomic<std::uint64_t> done_{0};
   std::chrono::steady_clock::time_point start_;
   std::atomic<std::int64_t> last_draw_ms_{-1};
+};
+
+// How steps are shown while it lives: the stage name in front of each step, or nothing at all
+// (quiet). The innermost scope alive wins and the one before it comes back when it ends, as with
+// tbb::global_control: a tool holds one for the process (--quiet), the stage runner one per stage.
+// Without any, steps show as "[lungplan]". Create and end scopes on one thread, around the work;
+// the steps themselves may run on any thread.
+class ProgressScope {
+ public:
+  // A stage's scope, quiet when the scope around it is.
+  explicit ProgressScope(std::string stage);
+  ProgressScope(std::string stage, bool quiet);
+  ~ProgressScope();
+  ProgressScope(const ProgressScope&) = delete;
+  ProgressScope& operator=(const ProgressScope&) = delete;
+
+  const std::string& stage() const { return stage_; }
+  bool quiet() const { return quiet_; }
+
+ private:
+  ProgressScope(std::string stage, std::optional<bool> quiet);  // unset: the enclosing scope's
+  std::string stage_;
+  bool quiet_ = false;
+  const ProgressScope* previous_;
 };
 
 // Wall-clock stopwatch.

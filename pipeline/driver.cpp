@@ -159,7 +159,7 @@ ExitCode execute(const LoadedConfig& cfg, const StageDef& def, const StageKey& k
     }
   }
   StageContext ctx(cfg, def, io);
-  Progress::set_stage(def.name);
+  const ProgressScope progress(def.name);
   reset_peak_memory();
   const Stopwatch clock;
   with_context("running stage '" + def.name + "'", [&] { def.run(ctx); });

@@ -55,7 +55,7 @@ int main(int argc, char** argv) {
       pipeline::status(cfg, std::cout);
       return 0;
     }
-    Progress::set_quiet(quiet);
+    const ProgressScope progress("lungplan", quiet);
     if (!force.empty()) options.force = force;
     if (!until.empty()) options.until = until;
     const auto summary = pipeline::run(cfg, options);
