@@ -3,6 +3,7 @@
 // it lies at ROOT/folder/name, and a stage tool run alone (`--out DIR`) writes the same names into
 // DIR. Renaming or moving an artifact is one line of the table below; no other file spells a
 // workspace-relative path.
+#include <cstdint>
 #include <filesystem>
 #include <string>
 #include <string_view>
@@ -33,6 +34,8 @@ inline constexpr std::string_view reach_dir = "reach";
 inline constexpr std::string_view plans_dir = "plans";
 inline constexpr std::string_view meshes_dir = "meshes";
 inline constexpr std::string_view review_dir = "qc/review";
+// A stage tool run alone (--out DIR) puts its QC folder's files here, inside DIR.
+inline constexpr std::string_view alone_qc_dir = "qc";
 
 // The phantom: a synthetic CT, its nodules as targets, and the truth it was drawn from.
 inline constexpr Artifact ct{phantom_dir, "ct.nii.gz"};
@@ -68,6 +71,18 @@ inline constexpr std::string_view plan_extension = ".json";
 inline constexpr Artifact airways_obj{meshes_dir, "airways.obj"};
 inline constexpr Artifact scene{meshes_dir, "scene.glb"};
 }  // namespace artifacts
+
+// The codes of the obstacles mask (artifacts::obstacles), which segmentation writes and the planner
+// and the verifier read.
+namespace obstacle {
+enum Code : std::uint8_t {
+  free = 0,          // lung parenchyma the needle may cross
+  airway = 1,        // airway lumen and wall
+  vessel = 2,        // large vessel
+  fissure = 3,       // fissure between lobes
+  outside_lung = 4,  // everything outside the lungs
+};
+}  // namespace obstacle
 
 // A workspace folder: where each artifact of each stage lies.
 class Workspace {

@@ -32,7 +32,7 @@ const std::string& StageContext::stage() const { return def_.name; }
 
 stdfs::path StageContext::folder(std::string_view f) const {
   if (!io_.alone_out) return ws_.folder(f);
-  return f == def_.folders.front() ? *io_.alone_out : *io_.alone_out / "qc";
+  return f == def_.folders.front() ? *io_.alone_out : *io_.alone_out / artifacts::alone_qc_dir;
 }
 
 stdfs::path StageContext::output(const std::string& rel) {

@@ -79,8 +79,8 @@ class BackwardSearch final : public Search {
   void run(const ompl::base::PlannerTerminationCondition& ptc) override {
     add_root();
     while (!ptc() && !shared_.stop.load(std::memory_order_relaxed)) {
-      if (s_.iteration_limit > 0 && counters_["iterations"] >= s_.iteration_limit) break;
-      const long iterations = ++counters_["iterations"];
+      if (s_.iteration_limit > 0 && counters_.iterations >= s_.iteration_limit) break;
+      const long iterations = ++counters_.iterations;
       step();
       // The first search (so that one thread stays deterministic) sweeps the tubes once when the
       // trees have found nothing after a while: counted in iterations, not seconds.
@@ -96,11 +96,10 @@ class BackwardSearch final : public Search {
 
   // How far from the target the needle trees got (mm).
   double extent() const { return extent_; }
-  json counters() const override {
-    json j = json::object();
-    for (const auto& [k, v] : counters_) j[k] = v;
-    j["nodes"] = nodes_.size();
-    return j;
+  Counters counters() const override {
+    Counters c = counters_;
+    c.nodes = long(nodes_.size());
+    return c;
   }
 
  private:
@@ -138,28 +137,27 @@ class BackwardSearch final : public Search {
       root.t = random_direction();
     }
     add_node(root);
-    ++counters_["roots"];
+    ++counters_.roots;
     if (aim) straight_to_b(int(nodes_.size()) - 1, *aim);
   }
 
   // The tube sweep (planner/sweep.hpp) as a last resort: the first verified plan it finds is
   // offered; the trees go on growing after it, toward cheaper plans.
   void sweep(const ompl::base::PlannerTerminationCondition& ptc) {
-    ++counters_["sweeps"];
+    ++counters_.sweeps;
     const auto t0 = std::chrono::steady_clock::now();
     SweepResult res = sweep_tubes(
         env_, region_, kind_, req_.target, s_.sweep_angle_deg,
         [&](const SweepCandidate& c) {
-          ++counters_["sweep_candidates"];
+          ++counters_.sweep_candidates;
           // Which part of the sweep made it (1 one piece, 2 two arcs, 3 the search over pieces).
-          ++counters_["sweep_candidates_part" + std::to_string(c.part)];
+          ++counters_.sweep_candidates_part.at(std::size_t(c.part - 1));
           const double now = std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
           shared_.offer(env_, req_, c.needle, c.tube, c.cost, now, counters_);
           return std::isfinite(shared_.cost.load());
         },
         [&] { return ptc() || shared_.stop.load(std::memory_order_relaxed); });
-    counters_["sweep_ms"] =
-        long(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
+    counters_.sweep_ms = long(std::chrono::duration<double, std::milli>(std::chrono::steady_clock::now() - t0).count());
     if (res.complete) sweep_ = std::move(res);
   }
 
@@ -179,7 +177,7 @@ class BackwardSearch final : public Search {
   // Long because one shot is one sequence (pick an aim point, lean the tube, walk it, pick a start,
   // check the arc, keep the miss) over shared scratch; its steps are marked below.
   void shoot() {
-    ++counters_["shots"];
+    ++counters_.shots;
     const auto& robot = env_.robot();
     std::size_t ai;
     Vec3 dir;
@@ -188,7 +186,7 @@ class BackwardSearch final : public Search {
       const long k = long(base.aim) + long(std::floor(uniform() * 7.0)) - 3;
       ai = std::size_t(std::clamp(k, 0L, long(aims_.size()) - 1));
       dir = (base.dir + 0.03 * Vec3(rng_.gaussian01(), rng_.gaussian01(), rng_.gaussian01())).normalized();
-      ++counters_["shots_near_best"];
+      ++counters_.shots_near_best;
     } else {
       ai = shot_aims_[pick(shot_aims_.size())];
       const Vec3 v = req_.target - aims_[ai].x;
@@ -199,7 +197,7 @@ class BackwardSearch final : public Search {
     const double d0 = (req_.target - a.x).norm();
     if (dir.dot(env_.reach().b[std::size_t(a.cylinder)].direction) <
         std::cos(robot.tube_max_angle_deg * M_PI / 180.0)) {
-      ++counters_["shot_angle"];
+      ++counters_.shot_angle;
       return;
     }
     const double step = s_.tube_step_mm, max_len = std::min(robot.tube_max_length_mm, d0 - 1.0);
@@ -214,7 +212,7 @@ class BackwardSearch final : public Search {
       if (arc && arc->length >= 1.0 && arc->length <= robot.needle_max_length_mm) shot_starts_.push_back(*arc);
     }
     if (shot_starts_.empty()) {
-      ++counters_["shot_no_start"];
+      ++counters_.shot_no_start;
       return;
     }
     const Arc fwd = shot_starts_[pick(shot_starts_.size())];
@@ -222,7 +220,7 @@ class BackwardSearch final : public Search {
     // near the obstacle the shot goes round is found sooner.
     const ArcCheck chk = check_arc(env_, region_, kind_, fwd, 0.0, fwd.length);
     if (!chk.free) {
-      ++counters_["shot_collisions"];
+      ++counters_.shot_collisions;
       keep_shot({ai, dir, chk.free_to / fwd.length});
       return;
     }
@@ -231,7 +229,7 @@ class BackwardSearch final : public Search {
     root.p = req_.target;
     root.t = fwd.tangent(fwd.length);
     add_node(root);
-    ++counters_["roots"];
+    ++counters_.roots;
     Node q;
     q.arc = reversed(fwd);
     q.p = fwd.start;
@@ -240,7 +238,7 @@ class BackwardSearch final : public Search {
     q.dist = fwd.length;
     q.cost = chk.cost;
     add_node(q);
-    if (!try_tube(q, int(nodes_.size()) - 1, "shot_")) keep_shot({ai, dir, 1.0});
+    if (!try_tube(q, int(nodes_.size()) - 1, &counters_.shot_tubes)) keep_shot({ai, dir, 1.0});
   }
 
   // The best few shots that missed, for shoot() to lean from.
@@ -297,10 +295,10 @@ class BackwardSearch final : public Search {
     // What stops it must be the airway the tube then pierces: a vessel would stop the tube too.
     const bool at_airway = free_to + step > limit || env_.in_airway_wall(root.p + (free_to + step) * d);
     if (len < 1.0 || total - len > robot.tube_max_length_mm || !at_airway) {
-      ++counters_["aim_straight_blocked"];
+      ++counters_.aim_straight_blocked;
       return;
     }
-    ++counters_["aim_straight"];
+    ++counters_.aim_straight;
     Node q;
     q.arc.start = root.p;
     q.arc.dir = d;
@@ -315,7 +313,7 @@ class BackwardSearch final : public Search {
     q.cost = chk.cost;
     if (q.cost >= shared_.cost.load(std::memory_order_relaxed)) return;
     add_node(q);
-    try_tube(q, int(nodes_.size()) - 1, "aim_");
+    try_tube(q, int(nodes_.size()) - 1, &counters_.aim.tubes);
   }
 
   // Better than the paper: from a new node in P, the aim point of B reached by the shortest turn
@@ -351,9 +349,9 @@ class BackwardSearch final : public Search {
     std::partial_sort(candidates_.begin(), candidates_.begin() + std::ptrdiff_t(tries), candidates_.end(),
                       [](const Arc& x, const Arc& y) { return x.length < y.length; });
     for (std::size_t i = 0; i < tries; ++i) {
-      ++counters_["aims"];
+      ++counters_.aims;
       // A turn of zero: the node's own tube, tried already, points at B.
-      if (candidates_[i].length >= 1e-6 && connect_along(ni, candidates_[i], "aim_")) return;
+      if (candidates_[i].length >= 1e-6 && connect_along(ni, candidates_[i], counters_.aim)) return;
     }
   }
   static constexpr std::size_t kAimTries = 3;
@@ -445,7 +443,7 @@ class BackwardSearch final : public Search {
     Arc arc;
     const int ni = nearest(x, arc);
     if (ni < 0) {
-      ++counters_["unreachable_samples"];
+      ++counters_.unreachable_samples;
       return;
     }
     if (biased && connect_to_b(ni, x)) return;
@@ -460,41 +458,35 @@ class BackwardSearch final : public Search {
     arc.length = len;
     q.arc = arc;
     if (env_.region_at(q.p) != region_) {
-      ++counters_["outside_region"];
+      ++counters_.outside_region;
       return;
     }
     const ArcCheck chk = check_arc(env_, region_, kind_, arc, 0.0, len);  // Alg. 1, line 5
     if (!chk.free) {
-      ++counters_["collisions"];
+      ++counters_.collisions;
       return;
     }
     q.cost = n.cost + chk.cost;
     if (q.cost >= shared_.cost.load(std::memory_order_relaxed)) return;
     if (s_.geometric_constraints && !geometric_ok(q.p, q.t, q.dist)) {
-      ++counters_["rejected_by_constraints"];
+      ++counters_.rejected_by_constraints;
       return;
     }
     add_node(q);  // Alg. 1, line 6
     const int qi = int(nodes_.size()) - 1;
     if (!in_p(env_, q.p)) return;  // Alg. 1, line 7
-    try_tube(q, qi, "");
+    try_tube(q, qi, nullptr);
     if (!aims_.empty()) aim_from(qi);
   }
 
-  // Alg. 1, lines 8-10: a piercing tube back from node qi (q); a plan when it reaches B. A
-  // failure is counted by its kind, and for a tube aimed at B also with the prefix (connect_,
-  // aim_).
-  bool try_tube(const Node& q, int qi, const std::string& prefix) {
-    ++counters_["tube_attempts"];
+  // Alg. 1, lines 8-10: a piercing tube back from node qi (q); a plan when it reaches B. Its
+  // outcome is counted, and for a tube of a shot or at the end of a turn toward B also there.
+  bool try_tube(const Node& q, int qi, TubeCounts* also) {
+    ++counters_.tube_attempts;
     const TubeResult tube = extend_tube(env_, region_, kind_, {q.p, q.t}, s_.tube_step_mm);
-    if (!tube.ok) {
-      std::string key = "tube_" + tube.failure;
-      std::replace(key.begin(), key.end(), ' ', '_');
-      ++counters_[key];
-      if (!prefix.empty()) ++counters_[prefix + key];
-      return false;
-    }
-    if (!prefix.empty()) ++counters_[prefix + "tube_ok"];
+    counters_.tubes.add(tube.failure);
+    if (also != nullptr) also->add(tube.failure);
+    if (!tube.ok) return false;
     record(qi, tube, q.cost + tube.exterior_cost);
     return true;
   }
@@ -509,14 +501,14 @@ class BackwardSearch final : public Search {
     if (n.dist + tts->arc.length > robot.needle_max_length_mm) return false;
     // A turn of zero adds no node (and the target itself cannot start the needle).
     if (tts->arc.length < 1e-6) return false;
-    ++counters_["b_connections"];
-    connect_along(ni, tts->arc, "connect_");
+    ++counters_.b_connections;
+    connect_along(ni, tts->arc, counters_.connect);
     return true;
   }
 
   // The turn `arc` from node ni as a new node, when it is free, and a tube from its end; whether
   // the tube reached B.
-  bool connect_along(int ni, const Arc& arc, const char* prefix) {
+  bool connect_along(int ni, const Arc& arc, ConnectCounts& counts) {
     const Node& n = nodes_[std::size_t(ni)];
     Node q;
     const double len = arc.length;
@@ -526,18 +518,18 @@ class BackwardSearch final : public Search {
     q.dist = n.dist + len;
     q.arc = arc;
     if (env_.region_at(q.p) != region_) {
-      ++counters_[std::string(prefix) + "outside_region"];
+      ++counts.outside_region;
       return false;
     }
     const ArcCheck chk = check_arc(env_, region_, kind_, q.arc, 0.0, len);
     if (!chk.free) {
-      ++counters_[std::string(prefix) + "arc_collisions"];
+      ++counts.arc_collisions;
       return false;
     }
     q.cost = n.cost + chk.cost;
     if (q.cost >= shared_.cost.load(std::memory_order_relaxed)) return false;
     add_node(q);
-    return try_tube(q, int(nodes_.size()) - 1, prefix);
+    return try_tube(q, int(nodes_.size()) - 1, &counts.tubes);
   }
 
   // Alg. 1, line 10: a full plan; keep it when it is the cheapest so far.
@@ -577,7 +569,7 @@ class BackwardSearch final : public Search {
   std::vector<Shot> shot_pool_;                // the best shots that missed
   std::vector<std::optional<Arc>> best_turn_;  // aim_from's scratch: per cylinder
   std::vector<Arc> candidates_;
-  std::map<std::string, long> counters_;
+  Counters counters_;
   bool sweeps_ = false;
   std::optional<SweepResult> sweep_;
   double extent_ = 0;
@@ -604,11 +596,12 @@ class BackwardPlanner final : public Planner {
   }
 
   // The sweep's account when it ran to the end, the trees' otherwise.
-  std::string explain_miss(const json& counters, const BestPlan& best) const override {
+  Miss explain_miss(const Counters& counters, const BestPlan& best) const override {
     const auto& swept = search(0).sweep_result();
     if (!swept) return diagnose_miss(env_, req_.target, counters, extent(), best.last_violation);
-    return swept->explain(env_) +
-           (best.last_violation.empty() ? "" : "; a plan failed verification (" + best.last_violation + ")");
+    return {swept->reason(),
+            swept->explain(env_) +
+                (best.last_violation.empty() ? "" : "; a plan failed verification (" + best.last_violation + ")")};
   }
 
   void add_details(Plan& out, const BestPlan& best) const override {

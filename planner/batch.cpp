@@ -23,32 +23,30 @@ BatchResult plan_targets(const Environment& env, const std::vector<Target>& targ
   for (const auto& t : targets) {
     ++r.targets;
     Plan plan;
-    std::string status;
     try {
       plan = planner::plan(env, {t.id, t.lps, s, threads});
-      status = plan.found ? "found" : "not_found";
     } catch (const Error& e) {
       if (e.code() != ExitCode::input) throw;
       plan.id = t.id;
       plan.target = t.lps;
-      plan.details["reason"] = e.what();
-      status = "invalid_target";
+      plan.status = PlanStatus::invalid_target;
+      plan.miss = {MissReason::invalid_target, e.what()};
       ++r.invalid;
     }
     plan.tube_rule = env.tube_rule();  // what every plan file says it was planned under
-    if (plan.found)
+    const std::string status(to_string(plan.status));
+    if (plan.found())
       ++r.found;
     else
-      r.misses.push_back({{"id", t.id}, {"status", status}, {"reason", plan.details.value("reason", "")}});
-    json j = plan.to_json(env.robot());
-    if (status == "invalid_target") j["status"] = "invalid_target";
+      r.misses.push_back({{"id", t.id}, {"status", status}, {"reason", plan.miss.text}});
     const std::string file = t.id + ".json";
-    write_json_atomic(out / file, j);
+    write_json_atomic(out / file, plan.to_json(env.robot()));
     r.files.push_back(file);
-    std::string reason = plan.details.value("reason", "");
+    std::string reason = plan.miss.text;
     std::replace(reason.begin(), reason.end(), ',', ';');
-    csv << t.id << "," << (plan.found ? 1 : 0) << "," << (plan.found ? plan.time_to_first_plan_s : 0.0) << ","
-        << (plan.found ? plan.cost : 0.0) << "," << plan.planning_time_s << "," << status << "," << reason << "\n";
+    const bool found = plan.found();
+    csv << t.id << "," << (found ? 1 : 0) << "," << (found ? plan.time_to_first_plan_s : 0.0) << ","
+        << (found ? plan.cost : 0.0) << "," << plan.planning_time_s << "," << status << "," << reason << "\n";
     progress.advance();
   }
   fs::write_text_atomic(out / artifacts::plan_summary.name, csv.str());

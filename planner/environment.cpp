@@ -2,11 +2,11 @@
 
 #include <cmath>
 
+#include "core/artifacts.hpp"
 #include "core/edt.hpp"
 #include "core/error.hpp"
 #include "core/filters.hpp"
 #include "core/io.hpp"
-#include "segmentation/segment.hpp"
 
 namespace lungplan::planner {
 
@@ -57,7 +57,7 @@ Environment Environment::load(const Workspace& ws, const RobotSettings& robot, c
   if (tube_rule.fissures_blocked()) {
     Mask blocked(g, 0);
     for (std::size_t n = 0; n < blocked.data.size(); ++n)
-      blocked.data[n] = env.vessels_.data[n] != 0 || env.obstacles_.data[n] == segmentation::kObstacleFissure;
+      blocked.data[n] = env.vessels_.data[n] != 0 || env.obstacles_.data[n] == obstacle::fissure;
     env.tube_field_ = make_field(blocked, box);
   } else {
     env.tube_field_ = make_field(env.vessels_, box);
@@ -81,7 +81,7 @@ const DistanceField& Environment::needle_field(int region) const {
     const Box box = bounding_box(in_region).grown(3, lungs_.grid);
     Mask blocked(lungs_.grid, 0);
     for (std::size_t n = 0; n < blocked.data.size(); ++n)
-      blocked.data[n] = !in_region.data[n] || obstacles_.data[n] != segmentation::kFree;
+      blocked.data[n] = !in_region.data[n] || obstacles_.data[n] != obstacle::free;
     slot = std::make_unique<DistanceField>(make_field(blocked, box));
   }
   return *slot;
@@ -135,10 +135,10 @@ std::string Environment::target_problem(const Vec3& t, double margin) const {
   if (!grid().contains(q[0], q[1], q[2])) return "the target lies outside the volume (" + grid().describe() + ")";
   const int region = region_at(t);
   if (region == 0) return "the target lies outside the lungs";
-  const std::uint8_t o = obstacles_.at_world(t, segmentation::kOutsideLung);
-  if (o == segmentation::kObstacleVessel) return "the target lies inside a large vessel";
-  if (o == segmentation::kObstacleAirway) return "the target lies inside an airway";
-  if (o == segmentation::kObstacleFissure) return "the target lies on a fissure";
+  const std::uint8_t o = obstacles_.at_world(t, obstacle::outside_lung);
+  if (o == obstacle::vessel) return "the target lies inside a large vessel";
+  if (o == obstacle::airway) return "the target lies inside an airway";
+  if (o == obstacle::fissure) return "the target lies on a fissure";
   const double c = needle_field(region).lower_bound(t);
   if (c <= r_voxel() + margin) {
     return "the target lies " + std::to_string(c) + " mm from an obstacle of " + region_name(region) +

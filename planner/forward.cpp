@@ -45,25 +45,21 @@ class ForwardSearch final : public Search {
       TubeResult tube;
       Pose tip;
       if (!sample_start(tube, tip)) continue;
-      ++counters_["starts"];
+      ++counters_.starts;
       grow(ptc, tube, tip);
     }
   }
 
-  json counters() const override {
-    json j = json::object();
-    for (const auto& [k, v] : counters_) j[k] = v;
-    return j;
-  }
+  Counters counters() const override { return counters_; }
 
  private:
   double u() { return rng_.uniform01(); }
-  bool out_of_iterations() { return s_.iteration_limit > 0 && counters_["iterations"] >= s_.iteration_limit; }
+  bool out_of_iterations() { return s_.iteration_limit > 0 && counters_.iterations >= s_.iteration_limit; }
 
   // A bronchoscope tip in B and a tube from it within the piercing angle, validated by the same
   // tube check the backward planner uses.
   bool sample_start(TubeResult& tube, Pose& tip) {
-    ++counters_["start_samples"];
+    ++counters_.start_samples;
     auto u01 = [this] { return u(); };
     const Vec3 base = cylinders_.sample(u01);
     int c = -1;
@@ -79,11 +75,8 @@ class ForwardSearch final : public Search {
     tip = {base + u() * env_.robot().tube_max_length_mm * d, d};
     if (env_.region_at(tip.p) != region_ || !env_.needle_free(region_, tip.p)) return false;
     tube = extend_tube(env_, region_, kind_, tip, s_.tube_step_mm);
-    if (!tube.ok) {
-      ++counters_["start_tube_" + tube.failure];
-      return false;
-    }
-    return true;
+    counters_.start_tubes.add(tube.failure);
+    return tube.ok;
   }
 
   // A sample in the needle's reachable workspace from the tube's tip.
@@ -105,7 +98,7 @@ class ForwardSearch final : public Search {
     const auto give_up = std::chrono::steady_clock::now() + std::chrono::duration<double>(s_.forward_start_timeout_s);
     const double max_len = env_.robot().needle_max_length_mm;
     while (!ptc() && !best_.stop.load() && !out_of_iterations() && std::chrono::steady_clock::now() < give_up) {
-      ++counters_["iterations"];
+      ++counters_.iterations;
       const bool goal = u() < s_.pr_bias;
       const Vec3 x = goal ? req_.target : sample_workspace(tip);
       int ni = -1;
@@ -132,7 +125,7 @@ class ForwardSearch final : public Search {
       const double len = std::min(s_.step_mm, arc.length);
       const ArcCheck chk = check_arc(env_, region_, kind_, arc, 0.0, len);
       if (!chk.free) {
-        ++counters_["collisions"];
+        ++counters_.collisions;
         continue;
       }
       FNode q{arc.point(len), arc.tangent(len), ni, n.dist + len, n.cost + chk.cost, arc};
@@ -142,7 +135,7 @@ class ForwardSearch final : public Search {
       grid.insert(int(nodes.size()) - 1, q.p);
       if (reaches) record(nodes, int(nodes.size()) - 1, tube);
     }
-    counters_["nodes"] += long(nodes.size());
+    counters_.nodes += long(nodes.size());
   }
 
   void record(const std::vector<FNode>& nodes, int last, const TubeResult& tube) {
@@ -171,7 +164,7 @@ class ForwardSearch final : public Search {
   CylinderSampler cylinders_;
   CostKind kind_;
   double r_min_;
-  std::map<std::string, long> counters_;
+  Counters counters_;
   std::chrono::steady_clock::time_point start_;
 };
 
@@ -183,11 +176,12 @@ class ForwardPlanner final : public Planner {
   std::unique_ptr<Search> make_search(const SearchSeed& seed, BestPlan& best) override {
     return std::make_unique<ForwardSearch>(env_, req_, region_, seed, best);
   }
-  std::string explain_miss(const json& counters, const BestPlan&) const override {
-    const long starts = counters.value("starts", 0L), samples = counters.value("start_samples", 0L);
-    return starts == 0
-               ? "no valid start (bronchoscope tip in B and piercing tube) in " + std::to_string(samples) + " samples"
-               : "no needle tree from " + std::to_string(starts) + " start(s) reached the target";
+  Miss explain_miss(const Counters& counters, const BestPlan&) const override {
+    const long starts = counters.starts, samples = counters.start_samples;
+    if (starts == 0)
+      return {MissReason::no_start,
+              "no valid start (bronchoscope tip in B and piercing tube) in " + std::to_string(samples) + " samples"};
+    return {MissReason::trees_missed, "no needle tree from " + std::to_string(starts) + " start(s) reached the target"};
   }
 };
 

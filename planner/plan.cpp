@@ -52,26 +52,53 @@ std::vector<Pose> poses_from(const json& j, const std::string& what) {
 double Plan::needle_length() const { return path_length(needle); }
 double Plan::tube_length() const { return path_length(tube); }
 
+std::string_view to_string(PlanStatus s) {
+  switch (s) {
+    case PlanStatus::found:
+      return "found";
+    case PlanStatus::not_found:
+      return "not_found";
+    case PlanStatus::invalid_target:
+      return "invalid_target";
+  }
+  return "not_found";
+}
+
+namespace {
+
+PlanStatus status_from(const json& j, const std::string& src) {
+  const json status = j.is_object() && j.contains("status") ? j["status"] : json();
+  for (const PlanStatus s : {PlanStatus::found, PlanStatus::not_found, PlanStatus::invalid_target})
+    if (status.is_string() && status.get<std::string>() == to_string(s)) return s;
+  throw_input("'" + src + "': status " + (status.is_null() ? std::string("missing") : status.dump()) +
+              "; a plan's status is found, not_found or invalid_target");
+}
+
+}  // namespace
+
+json Plan::robot_json(const RobotSettings& robot) {
+  return {{"bronchoscope_diameter_mm", robot.bronchoscope_diameter_mm},
+          {"tube_diameter_mm", robot.tube_diameter_mm},
+          {"tube_max_length_mm", robot.tube_max_length_mm},
+          {"tube_max_angle_deg", robot.tube_max_angle_deg},
+          {"needle_diameter_mm", robot.needle_diameter_mm},
+          {"needle_max_length_mm", robot.needle_max_length_mm},
+          {"needle_min_radius_mm", robot.needle_min_radius_mm}};
+}
+
 json Plan::to_json(const RobotSettings& robot) const {
   json j{{"format", kPlanFormat},
          {"coordinate_system", "LPS"},
          {"id", id},
          {"target", lungplan::to_json(target)},
-         {"status", found ? "found" : "not_found"},
-         {"robot",
-          {{"bronchoscope_diameter_mm", robot.bronchoscope_diameter_mm},
-           {"tube_diameter_mm", robot.tube_diameter_mm},
-           {"tube_max_length_mm", robot.tube_max_length_mm},
-           {"tube_max_angle_deg", robot.tube_max_angle_deg},
-           {"needle_diameter_mm", robot.needle_diameter_mm},
-           {"needle_max_length_mm", robot.needle_max_length_mm},
-           {"needle_min_radius_mm", robot.needle_min_radius_mm}}},
+         {"status", to_string(status)},
+         {"robot", robot_json(robot)},
          {"constraints",
           {{"tube_region", tube_rule.region},
            {"tube_avoids_fissures", tube_rule.fissures_blocked()},
            {"airway_wall_mm", tube_rule.airway_wall_mm}}},
          {"planning_time_s", planning_time_s}};
-  if (found) {
+  if (found()) {
     j["cost"] = cost;
     j["time_to_first_plan_s"] = time_to_first_plan_s;
     j["stages"] = {
@@ -82,6 +109,10 @@ json Plan::to_json(const RobotSettings& robot) const {
     j["history"] = h;
   }
   j["details"] = details;
+  if (!found()) {
+    j["details"]["miss"] = miss.reason;
+    if (!miss.text.empty()) j["details"]["reason"] = miss.text;
+  }
   return j;
 }
 
@@ -95,7 +126,7 @@ Plan Plan::from_json(const json& j, const std::string& src) {
     if (j.value("coordinate_system", "") != "LPS") throw_input("'" + src + "': coordinate_system must be LPS");
     p.id = j.value("id", "");
     p.target = vec3_from_json(j.at("target"), src + " target");
-    p.found = j.at("status").get<std::string>() == "found";
+    p.status = status_from(j, src);
     // Files from before the tube rule were planned under `vessels`.
     p.tube_rule = {TubeRegion::vessels, false, kDefaultAirwayWallMm};
     if (j.contains("constraints")) {
@@ -110,7 +141,11 @@ Plan Plan::from_json(const json& j, const std::string& src) {
       }
       p.tube_rule.airway_wall_mm = c.value("airway_wall_mm", kDefaultAirwayWallMm);
     }
-    if (!p.found) return p;
+    p.details = j.value("details", json::object());
+    if (!p.found()) {
+      p.miss = {p.details.value("miss", MissReason::none), p.details.value("reason", "")};
+      return p;
+    }
     p.cost = j.value("cost", 0.0);
     p.time_to_first_plan_s = j.value("time_to_first_plan_s", 0.0);
     const auto& st = j.at("stages");
@@ -121,7 +156,6 @@ Plan Plan::from_json(const json& j, const std::string& src) {
     p.needle = poses_from(st.at("needle"), src + " needle");
     for (const auto& h : j.value("history", json::array()))
       p.history.push_back({h.at("time_s").get<double>(), h.at("cost").get<double>()});
-    p.details = j.value("details", json::object());
   } catch (const json::exception& e) {
     throw_input("'" + src + "' is not a valid plan: " + e.what());
   }

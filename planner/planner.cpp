@@ -27,17 +27,11 @@ void Planner::setup() { (void)env_.needle_field(region_); }
 
 namespace {
 
-// The threads' counters, summed name by name.
-json merged_counters(const std::vector<std::unique_ptr<Search>>& searches) {
-  json counters = json::object();
-  for (const auto& s : searches) {
-    const json c = s->counters();  // items() of a temporary would dangle
-    for (const auto& [k, v] : c.items()) {
-      const long sum = counters.value(k, 0L) + v.get<long>();
-      counters[k] = sum;
-    }
-  }
-  return counters;
+// The threads' counters, summed.
+Counters merged_counters(const std::vector<std::unique_ptr<Search>>& searches) {
+  Counters sum;
+  for (const auto& s : searches) sum += s->counters();
+  return sum;
 }
 
 }  // namespace
@@ -57,7 +51,7 @@ Plan Planner::solve(const ompl::base::PlannerTerminationCondition& ptc) {
     for (auto& w : workers) w.join();
   }
   const double elapsed = std::chrono::duration<double>(std::chrono::steady_clock::now() - start).count();
-  const json counters = merged_counters(searches_);
+  const Counters counters = merged_counters(searches_);
   Plan out;
   if (best.found) {
     out = std::move(best.plan);
@@ -66,14 +60,14 @@ Plan Planner::solve(const ompl::base::PlannerTerminationCondition& ptc) {
   } else {
     out.id = req_.id;
     out.target = req_.target;
-    out.details["reason"] = explain_miss(counters, best);
+    out.miss = explain_miss(counters, best);
   }
   out.planning_time_s = elapsed;
   out.details["planner"] = kind_;
   out.details["region"] = env_.region_name(region_);
   out.details["seed"] = req_.settings.seed;
   out.details["threads"] = n;
-  out.details["counters"] = counters;
+  out.details["counters"] = counters.to_json();
   add_details(out, best);
   return out;
 }

@@ -14,6 +14,7 @@
 #include <string>
 #include <vector>
 
+#include "planner/counters.hpp"
 #include "planner/environment.hpp"
 #include "planner/plan.hpp"
 #include "planner/settings.hpp"
@@ -41,7 +42,7 @@ class Search {
   virtual ~Search() = default;
   virtual void run(const ompl::base::PlannerTerminationCondition& ptc) = 0;
   // What it counted (name -> count; only counts above zero).
-  virtual json counters() const = 0;
+  virtual Counters counters() const = 0;
 };
 
 // What a search is made with.
@@ -65,8 +66,7 @@ class Planner {
   // OMPL's setup(): what the searches share, built before the clock starts.
   virtual void setup();
   // OMPL's solve(ptc): one search per thread until ptc, the first plan (first_only) or the
-  // iteration limit. A plan with found = false carries the planner's account of the miss in
-  // details["reason"].
+  // iteration limit. A plan not found carries the planner's account of the miss (Plan::miss).
   Plan solve(const ompl::base::PlannerTerminationCondition& ptc);
   // solve() within settings.time_limit_s.
   Plan solve();
@@ -75,8 +75,8 @@ class Planner {
 
  protected:
   virtual std::unique_ptr<Search> make_search(const SearchSeed& seed, BestPlan& best) = 0;
-  // details["reason"] of a plan not found.
-  virtual std::string explain_miss(const json& counters, const BestPlan& best) const = 0;
+  // The kind and the account of a miss.
+  virtual Miss explain_miss(const Counters& counters, const BestPlan& best) const = 0;
   // The planner's own details of any result (found or not).
   virtual void add_details(Plan& out, const BestPlan& best) const {
     (void)out;

@@ -67,7 +67,7 @@ TubeResult extend_tube(const Environment& env, int region, CostKind kind, const 
   const double max_angle = robot.tube_max_angle_deg * M_PI / 180.0;
   const auto& b = env.reach().b;
   bool entered = false;
-  r.failure = "no B";
+  r.failure = TubeFailure::no_b;
   // Steps of z, but finer where an airway voxel is within reach of the step before the tube has
   // entered the airway: a small airway it clips between two samples z apart is found here rather
   // than by the verifier.
@@ -82,17 +82,17 @@ TubeResult extend_tube(const Environment& env, int region, CostKind kind, const 
     const Vec3 p = start.p - s * start.t;
     if (!env.in_airway(p)) {
       if (entered) {
-        r.failure = "left airway";
+        r.failure = TubeFailure::left_airway;
         return r;
       }
       if (!env.tube_free(p)) {
-        r.failure = s < 10 ? "vessel_near" : s < 25 ? "vessel_mid" : "vessel_far";
+        r.failure = s < 10 ? TubeFailure::vessel_near : s < 25 ? TubeFailure::vessel_mid : TubeFailure::vessel_far;
         return r;
       }
       // The tube rule: under `lobe` the whole stretch up to here stays in the target's region
       // (or the airway wall); under `vessels` (the paper) the large vessels alone stop it.
       if (env.tube_leaves_region(region, start.p - prev_s * start.t, p)) {
-        r.failure = "left region";
+        r.failure = TubeFailure::left_region;
         return r;
       }
       r.exterior_cost += step * env.cost_density(kind, region, p);
@@ -109,7 +109,7 @@ TubeResult extend_tube(const Environment& env, int region, CostKind kind, const 
       if (!hit) continue;
       // The tube leaves the bronchoscope along t; the bronchoscope points along the cylinder.
       if (std::acos(std::clamp(start.t.dot(b[c].direction), -1.0, 1.0)) > max_angle) {
-        r.failure = "angle";
+        r.failure = TubeFailure::angle;
         continue;
       }
       chosen = int(c), base = *hit;
@@ -124,7 +124,7 @@ TubeResult extend_tube(const Environment& env, int region, CostKind kind, const 
       if (in)
         in_lumen = true;
       else if (in_lumen) {
-        r.failure = "left airway";
+        r.failure = TubeFailure::left_airway;
         return r;
       }
     }
@@ -132,7 +132,7 @@ TubeResult extend_tube(const Environment& env, int region, CostKind kind, const 
       r.ok = true;
       r.cylinder = chosen;
       r.base = base;
-      r.failure.clear();
+      r.failure = TubeFailure::none;
       return r;
     }
   }
@@ -144,7 +144,7 @@ Plan assemble(const Environment& env, const std::string& id, const Vec3& target,
   Plan plan;
   plan.id = id;
   plan.target = target;
-  plan.found = true;
+  plan.status = PlanStatus::found;
   plan.tube_rule = env.tube_rule();
   plan.needle = resample(needle, 0.5);
   plan.needle.back().p = target;
@@ -194,33 +194,37 @@ std::vector<bool> useful_cylinders(const Environment& env, const Vec3& target) {
   return out;
 }
 
-std::string diagnose_miss(const Environment& env, const Vec3& target, const json& counters, double tree_extent_mm,
-                          const std::string& last_violation) {
+Miss diagnose_miss(const Environment& env, const Vec3& target, const Counters& counters, double tree_extent_mm,
+                   const std::string& last_violation) {
   double nearest_p = 1e30;
   for (const auto& c : env.reach().p)
     nearest_p = std::min(nearest_p, std::max(0.0, skeleton::distance_to_axis(c, target) - c.radius));
   const double reach = env.robot().needle_max_length_mm;
   if (nearest_p > reach)
-    return "nothing of P within the needle's reach (" + std::to_string(int(nearest_p)) + " mm away)";
-  const int nodes = counters.value("nodes", 0);
+    return {MissReason::out_of_reach,
+            "nothing of P within the needle's reach (" + std::to_string(int(nearest_p)) + " mm away)"};
+  const long nodes = counters.nodes;
   if (nodes < 20)
-    return "walled in: the needle tree could not grow from the target (" + std::to_string(nodes) + " nodes)";
-  const int in_p = counters.value("tube_attempts", 0);
-  if (in_p == 0) return "the needle tree never reached P (obstacles, the lobe's boundary or the curvature limit)";
+    return {MissReason::walled_in,
+            "walled in: the needle tree could not grow from the target (" + std::to_string(nodes) + " nodes)"};
+  const long in_p = counters.tube_attempts;
+  if (in_p == 0)
+    return {MissReason::never_reached_p,
+            "the needle tree never reached P (obstacles, the lobe's boundary or the curvature limit)"};
   // The tube failure seen most often, in words.
   const std::string obstacle = env.tube_avoids_fissures() ? "a large vessel or a fissure" : "a large vessel";
-  const std::pair<const char*, std::string> kinds[] = {
-      {"tube_vessel_near", obstacle + " within 10 mm"},
-      {"tube_vessel_mid", obstacle + " 10 to 25 mm back"},
-      {"tube_vessel_far", obstacle + " beyond 25 mm"},
-      {"tube_left_airway", "it crossed an airway and left it again"},
-      {"tube_angle", "a piercing angle above the maximum"},
-      {"tube_no_B", "it never reached B within its length"},
-      {"tube_left_region", "it left the lung or the target's lobe beyond the airway wall (tube_region lobe)"}};
+  const std::pair<TubeFailure, std::string> kinds[] = {
+      {TubeFailure::vessel_near, obstacle + " within 10 mm"},
+      {TubeFailure::vessel_mid, obstacle + " 10 to 25 mm back"},
+      {TubeFailure::vessel_far, obstacle + " beyond 25 mm"},
+      {TubeFailure::left_airway, "it crossed an airway and left it again"},
+      {TubeFailure::angle, "a piercing angle above the maximum"},
+      {TubeFailure::no_b, "it never reached B within its length"},
+      {TubeFailure::left_region, "it left the lung or the target's lobe beyond the airway wall (tube_region lobe)"}};
   std::string worst = "none";
   long most = 0;
   for (const auto& [k, words] : kinds)
-    if (counters.value(k, 0L) > most) most = counters.value(k, 0L), worst = words;
+    if (counters.tubes[k] > most) most = counters.tubes[k], worst = words;
   double nearest_b = 1e30;
   for (const auto& c : env.reach().b) nearest_b = std::min(nearest_b, skeleton::distance_to_axis(c, target));
   const auto mm = [](double x) { return std::to_string(int(std::lround(x))); };
@@ -228,15 +232,16 @@ std::string diagnose_miss(const Environment& env, const Vec3& target, const json
                             mm(nearest_b) + " mm away";
   // Hemmed in: the trees stay near the target, well short of where a tube from B could start.
   if (tree_extent_mm < std::max(15.0, 0.5 * (nearest_b - env.robot().tube_max_length_mm)))
-    return "walled in by obstacles (vessels, fissure, airway or the lobe's boundary): " + where + "; of " +
-           std::to_string(in_p) + " tubes tried, most failed because " + worst;
+    return {MissReason::walled_in,
+            "walled in by obstacles (vessels, fissure, airway or the lobe's boundary): " + where + "; of " +
+                std::to_string(in_p) + " tubes tried, most failed because " + worst};
   std::string out = "every piercing tube tried failed (" + std::to_string(in_p) + " tried), most often because " +
                     worst + "; " + where;
   // Candidates the planner's own checks passed and the verifier's denser sampling did not.
-  if (const long rejected = counters.value("plans_failing_verification", 0L); rejected > 0)
+  if (const long rejected = counters.plans_failing_verification; rejected > 0)
     out += "; " + std::to_string(rejected) + " plan(s) that reached B failed verification" +
            (last_violation.empty() ? "" : " (" + last_violation + ")");
-  return out;
+  return {MissReason::tubes_failed, out};
 }
 
 PointGrid::PointGrid(const Vec3& centre, double half_width, double cell)
@@ -271,7 +276,7 @@ void PointGrid::clear() {
 }
 
 void BestPlan::offer(const Environment& env, const PlanRequest& req, const std::vector<Pose>& needle,
-                     const TubeResult& tube, double candidate_cost, double now, std::map<std::string, long>& counters) {
+                     const TubeResult& tube, double candidate_cost, double now, Counters& counters) {
   std::lock_guard<std::mutex> lock(mutex);
   if (candidate_cost >= cost.load()) return;
   Plan candidate = assemble(env, req.id, req.target, needle, tube);
@@ -279,7 +284,7 @@ void BestPlan::offer(const Environment& env, const PlanRequest& req, const std::
   // Every plan is verified, by the independent checker, before it is kept.
   const Verdict verdict = verify_in_env(env, candidate);
   if (!verdict.ok) {
-    ++counters["plans_failing_verification"];
+    ++counters.plans_failing_verification;
     last_violation = verdict.violations.front();
     return;
   }
@@ -289,7 +294,7 @@ void BestPlan::offer(const Environment& env, const PlanRequest& req, const std::
   found = true;
   cost = candidate_cost;
   history.push_back({now, candidate_cost});
-  ++counters["plans"];
+  ++counters.plans;
   if (req.settings.first_only) stop = true;
 }
 

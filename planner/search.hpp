@@ -11,6 +11,7 @@
 #include <optional>
 #include <string>
 
+#include "planner/counters.hpp"
 #include "planner/environment.hpp"
 #include "planner/kinematics.hpp"
 #include "planner/plan.hpp"
@@ -36,7 +37,7 @@ struct TubeResult {
   int cylinder = -1;
   Vec3 base = Vec3::Zero();  // tube start (the bronchoscope's tip)
   double exterior_cost = 0;  // cost of the part outside the airway
-  std::string failure;       // "vessel_near|mid|far", "left region", "left airway", "angle", "no B"
+  TubeFailure failure = TubeFailure::no_b;
 };
 TubeResult extend_tube(const Environment& env, int region, CostKind kind, const Pose& needle_start, double z_step);
 
@@ -61,10 +62,10 @@ struct BestPlan {
   std::vector<HistoryPoint> history;
   std::string last_violation;
   // A candidate at `now` s: assembled and verified by the independent checker, and kept when it
-  // is still the cheapest. Counts "plans" or "plans_failing_verification"; with first_only, a
+  // is still the cheapest. Counts plans or plans_failing_verification; with first_only, a
   // kept plan stops every thread.
   void offer(const Environment& env, const PlanRequest& req, const std::vector<Pose>& needle, const TubeResult& tube,
-             double candidate_cost, double now, std::map<std::string, long>& counters);
+             double candidate_cost, double now, Counters& counters);
 };
 
 // The cylinders of B useful for a target: within reach of the needle and the tube, and lying
@@ -169,7 +170,7 @@ void PointGrid::search(const Vec3& x, Visit visit, Bound bound) const {
 // Summary of a target's difficulty for a plan that was not found; tree_extent_mm is how far
 // from the target the needle trees got; last_violation, the verifier's objection to the last
 // candidate it rejected, if any.
-std::string diagnose_miss(const Environment& env, const Vec3& target, const json& counters, double tree_extent_mm,
-                          const std::string& last_violation = "");
+Miss diagnose_miss(const Environment& env, const Vec3& target, const Counters& counters, double tree_extent_mm,
+                   const std::string& last_violation = "");
 
 }  // namespace lungplan::planner

@@ -6,7 +6,7 @@
 #include <random>
 #include <unordered_set>
 
-#include "segmentation/segment.hpp"
+#include "core/artifacts.hpp"
 #include "skeleton/reach.hpp"
 
 namespace lungplan::planner {
@@ -43,12 +43,12 @@ std::string obstacle_near(const Environment& env, int region, const Vec3& p) {
         if (d >= best) continue;
         const std::uint8_t o = env.obstacles()(i, j, k);
         const int label = env.lungs()(i, j, k);
-        const char* what = o == segmentation::kObstacleVessel    ? "a large vessel"
-                           : o == segmentation::kObstacleAirway  ? "an airway"
-                           : o == segmentation::kObstacleFissure ? "a fissure"
-                           : label == 0                          ? "the lung's edge"
-                           : label != region                     ? "the lobe's boundary"
-                                                                 : nullptr;
+        const char* what = o == obstacle::vessel    ? "a large vessel"
+                           : o == obstacle::airway  ? "an airway"
+                           : o == obstacle::fissure ? "a fissure"
+                           : label == 0             ? "the lung's edge"
+                           : label != region        ? "the lobe's boundary"
+                                                    : nullptr;
         if (what) best = d, kind = what;
       }
   return kind;
@@ -379,34 +379,14 @@ SweepResult sweep_tubes(const Environment& env, int region, CostKind kind, const
 
 // Long because it writes the miss's account from the sweep's counts part by part, in the order a
 // reader needs them; each part is one sentence.
-std::string SweepResult::explain(const Environment& env) const {
-  const auto& robot = env.robot();
-  const auto mm = [](double x) { return std::to_string(int(std::lround(x))); };
-  const bool lobe_rule = env.tube_rule().region == TubeRegion::lobe;
-  const std::string lattice = "tubes swept from " + std::to_string(tips) + " bronchoscope tips on B's axes, " +
-                              std::to_string(tubes) + " directions in all, clear of " +
-                              (env.tube_avoids_fissures() ? "large vessels and fissures" : "large vessels") +
-                              (lobe_rule ? " and inside the target's region beyond the airway wall" : "");
-  // What the lobe rule cost (tube_region lobe): tubes that reach the region only from outside it.
-  const std::string left_first = std::to_string(tubes_leaving_lung_first) +
-                                 " tube(s) reach it only after leaving the "
-                                 "lung or the target's lobe beyond the airway wall (tube_region lobe)";
-  if (tips == 0)
-    return "no cylinder of B that lies against the lung comes within l_needle + l_tube (" +
-           mm(robot.needle_max_length_mm + robot.tube_max_length_mm) + " mm) of the target";
-  if (tube_ends == 0 && tubes_leaving_lung_first > 0)
-    return "every tube that reaches the target's lobe from B leaves the lung first: " + left_first +
-           ", and no other "
-           "tube ends inside the target's region clear of obstacles (" +
-           lattice + ")";
-  if (tube_ends == 0)
-    return "no piercing tube from B ends inside the target's region clear of obstacles (" + lattice + ")";
-  if (within_reach == 0)
-    return "no tube end lies within the needle's reach even with no obstacles: the shortest needle would be " +
-           (std::isfinite(shortest_needle_mm) ? "at least " + mm(shortest_needle_mm) + " mm"
-                                              : std::string("longer than half a circle of the minimum radius")) +
-           " (l_needle " + mm(robot.needle_max_length_mm) + " mm; " + std::to_string(tube_ends) + " tube ends" +
-           (tubes_leaving_lung_first > 0 ? "; " + left_first : std::string()) + ", " + lattice + ")";
+MissReason SweepResult::reason() const {
+  if (tips == 0) return MissReason::out_of_reach;
+  if (tube_ends == 0) return tubes_leaving_lung_first > 0 ? MissReason::tube_leaves_lobe : MissReason::no_tube_end;
+  if (within_reach == 0) return MissReason::out_of_reach;
+  return MissReason::walled_in;
+}
+
+std::string SweepResult::walled_in() const {
   const auto most_often = [](const std::map<std::string, long>& blocked) {
     std::string worst;
     long most = 0;
@@ -439,6 +419,38 @@ std::string SweepResult::explain(const Environment& env) const {
            " after " + std::to_string(lattice_states) + " poses, and every needle it tried (" +
            std::to_string(lattice_needles_checked) + ") runs into an obstacle, most often " +
            most_often(lattice_blocked_by);
+  return out;
+}
+
+std::string SweepResult::explain(const Environment& env) const {
+  const auto& robot = env.robot();
+  const auto mm = [](double x) { return std::to_string(int(std::lround(x))); };
+  const bool lobe_rule = env.tube_rule().region == TubeRegion::lobe;
+  const std::string lattice = "tubes swept from " + std::to_string(tips) + " bronchoscope tips on B's axes, " +
+                              std::to_string(tubes) + " directions in all, clear of " +
+                              (env.tube_avoids_fissures() ? "large vessels and fissures" : "large vessels") +
+                              (lobe_rule ? " and inside the target's region beyond the airway wall" : "");
+  // What the lobe rule cost (tube_region lobe): tubes that reach the region only from outside it.
+  const std::string left_first = std::to_string(tubes_leaving_lung_first) +
+                                 " tube(s) reach it only after leaving the "
+                                 "lung or the target's lobe beyond the airway wall (tube_region lobe)";
+  if (tips == 0)
+    return "no cylinder of B that lies against the lung comes within l_needle + l_tube (" +
+           mm(robot.needle_max_length_mm + robot.tube_max_length_mm) + " mm) of the target";
+  if (tube_ends == 0 && tubes_leaving_lung_first > 0)
+    return "every tube that reaches the target's lobe from B leaves the lung first: " + left_first +
+           ", and no other "
+           "tube ends inside the target's region clear of obstacles (" +
+           lattice + ")";
+  if (tube_ends == 0)
+    return "no piercing tube from B ends inside the target's region clear of obstacles (" + lattice + ")";
+  if (within_reach == 0)
+    return "no tube end lies within the needle's reach even with no obstacles: the shortest needle would be " +
+           (std::isfinite(shortest_needle_mm) ? "at least " + mm(shortest_needle_mm) + " mm"
+                                              : std::string("longer than half a circle of the minimum radius")) +
+           " (l_needle " + mm(robot.needle_max_length_mm) + " mm; " + std::to_string(tube_ends) + " tube ends" +
+           (tubes_leaving_lung_first > 0 ? "; " + left_first : std::string()) + ", " + lattice + ")";
+  std::string out = walled_in();
   if (tubes_leaving_lung_first > 0) out += "; " + left_first;
   return out + " (" + lattice + ")";
 }

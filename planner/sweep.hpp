@@ -64,6 +64,11 @@ struct SweepResult {
   bool lattice_complete = false;  // it ran out of poses within reach (not stopped, not capped)
   // Words for a miss's reason, from the counts above.
   std::string explain(const Environment& env) const;
+  // The kind of miss explain() gives an account of.
+  MissReason reason() const;
+
+ private:
+  std::string walled_in() const;  // explain()'s account when tube ends are within reach
 };
 
 // Sweeps the lattice for `target` in planning region `region`. Every needle that is free of

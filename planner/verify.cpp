@@ -5,8 +5,8 @@
 #include <cmath>
 #include <sstream>
 
+#include "core/artifacts.hpp"
 #include "planner/environment.hpp"
-#include "segmentation/segment.hpp"
 
 namespace lungplan::planner {
 
@@ -79,8 +79,8 @@ class Checker {
         region(inputs.lungs->at_world(p.target, 0)) {}
 
   Verdict run() {
-    if (!plan.found) {
-      fail("the plan has no stages (status not_found)");
+    if (!plan.found()) {
+      fail("the plan has no stages (status " + std::string(to_string(plan.status)) + ")");
       return v;
     }
     if (plan.bronchoscope.empty() || plan.tube.empty() || plan.needle.empty()) {
@@ -171,7 +171,7 @@ class Checker {
     double min_clear = INFINITY;
     for (const Vec3& p : dense(plan.needle, 0.1)) {
       const double d = nearest_voxel(g, p, r_voxel, [&](std::size_t n) {
-        return n == std::size_t(-1) || in.lungs->data[n] != region || in.obstacles->data[n] != segmentation::kFree;
+        return n == std::size_t(-1) || in.lungs->data[n] != region || in.obstacles->data[n] != obstacle::free;
       });
       min_clear = std::min(min_clear, d);
       if (d <= r_voxel) {
@@ -212,8 +212,7 @@ class Checker {
         // Large vessels (kind 0), fissures (kind 1) and the lumen (kind 2) round the tube, in one scan.
         const auto near = nearest_voxels<3>(g, p, std::max(r_tube, wall), [&](std::size_t n) {
           if (n == std::size_t(-1)) return 0u;
-          return (in.vessels->data[n] != 0 ? 1u : 0u) |
-                 (in.obstacles->data[n] == segmentation::kObstacleFissure ? 2u : 0u) |
+          return (in.vessels->data[n] != 0 ? 1u : 0u) | (in.obstacles->data[n] == obstacle::fissure ? 2u : 0u) |
                  (in.airways->data[n] != 0 ? 4u : 0u);
         });
         const double d = near[0], df = near[1], da = near[2];

@@ -145,16 +145,16 @@ Result segment_ct(const CtVolume& ct, const Settings& s, const stdfs::path& qc_d
 }
 
 Mask obstacle_volume(const Result& r) {
-  Mask o(r.lungs.grid, kOutsideLung);
+  Mask o(r.lungs.grid, obstacle::outside_lung);
   for (std::size_t n = 0; n < o.data.size(); ++n) {
     if (r.airways.data[n])
-      o.data[n] = kObstacleAirway;
+      o.data[n] = obstacle::airway;
     else if (r.vessels.data[n])
-      o.data[n] = kObstacleVessel;
+      o.data[n] = obstacle::vessel;
     else if (!r.fissures.empty() && r.fissures.data[n])
-      o.data[n] = kObstacleFissure;
+      o.data[n] = obstacle::fissure;
     else if (r.lungs.data[n])
-      o.data[n] = kFree;
+      o.data[n] = obstacle::free;
   }
   return o;
 }

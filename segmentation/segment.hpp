@@ -7,6 +7,7 @@
 #include <utility>
 #include <vector>
 
+#include "core/artifacts.hpp"
 #include "core/json.hpp"
 #include "core/volume.hpp"
 #include "segmentation/settings.hpp"
@@ -40,14 +41,7 @@ struct ImportPaths {
 // to the vessels (no CT to find small vessels in), nodule centres as targets.
 Result import_masks(const ImportPaths& paths, const Settings& settings, const std::filesystem::path& qc_dir);
 
-// Obstacle codes the planner reads: 0 free lung, 1 airway, 2 large vessel, 3 fissure, 4 outside the lungs.
-enum Obstacle : std::uint8_t {
-  kFree = 0,
-  kObstacleAirway = 1,
-  kObstacleVessel = 2,
-  kObstacleFissure = 3,
-  kOutsideLung = 4
-};
+// The obstacles mask (codes: obstacle::Code in core/artifacts.hpp).
 Mask obstacle_volume(const Result& r);
 
 // Writes lungs, airways, vessels, risk, obstacles (and fissures, targets.csv) plus labels.json

@@ -182,7 +182,7 @@ TEST(Export, TubesHaveTheStageDiameterAndFollowThePoses) {
 TEST(Export, ReviewCaptionSaysWhatTheReviewerChecks) {
   planner::Plan plan;
   plan.id = "t7";
-  plan.found = true;
+  plan.status = planner::PlanStatus::found;
   plan.cost = 0.3141;
   for (int i = 0; i <= 20; ++i) plan.tube.push_back({Vec3(0, 0, i), Vec3::UnitZ()});
   for (int i = 20; i <= 50; ++i) plan.needle.push_back({Vec3(0, 0, i), Vec3::UnitZ()});

@@ -3,12 +3,13 @@
 
 #include <gtest/gtest.h>
 
+#include "core/artifacts.hpp"
 #include "core/error.hpp"
+#include "planner/counters.hpp"
 #include "planner/kinematics.hpp"
 #include "planner/plan.hpp"
 #include "planner/search.hpp"
 #include "planner/verify.hpp"
-#include "segmentation/segment.hpp"
 #include "tests/helpers.hpp"
 
 using namespace lungplan;
@@ -166,7 +167,7 @@ struct World {
     for (double z = 159; z >= 95; z -= 1.0) plan.bronchoscope.push_back({Vec3(50, 50, z), -Vec3::UnitZ()});
     // Tube 20 mm long, 30 degrees off the axis; needle an arc of radius 200 mm, 40 mm long.
     set_tube(20);
-    plan.found = true;
+    plan.status = planner::PlanStatus::found;
     plan.id = "t";
     rebuild_obstacles();
   }
@@ -178,11 +179,9 @@ struct World {
     rebuild_obstacles();
   }
   void rebuild_obstacles() {
-    obstacles = Mask(lungs.grid, segmentation::kFree);
+    obstacles = Mask(lungs.grid, obstacle::free);
     for (std::size_t n = 0; n < obstacles.data.size(); ++n)
-      obstacles.data[n] = airways.data[n]   ? segmentation::kObstacleAirway
-                          : vessels.data[n] ? segmentation::kObstacleVessel
-                                            : segmentation::kFree;
+      obstacles.data[n] = airways.data[n] ? obstacle::airway : vessels.data[n] ? obstacle::vessel : obstacle::free;
   }
   Verdict check(const Plan& p, TubeRegion rule = TubeRegion::lobe) const {
     return verify(p, {&lungs, &airways, &vessels, &obstacles, &reach, robot, rule});
@@ -223,6 +222,54 @@ bool mentions(const Verdict& v, const std::string& what) {
 // The tube reaches B where its segment first enters a flat-ended cylinder, as the verifier's
 // skeleton::inside sees it: checked against dense sampling, and beyond the end planes (where a
 // capsule would still count) nothing is found.
+TEST(Counters, SumOverThreadsAndNameEachCounterAsPlanFilesDo) {
+  Counters a, b;
+  a.iterations = 10, b.iterations = 5;
+  a.tubes.add(TubeFailure::no_b), a.tubes.add(TubeFailure::no_b), b.tubes.add(TubeFailure::none);
+  b.connect.tubes.add(TubeFailure::none), b.aim.arc_collisions = 2;
+  b.sweep_candidates_part[1] = 3;
+  b.start_tubes.add(TubeFailure::left_airway);
+  a += b;
+  EXPECT_EQ(a.iterations, 15);
+  EXPECT_EQ(a.tubes[TubeFailure::no_b], 2);
+  const json j = a.to_json();
+  EXPECT_EQ(j.at("iterations"), 15);
+  EXPECT_EQ(j.at("tube_no_B"), 2);
+  EXPECT_EQ(j.at("tube_ok"), 1);
+  EXPECT_EQ(j.at("connect_tube_ok"), 1);
+  EXPECT_EQ(j.at("aim_arc_collisions"), 2);
+  EXPECT_EQ(j.at("sweep_candidates_part2"), 3);
+  EXPECT_EQ(j.at("start_tube_left_airway"), 1);
+  // What stayed zero is left out.
+  EXPECT_FALSE(j.contains("roots"));
+  EXPECT_FALSE(j.contains("tube_angle"));
+  EXPECT_EQ(j.size(), 7u) << j.dump();
+}
+
+TEST(PlanFile, StatusAndMissSurviveTheFileAndAnOddStatusIsRefused) {
+  Plan p;
+  p.id = "t1";
+  p.status = PlanStatus::invalid_target;
+  p.miss = {MissReason::invalid_target, "the target lies inside an airway"};
+  const json j = p.to_json(RobotSettings{});
+  EXPECT_EQ(j.at("status"), "invalid_target");
+  EXPECT_EQ(j.at("details").at("miss"), "invalid_target");
+  const Plan back = Plan::from_json(j, "t1.json");
+  EXPECT_EQ(back.status, PlanStatus::invalid_target);
+  EXPECT_EQ(back.miss.reason, MissReason::invalid_target);
+  EXPECT_EQ(back.miss.text, "the target lies inside an airway");
+  json odd = j;
+  odd["status"] = "Found";
+  try {
+    (void)Plan::from_json(odd, "odd.json");
+    ADD_FAILURE() << "an odd status was read";
+  } catch (const Error& e) {
+    EXPECT_EQ(e.code(), ExitCode::input);
+    EXPECT_NE(std::string(e.what()).find("odd.json"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("\"Found\""), std::string::npos) << e.what();
+  }
+}
+
 TEST(Search, SegmentInCylinderMatchesDenseSampling) {
   skeleton::Cylinder c;
   c.start = Vec3(1, 2, 3);
@@ -315,7 +362,7 @@ TEST(Verify, CountsFissureCrossingsAndRejectsThemWhenTheTubeAvoidsFissures) {
   // airway), three millimetres short of the needle's start.
   for (std::int64_t k = 70; k < 95; ++k)
     for (std::int64_t j = 0; j < 100; ++j)
-      if (!w.airways(57, j, k)) w.obstacles(57, j, k) = segmentation::kObstacleFissure;
+      if (!w.airways(57, j, k)) w.obstacles(57, j, k) = obstacle::fissure;
   // Under the paper's rule (vessels) a crossing is counted, not rejected; under lobe (the
   // verifier's default) it is rejected whatever the plan says.
   w.plan.tube_rule = {TubeRegion::vessels, false};

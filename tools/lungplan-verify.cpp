@@ -68,7 +68,7 @@ int main(int argc, char** argv) {
           if (key.rfind("robot.", 0) == 0 && !cfg.provenance.given.count(key) && value.is_number())
             pipeline::schema().apply_override(from_ws, key, value.dump(), from_ws_given);
     const RobotSettings robot = from_ws.robot;
-    const json robot_json = planner::Plan{}.to_json(robot)["robot"];
+    const json robot_json = planner::Plan::robot_json(robot);
     int bad = 0, checked = 0, without = 0;
     for (const auto& file : plans) {
       std::vector<std::string> violations;
@@ -84,16 +84,13 @@ int main(int argc, char** argv) {
                                  (claimed.is_null() ? "nothing" : claimed.dump()) + ", but the workspace's robot has " +
                                  value.dump());
         }
-        const std::string status = j.value("status", "");
-        if (status == "found") {
+        if (plan.found()) {
           v = planner::verify(plan, {&lungs, &airways, &vessels, &obstacles, &reach, robot,
                                      cfg.config.planner.tube_region, cfg.config.planner.airway_wall_mm});
-        } else if (status == "not_found" || status == "invalid_target") {
-          ++without;
-          if (j.contains("stages")) violations.push_back("status '" + status + "' but the file holds stages");
         } else {
-          violations.push_back("status " + (j.contains("status") ? j["status"].dump() : std::string("missing")) +
-                               "; a plan's status is found, not_found or invalid_target");
+          ++without;
+          if (j.contains("stages"))
+            violations.push_back("status '" + std::string(to_string(plan.status)) + "' but the file holds stages");
         }
       } catch (const Error& e) {
         if (e.code() != ExitCode::input) throw;
