@@ -12,6 +12,7 @@ add_library(lungplan_core STATIC
   morphology.cpp
   parallel.cpp
   progress.cpp
+  provenance.cpp
   tree.cpp
 )
 add_library(lungplan::core ALIAS lungplan_core)

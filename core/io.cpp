@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstring>
 
 #include <Eigen/Geometry>
 
@@ -95,12 +96,13 @@ bool is_nifti_name(const stdfs::path& path) {
 
 // NIfTI through our parallel writer, every other format through ITK.
 template <class T>
-void write_volume(const stdfs::path& path, const Volume<T>& v, bridge::Type type, NiftiType nifti_type) {
+void write_volume(const stdfs::path& path, const Volume<T>& v, bridge::Type type, NiftiType nifti_type,
+                  const Provenance& provenance) {
   if (v.data.size() != v.grid.voxel_count())
     throw_internal("volume for '" + path.string() + "' has the wrong number of voxels");
   fs::AtomicFile file(path);
   if (is_nifti_name(path))
-    write_nifti(file.path(), v.grid, nifti_type, v.data.data());
+    write_nifti(file.path(), v.grid, nifti_type, v.data.data(), provenance.empty() ? "" : provenance.to_json().dump());
   else
     bridge::write_volume(file.path().string(), to_bridge(v.grid), type, v.data.data());
   file.commit();
@@ -206,8 +208,49 @@ Mask read_mask_on_grid(const stdfs::path& path, const Grid& reference, double ma
   return resample_to_grid(m, reference, path.string(), max_angle_deg);
 }
 
-void write(const stdfs::path& path, const Mask& v) { write_volume(path, v, bridge::Type::u8, NiftiType::u8); }
-void write(const stdfs::path& path, const CtVolume& v) { write_volume(path, v, bridge::Type::i16, NiftiType::i16); }
-void write(const stdfs::path& path, const FloatVolume& v) { write_volume(path, v, bridge::Type::f32, NiftiType::f32); }
+void write(const stdfs::path& path, const Mask& v, const Provenance& p) {
+  write_volume(path, v, bridge::Type::u8, NiftiType::u8, p);
+}
+void write(const stdfs::path& path, const CtVolume& v, const Provenance& p) {
+  write_volume(path, v, bridge::Type::i16, NiftiType::i16, p);
+}
+void write(const stdfs::path& path, const FloatVolume& v, const Provenance& p) {
+  write_volume(path, v, bridge::Type::f32, NiftiType::f32, p);
+}
+
+std::optional<json> read_provenance(const stdfs::path& path) {
+  const auto parsed = [](const std::string& text) -> std::optional<json> {
+    json j = json::parse(text, nullptr, false);
+    if (j.is_discarded() || !j.is_object()) return std::nullopt;
+    return j;
+  };
+  const std::string name = path.filename().string();
+  if (is_nifti_name(path)) {
+    const auto comment = read_nifti_comment(path);
+    return comment ? parsed(*comment) : std::nullopt;
+  }
+  const std::string text = fs::read_text(path);
+  const auto ext = path.extension().string();
+  if (ext == ".json") {
+    auto j = parsed(text);
+    if (j && j->contains("provenance")) return (*j)["provenance"];
+    return std::nullopt;
+  }
+  if (ext == ".glb") {
+    if (text.size() < 20 || text.compare(0, 4, "glTF") != 0) return std::nullopt;
+    std::uint32_t len = 0;
+    std::memcpy(&len, text.data() + 12, 4);
+    auto j = parsed(text.substr(20, len));
+    if (!j) return std::nullopt;
+    const json p = j->value("/asset/extras/provenance"_json_pointer, json());
+    return p.is_object() ? std::optional<json>(p) : std::nullopt;
+  }
+  // OBJ and PLY: a comment line "# lungplan provenance {...}" or "comment lungplan provenance {...}".
+  const std::string tag = "lungplan provenance ";
+  const auto at = text.find(tag);
+  if (at == std::string::npos) return std::nullopt;
+  const auto end = text.find('\n', at);
+  return parsed(text.substr(at + tag.size(), end == std::string::npos ? std::string::npos : end - at - tag.size()));
+}
 
 }  // namespace lungplan::io

@@ -4,8 +4,11 @@
 // as NIfTI on the CT's grid. Geometry (origin, spacing, direction) is kept as ITK reports it,
 // in LPS. Every write is atomic (temporary sibling, then rename).
 #include <filesystem>
+#include <optional>
 #include <string>
 
+#include "core/json.hpp"
+#include "core/provenance.hpp"
 #include "core/volume.hpp"
 
 namespace lungplan::io {
@@ -37,9 +40,13 @@ Mask read_mask_on_grid(const std::filesystem::path& path, const Grid& reference,
 // The same resampling for a mask already in memory.
 Mask resample_to_grid(const Mask& mask, const Grid& reference, const std::string& name, double max_angle_deg = 0.5);
 
-void write(const std::filesystem::path& path, const Mask& volume);
-void write(const std::filesystem::path& path, const CtVolume& volume);
-void write(const std::filesystem::path& path, const FloatVolume& volume);
+// With a provenance, a NIfTI file carries it in a header extension (core/provenance.hpp).
+void write(const std::filesystem::path& path, const Mask& volume, const Provenance& provenance = {});
+void write(const std::filesystem::path& path, const CtVolume& volume, const Provenance& provenance = {});
+void write(const std::filesystem::path& path, const FloatVolume& volume, const Provenance& provenance = {});
+
+// The provenance a file carries (JSON, NIfTI, GLB, OBJ, PLY), if any.
+std::optional<json> read_provenance(const std::filesystem::path& path);
 
 // Whether a path names a file ITK can read or a folder (for DICOM).
 bool is_volume_path(const std::filesystem::path& path);

@@ -421,11 +421,69 @@ bool read_nifti_voxels(const std::filesystem::path& path, VoxelOut out, void* bu
   return true;
 }
 
-void write_nifti(const std::filesystem::path& path, const Grid& grid, NiftiType type, const void* data) {
-  const Nifti1Header header = make_header(grid, type);
-  const std::size_t bytes = grid.voxel_count() * std::size_t(header.bitpix / 8);
-  std::vector<unsigned char> head(352, 0);
-  std::memcpy(head.data(), &header, sizeof header);  // then 4 zero bytes: no extensions
+namespace {
+
+constexpr std::int32_t kCommentCode = 6;  // NIFTI_ECODE_COMMENT
+
+// The header, the extender and, with a comment, one extension (size and code, then the text,
+// zero-padded to a multiple of 16 bytes as NIfTI-1 asks).
+std::vector<unsigned char> header_bytes(const Grid& grid, NiftiType type, const std::string& comment) {
+  Nifti1Header header = make_header(grid, type);
+  std::size_t esize = 0;
+  if (!comment.empty()) esize = (8 + comment.size() + 1 + 15) / 16 * 16;
+  header.vox_offset = float(352 + esize);
+  std::vector<unsigned char> head(352 + esize, 0);
+  std::memcpy(head.data(), &header, sizeof header);
+  if (esize > 0) {
+    head[348] = 1;  // the extender: extensions follow
+    const auto size = std::int32_t(esize);
+    std::memcpy(head.data() + 352, &size, 4);
+    std::memcpy(head.data() + 356, &kCommentCode, 4);
+    std::memcpy(head.data() + 360, comment.data(), comment.size());
+  }
+  return head;
+}
+
+}  // namespace
+
+std::optional<std::string> read_nifti_comment(const std::filesystem::path& path) {
+  gzFile f = gzopen(path.c_str(), "rb");
+  if (!f) return std::nullopt;
+  struct Closer {
+    gzFile f;
+    ~Closer() { gzclose(f); }
+  } closer{f};
+  Nifti1Header h;
+  bool swapped = false;
+  if (!read_header(f, path.string(), h, swapped) || std::memcmp(h.magic, "n+1", 4) != 0) return std::nullopt;
+  if (!std::isfinite(h.vox_offset) || h.vox_offset <= 352 || h.vox_offset > float(1 << 24)) return std::nullopt;
+  std::vector<unsigned char> ext(std::size_t(h.vox_offset) - sizeof h);
+  if (gzread(f, ext.data(), unsigned(ext.size())) != int(ext.size()) || ext[0] == 0) return std::nullopt;
+  for (std::size_t at = 4; at + 8 <= ext.size();) {
+    std::int32_t size = 0, code = 0;
+    std::memcpy(&size, ext.data() + at, 4);
+    std::memcpy(&code, ext.data() + at + 4, 4);
+    if (swapped)
+      size = std::int32_t(__builtin_bswap32(std::uint32_t(size))),
+      code = std::int32_t(__builtin_bswap32(std::uint32_t(code)));
+    if (size < 8 || at + std::size_t(size) > ext.size()) return std::nullopt;
+    if (code == kCommentCode) {
+      const auto* text = reinterpret_cast<const char*>(ext.data() + at + 8);
+      std::size_t n = 0;
+      while (n < std::size_t(size) - 8 && text[n] != 0) ++n;
+      return std::string(text, n);
+    }
+    at += std::size_t(size);
+  }
+  return std::nullopt;
+}
+
+void write_nifti(const std::filesystem::path& path, const Grid& grid, NiftiType type, const void* data,
+                 const std::string& comment) {
+  const std::vector<unsigned char> head = header_bytes(grid, type, comment);
+  const std::size_t bytes = grid.voxel_count() * (type == NiftiType::u8    ? std::size_t(1)
+                                                  : type == NiftiType::i16 ? std::size_t(2)
+                                                                           : 4);
   std::ofstream out(path, std::ios::binary);
   if (!out) throw_input("cannot write '" + path.string() + "'");
   const std::string name = path.filename().string();

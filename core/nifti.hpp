@@ -6,6 +6,8 @@
 // for the same size. Geometry goes into both qform and sform (RAS, as NIfTI defines it).
 #include <cstdint>
 #include <filesystem>
+#include <optional>
+#include <string>
 
 #include "core/grid.hpp"
 
@@ -31,6 +33,12 @@ bool read_nifti_voxels(const std::filesystem::path& path, VoxelOut out, void* bu
 void validate_nifti(const std::filesystem::path& path);
 
 // Writes `data` (voxel_count elements of `type`) to `path` (.nii or .nii.gz), not atomically.
-void write_nifti(const std::filesystem::path& path, const Grid& grid, NiftiType type, const void* data);
+// A non-empty `comment` goes into a header extension of code 6 (NIFTI_ECODE_COMMENT: text), which
+// nibabel, ITK and 3D Slicer read past.
+void write_nifti(const std::filesystem::path& path, const Grid& grid, NiftiType type, const void* data,
+                 const std::string& comment = {});
+
+// The text of the first comment extension (code 6) of a NIfTI-1 file, if it has one.
+std::optional<std::string> read_nifti_comment(const std::filesystem::path& path);
 
 }  // namespace lungplan::io

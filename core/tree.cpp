@@ -82,7 +82,9 @@ Tree Tree::from_json(const json& j, const std::string& source) {
 
 Tree Tree::read(const std::filesystem::path& path) { return from_json(read_json_file(path), path.string()); }
 
-void Tree::write(const std::filesystem::path& path) const { write_json_atomic(path, to_json()); }
+void Tree::write(const std::filesystem::path& path, const Provenance& provenance) const {
+  write_json_atomic(path, stamped(to_json(), provenance));
+}
 
 std::vector<std::vector<int>> Tree::children() const {
   std::vector<std::vector<int>> c(edges.size());

@@ -9,6 +9,7 @@
 
 #include "core/grid.hpp"
 #include "core/json.hpp"
+#include "core/provenance.hpp"
 
 namespace lungplan {
 
@@ -43,7 +44,7 @@ struct Tree {
   json to_json() const;
   static Tree from_json(const json& j, const std::string& source);
   static Tree read(const std::filesystem::path& path);
-  void write(const std::filesystem::path& path) const;
+  void write(const std::filesystem::path& path, const Provenance& provenance = {}) const;
   // Children of each edge, by edge index.
   std::vector<std::vector<int>> children() const;
   const TreeNode& node(int id) const;

@@ -129,7 +129,7 @@ std::string review_caption(const planner::Plan& plan) {
 }
 
 ExportReport export_workspace(const Workspace& ws, const stdfs::path* ct_path, const Settings& s,
-                              const RobotSettings& robot) {
+                              const RobotSettings& robot, const Provenance& provenance) {
   ExportReport out;
   const stdfs::path dir = ws.folder(a::meshes_dir);
   const auto mesh_rel = [](const std::string& file) { return rel(a::meshes_dir, file); };
@@ -189,7 +189,8 @@ ExportReport export_workspace(const Workspace& ws, const stdfs::path* ct_path, c
     counts[m.name] = m.triangles.size();
     scene.push_back(&m);
     for (const auto& [f, ext] : formats(s))
-      for (const auto& file : write_meshes(dir / (m.name + ext), {&m}, f)) out.files.push_back(mesh_rel(file));
+      for (const auto& file : write_meshes(dir / (m.name + ext), {&m}, f, provenance))
+        out.files.push_back(mesh_rel(file));
   }
   std::vector<Mesh> extras;
   if (s.cylinders) {
@@ -218,7 +219,7 @@ ExportReport export_workspace(const Workspace& ws, const stdfs::path* ct_path, c
     std::vector<const Mesh*> ptrs;
     for (const auto& m : plan_sets.back()) ptrs.push_back(&m);
     for (const auto& [f, ext] : formats(s))
-      for (const auto& file : write_meshes(dir / ("plan_" + plan.id + ext), ptrs, f))
+      for (const auto& file : write_meshes(dir / ("plan_" + plan.id + ext), ptrs, f, provenance))
         out.files.push_back(mesh_rel(file));
     const std::pair<const char*, std::pair<const std::vector<planner::Pose>*, std::array<float, 3>>> stages[] = {
         {"bronchoscope", {&plan.bronchoscope, kBronch}},
@@ -238,7 +239,8 @@ ExportReport export_workspace(const Workspace& ws, const stdfs::path* ct_path, c
     for (const auto& set : plan_sets)
       for (const auto& m : set) all.push_back(&m);
     for (const auto& m : extras) all.push_back(&m);
-    for (const auto& file : write_meshes(dir / a::scene.name, all, Format::glb)) out.files.push_back(mesh_rel(file));
+    for (const auto& file : write_meshes(dir / a::scene.name, all, Format::glb, provenance))
+      out.files.push_back(mesh_rel(file));
   }
   // Review images.
   if (s.images && !plans.empty()) {

@@ -9,6 +9,7 @@
 
 #include "core/artifacts.hpp"
 #include "core/json.hpp"
+#include "core/provenance.hpp"
 #include "core/robot.hpp"
 #include "export/mesh.hpp"
 #include "export/settings.hpp"
@@ -52,6 +53,6 @@ struct ExportReport {
 
 // Everything, from a workspace's segmentation/, reach/ and plans/ into meshes/ and qc/review/.
 ExportReport export_workspace(const Workspace& workspace, const std::filesystem::path* ct_path,
-                              const Settings& settings, const RobotSettings& robot);
+                              const Settings& settings, const RobotSettings& robot, const Provenance& provenance = {});
 
 }  // namespace lungplan::exporter

@@ -85,16 +85,21 @@ void write_all(const stdfs::path& p, const std::string& s) {
   if (!out) throw_input("cannot write '" + p.string() + "' (disk full or read-only?)");
 }
 
-// Says LPS in the file where its format allows.
-void mark_lps(const stdfs::path& tmp, Format format) {
+// Says LPS in the file where its format allows, and where it came from (STL's 80-byte header has
+// room for neither settings nor version).
+void mark_lps(const stdfs::path& tmp, Format format, const Provenance& provenance) {
   std::string s = read_all(tmp);
+  const std::string origin = provenance.empty() ? "" : "lungplan provenance " + provenance.to_json().dump() + "\n";
   switch (format) {
     case Format::obj:
-      s = "# SPACE=LPS (lungplan: coordinates are LPS millimetres, aligned with the CT)\n" + s;
+      s = "# SPACE=LPS (lungplan: coordinates are LPS millimetres, aligned with the CT)\n" +
+          (origin.empty() ? "" : "# " + origin) + s;
       break;
     case Format::ply: {
       const auto nl = s.find('\n', s.find("format"));
-      if (nl != std::string::npos) s.insert(nl + 1, "comment SPACE=LPS lungplan: coordinates are LPS millimetres\n");
+      if (nl != std::string::npos)
+        s.insert(nl + 1, "comment SPACE=LPS lungplan: coordinates are LPS millimetres\n" +
+                             (origin.empty() ? "" : "comment " + origin));
       break;
     }
     case Format::stl: {
@@ -112,6 +117,7 @@ void mark_lps(const stdfs::path& tmp, Format format) {
       j["asset"]["extras"] = {{"coordinate_system", "LPS"},
                               {"units", "mm"},
                               {"note", "lungplan: coordinates are LPS millimetres, aligned with the CT"}};
+      if (!provenance.empty()) j["asset"]["extras"]["provenance"] = provenance.to_json();
       std::string text = j.dump();
       while (text.size() % 4) text.push_back(' ');
       std::string out = s.substr(0, 12);
@@ -131,7 +137,8 @@ void mark_lps(const stdfs::path& tmp, Format format) {
 
 }  // namespace
 
-std::vector<std::string> write_meshes(const stdfs::path& path, const std::vector<const Mesh*>& meshes, Format format) {
+std::vector<std::string> write_meshes(const stdfs::path& path, const std::vector<const Mesh*>& meshes, Format format,
+                                      const Provenance& provenance) {
   if (meshes.empty()) throw_internal("no meshes to write to " + path.string());
   for (const Mesh* m : meshes)
     if (m->triangles.empty()) throw_input("mesh '" + m->name + "' is empty (its mask has no voxels)");
@@ -158,7 +165,7 @@ std::vector<std::string> write_meshes(const stdfs::path& path, const std::vector
   const stdfs::path tmp = tmp_dir / path.filename();
   if (exporter.Export(scene.get(), id, tmp.string(), aiProcess_ValidateDataStructure) != AI_SUCCESS)
     throw_input("assimp could not write '" + path.string() + "': " + exporter.GetErrorString());
-  mark_lps(tmp, format);
+  mark_lps(tmp, format, provenance);
   if (format == Format::obj) {
     const stdfs::path mtl = tmp_dir / (path.stem().string() + ".mtl");
     if (stdfs::exists(mtl)) {

@@ -7,6 +7,7 @@
 #include <string>
 #include <vector>
 
+#include "core/provenance.hpp"
 #include "export/mesh.hpp"
 
 namespace lungplan::exporter {
@@ -14,9 +15,10 @@ namespace lungplan::exporter {
 enum class Format { obj, stl, ply, glb };
 
 // Writes one file holding the meshes (atomically); for OBJ also its .mtl beside it.
-// Returns the files written (names relative to the file's folder).
+// Returns the files written (names relative to the file's folder). A provenance goes into the
+// file as a comment (OBJ, PLY) or the glTF asset's extras (GLB).
 std::vector<std::string> write_meshes(const std::filesystem::path& path, const std::vector<const Mesh*>& meshes,
-                                      Format format);
+                                      Format format, const Provenance& provenance = {});
 
 // Reads a mesh file back through assimp (for tests): total vertices and triangles.
 struct Reloaded {

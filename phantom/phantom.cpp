@@ -139,7 +139,8 @@ Tree vessel_truth_tree(const Anatomy& an) {
   return t;
 }
 
-std::vector<std::string> write_phantom(const stdfs::path& dir, const Anatomy& an, const Rendered& r) {
+std::vector<std::string> write_phantom(const stdfs::path& dir, const Anatomy& an, const Rendered& r,
+                                       const Provenance& origin) {
   namespace a = artifacts;
   std::vector<std::string> files;
   const auto put = [&](const Artifact& art) {
@@ -148,11 +149,11 @@ std::vector<std::string> write_phantom(const stdfs::path& dir, const Anatomy& an
     fs::ensure_dir(p.parent_path());
     return p;
   };
-  io::write(put(a::ct), r.ct);
-  io::write(put(a::truth_labels), r.labels);
-  io::write(put(a::truth_lobes), r.lobes);
-  airway_truth_tree(an).write(put(a::truth_airway_tree));
-  vessel_truth_tree(an).write(put(a::truth_vessels));
+  io::write(put(a::ct), r.ct, origin);
+  io::write(put(a::truth_labels), r.labels, origin);
+  io::write(put(a::truth_lobes), r.lobes, origin);
+  airway_truth_tree(an).write(put(a::truth_airway_tree), origin);
+  vessel_truth_tree(an).write(put(a::truth_vessels), origin);
 
   json nodules = json::array();
   std::ostringstream csv;
@@ -162,8 +163,9 @@ std::vector<std::string> write_phantom(const stdfs::path& dir, const Anatomy& an
         {{"id", n.id}, {"centre", lungplan::to_json(n.centre)}, {"radius_mm", n.radius}, {"lobe", lobe_name(n.lobe)}});
     csv << n.id << "," << n.centre.x() << "," << n.centre.y() << "," << n.centre.z() << "\n";
   }
-  write_json_atomic(put(a::truth_nodules),
-                    {{"format", "lungplan.nodules/1"}, {"coordinate_system", "LPS"}, {"nodules", nodules}});
+  write_json_atomic(
+      put(a::truth_nodules),
+      stamped({{"format", "lungplan.nodules/1"}, {"coordinate_system", "LPS"}, {"nodules", nodules}}, origin));
   fs::write_text_atomic(put(a::phantom_targets), csv.str());
 
   const json labels = {{"format", "lungplan.labels/1"},
@@ -195,7 +197,7 @@ std::vector<std::string> write_phantom(const stdfs::path& dir, const Anatomy& an
                        {"tool_version", kVersion},
                        {"seed", an.settings.seed},
                        {"preset", an.settings.preset}};
-  write_json_atomic(put(a::truth_label_names), labels);
+  write_json_atomic(put(a::truth_label_names), stamped(labels, origin));
   return files;
 }
 

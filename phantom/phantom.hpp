@@ -24,6 +24,7 @@ Tree vessel_truth_tree(const Anatomy& anatomy);
 
 // Writes DIR/ct.nii.gz, DIR/targets.csv and DIR/truth/{labels,lobes}.nii.gz,
 // DIR/truth/{airway_tree,vessels,nodules,labels}.json. Returns the files written (relative).
-std::vector<std::string> write_phantom(const std::filesystem::path& dir, const Anatomy& anatomy, const Rendered& r);
+std::vector<std::string> write_phantom(const std::filesystem::path& dir, const Anatomy& anatomy, const Rendered& r,
+                                       const Provenance& provenance = {});
 
 }  // namespace lungplan::phantom

@@ -21,12 +21,13 @@ namespace stdfs = std::filesystem;
 std::vector<StageDef> make_stages();
 void check_config_targets(const LoadedConfig& cfg);  // usage errors for bad target ids
 
-StageContext::StageContext(const LoadedConfig& c, const StageDef& def, StageIo io)
+StageContext::StageContext(const LoadedConfig& c, const StageDef& def, StageIo io, Provenance provenance)
     : cfg(c),
       def_(def),
       io_(std::move(io)),
       ws_(c.config.workspace),
-      root_(io_.alone_out ? *io_.alone_out : ws_.root()) {}
+      root_(io_.alone_out ? *io_.alone_out : ws_.root()),
+      provenance_(std::move(provenance)) {}
 
 const std::string& StageContext::stage() const { return def_.name; }
 
@@ -158,7 +159,7 @@ ExitCode execute(const LoadedConfig& cfg, const StageDef& def, const StageKey& k
       fs::require_writable(ws / folder);
     }
   }
-  StageContext ctx(cfg, def, io);
+  StageContext ctx(cfg, def, io, {def.name, key.fingerprint(), key.settings});
   const ProgressScope progress(def.name);
   reset_peak_memory();
   const Stopwatch clock;

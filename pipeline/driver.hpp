@@ -10,6 +10,7 @@
 
 #include "core/artifacts.hpp"
 #include "core/error.hpp"
+#include "core/provenance.hpp"
 #include "pipeline/config.hpp"
 #include "pipeline/workspace.hpp"
 
@@ -31,7 +32,7 @@ struct StageIo {
 // and the report and exit code it leaves.
 class StageContext {
  public:
-  StageContext(const LoadedConfig& cfg, const StageDef& def, StageIo io);
+  StageContext(const LoadedConfig& cfg, const StageDef& def, StageIo io, Provenance provenance);
   const LoadedConfig& cfg;
   const Config& config() const { return cfg.config; }
   const Workspace& ws() const { return ws_; }
@@ -49,6 +50,8 @@ class StageContext {
   // Outputs are recorded relative to this: the workspace, or DIR when the tool runs alone.
   const std::filesystem::path& root() const { return root_; }
   const std::vector<std::string>& outputs() const { return outputs_; }
+  // What every file the stage writes carries of its origin: stage, fingerprint and settings.
+  const Provenance& provenance() const { return provenance_; }
   json report = json::object();
   ExitCode outcome = ExitCode::ok;  // the stage's verdict on its result (the plan stage: no plan)
 
@@ -58,6 +61,7 @@ class StageContext {
   Workspace ws_;
   std::filesystem::path root_;
   std::vector<std::string> outputs_;
+  Provenance provenance_;
 };
 
 struct StageDef {

@@ -27,7 +27,7 @@ std::vector<stdfs::path> none(const LoadedConfig&) { return {}; }
 void run_phantom(StageContext& ctx) {
   const auto anatomy = phantom::build_anatomy(ctx.config().input.phantom);
   const auto rendered = phantom::render(anatomy);
-  for (const auto& name : phantom::write_phantom(ctx.folder(a::phantom_dir), anatomy, rendered))
+  for (const auto& name : phantom::write_phantom(ctx.folder(a::phantom_dir), anatomy, rendered, ctx.provenance()))
     ctx.output(rel(a::phantom_dir, name));
   ctx.report["grid"] = anatomy.grid.describe();
   ctx.report["airway_branches"] = anatomy.stats.airway_branches;
@@ -78,7 +78,7 @@ void run_segmentation(StageContext& ctx) {
     r.report["ct"] = {
         {"source", info.source}, {"format", info.format}, {"modality", info.modality}, {"kernel", info.kernel}};
   }
-  for (const auto& f : segmentation::write_result(r, ctx.folder(a::segmentation_dir)))
+  for (const auto& f : segmentation::write_result(r, ctx.folder(a::segmentation_dir), ctx.provenance()))
     ctx.output(rel(a::segmentation_dir, f));
   if (r.report.contains("qc_images"))
     for (const auto& f : r.report["qc_images"]) ctx.output(rel(a::segmentation_qc_dir, f.get<std::string>()));
@@ -92,10 +92,10 @@ void run_skeleton(StageContext& ctx) {
   const auto mode = ctx.config().skeleton.thinning;
   skeleton::ThinningStats st;
   const Mask skel = skeleton::thin(airways, mode, &st);
-  io::write(ctx.output(a::skeleton_mask), skel);
+  io::write(ctx.output(a::skeleton_mask), skel, ctx.provenance());
   json report;
   const Tree tree = skeleton::build_tree(skel, airways, ctx.config().skeleton, report);
-  tree.write(ctx.output(a::airway_tree));
+  tree.write(ctx.output(a::airway_tree), ctx.provenance());
   report["thinning"] = {{"mode", ctx.config().skeleton.thinning}, {"sweeps", st.sweeps}, {"removed", st.removed}};
   ctx.report = report;
 }
@@ -104,7 +104,7 @@ void run_reach(StageContext& ctx) {
   const Tree tree = Tree::read(ctx.input(a::airway_tree));
   const Mask airways = io::read_mask(ctx.input(a::airways));
   const auto reach = skeleton::compute_reach(tree, airways, ctx.config().robot, ctx.config().reach);
-  write_json_atomic(ctx.output(a::reach), reach.to_json(ctx.config().robot));
+  write_json_atomic(ctx.output(a::reach), stamped(reach.to_json(ctx.config().robot), ctx.provenance()));
   ctx.report = reach.stats;
   if (reach.b.empty())
     throw_input("the bronchoscope (" + std::to_string(ctx.config().robot.bronchoscope_diameter_mm) +
@@ -141,7 +141,8 @@ void run_plan(StageContext& ctx) {
   const auto& cfg = ctx.config();
   const auto env = planner::Environment::load(ctx.ws(), cfg.robot, cfg.planner.tube_rule());
   const auto targets = stage_targets(ctx);
-  const auto r = planner::plan_targets(env, targets, cfg.planner, threads(), ctx.folder(a::plans_dir));
+  const auto r =
+      planner::plan_targets(env, targets, cfg.planner, threads(), ctx.folder(a::plans_dir), ctx.provenance());
   for (const auto& f : r.files) ctx.output(rel(a::plans_dir, f));
   ctx.outcome = r.exit_code();
   ctx.report = {{"targets", r.targets},
@@ -155,7 +156,8 @@ void run_export(StageContext& ctx) {
   std::optional<stdfs::path> ct = ctx.given(a::ct);  // lungplan-export --review-ct
   if (!ct && ctx.cfg.mode == InputMode::phantom) ct = ctx.input(a::ct);
   if (!ct && ctx.cfg.mode == InputMode::ct) ct = *ctx.config().input.ct;
-  const auto r = exporter::export_workspace(ctx.ws(), ct ? &*ct : nullptr, ctx.config().exporting, ctx.config().robot);
+  const auto r = exporter::export_workspace(ctx.ws(), ct ? &*ct : nullptr, ctx.config().exporting, ctx.config().robot,
+                                            ctx.provenance());
   for (const auto& f : r.files) ctx.output(f);
   ctx.report = r.summary;
 }

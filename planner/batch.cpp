@@ -11,7 +11,7 @@
 namespace lungplan::planner {
 
 BatchResult plan_targets(const Environment& env, const std::vector<Target>& targets, const Settings& s, int threads,
-                         const std::filesystem::path& out) {
+                         const std::filesystem::path& out, const Provenance& provenance) {
   // Each id names a file in `out` and nothing else, and no two the same one: checked before any
   // planning, whoever calls.
   check_target_ids(targets);
@@ -40,7 +40,7 @@ BatchResult plan_targets(const Environment& env, const std::vector<Target>& targ
     else
       r.misses.push_back({{"id", t.id}, {"status", status}, {"reason", plan.miss.text}});
     const std::string file = t.id + ".json";
-    write_json_atomic(out / file, plan.to_json(env.robot()));
+    write_json_atomic(out / file, stamped(plan.to_json(env.robot()), provenance));
     r.files.push_back(file);
     std::string reason = plan.miss.text;
     std::replace(reason.begin(), reason.end(), ',', ';');

@@ -5,6 +5,7 @@
 #include <vector>
 
 #include "core/error.hpp"
+#include "core/provenance.hpp"
 #include "planner/environment.hpp"
 #include "planner/plan.hpp"
 #include "planner/settings.hpp"
@@ -28,6 +29,6 @@ struct BatchResult {
 // Plans each target (backward or forward as settings say), writes out_dir/<id>.json (atomically)
 // and out_dir/summary.csv. Targets that cannot be planned for are recorded as invalid.
 BatchResult plan_targets(const Environment& env, const std::vector<Target>& targets, const Settings& settings,
-                         int threads, const std::filesystem::path& out_dir);
+                         int threads, const std::filesystem::path& out_dir, const Provenance& provenance = {});
 
 }  // namespace lungplan::planner

@@ -9,7 +9,7 @@
 
 namespace lungplan::segmentation {
 
-std::vector<std::string> write_result(const Result& r, const std::filesystem::path& dir) {
+std::vector<std::string> write_result(const Result& r, const std::filesystem::path& dir, const Provenance& origin) {
   namespace a = artifacts;
   fs::ensure_dir(dir);
   std::vector<std::string> files;
@@ -17,13 +17,13 @@ std::vector<std::string> write_result(const Result& r, const std::filesystem::pa
     files.emplace_back(art.name);
     return dir / art.name;
   };
-  io::write(put(a::lungs), r.lungs);
-  io::write(put(a::airways), r.airways);
-  io::write(put(a::vessels), r.vessels);
-  io::write(put(a::risk), r.risk);
-  io::write(put(a::obstacles), obstacle_volume(r));
-  if (!r.nodules.empty()) io::write(put(a::nodules), r.nodules);
-  if (!r.fissures.empty()) io::write(put(a::fissures), r.fissures);
+  io::write(put(a::lungs), r.lungs, origin);
+  io::write(put(a::airways), r.airways, origin);
+  io::write(put(a::vessels), r.vessels, origin);
+  io::write(put(a::risk), r.risk, origin);
+  io::write(put(a::obstacles), obstacle_volume(r), origin);
+  if (!r.nodules.empty()) io::write(put(a::nodules), r.nodules, origin);
+  if (!r.fissures.empty()) io::write(put(a::fissures), r.fissures, origin);
   json lungs = json::object();
   for (std::size_t i = 0; i < r.lung_labels.size(); ++i) lungs[std::to_string(i + 1)] = r.lung_labels[i];
   const json labels = {
@@ -35,7 +35,7 @@ std::vector<std::string> write_result(const Result& r, const std::filesystem::pa
       {"airways", "0/1 lumen"},
       {"vessels", "0/1 large vessels"},
       {"risk", "float32 small-vessel risk in [0, 1]"}};
-  write_json_atomic(put(a::label_names), labels);
+  write_json_atomic(put(a::label_names), stamped(labels, origin));
   if (!r.targets.empty()) {
     std::ostringstream csv;
     csv << "id,x,y,z\n" << std::setprecision(10);

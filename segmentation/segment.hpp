@@ -9,6 +9,7 @@
 
 #include "core/artifacts.hpp"
 #include "core/json.hpp"
+#include "core/provenance.hpp"
 #include "core/volume.hpp"
 #include "segmentation/settings.hpp"
 
@@ -46,7 +47,8 @@ Mask obstacle_volume(const Result& r);
 
 // Writes lungs, airways, vessels, risk, obstacles (and fissures, targets.csv) plus labels.json
 // into dir; returns the file names written.
-std::vector<std::string> write_result(const Result& r, const std::filesystem::path& dir);
+std::vector<std::string> write_result(const Result& r, const std::filesystem::path& dir,
+                                      const Provenance& provenance = {});
 
 // QC images: axial, coronal and sagittal slices through `centres` with the masks overlaid, and an
 // airway projection. Returns the files written.

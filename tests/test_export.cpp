@@ -223,8 +223,14 @@ TEST(Export, FilesReloadAndSayLps) {
   for (const auto& [f, ext] : std::vector<std::pair<Format, std::string>>{
            {Format::obj, ".obj"}, {Format::stl, ".stl"}, {Format::ply, ".ply"}, {Format::glb, ".glb"}}) {
     const auto path = dir / ("m" + ext);
-    write_meshes(path, {&s, &sp}, f);
+    write_meshes(path, {&s, &sp}, f, {"export", "fedcba9876543210", {{"export.obj", true}}});
     const Reloaded r = reload(path);
+    // Where it came from, in the file (STL's 80-byte header has no room for it).
+    const auto origin = io::read_provenance(path);
+    EXPECT_EQ(origin.has_value(), f != Format::stl) << ext;
+    if (origin) {
+      EXPECT_EQ(origin->at("fingerprint"), "fedcba9876543210") << ext;
+    }
     EXPECT_EQ(r.triangles, s.size() + sp.size()) << ext;
     const std::string text = lungplan::test::read_text(path);
     if (f == Format::glb) {

@@ -87,6 +87,36 @@ INSTANTIATE_TEST_SUITE_P(Formats, RoundTrip, ::testing::Values(".nii.gz", ".nii"
                            return s;
                          });
 
+TEST(Io, NiftiCarriesItsProvenanceAndTheVoxelsStayTheSame) {
+  TempDir dir("io");
+  const Grid g = oblique_grid();
+  const auto mask = random_volume<std::uint8_t>(g, 0, 5, 4);
+  const Provenance origin{"segmentation", "0123456789abcdef", {{"segmentation.lung_threshold_hu", -400}}};
+  for (const std::string ext : {".nii.gz", ".nii"}) {
+    const auto path = dir / ("p" + ext);
+    io::write(path, mask, origin);
+    const Mask back = io::read_mask(path);
+    expect_same_grid(back.grid, g);
+    EXPECT_EQ(back.data, mask.data) << ext;
+    const auto p = io::read_provenance(path);
+    ASSERT_TRUE(p.has_value()) << ext;
+    EXPECT_EQ(p->at("tool"), "lungplan");
+    EXPECT_EQ(p->at("stage"), "segmentation");
+    EXPECT_EQ(p->at("fingerprint"), "0123456789abcdef");
+    EXPECT_EQ(p->at("settings").at("segmentation.lung_threshold_hu"), -400);
+    EXPECT_FALSE(p->at("version").get<std::string>().empty());
+  }
+  // Without one, no extension and nothing to read back.
+  io::write(dir / "plain.nii.gz", mask);
+  EXPECT_FALSE(io::read_provenance(dir / "plain.nii.gz").has_value());
+  EXPECT_EQ(io::read_mask(dir / "plain.nii.gz").data, mask.data);
+  // JSON files carry it as their "provenance" object.
+  write_json_atomic(dir / "t.json", stamped(json{{"a", 1}}, origin));
+  const auto pj = io::read_provenance(dir / "t.json");
+  ASSERT_TRUE(pj.has_value());
+  EXPECT_EQ(pj->at("stage"), "segmentation");
+}
+
 TEST(Io, AlwaysWritesWholeFilesAndNoTemporaries) {
   TempDir dir("io");
   io::write(dir / "a.nii.gz", random_volume<std::uint8_t>(oblique_grid(), 0, 1, 3));

@@ -9,6 +9,7 @@
 
 #include <gtest/gtest.h>
 
+#include "core/io.hpp"
 #include "core/json.hpp"
 #include "planner/plan.hpp"
 #include "planner/sweep.hpp"
@@ -400,8 +401,8 @@ TEST(Docs, ReadmeTestCommandIsWhatCiRuns) {
 }
 
 // One run per stage: a stage tool run alone runs the same stage body as `lungplan run`, so its
-// artifacts are byte for byte the workspace's, and it leaves a manifest beside them naming the
-// file it was given.
+// artifacts hold what the workspace's hold (their provenance names their own run), and it leaves a manifest beside them
+// naming the file it was given.
 TEST(StageTools, AloneRunsTheStageItselfAndWritesAManifest) {
   TempDir dir("alone");
   ASSERT_EQ(test::run_tool("lungplan", "run " + small_run(dir) + " --until skeleton").exit_code, 0);
@@ -409,14 +410,32 @@ TEST(StageTools, AloneRunsTheStageItselfAndWritesAManifest) {
   const auto r =
       test::run_tool("lungplan-skeleton", "--airways " + airways.string() + " --out " + (dir / "alone").string());
   ASSERT_EQ(r.exit_code, 0) << r.err;
-  for (const char* f : {"skeleton.nii.gz", "airway_tree.json"})
-    EXPECT_EQ(test::read_text(dir / "alone" / f), test::read_text(dir / "ws/skeleton" / f)) << f;
+  // The same content; each file's provenance names its own run (the fingerprint covers the inputs).
+  EXPECT_EQ(io::read_mask(dir / "alone/skeleton.nii.gz").data, io::read_mask(dir / "ws/skeleton/skeleton.nii.gz").data);
+  json alone_tree = read_json_file(dir / "alone/airway_tree.json"),
+       ws_tree = read_json_file(dir / "ws/skeleton/airway_tree.json");
+  const json alone_origin = alone_tree["provenance"], ws_origin = ws_tree["provenance"];
+  alone_tree.erase("provenance"), ws_tree.erase("provenance");
+  EXPECT_EQ(alone_tree, ws_tree);
+  EXPECT_EQ(alone_origin["settings"], ws_origin["settings"]);
   const json m = read_json_file(dir / "alone/manifest.json");
+  EXPECT_EQ(alone_origin["fingerprint"], m["fingerprint"]);
+  EXPECT_EQ((*io::read_provenance(dir / "alone/skeleton.nii.gz"))["fingerprint"], m["fingerprint"]);
   EXPECT_EQ(m["stage"], "skeleton");
   EXPECT_TRUE(m["outputs"].contains("skeleton.nii.gz")) << m.dump();
   EXPECT_TRUE(m["outputs"].contains("airway_tree.json")) << m.dump();
   EXPECT_TRUE(m["external_inputs"].contains(airways.string())) << m.dump();
   EXPECT_EQ(m["fingerprint"].get<std::string>().empty(), false);
+  // `lungplan provenance` prints what the files carry; a file that carries none exits 3 naming it.
+  const auto shown = test::run_tool("lungplan", "provenance " + (dir / "alone/skeleton.nii.gz").string() + " " +
+                                                    (dir / "ws/segmentation/labels.json").string());
+  ASSERT_EQ(shown.exit_code, 0) << shown.err;
+  const json printed = json::parse(shown.out);
+  EXPECT_EQ(printed.at((dir / "alone/skeleton.nii.gz").string()).at("stage"), "skeleton");
+  EXPECT_EQ(printed.at((dir / "ws/segmentation/labels.json").string()).at("stage"), "segmentation");
+  const auto none = test::run_tool("lungplan", "provenance " + (dir / "alone/manifest.json").string());
+  EXPECT_EQ(none.exit_code, 3);
+  EXPECT_NE(none.err.find("manifest.json' carries no provenance"), std::string::npos) << none.err;
 }
 
 // One exit-code rule for planning, the same from `lungplan run` and `lungplan-plan`: every target

@@ -1,9 +1,12 @@
 // lungplan: the pipeline driver. `run CONFIG` runs every stage whose settings or inputs changed
-// and skips the rest; `status CONFIG` says which artifacts are fresh, stale or missing.
+// and skips the rest; `status CONFIG` says which artifacts are fresh, stale or missing;
+// `provenance FILE...` prints what each artifact file carries of its origin.
 #include <iostream>
 
 #include "core/cli.hpp"
+#include "core/error.hpp"
 #include "core/fs.hpp"
+#include "core/io.hpp"
 #include "core/progress.hpp"
 #include "pipeline/config.hpp"
 #include "pipeline/driver.hpp"
@@ -40,7 +43,26 @@ int main(int argc, char** argv) {
     auto* reference = app.add_subcommand("config-reference", "Print (or write) the config reference in Markdown");
     reference->add_option("--out", reference_out, "Write it to this file instead of stdout")->type_name("PATH");
 
+    std::vector<std::string> origin_files;
+    auto* origin = app.add_subcommand(
+        "provenance", "Print the tool, version, stage and settings that made each artifact file (as one JSON object)");
+    origin->add_option("files", origin_files, "Artifact files: JSON, NIfTI, OBJ, PLY or GLB")
+        ->required()
+        ->type_name("FILE");
+
     cli::parse(app, argc, argv);
+
+    if (origin->parsed()) {
+      json out = json::object();
+      for (const auto& f : origin_files) {
+        if (!std::filesystem::is_regular_file(f)) throw_input("'" + f + "': no such file");
+        const auto p = io::read_provenance(f);
+        if (!p) throw_input("'" + f + "' carries no provenance (no lungplan stage wrote it)");
+        out[f] = *p;
+      }
+      std::cout << out.dump(2) << "\n";
+      return 0;
+    }
 
     if (reference->parsed()) {
       const std::string md = pipeline::schema().markdown_reference("lungplan configuration reference");

@@ -12,7 +12,11 @@ What is pinned, per file of every stage folder (manifests and the lock aside, wh
 - CSV: the same with the timing columns removed;
 - everything else (meshes, PNG, GLB): the SHA-256 of the bytes.
 A refactoring must leave every digest as it is. --update rewrites the golden file after a change
-that is meant to alter results; say why in the commit.
+that is meant to alter results; say why in the commit. Files carry their provenance (tool version,
+stage, settings), so a new project version is such a change.
+
+Besides the digests: nibabel (the reader of the Python tools) reads every volume written, and each
+NIfTI volume, plan file and JSON artifact says in its provenance the stage whose folder it is in.
 """
 
 import argparse
@@ -77,6 +81,39 @@ def digest(path):
     return hashlib.sha256(data).hexdigest()
 
 
+# The stage that writes each folder (the first part of a workspace-relative path).
+FOLDER_STAGE = {"phantom": "phantom", "segmentation": "segmentation", "skeleton": "skeleton", "reach": "reach",
+                "plans": "plan", "meshes": "export"}
+
+
+def provenance_problems(ws):
+    """What is wrong with the provenance the artifacts carry, and nibabel's reading of the volumes."""
+    import nibabel
+
+    problems = []
+    for p in sorted(ws.rglob("*")):
+        rel = p.relative_to(ws)
+        stage = FOLDER_STAGE.get(rel.parts[0])
+        if not p.is_file() or stage is None or p.name == "manifest.json":
+            continue
+        origin = None
+        if p.name.endswith(".nii.gz"):
+            img = nibabel.load(str(p))
+            if img.get_fdata().size != 0 and img.shape != img.dataobj.shape:
+                problems.append(f"{rel}: nibabel reads a shape other than the header's")
+            comments = [e for e in img.header.extensions if e.get_code() == 6]
+            origin = json.loads(comments[0].get_content().rstrip(b"\0")) if comments else None
+        elif p.suffix == ".json" and not p.name.endswith(".mrk.json"):
+            origin = json.loads(p.read_text()).get("provenance")
+        else:
+            continue
+        if origin is None:
+            problems.append(f"{rel}: carries no provenance")
+        elif origin.get("stage") != stage or origin.get("tool") != "lungplan" or not origin.get("settings"):
+            problems.append(f"{rel}: provenance {json.dumps(origin)[:200]} does not name stage {stage}")
+    return problems
+
+
 def digests(ws):
     out = {}
     for p in sorted(ws.rglob("*")):
@@ -94,6 +131,7 @@ def main():
     args = ap.parse_args()
     args.bin = args.bin.resolve()
     got = {}
+    bad_provenance = 0
     for name, text in RUNS.items():
         if args.only and name != args.only:
             continue
@@ -109,6 +147,12 @@ def main():
             print(f"FAIL {name}: lungplan exited {r.returncode}\n{r.stderr[-3000:]}")
             return 1
         got[name] = digests(d / "ws")
+        for problem in provenance_problems(d / "ws"):
+            print(f"FAIL {name}/{problem}")
+            bad_provenance += 1
+    if bad_provenance:
+        print(f"{bad_provenance} artifacts with a missing or wrong provenance")
+        return 1
     if args.update:
         old = json.loads(GOLDEN.read_text()) if GOLDEN.exists() else {}
         old.update(got)
