@@ -5,7 +5,10 @@
 namespace lungplan {
 
 json Provenance::to_json() const {
-  return {{"tool", "lungplan"}, {"version", kVersion}, {"stage", stage}, {"fingerprint", fingerprint},
+  return {{"tool", "lungplan"},
+          {"version", kVersion},
+          {"stage", stage},
+          {"fingerprint", fingerprint},
           {"settings", settings}};
 }
 

@@ -13,8 +13,57 @@
 
 namespace lungplan::segmentation::detail {
 
+namespace {
+
+// Tuning constants of this file, each with its reason. Hounsfield units (HU): air -1000, lung
+// parenchyma about -850, soft tissue 0 to 100.
+
+// What a chest CT in HU looks like (check_is_ct).
+constexpr double kMinAxialCosine = 0.7;    // the third axis within 45 degrees of head-feet
+constexpr int kAirHu = -900;               // at or below: air (outside the body, lumen)
+constexpr int kMaskLabelCount = 16;        // at most this many distinct values in 0..255: a label map
+constexpr int kMinCtRangeHu = 600;         // air to soft tissue spans at least this much
+constexpr double kMinAirFraction = 0.005;  // a chest CT shows some air around the body and in the lungs
+
+// The body (find_body).
+constexpr int kOutsideAirHu = -960;      // below: outside air; parenchyma (about -850) stops it
+constexpr double kCropFraction = 0.97;   // a body this much of the volume: a crop, with no outside air
+constexpr int kTissueHu = -500;          // above: tissue (skin, muscle, blankets)
+constexpr double kTorsoOpeningMm = 6.0;  // opens clothes and blankets away from the torso
+
+// The trachea (find_trachea): a round, dark, centred tube in the top of the body.
+constexpr std::int64_t kSliceProbeStep = 7;      // voxels skipped when asking whether a slice holds body
+constexpr double kTracheaSearchFraction = 0.45;  // of the body's height, from the top
+constexpr std::int64_t kMinSearchSlices = 8;
+constexpr double kMaxOffCentreMm = 30.0;       // the trachea's centre from the body's midline,
+constexpr double kMaxOffCentreFraction = 0.2;  // ... or this fraction of the body's width
+constexpr double kMinTracheaDiameterMm = 8;    // adult tracheas are 13-25 mm across
+constexpr double kMaxTracheaDiameterMm = 32;
+constexpr double kMinRoundness = 0.35;        // area over the disc of the blob's extent
+constexpr double kMaxStepMm = 8.0;            // a tube's centre moves less between slices
+constexpr double kMinTracheaLengthMm = 20.0;  // a tube this long is the trachea
+
+// Refinement of the airway lumen (refine_airways): small bronchi as dark lines below the
+// resolution of the threshold growth, kept only where they are small and thin.
+constexpr std::int64_t kBoxMarginVoxels = 4;
+constexpr std::size_t kNoiseSampleStep = 17;   // every 17th voxel samples the noise
+constexpr double kMadToSigma = 1.4826;         // median absolute deviation to a normal's sigma
+constexpr double kContrastNoiseFactor = 4.0;   // the top-hat contrast at least 4 sigma of noise
+constexpr double kDefaultParenchymaHu = -850;  // when no parenchyma voxel is sampled
+constexpr std::size_t kParenchymaSampleStep = 13;
+constexpr double kMinAlikeHu = 50.0;  // a piece this close to the parenchyma's HU is parenchyma
+constexpr double kAlikeNoiseFactor = 2.0;
+constexpr double kTopHatHalfWidthMm = 2.4;  // a closing about 5 mm wide: bronchi up to ~4 mm
+constexpr double kMaxPieceMm3 = 3000.0;     // 3 ml: a piece added at one level is a bronchus, not a leak
+constexpr double kMaxPieceDepthMm = 2.5;    // and thin: no point deeper than 2.5 mm inside it
+// The levels, loosest first: contrast (times the base) and the darkest HU a lumen voxel may have.
+constexpr double kLevels[][2] = {{1.0, -650}, {1.2, -700}, {1.4, -750}, {1.7, -800}, {2.0, -850}};
+constexpr int kLumenOutsideLowDensityHu = -750;  // outside the low-density region, only this dark
+
+}  // namespace
+
 void check_is_ct(const CtVolume& ct) {
-  if (std::abs(ct.grid.direction(2, 2)) < 0.7)
+  if (std::abs(ct.grid.direction(2, 2)) < kMinAxialCosine)
     throw_input("the volume's third axis is not head-feet (direction " + std::to_string(ct.grid.direction(2, 2)) +
                 "); lungplan segments axial CTs");
   std::int64_t lo = 32767, hi = -32768, air = 0, distinct_small = 0;
@@ -22,17 +71,17 @@ void check_is_ct(const CtVolume& ct) {
   for (const auto v : ct.data) {
     lo = std::min<std::int64_t>(lo, v);
     hi = std::max<std::int64_t>(hi, v);
-    air += v <= -900;
+    air += v <= kAirHu;
     if (v >= 0 && v < 256 && !seen[std::size_t(v)]) seen[std::size_t(v)] = 1, ++distinct_small;
   }
   const std::string range = "values " + std::to_string(lo) + " to " + std::to_string(hi);
-  if (lo >= 0 && hi < 256 && distinct_small <= 16)
+  if (lo >= 0 && hi < 256 && distinct_small <= kMaskLabelCount)
     throw_input("the volume looks like a mask or label map (" + range + ", " + std::to_string(distinct_small) +
                 " distinct values), not a CT in Hounsfield units");
-  if (hi - lo < 600)
+  if (hi - lo < kMinCtRangeHu)
     throw_input("the volume's " + range +
                 " span too little for a CT in Hounsfield units (air -1000 to tissue and bone)");
-  if (double(air) < 0.005 * double(ct.data.size()))
+  if (double(air) < kMinAirFraction * double(ct.data.size()))
     throw_input("the volume has almost no voxels at or below -900 HU (" + range +
                 "); a chest CT in Hounsfield units shows air around the body and in the lungs");
 }
@@ -50,7 +99,7 @@ Mask find_body(const CtVolume& ct) {
       std::uint8_t* s = body.data.data() + k * nx * ny;
       const std::int16_t* h = ct.data.data() + k * nx * ny;
       auto push = [&](std::int64_t n) {
-        if (s[n] && h[n] < -960) s[n] = 0, stack.push_back(n);
+        if (s[n] && h[n] < kOutsideAirHu) s[n] = 0, stack.push_back(n);
       };
       for (std::int64_t i = 0; i < nx; ++i) push(i), push(i + nx * (ny - 1));
       for (std::int64_t j = 0; j < ny; ++j) push(nx * j), push(nx - 1 + nx * j);
@@ -72,10 +121,10 @@ Mask find_body(const CtVolume& ct) {
   // from the border; the torso -- the tissue with thin layers opened away, its holes filled --
   // leaves it out. A crop (hardly any outside air) is all body.
   const std::uint64_t inside = count_nonzero(body);
-  if (double(inside) < 0.97 * double(body.data.size())) {
+  if (double(inside) < kCropFraction * double(body.data.size())) {
     Mask tissue(g, 0);
-    for (std::size_t n = 0; n < tissue.data.size(); ++n) tissue.data[n] = body.data[n] && ct.data[n] > -500;
-    Mask torso = dilate(erode(tissue, 6.0), 6.0);
+    for (std::size_t n = 0; n < tissue.data.size(); ++n) tissue.data[n] = body.data[n] && ct.data[n] > kTissueHu;
+    Mask torso = dilate(erode(tissue, kTorsoOpeningMm), kTorsoOpeningMm);
     tissue = Mask();
     keep_largest_component(torso, Connectivity::face6);
     fill_holes_2d(torso);
@@ -170,15 +219,17 @@ std::optional<std::size_t> find_trachea(const CtVolume& ct, const Mask& body, js
   for (std::size_t q = 0; q < order.size(); ++q) {
     bool any = false;
     const std::int64_t k = order[q];
-    for (std::int64_t n = 0; n < nx * ny && !any; n += 7) any = body.data[std::size_t(n + k * nx * ny)] != 0;
+    for (std::int64_t n = 0; n < nx * ny && !any; n += kSliceProbeStep)
+      any = body.data[std::size_t(n + k * nx * ny)] != 0;
     if (any) {
       if (first < 0) first = std::int64_t(q);
       last = std::int64_t(q);
     }
   }
   if (first < 0) return std::nullopt;
-  // Search the top 45% of the body's height.
-  const std::int64_t search_end = first + std::max<std::int64_t>(8, std::int64_t(0.45 * double(last - first + 1)));
+  // Search the top of the body's height.
+  const std::int64_t search_end =
+      first + std::max<std::int64_t>(kMinSearchSlices, std::int64_t(kTracheaSearchFraction * double(last - first + 1)));
   struct Track {
     Vec3 last_centre;
     double top_z, length_mm = 0;
@@ -192,13 +243,15 @@ std::optional<std::size_t> find_trachea(const CtVolume& ct, const Mask& body, js
     const std::int64_t k = order[std::size_t(q)];
     double width = 0;
     const double cx = body_centre_x(k, width);
-    for (const Blob& b : slice_blobs(ct, body, k, -900)) {
+    for (const Blob& b : slice_blobs(ct, body, k, kAirHu)) {
       const double diameter = 2 * std::sqrt(b.area_mm2 / M_PI);
-      const bool centred = std::abs(b.centre.x() - cx) <= std::max(30.0, 0.2 * width);
-      if (diameter < 8 || diameter > 32 || b.roundness < 0.35 || !centred) continue;
+      const bool centred = std::abs(b.centre.x() - cx) <= std::max(kMaxOffCentreMm, kMaxOffCentreFraction * width);
+      if (diameter < kMinTracheaDiameterMm || diameter > kMaxTracheaDiameterMm || b.roundness < kMinRoundness ||
+          !centred)
+        continue;
       Track* match = nullptr;
       for (auto& t : tracks)
-        if (t.last_q == q - 1 && (t.last_centre - b.centre).head<2>().norm() < 8.0) match = &t;
+        if (t.last_q == q - 1 && (t.last_centre - b.centre).head<2>().norm() < kMaxStepMm) match = &t;
       if (!match) {
         tracks.push_back({b.centre, b.centre.z(), 0, {}, q});
         match = &tracks.back();
@@ -207,7 +260,7 @@ std::optional<std::size_t> find_trachea(const CtVolume& ct, const Mask& body, js
       match->length_mm += slice_mm;
       match->blobs.push_back(b);
       match->last_q = q;
-      if (match->length_mm >= 20.0) {
+      if (match->length_mm >= kMinTracheaLengthMm) {
         // Seed a third of the way down the tube found so far.
         const Blob& s = match->blobs[match->blobs.size() / 3];
         log["trachea"] = {
@@ -320,7 +373,7 @@ void refine_airways(const CtVolume& ct, const Mask& low_density, Mask& airways, 
   const Grid& g = ct.grid;
   Progress progress("airway refinement");
   // Work inside the box of the low-density region.
-  const Box box = bounding_box(low_density).grown(4, g);
+  const Box box = bounding_box(low_density).grown(kBoxMarginVoxels, g);
   if (box.empty()) return;
   const Grid cg = crop_grid(g, box);
   const CtVolume hu_c = crop(ct, box);
@@ -328,49 +381,50 @@ void refine_airways(const CtVolume& ct, const Mask& low_density, Mask& airways, 
   Mask air_c = crop(airways, box);
   // Robust noise estimate in the parenchyma: differences of x-neighbours.
   std::vector<float> diffs;
-  for (std::size_t n = 1; n < hu_c.data.size(); n += 17)
+  for (std::size_t n = 1; n < hu_c.data.size(); n += kNoiseSampleStep)
     if (low_c.data[n] && low_c.data[n - 1] && !air_c.data[n])
       diffs.push_back(std::abs(float(hu_c.data[n] - hu_c.data[n - 1])));
   double noise = 0;
   if (!diffs.empty()) {
     std::nth_element(diffs.begin(), diffs.begin() + std::ptrdiff_t(diffs.size() / 2), diffs.end());
-    noise = 1.4826 * double(diffs[diffs.size() / 2]) / std::sqrt(2.0);
+    noise = kMadToSigma * double(diffs[diffs.size() / 2]) / std::sqrt(2.0);
   }
-  const double contrast = std::max(s.airway_refine_contrast_hu, 4.0 * noise);
+  const double contrast = std::max(s.airway_refine_contrast_hu, kContrastNoiseFactor * noise);
   // The parenchyma's typical HU: a piece that is on average as dark as the parenchyma around it,
   // no darker (lumen) and no brighter (a small lumen's partial volume), is parenchyma.
-  double parenchyma = -850;
+  double parenchyma = kDefaultParenchymaHu;
   {
     std::vector<std::int16_t> sample;
-    for (std::size_t n = 0; n < hu_c.data.size(); n += 13)
+    for (std::size_t n = 0; n < hu_c.data.size(); n += kParenchymaSampleStep)
       if (low_c.data[n] && !air_c.data[n]) sample.push_back(hu_c.data[n]);
     if (!sample.empty()) {
       std::nth_element(sample.begin(), sample.begin() + std::ptrdiff_t(sample.size() / 2), sample.end());
       parenchyma = sample[sample.size() / 2];
     }
   }
-  const double alike = std::max(50.0, 2.0 * noise);
+  const double alike = std::max(kMinAlikeHu, kAlikeNoiseFactor * noise);
   // Black top-hat: a grey closing over a box about 5 mm wide, minus the image.
   std::vector<float> closing(hu_c.data.begin(), hu_c.data.end());
   Index3 r;
-  for (int d = 0; d < 3; ++d) r[std::size_t(d)] = std::max<std::int64_t>(1, std::llround(2.4 / cg.spacing[d]));
+  for (int d = 0; d < 3; ++d)
+    r[std::size_t(d)] = std::max<std::int64_t>(1, std::llround(kTopHatHalfWidthMm / cg.spacing[d]));
   box_max(closing, cg, r);
   box_min(closing, cg, r);
   // Leaks are rolled back level by level: a piece that fails the leak test is grown again,
   // inside itself only, with a stricter contrast and a darker lumen.
-  const double max_piece = 3000.0 / g.voxel_volume_mm3();  // 3 ml
+  const double max_piece = kMaxPieceMm3 / g.voxel_volume_mm3();
   std::size_t added = 0, rejected = 0;
   Mask allowed(cg, 1);  // where the next level may grow
-  const double levels[][2] = {{1.0, -650}, {1.2, -700}, {1.4, -750}, {1.7, -800}, {2.0, -850}};
   json per_level = json::array();
-  for (const auto& level : levels) {
+  for (const auto& level : kLevels) {
     const float c_level = float(level[0] * contrast);
     Mask candidate(cg, 0);
     for (std::size_t n = 0; n < candidate.data.size(); ++n)
-      candidate.data[n] = (allowed.data[n] && !air_c.data[n] && hu_c.data[n] < level[1] &&
-                           closing[n] - float(hu_c.data[n]) >= c_level && (low_c.data[n] || hu_c.data[n] < -750))
-                              ? 1
-                              : 0;
+      candidate.data[n] =
+          (allowed.data[n] && !air_c.data[n] && hu_c.data[n] < level[1] &&
+           closing[n] - float(hu_c.data[n]) >= c_level && (low_c.data[n] || hu_c.data[n] < kLumenOutsideLowDensityHu))
+              ? 1
+              : 0;
     std::vector<std::size_t> seeds;
     for (std::size_t n = 0; n < air_c.data.size(); ++n)
       if (air_c.data[n]) seeds.push_back(n);
@@ -392,7 +446,8 @@ void refine_airways(const CtVolume& ct, const Mask& low_density, Mask& airways, 
     std::vector<char> ok(cc.count());
     std::size_t level_added = 0, level_rejected = 0;
     for (std::uint32_t l = 0; l < cc.count(); ++l) {
-      ok[l] = double(cc.sizes[l]) <= max_piece && max_depth[l] <= 2.5 && std::abs(mean_hu[l] - parenchyma) > alike;
+      ok[l] = double(cc.sizes[l]) <= max_piece && max_depth[l] <= kMaxPieceDepthMm &&
+              std::abs(mean_hu[l] - parenchyma) > alike;
       (ok[l] ? level_added : level_rejected) += cc.sizes[l];
     }
     std::fill(allowed.data.begin(), allowed.data.end(), 0);

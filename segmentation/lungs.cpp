@@ -14,6 +14,30 @@ namespace lungplan::segmentation::detail {
 
 namespace {
 
+// Tuning constants of this file, each with its reason.
+
+// The lungs (find_lungs, label_left_right, split_lungs).
+constexpr std::uint32_t kMaxLungCandidates = 4;  // the largest low-density regions looked at
+constexpr double kSecondLungRatio = 0.08;        // a second region at least this fraction of the largest is a lung
+constexpr double kMaxSplitErosionMm = 20.0;      // lungs touching over more than this do not split
+constexpr double kSplitPartFraction = 0.1;       // each part of a split at least this fraction of both
+
+// Large vessels (find_large_vessels): bright, in the lung, away from the airway walls.
+constexpr double kWallZoneMm = 1.1;                      // the zone around every lumen
+constexpr double kWallLumenRadiiMm[] = {2.0, 3.5, 5.5};  // lumen radii whose wider walls are kept out
+constexpr double kWallFraction = 0.25;                   // a wall about a quarter of its lumen radius
+constexpr double kLesionCoreMm = 2.5;                    // a core this deep that is compact is a nodule, not a vessel
+constexpr double kLesionElongation = 1.6;  // compact: extent at most this times its radius beyond the core
+constexpr int kHessianFloorHu = -1024;     // HU below this (padding) read as air
+constexpr double kMinHessianSigmaMm = 0.7;
+constexpr double kSheetEigenvalue = -50.0;  // a fissure: one strongly negative eigenvalue ...
+constexpr double kSheetRatio = 0.5;         // ... the middle one at most half of it
+constexpr double kMinVesselMm3 = 20.0;      // smaller pieces are noise
+
+// Vesselness (Frangi et al. 1998, bright tubes): alpha = beta = 0.5, c in HU of the
+// scale-normalised Hessian.
+constexpr double kFrangiAlpha = 0.5, kFrangiBeta = 0.5, kFrangiC = 40.0;
+
 // Binary closing by a ball, through two distance transforms.
 Mask close_ball(const Mask& m, double radius) {
   Mask d = dilate(m, radius);
@@ -25,11 +49,11 @@ Mask close_ball(const Mask& m, double radius) {
 bool split_lungs(const Mask& both, Mask& labels) {
   const FloatVolume depth = distance_transform(both, Feature::zero);
   const std::uint64_t total = count_nonzero(both);
-  for (double r = 1.0; r <= 20.0; r += 1.0) {
+  for (double r = 1.0; r <= kMaxSplitErosionMm; r += 1.0) {
     Mask core(both.grid, 0);
     for (std::size_t n = 0; n < core.data.size(); ++n) core.data[n] = depth.data[n] > r;
     const Components cc = connected_components(core, Connectivity::face6);
-    if (cc.count() < 2 || double(cc.sizes[1]) < 0.1 * double(total)) continue;
+    if (cc.count() < 2 || double(cc.sizes[1]) < kSplitPartFraction * double(total)) continue;
     // Multi-source breadth-first growth of the two cores through the mask.
     labels = paint_components(both.grid, cc, [](std::uint32_t l) { return l < 2; });
     for (const auto& run : cc.runs)
@@ -77,7 +101,7 @@ Mask label_left_right(const Mask& lung, std::string& how) {
   const Grid& g = lung.grid;
   const Components cc = connected_components(lung, Connectivity::face6);
   Mask labels(g, 0);
-  if (cc.count() >= 2 && double(cc.sizes[1]) > 0.08 * double(cc.sizes[0])) {
+  if (cc.count() >= 2 && double(cc.sizes[1]) > kSecondLungRatio * double(cc.sizes[0])) {
     for (const auto& run : cc.runs)
       if (run.label < 2)
         std::fill_n(labels.data.begin() + run.row * g.size[0] + run.i0, run.i1 - run.i0, std::uint8_t(run.label + 1));
@@ -107,8 +131,9 @@ Mask find_lungs(const CtVolume& ct, const Mask& body, const Mask& airways, const
   const Components cc = connected_components(low, Connectivity::face6);
   const double min_voxels = s.min_lung_volume_ml * 1000.0 / g.voxel_volume_mm3();
   std::vector<std::uint32_t> big;
-  for (std::uint32_t l = 0; l < cc.count() && l < 4; ++l)
-    if (double(cc.sizes[l]) >= min_voxels && (big.empty() || double(cc.sizes[l]) > 0.08 * double(cc.sizes[0])))
+  for (std::uint32_t l = 0; l < cc.count() && l < kMaxLungCandidates; ++l)
+    if (double(cc.sizes[l]) >= min_voxels &&
+        (big.empty() || double(cc.sizes[l]) > kSecondLungRatio * double(cc.sizes[0])))
       big.push_back(l);
   if (big.empty()) {
     log["lungs"] = {{"found", 0}};
@@ -171,14 +196,14 @@ Mask find_large_vessels(const CtVolume& ct, const Mask& lung_core, const Mask& a
   const Mask air = crop(airways, box);
   // Airway walls are bright too: keep out of a zone around the lumen whose width grows with the
   // airway (walls are about a fifth of the lumen radius thick, plus partial volume).
-  Mask zone = dilate(air, 1.1);
+  Mask zone = dilate(air, kWallZoneMm);
   {
     const FloatVolume depth = distance_transform(air, Feature::zero);
-    for (const double r : {2.0, 3.5, 5.5}) {
+    for (const double r : kWallLumenRadiiMm) {
       Mask thick(cg, 0);
       for (std::size_t n = 0; n < thick.data.size(); ++n) thick.data[n] = depth.data[n] >= r;
       if (count_nonzero(thick) == 0) break;
-      const Mask part = dilate(thick, r + 0.25 * r + 1.0);
+      const Mask part = dilate(thick, r + kWallFraction * r + 1.0);
       for (std::size_t n = 0; n < zone.data.size(); ++n) zone.data[n] |= part.data[n];
     }
   }
@@ -195,7 +220,7 @@ Mask find_large_vessels(const CtVolume& ct, const Mask& lung_core, const Mask& a
   // nodule, not a vessel.
   Mask lesion(cg, 0);
   {
-    const double r_blob = 2.5;
+    const double r_blob = kLesionCoreMm;
     Mask cores(cg, 0);
     for (std::size_t n = 0; n < cores.data.size(); ++n) cores.data[n] = depth.data[n] >= r_blob;
     const Components cc = connected_components(cores, Connectivity::full26);
@@ -213,7 +238,7 @@ Mask find_large_vessels(const CtVolume& ct, const Mask& lung_core, const Mask& a
         extent[run.label] = std::max(
             extent[run.label], (cg.to_world(i, run.row % cny, run.row / cny) - sum[run.label] / cnt[run.label]).norm());
     const Mask blob_cores = paint_components(cg, cc, [&](std::uint32_t l) {
-      return extent[l] <= 1.6 * std::max(0.0, rmax[l] - r_blob) + 2.0 * cg.spacing.maxCoeff();
+      return extent[l] <= kLesionElongation * std::max(0.0, rmax[l] - r_blob) + 2.0 * cg.spacing.maxCoeff();
     });
     // The lesion: the vessel voxels within its radius of a compact core.
     const FloatVolume to_core = distance_transform(blob_cores, Feature::nonzero);
@@ -231,9 +256,9 @@ Mask find_large_vessels(const CtVolume& ct, const Mask& lung_core, const Mask& a
     std::vector<float> img(cg.voxel_count());
     {
       const CtVolume hu = crop(ct, box);
-      for (std::size_t n = 0; n < img.size(); ++n) img[n] = float(std::max<int>(hu.data[n], -1024));
+      for (std::size_t n = 0; n < img.size(); ++n) img[n] = float(std::max<int>(hu.data[n], kHessianFloorHu));
     }
-    const double sigma = std::max(0.7, r);
+    const double sigma = std::max(kMinHessianSigmaMm, r);
     gaussian_blur(img, cg, sigma);
     const std::int64_t nx = cg.size[0], ny = cg.size[1], nz = cg.size[2];
     const Vec3 sp = cg.spacing;
@@ -252,7 +277,7 @@ Mask find_large_vessels(const CtVolume& ct, const Mask& lung_core, const Mask& a
           nrm * (at(1, 1, 0) - at(1, -1, 0) - at(-1, 1, 0) + at(-1, -1, 0)) / (4 * sp[0] * sp[1]),
           nrm * (at(1, 0, 1) - at(1, 0, -1) - at(-1, 0, 1) + at(-1, 0, -1)) / (4 * sp[0] * sp[2]),
           nrm * (at(0, 1, 1) - at(0, 1, -1) - at(0, -1, 1) + at(0, -1, -1)) / (4 * sp[1] * sp[2]));
-      if (l[2] < -50.0 && std::abs(l[1]) < 0.5 * std::abs(l[2])) centre.data[n] = 0, ++sheets;
+      if (l[2] < kSheetEigenvalue && std::abs(l[1]) < kSheetRatio * std::abs(l[2])) centre.data[n] = 0, ++sheets;
     }
   }
   const FloatVolume to_centre = squared_distance_transform(centre, Feature::nonzero);
@@ -262,7 +287,7 @@ Mask find_large_vessels(const CtVolume& ct, const Mask& lung_core, const Mask& a
     large.data[n] = vessel.data[n] && !lesion.data[n] && to_centre.data[n] <= reach;
   // Specks are noise, not vessels.
   const Components cc = connected_components(large, Connectivity::full26);
-  const double min_voxels = 20.0 / g.voxel_volume_mm3();
+  const double min_voxels = kMinVesselMm3 / g.voxel_volume_mm3();
   large = paint_components(cg, cc, [&](std::uint32_t l) { return double(cc.sizes[l]) >= min_voxels; });
   Mask out(g, 0);
   paste(out, large, box);
@@ -311,8 +336,7 @@ FloatVolume vesselness(const CtVolume& ct, const Mask& lungs, const Settings& s,
   std::vector<float> best(inside.size(), 0.0f);
   const int scales = int(s.vesselness_scales);
   Progress progress("vesselness", std::uint64_t(scales));
-  // Frangi et al. 1998, bright tubes: alpha = beta = 0.5; c in HU of the scale-normalised Hessian.
-  const double alpha = 0.5, beta = 0.5, c = 40.0;
+  const double alpha = kFrangiAlpha, beta = kFrangiBeta, c = kFrangiC;
   const std::int64_t nx = cg.size[0], ny = cg.size[1], nz = cg.size[2];
   const Vec3 sp = cg.spacing;
   for (int q = 0; q < scales; ++q) {
@@ -323,7 +347,7 @@ FloatVolume vesselness(const CtVolume& ct, const Mask& lungs, const Settings& s,
     std::vector<float> img(std::size_t(cg.voxel_count()));
     {
       const CtVolume hu = crop(ct, box);
-      for (std::size_t n = 0; n < img.size(); ++n) img[n] = float(std::max<int>(hu.data[n], -1024));
+      for (std::size_t n = 0; n < img.size(); ++n) img[n] = float(std::max<int>(hu.data[n], kHessianFloorHu));
     }
     gaussian_blur(img, cg, sigma);
     const double norm = sigma * sigma;
