@@ -139,6 +139,43 @@ Tree vessel_truth_tree(const Anatomy& an) {
   return t;
 }
 
+namespace {
+
+// The truth's label names (truth/labels.json) and the anatomy's counts.
+json truth_labels(const Anatomy& an) {
+  return {{"format", "lungplan.labels/1"},
+          {"labels",
+           {{"0", "air outside the body"},
+            {"1", "soft tissue (skin, muscle, organs, discs, CSF)"},
+            {"2", "bone"},
+            {"3", "heart and great vessels (mediastinal blood)"},
+            {"4", "fat"},
+            {"11", "parenchyma RUL"},
+            {"12", "parenchyma RML"},
+            {"13", "parenchyma RLL"},
+            {"14", "parenchyma LUL"},
+            {"15", "parenchyma LLL"},
+            {"16", "fissure"},
+            {"20", "airway lumen"},
+            {"21", "airway wall"},
+            {"30", "large pulmonary vessel (radius >= 1.5 mm)"},
+            {"31", "small pulmonary vessel"},
+            {"40", "nodule"}}},
+          {"lobes", {{"1", "RUL"}, {"2", "RML"}, {"3", "RLL"}, {"4", "LUL"}, {"5", "LLL"}}},
+          {"stats",
+           {{"airway_branches", an.stats.airway_branches},
+            {"airway_generations", an.stats.airway_generations},
+            {"artery_segments", an.stats.artery_segments},
+            {"vein_segments", an.stats.vein_segments},
+            {"pruned_vessel_segments", an.stats.pruned_vessel_segments},
+            {"min_airway_diameter_mm", an.min_airway_diameter}}},
+          {"tool_version", kVersion},
+          {"seed", an.settings.seed},
+          {"preset", an.settings.preset}};
+}
+
+}  // namespace
+
 std::vector<std::string> write_phantom(const stdfs::path& dir, const Anatomy& an, const Rendered& r,
                                        const Provenance& origin) {
   namespace a = artifacts;
@@ -168,36 +205,7 @@ std::vector<std::string> write_phantom(const stdfs::path& dir, const Anatomy& an
       stamped({{"format", "lungplan.nodules/1"}, {"coordinate_system", "LPS"}, {"nodules", nodules}}, origin));
   fs::write_text_atomic(put(a::phantom_targets), csv.str());
 
-  const json labels = {{"format", "lungplan.labels/1"},
-                       {"labels",
-                        {{"0", "air outside the body"},
-                         {"1", "soft tissue (skin, muscle, organs, discs, CSF)"},
-                         {"2", "bone"},
-                         {"3", "heart and great vessels (mediastinal blood)"},
-                         {"4", "fat"},
-                         {"11", "parenchyma RUL"},
-                         {"12", "parenchyma RML"},
-                         {"13", "parenchyma RLL"},
-                         {"14", "parenchyma LUL"},
-                         {"15", "parenchyma LLL"},
-                         {"16", "fissure"},
-                         {"20", "airway lumen"},
-                         {"21", "airway wall"},
-                         {"30", "large pulmonary vessel (radius >= 1.5 mm)"},
-                         {"31", "small pulmonary vessel"},
-                         {"40", "nodule"}}},
-                       {"lobes", {{"1", "RUL"}, {"2", "RML"}, {"3", "RLL"}, {"4", "LUL"}, {"5", "LLL"}}},
-                       {"stats",
-                        {{"airway_branches", an.stats.airway_branches},
-                         {"airway_generations", an.stats.airway_generations},
-                         {"artery_segments", an.stats.artery_segments},
-                         {"vein_segments", an.stats.vein_segments},
-                         {"pruned_vessel_segments", an.stats.pruned_vessel_segments},
-                         {"min_airway_diameter_mm", an.min_airway_diameter}}},
-                       {"tool_version", kVersion},
-                       {"seed", an.settings.seed},
-                       {"preset", an.settings.preset}};
-  write_json_atomic(put(a::truth_label_names), stamped(labels, origin));
+  write_json_atomic(put(a::truth_label_names), stamped(truth_labels(an), origin));
   return files;
 }
 
