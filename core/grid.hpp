@@ -37,6 +37,19 @@ struct Grid {
   bool contains(std::int64_t i, std::int64_t j, std::int64_t k) const {
     return i >= 0 && j >= 0 && k >= 0 && i < size[0] && j < size[1] && k < size[2];
   }
+  // Calls f(m) for each face neighbour m of voxel n (6-connected) inside the grid, in the order
+  // -i, +i, -j, +j, -k, +k (region growing depends on it for its result).
+  template <class F>
+  void for_each_face_neighbour(std::size_t n, F&& f) const {
+    const Index3 p = unlinear(n);
+    const std::size_t nx = static_cast<std::size_t>(size[0]), nxy = nx * static_cast<std::size_t>(size[1]);
+    if (p[0] > 0) f(n - 1);
+    if (p[0] + 1 < size[0]) f(n + 1);
+    if (p[1] > 0) f(n - nx);
+    if (p[1] + 1 < size[1]) f(n + nx);
+    if (p[2] > 0) f(n - nxy);
+    if (p[2] + 1 < size[2]) f(n + nxy);
+  }
   // Index-to-world matrix M, world = origin + M * index.
   Mat3 index_to_world_matrix() const { return direction * spacing.asDiagonal(); }
   Vec3 to_world(const Vec3& continuous_index) const { return origin + index_to_world_matrix() * continuous_index; }

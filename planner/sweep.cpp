@@ -62,13 +62,19 @@ void append_arc(std::vector<Pose>& out, const Arc& a) {
 // A quick test before check_arc: sphere tracing through the needle's clearance (no point within
 // a free point's clearance of it can be in collision), so that most blocked needles cost a few
 // lookups. Returns the arc length where it met an obstacle, or a negative value when free.
+// The smallest step of the tracing: near an obstacle the clearance tends to 0, and steps of it
+// would never arrive; check_arc, which follows, samples finer anyway.
+constexpr double kMinTraceStepMm = 0.1;
+// The finest tube-direction step the sweep takes (planner.sweep_angle_deg below it is raised to it).
+constexpr double kMinSweepAngleDeg = 0.1;
+
 double first_blocked(const Environment& env, int region, const Arc& a) {
   double s = 0;
   for (;;) {
     const double c = env.needle_clearance(region, a.point(s));
     if (c <= 0) return s;
     if (s >= a.length) return -1;
-    s = std::min(a.length, s + std::max(c, 0.1));
+    s = std::min(a.length, s + std::max(c, kMinTraceStepMm));
   }
 }
 
@@ -114,7 +120,7 @@ class Sweep {
         l_needle_(env.robot().needle_max_length_mm),
         l_tube_(env.robot().tube_max_length_mm),
         cone_(cone_directions(env.robot().tube_max_angle_deg * M_PI / 180.0,
-                              std::max(0.1, angle_step_deg) * M_PI / 180.0)),
+                              std::max(kMinSweepAngleDeg, angle_step_deg) * M_PI / 180.0)),
         useful_(useful_cylinders(env, target)) {}
 
   // Each part ends the sweep when it was stopped or a needle was taken; otherwise it says it

@@ -295,7 +295,6 @@ void priority_flood(const CtVolume& ct, const Mask& body, std::size_t seed, int 
   auto hu = [&](std::size_t n) { return std::max<int>(ct.data[n], -offset); };
   buckets[std::size_t(hu(seed) + offset)].push_back(std::uint32_t(seed));
   visited[seed] = 1;
-  const std::int64_t nx = g.size[0], ny = g.size[1], nz = g.size[2];
   for (std::size_t b = 0; b < buckets.size() && order.size() <= cap; ++b) {
     auto& bucket = buckets[b];
     while (!bucket.empty() && order.size() <= cap) {
@@ -303,18 +302,13 @@ void priority_flood(const CtVolume& ct, const Mask& body, std::size_t seed, int 
       bucket.pop_back();
       order.push_back(n);
       level_of.push_back(std::int16_t(int(b) - offset));
-      const Index3 p = g.unlinear(n);
-      const std::int64_t nb[6][3] = {{-1, 0, 0}, {1, 0, 0}, {0, -1, 0}, {0, 1, 0}, {0, 0, -1}, {0, 0, 1}};
-      for (const auto& d : nb) {
-        const std::int64_t x = p[0] + d[0], y = p[1] + d[1], z = p[2] + d[2];
-        if (x < 0 || y < 0 || z < 0 || x >= nx || y >= ny || z >= nz) continue;
-        const std::size_t m = std::size_t(x + nx * (y + ny * z));
-        if (visited[m] || !body.data[m]) continue;
+      g.for_each_face_neighbour(n, [&](std::size_t m) {
+        if (visited[m] || !body.data[m]) return;
         const int h = hu(m);
-        if (h > t_max) continue;
+        if (h > t_max) return;
         visited[m] = 1;
         buckets[std::size_t(std::max<int>(int(b), h + offset))].push_back(std::uint32_t(m));
-      }
+      });
     }
     std::vector<std::uint32_t>().swap(bucket);
   }

@@ -97,17 +97,12 @@ bool lobes_from_fissures(Mask& lungs, const Mask& fissures, std::vector<std::str
     while (!buckets[b].empty()) {
       const std::uint32_t n = buckets[b].back();
       buckets[b].pop_back();
-      const Index3 p = g.unlinear(n);
-      const std::int64_t nb[6][3] = {{-1, 0, 0}, {1, 0, 0}, {0, -1, 0}, {0, 1, 0}, {0, 0, -1}, {0, 0, 1}};
-      for (const auto& d : nb) {
-        const std::int64_t x = p[0] + d[0], y = p[1] + d[1], z = p[2] + d[2];
-        if (x < 0 || y < 0 || z < 0 || x >= nx || y >= ny || z >= nz) continue;
-        const std::size_t m = std::size_t(x + nx * (y + ny * z));
+      g.for_each_face_neighbour(n, [&](std::size_t m) {
         // Stay in the seed's own lung.
-        if (lobes.data[m] || lungs.data[m] != parts[lobes.data[n] - 1u].side) continue;
+        if (lobes.data[m] || lungs.data[m] != parts[lobes.data[n] - 1u].side) return;
         lobes.data[m] = lobes.data[n];
         buckets[std::min(b, bucket_of(m))].push_back(std::uint32_t(m));
-      }
+      });
     }
   }
   // Centroids of the parts.

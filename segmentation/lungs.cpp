@@ -63,20 +63,14 @@ bool split_lungs(const Mask& both, Mask& labels) {
     for (std::size_t n = 0; n < labels.data.size(); ++n)
       if (labels.data[n]) frontier.push_back(n);
     const Grid& g = both.grid;
-    const std::int64_t nx = g.size[0], ny = g.size[1], nz = g.size[2];
     while (!frontier.empty()) {
       std::vector<std::size_t> next;
       for (const std::size_t n : frontier) {
-        const Index3 p = g.unlinear(n);
-        const std::int64_t nb[6][3] = {{-1, 0, 0}, {1, 0, 0}, {0, -1, 0}, {0, 1, 0}, {0, 0, -1}, {0, 0, 1}};
-        for (const auto& d : nb) {
-          const std::int64_t x = p[0] + d[0], y = p[1] + d[1], z = p[2] + d[2];
-          if (x < 0 || y < 0 || z < 0 || x >= nx || y >= ny || z >= nz) continue;
-          const std::size_t m = std::size_t(x + nx * (y + ny * z));
-          if (labels.data[m] || !both.data[m]) continue;
+        g.for_each_face_neighbour(n, [&](std::size_t m) {
+          if (labels.data[m] || !both.data[m]) return;
           labels.data[m] = labels.data[n];
           next.push_back(m);
-        }
+        });
       }
       frontier.swap(next);
     }
