@@ -1,5 +1,8 @@
 // lungplan-bench: times lungplan's steps on real data and prints one JSON line per measurement.
 // bench/run.py runs it beside the Python peers (scipy, scikit-image) in one run and reports ratios.
+#include <unistd.h>
+
+#include <filesystem>
 #include <iomanip>
 #include <iostream>
 #include <map>
@@ -48,7 +51,7 @@ int main(int argc, char** argv) {
     cli::configure_app(app);
     std::string what, input;
     int repeats = 3, n_threads = 0;
-    app.add_option("what", what, "edt | thinning | skeleton | mesh | targets")->required();
+    app.add_option("what", what, "edt | thinning | skeleton | mesh | io | targets")->required();
     app.add_option("input", input, "Mask (NIfTI), or a workspace for targets")->required();
     int count = 60;
     std::int64_t seed = 1;
@@ -87,6 +90,19 @@ int main(int argc, char** argv) {
             << "\n";
       }
       fs::write_text_atomic(out_csv.empty() ? "targets.csv" : out_csv, csv.str());
+      return 0;
+    }
+    if (what == "io") {
+      // Reading the mask (decompression, conversion) and writing it back as .nii.gz.
+      Mask mask;
+      const double read = best_of(repeats, [&] { mask = io::read_mask(input); });
+      const std::filesystem::path out =
+          std::filesystem::temp_directory_path() / ("lungplan-bench-" + std::to_string(::getpid()) + ".nii.gz");
+      const double write = best_of(repeats, [&] { io::write(out, mask); });
+      const auto bytes = std::filesystem::file_size(out);
+      std::filesystem::remove(out);
+      emit("io_read", input, read, {{"voxels", mask.data.size()}});
+      emit("io_write", input, write, {{"bytes", bytes}});
       return 0;
     }
     const Mask mask = io::read_mask(input);

@@ -1,10 +1,11 @@
 #!/usr/bin/python3
 """Speed benchmarks of lungplan beside its named peers, measured in one run on one machine.
 
-    /usr/bin/python3 bench/run.py [--data ../shared/data] [--only edt,thinning,mesh,stages]
+    /usr/bin/python3 bench/run.py [--data ../shared/data] [--only edt,thinning,mesh,io,skeleton_process,stages]
 
 Peers (Debian's python3-scipy and python3-skimage): scipy.ndimage.distance_transform_edt,
-skimage.morphology.skeletonize (Lee's method in 3D), skimage.measure.marching_cubes. lungplan's
+skimage.morphology.skeletonize (Lee's method in 3D), skimage.measure.marching_cubes, nibabel's
+reading and writing of .nii.gz, and scikit-image's whole load-thin-save as a process. lungplan's
 side is lungplan-bench (the same computation, after reading the same mask) and, for whole
 stages, the wall time and peak memory its manifests record. Each figure is the best of
 --repeats runs; peers and lungplan alternate so that machine load hits both.
@@ -129,6 +130,56 @@ class Bench:
         self.add("meshes, all three, smoothed and decimated", "Med-MPD P5", "skimage marching_cubes", total_peer,
                  total_full, "goal <= 5 s")
 
+    def io(self):
+        """Reading and writing .nii.gz masks: lungplan's reader (libdeflate, parallel conversion) and
+        writer (parallel libdeflate members) beside nibabel's, the reader of the Python tools."""
+        import nibabel as nib
+        tmp = Path(os.environ.get("TMPDIR", "/tmp")) / f"bench-io-{os.getpid()}.nii.gz"
+        for name in ("bronchialTree.nii.gz", "vessels.nii.gz", "pleuralBoundary.nii.gz"):
+            path = self.p5(name)
+            res = {r["bench"]: r for r in self.lungplan("io", path)}
+            img = [None]
+
+            def peer_read():
+                img[0] = nib.load(str(path))
+                np.asarray(img[0].dataobj)
+
+            peer_r = best_of(self.args.repeats, peer_read)
+            peer_w = best_of(self.args.repeats, lambda: nib.save(img[0], str(tmp)))
+            tmp.unlink(missing_ok=True)
+            self.add(f"read .nii.gz, {name}", f"Med-MPD P5 {name}", "nibabel load", peer_r, res["io_read"]["seconds"],
+                     f"{res['io_read']['voxels']} voxels")
+            self.add(f"write .nii.gz, {name}", f"Med-MPD P5 {name}", "nibabel save", peer_w, res["io_write"]["seconds"],
+                     f"{res['io_write']['bytes']} bytes")
+
+    def skeleton_process(self):
+        """The whole process, as a user runs it: lungplan-skeleton --thinning lee (read, thin, build
+        the tree, write) beside a Python script doing nibabel load, skimage's Lee thinning and
+        nibabel save. Goal: at least 8x on Patients 1 and 5."""
+        script = ("import sys, nibabel as nib, numpy as np\n"
+                  "from skimage.morphology import skeletonize\n"
+                  "img = nib.load(sys.argv[1]); m = np.asarray(img.dataobj) > 0\n"
+                  "s = skeletonize(m.astype(np.uint8), method='lee').astype(np.uint8)\n"
+                  "nib.save(nib.Nifti1Image(s, img.affine, img.header), sys.argv[2])\n")
+        out = Path(os.environ.get("TMPDIR", "/tmp")) / f"bench-skel-{os.getpid()}"
+        for patient in ("Patient1", "Patient5"):
+            path = self.data / "med-mpd" / patient / "bronchialTree.nii.gz"
+            if not path.exists():
+                die(f"--data {self.data}: no {path.relative_to(self.data)}", 3)
+            ours = best_of(self.args.repeats, lambda: self.run_ok(
+                [str(self.bin / "lungplan-skeleton"), "--thinning", "lee", "--airways", str(path), "--out", str(out),
+                 "--threads", str(self.args.threads)]))
+            peer = best_of(self.args.repeats, lambda: self.run_ok(
+                ["/usr/bin/python3", "-c", script, str(path), str(out / "peer.nii.gz")]))
+            self.add("whole process: read, thin (Lee), write", f"Med-MPD {patient} bronchialTree.nii.gz",
+                     "python: nibabel + skimage skeletonize (Lee)", peer, ours,
+                     "lungplan also builds and writes the airway tree; goal >= 8x")
+
+    def run_ok(self, cmd):
+        p = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        if p.returncode != 0:
+            die(f"{' '.join(cmd)} failed ({p.returncode}): {p.stderr[-1500:]}", 1)
+
     def stages(self):
         """Whole stages through the driver, from their manifests (wall time, peak memory)."""
         root = Path(__file__).resolve().parent.parent
@@ -184,7 +235,7 @@ def main():
     ap.add_argument("--out", default="bench/results", help="results folder (default bench/results)")
     ap.add_argument("--repeats", type=int, default=1, help="best of this many runs (default 1)")
     ap.add_argument("--threads", type=int, default=0, help="lungplan threads, 0 = all cores (default)")
-    ap.add_argument("--only", default="edt,thinning,mesh,stages", help="comma-separated subset")
+    ap.add_argument("--only", default="edt,thinning,mesh,io,skeleton_process,stages", help="comma-separated subset")
     args = ap.parse_args()
     if args.repeats < 1:
         die("--repeats must be at least 1")
@@ -192,7 +243,7 @@ def main():
         die(f"--bin {args.bin}: no lungplan-bench; build first (scripts/setup)", 3)
     b = Bench(args)
     for part in [p.strip() for p in args.only.split(",") if p.strip()]:
-        if not hasattr(b, part) or part == "write":
+        if not hasattr(b, part) or part in ("write", "run_ok", "add", "lungplan", "p5"):
             die(f"--only: unknown part '{part}'")
         getattr(b, part)()
     b.write()

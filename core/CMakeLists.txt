@@ -31,4 +31,4 @@ target_link_libraries(lungplan_itk_bridge PRIVATE lungplan_warnings ${ITK_LIBRAR
 
 add_library(lungplan_io STATIC io.cpp nifti.cpp)
 add_library(lungplan::io ALIAS lungplan_io)
-target_link_libraries(lungplan_io PUBLIC lungplan::core PRIVATE lungplan_warnings lungplan_itk_bridge ZLIB::ZLIB TBB::tbb)
+target_link_libraries(lungplan_io PUBLIC lungplan::core PRIVATE lungplan_warnings lungplan_itk_bridge ZLIB::ZLIB TBB::tbb ${LIBDEFLATE_LIBRARY})

@@ -1,13 +1,21 @@
 #include "core/nifti.hpp"
 
+#include <fcntl.h>
+#include <sys/mman.h>
+#include <sys/stat.h>
+#include <unistd.h>
+
 #include <algorithm>
+#include <atomic>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
 #include <fstream>
+#include <memory>
 #include <string>
 #include <vector>
 
+#include <libdeflate.h>
 #include <zlib.h>
 
 #include "core/error.hpp"
@@ -107,21 +115,75 @@ Nifti1Header make_header(const Grid& g, NiftiType type) {
   return h;
 }
 
+// libdeflate's level for the pipeline's own volumes: level 1 is its fastest and still smaller
+// than zlib's run-length strategy on masks and CT noise (bench: NIfTI write).
+constexpr int kDeflateLevel = 1;
+
+struct CompressorFree {
+  void operator()(libdeflate_compressor* c) const { libdeflate_free_compressor(c); }
+};
+struct DecompressorFree {
+  void operator()(libdeflate_decompressor* d) const { libdeflate_free_decompressor(d); }
+};
+
 // One complete gzip member holding `n` bytes.
 std::vector<unsigned char> gzip_member(const unsigned char* in, std::size_t n) {
-  z_stream zs{};
-  if (deflateInit2(&zs, 1, Z_DEFLATED, 15 + 16, 8, Z_RLE) != Z_OK) throw_internal("zlib init failed");
-  std::vector<unsigned char> out(deflateBound(&zs, uLong(n)) + 64);
-  zs.next_in = const_cast<unsigned char*>(in);
-  zs.avail_in = uInt(n);
-  zs.next_out = out.data();
-  zs.avail_out = uInt(out.size());
-  const int rc = deflate(&zs, Z_FINISH);
-  const std::size_t written = out.size() - zs.avail_out;
-  deflateEnd(&zs);
-  if (rc != Z_STREAM_END) throw_internal("zlib compression failed");
+  const std::unique_ptr<libdeflate_compressor, CompressorFree> c(libdeflate_alloc_compressor(kDeflateLevel));
+  if (!c) throw_internal("libdeflate could not allocate a compressor");
+  std::vector<unsigned char> out(libdeflate_gzip_compress_bound(c.get(), n));
+  const std::size_t written = libdeflate_gzip_compress(c.get(), in, n, out.data(), out.size());
+  if (written == 0) throw_internal("libdeflate compression failed");
   out.resize(written);
   return out;
+}
+
+// A file's bytes, mapped read-only (the page cache, not a copy).
+class MappedFile {
+ public:
+  explicit MappedFile(const std::filesystem::path& path) {
+    const int fd = ::open(path.c_str(), O_RDONLY | O_CLOEXEC);
+    if (fd < 0) return;
+    struct stat st {};
+    if (::fstat(fd, &st) == 0 && st.st_size > 0) {
+      size_ = std::size_t(st.st_size);
+      void* p = ::mmap(nullptr, size_, PROT_READ, MAP_PRIVATE, fd, 0);
+      if (p != MAP_FAILED) data_ = static_cast<const unsigned char*>(p);
+    }
+    ::close(fd);
+  }
+  ~MappedFile() {
+    if (data_) ::munmap(const_cast<unsigned char*>(data_), size_);
+  }
+  MappedFile(const MappedFile&) = delete;
+  MappedFile& operator=(const MappedFile&) = delete;
+  const unsigned char* data() const { return data_; }
+  std::size_t size() const { return data_ ? size_ : 0; }
+
+ private:
+  const unsigned char* data_ = nullptr;
+  std::size_t size_ = 0;
+};
+
+enum class Inflated { ok, too_long, corrupt, truncated };
+
+// Every gzip member of `in`, decompressed with libdeflate into `out` (exactly out.size() bytes
+// expected); each member's CRC-32 and length are checked. too_long: the file holds more than
+// expected (the caller reads it the slow way).
+Inflated inflate_members(const unsigned char* in, std::size_t in_size, std::vector<unsigned char>& out) {
+  const std::unique_ptr<libdeflate_decompressor, DecompressorFree> d(libdeflate_alloc_decompressor());
+  if (!d) throw_internal("libdeflate could not allocate a decompressor");
+  std::size_t used = 0, produced = 0;
+  while (used < in_size) {
+    if (in_size - used < 18 || in[used] != 0x1f || in[used + 1] != 0x8b) break;  // trailing bytes, as zlib
+    std::size_t in_n = 0, out_n = 0;
+    const auto rc = libdeflate_gzip_decompress_ex(d.get(), in + used, in_size - used, out.data() + produced,
+                                                  out.size() - produced, &in_n, &out_n);
+    if (rc == LIBDEFLATE_INSUFFICIENT_SPACE) return Inflated::too_long;
+    if (rc != LIBDEFLATE_SUCCESS) return Inflated::corrupt;
+    used += in_n;
+    produced += out_n;
+  }
+  return produced == out.size() ? Inflated::ok : Inflated::truncated;
 }
 
 std::uint32_t swap32(std::uint32_t v) { return __builtin_bswap32(v); }
@@ -147,6 +209,37 @@ void convert_block(const unsigned char* raw, std::size_t n, double slope, double
         static_cast<std::uint8_t*>(dst)[offset + q] = std::uint8_t(std::clamp(finite, 0.0, 255.0));
         break;
     }
+  }
+}
+
+// n voxels of NIfTI datatype `datatype` at raw into dst[offset...].
+void convert_span(std::int16_t datatype, const unsigned char* raw, std::size_t n, double slope, double inter,
+                  VoxelOut out, void* dst, std::size_t offset, bool* out_of_range) {
+  switch (datatype) {
+    case 2:
+      convert_block<std::uint8_t>(raw, n, slope, inter, out, dst, offset, out_of_range);
+      break;
+    case 256:
+      convert_block<std::int8_t>(raw, n, slope, inter, out, dst, offset, out_of_range);
+      break;
+    case 4:
+      convert_block<std::int16_t>(raw, n, slope, inter, out, dst, offset, out_of_range);
+      break;
+    case 512:
+      convert_block<std::uint16_t>(raw, n, slope, inter, out, dst, offset, out_of_range);
+      break;
+    case 8:
+      convert_block<std::int32_t>(raw, n, slope, inter, out, dst, offset, out_of_range);
+      break;
+    case 768:
+      convert_block<std::uint32_t>(raw, n, slope, inter, out, dst, offset, out_of_range);
+      break;
+    case 16:
+      convert_block<float>(raw, n, slope, inter, out, dst, offset, out_of_range);
+      break;
+    case 64:
+      convert_block<double>(raw, n, slope, inter, out, dst, offset, out_of_range);
+      break;
   }
 }
 
@@ -331,6 +424,52 @@ void validate_nifti(const std::filesystem::path& path) {
   (void)swapped;
 }
 
+namespace {
+
+// What read_nifti_voxels has found in the header.
+struct VoxelLayout {
+  std::int16_t datatype;
+  std::size_t offset, bytes_per;
+  bool swapped;
+  double slope, inter;
+};
+
+// The whole gzip file at once through libdeflate (about three times zlib's speed), the voxels
+// converted in parallel. False when the file holds more than the header says: the zlib path
+// reads it then.
+bool read_gzip_whole(const std::filesystem::path& path, const VoxelLayout& l, VoxelOut out, void* buffer,
+                     std::size_t count, bool* out_of_range) {
+  const MappedFile file(path);
+  if (file.size() == 0) return false;
+  std::vector<unsigned char> raw(l.offset + count * l.bytes_per);
+  switch (inflate_members(file.data(), file.size(), raw)) {
+    case Inflated::too_long:
+      return false;
+    case Inflated::corrupt:
+      throw_input("'" + path.string() + "' is corrupt: its gzip data fails the check (CRC-32, length or deflate data)");
+    case Inflated::truncated:
+      throw_input("'" + path.string() + "' is truncated or corrupt: its gzip data ends before the " +
+                  std::to_string(count * l.bytes_per) + " bytes of voxel data the header promises");
+    case Inflated::ok:
+      break;
+  }
+  unsigned char* data = raw.data() + l.offset;
+  std::atomic<bool> bad{false};
+  parallel_for(0, std::int64_t(count), [&](std::int64_t b, std::int64_t e) {
+    const auto first = std::size_t(b), n = std::size_t(e - b);
+    if (l.swapped && l.bytes_per > 1)
+      for (std::size_t q = first; q < first + n; ++q)
+        std::reverse(data + q * l.bytes_per, data + (q + 1) * l.bytes_per);
+    bool local = false;
+    convert_span(l.datatype, data + first * l.bytes_per, n, l.slope, l.inter, out, buffer, first, &local);
+    if (local) bad = true;
+  });
+  if (out_of_range) *out_of_range = bad;
+  return true;
+}
+
+}  // namespace
+
 bool read_nifti_voxels(const std::filesystem::path& path, VoxelOut out, void* buffer, std::size_t count,
                        bool* out_of_range) {
   gzFile f = gzopen(path.c_str(), "rb");
@@ -357,6 +496,9 @@ bool read_nifti_voxels(const std::filesystem::path& path, VoxelOut out, void* bu
   const double inter = (h.scl_slope != 0 && std::isfinite(h.scl_inter)) ? h.scl_inter : 0.0;
   // Skip extensions up to the data.
   const auto offset = std::size_t(h.vox_offset);
+  if (gzdirect(f) == 0 &&
+      read_gzip_whole(path, {h.datatype, offset, bytes_per, swapped, slope, inter}, out, buffer, count, out_of_range))
+    return true;
   std::vector<unsigned char> skip(offset > sizeof h ? offset - sizeof h : 0);
   if (!skip.empty() && gzread(f, skip.data(), unsigned(skip.size())) != int(skip.size()))
     throw_input("'" + path.string() + "' is truncated: it ends inside its header extensions");
@@ -377,32 +519,7 @@ bool read_nifti_voxels(const std::filesystem::path& path, VoxelOut out, void* bu
     if (swapped && bytes_per > 1) {
       for (std::size_t q = 0; q < n; ++q) std::reverse(raw.data() + q * bytes_per, raw.data() + (q + 1) * bytes_per);
     }
-    switch (h.datatype) {
-      case 2:
-        convert_block<std::uint8_t>(raw.data(), n, slope, inter, out, buffer, done, &bad);
-        break;
-      case 256:
-        convert_block<std::int8_t>(raw.data(), n, slope, inter, out, buffer, done, &bad);
-        break;
-      case 4:
-        convert_block<std::int16_t>(raw.data(), n, slope, inter, out, buffer, done, &bad);
-        break;
-      case 512:
-        convert_block<std::uint16_t>(raw.data(), n, slope, inter, out, buffer, done, &bad);
-        break;
-      case 8:
-        convert_block<std::int32_t>(raw.data(), n, slope, inter, out, buffer, done, &bad);
-        break;
-      case 768:
-        convert_block<std::uint32_t>(raw.data(), n, slope, inter, out, buffer, done, &bad);
-        break;
-      case 16:
-        convert_block<float>(raw.data(), n, slope, inter, out, buffer, done, &bad);
-        break;
-      case 64:
-        convert_block<double>(raw.data(), n, slope, inter, out, buffer, done, &bad);
-        break;
-    }
+    convert_span(h.datatype, raw.data(), n, slope, inter, out, buffer, done, &bad);
     done += n;
   }
   // Read on to the end, so that zlib checks every gzip member's CRC-32 and length: a flipped

@@ -1,9 +1,10 @@
 #pragma once
-// A NIfTI-1 writer for the pipeline's own artifacts. ITK reads every format; this writes .nii
-// and .nii.gz faster than ITK can: the gzip stream is compressed in parallel chunks (each a
-// gzip member; concatenated members are one valid gzip file, as zlib, ITK, nibabel and Slicer
-// read them) with zlib's run-length strategy, which on CT noise is twice as fast as level 1
-// for the same size. Geometry goes into both qform and sform (RAS, as NIfTI defines it).
+// A NIfTI-1 reader and writer for the pipeline's own artifacts. ITK reads every format; this
+// reads and writes .nii and .nii.gz faster than ITK can. Writing, the gzip stream is compressed
+// in parallel 8 MB chunks with libdeflate (each a gzip member; concatenated members are one valid
+// gzip file, as zlib, ITK, nibabel and Slicer read them). Reading, a .nii.gz file is mapped and
+// decompressed whole with libdeflate, and its voxels converted in parallel. Geometry goes into
+// both qform and sform (RAS, as NIfTI defines it).
 #include <cstdint>
 #include <filesystem>
 #include <optional>
@@ -20,9 +21,9 @@ enum class VoxelOut { u8, i16, f32 };
 // Reads the voxels of a .nii or .nii.gz file (geometry comes from ITK's reading of the same
 // header), converted to `out` with scl_slope/scl_inter applied, little- or big-endian. Unlike
 // ITK's reader, a file whose voxel data ends early, or whose gzip CRC-32 or length fails, is an
-// input error. Returns false when the file is not a NIfTI-1
-// file of a common voxel type, so the caller can fall back to ITK. Masks (u8): values outside
-// the integers 0..255 set *out_of_range.
+// input error. A .nii.gz file holds one decompressed copy of its bytes while it is read. Returns false when the file is
+// not a NIfTI-1 file of a common voxel type, so the caller can fall back to ITK. Masks (u8): values outside the
+// integers 0..255 set *out_of_range.
 bool read_nifti_voxels(const std::filesystem::path& path, VoxelOut out, void* buffer, std::size_t count,
                        bool* out_of_range);
 
