@@ -1,5 +1,6 @@
 // The stage graph: what each stage reads, writes and runs. Each body is a thin call into its
 // stage's library.
+#include <algorithm>
 #include <fstream>
 
 #include "core/error.hpp"
@@ -139,17 +140,28 @@ std::vector<planner::Target> stage_targets(const StageContext& ctx) {
 
 void run_plan(StageContext& ctx) {
   const auto& cfg = ctx.config();
-  const auto env = planner::Environment::load(ctx.ws(), cfg.robot, cfg.planner.tube_rule());
   const auto targets = stage_targets(ctx);
+  // Before the distance fields and the rest are built: when the lung and obstacle masks alone rule
+  // out every target, say so at once.
+  std::vector<std::pair<std::string, Vec3>> points;
+  for (const auto& t : targets) points.emplace_back(t.id, t.lps);
+  const auto problems = planner::Environment::quick_target_problems(ctx.ws(), points);
+  const bool all_invalid =
+      !targets.empty() && std::all_of(problems.begin(), problems.end(), [](const auto& p) { return !p.empty(); });
   const auto r =
-      planner::plan_targets(env, targets, cfg.planner, threads(), ctx.folder(a::plans_dir), ctx.provenance());
+      all_invalid ? planner::reject_targets(targets, problems, cfg.robot, cfg.planner.tube_rule(),
+                                            ctx.folder(a::plans_dir), ctx.provenance())
+                  : planner::plan_targets(planner::Environment::load(ctx.ws(), cfg.robot, cfg.planner.tube_rule()),
+                                          targets, cfg.planner, threads(), ctx.folder(a::plans_dir), ctx.provenance());
   for (const auto& f : r.files) ctx.output(rel(a::plans_dir, f));
   ctx.outcome = r.exit_code();
   ctx.report = {{"targets", r.targets},
                 {"targets_found", r.found},
                 {"invalid_targets", r.invalid},
                 {"misses", r.misses},
-                {"planner", cfg.planner.planner}};
+                {"planner", cfg.planner.planner},
+                // Every target ruled out by the lung and obstacle masks alone: nothing else was loaded.
+                {"rejected_before_loading", all_invalid}};
 }
 
 void run_export(StageContext& ctx) {

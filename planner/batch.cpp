@@ -1,5 +1,6 @@
 #include "planner/batch.hpp"
 
+#include <algorithm>
 #include <iomanip>
 #include <sstream>
 
@@ -10,48 +11,90 @@
 
 namespace lungplan::planner {
 
+namespace {
+
+// The plan files and summary.csv of one batch, one target at a time.
+class BatchWriter {
+ public:
+  BatchWriter(const std::filesystem::path& out, const RobotSettings& robot, const TubeRule& rule,
+              const Provenance& provenance)
+      : out_(out), robot_(robot), rule_(rule), provenance_(provenance) {
+    fs::ensure_dir(out_);
+    csv_ << "id,found,time_to_first_plan_s,best_cost,planning_time_s,status,reason\n" << std::setprecision(6);
+  }
+
+  void add(Plan plan) {
+    ++r_.targets;
+    if (plan.status == PlanStatus::invalid_target) ++r_.invalid;
+    plan.tube_rule = rule_;  // what every plan file says it was planned under
+    const std::string status(to_string(plan.status));
+    if (plan.found())
+      ++r_.found;
+    else
+      r_.misses.push_back({{"id", plan.id}, {"status", status}, {"reason", plan.miss.text}});
+    const std::string file = plan.id + ".json";
+    write_json_atomic(out_ / file, stamped(plan.to_json(robot_), provenance_));
+    r_.files.push_back(file);
+    std::string reason = plan.miss.text;
+    std::replace(reason.begin(), reason.end(), ',', ';');
+    const bool found = plan.found();
+    csv_ << plan.id << "," << (found ? 1 : 0) << "," << (found ? plan.time_to_first_plan_s : 0.0) << ","
+         << (found ? plan.cost : 0.0) << "," << plan.planning_time_s << "," << status << "," << reason << "\n";
+  }
+
+  BatchResult finish() {
+    fs::write_text_atomic(out_ / artifacts::plan_summary.name, csv_.str());
+    r_.files.emplace_back(artifacts::plan_summary.name);
+    return r_;
+  }
+
+ private:
+  std::filesystem::path out_;
+  RobotSettings robot_;
+  TubeRule rule_;
+  const Provenance& provenance_;
+  std::ostringstream csv_;
+  BatchResult r_;
+};
+
+Plan invalid_plan(const Target& t, const std::string& message) {
+  Plan plan;
+  plan.id = t.id;
+  plan.target = t.lps;
+  plan.status = PlanStatus::invalid_target;
+  plan.miss = {MissReason::invalid_target, message};
+  return plan;
+}
+
+}  // namespace
+
 BatchResult plan_targets(const Environment& env, const std::vector<Target>& targets, const Settings& s, int threads,
                          const std::filesystem::path& out, const Provenance& provenance) {
   // Each id names a file in `out` and nothing else, and no two the same one: checked before any
   // planning, whoever calls.
   check_target_ids(targets);
-  fs::ensure_dir(out);
-  BatchResult r;
-  std::ostringstream csv;
-  csv << "id,found,time_to_first_plan_s,best_cost,planning_time_s,status,reason\n" << std::setprecision(6);
+  BatchWriter batch(out, env.robot(), env.tube_rule(), provenance);
   Progress progress("planning", targets.size());
   for (const auto& t : targets) {
-    ++r.targets;
-    Plan plan;
     try {
-      plan = planner::plan(env, {t.id, t.lps, s, threads});
+      batch.add(planner::plan(env, {t.id, t.lps, s, threads}));
     } catch (const Error& e) {
       if (e.code() != ExitCode::input) throw;
-      plan.id = t.id;
-      plan.target = t.lps;
-      plan.status = PlanStatus::invalid_target;
-      plan.miss = {MissReason::invalid_target, e.what()};
-      ++r.invalid;
+      batch.add(invalid_plan(t, e.what()));
     }
-    plan.tube_rule = env.tube_rule();  // what every plan file says it was planned under
-    const std::string status(to_string(plan.status));
-    if (plan.found())
-      ++r.found;
-    else
-      r.misses.push_back({{"id", t.id}, {"status", status}, {"reason", plan.miss.text}});
-    const std::string file = t.id + ".json";
-    write_json_atomic(out / file, stamped(plan.to_json(env.robot()), provenance));
-    r.files.push_back(file);
-    std::string reason = plan.miss.text;
-    std::replace(reason.begin(), reason.end(), ',', ';');
-    const bool found = plan.found();
-    csv << t.id << "," << (found ? 1 : 0) << "," << (found ? plan.time_to_first_plan_s : 0.0) << ","
-        << (found ? plan.cost : 0.0) << "," << plan.planning_time_s << "," << status << "," << reason << "\n";
     progress.advance();
   }
-  fs::write_text_atomic(out / artifacts::plan_summary.name, csv.str());
-  r.files.emplace_back(artifacts::plan_summary.name);
-  return r;
+  return batch.finish();
+}
+
+BatchResult reject_targets(const std::vector<Target>& targets, const std::vector<std::string>& problems,
+                           const RobotSettings& robot, const TubeRule& rule, const std::filesystem::path& out,
+                           const Provenance& provenance) {
+  check_target_ids(targets);
+  if (problems.size() != targets.size()) throw_internal("reject_targets: one problem per target expected");
+  BatchWriter batch(out, robot, rule, provenance);
+  for (std::size_t i = 0; i < targets.size(); ++i) batch.add(invalid_plan(targets[i], problems[i]));
+  return batch.finish();
 }
 
 }  // namespace lungplan::planner

@@ -31,4 +31,11 @@ struct BatchResult {
 BatchResult plan_targets(const Environment& env, const std::vector<Target>& targets, const Settings& settings,
                          int threads, const std::filesystem::path& out_dir, const Provenance& provenance = {});
 
+// Records every target as invalid (problems[i]: why target i cannot be planned for) without
+// planning: what the plan stage writes when the quick check (Environment::quick_target_problems)
+// rejects them all, before anything heavy is loaded.
+BatchResult reject_targets(const std::vector<Target>& targets, const std::vector<std::string>& problems,
+                           const RobotSettings& robot, const TubeRule& rule, const std::filesystem::path& out_dir,
+                           const Provenance& provenance = {});
+
 }  // namespace lungplan::planner

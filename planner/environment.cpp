@@ -130,15 +130,39 @@ double Environment::cost_density(CostKind kind, int region, const Vec3& p) const
   return 0;
 }
 
-std::string Environment::target_problem(const Vec3& t, double margin) const {
-  const Index3 q = grid().nearest_index(t);
-  if (!grid().contains(q[0], q[1], q[2])) return "the target lies outside the volume (" + grid().describe() + ")";
-  const int region = region_at(t);
-  if (region == 0) return "the target lies outside the lungs";
-  const std::uint8_t o = obstacles_.at_world(t, obstacle::outside_lung);
+std::string placement_problem(const Mask& lungs, const Mask& obstacles, const Vec3& t) {
+  const Grid& g = lungs.grid;
+  const Index3 q = g.nearest_index(t);
+  if (!g.contains(q[0], q[1], q[2])) return "the target lies outside the volume (" + g.describe() + ")";
+  if (lungs.at_world(t, 0) == 0) return "the target lies outside the lungs";
+  const std::uint8_t o = obstacles.at_world(t, obstacle::outside_lung);
   if (o == obstacle::vessel) return "the target lies inside a large vessel";
   if (o == obstacle::airway) return "the target lies inside an airway";
   if (o == obstacle::fissure) return "the target lies on a fissure";
+  return "";
+}
+
+std::string target_message(const std::string& id, const Vec3& t, const std::string& problem) {
+  return "target " + id + " (" + std::to_string(t.x()) + ", " + std::to_string(t.y()) + ", " + std::to_string(t.z()) +
+         ") LPS: " + problem;
+}
+
+std::vector<std::string> Environment::quick_target_problems(const Workspace& ws,
+                                                            const std::vector<std::pair<std::string, Vec3>>& targets) {
+  namespace a = artifacts;
+  const Mask lungs = io::read_mask(ws(a::lungs));
+  const Mask obstacles = io::read_mask_on_grid(ws(a::obstacles), lungs.grid);
+  std::vector<std::string> out;
+  for (const auto& [id, t] : targets) {
+    const std::string p = placement_problem(lungs, obstacles, t);
+    out.push_back(p.empty() ? p : target_message(id, t, p));
+  }
+  return out;
+}
+
+std::string Environment::target_problem(const Vec3& t, double margin) const {
+  if (std::string p = placement_problem(lungs_, obstacles_, t); !p.empty()) return p;
+  const int region = region_at(t);
   const double c = needle_field(region).lower_bound(t);
   if (c <= r_voxel() + margin) {
     return "the target lies " + std::to_string(c) + " mm from an obstacle of " + region_name(region) +

@@ -88,6 +88,12 @@ class Environment {
 
   // Why a target cannot be planned for ("" when it can).
   std::string target_problem(const Vec3& target, double margin_mm) const;
+  // The part of target_problem that the lung and obstacle masks alone answer (outside the volume
+  // or the lungs, inside an obstacle), for each target, read from a workspace before anything
+  // heavy is loaded; each message as the planner gives it ("target ID (x, y, z) LPS: ...") or
+  // empty.
+  static std::vector<std::string> quick_target_problems(const Workspace& workspace,
+                                                        const std::vector<std::pair<std::string, Vec3>>& targets);
 
   const Tree& airway_tree() const { return tree_; }
   const skeleton::Reach& reach() const { return reach_; }
@@ -114,5 +120,11 @@ class Environment {
 };
 
 DistanceField make_field(const Mask& obstacle, const Box& box);
+
+// Why a target cannot be planned for by the lung and obstacle masks alone (outside the volume or
+// the lungs, inside a large vessel, an airway or on a fissure), or empty.
+std::string placement_problem(const Mask& lungs, const Mask& obstacles, const Vec3& target);
+// A target's problem as the planner reports it: "target ID (x, y, z) LPS: problem".
+std::string target_message(const std::string& id, const Vec3& target, const std::string& problem);
 
 }  // namespace lungplan::planner

@@ -13,11 +13,7 @@ namespace lungplan::planner {
 
 void Planner::set_problem(const PlanRequest& request) {
   const std::string problem = env_.target_problem(request.target, request.settings.target_margin_mm);
-  if (!problem.empty()) {
-    const Vec3& t = request.target;
-    throw_input("target " + request.id + " (" + std::to_string(t.x()) + ", " + std::to_string(t.y()) + ", " +
-                std::to_string(t.z()) + ") LPS: " + problem);
-  }
+  if (!problem.empty()) throw_input(target_message(request.id, request.target, problem));
   clear();
   req_ = request;
   region_ = env_.region_at(req_.target);

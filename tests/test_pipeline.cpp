@@ -448,4 +448,16 @@ TEST(PlanCli, EveryTargetInvalidIsExitThreeFromRunAndFromThePlanTool) {
   const auto plan = test::run_tool("lungplan-plan", "--config " + cfg);
   EXPECT_EQ(plan.exit_code, 3) << plan.err;
   EXPECT_NE(plan.err.find("outside the volume"), std::string::npos) << plan.err;
+  // Ruled out by the masks alone, before the distance fields were built; the file says why as the
+  // planner would.
+  const json m = read_json_file(dir / "ws/plans/manifest.json");
+  EXPECT_TRUE(m["report"]["rejected_before_loading"].get<bool>()) << m["report"].dump();
+  const json p = read_json_file(dir / "ws/plans/point1.json");
+  EXPECT_EQ(p["status"], "invalid_target");
+  EXPECT_EQ(p["details"]["miss"], "invalid_target");
+  EXPECT_NE(
+      p["details"]["reason"].get<std::string>().find("target point1 (0.000000, 0.000000, 400.000000) LPS: the target "
+                                                     "lies outside the volume"),
+      std::string::npos)
+      << p.dump();
 }
