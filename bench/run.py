@@ -167,8 +167,7 @@ class Bench:
             if not path.exists():
                 die(f"--data {self.data}: no {path.relative_to(self.data)}", 3)
             ours = best_of(self.args.repeats, lambda: self.run_ok(
-                [str(self.bin / "lungplan-skeleton"), "--thinning", "lee", "--airways", str(path), "--out", str(out),
-                 "--threads", str(self.args.threads)]))
+                [str(self.bin / "lungplan-skeleton"), "--thinning", "lee", "--airways", str(path), "--out", str(out)]))
             peer = best_of(self.args.repeats, lambda: self.run_ok(
                 ["/usr/bin/python3", "-c", script, str(path), str(out / "peer.nii.gz")]))
             self.add("whole process: read, thin (Lee), write", f"Med-MPD {patient} bronchialTree.nii.gz",

@@ -13,6 +13,7 @@
 #include <fstream>
 #include <memory>
 #include <string>
+#include <type_traits>
 #include <vector>
 
 #include <libdeflate.h>
@@ -126,15 +127,21 @@ struct DecompressorFree {
   void operator()(libdeflate_decompressor* d) const { libdeflate_free_decompressor(d); }
 };
 
+// One complete gzip member (its bytes, not zero-filled first, and their count).
+struct Member {
+  std::unique_ptr<unsigned char[]> bytes;
+  std::size_t size = 0;
+};
+
 // One complete gzip member holding `n` bytes.
-std::vector<unsigned char> gzip_member(const unsigned char* in, std::size_t n) {
+Member gzip_member(const unsigned char* in, std::size_t n) {
   const std::unique_ptr<libdeflate_compressor, CompressorFree> c(libdeflate_alloc_compressor(kDeflateLevel));
   if (!c) throw_internal("libdeflate could not allocate a compressor");
-  std::vector<unsigned char> out(libdeflate_gzip_compress_bound(c.get(), n));
-  const std::size_t written = libdeflate_gzip_compress(c.get(), in, n, out.data(), out.size());
-  if (written == 0) throw_internal("libdeflate compression failed");
-  out.resize(written);
-  return out;
+  const std::size_t bound = libdeflate_gzip_compress_bound(c.get(), n);
+  Member m{std::unique_ptr<unsigned char[]>(new unsigned char[bound]), 0};
+  m.size = libdeflate_gzip_compress(c.get(), in, n, m.bytes.get(), bound);
+  if (m.size == 0) throw_internal("libdeflate compression failed");
+  return m;
 }
 
 // A file's bytes, mapped read-only (the page cache, not a copy).
@@ -164,26 +171,47 @@ class MappedFile {
   std::size_t size_ = 0;
 };
 
+// A large scratch buffer, not zero-filled, in transparent huge pages where the kernel allows: a
+// fresh 4 KB page costs a fault on first touch, and a volume's worth of them is a noticeable part
+// of reading it.
+class Scratch {
+ public:
+  explicit Scratch(std::size_t n) : size_(n) {
+    void* p = ::mmap(nullptr, n, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS, -1, 0);
+    if (p == MAP_FAILED) throw std::bad_alloc();
+    ::madvise(p, n, MADV_HUGEPAGE);
+    data_ = static_cast<unsigned char*>(p);
+  }
+  ~Scratch() { ::munmap(data_, size_); }
+  Scratch(const Scratch&) = delete;
+  Scratch& operator=(const Scratch&) = delete;
+  unsigned char* get() const { return data_; }
+
+ private:
+  unsigned char* data_ = nullptr;
+  std::size_t size_;
+};
+
 enum class Inflated { ok, too_long, corrupt, truncated };
 
 // Every gzip member of `in`, decompressed with libdeflate into `out` (exactly out.size() bytes
 // expected); each member's CRC-32 and length are checked. too_long: the file holds more than
 // expected (the caller reads it the slow way).
-Inflated inflate_members(const unsigned char* in, std::size_t in_size, std::vector<unsigned char>& out) {
+Inflated inflate_members(const unsigned char* in, std::size_t in_size, unsigned char* out, std::size_t out_size) {
   const std::unique_ptr<libdeflate_decompressor, DecompressorFree> d(libdeflate_alloc_decompressor());
   if (!d) throw_internal("libdeflate could not allocate a decompressor");
   std::size_t used = 0, produced = 0;
   while (used < in_size) {
     if (in_size - used < 18 || in[used] != 0x1f || in[used + 1] != 0x8b) break;  // trailing bytes, as zlib
     std::size_t in_n = 0, out_n = 0;
-    const auto rc = libdeflate_gzip_decompress_ex(d.get(), in + used, in_size - used, out.data() + produced,
-                                                  out.size() - produced, &in_n, &out_n);
+    const auto rc = libdeflate_gzip_decompress_ex(d.get(), in + used, in_size - used, out + produced,
+                                                  out_size - produced, &in_n, &out_n);
     if (rc == LIBDEFLATE_INSUFFICIENT_SPACE) return Inflated::too_long;
     if (rc != LIBDEFLATE_SUCCESS) return Inflated::corrupt;
     used += in_n;
     produced += out_n;
   }
-  return produced == out.size() ? Inflated::ok : Inflated::truncated;
+  return produced == out_size ? Inflated::ok : Inflated::truncated;
 }
 
 std::uint32_t swap32(std::uint32_t v) { return __builtin_bswap32(v); }
@@ -191,6 +219,25 @@ std::uint32_t swap32(std::uint32_t v) { return __builtin_bswap32(v); }
 template <class Raw>
 void convert_block(const unsigned char* raw, std::size_t n, double slope, double inter, VoxelOut out, void* dst,
                    std::size_t offset, bool* out_of_range) {
+  // Integers without scaling into a mask or a CT (the common case): integer compares, no doubles.
+  if constexpr (std::is_integral_v<Raw> && sizeof(Raw) <= 2) {
+    if (slope == 1.0 && inter == 0.0 && out != VoxelOut::f32) {
+      bool bad = false;
+      for (std::size_t q = 0; q < n; ++q) {
+        Raw r;
+        std::memcpy(&r, raw + q * sizeof(Raw), sizeof(Raw));
+        const int v = int(r);
+        if (out == VoxelOut::u8) {
+          bad |= v < 0 || v > 255;
+          static_cast<std::uint8_t*>(dst)[offset + q] = std::uint8_t(std::clamp(v, 0, 255));
+        } else {
+          static_cast<std::int16_t*>(dst)[offset + q] = std::int16_t(std::clamp(v, -32768, 32767));
+        }
+      }
+      if (bad) *out_of_range = true;
+      return;
+    }
+  }
   for (std::size_t q = 0; q < n; ++q) {
     Raw r;
     std::memcpy(&r, raw + q * sizeof(Raw), sizeof(Raw));
@@ -441,8 +488,10 @@ bool read_gzip_whole(const std::filesystem::path& path, const VoxelLayout& l, Vo
                      std::size_t count, bool* out_of_range) {
   const MappedFile file(path);
   if (file.size() == 0) return false;
-  std::vector<unsigned char> raw(l.offset + count * l.bytes_per);
-  switch (inflate_members(file.data(), file.size(), raw)) {
+  // Not zero-filled first: every byte is written by the decompression or the result is refused.
+  const std::size_t raw_size = l.offset + count * l.bytes_per;
+  const Scratch raw(raw_size);
+  switch (inflate_members(file.data(), file.size(), raw.get(), raw_size)) {
     case Inflated::too_long:
       return false;
     case Inflated::corrupt:
@@ -453,7 +502,7 @@ bool read_gzip_whole(const std::filesystem::path& path, const VoxelLayout& l, Vo
     case Inflated::ok:
       break;
   }
-  unsigned char* data = raw.data() + l.offset;
+  unsigned char* data = raw.get() + l.offset;
   std::atomic<bool> bad{false};
   parallel_for(0, std::int64_t(count), [&](std::int64_t b, std::int64_t e) {
     const auto first = std::size_t(b), n = std::size_t(e - b);
@@ -612,7 +661,7 @@ void write_nifti(const std::filesystem::path& path, const Grid& grid, NiftiType 
   } else {
     constexpr std::size_t kChunk = std::size_t(8) << 20;
     const std::size_t chunks = (bytes + kChunk - 1) / kChunk;
-    std::vector<std::vector<unsigned char>> parts(chunks + 1);
+    std::vector<Member> parts(chunks + 1);
     parts[0] = gzip_member(head.data(), head.size());
     parallel_for(0, std::int64_t(chunks), [&](std::int64_t b, std::int64_t e) {
       for (std::int64_t c = b; c < e; ++c) {
@@ -620,7 +669,7 @@ void write_nifti(const std::filesystem::path& path, const Grid& grid, NiftiType 
         parts[std::size_t(c) + 1] = gzip_member(src + off, std::min(kChunk, bytes - off));
       }
     });
-    for (const auto& p : parts) out.write(reinterpret_cast<const char*>(p.data()), std::streamsize(p.size()));
+    for (const auto& p : parts) out.write(reinterpret_cast<const char*>(p.bytes.get()), std::streamsize(p.size));
   }
   out.flush();
   if (!out) throw_input("cannot write '" + path.string() + "' (disk full or read-only?)");
