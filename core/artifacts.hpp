@@ -62,6 +62,13 @@ inline constexpr Artifact segmentation_targets{segmentation_dir, "targets.csv"};
 inline constexpr Artifact skeleton_mask{skeleton_dir, "skeleton.nii.gz"};
 inline constexpr Artifact airway_tree{skeleton_dir, "airway_tree.json"};
 inline constexpr Artifact reach{reach_dir, "reach.json"};
+// The planner's distance fields (float32 mm, uncompressed so that the plan stage maps them):
+// the tube's obstacles (large vessels; and fissures), the airway lumen, and per planning region
+// the needle's obstacles (needle_field(label)).
+inline constexpr Artifact field_tube_vessels{reach_dir, "fields/tube_vessels.nii"};
+inline constexpr Artifact field_tube_vessels_fissures{reach_dir, "fields/tube_vessels_fissures.nii"};
+inline constexpr Artifact field_airways{reach_dir, "fields/airways.nii"};
+inline std::string needle_field_name(int region) { return "fields/needle_" + std::to_string(region) + ".nii"; }
 
 // Plans: one <id>.json per target and the summary.
 inline constexpr Artifact plan_summary{plans_dir, "summary.csv"};

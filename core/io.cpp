@@ -218,6 +218,17 @@ void write(const stdfs::path& path, const FloatVolume& v, const Provenance& p) {
   write_volume(path, v, bridge::Type::f32, NiftiType::f32, p);
 }
 
+std::optional<MappedFloatVolume> map_float(const stdfs::path& path) {
+  std::error_code ec;
+  const std::string name = path.filename().string();
+  if (!stdfs::is_regular_file(path, ec) || name.size() < 4 || name.compare(name.size() - 4, 4, ".nii") != 0)
+    return std::nullopt;
+  const Grid g = to_grid(checked_header(path, nullptr), path.string());
+  auto mapped = map_nifti_f32(path, g.voxel_count());
+  if (!mapped) return std::nullopt;
+  return MappedFloatVolume{g, mapped->data, std::move(mapped->owner)};
+}
+
 std::optional<json> read_provenance(const stdfs::path& path) {
   const auto parsed = [](const std::string& text) -> std::optional<json> {
     json j = json::parse(text, nullptr, false);

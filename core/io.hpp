@@ -4,6 +4,7 @@
 // as NIfTI on the CT's grid. Geometry (origin, spacing, direction) is kept as ITK reports it,
 // in LPS. Every write is atomic (temporary sibling, then rename).
 #include <filesystem>
+#include <memory>
 #include <optional>
 #include <string>
 
@@ -44,6 +45,16 @@ Mask resample_to_grid(const Mask& mask, const Grid& reference, const std::string
 void write(const std::filesystem::path& path, const Mask& volume, const Provenance& provenance = {});
 void write(const std::filesystem::path& path, const CtVolume& volume, const Provenance& provenance = {});
 void write(const std::filesystem::path& path, const FloatVolume& volume, const Provenance& provenance = {});
+
+// A float volume mapped read-only from an uncompressed float32 NIfTI-1 file (what write() makes of
+// a FloatVolume named .nii): its grid from the header, its voxels the page cache's. Nullopt when
+// the file is missing or of any other kind.
+struct MappedFloatVolume {
+  Grid grid;
+  const float* data = nullptr;
+  std::shared_ptr<const void> owner;  // keeps data mapped
+};
+std::optional<MappedFloatVolume> map_float(const std::filesystem::path& path);
 
 // The provenance a file carries (JSON, NIfTI, GLB, OBJ, PLY), if any.
 std::optional<json> read_provenance(const std::filesystem::path& path);

@@ -612,6 +612,24 @@ std::vector<unsigned char> header_bytes(const Grid& grid, NiftiType type, const 
 
 }  // namespace
 
+std::optional<MappedVoxels> map_nifti_f32(const std::filesystem::path& path, std::size_t count) {
+  auto file = std::make_shared<MappedFile>(path);
+  if (file->size() < sizeof(Nifti1Header)) return std::nullopt;
+  Nifti1Header h;
+  std::memcpy(&h, file->data(), sizeof h);
+  if (h.sizeof_hdr != 348 || std::memcmp(h.magic, "n+1", 4) != 0 || h.datatype != 16 || h.bitpix != 32)
+    return std::nullopt;
+  std::size_t voxels = 1;
+  for (int d = 1; d <= std::max<int>(1, h.dim[0]) && d < 8; ++d)
+    voxels *= std::size_t(std::max<std::int16_t>(1, h.dim[d]));
+  const bool scaled = h.scl_slope != 0 && (h.scl_slope != 1 || h.scl_inter != 0);
+  if (voxels != count || scaled || !std::isfinite(h.vox_offset) || h.vox_offset < 352) return std::nullopt;
+  const auto offset = std::size_t(h.vox_offset);
+  if (offset % alignof(float) != 0 || file->size() < offset + count * sizeof(float)) return std::nullopt;
+  const auto* data = reinterpret_cast<const float*>(file->data() + offset);
+  return MappedVoxels{data, std::shared_ptr<const void>(file, data)};
+}
+
 std::optional<std::string> read_nifti_comment(const std::filesystem::path& path) {
   gzFile f = gzopen(path.c_str(), "rb");
   if (!f) return std::nullopt;

@@ -7,6 +7,7 @@
 // both qform and sform (RAS, as NIfTI defines it).
 #include <cstdint>
 #include <filesystem>
+#include <memory>
 #include <optional>
 #include <string>
 
@@ -38,6 +39,15 @@ void validate_nifti(const std::filesystem::path& path);
 // nibabel, ITK and 3D Slicer read past.
 void write_nifti(const std::filesystem::path& path, const Grid& grid, NiftiType type, const void* data,
                  const std::string& comment = {});
+
+// The voxels of an uncompressed, little-endian NIfTI-1 file of `count` float32 voxels without
+// scaling (what write_nifti makes of a .nii), mapped read-only: the page cache's bytes, not a
+// copy; `owner` keeps them mapped. Nullopt for any other file.
+struct MappedVoxels {
+  const float* data = nullptr;
+  std::shared_ptr<const void> owner;
+};
+std::optional<MappedVoxels> map_nifti_f32(const std::filesystem::path& path, std::size_t count);
 
 // The text of the first comment extension (code 6) of a NIfTI-1 file, if it has one.
 std::optional<std::string> read_nifti_comment(const std::filesystem::path& path);

@@ -7,6 +7,7 @@
 #include "core/fs.hpp"
 #include "core/io.hpp"
 #include "core/parallel.hpp"
+#include "core/progress.hpp"
 #include "export/scene.hpp"
 #include "phantom/phantom.hpp"
 #include "pipeline/driver.hpp"
@@ -110,6 +111,14 @@ void run_reach(StageContext& ctx) {
   if (reach.b.empty())
     throw_input("the bronchoscope (" + std::to_string(ctx.config().robot.bronchoscope_diameter_mm) +
                 " mm) fits in no airway branch: B is empty");
+  // The planner's distance fields, once, from the workspace's segmentation (a tool run alone on a
+  // given airway mask has none): the plan stage maps them instead of building them every run.
+  if (!ctx.given(a::airways) && std::filesystem::exists(ctx.input(a::lungs))) {
+    const Stopwatch clock;
+    for (const auto& f : planner::Environment::write_fields(ctx.ws(), ctx.folder(a::reach_dir), ctx.provenance()))
+      ctx.output(rel(a::reach_dir, f));
+    ctx.report["distance_fields_time_s"] = clock.seconds();
+  }
 }
 
 bool has_targets(const LoadedConfig& c) {
@@ -145,14 +154,16 @@ void run_plan(StageContext& ctx) {
   // out every target, say so at once.
   std::vector<std::pair<std::string, Vec3>> points;
   for (const auto& t : targets) points.emplace_back(t.id, t.lps);
-  const auto problems = planner::Environment::quick_target_problems(ctx.ws(), points);
+  auto placement = planner::Environment::read_placement(ctx.ws());
+  const auto problems = planner::Environment::quick_target_problems(placement, points);
   const bool all_invalid =
       !targets.empty() && std::all_of(problems.begin(), problems.end(), [](const auto& p) { return !p.empty(); });
-  const auto r =
-      all_invalid ? planner::reject_targets(targets, problems, cfg.robot, cfg.planner.tube_rule(),
-                                            ctx.folder(a::plans_dir), ctx.provenance())
-                  : planner::plan_targets(planner::Environment::load(ctx.ws(), cfg.robot, cfg.planner.tube_rule()),
-                                          targets, cfg.planner, threads(), ctx.folder(a::plans_dir), ctx.provenance());
+  std::optional<planner::Environment> env;
+  if (!all_invalid) env = planner::Environment::load(ctx.ws(), cfg.robot, cfg.planner.tube_rule(), &placement);
+  const auto r = all_invalid ? planner::reject_targets(targets, problems, cfg.robot, cfg.planner.tube_rule(),
+                                                       ctx.folder(a::plans_dir), ctx.provenance())
+                             : planner::plan_targets(*env, targets, cfg.planner, threads(), ctx.folder(a::plans_dir),
+                                                     ctx.provenance());
   for (const auto& f : r.files) ctx.output(rel(a::plans_dir, f));
   ctx.outcome = r.exit_code();
   ctx.report = {{"targets", r.targets},
@@ -161,7 +172,9 @@ void run_plan(StageContext& ctx) {
                 {"misses", r.misses},
                 {"planner", cfg.planner.planner},
                 // Every target ruled out by the lung and obstacle masks alone: nothing else was loaded.
-                {"rejected_before_loading", all_invalid}};
+                {"rejected_before_loading", all_invalid},
+                // Distance fields mapped from reach/fields/ rather than built in this run.
+                {"distance_fields_mapped", env ? env->fields_mapped() : 0}};
 }
 
 void run_export(StageContext& ctx) {

@@ -17,7 +17,7 @@ double DistanceField::lower_bound(const Vec3& p) const {
   const auto i = std::int64_t(std::llround(c.x())), j = std::int64_t(std::llround(c.y())),
              k = std::int64_t(std::llround(c.z()));
   if (!grid.contains(i, j, k)) return 0.0;
-  return double(dist(i, j, k)) - (p - grid.to_world(i, j, k)).norm();
+  return double(at(i, j, k)) - (p - grid.to_world(i, j, k)).norm();
 }
 
 double DistanceField::upper_bound(const Vec3& p) const {
@@ -25,44 +25,156 @@ double DistanceField::upper_bound(const Vec3& p) const {
   const auto i = std::int64_t(std::llround(c.x())), j = std::int64_t(std::llround(c.y())),
              k = std::int64_t(std::llround(c.z()));
   if (!grid.contains(i, j, k)) return INFINITY;
-  return double(dist(i, j, k)) + (p - grid.to_world(i, j, k)).norm();
+  return double(at(i, j, k)) + (p - grid.to_world(i, j, k)).norm();
 }
 
-DistanceField make_field(const Mask& obstacle, const Box& box) {
+DistanceField DistanceField::own(FloatVolume v) {
+  auto held = std::make_shared<FloatVolume>(std::move(v));
   DistanceField f;
-  f.grid = crop_grid(obstacle.grid, box);
-  f.dist = distance_transform(crop(obstacle, box), Feature::nonzero);
+  f.grid = held->grid;
+  f.dist = held->data.data();
+  f.owner = std::move(held);
   return f;
 }
 
-Environment Environment::load(const Workspace& ws, const RobotSettings& robot, const TubeRule& tube_rule) {
+namespace {
+
+// The distance to the nearest obstacle voxel over a box (mm).
+FloatVolume field_volume(const Mask& obstacle, const Box& box) {
+  FloatVolume v = distance_transform(crop(obstacle, box), Feature::nonzero);
+  v.grid = crop_grid(obstacle.grid, box);
+  return v;
+}
+
+// The box of the tube's and the airways' fields: the lungs and 60 mm around them.
+Box tube_box(const Mask& lungs) {
+  const Grid& g = lungs.grid;
+  Box box = bounding_box(lungs).grown(std::int64_t(std::ceil(60.0 / g.spacing.minCoeff())), g);
+  if (box.empty()) throw_input("the workspace's lung mask is empty");
+  return box;
+}
+
+// The tube's obstacles: large vessels, and fissures when the rule blocks them.
+Mask tube_obstacles(const Mask& vessels, const Mask& obstacles, bool fissures) {
+  if (!fissures) return vessels.clone();
+  Mask blocked(vessels.grid, 0);
+  for (std::size_t n = 0; n < blocked.data.size(); ++n)
+    blocked.data[n] = vessels.data[n] != 0 || obstacles.data[n] == obstacle::fissure;
+  return blocked;
+}
+
+// A region's needle obstacles: everything outside it, and every obstacle in it.
+Mask needle_obstacles(const Mask& lungs, const Mask& obstacles, int region) {
+  Mask blocked(lungs.grid, 0);
+  for (std::size_t n = 0; n < blocked.data.size(); ++n)
+    blocked.data[n] = lungs.data[n] != region || obstacles.data[n] != obstacle::free;
+  return blocked;
+}
+
+// The box of a region's needle field: the region's, grown so that its outside surrounds it.
+Box needle_box(const Mask& lungs, int region) {
+  Box b;
+  b.lo = {lungs.grid.size[0], lungs.grid.size[1], lungs.grid.size[2]};
+  for (std::int64_t k = 0; k < lungs.grid.size[2]; ++k)
+    for (std::int64_t j = 0; j < lungs.grid.size[1]; ++j) {
+      const std::uint8_t* row = &lungs(0, j, k);
+      for (std::int64_t i = 0; i < lungs.grid.size[0]; ++i)
+        if (row[i] == region) {
+          b.lo = {std::min(b.lo[0], i), std::min(b.lo[1], j), std::min(b.lo[2], k)};
+          b.hi = {std::max(b.hi[0], i), std::max(b.hi[1], j), std::max(b.hi[2], k)};
+        }
+    }
+  return b.grown(3, lungs.grid);
+}
+
+// A stored field, when the file holds the field of that box; nullopt otherwise (it is built).
+std::optional<DistanceField> stored_field(const std::filesystem::path& file, const Grid& expected) {
+  auto mapped = io::map_float(file);
+  if (!mapped || !mapped->grid.same_as(expected, 1e-3, 1e-5)) return std::nullopt;
+  DistanceField f;
+  f.grid = expected;  // the grid the computation would give, to the last bit
+  f.dist = mapped->data;
+  f.owner = std::move(mapped->owner);
+  return f;
+}
+
+}  // namespace
+
+DistanceField Environment::stored_or_built(const std::filesystem::path& file, const Box& box,
+                                           const std::function<Mask()>& obstacle) const {
+  if (auto f = file.empty() ? std::nullopt : stored_field(file, crop_grid(grid(), box))) {
+    ++*fields_mapped_;
+    return std::move(*f);
+  }
+  return DistanceField::own(field_volume(obstacle(), box));
+}
+
+DistanceField make_field(const Mask& obstacle, const Box& box) {
+  return DistanceField::own(field_volume(obstacle, box));
+}
+
+std::vector<std::string> Environment::write_fields(const Workspace& ws, const std::filesystem::path& root,
+                                                   const Provenance& provenance) {
+  namespace a = artifacts;
+  const Mask lungs = io::read_mask(ws(a::lungs));
+  const Grid& g = lungs.grid;
+  const Mask obstacles = io::read_mask_on_grid(ws(a::obstacles), g);
+  std::vector<std::string> files;
+  const auto put = [&](const std::string& name, const FloatVolume& v) {
+    io::write(root / name, v, provenance);
+    files.push_back(name);
+  };
+  const Box box = tube_box(lungs);
+  {
+    const Mask vessels = io::read_mask_on_grid(ws(a::vessels), g);
+    put(std::string(a::field_tube_vessels.name), field_volume(tube_obstacles(vessels, obstacles, false), box));
+    put(std::string(a::field_tube_vessels_fissures.name), field_volume(tube_obstacles(vessels, obstacles, true), box));
+  }
+  put(std::string(a::field_airways.name), field_volume(io::read_mask_on_grid(ws(a::airways), g), box));
+  std::uint8_t top = 0;
+  for (const auto v : lungs.data) top = std::max(top, v);
+  for (int region = 1; region <= top; ++region) {
+    const Box region_box = needle_box(lungs, region);
+    if (region_box.empty()) continue;
+    put(a::needle_field_name(region), field_volume(needle_obstacles(lungs, obstacles, region), region_box));
+  }
+  return files;
+}
+
+Environment::PlacementMasks Environment::read_placement(const Workspace& ws) {
+  namespace a = artifacts;
+  PlacementMasks m;
+  m.lungs = io::read_mask(ws(a::lungs));
+  m.obstacles = io::read_mask_on_grid(ws(a::obstacles), m.lungs.grid);
+  return m;
+}
+
+Environment Environment::load(const Workspace& ws, const RobotSettings& robot, const TubeRule& tube_rule,
+                              PlacementMasks* preloaded) {
   namespace a = artifacts;
   Environment env;
   env.robot_ = robot;
   env.tube_rule_ = tube_rule;
-  env.lungs_ = io::read_mask(ws(a::lungs));
+  PlacementMasks placement = preloaded ? std::move(*preloaded) : read_placement(ws);
+  env.lungs_ = std::move(placement.lungs);
+  env.obstacles_ = std::move(placement.obstacles);
   const Grid& g = env.lungs_.grid;
   env.airways_ = io::read_mask_on_grid(ws(a::airways), g);
   env.vessels_ = io::read_mask_on_grid(ws(a::vessels), g);
-  env.obstacles_ = io::read_mask_on_grid(ws(a::obstacles), g);
   env.risk_ = io::read_float(ws(a::risk));
   if (!env.risk_.grid.same_as(g)) throw_input("'" + ws(a::risk).string() + "' is not on the lungs' grid");
   env.tree_ = Tree::read(ws(a::airway_tree));
   env.reach_ = skeleton::Reach::read(ws(a::reach));
   if (stdfs::exists(ws(a::label_names)))
     env.region_names_ = read_json_file(ws(a::label_names)).value("lungs", json::object());
-  // The tube's obstacles: large vessels (and fissures), anywhere near the lungs.
-  Box box = bounding_box(env.lungs_).grown(std::int64_t(std::ceil(60.0 / g.spacing.minCoeff())), g);
-  if (box.empty()) throw_input("the workspace's lung mask is empty");
-  if (tube_rule.fissures_blocked()) {
-    Mask blocked(g, 0);
-    for (std::size_t n = 0; n < blocked.data.size(); ++n)
-      blocked.data[n] = env.vessels_.data[n] != 0 || env.obstacles_.data[n] == obstacle::fissure;
-    env.tube_field_ = make_field(blocked, box);
-  } else {
-    env.tube_field_ = make_field(env.vessels_, box);
-  }
-  env.airways_field_ = make_field(env.airways_, box);
+  // The tube's obstacles: large vessels (and fissures), anywhere near the lungs; mapped from the
+  // reach stage's files where they are there and of this box, built otherwise.
+  env.ws_ = ws;
+  const Box box = tube_box(env.lungs_);
+  const bool fissures = tube_rule.fissures_blocked();
+  env.tube_field_ = env.stored_or_built(ws(fissures ? a::field_tube_vessels_fissures : a::field_tube_vessels), box,
+                                        [&] { return tube_obstacles(env.vessels_, env.obstacles_, fissures); });
+  env.airways_field_ = env.stored_or_built(ws(a::field_airways), box, [&] { return env.airways_.clone(); });
   return env;
 }
 
@@ -75,14 +187,11 @@ const DistanceField& Environment::needle_field(int region) const {
   std::lock_guard<std::mutex> lock(*fields_mutex_);
   auto& slot = needle_fields_[region];
   if (!slot) {
-    Mask in_region(lungs_.grid, 0);
-    for (std::size_t n = 0; n < in_region.data.size(); ++n) in_region.data[n] = lungs_.data[n] == region;
-    // The region's box, grown so that its outside (an obstacle) surrounds it.
-    const Box box = bounding_box(in_region).grown(3, lungs_.grid);
-    Mask blocked(lungs_.grid, 0);
-    for (std::size_t n = 0; n < blocked.data.size(); ++n)
-      blocked.data[n] = !in_region.data[n] || obstacles_.data[n] != obstacle::free;
-    slot = std::make_unique<DistanceField>(make_field(blocked, box));
+    // An environment not loaded from a workspace has no stored fields to look for.
+    const auto file = ws_.root().empty() ? std::filesystem::path()
+                                         : ws_.folder(artifacts::reach_dir) / artifacts::needle_field_name(region);
+    slot = std::make_unique<DistanceField>(stored_or_built(
+        file, needle_box(lungs_, region), [&] { return needle_obstacles(lungs_, obstacles_, region); }));
   }
   return *slot;
 }
@@ -147,14 +256,11 @@ std::string target_message(const std::string& id, const Vec3& t, const std::stri
          ") LPS: " + problem;
 }
 
-std::vector<std::string> Environment::quick_target_problems(const Workspace& ws,
+std::vector<std::string> Environment::quick_target_problems(const PlacementMasks& masks,
                                                             const std::vector<std::pair<std::string, Vec3>>& targets) {
-  namespace a = artifacts;
-  const Mask lungs = io::read_mask(ws(a::lungs));
-  const Mask obstacles = io::read_mask_on_grid(ws(a::obstacles), lungs.grid);
   std::vector<std::string> out;
   for (const auto& [id, t] : targets) {
-    const std::string p = placement_problem(lungs, obstacles, t);
+    const std::string p = placement_problem(masks.lungs, masks.obstacles, t);
     out.push_back(p.empty() ? p : target_message(id, t, p));
   }
   return out;

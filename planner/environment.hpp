@@ -8,7 +8,9 @@
 // gives the distance D(c) from each voxel centre c to the nearest obstacle centre; for a point
 // p whose nearest voxel centre is c, the nearest obstacle is at least D(c) - |p - c| away, so
 // the test `D(c) - |p - c| > r_voxel` never accepts a point that is in collision.
+#include <atomic>
 #include <filesystem>
+#include <functional>
 #include <map>
 #include <memory>
 #include <mutex>
@@ -17,6 +19,7 @@
 
 #include "core/artifacts.hpp"
 #include "core/filters.hpp"
+#include "core/provenance.hpp"
 #include "core/robot.hpp"
 #include "core/tree.hpp"
 #include "core/volume.hpp"
@@ -26,9 +29,15 @@
 namespace lungplan::planner {
 
 // A distance field over a box of the grid (0 on obstacles; beyond the box, 0).
+// A distance field over a box of the lungs' grid: computed, or mapped from the workspace's
+// reach/fields/ (written by the reach stage), the same values either way.
 struct DistanceField {
-  Grid grid;         // the box
-  FloatVolume dist;  // mm
+  Grid grid;                          // the box
+  const float* dist = nullptr;        // mm, one per voxel of the box
+  std::shared_ptr<const void> owner;  // what holds dist: a FloatVolume or a mapped file
+  float at(std::int64_t i, std::int64_t j, std::int64_t k) const { return dist[grid.linear(i, j, k)]; }
+  // Takes a computed field over.
+  static DistanceField own(FloatVolume v);
   // Lower bound on the distance from p to the nearest obstacle voxel centre.
   double lower_bound(const Vec3& p) const;
   // Upper bound on it (infinite beyond the box).
@@ -42,7 +51,20 @@ class Environment {
  public:
   // Reads segmentation/, skeleton/airway_tree.json and reach/reach.json of a workspace. The
   // tube's obstacles are the large vessels, and the fissures too when the rule blocks them.
-  static Environment load(const Workspace& workspace, const RobotSettings& robot, const TubeRule& tube_rule = {});
+  // The lung and obstacle masks, which the plan stage reads first (quick_target_problems) and
+  // then hands to load() so that they are read once.
+  struct PlacementMasks {
+    Mask lungs, obstacles;
+  };
+  static PlacementMasks read_placement(const Workspace& workspace);
+  static Environment load(const Workspace& workspace, const RobotSettings& robot, const TubeRule& tube_rule = {},
+                          PlacementMasks* preloaded = nullptr);
+  // Builds every distance field the planner uses (both tube rules' obstacles, the airways, each
+  // planning region's needle obstacles) from a workspace's segmentation and writes them to
+  // `fields_root`/fields/ (the reach stage's folder): load() then maps them instead of building
+  // them. Returns the files written, relative to fields_root.
+  static std::vector<std::string> write_fields(const Workspace& workspace, const std::filesystem::path& fields_root,
+                                               const Provenance& provenance);
 
   const Grid& grid() const { return lungs_.grid; }
   const RobotSettings& robot() const { return robot_; }
@@ -92,7 +114,7 @@ class Environment {
   // or the lungs, inside an obstacle), for each target, read from a workspace before anything
   // heavy is loaded; each message as the planner gives it ("target ID (x, y, z) LPS: ...") or
   // empty.
-  static std::vector<std::string> quick_target_problems(const Workspace& workspace,
+  static std::vector<std::string> quick_target_problems(const PlacementMasks& masks,
                                                         const std::vector<std::pair<std::string, Vec3>>& targets);
 
   const Tree& airway_tree() const { return tree_; }
@@ -102,6 +124,8 @@ class Environment {
   const Mask& vessels() const { return vessels_; }
   const Mask& obstacles() const { return obstacles_; }
   json region_names() const { return region_names_; }
+  // How many distance fields were mapped from the workspace's reach/fields/ (not built) so far.
+  int fields_mapped() const { return fields_mapped_->load(); }
 
  private:
   RobotSettings robot_;
@@ -111,12 +135,18 @@ class Environment {
   skeleton::Reach reach_;
   DistanceField tube_field_;
   DistanceField airways_field_;
+  Workspace ws_;  // where stored fields are looked for
   TubeRule tube_rule_;
   // The lobe rule's test at one point: outside the region, the lumen and the airway wall.
   bool outside_tube_region(int region, const Vec3& p) const;
   json region_names_ = json::object();
   mutable std::map<int, std::unique_ptr<DistanceField>> needle_fields_;
   std::unique_ptr<std::mutex> fields_mutex_ = std::make_unique<std::mutex>();
+  std::unique_ptr<std::atomic<int>> fields_mapped_ = std::make_unique<std::atomic<int>>(0);
+  // The field of `box` mapped from `file` (empty: none) when it holds it, else built from the
+  // obstacle mask that `obstacle` makes (only then).
+  DistanceField stored_or_built(const std::filesystem::path& file, const Box& box,
+                                const std::function<Mask()>& obstacle) const;
 };
 
 DistanceField make_field(const Mask& obstacle, const Box& box);

@@ -162,6 +162,14 @@ TEST(Pipeline, EveryStageOnTheSmallPhantomAndOnlyWhatChangedReruns) {
   const auto verify = test::run_tool("lungplan-verify", "--workspace " + (dir / "ws").string());
   EXPECT_EQ(verify.exit_code, 0) << verify.out;
   EXPECT_NE(verify.out.find("0 invalid"), std::string::npos) << verify.out;
+  // The reach stage stored the planner's distance fields, and the plan stage mapped them (the tube's
+  // and the airways' fields, and one needle field per region it planned in) instead of building them.
+  const json reach = read_json_file(dir / "ws/reach/manifest.json");
+  for (const char* f : {"reach/fields/tube_vessels.nii", "reach/fields/tube_vessels_fissures.nii",
+                        "reach/fields/airways.nii", "reach/fields/needle_1.nii"})
+    EXPECT_TRUE(reach["outputs"].contains(f)) << f << " " << reach["outputs"].dump();
+  const json planned = read_json_file(dir / "ws/plans/manifest.json");
+  EXPECT_GE(planned["report"]["distance_fields_mapped"].get<int>(), 3) << planned["report"].dump();
   // The default tube rule (lobe): every found plan says so and has no tube outside its lobe
   // beyond the airway wall, nor across a fissure.
   int found = 0;
