@@ -148,7 +148,10 @@ Box Box::grown(std::int64_t by, const Grid& g) const {
   return b;
 }
 
-Box bounding_box(const Mask& m) {
+namespace {
+
+template <class Keep>
+Box box_where(const Mask& m, Keep keep) {
   Box b;
   b.lo = {m.grid.size[0], m.grid.size[1], m.grid.size[2]};
   b.hi = {-1, -1, -1};
@@ -156,12 +159,22 @@ Box bounding_box(const Mask& m) {
     for (std::int64_t j = 0; j < m.grid.size[1]; ++j) {
       const std::uint8_t* row = &m(0, j, k);
       for (std::int64_t i = 0; i < m.grid.size[0]; ++i)
-        if (row[i]) {
+        if (keep(row[i])) {
           b.lo = {std::min(b.lo[0], i), std::min(b.lo[1], j), std::min(b.lo[2], k)};
           b.hi = {std::max(b.hi[0], i), std::max(b.hi[1], j), std::max(b.hi[2], k)};
         }
     }
   return b;
+}
+
+}  // namespace
+
+Box bounding_box(const Mask& m) {
+  return box_where(m, [](std::uint8_t v) { return v != 0; });
+}
+
+Box bounding_box(const Mask& labels, std::uint8_t label) {
+  return box_where(labels, [label](std::uint8_t v) { return v == label; });
 }
 
 Grid crop_grid(const Grid& g, const Box& b) {

@@ -24,7 +24,8 @@ struct Box {
   bool empty() const { return hi[0] < lo[0] || hi[1] < lo[1] || hi[2] < lo[2]; }
   Box grown(std::int64_t by, const Grid& g) const;
 };
-Box bounding_box(const Mask& m);  // of nonzero voxels; empty when none
+Box bounding_box(const Mask& m);                           // of nonzero voxels; empty when none
+Box bounding_box(const Mask& labels, std::uint8_t label);  // of the voxels of one label
 Grid crop_grid(const Grid& g, const Box& b);
 
 template <class T>

@@ -235,7 +235,6 @@ std::optional<json> read_provenance(const stdfs::path& path) {
     if (j.is_discarded() || !j.is_object()) return std::nullopt;
     return j;
   };
-  const std::string name = path.filename().string();
   if (is_nifti_name(path)) {
     const auto comment = read_nifti_comment(path);
     return comment ? parsed(*comment) : std::nullopt;

@@ -324,6 +324,14 @@ void swap_header(Nifti1Header& h) {
   swap_in_place(h.sform_code);
 }
 
+// The voxel count of a NIfTI-1 header's dimensions (a dimension below 1 counts as 1).
+std::size_t header_voxels(const Nifti1Header& h) {
+  std::size_t voxels = 1;
+  for (int d = 1; d <= std::max<int>(1, h.dim[0]) && d < 8; ++d)
+    voxels *= std::size_t(std::max<std::int16_t>(1, h.dim[d]));
+  return voxels;
+}
+
 std::size_t bytes_per_voxel(std::int16_t datatype) {
   switch (datatype) {
     case 2:
@@ -532,10 +540,7 @@ bool read_nifti_voxels(const std::filesystem::path& path, VoxelOut out, void* bu
   bool swapped = false;
   if (!read_header(f, path.string(), h, swapped)) return false;  // NIfTI-2: ITK
   if (std::memcmp(h.magic, "n+1", 4) != 0) return false;         // a .hdr/.img pair: ITK
-  std::size_t voxels = 1;
-  for (int d = 1; d <= std::max<int>(1, h.dim[0]) && d < 8; ++d)
-    voxels *= std::size_t(std::max<std::int16_t>(1, h.dim[d]));
-  if (voxels != count) return false;
+  if (header_voxels(h) != count) return false;
   const std::size_t bytes_per = bytes_per_voxel(h.datatype);
   if (bytes_per == 0) return false;
   if (!std::isfinite(h.vox_offset) || h.vox_offset < 352)
@@ -619,11 +624,8 @@ std::optional<MappedVoxels> map_nifti_f32(const std::filesystem::path& path, std
   std::memcpy(&h, file->data(), sizeof h);
   if (h.sizeof_hdr != 348 || std::memcmp(h.magic, "n+1", 4) != 0 || h.datatype != 16 || h.bitpix != 32)
     return std::nullopt;
-  std::size_t voxels = 1;
-  for (int d = 1; d <= std::max<int>(1, h.dim[0]) && d < 8; ++d)
-    voxels *= std::size_t(std::max<std::int16_t>(1, h.dim[d]));
   const bool scaled = h.scl_slope != 0 && (h.scl_slope != 1 || h.scl_inter != 0);
-  if (voxels != count || scaled || !std::isfinite(h.vox_offset) || h.vox_offset < 352) return std::nullopt;
+  if (header_voxels(h) != count || scaled || !std::isfinite(h.vox_offset) || h.vox_offset < 352) return std::nullopt;
   const auto offset = std::size_t(h.vox_offset);
   if (offset % alignof(float) != 0 || file->size() < offset + count * sizeof(float)) return std::nullopt;
   const auto* data = reinterpret_cast<const float*>(file->data() + offset);
@@ -647,9 +649,7 @@ std::optional<std::string> read_nifti_comment(const std::filesystem::path& path)
     std::int32_t size = 0, code = 0;
     std::memcpy(&size, ext.data() + at, 4);
     std::memcpy(&code, ext.data() + at + 4, 4);
-    if (swapped)
-      size = std::int32_t(__builtin_bswap32(std::uint32_t(size))),
-      code = std::int32_t(__builtin_bswap32(std::uint32_t(code)));
+    if (swapped) swap_in_place(size), swap_in_place(code);
     if (size < 8 || at + std::size_t(size) > ext.size()) return std::nullopt;
     if (code == kCommentCode) {
       const auto* text = reinterpret_cast<const char*>(ext.data() + at + 8);
@@ -665,9 +665,7 @@ std::optional<std::string> read_nifti_comment(const std::filesystem::path& path)
 void write_nifti(const std::filesystem::path& path, const Grid& grid, NiftiType type, const void* data,
                  const std::string& comment) {
   const std::vector<unsigned char> head = header_bytes(grid, type, comment);
-  const std::size_t bytes = grid.voxel_count() * (type == NiftiType::u8    ? std::size_t(1)
-                                                  : type == NiftiType::i16 ? std::size_t(2)
-                                                                           : 4);
+  const std::size_t bytes = grid.voxel_count() * bytes_per_voxel(std::int16_t(type));
   std::ofstream out(path, std::ios::binary);
   if (!out) throw_input("cannot write '" + path.string() + "'");
   const std::string name = path.filename().string();

@@ -115,7 +115,8 @@ void run_reach(StageContext& ctx) {
   // given airway mask has none): the plan stage maps them instead of building them every run.
   if (!ctx.given(a::airways) && std::filesystem::exists(ctx.input(a::lungs))) {
     const Stopwatch clock;
-    for (const auto& f : planner::Environment::write_fields(ctx.ws(), ctx.folder(a::reach_dir), ctx.provenance()))
+    for (const auto& f :
+         planner::Environment::write_fields(ctx.ws(), airways, ctx.folder(a::reach_dir), ctx.provenance()))
       ctx.output(rel(a::reach_dir, f));
     ctx.report["distance_fields_time_s"] = clock.seconds();
   }
@@ -152,10 +153,8 @@ void run_plan(StageContext& ctx) {
   const auto targets = stage_targets(ctx);
   // Before the distance fields and the rest are built: when the lung and obstacle masks alone rule
   // out every target, say so at once.
-  std::vector<std::pair<std::string, Vec3>> points;
-  for (const auto& t : targets) points.emplace_back(t.id, t.lps);
   auto placement = planner::Environment::read_placement(ctx.ws());
-  const auto problems = planner::Environment::quick_target_problems(placement, points);
+  const auto problems = planner::Environment::quick_target_problems(placement, targets);
   const bool all_invalid =
       !targets.empty() && std::all_of(problems.begin(), problems.end(), [](const auto& p) { return !p.empty(); });
   std::optional<planner::Environment> env;

@@ -72,20 +72,7 @@ Mask needle_obstacles(const Mask& lungs, const Mask& obstacles, int region) {
 }
 
 // The box of a region's needle field: the region's, grown so that its outside surrounds it.
-Box needle_box(const Mask& lungs, int region) {
-  Box b;
-  b.lo = {lungs.grid.size[0], lungs.grid.size[1], lungs.grid.size[2]};
-  for (std::int64_t k = 0; k < lungs.grid.size[2]; ++k)
-    for (std::int64_t j = 0; j < lungs.grid.size[1]; ++j) {
-      const std::uint8_t* row = &lungs(0, j, k);
-      for (std::int64_t i = 0; i < lungs.grid.size[0]; ++i)
-        if (row[i] == region) {
-          b.lo = {std::min(b.lo[0], i), std::min(b.lo[1], j), std::min(b.lo[2], k)};
-          b.hi = {std::max(b.hi[0], i), std::max(b.hi[1], j), std::max(b.hi[2], k)};
-        }
-    }
-  return b.grown(3, lungs.grid);
-}
+Box needle_box(const Mask& lungs, int region) { return bounding_box(lungs, std::uint8_t(region)).grown(3, lungs.grid); }
 
 // A stored field, when the file holds the field of that box; nullopt otherwise (it is built).
 std::optional<DistanceField> stored_field(const std::filesystem::path& file, const Grid& expected) {
@@ -113,8 +100,8 @@ DistanceField make_field(const Mask& obstacle, const Box& box) {
   return DistanceField::own(field_volume(obstacle, box));
 }
 
-std::vector<std::string> Environment::write_fields(const Workspace& ws, const std::filesystem::path& root,
-                                                   const Provenance& provenance) {
+std::vector<std::string> Environment::write_fields(const Workspace& ws, const Mask& airways,
+                                                   const std::filesystem::path& root, const Provenance& provenance) {
   namespace a = artifacts;
   const Mask lungs = io::read_mask(ws(a::lungs));
   const Grid& g = lungs.grid;
@@ -130,7 +117,12 @@ std::vector<std::string> Environment::write_fields(const Workspace& ws, const st
     put(std::string(a::field_tube_vessels.name), field_volume(tube_obstacles(vessels, obstacles, false), box));
     put(std::string(a::field_tube_vessels_fissures.name), field_volume(tube_obstacles(vessels, obstacles, true), box));
   }
-  put(std::string(a::field_airways.name), field_volume(io::read_mask_on_grid(ws(a::airways), g), box));
+  {
+    Mask resampled;  // only when the airway mask is not on the lungs' grid
+    const Mask& on_grid =
+        airways.grid.same_as(g) ? airways : (resampled = io::resample_to_grid(airways, g, ws(a::airways).string()));
+    put(std::string(a::field_airways.name), field_volume(on_grid, box));
+  }
   std::uint8_t top = 0;
   for (const auto v : lungs.data) top = std::max(top, v);
   for (int region = 1; region <= top; ++region) {
@@ -257,11 +249,11 @@ std::string target_message(const std::string& id, const Vec3& t, const std::stri
 }
 
 std::vector<std::string> Environment::quick_target_problems(const PlacementMasks& masks,
-                                                            const std::vector<std::pair<std::string, Vec3>>& targets) {
+                                                            const std::vector<Target>& targets) {
   std::vector<std::string> out;
-  for (const auto& [id, t] : targets) {
-    const std::string p = placement_problem(masks.lungs, masks.obstacles, t);
-    out.push_back(p.empty() ? p : target_message(id, t, p));
+  for (const auto& t : targets) {
+    const std::string p = placement_problem(masks.lungs, masks.obstacles, t.lps);
+    out.push_back(p.empty() ? p : target_message(t.id, t.lps, p));
   }
   return out;
 }

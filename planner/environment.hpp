@@ -24,6 +24,7 @@
 #include "core/tree.hpp"
 #include "core/volume.hpp"
 #include "planner/settings.hpp"
+#include "planner/targets.hpp"
 #include "skeleton/reach.hpp"
 
 namespace lungplan::planner {
@@ -62,9 +63,10 @@ class Environment {
   // Builds every distance field the planner uses (both tube rules' obstacles, the airways, each
   // planning region's needle obstacles) from a workspace's segmentation and writes them to
   // `fields_root`/fields/ (the reach stage's folder): load() then maps them instead of building
-  // them. Returns the files written, relative to fields_root.
-  static std::vector<std::string> write_fields(const Workspace& workspace, const std::filesystem::path& fields_root,
-                                               const Provenance& provenance);
+  // them. `airways` is the workspace's airway mask, which the reach stage has read already.
+  // Returns the files written, relative to fields_root.
+  static std::vector<std::string> write_fields(const Workspace& workspace, const Mask& airways,
+                                               const std::filesystem::path& fields_root, const Provenance& provenance);
 
   const Grid& grid() const { return lungs_.grid; }
   const RobotSettings& robot() const { return robot_; }
@@ -115,7 +117,7 @@ class Environment {
   // heavy is loaded; each message as the planner gives it ("target ID (x, y, z) LPS: ...") or
   // empty.
   static std::vector<std::string> quick_target_problems(const PlacementMasks& masks,
-                                                        const std::vector<std::pair<std::string, Vec3>>& targets);
+                                                        const std::vector<Target>& targets);
 
   const Tree& airway_tree() const { return tree_; }
   const skeleton::Reach& reach() const { return reach_; }
