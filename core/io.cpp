@@ -223,7 +223,13 @@ std::optional<MappedFloatVolume> map_float(const stdfs::path& path) {
   const std::string name = path.filename().string();
   if (!stdfs::is_regular_file(path, ec) || name.size() < 4 || name.compare(name.size() - 4, 4, ".nii") != 0)
     return std::nullopt;
-  const Grid g = to_grid(checked_header(path, nullptr), path.string());
+  Grid g;
+  try {
+    g = to_grid(checked_header(path, nullptr), path.string());
+  } catch (const Error& e) {
+    if (e.code() != ExitCode::input) throw;
+    return std::nullopt;  // a broken file is not a mappable volume either
+  }
   auto mapped = map_nifti_f32(path, g.voxel_count());
   if (!mapped) return std::nullopt;
   return MappedFloatVolume{g, mapped->data, std::move(mapped->owner)};

@@ -48,7 +48,7 @@ void write(const std::filesystem::path& path, const FloatVolume& volume, const P
 
 // A float volume mapped read-only from an uncompressed float32 NIfTI-1 file (what write() makes of
 // a FloatVolume named .nii): its grid from the header, its voxels the page cache's. Nullopt when
-// the file is missing or of any other kind.
+// the file is missing, broken (truncated, not NIfTI) or of any other kind.
 struct MappedFloatVolume {
   Grid grid;
   const float* data = nullptr;

@@ -205,6 +205,27 @@ TEST(Pipeline, EveryStageOnTheSmallPhantomAndOnlyWhatChangedReruns) {
   EXPECT_EQ(ran_stages(again.err), (std::vector<std::string>{"reach", "plan", "export"})) << again.err;
 }
 
+// The stored distance fields are a cache of what the masks give: a broken one is built again from
+// the masks, not taken for a fault of the target or of the run.
+TEST(PlanCli, BrokenStoredFieldsAreBuiltAgain) {
+  TempDir dir("fields");
+  const std::string cfg = small_run(dir);
+  ASSERT_EQ(test::run_tool("lungplan", "run " + cfg + " --until reach").exit_code, 0);
+  const std::string args = "--config " + cfg + " --workspace " + (dir / "ws").string() + " --time-limit 0.5";
+  const auto sound = test::run_tool("lungplan-plan", args);
+  const json sound_report = read_json_file(dir / "ws/plans/manifest.json")["report"];
+  EXPECT_GE(sound_report["distance_fields_mapped"].get<int>(), 3) << sound_report.dump();
+  std::filesystem::resize_file(dir / "ws/reach/fields/airways.nii", 1000);
+  for (const char* f : {"tube_vessels.nii", "tube_vessels_fissures.nii", "needle_1.nii", "needle_2.nii"})
+    test::write_text(dir / "ws/reach/fields" / f, "not a volume");
+  const auto broken = test::run_tool("lungplan-plan", args);
+  EXPECT_EQ(broken.exit_code, sound.exit_code) << broken.err;
+  const json broken_report = read_json_file(dir / "ws/plans/manifest.json")["report"];
+  EXPECT_EQ(broken_report["distance_fields_mapped"].get<int>(), 0) << broken_report.dump();
+  EXPECT_EQ(broken_report["invalid_targets"], sound_report["invalid_targets"]) << broken_report.dump();
+  EXPECT_EQ(broken_report["targets_found"], sound_report["targets_found"]) << broken_report.dump();
+}
+
 TEST(PlanCli, BadTargetsAreExitThreeAndNoPlanIsExitFour) {
   TempDir dir("plancli");
   ASSERT_EQ(test::run_tool("lungplan", "run " + small_run(dir) + " --until reach").exit_code, 0);
