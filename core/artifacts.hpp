@@ -77,6 +77,11 @@ inline constexpr std::string_view plan_extension = ".json";
 // Export.
 inline constexpr Artifact airways_obj{meshes_dir, "airways.obj"};
 inline constexpr Artifact scene{meshes_dir, "scene.glb"};
+inline constexpr Artifact slicer_scene{meshes_dir, "scene.mrml"};
+// Review pages: qc/review/<id>.html per found plan, an index of every plan, and one screenshot of
+// the first plan's page (qc/review/<id>.page.png) when Chromium is there to take it.
+inline constexpr Artifact review_index{review_dir, "index.html"};
+inline constexpr std::string_view review_page_extension = ".html", review_page_shot_suffix = ".page.png";
 }  // namespace artifacts
 
 // The codes of the obstacles mask (artifacts::obstacles), which segmentation writes and the planner

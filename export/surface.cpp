@@ -335,16 +335,70 @@ void smooth(Mesh& m, int iterations) {
   }
 }
 
+std::vector<Mesh> split_components(const Mesh& m) {
+  // Union-find over vertices joined by triangles.
+  std::vector<int> parent(m.vertices.size());
+  for (std::size_t v = 0; v < parent.size(); ++v) parent[v] = int(v);
+  const auto find = [&](int v) {
+    while (parent[std::size_t(v)] != v) v = parent[std::size_t(v)] = parent[std::size_t(parent[std::size_t(v)])];
+    return v;
+  };
+  for (const auto& t : m.triangles)
+    for (int k = 1; k < 3; ++k) parent[std::size_t(find(t[std::size_t(k)]))] = find(t[0]);
+  std::unordered_map<int, std::size_t> which;
+  std::vector<Mesh> parts;
+  std::vector<int> local(m.vertices.size(), -1);
+  for (const auto& t : m.triangles) {
+    const int root = find(t[0]);
+    auto [it, fresh] = which.emplace(root, parts.size());
+    if (fresh) {
+      parts.emplace_back();
+      parts.back().name = m.name, parts.back().colour = m.colour, parts.back().opacity = m.opacity;
+    }
+    Mesh& part = parts[it->second];
+    std::array<int, 3> lt{};
+    for (int k = 0; k < 3; ++k) {
+      const auto v = std::size_t(t[std::size_t(k)]);
+      if (local[v] < 0) {
+        local[v] = int(part.vertices.size());
+        part.vertices.push_back(m.vertices[v]);
+        if (m.colours.size() == m.vertices.size()) part.colours.push_back(m.colours[v]);
+      }
+      lt[std::size_t(k)] = local[v];
+    }
+    part.triangles.push_back(lt);
+  }
+  return parts;
+}
+
+double enclosed_volume(const Mesh& m) {
+  double six_v = 0;
+  for (const auto& t : m.triangles)
+    six_v += m.vertices[std::size_t(t[0])].dot(m.vertices[std::size_t(t[1])].cross(m.vertices[std::size_t(t[2])]));
+  return six_v / 6.0;
+}
+
 Mesh surface(const Mask& mask, int label, const SurfaceOptions& o) {
   Mesh m = extract_surface(mask, label);
   smooth(m, o.smoothing_iterations);
-  if (o.keep_ratio < 1.0) {
+  if (o.keep_ratio >= 1.0) return m;
+  // Small pieces are kept as they are: decimation would flatten them (a 40-voxel component
+  // became a two-triangle sliver of no volume). The rest is decimated together.
+  Mesh big, out;
+  big.name = out.name = m.name;
+  for (const Mesh& part : split_components(m)) (part.size() < kKeepUndecimated ? out : big).append(part);
+  if (!big.triangles.empty()) {
     if (o.cgal)
-      decimate(m, o.keep_ratio);
+      decimate(big, o.keep_ratio);
     else
-      decimate_fast(m, o.keep_ratio);
+      decimate_fast(big, o.keep_ratio);
   }
-  return m;
+  // And any piece that decimation still left without a volume (a voxel's tenth) is dropped.
+  const double min_volume = 0.1 * mask.grid.voxel_volume_mm3();
+  for (const Mesh& part : split_components(big))
+    if (part.size() >= 4 && std::abs(enclosed_volume(part)) >= min_volume) out.append(part);
+  out.colour = m.colour, out.opacity = m.opacity;
+  return out;
 }
 
 }  // namespace lungplan::exporter

@@ -25,6 +25,13 @@ void decimate(Mesh& m, double keep_ratio);
 // The same job about ten times faster: quadric-error edge collapse with the link condition and
 // no face turning over (fast_decimate.cpp).
 void decimate_fast(Mesh& m, double keep_ratio);
+// Extract, smooth and decimate. Connected pieces under kKeepUndecimated triangles are not
+// decimated, and no piece without volume is kept, so every piece of the result is a solid.
+inline constexpr std::size_t kKeepUndecimated = 400;
 Mesh surface(const Mask& mask, int label, const SurfaceOptions& options);
+// The mesh's connected pieces (triangles joined through shared vertices), each its own mesh.
+std::vector<Mesh> split_components(const Mesh& m);
+// Volume enclosed by a closed mesh (positive when its triangles face outward), mm^3.
+double enclosed_volume(const Mesh& m);
 
 }  // namespace lungplan::exporter

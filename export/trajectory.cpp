@@ -79,19 +79,19 @@ std::vector<Mesh> plan_meshes(const planner::Plan& plan, const RobotSettings& ro
   std::vector<Mesh> out;
   const std::string id = plan.id;
   out.push_back(
-      tube(id + "_bronchoscope", plan.bronchoscope, 0.5 * robot.bronchoscope_diameter_mm, {0.15f, 0.35f, 1.0f}));
-  out.push_back(tube(id + "_tube", plan.tube, 0.5 * robot.tube_diameter_mm, {0.0f, 0.9f, 0.9f}));
-  Mesh needle = tube(id + "_needle", plan.needle, 0.5 * robot.needle_diameter_mm, {0.1f, 0.7f, 0.1f});
+      tube(id + "_bronchoscope", plan.bronchoscope, 0.5 * robot.bronchoscope_diameter_mm, palette::bronchoscope));
+  out.push_back(tube(id + "_tube", plan.tube, 0.5 * robot.tube_diameter_mm, palette::tube));
+  Mesh needle = tube(id + "_needle", plan.needle, 0.5 * robot.needle_diameter_mm, palette::needle);
   // Shade by the risk along the needle: light green where low, dark green where high.
   const int sides = 16;
   needle.colours.resize(needle.vertices.size(), needle.colour);
   for (std::size_t i = 0; i < plan.needle.size(); ++i) {
     const float w = i < risk.size() ? std::clamp(risk[i], 0.0f, 1.0f) : 0.0f;
-    const std::array<float, 3> c{0.65f * (1 - w), 1.0f - 0.6f * w, 0.65f * (1 - w)};
+    const std::array<float, 3> c = palette::needle_at_risk(w);
     for (int s = 0; s < sides; ++s) needle.colours[i * sides + std::size_t(s)] = c;
   }
   out.push_back(needle);
-  out.push_back(sphere(id + "_target", plan.target, 2.5, {0.9f, 0.1f, 0.1f}));
+  out.push_back(sphere(id + "_target", plan.target, 2.5, palette::target));
   return out;
 }
 

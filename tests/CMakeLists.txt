@@ -42,7 +42,15 @@ set_tests_properties(Hostile.InputsAndFaults PROPERTIES LABELS hostile TIMEOUT 9
 add_test(NAME Golden.PhantomArtifacts
   COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/golden/check.py --bin ${CMAKE_RUNTIME_OUTPUT_DIRECTORY}
           --work ${CMAKE_BINARY_DIR}/test-tmp/golden)
-set_tests_properties(Golden.PhantomArtifacts PROPERTIES LABELS golden TIMEOUT 900)
+set_tests_properties(Golden.PhantomArtifacts PROPERTIES LABELS golden TIMEOUT 900 FIXTURES_SETUP golden_workspace)
+
+# Review outputs (tests/review/check.py) on the golden run's workspace: every mesh file through
+# VTK's readers, the GLB through the Khronos glTF validator, the plan's pixels in the review
+# sheets, the review pages in headless Chromium and the Slicer scene.
+add_test(NAME Review.PhantomOutputs
+  COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/review/check.py ${CMAKE_BINARY_DIR}/test-tmp/golden/backward/ws
+          --parts meshes,gltf,images,slicer)
+set_tests_properties(Review.PhantomOutputs PROPERTIES LABELS review TIMEOUT 600 FIXTURES_REQUIRED golden_workspace)
 
 # No function in the stage libraries longer than one screen without a reason written above it.
 add_test(NAME Code.FunctionLengths COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/scripts/function-lengths)

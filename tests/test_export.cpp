@@ -184,25 +184,29 @@ TEST(Export, ReviewCaptionSaysWhatTheReviewerChecks) {
   plan.id = "t7";
   plan.status = planner::PlanStatus::found;
   plan.cost = 0.3141;
+  plan.target = Vec3(-12.5, 30, 41.25);
+  for (int i = 0; i <= 4; ++i) plan.bronchoscope.push_back({Vec3(0, 0, 2.5 * i - 10), Vec3::UnitZ()});
   for (int i = 0; i <= 20; ++i) plan.tube.push_back({Vec3(0, 0, i), Vec3::UnitZ()});
   for (int i = 20; i <= 50; ++i) plan.needle.push_back({Vec3(0, 0, i), Vec3::UnitZ()});
-  // Without the verifier's measures: the lengths from the poses.
-  EXPECT_EQ(review_caption(plan), "t7: tube 20.0 mm, needle 30.0 mm, cost 0.31");
+  const std::string where = "t7, target LPS (-12.5, 30.0, 41.2) mm, RAS (12.5, -30.0, 41.2) mm: bronchoscope 10.0 mm, ";
+  // Without the verifier's measures: the lengths from the poses; the cost's unit from its kind.
+  EXPECT_EQ(review_caption(plan), where + "tube 20.0 mm, needle 30.0 mm, cost 0.31 mm x vessel risk");
+  EXPECT_EQ(review_caption(plan, {"", "length"}), where + "tube 20.0 mm, needle 30.0 mm, cost 0.31 mm");
   plan.details["verification"] = {{"tube_length_mm", 20.04},     {"needle_length_mm", 30.0},
                                   {"piercing_angle_deg", 21.6},  {"needle_clearance_mm", 1.26},
                                   {"tube_fissure_crossings", 1}, {"tube_outside_lung_mm", 3.2}};
-  EXPECT_EQ(
-      review_caption(plan),
-      "t7: tube 20.0 mm, needle 30.0 mm, piercing 22 deg, needle clearance 1.3 mm, cost 0.31, tube crosses 1 fissure, "
-      "tube 3 mm outside the lung");
+  EXPECT_EQ(review_caption(plan, {"RUL", "clearance"}),
+            "t7 in the RUL" + where.substr(2) +
+                "tube 20.0 mm, needle 30.0 mm, piercing 22 deg, needle clearance 1.3 mm, cost 0.31 mm x clearance "
+                "penalty, tube crosses 1 fissure, tube 3 mm outside the lung");
   // With the tube rule's measures (plans since planner.tube_region): always shown, with the rule.
   plan.details["verification"]["tube_outside_region_mm"] = 0.0;
   plan.details["verification"]["tube_region_rule"] = "lobe";
   plan.details["verification"]["tube_fissure_crossings"] = 0;
-  EXPECT_EQ(
-      review_caption(plan),
-      "t7: tube 20.0 mm, needle 30.0 mm, piercing 22 deg, needle clearance 1.3 mm, cost 0.31, tube outside the lobe "
-      "0.0 mm beyond the airway wall (rule lobe)");
+  EXPECT_EQ(review_caption(plan), where +
+                                      "tube 20.0 mm, needle 30.0 mm, piercing 22 deg, needle clearance 1.3 mm, cost "
+                                      "0.31 mm x vessel risk, tube outside the lobe 0.0 mm beyond the airway wall "
+                                      "(rule lobe)");
 }
 
 TEST(Export, LongTitlesWrapAfterCommas) {
