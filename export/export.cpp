@@ -11,6 +11,7 @@
 #include "core/io.hpp"
 #include "core/morphology.hpp"
 #include "core/progress.hpp"
+#include "export/page.hpp"
 #include "export/scene.hpp"
 #include "export/surface.hpp"
 #include "export/write.hpp"
@@ -49,6 +50,8 @@ namespace {
 // Every plan file, read before anything is written: one that does not parse stops the export
 // naming it. Found plans are drawn; every plan's target names its nodule.
 struct Plans {
+  std::vector<planner::Plan> all;  // in file order
+  std::vector<std::string> all_cost_kinds;
   std::vector<planner::Plan> found;
   std::vector<std::string> cost_kinds;  // per found plan, from its provenance
   std::vector<std::pair<std::string, Vec3>> targets;
@@ -64,10 +67,12 @@ Plans read_plans(const Workspace& ws) {
     const json j = read_json_file(file);
     planner::Plan plan = planner::Plan::from_json(j, file.string());
     p.targets.push_back({plan.id, plan.target});
-    if (!plan.found()) continue;
     std::string kind = "risk";
     if (j.contains("provenance") && j["provenance"].is_object())
       kind = j["provenance"].value("settings", json::object()).value("planner.cost", std::string("risk"));
+    p.all.push_back(plan);
+    p.all_cost_kinds.push_back(kind);
+    if (!plan.found()) continue;
     p.found.push_back(std::move(plan));
     p.cost_kinds.push_back(kind);
   }
@@ -76,6 +81,8 @@ Plans read_plans(const Workspace& ws) {
   std::sort(order.begin(), order.end(), [&](auto x, auto y) { return p.found[x].id < p.found[y].id; });
   Plans sorted;
   sorted.targets = p.targets;
+  sorted.all = p.all;
+  sorted.all_cost_kinds = p.all_cost_kinds;
   for (auto i : order) sorted.found.push_back(p.found[i]), sorted.cost_kinds.push_back(p.cost_kinds[i]);
   return sorted;
 }
@@ -203,6 +210,90 @@ cv::Mat review_sheet(const planner::Plan& plan, const std::vector<Mesh>& plan_se
   return out;
 }
 
+// "lungs_right_lung" -> "right lung", "nodule_nodule1" -> "nodule nodule1".
+std::string object_label(const std::string& name) {
+  if (name == "lesions_untargeted") return "other lesions";
+  std::string l = name.rfind("lungs_", 0) == 0 ? name.substr(6) : name;
+  std::replace(l.begin(), l.end(), '_', ' ');
+  return l;
+}
+
+json page_legend() {
+  json legend = json::array();
+  const std::pair<const char*, std::array<float, 3>> entries[] = {{"airways", palette::airways},
+                                                                  {"vessels", palette::vessels},
+                                                                  {"lungs", palette::lungs},
+                                                                  {"nodules (targets)", palette::nodules},
+                                                                  {"other lesions", palette::lesions},
+                                                                  {"bronchoscope", palette::bronchoscope},
+                                                                  {"tube", palette::tube}};
+  for (const auto& [n, c] : entries) legend.push_back({n, c});
+  legend.push_back({"needle, risk low to high", {palette::needle_at_risk(0), palette::needle_at_risk(1)}});
+  legend.push_back({"target", palette::target});
+  return legend;
+}
+
+// The review pages, their index and the first page's screenshot; what happened, for the report.
+json write_pages(const Workspace& ws, const Plans& plans, const std::vector<std::vector<Mesh>>& plan_sets,
+                 const std::vector<const Mesh*>& anatomy, const CtVolume* ct, const Mask& lungs, const Mask& airways,
+                 const Mask& vessels, const Settings& s, std::vector<std::string>& files) {
+  std::string why;
+  const auto three = find_three(why);
+  if (!three) return {{"written", 0}, {"skipped", why}};
+  const stdfs::path review = ws.folder(a::review_dir);
+  fs::ensure_dir(review);
+  // Lighter anatomy for the browser, shared by every page.
+  std::vector<Mesh> light;
+  light.reserve(anatomy.size());
+  for (const Mesh* m : anatomy) light.push_back(lighter(*m, 40000));
+  std::vector<IndexRow> rows;
+  std::size_t k = 0;
+  for (std::size_t i = 0; i < plans.all.size(); ++i) {
+    const auto& plan = plans.all[i];
+    const CaptionContext context{plan.details.value("region", std::string()), plans.all_cost_kinds[i]};
+    IndexRow row{plan.id,
+                 std::string(planner::to_string(plan.status)),
+                 context.region,
+                 plan.found() ? "" : plan.details.value("reason", std::string()),
+                 plan_numbers(plan, context),
+                 plan.found()};
+    rows.push_back(row);
+    if (!plan.found()) continue;
+    ReviewPage page;
+    page.id = plan.id;
+    page.title = plan.id + (context.region.empty() ? "" : " in the " + context.region);
+    page.numbers = row.numbers;
+    page.legend = page_legend();
+    for (const auto& m : light) page.objects.push_back({m.name, object_label(m.name), "anatomy", &m});
+    for (const auto& m : plan_sets[k]) page.objects.push_back({m.name, object_label(m.name), "plan", &m});
+    const auto frame = review_frame(plan);
+    Vec3 lo = frame.front(), hi = frame.front();
+    for (const auto& q : frame) lo = lo.cwiseMin(q), hi = hi.cwiseMax(q);
+    page.camera_target = 0.5 * (lo + hi);
+    page.camera_direction = review_views(plan).front().direction;
+    page.camera_distance = 2.2 * std::max(50.0, (hi - lo).norm()) + 20;
+    page.slices = ct ? ct_crop(*ct, plan.target) : mask_crop(lungs, airways, vessels, plan.target);
+    const std::string file = plan.id + std::string(a::review_page_extension);
+    fs::write_text_atomic(review / file, review_page_html(page, *three));
+    files.push_back(rel(a::review_dir, file));
+    ++k;
+  }
+  fs::write_text_atomic(ws(a::review_index), review_index_html(ws.root().filename().string(), rows));
+  files.push_back(a::review_index.rel());
+  json report = {{"written", k}, {"three_js", three->version}};
+  if (s.page_screenshot && k > 0) {
+    const std::string first = plans.found.front().id;
+    const std::string shot = first + std::string(a::review_page_shot_suffix);
+    if (screenshot_page(review / (first + std::string(a::review_page_extension)), review / shot, why)) {
+      files.push_back(rel(a::review_dir, shot));
+      report["screenshot"] = rel(a::review_dir, shot);
+    } else {
+      report["screenshot"] = "skipped: " + why;
+    }
+  }
+  return report;
+}
+
 }  // namespace
 
 ExportReport export_workspace(const Workspace& ws, const stdfs::path* ct_path, const Settings& s,
@@ -320,14 +411,14 @@ ExportReport export_workspace(const Workspace& ws, const stdfs::path* ct_path, c
     for (const auto& file : write_meshes(dir / a::scene.name, all, Format::glb, provenance))
       out.files.push_back(mesh_rel(file));
   }
-  // Review images.
-  json review_panels = json::object();
+  // Review images and pages, on the CT where there is one.
+  json review_panels = json::object(), pages = json::object();
+  CtVolume ct;
+  if ((s.images || s.pages) && !plans.found.empty() && ct_path && stdfs::exists(*ct_path)) ct = io::read_ct(*ct_path);
   if (s.images && !plans.found.empty()) {
     Progress progress("review images", plans.found.size());
     const stdfs::path review = ws.folder(a::review_dir);
     fs::ensure_dir(review);
-    CtVolume ct;
-    if (ct_path && stdfs::exists(*ct_path)) ct = io::read_ct(*ct_path);
     segmentation::SliceLayers layers;
     layers.ct = ct.empty() ? nullptr : &ct;
     layers.lungs = &lungs;
@@ -344,13 +435,15 @@ ExportReport export_workspace(const Workspace& ws, const stdfs::path* ct_path, c
       progress.advance();
     }
   }
+  if (s.pages) {
+    Progress progress("review pages", 1);
+    pages = write_pages(ws, plans, plan_sets, scene, ct.empty() ? nullptr : &ct, lungs, airways, vessels, s, out.files);
+    progress.advance();
+  }
   const json nodule_counts = {{"targeted", nodule_names.size()},
                               {"untargeted_lesions_shown", counts.contains("lesions_untargeted")}};
-  out.summary = {{"triangles", counts},
-                 {"plans", plans.found.size()},
-                 {"files", out.files.size()},
-                 {"nodules", nodule_counts},
-                 {"review_panels", review_panels}};
+  out.summary = {{"triangles", counts},      {"plans", plans.found.size()},    {"files", out.files.size()},
+                 {"nodules", nodule_counts}, {"review_panels", review_panels}, {"pages", pages}};
   return out;
 }
 

@@ -173,8 +173,9 @@ std::vector<ReviewView> review_views(const planner::Plan& plan) {
   chord(plan.tube);
   chord(plan.needle);
   if (!plan.bronchoscope.empty()) {
-    std::vector<planner::Pose> tail(plan.bronchoscope.end() - std::ptrdiff_t(std::min<std::size_t>(plan.bronchoscope.size(), 12)),
-                                    plan.bronchoscope.end());
+    std::vector<planner::Pose> tail(
+        plan.bronchoscope.end() - std::ptrdiff_t(std::min<std::size_t>(plan.bronchoscope.size(), 12)),
+        plan.bronchoscope.end());
     chord(tail);
   }
   // Candidates: eight around the patient, level and 45 degrees above and below; camera names.
@@ -234,6 +235,35 @@ std::string cost_unit(const std::string& cost_kind) {
   if (cost_kind == "length") return "mm";
   if (cost_kind == "clearance") return "mm x clearance penalty";
   return "mm x vessel risk";
+}
+
+std::vector<std::pair<std::string, std::string>> plan_numbers(const planner::Plan& plan,
+                                                              const CaptionContext& context) {
+  const json m = plan.details.value("verification", json::object());
+  auto num = [&](const char* key, double fallback) {
+    return m.contains(key) && m[key].is_number() ? m[key].get<double>() : fallback;
+  };
+  const Vec3& t = plan.target;
+  std::vector<std::pair<std::string, std::string>> out;
+  if (!context.region.empty()) out.push_back({"region", context.region});
+  out.push_back({"target (LPS)", "(" + fixed(t.x(), 1) + ", " + fixed(t.y(), 1) + ", " + fixed(t.z(), 1) + ") mm"});
+  out.push_back({"target (RAS)", "(" + fixed(-t.x(), 1) + ", " + fixed(-t.y(), 1) + ", " + fixed(t.z(), 1) + ") mm"});
+  if (!plan.found()) return out;
+  out.push_back({"bronchoscope", fixed(path_length(plan.bronchoscope), 1) + " mm"});
+  out.push_back({"tube", fixed(num("tube_length_mm", plan.tube_length()), 1) + " mm"});
+  out.push_back({"needle", fixed(num("needle_length_mm", plan.needle_length()), 1) + " mm"});
+  if (m.contains("piercing_angle_deg"))
+    out.push_back({"piercing angle", fixed(num("piercing_angle_deg", 0), 1) + " deg"});
+  if (m.contains("needle_clearance_mm"))
+    out.push_back({"needle clearance", fixed(num("needle_clearance_mm", 0), 2) + " mm"});
+  if (m.contains("needle_min_radius_mm"))
+    out.push_back({"needle's tightest radius", fixed(num("needle_min_radius_mm", 0), 1) + " mm"});
+  out.push_back({"cost", fixed(plan.cost, 3) + " " + cost_unit(context.cost_kind)});
+  if (m.contains("tube_outside_region_mm"))
+    out.push_back({"tube outside the lobe", fixed(num("tube_outside_region_mm", 0), 1) + " mm (rule " +
+                                                m.value("tube_region_rule", std::string("vessels")) + ")"});
+  out.push_back({"first plan after", fixed(plan.time_to_first_plan_s, 3) + " s"});
+  return out;
 }
 
 std::string review_caption(const planner::Plan& plan, const CaptionContext& context) {

@@ -89,6 +89,9 @@ std::string cost_unit(const std::string& cost_kind);
 // piercing angle, needle clearance, cost with its unit and what the tube crosses (fissures,
 // tissue outside the lung), from the verifier's measures in the plan file where it has them.
 std::string review_caption(const planner::Plan& plan, const CaptionContext& context = {});
+// The same measures as (name, value with unit) rows, for the review pages and their index.
+std::vector<std::pair<std::string, std::string>> plan_numbers(const planner::Plan& plan,
+                                                              const CaptionContext& context = {});
 
 // A 3D Slicer scene (meshes/scene.mrml): the CT (a path relative to the scene's folder; empty:
 // none), each model file with its colour and opacity (vertex colours shown where it has them)

@@ -19,6 +19,8 @@ struct Settings {
   double decimation_ratio = 0.25;  // keep this fraction of the marching-cubes triangles
   bool cylinders = false;          // also export B and P as meshes
   bool images = true;              // review images per plan
+  bool pages = true;               // review pages (HTML, three.js) per plan and their index
+  bool page_screenshot = true;     // a screenshot of the first page, when Chromium is on PATH
   Decimator decimator = Decimator::fast;
 };
 

@@ -12,11 +12,20 @@ std::string escape(const std::string& s) {
   std::string out;
   for (char c : s) {
     switch (c) {
-      case '&': out += "&amp;"; break;
-      case '<': out += "&lt;"; break;
-      case '>': out += "&gt;"; break;
-      case '"': out += "&quot;"; break;
-      default: out += c;
+      case '&':
+        out += "&amp;";
+        break;
+      case '<':
+        out += "&lt;";
+        break;
+      case '>':
+        out += "&gt;";
+        break;
+      case '"':
+        out += "&quot;";
+        break;
+      default:
+        out += c;
     }
   }
   return out;
@@ -75,8 +84,9 @@ std::string slicer_scene(const std::vector<SceneModel>& models, const std::vecto
                       d = "vtkMRMLMarkupsDisplayNode" + std::to_string(n),
                       id = (mk.curve ? "vtkMRMLMarkupsCurveNode" : "vtkMRMLMarkupsFiducialNode") + std::to_string(n);
     node("MarkupsJsonStorage", s, "name=\"" + escape(mk.name) + "Storage\" fileName=\"" + escape(mk.file) + "\"");
-    node("MarkupsDisplay", d, "name=\"" + escape(mk.name) + "Display\" color=\"" + triple(mk.colour) +
-                                  "\" selectedColor=\"" + triple(mk.colour) + "\" visibility=\"true\"");
+    node("MarkupsDisplay", d,
+         "name=\"" + escape(mk.name) + "Display\" color=\"" + triple(mk.colour) + "\" selectedColor=\"" +
+             triple(mk.colour) + "\" visibility=\"true\"");
     node(mk.curve ? "MarkupsCurve" : "MarkupsFiducial", id,
          "name=\"" + escape(mk.name) + "\" storageNodeRef=\"" + s + "\" displayNodeRef=\"" + d +
              "\" references=\"display:" + d + ";storage:" + s + ";\"");

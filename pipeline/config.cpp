@@ -611,6 +611,17 @@ void declare_planner_and_export(config::Schema<Config>& s) {
       {.key = "export.images", .help = "Write review images per plan", .stages = ex},
       [](Config & c) -> auto& { return c.exporting.images; });
   s.add(
+      {.key = "export.pages",
+       .help = "Write a review page per plan (qc/review/<id>.html: three.js inlined, opens offline) and their index",
+       .stages = ex},
+      [](Config & c) -> auto& { return c.exporting.pages; });
+  s.add(
+      {.key = "export.page_screenshot",
+       .help = "Screenshot the first plan's review page (qc/review/<id>.page.png) with headless Chromium when it is "
+               "on PATH",
+       .stages = ex},
+      [](Config & c) -> auto& { return c.exporting.page_screenshot; });
+  s.add(
       {.key = "export.decimator",
        .help = "fast = quadric edge collapse in passes; cgal = CGAL's edge collapse (about ten times slower)",
        .stages = ex},

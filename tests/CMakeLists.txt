@@ -48,8 +48,7 @@ set_tests_properties(Golden.PhantomArtifacts PROPERTIES LABELS golden TIMEOUT 90
 # VTK's readers, the GLB through the Khronos glTF validator, the plan's pixels in the review
 # sheets, the review pages in headless Chromium and the Slicer scene.
 add_test(NAME Review.PhantomOutputs
-  COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/review/check.py ${CMAKE_BINARY_DIR}/test-tmp/golden/backward/ws
-          --parts meshes,gltf,images,slicer)
+  COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/review/check.py ${CMAKE_BINARY_DIR}/test-tmp/golden/backward/ws)
 set_tests_properties(Review.PhantomOutputs PROPERTIES LABELS review TIMEOUT 600 FIXTURES_REQUIRED golden_workspace)
 
 # No function in the stage libraries longer than one screen without a reason written above it.

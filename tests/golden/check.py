@@ -39,6 +39,8 @@ BASE = """workspace: ws
 threads: 1
 input:
   phantom: {seed: 3, preset: small}
+export:
+  page_screenshot: false   # a browser's pixels are not pinned; tests/review checks the pages
 planner:
   time_limit: 30
   seed: 7

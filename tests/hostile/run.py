@@ -321,6 +321,39 @@ def verify_cases(work):
     code, out, err, _, _ = run([str(v), "--workspace", str(d / "ws"), str(f)])
     check("verify/not_a_plan: exit 3", code == 3, f"exit {code}; {out}{err}")
     check("verify/not_a_plan: says so", "not a plan" in out + err, out + err)
+    export_cases(work, d)
+
+
+def export_cases(work, planned):
+    """lungplan-export on a workspace whose plans/ holds a file that does not parse, or no plan at
+    all: exit 3 naming the file or folder, and nothing written."""
+    def exported(name, edit, words):
+        d = work / "runs" / name
+        shutil.rmtree(d, ignore_errors=True)
+        shutil.copytree(planned / "ws", d / "ws", symlinks=True)
+        shutil.rmtree(d / "ws/meshes", ignore_errors=True)
+        shutil.rmtree(d / "ws/qc/review", ignore_errors=True)
+        edit(d / "ws/plans")
+        before = tree_snapshot(d / "ws")
+        code, _, err, _, _ = run([str(BIN / "lungplan-export"), "--workspace", str(d / "ws")], timeout=300)
+        check(f"export/{name}: exit 3", code == 3, f"exit {code}; {err[-400:]}")
+        check(f"export/{name}: names {words}", all(w in err for w in words), err[-400:])
+        after = tree_snapshot(d / "ws")
+        # The stage's (empty) output folders may appear; no file may.
+        added = sorted(k for k in set(after) - set(before) - {".lock"} if (d / "ws" / k).is_file())
+        check(f"export/{name}: no file written", not added, str(added[:5]))
+
+    exported("export_plan_not_json", lambda plans: write(plans / "broken.json", '{"format": "lungplan.plan/1", '),
+             ["broken.json"])
+    exported("export_plan_wrong_format", lambda plans: write(plans / "other.json", json.dumps({"format": "x/1"})),
+             ["other.json", "not a plan"])
+
+    def no_plans(plans):
+        for p in plans.glob("*.json"):
+            if p.name != "manifest.json":
+                p.unlink()
+
+    exported("export_no_plans", no_plans, ["no plan files", "plans"])
 
 
 def fault_cases(work):

@@ -24,7 +24,6 @@ Exits 1 listing every failure.
 import argparse
 import json
 import os
-import re
 import struct
 import subprocess
 import sys
@@ -35,6 +34,7 @@ from pathlib import Path
 import numpy as np
 
 ROOT = Path(__file__).resolve().parents[2]
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 failures = []
 
 
@@ -279,36 +279,32 @@ def check_images(ws):
 
 
 def check_pages(ws, chromium):
-    pages = sorted((ws / "qc/review").glob("*.html"))
-    plans = sorted(p.stem for p in (ws / "qc/review").glob("*.png") if "-page" not in p.stem)
-    check(set(plans) <= {p.stem for p in pages}, f"plans without a review page: {set(plans) - {p.stem for p in pages}}")
-    check((ws / "qc/review/index.html").exists(), "qc/review/index.html missing")
+    from chromium import load  # noqa: PLC0415 (tests/review/chromium.py)
+
+    review = ws / "qc/review"
+    pages = sorted(p for p in review.glob("*.html") if p.name != "index.html")
+    found = sorted(p.stem for p in review.glob("*.png") if not p.name.endswith(".page.png"))
+    check(set(found) <= {p.stem for p in pages}, f"plans without a review page: {set(found) - {p.stem for p in pages}}")
+    index = review / "index.html"
+    if check(index.exists(), "qc/review/index.html missing"):
+        errors, _, _ = load(index, ready_expr="document.readyState === 'complete'", chromium=chromium)
+        check(not errors, f"index.html: console errors {errors[:3]}")
+        text = index.read_text()
+        for p in pages:
+            check(f'href="{p.name}"' in text, f"index.html does not link {p.name}")
     for page in pages:
-        with tempfile.TemporaryDirectory() as tmp:
-            shot = Path(tmp) / "shot.png"
-            errors, ok = screenshot(chromium, page, shot, Path(tmp))
-            if not check(ok, f"{page.name}: chromium made no screenshot"):
-                continue
-            check(not errors, f"{page.name}: console errors {errors[:3]}")
-            if page.stem == "index":
-                continue
-            img = read_png(shot)
-            counts = {s: int(colour_mask(img, cs, tol=30, lo=0.6).sum()) for s, cs in STAGES.items()}
-            print(f"{page.name} screenshot: " + ", ".join(f"{s} {n}" for s, n in counts.items()))
-            for s, n in counts.items():
-                check(n >= 50, f"{page.name}: the screenshot shows {n} pixels of the {s} (< 50)")
-
-
-def screenshot(chromium, page, shot, tmp):
-    """Headless Chromium with software WebGL; returns (console errors, whether it wrote the image)."""
-    cmd = [chromium, "--headless=new", "--no-sandbox", "--disable-gpu", "--use-angle=swiftshader",
-           "--enable-unsafe-swiftshader", "--enable-logging=stderr", "--v=0", f"--user-data-dir={tmp / 'profile'}",
-           "--window-size=1280,800", "--virtual-time-budget=15000", f"--screenshot={shot}", page.resolve().as_uri()]
-    out = subprocess.run(cmd, capture_output=True, text=True, timeout=120, check=False)
-    errors = [l for l in out.stderr.splitlines()
-              if "CONSOLE" in l and ("ERROR" in l.upper().split("CONSOLE")[0] or ":ERROR:" in l)]
-    errors += [l for l in out.stderr.splitlines() if "Uncaught" in l]
-    return errors, shot.exists()
+        errors, png, ready = load(page, chromium=chromium)
+        check(ready, f"{page.name}: the page never said it was ready (window.lungplanReady)")
+        check(not errors, f"{page.name}: console errors {errors[:3]}")
+        with tempfile.NamedTemporaryFile(suffix=".png") as f:
+            f.write(png)
+            f.flush()
+            img = read_png(f.name)
+        view = img[:, : img.shape[1] - 340]  # the 3D view, left of the side panel
+        counts = {s: int(colour_mask(view, cs, tol=12, lo=1.0).sum()) for s, cs in STAGES.items()}
+        print(f"{page.name} screenshot: " + ", ".join(f"{s} {n}" for s, n in counts.items()))
+        for s, n in counts.items():
+            check(n >= 200, f"{page.name}: the screenshot's 3D view shows {n} pixels of the {s} (< 200)")
 
 
 def check_slicer(ws):

@@ -1,0 +1,67 @@
+#pragma once
+// Review pages: qc/review/<id>.html per found plan (one self-contained file: three.js, the
+// meshes and a CT crop inlined, nothing fetched) and qc/review/index.html listing every plan.
+#include <array>
+#include <filesystem>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "core/json.hpp"
+#include "core/volume.hpp"
+#include "export/mesh.hpp"
+
+namespace lungplan::exporter {
+
+// three.js as vendored by scripts/setup (npm, third_party/npm): its core, its module and the
+// orbit controls. From $LUNGPLAN_THREE_DIR, else the source tree's third_party/npm.
+struct ThreeJs {
+  std::string core, module, orbit_controls, version;
+};
+// nullopt with `why` set when three.js is not there.
+std::optional<ThreeJs> find_three(std::string& why);
+
+// A crop of the CT (or of the masks where there is no CT) around the target on an axis-aligned
+// LPS grid, as bytes (window -1000..400 HU), for the page's slices.
+struct PageSlices {
+  Vec3 origin = Vec3::Zero(), spacing = Vec3::Ones();  // LPS mm of voxel (0, 0, 0); voxel size
+  std::array<int, 3> size{0, 0, 0}, target_index{0, 0, 0};
+  std::vector<std::uint8_t> data;  // x fastest
+  std::string source;              // what the grey levels are
+};
+PageSlices ct_crop(const CtVolume& ct, const Vec3& target, double half_width_mm = 55.0, double spacing_mm = 1.0);
+PageSlices mask_crop(const Mask& lungs, const Mask& airways, const Mask& vessels, const Vec3& target,
+                     double half_width_mm = 55.0, double spacing_mm = 1.0);
+
+struct PageObject {
+  std::string name, label, kind;  // kind: "anatomy" or "plan"
+  const Mesh* mesh = nullptr;
+};
+
+struct ReviewPage {
+  std::string id, title;
+  std::vector<std::pair<std::string, std::string>> numbers;  // the plan's measures, as shown
+  std::vector<PageObject> objects;
+  std::optional<PageSlices> slices;
+  Vec3 camera_target = Vec3::Zero(), camera_direction = Vec3::UnitY();
+  double camera_distance = 150;
+  json legend = json::array();  // [name, colour] or [name, [low colour, high colour]]
+};
+std::string review_page_html(const ReviewPage& page, const ThreeJs& three);
+
+// The index: every plan, found or not, with its measures or its reason, linking the pages.
+struct IndexRow {
+  std::string id, status, region, reason;
+  std::vector<std::pair<std::string, std::string>> numbers;
+  bool page = false;
+};
+std::string review_index_html(const std::string& workspace_name, const std::vector<IndexRow>& rows);
+
+// A copy with at most max_triangles (decimated), for the pages.
+Mesh lighter(const Mesh& m, std::size_t max_triangles);
+
+// Screenshot of a page by headless Chromium (software WebGL) when it is on PATH ($LUNGPLAN_CHROMIUM
+// names another); false with `why` otherwise.
+bool screenshot_page(const std::filesystem::path& html, const std::filesystem::path& png, std::string& why);
+
+}  // namespace lungplan::exporter
