@@ -1,7 +1,7 @@
 #!/usr/bin/python3
 """Speed benchmarks of lungplan beside its named peers, measured in one run on one machine.
 
-    /usr/bin/python3 bench/run.py [--data ../shared/data] [--only edt,thinning,mesh,io,skeleton_process,stages]
+    /usr/bin/python3 bench/run.py [--data ../shared/data] [--only edt,thinning,mesh,io,skeleton_process,stages,export]
 
 Peers (Debian's python3-scipy and python3-skimage): scipy.ndimage.distance_transform_edt,
 skimage.morphology.skeletonize (Lee's method in 3D), skimage.measure.marching_cubes, nibabel's
@@ -173,6 +173,31 @@ class Bench:
             self.add("whole process: read, thin (Lee), write", f"Med-MPD {patient} bronchialTree.nii.gz",
                      "python: nibabel + skimage skeletonize (Lee)", peer, ours,
                      "lungplan also builds and writes the airway tree; goal >= 8x")
+
+    def export(self):
+        """The whole lungplan-export on Med-MPD Patient5 (its masks, the nodule planned for 1 s):
+        read the masks, every mesh in four formats, the GLB, the Slicer scene, the review sheet,
+        the review page and, when Chromium is there, its screenshot."""
+        ws = Path(os.environ.get("TMPDIR", "/tmp")) / f"bench-export-{os.getpid()}"
+        d = self.data / "med-mpd" / "Patient5"
+        masks = {"airways": "bronchialTree", "vessels": "vessels", "lung": "pleuralBoundary",
+                 "fissures": "fissures", "nodules": "nodule"}
+        cfg = ws / "run.yaml"
+        ws.mkdir(parents=True, exist_ok=True)
+        cfg.write_text(f"workspace: {ws / 'ws'}\ninput:\n  masks:\n" +
+                       "".join(f"    {k}: {d / (v + '.nii.gz')}\n" for k, v in masks.items()) +
+                       "planner:\n  time_limit: 1\n  first_only: true\n")
+        self.run_ok([str(self.bin / "lungplan"), "run", str(cfg), "--until", "plan", "-q"])
+        for shot in (False, True):
+            cfg.write_text(cfg.read_text().split("export:")[0] + f"export:\n  page_screenshot: {str(shot).lower()}\n")
+            wall = best_of(self.args.repeats, lambda: self.run_ok(
+                [str(self.bin / "lungplan"), "run", str(cfg), "--force", "export", "-q"]))
+            man = json.loads((ws / "ws/meshes/manifest.json").read_text())
+            self.add("whole lungplan-export" + (" with the page screenshot" if shot else ""),
+                     "Med-MPD P5 (masks, 1 plan)", None, None, wall,
+                     f"export stage {man['wall_time_s']:.1f} s, peak memory {man['peak_memory_bytes'] / 1e9:.2f} GB; "
+                     f"{len(man['outputs'])} files")
+        subprocess.run(["rm", "-rf", str(ws)])
 
     def run_ok(self, cmd):
         p = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
