@@ -262,7 +262,6 @@ std::vector<std::pair<std::string, std::string>> plan_numbers(const planner::Pla
   if (m.contains("tube_outside_region_mm"))
     out.push_back({"tube outside the lobe", fixed(num("tube_outside_region_mm", 0), 1) + " mm (rule " +
                                                 m.value("tube_region_rule", std::string("vessels")) + ")"});
-  out.push_back({"first plan after", fixed(plan.time_to_first_plan_s, 3) + " s"});
   return out;
 }
 
