@@ -1,13 +1,14 @@
 #include "export/page.hpp"
 
 #include <fcntl.h>
-#include <spawn.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
 #include <algorithm>
 #include <cmath>
 #include <cstdlib>
+
+#include <spawn.h>
 
 #include "core/error.hpp"
 #include "core/fs.hpp"
@@ -86,9 +87,14 @@ json object_json(const PageObject& o) {
     for (int k = 0; k < 3; ++k) pos.push_back(float(v[k]));
   for (const auto& t : m.triangles)
     for (int v : t) idx.push_back(std::uint32_t(v));
-  json j = {{"name", o.name},         {"label", o.label},          {"kind", o.kind},
-            {"colour", m.colour},     {"opacity", m.opacity},      {"positions", base64_of(pos)},
-            {"indices", base64_of(idx)}, {"colours", nullptr}};
+  json j = {{"name", o.name},
+            {"label", o.label},
+            {"kind", o.kind},
+            {"colour", m.colour},
+            {"opacity", m.opacity},
+            {"positions", base64_of(pos)},
+            {"indices", base64_of(idx)},
+            {"colours", nullptr}};
   if (m.colours.size() == m.vertices.size()) {
     std::vector<float> col;
     for (const auto& c : m.colours) col.insert(col.end(), c.begin(), c.end());
@@ -129,7 +135,8 @@ std::optional<ThreeJs> find_three(std::string& why) {
   ThreeJs t{fs::read_text(core), fs::read_text(module), fs::read_text(orbit), ""};
   // The module imports its core by a relative path, which a data: URL cannot resolve: by name.
   for (std::string q : {"'./three.core.js'", "\"./three.core.js\""})
-    for (std::size_t at = 0; (at = t.module.find(q, at)) != std::string::npos;) t.module.replace(at, q.size(), "'three/core'");
+    for (std::size_t at = 0; (at = t.module.find(q, at)) != std::string::npos;)
+      t.module.replace(at, q.size(), "'three/core'");
   if (stdfs::exists(dir / "package.json")) t.version = read_json_file(dir / "package.json").value("version", "");
   return t;
 }

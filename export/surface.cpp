@@ -384,19 +384,21 @@ Mesh surface(const Mask& mask, int label, const SurfaceOptions& o) {
   if (o.keep_ratio >= 1.0) return m;
   // Small pieces are kept as they are: decimation would flatten them (a 40-voxel component
   // became a two-triangle sliver of no volume). The rest is decimated together.
-  Mesh big, out;
-  big.name = out.name = m.name;
-  for (const Mesh& part : split_components(m)) (part.size() < kKeepUndecimated ? out : big).append(part);
+  Mesh big, small, out;
+  big.name = small.name = out.name = m.name;
+  for (const Mesh& part : split_components(m)) (part.size() < kKeepUndecimated ? small : big).append(part);
   if (!big.triangles.empty()) {
     if (o.cgal)
       decimate(big, o.keep_ratio);
     else
       decimate_fast(big, o.keep_ratio);
   }
-  // And any piece that decimation still left without a volume (a voxel's tenth) is dropped.
-  const double min_volume = 0.1 * mask.grid.voxel_volume_mm3();
-  for (const Mesh& part : split_components(big))
-    if (part.size() >= 4 && std::abs(enclosed_volume(part)) >= min_volume) out.append(part);
+  // And no piece without a volume is kept (a hundredth of a voxel's: a smoothed single voxel
+  // keeps about 1.5 hundredths).
+  const double min_volume = 0.01 * mask.grid.voxel_volume_mm3();
+  for (const Mesh* whole : {&small, &big})
+    for (const Mesh& part : split_components(*whole))
+      if (part.size() >= 4 && std::abs(enclosed_volume(part)) >= min_volume) out.append(part);
   out.colour = m.colour, out.opacity = m.opacity;
   return out;
 }

@@ -26,7 +26,8 @@ void decimate(Mesh& m, double keep_ratio);
 // no face turning over (fast_decimate.cpp).
 void decimate_fast(Mesh& m, double keep_ratio);
 // Extract, smooth and decimate. Connected pieces under kKeepUndecimated triangles are not
-// decimated, and no piece without volume is kept, so every piece of the result is a solid.
+// decimated, and no piece enclosing less than a hundredth of a voxel is kept, so every piece of
+// the result is a solid.
 inline constexpr std::size_t kKeepUndecimated = 400;
 Mesh surface(const Mask& mask, int label, const SurfaceOptions& options);
 // The mesh's connected pieces (triangles joined through shared vertices), each its own mesh.

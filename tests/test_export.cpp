@@ -255,7 +255,52 @@ TEST(Export, FilesReloadAndSayLps) {
   EXPECT_EQ(j["asset"]["version"], "2.0");
   for (const char* k : {"meshes", "accessors", "bufferViews", "buffers", "nodes", "scenes"})
     EXPECT_TRUE(j.contains(k)) << k;
+  // One named node per mesh under a root whose matrix takes LPS mm to metres, +Y superior.
+  ASSERT_EQ(j["nodes"].size(), 3u);
+  const json& root = j["nodes"][j["scenes"][0]["nodes"][0].get<std::size_t>()];
+  EXPECT_EQ(root["name"], "lungplan");
+  EXPECT_EQ(root["children"].size(), 2u);
+  const auto m = root["matrix"].get<std::vector<double>>();
+  ASSERT_EQ(m.size(), 16u);
+  // Column-major: LPS superior (0, 0, 1) goes to (0, 0.001, 0), anterior (0, -1, 0) to +Z.
+  EXPECT_DOUBLE_EQ(m[9], 0.001);
+  EXPECT_DOUBLE_EQ(-m[6], 0.001);
+  EXPECT_EQ(j["nodes"][0]["name"], s.name);
+  EXPECT_EQ(j["nodes"][1]["name"], "target");
+  EXPECT_FALSE(j.contains("extensionsUsed"));
+  // Colour in one place: a uniform mesh has no COLOR_0, its material carries the colour.
+  EXPECT_FALSE(j["meshes"][1]["primitives"][0]["attributes"].contains("COLOR_0"));
+  EXPECT_EQ(j["materials"][1]["pbrMetallicRoughness"]["baseColorFactor"], json({1.0, 0.0, 0.0, 1.0}));
+  // The PLY's header declares what its data holds: 3 floats and 4 bytes a vertex.
+  const std::string ply = lungplan::test::read_text(dir / "m.ply");
+  const auto end = ply.find("end_header\n") + 11;
+  EXPECT_NE(ply.find("property uchar red"), std::string::npos);
+  EXPECT_EQ(ply.size(), end + (s.vertices.size() + sp.vertices.size()) * 16 + (s.size() + sp.size()) * 13);
   EXPECT_THROW(write_meshes(dir / "e.obj", {new Mesh()}, Format::obj), Error);
+}
+
+TEST(Surface, NoPieceWithoutVolume) {
+  // A big blob and a 2-voxel speck: the speck stays undecimated and keeps its volume; every piece
+  // of the result encloses a volume.
+  Grid g;
+  g.size = {40, 30, 30};
+  Mask m = blobs(g, 3);
+  for (int k = 0; k < 6; ++k)
+    for (int j = 0; j < 6; ++j)
+      for (int i = 0; i < 7; ++i) m(i, j, k) = 0;
+  m(2, 2, 2) = 1, m(3, 2, 2) = 1;
+  SurfaceOptions o;
+  o.keep_ratio = 0.1;
+  const Mesh out = surface(m, 0, o);
+  const auto pieces = split_components(out);
+  ASSERT_GE(pieces.size(), 2u);
+  bool speck = false;
+  for (const auto& p : pieces) {
+    EXPECT_GT(enclosed_volume(p), 0.01) << p.size() << " triangles";
+    speck = speck || (p.vertices.front() - Vec3(2.5, 2, 2)).norm() < 2.0;
+  }
+  EXPECT_TRUE(speck) << "the 2-voxel piece was dropped";
+  EXPECT_TRUE(out.closed_manifold());
 }
 
 TEST(Export, MarkupsHaveTheStructureSlicerReads) {
