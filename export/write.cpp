@@ -167,13 +167,15 @@ std::string glb_bytes(const std::vector<const Mesh*>& meshes, const Provenance& 
   };
   for (const Mesh* m : meshes) {
     std::string pos, nrm, col, idx;
-    Vec3 lo = Vec3::Constant(1e30), hi = Vec3::Constant(-1e30);
-    for (const auto& v : m->vertices) {
-      // Bounds of the float values written (the validator compares them exactly).
-      const Vec3 f(double(float(v.x())), double(float(v.y())), double(float(v.z())));
-      lo = lo.cwiseMin(f), hi = hi.cwiseMax(f);
-      for (int k = 0; k < 3; ++k) put(pos, float(v[k]));
-    }
+    // Bounds of the float values written (the validator compares them), taken over the floats
+    // themselves so that no build's optimiser can skip the rounding.
+    std::array<float, 3> lo{INFINITY, INFINITY, INFINITY}, hi{-INFINITY, -INFINITY, -INFINITY};
+    for (const auto& v : m->vertices)
+      for (int k = 0; k < 3; ++k) {
+        const float f = float(v[k]);
+        lo[std::size_t(k)] = std::min(lo[std::size_t(k)], f), hi[std::size_t(k)] = std::max(hi[std::size_t(k)], f);
+        put(pos, f);
+      }
     for (const auto& n : vertex_normals(*m))
       for (float c : n) put(nrm, c);
     for (const auto& t : m->triangles)
@@ -184,8 +186,8 @@ std::string glb_bytes(const std::vector<const Mesh*>& meshes, const Provenance& 
                          {"componentType", 5126},
                          {"count", m->vertices.size()},
                          {"type", "VEC3"},
-                         {"min", {lo.x(), lo.y(), lo.z()}},
-                         {"max", {hi.x(), hi.y(), hi.z()}}});
+                         {"min", {double(lo[0]), double(lo[1]), double(lo[2])}},
+                         {"max", {double(hi[0]), double(hi[1]), double(hi[2])}}});
     attributes["POSITION"] = accessors.size() - 1;
     accessors.push_back({{"bufferView", add_view(nrm, 34962)},
                          {"componentType", 5126},
