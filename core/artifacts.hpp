@@ -68,6 +68,8 @@ inline constexpr Artifact reach{reach_dir, "reach.json"};
 inline constexpr Artifact field_tube_vessels{reach_dir, "fields/tube_vessels.nii"};
 inline constexpr Artifact field_tube_vessels_fissures{reach_dir, "fields/tube_vessels_fissures.nii"};
 inline constexpr Artifact field_airways{reach_dir, "fields/airways.nii"};
+// The segmentation's risk map cropped to its nonzero voxels, uncompressed (mapped by the plan stage).
+inline constexpr Artifact field_risk{reach_dir, "fields/risk.nii"};
 inline std::string needle_field_name(int region) { return "fields/needle_" + std::to_string(region) + ".nii"; }
 
 // Plans: one <id>.json per target and the summary.

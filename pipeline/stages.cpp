@@ -173,7 +173,9 @@ void run_plan(StageContext& ctx) {
                 // Every target ruled out by the lung and obstacle masks alone: nothing else was loaded.
                 {"rejected_before_loading", all_invalid},
                 // Distance fields mapped from reach/fields/ rather than built in this run.
-                {"distance_fields_mapped", env ? env->fields_mapped() : 0}};
+                {"distance_fields_mapped", env ? env->fields_mapped() : 0},
+                // The risk map mapped from reach/fields/risk.nii rather than decompressed.
+                {"risk_map_mapped", env ? env->risk_mapped() : false}};
 }
 
 void run_export(StageContext& ctx) {

@@ -85,7 +85,54 @@ std::optional<DistanceField> stored_field(const std::filesystem::path& file, con
   return f;
 }
 
+// The box of a float volume's nonzero voxels; the first voxel alone when there is none.
+Box nonzero_box(const FloatVolume& v) {
+  const Grid& g = v.grid;
+  Box b{{g.size[0], g.size[1], g.size[2]}, {-1, -1, -1}};
+  std::size_t n = 0;
+  for (std::int64_t k = 0; k < g.size[2]; ++k)
+    for (std::int64_t j = 0; j < g.size[1]; ++j)
+      for (std::int64_t i = 0; i < g.size[0]; ++i, ++n)
+        if (v.data[n] != 0.0f) {
+          b.lo = {std::min(b.lo[0], i), std::min(b.lo[1], j), std::min(b.lo[2], k)};
+          b.hi = {std::max(b.hi[0], i), std::max(b.hi[1], j), std::max(b.hi[2], k)};
+        }
+  return b.empty() ? Box{{0, 0, 0}, {0, 0, 0}} : b;
+}
+
+// The risk map: the reach stage's crop where it lies on the lungs' grid, else the segmentation's.
+RiskMap read_risk(const Workspace& ws, const Grid& g, bool& mapped) {
+  namespace a = artifacts;
+  if (auto m = io::map_float(ws(a::field_risk))) {
+    const Vec3 at = g.to_index(m->grid.origin);
+    Box b;
+    for (int c = 0; c < 3; ++c) {
+      b.lo[c] = std::int64_t(std::lround(at[c]));
+      b.hi[c] = b.lo[c] + m->grid.size[c] - 1;
+    }
+    const bool inside = b.lo[0] >= 0 && b.lo[1] >= 0 && b.lo[2] >= 0 && b.hi[0] < g.size[0] && b.hi[1] < g.size[1] &&
+                        b.hi[2] < g.size[2];
+    if (inside && crop_grid(g, b).same_as(m->grid, 1e-3, 1e-5)) {
+      mapped = true;
+      return {g, b, m->data, std::move(m->owner)};
+    }
+  }
+  auto whole = std::make_shared<FloatVolume>(io::read_float(ws(a::risk)));
+  if (!whole->grid.same_as(g)) throw_input("'" + ws(a::risk).string() + "' is not on the lungs' grid");
+  mapped = false;
+  return {g, Box{{0, 0, 0}, {g.size[0] - 1, g.size[1] - 1, g.size[2] - 1}}, whole->data.data(), whole};
+}
+
 }  // namespace
+
+float RiskMap::at_world(const Vec3& p) const {
+  const Index3 n = grid.nearest_index(p);
+  if (!grid.contains(n[0], n[1], n[2])) return 0.0f;
+  const std::int64_t i = n[0] - box.lo[0], j = n[1] - box.lo[1], k = n[2] - box.lo[2];
+  const std::int64_t nx = box.hi[0] - box.lo[0] + 1, ny = box.hi[1] - box.lo[1] + 1, nz = box.hi[2] - box.lo[2] + 1;
+  if (i < 0 || j < 0 || k < 0 || i >= nx || j >= ny || k >= nz) return 0.0f;
+  return data[std::size_t(i + nx * (j + ny * k))];
+}
 
 DistanceField Environment::stored_or_built(const std::filesystem::path& file, const Box& box,
                                            const std::function<Mask()>& obstacle) const {
@@ -130,6 +177,10 @@ std::vector<std::string> Environment::write_fields(const Workspace& ws, const Ma
     if (region_box.empty()) continue;
     put(a::needle_field_name(region), field_volume(needle_obstacles(lungs, obstacles, region), region_box));
   }
+  {
+    const FloatVolume risk = io::read_float(ws(a::risk));
+    if (risk.grid.same_as(g)) put(std::string(a::field_risk.name), crop(risk, nonzero_box(risk)));
+  }
   return files;
 }
 
@@ -153,8 +204,7 @@ Environment Environment::load(const Workspace& ws, const RobotSettings& robot, c
   const Grid& g = env.lungs_.grid;
   env.airways_ = io::read_mask_on_grid(ws(a::airways), g);
   env.vessels_ = io::read_mask_on_grid(ws(a::vessels), g);
-  env.risk_ = io::read_float(ws(a::risk));
-  if (!env.risk_.grid.same_as(g)) throw_input("'" + ws(a::risk).string() + "' is not on the lungs' grid");
+  env.risk_ = read_risk(ws, g, env.risk_mapped_);
   env.tree_ = Tree::read(ws(a::airway_tree));
   env.reach_ = skeleton::Reach::read(ws(a::reach));
   if (stdfs::exists(ws(a::label_names)))

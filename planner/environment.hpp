@@ -45,6 +45,17 @@ struct DistanceField {
   double upper_bound(const Vec3& p) const;
 };
 
+// The small-vessel risk map on the lungs' grid: every nonzero voxel lies in `box`, whose voxels
+// are at `data` (the reach stage's crop, reach/fields/risk.nii, mapped; or the segmentation's
+// whole volume, read). Lookups index the lungs' grid, so either gives the same value everywhere.
+struct RiskMap {
+  Grid grid;  // the lungs'
+  Box box;
+  const float* data = nullptr;
+  std::shared_ptr<const void> owner;  // a FloatVolume or a mapped file
+  float at_world(const Vec3& p) const;
+};
+
 // What stops a piercing tube at a point outside the lumen.
 enum class TubeBlock { none, obstacle, region };
 
@@ -62,9 +73,10 @@ class Environment {
                           PlacementMasks* preloaded = nullptr);
   // Builds every distance field the planner uses (both tube rules' obstacles, the airways, each
   // planning region's needle obstacles) from a workspace's segmentation and writes them to
-  // `fields_root`/fields/ (the reach stage's folder): load() then maps them instead of building
-  // them. `airways` is the workspace's airway mask, which the reach stage has read already.
-  // Returns the files written, relative to fields_root.
+  // `fields_root`/fields/ (the reach stage's folder), with the risk map cropped to its nonzero
+  // voxels and uncompressed: load() then maps them instead of building or decompressing them. `airways` is the
+  // workspace's airway mask, which the reach stage has read already. Returns the files written, relative to
+  // fields_root.
   static std::vector<std::string> write_fields(const Workspace& workspace, const Mask& airways,
                                                const std::filesystem::path& fields_root, const Provenance& provenance);
 
@@ -78,7 +90,7 @@ class Environment {
   std::string region_name(int label) const;
   bool in_airway(const Vec3& p) const { return airways_.at_world(p, 0) != 0; }
   bool in_lung(const Vec3& p) const { return region_at(p) != 0; }
-  float risk_at(const Vec3& p) const { return risk_.at_world(p, 0.0f); }
+  float risk_at(const Vec3& p) const { return risk_.at_world(p); }
 
   // Needle obstacles for a planning region: airways, large vessels, fissures and everything
   // outside the region. Built on first use per region (thread-safe).
@@ -128,11 +140,14 @@ class Environment {
   json region_names() const { return region_names_; }
   // How many distance fields were mapped from the workspace's reach/fields/ (not built) so far.
   int fields_mapped() const { return fields_mapped_->load(); }
+  // Whether the risk map was mapped from reach/fields/risk.nii (not read from the segmentation).
+  bool risk_mapped() const { return risk_mapped_; }
 
  private:
   RobotSettings robot_;
   Mask lungs_, airways_, vessels_, obstacles_;
-  FloatVolume risk_;
+  RiskMap risk_;
+  bool risk_mapped_ = false;
   Tree tree_;
   skeleton::Reach reach_;
   DistanceField tube_field_;
