@@ -150,14 +150,14 @@ Box Box::grown(std::int64_t by, const Grid& g) const {
 
 namespace {
 
-template <class Keep>
-Box box_where(const Mask& m, Keep keep) {
+template <class T, class Keep>
+Box box_where(const Volume<T>& m, Keep keep) {
   Box b;
   b.lo = {m.grid.size[0], m.grid.size[1], m.grid.size[2]};
   b.hi = {-1, -1, -1};
   for (std::int64_t k = 0; k < m.grid.size[2]; ++k)
     for (std::int64_t j = 0; j < m.grid.size[1]; ++j) {
-      const std::uint8_t* row = &m(0, j, k);
+      const T* row = &m(0, j, k);
       for (std::int64_t i = 0; i < m.grid.size[0]; ++i)
         if (keep(row[i])) {
           b.lo = {std::min(b.lo[0], i), std::min(b.lo[1], j), std::min(b.lo[2], k)};
@@ -175,6 +175,10 @@ Box bounding_box(const Mask& m) {
 
 Box bounding_box(const Mask& labels, std::uint8_t label) {
   return box_where(labels, [label](std::uint8_t v) { return v == label; });
+}
+
+Box bounding_box(const FloatVolume& v) {
+  return box_where(v, [](float x) { return x != 0.0f; });
 }
 
 Grid crop_grid(const Grid& g, const Box& b) {

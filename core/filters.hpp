@@ -26,6 +26,7 @@ struct Box {
 };
 Box bounding_box(const Mask& m);                           // of nonzero voxels; empty when none
 Box bounding_box(const Mask& labels, std::uint8_t label);  // of the voxels of one label
+Box bounding_box(const FloatVolume& v);                    // of nonzero voxels; empty when none
 Grid crop_grid(const Grid& g, const Box& b);
 
 template <class T>

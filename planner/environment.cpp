@@ -85,21 +85,6 @@ std::optional<DistanceField> stored_field(const std::filesystem::path& file, con
   return f;
 }
 
-// The box of a float volume's nonzero voxels; the first voxel alone when there is none.
-Box nonzero_box(const FloatVolume& v) {
-  const Grid& g = v.grid;
-  Box b{{g.size[0], g.size[1], g.size[2]}, {-1, -1, -1}};
-  std::size_t n = 0;
-  for (std::int64_t k = 0; k < g.size[2]; ++k)
-    for (std::int64_t j = 0; j < g.size[1]; ++j)
-      for (std::int64_t i = 0; i < g.size[0]; ++i, ++n)
-        if (v.data[n] != 0.0f) {
-          b.lo = {std::min(b.lo[0], i), std::min(b.lo[1], j), std::min(b.lo[2], k)};
-          b.hi = {std::max(b.hi[0], i), std::max(b.hi[1], j), std::max(b.hi[2], k)};
-        }
-  return b.empty() ? Box{{0, 0, 0}, {0, 0, 0}} : b;
-}
-
 // The risk map: the reach stage's crop where it lies on the lungs' grid, else the segmentation's.
 RiskMap read_risk(const Workspace& ws, const Grid& g, bool& mapped) {
   namespace a = artifacts;
@@ -179,7 +164,10 @@ std::vector<std::string> Environment::write_fields(const Workspace& ws, const Ma
   }
   {
     const FloatVolume risk = io::read_float(ws(a::risk));
-    if (risk.grid.same_as(g)) put(std::string(a::field_risk.name), crop(risk, nonzero_box(risk)));
+    // A map without risk keeps its first voxel, so that the file is a volume.
+    const Box nonzero = bounding_box(risk);
+    if (risk.grid.same_as(g))
+      put(std::string(a::field_risk.name), crop(risk, nonzero.empty() ? Box{{0, 0, 0}, {0, 0, 0}} : nonzero));
   }
   return files;
 }
