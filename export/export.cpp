@@ -50,11 +50,14 @@ namespace {
 // Every plan file, read before anything is written: one that does not parse stops the export
 // naming it. Found plans are drawn; every plan's target names its nodule.
 struct Plans {
-  std::vector<planner::Plan> all;  // in file order
-  std::vector<std::string> all_cost_kinds;
-  std::vector<planner::Plan> found;
-  std::vector<std::string> cost_kinds;  // per found plan, from its provenance
-  std::vector<std::pair<std::string, Vec3>> targets;
+  std::vector<planner::Plan> all;       // by id
+  std::vector<std::string> cost_kinds;  // per plan, from its provenance
+  std::vector<std::size_t> found;       // which of them were found
+  std::vector<std::pair<std::string, Vec3>> targets() const {
+    std::vector<std::pair<std::string, Vec3>> t;
+    for (const auto& p : all) t.push_back({p.id, p.target});
+    return t;
+  }
 };
 
 Plans read_plans(const Workspace& ws) {
@@ -62,29 +65,22 @@ Plans read_plans(const Workspace& ws) {
   if (files.empty())
     throw_input("no plan files in '" + ws.folder(a::plans_dir).string() +
                 "': run lungplan-plan first (the export draws the plans)");
-  Plans p;
+  std::vector<std::pair<planner::Plan, std::string>> read;
   for (const auto& file : files) {
     const json j = read_json_file(file);
-    planner::Plan plan = planner::Plan::from_json(j, file.string());
-    p.targets.push_back({plan.id, plan.target});
     std::string kind = "risk";
     if (j.contains("provenance") && j["provenance"].is_object())
       kind = j["provenance"].value("settings", json::object()).value("planner.cost", std::string("risk"));
-    p.all.push_back(plan);
-    p.all_cost_kinds.push_back(kind);
-    if (!plan.found()) continue;
-    p.found.push_back(std::move(plan));
+    read.push_back({planner::Plan::from_json(j, file.string()), kind});
+  }
+  std::stable_sort(read.begin(), read.end(), [](const auto& x, const auto& y) { return x.first.id < y.first.id; });
+  Plans p;
+  for (auto& [plan, kind] : read) {
+    if (plan.found()) p.found.push_back(p.all.size());
+    p.all.push_back(std::move(plan));
     p.cost_kinds.push_back(kind);
   }
-  std::vector<std::size_t> order(p.found.size());
-  for (std::size_t i = 0; i < order.size(); ++i) order[i] = i;
-  std::sort(order.begin(), order.end(), [&](auto x, auto y) { return p.found[x].id < p.found[y].id; });
-  Plans sorted;
-  sorted.targets = p.targets;
-  sorted.all = p.all;
-  sorted.all_cost_kinds = p.all_cost_kinds;
-  for (auto i : order) sorted.found.push_back(p.found[i]), sorted.cost_kinds.push_back(p.cost_kinds[i]);
-  return sorted;
+  return p;
 }
 
 // The nodule mask's components: those holding a target (or within 5 mm of one) get labels
@@ -150,6 +146,18 @@ std::vector<Mesh> surfaces(const std::vector<Job>& jobs, const Settings& s) {
   return anatomy;
 }
 
+// The legend of the sheets and the pages up to the needle, which the sheet shows as its two
+// risk shades and the page as a gradient; the target comes after it.
+std::vector<std::pair<std::string, std::array<float, 3>>> legend_before_needle() {
+  return {{"airways", palette::airways},
+          {"vessels", palette::vessels},
+          {"lungs", palette::lungs},
+          {"nodules (targets)", palette::nodules},
+          {"other lesions", palette::lesions},
+          {"bronchoscope", palette::bronchoscope},
+          {"tube", palette::tube}};
+}
+
 // The review sheet of one plan: slices through the target (plan projected), two 3D close-ups
 // with the plan drawn over the anatomy, a legend and the caption.
 cv::Mat review_sheet(const planner::Plan& plan, const std::vector<Mesh>& plan_set,
@@ -182,17 +190,11 @@ cv::Mat review_sheet(const planner::Plan& plan, const std::vector<Mesh>& plan_se
   const cv::Mat renders = segmentation::side_by_side(panels);
   const cv::Mat row = segmentation::side_by_side(slices);
   const int width = std::max(row.cols, renders.cols);
-  const cv::Mat key = legend({{"airways", palette::airways},
-                              {"vessels", palette::vessels},
-                              {"lungs", palette::lungs},
-                              {"nodules (targets)", palette::nodules},
-                              {"other lesions", palette::lesions},
-                              {"bronchoscope", palette::bronchoscope},
-                              {"tube", palette::tube},
-                              {"needle, low risk", palette::needle_at_risk(0)},
-                              {"needle, high risk", palette::needle_at_risk(1)},
-                              {"target", palette::target}},
-                             width);
+  auto entries = legend_before_needle();
+  entries.push_back({"needle, low risk", palette::needle_at_risk(0)});
+  entries.push_back({"needle, high risk", palette::needle_at_risk(1)});
+  entries.push_back({"target", palette::target});
+  const cv::Mat key = legend(entries, width);
   cv::Mat sheet(row.rows + renders.rows + key.rows + 8, width, CV_8UC3, cv::Scalar(30, 30, 30));
   row.copyTo(sheet(cv::Rect(0, 0, row.cols, row.rows)));
   renders.copyTo(sheet(cv::Rect(0, row.rows + 4, renders.cols, renders.rows)));
@@ -220,14 +222,7 @@ std::string object_label(const std::string& name) {
 
 json page_legend() {
   json legend = json::array();
-  const std::pair<const char*, std::array<float, 3>> entries[] = {{"airways", palette::airways},
-                                                                  {"vessels", palette::vessels},
-                                                                  {"lungs", palette::lungs},
-                                                                  {"nodules (targets)", palette::nodules},
-                                                                  {"other lesions", palette::lesions},
-                                                                  {"bronchoscope", palette::bronchoscope},
-                                                                  {"tube", palette::tube}};
-  for (const auto& [n, c] : entries) legend.push_back({n, c});
+  for (const auto& [n, c] : legend_before_needle()) legend.push_back({n, c});
   legend.push_back({"needle, risk low to high", {palette::needle_at_risk(0), palette::needle_at_risk(1)}});
   legend.push_back({"target", palette::target});
   return legend;
@@ -250,7 +245,7 @@ json write_pages(const Workspace& ws, const Plans& plans, const std::vector<std:
   std::size_t k = 0;
   for (std::size_t i = 0; i < plans.all.size(); ++i) {
     const auto& plan = plans.all[i];
-    const CaptionContext context{plan.details.value("region", std::string()), plans.all_cost_kinds[i]};
+    const CaptionContext context{plan.details.value("region", std::string()), plans.cost_kinds[i]};
     IndexRow row{plan.id,
                  std::string(planner::to_string(plan.status)),
                  context.region,
@@ -282,7 +277,7 @@ json write_pages(const Workspace& ws, const Plans& plans, const std::vector<std:
   files.push_back(a::review_index.rel());
   json report = {{"written", k}, {"three_js", three->version}};
   if (s.page_screenshot && k > 0) {
-    const std::string first = plans.found.front().id;
+    const std::string first = plans.all[plans.found.front()].id;
     const std::string shot = first + std::string(a::review_page_shot_suffix);
     if (screenshot_page(review / (first + std::string(a::review_page_extension)), review / shot, why)) {
       files.push_back(rel(a::review_dir, shot));
@@ -308,7 +303,7 @@ ExportReport export_workspace(const Workspace& ws, const stdfs::path* ct_path, c
   const Mask vessels = io::read_mask_on_grid(ws(a::vessels), lungs.grid);
   std::vector<std::string> nodule_names;
   const Mask nodules = stdfs::exists(ws(a::nodules)) ? label_nodules(io::read_mask_on_grid(ws(a::nodules), lungs.grid),
-                                                                     plans.targets, nodule_names)
+                                                                     plans.targets(), nodule_names)
                                                      : Mask();
   const FloatVolume risk = io::read_float(ws(a::risk));
   const json names = stdfs::exists(ws(a::label_names))
@@ -366,7 +361,8 @@ ExportReport export_workspace(const Workspace& ws, const stdfs::path* ct_path, c
   }
   // Plans.
   std::vector<std::vector<Mesh>> plan_sets;
-  for (const auto& plan : plans.found) {
+  for (const std::size_t i : plans.found) {
+    const auto& plan = plans.all[i];
     std::vector<float> needle_risk;
     for (const auto& q : plan.needle) needle_risk.push_back(risk.at_world(q.p, 0.0f));
     plan_sets.push_back(plan_meshes(plan, robot, needle_risk));
@@ -425,12 +421,12 @@ ExportReport export_workspace(const Workspace& ws, const stdfs::path* ct_path, c
     layers.airways = &airways;
     layers.vessels = &vessels;
     const Grid& g = ct.empty() ? lungs.grid : ct.grid;
-    for (std::size_t i = 0; i < plans.found.size(); ++i) {
-      const auto& plan = plans.found[i];
-      CaptionContext context{plan.details.value("region", std::string()), plans.cost_kinds[i]};
+    for (std::size_t k = 0; k < plans.found.size(); ++k) {
+      const auto& plan = plans.all[plans.found[k]];
+      CaptionContext context{plan.details.value("region", std::string()), plans.cost_kinds[plans.found[k]]};
       json& boxes = review_panels[plan.id];
       segmentation::write_png(review / (plan.id + ".png"),
-                              review_sheet(plan, plan_sets[i], scene, layers, g, review_caption(plan, context), boxes));
+                              review_sheet(plan, plan_sets[k], scene, layers, g, review_caption(plan, context), boxes));
       out.files.push_back(rel(a::review_dir, plan.id + ".png"));
       progress.advance();
     }

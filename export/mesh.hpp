@@ -17,6 +17,7 @@ struct Mesh {
   float opacity = 1.0f;
 
   std::size_t size() const { return triangles.size(); }
+  bool has_vertex_colours() const { return colours.size() == vertices.size(); }
   void append(const Mesh& other);
   // Whether every edge is shared by exactly two triangles, in opposite directions.
   bool closed_manifold() const;

@@ -61,23 +61,6 @@ std::string script_safe(std::string s) {
   return s;
 }
 
-std::string html_escape(const std::string& s) {
-  std::string out;
-  for (char c : s) {
-    if (c == '&')
-      out += "&amp;";
-    else if (c == '<')
-      out += "&lt;";
-    else if (c == '>')
-      out += "&gt;";
-    else if (c == '"')
-      out += "&quot;";
-    else
-      out += c;
-  }
-  return out;
-}
-
 json object_json(const PageObject& o) {
   const Mesh& m = *o.mesh;
   std::vector<float> pos;
@@ -95,7 +78,7 @@ json object_json(const PageObject& o) {
             {"positions", base64_of(pos)},
             {"indices", base64_of(idx)},
             {"colours", nullptr}};
-  if (m.colours.size() == m.vertices.size()) {
+  if (m.has_vertex_colours()) {
     std::vector<float> col;
     for (const auto& c : m.colours) col.insert(col.end(), c.begin(), c.end());
     j["colours"] = base64_of(col);
@@ -121,6 +104,29 @@ PageSlices crop(const Vec3& target, double half, double spacing, Sample&& sample
 }
 
 }  // namespace
+
+std::string markup_escape(const std::string& s) {
+  std::string out;
+  for (char c : s) {
+    switch (c) {
+      case '&':
+        out += "&amp;";
+        break;
+      case '<':
+        out += "&lt;";
+        break;
+      case '>':
+        out += "&gt;";
+        break;
+      case '"':
+        out += "&quot;";
+        break;
+      default:
+        out += c;
+    }
+  }
+  return out;
+}
 
 std::optional<ThreeJs> find_three(std::string& why) {
   const char* env = std::getenv("LUNGPLAN_THREE_DIR");
@@ -193,8 +199,8 @@ std::string review_page_html(const ReviewPage& p, const ThreeJs& three) {
                           {"three/core", data_url(three.core)},
                           {"three/addons/controls/OrbitControls.js", data_url(three.orbit_controls)}}}};
   std::string h = "<!doctype html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n";
-  h += "<meta name=\"generator\" content=\"lungplan, three.js " + html_escape(three.version) + "\">\n";
-  h += "<title>lungplan review: " + html_escape(p.id) + "</title>\n<style>\n" + std::string(assets::page_css) +
+  h += "<meta name=\"generator\" content=\"lungplan, three.js " + markup_escape(three.version) + "\">\n";
+  h += "<title>lungplan review: " + markup_escape(p.id) + "</title>\n<style>\n" + std::string(assets::page_css) +
        "</style>\n";
   h += "<script type=\"importmap\">" + imports.dump() + "</script>\n</head>\n<body>\n<div id=\"view\"></div>\n";
   h += "<aside>\n<h1 id=\"title\"></h1>\n<table id=\"numbers\"></table>\n<h2>Legend</h2>\n<div id=\"legend\"></div>\n"
@@ -209,26 +215,27 @@ std::string review_page_html(const ReviewPage& p, const ThreeJs& three) {
 
 std::string review_index_html(const std::string& workspace_name, const std::vector<IndexRow>& rows) {
   std::string h = "<!doctype html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n<title>lungplan plans: " +
-                  html_escape(workspace_name) + "</title>\n<style>\n" + std::string(assets::page_css) +
+                  markup_escape(workspace_name) + "</title>\n<style>\n" + std::string(assets::page_css) +
                   "body { display: block; padding: 12px 18px; overflow: auto; }\n"
                   "td, th { border-bottom: 1px solid #333; padding: 3px 8px; text-align: left; }\n</style>\n</head>\n"
                   "<body>\n<h1>lungplan plans: " +
-                  html_escape(workspace_name) + "</h1>\n<table>\n<tr><th>plan</th><th>status</th><th>region</th>";
+                  markup_escape(workspace_name) + "</h1>\n<table>\n<tr><th>plan</th><th>status</th><th>region</th>";
   std::vector<std::string> columns;
   for (const auto& r : rows)
     for (const auto& [k, v] : r.numbers)
       if (std::find(columns.begin(), columns.end(), k) == columns.end()) columns.push_back(k);
-  for (const auto& c : columns) h += "<th>" + html_escape(c) + "</th>";
+  for (const auto& c : columns) h += "<th>" + markup_escape(c) + "</th>";
   h += "<th>why not found</th></tr>\n";
   for (const auto& r : rows) {
     h += "<tr><td>" +
-         (r.page ? "<a href=\"" + html_escape(r.id) + ".html\">" + html_escape(r.id) + "</a>" : html_escape(r.id)) +
-         "</td><td>" + html_escape(r.status) + "</td><td>" + html_escape(r.region) + "</td>";
+         (r.page ? "<a href=\"" + markup_escape(r.id) + ".html\">" + markup_escape(r.id) + "</a>"
+                 : markup_escape(r.id)) +
+         "</td><td>" + markup_escape(r.status) + "</td><td>" + markup_escape(r.region) + "</td>";
     for (const auto& c : columns) {
       const auto it = std::find_if(r.numbers.begin(), r.numbers.end(), [&](const auto& kv) { return kv.first == c; });
-      h += "<td>" + (it == r.numbers.end() ? std::string() : html_escape(it->second)) + "</td>";
+      h += "<td>" + (it == r.numbers.end() ? std::string() : markup_escape(it->second)) + "</td>";
     }
-    h += "<td>" + html_escape(r.reason) + "</td></tr>\n";
+    h += "<td>" + markup_escape(r.reason) + "</td></tr>\n";
   }
   h += "</table>\n<p class=\"note\">Each linked page opens offline: three.js, the meshes and the slices are in the "
        "file.</p>\n</body>\n</html>\n";

@@ -13,6 +13,9 @@
 
 namespace lungplan::exporter {
 
+// Text escaped for HTML and XML attributes and content (&, <, >, ").
+std::string markup_escape(const std::string& s);
+
 // three.js as vendored by scripts/setup (npm, third_party/npm): its core, its module and the
 // orbit controls. From $LUNGPLAN_THREE_DIR, else the source tree's third_party/npm.
 struct ThreeJs {

@@ -47,7 +47,7 @@ void rasterise(const Mesh& m, const Projection& pr, double shade_floor, cv::Mat&
                         .cross(m.vertices[std::size_t(t[2])] - m.vertices[std::size_t(t[0])]);
     if (wn.norm() < 1e-12) continue;
     const double shade = shade_floor + (1 - shade_floor) * std::abs(wn.normalized().dot(pr.depth));
-    const auto c = m.colours.size() == m.vertices.size() ? m.colours[std::size_t(t[0])] : m.colour;
+    const auto c = m.has_vertex_colours() ? m.colours[std::size_t(t[0])] : m.colour;
     const cv::Vec3b col(uchar(255 * c[2] * shade), uchar(255 * c[1] * shade), uchar(255 * c[0] * shade));
     const int x0 = std::max(0, int(std::floor(std::min({p[0].x(), p[1].x(), p[2].x()})))),
               x1 = std::min(size - 1, int(std::ceil(std::max({p[0].x(), p[1].x(), p[2].x()})))),
@@ -223,6 +223,11 @@ std::string fixed(double v, int digits) {
   return buf;
 }
 
+// One of the verifier's measures in a plan file, or `fallback` where it has none.
+double measure(const json& m, const char* key, double fallback) {
+  return m.contains(key) && m[key].is_number() ? m[key].get<double>() : fallback;
+}
+
 double path_length(const std::vector<planner::Pose>& poses) {
   double s = 0;
   for (std::size_t i = 1; i < poses.size(); ++i) s += (poses[i].p - poses[i - 1].p).norm();
@@ -240,9 +245,6 @@ std::string cost_unit(const std::string& cost_kind) {
 std::vector<std::pair<std::string, std::string>> plan_numbers(const planner::Plan& plan,
                                                               const CaptionContext& context) {
   const json m = plan.details.value("verification", json::object());
-  auto num = [&](const char* key, double fallback) {
-    return m.contains(key) && m[key].is_number() ? m[key].get<double>() : fallback;
-  };
   const Vec3& t = plan.target;
   std::vector<std::pair<std::string, std::string>> out;
   if (!context.region.empty()) out.push_back({"region", context.region});
@@ -250,45 +252,43 @@ std::vector<std::pair<std::string, std::string>> plan_numbers(const planner::Pla
   out.push_back({"target (RAS)", "(" + fixed(-t.x(), 1) + ", " + fixed(-t.y(), 1) + ", " + fixed(t.z(), 1) + ") mm"});
   if (!plan.found()) return out;
   out.push_back({"bronchoscope", fixed(path_length(plan.bronchoscope), 1) + " mm"});
-  out.push_back({"tube", fixed(num("tube_length_mm", plan.tube_length()), 1) + " mm"});
-  out.push_back({"needle", fixed(num("needle_length_mm", plan.needle_length()), 1) + " mm"});
+  out.push_back({"tube", fixed(measure(m, "tube_length_mm", plan.tube_length()), 1) + " mm"});
+  out.push_back({"needle", fixed(measure(m, "needle_length_mm", plan.needle_length()), 1) + " mm"});
   if (m.contains("piercing_angle_deg"))
-    out.push_back({"piercing angle", fixed(num("piercing_angle_deg", 0), 1) + " deg"});
+    out.push_back({"piercing angle", fixed(measure(m, "piercing_angle_deg", 0), 1) + " deg"});
   if (m.contains("needle_clearance_mm"))
-    out.push_back({"needle clearance", fixed(num("needle_clearance_mm", 0), 2) + " mm"});
+    out.push_back({"needle clearance", fixed(measure(m, "needle_clearance_mm", 0), 2) + " mm"});
   if (m.contains("needle_min_radius_mm"))
-    out.push_back({"needle's tightest radius", fixed(num("needle_min_radius_mm", 0), 1) + " mm"});
+    out.push_back({"needle's tightest radius", fixed(measure(m, "needle_min_radius_mm", 0), 1) + " mm"});
   out.push_back({"cost", fixed(plan.cost, 3) + " " + cost_unit(context.cost_kind)});
   if (m.contains("tube_outside_region_mm"))
-    out.push_back({"tube outside the lobe", fixed(num("tube_outside_region_mm", 0), 1) + " mm (rule " +
+    out.push_back({"tube outside the lobe", fixed(measure(m, "tube_outside_region_mm", 0), 1) + " mm (rule " +
                                                 m.value("tube_region_rule", std::string("vessels")) + ")"});
   return out;
 }
 
 std::string review_caption(const planner::Plan& plan, const CaptionContext& context) {
   const json m = plan.details.value("verification", json::object());
-  auto num = [&](const char* key, double fallback) {
-    return m.contains(key) && m[key].is_number() ? m[key].get<double>() : fallback;
-  };
   std::string c = plan.id;
   if (!context.region.empty()) c += " in the " + context.region;
   const Vec3& t = plan.target;
   c += ", target LPS (" + fixed(t.x(), 1) + ", " + fixed(t.y(), 1) + ", " + fixed(t.z(), 1) + ") mm, RAS (" +
        fixed(-t.x(), 1) + ", " + fixed(-t.y(), 1) + ", " + fixed(t.z(), 1) + ") mm: ";
   if (!plan.bronchoscope.empty()) c += "bronchoscope " + fixed(path_length(plan.bronchoscope), 1) + " mm, ";
-  c += "tube " + fixed(num("tube_length_mm", plan.tube_length()), 1) + " mm, needle " +
-       fixed(num("needle_length_mm", plan.needle_length()), 1) + " mm";
-  if (m.contains("piercing_angle_deg")) c += ", piercing " + fixed(num("piercing_angle_deg", 0), 0) + " deg";
-  if (m.contains("needle_clearance_mm")) c += ", needle clearance " + fixed(num("needle_clearance_mm", 0), 1) + " mm";
+  c += "tube " + fixed(measure(m, "tube_length_mm", plan.tube_length()), 1) + " mm, needle " +
+       fixed(measure(m, "needle_length_mm", plan.needle_length()), 1) + " mm";
+  if (m.contains("piercing_angle_deg")) c += ", piercing " + fixed(measure(m, "piercing_angle_deg", 0), 0) + " deg";
+  if (m.contains("needle_clearance_mm"))
+    c += ", needle clearance " + fixed(measure(m, "needle_clearance_mm", 0), 1) + " mm";
   c += ", cost " + fixed(plan.cost, 2) + " " + cost_unit(context.cost_kind);
-  if (const int f = int(num("tube_fissure_crossings", 0)); f > 0)
+  if (const int f = int(measure(m, "tube_fissure_crossings", 0)); f > 0)
     c += ", tube crosses " + std::to_string(f) + (f == 1 ? " fissure" : " fissures");
   // The tube outside the lung or the target's lobe beyond the airway wall (0 under the lobe rule),
   // always shown, with the rule it was planned under.
   if (m.contains("tube_outside_region_mm"))
-    c += ", tube outside the lobe " + fixed(num("tube_outside_region_mm", 0), 1) + " mm beyond the airway wall (rule " +
-         m.value("tube_region_rule", std::string("vessels")) + ")";
-  else if (const double out = num("tube_outside_lung_mm", 0); out >= 1.0)
+    c += ", tube outside the lobe " + fixed(measure(m, "tube_outside_region_mm", 0), 1) +
+         " mm beyond the airway wall (rule " + m.value("tube_region_rule", std::string("vessels")) + ")";
+  else if (const double out = measure(m, "tube_outside_lung_mm", 0); out >= 1.0)
     c += ", tube " + fixed(out, 0) + " mm outside the lung";
   return c;
 }

@@ -2,34 +2,12 @@
 // plan's markups in one step.
 #include <cstdio>
 
+#include "export/page.hpp"
 #include "export/scene.hpp"
 
 namespace lungplan::exporter {
 
 namespace {
-
-std::string escape(const std::string& s) {
-  std::string out;
-  for (char c : s) {
-    switch (c) {
-      case '&':
-        out += "&amp;";
-        break;
-      case '<':
-        out += "&lt;";
-        break;
-      case '>':
-        out += "&gt;";
-        break;
-      case '"':
-        out += "&quot;";
-        break;
-      default:
-        out += c;
-    }
-  }
-  return out;
-}
 
 std::string triple(std::array<float, 3> c) {
   char buf[64];
@@ -53,7 +31,8 @@ std::string slicer_scene(const std::vector<SceneModel>& models, const std::vecto
     const std::string s = "vtkMRMLVolumeArchetypeStorageNode" + std::to_string(n),
                       d = "vtkMRMLScalarVolumeDisplayNode" + std::to_string(n),
                       v = "vtkMRMLScalarVolumeNode" + std::to_string(n);
-    node("VolumeArchetypeStorage", s, "name=\"CTStorage\" fileName=\"" + escape(ct_file) + "\" centerImage=\"0\"");
+    node("VolumeArchetypeStorage", s,
+         "name=\"CTStorage\" fileName=\"" + markup_escape(ct_file) + "\" centerImage=\"0\"");
     node("VolumeDisplay", d,
          "name=\"CTDisplay\" colorNodeID=\"vtkMRMLColorTableNodeGrey\" autoWindowLevel=\"0\" window=\"1500\" "
          "level=\"-500\"");
@@ -66,16 +45,17 @@ std::string slicer_scene(const std::vector<SceneModel>& models, const std::vecto
     const std::string s = "vtkMRMLModelStorageNode" + std::to_string(n),
                       d = "vtkMRMLModelDisplayNode" + std::to_string(n), id = "vtkMRMLModelNode" + std::to_string(n);
     node("ModelStorage", s,
-         "name=\"" + escape(m.name) + "Storage\" fileName=\"" + escape(m.file) + "\" coordinateSystem=\"LPS\"");
+         "name=\"" + markup_escape(m.name) + "Storage\" fileName=\"" + markup_escape(m.file) +
+             "\" coordinateSystem=\"LPS\"");
     char opacity[32];
     std::snprintf(opacity, sizeof opacity, "%.3g", m.opacity);
     node("ModelDisplay", d,
-         "name=\"" + escape(m.name) + "Display\" color=\"" + triple(m.colour) + "\" opacity=\"" + opacity +
+         "name=\"" + markup_escape(m.name) + "Display\" color=\"" + triple(m.colour) + "\" opacity=\"" + opacity +
              "\" visibility=\"true\" backfaceCulling=\"" + (m.opacity < 1 ? "false" : "true") +
              "\" sliceIntersectionVisibility=\"true\" scalarVisibility=\"" + (m.vertex_colours ? "true" : "false") +
              "\"" + (m.vertex_colours ? " activeScalarName=\"RGBA\" scalarRangeFlag=\"UseDirectMapping\"" : ""));
     node("Model", id,
-         "name=\"" + escape(m.name) + "\" storageNodeRef=\"" + s + "\" displayNodeRef=\"" + d +
+         "name=\"" + markup_escape(m.name) + "\" storageNodeRef=\"" + s + "\" displayNodeRef=\"" + d +
              "\" references=\"display:" + d + ";storage:" + s + ";\"");
   }
   for (const auto& mk : markups) {
@@ -83,12 +63,13 @@ std::string slicer_scene(const std::vector<SceneModel>& models, const std::vecto
     const std::string s = "vtkMRMLMarkupsJsonStorageNode" + std::to_string(n),
                       d = "vtkMRMLMarkupsDisplayNode" + std::to_string(n),
                       id = (mk.curve ? "vtkMRMLMarkupsCurveNode" : "vtkMRMLMarkupsFiducialNode") + std::to_string(n);
-    node("MarkupsJsonStorage", s, "name=\"" + escape(mk.name) + "Storage\" fileName=\"" + escape(mk.file) + "\"");
+    node("MarkupsJsonStorage", s,
+         "name=\"" + markup_escape(mk.name) + "Storage\" fileName=\"" + markup_escape(mk.file) + "\"");
     node("MarkupsDisplay", d,
-         "name=\"" + escape(mk.name) + "Display\" color=\"" + triple(mk.colour) + "\" selectedColor=\"" +
+         "name=\"" + markup_escape(mk.name) + "Display\" color=\"" + triple(mk.colour) + "\" selectedColor=\"" +
              triple(mk.colour) + "\" visibility=\"true\"");
     node(mk.curve ? "MarkupsCurve" : "MarkupsFiducial", id,
-         "name=\"" + escape(mk.name) + "\" storageNodeRef=\"" + s + "\" displayNodeRef=\"" + d +
+         "name=\"" + markup_escape(mk.name) + "\" storageNodeRef=\"" + s + "\" displayNodeRef=\"" + d +
              "\" references=\"display:" + d + ";storage:" + s + ";\"");
   }
   x += "</MRML>\n";

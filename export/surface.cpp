@@ -362,7 +362,7 @@ std::vector<Mesh> split_components(const Mesh& m) {
       if (local[v] < 0) {
         local[v] = int(part.vertices.size());
         part.vertices.push_back(m.vertices[v]);
-        if (m.colours.size() == m.vertices.size()) part.colours.push_back(m.colours[v]);
+        if (m.has_vertex_colours()) part.colours.push_back(m.colours[v]);
       }
       lt[std::size_t(k)] = local[v];
     }

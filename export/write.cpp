@@ -35,7 +35,7 @@ std::string origin_line(const Provenance& provenance) {
 std::uint8_t byte(float v) { return std::uint8_t(std::lround(std::clamp(v, 0.0f, 1.0f) * 255.0f)); }
 
 std::array<float, 3> vertex_colour(const Mesh& m, std::size_t v) {
-  return m.colours.size() == m.vertices.size() ? m.colours[v] : m.colour;
+  return m.has_vertex_colours() ? m.colours[v] : m.colour;
 }
 
 // Unit normals per vertex, area-weighted from the triangles; +Z where a vertex has none.
@@ -80,7 +80,7 @@ void write_obj(const stdfs::path& path, const std::vector<const Mesh*>& meshes, 
   std::size_t base = 1;
   for (const Mesh* m : meshes) {
     obj += "o " + m->name + "\nusemtl " + m->name + "\n";
-    const bool coloured = m->colours.size() == m->vertices.size();
+    const bool coloured = m->has_vertex_colours();
     for (std::size_t v = 0; v < m->vertices.size(); ++v) {
       const Vec3& p = m->vertices[v];
       obj += "v " + fixed(p.x()) + " " + fixed(p.y()) + " " + fixed(p.z());
@@ -180,7 +180,7 @@ std::string glb_bytes(const std::vector<const Mesh*>& meshes, const Provenance& 
       for (float c : n) put(nrm, c);
     for (const auto& t : m->triangles)
       for (int v : t) put(idx, std::uint32_t(v));
-    const bool per_vertex = m->colours.size() == m->vertices.size();
+    const bool per_vertex = m->has_vertex_colours();
     json attributes = json::object();
     accessors.push_back({{"bufferView", add_view(pos, 34962)},
                          {"componentType", 5126},
