@@ -9,6 +9,7 @@ add_library(lungplan_core STATIC
   fs.cpp
   grid.cpp
   json.cpp
+  memory.cpp
   morphology.cpp
   parallel.cpp
   progress.cpp

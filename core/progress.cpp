@@ -1,12 +1,9 @@
 #include "core/progress.hpp"
 
-#include <sys/resource.h>
 #include <unistd.h>
 
 #include <cstdio>
-#include <fstream>
 #include <mutex>
-#include <sstream>
 
 #include "core/fs.hpp"
 
@@ -92,27 +89,6 @@ void Progress::maybe_draw(bool final) {
     std::fprintf(stderr, "%s\n", line.str().c_str());
   }
   std::fflush(stderr);
-}
-
-std::uint64_t peak_memory_bytes() {
-  std::ifstream status("/proc/self/status");
-  std::string line;
-  while (std::getline(status, line)) {
-    if (line.rfind("VmHWM:", 0) == 0) {
-      std::istringstream is(line.substr(6));
-      std::uint64_t kb = 0;
-      is >> kb;
-      return kb * 1024;
-    }
-  }
-  rusage usage{};
-  getrusage(RUSAGE_SELF, &usage);
-  return std::uint64_t(usage.ru_maxrss) * 1024;
-}
-
-void reset_peak_memory() {
-  std::ofstream clear("/proc/self/clear_refs");
-  if (clear) clear << "5";
 }
 
 }  // namespace lungplan

@@ -66,10 +66,4 @@ class Stopwatch {
   std::chrono::steady_clock::time_point start_;
 };
 
-// Peak resident memory of this process in bytes since the last reset_peak_memory().
-std::uint64_t peak_memory_bytes();
-// Resets the kernel's peak-RSS counter where Linux allows it (so each stage of an in-process
-// run reports its own peak); otherwise peak_memory_bytes() keeps the process-wide peak.
-void reset_peak_memory();
-
 }  // namespace lungplan

@@ -9,6 +9,7 @@
 
 #include "core/error.hpp"
 #include "core/fs.hpp"
+#include "core/memory.hpp"
 #include "core/parallel.hpp"
 #include "core/progress.hpp"
 #include "core/version.hpp"
@@ -161,6 +162,7 @@ ExitCode execute(const LoadedConfig& cfg, const StageDef& def, const StageKey& k
   }
   StageContext ctx(cfg, def, io, {def.name, key.fingerprint(), key.settings});
   const ProgressScope progress(def.name);
+  release_free_memory();  // what earlier stages freed, so that this one's peak is its own
   reset_peak_memory();
   const Stopwatch clock;
   with_context("running stage '" + def.name + "'", [&] { def.run(ctx); });
