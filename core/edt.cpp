@@ -1,5 +1,6 @@
 #include "core/edt.hpp"
 
+#include <algorithm>
 #include <cmath>
 #include <limits>
 #include <vector>
@@ -86,24 +87,36 @@ FloatVolume squared_distance_transform(const Mask& mask, Feature feature) {
         }
       },
       16);
-  // Axes y and z: the parabola envelope along each line.
+  // Axes y and z: the parabola envelope along each line. The lines of one slab (y) or one row
+  // (z) lie side by side in memory, so they are copied out kTile at a time: one cache line per
+  // sample instead of one per sample and line, which the 1 MB stride of z would otherwise cost.
+  constexpr std::int64_t kTile = 16;
   auto axis_pass = [&](std::int64_t n, std::int64_t stride, double spacing, std::int64_t lines_outer,
                        std::int64_t outer_stride, std::int64_t lines_inner) {
     parallel_for(0, lines_outer, [&](std::int64_t b, std::int64_t e) {
       LinePass pass;
       pass.f.resize(std::size_t(n));
+      std::vector<float> tile(std::size_t(n * kTile));
       for (std::int64_t o = b; o < e; ++o) {
-        for (std::int64_t in = 0; in < lines_inner; ++in) {
-          float* line = out.data.data() + o * outer_stride + in;
-          bool any = false;
-          for (std::int64_t q = 0; q < n; ++q) {
-            const float val = line[q * stride];
-            pass.f[std::size_t(q)] = double(val);
-            any = any || std::isfinite(val);
+        for (std::int64_t in0 = 0; in0 < lines_inner; in0 += kTile) {
+          const std::int64_t w = std::min(kTile, lines_inner - in0);
+          float* first = out.data.data() + o * outer_stride + in0;
+          for (std::int64_t q = 0; q < n; ++q) std::copy_n(first + q * stride, w, tile.data() + q * kTile);
+          bool changed = false;
+          for (std::int64_t l = 0; l < w; ++l) {
+            bool any = false;
+            for (std::int64_t q = 0; q < n; ++q) {
+              const float val = tile[std::size_t(q * kTile + l)];
+              pass.f[std::size_t(q)] = double(val);
+              any = any || std::isfinite(val);
+            }
+            if (!any) continue;
+            pass.run(n, spacing);
+            for (std::int64_t q = 0; q < n; ++q) tile[std::size_t(q * kTile + l)] = pass.d[std::size_t(q)];
+            changed = true;
           }
-          if (!any) continue;
-          pass.run(n, spacing);
-          for (std::int64_t q = 0; q < n; ++q) line[q * stride] = pass.d[std::size_t(q)];
+          if (!changed) continue;
+          for (std::int64_t q = 0; q < n; ++q) std::copy_n(tile.data() + q * kTile, w, first + q * stride);
         }
       }
     });
