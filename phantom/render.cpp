@@ -26,17 +26,34 @@ double hash_normal(std::uint64_t key) {
   return std::sqrt(-2.0 * std::log(u1)) * std::cos(2.0 * M_PI * u2);
 }
 
-// Smooth random texture: hashed values on a coarse lattice, trilinearly interpolated.
+// Smooth random texture: hashed values on a coarse lattice, trilinearly interpolated. A cell
+// spans several voxels along a row, so each thread keeps the last cell's eight corner values
+// per texture (seed and cell size) instead of hashing them again for every voxel.
 double texture(const Vec3& p, std::uint64_t seed, double cell) {
+  struct Corners {
+    std::uint64_t seed = 0;
+    double cell = 0;
+    std::int64_t i0 = 0, j0 = 0, k0 = 0;
+    bool valid = false;
+    double value[8] = {};
+  };
+  thread_local Corners cache[2];
   const Vec3 q = p / cell + Vec3::Constant(512.0);
   const auto i0 = std::int64_t(std::floor(q.x())), j0 = std::int64_t(std::floor(q.y())),
              k0 = std::int64_t(std::floor(q.z()));
+  Corners& c = cache[cache[0].valid && (cache[0].seed != seed || cache[0].cell != cell) ? 1 : 0];
+  if (!c.valid || c.seed != seed || c.cell != cell || c.i0 != i0 || c.j0 != j0 || c.k0 != k0) {
+    c = Corners{seed, cell, i0, j0, k0, true, {}};
+    for (int n = 0; n < 8; ++n) {
+      const std::int64_t i = i0 + (n & 1), j = j0 + ((n >> 1) & 1), k = k0 + ((n >> 2) & 1);
+      c.value[n] = hash_normal(seed ^ std::uint64_t(i + 4096 * (j + 4096 * k)) * 0x2545F4914F6CDD1Dull);
+    }
+  }
   const double fx = q.x() - double(i0), fy = q.y() - double(j0), fz = q.z() - double(k0);
   double v = 0;
-  for (int c = 0; c < 8; ++c) {
-    const std::int64_t i = i0 + (c & 1), j = j0 + ((c >> 1) & 1), k = k0 + ((c >> 2) & 1);
-    const double w = ((c & 1) ? fx : 1 - fx) * (((c >> 1) & 1) ? fy : 1 - fy) * (((c >> 2) & 1) ? fz : 1 - fz);
-    v += w * hash_normal(seed ^ std::uint64_t(i + 4096 * (j + 4096 * k)) * 0x2545F4914F6CDD1Dull);
+  for (int n = 0; n < 8; ++n) {
+    const double w = ((n & 1) ? fx : 1 - fx) * (((n >> 1) & 1) ? fy : 1 - fy) * (((n >> 2) & 1) ? fz : 1 - fz);
+    v += w * c.value[n];
   }
   return v;
 }
