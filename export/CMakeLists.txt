@@ -8,7 +8,7 @@ configure_file(page/assets.cpp.in ${CMAKE_CURRENT_BINARY_DIR}/page_assets.cpp @O
 set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS page/viewer.js page/page.css)
 
 add_library(lungplan_export STATIC surface.cpp decimate.cpp fast_decimate.cpp write.cpp trajectory.cpp review.cpp
-  slicer.cpp page.cpp export.cpp ${CMAKE_CURRENT_BINARY_DIR}/page_assets.cpp)
+  slicer.cpp page.cpp browser.cpp export.cpp ${CMAKE_CURRENT_BINARY_DIR}/page_assets.cpp)
 add_library(lungplan::export ALIAS lungplan_export)
 # three.js as scripts/setup vendors it from npm (found at run time; $LUNGPLAN_THREE_DIR overrides).
 target_compile_definitions(lungplan_export PRIVATE

@@ -228,10 +228,11 @@ json page_legend() {
   return legend;
 }
 
-// The review pages, their index and the first page's screenshot; what happened, for the report.
+// The review pages and their index; what happened, for the report. The first page is opened in
+// `shot` (when there is one), which the caller finishes.
 json write_pages(const Workspace& ws, const Plans& plans, const std::vector<std::vector<Mesh>>& plan_sets,
                  const std::vector<const Mesh*>& anatomy, const CtVolume* ct, const Mask& lungs, const Mask& airways,
-                 const Mask& vessels, const Settings& s, std::vector<std::string>& files) {
+                 const Mask& vessels, std::vector<std::string>& files, PageShot* shot) {
   std::string why;
   const auto three = find_three(why);
   if (!three) return {{"written", 0}, {"skipped", why}};
@@ -271,22 +272,24 @@ json write_pages(const Workspace& ws, const Plans& plans, const std::vector<std:
     const std::string file = plan.id + std::string(a::review_page_extension);
     fs::write_text_atomic(review / file, review_page_html(page, *three));
     files.push_back(rel(a::review_dir, file));
+    if (k == 0 && shot) shot->open(review / file, review / (plan.id + std::string(a::review_page_shot_suffix)));
     ++k;
   }
   fs::write_text_atomic(ws(a::review_index), review_index_html(ws.root().filename().string(), rows));
   files.push_back(a::review_index.rel());
-  json report = {{"written", k}, {"three_js", three->version}};
-  if (s.page_screenshot && k > 0) {
-    const std::string first = plans.all[plans.found.front()].id;
-    const std::string shot = first + std::string(a::review_page_shot_suffix);
-    if (screenshot_page(review / (first + std::string(a::review_page_extension)), review / shot, why)) {
-      files.push_back(rel(a::review_dir, shot));
-      report["screenshot"] = rel(a::review_dir, shot);
-    } else {
-      report["screenshot"] = "skipped: " + why;
-    }
+  return {{"written", k}, {"three_js", three->version}};
+}
+
+// Waits for the first page's screenshot; the report says where it is or why there is none.
+void finish_shot(PageShot& shot, const Plans& plans, json& report, std::vector<std::string>& files) {
+  std::string why;
+  const std::string file = plans.all[plans.found.front()].id + std::string(a::review_page_shot_suffix);
+  if (shot.finish(why)) {
+    files.push_back(rel(a::review_dir, file));
+    report["screenshot"] = rel(a::review_dir, file);
+  } else {
+    report["screenshot"] = "skipped: " + why;
   }
-  return report;
 }
 
 }  // namespace
@@ -296,6 +299,9 @@ ExportReport export_workspace(const Workspace& ws, const stdfs::path* ct_path, c
   ExportReport out;
   // Plans first: a broken plan file stops the export before anything is written.
   const Plans plans = read_plans(ws);
+  // The browser for the first page's screenshot starts up while the surfaces are made.
+  std::unique_ptr<PageShot> shot;
+  if (s.pages && s.page_screenshot && !plans.found.empty()) shot = std::make_unique<PageShot>();
   const stdfs::path dir = ws.folder(a::meshes_dir);
   const auto mesh_rel = [](const std::string& file) { return rel(a::meshes_dir, file); };
   const Mask lungs = io::read_mask(ws(a::lungs));
@@ -336,6 +342,24 @@ ExportReport export_workspace(const Workspace& ws, const stdfs::path* ct_path, c
     if (!by_file.count(jobs[i].file)) file_order.push_back(jobs[i].file);
     by_file[jobs[i].file].push_back(&anatomy[i]);
   }
+  std::vector<std::vector<Mesh>> plan_sets;
+  for (const std::size_t i : plans.found) {
+    std::vector<float> needle_risk;
+    for (const auto& q : plans.all[i].needle) needle_risk.push_back(risk.at_world(q.p, 0.0f));
+    plan_sets.push_back(plan_meshes(plans.all[i], robot, needle_risk));
+  }
+  // The review pages first, so that the browser taking the first one's screenshot starts up
+  // while the mesh files and review images are written; the pages and images use the CT where
+  // there is one.
+  json review_panels = json::object(), pages = json::object();
+  CtVolume ct;
+  if ((s.images || s.pages) && !plans.found.empty() && ct_path && stdfs::exists(*ct_path)) ct = io::read_ct(*ct_path);
+  if (s.pages) {
+    Progress progress("review pages", 1);
+    pages = write_pages(ws, plans, plan_sets, scene, ct.empty() ? nullptr : &ct, lungs, airways, vessels, out.files,
+                        shot.get());
+    progress.advance();
+  }
   std::vector<SceneModel> slicer_models;
   std::vector<SceneMarkup> slicer_markups;
   // The scene loads each object's PLY (colours in the file), else its OBJ or STL.
@@ -360,14 +384,10 @@ ExportReport export_workspace(const Workspace& ws, const stdfs::path* ct_path, c
     extras.push_back(std::move(p));
   }
   // Plans.
-  std::vector<std::vector<Mesh>> plan_sets;
-  for (const std::size_t i : plans.found) {
-    const auto& plan = plans.all[i];
-    std::vector<float> needle_risk;
-    for (const auto& q : plan.needle) needle_risk.push_back(risk.at_world(q.p, 0.0f));
-    plan_sets.push_back(plan_meshes(plan, robot, needle_risk));
+  for (std::size_t k = 0; k < plans.found.size(); ++k) {
+    const auto& plan = plans.all[plans.found[k]];
     std::vector<const Mesh*> ptrs;
-    for (const auto& m : plan_sets.back()) ptrs.push_back(&m);
+    for (const auto& m : plan_sets[k]) ptrs.push_back(&m);
     for (const auto& [f, ext] : formats(s))
       for (const auto& file : write_meshes(dir / ("plan_" + plan.id + ext), ptrs, f, provenance))
         out.files.push_back(mesh_rel(file));
@@ -407,10 +427,7 @@ ExportReport export_workspace(const Workspace& ws, const stdfs::path* ct_path, c
     for (const auto& file : write_meshes(dir / a::scene.name, all, Format::glb, provenance))
       out.files.push_back(mesh_rel(file));
   }
-  // Review images and pages, on the CT where there is one.
-  json review_panels = json::object(), pages = json::object();
-  CtVolume ct;
-  if ((s.images || s.pages) && !plans.found.empty() && ct_path && stdfs::exists(*ct_path)) ct = io::read_ct(*ct_path);
+  // Review images, on the CT where there is one.
   if (s.images && !plans.found.empty()) {
     Progress progress("review images", plans.found.size());
     const stdfs::path review = ws.folder(a::review_dir);
@@ -431,11 +448,7 @@ ExportReport export_workspace(const Workspace& ws, const stdfs::path* ct_path, c
       progress.advance();
     }
   }
-  if (s.pages) {
-    Progress progress("review pages", 1);
-    pages = write_pages(ws, plans, plan_sets, scene, ct.empty() ? nullptr : &ct, lungs, airways, vessels, s, out.files);
-    progress.advance();
-  }
+  if (shot && pages.value("written", 0) > 0) finish_shot(*shot, plans, pages, out.files);
   const json nodule_counts = {{"targeted", nodule_names.size()},
                               {"untargeted_lesions_shown", counts.contains("lesions_untargeted")}};
   out.summary = {{"triangles", counts},      {"plans", plans.found.size()},    {"files", out.files.size()},

@@ -1,20 +1,14 @@
 #include "export/page.hpp"
 
-#include <fcntl.h>
-#include <sys/wait.h>
 #include <unistd.h>
 
 #include <algorithm>
 #include <cmath>
 #include <cstdlib>
 
-#include <spawn.h>
-
 #include "core/error.hpp"
 #include "core/fs.hpp"
 #include "export/surface.hpp"
-
-extern char** environ;
 
 namespace lungplan::exporter {
 
@@ -240,65 +234,6 @@ std::string review_index_html(const std::string& workspace_name, const std::vect
   h += "</table>\n<p class=\"note\">Each linked page opens offline: three.js, the meshes and the slices are in the "
        "file.</p>\n</body>\n</html>\n";
   return h;
-}
-
-bool screenshot_page(const stdfs::path& html, const stdfs::path& png, std::string& why) {
-  const char* env = std::getenv("LUNGPLAN_CHROMIUM");
-  std::string browser = env && *env ? env : "";
-  if (browser.empty()) {
-    const char* path = std::getenv("PATH");
-    for (std::string_view rest = path ? path : ""; !rest.empty();) {
-      const auto colon = rest.find(':');
-      const stdfs::path candidate = stdfs::path(std::string(rest.substr(0, colon))) / "chromium";
-      if (access(candidate.c_str(), X_OK) == 0) {
-        browser = candidate.string();
-        break;
-      }
-      rest = colon == std::string_view::npos ? std::string_view() : rest.substr(colon + 1);
-    }
-  }
-  if (browser.empty()) {
-    why = "chromium is not on PATH";
-    return false;
-  }
-  fs::AtomicFile out(png);
-  const stdfs::path profile = fs::temp_sibling(png.parent_path() / "chromium-profile");
-  const std::string shot = "--screenshot=" + out.path().string(), user = "--user-data-dir=" + profile.string(),
-                    url = "file://" + stdfs::absolute(html).string();
-  std::vector<std::string> args{"timeout",
-                                "120",
-                                browser,
-                                "--headless=new",
-                                "--no-sandbox",
-                                "--disable-gpu",
-                                "--use-angle=swiftshader",
-                                "--enable-unsafe-swiftshader",
-                                "--hide-scrollbars",
-                                "--window-size=1280,800",
-                                "--virtual-time-budget=20000",
-                                user,
-                                shot,
-                                url};
-  std::vector<char*> argv;
-  for (auto& a : args) argv.push_back(a.data());
-  argv.push_back(nullptr);
-  posix_spawn_file_actions_t actions;
-  posix_spawn_file_actions_init(&actions);
-  posix_spawn_file_actions_addopen(&actions, 1, "/dev/null", O_WRONLY, 0);
-  posix_spawn_file_actions_addopen(&actions, 2, "/dev/null", O_WRONLY, 0);
-  pid_t pid = 0;
-  const int rc = posix_spawnp(&pid, "timeout", &actions, nullptr, argv.data(), environ);
-  posix_spawn_file_actions_destroy(&actions);
-  int status = 0;
-  if (rc == 0) waitpid(pid, &status, 0);
-  std::error_code ec;
-  stdfs::remove_all(profile, ec);
-  if (rc != 0 || !WIFEXITED(status) || WEXITSTATUS(status) != 0 || !stdfs::exists(out.path())) {
-    why = "chromium did not write the screenshot (exit status " + std::to_string(WEXITSTATUS(status)) + ")";
-    return false;
-  }
-  out.commit();
-  return true;
 }
 
 }  // namespace lungplan::exporter

@@ -3,6 +3,7 @@
 // meshes and a CT crop inlined, nothing fetched) and qc/review/index.html listing every plan.
 #include <array>
 #include <filesystem>
+#include <memory>
 #include <optional>
 #include <string>
 #include <vector>
@@ -63,8 +64,30 @@ std::string review_index_html(const std::string& workspace_name, const std::vect
 // A copy with at most max_triangles (decimated), for the pages.
 Mesh lighter(const Mesh& m, std::size_t max_triangles);
 
-// Screenshot of a page by headless Chromium (software WebGL) when it is on PATH ($LUNGPLAN_CHROMIUM
-// names another); false with `why` otherwise.
-bool screenshot_page(const std::filesystem::path& html, const std::filesystem::path& png, std::string& why);
+// A screenshot of a review page by headless Chromium (software WebGL) when it is on PATH
+// ($LUNGPLAN_CHROMIUM names another), driven over its DevTools pipe (export/browser.cpp). The
+// browser is started first, open() loads the page, finish() waits until the page says it is
+// ready (window.lungplanReady), writes the PNG and closes the browser. Most of the 4-6 s this
+// takes is the browser starting and SwiftShader drawing, so the export does its other work in
+// between. A shot not finished (an exception in between) has its browser stopped and leaves no
+// file.
+class PageShot {
+ public:
+  PageShot();
+  ~PageShot();
+  PageShot(const PageShot&) = delete;
+  PageShot& operator=(const PageShot&) = delete;
+  void open(const std::filesystem::path& html, const std::filesystem::path& png);
+  // True when the PNG was written; false with `why` otherwise (no browser, or it failed).
+  bool finish(std::string& why);
+
+ private:
+  class Pipe;
+  void stop();
+  std::unique_ptr<Pipe> pipe_;
+  std::filesystem::path profile_, png_;
+  std::string session_, why_;
+  int pid_ = -1;
+};
 
 }  // namespace lungplan::exporter

@@ -1,7 +1,11 @@
 // Export: closed manifold surfaces near the mask's boundary, tubes of the stages' diameters,
 // files that reload, markups Slicer reads.
+#include <unistd.h>
+
+#include <cstdlib>
 #include <cstring>
 #include <random>
+#include <string_view>
 
 #include <gtest/gtest.h>
 
@@ -11,6 +15,7 @@
 #include "core/io.hpp"
 #include "core/json.hpp"
 #include "core/parallel.hpp"
+#include "export/page.hpp"
 #include "export/scene.hpp"
 #include "export/surface.hpp"
 #include "export/write.hpp"
@@ -393,4 +398,76 @@ TEST(Export, RendersAreOrientedAsAViewerSeesThePatient) {
   EXPECT_GT(white.x, head_px.x + 40) << "anterior belongs on the image's right in a view from the patient's right";
   // From the right, the blue sphere at -x hides the red one behind it at +x.
   EXPECT_LT(centroid(from_right, {0, 0, 255}).x, 0) << "a hidden sphere was drawn";
+}
+
+namespace {
+
+bool chromium_on_path() {
+  const char* path = std::getenv("PATH");
+  for (std::string_view rest = path ? path : ""; !rest.empty();) {
+    const auto colon = rest.find(':');
+    if (std::filesystem::exists(std::filesystem::path(std::string(rest.substr(0, colon))) / "chromium")) return true;
+    rest = colon == std::string_view::npos ? std::string_view() : rest.substr(colon + 1);
+  }
+  return false;
+}
+
+std::uint32_t big_endian(const std::string& s, std::size_t at) {
+  return std::uint32_t(std::uint8_t(s[at])) << 24 | std::uint32_t(std::uint8_t(s[at + 1])) << 16 |
+         std::uint32_t(std::uint8_t(s[at + 2])) << 8 | std::uint32_t(std::uint8_t(s[at + 3]));
+}
+
+}  // namespace
+
+TEST(Export, PageShotWaitsForTheReadyPageAndLeavesOnlyThePng) {
+  if (!chromium_on_path()) GTEST_SKIP() << "chromium is not on PATH (scripts/setup installs it)";
+  lungplan::test::TempDir dir("shot");
+  // Ready only after a while, as a page building its scene is: a shot taken at 'load' would
+  // come before the flag.
+  lungplan::test::write_text(dir / "page.html",
+                             "<html><body style=\"background:#f0f\"><script>setTimeout(() => { "
+                             "window.lungplanReady = true; }, 700);</script></body></html>");
+  PageShot shot;
+  shot.open(dir / "page.html", dir / "page.png");
+  std::string why;
+  ASSERT_TRUE(shot.finish(why)) << why;
+  const std::string png = lungplan::test::read_text(dir / "page.png");
+  ASSERT_GT(png.size(), 24u);
+  EXPECT_EQ(png.substr(1, 3), "PNG");
+  EXPECT_EQ(big_endian(png, 16), 1280u);  // IHDR width and height: the review window
+  EXPECT_EQ(big_endian(png, 20), 800u);
+  std::size_t entries = 0;
+  for ([[maybe_unused]] const auto& e : std::filesystem::directory_iterator(dir.path())) ++entries;
+  EXPECT_EQ(entries, 2u);  // the page and its PNG: no temporary left
+  // Nor the browser's profile (a hidden sibling in the temporary folder named by this process).
+  const std::string mine = ".tmp-" + std::to_string(::getpid()) + "-";
+  for (const auto& e : std::filesystem::directory_iterator(std::filesystem::temp_directory_path())) {
+    const std::string name = e.path().filename().string();
+    EXPECT_FALSE(name.rfind(mine, 0) == 0 && name.find("chromium-profile") != std::string::npos) << name;
+  }
+}
+
+TEST(Export, PageShotWithABrokenBrowserSaysWhyAndWritesNothing) {
+  lungplan::test::TempDir dir("shot");
+  lungplan::test::write_text(dir / "page.html", "<html></html>");
+  ::setenv("LUNGPLAN_CHROMIUM", "/bin/false", 1);
+  std::string why;
+  bool ok = true;
+  {
+    PageShot shot;
+    shot.open(dir / "page.html", dir / "page.png");
+    ok = shot.finish(why);
+  }
+  ::unsetenv("LUNGPLAN_CHROMIUM");
+  EXPECT_FALSE(ok);
+  EXPECT_NE(why.find("chromium"), std::string::npos) << why;
+  EXPECT_FALSE(std::filesystem::exists(dir / "page.png"));
+  // A shot abandoned before finish() stops its browser and writes nothing either.
+  if (chromium_on_path()) {
+    {
+      PageShot abandoned;
+      abandoned.open(dir / "page.html", dir / "late.png");
+    }
+    EXPECT_FALSE(std::filesystem::exists(dir / "late.png"));
+  }
 }
