@@ -1,7 +1,8 @@
 #!/usr/bin/python3
 """Speed benchmarks of lungplan beside its named peers, measured in one run on one machine.
 
-    /usr/bin/python3 bench/run.py [--data ../shared/data] [--only edt,thinning,mesh,io,skeleton_process,stages,export]
+    /usr/bin/python3 bench/run.py [--data ../shared/data]
+        [--only edt,thinning,mesh,io,skeleton_process,stages,segmentation,plan_startup,demo,export]
 
 Peers (Debian's python3-scipy and python3-skimage): scipy.ndimage.distance_transform_edt,
 skimage.morphology.skeletonize (Lee's method in 3D), skimage.measure.marching_cubes, nibabel's
@@ -207,7 +208,7 @@ class Bench:
     def stages(self):
         """Whole stages through the driver, from their manifests (wall time, peak memory)."""
         root = Path(__file__).resolve().parent.parent
-        runs = [("configs/ricord.yaml", "segmentation", "RICORD chest CT, DICOM read + segmentation; goal <= 30 s, < 4 GB")]
+        runs = [("configs/ricord.yaml", "segmentation", "RICORD chest CT, DICOM read + segmentation; goal <= 25 s")]
         for cfg, stage, note in runs:
             cfg_path = root / cfg
             p = subprocess.run([str(self.bin / "lungplan"), "run", str(cfg_path), "--force", stage, "--until", stage],
@@ -231,6 +232,83 @@ class Bench:
             if p.returncode != 0:
                 die(f"lungplan-phantom failed: {p.stderr[-1500:]}", 1)
             self.add(f"phantom ({preset})", "lungplan-phantom", None, None, wall, f"generate and write; goal <= {goal} s")
+
+    def segmentation(self):
+        """lungplan-segment on a CT rendered from Med-MPD Patient5's masks (bench/render_ct.py,
+        85.7 M voxels; rendered once into $TMPDIR and reused): wall time and peak memory from the
+        stage's manifest. Goal: within 60 s and 3 GB."""
+        tmp = Path(os.environ.get("TMPDIR", "/tmp"))
+        ct = tmp / "lungplan-bench-p5-rendered-ct.nii.gz"
+        if not ct.exists():
+            self.run_ok(["/usr/bin/python3", str(Path(__file__).resolve().parent / "render_ct.py"),
+                         str(self.data / "med-mpd" / "Patient5"), str(ct)])
+        out = tmp / f"bench-segment-{os.getpid()}"
+        best = None
+        for _ in range(self.args.repeats):
+            self.run_ok([str(self.bin / "lungplan-segment"), "--ct", str(ct), "--out", str(out)])
+            man = json.loads((out / "manifest.json").read_text())
+            if best is None or man["wall_time_s"] < best["wall_time_s"]:
+                best = man
+        subprocess.run(["rm", "-rf", str(out)])
+        self.add("stage segmentation", "CT rendered from Med-MPD P5 (512 x 390 x 429)", None, None,
+                 best["wall_time_s"], f"goal <= 60 s and 3 GB; peak memory {best['peak_memory_bytes'] / 1e9:.2f} GB")
+
+    def plan_startup(self):
+        """lungplan-plan on Med-MPD Patient5's masks (its nodule, --time-limit 1), on a workspace
+        whose reach stage stored the distance fields, beside the same run with reach/fields moved
+        away (every field and the risk map built or read in the process, as before issue 22); and a
+        target outside the volume. Goals: at most 3 s with the fields, an invalid target within 2 s."""
+        tmp = Path(os.environ.get("TMPDIR", "/tmp")) / f"bench-plan-{os.getpid()}"
+        d = self.data / "med-mpd" / "Patient5"
+        masks = {"airways": "bronchialTree", "vessels": "vessels", "lung": "pleuralBoundary",
+                 "fissures": "fissures", "nodules": "nodule"}
+        cfg = tmp / "run.yaml"
+        tmp.mkdir(parents=True, exist_ok=True)
+        cfg.write_text(f"workspace: {tmp / 'ws'}\nthreads: 2\ninput:\n  masks:\n" +
+                       "".join(f"    {k}: {d / (v + '.nii.gz')}\n" for k, v in masks.items()) +
+                       "planner:\n  time_limit: 1\n")
+        self.run_ok([str(self.bin / "lungplan"), "run", str(cfg), "--until", "reach", "-q"])
+        plan = [str(self.bin / "lungplan-plan"), "--config", str(cfg), "--time-limit", "1"]
+        fields, away = tmp / "ws/reach/fields", tmp / "fields-away"
+        with_fields = without = float("inf")
+        for _ in range(self.args.repeats):  # alternating, so that machine load hits both
+            with_fields = min(with_fields, best_of(1, lambda: self.run_ok(plan)))
+            fields.rename(away)
+            without = min(without, best_of(1, lambda: self.run_ok(plan)))
+            away.rename(fields)
+        man = json.loads((tmp / "ws/plans/manifest.json").read_text())
+        self.add("lungplan-plan, one target, --time-limit 1", "Med-MPD P5 masks, reach fields stored",
+                 "the same without reach/fields (built in the process)", without, with_fields,
+                 f"goal <= 3 s; peak memory {man['peak_memory_bytes'] / 1e9:.2f} GB with the fields")
+
+        def invalid():
+            p = subprocess.run(plan + ["--target", "0,0,9999"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+            if p.returncode != 3:
+                die(f"an invalid target gave exit {p.returncode}, not 3: {p.stderr[-800:]}", 1)
+        self.add("lungplan-plan, a target outside the volume", "Med-MPD P5 masks", None, None,
+                 best_of(self.args.repeats, invalid), "goal <= 2 s; exit 3")
+        subprocess.run(["rm", "-rf", str(tmp)])
+
+    def demo(self):
+        """The README's first command from an empty workspace (the phantom through every stage),
+        with each stage's wall time from its manifest. Goal: within 45 s."""
+        root = Path(__file__).resolve().parent.parent
+        ws = Path(os.environ.get("TMPDIR", "/tmp")) / f"bench-demo-{os.getpid()}"
+        best, stages = float("inf"), {}
+        for _ in range(self.args.repeats):
+            subprocess.run(["rm", "-rf", str(ws)])
+            t = time.perf_counter()
+            self.run_ok([str(self.bin / "lungplan"), "run", str(root / "configs/demo.yaml"), "--workspace", str(ws), "-q"])
+            wall = time.perf_counter() - t
+            if wall < best:
+                best = wall
+                stages = {d.name: json.loads((d / "manifest.json").read_text())["wall_time_s"]
+                          for d in sorted(ws.iterdir()) if (d / "manifest.json").exists()}
+        subprocess.run(["rm", "-rf", str(ws)])
+        order = ["phantom", "segmentation", "skeleton", "reach", "plan", "meshes"]
+        parts = ", ".join(f"{k} {stages[k]:.1f} s" for k in order if k in stages)
+        self.add("demo: lungplan run configs/demo.yaml", "phantom, every stage, empty workspace", None, None, best,
+                 f"goal <= 45 s; {parts}")
 
     def write(self):
         out = Path(self.args.out)
