@@ -271,15 +271,19 @@ class Bench:
         plan = [str(self.bin / "lungplan-plan"), "--config", str(cfg), "--time-limit", "1"]
         fields, away = tmp / "ws/reach/fields", tmp / "fields-away"
         with_fields = without = float("inf")
+        peak = {}
+        manifest = tmp / "ws/plans/manifest.json"
         for _ in range(self.args.repeats):  # alternating, so that machine load hits both
             with_fields = min(with_fields, best_of(1, lambda: self.run_ok(plan)))
+            peak["with"] = json.loads(manifest.read_text())["peak_memory_bytes"]
             fields.rename(away)
             without = min(without, best_of(1, lambda: self.run_ok(plan)))
+            peak["without"] = json.loads(manifest.read_text())["peak_memory_bytes"]
             away.rename(fields)
-        man = json.loads((tmp / "ws/plans/manifest.json").read_text())
         self.add("lungplan-plan, one target, --time-limit 1", "Med-MPD P5 masks, reach fields stored",
                  "the same without reach/fields (built in the process)", without, with_fields,
-                 f"goal <= 3 s; peak memory {man['peak_memory_bytes'] / 1e9:.2f} GB with the fields")
+                 f"goal <= 3 s; peak memory {peak['with'] / 1e9:.2f} GB with the fields, "
+                 f"{peak['without'] / 1e9:.2f} GB without")
 
         def invalid():
             p = subprocess.run(plan + ["--target", "0,0,9999"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -305,7 +309,7 @@ class Bench:
                 stages = {d.name: json.loads((d / "manifest.json").read_text())["wall_time_s"]
                           for d in sorted(ws.iterdir()) if (d / "manifest.json").exists()}
         subprocess.run(["rm", "-rf", str(ws)])
-        order = ["phantom", "segmentation", "skeleton", "reach", "plan", "meshes"]
+        order = ["phantom", "segmentation", "skeleton", "reach", "plans", "meshes"]
         parts = ", ".join(f"{k} {stages[k]:.1f} s" for k in order if k in stages)
         self.add("demo: lungplan run configs/demo.yaml", "phantom, every stage, empty workspace", None, None, best,
                  f"goal <= 45 s; {parts}")
