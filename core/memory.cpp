@@ -1,6 +1,5 @@
 #include "core/memory.hpp"
 
-#include <malloc.h>
 #include <sys/mman.h>
 #include <sys/resource.h>
 
@@ -10,6 +9,8 @@
 #include <new>
 #include <sstream>
 #include <string>
+
+#include <malloc.h>
 
 namespace lungplan {
 

@@ -2,8 +2,6 @@
 // (--remote-debugging-pipe: JSON messages ending in a NUL byte, commands on the browser's fd 3,
 // answers and events on its fd 4).
 #include <fcntl.h>
-#include <poll.h>
-#include <spawn.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
@@ -19,6 +17,9 @@
 #include <thread>
 #include <vector>
 
+#include <poll.h>
+#include <spawn.h>
+
 #include "core/fs.hpp"
 #include "core/json.hpp"
 #include "export/page.hpp"
@@ -33,10 +34,10 @@ namespace {
 
 using Clock = std::chrono::steady_clock;
 
-constexpr double kStartSeconds = 30;   // the browser answering its first command
-constexpr double kReadySeconds = 60;   // the page saying it is ready (window.lungplanReady)
-constexpr double kCallSeconds = 30;    // any other command
-constexpr int kPollMs = 100;           // between asks whether the page is ready
+constexpr double kStartSeconds = 30;  // the browser answering its first command
+constexpr double kReadySeconds = 60;  // the page saying it is ready (window.lungplanReady)
+constexpr double kCallSeconds = 30;   // any other command
+constexpr int kPollMs = 100;          // between asks whether the page is ready
 
 std::string find_browser() {
   const char* env = std::getenv("LUNGPLAN_CHROMIUM");
@@ -106,7 +107,8 @@ class PageShot::Pipe {
       if (n <= 0) throw std::runtime_error("the browser's DevTools pipe closed");
       done += std::size_t(n);
     }
-    const auto deadline = Clock::now() + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(seconds));
+    const auto deadline =
+        Clock::now() + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(seconds));
     for (;;) {
       const json answer = next(deadline, method);
       if (answer.value("id", -1) != next_id_) continue;
@@ -204,8 +206,9 @@ void PageShot::open(const stdfs::path& html, const stdfs::path& png) {
   if (!pipe_) return;
   try {
     const json target = pipe_->call("Target.createTarget", {{"url", "about:blank"}}, "", kStartSeconds);
-    session_ = pipe_->call("Target.attachToTarget", {{"targetId", target.value("targetId", "")}, {"flatten", true}},
-                           "", kCallSeconds)
+    session_ = pipe_
+                   ->call("Target.attachToTarget", {{"targetId", target.value("targetId", "")}, {"flatten", true}}, "",
+                          kCallSeconds)
                    .value("sessionId", "");
     pipe_->call("Emulation.setDeviceMetricsOverride",
                 {{"width", 1280}, {"height", 800}, {"deviceScaleFactor", 1}, {"mobile", false}}, session_,
@@ -226,12 +229,13 @@ bool PageShot::finish(std::string& why) {
   }
   bool ok = false;
   try {
-    const auto deadline = Clock::now() + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(kReadySeconds));
+    const auto deadline =
+        Clock::now() + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(kReadySeconds));
     bool ready = false;
     while (!ready && Clock::now() < deadline) {
-      const json r = pipe_->call("Runtime.evaluate",
-                                 {{"expression", "window.lungplanReady === true"}, {"returnByValue", true}}, session_,
-                                 kCallSeconds);
+      const json r =
+          pipe_->call("Runtime.evaluate", {{"expression", "window.lungplanReady === true"}, {"returnByValue", true}},
+                      session_, kCallSeconds);
       ready = r.contains("result") && r["result"].value("value", false);
       if (!ready) std::this_thread::sleep_for(std::chrono::milliseconds(kPollMs));
     }
