@@ -16,28 +16,111 @@
 
 namespace lungplan::planner {
 
-namespace {
+NeedleTree::NeedleTree(const Environment& env, const PlanRequest& req, int region, ompl::RNG& rng, BestPlan& best,
+                       Counters& counters, std::chrono::steady_clock::time_point start)
+    : env_(env),
+      req_(req),
+      s_(req.settings),
+      region_(region),
+      rng_(rng),
+      best_(best),
+      counters_(counters),
+      kind_(req.settings.cost),
+      r_min_(env.robot().needle_min_radius_mm),
+      start_(start) {}
 
-struct FNode {
-  Vec3 p, t;
-  int parent = -1;
-  double dist = 0, cost = 0;
-  Arc arc;  // from the parent forward to here
-};
+bool NeedleTree::out_of_iterations() const {
+  return s_.iteration_limit > 0 && counters_.iterations >= s_.iteration_limit;
+}
+
+Vec3 NeedleTree::sample_workspace(const Pose& tip) {
+  const double reach = env_.robot().needle_max_length_mm;
+  for (int tries = 0; tries < 200; ++tries) {
+    Vec3 v(rng_.gaussian01(), rng_.gaussian01(), rng_.gaussian01());
+    v = v.normalized() * reach * std::cbrt(rng_.uniform01());
+    const Vec3 x = tip.p + v;
+    if (env_.region_at(x) == region_ && in_funnel(tip.p, tip.t, x, r_min_)) return x;
+  }
+  return req_.target;
+}
+
+void NeedleTree::grow(const ompl::base::PlannerTerminationCondition& ptc, const TubeResult& tube, const Pose& tip) {
+  std::vector<Node> nodes{{tip.p, tip.t, -1, 0, tube.exterior_cost, Arc{}}};
+  PointGrid grid(tip.p, env_.robot().needle_max_length_mm + 1.0, std::clamp(s_.step_mm, 4.0, 12.0));
+  grid.insert(0, tip.p);
+  const auto give_up = std::chrono::steady_clock::now() + std::chrono::duration<double>(s_.forward_start_timeout_s);
+  const double max_len = env_.robot().needle_max_length_mm;
+  while (!ptc() && !best_.stop.load() && !out_of_iterations() && std::chrono::steady_clock::now() < give_up) {
+    ++counters_.iterations;
+    const bool goal = rng_.uniform01() < s_.pr_bias;
+    const Vec3 x = goal ? req_.target : sample_workspace(tip);
+    int ni = -1;
+    Arc arc;
+    double best_len = INFINITY;
+    const double bound = best_.cost.load();
+    grid.search(
+        x,
+        [&](int i, double d) {
+          const Node& n = nodes[std::size_t(i)];
+          if (d > best_len || n.cost >= bound) return;
+          const auto a = arc_through(n.p, n.t, x, r_min_);
+          if (!a || a->length > best_len || (a->length == best_len && i > ni) ||
+              n.dist + std::min(a->length, s_.step_mm) > max_len)
+            return;
+          best_len = a->length;
+          ni = i;
+          arc = *a;
+        },
+        [&] { return best_len; });
+    if (ni < 0) continue;
+    const Node n = nodes[std::size_t(ni)];
+    const bool reaches = goal && arc.length <= s_.step_mm;
+    const double len = std::min(s_.step_mm, arc.length);
+    const ArcCheck chk = check_arc(env_, region_, kind_, arc, 0.0, len);
+    if (!chk.free) {
+      ++counters_.collisions;
+      continue;
+    }
+    Node q{arc.point(len), arc.tangent(len), ni, n.dist + len, n.cost + chk.cost, arc};
+    q.arc.length = len;
+    if (reaches) q.p = req_.target;
+    nodes.push_back(q);
+    grid.insert(int(nodes.size()) - 1, q.p);
+    if (reaches) record(nodes, int(nodes.size()) - 1, tube);
+  }
+  counters_.nodes += long(nodes.size());
+}
+
+void NeedleTree::record(const std::vector<Node>& nodes, int last, const TubeResult& tube) {
+  std::vector<Pose> needle;
+  for (int i = last; i >= 0; i = nodes[std::size_t(i)].parent) {
+    const Node& c = nodes[std::size_t(i)];
+    if (c.parent < 0) {
+      needle.push_back({c.p, c.t});
+      break;
+    }
+    const auto samples = pose_samples(c.arc.length);
+    for (auto s = samples.rbegin(); s != samples.rend(); ++s) needle.push_back({c.arc.point(*s), c.arc.tangent(*s)});
+  }
+  std::reverse(needle.begin(), needle.end());
+  const double cost = nodes[std::size_t(last)].cost;
+  const double now = std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
+  best_.offer(env_, req_, needle, tube, cost, now, counters_);
+}
+
+namespace {
 
 class ForwardSearch final : public Search {
  public:
   ForwardSearch(const Environment& env, const PlanRequest& req, int region, const SearchSeed& seed, BestPlan& best)
       : env_(env),
-        req_(req),
         s_(req.settings),
         region_(region),
         rng_(seed.seed),
         best_(best),
         cylinders_(env.reach()),
         kind_(req.settings.cost),
-        r_min_(env.robot().needle_min_radius_mm),
-        start_(seed.start) {}
+        tree_(env, req, region, rng_, best, counters_, seed.start) {}
 
   void run(const ompl::base::PlannerTerminationCondition& ptc) override {
     if (cylinders_.empty()) return;
@@ -46,7 +129,7 @@ class ForwardSearch final : public Search {
       Pose tip;
       if (!sample_start(tube, tip)) continue;
       ++counters_.starts;
-      grow(ptc, tube, tip);
+      tree_.grow(ptc, tube, tip);
     }
   }
 
@@ -54,7 +137,7 @@ class ForwardSearch final : public Search {
 
  private:
   double u() { return rng_.uniform01(); }
-  bool out_of_iterations() { return s_.iteration_limit > 0 && counters_.iterations >= s_.iteration_limit; }
+  bool out_of_iterations() const { return s_.iteration_limit > 0 && counters_.iterations >= s_.iteration_limit; }
 
   // A bronchoscope tip in B and a tube from it within the piercing angle, validated by the same
   // tube check the backward planner uses.
@@ -79,93 +162,15 @@ class ForwardSearch final : public Search {
     return tube.ok;
   }
 
-  // A sample in the needle's reachable workspace from the tube's tip.
-  Vec3 sample_workspace(const Pose& tip) {
-    const double reach = env_.robot().needle_max_length_mm;
-    for (int tries = 0; tries < 200; ++tries) {
-      Vec3 v(rng_.gaussian01(), rng_.gaussian01(), rng_.gaussian01());
-      v = v.normalized() * reach * std::cbrt(u());
-      const Vec3 x = tip.p + v;
-      if (env_.region_at(x) == region_ && in_funnel(tip.p, tip.t, x, r_min_)) return x;
-    }
-    return req_.target;
-  }
-
-  void grow(const ompl::base::PlannerTerminationCondition& ptc, const TubeResult& tube, const Pose& tip) {
-    std::vector<FNode> nodes{{tip.p, tip.t, -1, 0, tube.exterior_cost, Arc{}}};
-    PointGrid grid(tip.p, env_.robot().needle_max_length_mm + 1.0, std::clamp(s_.step_mm, 4.0, 12.0));
-    grid.insert(0, tip.p);
-    const auto give_up = std::chrono::steady_clock::now() + std::chrono::duration<double>(s_.forward_start_timeout_s);
-    const double max_len = env_.robot().needle_max_length_mm;
-    while (!ptc() && !best_.stop.load() && !out_of_iterations() && std::chrono::steady_clock::now() < give_up) {
-      ++counters_.iterations;
-      const bool goal = u() < s_.pr_bias;
-      const Vec3 x = goal ? req_.target : sample_workspace(tip);
-      int ni = -1;
-      Arc arc;
-      double best_len = INFINITY;
-      const double bound = best_.cost.load();
-      grid.search(
-          x,
-          [&](int i, double d) {
-            const FNode& n = nodes[std::size_t(i)];
-            if (d > best_len || n.cost >= bound) return;
-            const auto a = arc_through(n.p, n.t, x, r_min_);
-            if (!a || a->length > best_len || (a->length == best_len && i > ni) ||
-                n.dist + std::min(a->length, s_.step_mm) > max_len)
-              return;
-            best_len = a->length;
-            ni = i;
-            arc = *a;
-          },
-          [&] { return best_len; });
-      if (ni < 0) continue;
-      const FNode n = nodes[std::size_t(ni)];
-      const bool reaches = goal && arc.length <= s_.step_mm;
-      const double len = std::min(s_.step_mm, arc.length);
-      const ArcCheck chk = check_arc(env_, region_, kind_, arc, 0.0, len);
-      if (!chk.free) {
-        ++counters_.collisions;
-        continue;
-      }
-      FNode q{arc.point(len), arc.tangent(len), ni, n.dist + len, n.cost + chk.cost, arc};
-      q.arc.length = len;
-      if (reaches) q.p = req_.target;
-      nodes.push_back(q);
-      grid.insert(int(nodes.size()) - 1, q.p);
-      if (reaches) record(nodes, int(nodes.size()) - 1, tube);
-    }
-    counters_.nodes += long(nodes.size());
-  }
-
-  void record(const std::vector<FNode>& nodes, int last, const TubeResult& tube) {
-    std::vector<Pose> needle;
-    for (int i = last; i >= 0; i = nodes[std::size_t(i)].parent) {
-      const FNode& c = nodes[std::size_t(i)];
-      if (c.parent < 0) {
-        needle.push_back({c.p, c.t});
-        break;
-      }
-      const auto samples = pose_samples(c.arc.length);
-      for (auto s = samples.rbegin(); s != samples.rend(); ++s) needle.push_back({c.arc.point(*s), c.arc.tangent(*s)});
-    }
-    std::reverse(needle.begin(), needle.end());
-    const double cost = nodes[std::size_t(last)].cost;
-    const double now = std::chrono::duration<double>(std::chrono::steady_clock::now() - start_).count();
-    best_.offer(env_, req_, needle, tube, cost, now, counters_);
-  }
-
   const Environment& env_;
-  const PlanRequest& req_;
   const Settings& s_;
   int region_;
   ompl::RNG rng_;
   BestPlan& best_;
   CylinderSampler cylinders_;
   CostKind kind_;
-  double r_min_;
   Counters counters_;
-  std::chrono::steady_clock::time_point start_;
+  NeedleTree tree_;
 };
 
 class ForwardPlanner final : public Planner {

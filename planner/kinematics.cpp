@@ -144,6 +144,11 @@ bool in_funnel(const Vec3& p, const Vec3& d, const Vec3& x, double r_min, double
   return perp - slack <= reach || along + slack >= r_min;
 }
 
+void append_arc(std::vector<Pose>& out, const Arc& a) {
+  if (out.empty()) out.push_back({a.start, a.dir});
+  for (const double s : pose_samples(a.length)) out.push_back({a.point(s), a.tangent(s)});
+}
+
 std::vector<double> pose_samples(double length) {
   const int steps = std::max(1, int(std::ceil(length / 0.25)));
   std::vector<double> out(static_cast<std::size_t>(steps));

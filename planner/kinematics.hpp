@@ -73,6 +73,8 @@ bool in_funnel(const Vec3& p, const Vec3& d, const Vec3& x, double r_min, double
 // Arc lengths at which a plan samples an arc into poses: at most 0.25 mm apart, from the first
 // step past 0 to the arc's end.
 std::vector<double> pose_samples(double length);
+// Appends an arc's poses at pose_samples (and its start pose when `out` is empty).
+void append_arc(std::vector<Pose>& out, const Arc& a);
 
 // Unit vector perpendicular to d.
 Vec3 perpendicular(const Vec3& d);

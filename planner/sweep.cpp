@@ -54,11 +54,6 @@ std::string obstacle_near(const Environment& env, int region, const Vec3& p) {
   return kind;
 }
 
-void append_arc(std::vector<Pose>& out, const Arc& a) {
-  if (out.empty()) out.push_back({a.start, a.dir});
-  for (const double s : pose_samples(a.length)) out.push_back({a.point(s), a.tangent(s)});
-}
-
 // A quick test before check_arc: sphere tracing through the needle's clearance (no point within
 // a free point's clearance of it can be in collision), so that most blocked needles cost a few
 // lookups. Returns the arc length where it met an obstacle, or a negative value when free.
