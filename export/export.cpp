@@ -38,6 +38,7 @@ namespace {
 
 void draw_path(segmentation::SliceView& v, const std::vector<planner::Pose>& poses, std::array<float, 3> c,
                int thickness) {
+  if (poses.size() < 2) return;
   std::vector<cv::Point> pts;
   for (const auto& q : poses) pts.push_back(v.project(q.p));
   cv::polylines(v.image, pts, false, cv::Scalar(255 * c[2], 255 * c[1], 255 * c[0]), thickness, cv::LINE_AA);
@@ -399,6 +400,7 @@ ExportReport export_workspace(const Workspace& ws, const stdfs::path* ct_path, c
         {"tube", {&plan.tube, palette::tube}},
         {"needle", {&plan.needle, palette::needle}}};
     for (const auto& [stage, what] : stages) {
+      if (what.first->empty()) continue;  // a needle-only plan's bronchoscope and tube
       const std::string file = "plan_" + plan.id + "_" + stage + ".mrk.json";
       write_json_atomic(dir / file, markup_curve(plan.id + "_" + stage, *what.first, what.second, 1.0));
       out.files.push_back(mesh_rel(file));

@@ -251,8 +251,13 @@ std::vector<std::pair<std::string, std::string>> plan_numbers(const planner::Pla
   out.push_back({"target (LPS)", "(" + fixed(t.x(), 1) + ", " + fixed(t.y(), 1) + ", " + fixed(t.z(), 1) + ") mm"});
   out.push_back({"target (RAS)", "(" + fixed(-t.x(), 1) + ", " + fixed(-t.y(), 1) + ", " + fixed(t.z(), 1) + ") mm"});
   if (!plan.found()) return out;
-  out.push_back({"bronchoscope", fixed(path_length(plan.bronchoscope), 1) + " mm"});
-  out.push_back({"tube", fixed(measure(m, "tube_length_mm", plan.tube_length()), 1) + " mm"});
+  if (plan.needle_only) {
+    out.push_back(
+        {"needle only", "from its start pose (" + fixed(plan.start_clearance_waived_mm, 1) + " mm round it waived)"});
+  } else {
+    out.push_back({"bronchoscope", fixed(path_length(plan.bronchoscope), 1) + " mm"});
+    out.push_back({"tube", fixed(measure(m, "tube_length_mm", plan.tube_length()), 1) + " mm"});
+  }
   out.push_back({"needle", fixed(measure(m, "needle_length_mm", plan.needle_length()), 1) + " mm"});
   if (m.contains("piercing_angle_deg"))
     out.push_back({"piercing angle", fixed(measure(m, "piercing_angle_deg", 0), 1) + " deg"});
@@ -275,8 +280,11 @@ std::string review_caption(const planner::Plan& plan, const CaptionContext& cont
   c += ", target LPS (" + fixed(t.x(), 1) + ", " + fixed(t.y(), 1) + ", " + fixed(t.z(), 1) + ") mm, RAS (" +
        fixed(-t.x(), 1) + ", " + fixed(-t.y(), 1) + ", " + fixed(t.z(), 1) + ") mm: ";
   if (!plan.bronchoscope.empty()) c += "bronchoscope " + fixed(path_length(plan.bronchoscope), 1) + " mm, ";
-  c += "tube " + fixed(measure(m, "tube_length_mm", plan.tube_length()), 1) + " mm, needle " +
-       fixed(measure(m, "needle_length_mm", plan.needle_length()), 1) + " mm";
+  if (plan.needle_only)
+    c += "needle only, ";
+  else
+    c += "tube " + fixed(measure(m, "tube_length_mm", plan.tube_length()), 1) + " mm, ";
+  c += "needle " + fixed(measure(m, "needle_length_mm", plan.needle_length()), 1) + " mm";
   if (m.contains("piercing_angle_deg")) c += ", piercing " + fixed(measure(m, "piercing_angle_deg", 0), 0) + " deg";
   if (m.contains("needle_clearance_mm"))
     c += ", needle clearance " + fixed(measure(m, "needle_clearance_mm", 0), 1) + " mm";

@@ -78,9 +78,11 @@ Mesh cylinder(const std::string& name, const skeleton::Cylinder& c, std::array<f
 std::vector<Mesh> plan_meshes(const planner::Plan& plan, const RobotSettings& robot, const std::vector<float>& risk) {
   std::vector<Mesh> out;
   const std::string id = plan.id;
-  out.push_back(
-      tube(id + "_bronchoscope", plan.bronchoscope, 0.5 * robot.bronchoscope_diameter_mm, palette::bronchoscope));
-  out.push_back(tube(id + "_tube", plan.tube, 0.5 * robot.tube_diameter_mm, palette::tube));
+  // A needle-only plan (planner/needle.hpp) has neither bronchoscope nor tube.
+  if (plan.bronchoscope.size() >= 2)
+    out.push_back(
+        tube(id + "_bronchoscope", plan.bronchoscope, 0.5 * robot.bronchoscope_diameter_mm, palette::bronchoscope));
+  if (plan.tube.size() >= 2) out.push_back(tube(id + "_tube", plan.tube, 0.5 * robot.tube_diameter_mm, palette::tube));
   Mesh needle = tube(id + "_needle", plan.needle, 0.5 * robot.needle_diameter_mm, palette::needle);
   // Shade by the risk along the needle: light green where low, dark green where high.
   const int sides = 16;

@@ -428,10 +428,19 @@ void declare_planner_and_export(config::Schema<Config>& s) {
   const S pl = {"plan"};
   s.add(
       {.key = "planner.planner",
-       .help = "backward = Algorithms 1-2; forward = the baseline after Kuntz et al.",
+       .help = "backward = Algorithms 1-2; forward = the baseline after Kuntz et al.; needle_only = the needle alone "
+               "from planner.start_pose (lungplan-plan --needle-only)",
        .flag = "planner",
        .stages = pl},
       [](Config & c) -> auto& { return c.planner.planner; });
+  s.add(
+      {.key = "planner.start_pose",
+       .help = "The needle's start pose for planner needle_only: a 4x4 rigid transform, four rows of four numbers "
+               "(Med-MPD's start*.txt), in targets.frame; the third rotation column is the insertion direction",
+       .kind = Kind::path,
+       .flag = "start-pose",
+       .stages = pl},
+      [](Config & c) -> auto& { return c.planner.start_pose; });
   s.add(
       {.key = "planner.time_limit",
        .help = "Planning time per target",
@@ -695,6 +704,11 @@ LoadedConfig load_config(const std::optional<std::filesystem::path>& file, const
     throw_usage(where + ": segmentation.airway.start_threshold_hu must not exceed max_threshold_hu");
   if (out.config.segmentation.vesselness_min_scale_mm > out.config.segmentation.vesselness_max_scale_mm)
     throw_usage(where + ": segmentation.vessels.min_scale_mm must not exceed max_scale_mm");
+  const bool needle_only = out.config.planner.planner == planner::PlannerKind::needle_only;
+  if (needle_only && !out.config.planner.start_pose)
+    throw_usage(where + ": planner.planner needle_only needs planner.start_pose (--start-pose FILE)");
+  if (!needle_only && out.config.planner.start_pose)
+    throw_usage(where + ": planner.start_pose is for planner.planner needle_only (--needle-only) alone");
   return out;
 }
 

@@ -12,6 +12,7 @@
 #include "phantom/phantom.hpp"
 #include "pipeline/driver.hpp"
 #include "planner/batch.hpp"
+#include "planner/needle.hpp"
 #include "segmentation/segment.hpp"
 #include "skeleton/reach.hpp"
 #include "skeleton/thinning.hpp"
@@ -157,8 +158,17 @@ void run_plan(StageContext& ctx) {
   const auto problems = planner::Environment::quick_target_problems(placement, targets);
   const bool all_invalid =
       !targets.empty() && std::all_of(problems.begin(), problems.end(), [](const auto& p) { return !p.empty(); });
+  // Needle-only: the start pose read and placed before anything heavy is loaded as well.
+  std::optional<planner::Pose> start;
+  if (cfg.planner.planner == planner::PlannerKind::needle_only) {
+    const auto& file = *cfg.planner.start_pose;
+    start = planner::read_start_pose(file, cfg.targets.frame);
+    if (const auto problem = planner::start_problem(placement.lungs, placement.obstacles, *start); !problem.empty())
+      throw_input("start pose '" + file + "': " + problem);
+  }
   std::optional<planner::Environment> env;
   if (!all_invalid) env = planner::Environment::load(ctx.ws(), cfg.robot, cfg.planner.tube_rule(), &placement);
+  if (env && start) env->set_needle_start(*start, planner::kStartClearanceWaivedMm);
   const auto r = all_invalid ? planner::reject_targets(targets, problems, cfg.robot, cfg.planner.tube_rule(),
                                                        ctx.folder(a::plans_dir), ctx.provenance())
                              : planner::plan_targets(*env, targets, cfg.planner, threads(), ctx.folder(a::plans_dir),
@@ -231,6 +241,7 @@ std::vector<StageDef> make_stages() {
                [](const LoadedConfig& c) {
                  std::vector<stdfs::path> in;
                  if (c.config.targets.file) in.push_back(*c.config.targets.file);
+                 if (c.config.planner.start_pose) in.push_back(*c.config.planner.start_pose);
                  return in;
                },
                {a::plan_summary},

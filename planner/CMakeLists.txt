@@ -2,7 +2,7 @@
 # (and the forward baseline), plan files and the independent verifier. OMPL stays in the
 # planners' own .cpp files.
 add_library(lungplan_planner STATIC environment.cpp kinematics.cpp plan.cpp counters.cpp search.cpp backward.cpp verify.cpp
-  targets.cpp batch.cpp forward.cpp sweep.cpp planner.cpp)
+  targets.cpp batch.cpp forward.cpp needle.cpp sweep.cpp planner.cpp)
 add_library(lungplan::planner ALIAS lungplan_planner)
 target_link_libraries(lungplan_planner PUBLIC lungplan::core lungplan::io lungplan::skeleton
   PRIVATE lungplan_warnings ${OMPL_LIBRARIES} Threads::Threads)

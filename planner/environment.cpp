@@ -71,6 +71,22 @@ Mask needle_obstacles(const Mask& lungs, const Mask& obstacles, int region) {
   return blocked;
 }
 
+// Clears every voxel whose centre lies within radius_mm of p.
+void clear_ball(Mask& m, const Vec3& p, double radius_mm) {
+  const Grid& g = m.grid;
+  const Vec3 c = g.to_index(p);
+  std::int64_t lo[3], hi[3];
+  for (int d = 0; d < 3; ++d) {
+    const double r = radius_mm / g.spacing[d] + 1;
+    lo[d] = std::max<std::int64_t>(0, std::int64_t(std::floor(c[d] - r)));
+    hi[d] = std::min<std::int64_t>(g.size[d] - 1, std::int64_t(std::ceil(c[d] + r)));
+  }
+  for (std::int64_t k = lo[2]; k <= hi[2]; ++k)
+    for (std::int64_t j = lo[1]; j <= hi[1]; ++j)
+      for (std::int64_t i = lo[0]; i <= hi[0]; ++i)
+        if ((g.to_world(i, j, k) - p).squaredNorm() <= radius_mm * radius_mm) m(i, j, k) = 0;
+}
+
 // The box of a region's needle field: the region's, grown so that its outside surrounds it.
 Box needle_box(const Mask& lungs, int region) { return bounding_box(lungs, std::uint8_t(region)).grown(3, lungs.grid); }
 
@@ -217,13 +233,25 @@ const DistanceField& Environment::needle_field(int region) const {
   std::lock_guard<std::mutex> lock(*fields_mutex_);
   auto& slot = needle_fields_[region];
   if (!slot) {
-    // An environment not loaded from a workspace has no stored fields to look for.
-    const auto file = ws_.root().empty() ? std::filesystem::path()
-                                         : ws_.folder(artifacts::reach_dir) / artifacts::needle_field_name(region);
-    slot = std::make_unique<DistanceField>(stored_or_built(
-        file, needle_box(lungs_, region), [&] { return needle_obstacles(lungs_, obstacles_, region); }));
+    // An environment not loaded from a workspace has no stored fields to look for, nor has one
+    // with obstacles waived round a needle's start.
+    const auto file = ws_.root().empty() || needle_start_
+                          ? std::filesystem::path()
+                          : ws_.folder(artifacts::reach_dir) / artifacts::needle_field_name(region);
+    slot = std::make_unique<DistanceField>(stored_or_built(file, needle_box(lungs_, region), [&] {
+      Mask blocked = needle_obstacles(lungs_, obstacles_, region);
+      if (needle_start_) clear_ball(blocked, needle_start_->p, start_waived_mm_);
+      return blocked;
+    }));
   }
   return *slot;
+}
+
+void Environment::set_needle_start(const Pose& start, double waived_mm) {
+  std::lock_guard<std::mutex> lock(*fields_mutex_);
+  needle_start_ = start;
+  start_waived_mm_ = waived_mm;
+  needle_fields_.clear();
 }
 
 bool Environment::outside_tube_region(int region, const Vec3& p) const {

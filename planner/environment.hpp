@@ -23,6 +23,7 @@
 #include "core/robot.hpp"
 #include "core/tree.hpp"
 #include "core/volume.hpp"
+#include "planner/kinematics.hpp"
 #include "planner/settings.hpp"
 #include "planner/targets.hpp"
 #include "skeleton/reach.hpp"
@@ -95,6 +96,12 @@ class Environment {
   // Needle obstacles for a planning region: airways, large vessels, fissures and everything
   // outside the region. Built on first use per region (thread-safe).
   const DistanceField& needle_field(int region) const;
+  // Needle-only planning (planner/needle.hpp): the needle's given start pose, and every needle
+  // obstacle voxel whose centre lies within `waived_mm` of its point left out of the needle fields
+  // from now on (they are built, not mapped from the workspace).
+  void set_needle_start(const Pose& start, double waived_mm);
+  const std::optional<Pose>& needle_start() const { return needle_start_; }
+  double start_clearance_waived_mm() const { return start_waived_mm_; }
   // The piercing tube's rule: its obstacles are the large vessels, and the fissures when the rule
   // blocks them; under TubeRegion::lobe it stays in the target's region beyond the airway wall.
   const TubeRule& tube_rule() const { return tube_rule_; }
@@ -158,6 +165,8 @@ class Environment {
   bool outside_tube_region(int region, const Vec3& p) const;
   json region_names_ = json::object();
   mutable std::map<int, std::unique_ptr<DistanceField>> needle_fields_;
+  std::optional<Pose> needle_start_;
+  double start_waived_mm_ = 0;
   std::unique_ptr<std::mutex> fields_mutex_ = std::make_unique<std::mutex>();
   std::unique_ptr<std::atomic<int>> fields_mapped_ = std::make_unique<std::atomic<int>>(0);
   // The field of `box` mapped from `file` (empty: none) when it holds it, else built from the

@@ -98,12 +98,20 @@ json Plan::to_json(const RobotSettings& robot) const {
            {"tube_avoids_fissures", tube_rule.fissures_blocked()},
            {"airway_wall_mm", tube_rule.airway_wall_mm}}},
          {"planning_time_s", planning_time_s}};
+  if (needle_only) {
+    j["constraints"] = {{"needle_only", true}, {"start_clearance_waived_mm", start_clearance_waived_mm}};
+  }
   if (found()) {
     j["cost"] = cost;
     j["time_to_first_plan_s"] = time_to_first_plan_s;
-    j["stages"] = {
-        {"bronchoscope", poses_json(bronchoscope)}, {"tube", poses_json(tube)}, {"needle", poses_json(needle)}};
-    j["lengths_mm"] = {{"tube", tube_length()}, {"needle", needle_length()}};
+    if (needle_only) {
+      j["stages"] = {{"needle", poses_json(needle)}};
+      j["lengths_mm"] = {{"needle", needle_length()}};
+    } else {
+      j["stages"] = {
+          {"bronchoscope", poses_json(bronchoscope)}, {"tube", poses_json(tube)}, {"needle", poses_json(needle)}};
+      j["lengths_mm"] = {{"tube", tube_length()}, {"needle", needle_length()}};
+    }
     json h = json::array();
     for (const auto& p : history) h.push_back({{"time_s", p.time_s}, {"cost", p.cost}});
     j["history"] = h;
@@ -140,6 +148,11 @@ Plan Plan::from_json(const json& j, const std::string& src) {
         p.tube_rule.region = c["tube_region"].get<TubeRegion>();
       }
       p.tube_rule.airway_wall_mm = c.value("airway_wall_mm", kDefaultAirwayWallMm);
+      p.needle_only = c.value("needle_only", false);
+      p.start_clearance_waived_mm = c.value("start_clearance_waived_mm", 0.0);
+      if (!std::isfinite(p.start_clearance_waived_mm) || p.start_clearance_waived_mm < 0 ||
+          p.start_clearance_waived_mm > 10)
+        throw_input("'" + src + "': constraints.start_clearance_waived_mm must be between 0 and 10 mm");
     }
     p.details = j.value("details", json::object());
     if (!p.found()) {
@@ -149,10 +162,16 @@ Plan Plan::from_json(const json& j, const std::string& src) {
     p.cost = j.value("cost", 0.0);
     p.time_to_first_plan_s = j.value("time_to_first_plan_s", 0.0);
     const auto& st = j.at("stages");
-    for (const char* name : {"bronchoscope", "tube", "needle"})
+    const std::vector<const char*> stages =
+        p.needle_only ? std::vector<const char*>{"needle"} : std::vector<const char*>{"bronchoscope", "tube", "needle"};
+    for (const char* name : stages)
       if (!st.contains(name) || st[name].empty()) throw_input("'" + src + "': the plan has no " + name + " stage");
-    p.bronchoscope = poses_from(st.at("bronchoscope"), src + " bronchoscope");
-    p.tube = poses_from(st.at("tube"), src + " tube");
+    if (p.needle_only && (st.contains("bronchoscope") || st.contains("tube")))
+      throw_input("'" + src + "': a needle-only plan has only the needle stage");
+    if (!p.needle_only) {
+      p.bronchoscope = poses_from(st.at("bronchoscope"), src + " bronchoscope");
+      p.tube = poses_from(st.at("tube"), src + " tube");
+    }
     p.needle = poses_from(st.at("needle"), src + " needle");
     for (const auto& h : j.value("history", json::array()))
       p.history.push_back({h.at("time_s").get<double>(), h.at("cost").get<double>()});

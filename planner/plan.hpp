@@ -70,6 +70,11 @@ struct Plan {
   // The tube rule it was planned (and is verified) under; a file without one was planned under
   // `vessels` (before the rule existed).
   TubeRule tube_rule;
+  // A needle-only plan (planner needle_only): the needle alone from a given start pose, its file
+  // without the bronchoscope and tube stages; obstacles within `start_clearance_waived_mm` of the
+  // needle's start are ignored, as the UNC planner ignores them (planner/needle.hpp).
+  bool needle_only = false;
+  double start_clearance_waived_mm = 0;
   json details = json::object();  // planner, seed, counters, reasons when not found
 
   bool found() const { return status == PlanStatus::found; }

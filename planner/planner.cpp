@@ -7,6 +7,7 @@
 #include "core/error.hpp"
 #include "planner/backward.hpp"
 #include "planner/forward.hpp"
+#include "planner/needle.hpp"
 #include "planner/search.hpp"
 
 namespace lungplan::planner {
@@ -14,6 +15,8 @@ namespace lungplan::planner {
 void Planner::set_problem(const PlanRequest& request) {
   const std::string problem = env_.target_problem(request.target, request.settings.target_margin_mm);
   if (!problem.empty()) throw_input(target_message(request.id, request.target, problem));
+  if (const std::string own = problem_with(request); !own.empty())
+    throw_input(target_message(request.id, request.target, own));
   clear();
   req_ = request;
   region_ = env_.region_at(req_.target);
@@ -76,6 +79,8 @@ std::unique_ptr<Planner> make_planner(PlannerKind kind, const Environment& env) 
       return make_backward_planner(env);
     case PlannerKind::forward:
       return make_forward_planner(env);
+    case PlannerKind::needle_only:
+      return make_needle_only_planner(env);
   }
   throw_internal("unknown planner kind " + std::to_string(int(kind)));
 }

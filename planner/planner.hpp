@@ -74,6 +74,12 @@ class Planner {
   virtual void clear() { searches_.clear(); }
 
  protected:
+  // A planner's own reason a target cannot be planned for ("" when it can), after the
+  // environment's (outside the lungs, in an obstacle); set_problem raises it as an input error.
+  virtual std::string problem_with(const PlanRequest& request) const {
+    (void)request;
+    return {};
+  }
   virtual std::unique_ptr<Search> make_search(const SearchSeed& seed, BestPlan& best) = 0;
   // The kind and the account of a miss.
   virtual Miss explain_miss(const Counters& counters, const BestPlan& best) const = 0;

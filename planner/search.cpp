@@ -164,6 +164,20 @@ Plan assemble(const Environment& env, const std::string& id, const Vec3& target,
   return plan;
 }
 
+Plan assemble_needle_only(const Environment& env, const std::string& id, const Vec3& target,
+                          const std::vector<Pose>& needle) {
+  Plan plan;
+  plan.id = id;
+  plan.target = target;
+  plan.status = PlanStatus::found;
+  plan.tube_rule = env.tube_rule();
+  plan.needle_only = true;
+  plan.start_clearance_waived_mm = env.start_clearance_waived_mm();
+  plan.needle = resample(needle, 0.5);
+  plan.needle.back().p = target;
+  return plan;
+}
+
 CylinderSampler::CylinderSampler(const skeleton::Reach& reach, const std::vector<bool>& only) : reach_(reach) {
   double acc = 0;
   for (std::size_t i = 0; i < reach.b.size(); ++i) {
@@ -279,7 +293,9 @@ void BestPlan::offer(const Environment& env, const PlanRequest& req, const std::
                      const TubeResult& tube, double candidate_cost, double now, Counters& counters) {
   std::lock_guard<std::mutex> lock(mutex);
   if (candidate_cost >= cost.load()) return;
-  Plan candidate = assemble(env, req.id, req.target, needle, tube);
+  Plan candidate = req.settings.planner == PlannerKind::needle_only
+                       ? assemble_needle_only(env, req.id, req.target, needle)
+                       : assemble(env, req.id, req.target, needle, tube);
   candidate.cost = candidate_cost;
   // Every plan is verified, by the independent checker, before it is kept.
   const Verdict verdict = verify_in_env(env, candidate);

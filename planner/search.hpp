@@ -51,6 +51,10 @@ bool in_p(const Environment& env, const Vec3& p);
 Plan assemble(const Environment& env, const std::string& id, const Vec3& target, const std::vector<Pose>& needle,
               const TubeResult& tube);
 
+// A needle-only plan (planner/needle.hpp): the needle alone, from the environment's needle start.
+Plan assemble_needle_only(const Environment& env, const std::string& id, const Vec3& target,
+                          const std::vector<Pose>& needle);
+
 // The cheapest plan so far, shared by the threads of one planner call (backward or forward).
 struct BestPlan {
   std::atomic<double> cost{INFINITY};

@@ -1,5 +1,6 @@
 #pragma once
 #include <cstdint>
+#include <optional>
 #include <string>
 
 #include <nlohmann/json.hpp>
@@ -7,9 +8,12 @@
 namespace lungplan::planner {
 
 // The planners (planner/planner.hpp): backward = Algorithms 1-2 of the paper, forward = the
-// baseline after Kuntz et al. A new planner is one class and one value here.
-enum class PlannerKind { backward, forward };
-NLOHMANN_JSON_SERIALIZE_ENUM(PlannerKind, {{PlannerKind::backward, "backward"}, {PlannerKind::forward, "forward"}})
+// baseline after Kuntz et al., needle_only = the needle alone from a given start pose
+// (planner/needle.hpp). A new planner is one class and one value here.
+enum class PlannerKind { backward, forward, needle_only };
+NLOHMANN_JSON_SERIALIZE_ENUM(PlannerKind, {{PlannerKind::backward, "backward"},
+                                           {PlannerKind::forward, "forward"},
+                                           {PlannerKind::needle_only, "needle_only"}})
 
 // What a plan's cost integrates along the needle (and the tube outside the airway): the risk
 // map, the inverse of the clearance, or plain length.
@@ -62,6 +66,7 @@ struct Settings {
   double airway_wall_mm = kDefaultAirwayWallMm;  // tube allowed beyond the lumen anywhere (TubeRule)
   double forward_start_timeout_s = 3.0;          // forward planner: give up on a start after this
   double target_margin_mm = 0;                   // extra clearance required at the target
+  std::optional<std::string> start_pose;         // needle_only: the needle's start pose file (4x4, targets.frame)
   TubeRule tube_rule() const { return {tube_region, tube_avoids_fissures, airway_wall_mm}; }
 };
 

@@ -83,6 +83,7 @@ class Checker {
       fail("the plan has no stages (status " + std::string(to_string(plan.status)) + ")");
       return v;
     }
+    if (plan.needle_only) return run_needle_only();
     if (plan.bronchoscope.empty() || plan.tube.empty() || plan.needle.empty()) {
       fail("a stage is empty");
       return v;
@@ -102,6 +103,28 @@ class Checker {
   void fail(const std::string& what) {
     v.ok = false;
     v.violations.push_back(what);
+  }
+
+  // A needle-only plan: the needle alone from its start pose, the same needle checks; the
+  // obstacles the plan says it waived near its start (at most 10 mm, Plan::from_json) are left
+  // out of the clearance.
+  Verdict run_needle_only() {
+    if (plan.needle.size() < 2) {
+      fail("the needle stage has fewer than two poses");
+      return v;
+    }
+    if (!plan.bronchoscope.empty() || !plan.tube.empty()) fail("a needle-only plan has a bronchoscope or tube stage");
+    if ((plan.needle.back().p - plan.target).norm() > 1e-3)
+      fail("the needle ends " + fmt((plan.needle.back().p - plan.target).norm()) + " mm from the target");
+    const double needle_len = plan.needle_length();
+    v.measures["needle_length_mm"] = needle_len;
+    if (needle_len > rb.needle_max_length_mm + 1e-6)
+      fail("the needle is " + fmt(needle_len) + " mm long, more than " + fmt(rb.needle_max_length_mm));
+    v.measures["start_clearance_waived_mm"] = plan.start_clearance_waived_mm;
+    curvature();
+    needle_clearance();
+    pose_spacing();
+    return v;
   }
 
   // Ends and joints: the needle ends at the target, the stages meet, the tube is straight and
@@ -169,8 +192,19 @@ class Checker {
   void needle_clearance() {
     if (region == 0) fail("the target lies outside the lungs");
     double min_clear = INFINITY;
+    const Vec3 start = plan.needle.front().p;
+    const double waived2 = plan.start_clearance_waived_mm * plan.start_clearance_waived_mm;
+    const auto nx = std::size_t(g.size[0]), nxy = nx * std::size_t(g.size[1]);
+    const auto waived = [&](std::size_t n) {
+      const Vec3 c = g.to_world(std::int64_t(n % nx), std::int64_t(n % nxy / nx), std::int64_t(n / nxy));
+      return (c - start).squaredNorm() <= waived2;
+    };
+    // Only points this near the start have a waived voxel in their scan.
+    const double waiver_reach = plan.start_clearance_waived_mm + r_voxel + 2 * g.half_diagonal();
     for (const Vec3& p : dense(plan.needle, 0.1)) {
+      const bool near_start = waived2 > 0 && (p - start).norm() <= waiver_reach;
       const double d = nearest_voxel(g, p, r_voxel, [&](std::size_t n) {
+        if (near_start && n != std::size_t(-1) && waived(n)) return false;
         return n == std::size_t(-1) || in.lungs->data[n] != region || in.obstacles->data[n] != obstacle::free;
       });
       min_clear = std::min(min_clear, d);
@@ -271,6 +305,7 @@ class Checker {
       return m;
     };
     if (spacing(plan.needle) > 0.5 + 1e-6) fail("needle poses are more than 0.5 mm apart");
+    if (plan.needle_only) return;
     if (spacing(plan.tube) > 1.0 + 1e-6) fail("tube poses are more than 1 mm apart");
     if (spacing(plan.bronchoscope) > 2.0 + 1e-6) fail("bronchoscope poses are more than 2 mm apart");
   }

@@ -5,12 +5,14 @@
 
 #include <chrono>
 #include <map>
+#include <sstream>
 #include <thread>
 
 #include <gtest/gtest.h>
 
 #include "core/io.hpp"
 #include "core/json.hpp"
+#include "planner/kinematics.hpp"
 #include "planner/plan.hpp"
 #include "planner/sweep.hpp"
 #include "planner/targets.hpp"
@@ -489,4 +491,87 @@ TEST(PlanCli, EveryTargetInvalidIsExitThreeFromRunAndFromThePlanTool) {
                                                      "lies outside the volume"),
       std::string::npos)
       << p.dump();
+}
+
+namespace {
+
+// A start pose file (LPS) at p whose third rotation column is t.
+void write_start_pose(const std::filesystem::path& file, const Vec3& p, const Vec3& t) {
+  const Vec3 z = t.normalized(), x = planner::perpendicular(z), y = z.cross(x);
+  std::ostringstream os;
+  os.precision(17);
+  for (int r = 0; r < 3; ++r) os << x[r] << " " << y[r] << " " << z[r] << " " << p[r] << "\n";
+  os << "0 0 0 1\n";
+  test::write_text(file, os.str());
+}
+
+}  // namespace
+
+// The needle alone from a given pose: from a full plan's needle start to its target a needle-only
+// plan is found, holds only the needle stage and passes lungplan-verify; a pose behind the target
+// gets the reach bound's certificate; bad poses and a target beyond the needle are exit 3.
+TEST(PlanCli, NeedleOnlyFromAGivenPoseAndItsBadInputs) {
+  TempDir dir("needle");
+  const std::string cfg = small_run(dir);
+  ASSERT_EQ(test::run_tool("lungplan", "run " + cfg + " --until plan").exit_code % 4, 0);
+  planner::Plan full;
+  for (const auto& e : std::filesystem::directory_iterator(dir / "ws/plans")) {
+    if (e.path().extension() != ".json" || e.path().filename() == "manifest.json") continue;
+    const auto p = planner::Plan::read(e.path());
+    if (p.found()) full = p;
+  }
+  ASSERT_TRUE(full.found()) << "no plan on the small phantom to start from";
+  const planner::Pose start = full.needle.front();
+  const auto pose = dir / "start.txt";
+  write_start_pose(pose, start.p, start.t);
+  const Vec3& x = full.target;
+  const std::string target = std::to_string(x.x()) + "," + std::to_string(x.y()) + "," + std::to_string(x.z());
+  const std::string base = "--config " + cfg + " --needle-only --time-limit 1 --target=" + target;
+  auto r = test::run_tool("lungplan-plan", base + " --start-pose " + pose.string());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const json plan = read_json_file(dir / "ws/plans/point1.json");
+  EXPECT_EQ(plan["status"], "found");
+  EXPECT_EQ(plan["stages"].size(), 1u) << plan["stages"].dump().substr(0, 200);
+  EXPECT_EQ(plan["details"]["planner"], "needle_only");
+  EXPECT_EQ(plan["constraints"]["start_clearance_waived_mm"], 3.0);
+  EXPECT_GT(plan["time_to_first_plan_s"].get<double>(), 0.0);
+  const auto v = test::run_tool("lungplan-verify",
+                                "--workspace " + (dir / "ws").string() + " " + (dir / "ws/plans/point1.json").string());
+  EXPECT_EQ(v.exit_code, 0) << v.out << v.err;
+  // The export shows it: the needle and its markup, no bronchoscope or tube.
+  const auto ex = test::run_tool("lungplan-export", "--workspace " + (dir / "ws").string());
+  EXPECT_EQ(ex.exit_code, 0) << ex.err;
+  EXPECT_TRUE(std::filesystem::exists(dir / "ws/meshes/plan_point1_needle.mrk.json"));
+  EXPECT_FALSE(std::filesystem::exists(dir / "ws/meshes/plan_point1_tube.mrk.json"));
+  // Turned round, the target is behind the start: no radius reaches it, said before any search.
+  const auto back = dir / "back.txt";
+  write_start_pose(back, start.p, -start.t);
+  r = test::run_tool("lungplan-plan", base + " --start-pose " + back.string());
+  EXPECT_EQ(r.exit_code, 4) << r.err;
+  const json missed = read_json_file(dir / "ws/plans/point1.json");
+  EXPECT_EQ(missed["details"]["miss"], "out_of_reach");
+  EXPECT_NE(missed["details"]["reason"].get<std::string>().find("outside the needle's reachable set"),
+            std::string::npos);
+  // Bad input: not a rigid transform, outside the volume, a target beyond the needle's length.
+  test::write_text(dir / "scaled.txt", "2 0 0 0\n0 2 0 0\n0 0 2 0\n0 0 0 1\n");
+  r = test::run_tool("lungplan-plan", base + " --start-pose " + (dir / "scaled.txt").string());
+  EXPECT_EQ(r.exit_code, 3) << r.err;
+  EXPECT_NE(r.err.find("scaled.txt"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("not a rigid transform"), std::string::npos) << r.err;
+  write_start_pose(dir / "away.txt", Vec3(0, 0, 9999), start.t);
+  r = test::run_tool("lungplan-plan", base + " --start-pose " + (dir / "away.txt").string());
+  EXPECT_EQ(r.exit_code, 3) << r.err;
+  EXPECT_NE(r.err.find("outside the volume"), std::string::npos) << r.err;
+  const auto short_needle = dir / "short.yaml";
+  test::write_text(short_needle, test::read_text(cfg) + "robot:\n  needle_max_length_mm: 5\n");
+  r = test::run_tool("lungplan-plan", "--config " + short_needle.string() + " --needle-only --time-limit 1 --target=" +
+                                          target + " --start-pose " + pose.string());
+  EXPECT_EQ(r.exit_code, 3) << r.err;
+  EXPECT_NE(r.err.find("farther than the needle's 5 mm"), std::string::npos) << r.err;
+  // A start pose is what needle-only needs, and only needle-only takes one.
+  EXPECT_EQ(test::run_tool("lungplan-plan", base).exit_code, 2);
+  EXPECT_EQ(
+      test::run_tool("lungplan-plan", "--config " + cfg + " --target=" + target + " --start-pose " + pose.string())
+          .exit_code,
+      2);
 }

@@ -1,5 +1,7 @@
 // Planner: kinematics, plan files, the verifier against broken plans, and planning on real data.
+#include <cmath>
 #include <random>
+#include <string>
 
 #include <gtest/gtest.h>
 
@@ -7,6 +9,7 @@
 #include "core/error.hpp"
 #include "planner/counters.hpp"
 #include "planner/kinematics.hpp"
+#include "planner/needle.hpp"
 #include "planner/plan.hpp"
 #include "planner/search.hpp"
 #include "planner/verify.hpp"
@@ -434,4 +437,109 @@ TEST(Verify, TubeThroughTheHilumIsRejectedUnderTheLobeRule) {
   EXPECT_TRUE(wall.ok) << (wall.violations.empty() ? "" : wall.violations.front());
   EXPECT_GT(wall.measures["tube_outside_lung_mm"].get<double>(), 0.0);
   EXPECT_EQ(wall.measures["tube_outside_region_mm"].get<double>(), 0.0);
+}
+
+// A needle-only plan: the needle alone, checked as the needle of a full plan is, with only the
+// obstacles its file says it waived round its start left out.
+TEST(Verify, NeedleOnlyPlansWaiveObstaclesNearTheStartAndNothingElse) {
+  World w;
+  Plan p;
+  p.id = "n";
+  p.status = PlanStatus::found;
+  p.needle_only = true;
+  p.start_clearance_waived_mm = 3.0;
+  p.needle = w.plan.needle;
+  p.target = w.plan.target;
+  Verdict v = w.check(p);
+  ASSERT_TRUE(v.ok) << (v.violations.empty() ? "" : v.violations.front());
+  // A vessel voxel about 1 mm beside the start: waived within 3 mm, an obstacle without the waiver.
+  const Vec3 start = p.needle.front().p, side = perpendicular(p.needle.front().t);
+  const Index3 near = w.lungs.grid.nearest_index(start + 1.0 * side);
+  w.vessels(near[0], near[1], near[2]) = 1;
+  w.rebuild_obstacles();
+  v = w.check(p);
+  EXPECT_TRUE(v.ok) << (v.violations.empty() ? "" : v.violations.front());
+  Plan strict = p;
+  strict.start_clearance_waived_mm = 0;
+  EXPECT_TRUE(mentions(w.check(strict), "from an obstacle"));
+  // The same voxel beside the needle's middle is an obstacle however much the start waives.
+  World mid;
+  const auto& q = p.needle[p.needle.size() / 2];
+  const Index3 m = mid.lungs.grid.nearest_index(q.p + 1.0 * perpendicular(q.t));
+  mid.vessels(m[0], m[1], m[2]) = 1;
+  mid.rebuild_obstacles();
+  EXPECT_TRUE(mentions(mid.check(p), "from an obstacle"));
+  // A needle-only plan with a tube, or a needle too long, is refused.
+  Plan tubed = p;
+  tubed.tube = w.plan.tube;
+  EXPECT_TRUE(mentions(w.check(tubed), "bronchoscope or tube stage"));
+  World shorter;
+  shorter.robot.needle_max_length_mm = 30;
+  EXPECT_TRUE(mentions(shorter.check(p), "more than 30"));
+  // Its file holds the needle stage alone, and reads back as needle-only.
+  p.details = json::object();
+  const json j = p.to_json(w.robot);
+  EXPECT_EQ(j["stages"].size(), 1u);
+  EXPECT_TRUE(j["stages"].contains("needle"));
+  EXPECT_EQ(j["constraints"]["start_clearance_waived_mm"], 3.0);
+  const Plan back = Plan::from_json(j, "n.json");
+  EXPECT_TRUE(back.needle_only);
+  EXPECT_TRUE(w.check(back).ok);
+  json with_tube = j;
+  with_tube["stages"]["tube"] = j["stages"]["needle"];
+  EXPECT_THROW(Plan::from_json(with_tube, "n.json"), Error);
+  json waives_much = j;
+  waives_much["constraints"]["start_clearance_waived_mm"] = 50;
+  EXPECT_THROW(Plan::from_json(waives_much, "n.json"), Error);
+}
+
+TEST(NeedleOnly, StartPosesAreRigidTransformsReadInTheirFrame) {
+  lungplan::test::TempDir dir("start");
+  // A quarter turn about z: the insertion direction (third column) is z itself.
+  lungplan::test::write_text(dir / "ras.txt", "0 -1 0 10\n1 0 0 20\n0 0 1 -30\n0 0 0 1\n");
+  Pose p = read_start_pose(dir / "ras.txt", Frame::RAS);
+  EXPECT_TRUE(p.p.isApprox(Vec3(-10, -20, -30)));
+  EXPECT_TRUE(p.t.isApprox(Vec3(0, 0, 1)));
+  // Tilted toward x in LPS, commas as separators.
+  const double c = std::cos(0.3), s = std::sin(0.3);
+  lungplan::test::write_text(dir / "lps.txt", std::to_string(c) + ",0," + std::to_string(s) + ",1\n0,1,0,2\n" +
+                                                  std::to_string(-s) + ",0," + std::to_string(c) + ",3\n0,0,0,1\n");
+  p = read_start_pose(dir / "lps.txt", Frame::LPS);
+  EXPECT_TRUE(p.p.isApprox(Vec3(1, 2, 3)));
+  EXPECT_NEAR(p.t.x(), s, 1e-5);
+  const auto refused = [&](const std::string& text, const std::string& why) {
+    lungplan::test::write_text(dir / "bad.txt", text);
+    try {
+      read_start_pose(dir / "bad.txt", Frame::RAS);
+      ADD_FAILURE() << "accepted: " << text;
+    } catch (const Error& e) {
+      EXPECT_EQ(e.code(), ExitCode::input);
+      const std::string what = e.what();
+      EXPECT_NE(what.find("bad.txt"), std::string::npos) << what;
+      EXPECT_NE(what.find(why), std::string::npos) << what;
+    }
+  };
+  refused("2 0 0 0\n0 2 0 0\n0 0 2 0\n0 0 0 1\n", "not orthonormal");
+  refused("1 0 0 0\n0 1 0 0\n0 0 -1 0\n0 0 0 1\n", "determinant");
+  refused("1 0 0 0\n0 1 0 0\n0 0 1 0\n0 0 1 1\n", "last row");
+  refused("1 0 0 0\n0 1 0 0\n0 0 1 0\n", "holds 12 numbers");
+  refused("1 0 0 0\n0 1 0 0\n0 0 1 0\n0 0 0 one\n", "not a finite number");
+}
+
+// The exact reach bound: a point 20 mm aside and 40 mm ahead lies on an arc of radius 50 mm;
+// a needle of radius 100 mm and 120 mm cannot get there, one of 50 mm can, and a point behind
+// the start is reached by no radius.
+TEST(NeedleOnly, ReachBoundGivesTheRadiusThatWouldReach) {
+  const Pose start{Vec3::Zero(), Vec3::UnitZ()};
+  const Vec3 x(20, 0, 40);
+  const ReachBound far = reach_bound(start, x, 100, 120);
+  EXPECT_FALSE(far.reachable(120));
+  EXPECT_GE(far.radius_that_reaches_mm, 50.0 - 1e-6);
+  EXPECT_LT(far.radius_that_reaches_mm, 100.0);
+  EXPECT_LE(shortest_needle(start, x, far.radius_that_reaches_mm), 120 + 1e-6);
+  EXPECT_GT(shortest_needle(start, x, far.radius_that_reaches_mm + 0.01), 120);
+  const ReachBound near = reach_bound(start, x, 50, 120);
+  EXPECT_TRUE(near.reachable(120));
+  EXPECT_DOUBLE_EQ(near.radius_that_reaches_mm, 50.0);
+  EXPECT_EQ(reach_bound(start, Vec3(0, 0, -40), 50, 120).radius_that_reaches_mm, 0.0);
 }

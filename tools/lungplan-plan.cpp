@@ -13,17 +13,28 @@ int main(int argc, char** argv) {
   return cli::run_main("lungplan-plan", [&] {
     CLI::App app{
         "lungplan-plan: plans the bronchoscope, piercing tube and steerable needle to each target, backward "
-        "from the target (or forward, the baseline), on a workspace prepared by `lungplan run`.\n"
+        "from the target (or forward, the baseline), on a workspace prepared by `lungplan run`; or, with "
+        "--needle-only --start-pose FILE, the needle alone from that pose.\n"
         "Writes WORKSPACE/plans/<id>.json and plans/summary.csv.\n"
         "Exit codes: 0 plans found, 2 usage or config error, 3 a target that cannot be planned for (outside "
-        "the volume or the lungs, in a vessel), 4 no plan found in the time."};
+        "the volume or the lungs, in a vessel; with --needle-only also beyond the needle's length) or a start pose "
+        "that cannot be planned from (not a rigid transform, outside the lungs, in a vessel), 4 no plan found in "
+        "the time (with --needle-only also: outside the needle's reachable set)."};
     cli::configure_app(app);
     std::string config, target;
+    bool needle_only = false;
     cli::Overrides overrides;
     app.add_option("--config", config, "Run configuration (YAML)")->type_name("CONFIG");
     app.add_option("--target", target, "One target X,Y,Z (in --frame)")->type_name("X,Y,Z");
+    app.add_flag("--needle-only", needle_only,
+                 "Plan the needle alone from --start-pose FILE (planner.planner needle_only; docs/planner.md)");
     cli::add_parameter_flags(app, pipeline::schema(), {"plan"}, overrides);
     cli::parse(app, argc, argv);
+    if (needle_only) {
+      if (overrides.count("planner.planner") && overrides["planner.planner"] != "needle_only")
+        throw_usage("give --needle-only or --planner, not both");
+      overrides["planner.planner"] = "needle_only";
+    }
     if (!target.empty()) {
       if (overrides.count("targets.file")) throw_usage("give --target or --targets, not both");
       overrides["targets.points"] = "[[" + target + "]]";

@@ -1,0 +1,249 @@
+#include "planner/needle.hpp"
+
+#include <chrono>
+#include <cmath>
+#include <cstdlib>
+#include <sstream>
+#include <vector>
+
+#include <ompl/base/PlannerTerminationCondition.h>
+#include <ompl/util/RandomNumbers.h>
+
+#include "core/artifacts.hpp"
+#include "core/error.hpp"
+#include "core/fs.hpp"
+#include "planner/forward.hpp"
+#include "planner/search.hpp"
+
+namespace lungplan::planner {
+
+namespace {
+
+constexpr double kRigidTolerance = 1e-3;  // |R^T R - I| and |det R - 1|, and the last row
+constexpr int kRadiusBisections = 40;
+
+std::string fmt(double v) {
+  std::ostringstream os;
+  os.precision(4);
+  os << v;
+  return os.str();
+}
+
+std::vector<double> numbers_in(const std::string& text, const std::string& where) {
+  std::vector<double> out;
+  std::string token;
+  const auto flush = [&] {
+    if (token.empty()) return;
+    char* end = nullptr;
+    const double v = std::strtod(token.c_str(), &end);
+    if (end != token.c_str() + token.size() || !std::isfinite(v))
+      throw_input(where + ": '" + token + "' is not a finite number");
+    out.push_back(v);
+    token.clear();
+  };
+  for (const char c : text) {
+    if (c == ' ' || c == '\t' || c == '\n' || c == '\r' || c == ',')
+      flush();
+    else
+      token.push_back(c);
+  }
+  flush();
+  return out;
+}
+
+class NeedleSearch final : public Search {
+ public:
+  NeedleSearch(const Environment& env, const PlanRequest& req, int region, const SearchSeed& seed, BestPlan& best,
+               const Pose& start, bool reachable)
+      : env_(env),
+        req_(req),
+        region_(region),
+        index_(seed.index),
+        rng_(seed.seed),
+        best_(best),
+        start_(start),
+        reachable_(reachable),
+        clock_(seed.start),
+        tree_(env, req, region, rng_, best, counters_, seed.start) {}
+
+  void run(const ompl::base::PlannerTerminationCondition& ptc) override {
+    if (!reachable_) return;  // the reach bound is the certificate: nothing to search
+    if (index_ == 0) shots();
+    const TubeResult none;  // no tube: the tree's root is the start itself, at no cost
+    while (!ptc() && !best_.stop.load() && !out_of_iterations()) tree_.grow(ptc, none, start_);
+  }
+
+  Counters counters() const override { return counters_; }
+
+ private:
+  bool out_of_iterations() const {
+    return req_.settings.iteration_limit > 0 && counters_.iterations >= req_.settings.iteration_limit;
+  }
+
+  // The tube sweep's needles from the start itself: the arc through the target and the turn then
+  // straight, then two arcs (a turn, then one of those), made only when the first two are blocked.
+  void shots() {
+    const double r_min = env_.robot().needle_min_radius_mm, max_len = env_.robot().needle_max_length_mm;
+    for (const auto& pieces : one_piece_needles(start_, req_.target, r_min, max_len)) {
+      try_shot(pieces);
+      if (best_.stop.load()) return;
+    }
+    for (const auto& pieces : two_arc_needles(start_, req_.target, r_min, max_len)) {
+      try_shot(pieces);
+      if (best_.stop.load()) return;
+    }
+  }
+
+  // One shot: offered when every piece is free.
+  void try_shot(const std::vector<Arc>& pieces) {
+    ++counters_.shots;
+    double cost = 0;
+    for (const Arc& piece : pieces) {
+      if (piece.length <= 0) continue;
+      const ArcCheck chk = check_arc(env_, region_, req_.settings.cost, piece, 0.0, piece.length);
+      if (!chk.free) {
+        ++counters_.shot_collisions;
+        return;
+      }
+      cost += chk.cost;
+    }
+    std::vector<Pose> needle;
+    for (const Arc& piece : pieces)
+      if (piece.length > 0) append_arc(needle, piece);
+    if (needle.empty()) return;
+    needle.back().p = req_.target;
+    const double now = std::chrono::duration<double>(std::chrono::steady_clock::now() - clock_).count();
+    best_.offer(env_, req_, needle, TubeResult{}, cost, now, counters_);
+  }
+
+  const Environment& env_;
+  const PlanRequest& req_;
+  int region_;
+  int index_;
+  ompl::RNG rng_;
+  BestPlan& best_;
+  Pose start_;
+  bool reachable_;
+  std::chrono::steady_clock::time_point clock_;
+  Counters counters_;
+  NeedleTree tree_;
+};
+
+class NeedleOnlyPlanner final : public Planner {
+ public:
+  explicit NeedleOnlyPlanner(const Environment& env) : Planner(env, PlannerKind::needle_only) {
+    if (!env.needle_start()) throw_internal("the needle-only planner needs the environment's needle start");
+  }
+
+  void setup() override {
+    Planner::setup();
+    const auto& rb = env_.robot();
+    bound_ = reach_bound(start(), req_.target, rb.needle_min_radius_mm, rb.needle_max_length_mm);
+  }
+
+ protected:
+  std::string problem_with(const PlanRequest& request) const override {
+    const double d = (request.target - start().p).norm(), max_len = env_.robot().needle_max_length_mm;
+    if (d > max_len)
+      return "it lies " + fmt(d) + " mm from the start pose, farther than the needle's " + fmt(max_len) + " mm";
+    return {};
+  }
+
+  std::unique_ptr<Search> make_search(const SearchSeed& seed, BestPlan& best) override {
+    return std::make_unique<NeedleSearch>(env_, req_, region_, seed, best, start(),
+                                          bound_.reachable(env_.robot().needle_max_length_mm));
+  }
+
+  Miss explain_miss(const Counters& counters, const BestPlan& best) const override {
+    const auto& rb = env_.robot();
+    if (!bound_.reachable(rb.needle_max_length_mm)) {
+      std::string text = "outside the needle's reachable set from the start pose: the shortest needle of radius " +
+                         fmt(rb.needle_min_radius_mm) + " mm or more to it is " +
+                         (std::isfinite(bound_.shortest_mm) ? fmt(bound_.shortest_mm) + " mm" : "impossible") +
+                         ", the needle is " + fmt(rb.needle_max_length_mm) + " mm";
+      text += bound_.radius_that_reaches_mm > 0
+                  ? "; a needle of radius " + fmt(bound_.radius_that_reaches_mm) + " mm or less would reach it"
+                  : "; no radius reaches it (it lies behind the start)";
+      return {MissReason::out_of_reach, text};
+    }
+    std::string text = "no needle from the start pose reached the target: the " + std::to_string(counters.shots) +
+                       " one- and two-arc shots are blocked (" + std::to_string(counters.shot_collisions) +
+                       "), and the needle trees grew " + std::to_string(counters.nodes) + " nodes in " +
+                       std::to_string(counters.iterations) + " iterations (" + std::to_string(counters.collisions) +
+                       " steps blocked)";
+    if (!best.last_violation.empty()) text += "; a candidate failed verification: " + best.last_violation;
+    return {MissReason::trees_missed, text};
+  }
+
+  void add_details(Plan& out, const BestPlan&) const override {
+    out.needle_only = true;
+    out.start_clearance_waived_mm = env_.start_clearance_waived_mm();
+    out.details["start_pose"] = {{"position", lungplan::to_json(start().p)},
+                                 {"direction", lungplan::to_json(start().t)}};
+    out.details["reach_bound"] = {
+        {"shortest_needle_mm", std::isfinite(bound_.shortest_mm) ? json(bound_.shortest_mm) : json(nullptr)},
+        {"largest_radius_that_reaches_mm", bound_.radius_that_reaches_mm}};
+  }
+
+ private:
+  const Pose& start() const { return *env_.needle_start(); }
+  ReachBound bound_;
+};
+
+}  // namespace
+
+Pose read_start_pose(const std::filesystem::path& file, Frame frame) {
+  const std::string where = "start pose '" + file.string() + "'";
+  const std::vector<double> v = numbers_in(fs::read_text(file), where);
+  if (v.size() != 16)
+    throw_input(where + " holds " + std::to_string(v.size()) + " numbers, not the 16 of a 4 x 4 matrix");
+  Mat3 r;
+  for (int i = 0; i < 3; ++i)
+    for (int j = 0; j < 3; ++j) r(i, j) = v[std::size_t(4 * i + j)];
+  const Vec3 t(v[3], v[7], v[11]);
+  if (std::abs(v[12]) > kRigidTolerance || std::abs(v[13]) > kRigidTolerance || std::abs(v[14]) > kRigidTolerance ||
+      std::abs(v[15] - 1) > kRigidTolerance)
+    throw_input(where + " is not a rigid transform: its last row is not 0 0 0 1");
+  const double off = (r.transpose() * r - Mat3::Identity()).cwiseAbs().maxCoeff();
+  if (off > kRigidTolerance)
+    throw_input(where + " is not a rigid transform: its rotation is not orthonormal (R^T R differs from I by " +
+                fmt(off) + ")");
+  if (std::abs(r.determinant() - 1) > kRigidTolerance)
+    throw_input(where + " is not a rigid transform: its rotation's determinant is " + fmt(r.determinant()) +
+                " (a reflection)");
+  return {to_lps(t, frame), to_lps(r.col(2), frame).normalized()};
+}
+
+std::string start_problem(const Mask& lungs, const Mask& obstacles, const Pose& start) {
+  const Grid& g = lungs.grid;
+  const Index3 c = g.nearest_index(start.p);
+  if (!g.contains(c[0], c[1], c[2])) return "it lies outside the volume";
+  if (lungs(c[0], c[1], c[2]) == 0) return "it lies outside the lungs";
+  if (obstacles.grid.same_as(g) && obstacles(c[0], c[1], c[2]) == obstacle::vessel)
+    return "it lies inside a large vessel";
+  return {};
+}
+
+ReachBound reach_bound(const Pose& from, const Vec3& x, double r_min, double max_length) {
+  ReachBound b;
+  b.shortest_mm = shortest_needle(from, x, r_min);
+  if (b.shortest_mm <= max_length) {
+    b.radius_that_reaches_mm = r_min;
+    return b;
+  }
+  // shortest_needle grows with the radius: bisect for the largest radius that still reaches.
+  double lo = 1e-3, hi = r_min;
+  if (!(shortest_needle(from, x, lo) <= max_length)) return b;
+  for (int i = 0; i < kRadiusBisections; ++i) {
+    const double mid = 0.5 * (lo + hi);
+    (shortest_needle(from, x, mid) <= max_length ? lo : hi) = mid;
+  }
+  b.radius_that_reaches_mm = lo;
+  return b;
+}
+
+std::unique_ptr<Planner> make_needle_only_planner(const Environment& env) {
+  return std::make_unique<NeedleOnlyPlanner>(env);
+}
+
+}  // namespace lungplan::planner
