@@ -180,14 +180,7 @@ class Bench:
         read the masks, every mesh in four formats, the GLB, the Slicer scene, the review sheet,
         the review page and, when Chromium is there, its screenshot."""
         ws = Path(os.environ.get("TMPDIR", "/tmp")) / f"bench-export-{os.getpid()}"
-        d = self.data / "med-mpd" / "Patient5"
-        masks = {"airways": "bronchialTree", "vessels": "vessels", "lung": "pleuralBoundary",
-                 "fissures": "fissures", "nodules": "nodule"}
-        cfg = ws / "run.yaml"
-        ws.mkdir(parents=True, exist_ok=True)
-        cfg.write_text(f"workspace: {ws / 'ws'}\ninput:\n  masks:\n" +
-                       "".join(f"    {k}: {d / (v + '.nii.gz')}\n" for k, v in masks.items()) +
-                       "planner:\n  time_limit: 1\n  first_only: true\n")
+        cfg = self.p5_config(ws, "planner:\n  time_limit: 1\n  first_only: true\n")
         self.run_ok([str(self.bin / "lungplan"), "run", str(cfg), "--until", "plan", "-q"])
         for shot in (False, True):
             cfg.write_text(cfg.read_text().split("export:")[0] + f"export:\n  page_screenshot: {str(shot).lower()}\n")
@@ -199,6 +192,18 @@ class Bench:
                      f"export stage {man['wall_time_s']:.1f} s, peak memory {man['peak_memory_bytes'] / 1e9:.2f} GB; "
                      f"{len(man['outputs'])} files")
         subprocess.run(["rm", "-rf", str(ws)])
+
+    def p5_config(self, folder, extra):
+        """folder/run.yaml: Med-MPD Patient5's masks (its nodule the target), workspace folder/ws,
+        then `extra` (YAML)."""
+        d = self.data / "med-mpd" / "Patient5"
+        masks = {"airways": "bronchialTree", "vessels": "vessels", "lung": "pleuralBoundary",
+                 "fissures": "fissures", "nodules": "nodule"}
+        folder.mkdir(parents=True, exist_ok=True)
+        cfg = folder / "run.yaml"
+        cfg.write_text(f"workspace: {folder / 'ws'}\ninput:\n  masks:\n" +
+                       "".join(f"    {k}: {d / (v + '.nii.gz')}\n" for k, v in masks.items()) + extra)
+        return cfg
 
     def run_ok(self, cmd):
         p = subprocess.run(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -259,14 +264,7 @@ class Bench:
         away (every field and the risk map built or read in the process, as before issue 22); and a
         target outside the volume. Goals: at most 3 s with the fields, an invalid target within 2 s."""
         tmp = Path(os.environ.get("TMPDIR", "/tmp")) / f"bench-plan-{os.getpid()}"
-        d = self.data / "med-mpd" / "Patient5"
-        masks = {"airways": "bronchialTree", "vessels": "vessels", "lung": "pleuralBoundary",
-                 "fissures": "fissures", "nodules": "nodule"}
-        cfg = tmp / "run.yaml"
-        tmp.mkdir(parents=True, exist_ok=True)
-        cfg.write_text(f"workspace: {tmp / 'ws'}\nthreads: 2\ninput:\n  masks:\n" +
-                       "".join(f"    {k}: {d / (v + '.nii.gz')}\n" for k, v in masks.items()) +
-                       "planner:\n  time_limit: 1\n")
+        cfg = self.p5_config(tmp, "threads: 2\nplanner:\n  time_limit: 1\n")
         self.run_ok([str(self.bin / "lungplan"), "run", str(cfg), "--until", "reach", "-q"])
         plan = [str(self.bin / "lungplan-plan"), "--config", str(cfg), "--time-limit", "1"]
         fields, away = tmp / "ws/reach/fields", tmp / "fields-away"
@@ -349,7 +347,7 @@ def main():
         die(f"--bin {args.bin}: no lungplan-bench; build first (scripts/setup)", 3)
     b = Bench(args)
     for part in [p.strip() for p in args.only.split(",") if p.strip()]:
-        if not hasattr(b, part) or part in ("write", "run_ok", "add", "lungplan", "p5"):
+        if not hasattr(b, part) or part in ("write", "run_ok", "add", "lungplan", "p5", "p5_config"):
             die(f"--only: unknown part '{part}'")
         getattr(b, part)()
     b.write()
