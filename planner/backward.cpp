@@ -79,7 +79,7 @@ class BackwardSearch final : public Search {
   void run(const ompl::base::PlannerTerminationCondition& ptc) override {
     add_root();
     while (!ptc() && !shared_.stop.load(std::memory_order_relaxed)) {
-      if (s_.iteration_limit > 0 && counters_.iterations >= s_.iteration_limit) break;
+      if (out_of_iterations(s_, counters_)) break;
       const long iterations = ++counters_.iterations;
       step();
       // The first search (so that one thread stays deterministic) sweeps the tubes once when the

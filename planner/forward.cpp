@@ -29,10 +29,6 @@ NeedleTree::NeedleTree(const Environment& env, const PlanRequest& req, int regio
       r_min_(env.robot().needle_min_radius_mm),
       start_(start) {}
 
-bool NeedleTree::out_of_iterations() const {
-  return s_.iteration_limit > 0 && counters_.iterations >= s_.iteration_limit;
-}
-
 Vec3 NeedleTree::sample_workspace(const Pose& tip) {
   const double reach = env_.robot().needle_max_length_mm;
   for (int tries = 0; tries < 200; ++tries) {
@@ -50,7 +46,8 @@ void NeedleTree::grow(const ompl::base::PlannerTerminationCondition& ptc, const 
   grid.insert(0, tip.p);
   const auto give_up = std::chrono::steady_clock::now() + std::chrono::duration<double>(s_.forward_start_timeout_s);
   const double max_len = env_.robot().needle_max_length_mm;
-  while (!ptc() && !best_.stop.load() && !out_of_iterations() && std::chrono::steady_clock::now() < give_up) {
+  while (!ptc() && !best_.stop.load() && !out_of_iterations(s_, counters_) &&
+         std::chrono::steady_clock::now() < give_up) {
     ++counters_.iterations;
     const bool goal = rng_.uniform01() < s_.pr_bias;
     const Vec3 x = goal ? req_.target : sample_workspace(tip);
@@ -124,7 +121,7 @@ class ForwardSearch final : public Search {
 
   void run(const ompl::base::PlannerTerminationCondition& ptc) override {
     if (cylinders_.empty()) return;
-    while (!ptc() && !best_.stop.load() && !out_of_iterations()) {
+    while (!ptc() && !best_.stop.load() && !out_of_iterations(s_, counters_)) {
       TubeResult tube;
       Pose tip;
       if (!sample_start(tube, tip)) continue;
@@ -137,7 +134,6 @@ class ForwardSearch final : public Search {
 
  private:
   double u() { return rng_.uniform01(); }
-  bool out_of_iterations() const { return s_.iteration_limit > 0 && counters_.iterations >= s_.iteration_limit; }
 
   // A bronchoscope tip in B and a tube from it within the piercing angle, validated by the same
   // tube check the backward planner uses.

@@ -34,7 +34,6 @@ class NeedleTree {
     double dist = 0, cost = 0;
     Arc arc;  // from the parent forward to here
   };
-  bool out_of_iterations() const;
   // A sample in the needle's reachable workspace from the tree's root.
   Vec3 sample_workspace(const Pose& tip);
   void record(const std::vector<Node>& nodes, int last, const TubeResult& tube);

@@ -70,16 +70,12 @@ class NeedleSearch final : public Search {
     if (!reachable_) return;  // the reach bound is the certificate: nothing to search
     if (index_ == 0) shots();
     const TubeResult none;  // no tube: the tree's root is the start itself, at no cost
-    while (!ptc() && !best_.stop.load() && !out_of_iterations()) tree_.grow(ptc, none, start_);
+    while (!ptc() && !best_.stop.load() && !out_of_iterations(req_.settings, counters_)) tree_.grow(ptc, none, start_);
   }
 
   Counters counters() const override { return counters_; }
 
  private:
-  bool out_of_iterations() const {
-    return req_.settings.iteration_limit > 0 && counters_.iterations >= req_.settings.iteration_limit;
-  }
-
   // The tube sweep's needles from the start itself: the arc through the target and the turn then
   // straight, then two arcs (a turn, then one of those), made only when the first two are blocked.
   void shots() {

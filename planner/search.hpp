@@ -55,6 +55,11 @@ Plan assemble(const Environment& env, const std::string& id, const Vec3& target,
 Plan assemble_needle_only(const Environment& env, const std::string& id, const Vec3& target,
                           const std::vector<Pose>& needle);
 
+// Whether a search thread has used up planner.iteration_limit (0: no limit).
+inline bool out_of_iterations(const Settings& s, const Counters& c) {
+  return s.iteration_limit > 0 && c.iterations >= s.iteration_limit;
+}
+
 // The cheapest plan so far, shared by the threads of one planner call (backward or forward).
 struct BestPlan {
   std::atomic<double> cost{INFINITY};

@@ -114,12 +114,8 @@ class Checker {
       return v;
     }
     if (!plan.bronchoscope.empty() || !plan.tube.empty()) fail("a needle-only plan has a bronchoscope or tube stage");
-    if ((plan.needle.back().p - plan.target).norm() > 1e-3)
-      fail("the needle ends " + fmt((plan.needle.back().p - plan.target).norm()) + " mm from the target");
-    const double needle_len = plan.needle_length();
-    v.measures["needle_length_mm"] = needle_len;
-    if (needle_len > rb.needle_max_length_mm + 1e-6)
-      fail("the needle is " + fmt(needle_len) + " mm long, more than " + fmt(rb.needle_max_length_mm));
+    needle_end();
+    needle_length();
     v.measures["start_clearance_waived_mm"] = plan.start_clearance_waived_mm;
     curvature();
     needle_clearance();
@@ -127,12 +123,25 @@ class Checker {
     return v;
   }
 
+  // The needle ends at the target.
+  void needle_end() {
+    if ((plan.needle.back().p - plan.target).norm() > 1e-3)
+      fail("the needle ends " + fmt((plan.needle.back().p - plan.target).norm()) + " mm from the target");
+  }
+
+  // The needle's length against the robot's.
+  void needle_length() {
+    const double needle_len = plan.needle_length();
+    v.measures["needle_length_mm"] = needle_len;
+    if (needle_len > rb.needle_max_length_mm + 1e-6)
+      fail("the needle is " + fmt(needle_len) + " mm long, more than " + fmt(rb.needle_max_length_mm));
+  }
+
   // Ends and joints: the needle ends at the target, the stages meet, the tube is straight and
   // the needle leaves it tangentially. False when the tube has no length (nothing else can be
   // measured).
   bool joints() {
-    if ((plan.needle.back().p - plan.target).norm() > 1e-3)
-      fail("the needle ends " + fmt((plan.needle.back().p - plan.target).norm()) + " mm from the target");
+    needle_end();
     if ((plan.bronchoscope.back().p - plan.tube.front().p).norm() > 0.01)
       fail("the tube does not start at the bronchoscope's tip");
     if ((plan.tube.back().p - plan.needle.front().p).norm() > 0.01) fail("the needle does not start at the tube's tip");
@@ -155,11 +164,9 @@ class Checker {
 
   // Lengths and the piercing angle against the robot's limits.
   void lengths_and_angle() {
-    const double needle_len = plan.needle_length(), tube_len = plan.tube_length();
-    v.measures["needle_length_mm"] = needle_len;
+    needle_length();
+    const double tube_len = plan.tube_length();
     v.measures["tube_length_mm"] = tube_len;
-    if (needle_len > rb.needle_max_length_mm + 1e-6)
-      fail("the needle is " + fmt(needle_len) + " mm long, more than " + fmt(rb.needle_max_length_mm));
     if (tube_len > rb.tube_max_length_mm + 1e-6)
       fail("the tube is " + fmt(tube_len) + " mm long, more than " + fmt(rb.tube_max_length_mm));
     const double pierce = angle_deg(plan.bronchoscope.back().t, tube_dir);
