@@ -141,6 +141,8 @@ void write_text_atomic(const stdfs::path& path, std::string_view text) {
 }
 
 std::string read_text(const stdfs::path& path) {
+  std::error_code ec;
+  if (stdfs::is_directory(path, ec)) throw_input("cannot read '" + path.string() + "': it is a folder, not a file");
   std::ifstream in(path, std::ios::binary);
   if (!in) {
     throw_input("cannot read '" + path.string() +

@@ -562,6 +562,9 @@ TEST(PlanCli, NeedleOnlyFromAGivenPoseAndItsBadInputs) {
   r = test::run_tool("lungplan-plan", base + " --start-pose " + (dir / "away.txt").string());
   EXPECT_EQ(r.exit_code, 3) << r.err;
   EXPECT_NE(r.err.find("outside the volume"), std::string::npos) << r.err;
+  r = test::run_tool("lungplan-plan", base + " --start-pose " + dir.path().string());  // a folder
+  EXPECT_EQ(r.exit_code, 3) << r.err;
+  EXPECT_NE(r.err.find("it is a folder"), std::string::npos) << r.err;
   const auto short_needle = dir / "short.yaml";
   test::write_text(short_needle, test::read_text(cfg) + "robot:\n  needle_max_length_mm: 5\n");
   r = test::run_tool("lungplan-plan", "--config " + short_needle.string() + " --needle-only --time-limit 1 --target=" +
