@@ -442,6 +442,16 @@ void declare_planner_and_export(config::Schema<Config>& s) {
        .stages = pl},
       [](Config & c) -> auto& { return c.planner.start_pose; });
   s.add(
+      {.key = "planner.goal_tolerance_mm",
+       .help = "planner needle_only: the needle may end anywhere within this of the target (the UNC planner's goal "
+               "tolerance is 1 mm); 0 = at the target",
+       .unit = "mm",
+       .min = 0,
+       .max = 5,
+       .flag = "goal-tolerance",
+       .stages = pl},
+      [](Config & c) -> auto& { return c.planner.goal_tolerance_mm; });
+  s.add(
       {.key = "planner.time_limit",
        .help = "Planning time per target",
        .unit = "s",
@@ -709,6 +719,8 @@ LoadedConfig load_config(const std::optional<std::filesystem::path>& file, const
     throw_usage(where + ": planner.planner needle_only needs planner.start_pose (--start-pose FILE)");
   if (!needle_only && out.config.planner.start_pose)
     throw_usage(where + ": planner.start_pose is for planner.planner needle_only (--needle-only) alone");
+  if (!needle_only && out.config.planner.goal_tolerance_mm > 0)
+    throw_usage(where + ": planner.goal_tolerance_mm is for planner.planner needle_only (--needle-only) alone");
   return out;
 }
 

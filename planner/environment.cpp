@@ -247,6 +247,32 @@ const DistanceField& Environment::needle_field(int region) const {
   return *slot;
 }
 
+double Environment::nearest_needle_obstacle(int region, const Vec3& p, double radius) const {
+  const Grid& g = lungs_.grid;
+  const Vec3 c = g.to_index(p);
+  std::int64_t lo[3], hi[3];
+  for (int d = 0; d < 3; ++d) {
+    const auto reach = std::int64_t(std::ceil(radius / g.spacing[d])) + 1, mid = std::int64_t(std::llround(c[d]));
+    lo[d] = mid - reach, hi[d] = mid + reach;
+  }
+  const double waived2 = needle_start_ ? start_waived_mm_ * start_waived_mm_ : -1.0;
+  double best = radius + 1.0;
+  for (std::int64_t k = lo[2]; k <= hi[2]; ++k)
+    for (std::int64_t j = lo[1]; j <= hi[1]; ++j)
+      for (std::int64_t i = lo[0]; i <= hi[0]; ++i) {
+        const Vec3 w = g.to_world(i, j, k);
+        const double d2 = (w - p).squaredNorm();
+        if (d2 >= best * best) continue;
+        if (g.contains(i, j, k)) {
+          const std::size_t n = g.linear(i, j, k);
+          if (lungs_.data[n] == region && obstacles_.data[n] == obstacle::free) continue;
+          if (waived2 >= 0 && (w - needle_start_->p).squaredNorm() <= waived2) continue;
+        }
+        best = std::sqrt(d2);
+      }
+  return best;
+}
+
 void Environment::set_needle_start(const Pose& start, double waived_mm) {
   std::lock_guard<std::mutex> lock(*fields_mutex_);
   needle_start_ = start;

@@ -107,7 +107,20 @@ class Environment {
   const TubeRule& tube_rule() const { return tube_rule_; }
   bool tube_avoids_fissures() const { return tube_rule_.fissures_blocked(); }
 
-  bool needle_free(int region, const Vec3& p) const { return needle_field(region).lower_bound(p) > r_voxel(); }
+  // Clear for the needle: no needle obstacle voxel centre within r_voxel of p, the verifier's
+  // test. The field's bounds decide almost everywhere; in the band where they cannot (the
+  // nearest centre of p's voxel lies within half a voxel diagonal of the threshold), the voxels
+  // round p are scanned.
+  bool needle_free(int region, const Vec3& p) const {
+    const DistanceField& f = needle_field(region);
+    const double r = r_voxel();
+    if (f.lower_bound(p) > r) return true;
+    if (f.upper_bound(p) <= r) return false;
+    return nearest_needle_obstacle(region, p, r) > r;
+  }
+  // The distance from p to the nearest needle obstacle voxel centre of `region` (obstacles
+  // waived round the needle's start left out), when it is at most `radius`; radius + 1 otherwise.
+  double nearest_needle_obstacle(int region, const Vec3& p, double radius) const;
   double needle_clearance(int region, const Vec3& p) const { return needle_field(region).lower_bound(p) - r_voxel(); }
   bool tube_free(const Vec3& p) const { return tube_field_.lower_bound(p) > r_tube_voxel(); }
   // A point of the tube outside the lumen: clear of the tube's obstacles, and under the lobe rule

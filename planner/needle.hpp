@@ -35,15 +35,30 @@ Pose read_start_pose(const std::filesystem::path& file, Frame frame);
 // bronchoscope there), as are obstacles within kStartClearanceWaivedMm of it.
 std::string start_problem(const Mask& lungs, const Mask& obstacles, const Pose& start);
 
-// The exact reach bound from a start pose to x: the shortest needle with radius at least r_min
-// (shortest_needle), and the largest radius of curvature, at most r_min, with which a needle of
-// max_length reaches x (0 when none does: x is behind the start or too far).
+// The point within `tolerance` of x that the shortest needle of radius at least r from `from`
+// reaches, and that needle's length (x itself when tolerance is 0). The needle's start and
+// direction make the problem planar: the ball round x is the disc round x in the plane of the
+// start's direction and x, and as the shortest length has a gradient of norm 1 (the needle's final
+// direction) everywhere but where a turning circle cuts the disc, its least value lies on the
+// disc's rim or where a turning circle meets the rim. The rim is sampled every half degree and the
+// best sample refined, so the length is exact to well under 0.01 mm.
+struct BallPoint {
+  Vec3 point = Vec3::Zero();
+  double shortest_mm = 0;
+};
+BallPoint shortest_into_ball(const Pose& from, const Vec3& x, double tolerance, double r);
+
+// The exact reach bound from a start pose to x, or to any point within `tolerance` of it: the
+// shortest needle with radius at least r_min (shortest_needle) and the point it reaches, and the
+// largest radius of curvature, at most r_min, with which a needle of max_length reaches there
+// (0 when none does: x is behind the start or too far).
 struct ReachBound {
   double shortest_mm = 0;
+  Vec3 nearest = Vec3::Zero();  // the point of the ball the shortest needle reaches
   double radius_that_reaches_mm = 0;
   bool reachable(double max_length) const { return shortest_mm <= max_length; }
 };
-ReachBound reach_bound(const Pose& from, const Vec3& x, double r_min, double max_length);
+ReachBound reach_bound(const Pose& from, const Vec3& x, double r_min, double max_length, double tolerance = 0);
 
 // The needle-only planner over `env`, whose needle start is set (Environment::set_needle_start).
 std::unique_ptr<Planner> make_needle_only_planner(const Environment& env);

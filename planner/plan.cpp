@@ -99,7 +99,9 @@ json Plan::to_json(const RobotSettings& robot) const {
            {"airway_wall_mm", tube_rule.airway_wall_mm}}},
          {"planning_time_s", planning_time_s}};
   if (needle_only) {
-    j["constraints"] = {{"needle_only", true}, {"start_clearance_waived_mm", start_clearance_waived_mm}};
+    j["constraints"] = {{"needle_only", true},
+                        {"start_clearance_waived_mm", start_clearance_waived_mm},
+                        {"goal_tolerance_mm", goal_tolerance_mm}};
   }
   if (found()) {
     j["cost"] = cost;
@@ -124,6 +126,34 @@ json Plan::to_json(const RobotSettings& robot) const {
   return j;
 }
 
+namespace {
+
+// A plan file's constraints: the tube rule it was planned under and, for a needle-only plan,
+// what it waived at its start and how near the target it may end.
+void read_constraints(const json& c, const std::string& src, Plan& p) {
+  if (!c.is_object()) throw_input("'" + src + "': constraints must be an object");
+  p.tube_rule.avoids_fissures = c.value("tube_avoids_fissures", false);
+  if (c.contains("tube_region")) {
+    const std::string r = c["tube_region"].get<std::string>();
+    if (r != "lobe" && r != "vessels")
+      throw_input("'" + src + "': constraints.tube_region '" + r + "' is not lobe or vessels");
+    p.tube_rule.region = c["tube_region"].get<TubeRegion>();
+  }
+  p.tube_rule.airway_wall_mm = c.value("airway_wall_mm", kDefaultAirwayWallMm);
+  p.needle_only = c.value("needle_only", false);
+  p.start_clearance_waived_mm = c.value("start_clearance_waived_mm", 0.0);
+  if (!std::isfinite(p.start_clearance_waived_mm) || p.start_clearance_waived_mm < 0 ||
+      p.start_clearance_waived_mm > 10)
+    throw_input("'" + src + "': constraints.start_clearance_waived_mm must be between 0 and 10 mm");
+  p.goal_tolerance_mm = c.value("goal_tolerance_mm", 0.0);
+  if (!std::isfinite(p.goal_tolerance_mm) || p.goal_tolerance_mm < 0 || p.goal_tolerance_mm > 5)
+    throw_input("'" + src + "': constraints.goal_tolerance_mm must be between 0 and 5 mm");
+  if (!p.needle_only && p.goal_tolerance_mm > 0)
+    throw_input("'" + src + "': constraints.goal_tolerance_mm is for needle-only plans alone");
+}
+
+}  // namespace
+
 Plan Plan::from_json(const json& j, const std::string& src) {
   if (!j.is_object() || !j.contains("format") || !j["format"].is_string() ||
       j["format"].get<std::string>() != kPlanFormat)
@@ -137,23 +167,7 @@ Plan Plan::from_json(const json& j, const std::string& src) {
     p.status = status_from(j, src);
     // Files from before the tube rule were planned under `vessels`.
     p.tube_rule = {TubeRegion::vessels, false, kDefaultAirwayWallMm};
-    if (j.contains("constraints")) {
-      const json& c = j["constraints"];
-      if (!c.is_object()) throw_input("'" + src + "': constraints must be an object");
-      p.tube_rule.avoids_fissures = c.value("tube_avoids_fissures", false);
-      if (c.contains("tube_region")) {
-        const std::string r = c["tube_region"].get<std::string>();
-        if (r != "lobe" && r != "vessels")
-          throw_input("'" + src + "': constraints.tube_region '" + r + "' is not lobe or vessels");
-        p.tube_rule.region = c["tube_region"].get<TubeRegion>();
-      }
-      p.tube_rule.airway_wall_mm = c.value("airway_wall_mm", kDefaultAirwayWallMm);
-      p.needle_only = c.value("needle_only", false);
-      p.start_clearance_waived_mm = c.value("start_clearance_waived_mm", 0.0);
-      if (!std::isfinite(p.start_clearance_waived_mm) || p.start_clearance_waived_mm < 0 ||
-          p.start_clearance_waived_mm > 10)
-        throw_input("'" + src + "': constraints.start_clearance_waived_mm must be between 0 and 10 mm");
-    }
+    if (j.contains("constraints")) read_constraints(j["constraints"], src, p);
     p.details = j.value("details", json::object());
     if (!p.found()) {
       p.miss = {p.details.value("miss", MissReason::none), p.details.value("reason", "")};

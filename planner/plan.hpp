@@ -75,6 +75,8 @@ struct Plan {
   // needle's start are ignored, as the UNC planner ignores them (planner/needle.hpp).
   bool needle_only = false;
   double start_clearance_waived_mm = 0;
+  // ... and the needle may end within goal_tolerance_mm of the target (planner.goal_tolerance_mm).
+  double goal_tolerance_mm = 0;
   json details = json::object();  // planner, seed, counters, reasons when not found
 
   bool found() const { return status == PlanStatus::found; }

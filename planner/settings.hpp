@@ -67,6 +67,7 @@ struct Settings {
   double forward_start_timeout_s = 3.0;          // forward planner: give up on a start after this
   double target_margin_mm = 0;                   // extra clearance required at the target
   std::optional<std::string> start_pose;         // needle_only: the needle's start pose file (4x4, targets.frame)
+  double goal_tolerance_mm = 0;                  // needle_only: the needle may end this near the target
   TubeRule tube_rule() const { return {tube_region, tube_avoids_fissures, airway_wall_mm}; }
 };
 

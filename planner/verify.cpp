@@ -123,10 +123,13 @@ class Checker {
     return v;
   }
 
-  // The needle ends at the target.
+  // The needle ends at the target (within the goal tolerance of a needle-only plan).
   void needle_end() {
-    if ((plan.needle.back().p - plan.target).norm() > 1e-3)
-      fail("the needle ends " + fmt((plan.needle.back().p - plan.target).norm()) + " mm from the target");
+    const double off = (plan.needle.back().p - plan.target).norm(), allowed = std::max(1e-3, plan.goal_tolerance_mm);
+    if (plan.needle_only) v.measures["needle_end_from_target_mm"] = off;
+    if (off > allowed)
+      fail("the needle ends " + fmt(off) + " mm from the target" +
+           (plan.goal_tolerance_mm > 0 ? ", beyond the goal tolerance of " + fmt(plan.goal_tolerance_mm) + " mm" : ""));
   }
 
   // The needle's length against the robot's.

@@ -4,7 +4,9 @@
 #include <unistd.h>
 
 #include <chrono>
+#include <iostream>
 #include <map>
+#include <random>
 #include <sstream>
 #include <thread>
 
@@ -279,6 +281,61 @@ TEST(PlanCli, OneThreadAndASeedReplayTheSamePlans) {
   EXPECT_TRUE(differs) << "another seed gave the very same plans";
 }
 
+// The needle's collision test is the verifier's: on the small phantom, at points round every
+// target's region, Environment::needle_free says free exactly when no needle obstacle voxel
+// centre (outside the region, or an obstacle in it) lies within r_voxel, counted here voxel by
+// voxel; some of the points fall where the distance field's bounds alone cannot tell, and there
+// the field's lower bound would have called free points blocked.
+TEST(NeedleFree, IsTheVerifiersVoxelTestWhereTheFieldCannotTell) {
+  TempDir dir("needlefree");
+  ASSERT_EQ(test::run_tool("lungplan", "run " + small_run(dir) + " --until reach").exit_code, 0);
+  const auto env = planner::Environment::load(Workspace(dir / "ws"), RobotSettings{});
+  const Mask& lungs = env.lungs();
+  const Mask& obstacles = env.obstacles();
+  const Grid& g = lungs.grid;
+  const double r = env.r_voxel();
+  const auto brute_free = [&](int region, const Vec3& p) {
+    const Vec3 c = g.to_index(p);
+    for (std::int64_t k = std::int64_t(c.z()) - 4; k <= std::int64_t(c.z()) + 5; ++k)
+      for (std::int64_t j = std::int64_t(c.y()) - 4; j <= std::int64_t(c.y()) + 5; ++j)
+        for (std::int64_t i = std::int64_t(c.x()) - 4; i <= std::int64_t(c.x()) + 5; ++i) {
+          if ((g.to_world(i, j, k) - p).norm() > r) continue;
+          if (!g.contains(i, j, k)) return false;
+          if (lungs(i, j, k) != region || obstacles(i, j, k) != obstacle::free) return false;
+        }
+    return true;
+  };
+  ASSERT_LT(r, 4 * g.spacing.minCoeff());
+  std::mt19937 rng(5);
+  std::uniform_real_distribution<double> jitter(-0.5, 0.5);
+  int compared = 0, undecided = 0, freed = 0;
+  const auto targets = planner::read_targets_csv(dir / "ws/phantom/targets.csv", Frame::LPS);
+  for (const auto& t : targets) {
+    const int region = env.region_at(t.lps);
+    if (region == 0) continue;
+    const auto& field = env.needle_field(region);
+    for (int n = 0; n < 20000; ++n) {
+      // Voxels of the region next to an obstacle, and a point anywhere in them.
+      const Index3 at = g.nearest_index(t.lps + Vec3(40 * jitter(rng), 40 * jitter(rng), 40 * jitter(rng)));
+      if (!g.contains(at[0], at[1], at[2]) || lungs(at[0], at[1], at[2]) != region) continue;
+      const Vec3 p =
+          g.to_world(Vec3(double(at[0]) + jitter(rng), double(at[1]) + jitter(rng), double(at[2]) + jitter(rng)));
+      const bool lower = field.lower_bound(p) > r, upper = field.upper_bound(p) > r;
+      if (lower == upper && n % 8 != 0) continue;  // decided by the field: check one in eight
+      ++compared;
+      const bool exact = brute_free(region, p);
+      EXPECT_EQ(env.needle_free(region, p), exact) << t.id << " at (" << p.transpose() << ")";
+      if (lower != upper) {
+        ++undecided;
+        freed += exact;
+      }
+    }
+  }
+  EXPECT_GT(undecided, 50) << "too few points where the field's bounds differ";
+  EXPECT_GT(freed, 0) << "no point the lower bound alone would have blocked is free";
+  std::cerr << compared << " points compared, " << undecided << " undecided by the field, " << freed << " free\n";
+}
+
 // The tube sweep on the small phantom: for a nodule it finds needles (of one arc, of two and of many 5 mm pieces) whose
 // plans the verifier accepts, its counts nest (every tube end within reach is a tube end), it gives the same counts
 // twice, and a point the needle cannot reach from any tube end is explained as such.
@@ -543,6 +600,32 @@ TEST(PlanCli, NeedleOnlyFromAGivenPoseAndItsBadInputs) {
   EXPECT_EQ(ex.exit_code, 0) << ex.err;
   EXPECT_TRUE(std::filesystem::exists(dir / "ws/meshes/plan_point1_needle.mrk.json"));
   EXPECT_FALSE(std::filesystem::exists(dir / "ws/meshes/plan_point1_tube.mrk.json"));
+  // A needle 0.5 mm shorter than the shortest to the target cannot end there (the target is
+  // out of reach, or farther than the needle's length), but with a goal tolerance of 1 mm it ends
+  // within 1 mm of it, verified as such.
+  const double radius = plan["robot"]["needle_min_radius_mm"].get<double>();
+  const double shortest = planner::shortest_needle(start, x, radius);
+  const auto shorter = dir / "shorter.yaml";
+  test::write_text(shorter,
+                   test::read_text(cfg) + "robot:\n  needle_max_length_mm: " + std::to_string(shortest - 0.5) + "\n");
+  const std::string short_base = "--config " + shorter.string() + " --needle-only --time-limit 1 --target=" + target +
+                                 " --start-pose " + pose.string();
+  r = test::run_tool("lungplan-plan", short_base);
+  EXPECT_NE(r.exit_code, 0) << r.err;
+  EXPECT_NE(read_json_file(dir / "ws/plans/point1.json")["status"], "found");
+  r = test::run_tool("lungplan-plan", short_base + " --goal-tolerance 1");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const json near = read_json_file(dir / "ws/plans/point1.json");
+  EXPECT_EQ(near["constraints"]["goal_tolerance_mm"], 1.0);
+  const double off = near["details"]["goal"]["needle_end_from_target_mm"].get<double>();
+  EXPECT_GT(off, 0.0);
+  EXPECT_LE(off, 1.0);
+  EXPECT_LE(near["lengths_mm"]["needle"].get<double>(), shortest - 0.5 + 1e-6);
+  const auto vn = test::run_tool(
+      "lungplan-verify", "--workspace " + (dir / "ws").string() + " " + (dir / "ws/plans/point1.json").string());
+  EXPECT_EQ(vn.exit_code, 0) << vn.out << vn.err;
+  // The tolerance is the needle-only planner's alone.
+  EXPECT_EQ(test::run_tool("lungplan-plan", "--config " + cfg + " --goal-tolerance 1 --target=" + target).exit_code, 2);
   // Turned round, the target is behind the start: no radius reaches it, said before any search.
   const auto back = dir / "back.txt";
   write_start_pose(back, start.p, -start.t);

@@ -491,6 +491,24 @@ TEST(Verify, NeedleOnlyPlansWaiveObstaclesNearTheStartAndNothingElse) {
   json waives_much = j;
   waives_much["constraints"]["start_clearance_waived_mm"] = 50;
   EXPECT_THROW(Plan::from_json(waives_much, "n.json"), Error);
+  // A needle ending 0.6 mm short of the target: refused at the target, accepted with a goal
+  // tolerance of 1 mm, refused again with 0.5 mm; a tolerance beyond 5 mm, or in a full plan's
+  // file, is a broken file.
+  Plan shy = p;
+  shy.target = p.needle.back().p + 0.6 * p.needle.back().t;
+  EXPECT_TRUE(mentions(w.check(shy), "mm from the target"));
+  shy.goal_tolerance_mm = 1.0;
+  v = w.check(shy);
+  EXPECT_TRUE(v.ok) << (v.violations.empty() ? "" : v.violations.front());
+  EXPECT_NEAR(v.measures["needle_end_from_target_mm"].get<double>(), 0.6, 1e-9);
+  shy.goal_tolerance_mm = 0.5;
+  EXPECT_TRUE(mentions(w.check(shy), "beyond the goal tolerance"));
+  json loose = j;
+  loose["constraints"]["goal_tolerance_mm"] = 6;
+  EXPECT_THROW(Plan::from_json(loose, "n.json"), Error);
+  json full_with_tolerance = w.plan.to_json(w.robot);
+  full_with_tolerance["constraints"]["goal_tolerance_mm"] = 1;
+  EXPECT_THROW(Plan::from_json(full_with_tolerance, "t.json"), Error);
 }
 
 TEST(NeedleOnly, StartPosesAreRigidTransformsReadInTheirFrame) {
@@ -524,6 +542,43 @@ TEST(NeedleOnly, StartPosesAreRigidTransformsReadInTheirFrame) {
   refused("1 0 0 0\n0 1 0 0\n0 0 1 0\n0 0 1 1\n", "last row");
   refused("1 0 0 0\n0 1 0 0\n0 0 1 0\n", "holds 12 numbers");
   refused("1 0 0 0\n0 1 0 0\n0 0 1 0\n0 0 0 one\n", "not a finite number");
+}
+
+// The shortest needle into a goal ball: never longer than to its centre, ending inside it, its
+// length that of the shortest needle to its end, and no longer than the shortest needle to any of
+// many points drawn in the ball (to 0.01 mm), for points ahead, beside, inside a turning circle
+// and behind the start.
+TEST(NeedleOnly, ShortestIntoBallIsTheLeastOverTheBall) {
+  const Pose start{Vec3::Zero(), Vec3::UnitZ()};
+  std::mt19937 rng(11);
+  std::uniform_real_distribution<double> u(-1, 1);
+  const double r = 50;
+  for (const Vec3& x : {Vec3(0, 0, 60), Vec3(20, 0, 40), Vec3(3, 0, 2), Vec3(30, 40, 10), Vec3(0, 1, -20),
+                        Vec3(99.5, 0, 1), Vec3(0.2, 0.3, 80)}) {
+    for (const double tol : {0.0, 0.5, 1.0, 2.0}) {
+      const BallPoint b = shortest_into_ball(start, x, tol, r);
+      EXPECT_LE((b.point - x).norm(), tol + 1e-9);
+      EXPECT_LE(b.shortest_mm, shortest_needle(start, x, r));
+      EXPECT_DOUBLE_EQ(b.shortest_mm, shortest_needle(start, b.point, r));
+      double least = INFINITY;
+      for (int n = 0; n < 20000; ++n) {
+        Vec3 d(u(rng), u(rng), u(rng));
+        if (d.norm() > 1) continue;
+        least = std::min(least, shortest_needle(start, x + tol * d, r));
+      }
+      if (std::isfinite(least)) {
+        EXPECT_LE(b.shortest_mm, least + 0.01) << x.transpose() << " tol " << tol;
+      }
+    }
+  }
+  // A point an arc of radius 49 mm reaches with 60 mm is out of reach for 50 mm and 120 mm, but a point 1 mm
+  // nearer is not: the reach bound with a 1 mm tolerance says reachable.
+  const Vec3 edge(49 * (1 - std::cos(60.0 / 49)), 0, 49 * std::sin(60.0 / 49));
+  EXPECT_FALSE(reach_bound(start, edge, 50, 120).reachable(120));
+  const ReachBound within = reach_bound(start, edge, 50, 120, 1.0);
+  EXPECT_TRUE(within.reachable(120));
+  EXPECT_LE((within.nearest - edge).norm(), 1.0);
+  EXPECT_LE(shortest_needle(start, within.nearest, 50), 120);
 }
 
 // The exact reach bound: a point 20 mm aside and 40 mm ahead lies on an arc of radius 50 mm;
