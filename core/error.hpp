@@ -17,6 +17,9 @@ enum class ExitCode : int {
   no_plan = 4,   // the planner ran correctly but found no plan in its time
 };
 
+// A number as messages give it: four significant digits ("48.62", "0.0015", "1.2e+05").
+std::string message_number(double v);
+
 class Error : public std::runtime_error {
  public:
   Error(ExitCode code, const std::string& message) : std::runtime_error(message), code_(code) {}

@@ -26,6 +26,13 @@ std::string Grid::describe() const {
   return os.str();
 }
 
+std::string message_number(double v) {
+  std::ostringstream os;
+  os.precision(4);
+  os << v;
+  return os.str();
+}
+
 std::string Error::full_message() const {
   std::string out = what();
   for (const auto& c : context_) out += "\n  while " + c;

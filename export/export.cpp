@@ -184,8 +184,8 @@ cv::Mat review_sheet(const planner::Plan& plan, const std::vector<Mesh>& plan_se
   std::vector<cv::Mat> panels;
   for (const auto& view : review_views(plan)) {
     char title[160];
-    std::snprintf(title, sizeof title, "%s 3D, %s (the tube and needle, %.0f mm around)", plan.id.c_str(),
-                  view.name.c_str(), ro.frame_margin_mm);
+    std::snprintf(title, sizeof title, "%s 3D, %s (%s, %.0f mm around)", plan.id.c_str(), view.name.c_str(),
+                  plan.needle_only ? "the needle" : "the tube and needle", ro.frame_margin_mm);
     panels.push_back(render(anatomy, view.direction, view.up, title, ro));
   }
   const cv::Mat renders = segmentation::side_by_side(panels);

@@ -3,7 +3,6 @@
 #include <chrono>
 #include <cmath>
 #include <cstdlib>
-#include <sstream>
 #include <vector>
 
 #include <ompl/base/PlannerTerminationCondition.h>
@@ -24,13 +23,6 @@ constexpr int kRadiusBisections = 40;
 constexpr int kRimSamples = 720;  // the goal ball's rim, every half degree
 constexpr int kRefinements = 40;
 constexpr double kAimFraction = 0.9;  // the six aims round the target, this share of the tolerance from it
-
-std::string fmt(double v) {
-  std::ostringstream os;
-  os.precision(4);
-  os << v;
-  return os.str();
-}
 
 std::vector<double> numbers_in(const std::string& text, const std::string& where) {
   std::vector<double> out;
@@ -171,9 +163,10 @@ class NeedleOnlyPlanner final : public Planner {
   std::string problem_with(const PlanRequest& request) const override {
     const double d = (request.target - start().p).norm(), max_len = env_.robot().needle_max_length_mm;
     if (d > max_len + request.settings.goal_tolerance_mm)
-      return "it lies " + fmt(d) + " mm from the start pose, farther than the needle's " + fmt(max_len) + " mm" +
+      return "it lies " + message_number(d) + " mm from the start pose, farther than the needle's " +
+             message_number(max_len) + " mm" +
              (request.settings.goal_tolerance_mm > 0
-                  ? " and the goal tolerance's " + fmt(request.settings.goal_tolerance_mm) + " mm"
+                  ? " and the goal tolerance's " + message_number(request.settings.goal_tolerance_mm) + " mm"
                   : "");
     return {};
   }
@@ -187,14 +180,16 @@ class NeedleOnlyPlanner final : public Planner {
     const auto& rb = env_.robot();
     if (!bound_.reachable(rb.needle_max_length_mm)) {
       const double tol = req_.settings.goal_tolerance_mm;
-      std::string text = "outside the needle's reachable set from the start pose: the shortest needle of radius " +
-                         fmt(rb.needle_min_radius_mm) + " mm or more to it" +
-                         (tol > 0 ? " or to any point within " + fmt(tol) + " mm of it" : "") + " is " +
-                         (std::isfinite(bound_.shortest_mm) ? fmt(bound_.shortest_mm) + " mm" : "impossible") +
-                         ", the needle is " + fmt(rb.needle_max_length_mm) + " mm";
-      text += bound_.radius_that_reaches_mm > 0
-                  ? "; a needle of radius " + fmt(bound_.radius_that_reaches_mm) + " mm or less would reach it"
-                  : "; no radius reaches it (it lies behind the start)";
+      std::string text =
+          "outside the needle's reachable set from the start pose: the shortest needle of radius " +
+          message_number(rb.needle_min_radius_mm) + " mm or more to it" +
+          (tol > 0 ? " or to any point within " + message_number(tol) + " mm of it" : "") + " is " +
+          (std::isfinite(bound_.shortest_mm) ? message_number(bound_.shortest_mm) + " mm" : "impossible") +
+          ", the needle is " + message_number(rb.needle_max_length_mm) + " mm";
+      text +=
+          bound_.radius_that_reaches_mm > 0
+              ? "; a needle of radius " + message_number(bound_.radius_that_reaches_mm) + " mm or less would reach it"
+              : "; no radius reaches it (it lies behind the start)";
       return {MissReason::out_of_reach, text};
     }
     std::string text = "no needle from the start pose reached the target: the " + std::to_string(counters.shots) +
@@ -247,9 +242,9 @@ Pose read_start_pose(const std::filesystem::path& file, Frame frame) {
   const double off = (r.transpose() * r - Mat3::Identity()).cwiseAbs().maxCoeff();
   if (off > kRigidTolerance)
     throw_input(where + " is not a rigid transform: its rotation is not orthonormal (R^T R differs from I by " +
-                fmt(off) + ")");
+                message_number(off) + ")");
   if (std::abs(r.determinant() - 1) > kRigidTolerance)
-    throw_input(where + " is not a rigid transform: its rotation's determinant is " + fmt(r.determinant()) +
+    throw_input(where + " is not a rigid transform: its rotation's determinant is " + message_number(r.determinant()) +
                 " (a reflection)");
   return {to_lps(t, frame), to_lps(r.col(2), frame).normalized()};
 }

@@ -3,9 +3,9 @@
 #include <algorithm>
 #include <array>
 #include <cmath>
-#include <sstream>
 
 #include "core/artifacts.hpp"
+#include "core/error.hpp"
 #include "planner/environment.hpp"
 
 namespace lungplan::planner {
@@ -53,13 +53,6 @@ std::array<double, K> nearest_voxels(const Grid& g, const Vec3& p, double radius
 template <class Hit>
 double nearest_voxel(const Grid& g, const Vec3& p, double radius, Hit hit) {
   return nearest_voxels<1>(g, p, radius, [&](std::size_t n) { return hit(n) ? 1u : 0u; })[0];
-}
-
-std::string fmt(double v) {
-  std::ostringstream os;
-  os.precision(4);
-  os << v;
-  return os.str();
 }
 
 double angle_deg(const Vec3& a, const Vec3& b) {
@@ -128,8 +121,10 @@ class Checker {
     const double off = (plan.needle.back().p - plan.target).norm(), allowed = std::max(1e-3, plan.goal_tolerance_mm);
     if (plan.needle_only) v.measures["needle_end_from_target_mm"] = off;
     if (off > allowed)
-      fail("the needle ends " + fmt(off) + " mm from the target" +
-           (plan.goal_tolerance_mm > 0 ? ", beyond the goal tolerance of " + fmt(plan.goal_tolerance_mm) + " mm" : ""));
+      fail("the needle ends " + message_number(off) + " mm from the target" +
+           (plan.goal_tolerance_mm > 0
+                ? ", beyond the goal tolerance of " + message_number(plan.goal_tolerance_mm) + " mm"
+                : ""));
   }
 
   // The needle's length against the robot's.
@@ -137,7 +132,8 @@ class Checker {
     const double needle_len = plan.needle_length();
     v.measures["needle_length_mm"] = needle_len;
     if (needle_len > rb.needle_max_length_mm + 1e-6)
-      fail("the needle is " + fmt(needle_len) + " mm long, more than " + fmt(rb.needle_max_length_mm));
+      fail("the needle is " + message_number(needle_len) + " mm long, more than " +
+           message_number(rb.needle_max_length_mm));
   }
 
   // Ends and joints: the needle ends at the target, the stages meet, the tube is straight and
@@ -153,8 +149,8 @@ class Checker {
       return false;
     }
     if (angle_deg(plan.needle.front().t, tube_dir) > 1.0)
-      fail("the needle does not leave the tube tangentially (" + fmt(angle_deg(plan.needle.front().t, tube_dir)) +
-           " deg)");
+      fail("the needle does not leave the tube tangentially (" +
+           message_number(angle_deg(plan.needle.front().t, tube_dir)) + " deg)");
     for (const auto& q : plan.tube) {
       const Vec3 w = q.p - plan.tube.front().p;
       if ((w - w.dot(tube_dir.normalized()) * tube_dir.normalized()).norm() > 0.01) {
@@ -171,11 +167,12 @@ class Checker {
     const double tube_len = plan.tube_length();
     v.measures["tube_length_mm"] = tube_len;
     if (tube_len > rb.tube_max_length_mm + 1e-6)
-      fail("the tube is " + fmt(tube_len) + " mm long, more than " + fmt(rb.tube_max_length_mm));
+      fail("the tube is " + message_number(tube_len) + " mm long, more than " + message_number(rb.tube_max_length_mm));
     const double pierce = angle_deg(plan.bronchoscope.back().t, tube_dir);
     v.measures["piercing_angle_deg"] = pierce;
     if (pierce > rb.tube_max_angle_deg + 1e-6)
-      fail("the piercing angle is " + fmt(pierce) + " deg, more than " + fmt(rb.tube_max_angle_deg));
+      fail("the piercing angle is " + message_number(pierce) + " deg, more than " +
+           message_number(rb.tube_max_angle_deg));
   }
 
   // Curvature: the turn of the direction per millimetre, and that the directions follow the path.
@@ -194,8 +191,8 @@ class Checker {
     }
     v.measures["needle_min_radius_mm"] = kappa > 0 ? 1.0 / kappa : INFINITY;
     if (kappa > 1.0 / rb.needle_min_radius_mm * 1.02)
-      fail("the needle bends with a radius of " + fmt(1.0 / kappa) + " mm, sharper than " +
-           fmt(rb.needle_min_radius_mm));
+      fail("the needle bends with a radius of " + message_number(1.0 / kappa) + " mm, sharper than " +
+           message_number(rb.needle_min_radius_mm));
   }
 
   // Needle clearance (Eq. 1), in the target's region.
@@ -219,8 +216,8 @@ class Checker {
       });
       min_clear = std::min(min_clear, d);
       if (d <= r_voxel) {
-        fail("the needle passes " + fmt(d) + " mm from an obstacle at (" + fmt(p.x()) + ", " + fmt(p.y()) + ", " +
-             fmt(p.z()) + "), within r_voxel " + fmt(r_voxel));
+        fail("the needle passes " + message_number(d) + " mm from an obstacle at (" + message_number(p.x()) + ", " +
+             message_number(p.y()) + ", " + message_number(p.z()) + "), within r_voxel " + message_number(r_voxel));
         break;
       }
     }
@@ -242,7 +239,8 @@ class Checker {
     for (const Vec3& p : dense(plan.tube, 0.1)) {
       const bool in_air = in.airways->at_world(p, 0) != 0;
       if (in_air && !inside_airway) {
-        fail("the tube enters an airway again at (" + fmt(p.x()) + ", " + fmt(p.y()) + ", " + fmt(p.z()) + ")");
+        fail("the tube enters an airway again at (" + message_number(p.x()) + ", " + message_number(p.y()) + ", " +
+             message_number(p.z()) + ")");
         break;
       }
       if (!in_air && inside_airway) {
@@ -260,9 +258,10 @@ class Checker {
                  (in.airways->data[n] != 0 ? 4u : 0u);
         });
         const double d = near[0], df = near[1], da = near[2];
-        const std::string at = " at (" + fmt(p.x()) + ", " + fmt(p.y()) + ", " + fmt(p.z()) + ")";
+        const std::string at =
+            " at (" + message_number(p.x()) + ", " + message_number(p.y()) + ", " + message_number(p.z()) + ")";
         if (d <= r_tube) {
-          fail("the tube passes " + fmt(d) + " mm from a large vessel" + at);
+          fail("the tube passes " + message_number(d) + " mm from a large vessel" + at);
           break;
         }
         // Outside the target's region beyond the airway wall: the hilum, the mediastinum, another
@@ -272,7 +271,7 @@ class Checker {
           if (lobe_rule && !reported_region) {
             reported_region = true;
             fail("the tube runs outside " + std::string(label == 0 ? "the lung" : "the target's lobe") + at +
-                 ", more than " + fmt(wall) + " mm (the airway wall) from the lumen (tube_region lobe)");
+                 ", more than " + message_number(wall) + " mm (the airway wall) from the lumen (tube_region lobe)");
           }
         }
         // Fissures: counted always (a reviewer sees a tube crossing into another lobe), a violation
@@ -280,7 +279,7 @@ class Checker {
         if (df <= r_tube && !near_fissure) {
           ++fissure_crossings;
           if (fissures_blocked)
-            fail("the tube passes " + fmt(df) + " mm from a fissure" + at +
+            fail("the tube passes " + message_number(df) + " mm from a fissure" + at +
                  ", and the tube must keep clear of fissures (" +
                  (lobe_rule ? "tube_region lobe" : "the plan was made with the tube avoiding fissures") + ")");
         }
@@ -301,7 +300,7 @@ class Checker {
                                   [&](const auto& c) { return skeleton::inside(c, p, 0.05); });
       if (!ok) {
         fail("bronchoscope pose " + std::to_string(i) + " of " + std::to_string(plan.bronchoscope.size()) + " at (" +
-             fmt(p.x()) + ", " + fmt(p.y()) + ", " + fmt(p.z()) + ") lies outside B");
+             message_number(p.x()) + ", " + message_number(p.y()) + ", " + message_number(p.z()) + ") lies outside B");
         break;
       }
     }

@@ -288,6 +288,11 @@ def run_cases(work):
     # YAML: a key given twice, a complex key.
     run_case(work, "yaml_duplicate_key", ws_cfg + "planner:\n  time_limit: 2\n", 2, ["planner", "twice"])
     run_case(work, "yaml_complex_key", ws_cfg + "? [a, b]\n: 1\n", 2, ["run.yaml", "plain name"])
+    # A goal tolerance beyond its range, or for a planner that has none (SMALL ends in planner:).
+    run_case(work, "goal_tolerance_wide", ws_cfg + "  goal_tolerance_mm: 9\n", 2,
+             ["planner.goal_tolerance_mm", "9"])
+    run_case(work, "goal_tolerance_backward", ws_cfg + "  goal_tolerance_mm: 1\n", 2,
+             ["planner.goal_tolerance_mm", "needle_only"])
 
 
 def verify_cases(work):
@@ -317,6 +322,11 @@ def verify_cases(work):
     tampered("negative_diameter", lambda j: j["robot"].update(needle_diameter_mm=-1), ["INVALID", "needle_diameter_mm"])
     tampered("status_missing", lambda j: j.pop("status"), ["INVALID", "status"])
     tampered("status_odd", lambda j: j.update(status="Found"), ["INVALID", "status"])
+    # A goal tolerance claimed by a full plan, or one wider than 5 mm: a broken file.
+    tampered("tolerance_full_plan", lambda j: j["constraints"].update(goal_tolerance_mm=1),
+             ["INVALID", "goal_tolerance_mm", "needle-only"])
+    tampered("tolerance_wide", lambda j: j["constraints"].update(needle_only=True, goal_tolerance_mm=50),
+             ["INVALID", "goal_tolerance_mm", "between 0 and 5"])
     f = write(d / "not_a_plan.json", json.dumps({"hello": 1}))
     code, out, err, _, _ = run([str(v), "--workspace", str(d / "ws"), str(f)])
     check("verify/not_a_plan: exit 3", code == 3, f"exit {code}; {out}{err}")
