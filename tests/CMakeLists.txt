@@ -54,3 +54,10 @@ set_tests_properties(Review.PhantomOutputs PROPERTIES LABELS review TIMEOUT 600 
 # No function in the stage libraries longer than one screen without a reason written above it.
 add_test(NAME Code.FunctionLengths COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/scripts/function-lengths)
 set_tests_properties(Code.FunctionLengths PROPERTIES LABELS code)
+
+# A real one-node Slurm cluster (scripts/slurm-local): a job completes, a failing job is
+# accounted with its exit code, and the cluster stops clean. Serial: the cluster has fixed ports.
+add_test(NAME Slurm.LocalCluster
+  COMMAND ${PROJECT_SOURCE_DIR}/tests/slurm/check.sh ${CMAKE_RUNTIME_OUTPUT_DIRECTORY}
+          ${CMAKE_BINARY_DIR}/test-tmp/slurm)
+set_tests_properties(Slurm.LocalCluster PROPERTIES LABELS slurm TIMEOUT 300 RUN_SERIAL TRUE SKIP_RETURN_CODE 77)
