@@ -446,6 +446,15 @@ def report(rows, a, out):
     (out / "report.md").write_text("\n".join(md) + "\n")
 
 
+def needle_config(path, ws, radius):
+    """A config of the workspace alone with the benchmark's needle of `radius`; path length, the
+    peer's cost, as lungplan's cost too."""
+    path.write_text(f"workspace: {ws}\nrobot:\n  needle_min_radius_mm: {radius}\n"
+                    f"  needle_diameter_mm: {NEEDLE_DIAMETER_MM}\n  needle_max_length_mm: {NEEDLE_LENGTH_MM}\n"
+                    "planner:\n  cost: length\n")
+    return path
+
+
 def reverify(a, bin_dir, data, tmp):
     """Converts and verifies every peer plan of OUT/runs.json again (after a change to the
     converter), on a copy of each workspace whose plan stage is first run with the problem's
@@ -457,10 +466,7 @@ def reverify(a, bin_dir, data, tmp):
         if not ws.exists():
             shutil.copytree(tmp / f"ws-{name}", ws)
         for radius in sorted({row["radius_mm"] for row in rows if row["patient"] == name}):
-            cfg = tmp / f"reverify-{name}-r{radius:g}.yaml"
-            cfg.write_text(f"workspace: {ws}\nrobot:\n  needle_min_radius_mm: {radius}\n"
-                           f"  needle_diameter_mm: {NEEDLE_DIAMETER_MM}\n  needle_max_length_mm: {NEEDLE_LENGTH_MM}\n"
-                           "planner:\n  cost: length\n")
+            cfg = needle_config(tmp / f"reverify-{name}-r{radius:g}.yaml", ws, radius)
             folder = data / "med-mpd" / name
             target = np.loadtxt(folder / "target.txt").reshape(3)
             _, robot = lungplan_run(bin_dir, cfg, folder / "start1.txt", target, 1, 1, 0.01, ws)
@@ -528,10 +534,7 @@ def main():
             start = np.loadtxt(start_file)
             n_obstacles = patient.write_obstacles(peer / "data/input", start)
             for radius in radii:
-                cfg = tmp / f"{name}-r{radius:g}.yaml"  # the workspace alone, with this needle
-                cfg.write_text(f"workspace: {ws}\nrobot:\n  needle_min_radius_mm: {radius}\n"
-                               f"  needle_diameter_mm: {NEEDLE_DIAMETER_MM}\n  needle_max_length_mm: {NEEDLE_LENGTH_MM}\n"
-                               "planner:\n  cost: length\n")
+                cfg = needle_config(tmp / f"{name}-r{radius:g}.yaml", ws, radius)
                 targets = [("nodule", patient.target)]
                 randoms = patient.random_targets(start, radius, a.random_targets, seed=1000 * pi + 10 * k + int(radius))
                 targets += [(f"random{q + 1}", x) for q, x in enumerate(randoms)]
