@@ -59,6 +59,7 @@ add_subdirectory(skeleton)
 add_subdirectory(planner)
 add_subdirectory(export)
 add_subdirectory(pipeline)
+add_subdirectory(cohort)
 add_subdirectory(tools)
 
 if(LUNGPLAN_BUILD_TESTS)

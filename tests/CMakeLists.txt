@@ -61,3 +61,15 @@ add_test(NAME Slurm.LocalCluster
   COMMAND ${PROJECT_SOURCE_DIR}/tests/slurm/check.sh ${CMAKE_RUNTIME_OUTPUT_DIRECTORY}
           ${CMAKE_BINARY_DIR}/test-tmp/slurm)
 set_tests_properties(Slurm.LocalCluster PROPERTIES LABELS slurm TIMEOUT 300 RUN_SERIAL TRUE SKIP_RETURN_CODE 77)
+
+# A small cohort through the real Snakemake workflow (tests/cohort/check.py): two phantom scans x
+# two robot variants, the atlas, the report, a rerun that does nothing, and a run killed midway
+# whose rerun keeps the finished shards. With --slurm, the same through scripts/slurm-local.
+add_test(NAME Cohort.LocalAndKilled
+  COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/cohort/check.py --bin ${CMAKE_RUNTIME_OUTPUT_DIRECTORY}
+          --work ${CMAKE_BINARY_DIR}/test-tmp/cohort)
+set_tests_properties(Cohort.LocalAndKilled PROPERTIES LABELS cohort TIMEOUT 900 SKIP_RETURN_CODE 77)
+add_test(NAME Slurm.Cohort
+  COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/cohort/check.py --bin ${CMAKE_RUNTIME_OUTPUT_DIRECTORY}
+          --work ${CMAKE_BINARY_DIR}/test-tmp/cohort-slurm --slurm)
+set_tests_properties(Slurm.Cohort PROPERTIES LABELS "slurm;cohort" TIMEOUT 1500 RUN_SERIAL TRUE SKIP_RETURN_CODE 77)

@@ -442,18 +442,63 @@ def disk_cases(work):
     os.chmod(d / "ws/plans", 0o755)
 
 
+def cohort_case(work, name, text, words, files=None):
+    """A broken cohort config: exit 2 naming the entry, before anything is written or submitted."""
+    d = work / "cohort" / name
+    shutil.rmtree(d, ignore_errors=True)
+    d.mkdir(parents=True)
+    for rel, content in (files or {}).items():
+        write(d / rel, content)
+    cfg = write(d / "cohort.yaml", text)
+    before = tree_snapshot(d)
+    code, _, se, _, _ = run([str(BIN / "lungplan"), "cohort", str(cfg)], timeout=60)
+    check(f"cohort/{name}: exit 2", code == 2, f"exit {code}; {se[-800:]}")
+    check(f"cohort/{name}: message names {words}", all(w.lower() in se.lower() for w in words), se[-600:])
+    check(f"cohort/{name}: nothing written, no job run", tree_snapshot(d) == before,
+          str(set(tree_snapshot(d)) ^ set(before)))
+
+
+def cohort_cases(work):
+    ph = "    input: {phantom: {preset: small}}\n"
+    one = "output: out\nscans:\n  - id: p1\n" + ph + "    targets: {atlas: {spacing_mm: 20}}\n"
+    cohort_case(work, "scan_path_missing", "output: out\nscans:\n  - id: p9\n    input: {masks: {airways: none.nii.gz}}\n"
+                "    targets: {atlas: {}}\n", ["scans[0]", "id p9", "input.masks.airways", "no such file", "none.nii.gz"])
+    cohort_case(work, "robot_key_unknown", one + "robots:\n  thin: {needle_max_lenght_mm: 150}\n",
+                ["robots.thin", "robot.needle_max_lenght_mm", "did you mean", "line 7"])
+    cohort_case(work, "robot_key_not_robot", one + "robots:\n  fast: {time_limit: 3}\n", ["robots.fast", "robot.time_limit"])
+    cohort_case(work, "robot_value_range", one + "robots:\n  big: {bronchoscope_diameter_mm: 100}\n",
+                ["robots.big", "robot.bronchoscope_diameter_mm", "20"])
+    cohort_case(work, "targets_file_empty", "output: out\nscans:\n  - id: p1\n" + ph + "    targets: {file: t.csv}\n",
+                ["scans[0]", "targets.file", "empty"], files={"t.csv": "id,x,y,z\n"})
+    cohort_case(work, "targets_file_missing", "output: out\nscans:\n  - id: p1\n" + ph + "    targets: {file: t.csv}\n",
+                ["scans[0]", "targets.file", "no such file"])
+    cohort_case(work, "targets_nodules_none", "output: out\nscans:\n  - id: p1\n    input: {masks: {airways: a.nii.gz}}\n"
+                "    targets: {nodules: true}\n", ["scans[0]", "targets.nodules", "empty"], files={"a.nii.gz": "x"})
+    cohort_case(work, "targets_two_kinds", "output: out\nscans:\n  - id: p1\n" + ph +
+                "    targets: {nodules: true, atlas: {}}\n", ["scans[0]", "exactly one of file, nodules and atlas"])
+    cohort_case(work, "atlas_spacing_range", one.replace("spacing_mm: 20", "spacing_mm: 0.5"), ["scans[0]", "spacing_mm"])
+    cohort_case(work, "top_key_unknown", one + "shard_sise: 10\n", ["shard_sise", "did you mean 'shard_size'"])
+    cohort_case(work, "planner_key_unknown", one + "planner: {time_limt: 3}\n", ["planner.time_limt", "time_limit"])
+    cohort_case(work, "scan_id_twice", one + "  - id: p1\n" + ph + "    targets: {atlas: {}}\n", ["scans[1]", "twice"])
+    cohort_case(work, "scan_id_path", one.replace("id: p1", "id: ../p1"), ["scans[0]", "../p1", "folder"])
+    cohort_case(work, "scans_empty", "output: out\nscans: []\n", ["scans", "at least one"])
+    cohort_case(work, "output_missing", one.replace("output: out\n", ""), ["output", "required"])
+    cohort_case(work, "needle_only", one + "planner: {planner: needle_only, start_pose: p.txt}\n",
+                ["needle_only"], files={"p.txt": "1 0 0 0\n0 1 0 0\n0 0 1 0\n0 0 0 1\n"})
+
+
 def main():
     global BIN
     ap = argparse.ArgumentParser()
     ap.add_argument("--bin", default="build/bin")
     ap.add_argument("--work", default="build/test-tmp/hostile")
-    ap.add_argument("--only", default="", help="volumes, runs, verify, faults or disk")
+    ap.add_argument("--only", default="", help="volumes, runs, verify, faults, disk or cohort")
     a = ap.parse_args()
     BIN = Path(a.bin).resolve()
     work = Path(a.work).resolve()
     work.mkdir(parents=True, exist_ok=True)
     groups = {"volumes": volume_cases, "runs": run_cases, "verify": verify_cases, "faults": fault_cases,
-              "disk": disk_cases}
+              "disk": disk_cases, "cohort": cohort_cases}
     for name, fn in groups.items():
         if not a.only or a.only == name:
             fn(work)
