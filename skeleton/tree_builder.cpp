@@ -629,8 +629,55 @@ Tree build_tree(const Mask& skeleton, const Mask& airways, const Settings& s, js
   for (const auto& e : t.edges) max_gen = std::max(max_gen, e.generation);
   report["branches"] = t.edges.size();
   report["generations"] = max_gen + 1;
+  report.update(anatomical_generations(t));
   t.extra["stats"] = report;
   return t;
+}
+
+json anatomical_generations(const Tree& t, std::vector<int>* generations, double min_branch_mm) {
+  const auto kids = t.children();
+  const std::size_t n = t.edges.size();
+  // Parents before children (breadth first from the root edges), whatever the stored order.
+  std::vector<std::size_t> order;
+  for (std::size_t i = 0; i < n; ++i)
+    if (t.edges[i].parent < 0) order.push_back(i);
+  for (std::size_t k = 0; k < order.size(); ++k)
+    for (int c : kids[order[k]]) order.push_back(std::size_t(c));
+  std::vector<double> below(n, 0);  // subtree lengths
+  for (std::size_t k = order.size(); k-- > 0;) {
+    const std::size_t i = order[k];
+    below[i] += t.edges[i].length_mm();
+    if (const int p = t.edges[i].parent; p >= 0) below[std::size_t(p)] += below[i];
+  }
+  const auto real = [&](int e) {
+    const int p = t.edges[std::size_t(e)].parent;
+    return p < 0 || below[std::size_t(e)] >= std::max(min_branch_mm, 2 * t.edges[std::size_t(p)].radius_mm);
+  };
+  std::vector<int> gen(n, -1);
+  std::vector<int> count;
+  int spurs = 0;
+  for (const std::size_t i : order) {
+    const int p = t.edges[i].parent;
+    if (p >= 0 && gen[std::size_t(p)] < 0) continue;  // below a spur: part of it
+    if (!real(int(i))) {
+      ++spurs;
+      continue;
+    }
+    int divides = 0;
+    if (p >= 0)
+      for (int c : kids[std::size_t(p)]) divides += int(real(c));
+    gen[i] = p < 0 ? 0 : gen[std::size_t(p)] + (divides >= 2 ? 1 : 0);
+    // A branch is counted once, where it begins: a continuation after a spur is the same branch.
+    if (p < 0 || divides >= 2) {
+      if (count.size() <= std::size_t(gen[i])) count.resize(std::size_t(gen[i]) + 1, 0);
+      ++count[std::size_t(gen[i])];
+    }
+  }
+  if (generations) *generations = gen;
+  return {{"anatomical_generations", count.size()},
+          {"branches_per_anatomical_generation", count},
+          {"side_spurs", spurs},
+          {"min_branch_mm", min_branch_mm}};
 }
 
 }  // namespace lungplan::skeleton

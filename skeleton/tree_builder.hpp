@@ -17,4 +17,13 @@ namespace lungplan::skeleton {
 // (components, spurs pruned, cycles broken with where they were, the root's choice).
 Tree build_tree(const Mask& skeleton, const Mask& airways, const Settings& settings, json& report);
 
+// Anatomical generations, a measure of the tree's depth that the edges' generation numbers are
+// not: an edge whose subtree (the edge and all below it) is shorter than min_branch_mm or than
+// twice its parent's radius is a side spur and has none (nor has anything below it); a branch with one such spur and
+// one real child is one branch, so the child continues its generation; a child is one generation deeper only where its
+// parent divides into two or more real branches. Returns
+// {"anatomical_generations": deepest + 1, "branches_per_anatomical_generation": [...],
+// "side_spurs": n, "min_branch_mm": ...}; per edge, `generations` gets its number (-1: a spur).
+json anatomical_generations(const Tree& tree, std::vector<int>* generations = nullptr, double min_branch_mm = 4.0);
+
 }  // namespace lungplan::skeleton

@@ -155,6 +155,12 @@ TEST(Tree, PhantomTruthLumenGivesTheTruthTree) {
       s.generations_checked, 100 * right);
   EXPECT_GE(right, 0.95);
   EXPECT_GT(report.value("junctions_split", 0), 0);
+  // The anatomical depth is the truth's, though spurs may deepen the edges' numbering.
+  const int truth_generations = phantom::airway_truth_tree(anatomy).max_generation() + 1;
+  std::printf("anatomical generations %d (truth %d), edge generations %d\n",
+              report["anatomical_generations"].get<int>(), truth_generations, report["generations"].get<int>());
+  EXPECT_NEAR(report["anatomical_generations"].get<int>(), truth_generations, 1);
+  EXPECT_LE(report["anatomical_generations"].get<int>(), report["generations"].get<int>());
   // Edges are directed away from the root and numbered breadth first.
   for (const auto& e : tree.edges) {
     if (e.parent < 0)
@@ -168,6 +174,51 @@ TEST(Tree, PhantomTruthLumenGivesTheTruthTree) {
   for (const auto& c : reach.b)
     for (double t = 0; t <= c.length; t += 0.5) EXPECT_TRUE(lumen.at_world(c.start + t * c.direction)) << c.edge;
   EXPECT_EQ(reach.b.front().edge, 0);  // the trachea
+}
+
+namespace {
+// A straight edge of the given length along x from `from`, below `parent`.
+TreeEdge straight(Tree& t, int parent, const Vec3& from, const Vec3& dir, double length, double radius) {
+  TreeEdge e;
+  e.id = int(t.edges.size());
+  e.parent = parent;
+  e.radius_mm = radius;
+  for (double s = 0; s <= length + 1e-9; s += length / 4) e.centreline.push_back(from + s * dir.normalized());
+  t.edges.push_back(e);
+  return e;
+}
+}  // namespace
+
+TEST(Tree, AnatomicalGenerationsSkipSpursAndTheirJunctions) {
+  // Trachea; two main bronchi; the left one has a 2 mm side spur, then divides in two; the right
+  // divides in two, and one of those in two again. Edge generations reach 3 down the left (the
+  // spur's junction counts); anatomically the left's pair is generation 2, the right's deepest 3.
+  Tree t;
+  const Vec3 o = Vec3::Zero(), x = Vec3::UnitX(), y = Vec3::UnitY(), z = Vec3::UnitZ();
+  straight(t, -1, o, -z, 100, 8);           // 0 trachea
+  straight(t, 0, -100 * z, x - z, 40, 6);   // 1 left main
+  straight(t, 0, -100 * z, -x - z, 40, 6);  // 2 right main
+  straight(t, 1, o, y, 2, 1);               // 3 spur off the left main
+  straight(t, 1, o, x, 20, 5);              // 4 the left main's continuation
+  straight(t, 4, o, x + y, 15, 3);          // 5, 6 the left pair
+  straight(t, 4, o, x - y, 15, 3);
+  straight(t, 2, o, -x + y, 20, 4);  // 7, 8 the right pair
+  straight(t, 2, o, -x - y, 20, 4);
+  straight(t, 7, o, y, 10, 2);  // 9, 10 below 7
+  straight(t, 7, o, -y, 10, 2);
+  std::vector<int> gen;
+  const json j = anatomical_generations(t, &gen);
+  EXPECT_EQ(gen, (std::vector<int>{0, 1, 1, -1, 1, 2, 2, 2, 2, 3, 3}));
+  EXPECT_EQ(j["anatomical_generations"].get<int>(), 4);
+  EXPECT_EQ(j["side_spurs"].get<int>(), 1);
+  EXPECT_EQ(j["branches_per_anatomical_generation"], json({1, 2, 4, 2}));
+  // A side branch longer than twice its parent's radius is real: the left main then divides in three (the continuation
+  // and the branch), so its continuation is one generation deeper.
+  t.edges[3].centreline = {o, 15.0 * y};
+  anatomical_generations(t, &gen);
+  EXPECT_EQ(gen[3], 2);
+  EXPECT_EQ(gen[4], 2);
+  EXPECT_EQ(gen[5], 3);
 }
 
 TEST(Tree, CyclesAreBrokenAndReported) {
