@@ -129,7 +129,12 @@ TEST(Config, StageSettingsListOnlyThatStagesParameters) {
 }
 
 TEST(Config, GeneratedReferenceInDocsIsCurrent) {
-  const std::string generated = pipeline::schema().markdown_reference("lungplan configuration reference");
+  // What `lungplan config-reference` prints: the run config's keys, then the cohort config's.
+  const auto r = test::run_tool("lungplan", "config-reference");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const std::string run_keys = pipeline::schema().markdown_reference("lungplan configuration reference");
+  EXPECT_EQ(r.out.compare(0, run_keys.size(), run_keys), 0) << "the run config's reference comes first";
+  EXPECT_NE(r.out.find("`shard_size`"), std::string::npos) << "the cohort config's keys follow";
   const std::string committed = test::read_text(test::source_dir() / "docs/config-reference.md");
-  EXPECT_EQ(committed, generated) << "run: build/bin/lungplan config-reference --out docs/config-reference.md";
+  EXPECT_EQ(committed, r.out) << "run: build/bin/lungplan config-reference --out docs/config-reference.md";
 }
