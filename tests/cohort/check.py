@@ -107,6 +107,8 @@ def check_outputs(out):
     report = (out / "report.md").read_text()
     check("report.md tabulates each scan and robot", "| ph3 | thin |" in report and "thin adds" in report)
     check("plots and the OMPL log", (out / "plots/ph3/success_over_time.png").exists() and
+          (out / "plots/ph3/time_to_first_plan.png").stat().st_size > 5000 and
+          "plots/ph3/time_to_first_plan.png" in report and
           (out / "ompl/ph3.log").read_text().count("lungplan_") == 2)
 
 

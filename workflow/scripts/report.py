@@ -106,7 +106,40 @@ def plots(out, scan, robots, rows_by_robot, seed):
     _, grid, succ, cost = experiments.analyse(rows, robots, [seed], target_ids, horizon)
     d = out / "plots" / scan
     d.mkdir(parents=True, exist_ok=True)
-    return [f"plots/{scan}/{f}" for f in experiments.plots(d, scan, grid, succ, cost, robots)]
+    files = [f"plots/{scan}/{f}" for f in experiments.plots(d, scan, grid, succ, cost, robots)]
+    if ttf_histogram(d / "time_to_first_plan.png", scan, robots, rows_by_robot):
+        files.append(f"plots/{scan}/time_to_first_plan.png")
+    return files
+
+
+def ttf_histogram(path, scan, robots, rows_by_robot):
+    """How long the found plans took: a histogram on log-spaced bins, one outline per robot."""
+    try:
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+        import numpy as np
+    except ImportError:
+        return False
+    times = {r: [float(x["time_to_first_plan_s"]) for x in rows_by_robot[r] if x["found"] == "1"] for r in robots}
+    every = [t for ts in times.values() for t in ts if t > 0]
+    if not every:
+        return False
+    bins = np.geomspace(min(every), max(every) * 1.001 + 1e-9, 30)
+    fig, ax = plt.subplots(figsize=(6, 4))
+    for r in robots:
+        ax.hist([max(t, bins[0]) for t in times[r]], bins=bins, histtype="step", linewidth=1.8,
+                label=f"{r} ({len(times[r])} plans)")
+    ax.set_xscale("log")
+    ax.set_xlabel("time to first plan (s)")
+    ax.set_ylabel("targets")
+    ax.set_title(f"{scan}: time to first plan")
+    ax.grid(alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+    return True
 
 
 def ompl_log(out, scan, robots, rows_by_robot, cfg):
