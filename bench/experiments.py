@@ -56,13 +56,17 @@ VARIANTS = {
     # bronchi, and a 150 mm needle) under the lobe rule: run on a workspace whose reach stage had
     # the same robot (configs/med-mpd-p5-thin.yaml), left out of default runs.
     "backward_thin": {"planner": "backward", "robot.bronchoscope_diameter_mm": 4.0, "robot.needle_max_length_mm": 150.0},
+    # backward_vessels stopping at its first plan: success and time to first plan in a fraction of
+    # the time (a miss still takes the whole limit), for comparing two builds or two reach stages
+    # (the bronchoscope's bend) on the same targets; left out of default runs.
+    "backward_vessels_first": {"planner": "backward", "tube_region": "vessels", "first_only": True},
 }
 # What each variant is compared with (the backward planner unless named here): each with the
 # variant that differs from it in one thing, under the same tube rule.
 REFERENCE = {"backward_vessels": "backward", "forward": "backward_vessels", "backward_few_shots": "backward_vessels",
              "backward_no_bias": "backward_few_shots", "backward_no_constraints": "backward_few_shots",
              "backward_no_aim": "backward_few_shots"}
-PROBES = {"backward_thin"}  # variants a default run leaves out
+PROBES = {"backward_thin", "backward_vessels_first"}  # variants a default run leaves out
 RUN_FIELDS = ["variant", "seed", "target", "region", "status", "found", "time_to_first_plan_s", "cost",
               "planning_time_s", "history", "reason"]
 

@@ -256,6 +256,10 @@ std::vector<std::pair<std::string, std::string>> plan_numbers(const planner::Pla
         {"needle only", "from its start pose (" + fixed(plan.start_clearance_waived_mm, 1) + " mm round it waived)"});
   } else {
     out.push_back({"bronchoscope", fixed(path_length(plan.bronchoscope), 1) + " mm"});
+    if (m.contains("bronchoscope_min_bend_radius_mm"))
+      out.push_back({"bronchoscope's tightest bend",
+                     fixed(measure(m, "bronchoscope_min_bend_radius_mm", 0), 1) + " mm, " +
+                         fixed(measure(m, "bronchoscope_min_clearance_mm", 0), 1) + " mm of room to the wall"});
     out.push_back({"tube", fixed(measure(m, "tube_length_mm", plan.tube_length()), 1) + " mm"});
   }
   out.push_back({"needle", fixed(measure(m, "needle_length_mm", plan.needle_length()), 1) + " mm"});

@@ -146,6 +146,14 @@ void declare_targets_and_robot(config::Schema<Config>& s) {
        .stages = robot},
       [](Config & c) -> auto& { return c.robot.bronchoscope_diameter_mm; });
   s.add(
+      {.key = "robot.bronchoscope_min_radius_mm",
+       .help = "Tightest bend of the bronchoscope's path, at least its radius",
+       .unit = "mm",
+       .min = 0.25,
+       .max = 1000,
+       .stages = robot},
+      [](Config & c) -> auto& { return c.robot.bronchoscope_min_radius_mm; });
+  s.add(
       {.key = "robot.tube_diameter_mm",
        .help = "Piercing tube diameter d_tube",
        .unit = "mm",
@@ -714,6 +722,10 @@ LoadedConfig load_config(const std::optional<std::filesystem::path>& file, const
     throw_usage(where + ": segmentation.airway.start_threshold_hu must not exceed max_threshold_hu");
   if (out.config.segmentation.vesselness_min_scale_mm > out.config.segmentation.vesselness_max_scale_mm)
     throw_usage(where + ": segmentation.vessels.min_scale_mm must not exceed max_scale_mm");
+  if (const auto& rb = out.config.robot; rb.bronchoscope_min_radius_mm < 0.5 * rb.bronchoscope_diameter_mm)
+    throw_usage(where + ": robot.bronchoscope_min_radius_mm " + message_number(rb.bronchoscope_min_radius_mm) +
+                " is below the bronchoscope's radius (" + message_number(0.5 * rb.bronchoscope_diameter_mm) +
+                " mm, half robot.bronchoscope_diameter_mm); no scope bends tighter than its own radius");
   const bool needle_only = out.config.planner.planner == planner::PlannerKind::needle_only;
   if (needle_only && !out.config.planner.start_pose)
     throw_usage(where + ": planner.planner needle_only needs planner.start_pose (--start-pose FILE)");

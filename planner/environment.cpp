@@ -221,6 +221,7 @@ Environment Environment::load(const Workspace& ws, const RobotSettings& robot, c
   env.tube_field_ = env.stored_or_built(ws(fissures ? a::field_tube_vessels_fissures : a::field_tube_vessels), box,
                                         [&] { return tube_obstacles(env.vessels_, env.obstacles_, fissures); });
   env.airways_field_ = env.stored_or_built(ws(a::field_airways), box, [&] { return env.airways_.clone(); });
+  env.lumen_ = skeleton::LumenField::build(env.airways_);
   return env;
 }
 

@@ -27,6 +27,7 @@
 #include "planner/settings.hpp"
 #include "planner/targets.hpp"
 #include "skeleton/reach.hpp"
+#include "skeleton/scope.hpp"
 
 namespace lungplan::planner {
 
@@ -153,6 +154,8 @@ class Environment {
 
   const Tree& airway_tree() const { return tree_; }
   const skeleton::Reach& reach() const { return reach_; }
+  // The room to the airway wall inside the lumen, for the bronchoscope's path.
+  const skeleton::LumenField& lumen() const { return lumen_; }
   const Mask& lungs() const { return lungs_; }
   const Mask& airways() const { return airways_; }
   const Mask& vessels() const { return vessels_; }
@@ -170,6 +173,7 @@ class Environment {
   bool risk_mapped_ = false;
   Tree tree_;
   skeleton::Reach reach_;
+  skeleton::LumenField lumen_;
   DistanceField tube_field_;
   DistanceField airways_field_;
   Workspace ws_;  // where stored fields are looked for

@@ -78,6 +78,7 @@ PlanStatus status_from(const json& j, const std::string& src) {
 
 json Plan::robot_json(const RobotSettings& robot) {
   return {{"bronchoscope_diameter_mm", robot.bronchoscope_diameter_mm},
+          {"bronchoscope_min_radius_mm", robot.bronchoscope_min_radius_mm},
           {"tube_diameter_mm", robot.tube_diameter_mm},
           {"tube_max_length_mm", robot.tube_max_length_mm},
           {"tube_max_angle_deg", robot.tube_max_angle_deg},

@@ -60,6 +60,7 @@ Plan Planner::solve(const ompl::base::PlannerTerminationCondition& ptc) {
     out.id = req_.id;
     out.target = req_.target;
     out.miss = explain_miss(counters, best);
+    if (req_.settings.planner != PlannerKind::needle_only) out.miss.text += bend_note(env_, req_.target);
   }
   out.planning_time_s = elapsed;
   out.details["planner"] = kind_;

@@ -151,11 +151,16 @@ Plan assemble(const Environment& env, const std::string& id, const Vec3& target,
   const Pose& n0 = plan.needle.front();
   plan.tube = resample({{tube.base, n0.t}, n0}, 1.0);
   const auto& cyl = env.reach().b[std::size_t(tube.cylinder)];
-  const auto path = skeleton::bronchoscope_path(env.airway_tree(), env.reach(), tube.cylinder, tube.base, 2.0);
+  // The centreline smoothed to the scope's bend (skeleton/scope.hpp); where the smoother cannot
+  // meet it, its best try goes in and the verifier says why the plan fails.
+  const auto centreline = skeleton::bronchoscope_path(env.airway_tree(), env.reach(), tube.cylinder, tube.base, 1.0);
+  const skeleton::ScopePath scope = skeleton::smooth_scope_path(centreline, cyl.direction, env.lumen(), env.robot());
+  // Every point of the smoothed path (at most 1 mm apart), so that the verifier measures its
+  // bends where the smoother did.
+  const auto& path = scope.points;
   for (std::size_t i = 0; i < path.size(); ++i) {
-    Vec3 d = i + 1 < path.size() ? Vec3(path[i + 1] - path[i]) : cyl.direction;
-    d = d.norm() > 1e-9 ? Vec3(d.normalized()) : cyl.direction;
-    plan.bronchoscope.push_back({path[i], d});
+    const Vec3 d = i + 1 < path.size() ? Vec3(path[i + 1] - path[i]) : cyl.direction;
+    plan.bronchoscope.push_back({path[i], d.norm() > 1e-9 ? Vec3(d.normalized()) : cyl.direction});
   }
   // The tip points along its cylinder's axis.
   plan.bronchoscope.back().t = cyl.direction;
@@ -206,6 +211,24 @@ std::vector<bool> useful_cylinders(const Environment& env, const Vec3& target) {
     out[i] = lung;
   }
   return out;
+}
+
+std::string bend_note(const Environment& env, const Vec3& target) {
+  const auto& r = env.reach();
+  const double range = env.robot().needle_max_length_mm + env.robot().tube_max_length_mm;
+  double best = INFINITY;
+  std::size_t at = 0;
+  int near = 0;
+  for (std::size_t i = 0; i < r.bend_excluded.size(); ++i) {
+    const double d = skeleton::distance_to_axis(r.bend_excluded[i], target);
+    near += d <= range;
+    if (d < best) best = d, at = i;
+  }
+  if (near == 0) return "";
+  return "; the bronchoscope's bend (robot.bronchoscope_min_radius_mm " +
+         message_number(env.robot().bronchoscope_min_radius_mm) + " mm) keeps its tip out of " + std::to_string(near) +
+         " piece(s) of B within the needle's and the tube's reach, the nearest " +
+         std::to_string(int(std::lround(best))) + " mm from the target: " + r.bend_excluded_why[at];
 }
 
 Miss diagnose_miss(const Environment& env, const Vec3& target, const Counters& counters, double tree_extent_mm,

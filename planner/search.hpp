@@ -179,6 +179,11 @@ void PointGrid::search(const Vec3& x, Visit visit, Bound bound) const {
 // Summary of a target's difficulty for a plan that was not found; tree_extent_mm is how far
 // from the target the needle trees got; last_violation, the verifier's objection to the last
 // candidate it rejected, if any.
+// What the bronchoscope's bend keeps the tip out of near a target, for a miss's reason: the pieces
+// of B it excludes (reach.json's bend_excluded) within the needle's and the tube's reach, the
+// nearest and why; "" when none is that near.
+std::string bend_note(const Environment& env, const Vec3& target);
+
 Miss diagnose_miss(const Environment& env, const Vec3& target, const Counters& counters, double tree_extent_mm,
                    const std::string& last_violation = "");
 

@@ -7,6 +7,7 @@
 #include "core/artifacts.hpp"
 #include "core/error.hpp"
 #include "planner/environment.hpp"
+#include "skeleton/scope.hpp"
 
 namespace lungplan::planner {
 
@@ -57,6 +58,10 @@ double nearest_voxel(const Grid& g, const Vec3& p, double radius, Hit hit) {
 
 double angle_deg(const Vec3& a, const Vec3& b) {
   return std::acos(std::clamp(a.normalized().dot(b.normalized()), -1.0, 1.0)) * 180.0 / M_PI;
+}
+
+std::string at_text(const Vec3& p) {
+  return "(" + message_number(p.x()) + ", " + message_number(p.y()) + ", " + message_number(p.z()) + ")";
 }
 
 // The checks of one plan, each a method; the measures and violations gather in v.
@@ -292,18 +297,44 @@ class Checker {
     v.measures["tube_outside_region_mm"] = outside_region;
   }
 
-  // The bronchoscope inside B.
+  // The bronchoscope (skeleton/scope.hpp): its tip in B along the axis of the cylinder it lies in,
+  // every pose with the scope's radius of room to the airway wall (its voxels, scanned), and no
+  // bend sharper than the scope's minimum radius.
   void bronchoscope() {
-    for (std::size_t i = 0; i < plan.bronchoscope.size(); ++i) {
-      const Vec3& p = plan.bronchoscope[i].p;
-      const bool ok = std::any_of(in.reach->b.begin(), in.reach->b.end(),
-                                  [&](const auto& c) { return skeleton::inside(c, p, 0.05); });
-      if (!ok) {
-        fail("bronchoscope pose " + std::to_string(i) + " of " + std::to_string(plan.bronchoscope.size()) + " at (" +
-             message_number(p.x()) + ", " + message_number(p.y()) + ", " + message_number(p.z()) + ") lies outside B");
-        break;
-      }
+    const auto& poses = plan.bronchoscope;
+    const Pose& tip = poses.back();
+    const auto holds = [&](const skeleton::Cylinder& c) {
+      return skeleton::inside(c, tip.p, 0.05) && angle_deg(c.direction, tip.t) <= 1.0;
+    };
+    if (std::none_of(in.reach->b.begin(), in.reach->b.end(), holds))
+      fail("the bronchoscope's tip at " + at_text(tip.p) + " does not lie in B along the axis of a cylinder of B");
+    const double radius = 0.5 * rb.bronchoscope_diameter_mm;
+    const double need = radius - skeleton::scope_wall_tolerance(g);
+    double room = INFINITY;
+    std::size_t cramped = 0;
+    for (std::size_t i = 0; i < poses.size(); ++i) {
+      // The nearest voxel centre outside the lumen (beyond the volume's edge the lumen is open),
+      // less half the smallest spacing: where the wall lies between the two centres.
+      const double c = nearest_voxel(g, poses[i].p, radius + 1.0,
+                                     [&](std::size_t n) { return n != std::size_t(-1) && !in.airways->data[n]; }) -
+                       0.5 * g.spacing.minCoeff();
+      if (c < room) room = c, cramped = i;
     }
+    v.measures["bronchoscope_min_clearance_mm"] = room;
+    if (room < need)
+      fail("bronchoscope pose " + std::to_string(cramped) + " of " + std::to_string(poses.size()) + " at " +
+           at_text(poses[cramped].p) + " has " + message_number(room) + " mm of room to the airway wall, under the " +
+           message_number(need) + " mm the scope's radius needs");
+    std::vector<Vec3> points;
+    for (const auto& q : poses) points.push_back(q.p);
+    const auto radii = skeleton::bend_radii(points, tip.t);
+    const auto sharpest = std::min_element(radii.begin(), radii.end());
+    v.measures["bronchoscope_min_bend_radius_mm"] = std::min(*sharpest, 1e6);  // a straight path: 1e6
+    if (*sharpest < rb.bronchoscope_min_radius_mm * (1 - 1e-6))
+      fail("the bronchoscope's path bends with a radius of " + message_number(*sharpest) + " mm at pose " +
+           std::to_string(sharpest - radii.begin()) + " " + at_text(points[std::size_t(sharpest - radii.begin())]) +
+           ", under the minimum " + message_number(rb.bronchoscope_min_radius_mm) +
+           " mm (robot.bronchoscope_min_radius_mm)");
   }
 
   // Pose spacing promised by the plan format.

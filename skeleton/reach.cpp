@@ -6,6 +6,7 @@
 #include "core/edt.hpp"
 #include "core/error.hpp"
 #include "core/progress.hpp"
+#include "skeleton/scope.hpp"
 
 namespace lungplan::skeleton {
 
@@ -50,6 +51,7 @@ json Reach::to_json(const RobotSettings& robot) const {
           {"coordinate_system", "LPS"},
           {"robot",
            {{"bronchoscope_diameter_mm", robot.bronchoscope_diameter_mm},
+            {"bronchoscope_min_radius_mm", robot.bronchoscope_min_radius_mm},
             {"tube_diameter_mm", robot.tube_diameter_mm},
             {"tube_max_length_mm", robot.tube_max_length_mm},
             {"tube_max_angle_deg", robot.tube_max_angle_deg},
@@ -69,6 +71,16 @@ json Reach::to_json(const RobotSettings& robot) const {
                axes.push_back(pts);
              }
              return axes;
+           }()},
+          {"bend_excluded",
+           [&] {
+             json out = json::array();
+             for (std::size_t i = 0; i < bend_excluded.size(); ++i) {
+               json c = cyl_json(bend_excluded[i]);
+               c["problem"] = bend_excluded_why[i];
+               out.push_back(c);
+             }
+             return out;
            }()},
           {"stats", stats}};
 }
@@ -90,6 +102,10 @@ Reach Reach::from_json(const json& j, const std::string& src) {
       std::vector<Vec3> pts;
       for (const auto& q : a) pts.push_back(vec3_from_json(q, src));
       r.edge_axes.push_back(pts);
+    }
+    for (const auto& c : j.value("bend_excluded", json::array())) {
+      r.bend_excluded.push_back(cyl_from(c, src));
+      r.bend_excluded_why.push_back(c.value("problem", ""));
     }
     r.stats = j.value("stats", json::object());
   } catch (const json::exception& e) {
@@ -246,12 +262,19 @@ Reach compute_reach(const Tree& tree, const Mask& airways, const RobotSettings& 
       for (auto it = children[std::size_t(id)].rbegin(); it != children[std::size_t(id)].rend(); ++it)
         stack.push_back(*it);
   }
+  // Where the bronchoscope's bend lets its tip stop (skeleton/scope.hpp).
+  const json bend = limit_by_bend(r, tree, LumenField::build(airways), robot, spacing);
   double total = 0;
   for (const auto& c : r.b) total += c.length;
   int edges_reached = 0;
   for (double x : r.edge_reach) edges_reached += x > 0;
-  r.stats = {{"edges", tree.edges.size()}, {"edges_reached", edges_reached}, {"B_cylinders", r.b.size()},
-             {"B_length_mm", total},       {"spheres", r.spheres.size()},    {"r_voxel_mm", r.r_voxel}};
+  r.stats = {{"edges", tree.edges.size()},
+             {"edges_reached", edges_reached},
+             {"B_cylinders", r.b.size()},
+             {"B_length_mm", total},
+             {"spheres", r.spheres.size()},
+             {"r_voxel_mm", r.r_voxel},
+             {"bend", bend}};
   return r;
 }
 

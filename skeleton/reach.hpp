@@ -46,6 +46,10 @@ struct Reach {
   std::vector<double> edge_reach;            // how far along each edge the bronchoscope gets (mm; 0 = not at all)
   std::vector<std::vector<Vec3>> edge_axes;  // corners of each edge's piecewise-straight axis
   double r_voxel = 0;                        // Eq. 1
+  // The pieces of B's cylinders that the bronchoscope's bend keeps the tip out of (skeleton/scope.hpp),
+  // each with why: the planner names them when a target is missed.
+  std::vector<Cylinder> bend_excluded;
+  std::vector<std::string> bend_excluded_why;
   json stats = json::object();
 
   json to_json(const RobotSettings& robot) const;

@@ -352,10 +352,42 @@ TEST(Verify, AcceptsAValidPlanAndRejectsBrokenOnes) {
   const Verdict vs = w.check(steep);
   EXPECT_TRUE(mentions(vs, "piercing angle is 50")) << (vs.violations.empty() ? "" : vs.violations.front());
 
-  // A bronchoscope outside B, and a tube that comes back into the airway.
+  // A bronchoscope pose in the airway's wall, and one whose tip is not in B.
   Plan outside = w.plan;
   outside.bronchoscope.front().p = Vec3(50, 58, 159);
-  EXPECT_TRUE(mentions(w.check(outside), "outside B"));
+  EXPECT_TRUE(mentions(w.check(outside), "room to the airway wall"));
+  Plan off_b = w.plan;
+  off_b.bronchoscope.back().t = Eigen::AngleAxisd(5.0 * M_PI / 180.0, Vec3::UnitY()) * Vec3(-Vec3::UnitZ());
+  EXPECT_TRUE(mentions(w.check(off_b), "does not lie in B along the axis"));
+}
+
+// The bronchoscope's bend: a path that jogs 2.5 mm sideways within 1 mm, well inside the lumen,
+// is refused for its bend, and the same jog eased over 30 mm passes.
+TEST(Verify, RejectsABronchoscopeKinkSharperThanItsMinimumRadius) {
+  World w;
+  const auto jogged = [&](double over) {
+    Plan p = w.plan;
+    for (auto& q : p.bronchoscope) {
+      const double z = q.p.z();
+      // 0 above z = 140, 2.5 mm to +x below 140 - over, back to 0 between 115 and 115 - over.
+      const auto ramp = [&](double from) { return std::clamp((from - z) / over, 0.0, 1.0); };
+      const double x = 2.5 * (ramp(140) - ramp(115));
+      q.p.x() = 50 + 0.5 * (1 - std::cos(M_PI * x / 2.5)) * 2.5;
+    }
+    return p;
+  };
+  const Verdict kinked = w.check(jogged(1.0));
+  EXPECT_TRUE(mentions(kinked, "bends with a radius of"))
+      << (kinked.violations.empty() ? "" : kinked.violations.front());
+  EXPECT_LT(kinked.measures["bronchoscope_min_bend_radius_mm"].get<double>(), 5.0);
+  const Verdict eased = w.check(jogged(12.0));
+  EXPECT_TRUE(eased.ok) << (eased.violations.empty() ? "" : eased.violations.front());
+  EXPECT_GE(eased.measures["bronchoscope_min_bend_radius_mm"].get<double>(), w.robot.bronchoscope_min_radius_mm);
+  EXPECT_GE(eased.measures["bronchoscope_min_clearance_mm"].get<double>(), 3.0);
+  // A stiffer scope refuses the eased jog too.
+  World stiff;
+  stiff.robot.bronchoscope_min_radius_mm = 100;
+  EXPECT_TRUE(mentions(stiff.check(jogged(12.0)), "robot.bronchoscope_min_radius_mm"));
 }
 
 TEST(Verify, CountsFissureCrossingsAndRejectsThemWhenTheTubeAvoidsFissures) {

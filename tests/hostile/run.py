@@ -293,6 +293,11 @@ def run_cases(work):
              ["planner.goal_tolerance_mm", "9"])
     run_case(work, "goal_tolerance_backward", ws_cfg + "  goal_tolerance_mm: 1\n", 2,
              ["planner.goal_tolerance_mm", "needle_only"])
+    # The bronchoscope's bend: zero, negative, or tighter than the scope's own radius.
+    for name, value, words in (("bend_zero", "0", ["robot.bronchoscope_min_radius_mm", "0"]),
+                               ("bend_negative", "-10", ["robot.bronchoscope_min_radius_mm", "-10"]),
+                               ("bend_below_radius", "2", ["robot.bronchoscope_min_radius_mm", "below the bronchoscope's radius", "3"])):
+        run_case(work, name, ws_cfg + f"robot:\n  bronchoscope_min_radius_mm: {value}\n", 2, words)
 
 
 def verify_cases(work):
@@ -468,6 +473,8 @@ def cohort_cases(work):
     cohort_case(work, "robot_key_not_robot", one + "robots:\n  fast: {time_limit: 3}\n", ["robots.fast", "robot.time_limit"])
     cohort_case(work, "robot_value_range", one + "robots:\n  big: {bronchoscope_diameter_mm: 100}\n",
                 ["robots.big", "robot.bronchoscope_diameter_mm", "20"])
+    cohort_case(work, "robot_bend_below_radius", one + "robots:\n  stiff: {bronchoscope_min_radius_mm: 1}\n",
+                ["robots.stiff", "robot.bronchoscope_min_radius_mm", "below the bronchoscope's radius"])
     cohort_case(work, "targets_file_empty", "output: out\nscans:\n  - id: p1\n" + ph + "    targets: {file: t.csv}\n",
                 ["scans[0]", "targets.file", "empty"], files={"t.csv": "id,x,y,z\n"})
     cohort_case(work, "targets_file_missing", "output: out\nscans:\n  - id: p1\n" + ph + "    targets: {file: t.csv}\n",
