@@ -165,6 +165,7 @@ void read_robots(const YAML::Node& robots, Cohort& c) {
     with_context("reading " + where + " (a variant gives robot.* keys)",
                  [&] { pipeline::schema().apply_yaml(probe, wrap, file, c.file.parent_path(), prov); });
     r.robot = probe.robot;
+    pipeline::check_robot(r.robot, where);
     c.robots.push_back(std::move(r));
   }
 }

@@ -722,10 +722,7 @@ LoadedConfig load_config(const std::optional<std::filesystem::path>& file, const
     throw_usage(where + ": segmentation.airway.start_threshold_hu must not exceed max_threshold_hu");
   if (out.config.segmentation.vesselness_min_scale_mm > out.config.segmentation.vesselness_max_scale_mm)
     throw_usage(where + ": segmentation.vessels.min_scale_mm must not exceed max_scale_mm");
-  if (const auto& rb = out.config.robot; rb.bronchoscope_min_radius_mm < 0.5 * rb.bronchoscope_diameter_mm)
-    throw_usage(where + ": robot.bronchoscope_min_radius_mm " + message_number(rb.bronchoscope_min_radius_mm) +
-                " is below the bronchoscope's radius (" + message_number(0.5 * rb.bronchoscope_diameter_mm) +
-                " mm, half robot.bronchoscope_diameter_mm); no scope bends tighter than its own radius");
+  check_robot(out.config.robot, where);
   const bool needle_only = out.config.planner.planner == planner::PlannerKind::needle_only;
   if (needle_only && !out.config.planner.start_pose)
     throw_usage(where + ": planner.planner needle_only needs planner.start_pose (--start-pose FILE)");
@@ -734,6 +731,13 @@ LoadedConfig load_config(const std::optional<std::filesystem::path>& file, const
   if (!needle_only && out.config.planner.goal_tolerance_mm > 0)
     throw_usage(where + ": planner.goal_tolerance_mm is for planner.planner needle_only (--needle-only) alone");
   return out;
+}
+
+void check_robot(const RobotSettings& rb, const std::string& where) {
+  if (rb.bronchoscope_min_radius_mm < 0.5 * rb.bronchoscope_diameter_mm)
+    throw_usage(where + ": robot.bronchoscope_min_radius_mm " + message_number(rb.bronchoscope_min_radius_mm) +
+                " is below the bronchoscope's radius (" + message_number(0.5 * rb.bronchoscope_diameter_mm) +
+                " mm, half robot.bronchoscope_diameter_mm); no scope bends tighter than its own radius");
 }
 
 }  // namespace lungplan::pipeline

@@ -72,6 +72,10 @@ const config::Schema<Config>& schema();
 
 // Loads and validates a config file (when given) and applies command-line overrides.
 // `require_input`: exactly one of input.ct, input.masks, input.phantom must be present.
+// What the robot's numbers must meet together (each key's range is the schema's): the bronchoscope
+// bends no tighter than its own radius. `where` names the config.
+void check_robot(const RobotSettings& robot, const std::string& where);
+
 LoadedConfig load_config(const std::optional<std::filesystem::path>& file, const cli::Overrides& overrides,
                          bool require_input);
 

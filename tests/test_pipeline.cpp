@@ -188,6 +188,15 @@ TEST(Pipeline, EveryStageOnTheSmallPhantomAndOnlyWhatChangedReruns) {
     EXPECT_LE(m["tube_outside_lung_mm"].get<double>(), plan["constraints"]["airway_wall_mm"].get<double>() + 0.5)
         << e.path();
     EXPECT_EQ(m["tube_fissure_crossings"].get<int>(), 0) << e.path();
+    // The bronchoscope: no bend under its limit, the room for its radius at every pose, poses at
+    // most 2 mm apart (skeleton/scope.hpp).
+    EXPECT_GE(m["bronchoscope_min_bend_radius_mm"].get<double>(),
+              plan["robot"]["bronchoscope_min_radius_mm"].get<double>())
+        << e.path();
+    EXPECT_GE(m["bronchoscope_min_clearance_mm"].get<double>(),
+              0.5 * plan["robot"]["bronchoscope_diameter_mm"].get<double>() - 0.5)
+        << e.path();
+    EXPECT_GT(plan["stages"]["bronchoscope"].size(), 10u) << e.path();
   }
   EXPECT_GT(found, 0);
   EXPECT_TRUE(std::filesystem::exists(dir / "ws/meshes/scene.glb"));
