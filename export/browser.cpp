@@ -95,18 +95,40 @@ class PageShot::Pipe {
   Pipe(const Pipe&) = delete;
   Pipe& operator=(const Pipe&) = delete;
 
+  // Writes to the browser; a browser gone away is an error (EPIPE), not a SIGPIPE that would end
+  // this process: the signal is blocked while writing, and one it raised is taken back.
+  void write_all(const std::string& text) const {
+    sigset_t pipe_signal, old, pending;
+    sigemptyset(&pipe_signal);
+    sigaddset(&pipe_signal, SIGPIPE);
+    sigpending(&pending);
+    const bool was_pending = sigismember(&pending, SIGPIPE) == 1;
+    pthread_sigmask(SIG_BLOCK, &pipe_signal, &old);
+    bool broken = false;
+    for (std::size_t done = 0; done < text.size() && !broken;) {
+      const ssize_t n = ::write(out_, text.data() + done, text.size() - done);
+      if (n < 0 && errno == EINTR) continue;
+      if (n <= 0) {
+        broken = true;
+        break;
+      }
+      done += std::size_t(n);
+    }
+    if (broken && !was_pending) {
+      const timespec now{0, 0};
+      sigtimedwait(&pipe_signal, nullptr, &now);
+    }
+    pthread_sigmask(SIG_SETMASK, &old, nullptr);
+    if (broken) throw std::runtime_error("the browser's DevTools pipe closed");
+  }
+
   // The command's result; throws std::runtime_error with the reason when there is none in time.
   json call(const std::string& method, const json& params, const std::string& session, double seconds) {
     json msg = {{"id", ++next_id_}, {"method", method}, {"params", params}};
     if (!session.empty()) msg["sessionId"] = session;
     std::string text = msg.dump();
     text.push_back('\0');
-    for (std::size_t done = 0; done < text.size();) {
-      const ssize_t n = ::write(out_, text.data() + done, text.size() - done);
-      if (n < 0 && errno == EINTR) continue;
-      if (n <= 0) throw std::runtime_error("the browser's DevTools pipe closed");
-      done += std::size_t(n);
-    }
+    write_all(text);
     const auto deadline =
         Clock::now() + std::chrono::duration_cast<Clock::duration>(std::chrono::duration<double>(seconds));
     for (;;) {
