@@ -269,6 +269,10 @@ std::vector<std::pair<std::string, std::string>> plan_numbers(const planner::Pla
     out.push_back({"needle clearance", fixed(measure(m, "needle_clearance_mm", 0), 2) + " mm"});
   if (m.contains("needle_min_radius_mm"))
     out.push_back({"needle's tightest radius", fixed(measure(m, "needle_min_radius_mm", 0), 1) + " mm"});
+  if (const json margin = plan.details.value("margin", json()); margin.is_object())
+    out.push_back({"margin", "the tube's base " + fixed(margin.value("base_mm", 0.0), 1) + " mm, its direction " +
+                                 fixed(margin.value("direction_deg", 0.0), 1) + " deg" +
+                                 (margin.value("complete", true) ? "" : " (at least: out of time)")});
   out.push_back({"cost", fixed(plan.cost, 3) + " " + cost_unit(context.cost_kind)});
   if (m.contains("tube_outside_region_mm"))
     out.push_back({"tube outside the lobe", fixed(measure(m, "tube_outside_region_mm", 0), 1) + " mm (rule " +
@@ -302,6 +306,9 @@ std::string review_caption(const planner::Plan& plan, const CaptionContext& cont
          " mm beyond the airway wall (rule " + m.value("tube_region_rule", std::string("vessels")) + ")";
   else if (const double out = measure(m, "tube_outside_lung_mm", 0); out >= 1.0)
     c += ", tube " + fixed(out, 0) + " mm outside the lung";
+  if (const json margin = plan.details.value("margin", json()); margin.is_object())
+    c += ", margin: the tube's base " + fixed(margin.value("base_mm", 0.0), 1) + " mm, its direction " +
+         fixed(margin.value("direction_deg", 0.0), 1) + " deg";
   return c;
 }
 

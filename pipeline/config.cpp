@@ -596,6 +596,14 @@ void declare_planner_and_export(config::Schema<Config>& s) {
        .stages = pl},
       [](Config & c) -> auto& { return c.planner.forward_start_timeout_s; });
   s.add(
+      {.key = "planner.margin_time_limit",
+       .help = "Time for a found plan's robustness margin (moved tube bases and turned tubes); 0 = none",
+       .unit = "s",
+       .min = 0,
+       .max = 600,
+       .stages = pl},
+      [](Config & c) -> auto& { return c.planner.margin_time_limit_s; });
+  s.add(
       {.key = "planner.target_margin_mm",
        .help = "Extra clearance a target needs beyond the collision distance",
        .unit = "mm",

@@ -39,12 +39,9 @@ double survived(const double (&levels)[N], Start start, const Environment& env, 
 }  // namespace
 
 json Margin::to_json() const {
-  return {{"base_mm", base_mm},
-          {"direction_deg", direction_deg},
-          {"own_start_shot", own_start},
-          {"starts_planned", starts_planned},
-          {"complete", complete},
-          {"time_s", time_s}};
+  return {{"base_mm", base_mm},          {"direction_deg", direction_deg},
+          {"own_start_shot", own_start}, {"starts_planned", starts_planned},
+          {"complete", complete},        {"time_s", time_s}};
 }
 
 std::optional<std::vector<Arc>> needle_to(const Environment& env, int region, const Pose& start, const Vec3& target) {

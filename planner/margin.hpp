@@ -16,8 +16,8 @@
 #include <vector>
 
 #include "core/json.hpp"
-#include "planner/kinematics.hpp"
 #include "planner/environment.hpp"
+#include "planner/kinematics.hpp"
 #include "planner/plan.hpp"
 
 namespace lungplan::planner {

@@ -7,6 +7,7 @@
 #include "core/error.hpp"
 #include "planner/backward.hpp"
 #include "planner/forward.hpp"
+#include "planner/margin.hpp"
 #include "planner/needle.hpp"
 #include "planner/search.hpp"
 
@@ -63,6 +64,9 @@ Plan Planner::solve(const ompl::base::PlannerTerminationCondition& ptc) {
     if (req_.settings.planner != PlannerKind::needle_only) out.miss.text += bend_note(env_, req_.target);
   }
   out.planning_time_s = elapsed;
+  // The robustness margin of the plan kept, after the planning time (planner/margin.hpp).
+  if (best.found && !out.needle_only && req_.settings.margin_time_limit_s > 0)
+    out.details["margin"] = robustness_margin(env_, region_, out, req_.settings.margin_time_limit_s).to_json();
   out.details["planner"] = kind_;
   out.details["region"] = env_.region_name(region_);
   out.details["seed"] = req_.settings.seed;

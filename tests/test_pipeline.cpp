@@ -15,6 +15,7 @@
 #include "core/io.hpp"
 #include "core/json.hpp"
 #include "planner/kinematics.hpp"
+#include "planner/margin.hpp"
 #include "planner/plan.hpp"
 #include "planner/sweep.hpp"
 #include "planner/targets.hpp"
@@ -348,6 +349,62 @@ TEST(NeedleFree, IsTheVerifiersVoxelTestWhereTheFieldCannotTell) {
 // The tube sweep on the small phantom: for a nodule it finds needles (of one arc, of two and of many 5 mm pieces) whose
 // plans the verifier accepts, its counts nest (every tube end within reach is a tube end), it gives the same counts
 // twice, and a point the needle cannot reach from any tube end is explained as such.
+// The robustness margin (planner/margin.hpp) of the small phantom's plans: what the plan file
+// says is what robustness_margin finds again; every moved start it counts as surviving has a
+// needle that the independent verifier passes as a needle-only plan from there, and at the next
+// level some direction has none.
+TEST(Margin, MovedStartsItCountsHaveNeedlesTheVerifierPasses) {
+  TempDir dir("margin");
+  ASSERT_EQ(test::run_tool("lungplan", "run " + small_run(dir) + " --until plan").exit_code, 0);
+  const auto env = planner::Environment::load(Workspace(dir / "ws"), RobotSettings{});
+  int checked = 0, with_margin = 0;
+  for (const auto& e : std::filesystem::directory_iterator(dir / "ws/plans")) {
+    if (e.path().extension() != ".json" || e.path().filename() == "manifest.json") continue;
+    const json j = read_json_file(e.path());
+    if (j["status"] != "found") continue;
+    const planner::Plan plan = planner::Plan::from_json(j, e.path().string());
+    const int region = env.region_at(plan.target);
+    const planner::Margin m = planner::robustness_margin(env, region, plan, 60);
+    ASSERT_TRUE(m.complete);
+    EXPECT_EQ(j["details"]["margin"]["base_mm"].get<double>(), m.base_mm) << e.path();
+    EXPECT_EQ(j["details"]["margin"]["direction_deg"].get<double>(), m.direction_deg) << e.path();
+    const auto survives = [&](const planner::Pose& start, bool must) {
+      const auto pieces = planner::needle_to(env, region, start, plan.target);
+      if (!must) return pieces.has_value();
+      if (!pieces) return false;
+      planner::Plan alone;
+      alone.id = "moved", alone.status = planner::PlanStatus::found, alone.needle_only = true;
+      alone.target = plan.target, alone.start_clearance_waived_mm = 0;
+      for (const auto& piece : *pieces)
+        if (piece.length > 0) planner::append_arc(alone.needle, piece);
+      alone.needle.insert(alone.needle.begin(), start);
+      alone.needle.back().p = plan.target;
+      const planner::Verdict v = planner::verify_in_env(env, alone);
+      EXPECT_TRUE(v.ok) << e.path() << ": " << (v.violations.empty() ? "" : v.violations.front());
+      return v.ok;
+    };
+    const auto check = [&](const auto& levels, double margin, auto start) {
+      for (std::size_t i = 0; i < std::size(levels); ++i) {
+        bool all = true;
+        for (int k = 0; k < planner::kMarginDirections; ++k)
+          all = all && survives(start(levels[i], k), levels[i] <= margin);
+        if (levels[i] <= margin) {
+          EXPECT_TRUE(all) << e.path() << " level " << levels[i];
+        } else {
+          EXPECT_FALSE(all) << e.path() << " level " << levels[i] << " survives but the margin is " << margin;
+          break;
+        }
+      }
+    };
+    check(planner::kLevelsMm, m.base_mm, [&](double mm, int k) { return planner::moved_start(plan, mm, k); });
+    check(planner::kLevelsDeg, m.direction_deg, [&](double deg, int k) { return planner::turned_start(plan, deg, k); });
+    ++checked;
+    with_margin += m.base_mm > 0 || m.direction_deg > 0;
+  }
+  EXPECT_GT(checked, 0);
+  EXPECT_GT(with_margin, 0);
+}
+
 TEST(PlanSweep, FindsVerifiedPlansAndExplainsWhatItCannotReach) {
   TempDir dir("sweep");
   ASSERT_EQ(test::run_tool("lungplan", "run " + small_run(dir) + " --until reach").exit_code, 0);
