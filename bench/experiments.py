@@ -60,13 +60,16 @@ VARIANTS = {
     # the time (a miss still takes the whole limit), for comparing two builds or two reach stages
     # (the bronchoscope's bend) on the same targets; left out of default runs.
     "backward_vessels_first": {"planner": "backward", "tube_region": "vessels", "first_only": True},
+    # backward_vessels with the risk weighted by each plan's robustness margin (planner.cost
+    # margin), against backward_vessels: do its plans have larger margins? Left out of default runs.
+    "backward_vessels_margin": {"planner": "backward", "tube_region": "vessels", "cost": "margin"},
 }
 # What each variant is compared with (the backward planner unless named here): each with the
 # variant that differs from it in one thing, under the same tube rule.
 REFERENCE = {"backward_vessels": "backward", "forward": "backward_vessels", "backward_few_shots": "backward_vessels",
              "backward_no_bias": "backward_few_shots", "backward_no_constraints": "backward_few_shots",
-             "backward_no_aim": "backward_few_shots"}
-PROBES = {"backward_thin", "backward_vessels_first"}  # variants a default run leaves out
+             "backward_no_aim": "backward_few_shots", "backward_vessels_margin": "backward_vessels"}
+PROBES = {"backward_thin", "backward_vessels_first", "backward_vessels_margin"}  # variants a default run leaves out
 RUN_FIELDS = ["variant", "seed", "target", "region", "status", "found", "time_to_first_plan_s", "cost",
               "planning_time_s", "history", "reason"]
 

@@ -239,6 +239,7 @@ double path_length(const std::vector<planner::Pose>& poses) {
 std::string cost_unit(const std::string& cost_kind) {
   if (cost_kind == "length") return "mm";
   if (cost_kind == "clearance") return "mm x clearance penalty";
+  if (cost_kind == "margin") return "(mm x vessel risk + 1) / (1 + margin)";
   return "mm x vessel risk";
 }
 

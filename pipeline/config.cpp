@@ -488,7 +488,8 @@ void declare_planner_and_export(config::Schema<Config>& s) {
       [](Config & c) -> auto& { return c.planner.seed; });
   s.add(
       {.key = "planner.cost",
-       .help = "Plan cost: integral of the risk map, of inverse clearance, or length",
+       .help = "Plan cost: integral of the risk map, of inverse clearance, length, or the risk's weighted by the "
+               "robustness margin",
        .flag = "cost",
        .stages = pl},
       [](Config & c) -> auto& { return c.planner.cost; });
@@ -736,6 +737,9 @@ LoadedConfig load_config(const std::optional<std::filesystem::path>& file, const
     throw_usage(where + ": planner.planner needle_only needs planner.start_pose (--start-pose FILE)");
   if (!needle_only && out.config.planner.start_pose)
     throw_usage(where + ": planner.start_pose is for planner.planner needle_only (--needle-only) alone");
+  if (out.config.planner.cost == planner::CostKind::margin && out.config.planner.margin_time_limit_s <= 0)
+    throw_usage(where + ": planner.cost margin weighs each plan by its robustness margin, which " +
+                "planner.margin_time_limit 0 turns off; give it time (the default is 1 s)");
   if (!needle_only && out.config.planner.goal_tolerance_mm > 0)
     throw_usage(where + ": planner.goal_tolerance_mm is for planner.planner needle_only (--needle-only) alone");
   return out;

@@ -224,7 +224,7 @@ class BackwardSearch final : public Search {
       keep_shot({ai, dir, chk.free_to / fwd.length});
       return;
     }
-    if (chk.cost >= shared_.cost.load(std::memory_order_relaxed)) return;
+    if (chk.cost >= shared_.bound()) return;
     Node root;
     root.p = req_.target;
     root.t = fwd.tangent(fwd.length);
@@ -311,7 +311,7 @@ class BackwardSearch final : public Search {
     const ArcCheck chk = check_arc(env_, region_, kind_, q.arc, 0.0, len);
     if (!chk.free) return;
     q.cost = chk.cost;
-    if (q.cost >= shared_.cost.load(std::memory_order_relaxed)) return;
+    if (q.cost >= shared_.bound()) return;
     add_node(q);
     try_tube(q, int(nodes_.size()) - 1, &counters_.aim.tubes);
   }
@@ -378,7 +378,7 @@ class BackwardSearch final : public Search {
     int best = -1;
     double best_len = INFINITY;
     const double max_len = env_.robot().needle_max_length_mm;
-    const double bound = shared_.cost.load(std::memory_order_relaxed);
+    const double bound = shared_.bound();
     grid_.search(
         x,
         [&](int i, double d) {
@@ -467,7 +467,7 @@ class BackwardSearch final : public Search {
       return;
     }
     q.cost = n.cost + chk.cost;
-    if (q.cost >= shared_.cost.load(std::memory_order_relaxed)) return;
+    if (q.cost >= shared_.bound()) return;
     if (s_.geometric_constraints && !geometric_ok(q.p, q.t, q.dist)) {
       ++counters_.rejected_by_constraints;
       return;
@@ -527,7 +527,7 @@ class BackwardSearch final : public Search {
       return false;
     }
     q.cost = n.cost + chk.cost;
-    if (q.cost >= shared_.cost.load(std::memory_order_relaxed)) return false;
+    if (q.cost >= shared_.bound()) return false;
     add_node(q);
     return try_tube(q, int(nodes_.size()) - 1, &counts.tubes);
   }

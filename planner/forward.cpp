@@ -54,7 +54,7 @@ void NeedleTree::grow(const ompl::base::PlannerTerminationCondition& ptc, const 
     int ni = -1;
     Arc arc;
     double best_len = INFINITY;
-    const double bound = best_.cost.load();
+    const double bound = best_.bound();
     grid.search(
         x,
         [&](int i, double d) {

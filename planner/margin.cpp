@@ -38,6 +38,8 @@ double survived(const double (&levels)[N], Start start, const Environment& env, 
 
 }  // namespace
 
+double margin_weighted(double risk, const Margin& m) { return (risk + 1) / (1 + m.base_mm + 0.5 * m.direction_deg); }
+
 json Margin::to_json() const {
   return {{"base_mm", base_mm},          {"direction_deg", direction_deg},
           {"own_start_shot", own_start}, {"starts_planned", starts_planned},

@@ -12,6 +12,7 @@
 // next level's first failure ends the search, and so does the time budget (then `complete` is
 // false). A start the shots cannot reach may still be reached by a longer search, so the margin is
 // a lower bound.
+#include <iterator>
 #include <optional>
 #include <vector>
 
@@ -44,6 +45,12 @@ inline constexpr int kMarginDirections = 6;
 // back, and both ways across it), and with the tube turned `deg` about its base toward azimuth k.
 Pose moved_start(const Plan& plan, double mm, int k);
 Pose turned_start(const Plan& plan, double deg, int k);
+
+// planner.cost margin: a plan's risk integral weighted by its margin, (risk + 1) / (1 + base_mm +
+// direction_deg / 2); kMarginWeightFloor is the least weight (both margins at their largest level).
+inline constexpr double kMarginWeightFloor =
+    1.0 / (1.0 + kLevelsMm[std::size(kLevelsMm) - 1] + 0.5 * kLevelsDeg[std::size(kLevelsDeg) - 1]);
+double margin_weighted(double risk, const Margin& m);
 
 // The margin of a found full plan (its tube and needle), within `budget_s` seconds.
 Margin robustness_margin(const Environment& env, int region, const Plan& plan, double budget_s);

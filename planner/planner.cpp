@@ -38,6 +38,7 @@ Counters merged_counters(const std::vector<std::unique_ptr<Search>>& searches) {
 
 Plan Planner::solve(const ompl::base::PlannerTerminationCondition& ptc) {
   BestPlan best;
+  best.margin_weighted = req_.settings.cost == CostKind::margin;
   const auto start = std::chrono::steady_clock::now();
   const int n = std::max(1, req_.threads);
   clear();

@@ -315,6 +315,18 @@ void PointGrid::clear() {
 void BestPlan::offer(const Environment& env, const PlanRequest& req, const std::vector<Pose>& needle,
                      const TubeResult& tube, double candidate_cost, double now, Counters& counters) {
   std::lock_guard<std::mutex> lock(mutex);
+  if (req.settings.cost == CostKind::margin) {
+    // The risk's integral weighted by the robustness margin: (risk + 1) / (1 + base mm + direction
+    // deg / 2), computed only when even the largest margin could make the candidate the cheapest.
+    if (candidate_cost >= bound()) return;
+    Plan probe;
+    probe.status = PlanStatus::found;
+    probe.target = req.target;
+    probe.tube = {{tube.base, needle.front().t}};
+    probe.needle = {needle.front()};
+    const Margin m = robustness_margin(env, env.region_at(req.target), probe, req.settings.margin_time_limit_s);
+    candidate_cost = planner::margin_weighted(candidate_cost, m);
+  }
   if (candidate_cost >= cost.load()) return;
   Plan candidate = req.settings.planner == PlannerKind::needle_only
                        ? assemble_needle_only(env, req.id, req.target, needle)

@@ -14,6 +14,7 @@
 #include "planner/counters.hpp"
 #include "planner/environment.hpp"
 #include "planner/kinematics.hpp"
+#include "planner/margin.hpp"
 #include "planner/plan.hpp"
 #include "planner/planner.hpp"
 #include "planner/settings.hpp"
@@ -63,6 +64,14 @@ inline bool out_of_iterations(const Settings& s, const Counters& c) {
 // The cheapest plan so far, shared by the threads of one planner call (backward or forward).
 struct BestPlan {
   std::atomic<double> cost{INFINITY};
+  bool margin_weighted = false;  // planner.cost margin: `cost` is weighted by the plan's margin
+  // The raw cost (the integral along the path) a candidate must stay under to have a chance: the
+  // best plan's cost or, under the margin cost, the most that the largest margin could weigh down
+  // to it. The searches prune by this.
+  double bound() const {
+    const double c = cost.load(std::memory_order_relaxed);
+    return margin_weighted ? c / kMarginWeightFloor - 1 : c;
+  }
   std::atomic<bool> stop{false};
   std::mutex mutex;
   Plan plan;

@@ -17,10 +17,12 @@ NLOHMANN_JSON_SERIALIZE_ENUM(PlannerKind, {{PlannerKind::backward, "backward"},
 
 // What a plan's cost integrates along the needle (and the tube outside the airway): the risk
 // map, the inverse of the clearance, or plain length.
-enum class CostKind { risk, clearance, length };
+// margin: the risk's integral, weighted by the plan's robustness margin (planner/margin.hpp).
+enum class CostKind { risk, clearance, length, margin };
 NLOHMANN_JSON_SERIALIZE_ENUM(CostKind, {{CostKind::risk, "risk"},
                                         {CostKind::clearance, "clearance"},
-                                        {CostKind::length, "length"}})
+                                        {CostKind::length, "length"},
+                                        {CostKind::margin, "margin"}})
 
 // Where the piercing tube may run once it has left the airway lumen.
 //  - lobe: inside the target's planning region (its lobe, or its lung where lobes are not

@@ -405,6 +405,41 @@ TEST(Margin, MovedStartsItCountsHaveNeedlesTheVerifierPasses) {
   EXPECT_GT(with_margin, 0);
 }
 
+// planner.cost margin: on the small phantom, one thread and an iteration limit (so the same
+// search each time), the plans weighted by their margins have margins at least as large in all as
+// the plans of the risk alone, and a larger one somewhere; without time for the margin the cost is
+// refused, naming both keys.
+TEST(Margin, TheMarginCostFindsPlansWithLargerMargins) {
+  TempDir dir("margincost");
+  const auto run = [&](const std::string& cost) {
+    const auto cfg = dir / ("cost-" + cost + ".yaml");
+    test::write_text(cfg,
+                     "workspace: ws\nthreads: 1\ninput:\n  phantom: {seed: 3, preset: small}\nplanner:\n"
+                     "  iteration_limit: 20000\n  time_limit: 900\n  seed: 3\n  cost: " +
+                         cost + "\n");
+    const auto r = test::run_tool("lungplan", "run " + cfg.string() + " --until plan");
+    EXPECT_EQ(r.exit_code, 0) << r.err;
+    double sum = 0;
+    int found = 0;
+    for (const auto& e : std::filesystem::directory_iterator(dir / "ws/plans")) {
+      if (e.path().extension() != ".json" || e.path().filename() == "manifest.json") continue;
+      const json j = read_json_file(e.path());
+      if (j["status"] != "found") continue;
+      ++found;
+      sum +=
+          j["details"]["margin"]["base_mm"].get<double>() + 0.5 * j["details"]["margin"]["direction_deg"].get<double>();
+    }
+    EXPECT_GT(found, 0) << cost;
+    return sum;
+  };
+  const double risk = run("risk"), margin = run("margin");
+  std::printf("margins in all: risk %.2f, margin %.2f\n", risk, margin);
+  EXPECT_GT(margin, risk);
+  const auto bad = test::run_tool("lungplan", "run " + small_run(dir, "  cost: margin\n  margin_time_limit: 0\n"));
+  EXPECT_EQ(bad.exit_code, 2);
+  EXPECT_NE(bad.err.find("planner.margin_time_limit"), std::string::npos) << bad.err;
+}
+
 TEST(PlanSweep, FindsVerifiedPlansAndExplainsWhatItCannotReach) {
   TempDir dir("sweep");
   ASSERT_EQ(test::run_tool("lungplan", "run " + small_run(dir) + " --until reach").exit_code, 0);

@@ -293,6 +293,9 @@ def run_cases(work):
              ["planner.goal_tolerance_mm", "9"])
     run_case(work, "goal_tolerance_backward", ws_cfg + "  goal_tolerance_mm: 1\n", 2,
              ["planner.goal_tolerance_mm", "needle_only"])
+    # The margin cost without time for the margin.
+    run_case(work, "margin_cost_no_time", ws_cfg + "  cost: margin\n  margin_time_limit: 0\n", 2,
+             ["planner.cost margin", "planner.margin_time_limit"])
     # The bronchoscope's bend: zero, negative, or tighter than the scope's own radius.
     for name, value, words in (("bend_zero", "0", ["robot.bronchoscope_min_radius_mm", "0"]),
                                ("bend_negative", "-10", ["robot.bronchoscope_min_radius_mm", "-10"]),
