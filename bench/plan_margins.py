@@ -19,7 +19,8 @@ def main():
     if len(sys.argv) < 2:
         sys.exit(__doc__)
     for folder in sys.argv[1:]:
-        files = glob.glob(folder + "/plans/*/s*/*.json") or glob.glob(folder + "/*.json")
+        files = (glob.glob(folder + "/plans/*/s*/*.json") or glob.glob(folder + "/s*/*.json")
+                 or glob.glob(folder + "/*.json"))
         margins = []
         for f in files:
             j = json.load(open(f))
