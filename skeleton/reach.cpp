@@ -34,11 +34,6 @@ Cylinder cyl_from(const json& j, const std::string& src) {
   return c;
 }
 
-Vec3 any_perpendicular(const Vec3& d) {
-  const Vec3 a = std::abs(d.x()) < 0.9 ? Vec3::UnitX() : Vec3::UnitY();
-  return d.cross(a).normalized();
-}
-
 }  // namespace
 
 json Reach::to_json(const RobotSettings& robot) const {
@@ -120,6 +115,11 @@ int Reach::cylinder_of_edge(int edge) const {
   for (std::size_t i = 0; i < b.size(); ++i)
     if (b[i].edge == edge) return int(i);
   return -1;
+}
+
+Vec3 any_perpendicular(const Vec3& d) {
+  const Vec3 a = std::abs(d.x()) < 0.9 ? Vec3::UnitX() : Vec3::UnitY();
+  return d.cross(a).normalized();
 }
 
 double perpendicular_radius(const Mask& m, const Vec3& centre, const Vec3& axis, int rays, double step) {

@@ -59,6 +59,9 @@ struct Reach {
   int cylinder_of_edge(int edge) const;
 };
 
+// A unit vector perpendicular to d.
+Vec3 any_perpendicular(const Vec3& d);
+
 // Largest radius of a circle around `centre`, perpendicular to `axis`, inside the mask.
 double perpendicular_radius(const Mask& airways, const Vec3& centre, const Vec3& axis, int rays, double step);
 

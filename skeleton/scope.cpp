@@ -18,6 +18,8 @@ constexpr double kRoomMarginMm = 0.05;  // and this much above the room the veri
 constexpr int kMaxIterations = 3000;
 constexpr int kResampleEvery = 25;
 constexpr int kStallIterations = 400;  // give up when the sharpest bend has not eased for this long
+// Points of the smoothed centreline's straight tip stretch after the last free point.
+constexpr std::size_t kTail = std::size_t(kTipStraightMm / kStepMm + 0.5);
 
 std::vector<double> arc_lengths(const std::vector<Vec3>& path) {
   std::vector<double> s(path.size(), 0.0);
@@ -105,7 +107,6 @@ class Smoother {
   const Vec3 axis_;
   const LumenField& lumen_;
   const double bend_, room_;
-  static constexpr std::size_t kTail = std::size_t(kTipStraightMm / kStepMm + 0.5);
 
   std::size_t last_free() const { return p_.size() - 1 - kTail; }
   // Laplacian steps on the free points of the band: each halfway to its neighbours' midpoint.
@@ -134,11 +135,6 @@ class Smoother {
     p_ = std::move(out);
   }
 };
-
-Vec3 perpendicular_to(const Vec3& d) {
-  const Vec3 a = std::abs(d.x()) < 0.9 ? Vec3::UnitX() : Vec3::UnitY();
-  return d.cross(a).normalized();
-}
 
 // A path driven backward from the tip along the centreline (root to tip, evenly spaced), turning
 // at most kStepMm / (kBendMargin * min_radius) per step toward the centreline's point `lookahead`
@@ -173,7 +169,7 @@ std::vector<Vec3> pursue(const std::vector<Vec3>& line, const Vec3& axis, double
       heading = want;
     } else {
       Vec3 side = want - heading.dot(want) * heading;
-      if (side.norm() < 1e-9) side = perpendicular_to(heading);
+      if (side.norm() < 1e-9) side = any_perpendicular(heading);
       side.normalize();
       heading = (std::cos(max_turn) * heading + std::sin(max_turn) * side).normalized();
     }
@@ -259,9 +255,8 @@ namespace {
 // least one free point before it.
 std::vector<Vec3> with_straight_tip(std::vector<Vec3> pts, const Vec3& axis) {
   const Vec3 tip = pts.back();
-  const std::size_t tail = std::size_t(kTipStraightMm / kStepMm + 0.5);
-  while (pts.size() < tail + 3) pts.insert(pts.end() - 1, 0.5 * (pts[pts.size() - 2] + pts.back()));
-  for (std::size_t k = 1; k <= tail; ++k) pts[pts.size() - 1 - k] = tip - double(k) * kStepMm * axis;
+  while (pts.size() < kTail + 3) pts.insert(pts.end() - 1, 0.5 * (pts[pts.size() - 2] + pts.back()));
+  for (std::size_t k = 1; k <= kTail; ++k) pts[pts.size() - 1 - k] = tip - double(k) * kStepMm * axis;
   return pts;
 }
 
