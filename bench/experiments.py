@@ -63,13 +63,18 @@ VARIANTS = {
     # backward_vessels with the risk weighted by each plan's robustness margin (planner.cost
     # margin), against backward_vessels: do its plans have larger margins? Left out of default runs.
     "backward_vessels_margin": {"planner": "backward", "tube_region": "vessels", "cost": "margin"},
+    # The backward planner with each plan it keeps polished by the local optimisation
+    # (planner.local_optimisation), against the anytime search alone in the same time. Left out
+    # of default runs.
+    "backward_local": {"planner": "backward", "local_optimisation": True},
 }
 # What each variant is compared with (the backward planner unless named here): each with the
 # variant that differs from it in one thing, under the same tube rule.
 REFERENCE = {"backward_vessels": "backward", "forward": "backward_vessels", "backward_few_shots": "backward_vessels",
              "backward_no_bias": "backward_few_shots", "backward_no_constraints": "backward_few_shots",
-             "backward_no_aim": "backward_few_shots", "backward_vessels_margin": "backward_vessels"}
-PROBES = {"backward_thin", "backward_vessels_first", "backward_vessels_margin"}  # variants a default run leaves out
+             "backward_no_aim": "backward_few_shots", "backward_vessels_margin": "backward_vessels",
+             "backward_local": "backward"}
+PROBES = {"backward_thin", "backward_vessels_first", "backward_vessels_margin", "backward_local"}  # variants a default run leaves out
 RUN_FIELDS = ["variant", "seed", "target", "region", "status", "found", "time_to_first_plan_s", "cost",
               "planning_time_s", "history", "reason"]
 

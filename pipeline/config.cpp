@@ -597,6 +597,13 @@ void declare_planner_and_export(config::Schema<Config>& s) {
        .stages = pl},
       [](Config & c) -> auto& { return c.planner.forward_start_timeout_s; });
   s.add(
+      {.key = "planner.local_optimisation",
+       .help = "Polish each plan the search keeps by a local search over its tube and needle (lower cost, no less "
+               "clearance, every constraint kept); not with first_only",
+       .flag = "local-optimisation",
+       .stages = pl},
+      [](Config & c) -> auto& { return c.planner.local_optimisation; });
+  s.add(
       {.key = "planner.margin_time_limit",
        .help = "Time for a found plan's robustness margin (moved tube bases and turned tubes); 0 = none",
        .unit = "s",

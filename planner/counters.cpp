@@ -38,6 +38,9 @@ constexpr Field kFields[] = {
     {"sweeps", &Counters::sweeps},
     {"sweep_ms", &Counters::sweep_ms},
     {"sweep_candidates", &Counters::sweep_candidates},
+    {"polishes", &Counters::polishes},
+    {"polish_evaluations", &Counters::polish_evaluations},
+    {"polishes_kept", &Counters::polishes_kept},
     {"starts", &Counters::starts},
     {"start_samples", &Counters::start_samples},
 };

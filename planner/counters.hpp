@@ -54,6 +54,8 @@ struct Counters {
   long shots = 0, shots_near_best = 0, shot_angle = 0, shot_no_start = 0, shot_collisions = 0;
   TubeCounts shot_tubes;
   long sweeps = 0, sweep_ms = 0, sweep_candidates = 0;
+  // planner.local_optimisation: plans polished, their evaluations, polished plans kept.
+  long polishes = 0, polish_evaluations = 0, polishes_kept = 0;
   std::array<long, 3> sweep_candidates_part{};  // by the sweep's part: one piece, two arcs, search
   // The forward planner.
   long starts = 0, start_samples = 0;

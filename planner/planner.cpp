@@ -39,7 +39,9 @@ Counters merged_counters(const std::vector<std::unique_ptr<Search>>& searches) {
 Plan Planner::solve(const ompl::base::PlannerTerminationCondition& ptc) {
   BestPlan best;
   best.margin_weighted = req_.settings.cost == CostKind::margin;
+  best.out_of_time = [&ptc] { return ptc(); };
   const auto start = std::chrono::steady_clock::now();
+  best.started = start;
   const int n = std::max(1, req_.threads);
   clear();
   for (int i = 0; i < n; ++i)

@@ -4,12 +4,14 @@
 #include <cmath>
 
 #include "core/error.hpp"
+#include "planner/polish.hpp"
 #include "planner/verify.hpp"
 #include "skeleton/reach.hpp"
 
 namespace lungplan::planner {
 
-ArcCheck check_arc(const Environment& env, int region, CostKind kind, const Arc& arc, double s0, double s1) {
+ArcCheck check_arc(const Environment& env, int region, CostKind kind, const Arc& arc, double s0, double s1,
+                   double* nearest) {
   ArcCheck r;
   const double step = std::min(0.5, 0.5 * env.r_voxel());
   const int n = std::max(1, int(std::ceil((s1 - s0) / step)));
@@ -17,6 +19,7 @@ ArcCheck check_arc(const Environment& env, int region, CostKind kind, const Arc&
   for (int q = 0; q <= n; ++q) {
     const Vec3 p = arc.point(s0 + q * ds);
     if (!env.needle_free(region, p)) return r;
+    if (nearest) *nearest = std::min(*nearest, env.needle_field(region).lower_bound(p));
     r.free_to = s0 + q * ds;
     const double w = (q == 0 || q == n) ? 0.5 : 1.0;
     r.cost += w * ds * env.cost_density(kind, region, p);
@@ -314,11 +317,29 @@ void PointGrid::clear() {
 
 void BestPlan::offer(const Environment& env, const PlanRequest& req, const std::vector<Pose>& needle,
                      const TubeResult& tube, double candidate_cost, double now, Counters& counters) {
+  if (!consider(env, req, needle, tube, candidate_cost, now, counters)) return;
+  const Settings& s = req.settings;
+  if (!s.local_optimisation || s.first_only || s.planner == PlannerKind::needle_only) return;
+  ++counters.polishes;
+  const auto polished = polish(env, env.region_at(req.target), s.cost, s.tube_step_mm, needle, out_of_time);
+  if (!polished) return;
+  counters.polish_evaluations += polished->evaluations;
+  if (!polished->improved()) return;
+  const double at = std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
+  // A polished plan as cheap as the one it came from, and clearer, is kept too.
+  if (consider(env, req, polished->needle, polished->tube, polished->cost, at, counters,
+               {{"local_optimisation", polished->to_json()}}, polished->cost <= polished->cost_before))
+    ++counters.polishes_kept;
+}
+
+bool BestPlan::consider(const Environment& env, const PlanRequest& req, const std::vector<Pose>& needle,
+                        const TubeResult& tube, double candidate_cost, double now, Counters& counters,
+                        const json& extra, bool tie) {
   std::lock_guard<std::mutex> lock(mutex);
   if (req.settings.cost == CostKind::margin) {
     // The risk's integral weighted by the robustness margin: (risk + 1) / (1 + base mm + direction
     // deg / 2), computed only when even the largest margin could make the candidate the cheapest.
-    if (candidate_cost >= bound()) return;
+    if (candidate_cost >= bound()) return false;
     Plan probe;
     probe.status = PlanStatus::found;
     probe.target = req.target;
@@ -327,7 +348,7 @@ void BestPlan::offer(const Environment& env, const PlanRequest& req, const std::
     const Margin m = robustness_margin(env, env.region_at(req.target), probe, req.settings.margin_time_limit_s);
     candidate_cost = planner::margin_weighted(candidate_cost, m);
   }
-  if (candidate_cost >= cost.load()) return;
+  if (tie ? candidate_cost > cost.load() : candidate_cost >= cost.load()) return false;
   Plan candidate = req.settings.planner == PlannerKind::needle_only
                        ? assemble_needle_only(env, req.id, req.target, needle)
                        : assemble(env, req.id, req.target, needle, tube);
@@ -337,9 +358,10 @@ void BestPlan::offer(const Environment& env, const PlanRequest& req, const std::
   if (!verdict.ok) {
     ++counters.plans_failing_verification;
     last_violation = verdict.violations.front();
-    return;
+    return false;
   }
   candidate.details["verification"] = verdict.measures;
+  if (extra.is_object()) candidate.details.update(extra);
   plan = std::move(candidate);
   if (!found) first_time = now;
   found = true;
@@ -347,6 +369,7 @@ void BestPlan::offer(const Environment& env, const PlanRequest& req, const std::
   history.push_back({now, candidate_cost});
   ++counters.plans;
   if (req.settings.first_only) stop = true;
+  return true;
 }
 
 }  // namespace lungplan::planner

@@ -3,6 +3,7 @@
 // collision checks and cost, the piercing tube's extension into B, and the assembly of a plan.
 #include <array>
 #include <atomic>
+#include <chrono>
 #include <cmath>
 #include <cstdint>
 #include <functional>
@@ -21,13 +22,15 @@
 
 namespace lungplan::planner {
 
-// Collision and cost along an arc from s0 to s1, sampled at most `step` apart.
+// Collision and cost along an arc from s0 to s1, sampled at most `step` apart; with `nearest`,
+// the least lower bound of the needle's distance field over the samples goes there too.
 struct ArcCheck {
   bool free = false;
   double cost = 0;
   double free_to = 0;  // arc length up to the last free sample
 };
-ArcCheck check_arc(const Environment& env, int region, CostKind kind, const Arc& arc, double s0, double s1);
+ArcCheck check_arc(const Environment& env, int region, CostKind kind, const Arc& arc, double s0, double s1,
+                   double* nearest = nullptr);
 
 // The piercing tube backward from the needle's start pose: straight along -t in steps, free of
 // the tube's obstacles and, under the lobe rule, inside the target's region (or the airway wall)
@@ -79,11 +82,22 @@ struct BestPlan {
   double first_time = 0;
   std::vector<HistoryPoint> history;
   std::string last_violation;
+  // The planning's own stop (its termination condition), for the local optimisation.
+  std::function<bool()> out_of_time;
+  // When the planning started, for the times of plans kept after a local optimisation.
+  std::chrono::steady_clock::time_point started = std::chrono::steady_clock::now();
   // A candidate at `now` s: assembled and verified by the independent checker, and kept when it
   // is still the cheapest. Counts plans or plans_failing_verification; with first_only, a
-  // kept plan stops every thread.
+  // kept plan stops every thread. With planner.local_optimisation, a kept plan is then polished
+  // (planner/polish.hpp, outside the lock) and the polished plan offered in turn.
   void offer(const Environment& env, const PlanRequest& req, const std::vector<Pose>& needle, const TubeResult& tube,
              double candidate_cost, double now, Counters& counters);
+
+ private:
+  // offer's kept-or-not, under the lock; `extra` goes into a kept plan's details; with `tie`, a
+  // candidate as cheap as the best is kept too (a polished plan that is clearer at the same cost).
+  bool consider(const Environment& env, const PlanRequest& req, const std::vector<Pose>& needle, const TubeResult& tube,
+                double candidate_cost, double now, Counters& counters, const json& extra = nullptr, bool tie = false);
 };
 
 // The cylinders of B useful for a target: within reach of the needle and the tube, and lying

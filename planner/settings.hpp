@@ -51,6 +51,7 @@ struct Settings {
   double time_limit_s = 10;          // per target
   std::int64_t iteration_limit = 0;  // per search thread; 0 = only the time limit
   bool first_only = false;           // stop at the first plan instead of improving cost
+  bool local_optimisation = false;   // polish each plan kept by a local search (planner/polish.hpp)
   std::int64_t seed = 1;
   CostKind cost = CostKind::risk;
   double step_mm = 5.0;               // RRT step s along the needle arc

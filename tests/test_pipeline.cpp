@@ -440,6 +440,52 @@ TEST(Margin, TheMarginCostFindsPlansWithLargerMargins) {
   EXPECT_NE(bad.err.find("planner.margin_time_limit"), std::string::npos) << bad.err;
 }
 
+// planner.local_optimisation on the small phantom (one thread, an iteration limit: the same search
+// each time): every polished plan kept is cheaper or clearer than the plan it came from and no
+// worse in the other, passes lungplan-verify, and the plans cost less in all than the anytime
+// search's alone; with first_only nothing is polished.
+TEST(Polish, PolishedPlansAreCheaperAndPassTheVerifier) {
+  TempDir dir("polish");
+  const auto run = [&](const std::string& name, const std::string& extra) {
+    const auto cfg = dir / (name + ".yaml");
+    test::write_text(cfg, "workspace: " + name +
+                              "\nthreads: 1\ninput:\n  phantom: {seed: 3, preset: small}\nplanner:\n"
+                              "  iteration_limit: 20000\n  time_limit: 900\n  seed: 3\n" +
+                              extra);
+    const auto r = test::run_tool("lungplan", "run " + cfg.string() + " --until plan");
+    EXPECT_EQ(r.exit_code, 0) << r.err;
+    double sum = 0;
+    int polished = 0;
+    for (const auto& e : std::filesystem::directory_iterator(dir / name / "plans")) {
+      if (e.path().extension() != ".json" || e.path().filename() == "manifest.json") continue;
+      const json j = read_json_file(e.path());
+      if (j["status"] != "found") continue;
+      sum += j["cost"].get<double>();
+      if (!j["details"].contains("local_optimisation")) continue;
+      ++polished;
+      const json& lo = j["details"]["local_optimisation"];
+      const double c0 = lo["cost_before"], c1 = lo["cost"];
+      const double k0 = lo["needle_clearance_before_mm"], k1 = lo["needle_clearance_mm"];
+      EXPECT_TRUE((c1 < c0 && k1 >= k0 - 1e-9) || (c1 <= c0 && k1 > k0)) << e.path() << lo.dump();
+      EXPECT_NEAR(j["cost"].get<double>(), c1, 1e-9) << e.path();
+    }
+    const auto v = test::run_tool("lungplan-verify", "--workspace " + (dir / name).string());
+    EXPECT_EQ(v.exit_code, 0) << v.out;
+    EXPECT_NE(v.out.find("0 invalid"), std::string::npos) << v.out;
+    return std::pair{sum, polished};
+  };
+  const auto [anytime, none] = run("anytime", "");
+  const auto [local, polished] = run("local", "  local_optimisation: true\n");
+  std::printf("plans' cost in all: anytime %.3f, with the local optimisation %.3f (%d polished)\n", anytime, local,
+              polished);
+  EXPECT_EQ(none, 0);
+  EXPECT_GT(polished, 0);
+  EXPECT_LT(local, anytime);
+  const auto [first, first_polished] = run("first", "  local_optimisation: true\n  first_only: true\n");
+  EXPECT_EQ(first_polished, 0);
+  EXPECT_GT(first, 0);
+}
+
 TEST(PlanSweep, FindsVerifiedPlansAndExplainsWhatItCannotReach) {
   TempDir dir("sweep");
   ASSERT_EQ(test::run_tool("lungplan", "run " + small_run(dir) + " --until reach").exit_code, 0);

@@ -11,6 +11,7 @@
 #include "planner/kinematics.hpp"
 #include "planner/needle.hpp"
 #include "planner/plan.hpp"
+#include "planner/polish.hpp"
 #include "planner/search.hpp"
 #include "planner/verify.hpp"
 #include "tests/helpers.hpp"
@@ -49,6 +50,51 @@ TEST(Kinematics, ArcThroughReachesThePointWithTheRightRadius) {
   EXPECT_FALSE(arc_through(Vec3::Zero(), Vec3::UnitZ(), Vec3(0, 0, -10), 100.0));
   EXPECT_FALSE(arc_through(Vec3::Zero(), Vec3::UnitZ(), Vec3(30, 0, 5), 100.0));
   EXPECT_FALSE(in_funnel(Vec3::Zero(), Vec3::UnitZ(), Vec3(30, 0, 5), 100.0));
+}
+
+// The local optimisation's parameters: a needle of three tangential arcs (100, 60 and 400 mm radii)
+// sampled into poses is fitted back to its three joints; the arcs through them are the needle
+// again; splitting its long arcs keeps the shape; a kink sharper than the minimum radius fits no
+// arcs at all.
+TEST(Polish, FittedWaypointsAreTheNeedlesJointsAndRebuildIt) {
+  const double r_min = 50;
+  std::vector<Pose> needle;
+  std::vector<Vec3> joints;
+  Pose at{Vec3(1, 2, 3), Vec3(0.2, 0.1, 1).normalized()};
+  const double radii[] = {100, 60, 400}, lengths[] = {30, 25, 45};
+  for (int i = 0; i < 3; ++i) {
+    const Vec3 normal = tilted(at.t, 0, 1, 1.3 * i);
+    const Arc a{at.p, at.t, normal, radii[i], lengths[i]};
+    append_arc(needle, a);
+    at = {a.point(a.length), a.tangent(a.length)};
+    joints.push_back(at.p);
+  }
+  const auto fitted = fit_waypoints(needle, r_min);
+  ASSERT_EQ(fitted.size(), 3u);
+  for (std::size_t i = 0; i < 3; ++i) EXPECT_LT((fitted[i] - joints[i]).norm(), 1e-9) << i;
+  const auto check_shape = [&](const std::vector<Vec3>& waypoints) {
+    const auto arcs = arcs_through(needle.front(), waypoints, r_min);
+    ASSERT_TRUE(arcs.has_value());
+    std::vector<Pose> rebuilt;
+    for (const Arc& a : *arcs) append_arc(rebuilt, a);
+    double worst = 0;
+    for (const Pose& q : needle) {
+      double nearest = INFINITY;
+      for (const Pose& r : rebuilt) nearest = std::min(nearest, (q.p - r.p).norm());
+      worst = std::max(worst, nearest);
+    }
+    EXPECT_LT(worst, 0.2);  // within half the 0.25 mm pose spacing, and then some
+  };
+  check_shape(fitted);
+  const auto split = split_long_arcs(needle.front(), fitted, r_min, 10.0);
+  EXPECT_EQ(split.size(), 3u + 2u + 2u + 4u);  // 30 mm in 3 pieces, 25 in 3, 45 in 5
+  check_shape(split);
+  // A kink: a straight needle whose direction turns by 30 degrees at once.
+  std::vector<Pose> kinked;
+  for (int i = 0; i <= 40; ++i) kinked.push_back({Vec3(0, 0, 0.25 * i), Vec3::UnitZ()});
+  const Vec3 d(0.5, 0, std::sqrt(0.75));
+  for (int i = 1; i <= 40; ++i) kinked.push_back({Vec3(0, 0, 10) + 0.25 * i * d, d});
+  EXPECT_TRUE(fit_waypoints(kinked, r_min).empty());
 }
 
 TEST(Kinematics, TurnThenStraightPointsAtTheTarget) {
