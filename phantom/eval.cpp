@@ -8,6 +8,7 @@
 #include <unordered_map>
 
 #include "core/artifacts.hpp"
+#include "core/edt.hpp"
 #include "core/error.hpp"
 #include "core/io.hpp"
 #include "core/morphology.hpp"
@@ -193,6 +194,51 @@ TreeScore score_tree(const Tree& ex, const Tree& truth, const Mask& labels, doub
   return s;
 }
 
+namespace {
+
+// Lobe Dice by name (the segmentation's labels.json against the truth's RUL..LLL = 1..5), when
+// the segmentation has lobes; and the fissures' mean distance each way (mm), when it has fissures.
+void score_lobes(const EvalInputs& in, const Mask& truth_labels, const Mask& truth_lobes, json& out) {
+  const stdfs::path names_path = in.segmentation_dir / artifacts::label_names.name;
+  if (!stdfs::exists(names_path)) return;
+  const json names = read_json_file(names_path);
+  if (names.value("planning_regions", "") != "lobes" || !names.contains("lungs")) return;
+  const Mask seg = io::read_mask_on_grid(in.segmentation_dir / artifacts::lungs.name, truth_labels.grid);
+  static const char* kLobes[] = {"RUL", "RML", "RLL", "LUL", "LLL"};
+  json per = json::object();
+  double sum = 0;
+  for (int q = 1; q <= 5; ++q) {
+    int label = 0;
+    for (const auto& [k, v] : names["lungs"].items())
+      if (v == kLobes[q - 1]) label = std::stoi(k);
+    std::uint64_t both = 0, na = 0, nb = 0;
+    for (std::size_t n = 0; n < seg.data.size(); ++n) {
+      const bool x = label != 0 && seg.data[n] == label, y = truth_lobes.data[n] == q;
+      both += x && y, na += x, nb += y;
+    }
+    const double d = na + nb == 0 ? 1.0 : 2.0 * double(both) / double(na + nb);
+    per[kLobes[q - 1]] = d;
+    sum += d;
+  }
+  out["lobes"] = {{"dice", per}, {"dice_mean", sum / 5}};
+  const stdfs::path fissure_path = in.segmentation_dir / artifacts::fissures.name;
+  if (!stdfs::exists(fissure_path)) return;
+  const Mask found = io::read_mask_on_grid(fissure_path, truth_labels.grid);
+  const Mask truth = label_mask(truth_labels, {kFissure});
+  const auto mean_distance = [](const Mask& from, const Mask& to) {
+    const FloatVolume d = distance_transform(to, Feature::nonzero);
+    double s = 0;
+    std::uint64_t n = 0;
+    for (std::size_t i = 0; i < from.data.size(); ++i)
+      if (from.data[i] && std::isfinite(d.data[i])) s += d.data[i], ++n;
+    return n ? s / double(n) : INFINITY;
+  };
+  out["lobes"]["fissure_found_to_truth_mm"] = mean_distance(found, truth);
+  out["lobes"]["fissure_truth_to_found_mm"] = mean_distance(truth, found);
+}
+
+}  // namespace
+
 json evaluate(const EvalInputs& in) {
   namespace art = artifacts;
   const Mask labels = io::read_mask(in.truth_dir / art::truth_labels.name);
@@ -207,6 +253,7 @@ json evaluate(const EvalInputs& in) {
   out["dice"] = {{"lungs", dice(lungs, lobes)},
                  {"airways", dice(airways, label_mask(labels, {kAirwayLumen}))},
                  {"large_vessels", dice(vessels, label_mask(labels, {kLargeVessel}))}};
+  score_lobes(in, labels, lobes, out);
   const AirwayScore a = score_airways(airways, truth, label_mask(labels, {kAirwayLumen}));
   out["airways"] = {{"tree_length_detected", a.td},
                     {"branches_detected", a.bd},
@@ -242,6 +289,14 @@ std::string format_table(const json& s) {
   os << "measure                          value\n";
   for (const auto& [k, v] : s["dice"].items())
     os << "dice " << std::left << std::setw(28) << k << v.get<double>() << "\n";
+  if (s.contains("lobes")) {
+    for (const auto& [k, v] : s["lobes"]["dice"].items())
+      os << "dice lobe " << std::left << std::setw(23) << k << v.get<double>() << "\n";
+    os << "dice lobes, mean                 " << s["lobes"]["dice_mean"].get<double>() << "\n";
+    if (s["lobes"].contains("fissure_found_to_truth_mm"))
+      os << "fissure distance found / truth   " << s["lobes"]["fissure_found_to_truth_mm"].get<double>() << " / "
+         << s["lobes"]["fissure_truth_to_found_mm"].get<double>() << " mm\n";
+  }
   const auto& a = s["airways"];
   os << "airway tree length detected (TD) " << a["tree_length_detected"].get<double>() << "\n";
   os << "airway branches detected (BD)    " << a["branches_detected"].get<double>() << "  (" << a["branches_found"]

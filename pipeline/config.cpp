@@ -354,6 +354,42 @@ void declare_segmentation(config::Schema<Config>& s) {
        .stages = seg},
       [](Config & c) -> auto& { return c.segmentation.fissures; });
   s.add(
+      {.key = "segmentation.lobes.from_ct",
+       .help = "With no fissure mask: find the fissures in the CT and the lobes between them (else whole lungs, "
+               "with the reason in the manifest)",
+       .stages = seg},
+      [](Config & c) -> auto& { return c.segmentation.lobes_from_ct; });
+  s.add(
+      {.key = "segmentation.lobes.min_scale_mm",
+       .help = "Smallest fissure (sheetness) scale",
+       .unit = "mm",
+       .min = 0.3,
+       .max = 5,
+       .stages = seg},
+      [](Config & c) -> auto& { return c.segmentation.fissure_min_scale_mm; });
+  s.add(
+      {.key = "segmentation.lobes.max_scale_mm",
+       .help = "Largest fissure (sheetness) scale",
+       .unit = "mm",
+       .min = 0.3,
+       .max = 5,
+       .stages = seg},
+      [](Config & c) -> auto& { return c.segmentation.fissure_max_scale_mm; });
+  s.add(
+      {.key = "segmentation.lobes.scales",
+       .help = "Number of fissure scales, spaced geometrically",
+       .min = 1,
+       .max = 6,
+       .stages = seg},
+      [](Config & c) -> auto& { return c.segmentation.fissure_scales; });
+  s.add(
+      {.key = "segmentation.lobes.fissure_threshold",
+       .help = "Sheetness (0 to 1) a fissure voxel reaches",
+       .min = 0.01,
+       .max = 1,
+       .stages = seg},
+      [](Config & c) -> auto& { return c.segmentation.fissure_threshold; });
+  s.add(
       {.key = "segmentation.import_risk_falloff_mm",
        .help = "Imported masks without a CT: risk falls from 1 at a vessel to 0 at this distance",
        .unit = "mm",
@@ -738,6 +774,8 @@ LoadedConfig load_config(const std::optional<std::filesystem::path>& file, const
     throw_usage(where + ": segmentation.airway.start_threshold_hu must not exceed max_threshold_hu");
   if (out.config.segmentation.vesselness_min_scale_mm > out.config.segmentation.vesselness_max_scale_mm)
     throw_usage(where + ": segmentation.vessels.min_scale_mm must not exceed max_scale_mm");
+  if (out.config.segmentation.fissure_min_scale_mm > out.config.segmentation.fissure_max_scale_mm)
+    throw_usage(where + ": segmentation.lobes.min_scale_mm must not exceed max_scale_mm");
   check_robot(out.config.robot, where);
   const bool needle_only = out.config.planner.planner == planner::PlannerKind::needle_only;
   if (needle_only && !out.config.planner.start_pose)

@@ -4,8 +4,10 @@
 #include <string>
 #include <vector>
 
+#include "core/filters.hpp"
 #include "core/json.hpp"
 #include "core/volume.hpp"
+#include "segmentation/segment.hpp"
 #include "segmentation/settings.hpp"
 
 namespace lungplan::segmentation::detail {
@@ -41,6 +43,25 @@ Mask find_large_vessels(const CtVolume& ct, const Mask& lung_core, const Mask& a
                         Mask* lesions);
 // Multiscale Frangi vesselness (bright tubes) inside the lungs, in [0, 1].
 FloatVolume vesselness(const CtVolume& ct, const Mask& lungs, const Settings& s, json& log);
+// The CT in a box as floats (padding read as air), blurred by a Gaussian of sigma_mm: what the
+// Hessian filters differentiate.
+std::vector<float> hessian_image(const CtVolume& ct, const Box& box, double sigma_mm);
+// The eigenvalues (sorted by magnitude) of the Hessian of `img` on grid g at voxel p (clamped one
+// voxel in from the border), by central differences, times `norm` (sigma squared: scale-normalised).
+std::array<double, 3> hessian_eigenvalues(const std::vector<float>& img, const Grid& g, const Index3& p, double norm);
+// The Hessian itself (xx, yy, zz, xy, xz, yz), likewise.
+std::array<double, 6> hessian_at(const std::vector<float>& img, const Grid& g, const Index3& p, double norm);
+// Fissures from the CT: bright plates (Descoteaux et al. 2005's sheetness, multiscale) in the lungs,
+// away from the airways, the large vessels, the tubes of the risk map and the lung's boundary,
+// in large connected sheets. `log` receives the scales, the threshold and what was kept.
+Mask find_fissures(const CtVolume& ct, const Mask& lungs, const Mask& airways, const Mask& vessels,
+                   const FloatVolume& risk, const Settings& s, json& log);
+// Lobes from the CT (no fissure mask given): find_fissures, lobes_from_fissures, and a check that
+// the parts are the five lobes at plausible sizes. On success the result's lungs are the lobes,
+// its fissures those found along the lobes' boundaries, and the report says how sure each
+// boundary is; otherwise the result is unchanged but for the report's reason and warning (and a
+// warning on stderr). Returns whether lobes were found.
+bool lobes_from_ct(Result& r, const CtVolume& ct, const Settings& s);
 // Eigenvalues of a symmetric 3x3 matrix (xx, yy, zz, xy, xz, yz), sorted by magnitude.
 std::array<double, 3> symmetric_eigenvalues(double xx, double yy, double zz, double xy, double xz, double yz);
 

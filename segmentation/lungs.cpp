@@ -247,13 +247,8 @@ Mask find_large_vessels(const CtVolume& ct, const Mask& lung_core, const Mask& a
   // where the image is a sheet (one strongly negative Hessian eigenvalue, the other two small).
   std::size_t sheets = 0;
   {
-    std::vector<float> img(cg.voxel_count());
-    {
-      const CtVolume hu = crop(ct, box);
-      for (std::size_t n = 0; n < img.size(); ++n) img[n] = float(std::max<int>(hu.data[n], kHessianFloorHu));
-    }
     const double sigma = std::max(kMinHessianSigmaMm, r);
-    gaussian_blur(img, cg, sigma);
+    const std::vector<float> img = hessian_image(ct, box, sigma);
     const std::int64_t nx = cg.size[0], ny = cg.size[1], nz = cg.size[2];
     const Vec3 sp = cg.spacing;
     for (std::size_t n = 0; n < centre.data.size(); ++n) {
@@ -317,6 +312,43 @@ std::array<double, 3> symmetric_eigenvalues(double a, double b, double c, double
 
 // Long because it is Frangi's filter as published, per scale and per voxel, the eigenvalues and the
 // response in one loop.
+std::array<double, 3> hessian_eigenvalues(const std::vector<float>& img, const Grid& g, const Index3& p, double norm) {
+  const auto h = hessian_at(img, g, p, norm);
+  return symmetric_eigenvalues(h[0], h[1], h[2], h[3], h[4], h[5]);
+}
+
+std::array<double, 6> hessian_at(const std::vector<float>& img, const Grid& g, const Index3& p, double norm) {
+  const std::int64_t nx = g.size[0], ny = g.size[1], nz = g.size[2];
+  const Vec3 sp = g.spacing;
+  const std::int64_t i = std::clamp<std::int64_t>(p[0], 1, nx - 2), j = std::clamp<std::int64_t>(p[1], 1, ny - 2),
+                     k = std::clamp<std::int64_t>(p[2], 1, nz - 2);
+  auto at = [&](std::int64_t x, std::int64_t y, std::int64_t z) {
+    return double(img[std::size_t(x + nx * (y + ny * z))]);
+  };
+  const double v0 = at(i, j, k);
+  const double hxx = (at(i + 1, j, k) - 2 * v0 + at(i - 1, j, k)) / (sp[0] * sp[0]);
+  const double hyy = (at(i, j + 1, k) - 2 * v0 + at(i, j - 1, k)) / (sp[1] * sp[1]);
+  const double hzz = (at(i, j, k + 1) - 2 * v0 + at(i, j, k - 1)) / (sp[2] * sp[2]);
+  const double hxy =
+      (at(i + 1, j + 1, k) - at(i + 1, j - 1, k) - at(i - 1, j + 1, k) + at(i - 1, j - 1, k)) / (4 * sp[0] * sp[1]);
+  const double hxz =
+      (at(i + 1, j, k + 1) - at(i + 1, j, k - 1) - at(i - 1, j, k + 1) + at(i - 1, j, k - 1)) / (4 * sp[0] * sp[2]);
+  const double hyz =
+      (at(i, j + 1, k + 1) - at(i, j + 1, k - 1) - at(i, j - 1, k + 1) + at(i, j - 1, k - 1)) / (4 * sp[1] * sp[2]);
+  return {norm * hxx, norm * hyy, norm * hzz, norm * hxy, norm * hxz, norm * hyz};
+}
+
+std::vector<float> hessian_image(const CtVolume& ct, const Box& box, double sigma_mm) {
+  const Grid cg = crop_grid(ct.grid, box);
+  std::vector<float> img(std::size_t(cg.voxel_count()));
+  {
+    const CtVolume hu = crop(ct, box);
+    for (std::size_t n = 0; n < img.size(); ++n) img[n] = float(std::max<int>(hu.data[n], kHessianFloorHu));
+  }
+  gaussian_blur(img, cg, sigma_mm);
+  return img;
+}
+
 FloatVolume vesselness(const CtVolume& ct, const Mask& lungs, const Settings& s, json& log) {
   const Grid& g = ct.grid;
   FloatVolume risk(g, 0.0f);
@@ -331,44 +363,19 @@ FloatVolume vesselness(const CtVolume& ct, const Mask& lungs, const Settings& s,
   const int scales = int(s.vesselness_scales);
   Progress progress("vesselness", std::uint64_t(scales));
   const double alpha = kFrangiAlpha, beta = kFrangiBeta, c = kFrangiC;
-  const std::int64_t nx = cg.size[0], ny = cg.size[1], nz = cg.size[2];
-  const Vec3 sp = cg.spacing;
   for (int q = 0; q < scales; ++q) {
     const double sigma =
         scales == 1 ? s.vesselness_min_scale_mm
                     : s.vesselness_min_scale_mm *
                           std::pow(s.vesselness_max_scale_mm / s.vesselness_min_scale_mm, double(q) / (scales - 1));
-    std::vector<float> img(std::size_t(cg.voxel_count()));
-    {
-      const CtVolume hu = crop(ct, box);
-      for (std::size_t n = 0; n < img.size(); ++n) img[n] = float(std::max<int>(hu.data[n], kHessianFloorHu));
-    }
-    gaussian_blur(img, cg, sigma);
+    const std::vector<float> img = hessian_image(ct, box, sigma);
     const double norm = sigma * sigma;
     parallel_for(
         0, std::int64_t(inside.size()),
         [&](std::int64_t b, std::int64_t e) {
           for (std::int64_t t = b; t < e; ++t) {
             const std::size_t n = inside[std::size_t(t)];
-            const Index3 p = cg.unlinear(n);
-            const std::int64_t i = std::clamp<std::int64_t>(p[0], 1, nx - 2),
-                               j = std::clamp<std::int64_t>(p[1], 1, ny - 2),
-                               k = std::clamp<std::int64_t>(p[2], 1, nz - 2);
-            auto at = [&](std::int64_t x, std::int64_t y, std::int64_t z) {
-              return double(img[std::size_t(x + nx * (y + ny * z))]);
-            };
-            const double v0 = at(i, j, k);
-            const double hxx = (at(i + 1, j, k) - 2 * v0 + at(i - 1, j, k)) / (sp[0] * sp[0]);
-            const double hyy = (at(i, j + 1, k) - 2 * v0 + at(i, j - 1, k)) / (sp[1] * sp[1]);
-            const double hzz = (at(i, j, k + 1) - 2 * v0 + at(i, j, k - 1)) / (sp[2] * sp[2]);
-            const double hxy = (at(i + 1, j + 1, k) - at(i + 1, j - 1, k) - at(i - 1, j + 1, k) + at(i - 1, j - 1, k)) /
-                               (4 * sp[0] * sp[1]);
-            const double hxz = (at(i + 1, j, k + 1) - at(i + 1, j, k - 1) - at(i - 1, j, k + 1) + at(i - 1, j, k - 1)) /
-                               (4 * sp[0] * sp[2]);
-            const double hyz = (at(i, j + 1, k + 1) - at(i, j + 1, k - 1) - at(i, j - 1, k + 1) + at(i, j - 1, k - 1)) /
-                               (4 * sp[1] * sp[2]);
-            const auto l =
-                symmetric_eigenvalues(norm * hxx, norm * hyy, norm * hzz, norm * hxy, norm * hxz, norm * hyz);
+            const auto l = hessian_eigenvalues(img, cg, cg.unlinear(n), norm);
             if (l[1] >= 0 || l[2] >= 0) continue;  // not a bright tube
             const double ra = std::abs(l[1]) / std::abs(l[2]);
             const double rb = std::abs(l[0]) / std::sqrt(std::abs(l[1] * l[2]));

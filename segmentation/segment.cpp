@@ -134,6 +134,7 @@ Result segment_ct(const CtVolume& ct, const Settings& s, const stdfs::path& qc_d
   if (count_nonzero(lesions) > 0) r.nodules = std::move(lesions);
   lung_core = Mask();
   r.risk = detail::vesselness(ct, r.lungs, s, r.report);
+  if (s.fissures.empty() && s.lobes_from_ct && !r.lung_labels.empty()) detail::lobes_from_ct(r, ct, s);
   if (!qc_dir.empty() && s.qc_images) {
     std::vector<std::pair<std::string, Vec3>> centres = {{"trachea", seed_world}};
     if (!r.lung_labels.empty()) centres.push_back({"right_lung", mask_centroid(r.lungs, 1)});

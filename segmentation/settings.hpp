@@ -31,7 +31,13 @@ struct Settings {
   double vesselness_min_scale_mm = 0.5;
   double vesselness_max_scale_mm = 3.0;
   std::int64_t vesselness_scales = 4;
-  std::string fissures;               // optional fissure mask (NIfTI); empty = none
+  std::string fissures;  // optional fissure mask (NIfTI); empty = none
+  // Lobes from the CT when no fissure mask is given (segmentation/fissures.cpp).
+  bool lobes_from_ct = true;
+  double fissure_min_scale_mm = 0.8;
+  double fissure_max_scale_mm = 1.6;
+  std::int64_t fissure_scales = 2;
+  double fissure_threshold = 0.25;    // sheetness in [0, 1] a fissure voxel reaches
   double import_risk_falloff_mm = 5;  // imported masks: risk from proximity to vessels
   bool qc_images = true;
 };

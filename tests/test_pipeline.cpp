@@ -486,6 +486,25 @@ TEST(Polish, PolishedPlansAreCheaperAndPassTheVerifier) {
   EXPECT_GT(first, 0);
 }
 
+// lungplan-eval on a phantom workspace scores the lobes found in the CT (Dice per lobe by name)
+// and the fissures (mean distance each way), and says so in its table.
+TEST(Eval, ScoresTheLobesAndFissuresFoundInTheCt) {
+  TempDir dir("evallobes");
+  // The full phantom: the small one's voxels are too coarse for its fissures (its lungs stay whole).
+  test::write_text(dir / "full.yaml", "workspace: ws\ninput:\n  phantom: {seed: 1}\n");
+  ASSERT_EQ(test::run_tool("lungplan", "run " + (dir / "full.yaml").string() + " --until segmentation").exit_code, 0);
+  const auto out = dir / "eval.json";
+  const auto r = test::run_tool("lungplan-eval", "--workspace " + (dir / "ws").string() + " --json " + out.string());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.out.find("dice lobes, mean"), std::string::npos) << r.out;
+  const json j = read_json_file(out);
+  ASSERT_TRUE(j.contains("lobes")) << j.dump();
+  EXPECT_GE(j["lobes"]["dice_mean"].get<double>(), 0.9);
+  for (const char* lobe : {"RUL", "RML", "RLL", "LUL", "LLL"}) EXPECT_GT(j["lobes"]["dice"][lobe].get<double>(), 0.8);
+  EXPECT_LT(j["lobes"]["fissure_found_to_truth_mm"].get<double>(), 2.0);
+  EXPECT_LT(j["lobes"]["fissure_truth_to_found_mm"].get<double>(), 3.0);
+}
+
 TEST(PlanSweep, FindsVerifiedPlansAndExplainsWhatItCannotReach) {
   TempDir dir("sweep");
   ASSERT_EQ(test::run_tool("lungplan", "run " + small_run(dir) + " --until reach").exit_code, 0);

@@ -39,9 +39,41 @@ TEST(Segmentation, FullPhantomMeetsTheTargets) {
   // One connected airway tree; left and right lungs; nodules are not obstacles.
   Mask air = r.airways.clone();
   EXPECT_EQ(keep_largest_component(air, Connectivity::face6), count_nonzero(r.airways));
-  EXPECT_EQ(r.lung_labels.size(), 2u);
   for (const auto& n : anatomy.nodules) EXPECT_EQ(r.vessels.at_world(n.centre), 0) << n.id;
   for (float v : r.risk.data) ASSERT_TRUE(v >= 0.0f && v <= 1.0f);
+  // The lobes, from the fissures found in the CT: the five, each within 0.95 Dice of the truth's
+  // (numbered alike, RUL to LLL), every boundary mostly seen.
+  EXPECT_EQ(r.planning_regions, "lobes");
+  ASSERT_EQ(r.lung_labels, (std::vector<std::string>{"RUL", "RML", "RLL", "LUL", "LLL"}));
+  for (int q = 1; q <= 5; ++q)
+    EXPECT_GE(phantom::dice(labels_of(r.lungs, q), labels_of(truth.lobes, q)), 0.95) << r.lung_labels[q - 1u];
+  for (const auto& [pair, seen] : r.report["lobes_from_ct"]["boundary_confidence"].items())
+    EXPECT_GT(seen.get<double>(), 0.5) << pair;
+  EXPECT_GT(count_nonzero(r.fissures), 0u);
+}
+
+// A CT in which no fissure shows (the phantom's fissures painted over with parenchyma, as on thick
+// slices or low dose): whole lungs as the planning regions, the reason in the report, no crash;
+// and with the setting off, lobes are not looked for.
+TEST(Segmentation, NoFissureInTheCtFallsBackToLungsWithTheReason) {
+  phantom::Settings ps;
+  ps.preset = phantom::Preset::small;
+  const auto anatomy = phantom::build_anatomy(ps);
+  auto truth = phantom::render(anatomy);
+  for (std::size_t n = 0; n < truth.ct.data.size(); ++n)
+    if (truth.labels.data[n] == phantom::kFissure) truth.ct.data[n] = -850;
+  const auto r = segmentation::segment_ct(truth.ct, segmentation::Settings{}, {});
+  EXPECT_EQ(r.planning_regions, "lungs");
+  EXPECT_EQ(r.lung_labels.size(), 2u);
+  ASSERT_TRUE(r.report.contains("lobes_from_ct"));
+  EXPECT_FALSE(r.report["lobes_from_ct"]["found"].get<bool>());
+  EXPECT_FALSE(r.report["lobes_from_ct"]["reason"].get<std::string>().empty());
+  EXPECT_NE(r.report["planning_regions"].get<std::string>().find("not found"), std::string::npos);
+  segmentation::Settings off;
+  off.lobes_from_ct = false;
+  const auto r2 = segmentation::segment_ct(phantom::render(anatomy).ct, off, {});
+  EXPECT_EQ(r2.planning_regions, "lungs");
+  EXPECT_FALSE(r2.report.contains("lobes_from_ct"));
 }
 
 TEST(Segmentation, EigenvaluesOfSymmetricMatrices) {
