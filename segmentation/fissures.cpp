@@ -51,7 +51,8 @@ double sheetness(const std::array<double, 3>& l) {
   const double r_sheet = a2 / a3, r_blob = std::abs(2 * a3 - a2 - a1) / a3;
   const double ss = l[0] * l[0] + l[1] * l[1] + l[2] * l[2];
   return std::exp(-r_sheet * r_sheet / (2 * kSheetAlpha * kSheetAlpha)) *
-         (1 - std::exp(-r_blob * r_blob / (2 * kSheetBeta * kSheetBeta))) * (1 - std::exp(-ss / (2 * kSheetC * kSheetC)));
+         (1 - std::exp(-r_blob * r_blob / (2 * kSheetBeta * kSheetBeta))) *
+         (1 - std::exp(-ss / (2 * kSheetC * kSheetC)));
 }
 
 // The voxels (in the box) where a fissure may be looked for: lung, away from what else is bright.
@@ -83,10 +84,10 @@ Mask find_fissures(const CtVolume& ct, const Mask& lungs, const Mask& airways, c
   const int scales = int(s.fissure_scales);
   Progress progress("fissures", std::uint64_t(scales));
   for (int q = 0; q < scales; ++q) {
-    const double sigma =
-        scales == 1 ? s.fissure_min_scale_mm
-                    : s.fissure_min_scale_mm * std::pow(s.fissure_max_scale_mm / s.fissure_min_scale_mm,
-                                                        double(q) / (scales - 1));
+    const double sigma = scales == 1
+                             ? s.fissure_min_scale_mm
+                             : s.fissure_min_scale_mm *
+                                   std::pow(s.fissure_max_scale_mm / s.fissure_min_scale_mm, double(q) / (scales - 1));
     const std::vector<float> img = hessian_image(ct, box, sigma);
     parallel_for(
         0, std::int64_t(inside.size()),
@@ -152,11 +153,13 @@ json boundary_confidence(const Mask& lobes, const Mask& fissures, const std::vec
         }
       }
   json out = json::object();
-  const auto side = [&](int label) { return names[std::size_t(label - 1)][0] == 'R' || names[std::size_t(label - 1)][0] == 'r'; };
+  const auto side = [&](int label) {
+    return names[std::size_t(label - 1)][0] == 'R' || names[std::size_t(label - 1)][0] == 'r';
+  };
   for (const auto& [pair, f] : faces)
     if (side(pair.first) == side(pair.second))  // the two lungs' faces where they touch are no lobe boundary
       out[names[std::size_t(pair.first - 1)] + "|" + names[std::size_t(pair.second - 1)]] =
-        double(f.first) / double(std::max<std::uint64_t>(1, f.second));
+          double(f.first) / double(std::max<std::uint64_t>(1, f.second));
   return out;
 }
 
@@ -195,9 +198,9 @@ Division check_division(Mask& lobes, const std::vector<std::string>& names, json
     if (got != want) {
       std::string list;
       for (const auto& n : got) list += (list.empty() ? "" : ", ") + n;
-      why = got.size() == 1 ? "its fissures were not found" : "the fissures found divide it into " +
-                                                                    std::to_string(got.size()) + " parts (" + list +
-                                                                    "), not its " + std::to_string(want.size()) + " lobes";
+      why = got.size() == 1 ? "its fissures were not found"
+                            : "the fissures found divide it into " + std::to_string(got.size()) + " parts (" + list +
+                                  "), not its " + std::to_string(want.size()) + " lobes";
     } else if (!odd.empty()) {
       why = "implausible lobe sizes (" + odd + " of the lung volume; expected " +
             std::to_string(int(100 * kMinLobeFraction)) + " to " + std::to_string(int(100 * kMaxLobeFraction)) + " %)";
@@ -221,6 +224,20 @@ Division check_division(Mask& lobes, const std::vector<std::string>& names, json
   }
   for (auto& v : lobes.data) v = map[v];
   return d;
+}
+
+// Only the fissure found along a lobe boundary stays a fissure (an obstacle); a sheet inside a
+// lobe was something else.
+void keep_on_boundaries(Mask& fissures, const Mask& lobes) {
+  Mask boundary(lobes.grid, 0);
+  for (std::size_t n = 0; n < boundary.data.size(); ++n)
+    if (lobes.data[n])
+      lobes.grid.for_each_face_neighbour(n, [&](std::size_t m) {
+        if (lobes.data[m] && lobes.data[m] != lobes.data[n]) boundary.data[n] = 1;
+      });
+  const FloatVolume to_boundary = distance_transform(boundary, Feature::nonzero);
+  for (std::size_t n = 0; n < fissures.data.size(); ++n)
+    fissures.data[n] = fissures.data[n] && to_boundary.data[n] <= kBoundaryNearMm;
 }
 
 }  // namespace
@@ -250,7 +267,8 @@ bool lobes_from_ct(Result& r, const CtVolume& ct, const Settings& s) {
     log["found"] = false;
     log["reason"] = problem;
     r.report["lobes_from_ct"] = log;
-    r.report["planning_regions"] = "left and right lung: lobes were looked for in the CT and not found (" + problem + ")";
+    r.report["planning_regions"] =
+        "left and right lung: lobes were looked for in the CT and not found (" + problem + ")";
     r.report["warning"] = "lobes not found in the CT, planning in whole lungs: " + problem;
     std::cerr << "warning: lobes not found in the CT, so plans are kept in the target's lung only: " << problem << "\n";
     return false;
@@ -263,22 +281,7 @@ bool lobes_from_ct(Result& r, const CtVolume& ct, const Settings& s) {
   log["method"] = "fissures by sheetness, lobes by a seeded watershed on the distance to them";
   log["boundary_confidence"] = boundary_confidence(lobes, fissures, names);
   log["lobes"] = lobe_log["lobes"];
-  // Only the fissure found along a lobe boundary stays a fissure (an obstacle); a sheet inside a
-  // lobe was something else.
-  {
-    const Mask boundary = [&] {
-      Mask b(lobes.grid, 0);
-      for (std::size_t n = 0; n < b.data.size(); ++n)
-        if (lobes.data[n])
-          lobes.grid.for_each_face_neighbour(n, [&](std::size_t m) {
-            if (lobes.data[m] && lobes.data[m] != lobes.data[n]) b.data[n] = 1;
-          });
-      return b;
-    }();
-    const FloatVolume to_boundary = distance_transform(boundary, Feature::nonzero);
-    for (std::size_t n = 0; n < fissures.data.size(); ++n)
-      fissures.data[n] = fissures.data[n] && to_boundary.data[n] <= kBoundaryNearMm;
-  }
+  keep_on_boundaries(fissures, lobes);
   r.lungs = std::move(lobes);
   r.lung_labels = names;
   r.fissures = std::move(fissures);
