@@ -40,6 +40,8 @@ Plan Planner::solve(const ompl::base::PlannerTerminationCondition& ptc) {
   BestPlan best;
   best.margin_weighted = req_.settings.cost == CostKind::margin;
   best.out_of_time = [&ptc] { return ptc(); };
+  best.polishing = req_.settings.local_optimisation && !req_.settings.first_only &&
+                   req_.settings.planner != PlannerKind::needle_only;
   const auto start = std::chrono::steady_clock::now();
   best.started = start;
   const int n = std::max(1, req_.threads);

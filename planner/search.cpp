@@ -319,22 +319,21 @@ void BestPlan::offer(const Environment& env, const PlanRequest& req, const std::
                      const TubeResult& tube, double candidate_cost, double now, Counters& counters) {
   if (!consider(env, req, needle, tube, candidate_cost, now, counters)) return;
   const Settings& s = req.settings;
-  if (!s.local_optimisation || s.first_only || s.planner == PlannerKind::needle_only) return;
+  if (!polishing) return;
   ++counters.polishes;
   const auto polished = polish(env, env.region_at(req.target), s.cost, s.tube_step_mm, needle, out_of_time);
   if (!polished) return;
   counters.polish_evaluations += polished->evaluations;
   if (!polished->improved()) return;
   const double at = std::chrono::duration<double>(std::chrono::steady_clock::now() - started).count();
-  // A polished plan as cheap as the one it came from, and clearer, is kept too.
-  if (consider(env, req, polished->needle, polished->tube, polished->cost, at, counters,
-               {{"local_optimisation", polished->to_json()}}, polished->cost <= polished->cost_before))
+  if (consider(env, req, polished->needle, polished->tube, polished->cost, at, counters, true,
+               {{"local_optimisation", polished->to_json()}}))
     ++counters.polishes_kept;
 }
 
 bool BestPlan::consider(const Environment& env, const PlanRequest& req, const std::vector<Pose>& needle,
-                        const TubeResult& tube, double candidate_cost, double now, Counters& counters,
-                        const json& extra, bool tie) {
+                        const TubeResult& tube, double candidate_cost, double now, Counters& counters, bool polished,
+                        const json& extra) {
   std::lock_guard<std::mutex> lock(mutex);
   if (req.settings.cost == CostKind::margin) {
     // The risk's integral weighted by the robustness margin: (risk + 1) / (1 + base mm + direction
@@ -348,7 +347,11 @@ bool BestPlan::consider(const Environment& env, const PlanRequest& req, const st
     const Margin m = robustness_margin(env, env.region_at(req.target), probe, req.settings.margin_time_limit_s);
     candidate_cost = planner::margin_weighted(candidate_cost, m);
   }
-  if (tie ? candidate_cost > cost.load() : candidate_cost >= cost.load()) return false;
+  // A search's candidate competes with the searches' best; a polished one with the best of all,
+  // and may tie it (the polish keeps a move at no more cost only when it is clearer).
+  const bool from_search = !polished;
+  const double against = (polishing && from_search ? search_cost : cost).load();
+  if (polished ? candidate_cost > against : candidate_cost >= against) return false;
   Plan candidate = req.settings.planner == PlannerKind::needle_only
                        ? assemble_needle_only(env, req.id, req.target, needle)
                        : assemble(env, req.id, req.target, needle, tube);
@@ -362,6 +365,10 @@ bool BestPlan::consider(const Environment& env, const PlanRequest& req, const st
   }
   candidate.details["verification"] = verdict.measures;
   if (extra.is_object()) candidate.details.update(extra);
+  if (polishing && from_search) {
+    search_cost = candidate_cost;
+    if (candidate_cost >= cost.load()) return true;  // a polished plan is cheaper: polish this one too
+  }
   plan = std::move(candidate);
   if (!found) first_time = now;
   found = true;

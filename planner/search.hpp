@@ -71,10 +71,14 @@ struct BestPlan {
   // The raw cost (the integral along the path) a candidate must stay under to have a chance: the
   // best plan's cost or, under the margin cost, the most that the largest margin could weigh down
   // to it. The searches prune by this.
+  // With the local optimisation the searches prune by the best plan they found themselves (before
+  // polishing), so that they search as they would without it and the polish only adds plans.
   double bound() const {
-    const double c = cost.load(std::memory_order_relaxed);
+    const double c = (polishing ? search_cost : cost).load(std::memory_order_relaxed);
     return margin_weighted ? c / kMarginWeightFloor - 1 : c;
   }
+  bool polishing = false;                     // planner.local_optimisation
+  std::atomic<double> search_cost{INFINITY};  // with it, the cheapest verified plan a search offered
   std::atomic<bool> stop{false};
   std::mutex mutex;
   Plan plan;
@@ -94,10 +98,13 @@ struct BestPlan {
              double candidate_cost, double now, Counters& counters);
 
  private:
-  // offer's kept-or-not, under the lock; `extra` goes into a kept plan's details; with `tie`, a
-  // candidate as cheap as the best is kept too (a polished plan that is clearer at the same cost).
+  // offer's kept-or-not, under the lock. A search's candidate (`polished` false) that is the
+  // cheapest the searches found is verified and, when polishing, true is returned for it to be
+  // polished even when a polished plan is cheaper; a polished one (`polished` true) is kept when
+  // it is the cheapest of all, or as cheap and clearer; `extra` goes into a kept plan's details.
   bool consider(const Environment& env, const PlanRequest& req, const std::vector<Pose>& needle, const TubeResult& tube,
-                double candidate_cost, double now, Counters& counters, const json& extra = nullptr, bool tie = false);
+                double candidate_cost, double now, Counters& counters, bool polished = false,
+                const json& extra = nullptr);
 };
 
 // The cylinders of B useful for a target: within reach of the needle and the tube, and lying
