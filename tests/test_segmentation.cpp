@@ -133,7 +133,17 @@ TEST(SegmentationData, RicordChestCt) {
   const CtVolume ct = io::read_ct(dicom);
   const auto r = segmentation::segment_ct(ct, segmentation::Settings{}, dir / "qc");
   EXPECT_TRUE(r.report["trachea"]["found"].get<bool>());
-  EXPECT_EQ(r.lung_labels.size(), 2u);
+  // Lobes from the CT: the left oblique fissure is found whole enough to divide the left lung; of
+  // the right lung's two fissures only part of one is, so it stays whole, with the reason.
+  EXPECT_EQ(r.lung_labels, (std::vector<std::string>{"right lung", "LUL", "LLL"}));
+  EXPECT_EQ(r.planning_regions, "lobes");
+  const json& lobes = r.report["lobes_from_ct"];
+  for (const char* lobe : {"LUL", "LLL"}) {
+    EXPECT_GE(lobes["lobe_fractions"][lobe].get<double>(), 0.04) << lobe;
+    EXPECT_LE(lobes["lobe_fractions"][lobe].get<double>(), 0.40) << lobe;
+  }
+  EXPECT_TRUE(lobes["per_lung"]["right"].is_string());
+  EXPECT_GT(lobes["boundary_confidence"]["LUL|LLL"].get<double>(), 0.5);
   const double litres = total_litres(r.lungs);
   EXPECT_GE(litres, 3.0);
   EXPECT_LE(litres, 7.0);

@@ -211,15 +211,19 @@ SMALL = "input:\n  phantom: {seed: 3, preset: small}\nplanner:\n  time_limit: 1\
 
 
 def prepared(work):
-    """The small phantom run through reach, once; each case copies it."""
+    """The small phantom run through reach, once per run of this script (a workspace left by an
+    earlier build is brought up to date: its fresh stages are skipped); each case copies it."""
     base = work / "base"
-    if not (base / "ws/reach/manifest.json").exists():
-        shutil.rmtree(base, ignore_errors=True)
+    if base not in PREPARED:
         cfg = write(base / "run.yaml", "workspace: ws\n" + SMALL)
         code, _, err, _, _ = run([str(BIN / "lungplan"), "run", str(cfg), "--until", "reach"], timeout=600)
         if code != 0:
             raise SystemExit(f"hostile: preparing the small phantom failed ({code}):\n{err[-2000:]}")
+        PREPARED.add(base)
     return base
+
+
+PREPARED = set()
 
 
 def case_dir(work, name):
