@@ -190,7 +190,6 @@ ExitCode execute(const LoadedConfig& cfg, const StageDef& def, const StageKey& k
 
 }  // namespace
 
-
 // What a stage records of an upstream one: its fingerprint (settings and its own upstream) and the
 // hashes of its outputs, so that an upstream stage run again with other results (a new build, its
 // folder removed and redone) makes this one stale even with the same settings.
