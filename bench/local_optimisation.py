@@ -10,7 +10,9 @@ and mean final cost, on how many targets the local optimisation ended cheaper, d
 the median time to first plan, the median needle clearance of the final plans (the verifier's
 measure), the plans kept and refused by the verifier during the searches (every candidate is
 verified before it is kept, in both variants), and how many final plans came from the local
-optimisation. Exits 1 when a folder lacks either variant.
+optimisation. It reads each folder's plans/ (the plan files), which the copies kept in
+bench/results leave out; their comparison is kept there as compare.md and compare.json. Exits 1
+when a folder lacks either variant.
 """
 import argparse
 import csv
