@@ -190,15 +190,6 @@ ExitCode execute(const LoadedConfig& cfg, const StageDef& def, const StageKey& k
 
 }  // namespace
 
-// What a stage records of an upstream one: its fingerprint (settings and its own upstream) and the
-// hashes of its outputs, so that an upstream stage run again with other results (a new build, its
-// folder removed and redone) makes this one stale even with the same settings.
-static std::string upstream_state(const Manifest& m) {
-  std::string all = m.fingerprint;
-  for (const auto& [rel, hash] : m.outputs) all += "\n" + rel + " " + hash;
-  return fs::hex64(fs::hash_bytes(all));
-}
-
 StageKey stage_key(const LoadedConfig& cfg, const StageDef& def, const StageIo& io) {
   StageKey key;
   key.stage = def.name;
@@ -212,7 +203,7 @@ StageKey stage_key(const LoadedConfig& cfg, const StageDef& def, const StageIo& 
     const StageDef& u = find_stage(up);
     if (!u.enabled(cfg)) continue;
     const auto m = read_manifest(ws / u.folders.front());
-    key.upstream[up] = m ? upstream_state(*m) : "missing";
+    key.upstream[up] = m ? m->fingerprint : "missing";
   }
   return key;
 }

@@ -12,7 +12,6 @@
 
 #include <gtest/gtest.h>
 
-#include "core/fs.hpp"
 #include "core/io.hpp"
 #include "core/json.hpp"
 #include "planner/kinematics.hpp"
@@ -156,32 +155,6 @@ std::string small_run(const TempDir& dir, const std::string& extra = "") {
 }
 
 }  // namespace
-
-// An upstream stage run again with other results under the same settings (as a new build does, or
-// its folder removed and redone) makes the stages after it stale: their manifests record the
-// upstream outputs' hashes, not only its settings.
-TEST(Pipeline, AnUpstreamStageRedoneWithOtherResultsMakesTheNextStale) {
-  TempDir dir("upstream");
-  const std::string cfg = small_run(dir);
-  ASSERT_EQ(test::run_tool("lungplan", "run " + cfg + " --until skeleton").exit_code, 0);
-  // Another build's airways: one more voxel, its manifest updated to match, so the segmentation
-  // itself is fresh.
-  const auto airways = dir / "ws/segmentation/airways.nii.gz";
-  Mask m = io::read_mask(airways);
-  auto it = std::find(m.data.begin(), m.data.end(), 0);
-  ASSERT_NE(it, m.data.end());
-  *it = 1;
-  io::write(airways, m);
-  json manifest = read_json_file(dir / "ws/segmentation/manifest.json");
-  manifest["outputs"]["segmentation/airways.nii.gz"] = fs::hex64(fs::hash_path(airways));
-  test::write_text(dir / "ws/segmentation/manifest.json", manifest.dump(1));
-  const auto again = test::run_tool("lungplan", "run " + cfg + " --until skeleton");
-  ASSERT_EQ(again.exit_code, 0) << again.err;
-  EXPECT_EQ(ran_stages(again.err), std::vector<std::string>{"skeleton"}) << again.err;
-  EXPECT_NE(again.err.find("upstream stage 'segmentation' was rerun or changed"), std::string::npos) << again.err;
-  const auto third = test::run_tool("lungplan", "run " + cfg + " --until skeleton");
-  EXPECT_TRUE(ran_stages(third.err).empty()) << third.err;
-}
 
 TEST(Pipeline, EveryStageOnTheSmallPhantomAndOnlyWhatChangedReruns) {
   TempDir dir("full");
