@@ -1,4 +1,7 @@
-# lungplan::phantom: the synthetic chest CT with its ground truth, and its scoring tool.
-add_library(lungplan_phantom STATIC anatomy.cpp render.cpp phantom.cpp eval.cpp)
+# lungplan::phantom: the synthetic chest CT with its ground truth, a CT rendered from expert
+# masks (which reads them through the segmentation stage's importer and builds their centreline
+# tree with the skeleton stage's code), and the scoring tool.
+add_library(lungplan_phantom STATIC anatomy.cpp render.cpp phantom.cpp from_masks.cpp eval.cpp)
 add_library(lungplan::phantom ALIAS lungplan_phantom)
-target_link_libraries(lungplan_phantom PUBLIC lungplan::core lungplan::io PRIVATE lungplan_warnings)
+target_link_libraries(lungplan_phantom PUBLIC lungplan::core lungplan::io
+                      PRIVATE lungplan::segmentation lungplan::skeleton lungplan_warnings)

@@ -196,31 +196,41 @@ TreeScore score_tree(const Tree& ex, const Tree& truth, const Mask& labels, doub
 
 namespace {
 
-// Lobe Dice by name (the segmentation's labels.json against the truth's RUL..LLL = 1..5), when
-// the segmentation has lobes; and the fissures' mean distance each way (mm), when it has fissures.
+// Lobe Dice by name (the segmentation's labels.json against the truth's lobes, named by the truth's
+// labels.json, by default 1..5 = RUL..LLL; a truth region named "RUL+RML" is scored against the union
+// of the segmentation's RUL and RML), when the segmentation has lobes; and the fissures' mean distance
+// each way (mm), when it has fissures.
 void score_lobes(const EvalInputs& in, const Mask& truth_labels, const Mask& truth_lobes, json& out) {
   const stdfs::path names_path = in.segmentation_dir / artifacts::label_names.name;
   if (!stdfs::exists(names_path)) return;
   const json names = read_json_file(names_path);
   if (names.value("planning_regions", "") != "lobes" || !names.contains("lungs")) return;
+  json truth_names = {{"1", "RUL"}, {"2", "RML"}, {"3", "RLL"}, {"4", "LUL"}, {"5", "LLL"}};
+  if (const stdfs::path p = in.truth_dir / artifacts::truth_label_names.name; stdfs::exists(p))
+    truth_names = read_json_file(p).value("lobes", truth_names);
   const Mask seg = io::read_mask_on_grid(in.segmentation_dir / artifacts::lungs.name, truth_labels.grid);
-  static const char* kLobes[] = {"RUL", "RML", "RLL", "LUL", "LLL"};
   json per = json::object();
   double sum = 0;
-  for (int q = 1; q <= 5; ++q) {
-    int label = 0;
+  for (const auto& [value, name_json] : truth_names.items()) {
+    const int q = std::stoi(value);
+    const auto name = name_json.get<std::string>();
+    std::vector<bool> in_region(256, false);
     for (const auto& [k, v] : names["lungs"].items())
-      if (v == kLobes[q - 1]) label = std::stoi(k);
+      for (std::size_t at = 0; at < name.size();) {
+        const std::size_t plus = std::min(name.find('+', at), name.size());
+        if (v == name.substr(at, plus - at)) in_region[std::size_t(std::stoi(k))] = true;
+        at = plus + 1;
+      }
     std::uint64_t both = 0, na = 0, nb = 0;
     for (std::size_t n = 0; n < seg.data.size(); ++n) {
-      const bool x = label != 0 && seg.data[n] == label, y = truth_lobes.data[n] == q;
+      const bool x = in_region[seg.data[n]] && seg.data[n] != 0, y = truth_lobes.data[n] == q;
       both += x && y, na += x, nb += y;
     }
     const double d = na + nb == 0 ? 1.0 : 2.0 * double(both) / double(na + nb);
-    per[kLobes[q - 1]] = d;
+    per[name] = d;
     sum += d;
   }
-  out["lobes"] = {{"dice", per}, {"dice_mean", sum / 5}};
+  out["lobes"] = {{"dice", per}, {"dice_mean", truth_names.empty() ? 0.0 : sum / double(truth_names.size())}};
   const stdfs::path fissure_path = in.segmentation_dir / artifacts::fissures.name;
   if (!stdfs::exists(fissure_path)) return;
   const Mask found = io::read_mask_on_grid(fissure_path, truth_labels.grid);

@@ -139,45 +139,26 @@ Tree vessel_truth_tree(const Anatomy& an) {
   return t;
 }
 
-namespace {
-
-// The truth's label names (truth/labels.json) and the anatomy's counts.
-json truth_labels(const Anatomy& an) {
-  return {{"format", "lungplan.labels/1"},
-          {"labels",
-           {{"0", "air outside the body"},
-            {"1", "soft tissue (skin, muscle, organs, discs, CSF)"},
-            {"2", "bone"},
-            {"3", "heart and great vessels (mediastinal blood)"},
-            {"4", "fat"},
-            {"11", "parenchyma RUL"},
-            {"12", "parenchyma RML"},
-            {"13", "parenchyma RLL"},
-            {"14", "parenchyma LUL"},
-            {"15", "parenchyma LLL"},
-            {"16", "fissure"},
-            {"20", "airway lumen"},
-            {"21", "airway wall"},
-            {"30", "large pulmonary vessel (radius >= 1.5 mm)"},
-            {"31", "small pulmonary vessel"},
-            {"40", "nodule"}}},
-          {"lobes", {{"1", "RUL"}, {"2", "RML"}, {"3", "RLL"}, {"4", "LUL"}, {"5", "LLL"}}},
-          {"stats",
-           {{"airway_branches", an.stats.airway_branches},
-            {"airway_generations", an.stats.airway_generations},
-            {"artery_segments", an.stats.artery_segments},
-            {"vein_segments", an.stats.vein_segments},
-            {"pruned_vessel_segments", an.stats.pruned_vessel_segments},
-            {"min_airway_diameter_mm", an.min_airway_diameter}}},
-          {"tool_version", kVersion},
-          {"seed", an.settings.seed},
-          {"preset", an.settings.preset}};
+json label_table() {
+  return {{"0", "air outside the body"},
+          {"1", "soft tissue (skin, muscle, organs, discs, CSF)"},
+          {"2", "bone"},
+          {"3", "heart and great vessels (mediastinal blood)"},
+          {"4", "fat"},
+          {"11", "parenchyma RUL"},
+          {"12", "parenchyma RML"},
+          {"13", "parenchyma RLL"},
+          {"14", "parenchyma LUL"},
+          {"15", "parenchyma LLL"},
+          {"16", "fissure"},
+          {"20", "airway lumen"},
+          {"21", "airway wall"},
+          {"30", "large pulmonary vessel (radius >= 1.5 mm)"},
+          {"31", "small pulmonary vessel"},
+          {"40", "nodule"}};
 }
 
-}  // namespace
-
-std::vector<std::string> write_phantom(const stdfs::path& dir, const Anatomy& an, const Rendered& r,
-                                       const Provenance& origin) {
+std::vector<std::string> write_truth(const stdfs::path& dir, const TruthFiles& t, const Provenance& origin) {
   namespace a = artifacts;
   std::vector<std::string> files;
   const auto put = [&](const Artifact& art) {
@@ -186,27 +167,46 @@ std::vector<std::string> write_phantom(const stdfs::path& dir, const Anatomy& an
     fs::ensure_dir(p.parent_path());
     return p;
   };
-  io::write(put(a::ct), r.ct, origin);
-  io::write(put(a::truth_labels), r.labels, origin);
-  io::write(put(a::truth_lobes), r.lobes, origin);
-  airway_truth_tree(an).write(put(a::truth_airway_tree), origin);
-  vessel_truth_tree(an).write(put(a::truth_vessels), origin);
-
+  io::write(put(a::ct), t.rendered.ct, origin);
+  io::write(put(a::truth_labels), t.rendered.labels, origin);
+  io::write(put(a::truth_lobes), t.rendered.lobes, origin);
+  t.airways.write(put(a::truth_airway_tree), origin);
+  if (t.vessels) t.vessels->write(put(a::truth_vessels), origin);
   json nodules = json::array();
   std::ostringstream csv;
   csv << "id,x,y,z\n" << std::setprecision(10);
-  for (const auto& n : an.nodules) {
+  for (const auto& n : t.nodules) {
     nodules.push_back(
-        {{"id", n.id}, {"centre", lungplan::to_json(n.centre)}, {"radius_mm", n.radius}, {"lobe", lobe_name(n.lobe)}});
+        {{"id", n.id}, {"centre", lungplan::to_json(n.centre)}, {"radius_mm", n.radius_mm}, {"lobe", n.lobe}});
     csv << n.id << "," << n.centre.x() << "," << n.centre.y() << "," << n.centre.z() << "\n";
   }
   write_json_atomic(
       put(a::truth_nodules),
       stamped({{"format", "lungplan.nodules/1"}, {"coordinate_system", "LPS"}, {"nodules", nodules}}, origin));
   fs::write_text_atomic(put(a::phantom_targets), csv.str());
-
-  write_json_atomic(put(a::truth_label_names), stamped(truth_labels(an), origin));
+  write_json_atomic(put(a::truth_label_names), stamped(t.label_names, origin));
   return files;
+}
+
+std::vector<std::string> write_phantom(const stdfs::path& dir, const Anatomy& an, const Rendered& r,
+                                       const Provenance& origin) {
+  const json names = {{"format", "lungplan.labels/1"},
+                      {"labels", label_table()},
+                      {"lobes", {{"1", "RUL"}, {"2", "RML"}, {"3", "RLL"}, {"4", "LUL"}, {"5", "LLL"}}},
+                      {"stats",
+                       {{"airway_branches", an.stats.airway_branches},
+                        {"airway_generations", an.stats.airway_generations},
+                        {"artery_segments", an.stats.artery_segments},
+                        {"vein_segments", an.stats.vein_segments},
+                        {"pruned_vessel_segments", an.stats.pruned_vessel_segments},
+                        {"min_airway_diameter_mm", an.min_airway_diameter}}},
+                      {"tool_version", kVersion},
+                      {"seed", an.settings.seed},
+                      {"preset", an.settings.preset}};
+  const Tree airways = airway_truth_tree(an), vessels = vessel_truth_tree(an);
+  std::vector<TruthNodule> nodules;
+  for (const auto& n : an.nodules) nodules.push_back({n.id, n.centre, n.radius, lobe_name(n.lobe)});
+  return write_truth(dir, {r, airways, &vessels, nodules, names}, origin);
 }
 
 }  // namespace lungplan::phantom

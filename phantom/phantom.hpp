@@ -1,7 +1,10 @@
 #pragma once
 // lungplan-phantom: a synthetic chest CT in HU with its ground truth.
 #include <filesystem>
+#include <string>
+#include <vector>
 
+#include "core/json.hpp"
 #include "core/tree.hpp"
 #include "core/volume.hpp"
 #include "phantom/anatomy.hpp"
@@ -21,6 +24,26 @@ Rendered render(const Anatomy& anatomy);
 // Truth trees in the airway_tree.json format (centrelines sampled every 0.5 mm for airways).
 Tree airway_truth_tree(const Anatomy& anatomy);
 Tree vessel_truth_tree(const Anatomy& anatomy);
+
+struct TruthNodule {
+  std::string id;
+  Vec3 centre;
+  double radius_mm = 0;
+  std::string lobe;
+};
+// What a phantom folder holds besides its CT: the truth volumes, trees, nodules and label names.
+struct TruthFiles {
+  const Rendered& rendered;
+  const Tree& airways;
+  const Tree* vessels;  // may be null (no vessel tree known)
+  const std::vector<TruthNodule>& nodules;
+  const json& label_names;  // truth/labels.json
+};
+// The truth labels' names (values of truth/labels.nii.gz), as truth/labels.json lists them.
+json label_table();
+// Writes a phantom folder: ct.nii.gz, targets.csv, truth/. Returns the files written (relative).
+std::vector<std::string> write_truth(const std::filesystem::path& dir, const TruthFiles& files,
+                                     const Provenance& provenance = {});
 
 // Writes DIR/ct.nii.gz, DIR/targets.csv and DIR/truth/{labels,lobes}.nii.gz,
 // DIR/truth/{airway_tree,vessels,nodules,labels}.json. Returns the files written (relative).

@@ -6,6 +6,7 @@
 #include "core/parallel.hpp"
 #include "core/progress.hpp"
 #include "phantom/geometry.hpp"
+#include "phantom/noise.hpp"
 #include "phantom/phantom.hpp"
 
 namespace lungplan::phantom {
@@ -18,6 +19,8 @@ std::uint64_t splitmix(std::uint64_t x) {
   x = (x ^ (x >> 27)) * 0x94D049BB133111EBull;
   return x ^ (x >> 31);
 }
+
+}  // namespace
 
 double hash_normal(std::uint64_t key) {
   const std::uint64_t h = splitmix(key);
@@ -57,6 +60,8 @@ double texture(const Vec3& p, std::uint64_t seed, double cell) {
   }
   return v;
 }
+
+namespace {
 
 // HU of each tissue.
 constexpr float kHuAir = -1000, kHuSkin = 30, kHuFat = -100, kHuMuscle = 50, kHuSoft = 40, kHuLiver = 55,

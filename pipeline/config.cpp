@@ -97,6 +97,7 @@ void declare_input(config::Schema<Config>& s) {
        .unit = "HU",
        .min = 0,
        .max = 200,
+       .flag = "phantom-noise-hu",
        .stages = ph},
       [](Config & c) -> auto& { return c.input.phantom.noise_hu; });
   s.add(
@@ -105,6 +106,7 @@ void declare_input(config::Schema<Config>& s) {
        .unit = "mm",
        .min = 0,
        .max = 3,
+       .flag = "phantom-blur-mm",
        .stages = ph},
       [](Config & c) -> auto& { return c.input.phantom.blur_mm; });
   s.add(

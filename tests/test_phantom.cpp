@@ -5,9 +5,14 @@
 
 #include <gtest/gtest.h>
 
+#include "core/edt.hpp"
+#include "core/error.hpp"
+#include "core/io.hpp"
 #include "core/morphology.hpp"
 #include "core/parallel.hpp"
+#include "helpers.hpp"
 #include "phantom/eval.hpp"
+#include "phantom/from_masks.hpp"
 #include "phantom/geometry.hpp"
 #include "phantom/phantom.hpp"
 
@@ -189,4 +194,162 @@ TEST(Scoring, TruthIsPerfectAndARemovedLobeDropsByItsShare) {
   EXPECT_DOUBLE_EQ(cut.bd, double(kept_branches) / branches);
   EXPECT_DOUBLE_EQ(cut.precision, 1.0);
   EXPECT_LT(dice(damaged, lumen), 1.0);
+}
+
+namespace {
+
+// The small phantom's truth in the Med-MPD layout, as an expert's masks would give it.
+void write_masks_layout(const Rendered& r, const std::filesystem::path& dir) {
+  const auto put = [&](const std::string& name, const std::function<bool(std::size_t)>& in) {
+    Mask m(r.labels.grid, 0);
+    for (std::size_t n = 0; n < m.data.size(); ++n) m.data[n] = in(n) ? 1 : 0;
+    io::write(dir / (name + ".nii.gz"), m);
+  };
+  put("bronchialTree", [&](std::size_t n) { return r.labels.data[n] == kAirwayLumen; });
+  put("pleuralBoundary", [&](std::size_t n) { return r.lobes.data[n] != 0; });
+  put("fissures", [&](std::size_t n) { return r.labels.data[n] == kFissure; });
+  put("vessels", [&](std::size_t n) { return r.labels.data[n] == kLargeVessel; });
+  put("nodule", [&](std::size_t n) { return r.labels.data[n] == kNodule; });
+}
+
+double median_where(const MasksPhantom& p, const std::function<bool(std::size_t)>& in) {
+  std::vector<double> v;
+  for (std::size_t n = 0; n < p.rendered.ct.data.size(); ++n)
+    if (in(n)) v.push_back(p.rendered.ct.data[n]);
+  return v.empty() ? NAN : median(v);
+}
+
+}  // namespace
+
+// A CT rendered from masks: the masks' tissues at their HU on a grid widened for the chest wall,
+// walls that thin with the airway and cover the share of a voxel they would, the scanner's noise
+// as set, the truth on the same grid, one result for one seed.
+TEST(FromMasks, RendersTheMasksTissuesWallsAndNoiseWithTheTruthOnOneGrid) {
+  test::TempDir dir("from-masks");
+  const Rendered& source = small_rendered();
+  write_masks_layout(source, dir.path());
+  Settings clean = small(3);
+  clean.noise_hu = 0, clean.blur_mm = 0;
+  const MasksPhantom p = render_from_masks(dir.path(), clean);
+  const Grid& g = p.rendered.ct.grid;
+  EXPECT_GT(g.size[0], source.labels.grid.size[0]);
+  EXPECT_GT(g.size[1], source.labels.grid.size[1]);
+  EXPECT_EQ(g.size[2], source.labels.grid.size[2]);
+  EXPECT_EQ(p.report["lobes"].size(), 5u) << p.report["lobes"].dump();
+  // The same world points hold the same anatomy.
+  std::uint64_t lumen = 0, moved = 0;
+  for (std::size_t n = 0; n < source.labels.data.size(); ++n)
+    if (source.labels.data[n] == kAirwayLumen) {
+      const Index3 q = source.labels.grid.unlinear(n);
+      ++lumen;
+      moved += p.rendered.labels.at_world(source.labels.grid.to_world(q[0], q[1], q[2]), 0) != kAirwayLumen;
+    }
+  EXPECT_GT(lumen, 1000u);
+  EXPECT_EQ(moved, 0u);
+  const auto labelled = [&](std::uint8_t l) {
+    return [&, l](std::size_t n) { return p.rendered.labels.data[n] == l; };
+  };
+  EXPECT_LT(median_where(p, labelled(kAirwayLumen)), -990);
+  EXPECT_NEAR(median_where(p, labelled(kParenchymaRUL + 2)), -850, 15);
+  EXPECT_NEAR(median_where(p, labelled(kLargeVessel)), 40, 1);
+  EXPECT_NEAR(median_where(p, labelled(kFissure)), -620, 1);
+  EXPECT_LT(median_where(p, labelled(kAir)), -999);
+  // Walls: thicker round wider airways, drawn only near the lumen, a voxel labelled wall when the
+  // wall covers at least half of it.
+  EXPECT_LT(airway_wall_mm(0.5), airway_wall_mm(2.0));
+  EXPECT_LT(airway_wall_mm(2.0), airway_wall_mm(5.0));
+  EXPECT_DOUBLE_EQ(airway_wall_mm(20.0), 2.0);
+  Mask lumen_mask(g, 0);
+  for (std::size_t n = 0; n < g.voxel_count(); ++n) lumen_mask.data[n] = p.rendered.labels.data[n] == kAirwayLumen;
+  const FloatVolume d = distance_transform(lumen_mask);
+  std::uint64_t walls = 0, far = 0, dark = 0;
+  for (std::size_t n = 0; n < g.voxel_count(); ++n)
+    if (p.rendered.labels.data[n] == kAirwayWall) {
+      ++walls;
+      far += d.data[n] > 2.0 + g.spacing.minCoeff();
+      dark += p.rendered.ct.data[n] < -450;  // half of 30 HU over parenchyma at its darkest (-930)
+    }
+  EXPECT_GT(walls, 500u);
+  EXPECT_EQ(far, 0u);
+  EXPECT_EQ(dark, 0u);
+  EXPECT_GT(p.airway_truth.edges.size(), 20u);
+  EXPECT_FALSE(p.nodules.empty());
+
+  // The scanner: noise of the standard deviation asked for, in the deep chest wall; the same seed
+  // gives the same CT, another seed another.
+  Settings noisy = small(3);
+  noisy.noise_hu = 25;
+  const MasksPhantom a = render_from_masks(dir.path(), noisy), b = render_from_masks(dir.path(), noisy);
+  EXPECT_EQ(a.rendered.ct.data, b.rendered.ct.data);
+  const Mask muscle = [&] {
+    Mask m(g, 0);
+    for (std::size_t n = 0; n < g.voxel_count(); ++n) m.data[n] = a.rendered.labels.data[n] == kSoftTissue;
+    return erode(m, 4.0);
+  }();
+  double sum = 0, sum2 = 0, count = 0;
+  for (std::size_t n = 0; n < g.voxel_count(); ++n)
+    if (muscle.data[n])
+      sum += a.rendered.ct.data[n], sum2 += double(a.rendered.ct.data[n]) * a.rendered.ct.data[n], ++count;
+  ASSERT_GT(count, 1000);
+  EXPECT_NEAR(std::sqrt(sum2 / count - (sum / count) * (sum / count)), 25, 2.5);
+  noisy.seed = 4;
+  EXPECT_NE(render_from_masks(dir.path(), noisy).rendered.ct.data, a.rendered.ct.data);
+}
+
+// The folder it writes is scored like a phantom's: its own truth scores 1 everywhere, and a truth
+// region that joins two lobes (an expert fissure that does not close) is scored against the union
+// of the segmentation's two lobes.
+TEST(FromMasks, TheFolderIsScoredByEvalAndJoinedLobesByTheirUnion) {
+  test::TempDir dir("from-masks-eval");
+  write_masks_layout(small_rendered(), dir / "masks");
+  const MasksPhantom p = render_from_masks(dir / "masks", small(2));
+  write_masks_phantom(dir / "phantom", p);
+  const std::filesystem::path seg = dir / "seg";
+  std::filesystem::create_directories(seg);
+  const auto put = [&](const std::string& name, std::initializer_list<int> labels) {
+    Mask m(p.rendered.labels.grid, 0);
+    for (std::size_t n = 0; n < m.data.size(); ++n)
+      m.data[n] = std::find(labels.begin(), labels.end(), int(p.rendered.labels.data[n])) != labels.end();
+    io::write(seg / name, m);
+  };
+  put("airways.nii.gz", {kAirwayLumen});
+  put("vessels.nii.gz", {kLargeVessel});
+  io::write(seg / "lungs.nii.gz", p.rendered.lobes);
+  write_json_atomic(seg / "labels.json",
+                    {{"planning_regions", "lobes"},
+                     {"lungs", {{"1", "RUL"}, {"2", "RML"}, {"3", "RLL"}, {"4", "LUL"}, {"5", "LLL"}}}});
+  const json whole = evaluate({dir / "phantom", seg, std::nullopt});
+  EXPECT_DOUBLE_EQ(whole["airways"]["tree_length_detected"].get<double>(), 1.0);
+  EXPECT_DOUBLE_EQ(whole["airways"]["precision"].get<double>(), 1.0);
+  EXPECT_DOUBLE_EQ(whole["dice"]["lungs"].get<double>(), 1.0);
+  EXPECT_DOUBLE_EQ(whole["lobes"]["dice_mean"].get<double>(), 1.0);
+
+  Mask joined = io::read_mask(dir / "phantom/truth/lobes.nii.gz");
+  for (auto& v : joined.data) v = v == 2 ? 1 : v;
+  io::write(dir / "phantom/truth/lobes.nii.gz", joined);
+  json names = read_json_file(dir / "phantom/truth/labels.json");
+  names["lobes"] = {{"1", "RUL+RML"}, {"3", "RLL"}, {"4", "LUL"}, {"5", "LLL"}};
+  write_json_atomic(dir / "phantom/truth/labels.json", names);
+  const json score = evaluate({dir / "phantom", seg, std::nullopt});
+  EXPECT_EQ(score["lobes"]["dice"].size(), 4u);
+  EXPECT_DOUBLE_EQ(score["lobes"]["dice"]["RUL+RML"].get<double>(), 1.0);
+  EXPECT_DOUBLE_EQ(score["lobes"]["dice_mean"].get<double>(), 1.0);
+}
+
+TEST(FromMasks, AMissingMaskIsAnInputErrorNamingTheFile) {
+  test::TempDir dir("from-masks-missing");
+  write_masks_layout(small_rendered(), dir.path());
+  std::filesystem::remove(dir / "fissures.nii.gz");
+  try {
+    render_from_masks(dir.path(), small(1));
+    FAIL() << "no error";
+  } catch (const Error& e) {
+    EXPECT_EQ(e.code(), ExitCode::input);
+    EXPECT_NE(std::string(e.what()).find("fissures.nii.gz"), std::string::npos) << e.what();
+  }
+  const auto r =
+      test::run_tool("lungplan-phantom", "--from-masks " + dir.path().string() + " --out " + (dir / "out").string());
+  EXPECT_EQ(r.exit_code, 3) << r.err;
+  EXPECT_NE(r.err.find("fissures.nii.gz"), std::string::npos) << r.err;
+  EXPECT_FALSE(std::filesystem::exists(dir / "out/ct.nii.gz"));
 }
