@@ -196,6 +196,18 @@ TreeScore score_tree(const Tree& ex, const Tree& truth, const Mask& labels, doub
 
 namespace {
 
+// Whether a segmentation region named `part` lies in the truth region `region`: "RUL+RML" holds
+// RUL, RML and RUL+RML.
+bool within(const std::string& region, const std::string& part) {
+  if (part == region) return true;
+  for (std::size_t at = 0; at <= region.size();) {
+    const std::size_t plus = std::min(region.find('+', at), region.size());
+    if (part == region.substr(at, plus - at)) return true;
+    at = plus + 1;
+  }
+  return false;
+}
+
 // Lobe Dice by name (the segmentation's labels.json against the truth's lobes, named by the truth's
 // labels.json, by default 1..5 = RUL..LLL; a truth region named "RUL+RML" is scored against the union
 // of the segmentation's RUL and RML), when the segmentation has lobes; and the fissures' mean distance
@@ -216,11 +228,7 @@ void score_lobes(const EvalInputs& in, const Mask& truth_labels, const Mask& tru
     const auto name = name_json.get<std::string>();
     std::vector<bool> in_region(256, false);
     for (const auto& [k, v] : names["lungs"].items())
-      for (std::size_t at = 0; at < name.size();) {
-        const std::size_t plus = std::min(name.find('+', at), name.size());
-        if (v == name.substr(at, plus - at)) in_region[std::size_t(std::stoi(k))] = true;
-        at = plus + 1;
-      }
+      in_region[std::size_t(std::stoi(k))] = within(name, v.get<std::string>());
     std::uint64_t both = 0, na = 0, nb = 0;
     for (std::size_t n = 0; n < seg.data.size(); ++n) {
       const bool x = in_region[seg.data[n]] && seg.data[n] != 0, y = truth_lobes.data[n] == q;

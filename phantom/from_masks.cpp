@@ -24,10 +24,13 @@ namespace {
 
 // HU of each tissue. A fissure is a sheet of about 0.3 mm drawn by the experts some two voxels
 // thick: its voxels carry the share of tissue that sheet would give them.
-constexpr float kHuAir = -1000, kHuSkin = 30, kHuFat = -100, kHuMuscle = 45, kHuParenchyma = -850,
-                kHuFissure = -620, kHuWall = 30, kHuBlood = 40, kHuNodule = 30;
-constexpr double kPadMm = 30;          // the masks end at the lungs: room for the chest wall
-constexpr double kBodyMarginMm = 22;   // chest wall and mediastinum beyond the lungs and airways
+constexpr float kHuAir = -1000, kHuSkin = 30, kHuFat = -100, kHuMuscle = 45, kHuParenchyma = -850, kHuFissure = -620,
+                kHuWall = 30, kHuBlood = 40, kHuNodule = 30;
+// Where the two lungs' masks touch (the anterior and posterior junction lines), the four layers
+// of pleura between them, about 0.7 mm of tissue over the two voxels either side of the contact.
+constexpr float kHuJunction = -300;
+constexpr double kPadMm = 30;         // the masks end at the lungs: room for the chest wall
+constexpr double kBodyMarginMm = 22;  // chest wall and mediastinum beyond the lungs and airways
 constexpr double kSkinMm = 2, kFatMm = 9;
 constexpr double kMaxWallMm = 2.0;
 constexpr double kNoiseGrainMm = 0.3;  // the noise's correlation (a sharp reconstruction kernel)
@@ -37,40 +40,22 @@ struct Masks {
   std::vector<std::pair<std::string, Vec3>> targets;
 };
 
-// The truth's regions from the lungs' parts between the expert fissures: the five lobes, or, where a
-// right fissure does not close (Med-MPD's horizontal fissures stop short), the two right lobes it
-// fails to part as one region named "RUL+RML" (or "RML+RLL"). Returns value -> name.
+// The truth's regions: the lungs' parts between the expert fissures, as the importer names them
+// (the five lobes, or where a right fissure does not close, as Med-MPD's horizontal fissures do not,
+// "RUL+RML" and "RLL"), numbered 1..5 = RUL..LLL by their first lobe. Returns value -> name.
 json name_regions(segmentation::Result& r, const std::string& fissures) {
   static const char* kNames[] = {"RUL", "RML", "RLL", "LUL", "LLL"};
   std::vector<std::uint8_t> to_value(r.lung_labels.size() + 1, 0);
   json names = json::object();
-  const auto set = [&](std::size_t label, std::uint8_t value, const std::string& name) {
-    to_value[label] = value;
-    names[std::to_string(value)] = name;
-  };
   for (std::size_t q = 0; q < r.lung_labels.size(); ++q)
     for (std::uint8_t l = 1; l <= 5; ++l)
-      if (r.lung_labels[q] == kNames[l - 1]) set(q + 1, l, kNames[l - 1]);
-  const auto where = [&](const std::string& n) {
-    return std::size_t(std::find(r.lung_labels.begin(), r.lung_labels.end(), n) - r.lung_labels.begin()) + 1;
-  };
-  const std::size_t upper = where("right lobe 1"), lower = where("right lobe 2");
-  if (lower <= r.lung_labels.size()) {
-    // The upper part (the import orders them by height) is RUL+RML when the lower one lies behind it.
-    std::vector<Vec3> sum(r.lung_labels.size() + 1, Vec3::Zero());
-    std::vector<double> count(sum.size(), 0);
-    const Grid& g = r.lungs.grid;
-    for (std::size_t n = 0; n < r.lungs.data.size(); n += 7) {
-      const Index3 p = g.unlinear(n);
-      sum[r.lungs.data[n]] += g.to_world(p[0], p[1], p[2]), count[r.lungs.data[n]] += 1;
-    }
-    const bool behind = sum[lower].y() / count[lower] > sum[upper].y() / count[upper];  // LPS: +y is posterior
-    set(upper, 1, behind ? "RUL+RML" : "RUL");
-    set(lower, behind ? 3 : 2, behind ? "RLL" : "RML+RLL");
-  }
+      if (r.lung_labels[q].substr(0, 3) == kNames[l - 1] && !names.contains(std::to_string(l))) {
+        to_value[q + 1] = l;
+        names[std::to_string(l)] = r.lung_labels[q];
+      }
   if (names.size() != r.lung_labels.size() || r.lung_labels.size() < 4)
-    throw_input("--from-masks: the fissures of '" + fissures + "' do not divide the lungs into lobes (found: " +
-                json(r.lung_labels).dump() + ")");
+    throw_input("--from-masks: the fissures of '" + fissures +
+                "' do not divide the lungs into lobes (found: " + json(r.lung_labels).dump() + ")");
   for (auto& v : r.lungs.data) v = to_value[v];
   return names;
 }
@@ -91,8 +76,12 @@ Masks read_masks(const stdfs::path& dir, json& report) {
   segmentation::Result r = segmentation::import_masks(paths, s, {});
   report["lobes"] = name_regions(r, paths.fissures->string());
   report["import"] = r.report;
-  return {std::move(r.lungs), std::move(r.airways), std::move(r.vessels), std::move(r.fissures),
-          r.nodules.empty() ? Mask(r.airways.grid, 0) : std::move(r.nodules), std::move(r.targets)};
+  return {std::move(r.lungs),
+          std::move(r.airways),
+          std::move(r.vessels),
+          std::move(r.fissures),
+          r.nodules.empty() ? Mask(r.airways.grid, 0) : std::move(r.nodules),
+          std::move(r.targets)};
 }
 
 Mask widened(const Mask& m, const Grid& big, std::int64_t pad_i, std::int64_t pad_j) {
@@ -103,7 +92,8 @@ Mask widened(const Mask& m, const Grid& big, std::int64_t pad_i, std::int64_t pa
 
 void widen(Masks& m) {
   const Grid& g = m.lungs.grid;
-  const auto pad_i = std::int64_t(std::ceil(kPadMm / g.spacing.x())), pad_j = std::int64_t(std::ceil(kPadMm / g.spacing.y()));
+  const auto pad_i = std::int64_t(std::ceil(kPadMm / g.spacing.x())),
+             pad_j = std::int64_t(std::ceil(kPadMm / g.spacing.y()));
   Grid big = g;
   big.size[0] += 2 * pad_i;
   big.size[1] += 2 * pad_j;
@@ -157,6 +147,25 @@ void draw_tissues(const Masks& m, const Mask& body, std::uint64_t seed, std::vec
       progress.advance();
     }
   });
+}
+
+// The junction lines: lung voxels whose face neighbour lies in the other lung. Returns their count.
+std::uint64_t draw_junctions(const Mask& lobes, const Mask& labels, std::vector<float>& hu) {
+  const Grid& g = lobes.grid;
+  const auto side = [](std::uint8_t lobe) { return lobe == 0 ? 0 : lobe <= 3 ? 1 : 2; };  // 1..3 right, 4..5 left
+  std::vector<std::size_t> line;
+  for (std::size_t n = 0; n < lobes.data.size(); ++n) {
+    const int s = side(lobes.data[n]);
+    if (s == 0) continue;
+    bool touches = false;
+    g.for_each_face_neighbour(n, [&](std::size_t m) { touches |= side(lobes.data[m]) == 3 - s; });
+    if (touches) line.push_back(n);
+  }
+  // Parenchyma only: an airway, vessel or fissure there keeps its own.
+  std::uint64_t drawn = 0;
+  for (const std::size_t n : line)
+    if (labels.data[n] >= kParenchymaRUL && labels.data[n] < kParenchymaRUL + 5) hu[n] = kHuJunction, ++drawn;
+  return drawn;
 }
 
 // The airway walls: every voxel near the lumen takes the share of it that a wall of the nearest
@@ -215,7 +224,8 @@ CtVolume scan(std::vector<float>& hu, const Grid& g, const Settings& s, json& re
   parallel_for(
       0, std::int64_t(noise.size()),
       [&](std::int64_t b, std::int64_t e) {
-        for (std::int64_t n = b; n < e; ++n) noise[std::size_t(n)] = float(hash_normal((seed << 40) ^ std::uint64_t(n)));
+        for (std::int64_t n = b; n < e; ++n)
+          noise[std::size_t(n)] = float(hash_normal((seed << 40) ^ std::uint64_t(n)));
       },
       1 << 16);
   gaussian_blur(noise, g, kNoiseGrainMm);
@@ -242,7 +252,8 @@ MasksPhantom render_from_masks(const stdfs::path& dir, const Settings& s) {
     json tree_report;
     out.airway_truth = skeleton::build_tree(skeleton::thin(m.airways, skeleton::ThinningMode::preserve), m.airways,
                                             skeleton::Settings{}, tree_report);
-    out.airway_truth.extra["source"] = "lungplan-phantom --from-masks: the skeleton of " + (dir / "bronchialTree.nii.gz").string();
+    out.airway_truth.extra["source"] =
+        "lungplan-phantom --from-masks: the skeleton of " + (dir / "bronchialTree.nii.gz").string();
     out.airway_truth.extra["stats"] = skeleton::anatomical_generations(out.airway_truth);
   }
   widen(m);
@@ -254,6 +265,7 @@ MasksPhantom render_from_masks(const stdfs::path& dir, const Settings& s) {
     const Mask body = body_of(m);
     draw_tissues(m, body, std::uint64_t(s.seed), hu, out.rendered.labels);
   }
+  out.report["junction_voxels"] = draw_junctions(m.lungs, out.rendered.labels, hu);
   const std::uint64_t walls = draw_walls(m.airways, out.airway_truth, hu, out.rendered.labels);
   out.report["airway_wall"] = {{"voxels", walls},
                                {"thickness_mm", "min(2, 0.15 + 0.18 r), r the nearest centreline point's radius"}};

@@ -34,6 +34,10 @@ constexpr double kBoundaryNearMm = 2.0;    // a lobe boundary within this of a f
 // A lobe outside these shares of the lung volume is a failed division (the smallest, the right
 // middle lobe, is about 5-10 %; the largest, a lower lobe, about 25-30 %).
 constexpr double kMinLobeFraction = 0.03, kMaxLobeFraction = 0.5;
+// A right lung in two parts ("RUL+RML" and "RLL") is kept only when the CT shows a fissure along
+// this share of their boundary (boundary_confidence); the full phantom's and the real scans'
+// boundaries are seen along 0.8 or more, the small phantom's right-lung split along 0.54.
+constexpr double kMinPairConfidence = 0.7;
 
 // The unit eigenvector of the symmetric matrix h (xx, yy, zz, xy, xz, yz) for its eigenvalue l:
 // the largest cross product of two rows of h - l I.
@@ -170,9 +174,10 @@ struct Division {
 };
 
 // Per lung, the division between fissures kept only when its parts are that lung's lobes (right:
-// RUL, RML, RLL; left: LUL, LLL), each at a plausible share of the lung volume; otherwise the lung
-// is merged back whole ("right lung", "left lung"). Relabels `lobes` to the names kept.
-Division check_division(Mask& lobes, const std::vector<std::string>& names, json& fractions) {
+// RUL, RML, RLL, or with one fissure not closed RUL+RML and RLL, or RUL and RML+RLL; left: LUL,
+// LLL), each at a plausible share of the lung volume; otherwise the lung is merged back whole
+// ("right lung", "left lung"). Relabels `lobes` to the names kept.
+Division check_division(Mask& lobes, const std::vector<std::string>& names, const json& confidence, json& fractions) {
   std::vector<std::uint64_t> counts(names.size() + 1, 0);
   for (auto v : lobes.data) ++counts[v];
   std::uint64_t total = 0;
@@ -180,8 +185,10 @@ Division check_division(Mask& lobes, const std::vector<std::string>& names, json
   const auto right = [](const std::string& n) { return n[0] == 'R' || n.rfind("right", 0) == 0; };
   Division d;
   for (const bool side_right : {true, false}) {
-    const std::vector<std::string> want =
-        side_right ? std::vector<std::string>{"RUL", "RML", "RLL"} : std::vector<std::string>{"LUL", "LLL"};
+    const std::vector<std::vector<std::string>> wanted =
+        side_right
+            ? std::vector<std::vector<std::string>>{{"RUL", "RML", "RLL"}, {"RUL+RML", "RLL"}, {"RUL", "RML+RLL"}}
+            : std::vector<std::vector<std::string>>{{"LUL", "LLL"}};
     std::vector<std::string> got;
     std::string odd;
     for (std::size_t q = 0; q < names.size(); ++q) {
@@ -195,12 +202,18 @@ Division check_division(Mask& lobes, const std::vector<std::string>& names, json
     if (got.empty()) continue;
     const std::string key = side_right ? "right" : "left";
     std::string why;
-    if (got != want) {
+    if (std::find(wanted.begin(), wanted.end(), got) == wanted.end()) {
       std::string list;
       for (const auto& n : got) list += (list.empty() ? "" : ", ") + n;
       why = got.size() == 1 ? "its fissures were not found"
                             : "the fissures found divide it into " + std::to_string(got.size()) + " parts (" + list +
-                                  "), not its " + std::to_string(want.size()) + " lobes";
+                                  "), not its lobes";
+    } else if (got.size() == 2 && side_right && confidence.value(got[0] + "|" + got[1], 0.0) < kMinPairConfidence) {
+      // A lobe pair is named by elimination (its missing fissure was not seen), so the fissure
+      // that parts it from the third lobe must be: along most of their boundary.
+      why = "the boundary of its two parts (" + got[0] + ", " + got[1] + ") lies along a fissure seen in the CT for " +
+            std::to_string(int(std::lround(100 * confidence.value(got[0] + "|" + got[1], 0.0)))) +
+            " % only (a lobe pair needs " + std::to_string(int(std::lround(100 * kMinPairConfidence))) + " %)";
     } else if (!odd.empty()) {
       why = "implausible lobe sizes (" + odd + " of the lung volume; expected " +
             std::to_string(int(100 * kMinLobeFraction)) + " to " + std::to_string(int(100 * kMaxLobeFraction)) + " %)";
@@ -256,9 +269,9 @@ bool lobes_from_ct(Result& r, const CtVolume& ct, const Settings& s) {
   } else if (!lobes_from_fissures(lobes, fissures, names, lobe_log)) {
     problem = "the fissures found do not divide either lung";
   } else {
-    division = check_division(lobes, names, fractions);
+    division = check_division(lobes, names, boundary_confidence(lobes, fissures, names), fractions);
     names = division.names;
-    if (std::none_of(names.begin(), names.end(), [](const std::string& n) { return n.size() == 3; }))
+    if (std::all_of(names.begin(), names.end(), [](const std::string& n) { return n.ends_with(" lung"); }))
       problem = division.whole;
   }
   log["lobe_fractions"] = fractions;

@@ -33,9 +33,9 @@ bool lobes_from_fissures(Mask& lungs, const Mask& fissures, std::vector<std::str
   Progress progress("lobes from fissures");
   // Real fissures are incomplete surfaces, so the lung between them is rarely cut in pieces.
   // Seeds instead: per lung, the regions deeper than R from any fissure, for the R that gives
-  // the most large regions (up to the lobes the lung has); then a seeded watershed on the
-  // distance to the fissures grows them back, meeting at the fissures and, across their gaps,
-  // where the distance has its ridges.
+  // the most large regions (up to the lobes the lung has), the smallest of them largest; then a
+  // seeded watershed on the distance to the fissures grows them back, meeting at the fissures
+  // and, across their gaps, where the distance has its ridges.
   const FloatVolume d_fissure = distance_transform(fissures, Feature::nonzero);
   const std::int64_t nx = g.size[0], ny = g.size[1], nz = g.size[2];
   Mask seeds(g, 0);  // part index + 1
@@ -49,7 +49,11 @@ bool lobes_from_fissures(Mask& lungs, const Mask& fissures, std::vector<std::str
     const int wanted = side == 1 ? 3 : 2;
     int best_count = 0;
     double best_r = 0;
+    std::uint64_t best_smallest = 0;
     Components best;
+    // The depth giving the most seeds, and of those the one whose smallest seed is largest: a
+    // fissure's gap joins two lobes' seeds at small depths, while a third seed found there may be
+    // a fragment of a lobe; at the right depth each seed is the core of a lobe.
     for (double r = 5.0; r <= 40.0; r += 2.5) {
       Mask deep(g, 0);
       for (std::size_t n = 0; n < deep.data.size(); ++n) deep.data[n] = lungs.data[n] == side && d_fissure.data[n] > r;
@@ -57,10 +61,13 @@ bool lobes_from_fissures(Mask& lungs, const Mask& fissures, std::vector<std::str
       int count = 0;
       for (std::uint32_t l = 0; l < cc.count() && count < wanted; ++l)
         if (double(cc.sizes[l]) >= 0.03 * double(total)) ++count;
-      if (count > best_count) best_count = count, best_r = r, best = std::move(cc);
-      if (count >= wanted) break;
+      const std::uint64_t smallest = count > 0 ? cc.sizes[std::size_t(count - 1)] : 0;
+      if (count > best_count || (count == best_count && count > 0 && smallest > best_smallest))
+        best_count = count, best_r = r, best_smallest = smallest, best = std::move(cc);
     }
-    per_side[side == 1 ? "right" : "left"] = {{"parts", best_count}, {"seed_depth_mm", best_r}};
+    per_side[side == 1 ? "right" : "left"] = {{"parts", best_count},
+                                              {"seed_depth_mm", best_r},
+                                              {"smallest_seed_share", double(best_smallest) / double(total)}};
     if (best_count < 2) {  // this lung stays whole
       parts.push_back({0, side, Vec3::Zero(), total});
       const auto id = std::uint8_t(parts.size());
@@ -114,7 +121,8 @@ bool lobes_from_fissures(Mask& lungs, const Mask& fissures, std::vector<std::str
         if (const auto v = lobes(i, j, k)) sum[v - 1u] += g.to_world(i, j, k), count[v - 1u] += 1;
   for (std::size_t p = 0; p < parts.size(); ++p) parts[p].centroid = sum[p] / std::max(1.0, count[p]);
   // Names: the right lung's upper lobe is highest, its middle lobe the more anterior (smaller
-  // LPS y) of the other two; the left upper lobe is the higher of two.
+  // LPS y) of the other two; two right parts are two lobes and one pair ("RUL+RML", "RLL"); the
+  // left upper lobe is the higher of two.
   std::vector<std::pair<int, std::string>> label_of(parts.size());
   auto order_side = [&](std::uint8_t side) {
     std::vector<std::size_t> idx;
@@ -135,6 +143,12 @@ bool lobes_from_fissures(Mask& lungs, const Mask& fissures, std::vector<std::str
     const bool first_anterior = parts[r[1]].centroid.y() < parts[r[2]].centroid.y();
     assign(first_anterior ? r[1] : r[2], "RML");
     assign(first_anterior ? r[2] : r[1], "RLL");
+  } else if (r.size() == 2) {
+    // One of the right lung's fissures not closed: the oblique one parts a lower lobe lying
+    // behind the upper and middle lobes; the horizontal one an upper lobe above the other two.
+    const bool lower_behind = parts[r[1]].centroid.y() > parts[r[0]].centroid.y();  // LPS: +y is posterior
+    assign(r[0], lower_behind ? "RUL+RML" : "RUL");
+    assign(r[1], lower_behind ? "RLL" : "RML+RLL");
   } else {
     for (std::size_t q = 0; q < r.size(); ++q)
       assign(r[q], r.size() == 1 ? "right lung" : "right lobe " + std::to_string(q + 1));

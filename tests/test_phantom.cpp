@@ -250,6 +250,10 @@ TEST(FromMasks, RendersTheMasksTissuesWallsAndNoiseWithTheTruthOnOneGrid) {
     return [&, l](std::size_t n) { return p.rendered.labels.data[n] == l; };
   };
   EXPECT_LT(median_where(p, labelled(kAirwayLumen)), -990);
+  std::uint64_t lumen_not_air = 0;  // no wall, junction or other tissue drawn over the lumen
+  for (std::size_t n = 0; n < g.voxel_count(); ++n)
+    lumen_not_air += p.rendered.labels.data[n] == kAirwayLumen && p.rendered.ct.data[n] > -1000;
+  EXPECT_EQ(lumen_not_air, 0u);
   EXPECT_NEAR(median_where(p, labelled(kParenchymaRUL + 2)), -850, 15);
   EXPECT_NEAR(median_where(p, labelled(kLargeVessel)), 40, 1);
   EXPECT_NEAR(median_where(p, labelled(kFissure)), -620, 1);

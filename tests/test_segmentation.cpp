@@ -186,3 +186,41 @@ TEST(SegmentationData, MedMpdImportFindsLobesAndNoduleTarget) {
   EXPECT_LT((r.targets[0].second - lps).norm(), 6.0);
   EXPECT_GT(total_litres(r.lungs), 4.0);
 }
+
+// Two lungs as boxes, each parted by one tilted fissure with a hole in it: the right lung's lower
+// part lies behind its upper one, so the oblique fissure is the one found and its parts are
+// "RUL+RML" and "RLL"; the left lung's are LUL and LLL. The watershed fills the hole, and each part
+// keeps the side of the plane it lies on.
+TEST(Segmentation, ALungPartedByOneFissureIsItsLobePairAndLowerLobe) {
+  Grid g;
+  g.size = {100, 60, 80};
+  g.spacing = Vec3(1.5, 1.5, 1.5);
+  Mask lungs(g, 0), fissures(g, 0), truth(g, 0);
+  const auto below = [&](std::int64_t j, std::int64_t k) {  // under the plane z = 40 + 0.7 (y - 30)
+    return double(k) < 40.0 + 0.7 * (double(j) - 30.0);
+  };
+  for (std::int64_t k = 5; k < 75; ++k)
+    for (std::int64_t j = 5; j < 55; ++j)
+      for (std::int64_t i = 5; i < 95; ++i) {
+        if (i >= 45 && i < 55) continue;
+        const std::size_t n = g.linear(i, j, k);
+        const bool right = i < 45;  // LPS: the patient's right at small x
+        lungs.data[n] = right ? 1 : 2;
+        truth.data[n] = below(j, k) ? (right ? 2 : 4) : (right ? 1 : 3);
+        const double off = double(k) - (40.0 + 0.7 * (double(j) - 30.0));
+        const bool hole = std::abs(double(j) - 30.0) < 6 && std::abs(double(i % 50) - 25.0) < 6;
+        if (std::abs(off) < 0.6 && !hole) fissures.data[n] = 1;
+      }
+  std::vector<std::string> names{"right lung", "left lung"};
+  json log;
+  ASSERT_TRUE(segmentation::detail::lobes_from_fissures(lungs, fissures, names, log)) << log.dump();
+  ASSERT_EQ(names, (std::vector<std::string>{"RUL+RML", "RLL", "LUL", "LLL"})) << log.dump();
+  for (std::uint8_t q = 1; q <= 4; ++q) {
+    std::uint64_t both = 0, a = 0, b = 0;
+    for (std::size_t n = 0; n < lungs.data.size(); ++n) {
+      const bool x = lungs.data[n] == q, y = truth.data[n] == q && !fissures.data[n];
+      both += x && y, a += x, b += y;
+    }
+    EXPECT_GT(2.0 * double(both) / double(a + b), 0.97) << names[q - 1u];
+  }
+}
