@@ -27,8 +27,9 @@ namespace {
 constexpr float kHuAir = -1000, kHuSkin = 30, kHuFat = -100, kHuMuscle = 45, kHuParenchyma = -850, kHuFissure = -620,
                 kHuWall = 30, kHuBlood = 40, kHuNodule = 30;
 // Where the two lungs' masks touch (the anterior and posterior junction lines), the four layers
-// of pleura between them, about 0.7 mm of tissue over the two voxels either side of the contact.
-constexpr float kHuJunction = -300;
+// of pleura between them, about 0.8 mm of tissue over the two voxels either side of the contact
+// (after the point spread the line stays above -400 HU, as a visible junction line does).
+constexpr float kHuJunction = -100;
 constexpr double kPadMm = 30;         // the masks end at the lungs: room for the chest wall
 constexpr double kBodyMarginMm = 22;  // chest wall and mediastinum beyond the lungs and airways
 constexpr double kSkinMm = 2, kFatMm = 9;
@@ -41,8 +42,8 @@ struct Masks {
 };
 
 // The truth's regions: the lungs' parts between the expert fissures, as the importer names them
-// (the five lobes, or where a right fissure does not close, as Med-MPD's horizontal fissures do not,
-// "RUL+RML" and "RLL"), numbered 1..5 = RUL..LLL by their first lobe. Returns value -> name.
+// (the five lobes, or where a right fissure does not close a lobe and a pair, "RUL" and "RML+RLL"
+// or "RUL+RML" and "RLL"), numbered 1..5 = RUL..LLL by their first lobe. Returns value -> name.
 json name_regions(segmentation::Result& r, const std::string& fissures) {
   static const char* kNames[] = {"RUL", "RML", "RLL", "LUL", "LLL"};
   std::vector<std::uint8_t> to_value(r.lung_labels.size() + 1, 0);

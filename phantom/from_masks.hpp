@@ -28,7 +28,8 @@ namespace lungplan::phantom {
 
 struct MasksPhantom {
   // ct, labels, lobes: the lungs' parts between the expert fissures, 1..5 = RUL, RML, RLL, LUL, LLL;
-  // where a right fissure does not close, 1 = "RUL+RML" (or 2 = "RML+RLL"); report["lobes"] names them.
+  // where a right fissure does not close, 1 = "RUL" and 2 = "RML+RLL" (or 1 = "RUL+RML" and 3 = "RLL");
+  // report["lobes"] names them.
   Rendered rendered;
   Tree airway_truth;  // the expert lumen's centreline tree
   std::vector<TruthNodule> nodules;

@@ -24,6 +24,26 @@ struct Part {
   std::uint64_t size;
 };
 
+// Whether part `a` holds more of the front low corner of the two parts' lung than part `b`: the
+// lowest 40 % of its height and the front 35 % of its depth, where the right middle lobe lies.
+bool holds_front_low_corner(const Mask& lobes, std::uint8_t a, std::uint8_t b) {
+  const Grid& g = lobes.grid;
+  const auto each = [&](const auto& f) {  // every other voxel of the two parts, with its point
+    for (std::int64_t k = 0; k < g.size[2]; k += 2)
+      for (std::int64_t j = 0; j < g.size[1]; j += 2)
+        for (std::int64_t i = 0; i < g.size[0]; i += 2)
+          if (const std::uint8_t v = lobes(i, j, k); v == a || v == b) f(g.to_world(i, j, k), v);
+  };
+  Vec3 lo = Vec3::Constant(1e30), hi = Vec3::Constant(-1e30);
+  each([&](const Vec3& p, std::uint8_t) { lo = lo.cwiseMin(p), hi = hi.cwiseMax(p); });
+  std::uint64_t in_a = 0, in_b = 0;
+  each([&](const Vec3& p, std::uint8_t v) {  // LPS: +z is up, +y is back
+    if (p.z() < lo.z() + 0.4 * (hi.z() - lo.z()) && p.y() < lo.y() + 0.35 * (hi.y() - lo.y()))
+      (v == a ? in_a : in_b) += 1;
+  });
+  return in_a > in_b;
+}
+
 }  // namespace
 
 // Long because the seed search, the seeded watershed and the naming of the parts share the distance
@@ -121,8 +141,8 @@ bool lobes_from_fissures(Mask& lungs, const Mask& fissures, std::vector<std::str
         if (const auto v = lobes(i, j, k)) sum[v - 1u] += g.to_world(i, j, k), count[v - 1u] += 1;
   for (std::size_t p = 0; p < parts.size(); ++p) parts[p].centroid = sum[p] / std::max(1.0, count[p]);
   // Names: the right lung's upper lobe is highest, its middle lobe the more anterior (smaller
-  // LPS y) of the other two; two right parts are two lobes and one pair ("RUL+RML", "RLL"); the
-  // left upper lobe is the higher of two.
+  // LPS y) of the other two; two right parts are a lobe and a pair, the middle lobe with the
+  // part that holds the lung's front low corner; the left upper lobe is the higher of two.
   std::vector<std::pair<int, std::string>> label_of(parts.size());
   auto order_side = [&](std::uint8_t side) {
     std::vector<std::size_t> idx;
@@ -144,11 +164,12 @@ bool lobes_from_fissures(Mask& lungs, const Mask& fissures, std::vector<std::str
     assign(first_anterior ? r[1] : r[2], "RML");
     assign(first_anterior ? r[2] : r[1], "RLL");
   } else if (r.size() == 2) {
-    // One of the right lung's fissures not closed: the oblique one parts a lower lobe lying
-    // behind the upper and middle lobes; the horizontal one an upper lobe above the other two.
-    const bool lower_behind = parts[r[1]].centroid.y() > parts[r[0]].centroid.y();  // LPS: +y is posterior
-    assign(r[0], lower_behind ? "RUL+RML" : "RUL");
-    assign(r[1], lower_behind ? "RLL" : "RML+RLL");
+    // One of the right lung's fissures not closed: the middle lobe went with the upper lobe (the
+    // horizontal fissure open) or with the lower one (the oblique fissure open below the
+    // horizontal). It fills the lung's front low corner.
+    const bool with_upper = holds_front_low_corner(lobes, std::uint8_t(r[0] + 1), std::uint8_t(r[1] + 1));
+    assign(r[0], with_upper ? "RUL+RML" : "RUL");
+    assign(r[1], with_upper ? "RLL" : "RML+RLL");
   } else {
     for (std::size_t q = 0; q < r.size(); ++q)
       assign(r[q], r.size() == 1 ? "right lung" : "right lobe " + std::to_string(q + 1));

@@ -134,16 +134,18 @@ TEST(SegmentationData, RicordChestCt) {
   const auto r = segmentation::segment_ct(ct, segmentation::Settings{}, dir / "qc");
   EXPECT_TRUE(r.report["trachea"]["found"].get<bool>());
   // Lobes from the CT: the left oblique fissure is found whole enough to divide the left lung; of
-  // the right lung's two fissures only part of one is, so it stays whole, with the reason.
-  EXPECT_EQ(r.lung_labels, (std::vector<std::string>{"right lung", "LUL", "LLL"}));
+  // the right lung's two fissures the horizontal one and the oblique one above it are, so the
+  // right lung is the upper lobe and the middle and lower lobes as one, seen along most of their
+  // boundary.
+  EXPECT_EQ(r.lung_labels, (std::vector<std::string>{"RUL", "RML+RLL", "LUL", "LLL"}));
   EXPECT_EQ(r.planning_regions, "lobes");
   const json& lobes = r.report["lobes_from_ct"];
-  for (const char* lobe : {"LUL", "LLL"}) {
+  for (const char* lobe : {"RUL", "RML+RLL", "LUL", "LLL"}) {
     EXPECT_GE(lobes["lobe_fractions"][lobe].get<double>(), 0.04) << lobe;
-    EXPECT_LE(lobes["lobe_fractions"][lobe].get<double>(), 0.40) << lobe;
+    EXPECT_LE(lobes["lobe_fractions"][lobe].get<double>(), 0.45) << lobe;
   }
-  EXPECT_TRUE(lobes["per_lung"]["right"].is_string());
   EXPECT_GT(lobes["boundary_confidence"]["LUL|LLL"].get<double>(), 0.5);
+  EXPECT_GT(lobes["boundary_confidence"]["RUL|RML+RLL"].get<double>(), 0.7);
   const double litres = total_litres(r.lungs);
   EXPECT_GE(litres, 3.0);
   EXPECT_LE(litres, 7.0);
@@ -187,40 +189,89 @@ TEST(SegmentationData, MedMpdImportFindsLobesAndNoduleTarget) {
   EXPECT_GT(total_litres(r.lungs), 4.0);
 }
 
-// Two lungs as boxes, each parted by one tilted fissure with a hole in it: the right lung's lower
-// part lies behind its upper one, so the oblique fissure is the one found and its parts are
-// "RUL+RML" and "RLL"; the left lung's are LUL and LLL. The watershed fills the hole, and each part
-// keeps the side of the plane it lies on.
-TEST(Segmentation, ALungPartedByOneFissureIsItsLobePairAndLowerLobe) {
-  Grid g;
-  g.size = {100, 60, 80};
-  g.spacing = Vec3(1.5, 1.5, 1.5);
-  Mask lungs(g, 0), fissures(g, 0), truth(g, 0);
-  const auto below = [&](std::int64_t j, std::int64_t k) {  // under the plane z = 40 + 0.7 (y - 30)
-    return double(k) < 40.0 + 0.7 * (double(j) - 30.0);
+// Two lungs as boxes, each parted by one fissure with a hole in it. In the right lung the middle
+// lobe goes with the part that fills the lung's front low corner: a steep fissure (the oblique one)
+// parts "RUL+RML" from "RLL", a flat one (the horizontal) "RUL" from "RML+RLL"; the left lung's
+// parts are LUL and LLL. The watershed fills the hole, and each part keeps its side of the plane.
+TEST(Segmentation, ALungPartedByOneFissureIsALobeAndALobePair) {
+  struct Case {
+    double height, slope;  // the fissure: z = height + slope (y - 30), in voxels
+    std::vector<std::string> names;
   };
-  for (std::int64_t k = 5; k < 75; ++k)
-    for (std::int64_t j = 5; j < 55; ++j)
-      for (std::int64_t i = 5; i < 95; ++i) {
-        if (i >= 45 && i < 55) continue;
-        const std::size_t n = g.linear(i, j, k);
-        const bool right = i < 45;  // LPS: the patient's right at small x
-        lungs.data[n] = right ? 1 : 2;
-        truth.data[n] = below(j, k) ? (right ? 2 : 4) : (right ? 1 : 3);
-        const double off = double(k) - (40.0 + 0.7 * (double(j) - 30.0));
-        const bool hole = std::abs(double(j) - 30.0) < 6 && std::abs(double(i % 50) - 25.0) < 6;
-        if (std::abs(off) < 0.6 && !hole) fissures.data[n] = 1;
+  for (const Case& c :
+       {Case{40, 1.6, {"RUL+RML", "RLL", "LUL", "LLL"}}, Case{45, 0.1, {"RUL", "RML+RLL", "LUL", "LLL"}}}) {
+    Grid g;
+    g.size = {100, 60, 80};
+    g.spacing = Vec3(1.5, 1.5, 1.5);
+    Mask lungs(g, 0), fissures(g, 0), truth(g, 0);
+    for (std::int64_t k = 5; k < 75; ++k)
+      for (std::int64_t j = 5; j < 55; ++j)
+        for (std::int64_t i = 5; i < 95; ++i) {
+          if (i >= 45 && i < 55) continue;
+          const std::size_t n = g.linear(i, j, k);
+          const bool right = i < 45;  // LPS: the patient's right at small x
+          const double off = double(k) - (c.height + c.slope * (double(j) - 30.0));
+          lungs.data[n] = right ? 1 : 2;
+          truth.data[n] = off < 0 ? (right ? 2 : 4) : (right ? 1 : 3);
+          const bool hole = std::abs(double(j) - 30.0) < 6 && std::abs(double(i % 50) - 25.0) < 6;
+          if (std::abs(off) < 0.6 * std::hypot(1.0, c.slope) && !hole) fissures.data[n] = 1;
+        }
+    std::vector<std::string> names{"right lung", "left lung"};
+    json log;
+    ASSERT_TRUE(segmentation::detail::lobes_from_fissures(lungs, fissures, names, log)) << log.dump();
+    ASSERT_EQ(names, c.names) << log.dump();
+    for (std::uint8_t q = 1; q <= 4; ++q) {
+      std::uint64_t both = 0, a = 0, b = 0;
+      for (std::size_t n = 0; n < lungs.data.size(); ++n) {
+        const bool x = lungs.data[n] == q, y = truth.data[n] == q && !fissures.data[n];
+        both += x && y, a += x, b += y;
       }
-  std::vector<std::string> names{"right lung", "left lung"};
-  json log;
-  ASSERT_TRUE(segmentation::detail::lobes_from_fissures(lungs, fissures, names, log)) << log.dump();
-  ASSERT_EQ(names, (std::vector<std::string>{"RUL+RML", "RLL", "LUL", "LLL"})) << log.dump();
-  for (std::uint8_t q = 1; q <= 4; ++q) {
-    std::uint64_t both = 0, a = 0, b = 0;
-    for (std::size_t n = 0; n < lungs.data.size(); ++n) {
-      const bool x = lungs.data[n] == q, y = truth.data[n] == q && !fissures.data[n];
-      both += x && y, a += x, b += y;
+      EXPECT_GT(2.0 * double(both) / double(a + b), 0.97) << names[q - 1u];
     }
-    EXPECT_GT(2.0 * double(both) / double(a + b), 0.97) << names[q - 1u];
   }
+}
+
+// Thick slices (the small phantom's CT averaged over four slices: 6 mm) blur the fissures: each
+// lung is divided only into its true lobes, or kept whole with the reason and a warning; no crash.
+TEST(Segmentation, ThickSlicesGiveTrueLobesOrLungsWithTheReason) {
+  phantom::Settings ps;
+  ps.preset = phantom::Preset::small;
+  const auto truth = phantom::render(phantom::build_anatomy(ps));
+  const Grid& g = truth.ct.grid;
+  constexpr std::int64_t kMerge = 4;
+  Grid thick = g;
+  thick.size[2] = g.size[2] / kMerge;
+  thick.spacing.z() *= double(kMerge);
+  thick.origin = g.to_world(Vec3(0, 0, 0.5 * double(kMerge - 1)));
+  CtVolume ct(thick, 0);
+  Mask lobes(thick, 0);  // the truth's lobes at the thick slices' centres
+  for (std::int64_t k = 0; k < thick.size[2]; ++k)
+    for (std::int64_t j = 0; j < g.size[1]; ++j)
+      for (std::int64_t i = 0; i < g.size[0]; ++i) {
+        int sum = 0;
+        for (std::int64_t q = 0; q < kMerge; ++q) sum += truth.ct(i, j, k * kMerge + q);
+        ct(i, j, k) = std::int16_t(sum / kMerge);
+        lobes(i, j, k) = truth.lobes(i, j, k * kMerge + kMerge / 2);
+      }
+  const auto r = segmentation::segment_ct(ct, segmentation::Settings{}, {});
+  ASSERT_TRUE(r.report.contains("lobes_from_ct"));
+  const json& per_lung = r.report["lobes_from_ct"]["per_lung"];
+  static const std::vector<std::string> kLobes{"RUL", "RML", "RLL", "LUL", "LLL"};
+  bool whole = false;
+  for (std::size_t q = 0; q < r.lung_labels.size(); ++q) {
+    const std::string& name = r.lung_labels[q];
+    if (name.ends_with(" lung")) {
+      whole = true;
+      const std::string side = name.substr(0, name.find(' '));
+      ASSERT_TRUE(per_lung.contains(side)) << r.report.dump();
+      EXPECT_EQ(per_lung[side].get<std::string>().rfind("kept whole: ", 0), 0u) << per_lung.dump();
+      continue;
+    }
+    const auto at = std::find(kLobes.begin(), kLobes.end(), name);
+    ASSERT_NE(at, kLobes.end()) << name;
+    EXPECT_GE(phantom::dice(labels_of(r.lungs, int(q + 1)), labels_of(lobes, int(at - kLobes.begin()) + 1)), 0.9)
+        << name;
+  }
+  EXPECT_TRUE(whole) << "6 mm slices should hide some fissure of the small phantom";
+  EXPECT_NE(r.report.value("warning", "").find("lobes"), std::string::npos) << r.report.dump();
 }

@@ -501,17 +501,46 @@ def cohort_cases(work):
                 ["needle_only"], files={"p.txt": "1 0 0 0\n0 1 0 0\n0 0 1 0\n0 0 0 1\n"})
 
 
+def masks_cases(work):
+    """lungplan-phantom --from-masks on broken expert-mask folders: exit 3 naming the file or the
+    problem, and no CT written."""
+    air = airway_mask()
+    lung = np.zeros_like(air)
+    lung[2:13, 4:28, 2:40] = 1
+    lung[20:31, 4:28, 2:40] = 1
+    good = {"bronchialTree": air, "pleuralBoundary": lung, "vessels": np.zeros_like(air), "fissures": np.zeros_like(air)}
+
+    def case(name, files, expect_words, raw=None):
+        d = work / "masks" / name
+        shutil.rmtree(d, ignore_errors=True)
+        (d / "in").mkdir(parents=True)
+        for stem, m in files.items():
+            (d / "in" / f"{stem}.nii.gz").write_bytes(gzip.compress(nifti_bytes(m)))
+        for stem, b in (raw or {}).items():
+            (d / "in" / f"{stem}.nii.gz").write_bytes(b)
+        code, _, se, _, _ = run([str(BIN / "lungplan-phantom"), "--from-masks", str(d / "in"), "--out", str(d / "out")])
+        check(f"masks/{name}: exit 3", code == 3, f"exit {code}; {se[-600:]}")
+        check(f"masks/{name}: message names {expect_words}", all(w.lower() in se.lower() for w in expect_words), se[-300:])
+        check(f"masks/{name}: no CT written", not (d / "out" / "ct.nii.gz").exists(), "")
+
+    case("fissures_missing", {k: v for k, v in good.items() if k != "fissures"}, ["fissures.nii.gz", "missing"])
+    whole = gzip.compress(nifti_bytes(lung))
+    case("lung_truncated", {k: v for k, v in good.items() if k != "pleuralBoundary"}, ["pleuralBoundary.nii.gz"],
+         raw={"pleuralBoundary": whole[: len(whole) // 2]})
+    case("fissures_divide_nothing", good, ["fissures.nii.gz", "do not divide"])
+
+
 def main():
     global BIN
     ap = argparse.ArgumentParser()
     ap.add_argument("--bin", default="build/bin")
     ap.add_argument("--work", default="build/test-tmp/hostile")
-    ap.add_argument("--only", default="", help="volumes, runs, verify, faults, disk or cohort")
+    ap.add_argument("--only", default="", help="volumes, masks, runs, verify, faults, disk or cohort")
     a = ap.parse_args()
     BIN = Path(a.bin).resolve()
     work = Path(a.work).resolve()
     work.mkdir(parents=True, exist_ok=True)
-    groups = {"volumes": volume_cases, "runs": run_cases, "verify": verify_cases, "faults": fault_cases,
+    groups = {"volumes": volume_cases, "masks": masks_cases, "runs": run_cases, "verify": verify_cases, "faults": fault_cases,
               "disk": disk_cases, "cohort": cohort_cases}
     for name, fn in groups.items():
         if not a.only or a.only == name:
