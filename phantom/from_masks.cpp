@@ -258,7 +258,7 @@ MasksPhantom render_from_masks(const stdfs::path& dir, const Settings& s) {
     out.airway_truth.extra["stats"] = skeleton::anatomical_generations(out.airway_truth);
   }
   widen(m);
-  const Grid& g = m.lungs.grid;
+  const Grid g = m.lungs.grid;  // a copy: the lungs move into the result below
   out.report["grid"] = g.describe();
   std::vector<float> hu(g.voxel_count());
   out.rendered.labels = Mask(g, kAir);

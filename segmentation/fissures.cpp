@@ -167,6 +167,11 @@ json boundary_confidence(const Mask& lobes, const Mask& fissures, const std::vec
   return out;
 }
 
+// The divisions a lung may have: its lobes, or (right) a lobe and a pair whose fissure is open.
+const std::vector<std::vector<std::string>> kRightDivisions = {
+    {"RUL", "RML", "RLL"}, {"RUL+RML", "RLL"}, {"RUL", "RML+RLL"}};
+const std::vector<std::vector<std::string>> kLeftDivisions = {{"LUL", "LLL"}};
+
 struct Division {
   std::vector<std::string> names;  // after the per-lung check
   json per_lung = json::object();  // "right", "left": the lobes kept, or why the lung stays whole
@@ -185,10 +190,7 @@ Division check_division(Mask& lobes, const std::vector<std::string>& names, cons
   const auto right = [](const std::string& n) { return n[0] == 'R' || n.rfind("right", 0) == 0; };
   Division d;
   for (const bool side_right : {true, false}) {
-    const std::vector<std::vector<std::string>> wanted =
-        side_right
-            ? std::vector<std::vector<std::string>>{{"RUL", "RML", "RLL"}, {"RUL+RML", "RLL"}, {"RUL", "RML+RLL"}}
-            : std::vector<std::vector<std::string>>{{"LUL", "LLL"}};
+    const auto& wanted = side_right ? kRightDivisions : kLeftDivisions;
     std::vector<std::string> got;
     std::string odd;
     for (std::size_t q = 0; q < names.size(); ++q) {
@@ -208,12 +210,12 @@ Division check_division(Mask& lobes, const std::vector<std::string>& names, cons
       why = got.size() == 1 ? "its fissures were not found"
                             : "the fissures found divide it into " + std::to_string(got.size()) + " parts (" + list +
                                   "), not its lobes";
-    } else if (got.size() == 2 && side_right && confidence.value(got[0] + "|" + got[1], 0.0) < kMinPairConfidence) {
+    } else if (const double seen = got.size() == 2 ? confidence.value(got[0] + "|" + got[1], 0.0) : 1.0;
+               side_right && seen < kMinPairConfidence) {
       // A lobe pair is named by elimination (its missing fissure was not seen), so the fissure
       // that parts it from the third lobe must be: along most of their boundary.
       why = "the boundary of its two parts (" + got[0] + ", " + got[1] + ") lies along a fissure seen in the CT for " +
-            std::to_string(int(std::lround(100 * confidence.value(got[0] + "|" + got[1], 0.0)))) +
-            " % only (a lobe pair needs " + std::to_string(int(std::lround(100 * kMinPairConfidence))) + " %)";
+            std::to_string(int(std::lround(100 * seen))) + " % only (a lobe pair needs 70 %)";
     } else if (!odd.empty()) {
       why = "implausible lobe sizes (" + odd + " of the lung volume; expected " +
             std::to_string(int(100 * kMinLobeFraction)) + " to " + std::to_string(int(100 * kMaxLobeFraction)) + " %)";
