@@ -11,6 +11,7 @@
 #include "core/error.hpp"
 #include "core/filters.hpp"
 #include "core/progress.hpp"
+#include "skeleton/bronchi.hpp"
 
 namespace lungplan::skeleton {
 
@@ -630,6 +631,7 @@ Tree build_tree(const Mask& skeleton, const Mask& airways, const Settings& s, js
   report["branches"] = t.edges.size();
   report["generations"] = max_gen + 1;
   report.update(anatomical_generations(t));
+  report.update(name_bronchi(t));
   t.extra["stats"] = report;
   return t;
 }

@@ -8,6 +8,8 @@
 #include "phantom/phantom.hpp"
 #include "segmentation/internal.hpp"
 #include "segmentation/segment.hpp"
+#include "skeleton/thinning.hpp"
+#include "skeleton/tree_builder.hpp"
 #include "tests/helpers.hpp"
 
 using namespace lungplan;
@@ -156,6 +158,15 @@ TEST(SegmentationData, RicordChestCt) {
   EXPECT_GT(airway_ml, 25.0);
   EXPECT_LT(airway_ml, 150.0);
   EXPECT_TRUE(std::filesystem::exists(dir / "qc/airway_projection.png"));
+  // The tree names all five lobar bronchi (the right upper lobe's only as the stump this CT
+  // shows) and the segmental bronchi of the lower lobes and the left upper lobe: 12 of 18.
+  json report;
+  const Tree tree = skeleton::build_tree(skeleton::thin(r.airways, skeleton::ThinningMode::preserve), r.airways,
+                                         skeleton::Settings{}, report);
+  EXPECT_EQ(report["lobar_bronchi_found"].get<int>(), 5) << report["bronchi"].dump();
+  EXPECT_GE(report["segmental_bronchi_found"].get<int>(), 12) << report["bronchi"]["segmental"].dump();
+  for (const char* lobe : {"RLL", "LUL", "LLL"})
+    EXPECT_GE(report["bronchi"]["segmental"][lobe]["found"].get<int>(), 4) << lobe;
 }
 
 TEST(SegmentationData, TotalSegmentatorCropFindsTracheaAndBronchi) {

@@ -10,6 +10,7 @@
 #include "core/morphology.hpp"
 #include "phantom/eval.hpp"
 #include "phantom/phantom.hpp"
+#include "skeleton/bronchi.hpp"
 #include "skeleton/reach.hpp"
 #include "skeleton/thinning.hpp"
 #include "skeleton/tree_builder.hpp"
@@ -161,6 +162,25 @@ TEST(Tree, PhantomTruthLumenGivesTheTruthTree) {
               report["anatomical_generations"].get<int>(), truth_generations, report["generations"].get<int>());
   EXPECT_NEAR(report["anatomical_generations"].get<int>(), truth_generations, 1);
   EXPECT_LE(report["anatomical_generations"].get<int>(), report["generations"].get<int>());
+  // The five lobar bronchi are named, and every airway named lies in its lobe (a point or two
+  // at its start may still be in the parent's).
+  EXPECT_EQ(report["lobar_bronchi_found"].get<int>(), 5) << report["bronchi"].dump();
+  EXPECT_GE(report["segmental_bronchi_found"].get<int>(), 16) << report["bronchi"]["segmental"].dump();
+  int named = 0, points = 0, inside = 0;
+  for (const auto& e : tree.edges) {
+    if (e.lobe.empty()) continue;
+    ++named;
+    for (const auto& p : e.centreline) {
+      const int lobe = anatomy.lobe_of(p);
+      if (lobe == phantom::kNoLobe) continue;
+      ++points;
+      inside += e.lobe == phantom::lobe_name(lobe);
+    }
+  }
+  std::printf("named %d of %zu edges, %d of %d of their points in the lobe named\n", named, tree.edges.size(), inside,
+              points);
+  EXPECT_GE(named, int(0.9 * double(tree.edges.size())));
+  EXPECT_GE(inside, 0.98 * points);
   // Edges are directed away from the root and numbered breadth first.
   for (const auto& e : tree.edges) {
     if (e.parent < 0)
@@ -219,6 +239,71 @@ TEST(Tree, AnatomicalGenerationsSkipSpursAndTheirJunctions) {
   EXPECT_EQ(gen[3], 2);
   EXPECT_EQ(gen[4], 2);
   EXPECT_EQ(gen[5], 3);
+}
+
+namespace {
+// An edge from its parent's end (the origin for a root) along dir.
+int grow(Tree& t, int parent, const Vec3& dir, double length, double radius) {
+  const Vec3 from = parent < 0 ? Vec3::Zero() : t.edges[std::size_t(parent)].centreline.back();
+  return straight(t, parent, from, dir, length, radius).id;
+}
+}  // namespace
+
+TEST(Tree, LobarAndSegmentalBronchiAreNamedByTopologyAndDirection) {
+  // LPS: +x left, +y back, +z up. The right lower lobe's superior segment leaves the bronchus
+  // intermedius backward before the middle lobe's bronchus runs forward.
+  Tree t;
+  const int trachea = grow(t, -1, {0, 0, -1}, 100, 8);
+  const int right = grow(t, trachea, {-1, 0, -1}, 30, 6);
+  const int left = grow(t, trachea, {1, 0, -1}, 45, 5);
+  const int rul = grow(t, right, {-1, 0, 1}, 25, 4);
+  const int intermedius = grow(t, right, {0, 0, -1}, 25, 5);
+  const int superior = grow(t, intermedius, {0, 1, 0}, 20, 3);
+  const int trunk = grow(t, intermedius, {0, -0.3, -1}, 15, 4);
+  const int rml = grow(t, trunk, {-0.5, -1, -0.3}, 25, 3);
+  const int basal = grow(t, trunk, {0, 0.2, -1}, 40, 4);
+  const int lul = grow(t, left, {1, -0.3, 1}, 30, 4);
+  const int lll = grow(t, left, {0.3, 0.2, -1}, 50, 4);
+  // The left upper lobe divides in four, and a 2 mm spur leaves one of its segments.
+  const int upper = grow(t, lul, {0, 0, 1}, 20, 3);
+  const int lingula = grow(t, lul, {0.5, -1, -0.5}, 20, 3);
+  for (int parent : {upper, lingula}) {
+    grow(t, parent, {1, 0, 1}, 12, 2);
+    grow(t, parent, {0, -1, 1}, 12, 2);
+  }
+  const int spur = grow(t, upper, {0, 1, 0}, 2, 1);
+  const json j = name_bronchi(t);
+  const json& b = j["bronchi"];
+  EXPECT_EQ(j["lobar_bronchi_found"].get<int>(), 5) << b.dump();
+  EXPECT_EQ(b["lobar"]["RUL"]["edge"].get<int>(), rul);
+  EXPECT_EQ(b["lobar"]["RML"]["edge"].get<int>(), rml);
+  EXPECT_EQ(b["lobar"]["LUL"]["edge"].get<int>(), lul);
+  EXPECT_EQ(b["lobar"]["LLL"]["edge"].get<int>(), lll);
+  EXPECT_EQ(b["lobar"]["RLL"]["branches"].get<int>(), 2);  // its superior segment and the basal trunk
+  for (int e : {trachea, right, left, intermedius, trunk}) EXPECT_EQ(t.edges[std::size_t(e)].lobe, "") << e;
+  EXPECT_EQ(t.edges[std::size_t(superior)].lobe, "RLL");
+  EXPECT_EQ(t.edges[std::size_t(basal)].lobe, "RLL");
+  EXPECT_EQ(t.edges[std::size_t(spur)].lobe, "LUL");
+  // The upper lobe's four segments (the spur is none), the lower lobe's two branches; the others
+  // do not divide.
+  EXPECT_EQ(b["segmental"]["LUL"]["found"].get<int>(), 4);
+  EXPECT_EQ(b["segmental"]["RLL"]["found"].get<int>(), 2);
+  EXPECT_EQ(b["segmental"]["RUL"]["found"].get<int>(), 0);
+  EXPECT_EQ(j["segmental_bronchi_found"].get<int>(), 6);
+  // With no middle lobe's branch running forward the middle lobe is missing, and the reason said.
+  t.edges[std::size_t(rml)].centreline = {t.edges[std::size_t(rml)].centreline.front(),
+                                          t.edges[std::size_t(rml)].centreline.front() + Vec3(-25, 5, 0)};
+  const json k = name_bronchi(t);
+  EXPECT_EQ(k["lobar_bronchi_found"].get<int>(), 4);
+  EXPECT_EQ(k["bronchi"]["missing"], json::array({"RML"}));
+  EXPECT_NE(k["bronchi"].value("reason", "").find("forward"), std::string::npos);
+  EXPECT_EQ(t.edges[std::size_t(rml)].lobe, "RLL");
+  // A trachea alone names nothing, and says why.
+  Tree alone;
+  grow(alone, -1, {0, 0, -1}, 100, 8);
+  const json a = name_bronchi(alone);
+  EXPECT_EQ(a["lobar_bronchi_found"].get<int>(), 0);
+  EXPECT_NE(a["bronchi"].value("reason", "").find("trachea"), std::string::npos);
 }
 
 TEST(Tree, CyclesAreBrokenAndReported) {
@@ -287,6 +372,13 @@ TEST(TreeData, MedMpdAndRicordTreesAreRootedWithoutCycles) {
     const Tree t = build_tree(thin(m, ThinningMode::preserve), m, Settings{}, report);
     EXPECT_EQ(t.edges.size() + 1, t.nodes.size()) << path;
     EXPECT_GE(report["generations"].get<int>(), 5) << path;
+    // The experts' trees show every lobar bronchus and most segmental ones (P1 16, P5 17 of 18).
+    EXPECT_EQ(report["lobar_bronchi_found"].get<int>(), 5) << path << report["bronchi"].dump();
+    EXPECT_GE(report["segmental_bronchi_found"].get<int>(), 15) << path << report["bronchi"]["segmental"].dump();
+    const json& lobar = report["bronchi"]["lobar"];
+    if (lobar.contains("RUL") && lobar.contains("RLL")) {
+      EXPECT_GT(lobar["RUL"]["direction"][2].get<double>(), lobar["RLL"]["direction"][2].get<double>()) << path;
+    }
     const Reach reach = compute_reach(t, m, RobotSettings{}, ReachSettings{});
     EXPECT_FALSE(reach.b.empty()) << path;
     for (const auto& c : reach.b) EXPECT_TRUE(m.at_world(c.start + 0.5 * c.length * c.direction)) << path;
