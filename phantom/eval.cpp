@@ -174,6 +174,10 @@ TreeScore score_tree(const Tree& ex, const Tree& truth, const Mask& labels, doub
     ++s.generations_checked;
     s.generations_right += m.generation == t.generation;
     s.generation_offsets[m.generation - t.generation]++;
+    if (!t.lobe.empty()) {
+      ++s.lobes_checked;
+      s.lobes_right += m.lobe == t.lobe;
+    }
   }
   s.centreline_mean_mm = dists.empty() ? 0 : std::accumulate(dists.begin(), dists.end(), 0.0) / double(dists.size());
   s.centreline_p95_mm = percentile(dists, 0.95);
@@ -293,6 +297,8 @@ json evaluate(const EvalInputs& in) {
         {"radius_error_voxels", t.radius_error_voxels},
         {"radius_bias_mm", t.radius_bias_mm},
         {"generations_right", t.generations_checked ? double(t.generations_right) / t.generations_checked : 0.0},
+        {"lobes_named_right", t.lobes_checked ? double(t.lobes_right) / t.lobes_checked : 0.0},
+        {"lobes_checked", t.lobes_checked},
         {"root_in_trachea", t.root_in_trachea}};
     json offsets = json::object();
     for (const auto& [d, n] : t.generation_offsets) offsets[std::to_string(d)] = n;
@@ -330,6 +336,9 @@ std::string format_table(const json& s) {
        << " mm = " << t["radius_error_voxels"].get<double>() << " voxel (bias " << t["radius_bias_mm"].get<double>()
        << " mm)\n";
     os << "generations right                " << t["generations_right"].get<double>() << "\n";
+    if (t["lobes_checked"].get<int>() > 0)
+      os << "lobes named right                " << t["lobes_named_right"].get<double>() << " of "
+         << t["lobes_checked"].get<int>() << " branches\n";
     os << "root in trachea                  " << (t["root_in_trachea"].get<bool>() ? "yes" : "no") << "\n";
   }
   return os.str();

@@ -31,6 +31,9 @@ struct TreeScore {
   double centreline_mean_mm = 0, centreline_p95_mm = 0;
   double radius_error_mm = 0, radius_error_voxels = 0, radius_bias_mm = 0;
   int generations_checked = 0, generations_right = 0;
+  // Matched branches of a truth lobe (its lobar bronchus and below) and those the extracted tree
+  // names with that lobe (skeleton::name_bronchi).
+  int lobes_checked = 0, lobes_right = 0;
   bool root_in_trachea = false;
   std::map<int, int> generation_offsets;  // extracted minus truth generation -> branches
 };

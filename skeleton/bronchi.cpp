@@ -126,7 +126,6 @@ class Namer {
   std::vector<Vec3> sum_;
   std::map<std::string, Group> lobes_;
   std::string reason_;
-
 };
 
 void Namer::label(int e, const std::string& lobe) {
@@ -147,7 +146,8 @@ void Namer::name(const char* lobe, const Group& g) {
 
 // The highest of a division and the rest.
 std::pair<int, Group> highest(const Group& g, const std::function<Vec3(int)>& centroid) {
-  const auto top = *std::max_element(g.begin(), g.end(), [&](int a, int b) { return centroid(a).z() < centroid(b).z(); });
+  const auto top =
+      *std::max_element(g.begin(), g.end(), [&](int a, int b) { return centroid(a).z() < centroid(b).z(); });
   Group rest;
   for (int e : g)
     if (e != top) rest.push_back(e);

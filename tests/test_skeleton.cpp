@@ -156,6 +156,10 @@ TEST(Tree, PhantomTruthLumenGivesTheTruthTree) {
       s.generations_checked, 100 * right);
   EXPECT_GE(right, 0.95);
   EXPECT_GT(report.value("junctions_split", 0), 0);
+  // The lobes the tree names are the truth's on its matched branches.
+  std::printf("lobes named right %d of %d\n", s.lobes_right, s.lobes_checked);
+  EXPECT_GE(s.lobes_checked, int(0.9 * s.matched));
+  EXPECT_GE(s.lobes_right, int(0.98 * s.lobes_checked));
   // The anatomical depth is the truth's, though spurs may deepen the edges' numbering.
   const int truth_generations = phantom::airway_truth_tree(anatomy).max_generation() + 1;
   std::printf("anatomical generations %d (truth %d), edge generations %d\n",
