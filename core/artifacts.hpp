@@ -30,6 +30,7 @@ inline constexpr std::string_view phantom_dir = "phantom";
 inline constexpr std::string_view segmentation_dir = "segmentation";
 inline constexpr std::string_view segmentation_qc_dir = "qc/segmentation";
 inline constexpr std::string_view skeleton_dir = "skeleton";
+inline constexpr std::string_view skeleton_qc_dir = "qc/skeleton";
 inline constexpr std::string_view reach_dir = "reach";
 inline constexpr std::string_view plans_dir = "plans";
 inline constexpr std::string_view meshes_dir = "meshes";
@@ -61,6 +62,7 @@ inline constexpr Artifact segmentation_targets{segmentation_dir, "targets.csv"};
 // Skeleton and reach.
 inline constexpr Artifact skeleton_mask{skeleton_dir, "skeleton.nii.gz"};
 inline constexpr Artifact airway_tree{skeleton_dir, "airway_tree.json"};
+inline constexpr Artifact airway_lobes_qc{skeleton_qc_dir, "airway_lobes.png"};
 inline constexpr Artifact reach{reach_dir, "reach.json"};
 // The planner's distance fields (float32 mm, uncompressed so that the plan stage maps them):
 // the tube's obstacles (large vessels; and fissures), the airway lumen, and per planning region

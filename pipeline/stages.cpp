@@ -13,6 +13,7 @@
 #include "pipeline/driver.hpp"
 #include "planner/batch.hpp"
 #include "planner/needle.hpp"
+#include "segmentation/qc.hpp"
 #include "segmentation/segment.hpp"
 #include "skeleton/reach.hpp"
 #include "skeleton/thinning.hpp"
@@ -99,6 +100,11 @@ void run_skeleton(StageContext& ctx) {
   json report;
   const Tree tree = skeleton::build_tree(skel, airways, ctx.config().skeleton, report);
   tree.write(ctx.output(a::airway_tree), ctx.provenance());
+  // QC: the tree coloured by the lobes its bronchi were named for.
+  const std::string title = "airway tree by lobe: " + std::to_string(report.value("lobar_bronchi_found", 0)) +
+                            " of 5 lobar bronchi, " + std::to_string(report.value("segmental_bronchi_found", 0)) +
+                            " of 18 segmental, RUL red, RML orange, RLL yellow, LUL green, LLL blue";
+  segmentation::write_png(ctx.output(a::airway_lobes_qc), segmentation::tree_by_lobe(tree, airways.grid, title));
   report["thinning"] = {{"mode", ctx.config().skeleton.thinning}, {"sweeps", st.sweeps}, {"removed", st.removed}};
   ctx.report = report;
 }
@@ -221,7 +227,7 @@ std::vector<StageDef> make_stages() {
                {a::lungs, a::airways, a::vessels, a::risk, a::obstacles},
                run_segmentation});
   s.push_back({"skeleton",
-               {a::skeleton_dir},
+               {a::skeleton_dir, a::skeleton_qc_dir},
                {"segmentation"},
                [](const LoadedConfig& c) { return c.mode != InputMode::none; },
                none,

@@ -183,6 +183,63 @@ cv::Mat projection(const Result& r, const Vec3& u, const Vec3& v, const std::str
 
 }  // namespace
 
+namespace {
+
+struct LobeColour {
+  const char* lobe;
+  cv::Scalar bgr;
+};
+const LobeColour kLobeColours[] = {{"RUL", {60, 60, 230}},
+                                   {"RML", {0, 165, 255}},
+                                   {"RLL", {0, 220, 220}},
+                                   {"LUL", {80, 200, 80}},
+                                   {"LLL", {230, 140, 40}}};
+
+cv::Scalar lobe_colour(const std::string& lobe) {
+  for (const auto& c : kLobeColours)
+    if (lobe == c.lobe) return c.bgr;
+  return {190, 190, 190};
+}
+
+cv::Mat tree_view(const Tree& tree, const Grid& grid, const Vec3& u, const Vec3& v, const std::string& name) {
+  const WorldBox b = world_box(grid);
+  const Vec3 extent = b.hi - b.lo;
+  const double wu = std::abs(extent.dot(u)), wv = std::abs(extent.dot(v));
+  const double px = std::max(wu, wv) / 560.0;
+  const int w = std::max(1, int(wu / px) + 1), h = std::max(1, int(wv / px) + 1);
+  // The corner where both axes start (u and v are world axes or their opposites): for a
+  // downward v, the top.
+  Vec3 corner = b.lo;
+  for (int d = 0; d < 3; ++d)
+    if (u[d] < 0 || v[d] < 0) corner[d] = b.hi[d];
+  const auto at = [&](const Vec3& p) {
+    return cv::Point(int((p - corner).dot(u) / px), int((p - corner).dot(v) / px));
+  };
+  cv::Mat img(h, w, CV_8UC3, cv::Scalar(0, 0, 0));
+  for (const auto& e : tree.edges) {
+    const int width = std::max(1, int(std::lround(2 * e.radius_mm / px)));
+    for (std::size_t q = 1; q < e.centreline.size(); ++q)
+      cv::line(img, at(e.centreline[q - 1]), at(e.centreline[q]), lobe_colour(e.lobe), width, cv::LINE_AA);
+  }
+  // The lobar bronchi's starts: the first edge of each lobe whose parent is not of it.
+  for (const auto& e : tree.edges) {
+    if (e.lobe.empty() || e.centreline.empty()) continue;
+    if (e.parent >= 0 && tree.edges[std::size_t(e.parent)].lobe == e.lobe) continue;
+    const cv::Point c = at(e.centreline.front());
+    cv::circle(img, c, 7, {255, 255, 255}, 1, cv::LINE_AA);
+    cv::putText(img, e.lobe, c + cv::Point(9, -6), cv::FONT_HERSHEY_SIMPLEX, 0.45, lobe_colour(e.lobe), 1, cv::LINE_AA);
+  }
+  return titled(img, name);
+}
+
+}  // namespace
+
+cv::Mat tree_by_lobe(const Tree& tree, const Grid& grid, const std::string& title) {
+  const Vec3 x = Vec3::UnitX(), y = Vec3::UnitY(), down = -Vec3::UnitZ();
+  return titled(
+      side_by_side({tree_view(tree, grid, x, down, "front view"), tree_view(tree, grid, y, down, "side view")}), title);
+}
+
 std::vector<std::string> write_qc(const std::filesystem::path& dir, const CtVolume* ct, const Result& r,
                                   const std::vector<std::pair<std::string, Vec3>>& centres) {
   fs::ensure_dir(dir);

@@ -4,6 +4,7 @@
 
 #include <opencv2/core.hpp>
 
+#include "core/tree.hpp"
 #include "core/volume.hpp"
 
 namespace lungplan::segmentation {
@@ -28,6 +29,11 @@ struct SliceView {
 
 // A slice through `centre` spanned by unit world axes u (columns) and v (rows), covering the grid.
 SliceView render_slice(const SliceLayers& layers, const Grid& grid, const Vec3& centre, const Vec3& u, const Vec3& v);
+
+// The airway tree's centrelines projected on the grid's extent, front (patient right on the
+// left) and side views, each edge drawn as wide as its lumen and coloured by its `lobe` (central
+// airways grey), each lobar bronchus's start ringed and named; `title` above.
+cv::Mat tree_by_lobe(const Tree& tree, const Grid& grid, const std::string& title);
 
 // The image under a title bar; a title wider than the image is broken after its commas.
 cv::Mat titled(const cv::Mat& img, const std::string& title);

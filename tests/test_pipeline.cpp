@@ -203,6 +203,7 @@ TEST(Pipeline, EveryStageOnTheSmallPhantomAndOnlyWhatChangedReruns) {
   EXPECT_TRUE(std::filesystem::exists(dir / "ws/meshes/scene.glb"));
   EXPECT_TRUE(std::filesystem::exists(dir / "ws/meshes/airways.stl"));
   EXPECT_TRUE(std::filesystem::exists(dir / "ws/qc/segmentation/airway_projection.png"));
+  EXPECT_TRUE(std::filesystem::exists(dir / "ws/qc/skeleton/airway_lobes.png"));
   // A planner setting: the plan and what comes after it.
   test::write_text(cfg, test::read_text(cfg) + "  seed: 9\n");
   auto again = test::run_tool("lungplan", "run " + cfg);

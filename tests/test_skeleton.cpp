@@ -10,6 +10,7 @@
 #include "core/morphology.hpp"
 #include "phantom/eval.hpp"
 #include "phantom/phantom.hpp"
+#include "segmentation/qc.hpp"
 #include "skeleton/bronchi.hpp"
 #include "skeleton/reach.hpp"
 #include "skeleton/thinning.hpp"
@@ -294,6 +295,22 @@ TEST(Tree, LobarAndSegmentalBronchiAreNamedByTopologyAndDirection) {
   EXPECT_EQ(b["segmental"]["RLL"]["found"].get<int>(), 2);
   EXPECT_EQ(b["segmental"]["RUL"]["found"].get<int>(), 0);
   EXPECT_EQ(j["segmental_bronchi_found"].get<int>(), 6);
+  // The QC image draws each lobe in its colour (BGR) and the central airways grey.
+  Grid g;
+  g.size = {200, 200, 300};
+  g.origin = Vec3(-100, -100, -250);
+  const cv::Mat img = segmentation::tree_by_lobe(t, g, "test");
+  for (const auto& [lobe, bgr] : std::vector<std::pair<std::string, cv::Vec3b>>{{"RUL", {60, 60, 230}},
+                                                                                {"RML", {0, 165, 255}},
+                                                                                {"RLL", {0, 220, 220}},
+                                                                                {"LUL", {80, 200, 80}},
+                                                                                {"LLL", {230, 140, 40}},
+                                                                                {"central", {190, 190, 190}}}) {
+    int pixels = 0;
+    for (int r = 0; r < img.rows; ++r)
+      for (int c = 0; c < img.cols; ++c) pixels += img.at<cv::Vec3b>(r, c) == bgr;
+    EXPECT_GT(pixels, 20) << lobe;
+  }
   // With no middle lobe's branch running forward the middle lobe is missing, and the reason said.
   t.edges[std::size_t(rml)].centreline = {t.edges[std::size_t(rml)].centreline.front(),
                                           t.edges[std::size_t(rml)].centreline.front() + Vec3(-25, 5, 0)};
