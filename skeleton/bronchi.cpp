@@ -3,7 +3,6 @@
 
 #include <algorithm>
 #include <array>
-#include <functional>
 #include <map>
 #include <string>
 #include <vector>
@@ -41,11 +40,7 @@ class Namer {
     below_.assign(n, 0);
     sum_.assign(n, Vec3::Zero());
     points_.assign(n, 0);
-    std::vector<std::size_t> order;
-    for (std::size_t i = 0; i < n; ++i)
-      if (t_.edges[i].parent < 0) order.push_back(i);
-    for (std::size_t k = 0; k < order.size(); ++k)
-      for (int c : kids_[order[k]]) order.push_back(std::size_t(c));
+    const std::vector<std::size_t> order = parents_first(t_, kids_);
     for (std::size_t k = order.size(); k-- > 0;) {
       const std::size_t i = order[k];
       const auto& e = t_.edges[i];
@@ -144,16 +139,6 @@ void Namer::name(const char* lobe, const Group& g) {
   for (int e : g) label(e, lobe);
 }
 
-// The highest of a division and the rest.
-std::pair<int, Group> highest(const Group& g, const std::function<Vec3(int)>& centroid) {
-  const auto top =
-      *std::max_element(g.begin(), g.end(), [&](int a, int b) { return centroid(a).z() < centroid(b).z(); });
-  Group rest;
-  for (int e : g)
-    if (e != top) rest.push_back(e);
-  return {top, rest};
-}
-
 // The upper lobe's bronchus is the largest branch off the right main bronchus that runs upward,
 // looked for down to where a branch runs forward (the middle lobe's); the CT may show only its
 // stump. The bronchus intermedius is what carries on where it leaves.
@@ -161,12 +146,7 @@ void Namer::split_right(const Group& right) {
   Group d = right, at_upper;
   int upper = -1;
   for (int k = 0; k < kMaxPassed; ++k) {
-    if (d.size() == 1) {
-      const int end = branch_end(d.front());
-      d.clear();
-      for (int c : kids_[std::size_t(end)])
-        if (real(c)) d.push_back(c);
-    }
+    if (d.size() == 1) d = division(d.front(), 0.0);  // every real child, stumps too
     if (d.size() < 2) break;
     const int largest = *std::max_element(d.begin(), d.end(), [&](int a, int b) { return below(a) < below(b); });
     bool forward = false;
@@ -223,7 +203,11 @@ void Namer::split_left(const Group& left) {
     reason_ = "the left main bronchus does not divide";
     return;
   }
-  const auto [upper, lower] = highest(l, [this](int e) { return centroid(e); });
+  const int upper =
+      *std::max_element(l.begin(), l.end(), [&](int a, int b) { return centroid(a).z() < centroid(b).z(); });
+  Group lower;
+  for (int e : l)
+    if (e != upper) lower.push_back(e);
   name("LUL", {upper});
   name("LLL", lower);
 }

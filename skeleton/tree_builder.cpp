@@ -636,15 +636,19 @@ Tree build_tree(const Mask& skeleton, const Mask& airways, const Settings& s, js
   return t;
 }
 
-json anatomical_generations(const Tree& t, std::vector<int>* generations, double min_branch_mm) {
-  const auto kids = t.children();
-  const std::size_t n = t.edges.size();
-  // Parents before children (breadth first from the root edges), whatever the stored order.
+std::vector<std::size_t> parents_first(const Tree& t, const std::vector<std::vector<int>>& kids) {
   std::vector<std::size_t> order;
-  for (std::size_t i = 0; i < n; ++i)
+  for (std::size_t i = 0; i < t.edges.size(); ++i)
     if (t.edges[i].parent < 0) order.push_back(i);
   for (std::size_t k = 0; k < order.size(); ++k)
     for (int c : kids[order[k]]) order.push_back(std::size_t(c));
+  return order;
+}
+
+json anatomical_generations(const Tree& t, std::vector<int>* generations, double min_branch_mm) {
+  const auto kids = t.children();
+  const std::size_t n = t.edges.size();
+  const std::vector<std::size_t> order = parents_first(t, kids);
   std::vector<double> below(n, 0);  // subtree lengths
   for (std::size_t k = order.size(); k-- > 0;) {
     const std::size_t i = order[k];

@@ -17,6 +17,10 @@ namespace lungplan::skeleton {
 // (components, spurs pruned, cycles broken with where they were, the root's choice).
 Tree build_tree(const Mask& skeleton, const Mask& airways, const Settings& settings, json& report);
 
+// Edge indices with every parent before its children (breadth first from the root edges),
+// whatever the stored order; `kids` is tree.children().
+std::vector<std::size_t> parents_first(const Tree& tree, const std::vector<std::vector<int>>& kids);
+
 // Anatomical generations, a measure of the tree's depth that the edges' generation numbers are
 // not: an edge whose subtree (the edge and all below it) is shorter than min_branch_mm or than
 // twice its parent's radius is a side spur and has none (nor has anything below it); a branch with one such spur and
