@@ -9,6 +9,19 @@ target_compile_definitions(lungplan_test_helpers PUBLIC
   LUNGPLAN_TEST_TMP="${CMAKE_BINARY_DIR}/test-tmp")
 file(MAKE_DIRECTORY ${CMAKE_BINARY_DIR}/test-tmp)
 
+# ctest runs the tests it knows to be long first (its cost file, written after each run); a fresh
+# build has no cost file, so it is seeded from tests/costs.txt (measured) and the long tests do not
+# start last and run on alone. ctest keeps the file up to date from then on. The sanitized build
+# (scripts/sanitize) has its own costs: its one-thread tests slow down the most.
+set(LUNGPLAN_TEST_COSTS ${CMAKE_CURRENT_SOURCE_DIR}/costs.txt CACHE FILEPATH "measured test costs to seed ctest's")
+set(cost_file ${CMAKE_BINARY_DIR}/Testing/Temporary/CTestCostData.txt)
+if(NOT EXISTS ${cost_file} AND EXISTS ${LUNGPLAN_TEST_COSTS})
+  file(STRINGS ${LUNGPLAN_TEST_COSTS} cost_lines REGEX "^[^#]")
+  list(TRANSFORM cost_lines REPLACE "^([^ ]+) ([0-9.]+)$" "\\1 1 \\2")
+  list(JOIN cost_lines "\n" cost_text)
+  file(WRITE ${cost_file} "${cost_text}\n---\n")
+endif()
+
 # One test program per stage, labelled with the stage (ctest -L core, -L planner, ...).
 function(lungplan_test label)
   set(target test_${label})
@@ -56,11 +69,12 @@ add_test(NAME Code.FunctionLengths COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR
 set_tests_properties(Code.FunctionLengths PROPERTIES LABELS code)
 
 # A real one-node Slurm cluster (scripts/slurm-local): a job completes, a failing job is
-# accounted with its exit code, and the cluster stops clean. Serial: the cluster has fixed ports.
+# accounted with its exit code, and the cluster stops clean. The two Slurm tests never overlap (the
+# cluster has fixed ports and one folder); other tests run beside them.
 add_test(NAME Slurm.LocalCluster
   COMMAND ${PROJECT_SOURCE_DIR}/tests/slurm/check.sh ${CMAKE_RUNTIME_OUTPUT_DIRECTORY}
           ${CMAKE_BINARY_DIR}/test-tmp/slurm)
-set_tests_properties(Slurm.LocalCluster PROPERTIES LABELS slurm TIMEOUT 300 RUN_SERIAL TRUE SKIP_RETURN_CODE 77)
+set_tests_properties(Slurm.LocalCluster PROPERTIES LABELS slurm TIMEOUT 300 RESOURCE_LOCK slurm_cluster SKIP_RETURN_CODE 77)
 
 # A small cohort through the real Snakemake workflow (tests/cohort/check.py): two phantom scans x
 # two robot variants, the atlas, the report, a rerun that does nothing, and a run killed midway
@@ -72,4 +86,4 @@ set_tests_properties(Cohort.LocalAndKilled PROPERTIES LABELS cohort TIMEOUT 900 
 add_test(NAME Slurm.Cohort
   COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/cohort/check.py --bin ${CMAKE_RUNTIME_OUTPUT_DIRECTORY}
           --work ${CMAKE_BINARY_DIR}/test-tmp/cohort-slurm --slurm)
-set_tests_properties(Slurm.Cohort PROPERTIES LABELS "slurm;cohort" TIMEOUT 1500 RUN_SERIAL TRUE SKIP_RETURN_CODE 77)
+set_tests_properties(Slurm.Cohort PROPERTIES LABELS "slurm;cohort" TIMEOUT 1500 RESOURCE_LOCK slurm_cluster SKIP_RETURN_CODE 77)
