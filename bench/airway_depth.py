@@ -6,9 +6,11 @@
 PHANTOM_DIR is a CT rendered by lungplan-phantom (--from-masks or the phantom itself: ct.nii.gz,
 truth/airway_tree.json, truth/labels.nii.gz); WORKSPACE is a lungplan workspace segmented from that
 CT (segmentation/airways.nii.gz). For each radius band of the truth tree's centreline points: the
-truth length, the share of it inside the segmented lumen (grown by one voxel, as lungplan-eval's
-matching allows a voxel's slack), and the median CT value at those centreline points (the lumen's
-core), for the points found and for those missed, beside the median of the parenchyma. A band
+truth length, the share of it inside the segmented lumen, and the median CT value at those
+centreline points (the lumen's core), for the points found and for those missed, beside the median
+of the parenchyma. Points are weighed and matched as lungplan-eval's TD does (half of each
+adjoining step; inside the segmentation's largest 26-connected part), so the shares add up to its
+TD. A band
 whose missed cores are no darker than the parenchyma cannot be found by how dark its lumen is.
 """
 import argparse
@@ -37,7 +39,11 @@ def one(name, phantom, ws):
     seg_img = nib.load(ws / "segmentation" / "airways.nii.gz")
     if seg_img.shape != ct.shape or not np.allclose(seg_img.affine, ct_img.affine, atol=1e-3):
         sys.exit(f"airway_depth.py: {ws}/segmentation/airways.nii.gz is not on the grid of {phantom}/ct.nii.gz")
-    seg = ndi.binary_dilation(np.asarray(seg_img.dataobj) > 0)
+    parts, _ = ndi.label(np.asarray(seg_img.dataobj) > 0, structure=np.ones((3, 3, 3)))
+    sizes = np.bincount(parts.ravel())
+    sizes[0] = 0
+    seg = parts == sizes.argmax()
+    del parts
     parenchyma = float(np.median(ct[np.isin(labels, list(PARENCHYMA))]))
     tree = json.loads((phantom / "truth" / "airway_tree.json").read_text())
     length, found = np.zeros(len(BANDS) - 1), np.zeros(len(BANDS) - 1)
@@ -46,7 +52,8 @@ def one(name, phantom, ws):
         c, r = np.asarray(e["centreline"], float), np.asarray(e["radius_profile"], float)
         if len(c) < 2:
             continue
-        step = np.r_[np.linalg.norm(np.diff(c, axis=0), axis=1), 0.0]
+        half = 0.5 * np.linalg.norm(np.diff(c, axis=0), axis=1)
+        step = np.r_[half, 0.0] + np.r_[0.0, half]
         ijk = voxel_index(ct_img, c)
         ok = np.all((ijk >= 0) & (ijk < ct.shape), axis=1)
         inside = np.zeros(len(c), bool)
