@@ -201,6 +201,33 @@ cv::Scalar lobe_colour(const std::string& lobe) {
   return {190, 190, 190};
 }
 
+// Writes text beside the point c, at the first of a few places around it where it overlaps no
+// label already placed (lobar bronchi that start at one junction would otherwise share a place);
+// a label moved away from the point gets a thin line back to it.
+void place_label(cv::Mat& img, std::vector<cv::Rect>& placed, const std::string& text, cv::Point c,
+                 const cv::Scalar& colour) {
+  const double scale = 0.45;
+  int base = 0;
+  const cv::Size size = cv::getTextSize(text, cv::FONT_HERSHEY_SIMPLEX, scale, 1, &base);
+  const cv::Point offsets[] = {{9, -6},  {9, 14}, {-9 - size.width, -6},  {-9 - size.width, 14},
+                               {9, -24}, {9, 32}, {-9 - size.width, -24}, {-9 - size.width, 32}};
+  cv::Point at = c + offsets[0];
+  for (const cv::Point& o : offsets) {
+    const cv::Rect box(c.x + o.x - 2, c.y + o.y - size.height - 2, size.width + 4, size.height + base + 3);
+    if (std::none_of(placed.begin(), placed.end(), [&](const cv::Rect& r) { return (r & box).area() > 0; })) {
+      at = c + o;
+      break;
+    }
+  }
+  const cv::Rect box(at.x - 2, at.y - size.height - 2, size.width + 4, size.height + base + 3);
+  placed.push_back(box);
+  if (std::abs(at.y - c.y) > 14)
+    cv::line(img, c, cv::Point(at.x + size.width / 2, at.y < c.y ? box.y + box.height : box.y), colour, 1, cv::LINE_AA);
+  // On a dark box: a label over an airway of its own colour stays readable.
+  cv::rectangle(img, box & cv::Rect(0, 0, img.cols, img.rows), {20, 20, 20}, cv::FILLED);
+  cv::putText(img, text, at, cv::FONT_HERSHEY_SIMPLEX, scale, colour, 1, cv::LINE_AA);
+}
+
 cv::Mat tree_view(const Tree& tree, const Grid& grid, const Vec3& u, const Vec3& v, const std::string& name) {
   const WorldBox b = world_box(grid);
   const Vec3 extent = b.hi - b.lo;
@@ -222,12 +249,13 @@ cv::Mat tree_view(const Tree& tree, const Grid& grid, const Vec3& u, const Vec3&
       cv::line(img, at(e.centreline[q - 1]), at(e.centreline[q]), lobe_colour(e.lobe), width, cv::LINE_AA);
   }
   // The lobar bronchi's starts: the first edge of each lobe whose parent is not of it.
+  std::vector<cv::Rect> placed;
   for (const auto& e : tree.edges) {
     if (e.lobe.empty() || e.centreline.empty()) continue;
     if (e.parent >= 0 && tree.edges[std::size_t(e.parent)].lobe == e.lobe) continue;
     const cv::Point c = at(e.centreline.front());
     cv::circle(img, c, 7, {255, 255, 255}, 1, cv::LINE_AA);
-    cv::putText(img, e.lobe, c + cv::Point(9, -6), cv::FONT_HERSHEY_SIMPLEX, 0.45, lobe_colour(e.lobe), 1, cv::LINE_AA);
+    place_label(img, placed, e.lobe, c, lobe_colour(e.lobe));
   }
   return titled(img, name);
 }

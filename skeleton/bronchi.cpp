@@ -107,6 +107,19 @@ class Namer {
     return g;
   }
 
+  // The children of e's branch carrying at least min_mm of airway. A branch with one such child
+  // is passed through (its stumps are side spurs, not a division), so the result is empty or
+  // holds two or more branches.
+  Group segment_division(int e, double min_mm) const {
+    for (;;) {
+      Group kids;
+      for (int c : division(e, 0.0))
+        if (below(c) >= min_mm) kids.push_back(c);
+      if (kids.size() != 1) return kids;
+      e = kids.front();
+    }
+  }
+
   void name(const char* lobe, const Group& g);
   void split_right(const Group& right);
   void split_left(const Group& left);
@@ -223,9 +236,7 @@ json Namer::segments(const char* lobe, int expected, double min_segment_mm) cons
     Group best_kids;
     for (int k = 0; k < int(set.size()); ++k) {
       if (set[std::size_t(k)].second >= kSegmentDepth) continue;
-      Group kids;
-      for (int c : division(set[std::size_t(k)].first, 0.0))
-        if (below(c) >= min_segment_mm) kids.push_back(c);
+      const Group kids = segment_division(set[std::size_t(k)].first, min_segment_mm);
       if (kids.size() >= 2 && (best < 0 || below(set[std::size_t(k)].first) > below(set[std::size_t(best)].first)))
         best = k, best_kids = kids;
     }

@@ -277,6 +277,12 @@ TEST(Tree, LobarAndSegmentalBronchiAreNamedByTopologyAndDirection) {
     grow(t, parent, {0, -1, 1}, 12, 2);
   }
   const int spur = grow(t, upper, {0, 1, 0}, 2, 1);
+  // The right upper lobe's bronchus gives off a 9 mm branch, too short to be a segment, and runs
+  // on to divide in two: those two are its segments, the short branch passed by.
+  const int short_branch = grow(t, rul, {-1, 1, 0}, 9, 2);
+  const int rul_trunk = grow(t, rul, {-1, 0, 1}, 30, 3);
+  const int apical = grow(t, rul_trunk, {0, 0, 1}, 15, 2);
+  const int posterior = grow(t, rul_trunk, {-1, 1, 0}, 15, 2);
   const json j = name_bronchi(t);
   const json& b = j["bronchi"];
   EXPECT_EQ(j["lobar_bronchi_found"].get<int>(), 5) << b.dump();
@@ -289,12 +295,15 @@ TEST(Tree, LobarAndSegmentalBronchiAreNamedByTopologyAndDirection) {
   EXPECT_EQ(t.edges[std::size_t(superior)].lobe, "RLL");
   EXPECT_EQ(t.edges[std::size_t(basal)].lobe, "RLL");
   EXPECT_EQ(t.edges[std::size_t(spur)].lobe, "LUL");
-  // The upper lobe's four segments (the spur is none), the lower lobe's two branches; the others
-  // do not divide.
+  // The left upper lobe's four segments (the spur is none), the right lower lobe's two branches,
+  // the right upper lobe's two; the others do not divide.
   EXPECT_EQ(b["segmental"]["LUL"]["found"].get<int>(), 4);
   EXPECT_EQ(b["segmental"]["RLL"]["found"].get<int>(), 2);
-  EXPECT_EQ(b["segmental"]["RUL"]["found"].get<int>(), 0);
-  EXPECT_EQ(j["segmental_bronchi_found"].get<int>(), 6);
+  EXPECT_EQ(b["segmental"]["RUL"]["found"].get<int>(), 2);
+  EXPECT_EQ(b["segmental"]["RUL"]["edges"], json({apical, posterior}));
+  EXPECT_EQ(t.edges[std::size_t(short_branch)].lobe, "RUL");
+  EXPECT_EQ(b["segmental"]["RML"]["found"].get<int>(), 0);
+  EXPECT_EQ(j["segmental_bronchi_found"].get<int>(), 8);
   // The QC image draws each lobe in its colour (BGR) and the central airways grey.
   Grid g;
   g.size = {200, 200, 300};
