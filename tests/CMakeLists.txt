@@ -22,13 +22,29 @@ if(NOT EXISTS ${cost_file} AND EXISTS ${LUNGPLAN_TEST_COSTS})
   file(WRITE ${cost_file} "${cost_text}\n---\n")
 endif()
 
+# The small phantom's workspace through reach, made once per ctest run for the pipeline tests
+# (test_pipeline.cpp copies it instead of running the phantom, segmentation, skeleton and reach
+# again in each test; under the sanitizers those take most of a minute). It is made afresh each
+# time, so a new build never plans on an older build's masks.
+set(small_dir ${CMAKE_BINARY_DIR}/test-tmp/small-phantom)
+file(WRITE ${small_dir}.yaml "workspace: small-phantom\ninput:\n  phantom: {seed: 3, preset: small}\n")
+add_test(NAME Fixture.SmallPhantomWorkspace
+  COMMAND /bin/sh -c "rm -rf \"$1\" && exec \"$2\" run \"$1.yaml\" --until reach -q" sh ${small_dir}
+          ${CMAKE_RUNTIME_OUTPUT_DIRECTORY}/lungplan)
+set_tests_properties(Fixture.SmallPhantomWorkspace PROPERTIES LABELS pipeline TIMEOUT 600
+  FIXTURES_SETUP small_workspace)
+
 # One test program per stage, labelled with the stage (ctest -L core, -L planner, ...).
 function(lungplan_test label)
   set(target test_${label})
   add_executable(${target} ${ARGN})
   target_link_libraries(${target} PRIVATE lungplan_test_helpers GTest::gtest_main lungplan_warnings
     lungplan::pipeline)
-  gtest_discover_tests(${target} PROPERTIES LABELS ${label} DISCOVERY_TIMEOUT 60)
+  set(extra)
+  if(label STREQUAL "pipeline")
+    set(extra FIXTURES_REQUIRED small_workspace ENVIRONMENT LUNGPLAN_SMALL_WORKSPACE=${small_dir})
+  endif()
+  gtest_discover_tests(${target} PROPERTIES LABELS ${label} ${extra} DISCOVERY_TIMEOUT 60)
   # The CLI tests run the executables.
   add_dependencies(${target} lungplan lungplan-phantom lungplan-segment lungplan-eval lungplan-skeleton
     lungplan-reach lungplan-plan lungplan-verify lungplan-export)

@@ -4,6 +4,8 @@
 #include <unistd.h>
 
 #include <chrono>
+#include <cstdlib>
+#include <filesystem>
 #include <iostream>
 #include <map>
 #include <random>
@@ -145,7 +147,21 @@ TEST(Pipeline, HelpListsTypesDefaultsAndUnits) {
 
 namespace {
 
-std::string small_run(const TempDir& dir, const std::string& extra = "") {
+// The small phantom's workspace run through reach by the ctest fixture Fixture.SmallPhantomWorkspace
+// (tests/CMakeLists.txt), copied to dir/name: a run on the small phantom then finds its stages up
+// to reach fresh (their outputs depend on neither the thread count nor the planner's settings) and
+// only plans. Without the fixture (the test program run by hand) nothing is copied and the run
+// makes the stages itself.
+void copy_small_workspace(const TempDir& dir, const std::string& name = "ws") {
+  const char* shared = std::getenv("LUNGPLAN_SMALL_WORKSPACE");
+  if (!shared || !*shared || !std::filesystem::exists(std::filesystem::path(shared) / "reach/manifest.json")) return;
+  std::filesystem::copy(shared, dir / name, std::filesystem::copy_options::recursive);
+}
+
+// A config for the small phantom in dir, its workspace dir/ws (copied from the fixture's unless
+// `fresh`).
+std::string small_run(const TempDir& dir, const std::string& extra = "", bool fresh = false) {
+  if (!fresh) copy_small_workspace(dir);
   const auto path = dir / "small.yaml";
   test::write_text(
       path,
@@ -158,7 +174,7 @@ std::string small_run(const TempDir& dir, const std::string& extra = "") {
 
 TEST(Pipeline, EveryStageOnTheSmallPhantomAndOnlyWhatChangedReruns) {
   TempDir dir("full");
-  const std::string cfg = small_run(dir);
+  const std::string cfg = small_run(dir, "", true);
   const auto first = test::run_tool("lungplan", "run " + cfg);
   ASSERT_EQ(first.exit_code, 0) << first.err;
   EXPECT_EQ(ran_stages(first.err),
@@ -412,6 +428,7 @@ TEST(Margin, MovedStartsItCountsHaveNeedlesTheVerifierPasses) {
 // refused, naming both keys.
 TEST(Margin, TheMarginCostFindsPlansWithLargerMargins) {
   TempDir dir("margincost");
+  copy_small_workspace(dir);
   const auto run = [&](const std::string& cost) {
     const auto cfg = dir / ("cost-" + cost + ".yaml");
     test::write_text(cfg,
@@ -436,7 +453,8 @@ TEST(Margin, TheMarginCostFindsPlansWithLargerMargins) {
   const double risk = run("risk"), margin = run("margin");
   std::printf("margins in all: risk %.2f, margin %.2f\n", risk, margin);
   EXPECT_GT(margin, risk);
-  const auto bad = test::run_tool("lungplan", "run " + small_run(dir, "  cost: margin\n  margin_time_limit: 0\n"));
+  const auto bad =
+      test::run_tool("lungplan", "run " + small_run(dir, "  cost: margin\n  margin_time_limit: 0\n", true));
   EXPECT_EQ(bad.exit_code, 2);
   EXPECT_NE(bad.err.find("planner.margin_time_limit"), std::string::npos) << bad.err;
 }
@@ -448,6 +466,7 @@ TEST(Margin, TheMarginCostFindsPlansWithLargerMargins) {
 TEST(Polish, PolishedPlansAreCheaperAndPassTheVerifier) {
   TempDir dir("polish");
   const auto run = [&](const std::string& name, const std::string& extra) {
+    copy_small_workspace(dir, name);
     const auto cfg = dir / (name + ".yaml");
     test::write_text(cfg, "workspace: " + name +
                               "\nthreads: 1\ninput:\n  phantom: {seed: 3, preset: small}\nplanner:\n"
