@@ -225,7 +225,8 @@ void Namer::split_left(const Group& left) {
   name("LLL", lower);
 }
 
-// Opens the lobe's largest branch until it has `expected` segments or none opens further.
+// Opens the lobe's largest branch until it has `expected` segments or none opens further; a
+// branch opens into the first division below it with two children of min_segment_mm or more.
 json Namer::segments(const char* lobe, int expected, double min_segment_mm) const {
   const auto it = lobes_.find(lobe);
   if (it == lobes_.end()) return {{"found", 0}, {"expected", expected}, {"edges", json::array()}};

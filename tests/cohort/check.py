@@ -2,7 +2,8 @@
 """A small cohort through the real workflow (Snakemake, and Slurm with --slurm).
 
 Local: two phantom scans (an atlas at 20 mm, the nodules) x two robot variants, seeded and
-iteration-limited; checks summary.csv (one row per scan x robot x target, the atlas's counts),
+iteration-limited; checks that the second variant's workspaces took the first's stages before
+reach, summary.csv (one row per scan x robot x target, the atlas's counts),
 the atlas label map (NIfTI on the scan's grid, labels 0-4, painted where the targets are), the
 PNGs and the report; a second run does nothing; a run killed (SIGKILL, the whole process group)
 after some shards finished, then rerun, keeps the finished shards (same manifests) and gives the
@@ -104,6 +105,15 @@ def check_outputs(out):
                 i, j, k = np.rint(inv @ ras)[:3].astype(int)
                 wrong += int(a[i, j, k] != 1)
         check(f"{robot}: every reached target's voxel is labelled reached", wrong == 0, f"{wrong} not")
+    # The stages before reach do not depend on the robot: the second variant's workspace took the
+    # first's (the same manifests, finish times included), and ran a reach of its own.
+    def manifest(scan, robot, stage):
+        return (out / scan / robot / stage / "manifest.json").read_text()
+    check("the thin robot's phantom, segmentation and skeleton are the paper robot's, not run again",
+          all(manifest(s, "thin", st) == manifest(s, "paper", st)
+              for s in ("ph3", "ph4") for st in ("phantom", "segmentation", "skeleton")))
+    check("each robot has a reach of its own",
+          all(manifest(s, "thin", "reach") != manifest(s, "paper", "reach") for s in ("ph3", "ph4")))
     report = (out / "report.md").read_text()
     check("report.md tabulates each scan and robot", "| ph3 | thin |" in report and "thin adds" in report)
     check("plots and the OMPL log", (out / "plots/ph3/success_over_time.png").exists() and
