@@ -15,6 +15,9 @@ A refactoring must leave every digest as it is. --update rewrites the golden fil
 that is meant to alter results; say why in the commit. Files carry their provenance (tool version,
 stage, settings), so a new project version is such a change.
 
+The sweep and forward runs change only the planner: they start from copies of the backward run's
+stage folders before plan, which they must find fresh (with --only they run every stage).
+
 Besides the digests: nibabel (the reader of the Python tools) reads every volume written, and each
 NIfTI volume, plan file and JSON artifact says in its provenance the stage whose folder it is in.
 """
@@ -57,6 +60,10 @@ RUNS = {
     "  planner: forward\n  iteration_limit: 20000\n  forward_start_timeout: 3600\n",
 }
 RUN_STAGES = {"backward": None, "sweep": "plan", "forward": "plan"}
+# The runs that change only the planner start from the backward run's stages before plan (copied;
+# the same settings), and must find them fresh: their digests are still compared, and one-thread
+# runs of those stages under the sanitizers take most of a minute each.
+SHARED_STAGES = ("phantom", "segmentation", "skeleton", "reach", "qc/segmentation", "qc/skeleton")
 
 
 def is_timing(key):
@@ -143,12 +150,19 @@ def main():
         shutil.rmtree(d, ignore_errors=True)
         d.mkdir(parents=True)
         (d / "run.yaml").write_text(text)
+        shared = RUN_STAGES[name] == "plan" and "backward" in got
+        if shared:
+            for rel in SHARED_STAGES:
+                shutil.copytree(args.work / "backward" / "ws" / rel, d / "ws" / rel)
         cmd = [str(args.bin / "lungplan"), "run", "run.yaml"]
         if RUN_STAGES[name]:
             cmd += ["--until", RUN_STAGES[name]]
         r = subprocess.run(cmd, cwd=d, capture_output=True, text=True, timeout=600)
         if r.returncode not in (0, 4):
             print(f"FAIL {name}: lungplan exited {r.returncode}\n{r.stderr[-3000:]}")
+            return 1
+        if shared and "[reach] fresh, skipped" not in r.stderr:
+            print(f"FAIL {name}: the stages copied from the backward run were not fresh\n{r.stderr[-2000:]}")
             return 1
         got[name] = digests(d / "ws")
         for problem in provenance_problems(d / "ws"):
