@@ -209,17 +209,21 @@ void place_label(cv::Mat& img, std::vector<cv::Rect>& placed, const std::string&
   const double scale = 0.45;
   int base = 0;
   const cv::Size size = cv::getTextSize(text, cv::FONT_HERSHEY_SIMPLEX, scale, 1, &base);
+  // The box a label written from origin p covers, with a 2-pixel margin.
+  const auto box_at = [&](cv::Point p) {
+    return cv::Rect(p.x - 2, p.y - size.height - 2, size.width + 4, size.height + base + 3);
+  };
   const cv::Point offsets[] = {{9, -6},  {9, 14}, {-9 - size.width, -6},  {-9 - size.width, 14},
                                {9, -24}, {9, 32}, {-9 - size.width, -24}, {-9 - size.width, 32}};
   cv::Point at = c + offsets[0];
   for (const cv::Point& o : offsets) {
-    const cv::Rect box(c.x + o.x - 2, c.y + o.y - size.height - 2, size.width + 4, size.height + base + 3);
+    const cv::Rect box = box_at(c + o);
     if (std::none_of(placed.begin(), placed.end(), [&](const cv::Rect& r) { return (r & box).area() > 0; })) {
       at = c + o;
       break;
     }
   }
-  const cv::Rect box(at.x - 2, at.y - size.height - 2, size.width + 4, size.height + base + 3);
+  const cv::Rect box = box_at(at);
   placed.push_back(box);
   if (std::abs(at.y - c.y) > 14)
     cv::line(img, c, cv::Point(at.x + size.width / 2, at.y < c.y ? box.y + box.height : box.y), colour, 1, cv::LINE_AA);
