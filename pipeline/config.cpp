@@ -311,6 +311,20 @@ void declare_segmentation(config::Schema<Config>& s) {
        .stages = seg},
       [](Config & c) -> auto& { return c.segmentation.airway_refine_contrast_hu; });
   s.add(
+      {.key = "segmentation.airway.track",
+       .help = "After refinement, follow each end of the airway tree on while a lumen shows (needs refine)",
+       .stages = seg},
+      [](Config & c) -> auto& { return c.segmentation.airway_track; });
+  s.add(
+      {.key = "segmentation.airway.track_contrast_hu",
+       .help = "In tip tracking, a disc across the branch must be this much darker than the ring around it, "
+               "over 3 mm (at least 1.2 sigma of the noise)",
+       .unit = "HU",
+       .min = 5,
+       .max = 500,
+       .stages = seg},
+      [](Config & c) -> auto& { return c.segmentation.airway_track_contrast_hu; });
+  s.add(
       {.key = "segmentation.vessels.threshold_hu",
        .help = "Vessels lie above this inside the lung",
        .unit = "HU",

@@ -363,12 +363,12 @@ Mask grow_airways(const CtVolume& ct, const Mask& body, std::size_t seed, const 
 // Long because its steps (noise estimate, parenchyma level, top-hat, leak-checked growth) share
 // working volumes over the low-density box, and splitting would hand each step several volumes; the
 // steps are marked below.
-void refine_airways(const CtVolume& ct, const Mask& low_density, Mask& airways, const Settings& s, json& log) {
+LumenStats refine_airways(const CtVolume& ct, const Mask& low_density, Mask& airways, const Settings& s, json& log) {
   const Grid& g = ct.grid;
   Progress progress("airway refinement");
   // Work inside the box of the low-density region.
   const Box box = bounding_box(low_density).grown(kBoxMarginVoxels, g);
-  if (box.empty()) return;
+  if (box.empty()) return {};
   const Grid cg = crop_grid(g, box);
   const CtVolume hu_c = crop(ct, box);
   const Mask low_c = crop(low_density, box);
@@ -469,6 +469,7 @@ void refine_airways(const CtVolume& ct, const Mask& low_density, Mask& airways, 
                               {"added_ml", double(added) * g.voxel_volume_mm3() / 1000.0},
                               {"rejected_ml", double(rejected) * g.voxel_volume_mm3() / 1000.0},
                               {"levels", per_level}};
+  return {noise, parenchyma};
 }
 
 }  // namespace lungplan::segmentation::detail

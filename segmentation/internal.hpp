@@ -22,9 +22,20 @@ std::optional<std::size_t> find_trachea(const CtVolume& ct, const Mask& body, js
 // Region growing from the seed with a rising threshold; the first step that makes the lumen
 // explode is a leak and is rolled back. Returns the lumen and fills `log`.
 Mask grow_airways(const CtVolume& ct, const Mask& body, std::size_t seed, const Settings& s, json& log);
+// What refinement measured of the lung around the airways.
+struct LumenStats {
+  double noise_hu = 0;          // the voxel noise (sigma) in the parenchyma
+  double parenchyma_hu = -850;  // the parenchyma's median
+};
 // Local growth toward smaller bronchi: voxels darker than their surroundings by the contrast,
 // joined to the tree, leaks (blob-like or large additions) rejected.
-void refine_airways(const CtVolume& ct, const Mask& low_density, Mask& airways, const Settings& s, json& log);
+LumenStats refine_airways(const CtVolume& ct, const Mask& low_density, Mask& airways, const Settings& s, json& log);
+// Tip tracking (segmentation/tracking.cpp): each end of the airway tree followed on while a disc
+// across the branch, averaged over 3 mm along it, is darker than a ring around it by the contrast
+// (segmentation.airway.track_contrast_hu, at least 1.2 sigma of the noise); the tracks are added
+// to `airways` as tubes inside the low-density region.
+void track_airway_tips(const CtVolume& ct, const Mask& low_density, Mask& airways, const LumenStats& lumen,
+                       const Settings& s, json& log);
 // Lungs from the low-density region without the airways: left and right separated, closed,
 // holes filled. Labels 1 = right lung, 2 = left lung. `core` receives the lungs with holes
 // filled but not closed (the boundary where the CT has it), where vessels are looked for.

@@ -1,6 +1,7 @@
 #include "segmentation/segment.hpp"
 
 #include <cmath>
+#include <optional>
 
 #include "core/error.hpp"
 #include "core/io.hpp"
@@ -97,16 +98,24 @@ Result segment_ct(const CtVolume& ct, const Settings& s, const stdfs::path& qc_d
   const Index3 si = g.unlinear(seed);
   const Vec3 seed_world = g.to_world(si[0], si[1], si[2]);
   r.airways = detail::grow_airways(ct, body, seed, s, r.report);
-  if (s.airway_refine) {
-    Mask low(g, 0);
-    for (std::size_t n = 0; n < low.data.size(); ++n) low.data[n] = body.data[n] && ct.data[n] < s.lung_threshold_hu;
-    detail::refine_airways(ct, low, r.airways, s, r.report);
+  {
+    Mask low;
+    std::optional<detail::LumenStats> lumen;
+    if (s.airway_refine) {
+      low = Mask(g, 0);
+      for (std::size_t n = 0; n < low.data.size(); ++n) low.data[n] = body.data[n] && ct.data[n] < s.lung_threshold_hu;
+      lumen = detail::refine_airways(ct, low, r.airways, s, r.report);
+    }
+    // One connected tree, without the small pockets noise and mucus leave inside the lumen (they
+    // would stop the perpendicular rays that measure where the bronchoscope fits).
+    keep_largest_component(r.airways, Connectivity::face6);
+    r.report["airway_holes_filled_ml"] =
+        double(fill_small_holes(r.airways, s.airway_hole_mm2)) * g.voxel_volume_mm3() / 1000.0;
+    if (lumen && s.airway_track) {
+      detail::track_airway_tips(ct, low, r.airways, *lumen, s, r.report);
+      keep_largest_component(r.airways, Connectivity::face6);
+    }
   }
-  // One connected tree, without the small pockets noise and mucus leave inside the lumen (they
-  // would stop the perpendicular rays that measure where the bronchoscope fits).
-  keep_largest_component(r.airways, Connectivity::face6);
-  r.report["airway_holes_filled_ml"] =
-      double(fill_small_holes(r.airways, s.airway_hole_mm2)) * g.voxel_volume_mm3() / 1000.0;
   r.report["airway_ml"] = double(count_nonzero(r.airways)) * g.voxel_volume_mm3() / 1000.0;
 
   Mask lung_core;

@@ -25,6 +25,8 @@ struct Settings {
   bool airway_refine = true;               // local growth toward smaller bronchi
   double airway_hole_mm2 = 20.0;           // pockets inside the lumen up to this area (per slice) are filled
   double airway_refine_contrast_hu = 120;  // lumen must be this much darker than its wall
+  bool airway_track = true;                // follow the tree's ends on (after refinement)
+  double airway_track_contrast_hu = 40;    // a tracked disc this much darker than its ring
   // Vessels and risk.
   double vessel_threshold_hu = -400;    // vessel blood and walls lie above (inside the lung)
   double large_vessel_radius_mm = 1.5;  // vessels at least this thick are obstacles

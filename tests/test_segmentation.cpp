@@ -1,4 +1,7 @@
 // Segmentation: scored on the phantom, run on the real CTs, and refusing bad input clearly.
+#include <algorithm>
+#include <random>
+
 #include <gtest/gtest.h>
 
 #include "core/filters.hpp"
@@ -285,4 +288,57 @@ TEST(Segmentation, ThickSlicesGiveTrueLobesOrLungsWithTheReason) {
   }
   EXPECT_TRUE(whole) << "6 mm slices should hide some fissure of the small phantom";
   EXPECT_NE(r.report.value("warning", "").find("lobes"), std::string::npos) << r.report.dump();
+}
+
+// A Y of segmented airway in noisy parenchyma: one branch runs on beyond the mask as a thin lumen
+// only 75 HU darker than the parenchyma under 50 HU of voxel noise (too faint for region growing,
+// voxel by voxel); the other ends. Tracking follows the first and not the second.
+TEST(Segmentation, TipTrackingFollowsAFaintLumenAndStopsInParenchyma) {
+  Grid g;
+  g.size = {60, 30, 90};
+  g.spacing = Vec3(0.5, 0.5, 0.5);
+  CtVolume ct(g, 0);
+  Mask airways(g, 0), low(g, 0);
+  const Vec3 fork(15, 7.5, 30);  // mm; the trunk comes down from z = 44
+  const Vec3 a = Vec3(-0.6, 0, -1).normalized(), b = Vec3(0.6, 0, -1).normalized();
+  auto distance_to = [](const Vec3& p, const Vec3& from, const Vec3& dir, double length) {
+    const double t = std::clamp((p - from).dot(dir), 0.0, length);
+    return (p - (from + t * dir)).norm();
+  };
+  std::mt19937 rng(7);
+  std::normal_distribution<double> noise(0.0, 50.0);
+  for (std::int64_t k = 0; k < g.size[2]; ++k)
+    for (std::int64_t j = 0; j < g.size[1]; ++j)
+      for (std::int64_t i = 0; i < g.size[0]; ++i) {
+        const Vec3 p = g.to_world(i, j, k);
+        const std::size_t n = g.linear(i, j, k);
+        const bool mask = distance_to(p, fork, Vec3(0, 0, 1), 14.0) < 2.0 || distance_to(p, fork, a, 8.0) < 1.2 ||
+                          distance_to(p, fork, b, 8.0) < 1.2;
+        const bool faint = distance_to(p, fork, a, 26.0) < 0.9;
+        double hu = mask ? -1000.0 : (faint ? -920.0 : -845.0);
+        hu += noise(rng);
+        ct.data[n] = std::int16_t(std::lround(hu));
+        airways.data[n] = mask ? 1 : 0;
+        low.data[n] = 1;
+      }
+  json log;
+  segmentation::Settings s;
+  segmentation::detail::track_airway_tips(ct, low, airways, {50.0, -845.0}, s, log);
+  ASSERT_TRUE(log.contains("airway_tracking")) << log.dump();
+  // Along a's faint continuation (8 to 26 mm from the fork), the share of centreline now airway.
+  int on_a = 0, along_a = 0;
+  for (double t = 9.0; t < 24.0; t += 0.5) {
+    const Index3 n = g.nearest_index(fork + t * a);
+    on_a += airways.data[g.linear(n[0], n[1], n[2])];
+    ++along_a;
+  }
+  EXPECT_GE(double(on_a) / along_a, 0.8) << log.dump();
+  // Beyond b's end nothing is added more than 2 mm on.
+  for (double t = 10.5; t < 24.0; t += 0.5) {
+    const Index3 n = g.nearest_index(fork + t * b);
+    if (g.contains(n[0], n[1], n[2])) {
+      EXPECT_EQ(airways.data[g.linear(n[0], n[1], n[2])], 0) << t << " " << log.dump();
+    }
+  }
+  EXPECT_LE(log["airway_tracking"]["added_ml"].get<double>(), 0.1);
 }
