@@ -291,8 +291,9 @@ TEST(Segmentation, ThickSlicesGiveTrueLobesOrLungsWithTheReason) {
 }
 
 // A Y of segmented airway in noisy parenchyma: one branch runs on beyond the mask as a thin lumen
-// only 75 HU darker than the parenchyma under 50 HU of voxel noise (too faint for region growing,
-// voxel by voxel); the other ends. Tracking follows the first and not the second.
+// only 95 HU darker than the parenchyma under 50 HU of voxel noise (too faint for region growing,
+// voxel by voxel: refinement asks a top-hat of 120 HU and 4 sigma); the other ends. Tracking
+// follows the first and not the second.
 TEST(Segmentation, TipTrackingFollowsAFaintLumenAndStopsInParenchyma) {
   Grid g;
   g.size = {60, 30, 90};
@@ -315,7 +316,7 @@ TEST(Segmentation, TipTrackingFollowsAFaintLumenAndStopsInParenchyma) {
         const bool mask = distance_to(p, fork, Vec3(0, 0, 1), 14.0) < 2.0 || distance_to(p, fork, a, 8.0) < 1.2 ||
                           distance_to(p, fork, b, 8.0) < 1.2;
         const bool faint = distance_to(p, fork, a, 26.0) < 0.9;
-        double hu = mask ? -1000.0 : (faint ? -920.0 : -845.0);
+        double hu = mask ? -1000.0 : (faint ? -940.0 : -845.0);
         hu += noise(rng);
         ct.data[n] = std::int16_t(std::lround(hu));
         airways.data[n] = mask ? 1 : 0;
