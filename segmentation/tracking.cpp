@@ -18,20 +18,20 @@ namespace lungplan::segmentation::detail {
 
 namespace {
 
-constexpr double kStepMm = 0.5;            // along the branch
-constexpr int kWindowSteps = 6;            // the contrast is averaged over the last 3 mm
-constexpr double kMaxTrackMm = 40.0;       // a track goes no further
-constexpr double kMaxTipRadiusMm = 2.5;    // wider ends stop for another reason (mucus, tissue)
-constexpr double kMinCoreRadiusMm = 0.45;  // the disc sampled across the branch
-constexpr double kCoreRadiusFactor = 0.5;  // of the tip's radius
+constexpr double kStepMm = 0.5;              // along the branch
+constexpr int kWindowSteps = 6;              // the contrast is averaged over the last 3 mm
+constexpr double kMaxTrackMm = 40.0;         // a track goes no further
+constexpr double kMaxTipRadiusMm = 2.5;      // wider ends stop for another reason (mucus, tissue)
+constexpr double kMinCoreRadiusMm = 0.45;    // the disc sampled across the branch
+constexpr double kCoreRadiusFactor = 0.5;    // of the tip's radius
 constexpr double kPaintRadiusFactor = 0.75;  // a track is added as a tube 3/4 of the tip's radius
-constexpr double kRingGapMm = 0.6;         // the ring starts this far outside the disc
+constexpr double kRingGapMm = 0.6;           // the ring starts this far outside the disc
 constexpr double kRingWidthMm = 1.0;
-constexpr double kSearchMm = 0.4;          // the centre is sought this far to each side
-constexpr double kDirectionMemory = 0.7;   // new direction: 0.7 old + 0.3 the step just made
-constexpr double kTipDirectionMm = 3.0;    // the tip's direction over its last 3 mm
-constexpr double kTissueHu = -650;         // a disc brighter than this is tissue: stop
-constexpr double kNoiseFactor = 1.2;       // the contrast at least 1.2 sigma of the voxel noise
+constexpr double kSearchMm = 0.4;         // the centre is sought this far to each side
+constexpr double kDirectionMemory = 0.7;  // new direction: 0.7 old + 0.3 the step just made
+constexpr double kTipDirectionMm = 3.0;   // the tip's direction over its last 3 mm
+constexpr double kTissueHu = -650;        // a disc brighter than this is tissue: stop
+constexpr double kNoiseFactor = 1.2;      // the contrast at least 1.2 sigma of the voxel noise
 constexpr int kAngles = 12;
 constexpr int kBorderVoxels = 2;  // thinning needs background around the mask
 
@@ -107,8 +107,9 @@ std::vector<Tip> tree_tips(const Tree& tree) {
     }
     const Vec3 d = c.back() - c[back];
     if (d.norm() < 1e-6) continue;
-    std::vector<double> r(edge.radius_profile.end() - std::min<std::ptrdiff_t>(5, std::ptrdiff_t(edge.radius_profile.size())),
-                          edge.radius_profile.end());
+    std::vector<double> r(
+        edge.radius_profile.end() - std::min<std::ptrdiff_t>(5, std::ptrdiff_t(edge.radius_profile.size())),
+        edge.radius_profile.end());
     double radius = edge.radius_mm;
     if (!r.empty()) {
       std::nth_element(r.begin(), r.begin() + std::ptrdiff_t(r.size() / 2), r.end());
