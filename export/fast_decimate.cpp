@@ -13,6 +13,7 @@
 #include <tbb/parallel_sort.h>
 
 #include "core/parallel.hpp"
+#include "core/stats.hpp"
 #include "export/surface.hpp"
 
 namespace lungplan::exporter {
@@ -131,8 +132,7 @@ void decimate_fast(Mesh& m, double keep_ratio) {
       for (const auto& t : m.triangles)
         for (int v : t)
           if (!side[std::size_t(v)]) side[std::size_t(v)] = 1, coord.push_back(m.vertices[std::size_t(v)][axis]);
-      std::nth_element(coord.begin(), coord.begin() + std::ptrdiff_t(coord.size() / 2), coord.end());
-      const double split = coord[coord.size() / 2];
+      const double split = upper_median(coord);
       for (std::size_t v = 0; v < side.size(); ++v) side[v] = m.vertices[v][axis] < split ? 0 : 1;
     }
     // Vertices whose faces lie wholly on their side: the only ones a half may collapse.

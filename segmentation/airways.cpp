@@ -9,6 +9,7 @@
 #include "core/morphology.hpp"
 #include "core/parallel.hpp"
 #include "core/progress.hpp"
+#include "core/stats.hpp"
 #include "segmentation/internal.hpp"
 
 namespace lungplan::segmentation::detail {
@@ -380,8 +381,7 @@ LumenStats refine_airways(const CtVolume& ct, const Mask& low_density, Mask& air
       diffs.push_back(std::abs(float(hu_c.data[n] - hu_c.data[n - 1])));
   double noise = 0;
   if (!diffs.empty()) {
-    std::nth_element(diffs.begin(), diffs.begin() + std::ptrdiff_t(diffs.size() / 2), diffs.end());
-    noise = kMadToSigma * double(diffs[diffs.size() / 2]) / std::sqrt(2.0);
+    noise = kMadToSigma * double(upper_median(diffs)) / std::sqrt(2.0);
   }
   const double contrast = std::max(s.airway_refine_contrast_hu, kContrastNoiseFactor * noise);
   // The parenchyma's typical HU: a piece that is on average as dark as the parenchyma around it,
@@ -391,10 +391,7 @@ LumenStats refine_airways(const CtVolume& ct, const Mask& low_density, Mask& air
     std::vector<std::int16_t> sample;
     for (std::size_t n = 0; n < hu_c.data.size(); n += kParenchymaSampleStep)
       if (low_c.data[n] && !air_c.data[n]) sample.push_back(hu_c.data[n]);
-    if (!sample.empty()) {
-      std::nth_element(sample.begin(), sample.begin() + std::ptrdiff_t(sample.size() / 2), sample.end());
-      parenchyma = sample[sample.size() / 2];
-    }
+    if (!sample.empty()) parenchyma = upper_median(sample);
   }
   const double alike = std::max(kMinAlikeHu, kAlikeNoiseFactor * noise);
   // Black top-hat: a grey closing over a box about 5 mm wide, minus the image.
@@ -469,7 +466,7 @@ LumenStats refine_airways(const CtVolume& ct, const Mask& low_density, Mask& air
                               {"added_ml", double(added) * g.voxel_volume_mm3() / 1000.0},
                               {"rejected_ml", double(rejected) * g.voxel_volume_mm3() / 1000.0},
                               {"levels", per_level}};
-  return {noise, parenchyma};
+  return {noise};
 }
 
 }  // namespace lungplan::segmentation::detail

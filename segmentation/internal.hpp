@@ -24,8 +24,7 @@ std::optional<std::size_t> find_trachea(const CtVolume& ct, const Mask& body, js
 Mask grow_airways(const CtVolume& ct, const Mask& body, std::size_t seed, const Settings& s, json& log);
 // What refinement measured of the lung around the airways.
 struct LumenStats {
-  double noise_hu = 0;          // the voxel noise (sigma) in the parenchyma
-  double parenchyma_hu = -850;  // the parenchyma's median
+  double noise_hu = 0;  // the voxel noise (sigma) in the parenchyma
 };
 // Local growth toward smaller bronchi: voxels darker than their surroundings by the contrast,
 // joined to the tree, leaks (blob-like or large additions) rejected.

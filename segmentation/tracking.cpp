@@ -9,6 +9,7 @@
 #include "core/error.hpp"
 #include "core/filters.hpp"
 #include "core/progress.hpp"
+#include "core/stats.hpp"
 #include "core/tree.hpp"
 #include "segmentation/internal.hpp"
 #include "skeleton/thinning.hpp"
@@ -40,20 +41,13 @@ struct Sampler {
   Mat3 to_index;
   Vec3 origin;
   Sampler(const CtVolume& v) : ct(v), to_index(v.grid.index_to_world_matrix().inverse()), origin(v.grid.origin) {}
-  // Trilinear HU at a world point; outside the volume reads as tissue.
+  // Trilinear HU at a world point; outside the volume's voxel centres reads as tissue.
   double operator()(const Vec3& world) const {
     const Vec3 c = to_index * (world - origin);
     const Grid& g = ct.grid;
-    const double fi = std::floor(c.x()), fj = std::floor(c.y()), fk = std::floor(c.z());
-    const auto i = std::int64_t(fi), j = std::int64_t(fj), k = std::int64_t(fk);
-    if (i < 0 || j < 0 || k < 0 || i + 1 >= g.size[0] || j + 1 >= g.size[1] || k + 1 >= g.size[2]) return 0.0;
-    const double u = c.x() - fi, v = c.y() - fj, w = c.z() - fk;
-    auto at = [&](std::int64_t a, std::int64_t b, std::int64_t d) { return double(ct.data[g.linear(a, b, d)]); };
-    const double c00 = at(i, j, k) * (1 - u) + at(i + 1, j, k) * u;
-    const double c10 = at(i, j + 1, k) * (1 - u) + at(i + 1, j + 1, k) * u;
-    const double c01 = at(i, j, k + 1) * (1 - u) + at(i + 1, j, k + 1) * u;
-    const double c11 = at(i, j + 1, k + 1) * (1 - u) + at(i + 1, j + 1, k + 1) * u;
-    return ((c00 * (1 - v) + c10 * v) * (1 - w) + (c01 * (1 - v) + c11 * v) * w);
+    for (int a = 0; a < 3; ++a)
+      if (c[a] < 0 || std::floor(c[a]) + 1 >= double(g.size[std::size_t(a)])) return 0.0;
+    return ct.interpolate(c);
   }
 };
 
@@ -83,8 +77,7 @@ double ring_median(const Sampler& hu, const Plane& p, const Vec3& q, double inne
   std::vector<double> v;
   for (int ring = 0; ring < 3; ++ring)
     for (int a = 0; a < kAngles; ++a) v.push_back(hu(p.at(q, inner + kRingWidthMm * ring / 2.0, a)));
-  std::nth_element(v.begin(), v.begin() + std::ptrdiff_t(v.size() / 2), v.end());
-  return v[v.size() / 2];
+  return upper_median(v);
 }
 
 struct Tip {
@@ -111,20 +104,20 @@ std::vector<Tip> tree_tips(const Tree& tree) {
         edge.radius_profile.end() - std::min<std::ptrdiff_t>(5, std::ptrdiff_t(edge.radius_profile.size())),
         edge.radius_profile.end());
     double radius = edge.radius_mm;
-    if (!r.empty()) {
-      std::nth_element(r.begin(), r.begin() + std::ptrdiff_t(r.size() / 2), r.end());
-      radius = r[r.size() / 2];
-    }
+    if (!r.empty()) radius = upper_median(r);
     if (radius <= kMaxTipRadiusMm) tips.push_back({c.back(), d.normalized(), radius});
   }
   return tips;
 }
 
+// The radius of the disc sampled across a tip's branch.
+double core_radius(const Tip& tip) { return std::max(kMinCoreRadiusMm, kCoreRadiusFactor * tip.radius); }
+
 // The points of one track that show a lumen (empty when none).
 std::vector<Vec3> follow(const Sampler& hu, const Mask& low_density, const Mask& airways, const Tip& tip,
-                         double min_contrast, double& core_radius) {
+                         double min_contrast) {
   const Grid& g = hu.ct.grid;
-  core_radius = std::max(kMinCoreRadiusMm, kCoreRadiusFactor * tip.radius);
+  const double disc = core_radius(tip);
   std::vector<Vec3> points;
   std::vector<double> contrast;
   Vec3 p = tip.position, d = tip.direction;
@@ -137,7 +130,7 @@ std::vector<Vec3> follow(const Sampler& hu, const Mask& low_density, const Mask&
     for (double a = -kSearchMm; a <= kSearchMm + 1e-9; a += kSearchMm)
       for (double b = -kSearchMm; b <= kSearchMm + 1e-9; b += kSearchMm) {
         const Vec3 x = c + a * plane.u + b * plane.v;
-        const double m = disc_mean(hu, plane, x, core_radius);
+        const double m = disc_mean(hu, plane, x, disc);
         if (m < best) best = m, q = x;
       }
     if (best > kTissueHu) break;
@@ -146,7 +139,7 @@ std::vector<Vec3> follow(const Sampler& hu, const Mask& low_density, const Mask&
     const bool in_tree = airways.data[g.linear(n[0], n[1], n[2])] != 0;
     if (in_tree && left_tree) return points;  // joined another branch: what led there was lumen
     left_tree = left_tree || !in_tree;
-    contrast.push_back(ring_median(hu, plane, q, core_radius + kRingGapMm) - best);
+    contrast.push_back(ring_median(hu, plane, q, disc + kRingGapMm) - best);
     points.push_back(q);
     d = (kDirectionMemory * d + (1 - kDirectionMemory) * (q - p).normalized()).normalized();
     p = q;
@@ -226,12 +219,12 @@ void track_airway_tips(const CtVolume& ct, const Mask& low_density, Mask& airway
   std::size_t tracks = 0, added = 0;
   double length = 0;
   for (const Tip& tip : tips) {
-    double core_radius = 0;
-    const std::vector<Vec3> points = follow(hu, low_density, before, tip, min_contrast, core_radius);
+    const std::vector<Vec3> points = follow(hu, low_density, before, tip, min_contrast);
     if (points.empty()) continue;
     ++tracks;
     length += kStepMm * double(points.size());
-    added += paint(airways, low_density, tip.position, points, std::max(core_radius, kPaintRadiusFactor * tip.radius));
+    added +=
+        paint(airways, low_density, tip.position, points, std::max(core_radius(tip), kPaintRadiusFactor * tip.radius));
   }
   log["airway_tracking"] = {{"tips", tips.size()},
                             {"tracks", tracks},

@@ -201,20 +201,7 @@ LumenField LumenField::build(const Mask& airways) {
 }
 
 double LumenField::interpolate(const Vec3& x) const {
-  const auto& n = field_.grid.size;
-  double v = 0;
-  const std::int64_t i0 = std::int64_t(std::floor(x[0])), j0 = std::int64_t(std::floor(x[1])),
-                     k0 = std::int64_t(std::floor(x[2]));
-  const double fx = x[0] - double(i0), fy = x[1] - double(j0), fz = x[2] - double(k0);
-  for (int c = 0; c < 8; ++c) {
-    const std::int64_t i = std::clamp<std::int64_t>(i0 + (c & 1), 0, n[0] - 1);
-    const std::int64_t j = std::clamp<std::int64_t>(j0 + ((c >> 1) & 1), 0, n[1] - 1);
-    const std::int64_t k = std::clamp<std::int64_t>(k0 + ((c >> 2) & 1), 0, n[2] - 1);
-    const double w = ((c & 1) ? fx : 1 - fx) * (((c >> 1) & 1) ? fy : 1 - fy) * (((c >> 2) & 1) ? fz : 1 - fz);
-    const float d = field_(i, j, k);
-    v += w * (std::isfinite(d) ? double(d) : 1e3);
-  }
-  return v;
+  return field_.interpolate(x, [](float d) { return std::isfinite(d) ? double(d) : 1e3; });
 }
 
 double LumenField::clearance(const Vec3& p) const {

@@ -11,6 +11,7 @@
 #include "core/error.hpp"
 #include "core/filters.hpp"
 #include "core/progress.hpp"
+#include "core/stats.hpp"
 #include "skeleton/bronchi.hpp"
 
 namespace lungplan::skeleton {
@@ -565,8 +566,7 @@ Tree direct_edges(const Builder& b, const Graph& gr, int root) {
       std::vector<double> mid(te.radius_profile.begin() + std::ptrdiff_t(te.radius_profile.size() / 5),
                               te.radius_profile.end() - std::ptrdiff_t(te.radius_profile.size() / 5));
       if (mid.empty()) mid = te.radius_profile;
-      std::nth_element(mid.begin(), mid.begin() + std::ptrdiff_t(mid.size() / 2), mid.end());
-      te.radius_mm = mid[mid.size() / 2];
+      te.radius_mm = upper_median(mid);
       t.edges.push_back(te);
       queue.push_back({ed.b, te.id});
     }

@@ -10,6 +10,7 @@
 #include "core/io.hpp"
 #include "core/morphology.hpp"
 #include "core/parallel.hpp"
+#include "core/stats.hpp"
 #include "helpers.hpp"
 #include "phantom/eval.hpp"
 #include "phantom/from_masks.hpp"
@@ -38,10 +39,7 @@ const Anatomy& full_anatomy() {
   return a;
 }
 
-double median(std::vector<double> v) {
-  std::nth_element(v.begin(), v.begin() + std::ptrdiff_t(v.size() / 2), v.end());
-  return v[v.size() / 2];
-}
+double median(std::vector<double> v) { return upper_median(v); }
 
 // HU values of voxels of `label` at least `depth_mm` inside their region.
 std::vector<double> hu_of(const Rendered& r, std::initializer_list<int> labels, double depth_mm) {

@@ -324,7 +324,7 @@ TEST(Segmentation, TipTrackingFollowsAFaintLumenAndStopsInParenchyma) {
       }
   json log;
   segmentation::Settings s;
-  segmentation::detail::track_airway_tips(ct, low, airways, {50.0, -845.0}, s, log);
+  segmentation::detail::track_airway_tips(ct, low, airways, {50.0}, s, log);
   ASSERT_TRUE(log.contains("airway_tracking")) << log.dump();
   // Along a's faint continuation (8 to 26 mm from the fork), the share of centreline now airway.
   int on_a = 0, along_a = 0;
