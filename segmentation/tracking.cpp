@@ -215,19 +215,21 @@ void track_airway_tips(const CtVolume& ct, const Mask& low_density, Mask& airway
   const std::vector<Tip> tips = tree_tips(tree);
   const double min_contrast = std::max(s.airway_track_contrast_hu, kNoiseFactor * lumen.noise_hu);
   const Sampler hu(ct);
-  const Mask before = airways.clone();  // the tree the tracks start from, and may end at
-  std::size_t tracks = 0, added = 0;
+  // Every track is followed in the tree as it was (it may end where it joins it), then all are
+  // added: no copy of the mask is needed.
+  std::vector<std::vector<Vec3>> tracks(tips.size());
+  for (std::size_t t = 0; t < tips.size(); ++t) tracks[t] = follow(hu, low_density, airways, tips[t], min_contrast);
+  std::size_t kept = 0, added = 0;
   double length = 0;
-  for (const Tip& tip : tips) {
-    const std::vector<Vec3> points = follow(hu, low_density, before, tip, min_contrast);
-    if (points.empty()) continue;
-    ++tracks;
-    length += kStepMm * double(points.size());
-    added +=
-        paint(airways, low_density, tip.position, points, std::max(core_radius(tip), kPaintRadiusFactor * tip.radius));
+  for (std::size_t t = 0; t < tips.size(); ++t) {
+    if (tracks[t].empty()) continue;
+    ++kept;
+    length += kStepMm * double(tracks[t].size());
+    added += paint(airways, low_density, tips[t].position, tracks[t],
+                   std::max(core_radius(tips[t]), kPaintRadiusFactor * tips[t].radius));
   }
   log["airway_tracking"] = {{"tips", tips.size()},
-                            {"tracks", tracks},
+                            {"tracks", kept},
                             {"length_mm", length},
                             {"min_contrast_hu", min_contrast},
                             {"added_ml", double(added) * g.voxel_volume_mm3() / 1000.0}};
