@@ -7,11 +7,11 @@
 #include <thread>
 
 #include <ompl/base/PlannerTerminationCondition.h>
-#include <ompl/datastructures/NearestNeighborsGNAT.h>
 #include <ompl/util/RandomNumbers.h>
 
 #include "core/error.hpp"
 #include "planner/search.hpp"
+#include "planner/sphere_index.hpp"
 #include "planner/sweep.hpp"
 #include "planner/verify.hpp"
 
@@ -25,30 +25,6 @@ struct Node {
   double dist = 0;  // needle length from here to the target (DistRRT)
   double cost = 0;  // cost from here to the target
   Arc arc;          // from the parent backward to here (length = the step)
-};
-
-// The spheres of B in an OMPL GNAT for radius queries.
-class SphereIndex {
- public:
-  explicit SphereIndex(const skeleton::Reach& reach) : reach_(reach) {
-    gnat_.setDistanceFunction([this](const int& a, const int& b) { return (centre(a) - centre(b)).norm(); });
-    for (int i = 0; i < int(reach.spheres.size()); ++i) gnat_.add(i);
-    for (const auto& s : reach.spheres) max_radius_ = std::max(max_radius_, s.radius);
-  }
-  // Spheres whose centre lies within r of p.
-  void near(const Vec3& p, double r, std::vector<int>& out) const {
-    probe_ = p;
-    out.clear();
-    if (!reach_.spheres.empty()) gnat_.nearestR(-1, r, out);
-  }
-  double max_radius() const { return max_radius_; }
-
- private:
-  Vec3 centre(int i) const { return i < 0 ? probe_ : reach_.spheres[std::size_t(i)].centre; }
-  const skeleton::Reach& reach_;
-  mutable Vec3 probe_ = Vec3::Zero();
-  mutable ompl::NearestNeighborsGNAT<int> gnat_;
-  double max_radius_ = 0;
 };
 
 class BackwardSearch final : public Search {

@@ -231,21 +231,22 @@ std::string Environment::region_name(int label) const {
 }
 
 const DistanceField& Environment::needle_field(int region) const {
-  std::lock_guard<std::mutex> lock(*fields_mutex_);
-  auto& slot = needle_fields_[region];
-  if (!slot) {
+  if (region < 0 || region > 255) throw_internal("needle field asked for region " + std::to_string(region));
+  FieldSlot& slot = (*needle_fields_)[std::size_t(region)];
+  std::call_once(slot.once, [&] {
     // An environment not loaded from a workspace has no stored fields to look for, nor has one
     // with obstacles waived round a needle's start.
     const auto file = ws_.root().empty() || needle_start_
                           ? std::filesystem::path()
                           : ws_.folder(artifacts::reach_dir) / artifacts::needle_field_name(region);
-    slot = std::make_unique<DistanceField>(stored_or_built(file, needle_box(lungs_, region), [&] {
+    slot.field = std::make_unique<const DistanceField>(stored_or_built(file, needle_box(lungs_, region), [&] {
       Mask blocked = needle_obstacles(lungs_, obstacles_, region);
       if (needle_start_) clear_ball(blocked, needle_start_->p, start_waived_mm_);
       return blocked;
     }));
-  }
-  return *slot;
+    needle_fields_made_->fetch_add(1);
+  });
+  return *slot.field;
 }
 
 double Environment::nearest_needle_obstacle(int region, const Vec3& p, double radius) const {
@@ -275,10 +276,10 @@ double Environment::nearest_needle_obstacle(int region, const Vec3& p, double ra
 }
 
 void Environment::set_needle_start(const Pose& start, double waived_mm) {
-  std::lock_guard<std::mutex> lock(*fields_mutex_);
+  if (needle_fields_made_->load() != 0)
+    throw_internal("the needle start was set after a needle field had been made (it would change under its readers)");
   needle_start_ = start;
   start_waived_mm_ = waived_mm;
-  needle_fields_.clear();
 }
 
 bool Environment::outside_tube_region(int region, const Vec3& p) const {

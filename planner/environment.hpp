@@ -8,6 +8,7 @@
 // gives the distance D(c) from each voxel centre c to the nearest obstacle centre; for a point
 // p whose nearest voxel centre is c, the nearest obstacle is at least D(c) - |p - c| away, so
 // the test `D(c) - |p - c| > r_voxel` never accepts a point that is in collision.
+#include <array>
 #include <atomic>
 #include <filesystem>
 #include <functional>
@@ -95,11 +96,14 @@ class Environment {
   float risk_at(const Vec3& p) const { return risk_.at_world(p); }
 
   // Needle obstacles for a planning region: airways, large vessels, fissures and everything
-  // outside the region. Built on first use per region (thread-safe).
+  // outside the region. Mapped or built on first use per region, once (a planner's setup() asks
+  // for its target's region before its threads start); from then on a lock-free read of a field
+  // that never changes, safe from any number of threads.
   const DistanceField& needle_field(int region) const;
   // Needle-only planning (planner/needle.hpp): the needle's given start pose, and every needle
   // obstacle voxel whose centre lies within `waived_mm` of its point left out of the needle fields
-  // from now on (they are built, not mapped from the workspace).
+  // (they are built, not mapped from the workspace). Set before any needle field is asked for: a
+  // field once handed out is never replaced (an internal error otherwise).
   void set_needle_start(const Pose& start, double waived_mm);
   const std::optional<Pose>& needle_start() const { return needle_start_; }
   double start_clearance_waived_mm() const { return start_waived_mm_; }
@@ -181,10 +185,16 @@ class Environment {
   // The lobe rule's test at one point: outside the region, the lumen and the airway wall.
   bool outside_tube_region(int region, const Vec3& p) const;
   json region_names_ = json::object();
-  mutable std::map<int, std::unique_ptr<DistanceField>> needle_fields_;
+  // One slot per region label (labels are bytes): each field is made once (std::call_once, whose
+  // fast path after that is one atomic load) and then only read.
+  struct FieldSlot {
+    std::once_flag once;
+    std::unique_ptr<const DistanceField> field;
+  };
+  std::unique_ptr<std::array<FieldSlot, 256>> needle_fields_ = std::make_unique<std::array<FieldSlot, 256>>();
+  std::unique_ptr<std::atomic<int>> needle_fields_made_ = std::make_unique<std::atomic<int>>(0);
   std::optional<Pose> needle_start_;
   double start_waived_mm_ = 0;
-  std::unique_ptr<std::mutex> fields_mutex_ = std::make_unique<std::mutex>();
   std::unique_ptr<std::atomic<int>> fields_mapped_ = std::make_unique<std::atomic<int>>(0);
   // The field of `box` mapped from `file` (empty: none) when it holds it, else built from the
   // obstacle mask that `obstacle` makes (only then).
