@@ -17,6 +17,7 @@ add_library(lungplan_core STATIC
   tree.cpp
 )
 add_library(lungplan::core ALIAS lungplan_core)
+lungplan_tsan_uninstrumented(edt.cpp filters.cpp morphology.cpp)
 target_include_directories(lungplan_core PUBLIC ${PROJECT_SOURCE_DIR} ${PROJECT_BINARY_DIR}/generated)
 target_include_directories(lungplan_core SYSTEM PRIVATE ${XXHASH_INCLUDE_DIR})
 target_link_libraries(lungplan_core

@@ -113,9 +113,14 @@ void decimate_fast(Mesh& m, double keep_ratio) {
                      [](const EdgeCost& x, const EdgeCost& y) { return x.cost < y.cost; });
     edges.resize(take);
     // A total order, so the parallel sort gives one result whatever the threads.
-    tbb::parallel_sort(edges.begin(), edges.end(), [](const EdgeCost& x, const EdgeCost& y) {
+    const auto cheaper = [](const EdgeCost& x, const EdgeCost& y) {
       return x.cost < y.cost || (x.cost == y.cost && (x.a < y.a || (x.a == y.a && x.b < y.b)));
-    });
+    };
+#ifdef LUNGPLAN_TSAN
+    std::sort(edges.begin(), edges.end(), cheaper);  // TBB's threads are invisible to TSan (scripts/tsan)
+#else
+    tbb::parallel_sort(edges.begin(), edges.end(), cheaper);
+#endif
     lock.assign(m.vertices.size(), 0);
     std::vector<char> face_dead(m.triangles.size(), 0);
     std::vector<int> remap(m.vertices.size());

@@ -31,7 +31,7 @@ constexpr double kRingWidthMm = 1.0;
 constexpr double kSearchMm = 0.4;         // the centre is sought this far to each side
 constexpr double kDirectionMemory = 0.7;  // new direction: 0.7 old + 0.3 the step just made
 constexpr double kTipDirectionMm = 3.0;   // the tip's direction over its last 3 mm
-constexpr double kTissueHu = -650;        // a disc brighter than this is tissue: stop
+constexpr double kTrackTissueHu = -650;        // a disc brighter than this is tissue: stop
 constexpr double kNoiseFactor = 1.2;      // the contrast at least 1.2 sigma of the voxel noise
 constexpr int kAngles = 12;
 constexpr int kBorderVoxels = 2;  // thinning needs background around the mask
@@ -133,7 +133,7 @@ std::vector<Vec3> follow(const Sampler& hu, const Mask& low_density, const Mask&
         const double m = disc_mean(hu, plane, x, disc);
         if (m < best) best = m, q = x;
       }
-    if (best > kTissueHu) break;
+    if (best > kTrackTissueHu) break;
     const Index3 n = g.nearest_index(q);
     if (!g.contains(n[0], n[1], n[2]) || !low_density.data[g.linear(n[0], n[1], n[2])]) break;
     const bool in_tree = airways.data[g.linear(n[0], n[1], n[2])] != 0;

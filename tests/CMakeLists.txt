@@ -41,7 +41,7 @@ function(lungplan_test label)
   target_link_libraries(${target} PRIVATE lungplan_test_helpers GTest::gtest_main lungplan_warnings
     lungplan::pipeline)
   set(extra)
-  if(label STREQUAL "pipeline")
+  if(label STREQUAL "pipeline" OR label STREQUAL "threads")
     set(extra FIXTURES_REQUIRED small_workspace ENVIRONMENT LUNGPLAN_SMALL_WORKSPACE=${small_dir})
   endif()
   gtest_discover_tests(${target} PROPERTIES LABELS ${label} ${extra} DISCOVERY_TIMEOUT 60)
@@ -57,6 +57,12 @@ lungplan_test(skeleton test_skeleton.cpp test_scope.cpp)
 lungplan_test(planner test_planner.cpp)
 lungplan_test(export test_export.cpp)
 lungplan_test(pipeline test_pipeline.cpp)
+lungplan_test(threads test_threads.cpp)
+
+# What scripts/tsan builds: the threaded tests, the pipeline tests (a few of which it runs) and
+# every executable (the cohort's among them).
+add_custom_target(lungplan_threaded_tests)
+add_dependencies(lungplan_threaded_tests test_threads test_pipeline lungplan-cohort)
 
 # Hostile inputs and faults (tests/hostile/run.py): broken volumes, configs, targets and plan
 # files, two runs on one workspace, signals, each thrown at the real executables.

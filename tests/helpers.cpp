@@ -46,10 +46,40 @@ CommandResult run_tool(const std::string& tool, const std::string& args, const s
   return r;
 }
 
-std::optional<stdfs::path> data_dir() {
+DataDir data_dir() {
   const char* d = std::getenv("LUNGPLAN_DATA");
-  if (!d || !*d || !stdfs::exists(d)) return std::nullopt;
-  return stdfs::path(d);
+  if (!d || !*d) return {};
+  const stdfs::path given(d);
+  std::vector<stdfs::path> tried;
+  if (given.is_absolute()) {
+    tried.push_back(given);
+  } else {
+    // ctest runs each test in its own folder; the shell's $PWD is still where ctest was started.
+    if (const char* pwd = std::getenv("PWD"); pwd && *pwd) tried.push_back(stdfs::path(pwd) / given);
+    if (tried.empty() || tried.front().lexically_normal() != (source_dir() / given).lexically_normal())
+      tried.push_back(source_dir() / given);
+  }
+  std::error_code ec;
+  for (const auto& p : tried)
+    if (stdfs::is_directory(p, ec)) return {stdfs::weakly_canonical(p, ec), ""};
+  std::string where;
+  for (const auto& p : tried) where += (where.empty() ? "" : ", ") + p.string();
+  return {std::nullopt, "LUNGPLAN_DATA is set to '" + given.string() + "' but no such folder was found (looked at " +
+                            where + "); unset it to leave the real-data tests out"};
+}
+
+void copy_small_workspace(const TempDir& dir, const std::string& name) {
+  const char* shared = std::getenv("LUNGPLAN_SMALL_WORKSPACE");
+  if (!shared || !*shared || !stdfs::exists(stdfs::path(shared) / "reach/manifest.json")) return;
+  stdfs::copy(shared, dir / name, stdfs::copy_options::recursive);
+}
+
+Mask random_mask(const Grid& g, double density, unsigned seed) {
+  Mask m(g, 0);
+  std::mt19937 rng(seed);
+  std::bernoulli_distribution b(density);
+  for (auto& v : m.data) v = b(rng) ? 1 : 0;
+  return m;
 }
 
 std::string python() { return "/usr/bin/python3"; }

@@ -7,6 +7,8 @@
 
 #include <gtest/gtest.h>
 
+#include "core/volume.hpp"
+
 namespace lungplan::test {
 
 namespace stdfs = std::filesystem;
@@ -34,13 +36,30 @@ CommandResult run_tool(const std::string& tool, const std::string& args, const s
 stdfs::path bin_dir();
 stdfs::path source_dir();
 
-// ../shared/data as told by LUNGPLAN_DATA, when present.
-std::optional<stdfs::path> data_dir();
-#define LUNGPLAN_REQUIRE_DATA(var, rel)                                                                 \
-  const auto var##_root = ::lungplan::test::data_dir();                                                 \
-  if (!var##_root || !std::filesystem::exists(*var##_root / (rel)))                                     \
-    GTEST_SKIP() << "real data not found: set LUNGPLAN_DATA to ../shared/data (needs " << (rel) << ")"; \
-  const std::filesystem::path var = *var##_root / (rel)
+// The real data (../shared/data) as LUNGPLAN_DATA tells: an absolute path, or a relative one
+// resolved against the folder ctest was started from ($PWD) and then the source tree. Unset: none
+// (the tests skip, saying so). Set but not found there: `problem` says where it was looked for,
+// and the tests fail instead of skipping.
+struct DataDir {
+  std::optional<stdfs::path> root;
+  std::string problem;
+};
+DataDir data_dir();
+#define LUNGPLAN_REQUIRE_DATA(var, rel)                                                             \
+  const auto var##_root = ::lungplan::test::data_dir();                                             \
+  if (!var##_root.problem.empty()) GTEST_FAIL() << var##_root.problem;                              \
+  if (!var##_root.root) GTEST_SKIP() << "real data not used: set LUNGPLAN_DATA to ../shared/data";  \
+  if (!std::filesystem::exists(*var##_root.root / (rel)))                                           \
+    GTEST_FAIL() << "LUNGPLAN_DATA is " << var##_root.root->string() << " but it has no " << (rel); \
+  const std::filesystem::path var = *var##_root.root / (rel)
+
+// The small phantom's workspace through reach (ctest's Fixture.SmallPhantomWorkspace, told by
+// LUNGPLAN_SMALL_WORKSPACE) copied to dir/name; nothing when there is none (the run then makes
+// its stages itself).
+void copy_small_workspace(const TempDir& dir, const std::string& name = "ws");
+
+// A mask of g whose voxels are 1 with probability `density`, seeded.
+Mask random_mask(const Grid& g, double density, unsigned seed);
 
 // Debian's python3 with numpy, scipy, scikit-image and nibabel, for oracles.
 std::string python();

@@ -11,24 +11,12 @@
 
 using namespace lungplan;
 
-namespace {
-
-Mask random_mask(const Grid& g, double density, unsigned seed) {
-  Mask m(g, 0);
-  std::mt19937 rng(seed);
-  std::bernoulli_distribution b(density);
-  for (auto& v : m.data) v = b(rng) ? 1 : 0;
-  return m;
-}
-
-}  // namespace
-
 TEST(Edt, MatchesBruteForceOnAnisotropicGrids) {
   for (unsigned seed = 1; seed <= 6; ++seed) {
     Grid g;
     g.size = {std::int64_t(5 + seed * 3), std::int64_t(4 + seed * 2), std::int64_t(3 + seed)};
     g.spacing = Vec3(0.5 + 0.1 * seed, 0.7, 1.3 + 0.05 * seed);
-    const Mask m = random_mask(g, seed % 2 ? 0.02 : 0.2, seed);
+    const Mask m = test::random_mask(g, seed % 2 ? 0.02 : 0.2, seed);
     const FloatVolume d = distance_transform(m);
     for (std::int64_t k = 0; k < g.size[2]; ++k)
       for (std::int64_t j = 0; j < g.size[1]; ++j)
@@ -65,7 +53,7 @@ TEST(Edt, SameResultForAnyThreadCount) {
   Grid g;
   g.size = {61, 47, 33};
   g.spacing = Vec3(0.55, 0.55, 0.7);
-  const Mask m = random_mask(g, 0.01, 9);
+  const Mask m = test::random_mask(g, 0.01, 9);
   const FloatVolume one = [&] {
     const ThreadLimit limit(1);
     return distance_transform(m);
@@ -83,7 +71,7 @@ TEST(Edt, EqualsScipyDistanceTransformEdt) {
   g.size = {70, 55, 40};
   g.spacing = Vec3(0.537, 0.537, 0.7);
   g.direction = Vec3(-1, -1, 1).asDiagonal();
-  const Mask m = random_mask(g, 0.003, 11);
+  const Mask m = test::random_mask(g, 0.003, 11);
   io::write(dir / "mask.nii.gz", m);
   const std::string cmd = test::python() + " " + (test::source_dir() / "tests/oracles/edt.py").string() + " " +
                           (dir / "mask.nii.gz").string() + " " + (dir / "scipy.nii.gz").string();

@@ -5,18 +5,11 @@
 #include <gtest/gtest.h>
 
 #include "core/morphology.hpp"
+#include "tests/helpers.hpp"
 
 using namespace lungplan;
 
 namespace {
-
-Mask random_mask(const Grid& g, double p, unsigned seed) {
-  Mask m(g, 0);
-  std::mt19937 rng(seed);
-  std::bernoulli_distribution b(p);
-  for (auto& v : m.data) v = b(rng);
-  return m;
-}
 
 std::vector<std::uint64_t> brute_sizes(const Mask& m, Connectivity c) {
   std::vector<char> seen(m.data.size(), 0);
@@ -40,7 +33,7 @@ TEST(Morphology, ComponentsMatchFloodFill) {
   for (unsigned seed = 1; seed <= 8; ++seed) {
     Grid g;
     g.size = {17, 13, 11};
-    const Mask m = random_mask(g, 0.25 + 0.02 * seed, seed);
+    const Mask m = test::random_mask(g, 0.25 + 0.02 * seed, seed);
     for (auto c : {Connectivity::face6, Connectivity::full26}) {
       const Components cc = connected_components(m, c);
       EXPECT_EQ(cc.sizes, brute_sizes(m, c)) << "seed " << seed << " conn " << int(c);

@@ -152,16 +152,10 @@ namespace {
 // to reach fresh (their outputs depend on neither the thread count nor the planner's settings) and
 // only plans. Without the fixture (the test program run by hand) nothing is copied and the run
 // makes the stages itself.
-void copy_small_workspace(const TempDir& dir, const std::string& name = "ws") {
-  const char* shared = std::getenv("LUNGPLAN_SMALL_WORKSPACE");
-  if (!shared || !*shared || !std::filesystem::exists(std::filesystem::path(shared) / "reach/manifest.json")) return;
-  std::filesystem::copy(shared, dir / name, std::filesystem::copy_options::recursive);
-}
-
 // A config for the small phantom in dir, its workspace dir/ws (copied from the fixture's unless
 // `fresh`).
 std::string small_run(const TempDir& dir, const std::string& extra = "", bool fresh = false) {
-  if (!fresh) copy_small_workspace(dir);
+  if (!fresh) test::copy_small_workspace(dir);
   const auto path = dir / "small.yaml";
   test::write_text(
       path,
@@ -428,7 +422,7 @@ TEST(Margin, MovedStartsItCountsHaveNeedlesTheVerifierPasses) {
 // refused, naming both keys.
 TEST(Margin, TheMarginCostFindsPlansWithLargerMargins) {
   TempDir dir("margincost");
-  copy_small_workspace(dir);
+  test::copy_small_workspace(dir);
   const auto run = [&](const std::string& cost) {
     const auto cfg = dir / ("cost-" + cost + ".yaml");
     test::write_text(cfg,
@@ -466,7 +460,7 @@ TEST(Margin, TheMarginCostFindsPlansWithLargerMargins) {
 TEST(Polish, PolishedPlansAreCheaperAndPassTheVerifier) {
   TempDir dir("polish");
   const auto run = [&](const std::string& name, const std::string& extra) {
-    copy_small_workspace(dir, name);
+    test::copy_small_workspace(dir, name);
     const auto cfg = dir / (name + ".yaml");
     test::write_text(cfg, "workspace: " + name +
                               "\nthreads: 1\ninput:\n  phantom: {seed: 3, preset: small}\nplanner:\n"

@@ -11,6 +11,9 @@ same summary.
 
 --slurm: the same cohort through `lungplan cohort --slurm` on scripts/slurm-local: the same
 numbers as the local run, and every job accounted COMPLETED by Slurm (sacct -c).
+Under the sanitizers (scripts/sanitize and scripts/tsan set LUNGPLAN_SANITIZED=1): the local run and
+its outputs only; the second run and the killed run test Snakemake's bookkeeping, and take their
+lungplan code through the same paths as the first run.
 Exit 77: skipped (snakemake, or Slurm with --slurm, cannot be had here)."""
 import argparse
 import base64
@@ -132,6 +135,8 @@ def local(bin_dir, work):
         return None
     out = cfg.parent / "out"
     check_outputs(out)
+    if os.environ.get("LUNGPLAN_SANITIZED") == "1":
+        return None
     before = shard_manifests(out)
     code, log = cohort(bin_dir, cfg, "--jobs", "2")
     check("a second run: nothing to do", code == 0 and "Nothing to be done" in log, log[-800:])
