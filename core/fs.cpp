@@ -84,7 +84,14 @@ AtomicFile::~AtomicFile() {
   unregister_temp(slot_);
 }
 
+namespace {
+std::atomic<CommitObserver> g_commit_observer{nullptr};
+}  // namespace
+
+void set_commit_observer(CommitObserver observer) { g_commit_observer = observer; }
+
 void AtomicFile::commit() {
+  if (const CommitObserver observe = g_commit_observer.load()) observe(final_);
   std::error_code ec;
   stdfs::rename(tmp_, final_, ec);
   if (ec) throw_input("cannot move '" + tmp_.string() + "' to '" + final_.string() + "': " + ec.message());

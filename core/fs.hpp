@@ -34,6 +34,13 @@ class AtomicFile {
   int slot_ = -1;  // in the table of live temporary paths
 };
 
+// Told of every file an AtomicFile is about to move into place (its final path), before the move,
+// on the committing thread: the driver lists a stage's files in its journal this way, so that a run
+// that dies leaves no file of its own that the next run could take for a user's. One observer at a
+// time (the driver's, for the stage it runs); empty: none.
+using CommitObserver = void (*)(const stdfs::path& final_path);
+void set_commit_observer(CommitObserver observer);
+
 void write_text_atomic(const stdfs::path& path, std::string_view text);
 std::string read_text(const stdfs::path& path);  // input error naming the file if unreadable
 void ensure_dir(const stdfs::path& dir);

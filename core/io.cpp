@@ -8,6 +8,7 @@
 
 #include "core/error.hpp"
 #include "core/fs.hpp"
+#include "core/headers.hpp"
 #include "core/itk_bridge.hpp"
 #include "core/nifti.hpp"
 #include "core/parallel.hpp"
@@ -60,7 +61,8 @@ bridge::Geometry to_bridge(const Grid& g) {
 bool is_nifti_name(const stdfs::path& path);
 
 // Before ITK opens a file: it exists and is a regular file or a folder (a FIFO would hang the
-// reader), and a NIfTI header is sound (ITK aborts on a NaN sform and reads a bad vox_offset).
+// reader), a NIfTI header is sound (ITK aborts on a NaN sform and reads a bad vox_offset), and a
+// NRRD or MetaImage header claims no more voxel data than its file holds (core/headers.hpp).
 void check_volume_path(const stdfs::path& path) {
   std::error_code ec;
   const auto st = stdfs::status(path, ec);
@@ -69,6 +71,8 @@ void check_volume_path(const stdfs::path& path) {
   if (!stdfs::is_regular_file(st))
     throw_input("'" + path.string() + "' is not a regular file (a FIFO, socket or device cannot be read as a volume)");
   if (is_nifti_name(path)) validate_nifti(path);
+  if (is_nrrd_name(path)) validate_nrrd(path);
+  if (is_metaimage_name(path)) validate_metaimage(path);
 }
 
 bridge::Geometry checked_header(const stdfs::path& path, std::string* format) {

@@ -5,11 +5,13 @@
 namespace lungplan {
 
 json Provenance::to_json() const {
-  return {{"tool", "lungplan"},
-          {"version", kVersion},
-          {"stage", stage},
-          {"fingerprint", fingerprint},
-          {"settings", settings}};
+  json j{{"tool", "lungplan"},
+         {"version", kVersion},
+         {"stage", stage},
+         {"fingerprint", fingerprint},
+         {"settings", settings}};
+  if (!hand_edits.empty()) j["built_on_hand_edits"] = hand_edits;
+  return j;
 }
 
 json stamped(json j, const Provenance& p) {

@@ -15,9 +15,13 @@ struct Provenance {
   std::string stage;               // the stage that wrote the file
   std::string fingerprint;         // the stage's fingerprint, as its manifest records it
   json settings = json::object();  // the stage's settings, key by key
+  // The artifacts of stages before it that were edited by hand and adopted (`lungplan adopt`),
+  // which this file was built on: [{"file", "stage", "adopted_at"}]; empty for most files.
+  json hand_edits = json::array();
 
   bool empty() const { return stage.empty(); }
-  // {"tool": "lungplan", "version": ..., "stage": ..., "fingerprint": ..., "settings": {...}}
+  // {"tool": "lungplan", "version": ..., "stage": ..., "fingerprint": ..., "settings": {...}}, and
+  // "built_on_hand_edits": [...] when there are any.
   json to_json() const;
 };
 

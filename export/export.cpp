@@ -1,6 +1,7 @@
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
+#include <cstring>
 #include <future>
 #include <map>
 
@@ -231,9 +232,27 @@ json page_legend() {
 
 // The review pages and their index; what happened, for the report. The first page is opened in
 // `shot` (when there is one), which the caller finishes.
+// What the pages say of anatomy corrected by hand ("airways corrected by hand, adopted ..."), one
+// phrase per mask edited (not the maps rebuilt from them), or "" when none was.
+std::string hand_edit_notice(const Provenance& provenance) {
+  std::string text;
+  for (const auto& e : provenance.hand_edits) {
+    if (e.contains("rebuilt_from")) continue;
+    std::string what = stdfs::path(e.value("file", "")).filename().string();
+    for (const char* suffix : {".nii.gz", ".nii", ".json"})
+      if (what.size() > std::strlen(suffix) && what.rfind(suffix) == what.size() - std::strlen(suffix)) {
+        what.resize(what.size() - std::strlen(suffix));
+        break;
+      }
+    text += (text.empty() ? "" : "; ") + what + " corrected by hand (" + e.value("file", "") + ", adopted " +
+            e.value("adopted_at", "") + ")";
+  }
+  return text.empty() ? text : "Built on anatomy edited by hand: " + text + ".";
+}
+
 json write_pages(const Workspace& ws, const Plans& plans, const std::vector<std::vector<Mesh>>& plan_sets,
                  const std::vector<const Mesh*>& anatomy, const CtVolume* ct, const Mask& lungs, const Mask& airways,
-                 const Mask& vessels, std::vector<std::string>& files, PageShot* shot) {
+                 const Mask& vessels, const std::string& notice, std::vector<std::string>& files, PageShot* shot) {
   std::string why;
   const auto three = find_three(why);
   if (!three) return {{"written", 0}, {"skipped", why}};
@@ -261,6 +280,7 @@ json write_pages(const Workspace& ws, const Plans& plans, const std::vector<std:
     page.title = plan.id + (context.region.empty() ? "" : " in the " + context.region);
     page.numbers = row.numbers;
     page.legend = page_legend();
+    page.notice = notice;
     for (const auto& m : light) page.objects.push_back({m.name, object_label(m.name), "anatomy", &m});
     for (const auto& m : plan_sets[k]) page.objects.push_back({m.name, object_label(m.name), "plan", &m});
     const auto frame = review_frame(plan);
@@ -276,7 +296,7 @@ json write_pages(const Workspace& ws, const Plans& plans, const std::vector<std:
     if (k == 0 && shot) shot->open(review / file, review / (plan.id + std::string(a::review_page_shot_suffix)));
     ++k;
   }
-  fs::write_text_atomic(ws(a::review_index), review_index_html(ws.root().filename().string(), rows));
+  fs::write_text_atomic(ws(a::review_index), review_index_html(ws.root().filename().string(), rows, notice));
   files.push_back(a::review_index.rel());
   return {{"written", k}, {"three_js", three->version}};
 }
@@ -357,8 +377,8 @@ ExportReport export_workspace(const Workspace& ws, const stdfs::path* ct_path, c
   if ((s.images || s.pages) && !plans.found.empty() && ct_path && stdfs::exists(*ct_path)) ct = io::read_ct(*ct_path);
   if (s.pages) {
     Progress progress("review pages", 1);
-    pages = write_pages(ws, plans, plan_sets, scene, ct.empty() ? nullptr : &ct, lungs, airways, vessels, out.files,
-                        shot.get());
+    pages = write_pages(ws, plans, plan_sets, scene, ct.empty() ? nullptr : &ct, lungs, airways, vessels,
+                        hand_edit_notice(provenance), out.files, shot.get());
     progress.advance();
   }
   std::vector<SceneModel> slicer_models;

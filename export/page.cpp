@@ -197,7 +197,9 @@ std::string review_page_html(const ReviewPage& p, const ThreeJs& three) {
   h += "<title>lungplan review: " + markup_escape(p.id) + "</title>\n<style>\n" + std::string(assets::page_css) +
        "</style>\n";
   h += "<script type=\"importmap\">" + imports.dump() + "</script>\n</head>\n<body>\n<div id=\"view\"></div>\n";
-  h += "<aside>\n<h1 id=\"title\"></h1>\n<table id=\"numbers\"></table>\n<h2>Legend</h2>\n<div id=\"legend\"></div>\n"
+  h += "<aside>\n<h1 id=\"title\"></h1>\n";
+  if (!p.notice.empty()) h += "<p class=\"notice\" id=\"hand-edits\">" + markup_escape(p.notice) + "</p>\n";
+  h += "<table id=\"numbers\"></table>\n<h2>Legend</h2>\n<div id=\"legend\"></div>\n"
        "<h2>Objects</h2>\n<div id=\"objects\"></div>\n<h2>Slices through the target</h2>\n"
        "<div class=\"note\" id=\"slices-source\"></div>\n<div id=\"slices\"></div>\n"
        "<p class=\"note\">Drag to turn, scroll to zoom, right-drag to pan. The plan is drawn over the anatomy. "
@@ -207,13 +209,16 @@ std::string review_page_html(const ReviewPage& p, const ThreeJs& three) {
   return h;
 }
 
-std::string review_index_html(const std::string& workspace_name, const std::vector<IndexRow>& rows) {
+std::string review_index_html(const std::string& workspace_name, const std::vector<IndexRow>& rows,
+                              const std::string& notice) {
   std::string h = "<!doctype html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n<title>lungplan plans: " +
                   markup_escape(workspace_name) + "</title>\n<style>\n" + std::string(assets::page_css) +
                   "body { display: block; padding: 12px 18px; overflow: auto; }\n"
                   "td, th { border-bottom: 1px solid #333; padding: 3px 8px; text-align: left; }\n</style>\n</head>\n"
                   "<body>\n<h1>lungplan plans: " +
-                  markup_escape(workspace_name) + "</h1>\n<table>\n<tr><th>plan</th><th>status</th><th>region</th>";
+                  markup_escape(workspace_name) + "</h1>\n" +
+                  (notice.empty() ? "" : "<p class=\"notice\" id=\"hand-edits\">" + markup_escape(notice) + "</p>\n") +
+                  "<table>\n<tr><th>plan</th><th>status</th><th>region</th>";
   std::vector<std::string> columns;
   for (const auto& r : rows)
     for (const auto& [k, v] : r.numbers)

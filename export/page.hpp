@@ -50,6 +50,7 @@ struct ReviewPage {
   Vec3 camera_target = Vec3::Zero(), camera_direction = Vec3::UnitY();
   double camera_distance = 150;
   json legend = json::array();  // [name, colour] or [name, [low colour, high colour]]
+  std::string notice;           // shown above the numbers when not empty (anatomy corrected by hand)
 };
 std::string review_page_html(const ReviewPage& page, const ThreeJs& three);
 
@@ -59,7 +60,8 @@ struct IndexRow {
   std::vector<std::pair<std::string, std::string>> numbers;
   bool page = false;
 };
-std::string review_index_html(const std::string& workspace_name, const std::vector<IndexRow>& rows);
+std::string review_index_html(const std::string& workspace_name, const std::vector<IndexRow>& rows,
+                              const std::string& notice = "");
 
 // A copy with at most max_triangles (decimated), for the pages.
 Mesh lighter(const Mesh& m, std::size_t max_triangles);

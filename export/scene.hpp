@@ -18,6 +18,12 @@
 
 namespace lungplan::exporter {
 
+// The version of the export stage's algorithm, recorded in its manifest and part of its fingerprint:
+// bump it in the commit that changes what the stage writes for the same input and settings, so
+// that workspaces made before it go stale (tests/golden/check.py fails when the stage's golden
+// digests change while it and every stage before it kept their versions).
+inline constexpr int kAlgorithmVersion = 1;
+
 // A closed tube of `radius` along the poses (rings around each pose's direction, capped ends).
 Mesh tube(const std::string& name, const std::vector<planner::Pose>& poses, double radius, std::array<float, 3> colour,
           int sides = 16);

@@ -11,6 +11,12 @@
 
 namespace lungplan::phantom {
 
+// The version of this stage's algorithm, recorded in its manifest and part of its fingerprint:
+// bump it in the commit that changes what the stage writes for the same input and settings, so
+// that workspaces made before it go stale (tests/golden/check.py fails when the stage's golden
+// digests change while it and every stage before it kept their versions).
+inline constexpr int kAlgorithmVersion = 1;
+
 struct Rendered {
   CtVolume ct;  // HU, int16
   Mask labels;  // Label values (anatomy.hpp)

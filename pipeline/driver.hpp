@@ -66,12 +66,18 @@ class StageContext {
 
 struct StageDef {
   std::string name;
+  int algorithm = 0;                      // the stage library's kAlgorithmVersion
   std::vector<std::string_view> folders;  // folders the stage owns; the first holds its manifest
   std::vector<std::string> upstream;      // stages whose outputs it reads
   std::function<bool(const LoadedConfig&)> enabled;
   std::function<std::vector<std::filesystem::path>(const LoadedConfig&)> external_inputs;
   std::vector<Artifact> expected_outputs;  // listed by `lungplan status` before the stage has run
   std::function<void(StageContext&)> run;
+  // After outputs of the stage were edited by hand and adopted (`lungplan adopt`): rebuilds the
+  // outputs that are made from them (the segmentation's obstacle map from its masks) and returns
+  // those it rewrote, workspace-relative. Empty: the stage has none.
+  std::function<std::vector<std::string>(const Workspace&, const std::vector<std::string>& edited, const Provenance&)>
+      rederive;
 };
 
 // The stages in run order.
@@ -96,6 +102,12 @@ RunSummary run(const LoadedConfig& cfg, const RunOptions& options);
 ExitCode run_stage(const LoadedConfig& cfg, const std::string& stage, const StageIo& io = {});
 // Lists each artifact as fresh, stale or missing, and why.
 void status(const LoadedConfig& cfg, std::ostream& out);
+
+// `lungplan adopt FILE...`: keeps artifacts edited by hand. Each file is found in the workspace
+// whose stage manifest lists it; its new hash is recorded there with `edited_by_hand` (the old
+// hash and when), the stage's outputs made from it are rebuilt (StageDef::rederive), and so the
+// stages after it become stale and the next run builds on the edit. Messages go to `out`.
+void adopt(const std::vector<std::filesystem::path>& files, std::ostream& out);
 
 // The key a stage would run under now.
 StageKey stage_key(const LoadedConfig& cfg, const StageDef& def, const StageIo& io = {});

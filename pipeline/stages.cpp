@@ -211,54 +211,63 @@ void check_config_targets(const LoadedConfig& cfg) {
 }
 
 std::vector<StageDef> make_stages() {
+  const auto any_input = [](const LoadedConfig& c) { return c.mode != InputMode::none; };
   std::vector<StageDef> s;
-  s.push_back({"phantom",
-               {a::phantom_dir},
-               {},
-               [](const LoadedConfig& c) { return c.mode == InputMode::phantom; },
-               none,
-               {a::ct, a::phantom_targets, a::truth_labels},
-               run_phantom});
-  s.push_back({"segmentation",
-               {a::segmentation_dir, a::segmentation_qc_dir},
-               {"phantom"},
-               [](const LoadedConfig& c) { return c.mode != InputMode::none; },
-               segmentation_inputs,
-               {a::lungs, a::airways, a::vessels, a::risk, a::obstacles},
-               run_segmentation});
-  s.push_back({"skeleton",
-               {a::skeleton_dir, a::skeleton_qc_dir},
-               {"segmentation"},
-               [](const LoadedConfig& c) { return c.mode != InputMode::none; },
-               none,
-               {a::skeleton_mask, a::airway_tree},
-               run_skeleton});
-  s.push_back({"reach",
-               {a::reach_dir},
-               {"segmentation", "skeleton"},
-               [](const LoadedConfig& c) { return c.mode != InputMode::none; },
-               none,
-               {a::reach},
-               run_reach});
-  s.push_back({"plan",
-               {a::plans_dir},
-               {"phantom", "segmentation", "skeleton", "reach"},
-               [](const LoadedConfig& c) { return c.mode != InputMode::none && has_targets(c); },
-               [](const LoadedConfig& c) {
-                 std::vector<stdfs::path> in;
-                 if (c.config.targets.file) in.push_back(*c.config.targets.file);
-                 if (c.config.planner.start_pose) in.push_back(*c.config.planner.start_pose);
-                 return in;
-               },
-               {a::plan_summary},
-               run_plan});
-  s.push_back({"export",
-               {a::meshes_dir, a::review_dir},
-               {"segmentation", "reach", "plan"},
-               [](const LoadedConfig& c) { return c.mode != InputMode::none; },
-               none,
-               {a::airways_obj, a::scene},
-               run_export});
+  s.push_back({.name = "phantom",
+               .algorithm = phantom::kAlgorithmVersion,
+               .folders = {a::phantom_dir},
+               .upstream = {},
+               .enabled = [](const LoadedConfig& c) { return c.mode == InputMode::phantom; },
+               .external_inputs = none,
+               .expected_outputs = {a::ct, a::phantom_targets, a::truth_labels},
+               .run = run_phantom});
+  s.push_back({.name = "segmentation",
+               .algorithm = segmentation::kAlgorithmVersion,
+               .folders = {a::segmentation_dir, a::segmentation_qc_dir},
+               .upstream = {"phantom"},
+               .enabled = any_input,
+               .external_inputs = segmentation_inputs,
+               .expected_outputs = {a::lungs, a::airways, a::vessels, a::risk, a::obstacles},
+               .run = run_segmentation,
+               .rederive = segmentation::rebuild_from_edits});
+  s.push_back({.name = "skeleton",
+               .algorithm = skeleton::kSkeletonAlgorithmVersion,
+               .folders = {a::skeleton_dir, a::skeleton_qc_dir},
+               .upstream = {"segmentation"},
+               .enabled = any_input,
+               .external_inputs = none,
+               .expected_outputs = {a::skeleton_mask, a::airway_tree},
+               .run = run_skeleton});
+  s.push_back({.name = "reach",
+               .algorithm = skeleton::kReachAlgorithmVersion,
+               .folders = {a::reach_dir},
+               .upstream = {"segmentation", "skeleton"},
+               .enabled = any_input,
+               .external_inputs = none,
+               .expected_outputs = {a::reach},
+               .run = run_reach});
+  s.push_back({.name = "plan",
+               .algorithm = planner::kAlgorithmVersion,
+               .folders = {a::plans_dir},
+               .upstream = {"phantom", "segmentation", "skeleton", "reach"},
+               .enabled = [](const LoadedConfig& c) { return c.mode != InputMode::none && has_targets(c); },
+               .external_inputs =
+                   [](const LoadedConfig& c) {
+                     std::vector<stdfs::path> in;
+                     if (c.config.targets.file) in.push_back(*c.config.targets.file);
+                     if (c.config.planner.start_pose) in.push_back(*c.config.planner.start_pose);
+                     return in;
+                   },
+               .expected_outputs = {a::plan_summary},
+               .run = run_plan});
+  s.push_back({.name = "export",
+               .algorithm = exporter::kAlgorithmVersion,
+               .folders = {a::meshes_dir, a::review_dir},
+               .upstream = {"segmentation", "reach", "plan"},
+               .enabled = any_input,
+               .external_inputs = none,
+               .expected_outputs = {a::airways_obj, a::scene},
+               .run = run_export});
   return s;
 }
 

@@ -13,6 +13,12 @@
 
 namespace lungplan::planner {
 
+// The version of the plan stage's algorithm, recorded in its manifest and part of its fingerprint:
+// bump it in the commit that changes what the stage writes for the same input and settings, so
+// that workspaces made before it go stale (tests/golden/check.py fails when the stage's golden
+// digests change while it and every stage before it kept their versions).
+inline constexpr int kAlgorithmVersion = 1;
+
 struct BatchResult {
   int targets = 0, found = 0, invalid = 0;
   std::vector<std::string> files;  // written, relative to the output folder

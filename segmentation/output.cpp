@@ -1,3 +1,4 @@
+#include <algorithm>
 #include <fstream>
 #include <iomanip>
 #include <sstream>
@@ -43,6 +44,24 @@ std::vector<std::string> write_result(const Result& r, const std::filesystem::pa
     fs::write_text_atomic(put(a::segmentation_targets), csv.str());
   }
   return files;
+}
+
+std::vector<std::string> rebuild_from_edits(const Workspace& ws, const std::vector<std::string>& edited,
+                                            const Provenance& origin) {
+  namespace a = artifacts;
+  const auto was_edited = [&](const Artifact& art) {
+    return std::find(edited.begin(), edited.end(), art.rel()) != edited.end();
+  };
+  if (was_edited(a::obstacles)) return {};
+  if (!was_edited(a::lungs) && !was_edited(a::airways) && !was_edited(a::vessels) && !was_edited(a::fissures))
+    return {};
+  Result r;
+  r.lungs = io::read_mask(ws(a::lungs));
+  r.airways = io::read_mask_on_grid(ws(a::airways), r.lungs.grid);
+  r.vessels = io::read_mask_on_grid(ws(a::vessels), r.lungs.grid);
+  if (std::filesystem::exists(ws(a::fissures))) r.fissures = io::read_mask_on_grid(ws(a::fissures), r.lungs.grid);
+  io::write(ws(a::obstacles), obstacle_volume(r), origin);
+  return {a::obstacles.rel()};
 }
 
 }  // namespace lungplan::segmentation

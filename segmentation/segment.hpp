@@ -15,6 +15,12 @@
 
 namespace lungplan::segmentation {
 
+// The version of this stage's algorithm, recorded in its manifest and part of its fingerprint:
+// bump it in the commit that changes what the stage writes for the same input and settings, so
+// that workspaces made before it go stale (tests/golden/check.py fails when the stage's golden
+// digests change while it and every stage before it kept their versions).
+inline constexpr int kAlgorithmVersion = 1;
+
 struct Result {
   Mask lungs;        // 0 outside, 1.. = lungs or lobes (names in lung_labels)
   Mask airways;      // airway lumen, one connected tree
@@ -44,6 +50,12 @@ Result import_masks(const ImportPaths& paths, const Settings& settings, const st
 
 // The obstacles mask (codes: obstacle::Code in core/artifacts.hpp).
 Mask obstacle_volume(const Result& r);
+
+// After masks of a workspace's segmentation were edited by hand and adopted: the obstacle map is
+// made again from the lungs, airways, vessels and fissures as they now are (unless the edits
+// include the obstacle map itself). Returns the artifacts rewritten (workspace-relative).
+std::vector<std::string> rebuild_from_edits(const Workspace& ws, const std::vector<std::string>& edited,
+                                            const Provenance& provenance);
 
 // Writes lungs, airways, vessels, risk, obstacles (and fissures, targets.csv) plus labels.json
 // into dir; returns the file names written.

@@ -21,6 +21,12 @@
 
 namespace lungplan::skeleton {
 
+// The version of the reach stage's algorithm, recorded in its manifest and part of its fingerprint:
+// bump it in the commit that changes what the stage writes for the same input and settings, so
+// that workspaces made before it go stale (tests/golden/check.py fails when the stage's golden
+// digests change while it and every stage before it kept their versions).
+inline constexpr int kReachAlgorithmVersion = 1;
+
 inline constexpr const char* kReachFormat = "lungplan.reach/1";
 
 struct Cylinder {

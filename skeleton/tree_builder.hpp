@@ -13,6 +13,12 @@
 
 namespace lungplan::skeleton {
 
+// The version of the skeleton stage's algorithm, recorded in its manifest and part of its fingerprint:
+// bump it in the commit that changes what the stage writes for the same input and settings, so
+// that workspaces made before it go stale (tests/golden/check.py fails when the stage's golden
+// digests change while it and every stage before it kept their versions).
+inline constexpr int kSkeletonAlgorithmVersion = 1;
+
 // Throws an input error when the skeleton holds no branch at all. `report` receives the counts
 // (components, spurs pruned, cycles broken with where they were, the root's choice).
 Tree build_tree(const Mask& skeleton, const Mask& airways, const Settings& settings, json& report);

@@ -14,6 +14,8 @@
 
 #include <gtest/gtest.h>
 
+#include "core/artifacts.hpp"
+#include "core/fs.hpp"
 #include "core/io.hpp"
 #include "core/json.hpp"
 #include "planner/kinematics.hpp"
@@ -81,13 +83,25 @@ TEST(Pipeline, ChangedSettingMakesItsStageStale) {
   EXPECT_EQ(ran_stages(rerun.err), std::vector<std::string>{"phantom"}) << rerun.err;
 }
 
-TEST(Pipeline, ModifiedArtifactIsStale) {
+// An artifact edited since its stage wrote it is never overwritten by a run: the run stops with
+// exit 2 naming it and the two ways on, the file as the user left it; --force recomputes it.
+TEST(Pipeline, ModifiedArtifactIsKeptUntilForced) {
   TempDir dir("pipe");
   const std::string cfg = demo_config(dir);
   ASSERT_EQ(test::run_tool("lungplan", "run " + cfg + " --until phantom").exit_code, 0);
   test::write_text(dir / "ws/phantom/targets.csv", "id,x,y,z\n");
   const auto status = test::run_tool("lungplan", "status " + cfg);
   EXPECT_NE(status.out.find("output phantom/targets.csv was modified"), std::string::npos) << status.out;
+  EXPECT_NE(status.out.find("edited by hand, not adopted"), std::string::npos) << status.out;
+  const auto run = test::run_tool("lungplan", "run " + cfg + " --until phantom");
+  EXPECT_EQ(run.exit_code, 2) << run.err;
+  EXPECT_NE(run.err.find("phantom/targets.csv"), std::string::npos) << run.err;
+  EXPECT_NE(run.err.find("lungplan adopt"), std::string::npos) << run.err;
+  EXPECT_NE(run.err.find("--force phantom"), std::string::npos) << run.err;
+  EXPECT_EQ(test::read_text(dir / "ws/phantom/targets.csv"), "id,x,y,z\n");
+  const auto forced = test::run_tool("lungplan", "run " + cfg + " --until phantom --force phantom");
+  ASSERT_EQ(forced.exit_code, 0) << forced.err;
+  EXPECT_NE(test::read_text(dir / "ws/phantom/targets.csv"), "id,x,y,z\n");
 }
 
 TEST(Pipeline, KilledStageIsRedoneAndNoPartialFileRemains) {
@@ -165,6 +179,165 @@ std::string small_run(const TempDir& dir, const std::string& extra = "", bool fr
 }
 
 }  // namespace
+
+// What a stage records of its code and of its upstream stages' results: a workspace whose stage
+// was made by another algorithm version has that stage and those after it stale, saying so; an
+// upstream stage with other results under the same settings (another build's, its folder
+// replaced) makes the stages after it stale, although every fingerprint is the same.
+TEST(Pipeline, AnotherAlgorithmVersionOrOtherUpstreamResultsMakeStagesStale) {
+  TempDir dir("algo");
+  const std::string cfg = small_run(dir);
+  ASSERT_EQ(test::run_tool("lungplan", "run " + cfg + " --until reach").exit_code, 0);
+  const auto manifest = dir / "ws/skeleton/manifest.json";
+  json m = read_json_file(manifest);
+  ASSERT_EQ(m["algorithm"], 1);
+  m["algorithm"] = 2;  // made by a lungplan whose skeleton was at version 2
+  write_json_atomic(manifest, m);
+  auto status = test::run_tool("lungplan", "status " + cfg);
+  EXPECT_NE(status.out.find("skeleton: stale\n  because algorithm 1, the workspace has 2"), std::string::npos)
+      << status.out;
+  EXPECT_NE(status.out.find("segmentation: fresh"), std::string::npos) << status.out;
+  EXPECT_NE(status.out.find("reach: stale"), std::string::npos) << status.out;
+  auto rerun = test::run_tool("lungplan", "run " + cfg + " --until reach");
+  ASSERT_EQ(rerun.exit_code, 0) << rerun.err;
+  EXPECT_EQ(ran_stages(rerun.err), (std::vector<std::string>{"skeleton", "reach"})) << rerun.err;
+  // Same settings and code, other results: the segmentation's lungs replaced as another build might
+  // have made them, its manifest recording them.
+  const auto lungs = dir / "ws/segmentation/lungs.nii.gz";
+  Mask l = io::read_mask(lungs);
+  for (std::size_t n = 0; n < l.data.size(); n += 5) l.data[n] = 0;
+  io::write(lungs, l);
+  // Recorded as the stage's own, as a run of that build leaves it: outputs and hashes agree.
+  json seg = read_json_file(dir / "ws/segmentation/manifest.json");
+  seg["outputs"]["segmentation/lungs.nii.gz"] = fs::hex64(fs::hash_path(lungs));
+  write_json_atomic(dir / "ws/segmentation/manifest.json", seg);
+  status = test::run_tool("lungplan", "status " + cfg);
+  EXPECT_NE(status.out.find("segmentation: fresh"), std::string::npos) << status.out;
+  EXPECT_NE(status.out.find("upstream stage 'segmentation' has other results than this stage was made from"),
+            std::string::npos)
+      << status.out;
+  rerun = test::run_tool("lungplan", "run " + cfg + " --until reach");
+  ASSERT_EQ(rerun.exit_code, 0) << rerun.err;
+  EXPECT_EQ(ran_stages(rerun.err), (std::vector<std::string>{"skeleton", "reach"})) << rerun.err;
+}
+
+// Files of the user's in a stage folder (notes in segmentation/, a liver mesh from another tool in
+// meshes/) are never deleted: the run stops before any stage with exit 2 naming them and the two
+// ways on, and every file stays; a workspace folder that holds a user's segmentation/ before
+// lungplan ever ran there is refused too.
+TEST(Pipeline, UserFilesInStageFoldersAreNeverDeleted) {
+  TempDir dir("userfiles");
+  const std::string cfg = small_run(dir);
+  ASSERT_EQ(test::run_tool("lungplan", "run " + cfg + " --until reach").exit_code, 0);
+  test::write_text(dir / "ws/segmentation/notes.txt", "leak at the left B6, fixed by hand");
+  std::filesystem::create_directories(dir / "ws/meshes/other");
+  test::write_text(dir / "ws/meshes/other/liver.stl", "solid liver\nendsolid liver\n");
+  // Only the stages that would run matter: the segmentation is fresh unless forced.
+  for (const std::string force : {"", " --force segmentation", " --force all"}) {
+    const auto r = test::run_tool("lungplan", "run " + cfg + force);
+    EXPECT_EQ(r.exit_code, 2) << force << ": " << r.err;
+    EXPECT_EQ(r.err.find("segmentation/notes.txt") != std::string::npos, !force.empty()) << r.err;
+    EXPECT_NE(r.err.find("meshes/other/liver.stl"), std::string::npos) << r.err;
+    EXPECT_NE(r.err.find("move them out of the workspace, or choose another workspace"), std::string::npos) << r.err;
+    EXPECT_TRUE(ran_stages(r.err).empty()) << r.err;
+  }
+  EXPECT_EQ(test::read_text(dir / "ws/segmentation/notes.txt"), "leak at the left B6, fixed by hand");
+  EXPECT_EQ(test::read_text(dir / "ws/meshes/other/liver.stl"), "solid liver\nendsolid liver\n");
+  EXPECT_TRUE(std::filesystem::exists(dir / "ws/segmentation/airways.nii.gz"));
+  std::filesystem::remove(dir / "ws/segmentation/notes.txt");
+  std::filesystem::remove_all(dir / "ws/meshes");
+  const auto ok = test::run_tool("lungplan", "run " + cfg);
+  EXPECT_EQ(ok.exit_code, 0) << ok.err;
+  // A new workspace over a folder of the user's.
+  TempDir fresh("userfolder");
+  std::filesystem::create_directories(fresh / "ws/segmentation");
+  test::write_text(fresh / "ws/segmentation/mine.nii.gz", "not lungplan's");
+  const auto r = test::run_tool("lungplan", "run " + demo_config(fresh));
+  EXPECT_EQ(r.exit_code, 2) << r.err;
+  EXPECT_NE(r.err.find("segmentation/mine.nii.gz"), std::string::npos) << r.err;
+  EXPECT_FALSE(std::filesystem::exists(fresh / "ws/phantom")) << "a stage ran before the refusal";
+  EXPECT_EQ(test::read_text(fresh / "ws/segmentation/mine.nii.gz"), "not lungplan's");
+}
+
+// The clinical loop: an airway mask corrected by hand (a branch removed, as in 3D Slicer) is not
+// overwritten by a run (exit 2 naming it); `lungplan adopt` records it, rebuilds the obstacle map
+// from it, and the next run replans on it without redoing the segmentation; the plan's provenance
+// and the review page say the anatomy was corrected by hand; a later change that would redo the
+// segmentation stops again, and --force segmentation recomputes it.
+TEST(Pipeline, AHandEditedAirwayMaskIsKeptAdoptedAndPlannedOn) {
+  TempDir dir("handedit");
+  const std::string cfg = small_run(dir, "export:\n  page_screenshot: false\n");
+  ASSERT_EQ(test::run_tool("lungplan", "run " + cfg).exit_code % 4, 0);
+  const auto airways = dir / "ws/segmentation/airways.nii.gz";
+  Mask a = io::read_mask(airways);
+  const Grid& g = a.grid;
+  std::int64_t removed = 0;
+  for (std::int64_t k = 0; k < g.size[2] / 3; ++k)  // the lowest third of the tree, gone
+    for (std::int64_t j = 0; j < g.size[1]; ++j)
+      for (std::int64_t i = 0; i < g.size[0]; ++i)
+        if (a(i, j, k)) a(i, j, k) = 0, ++removed;
+  ASSERT_GT(removed, 100);
+  io::write(airways, a);
+  const std::string edited = test::read_text(airways);
+  auto r = test::run_tool("lungplan", "run " + cfg);
+  EXPECT_EQ(r.exit_code, 2) << r.err;
+  EXPECT_NE(r.err.find(airways.string()), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("edited by hand"), std::string::npos) << r.err;
+  EXPECT_EQ(test::read_text(airways), edited);
+  // Adopted: recorded, the obstacle map rebuilt from it, the stages after stale.
+  r = test::run_tool("lungplan", "adopt " + airways.string());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(r.err.find("skeleton reach plan export"), std::string::npos) << r.err;
+  const json seg = read_json_file(dir / "ws/segmentation/manifest.json");
+  ASSERT_TRUE(seg.contains("edited_by_hand")) << seg.dump().substr(0, 400);
+  EXPECT_TRUE(seg["edited_by_hand"].contains("segmentation/airways.nii.gz"));
+  EXPECT_FALSE(seg["edited_by_hand"]["segmentation/airways.nii.gz"]["adopted_at"].get<std::string>().empty());
+  const Mask obstacles = io::read_mask(dir / "ws/segmentation/obstacles.nii.gz");
+  std::size_t wrong = 0;
+  for (std::size_t n = 0; n < a.data.size(); ++n) wrong += a.data[n] && obstacles.data[n] != obstacle::airway;
+  EXPECT_EQ(wrong, 0u) << "airway voxels of the edit not coded as airway in the rebuilt obstacle map";
+  auto status = test::run_tool("lungplan", "status " + cfg);
+  EXPECT_NE(status.out.find("segmentation: fresh"), std::string::npos) << status.out;
+  EXPECT_NE(status.out.find("edited by hand, adopted"), std::string::npos) << status.out;
+  EXPECT_NE(status.out.find("skeleton: stale"), std::string::npos) << status.out;
+  r = test::run_tool("lungplan", "run " + cfg);
+  EXPECT_EQ(r.exit_code % 4, 0) << r.err;
+  EXPECT_EQ(ran_stages(r.err), (std::vector<std::string>{"skeleton", "reach", "plan", "export"})) << r.err;
+  EXPECT_EQ(test::read_text(airways), edited);
+  const auto provenance = io::read_provenance(dir / "ws/skeleton/airway_tree.json");
+  ASSERT_TRUE(provenance);
+  EXPECT_NE(provenance->dump().find("segmentation/airways.nii.gz"), std::string::npos) << provenance->dump();
+  bool any_plan = false;
+  for (const auto& e : std::filesystem::directory_iterator(dir / "ws/plans")) {
+    if (e.path().extension() != ".json" || e.path().filename() == "manifest.json") continue;
+    any_plan = true;
+    const json p = read_json_file(e.path());
+    EXPECT_EQ(p["provenance"]["built_on_hand_edits"][0]["file"], "segmentation/airways.nii.gz") << e.path();
+  }
+  EXPECT_TRUE(any_plan);
+  EXPECT_NE(test::read_text(dir / "ws/qc/review/index.html").find("airways corrected by hand"), std::string::npos);
+  // A change that would redo the segmentation stops at the adopted edit; --force redoes it.
+  const auto changed = (dir / "changed.yaml").string();
+  test::write_text(changed, test::read_text(cfg) + "segmentation:\n  airway:\n    track: false\n");
+  r = test::run_tool("lungplan", "run " + changed);
+  EXPECT_EQ(r.exit_code, 2) << r.err;
+  EXPECT_NE(r.err.find("adopted"), std::string::npos) << r.err;
+  EXPECT_EQ(test::read_text(airways), edited);
+  r = test::run_tool("lungplan", "run " + changed + " --force segmentation --until skeleton");
+  EXPECT_EQ(r.exit_code, 0) << r.err;
+  EXPECT_NE(test::read_text(airways), edited);
+  EXPECT_FALSE(read_json_file(dir / "ws/segmentation/manifest.json").contains("edited_by_hand"));
+  // Bad adoptions: a file no stage wrote, a file that is not a volume any more.
+  test::write_text(dir / "elsewhere.nii.gz", "x");
+  r = test::run_tool("lungplan", "adopt " + (dir / "elsewhere.nii.gz").string());
+  EXPECT_EQ(r.exit_code, 2) << r.err;
+  EXPECT_NE(r.err.find("not an artifact of a lungplan workspace"), std::string::npos) << r.err;
+  test::write_text(airways, "not a volume");
+  r = test::run_tool("lungplan", "adopt " + airways.string());
+  EXPECT_EQ(r.exit_code, 3) << r.err;
+  EXPECT_NE(r.err.find("airways.nii.gz"), std::string::npos) << r.err;
+  EXPECT_FALSE(read_json_file(dir / "ws/segmentation/manifest.json").contains("edited_by_hand"));
+}
 
 TEST(Pipeline, EveryStageOnTheSmallPhantomAndOnlyWhatChangedReruns) {
   TempDir dir("full");

@@ -1,6 +1,7 @@
 // lungplan: the pipeline driver. `run CONFIG` runs every stage whose settings or inputs changed
 // and skips the rest; `status CONFIG` says which artifacts are fresh, stale or missing;
-// `provenance FILE...` prints what each artifact file carries of its origin.
+// `provenance FILE...` prints what each artifact file carries of its origin; `adopt FILE...`
+// keeps artifacts edited by hand.
 #include <signal.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -122,6 +123,15 @@ int main(int argc, char** argv) {
         ->required()
         ->type_name("FILE");
 
+    std::vector<std::string> adopt_files;
+    auto* adopt = app.add_subcommand(
+        "adopt",
+        "Keep artifacts edited by hand (a mask corrected in 3D Slicer): record each in its stage's manifest, rebuild "
+        "what the stage makes from it, and make the stages after it stale so that the next run builds on the edit");
+    adopt->add_option("files", adopt_files, "Edited artifact files of a workspace (e.g. W/segmentation/airways.nii.gz)")
+        ->required()
+        ->type_name("FILE");
+
     std::string cohort_file;
     cohort::Launch launch;
     auto* cohort_cmd =
@@ -145,6 +155,11 @@ int main(int argc, char** argv) {
         out[f] = *p;
       }
       std::cout << out.dump(2) << "\n";
+      return 0;
+    }
+
+    if (adopt->parsed()) {
+      pipeline::adopt({adopt_files.begin(), adopt_files.end()}, std::cerr);
       return 0;
     }
 

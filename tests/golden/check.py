@@ -15,6 +15,13 @@ A refactoring must leave every digest as it is. --update rewrites the golden fil
 that is meant to alter results; say why in the commit. Files carry their provenance (tool version,
 stage, settings), so a new project version is such a change.
 
+Each stage's fingerprint (its manifest's: the tool and algorithm versions, its settings and
+inputs, the fingerprints of the stages before it) is pinned beside the digests. A user's
+workspace goes stale exactly when that fingerprint changes, so when a stage's digests change while
+its fingerprint did not, the check fails and --update refuses, naming the stage: bump its
+algorithm version (its library's kAlgorithmVersion), and workspaces made by the older code go
+stale for users.
+
 The sweep and forward runs change only the planner: they start from copies of the backward run's
 stage folders before plan, which they must find fresh (with --only they run every stage).
 
@@ -125,6 +132,29 @@ def provenance_problems(ws):
     return problems
 
 
+def stage_of(rel):
+    parts = Path(rel).parts
+    if parts[0] == "qc" and len(parts) > 1:
+        return {"segmentation": "segmentation", "skeleton": "skeleton", "review": "export"}.get(parts[1])
+    return FOLDER_STAGE.get(parts[0])
+
+
+def stage_fingerprints(ws):
+    """{stage: [fingerprint, algorithm version]} from the workspace's manifests."""
+    out = {}
+    for m in ws.glob("**/manifest.json"):
+        j = json.loads(m.read_text())
+        if j.get("format") == "lungplan.manifest/1":
+            out[j["stage"]] = [j["fingerprint"], j.get("algorithm", 0)]
+    return out
+
+
+def unbumped(changed, now, pinned):
+    """The (run, stage) pairs whose digests changed while the stage's fingerprint did not."""
+    return sorted((run, stage) for run, stage in changed
+                  if stage and stage in now.get(run, {}) and pinned.get(run, {}).get(stage, [None])[0] == now[run][stage][0])
+
+
 def digests(ws):
     out = {}
     for p in sorted(ws.rglob("*")):
@@ -142,6 +172,7 @@ def main():
     args = ap.parse_args()
     args.bin = args.bin.resolve()
     got = {}
+    fingerprints = {}
     bad_provenance = 0
     for name, text in RUNS.items():
         if args.only and name != args.only:
@@ -165,31 +196,45 @@ def main():
             print(f"FAIL {name}: the stages copied from the backward run were not fresh\n{r.stderr[-2000:]}")
             return 1
         got[name] = digests(d / "ws")
+        fingerprints[name] = stage_fingerprints(d / "ws")
         for problem in provenance_problems(d / "ws"):
             print(f"FAIL {name}/{problem}")
             bad_provenance += 1
     if bad_provenance:
         print(f"{bad_provenance} artifacts with a missing or wrong provenance")
         return 1
-    if args.update:
-        old = json.loads(GOLDEN.read_text()) if GOLDEN.exists() else {}
-        old.update(got)
-        GOLDEN.write_text(json.dumps(old, indent=1, sort_keys=True) + "\n")
-        print(f"wrote {GOLDEN}: {sum(len(v) for v in got.values())} artifacts")
-        return 0
-    want = json.loads(GOLDEN.read_text())
+    want = json.loads(GOLDEN.read_text()) if GOLDEN.exists() else {}
+    pinned = want.get("fingerprints", {})
     failed = 0
+    changed = set()
     for name, files in got.items():
         expected = want.get(name, {})
         for rel in sorted(set(files) | set(expected)):
             a, b = expected.get(rel), files.get(rel)
             if a != b:
                 failed += 1
+                changed.add((name, stage_of(rel)))
                 what = "new" if a is None else "missing" if b is None else "changed"
-                print(f"FAIL {name}/{rel}: {what}")
+                if not args.update:
+                    print(f"FAIL {name}/{rel}: {what}")
         print(f"{name}: {len(files)} artifacts compared")
+    forgotten = unbumped(changed, fingerprints, pinned)
+    for run, stage in forgotten:
+        print(f"FAIL {run}: stage {stage}'s artifacts changed but its fingerprint did not (algorithm version "
+              f"{fingerprints[run][stage][1]}, the same settings and inputs): bump kAlgorithmVersion in the {stage} "
+              f"stage's library (or in the stage before it whose code changed), so that workspaces made before go stale")
+    if args.update:
+        if forgotten:
+            print("not updated: a stage's artifacts changed under the same fingerprint")
+            return 1
+        want.update(got)
+        want.pop("algorithms", None)
+        want["fingerprints"] = {**pinned, **fingerprints}
+        GOLDEN.write_text(json.dumps(want, indent=1, sort_keys=True) + "\n")
+        print(f"wrote {GOLDEN}: {sum(len(v) for v in got.values())} artifacts")
+        return 0
     print(f"{failed} differences")
-    return 1 if failed else 0
+    return 1 if failed or forgotten else 0
 
 
 if __name__ == "__main__":

@@ -235,10 +235,12 @@ def case_dir(work, name):
     return d
 
 
-def run_case(work, name, config_text, expect_code, expect_words, targets=None, args=(), timeout=300):
+def run_case(work, name, config_text, expect_code, expect_words, targets=None, args=(), timeout=300, prepare=None):
     d = case_dir(work, name)
     if targets is not None:
         write(d / "targets.csv", targets)
+    if prepare is not None:
+        prepare(d)
     cfg = write(d / "run.yaml", config_text)
     outside = work / "runs"  # everything beside this case's folder
     before_out = tree_snapshot(outside)
@@ -305,6 +307,87 @@ def run_cases(work):
                                ("bend_negative", "-10", ["robot.bronchoscope_min_radius_mm", "-10"]),
                                ("bend_below_radius", "2", ["robot.bronchoscope_min_radius_mm", "below the bronchoscope's radius", "3"])):
         run_case(work, name, ws_cfg + f"robot:\n  bronchoscope_min_radius_mm: {value}\n", 2, words)
+
+
+def trust_cases(work):
+    """What lungplan must never lose or trust wrongly: a user's file in a stage folder, an artifact
+    edited by hand, a stage made by another algorithm version, and NRRD/MetaImage headers that
+    claim more voxels than their files hold."""
+    ws_cfg = "workspace: ws\n" + SMALL
+    # A user's files in stage folders: refused before any stage runs, even when forced; kept.
+    run_case(work, "user_file", ws_cfg, 2, ["segmentation/notes.txt", "did not write", "move them out", "another workspace"],
+             args=("--force", "segmentation"), prepare=lambda d: write(d / "ws/segmentation/notes.txt", "mine"))
+    run_case(work, "user_mesh", ws_cfg, 2, ["meshes/liver.stl", "did not write"],
+             prepare=lambda d: write(d / "ws/meshes/liver.stl", "solid liver\nendsolid liver\n"))
+
+    def edit_airways(d):
+        f = d / "ws/segmentation/airways.nii.gz"
+        img = nib.load(str(f))
+        a = np.asarray(img.dataobj).copy()
+        a[tuple(np.argwhere(a > 0)[0])] = 0
+        nib.save(nib.Nifti1Image(a, img.affine, img.header), str(f))
+
+    # A mask edited by hand: a run stops naming it and both ways on, the edit kept.
+    run_case(work, "hand_edit", ws_cfg, 2, ["segmentation/airways.nii.gz", "edited by hand", "lungplan adopt",
+                                            "--force segmentation"], prepare=edit_airways)
+    # adopt: a file no stage wrote (2), an edit that is no volume (3), both naming the file.
+    d = case_dir(work, "adopt_foreign")
+    write(d / "elsewhere.nii.gz", "x")
+    before = tree_snapshot(d)
+    code, _, se, _, _ = run([str(BIN / "lungplan"), "adopt", str(d / "elsewhere.nii.gz")])
+    check("run/adopt_foreign: exit 2", code == 2, f"exit {code}; {se[-400:]}")
+    check("run/adopt_foreign: names the file", "elsewhere.nii.gz" in se and "not an artifact" in se, se[-300:])
+    check("run/adopt_foreign: nothing touched", tree_snapshot(d) == before)
+    d = case_dir(work, "adopt_broken")
+    write(d / "ws/segmentation/airways.nii.gz", "not a volume")
+    code, _, se, _, _ = run([str(BIN / "lungplan"), "adopt", str(d / "ws/segmentation/airways.nii.gz")])
+    check("run/adopt_broken: exit 3", code == 3, f"exit {code}; {se[-400:]}")
+    check("run/adopt_broken: names the file", "airways.nii.gz" in se, se[-300:])
+    check("run/adopt_broken: nothing recorded", "edited_by_hand" not in (d / "ws/segmentation/manifest.json").read_text())
+
+    # A stage made by another algorithm version: it and the stages after it rerun, saying why.
+    def other_version(d):
+        m = d / "ws/skeleton/manifest.json"
+        j = json.loads(m.read_text())
+        j["algorithm"] = 7
+        m.write_text(json.dumps(j))
+
+    d, code, se = run_case(work, "algorithm_version", ws_cfg, 0, ["[skeleton] stale: algorithm 1, the workspace has 7"],
+                           args=("--until", "reach"), prepare=other_version)
+    check("run/algorithm_version: the segmentation stays", "[segmentation] fresh, skipped" in se, se[-400:])
+
+    # NRRD and MetaImage headers claiming 1.9e9 short voxels (under the 2e9 cap) in files of a few
+    # hundred bytes, the data inline or detached: exit 3 naming the file and both sizes, before
+    # anything is allocated.
+    claim = "1000 1000 1900"
+    tiny_gz = gzip.compress(bytes(100))
+    bombs = {
+        "nrrd_gzip": ("airways.nrrd", f"NRRD0004\ntype: short\ndimension: 3\nsizes: {claim}\nencoding: gzip\n\n".encode()
+                      + tiny_gz, {}),
+        "nrrd_raw": ("airways.nrrd", f"NRRD0004\ntype: short\ndimension: 3\nsizes: {claim}\nencoding: raw\n\n".encode()
+                     + bytes(100), {}),
+        "nhdr_detached": ("airways.nhdr", f"NRRD0004\ntype: short\ndimension: 3\nsizes: {claim}\nencoding: raw\n"
+                          "data file: airways.raw\n".encode(), {"airways.raw": bytes(100)}),
+        "mha_raw": ("airways.mha", f"ObjectType = Image\nNDims = 3\nDimSize = {claim}\nElementType = MET_SHORT\n"
+                    "ElementDataFile = LOCAL\n".encode() + bytes(100), {}),
+        "mha_compressed": ("airways.mha", f"ObjectType = Image\nNDims = 3\nDimSize = {claim}\nElementType = MET_SHORT\n"
+                           f"CompressedData = True\nCompressedDataSize = {len(tiny_gz)}\nElementDataFile = LOCAL\n".encode()
+                           + tiny_gz, {}),
+        "mhd_detached": ("airways.mhd", f"ObjectType = Image\nNDims = 3\nDimSize = {claim}\nElementType = MET_SHORT\n"
+                         "ElementDataFile = airways.raw\n".encode(), {"airways.raw": bytes(100)}),
+    }
+    for name, (fname, data, extra) in bombs.items():
+        d = work / "volumes" / name
+        shutil.rmtree(d, ignore_errors=True)
+        d.mkdir(parents=True)
+        (d / fname).write_bytes(data)
+        for n, b in extra.items():
+            (d / n).write_bytes(b)
+        code, se, secs, rss = skeleton_run(d, d / fname, name, 3, [fname, "3800000000 bytes"], measure=True)
+        if not SANITIZED:
+            check(f"volume/{name}: within 1 s", secs < 1.0, f"{secs:.2f} s")
+            check(f"volume/{name}: peak memory under 200 MB", 0 < rss < 200, f"{rss:.0f} MB")
+        print(f"     {name}: exit {code} in {secs:.2f} s, peak {rss:.0f} MB", flush=True)
 
 
 def verify_cases(work):
@@ -442,7 +525,6 @@ def disk_cases(work):
     cfg = write(d / "run.yaml", "workspace: ws\n" + SMALL.replace("time_limit: 1", "time_limit: 10").replace(
         "first_only: true", "first_only: false"))
     (d / "ws/plans").mkdir(exist_ok=True)
-    (d / "ws/plans/keep.txt").write_text("x")
     subprocess.run(["chown", "-R", "65534:65534", str(d)])
     os.chmod(d / "ws/plans", 0o555)
     code, _, se, secs, _ = run(["setpriv", "--reuid=65534", "--regid=65534", "--clear-groups", str(BIN / "lungplan"), "run",
@@ -535,13 +617,13 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--bin", default="build/bin")
     ap.add_argument("--work", default="build/test-tmp/hostile")
-    ap.add_argument("--only", default="", help="volumes, masks, runs, verify, faults, disk or cohort")
+    ap.add_argument("--only", default="", help="volumes, masks, runs, trust, verify, faults, disk or cohort")
     a = ap.parse_args()
     BIN = Path(a.bin).resolve()
     work = Path(a.work).resolve()
     work.mkdir(parents=True, exist_ok=True)
-    groups = {"volumes": volume_cases, "masks": masks_cases, "runs": run_cases, "verify": verify_cases, "faults": fault_cases,
-              "disk": disk_cases, "cohort": cohort_cases}
+    groups = {"volumes": volume_cases, "masks": masks_cases, "runs": run_cases, "trust": trust_cases,
+              "verify": verify_cases, "faults": fault_cases, "disk": disk_cases, "cohort": cohort_cases}
     for name, fn in groups.items():
         if not a.only or a.only == name:
             fn(work)
