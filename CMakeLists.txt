@@ -81,6 +81,7 @@ list(APPEND CMAKE_MODULE_PATH ${PROJECT_SOURCE_DIR}/cmake)
 find_package(OpenCVMinimal REQUIRED)
 find_package(ITK 5.2 REQUIRED COMPONENTS ITKCommon ITKIOImageBase ITKIOGDCM ITKIONIFTI
   ITKIONRRD ITKIOMeta ITKImageGrid)
+find_package(GDCM REQUIRED)  # ITK's DICOM library, also read directly for a folder's headers (core/dicom.cpp)
 find_package(CGAL REQUIRED)
 find_package(assimp REQUIRED)
 find_package(ompl REQUIRED)

@@ -58,6 +58,8 @@ inline constexpr Artifact nodules{segmentation_dir, "nodules.nii.gz"};
 inline constexpr Artifact fissures{segmentation_dir, "fissures.nii.gz"};
 inline constexpr Artifact label_names{segmentation_dir, "labels.json"};
 inline constexpr Artifact segmentation_targets{segmentation_dir, "targets.csv"};
+// A DICOM folder's series, the files skipped and the series read, and why (a CT read from DICOM).
+inline constexpr Artifact dicom_series_qc{segmentation_qc_dir, "dicom_series.txt"};
 
 // Skeleton and reach.
 inline constexpr Artifact skeleton_mask{skeleton_dir, "skeleton.nii.gz"};

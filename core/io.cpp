@@ -6,6 +6,7 @@
 
 #include <Eigen/Geometry>
 
+#include "core/dicom.hpp"
 #include "core/error.hpp"
 #include "core/fs.hpp"
 #include "core/headers.hpp"
@@ -121,27 +122,73 @@ double axis_angle_deg(const Vec3& a, const Vec3& b) {
 
 bool is_volume_path(const stdfs::path& path) { return bridge::can_read(path.string()); }
 
-CtVolume read_ct(const stdfs::path& path, CtInfo* info) {
+namespace {
+
+// The series' slices resampled onto even steps along their normal (linear between the two slices
+// round each new one), from its first slice to its last: for a series with a missing slice or
+// uneven steps, read slice by slice in `ct`.
+CtVolume resample_slices(const CtVolume& ct, const DicomSeries& s) {
+  const double step = s.step_mm, first = s.positions.front(), last = s.positions.back();
+  const auto n = std::int64_t(std::llround((last - first) / step)) + 1;
+  Grid g = ct.grid;
+  g.size[2] = n;
+  g.spacing.z() = step;
+  CtVolume out(g);
+  const std::size_t plane = std::size_t(g.size[0] * g.size[1]);
+  std::size_t i = 0;
+  for (std::int64_t k = 0; k < n; ++k) {
+    const double t = first + double(k) * step;
+    while (i + 2 < s.positions.size() && s.positions[i + 1] < t) ++i;
+    const double a = s.positions[i], b = s.positions[i + 1];
+    const double w = std::clamp((t - a) / (b - a), 0.0, 1.0);
+    const std::int16_t* lo = ct.data.data() + i * plane;
+    const std::int16_t* hi = lo + plane;
+    std::int16_t* dst = out.data.data() + std::size_t(k) * plane;
+    for (std::size_t n2 = 0; n2 < plane; ++n2)
+      dst[n2] = std::int16_t(std::lround((1.0 - w) * double(lo[n2]) + w * double(hi[n2])));
+  }
+  return out;
+}
+
+CtVolume read_dicom_folder(const stdfs::path& path, CtInfo* info, const DicomOptions& options) {
+  const DicomFolder folder = scan_dicom_folder(path);
+  const DicomChoice choice = choose_series(folder, options.series, options.resample);
+  const DicomSeries& s = folder.series[choice.index];
+  std::vector<std::int16_t> hu;
+  const Grid read = to_grid(bridge::read_dicom_files(s.files, hu), path.string());
+  CtVolume ct;
+  ct.grid = read;
+  ct.data = std::move(hu);
+  // ITK's geometry must be the one the headers give: origin at the first slice, its third axis the
+  // normal the slices were sorted along, and (for an even series) the series' step.
+  if (!choice.resample && std::abs(read.spacing.z() - s.step_mm) > 0.01 * s.step_mm + 1e-3)
+    throw_input("DICOM folder '" + path.string() + "': the series was read with a slice step of " +
+                std::to_string(read.spacing.z()) + " mm but its headers step " + std::to_string(s.step_mm) + " mm");
+  if (choice.resample) ct = resample_slices(ct, s);
+  if (info) {
+    info->format = "DICOM";
+    info->modality = s.modality;
+    info->kernel = s.kernel;
+    info->series_description = s.description;
+    info->series_uid = s.uid;
+    info->files = s.files.size();
+    for (const auto& x : folder.series) info->series.push_back(x.to_json());
+    info->skipped = folder.skipped;
+    info->chosen_why = choice.why;
+    info->frame_of_reference = s.frame_of_reference;
+    info->sop_instances = s.sop_instances;
+    info->table = folder.table();
+  }
+  return ct;
+}
+
+}  // namespace
+
+CtVolume read_ct(const stdfs::path& path, CtInfo* info, const DicomOptions& dicom) {
   if (info) *info = CtInfo{}, info->source = path.string();
   check_volume_path(path);
   std::error_code ec;
-  if (stdfs::is_directory(path, ec)) {
-    std::vector<std::int16_t> hu;
-    bridge::DicomInfo di;
-    const Grid g = to_grid(bridge::read_dicom_series(path.string(), hu, &di), path.string());
-    CtVolume ct;
-    ct.grid = g;
-    ct.data = std::move(hu);
-    if (info) {
-      info->format = "DICOM";
-      info->modality = di.modality;
-      info->kernel = di.kernel;
-      info->series_description = di.series_description;
-      info->series_uid = di.series_uid;
-      info->files = di.files;
-    }
-    return ct;
-  }
+  if (stdfs::is_directory(path, ec)) return read_dicom_folder(path, info, dicom);
   std::string format;
   CtVolume ct(to_grid(checked_header(path, &format), path.string()));
   read_file_voxels(path, bridge::Type::i16, ct.data.data(), ct.data.size(), nullptr);

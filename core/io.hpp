@@ -22,10 +22,24 @@ struct CtInfo {
   std::string series_description;  // DICOM (0008,103e) when known
   std::string series_uid;
   std::size_t files = 0;  // DICOM files in the series
+  // A DICOM folder: every series in it (DicomSeries::to_json), the files skipped and why, which
+  // series was read and why, and that series' frame of reference and SOP instances (slice order).
+  json series = json::array();
+  std::vector<std::string> skipped;
+  std::string chosen_why, frame_of_reference, table;
+  std::vector<std::string> sop_instances;
+};
+
+// How a DICOM folder is read: the series to take (its UID or description; none: the thinnest
+// complete axial CT series) and whether a series with a missing slice or uneven steps is
+// resampled onto even steps (with a warning in CtInfo::chosen_why) instead of refused.
+struct DicomOptions {
+  std::optional<std::string> series;
+  bool resample = false;
 };
 
 // Reads a CT volume as HU (rescale slope/intercept applied, rounded, clamped to int16).
-CtVolume read_ct(const std::filesystem::path& path, CtInfo* info = nullptr);
+CtVolume read_ct(const std::filesystem::path& path, CtInfo* info = nullptr, const DicomOptions& dicom = {});
 // Reads a label or binary mask (values 0..255; other values are an input error).
 Mask read_mask(const std::filesystem::path& path);
 // Reads a scalar volume as float32.

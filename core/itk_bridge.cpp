@@ -8,13 +8,11 @@
 
 #include <itkGDCMImageIO.h>
 #include <itkGDCMImageIOFactory.h>
-#include <itkGDCMSeriesFileNames.h>
 #include <itkImage.h>
 #include <itkImageFileWriter.h>
 #include <itkImageIOBase.h>
 #include <itkImageIOFactory.h>
 #include <itkImageSeriesReader.h>
-#include <itkMetaDataObject.h>
 #include <itkMetaImageIOFactory.h>
 #include <itkNiftiImageIOFactory.h>
 #include <itkNrrdImageIOFactory.h>
@@ -31,6 +29,9 @@ namespace {
 void register_factories() {
   static std::once_flag once;
   std::call_once(once, [] {
+    // lungplan checks and reports what ITK would only warn of on stderr (a DICOM series' uneven
+    // slices: core/dicom.cpp); its warnings would interleave with the progress lines.
+    itk::Object::GlobalWarningDisplayOff();
     itk::NiftiImageIOFactory::RegisterOneFactory();
     itk::NrrdImageIOFactory::RegisterOneFactory();
     itk::MetaImageIOFactory::RegisterOneFactory();
@@ -152,13 +153,6 @@ std::int16_t to_hu(double v) {
   return std::int16_t(std::clamp(r, -32768.0, 32767.0));
 }
 
-std::string dicom_tag(const itk::MetaDataDictionary& dict, const std::string& tag) {
-  std::string value;
-  itk::ExposeMetaData<std::string>(dict, tag, value);
-  while (!value.empty() && (value.back() == ' ' || value.back() == '\0')) value.pop_back();
-  return value;
-}
-
 template <class T>
 void write_typed(const std::string& path, const Geometry& g, const T* data) {
   using Image = itk::Image<T, 3>;
@@ -233,36 +227,17 @@ void read_voxels(const std::string& path, Type type, void* buffer, std::size_t c
   }
 }
 
-Geometry read_dicom_series(const std::string& folder, std::vector<std::int16_t>& hu, DicomInfo* info) {
+Geometry read_dicom_files(const std::vector<std::string>& files, std::vector<std::int16_t>& hu) {
   register_factories();
-  auto names = itk::GDCMSeriesFileNames::New();
-  names->SetUseSeriesDetails(true);
-  names->SetDirectory(folder);
-  std::vector<std::string> uids;
-  try {
-    uids = names->GetSeriesUIDs();
-  } catch (const itk::ExceptionObject& e) {
-    throw_input("cannot scan DICOM folder '" + folder + "': " + describe_itk(e));
-  }
-  if (uids.empty()) throw_input("folder '" + folder + "' holds no DICOM series (no readable DICOM files)");
-  // Several series: take the one with the most slices.
-  std::string best_uid;
-  std::vector<std::string> best_files;
-  for (const auto& uid : uids) {
-    auto files = names->GetFileNames(uid);
-    if (files.size() > best_files.size()) best_files = files, best_uid = uid;
-  }
-  if (best_files.size() < 2)
-    throw_input("DICOM folder '" + folder + "' has a series of only one slice; a volume is needed");
   using Image = itk::Image<float, 3>;
   auto gdcm_io = itk::GDCMImageIO::New();
   auto reader = itk::ImageSeriesReader<Image>::New();
   reader->SetImageIO(gdcm_io);
-  reader->SetFileNames(best_files);
+  reader->SetFileNames(files);
   try {
     reader->Update();
   } catch (const itk::ExceptionObject& e) {
-    throw_input("cannot read DICOM series in '" + folder + "': " + describe_itk(e));
+    throw_input("cannot read DICOM series (" + files.front() + ", ...): " + describe_itk(e));
   }
   Image::Pointer img = reader->GetOutput();
   Geometry g;
@@ -278,14 +253,6 @@ Geometry read_dicom_series(const std::string& folder, std::vector<std::int16_t>&
   hu.resize(count);
   const float* src = img->GetBufferPointer();
   std::transform(src, src + count, hu.begin(), [](float v) { return to_hu(v); });
-  if (info) {
-    const auto& dict = gdcm_io->GetMetaDataDictionary();
-    info->modality = dicom_tag(dict, "0008|0060");
-    info->kernel = dicom_tag(dict, "0018|1210");
-    info->series_description = dicom_tag(dict, "0008|103e");
-    info->series_uid = best_uid;
-    info->files = best_files.size();
-  }
   return g;
 }
 

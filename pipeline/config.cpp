@@ -35,6 +35,20 @@ void declare_input(config::Schema<Config>& s) {
        .stages = seg},
       [](Config & c) -> auto& { return c.input.ct; });
   s.add(
+      {.key = "input.series",
+       .help = "The series of a DICOM folder to read: its Series Instance UID or its description (default: the "
+               "thinnest complete axial CT series, named in the manifest)",
+       .flag = "series",
+       .stages = seg},
+      [](Config & c) -> auto& { return c.input.series; });
+  s.add(
+      {.key = "input.dicom_resample",
+       .help = "Resample a DICOM series with a missing slice or uneven steps onto even steps, with a warning, "
+               "instead of refusing it (exit 3)",
+       .flag = "dicom-resample",
+       .stages = seg},
+      [](Config & c) -> auto& { return c.input.dicom_resample; });
+  s.add(
       {.key = "input.masks.airways",
        .help = "Existing airway lumen mask (Med-MPD bronchialTree)",
        .kind = Kind::path,

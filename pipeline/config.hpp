@@ -29,6 +29,10 @@ struct InputMasks {
 
 struct InputSettings {
   std::optional<std::string> ct;  // DICOM folder or volume file
+  // A DICOM folder's series to read (UID or description; none: the thinnest complete axial CT),
+  // and whether one with a missing slice or uneven steps is resampled instead of refused.
+  std::optional<std::string> series;
+  bool dicom_resample = false;
   InputMasks masks;
   phantom::Settings phantom;
 };

@@ -1,6 +1,7 @@
 // The stage graph: what each stage reads, writes and runs. Each body is a thin call into its
 // stage's library.
 #include <algorithm>
+#include <cstdio>
 #include <fstream>
 
 #include "core/error.hpp"
@@ -65,6 +66,18 @@ segmentation::ImportPaths import_paths(const InputMasks& m) {
   return p;
 }
 
+// The DICOM folder's series and what was read, for the reviewer: qc/segmentation/dicom_series.txt
+// (the manifest's report holds the same as JSON). A series resampled onto even steps is warned of.
+void write_dicom_qc(StageContext& ctx, const io::CtInfo& info) {
+  std::string text = "DICOM folder " + info.source + "\n\nread: " + info.series_uid + " (" +
+                     (info.series_description.empty() ? "no description" : info.series_description) + "), " +
+                     info.chosen_why + "\n\n" + info.table;
+  for (const auto& s : info.skipped) text += "skipped " + s + "\n";
+  fs::write_text_atomic(ctx.output(a::dicom_series_qc), text);
+  if (info.chosen_why.find("resampled") != std::string::npos)
+    std::fprintf(stderr, "warning: %s\n", info.chosen_why.c_str());
+}
+
 void run_segmentation(StageContext& ctx) {
   const auto& cfg = ctx.config();
   const stdfs::path qc = ctx.folder(a::segmentation_qc_dir);
@@ -75,12 +88,20 @@ void run_segmentation(StageContext& ctx) {
   } else {
     const stdfs::path ct_path = ctx.cfg.mode == InputMode::phantom ? ctx.input(a::ct) : stdfs::path(*cfg.input.ct);
     io::CtInfo info;
+    const io::DicomOptions dicom{cfg.input.series, cfg.input.dicom_resample};
     const CtVolume ct =
-        with_context("reading the CT '" + ct_path.string() + "'", [&] { return io::read_ct(ct_path, &info); });
+        with_context("reading the CT '" + ct_path.string() + "'", [&] { return io::read_ct(ct_path, &info, dicom); });
+    if (info.format == "DICOM") write_dicom_qc(ctx, info);
     r = segmentation::segment_ct(ct, cfg.segmentation, qc);
     r.report["mode"] = "segmented from the CT";
     r.report["ct"] = {
         {"source", info.source}, {"format", info.format}, {"modality", info.modality}, {"kernel", info.kernel}};
+    if (info.format == "DICOM")
+      r.report["ct"].update({{"series_uid", info.series_uid},
+                             {"series_description", info.series_description},
+                             {"chosen", info.chosen_why},
+                             {"series", info.series},
+                             {"skipped", info.skipped}});
   }
   for (const auto& f : segmentation::write_result(r, ctx.folder(a::segmentation_dir), ctx.provenance()))
     ctx.output(rel(a::segmentation_dir, f));

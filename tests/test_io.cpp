@@ -212,6 +212,16 @@ TEST(IoData, RicordDicomSeriesReadsAsHounsfieldUnits) {
   EXPECT_EQ(info.format, "DICOM");
   EXPECT_EQ(info.modality, "CT");
   EXPECT_EQ(info.files, 255u);
+  // The folder's one series, chosen as the thinnest complete axial CT; its slices sorted along the
+  // normal: the origin is the lowest slice's position (1-255.dcm, z -349.25 mm), +z upward.
+  EXPECT_EQ(info.series.size(), 1u);
+  EXPECT_NE(info.chosen_why.find("thinnest complete axial CT series (1.25 mm"), std::string::npos) << info.chosen_why;
+  EXPECT_EQ(info.sop_instances.size(), 255u);
+  EXPECT_FALSE(info.frame_of_reference.empty());
+  EXPECT_NEAR(ct.grid.origin.x(), -192.2, 1e-3);
+  EXPECT_NEAR(ct.grid.origin.y(), -180.0, 1e-3);
+  EXPECT_NEAR(ct.grid.origin.z(), -349.25, 1e-3);
+  EXPECT_NEAR(ct.grid.direction(2, 2), 1.0, 1e-9);
   const auto [lo, hi] = std::minmax_element(ct.data.begin(), ct.data.end());
   EXPECT_LE(*lo, -1000);
   EXPECT_GE(*lo, -3100);
@@ -219,6 +229,47 @@ TEST(IoData, RicordDicomSeriesReadsAsHounsfieldUnits) {
   EXPECT_LE(*hi, 4000);
   // Outside air in the corner voxel.
   EXPECT_LT(ct(2, 2, 127), -900);
+}
+
+// A slice removed from the RICORD series: the read is refused, naming the gap and the files round
+// it, instead of stacking the slices closer (which shifted the anatomy below the gap by 1.25 mm);
+// asked to resample, the volume has its 255 slices on the original grid, the missing one the mean
+// of its neighbours and every other one as read from the whole series.
+TEST(IoData, DicomMissingSliceIsRefusedNamingTheGapOrResampledWhenAsked) {
+  LUNGPLAN_REQUIRE_DATA(dicom, "ricord-chest-ct/dicom");
+  test::TempDir dir("dicomgap");
+  for (const auto& e : std::filesystem::directory_iterator(dicom))
+    if (e.path().filename() != "1-128.dcm")
+      std::filesystem::create_symlink(e.path(), dir / e.path().filename().string());
+  try {
+    (void)io::read_ct(dir.path());
+    ADD_FAILURE() << "a series with a slice missing was read";
+  } catch (const Error& e) {
+    EXPECT_EQ(e.code(), ExitCode::input);
+    EXPECT_NE(std::string(e.what()).find("1 slice(s) missing between 1-129.dcm"), std::string::npos) << e.what();
+    EXPECT_NE(std::string(e.what()).find("1-127.dcm"), std::string::npos) << e.what();
+  }
+  const CtVolume whole = io::read_ct(dicom);
+  io::CtInfo info;
+  const CtVolume mended = io::read_ct(dir.path(), &info, {std::nullopt, true});
+  EXPECT_NE(info.chosen_why.find("resampled onto even steps"), std::string::npos) << info.chosen_why;
+  ASSERT_EQ(mended.grid.size, whole.grid.size);
+  EXPECT_TRUE(mended.grid.same_as(whole.grid)) << mended.grid.describe() << " vs " << whole.grid.describe();
+  const std::size_t plane = std::size_t(whole.grid.size[0] * whole.grid.size[1]);
+  const std::size_t gap = 127;  // 1-128.dcm, counted from the lowest slice
+  std::size_t differ = 0, off = 0;
+  for (std::size_t k = 0; k < std::size_t(whole.grid.size[2]); ++k)
+    for (std::size_t n = 0; n < plane; ++n) {
+      const std::size_t i = k * plane + n;
+      if (k != gap) {
+        differ += mended.data[i] != whole.data[i];
+      } else {
+        const double mean = 0.5 * (double(whole.data[i - plane]) + double(whole.data[i + plane]));
+        off += std::abs(double(mended.data[i]) - mean) > 0.5;
+      }
+    }
+  EXPECT_EQ(differ, 0u);
+  EXPECT_EQ(off, 0u);
 }
 
 TEST(IoData, MedMpdMaskKeepsItsRasAffineAsLps) {

@@ -2,6 +2,7 @@
 #include <iostream>
 
 #include "core/cli.hpp"
+#include "core/dicom.hpp"
 #include "core/io.hpp"
 #include "core/progress.hpp"
 #include "pipeline/config.hpp"
@@ -23,10 +24,25 @@ int main(int argc, char** argv) {
     cli::Overrides overrides;
     app.add_option("--config", config, "Run configuration (YAML)")->type_name("CONFIG");
     app.add_option("--out", out, "Write the results here instead of a workspace")->type_name("DIR");
+    bool list_series = false;
+    app.add_flag("--list-series", list_series,
+                 "Only list the series of the DICOM folder given by --ct (or the config) and the one that would be "
+                 "read, and why; exit 3 when none can be");
     cli::add_parameter_flags(app, pipeline::schema(), {"segmentation"}, overrides);
     cli::parse(app, argc, argv);
     const auto cfg = pipeline::load_config(config.empty() ? std::nullopt : std::optional<std::filesystem::path>(config),
                                            overrides, false);
+    if (list_series) {
+      if (cfg.mode != pipeline::InputMode::ct || !std::filesystem::is_directory(*cfg.config.input.ct))
+        throw_usage("--list-series needs --ct (or input.ct) naming a DICOM folder");
+      const auto folder = io::scan_dicom_folder(*cfg.config.input.ct);
+      std::cout << folder.table();
+      for (const auto& s : folder.skipped) std::cout << "  skipped " << s << "\n";
+      const auto choice = io::choose_series(folder, cfg.config.input.series, cfg.config.input.dicom_resample);
+      std::cout << "read: " << folder.series[choice.index].uid << " (" << folder.series[choice.index].description
+                << "), " << choice.why << "\n";
+      return 0;
+    }
     if (out.empty() && cfg.mode == pipeline::InputMode::none)
       throw_usage("give --ct, masks (--airways, --lung, ...), or --config");
     if (!out.empty() && cfg.mode != pipeline::InputMode::ct && cfg.mode != pipeline::InputMode::masks)

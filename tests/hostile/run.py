@@ -583,6 +583,143 @@ def cohort_cases(work):
                 ["needle_only"], files={"p.txt": "1 0 0 0\n0 1 0 0\n0 0 1 0\n0 0 0 1\n"})
 
 
+def data_dir():
+    """The real data as LUNGPLAN_DATA says (relative: to the folder ctest was started from, then the
+    source tree), or None when unset; a name that is set but not found stops the run."""
+    d = os.environ.get("LUNGPLAN_DATA")
+    if not d:
+        return None
+    here = Path(__file__).resolve().parents[2]
+    for base in ([Path(d)] if Path(d).is_absolute() else [Path(os.environ.get("PWD", ".")) / d, here / d]):
+        if base.is_dir():
+            return base.resolve()
+    raise SystemExit(f"hostile: LUNGPLAN_DATA is set to {d!r} but no such folder was found")
+
+
+def dicom_cases(work):
+    """DICOM folders as scanners and archives write them, built from the RICORD series with pydicom:
+    a second, thicker series (the thinner is read), two equally thin series (refused, listing them;
+    input.series picks one), a missing slice and uneven steps (refused naming the gap;
+    input.dicom_resample mends them), a scout, a DICOMDIR, a structured report and a text file
+    (skipped), no CT series, and a gantry tilt (refused). Each through `lungplan-segment --ct DIR
+    --list-series` (headers only), the missing slice also through `lungplan run`."""
+    data = data_dir()
+    src = data / "ricord-chest-ct/dicom" if data else None
+    if not src or not src.is_dir():
+        print("skip dicom: LUNGPLAN_DATA (the RICORD series) is not set", flush=True)
+        return
+    import pydicom
+    from pydicom.dataset import Dataset, FileMetaDataset
+    from pydicom.uid import ExplicitVRLittleEndian, generate_uid
+
+    originals = sorted(src.glob("*.dcm"))
+
+    def folder(name):
+        d = work / "dicom" / name
+        shutil.rmtree(d, ignore_errors=True)
+        d.mkdir(parents=True)
+        return d
+
+    def link_all(d, skip=()):
+        for f in originals:
+            if f.name not in skip:
+                (d / f.name).symlink_to(f)
+
+    def series_copy(d, files, prefix, description, edit=None):
+        uid = generate_uid()
+        for i, f in enumerate(files):
+            ds = pydicom.dcmread(f)
+            ds.SeriesInstanceUID = uid
+            ds.SeriesDescription = description
+            ds.SOPInstanceUID = generate_uid()
+            ds.file_meta.MediaStorageSOPInstanceUID = ds.SOPInstanceUID
+            if edit:
+                edit(ds, i)
+            ds.save_as(d / f"{prefix}-{i:03d}.dcm")
+        return uid
+
+    def listed(name, d, code, words, args=()):
+        before = tree_snapshot(d)
+        c, out, err, _, _ = run([str(BIN / "lungplan-segment"), "--ct", str(d), "--list-series", *args])
+        check(f"dicom/{name}: exit {code}", c == code, f"exit {c}; {err[-600:]}")
+        check(f"dicom/{name}: says {words}", all(w in out + err for w in words), (out + err)[-800:])
+        check(f"dicom/{name}: the folder untouched", tree_snapshot(d) == before)
+        return out + err
+
+    thin_uid = str(pydicom.dcmread(originals[0], stop_before_pixels=True).SeriesInstanceUID)
+    # A thicker reconstruction beside the thin one: the thin one is read, saying why.
+    d = folder("two_series")
+    link_all(d)
+    series_copy(d, originals[::2], "thick", "CHEST 2.5 MM", lambda ds, i: setattr(ds, "SliceThickness", 2.5))
+    listed("two_series", d, 0, [f"read: {thin_uid}", "thinnest complete axial CT series (1.25 mm", "the next is 2.50 mm"])
+    # Two equally thin series (another kernel): refused with both listed; input.series picks one.
+    d = folder("two_equal")
+    link_all(d)
+    lung_uid = series_copy(d, originals, "lung", "CHEST LUNG", lambda ds, i: setattr(ds, "ConvolutionKernel", "LUNG"))
+    listed("two_equal", d, 3, ["equally thin", "input.series", thin_uid, lung_uid, "CHEST LUNG"])
+    listed("two_equal_named", d, 0, [f"read: {lung_uid}", "named by input.series"], args=("--series", "CHEST LUNG"))
+    listed("two_equal_by_uid", d, 0, [f"read: {thin_uid}"], args=("--series", thin_uid))
+    listed("series_unknown", d, 3, ["no series has the UID or description 'CHEST BONE'"], args=("--series", "CHEST BONE"))
+    # A slice removed: refused, naming the gap and the files round it; resampled when asked.
+    d = folder("missing_slice")
+    link_all(d, skip=("1-128.dcm",))
+    listed("missing_slice", d, 3, ["1 slice(s) missing between 1-129.dcm", "1-127.dcm", "a step of 2.50 mm",
+                                   "steps 1.25 mm", "input.dicom_resample"])
+    listed("missing_slice_resampled", d, 0, ["resampled onto even steps", "1 slice(s) missing"],
+           args=("--dicom-resample",))
+    cfg = write(d.parent / "missing_slice.yaml", f"workspace: missing_slice_ws\ninput:\n  ct: {d}\n")
+    c, _, err, secs, _ = run([str(BIN / "lungplan"), "run", str(cfg)])
+    check("dicom/missing_slice_run: exit 3", c == 3, f"exit {c}; {err[-400:]}")
+    check("dicom/missing_slice_run: names the gap", "1 slice(s) missing between 1-129.dcm" in err, err[-400:])
+    check("dicom/missing_slice_run: no mask written",
+          not list((d.parent / "missing_slice_ws").glob("segmentation/*.nii.gz")))
+    # Uneven steps: the upper half 0.4 mm higher.
+    d = folder("uneven")
+    series_copy(d, originals[:40], "u", "UNEVEN",
+                lambda ds, i: setattr(ds, "ImagePositionPatient",
+                                      [ds.ImagePositionPatient[0], ds.ImagePositionPatient[1],
+                                       float(ds.ImagePositionPatient[2]) + (0.4 if i < 20 else 0.0)]))
+    listed("uneven", d, 3, ["uneven spacing between", "a step of 1.65 mm", "input.dicom_resample"])
+    # A scout, a DICOMDIR, a structured report and a text file beside the series: skipped.
+    d = folder("extras")
+    link_all(d)
+    series_copy(d, originals[:1], "scout", "TOPOGRAM",
+                lambda ds, i: (setattr(ds, "ImageType", ["ORIGINAL", "PRIMARY", "LOCALIZER"]),
+                               setattr(ds, "ImageOrientationPatient", [1, 0, 0, 0, 0, -1])))
+
+    def plain(sop_class, path, **fields):
+        meta = FileMetaDataset()
+        meta.MediaStorageSOPClassUID = sop_class
+        meta.MediaStorageSOPInstanceUID = generate_uid()
+        meta.TransferSyntaxUID = ExplicitVRLittleEndian
+        ds = Dataset()
+        ds.file_meta = meta
+        for k, v in fields.items():
+            setattr(ds, k, v)
+        ds.is_little_endian, ds.is_implicit_VR = True, False
+        ds.save_as(path, write_like_original=False)
+
+    plain("1.2.840.10008.1.3.10", d / "DICOMDIR", FileSetID="LUNGPLAN")
+    plain("1.2.840.10008.5.1.4.1.1.88.11", d / "report.dcm", SOPClassUID="1.2.840.10008.5.1.4.1.1.88.11",
+          SOPInstanceUID=generate_uid(), Modality="SR", SeriesInstanceUID=generate_uid())
+    write(d / "README.txt", "exported by the PACS\n")
+    listed("extras", d, 0, [f"read: {thin_uid}", "DICOMDIR: a DICOMDIR", "report.dcm: not an image slice",
+                            "README.txt: not a DICOM file", "TOPOGRAM", "a localizer"])
+    # No CT series: refused, saying so.
+    d = folder("no_ct")
+    series_copy(d, originals[:20], "mr", "NOT CT", lambda ds, i: setattr(ds, "Modality", "MR"))
+    listed("no_ct", d, 3, ["no series in it is a CT", "NOT CT"])
+    # A gantry tilt of 15 degrees (each slice shifted forward with its height): refused, saying so.
+    d = folder("tilt")
+    z0 = float(pydicom.dcmread(originals[0], stop_before_pixels=True).ImagePositionPatient[2])
+    series_copy(d, originals[:20], "t", "TILTED",
+                lambda ds, i: setattr(ds, "ImagePositionPatient",
+                                      [ds.ImagePositionPatient[0],
+                                       float(ds.ImagePositionPatient[1]) + (float(ds.ImagePositionPatient[2]) - z0) * 0.26795,
+                                       ds.ImagePositionPatient[2]]))
+    listed("tilt", d, 3, ["gantry tilt of 15.00 deg", "TILTED"])
+
+
 def masks_cases(work):
     """lungplan-phantom --from-masks on broken expert-mask folders: exit 3 naming the file or the
     problem, and no CT written."""
@@ -617,12 +754,12 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--bin", default="build/bin")
     ap.add_argument("--work", default="build/test-tmp/hostile")
-    ap.add_argument("--only", default="", help="volumes, masks, runs, trust, verify, faults, disk or cohort")
+    ap.add_argument("--only", default="", help="volumes, masks, dicom, runs, trust, verify, faults, disk or cohort")
     a = ap.parse_args()
     BIN = Path(a.bin).resolve()
     work = Path(a.work).resolve()
     work.mkdir(parents=True, exist_ok=True)
-    groups = {"volumes": volume_cases, "masks": masks_cases, "runs": run_cases, "trust": trust_cases,
+    groups = {"volumes": volume_cases, "masks": masks_cases, "dicom": dicom_cases, "runs": run_cases, "trust": trust_cases,
               "verify": verify_cases, "faults": fault_cases, "disk": disk_cases, "cohort": cohort_cases}
     for name, fn in groups.items():
         if not a.only or a.only == name:

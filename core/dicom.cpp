@@ -1,0 +1,297 @@
+// The DICOM folder's headers through GDCM's scanner (this file and core/itk_bridge.cpp are the
+// only ones that include GDCM or ITK).
+#include "core/dicom.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <cstdio>
+#include <map>
+#include <set>
+#include <sstream>
+
+#include <Eigen/Dense>
+#include <gdcmDirectory.h>
+#include <gdcmScanner.h>
+#include <gdcmTag.h>
+
+#include "core/error.hpp"
+
+namespace lungplan::io {
+
+namespace stdfs = std::filesystem;
+
+namespace {
+
+// The tags read from every file (headers only).
+const gdcm::Tag kMediaStorage(0x0002, 0x0002), kSopClass(0x0008, 0x0016), kSopInstance(0x0008, 0x0018),
+    kImageType(0x0008, 0x0008), kModality(0x0008, 0x0060), kDescription(0x0008, 0x103e), kThickness(0x0018, 0x0050),
+    kKernel(0x0018, 0x1210), kTilt(0x0018, 0x1120), kSeriesUid(0x0020, 0x000e), kPosition(0x0020, 0x0032),
+    kOrientation(0x0020, 0x0037), kFrameOfReference(0x0020, 0x0052), kPixelSpacing(0x0028, 0x0030);
+
+constexpr const char* kDicomDirClass = "1.2.840.10008.1.3.10";
+constexpr const char* kCtImageClass = "1.2.840.10008.5.1.4.1.1.2";
+constexpr const char* kEnhancedCtClass = "1.2.840.10008.5.1.4.1.1.2.1";
+// Steps that differ from the median by more than this (and 0.01 mm) are uneven.
+constexpr double kStepTolerance = 0.02;
+// A series is axial when its normal is within this of the body's long axis; tilted beyond this.
+constexpr double kAxialDeg = 30.0, kTiltDeg = 0.05;
+
+std::string trimmed(const char* v) {
+  std::string s = v ? v : "";
+  while (!s.empty() && (s.back() == ' ' || s.back() == '\0')) s.pop_back();
+  std::size_t i = 0;
+  while (i < s.size() && s[i] == ' ') ++i;
+  return s.substr(i);
+}
+
+// A DICOM multi-valued decimal string ("1\0\0\0\1\0") as numbers; empty when malformed.
+std::vector<double> numbers(const std::string& s) {
+  std::vector<double> out;
+  std::stringstream in(s);
+  for (std::string item; std::getline(in, item, '\\');) {
+    char* end = nullptr;
+    const double v = std::strtod(item.c_str(), &end);
+    if (end == item.c_str() || !std::isfinite(v)) return {};
+    out.push_back(v);
+  }
+  return out;
+}
+
+std::string mm(double v) {
+  char buf[32];
+  std::snprintf(buf, sizeof buf, "%.2f", v);
+  return buf;
+}
+
+std::string name_of(const stdfs::path& folder, const std::string& file) {
+  return stdfs::path(file).lexically_relative(folder).generic_string();
+}
+
+// One image file of a series, as its header says.
+struct Slice {
+  std::string file, sop;
+  Eigen::Vector3d position, row, col;
+};
+
+// The series' slices sorted along their normal, with its steps and orientation checked.
+void order_and_check(DicomSeries& s, std::vector<Slice>& slices, const stdfs::path& folder) {
+  const Eigen::Vector3d normal = slices.front().row.cross(slices.front().col).normalized();
+  for (const auto& sl : slices)
+    if ((sl.row - slices.front().row).norm() > 1e-3 || (sl.col - slices.front().col).norm() > 1e-3) {
+      s.problem = "its slices have different orientations (" + name_of(folder, sl.file) + ")";
+      break;
+    }
+  std::sort(slices.begin(), slices.end(),
+            [&](const Slice& a, const Slice& b) { return a.position.dot(normal) < b.position.dot(normal); });
+  for (const auto& sl : slices) {
+    s.files.push_back(sl.file);
+    s.sop_instances.push_back(sl.sop);
+    s.positions.push_back(sl.position.dot(normal));
+  }
+  s.axial = std::abs(normal.z()) >= std::cos(kAxialDeg * M_PI / 180.0);
+  if (slices.size() < 2) {
+    if (s.problem.empty()) s.problem = "it has one slice, not a volume";
+    return;
+  }
+  std::vector<double> steps;
+  for (std::size_t i = 1; i < s.positions.size(); ++i) steps.push_back(s.positions[i] - s.positions[i - 1]);
+  std::vector<double> sorted = steps;
+  std::nth_element(sorted.begin(), sorted.begin() + std::ptrdiff_t(sorted.size() / 2), sorted.end());
+  s.step_mm = sorted[sorted.size() / 2];
+  const Eigen::Vector3d through = slices.back().position - slices.front().position;
+  if (through.norm() > 1e-6)
+    s.tilt_deg = std::acos(std::clamp(std::abs(through.normalized().dot(normal)), 0.0, 1.0)) * 180.0 / M_PI;
+  if (!s.problem.empty()) return;
+  if (s.tilt_deg > kTiltDeg) {
+    s.problem = "its slices are sheared by a gantry tilt of " + mm(s.tilt_deg) +
+                " deg (lungplan does not resample tilted series: reconstruct it without tilt, or choose another)";
+    return;
+  }
+  if (s.step_mm < 1e-3) {
+    s.problem = "several of its slices lie at one position (" + name_of(folder, s.files[1]) + ")";
+    return;
+  }
+  const double tol = std::max(0.01, kStepTolerance * s.step_mm);
+  for (std::size_t i = 0; i < steps.size(); ++i) {
+    if (std::abs(steps[i] - s.step_mm) <= tol) continue;
+    if (steps[i] < 1e-3) {
+      s.problem = "two of its slices lie at one position (" + name_of(folder, s.files[i]) + " and " +
+                  name_of(folder, s.files[i + 1]) + ")";
+      return;
+    }
+    const double ratio = steps[i] / s.step_mm;
+    const long missing = std::lround(ratio) - 1;
+    const bool whole = missing >= 1 && std::abs(ratio - double(missing + 1)) * s.step_mm <= tol;
+    s.problem = (whole ? std::to_string(missing) + " slice(s) missing" : std::string("uneven spacing")) + " between " +
+                name_of(folder, s.files[i]) + " (at " + mm(s.positions[i]) + " mm) and " +
+                name_of(folder, s.files[i + 1]) + " (at " + mm(s.positions[i + 1]) + " mm): a step of " + mm(steps[i]) +
+                " mm where the series steps " + mm(s.step_mm) + " mm";
+    s.resamplable = true;
+    return;
+  }
+}
+
+}  // namespace
+
+json DicomSeries::to_json() const {
+  return {{"series_uid", uid},
+          {"description", description},
+          {"modality", modality},
+          {"kernel", kernel},
+          {"image_type", image_type},
+          {"slices", files.size()},
+          {"step_mm", step_mm},
+          {"slice_thickness_mm", thickness_mm},
+          {"pixel_spacing_mm", pixel_spacing_mm},
+          {"axial", axial},
+          {"tilt_deg", tilt_deg},
+          {"problem", problem}};
+}
+
+std::string DicomFolder::table() const {
+  std::ostringstream os;
+  os << "  series UID | description | modality | slices | step mm | kernel | usable\n";
+  for (const auto& s : series)
+    os << "  " << s.uid << " | " << (s.description.empty() ? "-" : s.description) << " | " << s.modality << " | "
+       << s.files.size() << " | " << mm(s.step_mm) << " | " << (s.kernel.empty() ? "-" : s.kernel) << " | "
+       << (s.localizer         ? "no: a localizer (scout)"
+           : s.problem.empty() ? "yes"
+                               : "no: " + s.problem)
+       << "\n";
+  if (!skipped.empty())
+    os << "  skipped " << skipped.size() << " file(s) that are not CT slices, e.g. " << skipped.front() << "\n";
+  return os.str();
+}
+
+// Long because it reads every file's header once and sorts each into its series or the skipped
+// list, with the reason; the per-series checks are in order_and_check.
+DicomFolder scan_dicom_folder(const stdfs::path& folder) {
+  gdcm::Directory dir;
+  dir.Load(folder.string(), true);
+  const auto& files = dir.GetFilenames();
+  gdcm::Scanner scanner;
+  for (const auto& t : {kMediaStorage, kSopClass, kSopInstance, kImageType, kModality, kDescription, kThickness,
+                        kKernel, kTilt, kSeriesUid, kPosition, kOrientation, kFrameOfReference, kPixelSpacing})
+    scanner.AddTag(t);
+  if (!scanner.Scan(files)) throw_input("cannot scan DICOM folder '" + folder.string() + "'");
+  DicomFolder out;
+  out.folder = folder;
+  std::map<std::string, std::vector<Slice>> by_series;
+  std::map<std::string, DicomSeries> info;
+  std::vector<std::string> uid_order;
+  for (const auto& f : files) {
+    const std::string name = name_of(folder, f);
+    if (!scanner.IsKey(f.c_str())) {
+      out.skipped.push_back(name + ": not a DICOM file");
+      continue;
+    }
+    const auto value = [&](const gdcm::Tag& t) { return trimmed(scanner.GetValue(f.c_str(), t)); };
+    const std::string sop_class = value(kSopClass).empty() ? value(kMediaStorage) : value(kSopClass);
+    if (sop_class == kDicomDirClass || stdfs::path(f).filename() == "DICOMDIR") {
+      out.skipped.push_back(name + ": a DICOMDIR (an index of the files, not an image)");
+      continue;
+    }
+    if (sop_class == kEnhancedCtClass) {
+      out.skipped.push_back(name + ": an enhanced (multi-frame) CT, which lungplan does not read");
+      continue;
+    }
+    const auto position = numbers(value(kPosition)), orientation = numbers(value(kOrientation));
+    if (position.size() != 3 || orientation.size() != 6) {
+      out.skipped.push_back(name + ": not an image slice (SOP class " + sop_class + ", modality " + value(kModality) +
+                            ": no image position and orientation)");
+      continue;
+    }
+    const std::string uid = value(kSeriesUid);
+    if (!info.count(uid)) {
+      uid_order.push_back(uid);
+      DicomSeries& s = info[uid];
+      s.uid = uid;
+      s.description = value(kDescription);
+      s.modality = value(kModality);
+      s.kernel = value(kKernel);
+      s.image_type = value(kImageType);
+      s.frame_of_reference = value(kFrameOfReference);
+      const auto th = numbers(value(kThickness));
+      s.thickness_mm = th.empty() ? 0 : th.front();
+      const auto ps = numbers(value(kPixelSpacing));
+      s.pixel_spacing_mm = ps.empty() ? 0 : ps.front();
+    }
+    if (value(kImageType).find("LOCALIZER") != std::string::npos) info[uid].localizer = true;
+    if (sop_class != kCtImageClass && info[uid].modality == "CT")
+      info[uid].modality = "CT (SOP class " + sop_class + ")";
+    by_series[uid].push_back({f, value(kSopInstance), Eigen::Vector3d(position[0], position[1], position[2]),
+                              Eigen::Vector3d(orientation[0], orientation[1], orientation[2]).normalized(),
+                              Eigen::Vector3d(orientation[3], orientation[4], orientation[5]).normalized()});
+  }
+  for (const auto& uid : uid_order) {
+    DicomSeries s = info[uid];
+    order_and_check(s, by_series[uid], folder);
+    out.series.push_back(std::move(s));
+  }
+  if (out.series.empty())
+    throw_input("folder '" + folder.string() + "' holds no DICOM series" +
+                (out.skipped.empty() ? " (no files)"
+                                     : " (" + std::to_string(out.skipped.size()) +
+                                           " file(s), none a slice: " + out.skipped.front() + ")"));
+  return out;
+}
+
+namespace {
+
+bool is_ct(const DicomSeries& s) { return s.modality == "CT"; }
+
+}  // namespace
+
+// Long because each way a choice can fail has its own message, naming what to do.
+DicomChoice choose_series(const DicomFolder& f, const std::optional<std::string>& wanted, bool resample) {
+  const std::string where = "DICOM folder '" + f.folder.string() + "'";
+  const auto usable = [&](const DicomSeries& s) { return s.problem.empty() || (resample && s.resamplable); };
+  const auto refuse = [&](const std::string& why) -> DicomChoice {
+    throw_input(where + ": " + why + "\n" + f.table());
+  };
+  DicomChoice c;
+  if (wanted) {
+    std::vector<std::size_t> hits;
+    for (std::size_t i = 0; i < f.series.size(); ++i)
+      if (f.series[i].uid == *wanted || f.series[i].description == *wanted) hits.push_back(i);
+    if (hits.empty()) return refuse("no series has the UID or description '" + *wanted + "' (input.series)");
+    if (hits.size() > 1)
+      return refuse(std::to_string(hits.size()) + " series are described '" + *wanted +
+                    "': give input.series as one of their UIDs");
+    c.index = hits.front();
+    const DicomSeries& s = f.series[c.index];
+    if (!usable(s))
+      return refuse("series '" + *wanted + "' cannot be read as a volume: " + s.problem +
+                    (s.resamplable ? " (input.dicom_resample: true resamples it onto even steps)" : ""));
+    c.why = "named by input.series";
+  } else {
+    std::vector<std::size_t> ok;
+    for (std::size_t i = 0; i < f.series.size(); ++i)
+      if (is_ct(f.series[i]) && f.series[i].axial && !f.series[i].localizer && usable(f.series[i])) ok.push_back(i);
+    if (ok.empty()) {
+      const bool any_ct = std::any_of(f.series.begin(), f.series.end(), is_ct);
+      if (!any_ct) return refuse("no series in it is a CT");
+      for (const auto& s : f.series)
+        if (is_ct(s) && s.axial && !s.localizer && !s.problem.empty())
+          return refuse("its CT series '" + (s.description.empty() ? s.uid : s.description) +
+                        "' cannot be read as a volume: " + s.problem +
+                        (s.resamplable ? " (input.dicom_resample: true resamples it onto even steps)" : ""));
+      return refuse("no axial CT series in it (only localizers or other orientations): give input.series");
+    }
+    std::sort(ok.begin(), ok.end(), [&](std::size_t a, std::size_t b) {
+      return f.series[a].step_mm < f.series[b].step_mm ||
+             (f.series[a].step_mm == f.series[b].step_mm && f.series[a].files.size() > f.series[b].files.size());
+    });
+    if (ok.size() > 1 && f.series[ok[1]].step_mm - f.series[ok[0]].step_mm <= 0.01 * f.series[ok[0]].step_mm)
+      return refuse("several axial CT series are equally thin (" + mm(f.series[ok[0]].step_mm) +
+                    " mm): give input.series as the UID or description of the one to plan on");
+    c.index = ok.front();
+    c.why = "the thinnest complete axial CT series (" + mm(f.series[c.index].step_mm) + " mm between slices)";
+    if (ok.size() > 1) c.why += "; the next is " + mm(f.series[ok[1]].step_mm) + " mm";
+  }
+  c.resample = !f.series[c.index].problem.empty();
+  if (c.resample) c.why += "; resampled onto even steps (input.dicom_resample): " + f.series[c.index].problem;
+  return c;
+}
+
+}  // namespace lungplan::io
