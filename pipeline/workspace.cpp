@@ -137,7 +137,8 @@ void upstream_changes(const Manifest& m, const StageKey& key, Reasons& out) {
     }
     const auto now = key.upstream_outputs.find(stage);
     const auto then = m.upstream_outputs.find(stage);
-    if (now == key.upstream_outputs.end() || (then != m.upstream_outputs.end() && then->second == now->second)) continue;
+    if (now == key.upstream_outputs.end() || (then != m.upstream_outputs.end() && then->second == now->second))
+      continue;
     std::string why = "upstream stage '" + stage + "' has other results than this stage was made from";
     const auto edits = key.upstream_edits.find(stage);
     if (edits != key.upstream_edits.end() && !edits->second.empty()) {
