@@ -48,13 +48,7 @@ void check_name(const std::string& name, const std::string& where, const std::st
 
 void check_input_files(const Scan& s) {
   const auto& sc = pipeline::schema();
-  int inputs = 0;
-  for (const char* in : {"input.ct", "input.masks", "input.phantom"})
-    inputs += std::any_of(s.given.given.begin(), s.given.given.end(),
-                          [&](const std::string& k) { return k == in || k.rfind(std::string(in) + ".", 0) == 0; });
-  if (inputs != 1) throw_usage(s.where + ": give exactly one of input.ct, input.masks and input.phantom");
-  if (s.given.given.count("input.masks") && !s.run.input.masks.airways)
-    throw_usage(s.where + ": input.masks needs at least 'airways'");
+  pipeline::input_mode(s.run, s.given, s.where, true);
   for (const auto& spec : sc.specs()) {
     if (spec.kind != config::Kind::path || spec.key.rfind("input.", 0) != 0 || !s.given.given.count(spec.key)) continue;
     const json v = sc.get(s.run, spec.key);
@@ -76,12 +70,10 @@ ScanTargets read_targets(const YAML::Node& node, const Scan& s, const std::strin
   if (node["file"]) {
     t.kind = TargetKind::file;
     t.file = stdfs::absolute(dir / node["file"].as<std::string>()).lexically_normal().string();
-    if (node["frame"]) {
-      const std::string f = node["frame"].as<std::string>();
-      if (f != "LPS" && f != "RAS")
-        throw_usage(where_in(file, node["frame"]) + ": " + s.where + ": targets.frame is LPS or RAS, not '" + f + "'");
-      t.frame = f == "RAS" ? Frame::RAS : Frame::LPS;
-    }
+    if (node["frame"])  // read as a run config's targets.frame is
+      t.frame = config::convert(*pipeline::schema().find("targets.frame"), node["frame"],
+                                where_in(file, node["frame"]) + ": " + s.where + ", key 'targets.frame'", dir)
+                    .get<Frame>();
     if (!stdfs::is_regular_file(t.file)) throw_usage(s.where + ": targets.file: no such file '" + t.file + "'");
     std::vector<planner::Target> list;
     try {
@@ -165,7 +157,7 @@ void read_robots(const YAML::Node& robots, Cohort& c) {
     with_context("reading " + where + " (a variant gives robot.* keys)",
                  [&] { pipeline::schema().apply_yaml(probe, wrap, file, c.file.parent_path(), prov); });
     r.robot = probe.robot;
-    pipeline::check_robot(r.robot, where);
+    validate(r.robot, where);
     c.robots.push_back(std::move(r));
   }
 }

@@ -14,6 +14,7 @@ add_library(lungplan_core STATIC
   parallel.cpp
   progress.cpp
   provenance.cpp
+  robot.cpp
   tree.cpp
 )
 add_library(lungplan::core ALIAS lungplan_core)

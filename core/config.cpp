@@ -326,4 +326,14 @@ YAML::Node load_yaml_file(const stdfs::path& path) {
   }
 }
 
+bool key_names_member(std::string_view key, std::string_view member) {
+  if (key.size() != member.size()) return false;
+  for (std::size_t i = 0; i < key.size(); ++i) {
+    const char k = key[i] == '.' ? '_' : key[i];
+    const char m = member[i] == '.' ? '_' : member[i];
+    if (k != m) return false;
+  }
+  return true;
+}
+
 }  // namespace lungplan::config

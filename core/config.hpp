@@ -95,9 +95,46 @@ struct Provenance {
   std::set<std::string> given;  // keys and sections present in the file or on the command line
 };
 
+// A settings struct's declarations use its members' own names: LUNGPLAN_SETTING(airway_seed) names
+// the member `airway_seed` and binds it, and add() refuses a key that is not the member's name
+// with its dots read as underscores ("airway.seed"), so a key and the member it sets cannot drift.
+#define LUNGPLAN_SETTING(member) #member, [](auto& settings_) -> auto& { return settings_.member; }
+
+// "airway.seed" and "airway_seed" name the same member.
+bool key_names_member(std::string_view key, std::string_view member);
+
 template <class Root>
 class Schema : public SpecTable {
  public:
+  // A parameter bound to the member `member` (LUNGPLAN_SETTING), whose name the key must be.
+  template <class Access>
+  void add(Spec spec, std::string_view member, Access access) {
+    if (!key_names_member(spec.key, member))
+      throw_internal("parameter " + spec.key + " sets the member '" + std::string(member) +
+                     "'; a key and its member have one name (dots for underscores)");
+    add(std::move(spec), access);
+  }
+
+  // Another struct's schema (a library's settings) mounted under `prefix`: each of its keys
+  // becomes "prefix.key", bound through access, a callable Root& -> Sub&. The defaults are
+  // Root's, so a Root that sets up its member otherwise than Sub{} is told truthfully.
+  template <class Sub, class Access>
+  void mount(const std::string& prefix, const Schema<Sub>& sub, Access access) {
+    for (std::size_t i = 0; i < sub.specs().size(); ++i) {
+      Spec spec = sub.specs()[i];
+      spec.key = prefix + "." + spec.key;
+      auto get = sub.getter(i);
+      auto set = sub.setter(i);
+      Root defaults{};
+      spec.default_value = get(access(defaults));
+      push(std::move(spec));
+      get_.push_back([access, get](const Root& r) { return get(access(const_cast<Root&>(r))); });
+      set_.push_back([access, set](Root& r, const json& j) { set(access(r), j); });
+    }
+  }
+  const std::function<json(const Root&)>& getter(std::size_t i) const { return get_.at(i); }
+  const std::function<void(Root&, const json&)>& setter(std::size_t i) const { return set_.at(i); }
+
   // access: a callable Root& -> Member&. The member's initializer is the default.
   template <class Access>
   void add(Spec spec, Access access) {

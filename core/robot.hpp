@@ -1,6 +1,10 @@
 #pragma once
 // The robot's hardware numbers (the paper's Section V), shared by reach, planner, verify and
 // export. Defaults are the paper's.
+#include <string>
+
+#include "core/config_fwd.hpp"
+
 namespace lungplan {
 
 struct RobotSettings {
@@ -15,5 +19,11 @@ struct RobotSettings {
   double needle_max_length_mm = 120.0;  // l_needle
   double needle_min_radius_mm = 100.0;  // r_curve
 };
+
+// The keys of robot.*, relative to the section (robot.cpp), and what the numbers must meet
+// together (each key's range is the schema's): the bronchoscope bends no tighter than its own
+// radius. Exit 2 naming `where`, the config.
+const config::Schema<RobotSettings>& robot_schema();
+void validate(const RobotSettings& robot, const std::string& where);
 
 }  // namespace lungplan

@@ -7,7 +7,7 @@ file(READ ${CMAKE_CURRENT_SOURCE_DIR}/page/page.css LUNGPLAN_PAGE_CSS)
 configure_file(page/assets.cpp.in ${CMAKE_CURRENT_BINARY_DIR}/page_assets.cpp @ONLY)
 set_property(DIRECTORY APPEND PROPERTY CMAKE_CONFIGURE_DEPENDS page/viewer.js page/page.css)
 
-add_library(lungplan_export STATIC surface.cpp decimate.cpp fast_decimate.cpp write.cpp trajectory.cpp review.cpp
+add_library(lungplan_export STATIC settings.cpp surface.cpp decimate.cpp fast_decimate.cpp write.cpp trajectory.cpp review.cpp
   slicer.cpp page.cpp browser.cpp export.cpp ${CMAKE_CURRENT_BINARY_DIR}/page_assets.cpp)
 add_library(lungplan::export ALIAS lungplan_export)
 # three.js as scripts/setup vendors it from npm (found at run time; $LUNGPLAN_THREE_DIR overrides).

@@ -4,6 +4,8 @@
 
 #include <nlohmann/json.hpp>
 
+#include "core/config_fwd.hpp"
+
 namespace lungplan::exporter {
 
 // fast: quadric collapse in passes (export/fast_decimate.cpp); cgal: CGAL's edge collapse.
@@ -23,5 +25,8 @@ struct Settings {
   bool page_screenshot = true;     // a screenshot of the first page, when Chromium is on PATH
   Decimator decimator = Decimator::fast;
 };
+
+// The keys of export.*, relative to the section (settings.cpp).
+const config::Schema<Settings>& settings_schema();
 
 }  // namespace lungplan::exporter

@@ -4,6 +4,8 @@
 
 #include <nlohmann/json.hpp>
 
+#include "core/config_fwd.hpp"
+
 namespace lungplan::phantom {
 
 // full: 0.6 x 0.6 x 1.0 mm, 512 x 512 x 350; small: 1.5 mm, 200^3 (for tests).
@@ -18,5 +20,8 @@ struct Settings {
   std::int64_t nodules = 4;           // lesions placed as targets
   double min_airway_diameter_mm = 0;  // airways end below this lumen diameter; 0 = 3 voxels of the preset
 };
+
+// The keys of input.phantom.*, relative to the section (settings.cpp).
+const config::Schema<Settings>& settings_schema();
 
 }  // namespace lungplan::phantom

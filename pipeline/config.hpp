@@ -1,5 +1,7 @@
 #pragma once
-// The run configuration: one YAML file, every parameter declared once in config.cpp.
+// The run configuration: one YAML file. Every parameter is declared once, beside the settings it
+// sets: the pipeline's own (workspace, input, targets) in config.cpp, each library's in its
+// settings.cpp, mounted here under the library's prefix.
 #include <array>
 #include <filesystem>
 #include <optional>
@@ -74,12 +76,15 @@ inline constexpr std::array<std::string_view, 6> kStageNames = {"phantom", "segm
 
 const config::Schema<Config>& schema();
 
-// Loads and validates a config file (when given) and applies command-line overrides.
-// `require_input`: exactly one of input.ct, input.masks, input.phantom must be present.
-// What the robot's numbers must meet together (each key's range is the schema's): the bronchoscope
-// bends no tighter than its own radius. `where` names the config.
-void check_robot(const RobotSettings& robot, const std::string& where);
+// Which input the settings give: exactly one of input.ct, input.masks (with at least airways) and
+// input.phantom, or none when !require_input; exit 2 naming `where` otherwise. load_config and the
+// cohort's scans both ask it.
+InputMode input_mode(const Config& config, const config::Provenance& given, const std::string& where,
+                     bool require_input);
 
+// Loads and validates a config file (when given) and applies command-line overrides; each
+// library's validate() checks its section's rules between keys (each key's range is the schema's).
+// `require_input`: exactly one of input.ct, input.masks, input.phantom must be present.
 LoadedConfig load_config(const std::optional<std::filesystem::path>& file, const cli::Overrides& overrides,
                          bool require_input);
 

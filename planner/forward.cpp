@@ -44,7 +44,7 @@ void NeedleTree::grow(const ompl::base::PlannerTerminationCondition& ptc, const 
   std::vector<Node> nodes{{tip.p, tip.t, -1, 0, tube.exterior_cost, Arc{}}};
   PointGrid grid(tip.p, env_.robot().needle_max_length_mm + 1.0, std::clamp(s_.step_mm, 4.0, 12.0));
   grid.insert(0, tip.p);
-  const auto give_up = std::chrono::steady_clock::now() + std::chrono::duration<double>(s_.forward_start_timeout_s);
+  const auto give_up = std::chrono::steady_clock::now() + std::chrono::duration<double>(s_.forward_start_timeout);
   const double max_len = env_.robot().needle_max_length_mm;
   while (!ptc() && !best_.stop.load() && !out_of_iterations(s_, counters_) &&
          std::chrono::steady_clock::now() < give_up) {

@@ -70,8 +70,8 @@ Plan Planner::solve(const ompl::base::PlannerTerminationCondition& ptc) {
   }
   out.planning_time_s = elapsed;
   // The robustness margin of the plan kept, after the planning time (planner/margin.hpp).
-  if (best.found && !out.needle_only && req_.settings.margin_time_limit_s > 0)
-    out.details["margin"] = robustness_margin(env_, region_, out, req_.settings.margin_time_limit_s).to_json();
+  if (best.found && !out.needle_only && req_.settings.margin_time_limit > 0)
+    out.details["margin"] = robustness_margin(env_, region_, out, req_.settings.margin_time_limit).to_json();
   out.details["planner"] = kind_;
   out.details["region"] = env_.region_name(region_);
   out.details["seed"] = req_.settings.seed;
@@ -81,7 +81,7 @@ Plan Planner::solve(const ompl::base::PlannerTerminationCondition& ptc) {
   return out;
 }
 
-Plan Planner::solve() { return solve(ompl::base::timedPlannerTerminationCondition(req_.settings.time_limit_s)); }
+Plan Planner::solve() { return solve(ompl::base::timedPlannerTerminationCondition(req_.settings.time_limit)); }
 
 std::unique_ptr<Planner> make_planner(PlannerKind kind, const Environment& env) {
   switch (kind) {

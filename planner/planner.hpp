@@ -68,7 +68,7 @@ class Planner {
   // OMPL's solve(ptc): one search per thread until ptc, the first plan (first_only) or the
   // iteration limit. A plan not found carries the planner's account of the miss (Plan::miss).
   Plan solve(const ompl::base::PlannerTerminationCondition& ptc);
-  // solve() within settings.time_limit_s.
+  // solve() within settings.time_limit (s).
   Plan solve();
   // OMPL's clear(): forgets the searches; the problem and setup() stay.
   virtual void clear() { searches_.clear(); }

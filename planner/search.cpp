@@ -344,7 +344,7 @@ bool BestPlan::consider(const Environment& env, const PlanRequest& req, const st
     probe.target = req.target;
     probe.tube = {{tube.base, needle.front().t}};
     probe.needle = {needle.front()};
-    const Margin m = robustness_margin(env, env.region_at(req.target), probe, req.settings.margin_time_limit_s);
+    const Margin m = robustness_margin(env, env.region_at(req.target), probe, req.settings.margin_time_limit);
     candidate_cost = planner::margin_weighted(candidate_cost, m);
   }
   // A search's candidate competes with the searches' best; a polished one with the best of all,

@@ -5,6 +5,8 @@
 
 #include <nlohmann/json.hpp>
 
+#include "core/config_fwd.hpp"
+
 namespace lungplan::planner {
 
 // The planners (planner/planner.hpp): backward = Algorithms 1-2 of the paper, forward = the
@@ -48,7 +50,7 @@ struct TubeRule {
 
 struct Settings {
   PlannerKind planner = PlannerKind::backward;
-  double time_limit_s = 10;          // per target
+  double time_limit = 10;            // s, per target
   std::int64_t iteration_limit = 0;  // per search thread; 0 = only the time limit
   bool first_only = false;           // stop at the first plan instead of improving cost
   bool local_optimisation = false;   // polish each plan kept by a local search (planner/polish.hpp)
@@ -67,12 +69,17 @@ struct Settings {
   TubeRegion tube_region = TubeRegion::lobe;     // where the tube may run outside the lumen (TubeRegion)
   bool tube_avoids_fissures = false;             // under tube_region vessels: the fissures are tube obstacles too
   double airway_wall_mm = kDefaultAirwayWallMm;  // tube allowed beyond the lumen anywhere (TubeRule)
-  double forward_start_timeout_s = 3.0;          // forward planner: give up on a start after this
-  double margin_time_limit_s = 1.0;              // a found plan's robustness margin (planner/margin.hpp); 0 = none
+  double forward_start_timeout = 3.0;            // s; forward planner: give up on a start after this
+  double margin_time_limit = 1.0;                // s for a found plan's robustness margin (planner/margin.hpp); 0 = none
   double target_margin_mm = 0;                   // extra clearance required at the target
   std::optional<std::string> start_pose;         // needle_only: the needle's start pose file (4x4, targets.frame)
   double goal_tolerance_mm = 0;                  // needle_only: the needle may end this near the target
   TubeRule tube_rule() const { return {tube_region, tube_avoids_fissures, airway_wall_mm}; }
 };
+
+// The keys of planner.*, relative to the section (settings.cpp), and the rules between them (exit
+// 2 naming `where`, the config).
+const config::Schema<Settings>& settings_schema();
+void validate(const Settings& settings, const std::string& where);
 
 }  // namespace lungplan::planner

@@ -85,13 +85,13 @@ Mask find_fissures(const CtVolume& ct, const Mask& lungs, const Mask& airways, c
   const std::vector<std::size_t> inside =
       fissure_candidates(crop(lungs, box), crop(airways, box), crop(vessels, box), crop(risk, box));
   std::vector<float> best(inside.size(), 0.0f);
-  const int scales = int(s.fissure_scales);
+  const int scales = int(s.lobes_scales);
   Progress progress("fissures", std::uint64_t(scales));
   for (int q = 0; q < scales; ++q) {
     const double sigma = scales == 1
-                             ? s.fissure_min_scale_mm
-                             : s.fissure_min_scale_mm *
-                                   std::pow(s.fissure_max_scale_mm / s.fissure_min_scale_mm, double(q) / (scales - 1));
+                             ? s.lobes_min_scale_mm
+                             : s.lobes_min_scale_mm *
+                                   std::pow(s.lobes_max_scale_mm / s.lobes_min_scale_mm, double(q) / (scales - 1));
     const std::vector<float> img = hessian_image(ct, box, sigma);
     parallel_for(
         0, std::int64_t(inside.size()),
@@ -111,7 +111,7 @@ Mask find_fissures(const CtVolume& ct, const Mask& lungs, const Mask& airways, c
     progress.advance();
   }
   Mask sheet(cg, 0);
-  for (std::size_t t = 0; t < inside.size(); ++t) sheet.data[inside[t]] = best[t] >= s.fissure_threshold;
+  for (std::size_t t = 0; t < inside.size(); ++t) sheet.data[inside[t]] = best[t] >= s.lobes_fissure_threshold;
   const Components cc = connected_components(sheet, Connectivity::full26);
   const double min_voxels = kMinSheetMm3 / g.voxel_volume_mm3();
   std::uint64_t kept = 0, found = 0;
@@ -123,9 +123,9 @@ Mask find_fissures(const CtVolume& ct, const Mask& lungs, const Mask& airways, c
   });
   paste(out, sheet, box);
   log["fissures_from_ct"] = {{"method", "multiscale sheetness (Descoteaux et al. 2005)"},
-                             {"scales_mm", {s.fissure_min_scale_mm, s.fissure_max_scale_mm}},
+                             {"scales_mm", {s.lobes_min_scale_mm, s.lobes_max_scale_mm}},
                              {"scales", scales},
-                             {"threshold", s.fissure_threshold},
+                             {"threshold", s.lobes_fissure_threshold},
                              {"candidate_voxels", inside.size()},
                              {"sheet_ml", double(found) * g.voxel_volume_mm3() / 1000.0},
                              {"kept_ml", double(kept) * g.voxel_volume_mm3() / 1000.0}};

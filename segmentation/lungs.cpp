@@ -206,7 +206,7 @@ Mask find_large_vessels(const CtVolume& ct, const Mask& lung_core, const Mask& a
     const Mask lung_c = crop(lung_core, box);
     const CtVolume hu = crop(ct, box);
     for (std::size_t n = 0; n < vessel.data.size(); ++n)
-      vessel.data[n] = lung_c.data[n] && !zone.data[n] && hu.data[n] > s.vessel_threshold_hu;
+      vessel.data[n] = lung_c.data[n] && !zone.data[n] && hu.data[n] > s.vessels_threshold_hu;
   }
   zone = Mask();
   const FloatVolume depth = distance_transform(vessel, Feature::zero);
@@ -240,7 +240,7 @@ Mask find_large_vessels(const CtVolume& ct, const Mask& lung_core, const Mask& a
       lesion.data[n] = vessel.data[n] && to_core.data[n] <= r_blob + 1.0;
   }
   // Opening by a ball of the large-vessel radius: what a ball that thick fits in.
-  const double r = std::max(0.0, s.large_vessel_radius_mm - 0.5 * cg.spacing.minCoeff());
+  const double r = std::max(0.0, s.vessels_large_radius_mm - 0.5 * cg.spacing.minCoeff());
   Mask centre(cg, 0);
   for (std::size_t n = 0; n < centre.data.size(); ++n) centre.data[n] = depth.data[n] >= r && !lesion.data[n];
   // Fissures are bright too, and where they meet other structures a ball fits: drop centres
@@ -360,14 +360,14 @@ FloatVolume vesselness(const CtVolume& ct, const Mask& lungs, const Settings& s,
   for (std::size_t n = 0; n < lung_c.data.size(); ++n)
     if (lung_c.data[n]) inside.push_back(n);
   std::vector<float> best(inside.size(), 0.0f);
-  const int scales = int(s.vesselness_scales);
+  const int scales = int(s.vessels_scales);
   Progress progress("vesselness", std::uint64_t(scales));
   const double alpha = kFrangiAlpha, beta = kFrangiBeta, c = kFrangiC;
   for (int q = 0; q < scales; ++q) {
     const double sigma =
-        scales == 1 ? s.vesselness_min_scale_mm
-                    : s.vesselness_min_scale_mm *
-                          std::pow(s.vesselness_max_scale_mm / s.vesselness_min_scale_mm, double(q) / (scales - 1));
+        scales == 1 ? s.vessels_min_scale_mm
+                    : s.vessels_min_scale_mm *
+                          std::pow(s.vessels_max_scale_mm / s.vessels_min_scale_mm, double(q) / (scales - 1));
     const std::vector<float> img = hessian_image(ct, box, sigma);
     const double norm = sigma * sigma;
     parallel_for(

@@ -63,9 +63,9 @@ Result segment_ct(const CtVolume& ct, const Settings& s, const stdfs::path& qc_d
   r.report["body_ml"] = double(count_nonzero(body)) * g.voxel_volume_mm3() / 1000.0;
   // The trachea seed: given, or found.
   std::size_t seed = 0;
-  if (s.trachea_seed) {
-    Vec3 p((*s.trachea_seed)[0], (*s.trachea_seed)[1], (*s.trachea_seed)[2]);
-    p = to_lps(p, s.seed_frame);
+  if (s.airway_seed) {
+    Vec3 p((*s.airway_seed)[0], (*s.airway_seed)[1], (*s.airway_seed)[2]);
+    p = to_lps(p, s.airway_seed_frame);
     const Index3 idx = g.nearest_index(p);
     if (!g.contains(idx[0], idx[1], idx[2]))
       fail_with_qc("the trachea seed (" + std::to_string(p.x()) + ", " + std::to_string(p.y()) + ", " +

@@ -4,10 +4,13 @@
 #include <optional>
 #include <string>
 
+#include "core/config_fwd.hpp"
 #include "core/frame.hpp"
 
 namespace lungplan::segmentation {
 
+// The segmentation stage's settings; their keys (segmentation.*) are declared in settings.cpp,
+// each under its member's name.
 struct Settings {
   // Body and lungs.
   double body_threshold_hu = -500;  // tissue above, air below
@@ -15,8 +18,8 @@ struct Settings {
   double min_lung_volume_ml = 200;  // smaller low-density regions are not lungs
   double lung_closing_mm = 8;       // smooths the lung boundary and takes hilar vessels in
   // Airways.
-  std::optional<std::array<double, 3>> trachea_seed;  // a point in the trachea lumen; found when absent
-  Frame seed_frame = Frame::LPS;
+  std::optional<std::array<double, 3>> airway_seed;  // a point in the trachea lumen; found when absent
+  Frame airway_seed_frame = Frame::LPS;
   double airway_start_threshold_hu = -950;  // region growing starts here and rises
   double airway_max_threshold_hu = -700;    // and never goes above this
   double airway_threshold_step_hu = 10;
@@ -28,20 +31,25 @@ struct Settings {
   bool airway_track = true;                // follow the tree's ends on (after refinement)
   double airway_track_contrast_hu = 40;    // a tracked disc this much darker than its ring
   // Vessels and risk.
-  double vessel_threshold_hu = -400;    // vessel blood and walls lie above (inside the lung)
-  double large_vessel_radius_mm = 1.5;  // vessels at least this thick are obstacles
-  double vesselness_min_scale_mm = 0.5;
-  double vesselness_max_scale_mm = 3.0;
-  std::int64_t vesselness_scales = 4;
+  double vessels_threshold_hu = -400;   // vessel blood and walls lie above (inside the lung)
+  double vessels_large_radius_mm = 1.5;  // vessels at least this thick are obstacles
+  double vessels_min_scale_mm = 0.5;  // vesselness scales
+  double vessels_max_scale_mm = 3.0;
+  std::int64_t vessels_scales = 4;
   std::string fissures;  // optional fissure mask (NIfTI); empty = none
   // Lobes from the CT when no fissure mask is given (segmentation/fissures.cpp).
   bool lobes_from_ct = true;
-  double fissure_min_scale_mm = 0.8;
-  double fissure_max_scale_mm = 1.6;
-  std::int64_t fissure_scales = 2;
-  double fissure_threshold = 0.25;    // sheetness in [0, 1] a fissure voxel reaches
+  double lobes_min_scale_mm = 0.8;  // fissure (sheetness) scales
+  double lobes_max_scale_mm = 1.6;
+  std::int64_t lobes_scales = 2;
+  double lobes_fissure_threshold = 0.25;   // sheetness in [0, 1] a fissure voxel reaches
   double import_risk_falloff_mm = 5;  // imported masks: risk from proximity to vessels
   bool qc_images = true;
 };
+
+// The keys of segmentation.*, relative to the section; and the rules between them (exit 2 naming
+// `where`, the config).
+const config::Schema<Settings>& settings_schema();
+void validate(const Settings& settings, const std::string& where);
 
 }  // namespace lungplan::segmentation

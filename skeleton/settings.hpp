@@ -3,6 +3,7 @@
 #include <optional>
 #include <string>
 
+#include "core/config_fwd.hpp"
 #include "core/frame.hpp"
 
 namespace lungplan::skeleton {
@@ -29,5 +30,9 @@ struct ReachSettings {
   std::int64_t rays = 72;        // directions probed in each perpendicular plane
   double sphere_spacing_mm = 0;  // 0 = r_voxel (Eq. 1), as the paper spaces them
 };
+
+// The keys of skeleton.* and of reach.*, relative to their sections (settings.cpp).
+const config::Schema<Settings>& settings_schema();
+const config::Schema<ReachSettings>& reach_schema();
 
 }  // namespace lungplan::skeleton

@@ -1,6 +1,7 @@
 // The parameter schema: validation messages, overrides, and the generated reference.
 #include <gtest/gtest.h>
 
+#include "core/config.hpp"
 #include "core/error.hpp"
 #include "pipeline/config.hpp"
 #include "tests/helpers.hpp"
@@ -33,7 +34,7 @@ TEST(Config, LoadsTypedValuesAndResolvesPathsAgainstTheFile) {
   EXPECT_EQ(cfg.mode, pipeline::InputMode::phantom);
   EXPECT_EQ(cfg.config.input.phantom.seed, 7);
   EXPECT_EQ(cfg.config.input.phantom.preset, phantom::Preset::small);
-  EXPECT_DOUBLE_EQ(cfg.config.planner.time_limit_s, 2.5);
+  EXPECT_DOUBLE_EQ(cfg.config.planner.time_limit, 2.5);
   EXPECT_TRUE(cfg.config.planner.first_only);
   ASSERT_EQ(cfg.config.targets.points.size(), 1u);
   EXPECT_DOUBLE_EQ(cfg.config.targets.points[0][2], 3.0);
@@ -100,7 +101,7 @@ TEST(Config, FlagsOverrideTheFile) {
                    "workspace: w\ninput:\n  phantom: {seed: 1}\nplanner:\n  time_limit: 2\n  seed: 3\n");
   const auto cfg =
       pipeline::load_config(dir / "c.yaml", {{"planner.time_limit", "7"}, {"planner.first_only", "true"}}, true);
-  EXPECT_DOUBLE_EQ(cfg.config.planner.time_limit_s, 7);
+  EXPECT_DOUBLE_EQ(cfg.config.planner.time_limit, 7);
   EXPECT_EQ(cfg.config.planner.seed, 3);
   EXPECT_TRUE(cfg.config.planner.first_only);
   const std::string msg =
@@ -115,6 +116,47 @@ TEST(Config, DefaultsComeFromTheSettingsStructs) {
   EXPECT_EQ(spec->default_value.get<double>(), RobotSettings{}.needle_min_radius_mm);
   EXPECT_EQ(pipeline::schema().find("planner.pr_bias")->default_value.get<double>(), 0.1);
   EXPECT_EQ(pipeline::schema().find("skeleton.thinning")->kind, config::Kind::choice);
+}
+
+namespace {
+struct Inner {
+  double step_mm = 2;
+  bool refine = true;
+};
+struct Outer {
+  Inner inner;
+};
+}  // namespace
+
+// A library declares its section under its members' names; the pipeline mounts it under a prefix.
+TEST(Config, ALibrarysSectionIsMountedAndItsKeysAreItsMembersNames) {
+  config::Schema<Inner> lib;
+  lib.add({.key = "step_mm", .help = "a step", .unit = "mm", .min = 0.5, .max = 5, .stages = {"plan"}},
+          LUNGPLAN_SETTING(step_mm));
+  try {
+    lib.add({.key = "refine_on", .help = "drifted", .stages = {"plan"}}, LUNGPLAN_SETTING(refine));
+    ADD_FAILURE() << "a key that is not its member's name was accepted";
+  } catch (const Error& e) {
+    EXPECT_EQ(e.code(), ExitCode::internal);
+    EXPECT_NE(std::string(e.what()).find("'refine'"), std::string::npos) << e.what();
+  }
+  config::Schema<Outer> root;
+  root.mount("sec.inner", lib, [](Outer& o) -> auto& { return o.inner; });
+  ASSERT_EQ(root.specs().size(), 1U);
+  const config::Spec* spec = root.find("sec.inner.step_mm");
+  ASSERT_NE(spec, nullptr);
+  EXPECT_TRUE(root.is_section("sec"));
+  EXPECT_EQ(spec->default_value.get<double>(), 2.0);
+  Outer o;
+  config::Provenance prov;
+  root.apply_override(o, "sec.inner.step_mm", "4.5", prov);
+  EXPECT_EQ(o.inner.step_mm, 4.5);
+  EXPECT_EQ(root.get(o, "sec.inner.step_mm").get<double>(), 4.5);
+  EXPECT_EQ(root.settings_for_stage(o, "plan").value("sec.inner.step_mm", 0.0), 4.5);
+  EXPECT_THROW(root.apply_override(o, "sec.inner.step_mm", "9", prov), Error);  // the library's range holds
+  // Every key of the run config, mounted or the pipeline's own, is one of these.
+  EXPECT_NE(pipeline::schema().find("segmentation.lobes.fissure_threshold"), nullptr);
+  EXPECT_NE(pipeline::schema().find("export.decimator"), nullptr);
 }
 
 TEST(Config, StageSettingsListOnlyThatStagesParameters) {

@@ -409,7 +409,10 @@ TEST(PlanCli, BrokenStoredFieldsAreBuiltAgain) {
   TempDir dir("fields");
   const std::string cfg = small_run(dir);
   ASSERT_EQ(test::run_tool("lungplan", "run " + cfg + " --until reach").exit_code, 0);
-  const std::string args = "--config " + cfg + " --workspace " + (dir / "ws").string() + " --time-limit 0.5";
+  // Iterations, not seconds, bound the two runs, so that what they find does not hang on the
+  // machine's speed (under TSan a search runs ten times slower; at 0.5 s one run found 1 target of 2).
+  const std::string args =
+      "--config " + cfg + " --workspace " + (dir / "ws").string() + " --time-limit 60 --iteration-limit 3000";
   const auto sound = test::run_tool("lungplan-plan", args);
   const json sound_report = read_json_file(dir / "ws/plans/manifest.json")["report"];
   EXPECT_GE(sound_report["distance_fields_mapped"].get<int>(), 3) << sound_report.dump();
