@@ -277,7 +277,8 @@ std::size_t SpecTable::push(Spec spec) {
 std::string SpecTable::markdown_reference(const std::string& title) const {
   std::ostringstream md;
   md << "# " << title << "\n\n"
-     << "Generated from the parameter declarations in `pipeline/config.cpp` by\n"
+     << "Generated from the parameter declarations (each library's `settings.cpp`, beside the\n"
+     << "settings they set; the pipeline's own and the mounting in `pipeline/config.cpp`) by\n"
      << "`lungplan config-reference`; do not edit by hand. Paths in a config file are relative to\n"
      << "the file's folder; paths given as flags are relative to the current folder.\n";
   std::string section;

@@ -98,7 +98,9 @@ struct Provenance {
 // A settings struct's declarations use its members' own names: LUNGPLAN_SETTING(airway_seed) names
 // the member `airway_seed` and binds it, and add() refuses a key that is not the member's name
 // with its dots read as underscores ("airway.seed"), so a key and the member it sets cannot drift.
+// clang-format off
 #define LUNGPLAN_SETTING(member) #member, [](auto& settings_) -> auto& { return settings_.member; }
+// clang-format on
 
 // "airway.seed" and "airway_seed" name the same member.
 bool key_names_member(std::string_view key, std::string_view member);

@@ -14,70 +14,62 @@ namespace {
 config::Schema<RobotSettings> declare_robot_schema() {
   config::Schema<RobotSettings> s;
   const std::vector<std::string> robot = {"reach", "plan", "export"};
-  s.add(
-      {.key = "bronchoscope_diameter_mm",
-       .help = "Bronchoscope diameter d_bronch",
-       .unit = "mm",
-       .min = 0.5,
-       .max = 20,
-       .stages = robot},
-      LUNGPLAN_SETTING(bronchoscope_diameter_mm));
-  s.add(
-      {.key = "bronchoscope_min_radius_mm",
-       .help = "Tightest bend of the bronchoscope's path, at least its radius",
-       .unit = "mm",
-       .min = 0.25,
-       .max = 1000,
-       .stages = robot},
-      LUNGPLAN_SETTING(bronchoscope_min_radius_mm));
-  s.add(
-      {.key = "tube_diameter_mm",
-       .help = "Piercing tube diameter d_tube",
-       .unit = "mm",
-       .min = 0.1,
-       .max = 10,
-       .stages = robot},
-      LUNGPLAN_SETTING(tube_diameter_mm));
-  s.add(
-      {.key = "tube_max_length_mm",
-       .help = "Piercing tube maximum length l_tube",
-       .unit = "mm",
-       .min = 1,
-       .max = 200,
-       .stages = robot},
-      LUNGPLAN_SETTING(tube_max_length_mm));
-  s.add(
-      {.key = "tube_max_angle_deg",
-       .help = "Maximum piercing angle theta_tube",
-       .unit = "deg",
-       .min = 0,
-       .max = 90,
-       .stages = robot},
-      LUNGPLAN_SETTING(tube_max_angle_deg));
-  s.add(
-      {.key = "needle_diameter_mm",
-       .help = "Needle diameter d_needle",
-       .unit = "mm",
-       .min = 0.1,
-       .max = 5,
-       .stages = robot},
-      LUNGPLAN_SETTING(needle_diameter_mm));
-  s.add(
-      {.key = "needle_max_length_mm",
-       .help = "Needle maximum insertion length l_needle",
-       .unit = "mm",
-       .min = 1,
-       .max = 500,
-       .stages = robot},
-      LUNGPLAN_SETTING(needle_max_length_mm));
-  s.add(
-      {.key = "needle_min_radius_mm",
-       .help = "Needle minimum radius of curvature r_curve",
-       .unit = "mm",
-       .min = 1,
-       .max = 10000,
-       .stages = robot},
-      LUNGPLAN_SETTING(needle_min_radius_mm));
+  s.add({.key = "bronchoscope_diameter_mm",
+         .help = "Bronchoscope diameter d_bronch",
+         .unit = "mm",
+         .min = 0.5,
+         .max = 20,
+         .stages = robot},
+        LUNGPLAN_SETTING(bronchoscope_diameter_mm));
+  s.add({.key = "bronchoscope_min_radius_mm",
+         .help = "Tightest bend of the bronchoscope's path, at least its radius",
+         .unit = "mm",
+         .min = 0.25,
+         .max = 1000,
+         .stages = robot},
+        LUNGPLAN_SETTING(bronchoscope_min_radius_mm));
+  s.add({.key = "tube_diameter_mm",
+         .help = "Piercing tube diameter d_tube",
+         .unit = "mm",
+         .min = 0.1,
+         .max = 10,
+         .stages = robot},
+        LUNGPLAN_SETTING(tube_diameter_mm));
+  s.add({.key = "tube_max_length_mm",
+         .help = "Piercing tube maximum length l_tube",
+         .unit = "mm",
+         .min = 1,
+         .max = 200,
+         .stages = robot},
+        LUNGPLAN_SETTING(tube_max_length_mm));
+  s.add({.key = "tube_max_angle_deg",
+         .help = "Maximum piercing angle theta_tube",
+         .unit = "deg",
+         .min = 0,
+         .max = 90,
+         .stages = robot},
+        LUNGPLAN_SETTING(tube_max_angle_deg));
+  s.add({.key = "needle_diameter_mm",
+         .help = "Needle diameter d_needle",
+         .unit = "mm",
+         .min = 0.1,
+         .max = 5,
+         .stages = robot},
+        LUNGPLAN_SETTING(needle_diameter_mm));
+  s.add({.key = "needle_max_length_mm",
+         .help = "Needle maximum insertion length l_needle",
+         .unit = "mm",
+         .min = 1,
+         .max = 500,
+         .stages = robot},
+        LUNGPLAN_SETTING(needle_max_length_mm));
+  s.add({.key = "needle_min_radius_mm",
+         .help = "Needle minimum radius of curvature r_curve",
+         .unit = "mm",
+         .min = 1,
+         .max = 10000,
+         .stages = robot},
+        LUNGPLAN_SETTING(needle_min_radius_mm));
   return s;
 }
 

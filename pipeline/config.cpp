@@ -13,102 +13,87 @@ using config::Kind;
 using S = std::vector<std::string>;
 
 void declare_top(config::Schema<Config>& s) {
-  s.add(
-      {.key = "workspace", .help = "Folder this run writes", .kind = Kind::path, .flag = "workspace"},
-      LUNGPLAN_SETTING(workspace));
-  s.add(
-      {.key = "threads",
-       .help = "Worker threads, 0 = all cores; one thread and a seed replay a run exactly",
-       .min = 0,
-       .max = 256,
-       .flag = "threads",
-       .stages = {"plan"}},
-      LUNGPLAN_SETTING(threads));
+  s.add({.key = "workspace", .help = "Folder this run writes", .kind = Kind::path, .flag = "workspace"},
+        LUNGPLAN_SETTING(workspace));
+  s.add({.key = "threads",
+         .help = "Worker threads, 0 = all cores; one thread and a seed replay a run exactly",
+         .min = 0,
+         .max = 256,
+         .flag = "threads",
+         .stages = {"plan"}},
+        LUNGPLAN_SETTING(threads));
 }
 
 void declare_input(config::Schema<Config>& s) {
   const S seg = {"segmentation"};
-  s.add(
-      {.key = "input.ct",
-       .help = "CT to segment: a DICOM series folder or a .nii/.nii.gz/.nrrd/.mha file",
-       .kind = Kind::path,
-       .flag = "ct",
-       .stages = seg},
-      LUNGPLAN_SETTING(input.ct));
-  s.add(
-      {.key = "input.series",
-       .help = "The series of a DICOM folder to read: its Series Instance UID or its description (default: the "
-               "thinnest complete axial CT series, named in the manifest)",
-       .flag = "series",
-       .stages = seg},
-      LUNGPLAN_SETTING(input.series));
-  s.add(
-      {.key = "input.dicom_resample",
-       .help = "Resample a DICOM series with a missing slice or uneven steps onto even steps, with a warning, "
-               "instead of refusing it (exit 3)",
-       .flag = "dicom-resample",
-       .stages = seg},
-      LUNGPLAN_SETTING(input.dicom_resample));
-  s.add(
-      {.key = "input.masks.airways",
-       .help = "Existing airway lumen mask (Med-MPD bronchialTree)",
-       .kind = Kind::path,
-       .flag = "airways",
-       .stages = seg},
-      LUNGPLAN_SETTING(input.masks.airways));
-  s.add(
-      {.key = "input.masks.vessels",
-       .help = "Existing large-vessel mask",
-       .kind = Kind::path,
-       .flag = "vessels",
-       .stages = seg},
-      LUNGPLAN_SETTING(input.masks.vessels));
-  s.add(
-      {.key = "input.masks.lung",
-       .help = "Existing lung interior mask (Med-MPD pleuralBoundary)",
-       .kind = Kind::path,
-       .flag = "lung",
-       .stages = seg},
-      LUNGPLAN_SETTING(input.masks.lung));
-  s.add(
-      {.key = "input.masks.fissures",
-       .help = "Existing fissure mask; lobes are the lung's parts between fissures",
-       .kind = Kind::path,
-       .flag = "fissures",
-       .stages = seg},
-      LUNGPLAN_SETTING(input.masks.fissures));
-  s.add(
-      {.key = "input.masks.lobes",
-       .help = "Existing lobe label volume (labels 1 and up)",
-       .kind = Kind::path,
-       .flag = "lobes",
-       .stages = seg},
-      LUNGPLAN_SETTING(input.masks.lobes));
-  s.add(
-      {.key = "input.masks.nodules",
-       .help = "Existing nodule mask; each nodule's centre becomes a target",
-       .kind = Kind::path,
-       .flag = "nodules",
-       .stages = seg},
-      LUNGPLAN_SETTING(input.masks.nodules));
+  s.add({.key = "input.ct",
+         .help = "CT to segment: a DICOM series folder or a .nii/.nii.gz/.nrrd/.mha file",
+         .kind = Kind::path,
+         .flag = "ct",
+         .stages = seg},
+        LUNGPLAN_SETTING(input.ct));
+  s.add({.key = "input.series",
+         .help = "The series of a DICOM folder to read: its Series Instance UID or its description (default: the "
+                 "thinnest complete axial CT series, named in the manifest)",
+         .flag = "series",
+         .stages = seg},
+        LUNGPLAN_SETTING(input.series));
+  s.add({.key = "input.dicom_resample",
+         .help = "Resample a DICOM series with a missing slice or uneven steps onto even steps, with a warning, "
+                 "instead of refusing it (exit 3)",
+         .flag = "dicom-resample",
+         .stages = seg},
+        LUNGPLAN_SETTING(input.dicom_resample));
+  s.add({.key = "input.masks.airways",
+         .help = "Existing airway lumen mask (Med-MPD bronchialTree)",
+         .kind = Kind::path,
+         .flag = "airways",
+         .stages = seg},
+        LUNGPLAN_SETTING(input.masks.airways));
+  s.add({.key = "input.masks.vessels",
+         .help = "Existing large-vessel mask",
+         .kind = Kind::path,
+         .flag = "vessels",
+         .stages = seg},
+        LUNGPLAN_SETTING(input.masks.vessels));
+  s.add({.key = "input.masks.lung",
+         .help = "Existing lung interior mask (Med-MPD pleuralBoundary)",
+         .kind = Kind::path,
+         .flag = "lung",
+         .stages = seg},
+        LUNGPLAN_SETTING(input.masks.lung));
+  s.add({.key = "input.masks.fissures",
+         .help = "Existing fissure mask; lobes are the lung's parts between fissures",
+         .kind = Kind::path,
+         .flag = "fissures",
+         .stages = seg},
+        LUNGPLAN_SETTING(input.masks.fissures));
+  s.add({.key = "input.masks.lobes",
+         .help = "Existing lobe label volume (labels 1 and up)",
+         .kind = Kind::path,
+         .flag = "lobes",
+         .stages = seg},
+        LUNGPLAN_SETTING(input.masks.lobes));
+  s.add({.key = "input.masks.nodules",
+         .help = "Existing nodule mask; each nodule's centre becomes a target",
+         .kind = Kind::path,
+         .flag = "nodules",
+         .stages = seg},
+        LUNGPLAN_SETTING(input.masks.nodules));
 }
 
 void declare_targets(config::Schema<Config>& s) {
   const S pl = {"plan"};
-  s.add(
-      {.key = "targets.file",
-       .help = "CSV of targets with columns x,y,z and an optional id",
-       .kind = Kind::path,
-       .flag = "targets",
-       .stages = pl},
-      LUNGPLAN_SETTING(targets.file));
-  s.add(
-      {.key = "targets.points", .help = "Targets given inline", .unit = "mm", .stages = pl},
-      LUNGPLAN_SETTING(targets.points));
-  s.add(
-      {.key = "targets.frame", .help = "Frame of the target coordinates", .flag = "frame", .stages = pl},
-      LUNGPLAN_SETTING(targets.frame));
-
+  s.add({.key = "targets.file",
+         .help = "CSV of targets with columns x,y,z and an optional id",
+         .kind = Kind::path,
+         .flag = "targets",
+         .stages = pl},
+        LUNGPLAN_SETTING(targets.file));
+  s.add({.key = "targets.points", .help = "Targets given inline", .unit = "mm", .stages = pl},
+        LUNGPLAN_SETTING(targets.points));
+  s.add({.key = "targets.frame", .help = "Frame of the target coordinates", .flag = "frame", .stages = pl},
+        LUNGPLAN_SETTING(targets.frame));
 }
 
 // The pipeline's own keys (the workspace, the inputs, the targets) and each library's section,
@@ -117,15 +102,22 @@ config::Schema<Config> declare_all() {
   config::Schema<Config> s;
   declare_top(s);
   declare_input(s);
-  s.mount("input.phantom", phantom::settings_schema(), [](Config& c) -> auto& { return c.input.phantom; });
+  s.mount(
+      "input.phantom", phantom::settings_schema(), [](Config & c) -> auto& { return c.input.phantom; });
   declare_targets(s);
-  s.mount("robot", robot_schema(), [](Config& c) -> auto& { return c.robot; });
-  s.mount("segmentation", segmentation::settings_schema(), [](Config& c) -> auto& { return c.segmentation; });
-  s.mount("skeleton", skeleton::settings_schema(), [](Config& c) -> auto& { return c.skeleton; });
-  s.mount("reach", skeleton::reach_schema(), [](Config& c) -> auto& { return c.reach; });
-  s.mount("planner", planner::settings_schema(), [](Config& c) -> auto& { return c.planner; });
+  s.mount(
+      "robot", robot_schema(), [](Config & c) -> auto& { return c.robot; });
+  s.mount(
+      "segmentation", segmentation::settings_schema(), [](Config & c) -> auto& { return c.segmentation; });
+  s.mount(
+      "skeleton", skeleton::settings_schema(), [](Config & c) -> auto& { return c.skeleton; });
+  s.mount(
+      "reach", skeleton::reach_schema(), [](Config & c) -> auto& { return c.reach; });
+  s.mount(
+      "planner", planner::settings_schema(), [](Config & c) -> auto& { return c.planner; });
   // `export` is a C++ keyword: the member is `exporting`.
-  s.mount("export", exporter::settings_schema(), [](Config& c) -> auto& { return c.exporting; });
+  s.mount(
+      "export", exporter::settings_schema(), [](Config & c) -> auto& { return c.exporting; });
   for (const auto& spec : s.specs())
     for (const auto& stage : spec.stages)
       if (std::find(kStageNames.begin(), kStageNames.end(), stage) == kStageNames.end())

@@ -70,10 +70,10 @@ struct Settings {
   bool tube_avoids_fissures = false;             // under tube_region vessels: the fissures are tube obstacles too
   double airway_wall_mm = kDefaultAirwayWallMm;  // tube allowed beyond the lumen anywhere (TubeRule)
   double forward_start_timeout = 3.0;            // s; forward planner: give up on a start after this
-  double margin_time_limit = 1.0;                // s for a found plan's robustness margin (planner/margin.hpp); 0 = none
-  double target_margin_mm = 0;                   // extra clearance required at the target
-  std::optional<std::string> start_pose;         // needle_only: the needle's start pose file (4x4, targets.frame)
-  double goal_tolerance_mm = 0;                  // needle_only: the needle may end this near the target
+  double margin_time_limit = 1.0;         // s for a found plan's robustness margin (planner/margin.hpp); 0 = none
+  double target_margin_mm = 0;            // extra clearance required at the target
+  std::optional<std::string> start_pose;  // needle_only: the needle's start pose file (4x4, targets.frame)
+  double goal_tolerance_mm = 0;           // needle_only: the needle may end this near the target
   TubeRule tube_rule() const { return {tube_region, tube_avoids_fissures, airway_wall_mm}; }
 };
 

@@ -88,10 +88,9 @@ Mask find_fissures(const CtVolume& ct, const Mask& lungs, const Mask& airways, c
   const int scales = int(s.lobes_scales);
   Progress progress("fissures", std::uint64_t(scales));
   for (int q = 0; q < scales; ++q) {
-    const double sigma = scales == 1
-                             ? s.lobes_min_scale_mm
-                             : s.lobes_min_scale_mm *
-                                   std::pow(s.lobes_max_scale_mm / s.lobes_min_scale_mm, double(q) / (scales - 1));
+    const double sigma = scales == 1 ? s.lobes_min_scale_mm
+                                     : s.lobes_min_scale_mm * std::pow(s.lobes_max_scale_mm / s.lobes_min_scale_mm,
+                                                                       double(q) / (scales - 1));
     const std::vector<float> img = hessian_image(ct, box, sigma);
     parallel_for(
         0, std::int64_t(inside.size()),

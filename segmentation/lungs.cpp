@@ -364,10 +364,10 @@ FloatVolume vesselness(const CtVolume& ct, const Mask& lungs, const Settings& s,
   Progress progress("vesselness", std::uint64_t(scales));
   const double alpha = kFrangiAlpha, beta = kFrangiBeta, c = kFrangiC;
   for (int q = 0; q < scales; ++q) {
-    const double sigma =
-        scales == 1 ? s.vessels_min_scale_mm
-                    : s.vessels_min_scale_mm *
-                          std::pow(s.vessels_max_scale_mm / s.vessels_min_scale_mm, double(q) / (scales - 1));
+    const double sigma = scales == 1
+                             ? s.vessels_min_scale_mm
+                             : s.vessels_min_scale_mm *
+                                   std::pow(s.vessels_max_scale_mm / s.vessels_min_scale_mm, double(q) / (scales - 1));
     const std::vector<float> img = hessian_image(ct, box, sigma);
     const double norm = sigma * sigma;
     parallel_for(

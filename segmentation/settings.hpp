@@ -31,9 +31,9 @@ struct Settings {
   bool airway_track = true;                // follow the tree's ends on (after refinement)
   double airway_track_contrast_hu = 40;    // a tracked disc this much darker than its ring
   // Vessels and risk.
-  double vessels_threshold_hu = -400;   // vessel blood and walls lie above (inside the lung)
+  double vessels_threshold_hu = -400;    // vessel blood and walls lie above (inside the lung)
   double vessels_large_radius_mm = 1.5;  // vessels at least this thick are obstacles
-  double vessels_min_scale_mm = 0.5;  // vesselness scales
+  double vessels_min_scale_mm = 0.5;     // vesselness scales
   double vessels_max_scale_mm = 3.0;
   std::int64_t vessels_scales = 4;
   std::string fissures;  // optional fissure mask (NIfTI); empty = none
@@ -42,8 +42,8 @@ struct Settings {
   double lobes_min_scale_mm = 0.8;  // fissure (sheetness) scales
   double lobes_max_scale_mm = 1.6;
   std::int64_t lobes_scales = 2;
-  double lobes_fissure_threshold = 0.25;   // sheetness in [0, 1] a fissure voxel reaches
-  double import_risk_falloff_mm = 5;  // imported masks: risk from proximity to vessels
+  double lobes_fissure_threshold = 0.25;  // sheetness in [0, 1] a fissure voxel reaches
+  double import_risk_falloff_mm = 5;      // imported masks: risk from proximity to vessels
   bool qc_images = true;
 };
 

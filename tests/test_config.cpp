@@ -141,7 +141,8 @@ TEST(Config, ALibrarysSectionIsMountedAndItsKeysAreItsMembersNames) {
     EXPECT_NE(std::string(e.what()).find("'refine'"), std::string::npos) << e.what();
   }
   config::Schema<Outer> root;
-  root.mount("sec.inner", lib, [](Outer& o) -> auto& { return o.inner; });
+  root.mount(
+      "sec.inner", lib, [](Outer & o) -> auto& { return o.inner; });
   ASSERT_EQ(root.specs().size(), 1U);
   const config::Spec* spec = root.find("sec.inner.step_mm");
   ASSERT_NE(spec, nullptr);
