@@ -129,8 +129,9 @@ Scan read_scan(const YAML::Node& item, std::size_t i, const YAML::Node& shared, 
   with_context("reading " + s.where,
                [&] { pipeline::schema().apply_yaml(s.run, run, file, c.file.parent_path(), s.given); });
   check_input_files(s);
-  if (s.run.planner.planner == planner::PlannerKind::needle_only)
-    throw_usage(s.where + ": planner.planner needle_only plans from one start pose; a cohort plans all three stages");
+  if (planner::plans_from_given_start(s.run.planner.planner))
+    throw_usage(s.where + ": planner.planner " + json(s.run.planner.planner).get<std::string>() +
+                " plans from one start pose; a cohort plans all three stages");
   s.targets = read_targets(item["targets"], s, file, c.file.parent_path(), c.settings.atlas_spacing_mm);
   return s;
 }

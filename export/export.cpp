@@ -186,7 +186,7 @@ cv::Mat review_sheet(const planner::Plan& plan, const std::vector<Mesh>& plan_se
   for (const auto& view : review_views(plan)) {
     char title[160];
     std::snprintf(title, sizeof title, "%s 3D, %s (%s, %.0f mm around)", plan.id.c_str(), view.name.c_str(),
-                  plan.needle_only ? "the needle" : "the tube and needle", ro.frame_margin_mm);
+                  plan.tube.empty() ? "the needle" : "the tube and needle", ro.frame_margin_mm);
     panels.push_back(render(anatomy, view.direction, view.up, title, ro));
   }
   const cv::Mat renders = segmentation::side_by_side(panels);

@@ -252,17 +252,18 @@ std::vector<std::pair<std::string, std::string>> plan_numbers(const planner::Pla
   out.push_back({"target (LPS)", "(" + fixed(t.x(), 1) + ", " + fixed(t.y(), 1) + ", " + fixed(t.z(), 1) + ") mm"});
   out.push_back({"target (RAS)", "(" + fixed(-t.x(), 1) + ", " + fixed(-t.y(), 1) + ", " + fixed(t.z(), 1) + ") mm"});
   if (!plan.found()) return out;
-  if (plan.needle_only) {
+  // The stages the plan has: a plan from a given needle pose has the needle alone.
+  if (plan.given_start)
     out.push_back(
-        {"needle only", "from its start pose (" + fixed(plan.start_clearance_waived_mm, 1) + " mm round it waived)"});
-  } else {
+        {"needle only", "from its start pose (" + fixed(plan.start_clearance_waived_mm(), 1) + " mm round it waived)"});
+  if (!plan.bronchoscope.empty()) {
     out.push_back({"bronchoscope", fixed(path_length(plan.bronchoscope), 1) + " mm"});
     if (m.contains("bronchoscope_min_bend_radius_mm"))
       out.push_back({"bronchoscope's tightest bend",
                      fixed(measure(m, "bronchoscope_min_bend_radius_mm", 0), 1) + " mm, " +
                          fixed(measure(m, "bronchoscope_min_clearance_mm", 0), 1) + " mm of room to the wall"});
-    out.push_back({"tube", fixed(measure(m, "tube_length_mm", plan.tube_length()), 1) + " mm"});
   }
+  if (!plan.tube.empty()) out.push_back({"tube", fixed(measure(m, "tube_length_mm", plan.tube_length()), 1) + " mm"});
   out.push_back({"needle", fixed(measure(m, "needle_length_mm", plan.needle_length()), 1) + " mm"});
   if (m.contains("piercing_angle_deg"))
     out.push_back({"piercing angle", fixed(measure(m, "piercing_angle_deg", 0), 1) + " deg"});
@@ -289,10 +290,10 @@ std::string review_caption(const planner::Plan& plan, const CaptionContext& cont
   c += ", target LPS (" + fixed(t.x(), 1) + ", " + fixed(t.y(), 1) + ", " + fixed(t.z(), 1) + ") mm, RAS (" +
        fixed(-t.x(), 1) + ", " + fixed(-t.y(), 1) + ", " + fixed(t.z(), 1) + ") mm: ";
   if (!plan.bronchoscope.empty()) c += "bronchoscope " + fixed(path_length(plan.bronchoscope), 1) + " mm, ";
-  if (plan.needle_only)
-    c += "needle only, ";
-  else
+  if (!plan.tube.empty())
     c += "tube " + fixed(measure(m, "tube_length_mm", plan.tube_length()), 1) + " mm, ";
+  else
+    c += "needle only, ";
   c += "needle " + fixed(measure(m, "needle_length_mm", plan.needle_length()), 1) + " mm";
   if (m.contains("piercing_angle_deg")) c += ", piercing " + fixed(measure(m, "piercing_angle_deg", 0), 0) + " deg";
   if (m.contains("needle_clearance_mm"))

@@ -185,14 +185,9 @@ void run_plan(StageContext& ctx) {
   const auto problems = planner::Environment::quick_target_problems(placement, targets);
   const bool all_invalid =
       !targets.empty() && std::all_of(problems.begin(), problems.end(), [](const auto& p) { return !p.empty(); });
-  // Needle-only: the start pose read and placed before anything heavy is loaded as well.
-  std::optional<planner::Pose> start;
-  if (cfg.planner.planner == planner::PlannerKind::needle_only) {
-    const auto& file = *cfg.planner.start_pose;
-    start = planner::read_start_pose(file, cfg.targets.frame);
-    if (const auto problem = planner::start_problem(placement.lungs, placement.obstacles, *start); !problem.empty())
-      throw_input("start pose '" + file + "': " + problem);
-  }
+  // A given start pose (the needle-only problem) read and placed before anything heavy as well.
+  const std::optional<planner::Pose> start =
+      planner::given_start_pose(cfg.planner, cfg.targets.frame, placement.lungs, placement.obstacles);
   std::optional<planner::Environment> env;
   if (!all_invalid) env = planner::Environment::load(ctx.ws(), cfg.robot, cfg.planner.tube_rule(), &placement);
   if (env && start) env->set_needle_start(*start, planner::kStartClearanceWaivedMm);

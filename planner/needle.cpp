@@ -160,6 +160,7 @@ class NeedleOnlyPlanner final : public Planner {
   }
 
  protected:
+  bool solves(const PlanRequest& request) const override { return request.start.has_value(); }
   std::string problem_with(const PlanRequest& request) const override {
     const double d = (request.target - start().p).norm(), max_len = env_.robot().needle_max_length_mm;
     if (d > max_len + request.settings.goal_tolerance_mm)
@@ -202,12 +203,10 @@ class NeedleOnlyPlanner final : public Planner {
   }
 
   void add_details(Plan& out, const BestPlan&) const override {
-    out.needle_only = true;
-    out.start_clearance_waived_mm = env_.start_clearance_waived_mm();
     // A found plan was assembled and verified ending at its aim; it is the target's plan.
-    out.goal_tolerance_mm = req_.settings.goal_tolerance_mm;
+    out.given_start = GivenStart{env_.start_clearance_waived_mm(), req_.settings.goal_tolerance_mm};
     if (out.found() && !out.needle.empty()) {
-      out.details["goal"] = {{"tolerance_mm", out.goal_tolerance_mm},
+      out.details["goal"] = {{"tolerance_mm", out.given_start->goal_tolerance_mm},
                              {"needle_end", lungplan::to_json(out.needle.back().p)},
                              {"needle_end_from_target_mm", (out.needle.back().p - req_.target).norm()}};
     }
@@ -330,6 +329,15 @@ ReachBound reach_bound(const Pose& from, const Vec3& x, double r_min, double max
   }
   b.radius_that_reaches_mm = lo;
   return b;
+}
+
+std::optional<Pose> given_start_pose(const Settings& settings, Frame frame, const Mask& lungs, const Mask& obstacles) {
+  if (!plans_from_given_start(settings.planner)) return std::nullopt;
+  const std::string& file = settings.start_pose.value();  // planner::validate: needle_only has one
+  const Pose start = read_start_pose(file, frame);
+  if (const auto problem = start_problem(lungs, obstacles, start); !problem.empty())
+    throw_input("start pose '" + file + "': " + problem);
+  return start;
 }
 
 std::unique_ptr<Planner> make_needle_only_planner(const Environment& env) {

@@ -14,6 +14,7 @@
 // constraints, and the verifier leaves the same voxels out.
 #include <filesystem>
 #include <memory>
+#include <optional>
 #include <string>
 
 #include "core/frame.hpp"
@@ -59,6 +60,12 @@ struct ReachBound {
   bool reachable(double max_length) const { return shortest_mm <= max_length; }
 };
 ReachBound reach_bound(const Pose& from, const Vec3& x, double r_min, double max_length, double tolerance = 0);
+
+// The problem's given start pose, when its planner plans from one (planner.planner needle_only):
+// settings.start_pose read in `frame` and checked against the lungs and obstacles (start_problem),
+// an input error naming the file otherwise; none when the plans start from the trachea. Read
+// before anything heavy is loaded, so that a bad pose is said at once.
+std::optional<Pose> given_start_pose(const Settings& settings, Frame frame, const Mask& lungs, const Mask& obstacles);
 
 // The needle-only planner over `env`, whose needle start is set (Environment::set_needle_start).
 std::unique_ptr<Planner> make_needle_only_planner(const Environment& env);

@@ -99,22 +99,18 @@ json Plan::to_json(const RobotSettings& robot) const {
            {"tube_avoids_fissures", tube_rule.fissures_blocked()},
            {"airway_wall_mm", tube_rule.airway_wall_mm}}},
          {"planning_time_s", planning_time_s}};
-  if (needle_only) {
+  if (given_start) {
     j["constraints"] = {{"needle_only", true},
-                        {"start_clearance_waived_mm", start_clearance_waived_mm},
-                        {"goal_tolerance_mm", goal_tolerance_mm}};
+                        {"start_clearance_waived_mm", given_start->clearance_waived_mm},
+                        {"goal_tolerance_mm", given_start->goal_tolerance_mm}};
   }
   if (found()) {
     j["cost"] = cost;
     j["time_to_first_plan_s"] = time_to_first_plan_s;
-    if (needle_only) {
-      j["stages"] = {{"needle", poses_json(needle)}};
-      j["lengths_mm"] = {{"needle", needle_length()}};
-    } else {
-      j["stages"] = {
-          {"bronchoscope", poses_json(bronchoscope)}, {"tube", poses_json(tube)}, {"needle", poses_json(needle)}};
-      j["lengths_mm"] = {{"tube", tube_length()}, {"needle", needle_length()}};
-    }
+    j["stages"] = json::object();
+    for (const PlanStage& s : stages()) j["stages"][std::string(s.name)] = poses_json(*s.poses);
+    j["lengths_mm"] = {{"needle", needle_length()}};
+    if (!tube.empty()) j["lengths_mm"]["tube"] = tube_length();
     json h = json::array();
     for (const auto& p : history) h.push_back({{"time_s", p.time_s}, {"cost", p.cost}});
     j["history"] = h;
@@ -141,15 +137,14 @@ void read_constraints(const json& c, const std::string& src, Plan& p) {
     p.tube_rule.region = c["tube_region"].get<TubeRegion>();
   }
   p.tube_rule.airway_wall_mm = c.value("airway_wall_mm", kDefaultAirwayWallMm);
-  p.needle_only = c.value("needle_only", false);
-  p.start_clearance_waived_mm = c.value("start_clearance_waived_mm", 0.0);
-  if (!std::isfinite(p.start_clearance_waived_mm) || p.start_clearance_waived_mm < 0 ||
-      p.start_clearance_waived_mm > 10)
+  GivenStart given{c.value("start_clearance_waived_mm", 0.0), c.value("goal_tolerance_mm", 0.0)};
+  if (!std::isfinite(given.clearance_waived_mm) || given.clearance_waived_mm < 0 || given.clearance_waived_mm > 10)
     throw_input("'" + src + "': constraints.start_clearance_waived_mm must be between 0 and 10 mm");
-  p.goal_tolerance_mm = c.value("goal_tolerance_mm", 0.0);
-  if (!std::isfinite(p.goal_tolerance_mm) || p.goal_tolerance_mm < 0 || p.goal_tolerance_mm > 5)
+  if (!std::isfinite(given.goal_tolerance_mm) || given.goal_tolerance_mm < 0 || given.goal_tolerance_mm > 5)
     throw_input("'" + src + "': constraints.goal_tolerance_mm must be between 0 and 5 mm");
-  if (!p.needle_only && p.goal_tolerance_mm > 0)
+  if (c.value("needle_only", false))
+    p.given_start = given;
+  else if (given.goal_tolerance_mm > 0)
     throw_input("'" + src + "': constraints.goal_tolerance_mm is for needle-only plans alone");
 }
 
@@ -178,12 +173,12 @@ Plan Plan::from_json(const json& j, const std::string& src) {
     p.time_to_first_plan_s = j.value("time_to_first_plan_s", 0.0);
     const auto& st = j.at("stages");
     const std::vector<const char*> stages =
-        p.needle_only ? std::vector<const char*>{"needle"} : std::vector<const char*>{"bronchoscope", "tube", "needle"};
+        p.given_start ? std::vector<const char*>{"needle"} : std::vector<const char*>{"bronchoscope", "tube", "needle"};
     for (const char* name : stages)
       if (!st.contains(name) || st[name].empty()) throw_input("'" + src + "': the plan has no " + name + " stage");
-    if (p.needle_only && (st.contains("bronchoscope") || st.contains("tube")))
+    if (p.given_start && (st.contains("bronchoscope") || st.contains("tube")))
       throw_input("'" + src + "': a needle-only plan has only the needle stage");
-    if (!p.needle_only) {
+    if (!p.given_start) {
       p.bronchoscope = poses_from(st.at("bronchoscope"), src + " bronchoscope");
       p.tube = poses_from(st.at("tube"), src + " tube");
     }
@@ -194,6 +189,15 @@ Plan Plan::from_json(const json& j, const std::string& src) {
     throw_input("'" + src + "' is not a valid plan: " + e.what());
   }
   return p;
+}
+
+std::vector<PlanStage> Plan::stages() const {
+  std::vector<PlanStage> out;
+  if (!found()) return out;
+  if (!bronchoscope.empty()) out.push_back({"bronchoscope", &bronchoscope});
+  if (!tube.empty()) out.push_back({"tube", &tube});
+  if (!needle.empty()) out.push_back({"needle", &needle});
+  return out;
 }
 
 Plan Plan::read(const std::filesystem::path& path) { return from_json(read_json_file(path), path.string()); }

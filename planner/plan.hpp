@@ -5,6 +5,7 @@
 // the needle from there to the target.
 #include <cstdint>
 #include <filesystem>
+#include <optional>
 #include <string>
 #include <string_view>
 #include <vector>
@@ -53,6 +54,21 @@ struct Miss {
   std::string text;
 };
 
+// A plan from a given needle pose (the needle-only problem, planner/needle.hpp) instead of from the
+// trachea: its only stage is the needle. Obstacles within clearance_waived_mm of the start are
+// ignored, as the UNC planner ignores them, and the needle may end within goal_tolerance_mm of the
+// target (planner.goal_tolerance_mm).
+struct GivenStart {
+  double clearance_waived_mm = 0;
+  double goal_tolerance_mm = 0;
+};
+
+// One stage of a plan: its name in the plan file ("bronchoscope", "tube", "needle") and its poses.
+struct PlanStage {
+  std::string_view name;
+  const std::vector<Pose>* poses = nullptr;
+};
+
 struct HistoryPoint {
   double time_s = 0, cost = 0;
 };
@@ -70,16 +86,16 @@ struct Plan {
   // The tube rule it was planned (and is verified) under; a file without one was planned under
   // `vessels` (before the rule existed).
   TubeRule tube_rule;
-  // A needle-only plan (planner needle_only): the needle alone from a given start pose, its file
-  // without the bronchoscope and tube stages; obstacles within `start_clearance_waived_mm` of the
-  // needle's start are ignored, as the UNC planner ignores them (planner/needle.hpp).
-  bool needle_only = false;
-  double start_clearance_waived_mm = 0;
-  // ... and the needle may end within goal_tolerance_mm of the target (planner.goal_tolerance_mm).
-  double goal_tolerance_mm = 0;
+  // Set for a plan from a given needle pose; a plan from the trachea has all three stages.
+  std::optional<GivenStart> given_start;
   json details = json::object();  // planner, seed, counters, reasons when not found
 
   bool found() const { return status == PlanStatus::found; }
+  // The stages the plan has, from the trachea on (none when not found): what a reader draws,
+  // measures and counts, without asking which problem the plan solved.
+  std::vector<PlanStage> stages() const;
+  double start_clearance_waived_mm() const { return given_start ? given_start->clearance_waived_mm : 0.0; }
+  double goal_tolerance_mm() const { return given_start ? given_start->goal_tolerance_mm : 0.0; }
   double needle_length() const;
   double tube_length() const;
   json to_json(const RobotSettings& robot) const;

@@ -13,7 +13,16 @@
 
 namespace lungplan::planner {
 
-void Planner::set_problem(const PlanRequest& request) {
+void Planner::set_problem(const PlanRequest& given) {
+  PlanRequest request = given;
+  const auto& made_for = env_.needle_start();
+  if (request.start &&
+      (!made_for || (request.start->p - made_for->p).norm() > 1e-9 || (request.start->t - made_for->t).norm() > 1e-9))
+    throw_internal("the problem's start pose is not the one the environment's needle fields were made for");
+  request.start = env_.needle_start();
+  if (!solves(request))
+    throw_internal("planner " + json(kind_).get<std::string>() + " does not solve a problem " +
+                   (request.start ? "from a given start pose" : "from the trachea"));
   const std::string problem = env_.target_problem(request.target, request.settings.target_margin_mm);
   if (!problem.empty()) throw_input(target_message(request.id, request.target, problem));
   if (const std::string own = problem_with(request); !own.empty())
@@ -40,8 +49,8 @@ Plan Planner::solve(const ompl::base::PlannerTerminationCondition& ptc) {
   BestPlan best;
   best.margin_weighted = req_.settings.cost == CostKind::margin;
   best.out_of_time = [&ptc] { return ptc(); };
-  best.polishing = req_.settings.local_optimisation && !req_.settings.first_only &&
-                   req_.settings.planner != PlannerKind::needle_only;
+  // The local search moves the tube and the needle's start: a given start has neither.
+  best.polishing = req_.settings.local_optimisation && !req_.settings.first_only && !req_.start;
   const auto start = std::chrono::steady_clock::now();
   best.started = start;
   const int n = std::max(1, req_.threads);
@@ -66,11 +75,11 @@ Plan Planner::solve(const ompl::base::PlannerTerminationCondition& ptc) {
     out.id = req_.id;
     out.target = req_.target;
     out.miss = explain_miss(counters, best);
-    if (req_.settings.planner != PlannerKind::needle_only) out.miss.text += bend_note(env_, req_.target);
+    if (!req_.start) out.miss.text += bend_note(env_, req_.target);  // the bronchoscope's bend, when it has one
   }
   out.planning_time_s = elapsed;
   // The robustness margin of the plan kept, after the planning time (planner/margin.hpp).
-  if (best.found && !out.needle_only && req_.settings.margin_time_limit > 0)
+  if (best.found && !out.given_start && req_.settings.margin_time_limit > 0)
     out.details["margin"] = robustness_margin(env_, region_, out, req_.settings.margin_time_limit).to_json();
   out.details["planner"] = kind_;
   out.details["region"] = env_.region_name(region_);

@@ -11,6 +11,7 @@
 #include <chrono>
 #include <cstdint>
 #include <memory>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -27,11 +28,16 @@ namespace lungplan::planner {
 
 struct BestPlan;
 
+// The problem, after OMPL's ProblemDefinition: the goal (a target), the objective and the tube
+// rule (in settings), and the start states: none for the three stages from the trachea, or a given
+// needle pose (the needle-only problem). The start is the environment's (its needle fields are
+// built round it, Environment::set_needle_start): set_problem fills it from there.
 struct PlanRequest {
   std::string id;
   Vec3 target = Vec3::Zero();  // LPS
   Settings settings;
   int threads = 1;
+  std::optional<Pose> start;
 };
 
 // One thread's search for one problem. It offers every plan it finds to the BestPlan it shares
@@ -76,6 +82,9 @@ class Planner {
  protected:
   // A planner's own reason a target cannot be planned for ("" when it can), after the
   // environment's (outside the lungs, in an obstacle); set_problem raises it as an input error.
+  // Whether this planner solves the problem: the three-stage planners plan from the trachea, so
+  // from no given start; the needle-only planner from a given one.
+  virtual bool solves(const PlanRequest& request) const { return !request.start; }
   virtual std::string problem_with(const PlanRequest& request) const {
     (void)request;
     return {};

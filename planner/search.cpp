@@ -179,8 +179,7 @@ Plan assemble_needle_only(const Environment& env, const std::string& id, const V
   plan.target = target;
   plan.status = PlanStatus::found;
   plan.tube_rule = env.tube_rule();
-  plan.needle_only = true;
-  plan.start_clearance_waived_mm = env.start_clearance_waived_mm();
+  plan.given_start = GivenStart{env.start_clearance_waived_mm(), 0.0};
   plan.needle = resample(needle, 0.5);
   plan.needle.back().p = target;
   return plan;
@@ -352,9 +351,8 @@ bool BestPlan::consider(const Environment& env, const PlanRequest& req, const st
   const bool from_search = !polished;
   const double against = (polishing && from_search ? search_cost : cost).load();
   if (polished ? candidate_cost > against : candidate_cost >= against) return false;
-  Plan candidate = req.settings.planner == PlannerKind::needle_only
-                       ? assemble_needle_only(env, req.id, req.target, needle)
-                       : assemble(env, req.id, req.target, needle, tube);
+  Plan candidate = req.start ? assemble_needle_only(env, req.id, req.target, needle)
+                             : assemble(env, req.id, req.target, needle, tube);
   candidate.cost = candidate_cost;
   // Every plan is verified, by the independent checker, before it is kept.
   const Verdict verdict = verify_in_env(env, candidate);

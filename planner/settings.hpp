@@ -20,6 +20,10 @@ NLOHMANN_JSON_SERIALIZE_ENUM(PlannerKind, {{PlannerKind::backward, "backward"},
 // What a plan's cost integrates along the needle (and the tube outside the airway): the risk
 // map, the inverse of the clearance, or plain length.
 // margin: the risk's integral, weighted by the plan's robustness margin (planner/margin.hpp).
+// Whether a planner plans from a given start pose (the needle alone, planner.start_pose) rather
+// than from the trachea (all three stages).
+inline bool plans_from_given_start(PlannerKind kind) { return kind == PlannerKind::needle_only; }
+
 enum class CostKind { risk, clearance, length, margin };
 NLOHMANN_JSON_SERIALIZE_ENUM(CostKind, {{CostKind::risk, "risk"},
                                         {CostKind::clearance, "clearance"},

@@ -81,7 +81,7 @@ class Checker {
       fail("the plan has no stages (status " + std::string(to_string(plan.status)) + ")");
       return v;
     }
-    if (plan.needle_only) return run_needle_only();
+    if (plan.given_start) return run_needle_only();
     if (plan.bronchoscope.empty() || plan.tube.empty() || plan.needle.empty()) {
       fail("a stage is empty");
       return v;
@@ -114,7 +114,7 @@ class Checker {
     if (!plan.bronchoscope.empty() || !plan.tube.empty()) fail("a needle-only plan has a bronchoscope or tube stage");
     needle_end();
     needle_length();
-    v.measures["start_clearance_waived_mm"] = plan.start_clearance_waived_mm;
+    v.measures["start_clearance_waived_mm"] = plan.start_clearance_waived_mm();
     curvature();
     needle_clearance();
     pose_spacing();
@@ -123,12 +123,12 @@ class Checker {
 
   // The needle ends at the target (within the goal tolerance of a needle-only plan).
   void needle_end() {
-    const double off = (plan.needle.back().p - plan.target).norm(), allowed = std::max(1e-3, plan.goal_tolerance_mm);
-    if (plan.needle_only) v.measures["needle_end_from_target_mm"] = off;
+    const double off = (plan.needle.back().p - plan.target).norm(), allowed = std::max(1e-3, plan.goal_tolerance_mm());
+    if (plan.given_start) v.measures["needle_end_from_target_mm"] = off;
     if (off > allowed)
       fail("the needle ends " + message_number(off) + " mm from the target" +
-           (plan.goal_tolerance_mm > 0
-                ? ", beyond the goal tolerance of " + message_number(plan.goal_tolerance_mm) + " mm"
+           (plan.goal_tolerance_mm() > 0
+                ? ", beyond the goal tolerance of " + message_number(plan.goal_tolerance_mm()) + " mm"
                 : ""));
   }
 
@@ -205,14 +205,14 @@ class Checker {
     if (region == 0) fail("the target lies outside the lungs");
     double min_clear = INFINITY;
     const Vec3 start = plan.needle.front().p;
-    const double waived2 = plan.start_clearance_waived_mm * plan.start_clearance_waived_mm;
+    const double waived2 = plan.start_clearance_waived_mm() * plan.start_clearance_waived_mm();
     const auto nx = std::size_t(g.size[0]), nxy = nx * std::size_t(g.size[1]);
     const auto waived = [&](std::size_t n) {
       const Vec3 c = g.to_world(std::int64_t(n % nx), std::int64_t(n % nxy / nx), std::int64_t(n / nxy));
       return (c - start).squaredNorm() <= waived2;
     };
     // Only points this near the start have a waived voxel in their scan.
-    const double waiver_reach = plan.start_clearance_waived_mm + r_voxel + 2 * g.half_diagonal();
+    const double waiver_reach = plan.start_clearance_waived_mm() + r_voxel + 2 * g.half_diagonal();
     for (const Vec3& p : dense(plan.needle, 0.1)) {
       const bool near_start = waived2 > 0 && (p - start).norm() <= waiver_reach;
       const double d = nearest_voxel(g, p, r_voxel, [&](std::size_t n) {
@@ -344,8 +344,8 @@ class Checker {
       for (std::size_t i = 1; i < ps.size(); ++i) m = std::max(m, (ps[i].p - ps[i - 1].p).norm());
       return m;
     };
+    // The stages the plan has: a needle-only plan has neither tube nor bronchoscope.
     if (spacing(plan.needle) > 0.5 + 1e-6) fail("needle poses are more than 0.5 mm apart");
-    if (plan.needle_only) return;
     if (spacing(plan.tube) > 1.0 + 1e-6) fail("tube poses are more than 1 mm apart");
     if (spacing(plan.bronchoscope) > 2.0 + 1e-6) fail("bronchoscope poses are more than 2 mm apart");
   }

@@ -15,12 +15,15 @@
 #include <gtest/gtest.h>
 
 #include "core/artifacts.hpp"
+#include "core/error.hpp"
 #include "core/fs.hpp"
 #include "core/io.hpp"
 #include "core/json.hpp"
 #include "planner/kinematics.hpp"
 #include "planner/margin.hpp"
+#include "planner/needle.hpp"
 #include "planner/plan.hpp"
+#include "planner/planner.hpp"
 #include "planner/sweep.hpp"
 #include "planner/targets.hpp"
 #include "planner/verify.hpp"
@@ -478,6 +481,44 @@ TEST(PlanCli, OneThreadAndASeedReplayTheSamePlans) {
   EXPECT_TRUE(differs) << "another seed gave the very same plans";
 }
 
+// A plan request is a problem: a target and, for the needle-only problem, a given start. Each
+// planner says which it solves; a planner handed the other, or a start the environment's needle
+// fields were not made for, is an internal error before anything runs.
+TEST(Problem, EachPlannerSolvesTheProblemItSaysAndNoOther) {
+  TempDir dir("problem");
+  ASSERT_EQ(test::run_tool("lungplan", "run " + small_run(dir) + " --until reach").exit_code, 0);
+  const auto targets = planner::read_targets_csv(dir / "ws/phantom/targets.csv", Frame::LPS);
+  ASSERT_FALSE(targets.empty());
+  const planner::PlanRequest from_trachea{targets.front().id, targets.front().lps, {}, 1};
+  const auto internal = [](const auto& call, const std::string& words) {
+    try {
+      call();
+      ADD_FAILURE() << "no error; expected one saying '" << words << "'";
+    } catch (const Error& e) {
+      EXPECT_EQ(e.code(), ExitCode::internal) << e.what();
+      EXPECT_NE(std::string(e.what()).find(words), std::string::npos) << e.what();
+    }
+  };
+  auto env = planner::Environment::load(Workspace(dir / "ws"), RobotSettings{});
+  const planner::Pose start{targets.front().lps - 30 * Vec3::UnitZ(), Vec3::UnitZ()};
+  planner::PlanRequest given = from_trachea;
+  given.start = start;
+  internal([&] { planner::make_planner(planner::PlannerKind::backward, env)->set_problem(given); },
+           "not the one the environment's needle fields were made for");
+  internal([&] { planner::make_planner(planner::PlannerKind::needle_only, env); },
+           "needs the environment's needle start");
+  env.set_needle_start(start, planner::kStartClearanceWaivedMm);
+  for (const auto kind : {planner::PlannerKind::backward, planner::PlannerKind::forward})
+    internal([&] { planner::make_planner(kind, env)->set_problem(from_trachea); }, "from a given start pose");
+  // The needle-only planner takes the environment's start as the problem's.
+  auto alone = planner::make_planner(planner::PlannerKind::needle_only, env);
+  try {
+    alone->set_problem(from_trachea);
+  } catch (const Error& e) {
+    EXPECT_NE(e.code(), ExitCode::internal) << e.what();  // the target may be out of its reach: an input error
+  }
+}
+
 // The needle's collision test is the verifier's: on the small phantom, at points round every
 // target's region, Environment::needle_free says free exactly when no needle obstacle voxel
 // centre (outside the region, or an obstacle in it) lies within r_voxel, counted here voxel by
@@ -560,8 +601,8 @@ TEST(Margin, MovedStartsItCountsHaveNeedlesTheVerifierPasses) {
       if (!must) return pieces.has_value();
       if (!pieces) return false;
       planner::Plan alone;
-      alone.id = "moved", alone.status = planner::PlanStatus::found, alone.needle_only = true;
-      alone.target = plan.target, alone.start_clearance_waived_mm = 0;
+      alone.id = "moved", alone.status = planner::PlanStatus::found, alone.given_start = planner::GivenStart{};
+      alone.target = plan.target;
       for (const auto& piece : *pieces)
         if (piece.length > 0) planner::append_arc(alone.needle, piece);
       alone.needle.insert(alone.needle.begin(), start);

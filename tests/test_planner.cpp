@@ -524,8 +524,7 @@ TEST(Verify, NeedleOnlyPlansWaiveObstaclesNearTheStartAndNothingElse) {
   Plan p;
   p.id = "n";
   p.status = PlanStatus::found;
-  p.needle_only = true;
-  p.start_clearance_waived_mm = 3.0;
+  p.given_start = GivenStart{3.0, 0.0};
   p.needle = w.plan.needle;
   p.target = w.plan.target;
   Verdict v = w.check(p);
@@ -538,7 +537,7 @@ TEST(Verify, NeedleOnlyPlansWaiveObstaclesNearTheStartAndNothingElse) {
   v = w.check(p);
   EXPECT_TRUE(v.ok) << (v.violations.empty() ? "" : v.violations.front());
   Plan strict = p;
-  strict.start_clearance_waived_mm = 0;
+  strict.given_start->clearance_waived_mm = 0;
   EXPECT_TRUE(mentions(w.check(strict), "from an obstacle"));
   // The same voxel beside the needle's middle is an obstacle however much the start waives.
   World mid;
@@ -561,7 +560,9 @@ TEST(Verify, NeedleOnlyPlansWaiveObstaclesNearTheStartAndNothingElse) {
   EXPECT_TRUE(j["stages"].contains("needle"));
   EXPECT_EQ(j["constraints"]["start_clearance_waived_mm"], 3.0);
   const Plan back = Plan::from_json(j, "n.json");
-  EXPECT_TRUE(back.needle_only);
+  ASSERT_TRUE(back.given_start.has_value());
+  EXPECT_EQ(back.given_start->clearance_waived_mm, 3.0);
+  EXPECT_EQ(back.stages().size(), 1u);
   EXPECT_TRUE(w.check(back).ok);
   json with_tube = j;
   with_tube["stages"]["tube"] = j["stages"]["needle"];
@@ -575,11 +576,11 @@ TEST(Verify, NeedleOnlyPlansWaiveObstaclesNearTheStartAndNothingElse) {
   Plan shy = p;
   shy.target = p.needle.back().p + 0.6 * p.needle.back().t;
   EXPECT_TRUE(mentions(w.check(shy), "mm from the target"));
-  shy.goal_tolerance_mm = 1.0;
+  shy.given_start->goal_tolerance_mm = 1.0;
   v = w.check(shy);
   EXPECT_TRUE(v.ok) << (v.violations.empty() ? "" : v.violations.front());
   EXPECT_NEAR(v.measures["needle_end_from_target_mm"].get<double>(), 0.6, 1e-9);
-  shy.goal_tolerance_mm = 0.5;
+  shy.given_start->goal_tolerance_mm = 0.5;
   EXPECT_TRUE(mentions(w.check(shy), "beyond the goal tolerance"));
   json loose = j;
   loose["constraints"]["goal_tolerance_mm"] = 6;

@@ -23,11 +23,11 @@ int main(int argc, char** argv) {
         "the time (with --needle-only also: outside the needle's reachable set)."};
     cli::configure_app(app);
     std::string config, target, out;
-    bool needle_only = false;
+    bool needle_alone = false;
     cli::Overrides overrides;
     app.add_option("--config", config, "Run configuration (YAML)")->type_name("CONFIG");
     app.add_option("--target", target, "One target X,Y,Z (in --frame)")->type_name("X,Y,Z");
-    app.add_flag("--needle-only", needle_only,
+    app.add_flag("--needle-only", needle_alone,
                  "Plan the needle alone from --start-pose FILE (planner.planner needle_only; docs/planner.md)");
     app.add_option("--out", out,
                    "Write the plans, summary.csv and the manifest to this folder instead of WORKSPACE/plans/, and "
@@ -35,7 +35,7 @@ int main(int argc, char** argv) {
         ->type_name("DIR");
     cli::add_parameter_flags(app, pipeline::schema(), {"plan"}, overrides);
     cli::parse(app, argc, argv);
-    if (needle_only) {
+    if (needle_alone) {  // the flag for the config key's value
       if (overrides.count("planner.planner") && overrides["planner.planner"] != "needle_only")
         throw_usage("give --needle-only or --planner, not both");
       overrides["planner.planner"] = "needle_only";
