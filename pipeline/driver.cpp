@@ -17,14 +17,11 @@
 #include "core/parallel.hpp"
 #include "core/progress.hpp"
 #include "core/version.hpp"
+#include "pipeline/stages.hpp"
 
 namespace lungplan::pipeline {
 
 namespace stdfs = std::filesystem;
-
-// Defined in stages.cpp.
-std::vector<StageDef> make_stages();
-void check_config_targets(const LoadedConfig& cfg);  // usage errors for bad target ids
 
 StageContext::StageContext(const LoadedConfig& c, const StageDef& def, StageIo io, Provenance provenance)
     : cfg(c),

@@ -1,5 +1,7 @@
 // The stage graph: what each stage reads, writes and runs. Each body is a thin call into its
 // stage's library.
+#include "pipeline/stages.hpp"
+
 #include <algorithm>
 #include <cstdio>
 #include <fstream>
@@ -11,7 +13,6 @@
 #include "core/progress.hpp"
 #include "export/scene.hpp"
 #include "phantom/phantom.hpp"
-#include "pipeline/driver.hpp"
 #include "planner/batch.hpp"
 #include "planner/needle.hpp"
 #include "segmentation/qc.hpp"
@@ -124,7 +125,7 @@ void run_skeleton(StageContext& ctx) {
   // QC: the tree coloured by the lobes its bronchi were named for.
   const std::string title = "airway tree by lobe: " + std::to_string(report.value("lobar_bronchi_found", 0)) +
                             " of 5 lobar bronchi, " + std::to_string(report.value("segmental_bronchi_found", 0)) +
-                            " of 18 segmental, RUL red, RML orange, RLL yellow, LUL green, LLL blue";
+                            " of 18 segmental, " + segmentation::lobe_colour_legend();
   segmentation::write_png(ctx.output(a::airway_lobes_qc), segmentation::tree_by_lobe(tree, airways.grid, title));
   report["thinning"] = {{"mode", ctx.config().skeleton.thinning}, {"sweeps", st.sweeps}, {"removed", st.removed}};
   ctx.report = report;

@@ -269,7 +269,7 @@ class BackwardSearch final : public Search {
     }
     const double len = free_to - step;  // the needle ends a step short of the first collision
     // What stops it must be the airway the tube then pierces: a vessel would stop the tube too.
-    const bool at_airway = free_to + step > limit || env_.in_airway_wall(root.p + (free_to + step) * d);
+    const bool at_airway = free_to + step > limit || env_.in_piercing_zone(root.p + (free_to + step) * d);
     if (len < 1.0 || total - len > robot.tube_max_length_mm || !at_airway) {
       ++counters_.aim_straight_blocked;
       return;

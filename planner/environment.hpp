@@ -138,12 +138,14 @@ class Environment {
   // Within the rule's airway wall of the lumen, for sure (the nearest lumen voxel centre at most
   // airway_wall_mm away).
   bool within_tube_wall(const Vec3& p) const { return airways_field_.upper_bound(p) <= tube_rule_.airway_wall_mm; }
-  // The airway's wall: within this of the lumen a tube is piercing out, even where the lung mask
-  // (the pleura) leaves the tissue around a central bronchus out.
-  bool in_airway_wall(const Vec3& p) const { return airways_field_.lower_bound(p) <= kWallMm; }
+  // Where a tube is piercing out of the airway: within kPiercingZoneMm of the lumen, even where the
+  // lung mask (the pleura) leaves the tissue around a central bronchus out. Not the tube rule's
+  // airway_wall_mm (1.5 mm by default, a user's setting: where the tube may lie outside the lung
+  // under tube_region lobe); this is the search's own, fixed, test of where the wall is crossed.
+  bool in_piercing_zone(const Vec3& p) const { return airways_field_.lower_bound(p) <= kPiercingZoneMm; }
   // A lower bound on the distance from p to the nearest airway voxel centre (mm).
   double airway_distance(const Vec3& p) const { return airways_field_.lower_bound(p); }
-  static constexpr double kWallMm = 2.0;
+  static constexpr double kPiercingZoneMm = 2.0;  // the wall (about 1-1.5 mm) and half a voxel
   // Cost density at a point for the chosen cost (per mm of path).
   double cost_density(CostKind kind, int region, const Vec3& p) const;
 

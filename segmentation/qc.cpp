@@ -188,12 +188,13 @@ namespace {
 struct LobeColour {
   const char* lobe;
   cv::Scalar bgr;
+  const char* name;  // the colour in words, for the legend
 };
-const LobeColour kLobeColours[] = {{"RUL", {60, 60, 230}},
-                                   {"RML", {0, 165, 255}},
-                                   {"RLL", {0, 220, 220}},
-                                   {"LUL", {80, 200, 80}},
-                                   {"LLL", {230, 140, 40}}};
+const LobeColour kLobeColours[] = {{"RUL", {60, 60, 230}, "red"},
+                                   {"RML", {0, 165, 255}, "orange"},
+                                   {"RLL", {0, 220, 220}, "yellow"},
+                                   {"LUL", {80, 200, 80}, "green"},
+                                   {"LLL", {230, 140, 40}, "blue"}};
 
 cv::Scalar lobe_colour(const std::string& lobe) {
   for (const auto& c : kLobeColours)
@@ -265,6 +266,12 @@ cv::Mat tree_view(const Tree& tree, const Grid& grid, const Vec3& u, const Vec3&
 }
 
 }  // namespace
+
+std::string lobe_colour_legend() {
+  std::string out;
+  for (const auto& c : kLobeColours) out += (out.empty() ? "" : ", ") + std::string(c.lobe) + " " + c.name;
+  return out;
+}
 
 cv::Mat tree_by_lobe(const Tree& tree, const Grid& grid, const std::string& title) {
   const Vec3 x = Vec3::UnitX(), y = Vec3::UnitY(), down = -Vec3::UnitZ();

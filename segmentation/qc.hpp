@@ -34,6 +34,8 @@ SliceView render_slice(const SliceLayers& layers, const Grid& grid, const Vec3& 
 // left) and side views, each edge drawn as wide as its lumen and coloured by its `lobe` (central
 // airways grey), each lobar bronchus's start ringed and named; `title` above.
 cv::Mat tree_by_lobe(const Tree& tree, const Grid& grid, const std::string& title);
+// Its colours in words, for the title: "RUL red, RML orange, ...".
+std::string lobe_colour_legend();
 
 // The image under a title bar; a title wider than the image is broken after its commas.
 cv::Mat titled(const cv::Mat& img, const std::string& title);
