@@ -3,4 +3,4 @@ add_library(lungplan_segmentation STATIC settings.cpp airways.cpp lungs.cpp segm
 add_library(lungplan::segmentation ALIAS lungplan_segmentation)
 lungplan_tsan_uninstrumented(lungplan_segmentation)
 target_link_libraries(lungplan_segmentation PUBLIC lungplan::core lungplan::io OpenCVMinimal::OpenCVMinimal
-  PRIVATE lungplan::skeleton lungplan_warnings)
+  PRIVATE lungplan::skeleton lungplan_warnings PNG::PNG ZLIB::ZLIB)

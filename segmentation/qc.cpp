@@ -3,9 +3,12 @@
 
 #include <algorithm>
 #include <cmath>
+#include <cstdio>
+#include <vector>
 
-#include <opencv2/imgcodecs.hpp>
 #include <opencv2/imgproc.hpp>
+#include <png.h>
+#include <zlib.h>
 
 #include "core/error.hpp"
 #include "core/fs.hpp"
@@ -126,10 +129,45 @@ cv::Mat side_by_side(const std::vector<cv::Mat>& panels) {
   return out;
 }
 
+namespace {
+
+// An 8-bit grey or BGR image as PNG, by libpng with the settings OpenCV's imwrite uses by default
+// (the SUB filter, zlib's fastest level, run-length strategy), so the files are the same bytes it
+// wrote. Not through OpenCV's imgcodecs: that module links about 120 shared libraries (GDAL, codecs
+// of video and of every image format), which cost each lungplan process 0.1 s at start-up.
+bool encode_png(const std::filesystem::path& path, const cv::Mat& img) {
+  if (img.depth() != CV_8U || (img.channels() != 1 && img.channels() != 3) || img.empty()) return false;
+  std::FILE* file = std::fopen(path.c_str(), "wb");
+  if (!file) return false;
+  png_structp png = png_create_write_struct(PNG_LIBPNG_VER_STRING, nullptr, nullptr, nullptr);
+  png_infop info = png ? png_create_info_struct(png) : nullptr;
+  std::vector<png_bytep> rows(std::size_t(img.rows));
+  for (int r = 0; r < img.rows; ++r) rows[std::size_t(r)] = const_cast<png_bytep>(img.ptr<std::uint8_t>(r));
+  bool ok = false;
+  // libpng reports an error by longjmp to here; nothing with a destructor is made after it.
+  if (png && info && setjmp(png_jmpbuf(png)) == 0) {
+    png_init_io(png, file);
+    png_set_filter(png, PNG_FILTER_TYPE_BASE, PNG_FILTER_SUB);
+    png_set_compression_level(png, Z_BEST_SPEED);
+    png_set_compression_strategy(png, Z_RLE);
+    png_set_IHDR(png, info, png_uint_32(img.cols), png_uint_32(img.rows), 8,
+                 img.channels() == 1 ? PNG_COLOR_TYPE_GRAY : PNG_COLOR_TYPE_RGB, PNG_INTERLACE_NONE,
+                 PNG_COMPRESSION_TYPE_DEFAULT, PNG_FILTER_TYPE_DEFAULT);
+    png_write_info(png, info);
+    if (img.channels() == 3) png_set_bgr(png);
+    png_write_image(png, rows.data());
+    png_write_end(png, info);
+    ok = true;
+  }
+  png_destroy_write_struct(&png, &info);
+  return std::fclose(file) == 0 && ok;
+}
+
+}  // namespace
+
 void write_png(const std::filesystem::path& path, const cv::Mat& img) {
   fs::AtomicFile f(path);
-  if (!cv::imwrite(f.path().string(), img))
-    throw_input("cannot write '" + path.string() + "' (disk full or read-only?)");
+  if (!encode_png(f.path(), img)) throw_input("cannot write '" + path.string() + "' (disk full or read-only?)");
   f.commit();
 }
 
