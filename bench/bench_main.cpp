@@ -45,6 +45,7 @@ void emit(const std::string& name, const std::string& input, double seconds, con
 
 }  // namespace
 
+// Long because it is the benchmark's command line and its list of parts, each timed in turn.
 int main(int argc, char** argv) {
   return cli::run_main("lungplan-bench", [&] {
     CLI::App app{"lungplan-bench: times lungplan's steps; prints JSON lines (see bench/run.py)."};

@@ -57,6 +57,8 @@ struct LinePass {
 
 }  // namespace
 
+// Long because the three axis passes are written out, one parallel loop each, so that each can
+// be read against the separable exact transform it implements.
 FloatVolume squared_distance_transform(const Mask& mask, Feature feature) {
   const Grid& g = mask.grid;
   const std::int64_t nx = g.size[0], ny = g.size[1], nz = g.size[2];

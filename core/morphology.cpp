@@ -39,6 +39,8 @@ struct UnionFind {
 
 }  // namespace
 
+// Long because the run-based labelling (runs per row in parallel, the union of overlapping runs,
+// the relabelling) shares one table of runs.
 Components connected_components(const Mask& mask, Connectivity conn) {
   const Grid& g = mask.grid;
   const std::int64_t nx = g.size[0], ny = g.size[1], nz = g.size[2];

@@ -380,6 +380,8 @@ bool read_header(gzFile f, const std::string& path, Nifti1Header& h, bool& swapp
 
 }  // namespace
 
+// Long because it checks the header's fields one after another, each with its own message naming
+// the field and the file.
 void validate_nifti(const std::filesystem::path& path) {
   const std::string name = path.string();
   gzFile f = gzopen(path.c_str(), "rb");
@@ -527,6 +529,8 @@ bool read_gzip_whole(const std::filesystem::path& path, const VoxelLayout& l, Vo
 
 }  // namespace
 
+// Long because the whole-file path (libdeflate) and the streaming one (zlib, for what it cannot
+// take) share the header's checks and the conversion, and the stream is read to its end for its CRC.
 bool read_nifti_voxels(const std::filesystem::path& path, VoxelOut out, void* buffer, std::size_t count,
                        bool* out_of_range) {
   gzFile f = gzopen(path.c_str(), "rb");

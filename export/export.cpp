@@ -313,6 +313,163 @@ void finish_shot(PageShot& shot, const Plans& plans, json& report, std::vector<s
   }
 }
 
+// The anatomy as read from the workspace, on the lungs' grid.
+struct Anatomy {
+  Mask lungs, airways, vessels, nodules;  // nodules: labelled by target (label_nodules), or empty
+  std::vector<std::string> nodule_names;
+  FloatVolume risk;
+  json lung_names = json::object();  // label -> name (label_names.json)
+};
+
+Anatomy read_anatomy(const Workspace& ws, const Plans& plans) {
+  Anatomy an;
+  an.lungs = io::read_mask(ws(a::lungs));
+  an.airways = io::read_mask_on_grid(ws(a::airways), an.lungs.grid);
+  an.vessels = io::read_mask_on_grid(ws(a::vessels), an.lungs.grid);
+  if (stdfs::exists(ws(a::nodules)))
+    an.nodules = label_nodules(io::read_mask_on_grid(ws(a::nodules), an.lungs.grid), plans.targets(), an.nodule_names);
+  an.risk = io::read_float(ws(a::risk));
+  if (stdfs::exists(ws(a::label_names)))
+    an.lung_names = read_json_file(ws(a::label_names)).value("lungs", json::object());
+  return an;
+}
+
+// One surface per object: airways, vessels, each lung or lobe, each targeted nodule, the lesions
+// no target names.
+std::vector<Job> anatomy_jobs(const Anatomy& an) {
+  std::vector<Job> jobs{{"airways", "airways", &an.airways, 0, palette::airways, 1.0f},
+                        {"vessels", "vessels", &an.vessels, 0, palette::vessels, 1.0f}};
+  std::uint8_t top = 0;
+  for (auto v : an.lungs.data) top = std::max(top, v);
+  for (int l = 1; l <= top; ++l) {
+    const std::string key = std::to_string(l);
+    std::string n = an.lung_names.contains(key) ? an.lung_names[key].get<std::string>() : "lung " + key;
+    std::replace(n.begin(), n.end(), ' ', '_');
+    jobs.push_back({"lungs_" + n, "lungs_" + n, &an.lungs, l, palette::lungs, palette::lung_opacity});
+  }
+  for (std::size_t k = 0; k < an.nodule_names.size(); ++k)
+    jobs.push_back({"nodules", "nodule_" + an.nodule_names[k], &an.nodules, int(k + 1), palette::nodules, 1.0f});
+  if (!an.nodules.empty())
+    jobs.push_back({"lesions", "lesions_untargeted", &an.nodules, kUntargeted, palette::lesions, 1.0f});
+  return jobs;
+}
+
+// Where the export writes, and what it has written: the files (workspace-relative) and the
+// Slicer scene's models and markups.
+struct Writer {
+  stdfs::path dir;  // meshes/
+  const Settings& s;
+  const Provenance& provenance;
+  std::vector<std::string>& files;
+  std::vector<SceneModel> models;
+  std::vector<SceneMarkup> markups;
+  // The scene loads each object's PLY (colours in the file), else its OBJ or STL.
+  std::string model_ext() const { return s.ply ? ".ply" : s.obj ? ".obj" : s.stl ? ".stl" : ""; }
+  void add(const std::string& file) { files.push_back(rel(a::meshes_dir, file)); }
+  void meshes(const std::string& stem, const std::vector<const Mesh*>& ms) {
+    for (const auto& [f, ext] : formats(s))
+      for (const auto& written : write_meshes(dir / (stem + ext), ms, f, provenance)) add(written);
+  }
+};
+
+// The anatomy's meshes, one file per object kind in each format, and their scene models.
+void write_anatomy(Writer& w, const std::vector<std::string>& file_order,
+                   std::map<std::string, std::vector<const Mesh*>>& by_file) {
+  for (const auto& file : file_order) {
+    w.meshes(file, by_file[file]);
+    const Mesh& first = *by_file[file].front();
+    if (!w.model_ext().empty()) w.models.push_back({file, file + w.model_ext(), first.colour, first.opacity, false});
+  }
+}
+
+// B and P as meshes (export.cylinders), for the GLB.
+std::vector<Mesh> cylinder_meshes(const Workspace& ws) {
+  const auto reach = skeleton::Reach::read(ws(a::reach));
+  Mesh b, p;
+  b.name = "B";
+  p.name = "P";
+  for (const auto& c : reach.b) b.append(cylinder("B", c, {1.0f, 0.9f, 0.1f}, 0.5f));
+  for (const auto& c : reach.p) p.append(cylinder("P", c, {0.1f, 0.5f, 0.1f}, 0.15f));
+  b.colour = {1.0f, 0.9f, 0.1f}, b.opacity = 0.5f, p.colour = {0.1f, 0.5f, 0.1f}, p.opacity = 0.15f;
+  std::vector<Mesh> out;
+  out.push_back(std::move(b));
+  out.push_back(std::move(p));
+  return out;
+}
+
+// A plan's meshes, a Slicer curve per stage it has and a point at its target.
+void write_plan(Writer& w, const planner::Plan& plan, const std::vector<Mesh>& set) {
+  std::vector<const Mesh*> ptrs;
+  for (const auto& m : set) ptrs.push_back(&m);
+  w.meshes("plan_" + plan.id, ptrs);
+  if (!w.model_ext().empty())
+    w.models.push_back(
+        {"plan_" + plan.id, "plan_" + plan.id + w.model_ext(), palette::needle, 1.0f, w.model_ext() == ".ply"});
+  for (const planner::PlanStage& stage : plan.stages()) {
+    const std::string name = plan.id + "_" + std::string(stage.name);
+    const std::array<float, 3> colour = stage.name == "bronchoscope" ? palette::bronchoscope
+                                        : stage.name == "tube"       ? palette::tube
+                                                                     : palette::needle;
+    const std::string file = "plan_" + name + ".mrk.json";
+    write_json_atomic(w.dir / file, markup_curve(name, *stage.poses, colour, 1.0));
+    w.add(file);
+    w.markups.push_back({name, file, colour, true});
+  }
+  const std::string target_file = "plan_" + plan.id + "_target.mrk.json";
+  write_json_atomic(w.dir / target_file, markup_point(plan.id + "_target", plan.target, palette::target));
+  w.add(target_file);
+  w.markups.push_back({plan.id + "_target", target_file, palette::target, false});
+}
+
+// The Slicer scene, the CT referenced relative to meshes/ where it can be.
+void write_scene(Writer& w, const stdfs::path* ct_path) {
+  std::string ct_file;
+  if (ct_path && stdfs::exists(*ct_path)) {
+    std::error_code ec;
+    const stdfs::path r = stdfs::relative(stdfs::absolute(*ct_path), stdfs::absolute(w.dir), ec);
+    ct_file = ec || r.empty() ? stdfs::absolute(*ct_path).string() : r.string();
+  }
+  fs::write_text_atomic(w.dir / a::slicer_scene.name, slicer_scene(w.models, w.markups, ct_file));
+  w.add(std::string(a::slicer_scene.name));
+}
+
+// A review sheet per found plan, on the CT where there is one; returns each sheet's panel boxes.
+json write_review_images(const Workspace& ws, const Plans& plans, const std::vector<std::vector<Mesh>>& plan_sets,
+                         const std::vector<const Mesh*>& scene, const Anatomy& an, const CtVolume& ct,
+                         std::vector<std::string>& files) {
+  json panels = json::object();
+  Progress progress("review images", plans.found.size());
+  const stdfs::path review = ws.folder(a::review_dir);
+  fs::ensure_dir(review);
+  segmentation::SliceLayers layers;
+  layers.ct = ct.empty() ? nullptr : &ct;
+  layers.lungs = &an.lungs;
+  layers.airways = &an.airways;
+  layers.vessels = &an.vessels;
+  const Grid& g = ct.empty() ? an.lungs.grid : ct.grid;
+  for (std::size_t k = 0; k < plans.found.size(); ++k) {
+    const auto& plan = plans.all[plans.found[k]];
+    CaptionContext context{plan.details.value("region", std::string()), plans.cost_kinds[plans.found[k]]};
+    json& boxes = panels[plan.id];
+    segmentation::write_png(review / (plan.id + ".png"),
+                            review_sheet(plan, plan_sets[k], scene, layers, g, review_caption(plan, context), boxes));
+    files.push_back(rel(a::review_dir, plan.id + ".png"));
+    progress.advance();
+  }
+  return panels;
+}
+
+// Each found plan's meshes, the needle coloured by the risk along it.
+std::vector<std::vector<Mesh>> plan_mesh_sets(const Plans& plans, const RobotSettings& robot, const FloatVolume& risk) {
+  std::vector<std::vector<Mesh>> sets;
+  for (const std::size_t i : plans.found) {
+    std::vector<float> needle_risk;
+    for (const auto& q : plans.all[i].needle) needle_risk.push_back(risk.at_world(q.p, 0.0f));
+    sets.push_back(plan_meshes(plans.all[i], robot, needle_risk));
+  }
+  return sets;
+}
+
 }  // namespace
 
 ExportReport export_workspace(const Workspace& ws, const stdfs::path* ct_path, const Settings& s,
@@ -323,35 +480,11 @@ ExportReport export_workspace(const Workspace& ws, const stdfs::path* ct_path, c
   // The browser for the first page's screenshot starts up while the surfaces are made.
   std::unique_ptr<PageShot> shot;
   if (s.pages && s.page_screenshot && !plans.found.empty()) shot = std::make_unique<PageShot>();
-  const stdfs::path dir = ws.folder(a::meshes_dir);
-  const auto mesh_rel = [](const std::string& file) { return rel(a::meshes_dir, file); };
-  const Mask lungs = io::read_mask(ws(a::lungs));
-  const Mask airways = io::read_mask_on_grid(ws(a::airways), lungs.grid);
-  const Mask vessels = io::read_mask_on_grid(ws(a::vessels), lungs.grid);
-  std::vector<std::string> nodule_names;
-  const Mask nodules = stdfs::exists(ws(a::nodules)) ? label_nodules(io::read_mask_on_grid(ws(a::nodules), lungs.grid),
-                                                                     plans.targets(), nodule_names)
-                                                     : Mask();
-  const FloatVolume risk = io::read_float(ws(a::risk));
-  const json names = stdfs::exists(ws(a::label_names))
-                         ? read_json_file(ws(a::label_names)).value("lungs", json::object())
-                         : json::object();
-  std::vector<Job> jobs{{"airways", "airways", &airways, 0, palette::airways, 1.0f},
-                        {"vessels", "vessels", &vessels, 0, palette::vessels, 1.0f}};
-  std::uint8_t top = 0;
-  for (auto v : lungs.data) top = std::max(top, v);
-  for (int l = 1; l <= top; ++l) {
-    std::string n =
-        names.contains(std::to_string(l)) ? names[std::to_string(l)].get<std::string>() : "lung " + std::to_string(l);
-    std::replace(n.begin(), n.end(), ' ', '_');
-    jobs.push_back({"lungs_" + n, "lungs_" + n, &lungs, l, palette::lungs, palette::lung_opacity});
-  }
-  for (std::size_t k = 0; k < nodule_names.size(); ++k)
-    jobs.push_back({"nodules", "nodule_" + nodule_names[k], &nodules, int(k + 1), palette::nodules, 1.0f});
-  if (!nodules.empty())
-    jobs.push_back({"lesions", "lesions_untargeted", &nodules, kUntargeted, palette::lesions, 1.0f});
+  const Anatomy an = read_anatomy(ws, plans);
+  const std::vector<Job> jobs = anatomy_jobs(an);
   const std::vector<Mesh> anatomy = surfaces(jobs, s);
-  fs::ensure_dir(dir);
+  Writer w{ws.folder(a::meshes_dir), s, provenance, out.files, {}, {}};
+  fs::ensure_dir(w.dir);
   json counts = json::object();
   std::vector<const Mesh*> scene;
   std::map<std::string, std::vector<const Mesh*>> by_file;
@@ -363,12 +496,7 @@ ExportReport export_workspace(const Workspace& ws, const stdfs::path* ct_path, c
     if (!by_file.count(jobs[i].file)) file_order.push_back(jobs[i].file);
     by_file[jobs[i].file].push_back(&anatomy[i]);
   }
-  std::vector<std::vector<Mesh>> plan_sets;
-  for (const std::size_t i : plans.found) {
-    std::vector<float> needle_risk;
-    for (const auto& q : plans.all[i].needle) needle_risk.push_back(risk.at_world(q.p, 0.0f));
-    plan_sets.push_back(plan_meshes(plans.all[i], robot, needle_risk));
-  }
+  const std::vector<std::vector<Mesh>> plan_sets = plan_mesh_sets(plans, robot, an.risk);
   // The review pages first, so that the browser taking the first one's screenshot starts up
   // while the mesh files and review images are written; the pages and images use the CT where
   // there is one.
@@ -377,101 +505,25 @@ ExportReport export_workspace(const Workspace& ws, const stdfs::path* ct_path, c
   if ((s.images || s.pages) && !plans.found.empty() && ct_path && stdfs::exists(*ct_path)) ct = io::read_ct(*ct_path);
   if (s.pages) {
     Progress progress("review pages", 1);
-    pages = write_pages(ws, plans, plan_sets, scene, ct.empty() ? nullptr : &ct, lungs, airways, vessels,
+    pages = write_pages(ws, plans, plan_sets, scene, ct.empty() ? nullptr : &ct, an.lungs, an.airways, an.vessels,
                         hand_edit_notice(provenance), out.files, shot.get());
     progress.advance();
   }
-  std::vector<SceneModel> slicer_models;
-  std::vector<SceneMarkup> slicer_markups;
-  // The scene loads each object's PLY (colours in the file), else its OBJ or STL.
-  const std::string model_ext = s.ply ? ".ply" : s.obj ? ".obj" : s.stl ? ".stl" : "";
-  for (const auto& file : file_order) {
-    for (const auto& [f, ext] : formats(s))
-      for (const auto& written : write_meshes(dir / (file + ext), by_file[file], f, provenance))
-        out.files.push_back(mesh_rel(written));
-    const Mesh& first = *by_file[file].front();
-    if (!model_ext.empty()) slicer_models.push_back({file, file + model_ext, first.colour, first.opacity, false});
-  }
-  std::vector<Mesh> extras;
-  if (s.cylinders) {
-    const auto reach = skeleton::Reach::read(ws(a::reach));
-    Mesh b, p;
-    b.name = "B";
-    p.name = "P";
-    for (const auto& c : reach.b) b.append(cylinder("B", c, {1.0f, 0.9f, 0.1f}, 0.5f));
-    for (const auto& c : reach.p) p.append(cylinder("P", c, {0.1f, 0.5f, 0.1f}, 0.15f));
-    b.colour = {1.0f, 0.9f, 0.1f}, b.opacity = 0.5f, p.colour = {0.1f, 0.5f, 0.1f}, p.opacity = 0.15f;
-    extras.push_back(std::move(b));
-    extras.push_back(std::move(p));
-  }
-  // Plans.
-  for (std::size_t k = 0; k < plans.found.size(); ++k) {
-    const auto& plan = plans.all[plans.found[k]];
-    std::vector<const Mesh*> ptrs;
-    for (const auto& m : plan_sets[k]) ptrs.push_back(&m);
-    for (const auto& [f, ext] : formats(s))
-      for (const auto& file : write_meshes(dir / ("plan_" + plan.id + ext), ptrs, f, provenance))
-        out.files.push_back(mesh_rel(file));
-    if (!model_ext.empty())
-      slicer_models.push_back(
-          {"plan_" + plan.id, "plan_" + plan.id + model_ext, palette::needle, 1.0f, model_ext == ".ply"});
-    const std::pair<const char*, std::pair<const std::vector<planner::Pose>*, std::array<float, 3>>> stages[] = {
-        {"bronchoscope", {&plan.bronchoscope, palette::bronchoscope}},
-        {"tube", {&plan.tube, palette::tube}},
-        {"needle", {&plan.needle, palette::needle}}};
-    for (const auto& [stage, what] : stages) {
-      if (what.first->empty()) continue;  // a needle-only plan's bronchoscope and tube
-      const std::string file = "plan_" + plan.id + "_" + stage + ".mrk.json";
-      write_json_atomic(dir / file, markup_curve(plan.id + "_" + stage, *what.first, what.second, 1.0));
-      out.files.push_back(mesh_rel(file));
-      slicer_markups.push_back({plan.id + "_" + stage, file, what.second, true});
-    }
-    const std::string target_file = "plan_" + plan.id + "_target.mrk.json";
-    write_json_atomic(dir / target_file, markup_point(plan.id + "_target", plan.target, palette::target));
-    out.files.push_back(mesh_rel(target_file));
-    slicer_markups.push_back({plan.id + "_target", target_file, palette::target, false});
-  }
-  {
-    std::string ct_file;
-    if (ct_path && stdfs::exists(*ct_path)) {
-      std::error_code ec;
-      const stdfs::path r = stdfs::relative(stdfs::absolute(*ct_path), stdfs::absolute(dir), ec);
-      ct_file = ec || r.empty() ? stdfs::absolute(*ct_path).string() : r.string();
-    }
-    fs::write_text_atomic(dir / a::slicer_scene.name, slicer_scene(slicer_models, slicer_markups, ct_file));
-    out.files.push_back(mesh_rel(std::string(a::slicer_scene.name)));
-  }
+  write_anatomy(w, file_order, by_file);
+  const std::vector<Mesh> extras = s.cylinders ? cylinder_meshes(ws) : std::vector<Mesh>();
+  for (std::size_t k = 0; k < plans.found.size(); ++k) write_plan(w, plans.all[plans.found[k]], plan_sets[k]);
+  write_scene(w, ct_path);
   if (s.gltf) {
     std::vector<const Mesh*> all = scene;
     for (const auto& set : plan_sets)
       for (const auto& m : set) all.push_back(&m);
     for (const auto& m : extras) all.push_back(&m);
-    for (const auto& file : write_meshes(dir / a::scene.name, all, Format::glb, provenance))
-      out.files.push_back(mesh_rel(file));
+    for (const auto& file : write_meshes(w.dir / a::scene.name, all, Format::glb, provenance)) w.add(file);
   }
-  // Review images, on the CT where there is one.
-  if (s.images && !plans.found.empty()) {
-    Progress progress("review images", plans.found.size());
-    const stdfs::path review = ws.folder(a::review_dir);
-    fs::ensure_dir(review);
-    segmentation::SliceLayers layers;
-    layers.ct = ct.empty() ? nullptr : &ct;
-    layers.lungs = &lungs;
-    layers.airways = &airways;
-    layers.vessels = &vessels;
-    const Grid& g = ct.empty() ? lungs.grid : ct.grid;
-    for (std::size_t k = 0; k < plans.found.size(); ++k) {
-      const auto& plan = plans.all[plans.found[k]];
-      CaptionContext context{plan.details.value("region", std::string()), plans.cost_kinds[plans.found[k]]};
-      json& boxes = review_panels[plan.id];
-      segmentation::write_png(review / (plan.id + ".png"),
-                              review_sheet(plan, plan_sets[k], scene, layers, g, review_caption(plan, context), boxes));
-      out.files.push_back(rel(a::review_dir, plan.id + ".png"));
-      progress.advance();
-    }
-  }
+  if (s.images && !plans.found.empty())
+    review_panels = write_review_images(ws, plans, plan_sets, scene, an, ct, out.files);
   if (shot && pages.value("written", 0) > 0) finish_shot(*shot, plans, pages, out.files);
-  const json nodule_counts = {{"targeted", nodule_names.size()},
+  const json nodule_counts = {{"targeted", an.nodule_names.size()},
                               {"untargeted_lesions_shown", counts.contains("lesions_untargeted")}};
   out.summary = {{"triangles", counts},      {"plans", plans.found.size()},    {"files", out.files.size()},
                  {"nodules", nodule_counts}, {"review_panels", review_panels}, {"pages", pages}};

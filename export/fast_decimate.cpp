@@ -47,6 +47,8 @@ struct EdgeCost {
 
 }  // namespace
 
+// Long because it is the quadric edge collapse in one piece (Garland and Heckbert): the quadrics,
+// the placement of a collapsed vertex and the passes share the vertex, face and quadric arrays.
 void decimate_fast(Mesh& m, double keep_ratio) {
   const std::size_t target = std::size_t(double(m.triangles.size()) * keep_ratio);
   if (m.triangles.size() < 100 || keep_ratio >= 1.0) return;

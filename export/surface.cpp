@@ -115,6 +115,8 @@ const Table& table() {
 
 }  // namespace
 
+// Long because marching cubes' walk over the cells, its vertex per crossed edge and the
+// orientation fix share one set of arrays.
 Mesh extract_surface(const Mask& mask, int label) {
   const Grid& g = mask.grid;
   Mesh m;
@@ -271,6 +273,7 @@ Mesh extract_surface(const Mask& mask, int label) {
   return m;
 }
 
+// Long because the flat neighbour table built at its start serves every pass after it.
 void smooth(Mesh& m, int iterations) {
   if (iterations <= 0 || m.vertices.empty()) return;
   // Neighbours of each vertex as one flat array (start[v] .. start[v + 1]), deduplicated.

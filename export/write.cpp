@@ -155,6 +155,8 @@ std::string ply_bytes(const std::vector<const Mesh*>& meshes, const Provenance& 
 // glTF's metres with +Y up (superior) and +Z toward the viewer (anterior), and its inverse back.
 // Colour lives in one place: the material's baseColorFactor, or, for a mesh shaded per vertex
 // (the needle's risk), COLOR_0 under a white material. One named node per mesh.
+// Long because glTF's JSON and its binary buffer are laid out together: each accessor's offsets
+// are where its data is being written in the buffer.
 std::string glb_bytes(const std::vector<const Mesh*>& meshes, const Provenance& provenance) {
   std::string bin;
   json accessors = json::array(), views = json::array(), gmeshes = json::array(), materials = json::array(),

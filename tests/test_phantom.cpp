@@ -222,6 +222,7 @@ double median_where(const MasksPhantom& p, const std::function<bool(std::size_t)
 // A CT rendered from masks: the masks' tissues at their HU on a grid widened for the chest wall,
 // walls that thin with the airway and cover the share of a voxel they would, the scanner's noise
 // as set, the truth on the same grid, one result for one seed.
+// Long because one rendering is checked for each thing it must get right, in turn.
 TEST(FromMasks, RendersTheMasksTissuesWallsAndNoiseWithTheTruthOnOneGrid) {
   test::TempDir dir("from-masks");
   const Rendered& source = small_rendered();

@@ -267,6 +267,7 @@ TEST(Pipeline, UserFilesInStageFoldersAreNeverDeleted) {
 // from it, and the next run replans on it without redoing the segmentation; the plan's provenance
 // and the review page say the anatomy was corrected by hand; a later change that would redo the
 // segmentation stops again, and --force segmentation recomputes it.
+// Long because it is one user's session on one workspace, step after step.
 TEST(Pipeline, AHandEditedAirwayMaskIsKeptAdoptedAndPlannedOn) {
   TempDir dir("handedit");
   const std::string cfg = small_run(dir, "export:\n  page_screenshot: false\n");
@@ -342,6 +343,7 @@ TEST(Pipeline, AHandEditedAirwayMaskIsKeptAdoptedAndPlannedOn) {
   EXPECT_FALSE(read_json_file(dir / "ws/segmentation/manifest.json").contains("edited_by_hand"));
 }
 
+// Long because it is one workspace run, changed and rerun, step after step.
 TEST(Pipeline, EveryStageOnTheSmallPhantomAndOnlyWhatChangedReruns) {
   TempDir dir("full");
   const std::string cfg = small_run(dir, "", true);
@@ -736,6 +738,7 @@ TEST(Eval, ScoresTheLobesAndFissuresFoundInTheCt) {
   EXPECT_LT(j["lobes"]["fissure_truth_to_found_mm"].get<double>(), 3.0);
 }
 
+// Long because the sweep's plans, its counts and its account of a miss are checked on one run.
 TEST(PlanSweep, FindsVerifiedPlansAndExplainsWhatItCannotReach) {
   TempDir dir("sweep");
   ASSERT_EQ(test::run_tool("lungplan", "run " + small_run(dir) + " --until reach").exit_code, 0);
@@ -964,6 +967,7 @@ void write_start_pose(const std::filesystem::path& file, const Vec3& p, const Ve
 // The needle alone from a given pose: from a full plan's needle start to its target a needle-only
 // plan is found, holds only the needle stage and passes lungplan-verify; a pose behind the target
 // gets the reach bound's certificate; bad poses and a target beyond the needle are exit 3.
+// Long because the good pose and each bad input run on one prepared workspace.
 TEST(PlanCli, NeedleOnlyFromAGivenPoseAndItsBadInputs) {
   TempDir dir("needle");
   const std::string cfg = small_run(dir);

@@ -519,6 +519,7 @@ TEST(Verify, TubeThroughTheHilumIsRejectedUnderTheLobeRule) {
 
 // A needle-only plan: the needle alone, checked as the needle of a full plan is, with only the
 // obstacles its file says it waived round its start left out.
+// Long because each waiver case and the plan file's round trip change one plan in turn.
 TEST(Verify, NeedleOnlyPlansWaiveObstaclesNearTheStartAndNothingElse) {
   World w;
   Plan p;

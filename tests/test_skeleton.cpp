@@ -136,6 +136,7 @@ TEST(ThinningData, LeeMatchesScikitImageOnRealAirwayMasks) {
   expect_same_as_skimage(dir, cases);
 }
 
+// Long because the tree built from the truth lumen is compared with the truth tree on each measure.
 TEST(Tree, PhantomTruthLumenGivesTheTruthTree) {
   const auto anatomy = phantom::build_anatomy(phantom::Settings{});
   const auto r = phantom::render(anatomy);
@@ -254,6 +255,7 @@ int grow(Tree& t, int parent, const Vec3& dir, double length, double radius) {
 }
 }  // namespace
 
+// Long because the one synthetic tree's lobar and segmental names are checked branch by branch.
 TEST(Tree, LobarAndSegmentalBronchiAreNamedByTopologyAndDirection) {
   // LPS: +x left, +y back, +z up. The right lower lobe's superior segment leaves the bronchus
   // intermedius backward before the middle lobe's bronchus runs forward.

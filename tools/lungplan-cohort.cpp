@@ -18,6 +18,7 @@ pipeline::LoadedConfig run_config(const std::string& path) {
 
 }  // namespace
 
+// Long because it is the tool's command line: its subcommands and their options with their help.
 int main(int argc, char** argv) {
   return cli::run_main("lungplan-cohort", [&] {
     CLI::App app{

@@ -9,6 +9,8 @@
 
 using namespace lungplan;
 
+// Long because it is the tool's command line (its options with their help, the flags that set
+// config keys), then one stage run.
 int main(int argc, char** argv) {
   return cli::run_main("lungplan-plan", [&] {
     CLI::App app{

@@ -11,6 +11,59 @@
 
 using namespace lungplan;
 
+namespace {
+
+// The robot every plan is held to: the one the workspace's plan stage ran with (its manifest),
+// with any robot flag given here on top; never the numbers a plan file states of itself.
+// (Without a plan stage, the reach stage's robot numbers, as far as it has them.)
+RobotSettings workspace_robot(const Workspace& ws, const pipeline::LoadedConfig& cfg) {
+  namespace a = artifacts;
+  pipeline::Config from_ws = cfg.config;
+  config::Provenance given;
+  for (const auto folder : {a::reach_dir, a::plans_dir})
+    if (const auto m = pipeline::read_manifest(ws.folder(folder)))
+      for (const auto& [key, value] : m->settings.items())
+        if (key.rfind("robot.", 0) == 0 && !cfg.provenance.given.count(key) && value.is_number())
+          pipeline::schema().apply_override(from_ws, key, value.dump(), given);
+  return from_ws.robot;
+}
+
+// What is wrong with one plan file: a robot other than the workspace's, a plan the independent
+// checker refuses, stages in a file without a plan, or no plan file at all. `has_plan` is cleared
+// for a file whose status is not found.
+std::vector<std::string> check_file(const std::string& file, const json& robot_json, const planner::VerifyInputs& in,
+                                    bool& has_plan) {
+  std::vector<std::string> violations;
+  planner::Verdict v;
+  try {
+    const json j = read_json_file(file);
+    const planner::Plan plan = planner::Plan::from_json(j, file);
+    // What the plan claims of the robot must be the workspace's robot.
+    for (const auto& [key, value] : robot_json.items()) {
+      const json claimed = j.contains("robot") && j["robot"].is_object() ? j["robot"].value(key, json()) : json();
+      if (!claimed.is_number() || std::abs(claimed.get<double>() - value.get<double>()) > 1e-9)
+        violations.push_back("the plan states robot." + key + " = " + (claimed.is_null() ? "nothing" : claimed.dump()) +
+                             ", but the workspace's robot has " + value.dump());
+    }
+    if (plan.found()) {
+      v = planner::verify(plan, in);
+    } else {
+      has_plan = false;
+      if (j.contains("stages"))
+        violations.push_back("status '" + std::string(to_string(plan.status)) + "' but the file holds stages");
+    }
+  } catch (const Error& e) {
+    if (e.code() != ExitCode::input) throw;
+    violations.push_back(std::string("not a plan file: ") + e.what());
+  }
+  violations.insert(violations.end(), v.violations.begin(), v.violations.end());
+  return violations;
+}
+
+}  // namespace
+
+// Long because it is the tool's command line (its options with their help), then the loop over
+// the plan files and their report.
 int main(int argc, char** argv) {
   return cli::run_main("lungplan-verify", [&] {
     CLI::App app{
@@ -45,8 +98,6 @@ int main(int argc, char** argv) {
     cli::add_parameter_flags(app, pipeline::schema(), {"reach"}, overrides);
     cli::parse(app, argc, argv);
     const auto cfg = pipeline::load_config(std::nullopt, overrides, false);
-    using pipeline::Config;
-    config::Provenance from_ws_given;
     namespace a = artifacts;
     const Workspace ws{std::filesystem::path(workspace)};
     if (plans.empty())
@@ -58,45 +109,17 @@ int main(int argc, char** argv) {
     const Mask vessels = io::read_mask_on_grid(ws(a::vessels), lungs.grid);
     const Mask obstacles = io::read_mask_on_grid(ws(a::obstacles), lungs.grid);
     const auto reach = skeleton::Reach::read(ws(a::reach));
-    // The robot every plan is held to: the one the workspace's plan stage ran with (its manifest),
-    // with any robot flag given here on top; never the numbers a plan file states of itself.
-    // (Without a plan stage, the reach stage's robot numbers, as far as it has them.)
-    Config from_ws = cfg.config;
-    for (const auto folder : {a::reach_dir, a::plans_dir})
-      if (const auto m = pipeline::read_manifest(ws.folder(folder)))
-        for (const auto& [key, value] : m->settings.items())
-          if (key.rfind("robot.", 0) == 0 && !cfg.provenance.given.count(key) && value.is_number())
-            pipeline::schema().apply_override(from_ws, key, value.dump(), from_ws_given);
-    const RobotSettings robot = from_ws.robot;
+    const RobotSettings robot = workspace_robot(ws, cfg);
     const json robot_json = planner::Plan::robot_json(robot);
     int bad = 0, checked = 0, without = 0;
     for (const auto& file : plans) {
-      std::vector<std::string> violations;
-      planner::Verdict v;
-      try {
-        const json j = read_json_file(file);
-        const planner::Plan plan = planner::Plan::from_json(j, file);
-        // What the plan claims of the robot must be the workspace's robot.
-        for (const auto& [key, value] : robot_json.items()) {
-          const json claimed = j.contains("robot") && j["robot"].is_object() ? j["robot"].value(key, json()) : json();
-          if (!claimed.is_number() || std::abs(claimed.get<double>() - value.get<double>()) > 1e-9)
-            violations.push_back("the plan states robot." + key + " = " +
-                                 (claimed.is_null() ? "nothing" : claimed.dump()) + ", but the workspace's robot has " +
-                                 value.dump());
-        }
-        if (plan.found()) {
-          v = planner::verify(plan, {&lungs, &airways, &vessels, &obstacles, &reach, robot,
-                                     cfg.config.planner.tube_region, cfg.config.planner.airway_wall_mm});
-        } else {
-          ++without;
-          if (j.contains("stages"))
-            violations.push_back("status '" + std::string(to_string(plan.status)) + "' but the file holds stages");
-        }
-      } catch (const Error& e) {
-        if (e.code() != ExitCode::input) throw;
-        violations.push_back(std::string("not a plan file: ") + e.what());
-      }
-      violations.insert(violations.end(), v.violations.begin(), v.violations.end());
+      bool has_plan = true;
+      const std::vector<std::string> violations =
+          check_file(file, robot_json,
+                     {&lungs, &airways, &vessels, &obstacles, &reach, robot, cfg.config.planner.tube_region,
+                      cfg.config.planner.airway_wall_mm},
+                     has_plan);
+      if (!has_plan) ++without;
       const bool ok = violations.empty();
       ++checked;
       if (!ok) ++bad;

@@ -85,6 +85,8 @@ int run_cohort(const std::string& file, const cohort::Launch& launch) {
 
 }  // namespace
 
+// Long because it is the tool's command line: each subcommand with its options and help, then
+// the call for the one given.
 int main(int argc, char** argv) {
   return cli::run_main("lungplan", [&] {
     CLI::App app{
