@@ -206,15 +206,10 @@ class BackwardSearch final : public Search {
     root.t = fwd.tangent(fwd.length);
     add_node(root);
     ++counters_.roots;
-    Node q;
-    q.arc = reversed(fwd);
-    q.p = fwd.start;
-    q.t = dir;
-    q.parent = int(nodes_.size()) - 1;
-    q.dist = fwd.length;
-    q.cost = chk.cost;
-    add_node(q);
-    if (!try_tube(q, int(nodes_.size()) - 1, &counters_.shot_tubes)) keep_shot({ai, dir, 1.0});
+    Extension how;
+    how.checked = &chk;
+    how.tubes = &counters_.shot_tubes;
+    if (!extend(int(nodes_.size()) - 1, reversed(fwd), fwd.start, dir, how).reached_b) keep_shot({ai, dir, 1.0});
   }
 
   // The best few shots that missed, for shoot() to lean from.
@@ -275,21 +270,14 @@ class BackwardSearch final : public Search {
       return;
     }
     ++counters_.aim_straight;
-    Node q;
-    q.arc.start = root.p;
-    q.arc.dir = d;
-    q.arc.normal = perpendicular(d);
-    q.arc.length = len;
-    q.p = q.arc.point(len);
-    q.t = root.t;
-    q.parent = ri;
-    q.dist = len;
-    const ArcCheck chk = check_arc(env_, region_, kind_, q.arc, 0.0, len);
-    if (!chk.free) return;
-    q.cost = chk.cost;
-    if (q.cost >= shared_.bound()) return;
-    add_node(q);
-    try_tube(q, int(nodes_.size()) - 1, &counters_.aim.tubes);
+    Arc arc;
+    arc.start = root.p;
+    arc.dir = d;
+    arc.normal = perpendicular(d);
+    arc.length = len;
+    Extension how;  // the walk above kept to the region; a blocked arc is not counted
+    how.tubes = &counters_.aim.tubes;
+    extend(ri, arc, arc.point(len), root.t, how);
   }
 
   // Better than the paper: from a new node in P, the aim point of B reached by the shortest turn
@@ -423,36 +411,70 @@ class BackwardSearch final : public Search {
       return;
     }
     if (biased && connect_to_b(ni, x)) return;
-    const Node& n = nodes_[std::size_t(ni)];
     const double len = std::min(s_.step_mm, arc.length);
-    if (n.dist + len > env_.robot().needle_max_length_mm) return;
-    Node q;
-    q.p = arc.point(len);
-    q.t = -arc.tangent(len);
-    q.parent = ni;
-    q.dist = n.dist + len;
+    if (nodes_[std::size_t(ni)].dist + len > env_.robot().needle_max_length_mm) return;
+    const Vec3 p = arc.point(len), t = -arc.tangent(len);
     arc.length = len;
+    Extension how;  // Alg. 1, lines 5-10
+    how.outside_region = &counters_.outside_region;
+    how.collisions = &counters_.collisions;
+    how.geometric = s_.geometric_constraints;
+    how.tube_only_in_p = true;
+    const Extended e = extend(ni, arc, p, t, how);
+    if (e.tube_tried && !aims_.empty()) aim_from(e.node);
+  }
+
+  // How one extension is checked and counted (extend).
+  struct Extension {
+    long* outside_region = nullptr;     // counts a node outside the region; nullptr: not checked
+                                        // (the caller walked there in the region)
+    long* collisions = nullptr;         // counts a blocked arc; nullptr: not counted
+    bool geometric = false;             // Fig. 6's sample rejection (the tree's own steps)
+    const ArcCheck* checked = nullptr;  // the arc checked already (a shot checks it from its far end)
+    TubeCounts* tubes = nullptr;        // where the tube's outcome is also counted
+    bool tube_only_in_p = false;        // a tube only from a node in P (Alg. 1, line 7); else always
+  };
+  struct Extended {
+    int node = -1;  // the node added, -1 when none was
+    bool tube_tried = false;
+    bool reached_b = false;  // the tube reached B: a plan was offered
+  };
+
+  // The one extend step of every way the trees grow (a step toward a sample, a connection or an
+  // aimed turn toward B, a straight needle toward B, a shot): the node at the end of `arc`
+  // (backward from node `parent`, with position p and insertion direction t), the region's
+  // check, the arc's, the cost bound, Fig. 6's test when asked, the node added (Alg. 1, line 6),
+  // and the piercing tube from it (lines 7-10).
+  Extended extend(int parent, const Arc& arc, const Vec3& p, const Vec3& t, const Extension& how) {
+    Extended out;
+    const Node& n = nodes_[std::size_t(parent)];
+    Node q;
+    q.p = p;
+    q.t = t;
+    q.parent = parent;
+    q.dist = n.dist + arc.length;
     q.arc = arc;
-    if (env_.region_at(q.p) != region_) {
-      ++counters_.outside_region;
-      return;
+    if (how.outside_region != nullptr && env_.region_at(q.p) != region_) {
+      ++*how.outside_region;
+      return out;
     }
-    const ArcCheck chk = check_arc(env_, region_, kind_, arc, 0.0, len);  // Alg. 1, line 5
+    const ArcCheck chk = how.checked ? *how.checked : check_arc(env_, region_, kind_, arc, 0.0, arc.length);
     if (!chk.free) {
-      ++counters_.collisions;
-      return;
+      if (how.collisions != nullptr) ++*how.collisions;
+      return out;
     }
     q.cost = n.cost + chk.cost;
-    if (q.cost >= shared_.bound()) return;
-    if (s_.geometric_constraints && !geometric_ok(q.p, q.t, q.dist)) {
+    if (q.cost >= shared_.bound()) return out;
+    if (how.geometric && !geometric_ok(q.p, q.t, q.dist)) {
       ++counters_.rejected_by_constraints;
-      return;
+      return out;
     }
-    add_node(q);  // Alg. 1, line 6
-    const int qi = int(nodes_.size()) - 1;
-    if (!in_p(env_, q.p)) return;  // Alg. 1, line 7
-    try_tube(q, qi, nullptr);
-    if (!aims_.empty()) aim_from(qi);
+    add_node(q);
+    out.node = int(nodes_.size()) - 1;
+    if (how.tube_only_in_p && !in_p(env_, q.p)) return out;
+    out.tube_tried = true;
+    out.reached_b = try_tube(nodes_.back(), out.node, how.tubes);
+    return out;
   }
 
   // Alg. 1, lines 8-10: a piercing tube back from node qi (q); a plan when it reaches B. Its
@@ -485,27 +507,11 @@ class BackwardSearch final : public Search {
   // The turn `arc` from node ni as a new node, when it is free, and a tube from its end; whether
   // the tube reached B.
   bool connect_along(int ni, const Arc& arc, ConnectCounts& counts) {
-    const Node& n = nodes_[std::size_t(ni)];
-    Node q;
-    const double len = arc.length;
-    q.p = arc.point(len);
-    q.t = -arc.tangent(len);
-    q.parent = ni;
-    q.dist = n.dist + len;
-    q.arc = arc;
-    if (env_.region_at(q.p) != region_) {
-      ++counts.outside_region;
-      return false;
-    }
-    const ArcCheck chk = check_arc(env_, region_, kind_, q.arc, 0.0, len);
-    if (!chk.free) {
-      ++counts.arc_collisions;
-      return false;
-    }
-    q.cost = n.cost + chk.cost;
-    if (q.cost >= shared_.bound()) return false;
-    add_node(q);
-    return try_tube(q, int(nodes_.size()) - 1, &counts.tubes);
+    Extension how;
+    how.outside_region = &counts.outside_region;
+    how.collisions = &counts.arc_collisions;
+    how.tubes = &counts.tubes;
+    return extend(ni, arc, arc.point(arc.length), -arc.tangent(arc.length), how).reached_b;
   }
 
   // Alg. 1, line 10: a full plan; keep it when it is the cheapest so far.
