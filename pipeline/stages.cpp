@@ -190,8 +190,11 @@ void run_plan(StageContext& ctx) {
   const std::optional<planner::Pose> start =
       planner::given_start_pose(cfg.planner, cfg.targets.frame, placement.lungs, placement.obstacles);
   std::optional<planner::Environment> env;
-  if (!all_invalid) env = planner::Environment::load(ctx.ws(), cfg.robot, cfg.planner.tube_rule(), &placement);
-  if (env && start) env->set_needle_start(*start, planner::kStartClearanceWaivedMm);
+  if (!all_invalid) {
+    std::optional<planner::NeedleStart> needle_start;
+    if (start) needle_start = planner::NeedleStart{*start, planner::kStartClearanceWaivedMm};
+    env.emplace(planner::Environment::load(ctx.ws(), cfg.robot, cfg.planner.tube_rule(), &placement, needle_start));
+  }
   const auto r = all_invalid ? planner::reject_targets(targets, problems, cfg.robot, cfg.planner.tube_rule(),
                                                        ctx.folder(a::plans_dir), ctx.provenance())
                              : planner::plan_targets(*env, targets, cfg.planner, threads(), ctx.folder(a::plans_dir),

@@ -196,33 +196,56 @@ Environment::PlacementMasks Environment::read_placement(const Workspace& ws) {
   return m;
 }
 
-Environment Environment::load(const Workspace& ws, const RobotSettings& robot, const TubeRule& tube_rule,
-                              PlacementMasks* preloaded) {
+EnvironmentInputs Environment::read(const Workspace& ws, PlacementMasks* preloaded) {
   namespace a = artifacts;
-  Environment env;
-  env.robot_ = robot;
-  env.tube_rule_ = tube_rule;
+  EnvironmentInputs in;
   PlacementMasks placement = preloaded ? std::move(*preloaded) : read_placement(ws);
-  env.lungs_ = std::move(placement.lungs);
-  env.obstacles_ = std::move(placement.obstacles);
-  const Grid& g = env.lungs_.grid;
-  env.airways_ = io::read_mask_on_grid(ws(a::airways), g);
-  env.vessels_ = io::read_mask_on_grid(ws(a::vessels), g);
-  env.risk_ = read_risk(ws, g, env.risk_mapped_);
-  env.tree_ = Tree::read(ws(a::airway_tree));
-  env.reach_ = skeleton::Reach::read(ws(a::reach));
+  in.lungs = std::move(placement.lungs);
+  in.obstacles = std::move(placement.obstacles);
+  const Grid& g = in.lungs.grid;
+  in.airways = io::read_mask_on_grid(ws(a::airways), g);
+  in.vessels = io::read_mask_on_grid(ws(a::vessels), g);
+  in.risk = read_risk(ws, g, in.risk_mapped);
+  in.tree = Tree::read(ws(a::airway_tree));
+  in.reach = skeleton::Reach::read(ws(a::reach));
   if (stdfs::exists(ws(a::label_names)))
-    env.region_names_ = read_json_file(ws(a::label_names)).value("lungs", json::object());
+    in.region_names = read_json_file(ws(a::label_names)).value("lungs", json::object());
+  in.stored_fields = ws;
+  return in;
+}
+
+Environment::Environment(EnvironmentInputs in, const RobotSettings& robot, const TubeRule& tube_rule,
+                         std::optional<NeedleStart> start)
+    : robot_(robot),
+      lungs_(std::move(in.lungs)),
+      airways_(std::move(in.airways)),
+      vessels_(std::move(in.vessels)),
+      obstacles_(std::move(in.obstacles)),
+      risk_(std::move(in.risk)),
+      risk_mapped_(in.risk_mapped),
+      tree_(std::move(in.tree)),
+      reach_(std::move(in.reach)),
+      ws_(std::move(in.stored_fields)),
+      tube_rule_(tube_rule),
+      region_names_(std::move(in.region_names)) {
+  namespace a = artifacts;
+  if (start) needle_start_ = start->pose, start_waived_mm_ = start->waived_mm;
+  if (risk_.data == nullptr) {  // no risk map given: zero everywhere
+    const Box one{{0, 0, 0}, {0, 0, 0}};
+    auto zero = std::make_shared<FloatVolume>(crop_grid(lungs_.grid, one), 0.0f);
+    risk_ = {lungs_.grid, one, zero->data.data(), zero};
+  }
   // The tube's obstacles: large vessels (and fissures), anywhere near the lungs; mapped from the
   // reach stage's files where they are there and of this box, built otherwise.
-  env.ws_ = ws;
-  const Box box = tube_box(env.lungs_);
+  const bool stored = !ws_.root().empty();
+  const Box box = tube_box(lungs_);
   const bool fissures = tube_rule.fissures_blocked();
-  env.tube_field_ = env.stored_or_built(ws(fissures ? a::field_tube_vessels_fissures : a::field_tube_vessels), box,
-                                        [&] { return tube_obstacles(env.vessels_, env.obstacles_, fissures); });
-  env.airways_field_ = env.stored_or_built(ws(a::field_airways), box, [&] { return env.airways_.clone(); });
-  env.lumen_ = skeleton::LumenField::build(env.airways_);
-  return env;
+  tube_field_ =
+      stored_or_built(stored ? ws_(fissures ? a::field_tube_vessels_fissures : a::field_tube_vessels) : stdfs::path(),
+                      box, [&] { return tube_obstacles(vessels_, obstacles_, fissures); });
+  airways_field_ =
+      stored_or_built(stored ? ws_(a::field_airways) : stdfs::path(), box, [&] { return airways_.clone(); });
+  lumen_ = skeleton::LumenField::build(airways_);
 }
 
 std::string Environment::region_name(int label) const {
@@ -244,7 +267,6 @@ const DistanceField& Environment::needle_field(int region) const {
       if (needle_start_) clear_ball(blocked, needle_start_->p, start_waived_mm_);
       return blocked;
     }));
-    needle_fields_made_->fetch_add(1);
   });
   return *slot.field;
 }
@@ -273,13 +295,6 @@ double Environment::nearest_needle_obstacle(int region, const Vec3& p, double ra
         best = std::sqrt(d2);
       }
   return best;
-}
-
-void Environment::set_needle_start(const Pose& start, double waived_mm) {
-  if (needle_fields_made_->load() != 0)
-    throw_internal("the needle start was set after a needle field had been made (it would change under its readers)");
-  needle_start_ = start;
-  start_waived_mm_ = waived_mm;
 }
 
 bool Environment::outside_tube_region(int region, const Vec3& p) const {

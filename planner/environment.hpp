@@ -62,6 +62,26 @@ struct RiskMap {
 // What stops a piercing tube at a point outside the lumen.
 enum class TubeBlock { none, obstacle, region };
 
+// What an environment is made of: the masks on the lungs' grid (regions labelled), the risk map,
+// the airway tree and the reach sets, and where stored distance fields may be mapped from. Read
+// from a workspace (Environment::read), or made in memory by a stage body or a test.
+struct EnvironmentInputs {
+  Mask lungs, airways, vessels, obstacles;
+  RiskMap risk;              // on the lungs' grid; all zero when its data is null
+  bool risk_mapped = false;  // mapped from reach/fields/risk.nii
+  Tree tree;
+  skeleton::Reach reach;
+  json region_names = json::object();  // label -> name
+  Workspace stored_fields;             // whose reach/fields/ are mapped when they fit; root "" = none
+};
+
+// The needle's given start (the needle-only problem): every needle obstacle voxel whose centre
+// lies within waived_mm of its point is left out of the needle fields.
+struct NeedleStart {
+  Pose pose;
+  double waived_mm = 0;
+};
+
 class Environment {
  public:
   // Reads segmentation/, skeleton/airway_tree.json and reach/reach.json of a workspace. The
@@ -72,8 +92,16 @@ class Environment {
     Mask lungs, obstacles;
   };
   static PlacementMasks read_placement(const Workspace& workspace);
+  static EnvironmentInputs read(const Workspace& workspace, PlacementMasks* preloaded = nullptr);
+  // The environment of the inputs, for a robot, a tube rule and, for the needle-only problem, a
+  // given needle start: its tube and airway fields made (or mapped) here, each region's needle
+  // field on first use. Nothing changes after that but the needle fields made once.
+  Environment(EnvironmentInputs inputs, const RobotSettings& robot, const TubeRule& tube_rule = {},
+              std::optional<NeedleStart> start = std::nullopt);
   static Environment load(const Workspace& workspace, const RobotSettings& robot, const TubeRule& tube_rule = {},
-                          PlacementMasks* preloaded = nullptr);
+                          PlacementMasks* preloaded = nullptr, std::optional<NeedleStart> start = std::nullopt) {
+    return Environment(read(workspace, preloaded), robot, tube_rule, start);
+  }
   // Builds every distance field the planner uses (both tube rules' obstacles, the airways, each
   // planning region's needle obstacles) from a workspace's segmentation and writes them to
   // `fields_root`/fields/ (the reach stage's folder), with the risk map cropped to its nonzero
@@ -100,11 +128,8 @@ class Environment {
   // for its target's region before its threads start); from then on a lock-free read of a field
   // that never changes, safe from any number of threads.
   const DistanceField& needle_field(int region) const;
-  // Needle-only planning (planner/needle.hpp): the needle's given start pose, and every needle
-  // obstacle voxel whose centre lies within `waived_mm` of its point left out of the needle fields
-  // (they are built, not mapped from the workspace). Set before any needle field is asked for: a
-  // field once handed out is never replaced (an internal error otherwise).
-  void set_needle_start(const Pose& start, double waived_mm);
+  // Needle-only planning (planner/needle.hpp): the needle's given start pose, round which needle
+  // obstacles are waived (the needle fields are then built, not mapped from the workspace).
   const std::optional<Pose>& needle_start() const { return needle_start_; }
   double start_clearance_waived_mm() const { return start_waived_mm_; }
   // The piercing tube's rule: its obstacles are the large vessels, and the fissures when the rule
@@ -194,7 +219,6 @@ class Environment {
     std::unique_ptr<const DistanceField> field;
   };
   std::unique_ptr<std::array<FieldSlot, 256>> needle_fields_ = std::make_unique<std::array<FieldSlot, 256>>();
-  std::unique_ptr<std::atomic<int>> needle_fields_made_ = std::make_unique<std::atomic<int>>(0);
   std::optional<Pose> needle_start_;
   double start_waived_mm_ = 0;
   std::unique_ptr<std::atomic<int>> fields_mapped_ = std::make_unique<std::atomic<int>>(0);

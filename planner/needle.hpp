@@ -67,7 +67,7 @@ ReachBound reach_bound(const Pose& from, const Vec3& x, double r_min, double max
 // before anything heavy is loaded, so that a bad pose is said at once.
 std::optional<Pose> given_start_pose(const Settings& settings, Frame frame, const Mask& lungs, const Mask& obstacles);
 
-// The needle-only planner over `env`, whose needle start is set (Environment::set_needle_start).
+// The needle-only planner over `env`, made with a needle start (NeedleStart).
 std::unique_ptr<Planner> make_needle_only_planner(const Environment& env);
 
 }  // namespace lungplan::planner

@@ -31,7 +31,7 @@ struct BestPlan;
 // The problem, after OMPL's ProblemDefinition: the goal (a target), the objective and the tube
 // rule (in settings), and the start states: none for the three stages from the trachea, or a given
 // needle pose (the needle-only problem). The start is the environment's (its needle fields are
-// built round it, Environment::set_needle_start): set_problem fills it from there.
+// built round it, NeedleStart): set_problem fills it from there.
 struct PlanRequest {
   std::string id;
   Vec3 target = Vec3::Zero();  // LPS

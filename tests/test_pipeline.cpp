@@ -501,7 +501,7 @@ TEST(Problem, EachPlannerSolvesTheProblemItSaysAndNoOther) {
       EXPECT_NE(std::string(e.what()).find(words), std::string::npos) << e.what();
     }
   };
-  auto env = planner::Environment::load(Workspace(dir / "ws"), RobotSettings{});
+  const auto env = planner::Environment::load(Workspace(dir / "ws"), RobotSettings{});
   const planner::Pose start{targets.front().lps - 30 * Vec3::UnitZ(), Vec3::UnitZ()};
   planner::PlanRequest given = from_trachea;
   given.start = start;
@@ -509,11 +509,12 @@ TEST(Problem, EachPlannerSolvesTheProblemItSaysAndNoOther) {
            "not the one the environment's needle fields were made for");
   internal([&] { planner::make_planner(planner::PlannerKind::needle_only, env); },
            "needs the environment's needle start");
-  env.set_needle_start(start, planner::kStartClearanceWaivedMm);
+  const auto with_start = planner::Environment::load(Workspace(dir / "ws"), RobotSettings{}, {}, nullptr,
+                                                     planner::NeedleStart{start, planner::kStartClearanceWaivedMm});
   for (const auto kind : {planner::PlannerKind::backward, planner::PlannerKind::forward})
-    internal([&] { planner::make_planner(kind, env)->set_problem(from_trachea); }, "from a given start pose");
+    internal([&] { planner::make_planner(kind, with_start)->set_problem(from_trachea); }, "from a given start pose");
   // The needle-only planner takes the environment's start as the problem's.
-  auto alone = planner::make_planner(planner::PlannerKind::needle_only, env);
+  auto alone = planner::make_planner(planner::PlannerKind::needle_only, with_start);
   try {
     alone->set_problem(from_trachea);
   } catch (const Error& e) {

@@ -8,6 +8,7 @@
 #include "core/artifacts.hpp"
 #include "core/error.hpp"
 #include "planner/counters.hpp"
+#include "planner/environment.hpp"
 #include "planner/kinematics.hpp"
 #include "planner/needle.hpp"
 #include "planner/plan.hpp"
@@ -677,4 +678,58 @@ TEST(NeedleOnly, ReachBoundGivesTheRadiusThatWouldReach) {
   EXPECT_TRUE(near.reachable(120));
   EXPECT_DOUBLE_EQ(near.radius_that_reaches_mm, 50.0);
   EXPECT_EQ(reach_bound(start, Vec3(0, 0, -40), 50, 120).radius_that_reaches_mm, 0.0);
+}
+
+// An environment made in memory, as a stage body or a test makes one: a block of lung with a
+// vessel ball in it. Its fields are built (nothing is mapped), the needle keeps r_voxel from the
+// vessel and inside the region, no risk map reads as zero, and a given needle start waives the
+// obstacles round it and nothing else.
+TEST(Environment, MadeFromMasksInMemory) {
+  Grid g;
+  g.size = {40, 40, 40};
+  const auto ball = [&](Mask& m, const Vec3& c, double r, std::uint8_t v) {
+    for (std::int64_t k = 0; k < 40; ++k)
+      for (std::int64_t j = 0; j < 40; ++j)
+        for (std::int64_t i = 0; i < 40; ++i)
+          if ((g.to_world(i, j, k) - c).norm() <= r) m(i, j, k) = v;
+  };
+  EnvironmentInputs in;
+  in.lungs = Mask(g, 0);
+  for (std::int64_t k = 5; k < 35; ++k)
+    for (std::int64_t j = 5; j < 35; ++j)
+      for (std::int64_t i = 5; i < 35; ++i) in.lungs(i, j, k) = 1;
+  in.airways = Mask(g, 0);
+  in.vessels = Mask(g, 0);
+  in.obstacles = Mask(g, 0);
+  const Vec3 vessel(25, 25, 25);
+  ball(in.vessels, vessel, 2.0, 1);
+  ball(in.obstacles, vessel, 2.0, obstacle::vessel);
+  for (std::size_t n = 0; n < in.lungs.data.size(); ++n)
+    if (!in.lungs.data[n]) in.obstacles.data[n] = obstacle::outside_lung;
+  in.region_names = {{"1", "block"}};
+  const auto copy = [](const EnvironmentInputs& from) {
+    EnvironmentInputs to;
+    to.lungs = from.lungs.clone(), to.airways = from.airways.clone(), to.vessels = from.vessels.clone();
+    to.obstacles = from.obstacles.clone(), to.region_names = from.region_names;
+    return to;
+  };
+  const Environment env(copy(in), RobotSettings{});
+  EXPECT_EQ(env.region_at({20, 20, 20}), 1);
+  EXPECT_EQ(env.region_at({2, 2, 2}), 0);
+  EXPECT_EQ(env.region_name(1), "block");
+  EXPECT_EQ(env.risk_at({20, 20, 20}), 0.0f);
+  const double r = env.r_voxel();
+  EXPECT_TRUE(env.needle_free(1, {15, 15, 15}));
+  EXPECT_FALSE(env.needle_free(1, vessel + Vec3(2.0 + 0.5 * r, 0, 0)));  // within r_voxel of the ball's rim
+  EXPECT_TRUE(env.needle_free(1, vessel + Vec3(2.0 + r + 1.5, 0, 0)));
+  EXPECT_FALSE(env.needle_free(1, {5.0, 20, 20}));  // at the region's face
+  EXPECT_EQ(env.fields_mapped(), 0);
+  EXPECT_FALSE(env.needle_start().has_value());
+  // A start beside the vessel waives it within 3 mm of the start, not beyond.
+  const Vec3 beside = vessel + Vec3(3.0, 0, 0);
+  const Environment started(copy(in), RobotSettings{}, {}, NeedleStart{{beside, Vec3::UnitX()}, 3.0});
+  EXPECT_TRUE(started.needle_start().has_value());
+  EXPECT_FALSE(env.needle_free(1, beside));
+  EXPECT_TRUE(started.needle_free(1, beside));
+  EXPECT_FALSE(started.needle_free(1, vessel - Vec3(2.0 + 0.5 * r, 0, 0)));  // the ball's other side
 }

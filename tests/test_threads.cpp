@@ -217,8 +217,6 @@ TEST(Threads, NeedleFieldsAskedForByTwoThreadsAreMadeOnce) {
     ASSERT_EQ(got[0]->grid.voxel_count(), mine.grid.voxel_count());
     for (std::size_t n = 0; n < mine.grid.voxel_count(); n += 97) ASSERT_EQ(got[0]->dist[n], mine.dist[n]) << n;
   }
-  // A needle start set after a field was made would change it under its readers: refused.
-  EXPECT_THROW(env.set_needle_start({targets.front().lps, Vec3::UnitZ()}, 3.0), std::exception);
 }
 
 }  // namespace
