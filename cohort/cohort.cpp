@@ -10,6 +10,7 @@
 #include "core/error.hpp"
 #include "core/fs.hpp"
 #include "core/version.hpp"
+#include "pipeline/driver.hpp"
 #include "planner/targets.hpp"
 
 namespace lungplan::cohort {
@@ -282,6 +283,23 @@ json run_config(const Cohort& c, const Scan& scan, const Robot& robot) {
   return out;
 }
 
+// The pipeline's stage table as the Snakefile needs it, taken from pipeline::stages() and the
+// schema rather than written out again there: each stage's folders (the first holds its
+// manifest) and whether its results depend on the robot (some robot.* key names the stage).
+json stage_table() {
+  json out = json::object();
+  for (const auto& def : pipeline::stages()) {
+    bool robot = false;
+    for (const auto& spec : pipeline::schema().specs())
+      if (spec.key.rfind("robot.", 0) == 0 && std::count(spec.stages.begin(), spec.stages.end(), def.name))
+        robot = true;
+    json folders = json::array();
+    for (const auto f : def.folders) folders.push_back(std::string(f));
+    out[def.name] = {{"folders", folders}, {"robot", robot}};
+  }
+  return out;
+}
+
 stdfs::path prepare(const Cohort& c, const stdfs::path& bin_dir, const stdfs::path& workflow_dir) {
   const stdfs::path dir = c.output / ".cohort";
   json wf = {{"format", "lungplan.cohort-workflow/1"},
@@ -294,6 +312,7 @@ stdfs::path prepare(const Cohort& c, const stdfs::path& bin_dir, const stdfs::pa
              {"shard_size", c.settings.shard_size},
              {"threads_per_job", c.settings.threads_per_job},
              {"robots", json::array()},
+             {"stages", stage_table()},
              {"scans", json::object()}};
   double clearance = 0;
   for (const auto& r : c.robots) {
