@@ -6,6 +6,7 @@
 #include <chrono>
 #include <cstdlib>
 #include <filesystem>
+#include <functional>
 #include <iostream>
 #include <map>
 #include <random>
@@ -1062,4 +1063,73 @@ TEST(PlanCli, NeedleOnlyFromAGivenPoseAndItsBadInputs) {
       test::run_tool("lungplan-plan", "--config " + cfg + " --target=" + target + " --start-pose " + pose.string())
           .exit_code,
       2);
+}
+
+namespace {
+
+// One target of the small phantom planned in this process with one thread, 3000 iterations and
+// the given settings; the plan (its counters in details) and whether the verifier passes it.
+planner::Plan plan_small(const planner::Environment& env, const planner::Target& t, const planner::Settings& s) {
+  planner::PlanRequest req{t.id, t.lps, s, 1};
+  return planner::plan(env, req);
+}
+
+long counted(const planner::Plan& p, const std::string& name) {
+  return p.details.value("counters", json::object()).value(name, 0L);
+}
+
+}  // namespace
+
+// The backward search's strategies beyond the paper are each switched by their own parameter,
+// and each does its work only when on: aimed tubes (aim points of B from new nodes, straight
+// needles from aimed roots), the one-arc shots and the tube sweep.
+// Each plan found either way is verified (BestPlan keeps only those).
+TEST(Strategies, EachIsSwitchedByItsParameterAndWorksOnlyWhenOn) {
+  const char* shared = std::getenv("LUNGPLAN_SMALL_WORKSPACE");
+  if (!shared) GTEST_SKIP() << "run through ctest (needs the small workspace)";
+  const Workspace ws{std::filesystem::path(shared)};
+  const auto env = planner::Environment::load(ws, RobotSettings{});
+  std::vector<planner::Target> targets;
+  for (const auto& t : planner::read_targets_csv(ws(artifacts::phantom_targets), Frame::LPS))
+    if (env.target_problem(t.lps, 0).empty()) targets.push_back(t);
+  ASSERT_FALSE(targets.empty());
+  planner::Settings base;
+  base.seed = 5, base.iteration_limit = 3000, base.time_limit = 900, base.tube_sweep = false;
+  struct Case {
+    std::string name;
+    std::function<void(planner::Settings&, bool)> set;
+    std::vector<std::string> counters;  // counted when on, never when off
+  };
+  const std::vector<Case> cases = {
+      {"aim_tubes", [](planner::Settings& s, bool on) { s.aim_tubes = on; }, {"aims", "aim_straight", "shots"}},
+      {"pr_shot", [](planner::Settings& s, bool on) { s.pr_shot = on ? 0.5 : 0.0; }, {"shots"}},
+      {"tube_sweep",
+       [](planner::Settings& s, bool on) {
+         s.tube_sweep = on;
+         s.sweep_after_iterations = 1;  // before any plan: the sweep runs at once
+         s.aim_tubes = true;
+       },
+       {"sweeps"}},
+  };
+  for (const auto& c : cases) {
+    std::map<std::string, long> when_on;
+    for (const bool on : {true, false}) {
+      planner::Settings s = base;
+      c.set(s, on);
+      for (const auto& t : targets) {
+        const planner::Plan p = plan_small(env, t, s);
+        if (p.found()) {
+          EXPECT_TRUE(p.details.contains("verification")) << c.name << " " << on << " " << t.id;
+        }
+        for (const auto& name : c.counters) {
+          if (on) {
+            when_on[name] += counted(p, name);
+          } else {
+            EXPECT_EQ(counted(p, name), 0) << c.name << " off, " << t.id << ": " << name;
+          }
+        }
+      }
+    }
+    for (const auto& name : c.counters) EXPECT_GT(when_on[name], 0) << c.name << " on: " << name << " never counted";
+  }
 }
