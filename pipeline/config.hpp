@@ -68,12 +68,9 @@ struct LoadedConfig {
   std::filesystem::path workspace() const { return config.workspace; }
 };
 
-// The stages in run order (pipeline/stages.cpp defines each). A parameter's `stages` must name
-// them: schema() refuses a declaration naming another, since a typo would silently leave the
-// parameter out of that stage's fingerprint.
-inline constexpr std::array<std::string_view, 6> kStageNames = {"phantom", "segmentation", "skeleton",
-                                                                "reach",   "plan",         "export"};
-
+// Every parameter, the pipeline's own and each library's section. A parameter's `stages` must
+// name stages of the stage table (pipeline::stages()): schema() refuses a declaration naming
+// another, since a typo would silently leave the parameter out of that stage's fingerprint.
 const config::Schema<Config>& schema();
 
 // Which input the settings give: exactly one of input.ct, input.masks (with at least airways) and

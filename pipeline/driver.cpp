@@ -63,15 +63,7 @@ stdfs::path StageContext::input(const Artifact& a) const {
 }
 
 const std::vector<StageDef>& stages() {
-  static const std::vector<StageDef> all = [] {
-    auto s = make_stages();
-    // The schema checks its parameters' stages against kStageNames: the two lists are one.
-    if (s.size() != kStageNames.size()) throw_internal("the stage table and kStageNames differ in length");
-    for (std::size_t i = 0; i < s.size(); ++i)
-      if (s[i].name != kStageNames[i])
-        throw_internal("stage " + s[i].name + " is not kStageNames[" + std::to_string(i) + "]");
-    return s;
-  }();
+  static const std::vector<StageDef> all = make_stages();
   return all;
 }
 

@@ -7,7 +7,7 @@
 
 namespace lungplan::pipeline {
 
-// The stages in run order, one row each (their names are kStageNames').
+// The stages in run order, one row each.
 std::vector<StageDef> make_stages();
 // Usage errors for the config's own targets (a bad id, a file that is not a target list).
 void check_config_targets(const LoadedConfig& cfg);

@@ -143,7 +143,8 @@ void Forest::record(int qi, const TubeResult& tube, double cost) {
   for (int i = qi; nodes_[std::size_t(i)].parent >= 0; i = nodes_[std::size_t(i)].parent) {
     const Node& c = nodes_[std::size_t(i)];
     const auto samples = pose_samples(c.arc.length);
-    for (auto sm = samples.rbegin(); sm != samples.rend(); ++sm) needle.push_back({c.arc.point(*sm), -c.arc.tangent(*sm)});
+    for (auto sm = samples.rbegin(); sm != samples.rend(); ++sm)
+      needle.push_back({c.arc.point(*sm), -c.arc.tangent(*sm)});
   }
   const Node* root = &nodes_[std::size_t(qi)];
   while (root->parent >= 0) root = &nodes_[std::size_t(root->parent)];
