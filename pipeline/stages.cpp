@@ -14,11 +14,9 @@
 #include "export/scene.hpp"
 #include "phantom/phantom.hpp"
 #include "planner/batch.hpp"
-#include "planner/needle.hpp"
 #include "segmentation/qc.hpp"
 #include "segmentation/segment.hpp"
 #include "skeleton/reach.hpp"
-#include "skeleton/thinning.hpp"
 #include "skeleton/tree_builder.hpp"
 
 namespace lungplan::pipeline {
@@ -115,20 +113,15 @@ void run_segmentation(StageContext& ctx) {
 
 void run_skeleton(StageContext& ctx) {
   const Mask airways = io::read_mask(ctx.input(a::airways));
-  const auto mode = ctx.config().skeleton.thinning;
-  skeleton::ThinningStats st;
-  const Mask skel = skeleton::thin(airways, mode, &st);
-  io::write(ctx.output(a::skeleton_mask), skel, ctx.provenance());
-  json report;
-  const Tree tree = skeleton::build_tree(skel, airways, ctx.config().skeleton, report);
-  tree.write(ctx.output(a::airway_tree), ctx.provenance());
+  skeleton::SkeletonResult r = skeleton::skeletonize(airways, ctx.config().skeleton);
+  io::write(ctx.output(a::skeleton_mask), r.skeleton, ctx.provenance());
+  r.tree.write(ctx.output(a::airway_tree), ctx.provenance());
   // QC: the tree coloured by the lobes its bronchi were named for.
-  const std::string title = "airway tree by lobe: " + std::to_string(report.value("lobar_bronchi_found", 0)) +
-                            " of 5 lobar bronchi, " + std::to_string(report.value("segmental_bronchi_found", 0)) +
+  const std::string title = "airway tree by lobe: " + std::to_string(r.report.value("lobar_bronchi_found", 0)) +
+                            " of 5 lobar bronchi, " + std::to_string(r.report.value("segmental_bronchi_found", 0)) +
                             " of 18 segmental, " + segmentation::lobe_colour_legend();
-  segmentation::write_png(ctx.output(a::airway_lobes_qc), segmentation::tree_by_lobe(tree, airways.grid, title));
-  report["thinning"] = {{"mode", ctx.config().skeleton.thinning}, {"sweeps", st.sweeps}, {"removed", st.removed}};
-  ctx.report = report;
+  segmentation::write_png(ctx.output(a::airway_lobes_qc), segmentation::tree_by_lobe(r.tree, airways.grid, title));
+  ctx.report = std::move(r.report);
 }
 
 void run_reach(StageContext& ctx) {
@@ -179,39 +172,11 @@ std::vector<planner::Target> stage_targets(const StageContext& ctx) {
 
 void run_plan(StageContext& ctx) {
   const auto& cfg = ctx.config();
-  const auto targets = stage_targets(ctx);
-  // Before the distance fields and the rest are built: when the lung and obstacle masks alone rule
-  // out every target, say so at once.
-  auto placement = planner::Environment::read_placement(ctx.ws());
-  const auto problems = planner::Environment::quick_target_problems(placement, targets);
-  const bool all_invalid =
-      !targets.empty() && std::all_of(problems.begin(), problems.end(), [](const auto& p) { return !p.empty(); });
-  // A given start pose (the needle-only problem) read and placed before anything heavy as well.
-  const std::optional<planner::Pose> start =
-      planner::given_start_pose(cfg.planner, cfg.targets.frame, placement.lungs, placement.obstacles);
-  std::optional<planner::Environment> env;
-  if (!all_invalid) {
-    std::optional<planner::NeedleStart> needle_start;
-    if (start) needle_start = planner::NeedleStart{*start, planner::kStartClearanceWaivedMm};
-    env.emplace(planner::Environment::load(ctx.ws(), cfg.robot, cfg.planner.tube_rule(), &placement, needle_start));
-  }
-  const auto r = all_invalid ? planner::reject_targets(targets, problems, cfg.robot, cfg.planner.tube_rule(),
-                                                       ctx.folder(a::plans_dir), ctx.provenance())
-                             : planner::plan_targets(*env, targets, cfg.planner, threads(), ctx.folder(a::plans_dir),
-                                                     ctx.provenance());
-  for (const auto& f : r.files) ctx.output(rel(a::plans_dir, f));
-  ctx.outcome = r.exit_code();
-  ctx.report = {{"targets", r.targets},
-                {"targets_found", r.found},
-                {"invalid_targets", r.invalid},
-                {"misses", r.misses},
-                {"planner", cfg.planner.planner},
-                // Every target ruled out by the lung and obstacle masks alone: nothing else was loaded.
-                {"rejected_before_loading", all_invalid},
-                // Distance fields mapped from reach/fields/ rather than built in this run.
-                {"distance_fields_mapped", env ? env->fields_mapped() : 0},
-                // The risk map mapped from reach/fields/risk.nii rather than decompressed.
-                {"risk_map_mapped", env ? env->risk_mapped() : false}};
+  const auto r = planner::plan_workspace(ctx.ws(), stage_targets(ctx), cfg.planner, cfg.robot, cfg.targets.frame,
+                                         threads(), ctx.folder(a::plans_dir), ctx.provenance());
+  for (const auto& f : r.batch.files) ctx.output(rel(a::plans_dir, f));
+  ctx.outcome = r.batch.exit_code();
+  ctx.report = r.report;
 }
 
 void run_export(StageContext& ctx) {

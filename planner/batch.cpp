@@ -7,6 +7,7 @@
 #include "core/error.hpp"
 #include "core/fs.hpp"
 #include "core/progress.hpp"
+#include "planner/needle.hpp"
 #include "planner/planner.hpp"
 
 namespace lungplan::planner {
@@ -95,6 +96,41 @@ BatchResult reject_targets(const std::vector<Target>& targets, const std::vector
   BatchWriter batch(out, robot, rule, provenance);
   for (std::size_t i = 0; i < targets.size(); ++i) batch.add(invalid_plan(targets[i], problems[i]));
   return batch.finish();
+}
+
+StageResult plan_workspace(const Workspace& ws, const std::vector<Target>& targets, const Settings& settings,
+                           const RobotSettings& robot, Frame frame, int threads, const std::filesystem::path& out_dir,
+                           const Provenance& provenance) {
+  // Before the distance fields and the rest are built: when the lung and obstacle masks alone rule
+  // out every target, say so at once.
+  auto placement = Environment::read_placement(ws);
+  const auto problems = Environment::quick_target_problems(placement, targets);
+  const bool all_invalid =
+      !targets.empty() && std::all_of(problems.begin(), problems.end(), [](const auto& p) { return !p.empty(); });
+  // A given start pose (the needle-only problem) read and placed before anything heavy as well.
+  const std::optional<Pose> start = given_start_pose(settings, frame, placement.lungs, placement.obstacles);
+  std::optional<Environment> env;
+  if (!all_invalid) {
+    std::optional<NeedleStart> needle_start;
+    if (start) needle_start = NeedleStart{*start, kStartClearanceWaivedMm};
+    env.emplace(Environment::load(ws, robot, settings.tube_rule(), &placement, needle_start));
+  }
+  StageResult out;
+  out.batch = all_invalid ? reject_targets(targets, problems, robot, settings.tube_rule(), out_dir, provenance)
+                          : plan_targets(*env, targets, settings, threads, out_dir, provenance);
+  const BatchResult& r = out.batch;
+  out.report = {{"targets", r.targets},
+                {"targets_found", r.found},
+                {"invalid_targets", r.invalid},
+                {"misses", r.misses},
+                {"planner", settings.planner},
+                // Every target ruled out by the lung and obstacle masks alone: nothing else was loaded.
+                {"rejected_before_loading", all_invalid},
+                // Distance fields mapped from reach/fields/ rather than built in this run.
+                {"distance_fields_mapped", env ? env->fields_mapped() : 0},
+                // The risk map mapped from reach/fields/risk.nii rather than decompressed.
+                {"risk_map_mapped", env ? env->risk_mapped() : false}};
+  return out;
 }
 
 }  // namespace lungplan::planner

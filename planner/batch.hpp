@@ -44,4 +44,17 @@ BatchResult reject_targets(const std::vector<Target>& targets, const std::vector
                            const RobotSettings& robot, const TubeRule& rule, const std::filesystem::path& out_dir,
                            const Provenance& provenance = {});
 
+// The plan stage's body: the targets planned in the workspace's environment for the settings'
+// problem (the three stages from the trachea, or the needle from settings.start_pose, read in
+// `frame` and placed before anything heavy is loaded), into out_dir. When the lung and obstacle
+// masks alone rule out every target, they are recorded as invalid at once and nothing else is
+// loaded. The report says what was planned and what was mapped rather than built.
+struct StageResult {
+  BatchResult batch;
+  json report;
+};
+StageResult plan_workspace(const Workspace& workspace, const std::vector<Target>& targets, const Settings& settings,
+                           const RobotSettings& robot, Frame frame, int threads, const std::filesystem::path& out_dir,
+                           const Provenance& provenance);
+
 }  // namespace lungplan::planner

@@ -13,6 +13,7 @@
 #include "core/progress.hpp"
 #include "core/stats.hpp"
 #include "skeleton/bronchi.hpp"
+#include "skeleton/thinning.hpp"
 
 namespace lungplan::skeleton {
 
@@ -684,6 +685,15 @@ json anatomical_generations(const Tree& t, std::vector<int>* generations, double
           {"branches_per_anatomical_generation", count},
           {"side_spurs", spurs},
           {"min_branch_mm", min_branch_mm}};
+}
+
+SkeletonResult skeletonize(const Mask& airways, const Settings& settings) {
+  SkeletonResult out;
+  ThinningStats st;
+  out.skeleton = thin(airways, settings.thinning, &st);
+  out.tree = build_tree(out.skeleton, airways, settings, out.report);
+  out.report["thinning"] = {{"mode", settings.thinning}, {"sweeps", st.sweeps}, {"removed", st.removed}};
+  return out;
 }
 
 }  // namespace lungplan::skeleton

@@ -36,4 +36,14 @@ std::vector<std::size_t> parents_first(const Tree& tree, const std::vector<std::
 // "side_spurs": n, "min_branch_mm": ...}; per edge, `generations` gets its number (-1: a spur).
 json anatomical_generations(const Tree& tree, std::vector<int>* generations = nullptr, double min_branch_mm = 4.0);
 
+// The skeleton stage's body, in memory: the airway mask thinned (settings.thinning) and its tree
+// built, with the stage's report (build_tree's counts and the thinning's mode, sweeps and voxels
+// removed).
+struct SkeletonResult {
+  Mask skeleton;
+  Tree tree;
+  json report;
+};
+SkeletonResult skeletonize(const Mask& airways, const Settings& settings);
+
 }  // namespace lungplan::skeleton
