@@ -271,14 +271,14 @@ json write_pages(const Workspace& ws, const Plans& plans, const std::vector<std:
                  std::string(planner::to_string(plan.status)),
                  context.region,
                  plan.found() ? "" : plan.details.value("reason", std::string()),
-                 plan_numbers(plan, context),
+                 index_numbers(plan, context),
                  plan.found()};
     rows.push_back(row);
     if (!plan.found()) continue;
     ReviewPage page;
     page.id = plan.id;
     page.title = plan.id + (context.region.empty() ? "" : " in the " + context.region);
-    page.numbers = row.numbers;
+    page.numbers = plan_numbers(plan, context);
     page.legend = page_legend();
     page.notice = notice;
     for (const auto& m : light) page.objects.push_back({m.name, object_label(m.name), "anatomy", &m});

@@ -209,35 +209,51 @@ std::string review_page_html(const ReviewPage& p, const ThreeJs& three) {
   return h;
 }
 
+// Long because it is the page's markup, its style, header row and rows in turn.
 std::string review_index_html(const std::string& workspace_name, const std::vector<IndexRow>& rows,
                               const std::string& notice) {
-  std::string h = "<!doctype html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n<title>lungplan plans: " +
-                  markup_escape(workspace_name) + "</title>\n<style>\n" + std::string(assets::page_css) +
-                  "body { display: block; padding: 12px 18px; overflow: auto; }\n"
-                  "td, th { border-bottom: 1px solid #333; padding: 3px 8px; text-align: left; }\n</style>\n</head>\n"
-                  "<body>\n<h1>lungplan plans: " +
-                  markup_escape(workspace_name) + "</h1>\n" +
-                  (notice.empty() ? "" : "<p class=\"notice\" id=\"hand-edits\">" + markup_escape(notice) + "</p>\n") +
-                  "<table>\n<tr><th>plan</th><th>status</th><th>region</th>";
+  // One column per number, in the order the rows give them; the margin's next to the status.
   std::vector<std::string> columns;
   for (const auto& r : rows)
     for (const auto& [k, v] : r.numbers)
       if (std::find(columns.begin(), columns.end(), k) == columns.end()) columns.push_back(k);
-  for (const auto& c : columns) h += "<th>" + markup_escape(c) + "</th>";
+  std::stable_partition(columns.begin(), columns.end(), [](const std::string& c) { return c.rfind("margin", 0) == 0; });
+  const auto margin_end =
+      std::find_if(columns.begin(), columns.end(), [](const std::string& c) { return c.rfind("margin", 0) != 0; });
+  const auto cell = [](const IndexRow& r, const std::string& c) {
+    const auto it = std::find_if(r.numbers.begin(), r.numbers.end(), [&](const auto& kv) { return kv.first == c; });
+    return "<td class=\"num\">" + (it == r.numbers.end() ? std::string() : markup_escape(it->second)) + "</td>";
+  };
+  std::string h = "<!doctype html>\n<html lang=\"en\">\n<head>\n<meta charset=\"utf-8\">\n<title>lungplan plans: " +
+                  markup_escape(workspace_name) + "</title>\n<style>\n" + std::string(assets::page_css) +
+                  "body { display: block; padding: 12px 18px; overflow: auto; }\n"
+                  // The table scrolls inside its box when the window is narrower than it.
+                  ".table-box { max-width: 100%; overflow-x: auto; }\n"
+                  "table { border-collapse: collapse; }\n"
+                  "td, th { border-bottom: 1px solid #333; padding: 3px 8px; text-align: left; vertical-align: top; }\n"
+                  "th { white-space: normal; min-width: 4em; }\n"
+                  "td.num { white-space: nowrap; text-align: right; }\n"
+                  "td.why { min-width: 16em; max-width: 40em; }\n</style>\n</head>\n"
+                  "<body>\n<h1>lungplan plans: " +
+                  markup_escape(workspace_name) + "</h1>\n" +
+                  (notice.empty() ? "" : "<p class=\"notice\" id=\"hand-edits\">" + markup_escape(notice) + "</p>\n") +
+                  "<div class=\"table-box\">\n<table id=\"plans\">\n<tr><th>plan</th><th>status</th>";
+  for (auto c = columns.begin(); c != margin_end; ++c) h += "<th>" + markup_escape(*c) + "</th>";
+  h += "<th>region</th>";
+  for (auto c = margin_end; c != columns.end(); ++c) h += "<th>" + markup_escape(*c) + "</th>";
   h += "<th>why not found</th></tr>\n";
   for (const auto& r : rows) {
     h += "<tr><td>" +
          (r.page ? "<a href=\"" + markup_escape(r.id) + ".html\">" + markup_escape(r.id) + "</a>"
                  : markup_escape(r.id)) +
-         "</td><td>" + markup_escape(r.status) + "</td><td>" + markup_escape(r.region) + "</td>";
-    for (const auto& c : columns) {
-      const auto it = std::find_if(r.numbers.begin(), r.numbers.end(), [&](const auto& kv) { return kv.first == c; });
-      h += "<td>" + (it == r.numbers.end() ? std::string() : markup_escape(it->second)) + "</td>";
-    }
-    h += "<td>" + markup_escape(r.reason) + "</td></tr>\n";
+         "</td><td>" + markup_escape(r.status) + "</td>";
+    for (auto c = columns.begin(); c != margin_end; ++c) h += cell(r, *c);
+    h += "<td>" + markup_escape(r.region) + "</td>";
+    for (auto c = margin_end; c != columns.end(); ++c) h += cell(r, *c);
+    h += "<td class=\"why\">" + markup_escape(r.reason) + "</td></tr>\n";
   }
-  h += "</table>\n<p class=\"note\">Each linked page opens offline: three.js, the meshes and the slices are in the "
-       "file.</p>\n</body>\n</html>\n";
+  h += "</table>\n</div>\n<p class=\"note\">Each linked page opens offline: three.js, the meshes and the slices are "
+       "in the file.</p>\n</body>\n</html>\n";
   return h;
 }
 

@@ -54,10 +54,12 @@ struct ReviewPage {
 };
 std::string review_page_html(const ReviewPage& page, const ThreeJs& three);
 
-// The index: every plan, found or not, with its measures or its reason, linking the pages.
+// The index: every plan, found or not, with its measures or its reason, linking the pages; one
+// column per number (index_numbers), the margin's next to the status, and the table scrolls
+// inside its box in a window narrower than it.
 struct IndexRow {
   std::string id, status, region, reason;
-  std::vector<std::pair<std::string, std::string>> numbers;
+  std::vector<std::pair<std::string, std::string>> numbers;  // column name (with unit), value
   bool page = false;
 };
 std::string review_index_html(const std::string& workspace_name, const std::vector<IndexRow>& rows,

@@ -282,6 +282,30 @@ std::vector<std::pair<std::string, std::string>> plan_numbers(const planner::Pla
   return out;
 }
 
+std::vector<std::pair<std::string, std::string>> index_numbers(const planner::Plan& plan,
+                                                               const CaptionContext& context) {
+  std::vector<std::pair<std::string, std::string>> out;
+  if (!plan.found()) return out;
+  const json m = plan.details.value("verification", json::object());
+  if (const json margin = plan.details.value("margin", json()); margin.is_object()) {
+    // A margin cut short by its time limit is a lower bound.
+    const std::string at_least = margin.value("complete", true) ? "" : ">= ";
+    out.push_back({"margin, tube base (mm)", at_least + fixed(margin.value("base_mm", 0.0), 1)});
+    out.push_back({"margin, tube direction (deg)", at_least + fixed(margin.value("direction_deg", 0.0), 1)});
+  }
+  if (!plan.bronchoscope.empty()) out.push_back({"bronchoscope (mm)", fixed(path_length(plan.bronchoscope), 1)});
+  if (!plan.tube.empty()) out.push_back({"tube (mm)", fixed(measure(m, "tube_length_mm", plan.tube_length()), 1)});
+  out.push_back({"needle (mm)", fixed(measure(m, "needle_length_mm", plan.needle_length()), 1)});
+  if (m.contains("piercing_angle_deg"))
+    out.push_back({"piercing angle (deg)", fixed(measure(m, "piercing_angle_deg", 0), 1)});
+  if (m.contains("needle_clearance_mm"))
+    out.push_back({"needle clearance (mm)", fixed(measure(m, "needle_clearance_mm", 0), 2)});
+  out.push_back({"cost (" + cost_unit(context.cost_kind) + ")", fixed(plan.cost, 3)});
+  const Vec3& t = plan.target;
+  out.push_back({"target, LPS (mm)", fixed(t.x(), 1) + ", " + fixed(t.y(), 1) + ", " + fixed(t.z(), 1)});
+  return out;
+}
+
 std::string review_caption(const planner::Plan& plan, const CaptionContext& context) {
   const json m = plan.details.value("verification", json::object());
   std::string c = plan.id;

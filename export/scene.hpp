@@ -22,7 +22,7 @@ namespace lungplan::exporter {
 // bump it in the commit that changes what the stage writes for the same input and settings, so
 // that workspaces made before it go stale (tests/golden/check.py fails when the stage's golden
 // digests change while it and every stage before it kept their versions).
-inline constexpr int kAlgorithmVersion = 1;
+inline constexpr int kAlgorithmVersion = 2;  // 2: the review index, one column per number
 
 // A closed tube of `radius` along the poses (rings around each pose's direction, capped ends).
 Mesh tube(const std::string& name, const std::vector<planner::Pose>& poses, double radius, std::array<float, 3> colour,
@@ -98,6 +98,10 @@ std::string review_caption(const planner::Plan& plan, const CaptionContext& cont
 // The same measures as (name, value with unit) rows, for the review pages and their index.
 std::vector<std::pair<std::string, std::string>> plan_numbers(const planner::Plan& plan,
                                                               const CaptionContext& context = {});
+// The review index's columns for a plan: one number per column, its unit in the column's name
+// ("needle (mm)"), the robustness margin's first; the region is a column of its own, not here.
+std::vector<std::pair<std::string, std::string>> index_numbers(const planner::Plan& plan,
+                                                               const CaptionContext& context = {});
 
 // A 3D Slicer scene (meshes/scene.mrml): the CT (a path relative to the scene's folder; empty:
 // none), each model file with its colour and opacity (vertex colours shown where it has them)

@@ -24,6 +24,7 @@ Exits 1 listing every failure.
 import argparse
 import json
 import os
+import re
 import struct
 import subprocess
 import sys
@@ -292,6 +293,19 @@ def check_pages(ws, chromium):
         text = index.read_text()
         for p in pages:
             check(f'href="{p.name}"' in text, f"index.html does not link {p.name}")
+        # One column per number, each named once; the margin's next to the status.
+        heads = re.findall(r"<th>(.*?)</th>", text)
+        check(len(heads) == len(set(heads)), f"index.html: a column is named twice: {heads}")
+        check(heads[:2] == ["plan", "status"], f"index.html: the first columns are {heads[:2]}")
+        if any(h.startswith("margin") for h in heads):
+            check(heads[2].startswith("margin"), f"index.html: the margin is not next to the status: {heads}")
+        # In an 1100 px window the page does not run off to the side: the table fits or scrolls
+        # inside its box.
+        fits = ("document.readyState === 'complete' && "
+                "document.documentElement.scrollWidth <= window.innerWidth && "
+                "document.querySelector('.table-box').getBoundingClientRect().right <= window.innerWidth")
+        _, _, ready = load(index, width=1100, height=800, ready_expr=fits, timeout=15, chromium=chromium)
+        check(ready, "index.html runs off an 1100 px window")
     for page in pages:
         errors, png, ready = load(page, chromium=chromium)
         check(ready, f"{page.name}: the page never said it was ready (window.lungplanReady)")
