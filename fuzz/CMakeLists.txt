@@ -39,5 +39,9 @@ endfunction()
 
 set(CORE ${SRC}/core/fs.cpp ${SRC}/core/json.cpp ${SRC}/core/grid.cpp ${SRC}/core/parallel.cpp ${SRC}/core/progress.cpp)
 lungplan_fuzzer(fuzz_nifti fuzz_nifti.cpp ${SRC}/core/nifti.cpp ${CORE})
-lungplan_fuzzer(fuzz_config fuzz_config.cpp ${SRC}/core/config.cpp ${SRC}/pipeline/config.cpp ${SRC}/core/cli.cpp ${CORE})
+# The run config's sections are declared beside each library's settings.
+set(SETTINGS ${SRC}/core/robot.cpp ${SRC}/phantom/settings.cpp ${SRC}/segmentation/settings.cpp
+  ${SRC}/skeleton/settings.cpp ${SRC}/planner/settings.cpp ${SRC}/export/settings.cpp)
+lungplan_fuzzer(fuzz_config fuzz_config.cpp ${SRC}/core/config.cpp ${SRC}/pipeline/config.cpp ${SRC}/core/cli.cpp
+  ${SETTINGS} ${CORE})
 lungplan_fuzzer(fuzz_plan fuzz_plan.cpp ${SRC}/planner/plan.cpp ${SRC}/planner/kinematics.cpp ${CORE})

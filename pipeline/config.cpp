@@ -4,7 +4,6 @@
 
 #include "core/config.hpp"
 #include "core/error.hpp"
-#include "pipeline/driver.hpp"
 
 namespace lungplan::pipeline {
 
@@ -119,11 +118,6 @@ config::Schema<Config> declare_all() {
   // `export` is a C++ keyword: the member is `exporting`.
   s.mount(
       "export", exporter::settings_schema(), [](Config & c) -> auto& { return c.exporting; });
-  const auto& table = stages();
-  for (const auto& spec : s.specs())
-    for (const auto& stage : spec.stages)
-      if (std::none_of(table.begin(), table.end(), [&](const StageDef& d) { return d.name == stage; }))
-        throw_internal("parameter " + spec.key + " names stage '" + stage + "', which does not exist");
   return s;
 }
 

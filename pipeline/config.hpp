@@ -69,8 +69,7 @@ struct LoadedConfig {
 };
 
 // Every parameter, the pipeline's own and each library's section. A parameter's `stages` must
-// name stages of the stage table (pipeline::stages()): schema() refuses a declaration naming
-// another, since a typo would silently leave the parameter out of that stage's fingerprint.
+// name stages of the stage table: pipeline::stages() refuses a declaration naming another.
 const config::Schema<Config>& schema();
 
 // Which input the settings give: exactly one of input.ct, input.masks (with at least airways) and

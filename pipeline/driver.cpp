@@ -63,7 +63,16 @@ stdfs::path StageContext::input(const Artifact& a) const {
 }
 
 const std::vector<StageDef>& stages() {
-  static const std::vector<StageDef> all = make_stages();
+  static const std::vector<StageDef> all = [] {
+    auto table = make_stages();
+    // Every parameter's stages are the table's: a typo would silently leave the parameter out of
+    // that stage's fingerprint.
+    for (const auto& spec : schema().specs())
+      for (const auto& stage : spec.stages)
+        if (std::none_of(table.begin(), table.end(), [&](const StageDef& d) { return d.name == stage; }))
+          throw_internal("parameter " + spec.key + " names stage '" + stage + "', which does not exist");
+    return table;
+  }();
   return all;
 }
 
