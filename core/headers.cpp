@@ -6,6 +6,7 @@
 #include <cstdio>
 #include <fstream>
 #include <map>
+#include <optional>
 #include <sstream>
 #include <string>
 #include <vector>
@@ -172,6 +173,20 @@ double product_of_sizes(const std::string& file, const std::string& field, const
   return voxels;
 }
 
+// A header's detached data file (NRRD's `data file`, MetaImage's ElementDataFile), relative to the
+// header's folder, which must be a regular file; nullopt for a list of files or a printf pattern,
+// several files that ITK reads in turn and whose sizes are not checked here.
+std::optional<stdfs::path> detached_data(const stdfs::path& path, const std::string& file,
+                                         const std::string& data_file) {
+  if (lower(data_file).rfind("list", 0) == 0 || data_file.find('%') != std::string::npos) return std::nullopt;
+  stdfs::path data = data_file;
+  if (data.is_relative()) data = path.parent_path() / data;
+  std::error_code ec;
+  if (!stdfs::is_regular_file(data, ec))
+    throw_input("'" + file + "': its data file '" + data.string() + "' does not exist or is not a regular file");
+  return data;
+}
+
 }  // namespace
 
 bool is_nrrd_name(const stdfs::path& path) {
@@ -233,15 +248,10 @@ void validate_nrrd(const stdfs::path& path) {
     check_size(file, "the file", encoding, voxels, bytes_per, file_bytes(path, file) - double(h.bytes) - skip);
     return;
   }
-  // A list of files, or a printf pattern with its range: several files that ITK reads in turn.
-  if (lower(data_file).rfind("list", 0) == 0 || data_file.find('%') != std::string::npos) return;
-  stdfs::path data = data_file;
-  if (data.is_relative()) data = path.parent_path() / data;
-  std::error_code ec;
-  if (!stdfs::is_regular_file(data, ec))
-    throw_input("'" + file + "': its data file '" + data.string() + "' does not exist or is not a regular file");
-  check_size(file, "its data file '" + data.string() + "'", encoding, voxels, bytes_per,
-             file_bytes(data, data.string()) - skip);
+  const auto data = detached_data(path, file, data_file);
+  if (!data) return;
+  check_size(file, "its data file '" + data->string() + "'", encoding, voxels, bytes_per,
+             file_bytes(*data, data->string()) - skip);
 }
 
 void validate_metaimage(const stdfs::path& path) {
@@ -279,14 +289,10 @@ void validate_metaimage(const stdfs::path& path) {
   if (lower(data_file) == "local") {
     have = file_bytes(path, file) - double(h.bytes);
   } else {
-    if (lower(data_file).rfind("list", 0) == 0 || data_file.find('%') != std::string::npos) return;
-    stdfs::path data = data_file;
-    if (data.is_relative()) data = path.parent_path() / data;
-    std::error_code ec;
-    if (!stdfs::is_regular_file(data, ec))
-      throw_input("'" + file + "': its data file '" + data.string() + "' does not exist or is not a regular file");
-    have = file_bytes(data, data.string());
-    where = "its data file '" + data.string() + "'";
+    const auto data = detached_data(path, file, data_file);
+    if (!data) return;
+    have = file_bytes(*data, data->string());
+    where = "its data file '" + data->string() + "'";
     if (const std::string hs = field("headersize"); !hs.empty() && std::strtod(hs.c_str(), nullptr) > 0)
       have -= std::strtod(hs.c_str(), nullptr);
   }
