@@ -44,6 +44,14 @@ class BackwardSearch final : public Search {
   }
 
   void run(const ompl::base::PlannerTerminationCondition& ptc) override {
+    // A target certified out of reach ends the planning at once, for every thread.
+    if (certifies_) {
+      certificate_ = reach_certificate(f_.env, f_.region, f_.req.target, f_.s.sweep_angle_deg);
+      if (certificate_->certified) {
+        f_.shared.stop.store(true);
+        return;
+      }
+    }
     add_root();
     while (!ptc() && !f_.shared.stop.load(std::memory_order_relaxed)) {
       if (out_of_iterations(f_.s, f_.counters)) break;
@@ -60,6 +68,9 @@ class BackwardSearch final : public Search {
 
   // Whether this search runs the tube sweep (one of them does).
   void set_sweeps(bool on) { sweeps_ = on; }
+  // Whether this search first checks the reach certificate (the first one does).
+  void set_certifies(bool on) { certifies_ = on; }
+  const std::optional<ReachCertificate>& certificate() const { return certificate_; }
 
   // How far from the target the needle trees got (mm).
   double extent() const { return f_.extent(); }
@@ -179,6 +190,8 @@ class BackwardSearch final : public Search {
   Vec3 box_lo_, box_hi_;
   bool sweeps_ = false;
   std::optional<SweepResult> sweep_;
+  bool certifies_ = false;
+  std::optional<ReachCertificate> certificate_;
 };
 
 class BackwardPlanner final : public Planner {
@@ -196,12 +209,17 @@ class BackwardPlanner final : public Planner {
     if (!spheres_) throw_internal("the backward planner's solve() was called before its setup()");
     auto search = std::make_unique<BackwardSearch>(env_, req_, region_, seed, best, *spheres_);
     // The first search runs the tube sweep (in iterations, so that one thread stays deterministic).
-    if (seed.index == 0) search->set_sweeps(req_.settings.tube_sweep && req_.settings.aim_tubes);
+    if (seed.index == 0) {
+      search->set_sweeps(req_.settings.tube_sweep && req_.settings.aim_tubes);
+      search->set_certifies(true);
+    }
     return search;
   }
 
-  // The sweep's account when it ran to the end, the trees' otherwise.
+  // The reach certificate's account when it holds, the sweep's when it ran to the end, the trees'
+  // otherwise.
   Miss explain_miss(const Counters& counters, const BestPlan& best) const override {
+    if (const auto& c = search(0).certificate(); c && c->certified) return {MissReason::out_of_reach, c->explain(env_)};
     const auto& swept = search(0).sweep_result();
     if (!swept) return diagnose_miss(env_, req_.target, counters, extent(), best.last_violation);
     return {swept->reason(),
@@ -212,6 +230,14 @@ class BackwardPlanner final : public Planner {
   void add_details(Plan& out, const BestPlan& best) const override {
     if (!best.found && !best.last_violation.empty()) out.details["last_violation"] = best.last_violation;
     out.details["tree_extent_mm"] = extent();
+    if (const auto& c = search(0).certificate(); !best.found && c && c->certified)
+      out.details["certificate"] = {
+          {"out_of_reach", true},
+          {"shortest_needle_mm", std::isfinite(c->shortest_needle_mm) ? json(c->shortest_needle_mm) : json(nullptr)},
+          {"slack_mm", c->slack_mm},
+          {"tips_near", c->tips_near},
+          {"tubes", c->tubes},
+          {"tubes_stopped_by_region", c->tubes_stopped_by_region}};
   }
 
  private:

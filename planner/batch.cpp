@@ -7,6 +7,7 @@
 #include "core/error.hpp"
 #include "core/fs.hpp"
 #include "core/progress.hpp"
+#include "planner/margin.hpp"
 #include "planner/needle.hpp"
 #include "planner/planner.hpp"
 
@@ -21,7 +22,10 @@ class BatchWriter {
               const Provenance& provenance)
       : out_(out), robot_(robot), rule_(rule), provenance_(provenance) {
     fs::ensure_dir(out_);
-    csv_ << "id,found,time_to_first_plan_s,best_cost,planning_time_s,status,reason\n" << std::setprecision(6);
+    // The margin first among a plan's numbers (planner/margin.hpp, summarize_margin).
+    csv_ << "id,found,margin,margin_least_mm,margin_direction_deg,time_to_first_plan_s,best_cost,planning_time_s,"
+            "status,reason\n"
+         << std::setprecision(6);
   }
 
   void add(Plan plan) {
@@ -39,8 +43,13 @@ class BatchWriter {
     std::string reason = plan.miss.text;
     std::replace(reason.begin(), reason.end(), ',', ';');
     const bool found = plan.found();
-    csv_ << plan.id << "," << (found ? 1 : 0) << "," << (found ? plan.time_to_first_plan_s : 0.0) << ","
-         << (found ? plan.cost : 0.0) << "," << plan.planning_time_s << "," << status << "," << reason << "\n";
+    const MarginSummary margin = summarize_margin(plan.details.value("margin", json()));
+    const bool numbers = margin.present && margin.witnessed;
+    csv_ << plan.id << "," << (found ? 1 : 0) << "," << margin.flag() << ","
+         << (numbers ? message_number(margin.least_mm) : std::string()) << ","
+         << (numbers ? message_number(margin.direction_deg) : std::string()) << ","
+         << (found ? plan.time_to_first_plan_s : 0.0) << "," << (found ? plan.cost : 0.0) << "," << plan.planning_time_s
+         << "," << status << "," << reason << "\n";
   }
 
   BatchResult finish() {
@@ -58,6 +67,8 @@ class BatchWriter {
   BatchResult r_;
 };
 
+}  // namespace
+
 Plan invalid_plan(const Target& t, const std::string& message) {
   Plan plan;
   plan.id = t.id;
@@ -66,8 +77,6 @@ Plan invalid_plan(const Target& t, const std::string& message) {
   plan.miss = {MissReason::invalid_target, message};
   return plan;
 }
-
-}  // namespace
 
 BatchResult plan_targets(const Environment& env, const std::vector<Target>& targets, const Settings& s, int threads,
                          const std::filesystem::path& out, const Provenance& provenance) {
@@ -85,6 +94,16 @@ BatchResult plan_targets(const Environment& env, const std::vector<Target>& targ
     }
     progress.advance();
   }
+  return batch.finish();
+}
+
+BatchResult write_plans(std::vector<Plan> plans, const RobotSettings& robot, const TubeRule& rule,
+                        const std::filesystem::path& out, const Provenance& provenance) {
+  std::vector<Target> ids;
+  for (const auto& p : plans) ids.push_back({p.id, p.target, "plan " + p.id});
+  check_target_ids(ids);
+  BatchWriter batch(out, robot, rule, provenance);
+  for (auto& p : plans) batch.add(std::move(p));
   return batch.finish();
 }
 

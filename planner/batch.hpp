@@ -17,7 +17,9 @@ namespace lungplan::planner {
 // bump it in the commit that changes what the stage writes for the same input and settings, so
 // that workspaces made before it go stale (tests/golden/check.py fails when the stage's golden
 // digests change while it and every stage before it kept their versions).
-inline constexpr int kAlgorithmVersion = 1;
+// 5: robust by default; first_only takes the first plan as it is. 6: a miss certified out of reach
+// ends at once (details.certificate).
+inline constexpr int kAlgorithmVersion = 6;
 
 struct BatchResult {
   int targets = 0, found = 0, invalid = 0;
@@ -36,6 +38,15 @@ struct BatchResult {
 // and out_dir/summary.csv. Targets that cannot be planned for are recorded as invalid.
 BatchResult plan_targets(const Environment& env, const std::vector<Target>& targets, const Settings& settings,
                          int threads, const std::filesystem::path& out_dir, const Provenance& provenance = {});
+
+// The plan file of a target that cannot be planned for (`message`: why), as the plan stage and
+// lungplan serve record it.
+Plan invalid_plan(const Target& t, const std::string& message);
+
+// Writes plans made elsewhere (lungplan serve's, picked in the browser) as plan_targets writes
+// its own: out_dir/<id>.json, each stamped with `provenance`, and out_dir/summary.csv.
+BatchResult write_plans(std::vector<Plan> plans, const RobotSettings& robot, const TubeRule& rule,
+                        const std::filesystem::path& out_dir, const Provenance& provenance = {});
 
 // Records every target as invalid (problems[i]: why target i cannot be planned for) without
 // planning: what the plan stage writes when the quick check (Environment::quick_target_problems)

@@ -329,6 +329,7 @@ double Environment::cost_density(CostKind kind, int region, const Vec3& p) const
   switch (kind) {
     case CostKind::risk:
     case CostKind::margin:  // the risk along the path; the margin weighs the whole plan (BestPlan::offer)
+    case CostKind::robust:
       return double(risk_at(p));
     case CostKind::clearance: {
       // Nearness to obstacles: 1 at the collision distance, falling to 0 five millimetres away.

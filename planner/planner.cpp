@@ -79,8 +79,18 @@ Plan Planner::solve(const ompl::base::PlannerTerminationCondition& ptc) {
   }
   out.planning_time_s = elapsed;
   // The robustness margin of the plan kept, after the planning time (planner/margin.hpp).
-  if (best.found && !out.given_start && req_.settings.margin_time_limit > 0)
-    out.details["margin"] = robustness_margin(env_, region_, out, req_.settings.margin_time_limit).to_json();
+  if (best.found && !out.given_start && req_.settings.margin_time_limit > 0) {
+    Margin m = robustness_margin(env_, region_, out, req_.settings.margin_time_limit);
+    settle_margin(env_, out, m);  // each witness passed by the independent verifier
+    // The robust cost of the plan kept, from its margin as settled (with the tip's own axis).
+    if (req_.settings.cost == CostKind::robust && out.details.contains("risk_cost")) {
+      out.cost = robust_cost(out.details["risk_cost"].get<double>(), m, req_.settings.min_margin_mm,
+                             req_.settings.min_margin_deg);
+      // A first_only plan was kept on its risk alone: its one point of history gets the cost too.
+      if (req_.settings.first_only && !out.history.empty()) out.history.back().cost = out.cost;
+    }
+    out.details["margin"] = m.to_json();
+  }
   out.details["planner"] = kind_;
   out.details["region"] = env_.region_name(region_);
   out.details["seed"] = req_.settings.seed;
@@ -90,7 +100,13 @@ Plan Planner::solve(const ompl::base::PlannerTerminationCondition& ptc) {
   return out;
 }
 
-Plan Planner::solve() { return solve(ompl::base::timedPlannerTerminationCondition(req_.settings.time_limit)); }
+Plan Planner::solve() {
+  const auto timed = ompl::base::timedPlannerTerminationCondition(req_.settings.time_limit);
+  if (!req_.cancel) return solve(timed);
+  const std::atomic<bool>* cancel = req_.cancel;
+  return solve(ompl::base::plannerOrTerminationCondition(
+      timed, ompl::base::PlannerTerminationCondition([cancel] { return cancel->load(); })));
+}
 
 std::unique_ptr<Planner> make_planner(PlannerKind kind, const Environment& env) {
   switch (kind) {

@@ -8,8 +8,10 @@
 //
 // Adding a planner: a class derived from Planner, a value of PlannerKind (planner/settings.hpp)
 // and its case in make_planner (planner.cpp).
+#include <atomic>
 #include <chrono>
 #include <cstdint>
+#include <functional>
 #include <memory>
 #include <optional>
 #include <string>
@@ -38,6 +40,11 @@ struct PlanRequest {
   Settings settings;
   int threads = 1;
   std::optional<Pose> start;
+  // A caller's hooks (lungplan serve): each plan kept as the search improves, verified, before its
+  // margin is settled (called under the planner's lock: keep it short); and a flag that ends the
+  // planning as the time limit would (a client gone).
+  std::function<void(const Plan&)> on_kept;
+  const std::atomic<bool>* cancel = nullptr;
 };
 
 // One thread's search for one problem. It offers every plan it finds to the BestPlan it shares

@@ -334,17 +334,26 @@ bool BestPlan::consider(const Environment& env, const PlanRequest& req, const st
                         const TubeResult& tube, double candidate_cost, double now, Counters& counters, bool polished,
                         const json& extra) {
   std::lock_guard<std::mutex> lock(mutex);
-  if (req.settings.cost == CostKind::margin) {
-    // The risk's integral weighted by the robustness margin: (risk + 1) / (1 + base mm + direction
-    // deg / 2), computed only when even the largest margin could make the candidate the cheapest.
+  const double risk_cost = candidate_cost;  // before any weighting by the margin
+  // With first_only the first plan is kept whatever it costs: its margin is computed once, after
+  // (Planner::solve), and the first plan comes as fast as under risk.
+  if (weighs_margin(req.settings.cost) && !req.settings.first_only) {
+    // The risk's integral weighted by the robustness margin (margin: (risk + 1) / (1 + base mm +
+    // direction deg / 2); robust: (risk + 1) x (1 + penalty x shortfall) - 1), computed only when
+    // even the best margin could make the candidate the cheapest.
     if (candidate_cost >= bound()) return false;
     Plan probe;
     probe.status = PlanStatus::found;
     probe.target = req.target;
     probe.tube = {{tube.base, needle.front().t}};
     probe.needle = {needle.front()};
+    // The bronchoscope's tip lies along its cylinder of B: the tip's errors move along that axis.
+    if (tube.cylinder >= 0 && std::size_t(tube.cylinder) < env.reach().b.size())
+      probe.bronchoscope = {{tube.base, env.reach().b[std::size_t(tube.cylinder)].direction}};
     const Margin m = robustness_margin(env, env.region_at(req.target), probe, req.settings.margin_time_limit);
-    candidate_cost = planner::margin_weighted(candidate_cost, m);
+    candidate_cost = req.settings.cost == CostKind::margin
+                         ? planner::margin_weighted(candidate_cost, m)
+                         : robust_cost(candidate_cost, m, req.settings.min_margin_mm, req.settings.min_margin_deg);
   }
   // A search's candidate competes with the searches' best; a polished one with the best of all,
   // and may tie it (the polish keeps a move at no more cost only when it is clearer).
@@ -362,6 +371,7 @@ bool BestPlan::consider(const Environment& env, const PlanRequest& req, const st
     return false;
   }
   candidate.details["verification"] = verdict.measures;
+  if (weighs_margin(req.settings.cost)) candidate.details["risk_cost"] = risk_cost;
   if (extra.is_object()) candidate.details.update(extra);
   if (polishing && from_search) {
     search_cost = candidate_cost;
@@ -373,6 +383,7 @@ bool BestPlan::consider(const Environment& env, const PlanRequest& req, const st
   cost = candidate_cost;
   history.push_back({now, candidate_cost});
   ++counters.plans;
+  if (req.on_kept) req.on_kept(plan);
   if (req.settings.first_only) stop = true;
   return true;
 }

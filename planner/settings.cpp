@@ -60,8 +60,9 @@ config::Schema<Settings> declare_settings_schema() {
   s.add({.key = "seed", .help = "Random seed", .min = 0, .max = 4294967295.0, .flag = "seed", .stages = pl},
         LUNGPLAN_SETTING(seed));
   s.add({.key = "cost",
-         .help = "Plan cost: integral of the risk map, of inverse clearance, length, or the risk's weighted by the "
-                 "robustness margin",
+         .help = "Plan cost: integral of the risk map, of inverse clearance, length, the risk's weighted by the "
+                 "robustness margin, or robust: the least risk among plans whose margin reaches planner.min_margin_mm "
+                 "and min_margin_deg (the largest margin when none does)",
          .flag = "cost",
          .stages = pl},
         LUNGPLAN_SETTING(cost));
@@ -165,6 +166,21 @@ config::Schema<Settings> declare_settings_schema() {
          .max = 600,
          .stages = pl},
         LUNGPLAN_SETTING(margin_time_limit));
+  s.add({.key = "min_margin_mm",
+         .help = "cost robust: the margin every millimetre error (the tube's base, the bronchoscope tip along and "
+                 "across its axis, the tube's depth) must reach for a plan to count as robust",
+         .unit = "mm",
+         .min = 0,
+         .max = 10,
+         .stages = pl},
+        LUNGPLAN_SETTING(min_margin_mm));
+  s.add({.key = "min_margin_deg",
+         .help = "cost robust: the margin the tube's direction must reach for a plan to count as robust",
+         .unit = "deg",
+         .min = 0,
+         .max = 15,
+         .stages = pl},
+        LUNGPLAN_SETTING(min_margin_deg));
   s.add({.key = "target_margin_mm",
          .help = "Extra clearance a target needs beyond the collision distance",
          .unit = "mm",
@@ -188,8 +204,9 @@ void validate(const Settings& s, const std::string& where) {
     throw_usage(where + ": planner.planner needle_only needs planner.start_pose (--start-pose FILE)");
   if (!needle_only && s.start_pose)
     throw_usage(where + ": planner.start_pose is for planner.planner needle_only (--needle-only) alone");
-  if (s.cost == CostKind::margin && s.margin_time_limit <= 0)
-    throw_usage(where + ": planner.cost margin weighs each plan by its robustness margin, which " +
+  if (weighs_margin(s.cost) && s.margin_time_limit <= 0)
+    throw_usage(where + ": planner.cost " + json(s.cost).get<std::string>() +
+                " weighs each plan by its robustness margin, which " +
                 "planner.margin_time_limit 0 turns off; give it time (the default is 1 s)");
   if (!needle_only && s.goal_tolerance_mm > 0)
     throw_usage(where + ": planner.goal_tolerance_mm is for planner.planner needle_only (--needle-only) alone");

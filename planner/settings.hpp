@@ -20,15 +20,21 @@ NLOHMANN_JSON_SERIALIZE_ENUM(PlannerKind, {{PlannerKind::backward, "backward"},
 // What a plan's cost integrates along the needle (and the tube outside the airway): the risk
 // map, the inverse of the clearance, or plain length.
 // margin: the risk's integral, weighted by the plan's robustness margin (planner/margin.hpp).
+// robust: the risk's integral of a plan whose margin reaches min_margin_mm and min_margin_deg; a
+// plan short of either costs (risk + 1) x (1 + kRobustPenalty x its shortfall) - 1 (margin.hpp), so the
+// least risk among robust plans wins, and the largest margin when none is robust.
 // Whether a planner plans from a given start pose (the needle alone, planner.start_pose) rather
 // than from the trachea (all three stages).
 inline bool plans_from_given_start(PlannerKind kind) { return kind == PlannerKind::needle_only; }
 
-enum class CostKind { risk, clearance, length, margin };
+enum class CostKind { risk, clearance, length, margin, robust };
 NLOHMANN_JSON_SERIALIZE_ENUM(CostKind, {{CostKind::risk, "risk"},
                                         {CostKind::clearance, "clearance"},
                                         {CostKind::length, "length"},
-                                        {CostKind::margin, "margin"}})
+                                        {CostKind::margin, "margin"},
+                                        {CostKind::robust, "robust"}})
+// Whether a cost kind weighs the plan by its robustness margin (computed for each candidate).
+inline bool weighs_margin(CostKind k) { return k == CostKind::margin || k == CostKind::robust; }
 
 // Where the piercing tube may run once it has left the airway lumen.
 //  - lobe: inside the target's planning region (its lobe, or its lung where lobes are not
@@ -59,7 +65,7 @@ struct Settings {
   bool first_only = false;           // stop at the first plan instead of improving cost
   bool local_optimisation = false;   // polish each plan kept by a local search (planner/polish.hpp)
   std::int64_t seed = 1;
-  CostKind cost = CostKind::risk;
+  CostKind cost = CostKind::robust;   // robust by default: docs/planner.md, "The robustness margin"
   double step_mm = 5.0;               // RRT step s along the needle arc
   double tube_step_mm = 0.5;          // step z along the piercing tube
   double pr_start = 0.05;             // Pr_start: new target orientation
@@ -75,6 +81,8 @@ struct Settings {
   double airway_wall_mm = kDefaultAirwayWallMm;  // tube allowed beyond the lumen anywhere (TubeRule)
   double forward_start_timeout = 3.0;            // s; forward planner: give up on a start after this
   double margin_time_limit = 1.0;         // s for a found plan's robustness margin (planner/margin.hpp); 0 = none
+  double min_margin_mm = 3.0;             // cost robust: the least margin of every millimetre error
+  double min_margin_deg = 3.0;            // cost robust: the least margin of the tube's direction
   double target_margin_mm = 0;            // extra clearance required at the target
   std::optional<std::string> start_pose;  // needle_only: the needle's start pose file (4x4, targets.frame)
   double goal_tolerance_mm = 0;           // needle_only: the needle may end this near the target

@@ -10,7 +10,6 @@
 #include "skeleton/reach.hpp"
 
 namespace lungplan::planner {
-
 namespace {
 
 // Unit directions within `max_angle` of +z, about `step` apart (rings of equal polar angle).
@@ -114,9 +113,92 @@ class Sweep {
         r_min_(env.robot().needle_min_radius_mm),
         l_needle_(env.robot().needle_max_length_mm),
         l_tube_(env.robot().tube_max_length_mm),
+        angle_step_deg_(angle_step_deg),
         cone_(cone_directions(env.robot().tube_max_angle_deg * M_PI / 180.0,
                               std::max(kMinSweepAngleDeg, angle_step_deg) * M_PI / 180.0)),
         useful_(useful_cylinders(env, target)) {}
+
+  // The reach certificate (planner/sweep.hpp): part 1's tubes and tube ends without the needles,
+  // each tube first bounded from its tip (L(x + s t) >= L(x) - s), walked only when that bound is
+  // not enough; it stops at the first tube end that may be within reach.
+  ReachCertificate certify() {
+    ReachCertificate c;
+    const double step = std::max(kMinSweepAngleDeg, angle_step_deg_) * M_PI / 180.0;
+    // A direction off the lattice by up to a step moves the tube's end by l_tube * step, and
+    // turning the needle's start onto the lattice's direction costs an arc of r_min * step.
+    c.slack_mm = kTipSpacing + (l_tube_ + r_min_) * step;
+    const double threshold = l_needle_ + c.slack_mm;
+    // The tips nearest the target first: for a target within reach the first tubes tried end near it.
+    struct Tip {
+      double distance;
+      Vec3 at, u;
+    };
+    std::vector<Tip> tips;
+    const auto& b = env_.reach().b;
+    for (std::size_t ci = 0; ci < b.size(); ++ci) {
+      if (!useful_[ci]) continue;
+      const auto& cyl = b[ci];
+      const int n = std::max(1, int(std::ceil(cyl.length / kTipSpacing)));
+      for (int q = 0; q <= n; ++q) {
+        const Vec3 tip = cyl.start + (cyl.length * q / n) * cyl.direction;
+        const double distance = (target_ - tip).norm();
+        // Farther than the tube and a straight needle together (and the tips' spacing).
+        if (distance <= l_needle_ + l_tube_ + kTipSpacing) tips.push_back({distance, tip, cyl.direction});
+      }
+    }
+    std::sort(tips.begin(), tips.end(), [](const Tip& x, const Tip& y) { return x.distance < y.distance; });
+    c.tips_near = long(tips.size());
+    for (const Tip& t : tips) {
+      const Vec3 e1 = perpendicular(t.u), e2 = t.u.cross(e1), to_target = target_ - t.at;
+      for (const Vec3& k : cone_) {
+        const Vec3 d = k.x() * e1 + k.y() * e2 + k.z() * t.u;
+        if (to_target.dot(d) < 0) continue;  // the target behind the tube (part 1's rule)
+        ++c.tubes;
+        if (tube_may_reach(t.at, d, to_target, threshold, c)) return c;  // no certificate
+      }
+    }
+    c.certified = true;
+    return c;
+  }
+
+  // Whether the tube from `tip` along d may end within `threshold` of a needle's reach of the
+  // target (the certificate's test of one tube); c keeps the least bound seen.
+  bool tube_may_reach(const Vec3& tip, const Vec3& d, const Vec3& to_target, double threshold, ReachCertificate& c) {
+    // No point of the tube within a straight needle's length of the target.
+    const double along = std::clamp(to_target.dot(d), 0.0, l_tube_);
+    if ((to_target - along * d).norm() > threshold) return false;
+    // From the tip: L(s) >= L(0) - s.
+    if (const double at_tip = shortest_needle({tip, d}, target_, r_min_);
+        std::isfinite(at_tip) && at_tip - l_tube_ > threshold) {
+      c.shortest_needle_mm = std::min(c.shortest_needle_mm, at_tip - l_tube_);
+      return false;
+    }
+    // Then from points kCoarse apart, each bounding the kCoarse after it (an unbounded L at a
+    // point is not trusted for the piece after it), before any mask is looked at: the tube is
+    // walked only as far as a piece may hold an end within reach.
+    double coarse = INFINITY, until = 0;
+    for (double s = 0; s < l_tube_; s += kCoarse) {
+      const double at = shortest_needle({tip + s * d, d}, target_, r_min_);
+      const double piece = std::isfinite(at) ? at - kCoarse : -INFINITY;
+      coarse = std::min(coarse, piece);
+      if (piece <= threshold) until = std::min(l_tube_, s + kCoarse);
+    }
+    if (coarse > threshold) {
+      c.shortest_needle_mm = std::min(c.shortest_needle_mm, coarse);
+      return false;
+    }
+    bool near = false;
+    const TubeWalk walk = walk_ends(
+        tip, d,
+        [&](const Vec3& p) {
+          const double bound = shortest_needle({p, d}, target_, r_min_);
+          c.shortest_needle_mm = std::min(c.shortest_needle_mm, bound);
+          return near = bound <= threshold;
+        },
+        until);
+    if (walk.left_region_at > 0) ++c.tubes_stopped_by_region;
+    return near;
+  }
 
   // Each part ends the sweep when it was stopped or a needle was taken; otherwise it says it
   // finished, and the next part runs.
@@ -134,6 +216,8 @@ class Sweep {
   // Tube ends are walked every z mm; needles are checked at tube ends 2 mm apart along a tube
   // (every kCheckEvery-th): neighbouring ends give nearly the same needle.
   static constexpr double kZ = 0.5;
+  static constexpr double kTipSpacing = 1.0;  // mm: the most between neighbouring tips on an axis
+  static constexpr double kCoarse = 5.0;      // mm: the certificate's first bound along a tube
   static constexpr int kCheckEvery = 4;
   // The search over pieces: pieces kPiece mm long, straight or of the minimum radius in kPlanes
   // planes round the tangent; a pose in the same cell as one seen before (kCell mm, and kBin in
@@ -198,7 +282,7 @@ class Sweep {
       if (!useful_[ci]) continue;
       const auto& cyl = b[ci];
       const Vec3 u = cyl.direction, e1 = perpendicular(u), e2 = u.cross(e1);
-      const int n = std::max(1, int(std::ceil(cyl.length)));
+      const int n = std::max(1, int(std::ceil(cyl.length / kTipSpacing)));
       for (int q = 0; q <= n; ++q) {
         if (stop_()) return true;
         const Vec3 tip = cyl.start + (cyl.length * q / n) * u;
@@ -220,9 +304,51 @@ class Sweep {
 
   // One tube of part 1, from `tip` along d; true when a needle from one of its ends was taken.
   bool walk_tube(const Vec3& tip, const Vec3& d) {
-    bool out_of_airway = false;
     int ends_on_tube = 0, reachable_on_tube = 0;
-    for (double s = kZ; s <= l_tube_ + 1e-9; s += kZ) {
+    const TubeWalk walk = walk_ends(tip, d, [&](const Vec3& p) {
+      ++r_.tube_ends;
+      // The shortest needle with no obstacles at all (turning away and back when the target lies
+      // inside the turning circle) says whether the target is within reach from here.
+      const double bound = shortest_needle({p, d}, target_, r_min_);
+      r_.shortest_needle_mm = std::min(r_.shortest_needle_mm, bound);
+      if (bound > l_needle_) return false;
+      ++r_.within_reach;
+      if (reachable_on_tube++ % kCheckEvery == 0) two_arc_starts_.push_back({p, d});
+      if (!turn_toward(p, d, target_, r_min_)) {
+        ++r_.two_arcs_only;
+        return false;
+      }
+      if (ends_on_tube++ % kCheckEvery != 0) return false;
+      // The two one-piece needles: an arc tangent to the tube, or the turn then straight.
+      for (const auto& pieces : one_piece_needles({p, d}, target_, r_min_, l_needle_)) {
+        ++r_.needles_checked;
+        if (try_needle({p, d}, pieces, r_.blocked_by, 1)) return true;
+      }
+      return false;
+    });
+    // The lobe rule ended this tube; whether it would have reached the region later says what the
+    // rule cost.
+    if (walk.left_region_at > 0 && ends_on_tube == 0 &&
+        reaches_region_later(env_, region_, tip, d, walk.left_region_at, l_tube_, kZ))
+      ++r_.tubes_leaving_lung_first;
+    return walk.taken;
+  }
+
+  struct TubeWalk {
+    bool taken = false;         // `end` returned true
+    double left_region_at = 0;  // where the lobe rule ended the tube (0: it did not)
+  };
+  // Walks the tube from `tip` along d out of the airway, kZ at a time, while the tube rule holds
+  // (clear of the tube's obstacles, not entering an airway again, not leaving the region beyond
+  // the airway wall), and calls end(p) at each point where it may end and the needle start (in the
+  // target's region, clear of the needle's obstacles) until end returns true; no farther than
+  // `until` along it.
+  template <class End>
+  TubeWalk walk_ends(const Vec3& tip, const Vec3& d, End&& end, double until = INFINITY) {
+    TubeWalk out;
+    bool out_of_airway = false;
+    const double length = std::min(l_tube_, until);
+    for (double s = kZ; s <= length + 1e-9; s += kZ) {
       const Vec3 p = tip + s * d;
       if (env_.in_airway(p)) {
         if (out_of_airway) break;  // it would enter an airway again
@@ -231,33 +357,16 @@ class Sweep {
       out_of_airway = true;
       if (!env_.tube_free(p)) break;
       if (env_.tube_leaves_region(region_, p - kZ * d, p)) {
-        // The lobe rule ends this tube; whether it would have reached the region later says what
-        // the rule cost.
-        if (ends_on_tube == 0 && reaches_region_later(env_, region_, tip, d, s, l_tube_, kZ))
-          ++r_.tubes_leaving_lung_first;
+        out.left_region_at = s;
         break;
       }
       if (env_.region_at(p) != region_ || !env_.needle_free(region_, p)) continue;
-      ++r_.tube_ends;
-      // The shortest needle with no obstacles at all (turning away and back when the target lies
-      // inside the turning circle) says whether the target is within reach from here.
-      const double bound = shortest_needle({p, d}, target_, r_min_);
-      r_.shortest_needle_mm = std::min(r_.shortest_needle_mm, bound);
-      if (bound > l_needle_) continue;
-      ++r_.within_reach;
-      if (reachable_on_tube++ % kCheckEvery == 0) two_arc_starts_.push_back({p, d});
-      if (!turn_toward(p, d, target_, r_min_)) {
-        ++r_.two_arcs_only;
-        continue;
-      }
-      if (ends_on_tube++ % kCheckEvery != 0) continue;
-      // The two one-piece needles: an arc tangent to the tube, or the turn then straight.
-      for (const auto& pieces : one_piece_needles({p, d}, target_, r_min_, l_needle_)) {
-        ++r_.needles_checked;
-        if (try_needle({p, d}, pieces, r_.blocked_by, 1)) return true;
+      if (end(p)) {
+        out.taken = true;
+        break;
       }
     }
-    return false;
+    return out;
   }
 
   // Part 2: needles of two arcs (two_arc_needles) from the kept tube ends, taken in a fixed
@@ -359,6 +468,7 @@ class Sweep {
   const std::function<bool(const SweepCandidate&)>& found_;
   const std::function<bool()>& stop_;
   double r_min_, l_needle_, l_tube_;
+  double angle_step_deg_;
   std::vector<Vec3> cone_;
   std::vector<bool> useful_;
   SweepResult r_;
@@ -376,6 +486,36 @@ class Sweep {
 SweepResult sweep_tubes(const Environment& env, int region, CostKind kind, const Vec3& target, double angle_step_deg,
                         const std::function<bool(const SweepCandidate&)>& found, const std::function<bool()>& stop) {
   return Sweep(env, region, kind, target, angle_step_deg, found, stop).run();
+}
+
+ReachCertificate reach_certificate(const Environment& env, int region, const Vec3& target, double angle_step_deg) {
+  const std::function<bool(const SweepCandidate&)> no_needles;  // certify() takes none
+  const std::function<bool()> no_stop;
+  return Sweep(env, region, CostKind::risk, target, angle_step_deg, no_needles, no_stop).certify();
+}
+
+std::string ReachCertificate::explain(const Environment& env) const {
+  if (!certified) return {};
+  const auto& robot = env.robot();
+  const auto mm = [](double x) { return std::to_string(int(std::lround(x))); };
+  if (tips_near == 0)
+    return "certified out of reach: no bronchoscope tip on B comes within l_needle + l_tube (" +
+           mm(robot.needle_max_length_mm + robot.tube_max_length_mm) + " mm) of the target";
+  if (tubes == 0)
+    return "certified out of reach: every piercing tube from the " + std::to_string(tips_near) +
+           " bronchoscope tips within l_needle + l_tube of the target points away from it";
+  // Under the lobe rule the tube's own limits are part of the proof: say so, and how many tubes it ended.
+  const std::string rule =
+      env.tube_rule().region == TubeRegion::lobe
+          ? "; the tube kept inside the target's region beyond the airway wall and clear of the fissures "
+            "(tube_region lobe), which ended " +
+                std::to_string(tubes_stopped_by_region) + " of the tubes walked"
+          : std::string();
+  return "certified out of reach: from no piercing tube of B (" + std::to_string(tubes) + " directions from " +
+         std::to_string(tips_near) + " tips) does a needle reach the target even with no obstacles: it would be " +
+         (std::isfinite(shortest_needle_mm) ? "at least " + mm(shortest_needle_mm) + " mm long"
+                                            : std::string("longer than half a circle of the minimum radius")) +
+         " (l_needle " + mm(robot.needle_max_length_mm) + " mm)" + rule;
 }
 
 // Long because it writes the miss's account from the sweep's counts part by part, in the order a

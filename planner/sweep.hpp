@@ -71,6 +71,25 @@ struct SweepResult {
   std::string walled_in() const;  // explain()'s account when tube ends are within reach
 };
 
+// The certificate that a target is out of reach, checked before any search: over every tube the
+// sweep's lattice holds (bronchoscope tips 1 mm apart on B's useful axes, directions `angle_step_deg`
+// apart in the piercing cone), with no obstacles at all, the shortest needle from any point of the
+// tube inside the target's planning region `region` (where a needle starts) (shortest_needle, bounded between samples
+// because L(x + s t) >= L(x) - s along a tube) is longer than l_needle by more than the lattice's resolution
+// (`slack_mm`: a tip's spacing and the movement of a tube's end and the needle's start when its direction turns by one
+// step). No tip within l_needle + l_tube of the target certifies it too (a straight line is the shortest needle).
+struct ReachCertificate {
+  bool certified = false;
+  double shortest_needle_mm = INFINITY;  // the lower bound over every tube (finite when some tube was checked)
+  double slack_mm = 0;
+  long tips_near = 0;                // tips within l_needle + l_tube of the target
+  long tubes = 0;                    // tube directions bounded
+  long tubes_stopped_by_region = 0;  // of those walked, ended by the lobe rule (tube_region lobe)
+  // The miss's account ("" unless certified).
+  std::string explain(const Environment& env) const;
+};
+ReachCertificate reach_certificate(const Environment& env, int region, const Vec3& target, double angle_step_deg);
+
 // Sweeps the lattice for `target` in planning region `region`. Every needle that is free of
 // obstacles and whose tube, rechecked by extend_tube, reaches B is passed to `found`; the sweep
 // stops when `found` returns true or `stop` does.

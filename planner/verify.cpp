@@ -7,6 +7,7 @@
 #include "core/artifacts.hpp"
 #include "core/error.hpp"
 #include "planner/environment.hpp"
+#include "planner/margin.hpp"
 #include "skeleton/scope.hpp"
 
 namespace lungplan::planner {
@@ -363,6 +364,71 @@ class Checker {
 }  // namespace
 
 Verdict verify(const Plan& plan, const VerifyInputs& in) { return Checker(plan, in).run(); }
+
+namespace {
+
+// Why the witness of `kind` at `level` toward k does not count ("" when it does).
+std::string witness_problem(const Plan& plan, const VerifyInputs& in, const std::vector<Witness>& witnesses,
+                            const MarginModel& model, double level, int k) {
+  const std::string which = std::string(model.name) + " " + message_number(level) + " " + std::string(model.unit) +
+                            " toward direction " + std::to_string(k);
+  const auto it = std::find_if(witnesses.begin(), witnesses.end(), [&](const Witness& w) {
+    return w.kind == model.kind && std::abs(w.level - level) < 1e-9 && w.k == k;
+  });
+  if (it == witnesses.end()) return "no witness for " + which;
+  const Pose expected = margin_start(plan, model.kind, level, k);
+  const double off = (it->start.p - expected.p).norm();
+  if (off > 1e-3 || angle_deg(it->start.t, expected.t) > 1e-3)
+    return "the witness for " + which + " does not start where that error puts the needle (" + message_number(off) +
+           " mm off)";
+  const Verdict v = verify(witness_plan(*it, plan.target), in);
+  if (v.ok) return "";
+  std::string all;
+  for (const auto& violation : v.violations) all += (all.empty() ? "" : "; ") + violation;
+  return "the witness for " + which + ": " + all;
+  return "";
+}
+
+}  // namespace
+
+std::string MarginVerdict::summary() const {
+  if (!claimed) return "none";
+  if (!witnessed) return "unverified (no witnesses)";
+  std::string out;
+  for (const MarginModel& m : margin_models())
+    if (verified.contains(m.field))
+      out += (out.empty() ? "" : ", ") + std::string(m.name) + " " + message_number(verified[m.field].get<double>()) +
+             " " + std::string(m.unit);
+  return out;
+}
+
+MarginVerdict verify_margin(const Plan& plan, const VerifyInputs& in) {
+  MarginVerdict mv;
+  const json margin = plan.details.value("margin", json());
+  if (!margin.is_object()) return mv;
+  mv.claimed = true;
+  if (!margin.contains("witnesses")) return mv;
+  mv.witnessed = true;
+  std::vector<Witness> witnesses;
+  for (const json& w : margin["witnesses"]) witnesses.push_back(Witness::from_json(w, "plan '" + plan.id + "'"));
+  for (const MarginModel& model : margin_models()) {
+    if (!margin.contains(model.field)) continue;
+    const double claim = margin[model.field].get<double>();
+    double supported = 0;
+    std::string why;
+    for (const double level : margin_levels(model)) {
+      if (level > claim + 1e-9 || !why.empty()) break;
+      for (int k = 0; k < model.directions && why.empty(); ++k)
+        why = witness_problem(plan, in, witnesses, model, level, k);
+      if (why.empty()) supported = level;
+    }
+    mv.verified[model.field] = supported;
+    if (claim > supported + 1e-9)
+      mv.violations.push_back("the margin claims " + std::string(model.field) + " = " + message_number(claim) +
+                              " but its witnesses support " + message_number(supported) + ": " + why);
+  }
+  return mv;
+}
 
 Verdict verify_in_env(const Environment& env, const Plan& plan) {
   return verify(plan, {&env.lungs(), &env.airways(), &env.vessels(), &env.obstacles(), &env.reach(), env.robot(),

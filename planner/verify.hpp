@@ -43,6 +43,19 @@ struct Verdict {
 
 Verdict verify(const Plan& plan, const VerifyInputs& in);
 
+// A plan's robustness margin (details.margin, planner/margin.hpp) checked against its witnesses:
+// for each error it claims, every level up to the claim needs, in each direction, a witness that
+// starts where the error puts the needle's start (recomputed from the plan) and that passes the
+// checks above as a needle-only plan (length, curvature, clearance, region, ending at the target).
+struct MarginVerdict {
+  bool claimed = false;                 // the plan has a margin
+  bool witnessed = false;               // and witnesses for it: without, the margin is unverified, not a number
+  json verified = json::object();       // per error ("base_mm", ...): what its valid witnesses support
+  std::vector<std::string> violations;  // claims beyond that, each with the first witness missing or failing
+  std::string summary() const;          // "base 2 mm, direction 3 deg, ..." or "unverified (no witnesses)"
+};
+MarginVerdict verify_margin(const Plan& plan, const VerifyInputs& in);
+
 class Environment;
 // The same checks on an environment's masks.
 Verdict verify_in_env(const Environment& env, const Plan& plan);

@@ -1,4 +1,5 @@
 // Planner: kinematics, plan files, the verifier against broken plans, and planning on real data.
+#include <chrono>
 #include <cmath>
 #include <random>
 #include <string>
@@ -10,10 +11,13 @@
 #include "planner/counters.hpp"
 #include "planner/environment.hpp"
 #include "planner/kinematics.hpp"
+#include "planner/margin.hpp"
 #include "planner/needle.hpp"
 #include "planner/plan.hpp"
+#include "planner/planner.hpp"
 #include "planner/polish.hpp"
 #include "planner/search.hpp"
+#include "planner/sweep.hpp"
 #include "planner/verify.hpp"
 #include "tests/helpers.hpp"
 
@@ -732,4 +736,164 @@ TEST(Environment, MadeFromMasksInMemory) {
   EXPECT_FALSE(env.needle_free(1, beside));
   EXPECT_TRUE(started.needle_free(1, beside));
   EXPECT_FALSE(started.needle_free(1, vessel - Vec3(2.0 + 0.5 * r, 0, 0)));  // the ball's other side
+}
+
+namespace {
+
+// A block of lung with a vessel ball, and a plan whose tube runs up the z axis at x = y = 40 from
+// z = 10 to 20 and whose needle runs straight on to the target at z = 70; its depth margin of 2 mm
+// with a straight witness from each moved start (z = 20 +- level).
+struct WitnessBench {
+  Mask lungs, airways, vessels, obstacles;
+  skeleton::Reach reach;
+  Plan plan;
+  Vec3 ball{47.95, 40, 61.07};  // on the arc of radius 100 mm from (40, 40, 22) bending toward +x, 23 deg on
+  WitnessBench() {
+    Grid g;
+    g.size = {90, 90, 90};
+    lungs = Mask(g, 0), airways = Mask(g, 0), vessels = Mask(g, 0), obstacles = Mask(g, obstacle::outside_lung);
+    for (std::int64_t k = 5; k < 85; ++k)
+      for (std::int64_t j = 5; j < 85; ++j)
+        for (std::int64_t i = 5; i < 85; ++i) {
+          lungs(i, j, k) = 1;
+          const bool in_ball = (g.to_world(i, j, k) - ball).norm() <= 2.0;
+          obstacles(i, j, k) = in_ball ? obstacle::vessel : obstacle::free;
+          vessels(i, j, k) = in_ball ? 1 : 0;
+        }
+    plan.id = "hand-made";
+    plan.status = PlanStatus::found;
+    plan.target = {40, 40, 70};
+    for (double z = 10; z <= 20; z += 1) plan.tube.push_back({{40, 40, z}, Vec3::UnitZ()});
+    for (double z = 20; z <= 70; z += 0.5) plan.needle.push_back({{40, 40, z}, Vec3::UnitZ()});
+    json witnesses = json::array();
+    for (double level : {0.5, 1.0, 1.5, 2.0})
+      for (int k = 0; k < 2; ++k) {
+        const double z = k == 0 ? 20 + level : 20 - level;
+        Witness w{MarginKind::depth, level, k, {{40, 40, z}, Vec3::UnitZ()}, {}};
+        Arc a;
+        a.start = w.start.p, a.dir = Vec3::UnitZ(), a.length = 70 - z;
+        w.arcs.push_back(a);
+        witnesses.push_back(w.to_json());
+      }
+    plan.details["margin"] = {{"depth_mm", 2.0}, {"witnesses", witnesses}};
+  }
+  VerifyInputs inputs() const { return {&lungs, &airways, &vessels, &obstacles, &reach, RobotSettings{}}; }
+};
+
+}  // namespace
+
+// The witnesses of a margin are what backs it: all valid, the claim stands; one of them (depth 2 mm,
+// deeper) replaced by a needle that bends into the vessel, the margin verified is the 1.5 mm its valid
+// witnesses support and the claim of 2 is refused naming that witness; a level without its witnesses
+// is refused as well; without witnesses at all the margin is unverified, never a number.
+TEST(Margin, WitnessesBackTheClaimAndACollidingOneLowersIt) {
+  WitnessBench b;
+  MarginVerdict ok = verify_margin(b.plan, b.inputs());
+  EXPECT_TRUE(ok.witnessed);
+  EXPECT_TRUE(ok.violations.empty()) << ok.violations.front();
+  EXPECT_EQ(ok.verified["depth_mm"].get<double>(), 2.0);
+  EXPECT_EQ(ok.summary(), "depth 2 mm");
+
+  Plan colliding = b.plan;
+  for (auto& w : colliding.details["margin"]["witnesses"])
+    if (w["level"] == 2.0 && w["k"] == 0) {
+      Witness bent = Witness::from_json(w, "test");
+      bent.arcs.front().radius = 100, bent.arcs.front().normal = Vec3::UnitX();
+      bent.arcs.front().length = 100 * 23 * M_PI / 180;
+      ASSERT_LT((bent.arcs.front().point(bent.arcs.front().length) - b.ball).norm(), 0.1);
+      w = bent.to_json();
+    }
+  const MarginVerdict lowered = verify_margin(colliding, b.inputs());
+  EXPECT_EQ(lowered.verified["depth_mm"].get<double>(), 1.5);
+  ASSERT_EQ(lowered.violations.size(), 1u);
+  EXPECT_NE(lowered.violations[0].find("claims depth_mm = 2 but its witnesses support 1.5"), std::string::npos)
+      << lowered.violations[0];
+  EXPECT_NE(lowered.violations[0].find("depth 2 mm toward direction 0"), std::string::npos) << lowered.violations[0];
+  EXPECT_NE(lowered.violations[0].find("from an obstacle"), std::string::npos) << lowered.violations[0];
+
+  Plan overclaimed = b.plan;
+  overclaimed.details["margin"]["depth_mm"] = 3.0;
+  const MarginVerdict refused = verify_margin(overclaimed, b.inputs());
+  ASSERT_EQ(refused.violations.size(), 1u);
+  EXPECT_NE(refused.violations[0].find("no witness for depth 3 mm toward direction 0"), std::string::npos)
+      << refused.violations[0];
+
+  Plan bare = b.plan;
+  bare.details["margin"].erase("witnesses");
+  const MarginVerdict unverified = verify_margin(bare, b.inputs());
+  EXPECT_TRUE(unverified.claimed);
+  EXPECT_FALSE(unverified.witnessed);
+  EXPECT_EQ(unverified.summary(), "unverified (no witnesses)");
+}
+
+namespace {
+
+// Lung everywhere, one bronchus down the z axis at x = y = 50 from z = 100 to 60 (radius 3 mm) and
+// B's cylinder along it.
+Environment bronchus_world() {
+  Grid g;
+  g.size = {100, 100, 130};
+  EnvironmentInputs in;
+  in.lungs = Mask(g, 1);
+  in.airways = Mask(g, 0);
+  in.vessels = Mask(g, 0);
+  in.obstacles = Mask(g, obstacle::free);
+  for (std::int64_t k = 55; k <= 110; ++k)
+    for (std::int64_t j = 0; j < 100; ++j)
+      for (std::int64_t i = 0; i < 100; ++i)
+        if (std::hypot(double(i) - 50, double(j) - 50) <= 3)
+          in.airways(i, j, k) = 1, in.obstacles(i, j, k) = obstacle::airway;
+  skeleton::Cylinder c;
+  c.edge = 0;
+  c.start = Vec3(50, 50, 100);
+  c.direction = -Vec3::UnitZ();
+  c.length = 40;
+  c.end = c.start + c.length * c.direction;
+  c.radius = 3;
+  in.reach.b = {c};
+  in.reach.p = {c};
+  in.region_names = {{"1", "lung"}};
+  return Environment(std::move(in), RobotSettings{});
+}
+
+}  // namespace
+
+// A target beside the top of the bronchus lies inside the turning circle of every tube the cone of
+// 45 degrees allows (the needle would have to turn away and back, several hundred millimetres):
+// the certificate holds, and the planner ends at once with its account instead of spending the
+// time limit. Checked against a finer lattice than the certificate's (tips 0.5 mm apart, directions
+// 1 degree apart, points 0.5 mm apart along each tube): no tube end is within l_needle. A target in
+// front of the bronchus gets no certificate (the phantom's plans, tests/golden, are planned with it).
+TEST(Certificate, ATargetOutOfReachEndsAtOnceAndOneAheadIsNotCertified) {
+  const Environment env = bronchus_world();
+  const RobotSettings robot;
+  const Vec3 beside(75, 50, 99), ahead(50, 60, 20);
+  const auto c = reach_certificate(env, 1, beside, 2.0);
+  ASSERT_TRUE(c.certified);
+  EXPECT_GT(c.tubes, 0);
+  EXPECT_GT(c.shortest_needle_mm, robot.needle_max_length_mm);
+  double finest = INFINITY;
+  const double step = M_PI / 180.0;
+  for (double z = 100; z >= 60; z -= 0.5)
+    for (double polar = 0; polar <= M_PI / 4 + 1e-9; polar += step)
+      for (double phi = 0; phi<2 * M_PI; phi += polar> 0 ? step / std::sin(polar) : 2 * M_PI) {
+        const Vec3 tip(50, 50, z),
+            d(std::sin(polar) * std::cos(phi), std::sin(polar) * std::sin(phi), -std::cos(polar));
+        if ((beside - tip).dot(d) < 0) continue;
+        for (double s = 3; s <= robot.tube_max_length_mm; s += 0.5)
+          finest = std::min(finest, shortest_needle({tip + s * d, d}, beside, robot.needle_min_radius_mm));
+      }
+  EXPECT_GT(finest, robot.needle_max_length_mm);
+  EXPECT_FALSE(reach_certificate(env, 1, ahead, 2.0).certified);
+
+  Settings s;
+  s.time_limit = 30;
+  const auto t0 = std::chrono::steady_clock::now();
+  const Plan missed = plan(env, {"beside", beside, s, 1});
+  const double took = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  EXPECT_FALSE(missed.found());
+  EXPECT_EQ(missed.miss.reason, MissReason::out_of_reach);
+  EXPECT_NE(missed.miss.text.find("certified out of reach"), std::string::npos) << missed.miss.text;
+  EXPECT_TRUE(missed.details.contains("certificate"));
+  EXPECT_LT(took, 10.0);  // a third of the time limit at most, on the slowest (sanitizer) build
 }

@@ -32,7 +32,7 @@ RobotSettings workspace_robot(const Workspace& ws, const pipeline::LoadedConfig&
 // checker refuses, stages in a file without a plan, or no plan file at all. `has_plan` is cleared
 // for a file whose status is not found.
 std::vector<std::string> check_file(const std::string& file, const json& robot_json, const planner::VerifyInputs& in,
-                                    bool& has_plan) {
+                                    bool& has_plan, std::string& margin) {
   std::vector<std::string> violations;
   planner::Verdict v;
   try {
@@ -47,6 +47,10 @@ std::vector<std::string> check_file(const std::string& file, const json& robot_j
     }
     if (plan.found()) {
       v = planner::verify(plan, in);
+      // The robustness margin: each error's claim against its witnesses.
+      const planner::MarginVerdict mv = planner::verify_margin(plan, in);
+      if (mv.claimed) margin = mv.summary();
+      violations.insert(violations.end(), mv.violations.begin(), mv.violations.end());
     } else {
       has_plan = false;
       if (j.contains("stages"))
@@ -70,7 +74,9 @@ int main(int argc, char** argv) {
         "lungplan-verify: re-checks plans with its own 0.1 mm sampling against the masks (curvature, "
         "lengths, piercing angle, tangency at the joints, needle clearance, tube free of vessels and leaving "
         "the airway once, under the lobe rule inside the target's lobe, bronchoscope inside B), against the "
-        "workspace's robot, whatever the plan file states; every file is checked, whatever its status.\n"
+        "workspace's robot, whatever the plan file states; every file is checked, whatever its status. A "
+        "robustness margin is checked against its witnesses (the needle from each moved start) and refused when it "
+        "claims more than they support; a margin without witnesses is reported as unverified.\n"
         "Exit codes: 0 every plan valid, 2 usage error, 3 a plan file that violates a constraint, is not a "
         "plan, or unreadable input."};
     cli::configure_app(app);
@@ -114,17 +120,19 @@ int main(int argc, char** argv) {
     int bad = 0, checked = 0, without = 0;
     for (const auto& file : plans) {
       bool has_plan = true;
+      std::string margin;
       const std::vector<std::string> violations =
           check_file(file, robot_json,
                      {&lungs, &airways, &vessels, &obstacles, &reach, robot, cfg.config.planner.tube_region,
                       cfg.config.planner.airway_wall_mm},
-                     has_plan);
+                     has_plan, margin);
       if (!has_plan) ++without;
       const bool ok = violations.empty();
       ++checked;
       if (!ok) ++bad;
       if (!quiet || !ok) {
         std::cout << file << ": " << (ok ? "valid" : "INVALID") << "\n";
+        if (!margin.empty()) std::cout << "  margin verified: " << margin << "\n";
         for (const auto& m : violations) std::cout << "  " << m << "\n";
       }
     }

@@ -422,6 +422,12 @@ def verify_cases(work):
              ["INVALID", "goal_tolerance_mm", "needle-only"])
     tampered("tolerance_wide", lambda j: j["constraints"].update(needle_only=True, goal_tolerance_mm=50),
              ["INVALID", "goal_tolerance_mm", "between 0 and 5"])
+    # A robustness margin is only what its witnesses back: a claim beyond them is refused, a margin
+    # without witnesses is said to be unverified (the plan itself valid).
+    tampered("margin_overclaimed", lambda j: j["details"]["margin"].update(direction_deg=15),
+             ["INVALID", "claims direction_deg = 15 but its witnesses support", "no witness for direction"])
+    tampered("margin_unwitnessed", lambda j: j["details"]["margin"].pop("witnesses"),
+             ["valid", "margin verified: unverified (no witnesses)"], expect=0)
     f = write(d / "not_a_plan.json", json.dumps({"hello": 1}))
     code, out, err, _, _ = run([str(v), "--workspace", str(d / "ws"), str(f)])
     check("verify/not_a_plan: exit 3", code == 3, f"exit {code}; {out}{err}")
