@@ -1,6 +1,7 @@
 #include "cohort/atlas.hpp"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <cstdio>
 #include <fstream>
@@ -227,7 +228,12 @@ struct Row {
   std::string miss;
 };
 
-// Every shard's summary row by target id, and where its plan file lies.
+// Every shard's summary row by target id, and where its plan file lies. The row's cells by the
+// header's names, in the order kShardColumns gives (a column the shard lacks is empty; reason, the
+// last, keeps any commas).
+constexpr std::array<const char*, 10> kShardColumns{
+    "id",     "found",  "time_to_first_plan_s", "best_cost",           "planning_time_s", "status",
+    "reason", "margin", "margin_least_mm",      "margin_direction_deg"};
 std::map<std::string, std::pair<std::vector<std::string>, stdfs::path>> shard_rows(const stdfs::path& shards) {
   std::map<std::string, std::pair<std::vector<std::string>, stdfs::path>> out;
   std::vector<stdfs::path> dirs;
@@ -235,25 +241,40 @@ std::map<std::string, std::pair<std::vector<std::string>, stdfs::path>> shard_ro
     if (e.is_directory()) dirs.push_back(e.path());
   std::sort(dirs.begin(), dirs.end());
   for (const auto& d : dirs) {
-    std::ifstream in(d / a::plan_summary.name);
+    const stdfs::path file = d / a::plan_summary.name;
+    std::ifstream in(file);
     if (!in) throw_input("shard '" + d.string() + "' has no " + std::string(a::plan_summary.name) + "; rerun it");
     std::string line;
     std::getline(in, line);
+    const auto header = split_csv(line);
+    std::vector<int> at(kShardColumns.size(), -1);
+    for (std::size_t k = 0; k < kShardColumns.size(); ++k)
+      for (std::size_t i = 0; i < header.size(); ++i)
+        if (header[i] == kShardColumns[k]) at[k] = int(i);
+    for (std::size_t k = 0; k < 7; ++k)
+      if (at[k] < 0) throw_input("'" + file.string() + "': no column '" + kShardColumns[k] + "'");
+    const auto reason_at = std::size_t(at[6]);
     while (std::getline(in, line)) {
       auto c = split_csv(line);
-      if (c.size() < 7) throw_input("'" + (d / a::plan_summary.name).string() + "': a short row");
-      for (std::size_t i = 7; i < c.size(); ++i) c[6] += "," + c[i];
-      c.resize(7);
-      const std::string id = c[0];
-      out[id] = {std::move(c), d / (id + std::string(a::plan_extension))};
+      if (c.size() < header.size()) throw_input("'" + file.string() + "': a short row");
+      for (std::size_t i = header.size(); i < c.size(); ++i) c[reason_at] += "," + c[i];  // the reason's commas
+      std::vector<std::string> row(kShardColumns.size());
+      for (std::size_t k = 0; k < kShardColumns.size(); ++k)
+        if (at[k] >= 0) row[k] = c[std::size_t(at[k])];
+      const std::string id = row[0];
+      out[id] = {std::move(row), d / (id + std::string(a::plan_extension))};
     }
   }
   return out;
 }
 
+// The label of a target reached with a fragile margin (under 2 mm or 3 degrees against some
+// error, or not verified: summary.csv's margin is not "robust"), beside the outcomes' 1-4.
+constexpr std::uint8_t kReachedFragile = 5;
+
 // The cell of each target (a cube of the lattice spacing, or a ball for listed targets), inside
-// the target's own lobe, painted with its outcome.
-void paint(Mask& atlas, const Mask& lungs, const CohortTarget& t, double half, bool cube, Outcome o) {
+// the target's own lobe, painted with its label.
+void paint(Mask& atlas, const Mask& lungs, const CohortTarget& t, double half, bool cube, std::uint8_t label) {
   const Grid& g = atlas.grid;
   const Vec3 c = g.to_index(t.lps);
   const Mat3 m = g.index_to_world_matrix();
@@ -268,7 +289,7 @@ void paint(Mask& atlas, const Mask& lungs, const CohortTarget& t, double half, b
       for (std::int64_t i = lo[0]; i <= hi[0]; ++i) {
         const Vec3 d = m * (Vec3(double(i), double(j), double(k)) - c);
         const bool in = cube ? d.cwiseAbs().maxCoeff() <= half : d.norm() <= half;
-        if (in && lungs(i, j, k) == t.region) atlas(i, j, k) = std::uint8_t(o);
+        if (in && lungs(i, j, k) == t.region) atlas(i, j, k) = label;
       }
 }
 
@@ -280,8 +301,9 @@ int axis_along(const Grid& g, const Vec3& w) {
   return best;
 }
 
-// One lobe seen from the front: each pixel the commonest outcome along the line of sight
-// through the lobe (green reached, orange out of reach, red walled in, blue not plannable);
+// One lobe seen from the front: each pixel the commonest label along the line of sight
+// through the lobe (green reached robustly, yellow reached with a fragile margin, orange out of
+// reach, red walled in, blue not plannable);
 // the lobe's voxels without a target cell light grey, the other lobes dark grey.
 cv::Mat lobe_view(const Mask& atlas, const Mask& lungs, int label) {
   const Grid& g = lungs.grid;
@@ -290,10 +312,12 @@ cv::Mat lobe_view(const Mask& atlas, const Mask& lungs, int label) {
   const bool flip_v = g.direction.col(v).dot(Vec3::UnitZ()) > 0;  // superior at the top
   const auto nu = int(g.size[std::size_t(u)]), nv = int(g.size[std::size_t(v)]), nw = int(g.size[std::size_t(w)]);
   cv::Mat img(nv, nu, CV_8UC3, cv::Scalar(0, 0, 0));
-  static const cv::Vec3b colour[] = {{200, 200, 200}, {60, 180, 60}, {40, 150, 250}, {50, 50, 220}, {220, 120, 40}};
+  static const cv::Vec3b colour[] = {{200, 200, 200}, {60, 180, 60},  {40, 150, 250},
+                                     {50, 50, 220},   {220, 120, 40}, {40, 220, 230}};  // BGR
+  constexpr int kLabels = 6;
   for (int iv = 0; iv < nv; ++iv)
     for (int iu = 0; iu < nu; ++iu) {
-      int counts[5] = {0, 0, 0, 0, 0}, other = 0;
+      int counts[kLabels] = {0, 0, 0, 0, 0, 0}, other = 0;
       for (int iw = 0; iw < nw; ++iw) {
         Index3 n{};
         n[std::size_t(u)] = iu, n[std::size_t(v)] = iv, n[std::size_t(w)] = iw;
@@ -303,7 +327,7 @@ cv::Mat lobe_view(const Mask& atlas, const Mask& lungs, int label) {
         else if (l != 0)
           ++other;
       }
-      const int best = int(std::max_element(counts + 1, counts + 5) - counts);
+      const int best = int(std::max_element(counts + 1, counts + kLabels) - counts);
       cv::Vec3b px = counts[best] > 0 ? colour[best] : counts[0] > 0 ? colour[0] : cv::Vec3b(70, 70, 70);
       if (counts[0] + counts[best] == 0 && other == 0) px = cv::Vec3b(0, 0, 0);
       img.at<cv::Vec3b>(flip_v ? nv - 1 - iv : iv, flip_u ? nu - 1 - iu : iu) = px;
@@ -350,7 +374,8 @@ json write_atlas(const Workspace& ws, const AtlasRequest& req, const Provenance&
   Mask atlas(lungs.grid, 0);
   json per = json::object();
   std::string csv =
-      "scan,robot,target,x,y,z,found,time_to_first_plan_s,cost,reason,region,outcome,miss,planning_time_s\n";
+      "scan,robot,target,x,y,z,found,time_to_first_plan_s,cost,reason,region,outcome,miss,planning_time_s,margin,"
+      "margin_least_mm,margin_direction_deg\n";
   for (const auto& t : targets) {
     const auto it = rows.find(t.id);
     if (it == rows.end())
@@ -360,16 +385,20 @@ json write_atlas(const Workspace& ws, const AtlasRequest& req, const Provenance&
     if (c[5] != "found" && c[5] != "invalid_target") plan = read_json_file(it->second.second);
     const Outcome o = outcome_of(plan);
     const std::string miss = c[5] == "found" ? "" : plan.value("details", json::object()).value("miss", c[5]);
-    paint(atlas, lungs, t, half, lattice, o);
+    // Reached robustly: its plan's margin reaches the fragile limits (planner/margin.hpp, summary.csv).
+    const bool robust = o == Outcome::reached && c[7] == "robust";
+    paint(atlas, lungs, t, half, lattice, o == Outcome::reached && !robust ? kReachedFragile : std::uint8_t(o));
     json& r = per[t.region_name];
     if (r.is_null()) r = {{"label", t.region}, {"targets", 0}, {"misses", json::object()}};
     r["targets"] = r["targets"].get<int>() + 1;
     r[outcome_name(o)] = r.value(outcome_name(o), 0) + 1;
+    if (robust) r["reached_robust"] = r.value("reached_robust", 0) + 1;
     if (!miss.empty()) r["misses"][miss] = r["misses"].value(miss, 0) + 1;
     const bool found = c[1] == "1";
     csv += req.scan + "," + req.robot + "," + t.id + "," + fixed(t.lps.x()) + "," + fixed(t.lps.y()) + "," +
            fixed(t.lps.z()) + "," + c[1] + "," + (found ? c[2] : "") + "," + (found ? c[3] : "") + "," +
-           csv_cell(c[6]) + "," + csv_cell(t.region_name) + "," + outcome_name(o) + "," + miss + "," + c[4] + "\n";
+           csv_cell(c[6]) + "," + csv_cell(t.region_name) + "," + outcome_name(o) + "," + miss + "," + c[4] + "," +
+           c[7] + "," + c[8] + "," + c[9] + "\n";
   }
   fs::ensure_dir(req.out);
   fs::write_text_atomic(req.out / "results.csv", csv);
@@ -382,7 +411,8 @@ json write_atlas(const Workspace& ws, const AtlasRequest& req, const Provenance&
               {"kind", tj.value("kind", "")},
               {"labels",
                {{"0", "no target"},
-                {"1", "reached"},
+                {"1", "reached, robust margin (at least 2 mm and 3 deg against every error)"},
+                {"5", "reached, fragile margin (under 2 mm or 3 deg, or not verified)"},
                 {"2", "out of reach"},
                 {"3", "walled in"},
                 {"4", "not plannable (too near an obstacle)"}}},

@@ -7,6 +7,7 @@
 #include <opencv2/imgproc.hpp>
 
 #include "export/scene.hpp"
+#include "planner/margin.hpp"
 #include "segmentation/qc.hpp"
 
 namespace lungplan::exporter {
@@ -240,6 +241,7 @@ std::string cost_unit(const std::string& cost_kind) {
   if (cost_kind == "length") return "mm";
   if (cost_kind == "clearance") return "mm x clearance penalty";
   if (cost_kind == "margin") return "(mm x vessel risk + 1) / (1 + margin)";
+  if (cost_kind == "robust") return "mm x vessel risk, robust";
   return "mm x vessel risk";
 }
 
@@ -252,6 +254,9 @@ std::vector<std::pair<std::string, std::string>> plan_numbers(const planner::Pla
   out.push_back({"target (LPS)", "(" + fixed(t.x(), 1) + ", " + fixed(t.y(), 1) + ", " + fixed(t.z(), 1) + ") mm"});
   out.push_back({"target (RAS)", "(" + fixed(-t.x(), 1) + ", " + fixed(-t.y(), 1) + ", " + fixed(t.z(), 1) + ") mm"});
   if (!plan.found()) return out;
+  // The robustness margin first: whether the plan survives the procedure's errors.
+  if (const auto margin = planner::summarize_margin(plan.details.value("margin", json())); margin.present)
+    out.push_back({"margin", margin.text()});
   // The stages the plan has: a plan from a given needle pose has the needle alone.
   if (plan.given_start)
     out.push_back(
@@ -271,10 +276,6 @@ std::vector<std::pair<std::string, std::string>> plan_numbers(const planner::Pla
     out.push_back({"needle clearance", fixed(measure(m, "needle_clearance_mm", 0), 2) + " mm"});
   if (m.contains("needle_min_radius_mm"))
     out.push_back({"needle's tightest radius", fixed(measure(m, "needle_min_radius_mm", 0), 1) + " mm"});
-  if (const json margin = plan.details.value("margin", json()); margin.is_object())
-    out.push_back({"margin", "the tube's base " + fixed(margin.value("base_mm", 0.0), 1) + " mm, its direction " +
-                                 fixed(margin.value("direction_deg", 0.0), 1) + " deg" +
-                                 (margin.value("complete", true) ? "" : " (at least: out of time)")});
   out.push_back({"cost", fixed(plan.cost, 3) + " " + cost_unit(context.cost_kind)});
   if (m.contains("tube_outside_region_mm"))
     out.push_back({"tube outside the lobe", fixed(measure(m, "tube_outside_region_mm", 0), 1) + " mm (rule " +
@@ -287,11 +288,13 @@ std::vector<std::pair<std::string, std::string>> index_numbers(const planner::Pl
   std::vector<std::pair<std::string, std::string>> out;
   if (!plan.found()) return out;
   const json m = plan.details.value("verification", json::object());
-  if (const json margin = plan.details.value("margin", json()); margin.is_object()) {
-    // A margin cut short by its time limit is a lower bound.
-    const std::string at_least = margin.value("complete", true) ? "" : ">= ";
-    out.push_back({"margin, tube base (mm)", at_least + fixed(margin.value("base_mm", 0.0), 1)});
-    out.push_back({"margin, tube direction (deg)", at_least + fixed(margin.value("direction_deg", 0.0), 1)});
+  if (const auto margin = planner::summarize_margin(plan.details.value("margin", json())); margin.present) {
+    // A margin cut short by its time limit is a lower bound; one without witnesses is no number.
+    const std::string at_least = margin.complete ? "" : ">= ";
+    const bool numbers = margin.witnessed;
+    out.push_back({"margin, least (mm)", numbers ? at_least + fixed(margin.least_mm, 1) : "unverified"});
+    out.push_back({"margin, direction (deg)", numbers ? at_least + fixed(margin.direction_deg, 1) : "unverified"});
+    out.push_back({"margin", margin.flag()});
   }
   if (!plan.bronchoscope.empty()) out.push_back({"bronchoscope (mm)", fixed(path_length(plan.bronchoscope), 1)});
   if (!plan.tube.empty()) out.push_back({"tube (mm)", fixed(measure(m, "tube_length_mm", plan.tube_length()), 1)});
@@ -310,6 +313,8 @@ std::string review_caption(const planner::Plan& plan, const CaptionContext& cont
   const json m = plan.details.value("verification", json::object());
   std::string c = plan.id;
   if (!context.region.empty()) c += " in the " + context.region;
+  if (const auto margin = planner::summarize_margin(plan.details.value("margin", json())); margin.present)
+    c += ", margin " + margin.text();
   const Vec3& t = plan.target;
   c += ", target LPS (" + fixed(t.x(), 1) + ", " + fixed(t.y(), 1) + ", " + fixed(t.z(), 1) + ") mm, RAS (" +
        fixed(-t.x(), 1) + ", " + fixed(-t.y(), 1) + ", " + fixed(t.z(), 1) + ") mm: ";
@@ -332,9 +337,6 @@ std::string review_caption(const planner::Plan& plan, const CaptionContext& cont
          " mm beyond the airway wall (rule " + m.value("tube_region_rule", std::string("vessels")) + ")";
   else if (const double out = measure(m, "tube_outside_lung_mm", 0); out >= 1.0)
     c += ", tube " + fixed(out, 0) + " mm outside the lung";
-  if (const json margin = plan.details.value("margin", json()); margin.is_object())
-    c += ", margin: the tube's base " + fixed(margin.value("base_mm", 0.0), 1) + " mm, its direction " +
-         fixed(margin.value("direction_deg", 0.0), 1) + " deg";
   return c;
 }
 

@@ -92,22 +92,26 @@ def check_outputs(out):
         a = np.asarray(lab.dataobj)
         check(f"{robot}: the atlas lies on the scan's grid", a.shape == lungs.shape and
               np.allclose(lab.affine, lungs.affine, atol=1e-4), f"{a.shape} vs {lungs.shape}")
-        check(f"{robot}: atlas labels are 0-4", set(np.unique(a)) <= {0, 1, 2, 3, 4}, str(np.unique(a)))
+        check(f"{robot}: atlas labels are 0-5", set(np.unique(a)) <= {0, 1, 2, 3, 4, 5}, str(np.unique(a)))
         for name, v in atlas["per_region"].items():
             mine = [x for x in summary if x["scan"] == "ph3" and x["robot"] == robot and x["region"] == name]
             check(f"{robot} {name}: atlas.json counts the summary's rows",
                   v["targets"] == len(mine) and v.get("reached", 0) == sum(x["found"] == "1" for x in mine),
                   f"{v} vs {len(mine)}")
             check(f"{robot} {name}: a PNG", (d / v["png"]).stat().st_size > 1000)
-        # Each reached target's voxel is painted 'reached' in the label map.
+        # Each reached target's voxel is painted 'reached' in the label map: 1 when its margin is
+        # robust, 5 when it is fragile (results.csv's margin column).
         inv = np.linalg.inv(lab.affine)
-        wrong = 0
+        wrong, labels = 0, {1: 0, 5: 0}
         for x in summary:
             if x["scan"] == "ph3" and x["robot"] == robot and x["found"] == "1":
                 ras = np.array([-float(x["x"]), -float(x["y"]), float(x["z"]), 1.0])
                 i, j, k = np.rint(inv @ ras)[:3].astype(int)
-                wrong += int(a[i, j, k] != 1)
-        check(f"{robot}: every reached target's voxel is labelled reached", wrong == 0, f"{wrong} not")
+                want = 1 if x["margin"] == "robust" else 5
+                wrong += int(a[i, j, k] != want)
+                labels[want] += 1
+        check(f"{robot}: every reached target's voxel is labelled by its margin (robust 1, fragile 5)", wrong == 0,
+              f"{wrong} not, of {labels}")
     # The stages before reach do not depend on the robot: the second variant's workspace took the
     # first's (the same manifests, finish times included), and ran a reach of its own.
     def manifest(scan, robot, stage):

@@ -13,7 +13,7 @@ import sys
 from pathlib import Path
 
 FIELDS = ["scan", "robot", "target", "x", "y", "z", "found", "time_to_first_plan_s", "cost", "reason", "region",
-          "outcome", "miss", "planning_time_s"]
+          "outcome", "miss", "planning_time_s", "margin", "margin_least_mm", "margin_direction_deg"]
 OUTCOMES = ["reached", "out_of_reach", "walled_in", "not_plannable"]
 
 
@@ -66,7 +66,9 @@ def lobe_table(scan, robots, atlases):
     for name in sorted(regions):
         per = [atlases[(scan, r)]["per_region"].get(name, {}) for r in robots]
         n = per[0].get("targets", 0)
-        cells = [pct(p.get("reached", 0), p.get("targets", 0)) for p in per]
+        # Reached, and of the targets reached robustly (a margin of at least 2 mm and 3 degrees).
+        cells = [f"{pct(p.get('reached', 0), p.get('targets', 0))} ({pct(p.get('reached_robust', 0), p.get('targets', 0))} "
+                 "robust)" for p in per]
         adds = [f"{100.0 * (p.get('reached', 0) - per[0].get('reached', 0)) / n:+.1f} pp" if n else "n/a"
                 for p in per[1:]]
         lines.append(f"| {name} | {n} | " + " | ".join(cells + adds) + " |")
