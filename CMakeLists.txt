@@ -86,6 +86,8 @@ find_package(GDCM REQUIRED)  # ITK's DICOM library, also read directly for a fol
 find_package(CGAL REQUIRED)
 find_package(assimp REQUIRED)
 find_package(ompl REQUIRED)
+# DCMTK 3.6.7 (Debian's libdcmtk-dev): the masks as a DICOM SEG (export/dicom_seg.cpp, dcmseg).
+find_package(DCMTK REQUIRED CONFIG)
 find_path(XXHASH_INCLUDE_DIR xxhash.h REQUIRED)
 find_library(XXHASH_LIBRARY xxhash REQUIRED)
 

@@ -84,6 +84,8 @@ inline constexpr std::string_view plan_extension = ".json";
 inline constexpr Artifact airways_obj{meshes_dir, "airways.obj"};
 inline constexpr Artifact scene{meshes_dir, "scene.glb"};
 inline constexpr Artifact slicer_scene{meshes_dir, "scene.mrml"};
+// The masks as one DICOM SEG referring to the CT series (a CT read from a DICOM folder).
+inline constexpr Artifact dicom_seg{meshes_dir, "segmentation.seg.dcm"};
 // Review pages: qc/review/<id>.html per found plan, an index of every plan, and one screenshot of
 // the first plan's page (qc/review/<id>.page.png) when Chromium is there to take it.
 inline constexpr Artifact review_index{review_dir, "index.html"};

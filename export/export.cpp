@@ -12,6 +12,8 @@
 #include "core/io.hpp"
 #include "core/morphology.hpp"
 #include "core/progress.hpp"
+#include "core/version.hpp"
+#include "export/dicom_seg.hpp"
 #include "export/page.hpp"
 #include "export/scene.hpp"
 #include "export/surface.hpp"
@@ -354,6 +356,57 @@ std::vector<Job> anatomy_jobs(const Anatomy& an) {
   return jobs;
 }
 
+// The masks as one DICOM SEG referring to the series the CT was read from (meshes/segmentation.seg.dcm):
+// each lung or lobe, the airways, the vessels, each targeted nodule and the other lesions.
+json write_dicom_seg(const Workspace& ws, const Anatomy& an, const DicomSource& source,
+                     std::vector<std::string>& files) {
+  namespace c = dicomseg::codes;
+  const io::DicomFolder folder = io::scan_dicom_folder(source.folder);
+  const io::DicomSeries& series = folder.series[io::choose_series(folder, source.series, source.resample).index];
+  std::vector<dicomseg::Segment> segments;
+  std::uint8_t top = 0;
+  for (auto v : an.lungs.data) top = std::max(top, v);
+  for (int l = 1; l <= top; ++l) {
+    const std::string key = std::to_string(l);
+    const std::string name = an.lung_names.contains(key) ? an.lung_names[key].get<std::string>() : "lung " + key;
+    segments.push_back({name, "lung region " + key + " of lungs.nii.gz", c::anatomical_structure, c::lung_region(name),
+                        std::nullopt, &an.lungs, l, palette::lungs});
+  }
+  segments.push_back({"airways", "airway lumen", c::anatomical_structure, c::bronchus, std::nullopt, &an.airways, 0,
+                      palette::airways});
+  segments.push_back({"pulmonary vessels", "large vessels", c::anatomical_structure, c::blood_vessel, c::lung,
+                      &an.vessels, 0, palette::vessels});
+  for (std::size_t k = 0; k < an.nodule_names.size(); ++k)
+    segments.push_back({"nodule " + an.nodule_names[k], "the target of plan " + an.nodule_names[k],
+                        c::altered_structure, c::nodule, c::lung, &an.nodules, int(k + 1), palette::nodules});
+  if (!an.nodules.empty())
+    segments.push_back({"other lesions", "lesions no plan targets", c::altered_structure, c::nodule, c::lung,
+                        &an.nodules, kUntargeted, palette::lesions});
+  // Empty segments (no lesion left untargeted, a lobe that is not there) are left out.
+  std::erase_if(segments, [](const dicomseg::Segment& s) {
+    return std::none_of(s.mask->data.begin(), s.mask->data.end(),
+                        [&](std::uint8_t v) { return s.value == 0 ? v != 0 : v == s.value; });
+  });
+  if (const std::string why = dicomseg::misfit(series, an.lungs.grid); !why.empty()) {
+    std::fprintf(stderr, "warning: no DICOM SEG (%s): %s\n", std::string(a::dicom_seg.rel()).c_str(), why.c_str());
+    return "not written: " + why;
+  }
+  const stdfs::path out = ws(a::dicom_seg);
+  const auto w = dicomseg::write(out, series, an.lungs.grid, segments, kVersion);
+  files.push_back(std::string(a::dicom_seg.rel()));
+  json names = json::array();
+  for (const auto& sg : segments) names.push_back(sg.label);
+  return {{"file", a::dicom_seg.rel()}, {"series_uid", series.uid}, {"segments", names}, {"frames", w.frames}};
+}
+
+json dicom_seg_if_asked(const Workspace& ws, const Anatomy& an, const Settings& s, const DicomSource* dicom,
+                        std::vector<std::string>& files) {
+  if (!s.dicom_seg) return "not written: export.dicom_seg is off";
+  if (!dicom) return "not written: the CT was not read from a DICOM series";
+  fs::ensure_dir(ws.folder(a::meshes_dir));
+  return write_dicom_seg(ws, an, *dicom, files);
+}
+
 // Where the export writes, and what it has written: the files (workspace-relative) and the
 // Slicer scene's models and markups.
 struct Writer {
@@ -473,7 +526,7 @@ std::vector<std::vector<Mesh>> plan_mesh_sets(const Plans& plans, const RobotSet
 }  // namespace
 
 ExportReport export_workspace(const Workspace& ws, const stdfs::path* ct_path, const Settings& s,
-                              const RobotSettings& robot, const Provenance& provenance) {
+                              const RobotSettings& robot, const Provenance& provenance, const DicomSource* dicom) {
   ExportReport out;
   // Plans first: a broken plan file stops the export before anything is written.
   const Plans plans = read_plans(ws);
@@ -523,10 +576,12 @@ ExportReport export_workspace(const Workspace& ws, const stdfs::path* ct_path, c
   if (s.images && !plans.found.empty())
     review_panels = write_review_images(ws, plans, plan_sets, scene, an, ct, out.files);
   if (shot && pages.value("written", 0) > 0) finish_shot(*shot, plans, pages, out.files);
+  const json seg = dicom_seg_if_asked(ws, an, s, dicom, out.files);
   const json nodule_counts = {{"targeted", an.nodule_names.size()},
                               {"untargeted_lesions_shown", counts.contains("lesions_untargeted")}};
   out.summary = {{"triangles", counts},      {"plans", plans.found.size()},    {"files", out.files.size()},
-                 {"nodules", nodule_counts}, {"review_panels", review_panels}, {"pages", pages}};
+                 {"nodules", nodule_counts}, {"review_panels", review_panels}, {"pages", pages},
+                 {"dicom_seg", seg}};
   return out;
 }
 

@@ -2,6 +2,7 @@
 // What lungplan-export makes of a workspace: anatomy surfaces, plan tubes, Slicer markups and
 // review images.
 #include <filesystem>
+#include <optional>
 #include <string>
 #include <vector>
 
@@ -22,7 +23,7 @@ namespace lungplan::exporter {
 // bump it in the commit that changes what the stage writes for the same input and settings, so
 // that workspaces made before it go stale (tests/golden/check.py fails when the stage's golden
 // digests change while it and every stage before it kept their versions).
-inline constexpr int kAlgorithmVersion = 2;  // 2: the review index, one column per number
+inline constexpr int kAlgorithmVersion = 4;  // 4: the margin first in the reviews, flagged
 
 // A closed tube of `radius` along the poses (rings around each pose's direction, capped ends).
 Mesh tube(const std::string& name, const std::vector<planner::Pose>& poses, double radius, std::array<float, 3> colour,
@@ -125,8 +126,18 @@ struct ExportReport {
   json summary = json::object();
 };
 
-// Everything, from a workspace's segmentation/, reach/ and plans/ into meshes/ and qc/review/.
+// The DICOM folder the workspace's CT was read from, and how its series was chosen (input.series,
+// input.dicom_resample): the DICOM SEG refers to that series.
+struct DicomSource {
+  std::filesystem::path folder;
+  std::optional<std::string> series;
+  bool resample = false;
+};
+
+// Everything, from a workspace's segmentation/, reach/ and plans/ into meshes/ and qc/review/
+// (and meshes/segmentation.seg.dcm when `dicom` is given and settings.dicom_seg is on).
 ExportReport export_workspace(const Workspace& workspace, const std::filesystem::path* ct_path,
-                              const Settings& settings, const RobotSettings& robot, const Provenance& provenance = {});
+                              const Settings& settings, const RobotSettings& robot, const Provenance& provenance = {},
+                              const DicomSource* dicom = nullptr);
 
 }  // namespace lungplan::exporter

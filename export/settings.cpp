@@ -41,6 +41,12 @@ config::Schema<Settings> declare_settings_schema() {
                  "on PATH",
          .stages = ex},
         LUNGPLAN_SETTING(page_screenshot));
+  s.add(
+      {.key = "dicom_seg",
+       .help = "Write the masks as one DICOM SEG (meshes/segmentation.seg.dcm) referring to the CT's series, when the "
+               "CT was read from a DICOM folder",
+       .stages = ex},
+      LUNGPLAN_SETTING(dicom_seg));
   s.add({.key = "decimator",
          .help = "fast = quadric edge collapse in passes; cgal = CGAL's edge collapse (about ten times slower)",
          .stages = ex},

@@ -23,6 +23,7 @@ struct Settings {
   bool images = true;              // review images per plan
   bool pages = true;               // review pages (HTML, three.js) per plan and their index
   bool page_screenshot = true;     // a screenshot of the first page, when Chromium is on PATH
+  bool dicom_seg = true;           // meshes/segmentation.seg.dcm when the CT is a DICOM series
   Decimator decimator = Decimator::fast;
 };
 

@@ -170,6 +170,12 @@ std::vector<planner::Target> stage_targets(const StageContext& ctx) {
   throw_usage("no targets: give targets.file or targets.points");
 }
 
+std::optional<stdfs::path> ct_of(const LoadedConfig& cfg, const Workspace& ws) {
+  if (cfg.mode == InputMode::phantom) return ws(a::ct);
+  if (cfg.mode == InputMode::ct) return stdfs::path(*cfg.config.input.ct);
+  return std::nullopt;
+}
+
 void run_plan(StageContext& ctx) {
   const auto& cfg = ctx.config();
   const auto r = planner::plan_workspace(ctx.ws(), stage_targets(ctx), cfg.planner, cfg.robot, cfg.targets.frame,
@@ -182,9 +188,13 @@ void run_plan(StageContext& ctx) {
 void run_export(StageContext& ctx) {
   std::optional<stdfs::path> ct = ctx.given(a::ct);  // lungplan-export --review-ct
   if (!ct && ctx.cfg.mode == InputMode::phantom) ct = ctx.input(a::ct);
-  if (!ct && ctx.cfg.mode == InputMode::ct) ct = *ctx.config().input.ct;
+  if (!ct) ct = ct_of(ctx.cfg, ctx.ws());
+  std::optional<exporter::DicomSource> dicom;
+  const auto& input = ctx.config().input;
+  if (ctx.cfg.mode == InputMode::ct && stdfs::is_directory(*input.ct))
+    dicom = exporter::DicomSource{*input.ct, input.series, input.dicom_resample};
   const auto r = exporter::export_workspace(ctx.ws(), ct ? &*ct : nullptr, ctx.config().exporting, ctx.config().robot,
-                                            ctx.provenance());
+                                            ctx.provenance(), dicom ? &*dicom : nullptr);
   for (const auto& f : r.files) ctx.output(f);
   ctx.report = r.summary;
 }
