@@ -86,6 +86,13 @@ find_package(GDCM REQUIRED)  # ITK's DICOM library, also read directly for a fol
 find_package(CGAL REQUIRED)
 find_package(assimp REQUIRED)
 find_package(ompl REQUIRED)
+# OpenIGTLink 1.11 (Debian's libopenigtlink-dev, whose CMake config sets only variables): the plans
+# to 3D Slicer and robot controllers (export/igtl.cpp).
+find_path(OPENIGTLINK_INCLUDE_DIR igtlMessageBase.h PATH_SUFFIXES openigtlink REQUIRED)
+find_library(OPENIGTLINK_LIBRARY OpenIGTLink REQUIRED)
+add_library(OpenIGTLink::OpenIGTLink INTERFACE IMPORTED)
+target_include_directories(OpenIGTLink::OpenIGTLink SYSTEM INTERFACE ${OPENIGTLINK_INCLUDE_DIR})
+target_link_libraries(OpenIGTLink::OpenIGTLink INTERFACE ${OPENIGTLINK_LIBRARY} Threads::Threads)
 # DCMTK 3.6.7 (Debian's libdcmtk-dev): the masks as a DICOM SEG (export/dicom_seg.cpp, dcmseg).
 find_package(DCMTK REQUIRED CONFIG)
 find_path(XXHASH_INCLUDE_DIR xxhash.h REQUIRED)

@@ -17,3 +17,7 @@ target_compile_definitions(lungplan_export PRIVATE
 target_link_libraries(lungplan_export PUBLIC lungplan::core lungplan::planner lungplan::segmentation lungplan::skeleton
   PRIVATE lungplan_warnings CGAL::CGAL assimp::assimp DCMTK::dcmseg OpenCVMinimal::OpenCVMinimal TBB::tbb)
 
+# OpenIGTLink (igtl.cpp): only lungplan-export, lungplan igtl-serve and their tests link it.
+add_library(lungplan_igtl STATIC igtl.cpp)
+add_library(lungplan::igtl ALIAS lungplan_igtl)
+target_link_libraries(lungplan_igtl PUBLIC lungplan::export PRIVATE lungplan_warnings OpenIGTLink::OpenIGTLink)

@@ -41,7 +41,7 @@ function(lungplan_test label)
   target_link_libraries(${target} PRIVATE lungplan_test_helpers GTest::gtest_main lungplan_warnings
     lungplan::pipeline)
   set(extra)
-  if(label STREQUAL "pipeline" OR label STREQUAL "threads")
+  if(label STREQUAL "pipeline" OR label STREQUAL "threads" OR label STREQUAL "igtl")
     set(extra FIXTURES_REQUIRED small_workspace ENVIRONMENT LUNGPLAN_SMALL_WORKSPACE=${small_dir})
   endif()
   gtest_discover_tests(${target} PROPERTIES LABELS ${label} ${extra} DISCOVERY_TIMEOUT 60)
@@ -59,6 +59,8 @@ lungplan_test(export test_export.cpp test_dicom_seg.cpp)
 target_link_libraries(test_export PRIVATE DCMTK::dcmseg)
 lungplan_test(pipeline test_pipeline.cpp)
 lungplan_test(threads test_threads.cpp)
+lungplan_test(igtl test_igtl.cpp)
+target_link_libraries(test_igtl PRIVATE lungplan::igtl OpenIGTLink::OpenIGTLink)
 
 # What scripts/tsan builds: the threaded tests, the pipeline tests (a few of which it runs) and
 # every executable (the cohort's among them).

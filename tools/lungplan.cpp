@@ -17,6 +17,7 @@
 #include "core/fs.hpp"
 #include "core/io.hpp"
 #include "core/progress.hpp"
+#include "export/igtl.hpp"
 #include "pipeline/config.hpp"
 #include "pipeline/driver.hpp"
 
@@ -91,8 +92,9 @@ int main(int argc, char** argv) {
   return cli::run_main("lungplan", [&] {
     CLI::App app{
         "lungplan: scan-to-plan pipeline for a three-stage steerable-needle lung robot.\n"
-        "Exit codes: 0 success, 2 usage or config error, 3 unusable input data, 4 no plan found, 5 (cohort) a "
-        "workflow job failed."};
+        "Exit codes: 0 success, 1 an environment failure (a port in use, a full disk), 2 usage or config error, 3 "
+        "unusable input data, 4 no plan found, 5 (cohort) a workflow job failed; igtl-serve ends with 130 "
+        "or 143 on SIGINT or SIGTERM."};
     cli::configure_app(app);
     app.require_subcommand(1);
     std::string config_path;
@@ -144,9 +146,26 @@ int main(int argc, char** argv) {
         ->check(CLI::Range(0, 100000));
     cohort_cmd->add_flag("--dry-run", launch.dry_run, "Only say which jobs would run");
 
+    std::string igtl_workspace;
+    igtlink::ServeOptions igtl;
+    auto* igtl_cmd = app.add_subcommand(
+        "igtl-serve",
+        "Answer OpenIGTLink queries (GET_POINT, GET_TRAJ, GET_POLYDATA, GET_TRANS) for a workspace's plans, as 3D "
+        "Slicer's OpenIGTLinkIF and robot controllers ask them (docs/export.md); ends with SIGINT or SIGTERM");
+    igtl_cmd->add_option("--workspace", igtl_workspace, "Workspace with plans")->required()->type_name("W");
+    igtl_cmd->add_option("--host", igtl.host, "Address to listen on")->type_name("ADDR")->capture_default_str();
+    igtl_cmd->add_option("--port", igtl.port, "Port (0: any free one, which the ready line gives)")
+        ->check(CLI::Range(0, 65535))
+        ->capture_default_str();
+
     cli::parse(app, argc, argv);
 
     if (cohort_cmd->parsed()) return run_cohort(cohort_file, launch);
+    if (igtl_cmd->parsed()) {
+      if (!std::filesystem::is_directory(igtl_workspace)) throw_input("no workspace at '" + igtl_workspace + "'");
+      const igtlink::Catalogue catalogue{Workspace(igtl_workspace)};
+      igtlink::serve(catalogue, igtl, std::cout);
+    }
 
     if (origin->parsed()) {
       json out = json::object();

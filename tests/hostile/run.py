@@ -15,6 +15,7 @@ import json
 import os
 import resource
 import shutil
+import socket
 import signal
 import struct
 import subprocess
@@ -465,6 +466,35 @@ def export_cases(work, planned):
                 p.unlink()
 
     exported("export_no_plans", no_plans, ["no plan files", "plans"])
+
+    # OpenIGTLink: a bad endpoint, a workspace without plans or without a folder, a bad port, a
+    # port in use; each refused with its code before anything listens or is written.
+    d = work / "runs" / "igtl"
+    shutil.rmtree(d, ignore_errors=True)
+    shutil.copytree(planned / "ws", d / "ws", symlinks=True)
+    no_plans(d / "ws/plans")
+    before = tree_snapshot(planned / "ws")
+    lp = str(BIN / "lungplan")
+    held = socket.socket()
+    held.bind(("127.0.0.1", 0))
+    held.listen(1)
+    busy = str(held.getsockname()[1])
+    for name, args, want, words in [
+            ("export_igtl_not_endpoint", [str(BIN / "lungplan-export"), "--workspace", str(planned / "ws"), "--igtl",
+                                          "localhost:http"], 2, ["--igtl", "localhost:http", "HOST:PORT"]),
+            ("igtl_serve_no_plans", [lp, "igtl-serve", "--workspace", str(d / "ws"), "--port", "0"], 3,
+             ["no plan files"]),
+            ("igtl_serve_no_workspace", [lp, "igtl-serve", "--workspace", str(d / "nothing"), "--port", "0"], 3,
+             ["no workspace", "nothing"]),
+            ("igtl_serve_bad_port", [lp, "igtl-serve", "--workspace", str(planned / "ws"), "--port", "70000"], 2,
+             ["--port", "70000"]),
+            ("igtl_serve_port_in_use", [lp, "igtl-serve", "--workspace", str(planned / "ws"), "--port", busy], 1,
+             ["could not listen", busy])]:
+        code, _, err, _, _ = run(args, timeout=60)
+        check(f"export/{name}: exit {want}", code == want, f"exit {code}; {err[-400:]}")
+        check(f"export/{name}: names {words}", all(w in err for w in words), err[-400:])
+    held.close()
+    check("export/igtl: the planned workspace untouched", tree_snapshot(planned / "ws") == before)
 
 
 def fault_cases(work):
