@@ -95,6 +95,10 @@ target_include_directories(OpenIGTLink::OpenIGTLink SYSTEM INTERFACE ${OPENIGTLI
 target_link_libraries(OpenIGTLink::OpenIGTLink INTERFACE ${OPENIGTLINK_LIBRARY} Threads::Threads)
 # DCMTK 3.6.7 (Debian's libdcmtk-dev): the masks as a DICOM SEG (export/dicom_seg.cpp, dcmseg).
 find_package(DCMTK REQUIRED CONFIG)
+# cpp-httplib 0.11 (Debian's libcpp-httplib-dev: a header and a shared library, with pkg-config):
+# lungplan serve's HTTP (serve/http.cpp).
+find_package(PkgConfig REQUIRED)
+pkg_check_modules(HTTPLIB REQUIRED IMPORTED_TARGET cpp-httplib)
 find_path(XXHASH_INCLUDE_DIR xxhash.h REQUIRED)
 find_library(XXHASH_LIBRARY xxhash REQUIRED)
 
@@ -108,6 +112,7 @@ add_subdirectory(planner)
 add_subdirectory(export)
 add_subdirectory(pipeline)
 add_subdirectory(cohort)
+add_subdirectory(serve)
 add_subdirectory(tools)
 
 if(LUNGPLAN_BUILD_TESTS)

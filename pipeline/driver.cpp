@@ -465,6 +465,25 @@ ExitCode run_stage(const LoadedConfig& cfg, const std::string& name, const Stage
   return execute(cfg, def, key, io);
 }
 
+ExitCode run_stage_with(const LoadedConfig& cfg, const std::string& name,
+                        const std::function<void(StageContext&)>& body) {
+  StageDef def = find_stage(name);
+  def.run = body;
+  const stdfs::path ws(cfg.config.workspace);
+  for (const auto& up : def.upstream) {
+    const StageDef& u = find_stage(up);
+    if (u.enabled(cfg) && !read_manifest(ws / u.folders.front()))
+      throw_usage("workspace '" + ws.string() + "' has no completed '" + up + "' stage; run 'lungplan run' first");
+  }
+  prepare_workspace(cfg);
+  const StageKey key = stage_key(cfg, def);
+  Freshness f = check(read_manifest(ws / def.folders.front()), key, ws);
+  if (f.state == State::fresh) f.state = State::stale;
+  if (f.reasons.empty()) f.reasons.push_back("its results were replaced");
+  if (const auto problems = unsafe_to_clear(cfg, def, f, false); !problems.empty()) refuse(problems);
+  return execute(cfg, def, key);
+}
+
 void status(const LoadedConfig& cfg, std::ostream& out) {
   const stdfs::path ws(cfg.config.workspace);
   out << "workspace " << ws.string() << "\n";

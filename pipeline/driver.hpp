@@ -13,6 +13,7 @@
 #include "core/provenance.hpp"
 #include "pipeline/config.hpp"
 #include "pipeline/workspace.hpp"
+#include "planner/targets.hpp"
 
 namespace lungplan::pipeline {
 
@@ -100,6 +101,11 @@ RunSummary run(const LoadedConfig& cfg, const RunOptions& options);
 // Runs one stage now (the stage executables), in the workspace (upstream stages must be present)
 // or alone; returns the stage's exit code (0 unless its result says otherwise).
 ExitCode run_stage(const LoadedConfig& cfg, const std::string& stage, const StageIo& io = {});
+// Runs stage `stage` in the workspace with `body` in place of its own work (lungplan serve's save:
+// the plans picked in the browser written as the plan stage writes its own), under the workspace
+// lock, its journal and its manifest as `run_stage` would; the manifest's report is the body's.
+ExitCode run_stage_with(const LoadedConfig& cfg, const std::string& stage,
+                        const std::function<void(StageContext&)>& body);
 // Lists each artifact as fresh, stale or missing, and why.
 void status(const LoadedConfig& cfg, std::ostream& out);
 
@@ -108,6 +114,12 @@ void status(const LoadedConfig& cfg, std::ostream& out);
 // hash and when), the stage's outputs made from it are rebuilt (StageDef::rederive), and so the
 // stages after it become stale and the next run builds on the edit. Messages go to `out`.
 void adopt(const std::vector<std::filesystem::path>& files, std::ostream& out);
+
+// The targets the plan stage plans for: the config's own (a file, points), else the nodules found
+// upstream (the phantom's, the segmentation's); empty when there are none.
+std::vector<planner::Target> plan_stage_targets(const LoadedConfig& cfg);
+// The CT of the config's input (the phantom's, or input.ct: a volume file or a DICOM folder), if any.
+std::optional<std::filesystem::path> input_ct(const LoadedConfig& cfg);
 
 // The key a stage would run under now.
 StageKey stage_key(const LoadedConfig& cfg, const StageDef& def, const StageIo& io = {});

@@ -201,6 +201,16 @@ void run_export(StageContext& ctx) {
 
 }  // namespace
 
+std::vector<planner::Target> plan_stage_targets(const LoadedConfig& cfg) {
+  if (auto out = config_targets(cfg.config); !out.empty()) return out;
+  const Workspace ws(cfg.config.workspace);
+  for (const auto& found : {a::phantom_targets, a::segmentation_targets})
+    if (std::filesystem::exists(ws(found))) return planner::read_targets_csv(ws(found), Frame::LPS);
+  return {};
+}
+
+std::optional<stdfs::path> input_ct(const LoadedConfig& cfg) { return ct_of(cfg, Workspace(cfg.config.workspace)); }
+
 void check_config_targets(const LoadedConfig& cfg) {
   if (cfg.mode != InputMode::none) config_targets(cfg.config);
 }

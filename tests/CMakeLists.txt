@@ -82,6 +82,18 @@ add_test(NAME Golden.PhantomArtifacts
           --work ${CMAKE_BINARY_DIR}/test-tmp/golden)
 set_tests_properties(Golden.PhantomArtifacts PROPERTIES LABELS golden TIMEOUT 900 FIXTURES_SETUP golden_workspace)
 
+# The planning station (lungplan serve) on a copy of the small phantom's workspace: its page in
+# headless Chromium (click, plan, drag, save; tests/serve/page.py) and hostile clients
+# (tests/serve/hostile.py: 1000 malformed requests, 20 clients at once, dropped streams).
+add_test(NAME Serve.PageInChromium
+  COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/serve/page.py --bin ${CMAKE_RUNTIME_OUTPUT_DIRECTORY}
+          --workspace ${small_dir} --work ${CMAKE_BINARY_DIR}/test-tmp/serve-page)
+add_test(NAME Serve.HostileClients
+  COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/serve/hostile.py --bin ${CMAKE_RUNTIME_OUTPUT_DIRECTORY}
+          --workspace ${small_dir} --work ${CMAKE_BINARY_DIR}/test-tmp/serve-hostile)
+set_tests_properties(Serve.PageInChromium Serve.HostileClients PROPERTIES LABELS serve TIMEOUT 600
+  FIXTURES_REQUIRED small_workspace)
+
 # Review outputs (tests/review/check.py) on the golden run's workspace: every mesh file through
 # VTK's readers, the GLB through the Khronos glTF validator, the plan's pixels in the review
 # sheets, the review pages in headless Chromium and the Slicer scene.

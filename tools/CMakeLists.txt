@@ -4,7 +4,7 @@ function(lungplan_tool name)
   target_link_libraries(${name} PRIVATE lungplan::pipeline lungplan_warnings ${ARGN})
 endfunction()
 
-lungplan_tool(lungplan lungplan::cohort lungplan::igtl)
+lungplan_tool(lungplan lungplan::cohort lungplan::igtl lungplan::serve)
 lungplan_tool(lungplan-cohort lungplan::cohort)
 lungplan_tool(lungplan-phantom)
 lungplan_tool(lungplan-segment)

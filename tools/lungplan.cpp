@@ -1,7 +1,7 @@
 // lungplan: the pipeline driver. `run CONFIG` runs every stage whose settings or inputs changed
 // and skips the rest; `status CONFIG` says which artifacts are fresh, stale or missing;
 // `provenance FILE...` prints what each artifact file carries of its origin; `adopt FILE...`
-// keeps artifacts edited by hand.
+// keeps artifacts edited by hand; `serve CONFIG` is the planning station in the browser.
 #include <signal.h>
 #include <sys/wait.h>
 #include <unistd.h>
@@ -20,6 +20,7 @@
 #include "export/igtl.hpp"
 #include "pipeline/config.hpp"
 #include "pipeline/driver.hpp"
+#include "serve/http.hpp"
 
 using namespace lungplan;
 
@@ -93,7 +94,7 @@ int main(int argc, char** argv) {
     CLI::App app{
         "lungplan: scan-to-plan pipeline for a three-stage steerable-needle lung robot.\n"
         "Exit codes: 0 success, 1 an environment failure (a port in use, a full disk), 2 usage or config error, 3 "
-        "unusable input data, 4 no plan found, 5 (cohort) a workflow job failed; igtl-serve ends with 130 "
+        "unusable input data, 4 no plan found, 5 (cohort) a workflow job failed; serve and igtl-serve end with 130 "
         "or 143 on SIGINT or SIGTERM."};
     cli::configure_app(app);
     app.require_subcommand(1);
@@ -158,6 +159,28 @@ int main(int argc, char** argv) {
         ->check(CLI::Range(0, 65535))
         ->capture_default_str();
 
+    serve::ServeOptions serve_options;
+    auto* serve_cmd = app.add_subcommand(
+        "serve",
+        "The planning station: runs the stages up to reach that are missing, keeps the workspace loaded and answers "
+        "over HTTP: the page (slices, 3D, click a target and watch its plan come) and the API (docs/serve.md); ends "
+        "with SIGINT or SIGTERM");
+    serve_cmd->add_option("config", config_path, "Run configuration (YAML)")->required()->type_name("CONFIG");
+    serve_cmd->add_option("--host", serve_options.host, "Address to listen on")
+        ->type_name("ADDR")
+        ->capture_default_str();
+    serve_cmd->add_option("--port", serve_options.port, "Port (0: any free one, which the ready line gives)")
+        ->check(CLI::Range(0, 65535))
+        ->capture_default_str();
+    std::string serve_igtl;
+    serve_cmd
+        ->add_option("--igtl", serve_igtl,
+                     "Also send each plan found to this OpenIGTLink server (3D Slicer's OpenIGTLinkIF, a robot "
+                     "controller), as lungplan-export --igtl does")
+        ->type_name("HOST:PORT");
+    serve_cmd->add_flag("-q,--quiet", quiet, "No progress lines");
+    cli::add_parameter_flags(*serve_cmd, pipeline::schema(), {}, overrides);
+
     cli::parse(app, argc, argv);
 
     if (cohort_cmd->parsed()) return run_cohort(cohort_file, launch);
@@ -199,6 +222,16 @@ int main(int argc, char** argv) {
       return 0;
     }
     const ProgressScope progress("lungplan", quiet);
+    if (serve_cmd->parsed()) {
+      const auto igtl_to = serve_igtl.empty() ? std::optional<igtlink::Endpoint>()
+                                              : std::optional(igtlink::parse_endpoint(serve_igtl, "--igtl"));
+      pipeline::RunOptions until_reach;
+      until_reach.until = "reach";
+      pipeline::run(cfg, until_reach);
+      serve::Station station(cfg);
+      if (igtl_to) station.send_plans_to(igtl_to->host, igtl_to->port);
+      return serve::serve(station, serve_options, std::cout);
+    }
     if (!force.empty()) options.force = force;
     if (!until.empty()) options.until = until;
     const auto summary = pipeline::run(cfg, options);

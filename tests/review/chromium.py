@@ -1,8 +1,10 @@
 """Headless Chromium driven over the DevTools protocol (--remote-debugging-pipe): load a page,
-collect its console errors and uncaught exceptions, wait until it says it is ready, screenshot it.
+collect its console errors and uncaught exceptions, wait until it says it is ready, click, screenshot.
 
-    from chromium import load
+    from chromium import load, Browser
     errors, png, ready = load("page.html")
+    with Browser() as b:
+        b.navigate(url); b.wait_for("window.ready === true"); b.mouse("mousePressed", x, y); b.screenshot()
 """
 
 import base64
@@ -71,48 +73,92 @@ def console_errors(events):
     return out
 
 
-def load(page, width=1280, height=800, ready_expr="window.lungplanReady === true", timeout=90, chromium="chromium"):
-    """Loads `page` (a path); returns (errors, PNG bytes, whether ready_expr became true)."""
-    with tempfile.TemporaryDirectory() as profile:
+class Browser:
+    """A headless Chromium with one page, for a `with` block: navigate, evaluate, wait, click, shoot."""
+
+    def __init__(self, width=1280, height=800, chromium="chromium"):
+        self.width, self.height, self.chromium = width, height, chromium
+
+    def __enter__(self):
+        self.profile = tempfile.TemporaryDirectory()
         to_r, to_w = os.pipe()
         from_r, from_w = os.pipe()
+
         # The browser reads commands from fd 3 and writes answers to fd 4.
         def fds():
             os.dup2(to_r, 3)
             os.dup2(from_w, 4)
 
-        proc = subprocess.Popen(
-            [chromium, "--headless=new", "--no-sandbox", "--disable-gpu", "--use-angle=swiftshader",
-             "--enable-unsafe-swiftshader", "--remote-debugging-pipe", f"--user-data-dir={profile}",
-             f"--window-size={width},{height}", "--hide-scrollbars", "about:blank"],
+        self.proc = subprocess.Popen(
+            [self.chromium, "--headless=new", "--no-sandbox", "--disable-gpu", "--use-angle=swiftshader",
+             "--enable-unsafe-swiftshader", "--remote-debugging-pipe", f"--user-data-dir={self.profile.name}",
+             f"--window-size={self.width},{self.height}", "--hide-scrollbars", "about:blank"],
             preexec_fn=fds, pass_fds=(3, 4), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         os.close(to_r)
         os.close(from_w)
-        pipe = Pipe(proc, to_w, from_r)
+        self.fds = (to_w, from_r)
+        self.pipe = Pipe(self.proc, to_w, from_r)
         try:
-            target = pipe.call("Target.createTarget", {"url": "about:blank"})["targetId"]
-            session = pipe.call("Target.attachToTarget", {"targetId": target, "flatten": True})["sessionId"]
+            target = self.pipe.call("Target.createTarget", {"url": "about:blank"})["targetId"]
+            self.session = self.pipe.call("Target.attachToTarget", {"targetId": target, "flatten": True})["sessionId"]
             for domain in ("Runtime.enable", "Log.enable", "Page.enable"):
-                pipe.call(domain, session=session)
-            pipe.call("Emulation.setDeviceMetricsOverride",
-                      {"width": width, "height": height, "deviceScaleFactor": 1, "mobile": False}, session=session)
-            pipe.call("Page.navigate", {"url": Path(page).resolve().as_uri()}, session=session)
-            ready, end = False, time.time() + timeout
-            while time.time() < end:
-                r = pipe.call("Runtime.evaluate", {"expression": ready_expr, "returnByValue": True}, session=session)
-                if r.get("result", {}).get("value") is True:
-                    ready = True
-                    break
-                time.sleep(0.25)
-            shot = pipe.call("Page.captureScreenshot", {"format": "png"}, session=session)
-            while (msg := pipe.read(0.2)) is not None:
-                pipe.events.append(msg)
-            return console_errors(pipe.events), base64.b64decode(shot["data"]), ready
-        finally:
-            try:
-                pipe.send("Browser.close")
-                proc.wait(timeout=10)
-            except Exception:  # noqa: BLE001 (whatever happened, the browser goes)
-                proc.kill()
-            os.close(to_w)
-            os.close(from_r)
+                self.call(domain)
+            self.call("Emulation.setDeviceMetricsOverride",
+                      {"width": self.width, "height": self.height, "deviceScaleFactor": 1, "mobile": False})
+        except Exception:
+            self.__exit__(None, None, None)
+            raise
+        return self
+
+    def __exit__(self, *exc):
+        try:
+            self.pipe.send("Browser.close")
+            self.proc.wait(timeout=10)
+        except Exception:  # noqa: BLE001 (whatever happened, the browser goes)
+            self.proc.kill()
+        for fd in self.fds:
+            os.close(fd)
+        self.profile.cleanup()
+
+    def call(self, method, params=None, timeout=60):
+        return self.pipe.call(method, params, session=self.session, timeout=timeout)
+
+    def navigate(self, url):
+        self.call("Page.navigate", {"url": url})
+
+    def evaluate(self, expr):
+        r = self.call("Runtime.evaluate", {"expression": expr, "returnByValue": True, "awaitPromise": True})
+        if "exceptionDetails" in r:
+            raise RuntimeError(f"{expr}: {r['exceptionDetails'].get('text')}")
+        return r.get("result", {}).get("value")
+
+    def wait_for(self, expr, timeout=60):
+        """Whether `expr` became true within `timeout` seconds."""
+        end = time.time() + timeout
+        while time.time() < end:
+            if self.evaluate(expr) is True:
+                return True
+            time.sleep(0.2)
+        return False
+
+    def mouse(self, kind, x, y):
+        """kind: mousePressed, mouseMoved or mouseReleased, with the left button, at page pixel (x, y)."""
+        self.call("Input.dispatchMouseEvent", {"type": kind, "x": x, "y": y, "button": "left",
+                                               "buttons": 0 if kind == "mouseReleased" else 1, "clickCount": 1})
+
+    def screenshot(self):
+        return base64.b64decode(self.call("Page.captureScreenshot", {"format": "png"})["data"])
+
+    def errors(self):
+        while (msg := self.pipe.read(0.2)) is not None:
+            self.pipe.events.append(msg)
+        return console_errors(self.pipe.events)
+
+
+def load(page, width=1280, height=800, ready_expr="window.lungplanReady === true", timeout=90, chromium="chromium"):
+    """Loads `page` (a path); returns (errors, PNG bytes, whether ready_expr became true)."""
+    with Browser(width, height, chromium) as b:
+        b.navigate(Path(page).resolve().as_uri())
+        ready = b.wait_for(ready_expr, timeout)
+        png = b.screenshot()
+        return b.errors(), png, ready
