@@ -67,14 +67,25 @@ VARIANTS = {
     # (planner.local_optimisation), against the anytime search alone in the same time. Left out
     # of default runs.
     "backward_local": {"planner": "backward", "local_optimisation": True},
+    # The robust-by-default issue: the risk cost (the paper's) against robust (the least risk among
+    # plans whose margin reaches planner.min_margin_mm and min_margin_deg), each named explicitly so
+    # that the comparison holds whatever the default. Left out of default runs.
+    "backward_risk": {"planner": "backward", "cost": "risk"},
+    "backward_robust": {"planner": "backward", "cost": "robust"},
+    # The sweep of the robust cost's declared margin (planner.min_margin_mm, the degrees kept at 3):
+    # how much risk each millimetre costs. Left out of default runs.
+    "backward_robust_m2": {"planner": "backward", "cost": "robust", "min_margin_mm": 2.0},
+    "backward_robust_m1": {"planner": "backward", "cost": "robust", "min_margin_mm": 1.0},
 }
 # What each variant is compared with (the backward planner unless named here): each with the
 # variant that differs from it in one thing, under the same tube rule.
 REFERENCE = {"backward_vessels": "backward", "forward": "backward_vessels", "backward_few_shots": "backward_vessels",
              "backward_no_bias": "backward_few_shots", "backward_no_constraints": "backward_few_shots",
              "backward_no_aim": "backward_few_shots", "backward_vessels_margin": "backward_vessels",
-             "backward_local": "backward"}
-PROBES = {"backward_thin", "backward_vessels_first", "backward_vessels_margin", "backward_local"}  # variants a default run leaves out
+             "backward_local": "backward", "backward_robust": "backward_risk",
+             "backward_robust_m2": "backward_risk", "backward_robust_m1": "backward_risk"}
+PROBES = {"backward_thin", "backward_vessels_first", "backward_vessels_margin", "backward_local", "backward_risk",
+          "backward_robust", "backward_robust_m2", "backward_robust_m1"}  # variants a default run leaves out
 RUN_FIELDS = ["variant", "seed", "target", "region", "status", "found", "time_to_first_plan_s", "cost",
               "planning_time_s", "history", "reason"]
 
