@@ -2,7 +2,6 @@
 
 #include <algorithm>
 #include <cstdlib>
-#include <regex>
 #include <set>
 #include <sstream>
 #include <thread>
@@ -41,10 +40,7 @@ void check_keys(const YAML::Node& map, const std::vector<std::string>& known, co
 
 // A scan id or robot name names folders and Snakemake wildcards.
 void check_name(const std::string& name, const std::string& where, const std::string& what) {
-  static const std::regex ok("[A-Za-z0-9_][A-Za-z0-9_.-]*");
-  if (!std::regex_match(name, ok) || name.size() > 64)
-    throw_usage(where + ": " + what + " '" + name +
-                "' must be 1-64 letters, digits, '_', '-' or '.' (not first), since it names a folder");
+  pipeline::check_folder_name(name, where, what);
 }
 
 void check_input_files(const Scan& s) {
@@ -138,30 +134,11 @@ Scan read_scan(const YAML::Node& item, std::size_t i, const YAML::Node& shared, 
 }
 
 void read_robots(const YAML::Node& robots, Cohort& c) {
-  const std::string file = c.file.string();
   if (!robots) {
     c.robots.push_back({"paper", YAML::Node(YAML::NodeType::Map), c.scans.front().run.robot});
     return;
   }
-  if (!robots.IsMap() || robots.size() == 0)
-    throw_usage(where_in(file, robots) + ": robots must map each variant's name to its robot.* keys");
-  for (const auto& kv : robots) {
-    Robot r{kv.first.Scalar(), kv.second, {}};
-    const std::string where = "cohort '" + file + "', robots." + r.name;
-    check_name(r.name, where, "the robot variant's name");
-    for (const auto& other : c.robots)
-      if (other.name == r.name) throw_usage(where + ": the name is given twice");
-    if (r.overrides.IsNull()) r.overrides = YAML::Node(YAML::NodeType::Map);
-    YAML::Node wrap(YAML::NodeType::Map);
-    wrap["robot"] = r.overrides;
-    pipeline::Config probe = c.scans.front().run;
-    config::Provenance prov;
-    with_context("reading " + where + " (a variant gives robot.* keys)",
-                 [&] { pipeline::schema().apply_yaml(probe, wrap, file, c.file.parent_path(), prov); });
-    r.robot = probe.robot;
-    validate(r.robot, where);
-    c.robots.push_back(std::move(r));
-  }
+  c.robots = pipeline::read_robot_variants(robots, c.scans.front().run, c.file, "cohort '" + c.file.string() + "'");
 }
 
 void set_nested(json& root, const std::string& key, const json& value) {
@@ -289,10 +266,7 @@ json run_config(const Cohort& c, const Scan& scan, const Robot& robot) {
 json stage_table() {
   json out = json::object();
   for (const auto& def : pipeline::stages()) {
-    bool robot = false;
-    for (const auto& spec : pipeline::schema().specs())
-      if (spec.key.rfind("robot.", 0) == 0 && std::count(spec.stages.begin(), spec.stages.end(), def.name))
-        robot = true;
+    const bool robot = pipeline::depends_on_robot(def);
     json folders = json::array();
     for (const auto f : def.folders) folders.push_back(std::string(f));
     out[def.name] = {{"folders", folders}, {"robot", robot}};

@@ -46,11 +46,9 @@ struct Scan {
   ScanTargets targets;
 };
 
-struct Robot {
-  std::string name;
-  YAML::Node overrides;  // robot.* keys of this variant (a mapping; empty for the paper's robot)
-  RobotSettings robot;   // the resolved robot of the first scan, for the workflow's clearance
-};
+// A robot variant (robot.* keys of it; empty for the paper's robot), resolved over the first
+// scan's robot for the workflow's clearance.
+using Robot = pipeline::RobotVariant;
 
 struct Cohort {
   std::filesystem::path file;  // absolute

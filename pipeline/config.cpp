@@ -1,6 +1,7 @@
 #include "pipeline/config.hpp"
 
 #include <algorithm>
+#include <regex>
 
 #include "core/config.hpp"
 #include "core/error.hpp"
@@ -147,13 +148,60 @@ const config::Schema<Config>& schema() {
   return s;
 }
 
+void check_folder_name(const std::string& name, const std::string& where, const std::string& what) {
+  static const std::regex ok("[A-Za-z0-9_][A-Za-z0-9_.-]*");
+  if (!std::regex_match(name, ok) || name.size() > 64)
+    throw_usage(where + ": " + what + " '" + name +
+                "' must be 1-64 letters, digits, '_', '-' or '.' (not first), since it names a folder");
+}
+
+std::vector<RobotVariant> read_robot_variants(const YAML::Node& robots, const Config& base,
+                                              const std::filesystem::path& file, const std::string& what) {
+  const std::string f = file.string();
+  if (!robots.IsMap() || robots.size() == 0)
+    throw_usage(config::yaml_location(f, robots.Mark()) + ": robots must map each variant's name to its robot.* keys");
+  std::vector<RobotVariant> out;
+  for (const auto& kv : robots) {
+    RobotVariant r{kv.first.Scalar(), kv.second, {}};
+    const std::string where = what + ", robots." + r.name;
+    check_folder_name(r.name, where, "the robot variant's name");
+    for (const auto& other : out)
+      if (other.name == r.name) throw_usage(where + ": the name is given twice");
+    if (r.overrides.IsNull()) r.overrides = YAML::Node(YAML::NodeType::Map);
+    YAML::Node wrap(YAML::NodeType::Map);
+    wrap["robot"] = r.overrides;
+    Config probe = base;
+    config::Provenance prov;
+    with_context("reading " + where + " (a variant gives robot.* keys)",
+                 [&] { schema().apply_yaml(probe, wrap, f, file.parent_path(), prov); });
+    r.robot = probe.robot;
+    validate(r.robot, where);
+    out.push_back(std::move(r));
+  }
+  return out;
+}
+
+std::string robots_reference() {
+  return "\n## `robots`\n\n"
+         "A run config may also map robot variants' names to their `robot.*` keys, each over the config's own "
+         "`robot` (`robots: {thin: {bronchoscope_diameter_mm: 4}}`; a name is 1-64 letters, digits, `_`, `-` or `.`, "
+         "and `default` names the config's own robot). `lungplan serve` plans for any of them, each in a workspace "
+         "of its own under `WORKSPACE/robots/NAME/` (docs/serve.md); `lungplan run` plans for `robot` alone.\n";
+}
+
 LoadedConfig load_config(const std::optional<std::filesystem::path>& file, const cli::Overrides& overrides,
                          bool require_input) {
   LoadedConfig out;
   const auto& sc = schema();
+  std::optional<YAML::Node> robots;  // the config's `robots`, when it has them
   if (file) {
     out.file = std::filesystem::absolute(*file);
-    const YAML::Node doc = config::load_yaml_file(out.file);
+    YAML::Node doc = config::load_yaml_file(out.file);
+    // `robots` (variants for lungplan serve) is read once the config's own robot is known.
+    if (const YAML::Node& d = doc; d.IsMap() && d["robots"]) {
+      robots = YAML::Clone(d["robots"]);
+      doc.remove("robots");
+    }
     sc.apply_yaml(out.config, doc, file->string(), out.file.parent_path(), out.provenance);
     if (!given_under(out.provenance, "workspace"))
       throw_usage("config '" + file->string() + "': key 'workspace' is required (the folder this run writes)");
@@ -174,6 +222,12 @@ LoadedConfig load_config(const std::optional<std::filesystem::path>& file, const
       throw_usage(where + ": workspace '" + out.config.workspace + "' exists and is not a folder");
   }
   validate(out.config.robot, where);
+  if (robots) {
+    out.robots = read_robot_variants(*robots, out.config, out.file, where);
+    for (const auto& r : out.robots)
+      if (r.name == "default")
+        throw_usage(where + ", robots.default: 'default' names the config's own robot; give the variant another name");
+  }
   segmentation::validate(out.config.segmentation, where);
   planner::validate(out.config.planner, where);
   return out;

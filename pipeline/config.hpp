@@ -60,11 +60,23 @@ struct Config {
 
 enum class InputMode { none, ct, masks, phantom };
 
+// A robot variant: a name (it names a folder) and its robot.* keys over a base robot. A cohort's
+// `robots` and a run config's (lungplan serve switches between them) are read by
+// read_robot_variants.
+struct RobotVariant {
+  std::string name;
+  YAML::Node overrides;  // the variant's robot.* keys (a mapping; empty for the base robot itself)
+  RobotSettings robot;   // the base robot with them
+};
+
 struct LoadedConfig {
   Config config;
   config::Provenance provenance;
   std::filesystem::path file;  // empty when built from flags alone
   InputMode mode = InputMode::none;
+  // The config's `robots` over its `robot` (lungplan serve plans for any of them; lungplan run
+  // for `robot` alone); empty when the config has none.
+  std::vector<RobotVariant> robots;
   std::filesystem::path workspace() const { return config.workspace; }
 };
 
@@ -77,6 +89,18 @@ const config::Schema<Config>& schema();
 // cohort's scans both ask it.
 InputMode input_mode(const Config& config, const config::Provenance& given, const std::string& where,
                      bool require_input);
+
+// Refuses (exit 2, naming `where` and `what`) a name that names a folder unless it is 1-64 letters,
+// digits, '_', '-' or '.' (not first).
+void check_folder_name(const std::string& name, const std::string& where, const std::string& what);
+
+// Reads `robots`, a mapping of each variant's name to its robot.* keys, over `base`'s robot; each
+// variant is validated. `what` names the file in messages ("cohort 'F'", "config 'F'").
+std::vector<RobotVariant> read_robot_variants(const YAML::Node& robots, const Config& base,
+                                              const std::filesystem::path& file, const std::string& what);
+
+// The reference's section on a run config's `robots` (lungplan config-reference).
+std::string robots_reference();
 
 // Loads and validates a config file (when given) and applies command-line overrides; each
 // library's validate() checks its section's rules between keys (each key's range is the schema's).

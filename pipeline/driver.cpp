@@ -85,6 +85,30 @@ const StageDef& find_stage(const std::string& name) {
   throw_usage("unknown stage '" + name + "'; the stages are " + names);
 }
 
+bool depends_on_robot(const StageDef& def) {
+  for (const auto& spec : schema().specs())
+    if (spec.key.rfind("robot.", 0) == 0 && std::count(spec.stages.begin(), spec.stages.end(), def.name)) return true;
+  return false;
+}
+
+void seed_robot_independent(const stdfs::path& from, const stdfs::path& to) {
+  for (const auto& def : stages()) {
+    if (depends_on_robot(def) || !read_manifest(from / def.folders.front())) continue;
+    if (std::any_of(def.folders.begin(), def.folders.end(), [&](std::string_view f) { return stdfs::exists(to / f); }))
+      continue;
+    for (const auto f : def.folders) {
+      if (!stdfs::exists(from / f)) continue;
+      const stdfs::path dst = to / f, part = to / (std::string(f) + ".seed");
+      with_context("copying " + (from / f).string() + " to " + dst.string(), [&] {
+        stdfs::remove_all(part);
+        fs::ensure_dir(dst.parent_path());
+        stdfs::copy(from / f, part, stdfs::copy_options::recursive | stdfs::copy_options::copy_symlinks);
+        stdfs::rename(part, dst);
+      });
+    }
+  }
+}
+
 namespace {
 
 std::string human_bytes(std::uint64_t b) {

@@ -85,6 +85,13 @@ struct StageDef {
 const std::vector<StageDef>& stages();
 // The stage of that name, or a usage error listing the valid names.
 const StageDef& find_stage(const std::string& name);
+// Whether a stage's results depend on the robot (some robot.* key names the stage).
+bool depends_on_robot(const StageDef& def);
+// Starts workspace `to` (another robot's) from copies of workspace `from`'s completed stages that
+// do not depend on the robot (each of their folders, QC images too), where `to` has none of a
+// stage's folders: `lungplan run` on `to` then finds them fresh from their manifests. Each folder
+// is copied beside its place and renamed into it when complete.
+void seed_robot_independent(const std::filesystem::path& from, const std::filesystem::path& to);
 
 struct RunOptions {
   std::optional<std::string> force;  // rerun this stage (and so those after it); "all" for every stage

@@ -68,7 +68,7 @@ double query_number(const httplib::Request& req, const std::string& key, double 
 }
 
 // The stream's query parameters as the POST body's keys: target=x,y,z, frame, time_limit, seed,
-// first_only, id.
+// first_only, id, robot.
 std::string stream_body(const httplib::Request& req) {
   json j = json::object();
   if (req.has_param("target")) {
@@ -91,7 +91,7 @@ std::string stream_body(const httplib::Request& req) {
     }
     j["target"] = t;
   }
-  for (const char* k : {"frame", "id"})
+  for (const char* k : {"frame", "id", "robot"})
     if (req.has_param(k)) j[k] = req.get_param_value(k);
   if (req.has_param("time_limit")) j["time_limit"] = query_number(req, "time_limit", 0);
   if (req.has_param("seed")) j["seed"] = std::int64_t(query_number(req, "seed", 0));

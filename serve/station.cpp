@@ -93,10 +93,10 @@ PlanQuery parse_plan_query(const std::string& body) {
   }
   if (!j.is_object()) bad("the body must be a JSON object with a key 'target'");
   PlanQuery q;
-  static const std::vector<std::string> known = {"target", "frame", "time_limit", "seed", "first_only", "id"};
+  static const std::vector<std::string> known = {"target", "frame", "time_limit", "seed", "first_only", "id", "robot"};
   for (const auto& [key, value] : j.items())
     if (std::find(known.begin(), known.end(), key) == known.end())
-      bad("unknown key '" + key + "' (known: target, frame, time_limit, seed, first_only, id)");
+      bad("unknown key '" + key + "' (known: target, frame, time_limit, seed, first_only, id, robot)");
   if (!j.contains("target")) bad("key 'target' missing: [x, y, z] in mm");
   const json& t = j["target"];
   if (!t.is_array() || t.size() != 3) bad("key 'target': [x, y, z] in mm expected, got " + t.dump());
@@ -130,28 +130,82 @@ PlanQuery parse_plan_query(const std::string& body) {
     if (!j["id"].is_string()) bad("key 'id': a string expected");
     q.id = j["id"].get<std::string>();
   }
+  if (j.contains("robot")) {
+    if (!j["robot"].is_string()) bad("key 'robot': a robot's name expected (GET /api/workspace lists them)");
+    q.robot = j["robot"].get<std::string>();
+  }
   return q;
+}
+
+struct Station::Robot {
+  std::string name;
+  pipeline::LoadedConfig cfg;  // the config with this robot and its workspace
+  Provenance provenance;       // the plan stage's, for its plan files
+  std::mutex loading;          // env
+  std::unique_ptr<planner::Environment> env;
+};
+
+namespace {
+
+pipeline::LoadedConfig robot_config(const pipeline::LoadedConfig& cfg, const pipeline::RobotVariant& v) {
+  pipeline::LoadedConfig out = cfg;
+  out.robots.clear();
+  out.config.robot = v.robot;
+  out.config.workspace = (stdfs::path(cfg.config.workspace) / "robots" / v.name).string();
+  return out;
+}
+
+// The workspace's environment, each planning region's needle field made now rather than by the
+// region's first request (a station answers clicks; the plan stage builds only the fields its
+// targets need).
+std::unique_ptr<planner::Environment> load_environment(const pipeline::LoadedConfig& cfg) {
+  auto env = std::make_unique<planner::Environment>(
+      planner::Environment::load(Workspace(cfg.config.workspace), cfg.config.robot, cfg.config.planner.tube_rule()));
+  const json regions = env->region_names();  // kept: items() refers into it
+  for (const auto& [label, name] : regions.items()) {
+    const int region = std::atoi(label.c_str());
+    if (region > 0 && region < 256) env->needle_field(region);
+  }
+  return env;
+}
+
+}  // namespace
+
+void prepare_workspaces(const pipeline::LoadedConfig& cfg) {
+  pipeline::RunOptions until_reach;
+  until_reach.until = "reach";
+  pipeline::run(cfg, until_reach);
+  for (const auto& v : cfg.robots) {
+    const pipeline::LoadedConfig rc = robot_config(cfg, v);
+    pipeline::seed_robot_independent(cfg.config.workspace, rc.config.workspace);
+    pipeline::run(rc, until_reach);
+  }
 }
 
 Station::Station(const pipeline::LoadedConfig& cfg) : cfg_(cfg) {
   const Workspace ws(cfg.config.workspace);
-  env_ = std::make_unique<planner::Environment>(
-      planner::Environment::load(ws, cfg.config.robot, cfg.config.planner.tube_rule()));
+  std::vector<std::pair<std::string, pipeline::LoadedConfig>> configs = {{"default", cfg}};
+  configs.front().second.robots.clear();
+  for (const auto& v : cfg.robots) configs.emplace_back(v.name, robot_config(cfg, v));
+  for (auto& [name, rc] : configs) {
+    if (!pipeline::read_manifest(stdfs::path(rc.config.workspace) / pipeline::find_stage("reach").folders.front()))
+      throw_usage("workspace '" + rc.config.workspace + "' (robot " + name +
+                  ") has no completed reach stage; lungplan serve prepares it first");
+    auto r = std::make_unique<Robot>();
+    r->name = name;
+    r->cfg = std::move(rc);
+    const auto key = pipeline::stage_key(r->cfg, pipeline::find_stage("plan"));
+    r->provenance = {"plan", key.fingerprint(), key.settings};
+    robots_.push_back(std::move(r));
+  }
+  robots_.front()->env = load_environment(cfg);
+  env_ = robots_.front()->env.get();
   if (const auto ct = pipeline::input_ct(cfg); ct && stdfs::exists(*ct))
     ct_ = io::read_ct(*ct, nullptr, {cfg.config.input.series, cfg.config.input.dicom_resample});
   if (stdfs::exists(ws(a::nodules))) nodules_ = io::read_mask(ws(a::nodules));
   if (!nodules_.empty() && nodules_.grid.size != env_->grid().size) nodules_ = Mask();
-  // Each planning region's needle field now rather than by a region's first request (a station
-  // answers clicks; the plan stage builds only the fields its targets need).
-  const json regions = env_->region_names();
-  for (const auto& [label, name] : regions.items()) {
-    const int region = std::atoi(label.c_str());
-    if (region > 0 && region < 256) env_->needle_field(region);
-  }
   targets_ = pipeline::plan_stage_targets(cfg);
   views_ = make_views(env_->grid());
-  const auto key = pipeline::stage_key(cfg, pipeline::find_stage("plan"));
-  provenance_ = {"plan", key.fingerprint(), key.settings};
   threads_ = cfg.config.threads > 0 ? int(cfg.config.threads) : int(std::max(1u, std::thread::hardware_concurrency()));
 }
 
@@ -181,6 +235,11 @@ json Station::workspace() const {
   json nodules = json::array();
   for (const auto& t : targets_) nodules.push_back({{"id", t.id}, {"lps", vec(t.lps)}});
   const auto& p = cfg_.config.planner;
+  json robots = json::array();
+  for (const auto& r : robots_)
+    robots.push_back({{"name", r->name},
+                      {"robot", planner::Plan::robot_json(r->cfg.config.robot)},
+                      {"workspace", r->cfg.config.workspace}});
   return {
       {"workspace", cfg_.config.workspace},
       {"grid", {{"size", {g.size[0], g.size[1], g.size[2]}}, {"spacing", vec(g.spacing)}, {"index_to_lps", affine}}},
@@ -189,6 +248,7 @@ json Station::workspace() const {
       {"regions", env_->region_names()},
       {"nodules", nodules},
       {"robot", planner::Plan::robot_json(env_->robot())},
+      {"robots", robots},
       {"planner", {{"time_limit", p.time_limit}, {"cost", p.cost}, {"threads", threads_}}}};
 }
 
@@ -273,32 +333,49 @@ std::string Station::next_id(const std::string& wanted) {
   return wanted;
 }
 
+Station::Robot& Station::robot(const std::string& name) {
+  if (name.empty()) return *robots_.front();
+  std::string names;
+  for (const auto& r : robots_) {
+    if (r->name == name) return *r;
+    names += (names.empty() ? "" : ", ") + r->name;
+  }
+  bad("key 'robot': no robot '" + name + "' (the config's robots: " + names + ")");
+}
+
+const planner::Environment& Station::environment(Robot& r) {
+  std::lock_guard<std::mutex> lock(r.loading);
+  if (!r.env) r.env = load_environment(r.cfg);
+  return *r.env;
+}
+
 json Station::plan(const PlanQuery& query, const std::function<void(const json&)>& on_kept,
                    const std::atomic<bool>* cancel) {
   const Vec3 lps = to_lps(query.target, query.frame);
+  Robot& r = robot(query.robot);
   const Grid& g = env_->grid();
   const Vec3 idx = g.to_index(lps);
   for (int c = 0; c < 3; ++c)
     if (idx[c] < -0.5 || idx[c] > double(g.size[c]) - 0.5)
       bad("target (" + message_number(lps.x()) + ", " + message_number(lps.y()) + ", " + message_number(lps.z()) +
           ") LPS lies outside the volume");
-  planner::Settings s = cfg_.config.planner;
+  const planner::Environment& env = environment(r);
+  planner::Settings s = r.cfg.config.planner;
   if (query.time_limit) s.time_limit = *query.time_limit;
   if (query.seed) s.seed = *query.seed;
   if (query.first_only) s.first_only = *query.first_only;
   const std::string id = next_id(query.id);
   planner::PlanRequest req{id, lps, s, threads_, std::nullopt};
-  if (on_kept) req.on_kept = [&](const planner::Plan& p) { on_kept(as_file(p)); };
+  if (on_kept) req.on_kept = [&](const planner::Plan& p) { on_kept(as_file(p, r)); };
   req.cancel = cancel;
   planner::Plan p;
   try {
-    p = planner::plan(*env_, req);
+    p = planner::plan(env, req);
   } catch (const Error& e) {
     if (e.code() != ExitCode::input) throw;
     p = planner::invalid_plan({id, lps, "the request"}, e.what());
   }
-  p.tube_rule = env_->tube_rule();
-  json out = as_file(p);
+  json out = as_file(p, r);
   if (igtl_ && p.found()) {
     try {
       igtlink::send(igtlink::Catalogue(std::vector<json>{out}), {igtl_->first, igtl_->second}, 5.0);
@@ -307,7 +384,9 @@ json Station::plan(const PlanQuery& query, const std::function<void(const json&)
     }
   }
   std::lock_guard<std::mutex> lock(mutex_);
-  plans_[id] = std::move(p);
+  const auto at = std::size_t(
+      std::find_if(robots_.begin(), robots_.end(), [&](const auto& x) { return x.get() == &r; }) - robots_.begin());
+  plans_[id] = {std::move(p), at};
   order_.push_back(id);
   while (order_.size() > kKeptPlans) {
     plans_.erase(order_.front());
@@ -316,16 +395,16 @@ json Station::plan(const PlanQuery& query, const std::function<void(const json&)
   return out;
 }
 
-json Station::as_file(planner::Plan p) const {
-  p.tube_rule = env_->tube_rule();
-  return stamped(p.to_json(env_->robot()), provenance_);
+json Station::as_file(planner::Plan p, const Robot& r) const {
+  p.tube_rule = r.env->tube_rule();
+  return stamped(p.to_json(r.env->robot()), r.provenance);
 }
 
 json Station::plan_file(const std::string& id) const {
   std::lock_guard<std::mutex> lock(mutex_);
   const auto it = plans_.find(id);
   if (it == plans_.end()) bad("no plan '" + id + "' made by this server", 404);
-  return as_file(it->second);
+  return as_file(it->second.plan, *robots_[it->second.robot]);
 }
 
 void Station::send_plans_to(const std::string& host, int port) { igtl_ = std::make_pair(host, port); }
@@ -336,14 +415,18 @@ json Station::plans() const {
   for (const auto& id : order_) {
     const auto it = plans_.find(id);
     if (it == plans_.end()) continue;
-    out.push_back({{"id", id}, {"status", to_string(it->second.status)}, {"target", vec(it->second.target)}});
+    const planner::Plan& p = it->second.plan;
+    out.push_back({{"id", id},
+                   {"status", to_string(p.status)},
+                   {"target", vec(p.target)},
+                   {"robot", robots_[it->second.robot]->name}});
   }
   return out;
 }
 
 json Station::save(const std::vector<std::string>& ids) {
   std::lock_guard<std::mutex> saving(save_mutex_);
-  std::vector<planner::Plan> chosen;
+  std::vector<std::vector<planner::Plan>> chosen(robots_.size());
   {
     std::lock_guard<std::mutex> lock(mutex_);
     std::vector<std::string> wanted = ids;
@@ -353,22 +436,29 @@ json Station::save(const std::vector<std::string>& ids) {
     for (const auto& id : wanted) {
       const auto it = plans_.find(id);
       if (it == plans_.end()) bad("no plan '" + id + "' made by this server", 404);
-      chosen.push_back(it->second);
+      chosen[it->second.robot].push_back(it->second.plan);
     }
   }
-  if (chosen.empty()) bad("no plans to save: plan a target first", 409);
-  json written = json::array();
-  planner::BatchResult r;
-  pipeline::run_stage_with(cfg_, "plan", [&](pipeline::StageContext& ctx) {
-    r = planner::write_plans(chosen, env_->robot(), env_->tube_rule(), ctx.folder(a::plans_dir), ctx.provenance());
-    for (const auto& f : r.files) written.push_back(ctx.output(std::string(a::plans_dir) + "/" + f).string());
-    ctx.report = {{"source", "lungplan serve"},
-                  {"targets", r.targets},
-                  {"targets_found", r.found},
-                  {"invalid_targets", r.invalid},
-                  {"misses", r.misses}};
-  });
-  return {{"saved", r.targets}, {"found", r.found}, {"files", written}};
+  if (std::all_of(chosen.begin(), chosen.end(), [](const auto& c) { return c.empty(); }))
+    bad("no plans to save: plan a target first", 409);
+  json written = json::array(), where = json::array();
+  int saved = 0, found = 0;
+  for (std::size_t i = 0; i < robots_.size(); ++i) {
+    if (chosen[i].empty()) continue;
+    const Robot& r = *robots_[i];
+    planner::BatchResult b;
+    pipeline::run_stage_with(r.cfg, "plan", [&](pipeline::StageContext& ctx) {
+      b = planner::write_plans(chosen[i], r.env->robot(), r.env->tube_rule(), ctx.folder(a::plans_dir),
+                               ctx.provenance());
+      for (const auto& f : b.files) written.push_back(ctx.output(std::string(a::plans_dir) + "/" + f).string());
+      ctx.report = {{"source", "lungplan serve"},   {"robot", r.name},
+                    {"targets", b.targets},         {"targets_found", b.found},
+                    {"invalid_targets", b.invalid}, {"misses", b.misses}};
+    });
+    saved += b.targets, found += b.found;
+    where.push_back({{"robot", r.name}, {"workspace", r.cfg.config.workspace}, {"saved", b.targets}});
+  }
+  return {{"saved", saved}, {"found", found}, {"files", written}, {"workspaces", where}};
 }
 
 }  // namespace lungplan::serve

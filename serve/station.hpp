@@ -38,10 +38,11 @@ struct PlanQuery {
   std::optional<double> time_limit;  // s; the config's planner.time_limit otherwise
   std::optional<std::int64_t> seed;
   std::optional<bool> first_only;
-  std::string id;  // "" = the next serve-N
+  std::string id;     // "" = the next serve-N
+  std::string robot;  // a name of the config's robots; "" = "default", the config's own robot
 };
 // Parses a request body ({"target": [x, y, z], "frame": "LPS" | "RAS", "time_limit": s, "seed": n,
-// "first_only": b, "id": "..."}): a BadRequest naming the key when it is not one.
+// "first_only": b, "id": "...", "robot": "..."}): a BadRequest naming the key when it is not one.
 PlanQuery parse_plan_query(const std::string& body);
 
 // One CT slice with the masks: width x height grey levels (the CT windowed, or the masks' shades
@@ -60,16 +61,24 @@ struct View {
   bool h_flip = false, v_flip = false;         // screen left-to-right / top-to-bottom runs down the axis
 };
 
+// Prepares what a station for `cfg` plans in: the config's workspace through reach, and for each
+// of the config's robot variants its own workspace (WORKSPACE/robots/NAME), started from copies of
+// the stages that do not depend on the robot (pipeline::seed_robot_independent) and run through
+// reach for that robot. Stages that are fresh are skipped, as lungplan run skips them.
+void prepare_workspaces(const pipeline::LoadedConfig& cfg);
+
 class Station {
  public:
-  // Loads the workspace of `cfg` (its reach stage must be there): the environment, the CT (when
-  // the input has one) and the targets the plan stage would plan for (listed as nodules).
+  // Loads the workspace of `cfg` (its reach stage must be there, and each robot variant's:
+  // prepare_workspaces): the environment, the CT (when the input has one) and the targets the plan
+  // stage would plan for (listed as nodules). A variant's environment is loaded at its first plan.
   explicit Station(const pipeline::LoadedConfig& cfg);
   ~Station();
   Station(const Station&) = delete;
   Station& operator=(const Station&) = delete;
 
-  // GET /api/workspace: grid (size, spacing, index_to_lps), views, regions, nodules, robot, planner.
+  // GET /api/workspace: grid (size, spacing, index_to_lps), views, regions, nodules, robot (the
+  // config's own), robots (each one a plan may ask for, "default" first), planner.
   json workspace() const;
   // GET /api/slice/<view>/<index>: a BadRequest for an unknown view or an index outside it.
   Slice slice(const std::string& view, std::int64_t index, double level, double window) const;
@@ -89,30 +98,38 @@ class Station {
   // is reported on stderr and does not fail the request.
   void send_plans_to(const std::string& host, int port);
 
-  // POST /api/save: the plans made so far (all, or those of `ids`) written into the workspace as
-  // the plan stage's result, under the workspace lock; returns what was written.
+  // POST /api/save: the plans made so far (all, or those of `ids`) written as the plan stage's
+  // result into the workspace of the robot each was made for (the config's, or a variant's), under
+  // that workspace's lock; returns what was written where.
   json save(const std::vector<std::string>& ids);
-  // The plans made so far: id, status, target.
+  // The plans made so far: id, status, target, robot.
   json plans() const;
   // One of them as its plan file (GET /api/plan/<id>), or a BadRequest (404).
   json plan_file(const std::string& id) const;
 
  private:
+  struct Robot;  // a robot the station plans for: its config and workspace, its environment
+  struct Made {  // a plan made, and the robot it was made for (an index of robots_)
+    planner::Plan plan;
+    std::size_t robot = 0;
+  };
   std::string next_id(const std::string& wanted);
-  json as_file(planner::Plan p) const;
+  Robot& robot(const std::string& name);  // a BadRequest naming the robots there are
+  const planner::Environment& environment(Robot& r);
+  json as_file(planner::Plan p, const Robot& r) const;
 
   const pipeline::LoadedConfig& cfg_;
-  std::unique_ptr<planner::Environment> env_;
+  std::vector<std::unique_ptr<Robot>> robots_;  // [0]: "default", the config's own
+  const planner::Environment* env_ = nullptr;   // the config's robot's: the anatomy for slices and meshes
   std::optional<CtVolume> ct_;
   Mask nodules_;  // empty when the workspace has none
   std::vector<planner::Target> targets_;
   std::vector<View> views_;
-  Provenance provenance_;
   int threads_ = 1;
   std::optional<std::pair<std::string, int>> igtl_;
 
   mutable std::mutex mutex_;  // plans_, counter_
-  std::map<std::string, planner::Plan> plans_;
+  std::map<std::string, Made> plans_;
   std::deque<std::string> order_;  // the plans' ids, oldest first
   int counter_ = 0;
   std::mutex save_mutex_;

@@ -181,3 +181,38 @@ TEST(Config, GeneratedReferenceInDocsIsCurrent) {
   const std::string committed = test::read_text(test::source_dir() / "docs/config-reference.md");
   EXPECT_EQ(committed, r.out) << "run: build/bin/lungplan config-reference --out docs/config-reference.md";
 }
+
+TEST(Config, RobotVariantsAreReadOverTheConfigsOwnRobot) {
+  // A run config's `robots` (lungplan serve switches between them): each variant's keys over the
+  // config's robot, the config's own robot unchanged by them.
+  TempDir dir("cfg");
+  test::write_text(dir / "c.yaml",
+                   "workspace: w\ninput:\n  phantom: {seed: 1}\nrobot:\n  tube_max_length_mm: 40\n"
+                   "robots:\n  thin: {bronchoscope_diameter_mm: 4, needle_max_length_mm: 150}\n  paper: {}\n");
+  const auto cfg = pipeline::load_config(dir / "c.yaml", {}, true);
+  ASSERT_EQ(cfg.robots.size(), 2u);
+  EXPECT_EQ(cfg.robots[0].name, "thin");
+  EXPECT_EQ(cfg.robots[0].robot.bronchoscope_diameter_mm, 4);
+  EXPECT_EQ(cfg.robots[0].robot.needle_max_length_mm, 150);
+  EXPECT_EQ(cfg.robots[0].robot.tube_max_length_mm, 40) << "the config's robot under the variant's keys";
+  EXPECT_EQ(cfg.robots[1].robot.tube_max_length_mm, 40);
+  EXPECT_EQ(cfg.config.robot.bronchoscope_diameter_mm, RobotSettings{}.bronchoscope_diameter_mm);
+  EXPECT_EQ(cfg.config.robot.tube_max_length_mm, 40);
+}
+
+TEST(Config, BadRobotVariantsNameTheVariantAndTheKey) {
+  TempDir dir("cfg");
+  const std::string head = "workspace: w\ninput:\n  phantom: {seed: 1}\n";
+  auto msg = load_error(dir, head + "robots:\n  thin: {needle_max_lenght_mm: 150}\n");
+  EXPECT_NE(msg.find("robots.thin"), std::string::npos) << msg;
+  EXPECT_NE(msg.find("did you mean 'robot.needle_max_length_mm'"), std::string::npos) << msg;
+  msg = load_error(dir, head + "robots:\n  thin: {needle_max_length_mm: 0}\n");
+  EXPECT_NE(msg.find("robots.thin"), std::string::npos) << msg;
+  EXPECT_NE(msg.find("needle_max_length_mm"), std::string::npos) << msg;
+  msg = load_error(dir, head + "robots:\n  ../up: {}\n");
+  EXPECT_NE(msg.find("'../up' must be 1-64 letters"), std::string::npos) << msg;
+  msg = load_error(dir, head + "robots:\n  default: {}\n");
+  EXPECT_NE(msg.find("'default' names the config's own robot"), std::string::npos) << msg;
+  msg = load_error(dir, head + "robots: [thin]\n");
+  EXPECT_NE(msg.find("robots must map each variant's name"), std::string::npos) << msg;
+}

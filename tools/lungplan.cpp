@@ -208,8 +208,8 @@ int main(int argc, char** argv) {
     }
 
     if (reference->parsed()) {
-      const std::string md =
-          pipeline::schema().markdown_reference("lungplan configuration reference") + cohort::markdown_reference();
+      const std::string md = pipeline::schema().markdown_reference("lungplan configuration reference") +
+                             pipeline::robots_reference() + cohort::markdown_reference();
       if (reference_out.empty())
         std::cout << md;
       else
@@ -225,9 +225,7 @@ int main(int argc, char** argv) {
     if (serve_cmd->parsed()) {
       const auto igtl_to = serve_igtl.empty() ? std::optional<igtlink::Endpoint>()
                                               : std::optional(igtlink::parse_endpoint(serve_igtl, "--igtl"));
-      pipeline::RunOptions until_reach;
-      until_reach.until = "reach";
-      pipeline::run(cfg, until_reach);
+      serve::prepare_workspaces(cfg);
       serve::Station station(cfg);
       if (igtl_to) station.send_plans_to(igtl_to->host, igtl_to->port);
       return serve::serve(station, serve_options, std::cout);

@@ -206,7 +206,10 @@ function plan(p) {
   $("numbers").innerHTML = "";
   drawAll();
   drawPlan3d(null);
-  source = new EventSource(`/api/plan/stream?target=${p.join(",")}&frame=LPS`);
+  // The robot chosen (the config's robots, when it has more than its own): each plan is made for one.
+  const robot = $("robot").value || "default";
+  const asked = robot === "default" ? "" : `&robot=${encodeURIComponent(robot)}`;
+  source = new EventSource(`/api/plan/stream?target=${p.join(",")}&frame=LPS${asked}`);
   const mine = source;
   source.addEventListener("plan", (e) => {
     if (mine !== source) return;
@@ -227,7 +230,7 @@ function plan(p) {
     $("save").disabled = false;
     setStatus(final.status === "found" ? "found" : "missed",
       final.status === "found" ? `plan ${final.id}: found and verified` : `plan ${final.id}: ${final.status}`);
-    showNumbers(final);
+    showNumbers(final, robot);
     drawAll();
     drawPlan3d(final);
   });
@@ -247,10 +250,11 @@ function setStatus(state, text) {
 const mm = (x) => `${Number(x).toFixed(1)} mm`;
 const pathLength = (poses) => poses.reduce((s, m, i) => (i ? s + Math.hypot(...position(m).map((x, k) => x - position(poses[i - 1])[k])) : 0), 0);
 // The numbers the page shows, each row named (data-key) for tests/serve/page.py.
-function showNumbers(plan) {
+function showNumbers(plan, robot) {
   const rows = [];
   const add = (key, label, value, flag) => rows.push(`<tr data-key="${key}"><td>${label}</td><td${flag ? ' class="flag"' : ""}>${value}</td></tr>`);
   const d = plan.details || {};
+  if (ws.robots.length > 1) add("robot", "robot", robot);
   if (plan.status === "found") {
     const m = d.margin || {};
     const least = Math.min(...["base_mm", "tip_along_mm", "tip_across_mm", "depth_mm"].filter((k) => k in m).map((k) => m[k]));
@@ -344,7 +348,8 @@ function drawPlan3d(plan) {
     planGroup.add(dot);
   }
   if (plan && plan.status === "found") {
-    const radius = { bronchoscope: ws.robot.bronchoscope_diameter_mm / 2, tube: Math.max(0.8, ws.robot.tube_diameter_mm / 2), needle: Math.max(0.8, ws.robot.needle_diameter_mm / 2) };
+    const r = plan.robot || ws.robot; // the robot the plan was made for
+    const radius = { bronchoscope: r.bronchoscope_diameter_mm / 2, tube: Math.max(0.8, r.tube_diameter_mm / 2), needle: Math.max(0.8, r.needle_diameter_mm / 2) };
     for (const stage of ["bronchoscope", "tube", "needle"]) {
       const pts = (plan.stages[stage] || []).map((m) => new THREE.Vector3(...position(m)));
       if (pts.length < 2) continue;
@@ -371,6 +376,17 @@ station.index = (name) => views[name].index;
 station.show = (p) => centreOn(p, null);
 
 // ---- start -----------------------------------------------------------------------------------
+// The robots to plan for: the config's own ("default") and its variants; a change replans the target.
+for (const r of ws.robots) {
+  const o = document.createElement("option");
+  o.value = r.name;
+  o.textContent = r.name === "default" ? "default (the config's robot)" : `${r.name} (bronchoscope ${r.robot.bronchoscope_diameter_mm} mm, needle ${r.robot.needle_max_length_mm} mm)`;
+  $("robot").appendChild(o);
+}
+$("robot-row").hidden = ws.robots.length < 2;
+$("robot").addEventListener("change", () => {
+  if (station.target) plan(station.target);
+});
 const list = $("nodules");
 for (const n of ws.nodules) {
   const li = document.createElement("li");

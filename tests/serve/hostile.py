@@ -63,7 +63,8 @@ def malformed(rng, nodule):
     if kind == 6:
         return "POST", "/api/plan", json.dumps({"target": nodule, "time_limit": -1}).encode()
     if kind == 7:
-        return "POST", "/api/plan", json.dumps({"target": nodule, "bogus": 1}).encode()
+        extra = rng.choice([{"bogus": 1}, {"robot": "nope"}, {"robot": 5}, {"robot": "../default"}])
+        return "POST", "/api/plan", json.dumps({"target": nodule, **extra}).encode()
     if kind == 8:
         return "POST", "/api/plan", json.dumps({"target": nodule, "id": "../../etc/passwd"}).encode()
     if kind == 9:

@@ -7,7 +7,9 @@
 It clicks a nodule on the axial slice, waits for the verified plan, and checks that the plan's three
 stages are drawn in the slice and in 3D (pixels of each stage's colour) and that the numbers shown
 are the API's plan's; then drags the target a few voxels and sees a new plan for the new point;
-saves the plans (the workspace's plan stage then holds them, its manifest saying they came from
+switches to the config's other robot (a variant with a thinner bronchoscope and a longer needle,
+prepared by the server in a workspace of its own) and sees the target replanned for it; saves the
+plans (each robot's workspace's plan stage then holds its own, the manifest saying they came from
 serve); and stops the server (exit 143). No console error is allowed. The screenshots stay in DIR
 (page.png after the first plan, dragged.png after the second).
 """
@@ -101,8 +103,15 @@ def main():
     a = ap.parse_args()
     work = Path(a.work)
     igtl = IgtlReceiver()  # the plans also go to an OpenIGTLink server (lungplan serve --igtl)
-    with Served(a.bin, a.workspace, work, args=["--igtl", f"127.0.0.1:{igtl.port}"]) as s:
+    config = ("workspace: ws\ninput:\n  phantom: {seed: 3, preset: small}\nplanner:\n  time_limit: 2\n"
+              "robots:\n  thin: {bronchoscope_diameter_mm: 4, needle_max_length_mm: 150}\n")
+    with Served(a.bin, a.workspace, work, config_text=config, args=["--igtl", f"127.0.0.1:{igtl.port}"]) as s:
         ws = s.get("/api/workspace")
+        check([r["name"] for r in ws["robots"]] == ["default", "thin"],
+              f"the workspace lists the config's robot and its variant ({[r['name'] for r in ws['robots']]})")
+        thin_ws = s.ws / "robots" / "thin"
+        check((thin_ws / "reach/manifest.json").exists() and (thin_ws / "segmentation/manifest.json").exists(),
+              "the variant's workspace was prepared through reach from the config's")
         nodule = first_reachable(s, ws["nodules"])
         check(nodule is not None, "some nodule of the small phantom has a plan (POST /api/plan)")
         if nodule is None:
@@ -155,6 +164,15 @@ def main():
             check(moved["id"] != plan["id"], f"the new plan is another ({moved['id']} after {plan['id']})")
             shift = np.linalg.norm(np.array(moved["target"]) - np.array(plan["target"]))
             check(0.5 < shift < 10, f"its target moved with the drag ({shift:.2f} mm)")
+            # The other robot: the target is planned again, for it.
+            b.evaluate("(() => { const s = document.getElementById('robot'); s.value = 'thin';"
+                       " s.dispatchEvent(new Event('change')); })()")
+            check(b.wait_for("window.station.done >= 3", 60), "choosing the other robot replans the target")
+            thin = b.evaluate("window.station.plan")
+            check(thin["robot"]["bronchoscope_diameter_mm"] == 4 and thin["robot"]["needle_max_length_mm"] == 150,
+                  f"the new plan is the thin robot's ({thin['robot']})")
+            check(b.evaluate("window.station.numbers()").get("robot") == "thin", "the numbers name the robot")
+            (work / "thin.png").write_bytes(b.screenshot())
             errors = b.errors()
             check(not errors, f"no console errors ({errors[:3]})")
         with igtl.lock:
@@ -163,8 +181,12 @@ def main():
                              ("POLYDATA", "serve-1:tube"), ("POLYDATA", "serve-1:scope"), ("TRANSFORM", "serve-1:pose0"),
                              ("POINT", "serve-2:target")):
             check((kind, device) in got, f"OpenIGTLink got {kind} {device} (--igtl)")
-        saved = s.post("/api/save", {"ids": [plan["id"], moved["id"]]})
-        check(saved["saved"] == 2, f"both plans are saved ({saved})")
+        saved = s.post("/api/save", {"ids": [plan["id"], moved["id"], thin["id"]]})
+        check(saved["saved"] == 3, f"the three plans are saved ({saved})")
+        places = {w["robot"]: w["saved"] for w in saved.get("workspaces", [])}
+        check(places == {"default": 2, "thin": 1}, f"each in its robot's workspace ({places})")
+        check((thin_ws / f"plans/{thin['id']}.json").exists() and not (s.ws / f"plans/{thin['id']}.json").exists(),
+              "the thin robot's plan is in its workspace's plan stage, not the config's")
         manifest = json.loads((s.ws / "plans/manifest.json").read_text())
         check(manifest["report"].get("source") == "lungplan serve", "the plan stage's manifest says they came from serve")
         check((s.ws / f"plans/{plan['id']}.json").exists() and (s.ws / "plans/summary.csv").exists(),
