@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <numeric>
 
 #include "core/edt.hpp"
 #include "core/error.hpp"
@@ -34,7 +35,11 @@ constexpr double kPadMm = 30;         // the masks end at the lungs: room for th
 constexpr double kBodyMarginMm = 22;  // chest wall and mediastinum beyond the lungs and airways
 constexpr double kSkinMm = 2, kFatMm = 9;
 constexpr double kMaxWallMm = 2.0;
-constexpr double kNoiseGrainMm = 0.3;  // the noise's correlation (a sharp reconstruction kernel)
+// Emphysema-like patches (Settings::emphysema): where a smooth field of this feature size lies in its
+// top share over the parenchyma, the lung is at kHuEmphysema, blended in over kEmphysemaEdge of the
+// field (about a millimetre at the patch's rim).
+constexpr double kEmphysemaMm = 8.0, kEmphysemaEdge = 0.04;
+constexpr float kHuEmphysema = -950;
 
 struct Masks {
   Mask lungs, airways, vessels, fissures, nodules;  // lungs: 1..5 = RUL..LLL
@@ -116,15 +121,17 @@ Mask body_of(const Masks& m) {
 
 // Tissue HU and truth label of one voxel, before the airway walls are drawn.
 std::pair<float, std::uint8_t> tissue(const Masks& m, const Mask& body, float depth, std::size_t n, const Vec3& p,
-                                      std::uint64_t seed) {
+                                      const Settings& s) {
+  const auto seed = std::uint64_t(s.seed);
   if (m.airways.data[n]) return {kHuAir, kAirwayLumen};
   if (m.nodules.data[n]) return {kHuNodule, kNodule};
   const std::uint8_t lobe = m.lungs.data[n];
   if (m.vessels.data[n]) return {kHuBlood, lobe ? kLargeVessel : kHeartVessels};
   if (lobe) {
     if (m.fissures.data[n]) return {kHuFissure, kFissure};
-    return {float(kHuParenchyma + 18.0 * texture(p, seed, 5.0) + 8.0 * texture(p, seed + 7, 2.0)),
-            std::uint8_t(kParenchymaRUL + lobe - 1)};
+    double h = kHuParenchyma + 18.0 * texture(p, seed, 5.0) + 8.0 * texture(p, seed + 7, 2.0);
+    if (s.texture_hu > 0) h += 2.0 * s.texture_hu * texture(p, seed + 13, s.texture_mm);  // texture()'s SD is 0.5
+    return {float(h), std::uint8_t(kParenchymaRUL + lobe - 1)};
   }
   if (!body.data[n]) return {kHuAir, kAir};
   if (depth < kSkinMm) return {kHuSkin, kSoftTissue};
@@ -132,7 +139,7 @@ std::pair<float, std::uint8_t> tissue(const Masks& m, const Mask& body, float de
   return {kHuMuscle, kSoftTissue};
 }
 
-void draw_tissues(const Masks& m, const Mask& body, std::uint64_t seed, std::vector<float>& hu, Mask& labels) {
+void draw_tissues(const Masks& m, const Mask& body, const Settings& s, std::vector<float>& hu, Mask& labels) {
   const Grid& g = m.lungs.grid;
   const FloatVolume depth = distance_transform(body, Feature::zero);
   Progress progress("tissues", std::uint64_t(g.size[2]));
@@ -141,12 +148,71 @@ void draw_tissues(const Masks& m, const Mask& body, std::uint64_t seed, std::vec
       for (std::int64_t j = 0; j < g.size[1]; ++j)
         for (std::int64_t i = 0; i < g.size[0]; ++i) {
           const std::size_t n = g.linear(i, j, k);
-          const auto [h, label] = tissue(m, body, depth.data[n], n, g.to_world(i, j, k), seed);
+          const auto [h, label] = tissue(m, body, depth.data[n], n, g.to_world(i, j, k), s);
           hu[n] = h;
           labels.data[n] = label;
         }
       progress.advance();
     }
+  });
+}
+
+bool parenchyma(std::uint8_t label) { return label >= kParenchymaRUL && label < kParenchymaRUL + 5; }
+
+// Emphysema-like patches over `share` of the parenchyma: the smooth field's threshold is its
+// quantile over a sample of the parenchyma's voxels. Returns the share drawn.
+double draw_emphysema(const Mask& labels, double share, std::uint64_t seed, std::vector<float>& hu) {
+  const Grid& g = labels.grid;
+  const auto field = [&](std::size_t n) {
+    const Index3 q = g.unlinear(n);
+    return texture(g.to_world(q[0], q[1], q[2]), seed + 29, kEmphysemaMm);
+  };
+  std::vector<double> sample;
+  for (std::size_t n = 0; n < labels.data.size(); n += 37)
+    if (parenchyma(labels.data[n])) sample.push_back(field(n));
+  if (sample.empty()) return 0;
+  std::sort(sample.begin(), sample.end());
+  const double t = sample[std::min(sample.size() - 1, std::size_t(double(sample.size()) * (1.0 - share)))];
+  std::vector<std::uint64_t> in(std::size_t(g.size[2]), 0), all(std::size_t(g.size[2]), 0);
+  Progress progress("emphysema", std::uint64_t(g.size[2]));
+  parallel_for(0, g.size[2], [&](std::int64_t kb, std::int64_t ke) {
+    for (std::int64_t k = kb; k < ke; ++k) {
+      for (std::int64_t j = 0; j < g.size[1]; ++j)
+        for (std::int64_t i = 0; i < g.size[0]; ++i) {
+          const std::size_t n = g.linear(i, j, k);
+          if (!parenchyma(labels.data[n])) continue;
+          ++all[std::size_t(k)];
+          const double w = std::clamp((field(n) - t) / kEmphysemaEdge + 0.5, 0.0, 1.0);
+          if (w <= 0) continue;
+          hu[n] += float(w) * (kHuEmphysema - hu[n]);
+          in[std::size_t(k)] += w >= 0.5;
+        }
+      progress.advance();
+    }
+  });
+  const double total = double(std::accumulate(all.begin(), all.end(), std::uint64_t(0)));
+  return total > 0 ? double(std::accumulate(in.begin(), in.end(), std::uint64_t(0))) / total : 0.0;
+}
+
+// Thick slices: each voxel the average of the `thickness` (mm) of voxels around it along z, the
+// stack's ends repeated.
+void thicken_slices(std::vector<float>& hu, const Grid& g, double thickness) {
+  const auto half = std::int64_t(std::lround(0.5 * (thickness / g.spacing.z() - 1.0)));
+  if (half < 1) return;
+  Progress progress("thick slices");
+  const std::int64_t nz = g.size[2];
+  parallel_for(0, g.size[1], [&](std::int64_t jb, std::int64_t je) {
+    std::vector<float> column(static_cast<std::size_t>(nz));
+    for (std::int64_t j = jb; j < je; ++j)
+      for (std::int64_t i = 0; i < g.size[0]; ++i) {
+        for (std::int64_t k = 0; k < nz; ++k) column[std::size_t(k)] = hu[g.linear(i, j, k)];
+        for (std::int64_t k = 0; k < nz; ++k) {
+          double sum = 0;
+          for (std::int64_t d = -half; d <= half; ++d)
+            sum += column[std::size_t(std::clamp(k + d, std::int64_t(0), nz - 1))];
+          hu[g.linear(i, j, k)] = float(sum / double(2 * half + 1));
+        }
+      }
   });
 }
 
@@ -165,7 +231,7 @@ std::uint64_t draw_junctions(const Mask& lobes, const Mask& labels, std::vector<
   // Parenchyma only: an airway, vessel or fissure there keeps its own.
   std::uint64_t drawn = 0;
   for (const std::size_t n : line)
-    if (labels.data[n] >= kParenchymaRUL && labels.data[n] < kParenchymaRUL + 5) hu[n] = kHuJunction, ++drawn;
+    if (parenchyma(labels.data[n])) hu[n] = kHuJunction, ++drawn;
   return drawn;
 }
 
@@ -216,10 +282,12 @@ std::uint64_t draw_walls(const Mask& lumen, const Tree& tree, std::vector<float>
   return drawn;
 }
 
-// The scanner: point spread, then fine-grained noise of standard deviation sigma.
+// The scanner: point spread (and thick slices), then noise of standard deviation sigma whose grain
+// is the reconstruction kernel's.
 CtVolume scan(std::vector<float>& hu, const Grid& g, const Settings& s, json& report) {
   Progress progress("scanner blur and noise");
   gaussian_blur(hu, g, s.blur_mm);
+  if (s.slice_thickness_mm > 0) thicken_slices(hu, g, s.slice_thickness_mm);
   std::vector<float> noise(hu.size());
   const auto seed = std::uint64_t(s.seed);
   parallel_for(
@@ -229,14 +297,17 @@ CtVolume scan(std::vector<float>& hu, const Grid& g, const Settings& s, json& re
           noise[std::size_t(n)] = float(hash_normal((seed << 40) ^ std::uint64_t(n)));
       },
       1 << 16);
-  gaussian_blur(noise, g, kNoiseGrainMm);
+  if (s.noise_grain_mm > 0) gaussian_blur(noise, g, s.noise_grain_mm);
   double sum2 = 0;
   for (float v : noise) sum2 += double(v) * double(v);
   const double gain = s.noise_hu / std::sqrt(std::max(sum2 / double(noise.size()), 1e-12));
   CtVolume ct(g, 0);
   for (std::size_t n = 0; n < hu.size(); ++n)
     ct.data[n] = std::int16_t(std::clamp(std::lround(double(hu[n]) + gain * double(noise[n])), -1024L, 3071L));
-  report["scanner"] = {{"psf_sigma_mm", s.blur_mm}, {"noise_hu", s.noise_hu}, {"noise_grain_mm", kNoiseGrainMm}};
+  report["scanner"] = {{"psf_sigma_mm", s.blur_mm},
+                       {"noise_hu", s.noise_hu},
+                       {"noise_grain_mm", s.noise_grain_mm},
+                       {"slice_thickness_mm", s.slice_thickness_mm}};
   return ct;
 }
 
@@ -264,8 +335,11 @@ MasksPhantom render_from_masks(const stdfs::path& dir, const Settings& s) {
   out.rendered.labels = Mask(g, kAir);
   {
     const Mask body = body_of(m);
-    draw_tissues(m, body, std::uint64_t(s.seed), hu, out.rendered.labels);
+    draw_tissues(m, body, s, hu, out.rendered.labels);
   }
+  out.report["parenchyma"] = {{"texture_hu", s.texture_hu}, {"texture_mm", s.texture_mm}, {"emphysema", 0.0}};
+  if (s.emphysema > 0)
+    out.report["parenchyma"]["emphysema"] = draw_emphysema(out.rendered.labels, s.emphysema, std::uint64_t(s.seed), hu);
   out.report["junction_voxels"] = draw_junctions(m.lungs, out.rendered.labels, hu);
   const std::uint64_t walls = draw_walls(m.airways, out.airway_truth, hu, out.rendered.labels);
   out.report["airway_wall"] = {{"voxels", walls},

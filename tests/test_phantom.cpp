@@ -299,6 +299,95 @@ TEST(FromMasks, RendersTheMasksTissuesWallsAndNoiseWithTheTruthOnOneGrid) {
   EXPECT_NE(render_from_masks(dir.path(), noisy).rendered.ct.data, a.rendered.ct.data);
 }
 
+// Statistics of the CT over the voxels `in` selects: the standard deviation, and the correlation
+// of each voxel with its neighbour along x (both in `in`).
+struct Spread {
+  double sd = 0, lag1 = 0;
+};
+Spread spread_where(const MasksPhantom& p, const std::function<bool(std::size_t)>& in) {
+  const auto& ct = p.rendered.ct.data;
+  double s = 0, s2 = 0, c = 0;
+  for (std::size_t n = 0; n < ct.size(); ++n)
+    if (in(n)) s += ct[n], s2 += double(ct[n]) * ct[n], ++c;
+  const double mean = s / c, var = s2 / c - mean * mean;
+  double cov = 0, pairs = 0;
+  for (std::size_t n = 0; n + 1 < ct.size(); ++n)
+    if (in(n) && in(n + 1)) cov += (ct[n] - mean) * (ct[n + 1] - mean), ++pairs;
+  return {std::sqrt(var), cov / pairs / var};
+}
+
+// The harder renders (the --from-masks keys): correlated noise of the same per-voxel deviation,
+// an added parenchymal texture, emphysema-like patches over the share asked, and thick slices that
+// are the average of the thin ones along z.
+// Long because each of the four is checked against the plain render in turn.
+TEST(FromMasks, HarderScansCorrelatedNoiseTextureEmphysemaAndThickSlices) {
+  test::TempDir dir("from-masks-hard");
+  write_masks_layout(small_rendered(), dir.path());
+  Settings plain = small(3);
+  plain.noise_hu = 0, plain.blur_mm = 0;
+  const MasksPhantom base = render_from_masks(dir.path(), plain);
+  const Grid& g = base.rendered.ct.grid;
+  const auto label_is = [&](std::initializer_list<int> ls, double depth) {
+    Mask m(g, 0);
+    for (std::size_t n = 0; n < m.data.size(); ++n)
+      m.data[n] = std::count(ls.begin(), ls.end(), int(base.rendered.labels.data[n])) > 0;
+    return erode(m, depth);
+  };
+  const Mask muscle = label_is({kSoftTissue}, 4.0);
+  const Mask lung =
+      label_is({kParenchymaRUL, kParenchymaRUL + 1, kParenchymaRUL + 2, kParenchymaRUL + 3, kParenchymaRUL + 4}, 3.0);
+  const auto in_muscle = [&](std::size_t n) { return muscle.data[n] != 0; };
+  const auto in_lung = [&](std::size_t n) { return lung.data[n] != 0; };
+
+  // Noise: 40 HU per voxel either way; a soft kernel's grain makes neighbours alike.
+  Settings sharp = plain, soft = plain;
+  sharp.noise_hu = soft.noise_hu = 40;
+  soft.noise_grain_mm = 1.5;
+  const Spread a = spread_where(render_from_masks(dir.path(), sharp), in_muscle);
+  const Spread b = spread_where(render_from_masks(dir.path(), soft), in_muscle);
+  EXPECT_NEAR(a.sd, 40, 4);
+  EXPECT_NEAR(b.sd, 40, 4);
+  EXPECT_LT(a.lag1, 0.3) << "a sharp kernel's noise at 1.5 mm voxels";
+  EXPECT_GT(b.lag1, 0.6) << "a soft kernel's noise";
+
+  // Texture: the parenchyma's spread grows from its own (about 10 HU) to about 30 HU more.
+  Settings textured = plain;
+  textured.texture_hu = 30;
+  const double own = spread_where(base, in_lung).sd,
+               with = spread_where(render_from_masks(dir.path(), textured), in_lung).sd;
+  EXPECT_LT(own, 16);
+  EXPECT_GT(with, 24);
+  EXPECT_LT(with, 42);
+
+  // Emphysema: the share of the parenchyma asked for at -950 HU, in patches; the truth unchanged.
+  Settings diseased = plain;
+  diseased.emphysema = 0.2;
+  const MasksPhantom e = render_from_masks(dir.path(), diseased);
+  EXPECT_EQ(e.rendered.labels.data, base.rendered.labels.data);
+  const double drawn = e.report["parenchyma"]["emphysema"].get<double>();
+  EXPECT_NEAR(drawn, 0.2, 0.05);
+  double dark = 0, all = 0, dark_before = 0;
+  for (std::size_t n = 0; n < g.voxel_count(); ++n)
+    if (in_lung(n)) ++all, dark += e.rendered.ct.data[n] < -925, dark_before += base.rendered.ct.data[n] < -925;
+  EXPECT_NEAR(dark / all, 0.2, 0.07);
+  EXPECT_LT(dark_before / all, 0.01);
+
+  // Thick slices: each the mean of the thin ones it spans along z (4.5 mm over 1.5 mm voxels: three).
+  Settings thick = plain;
+  thick.slice_thickness_mm = 4.5;
+  const MasksPhantom t = render_from_masks(dir.path(), thick);
+  int worst = 0;
+  for (std::int64_t k = 1; k + 1 < g.size[2]; k += 7)
+    for (std::int64_t j = 0; j < g.size[1]; j += 5)
+      for (std::int64_t i = 0; i < g.size[0]; i += 5) {
+        double mean = 0;
+        for (int d = -1; d <= 1; ++d) mean += base.rendered.ct.data[g.linear(i, j, k + d)] / 3.0;
+        worst = std::max(worst, int(std::abs(std::lround(mean) - t.rendered.ct.data[g.linear(i, j, k)])));
+      }
+  EXPECT_LE(worst, 1) << "the thick slice is the thin ones' mean, to the rounding";
+  EXPECT_EQ(t.report["scanner"]["slice_thickness_mm"], 4.5);
+}
+
 // The folder it writes is scored like a phantom's: its own truth scores 1 everywhere, and a truth
 // region that joins two lobes (an expert fissure that does not close) is scored against the union
 // of the segmentation's two lobes.
