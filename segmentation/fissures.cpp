@@ -10,6 +10,7 @@
 #include "core/morphology.hpp"
 #include "core/parallel.hpp"
 #include "core/progress.hpp"
+#include "core/stats.hpp"
 #include "segmentation/internal.hpp"
 #include "segmentation/segment.hpp"
 
@@ -24,6 +25,13 @@ namespace {
 // blob, and c (HU of the scale-normalised Hessian) the contrast: a fissure is a faint sheet,
 // about 100 to 200 HU above the parenchyma and a millimetre thick.
 constexpr double kSheetAlpha = 0.5, kSheetBeta = 0.5, kSheetC = 25.0;
+// Noise and texture make the parenchyma's Hessian strong everywhere: the contrast c is at least
+// this many times the median Hessian norm of the candidate voxels at the finest scale (the
+// background's, where the noise dominates it; coarser scales see the anatomy's own structure too),
+// so that a sheet must stand out of its own lung's noise, not out of a clean scan's. On the clean
+// real CT (RICORD) the background reads 17 HU (c stays 25), on a low-dose soft-kernel render 29.5.
+constexpr double kBackgroundC = 1.4;
+constexpr std::size_t kBackgroundSample = 20000;
 constexpr double kAwayFromAirwayMm = 3.0;  // airway walls are bright plates too
 constexpr double kAwayFromVesselMm = 2.0;  // and the edges of large vessels
 constexpr double kAwayFromPleuraMm = 4.0;  // and the pleura, where the lung ends
@@ -49,14 +57,13 @@ Vec3 eigenvector(const std::array<double, 6>& h, double l) {
   return best.norm() > 0 ? Vec3(best.normalized()) : Vec3::UnitZ();
 }
 
-double sheetness(const std::array<double, 3>& l) {
+double sheetness(const std::array<double, 3>& l, double c) {
   if (l[2] >= 0) return 0;
   const double a3 = std::abs(l[2]), a2 = std::abs(l[1]), a1 = std::abs(l[0]);
   const double r_sheet = a2 / a3, r_blob = std::abs(2 * a3 - a2 - a1) / a3;
   const double ss = l[0] * l[0] + l[1] * l[1] + l[2] * l[2];
   return std::exp(-r_sheet * r_sheet / (2 * kSheetAlpha * kSheetAlpha)) *
-         (1 - std::exp(-r_blob * r_blob / (2 * kSheetBeta * kSheetBeta))) *
-         (1 - std::exp(-ss / (2 * kSheetC * kSheetC)));
+         (1 - std::exp(-r_blob * r_blob / (2 * kSheetBeta * kSheetBeta))) * (1 - std::exp(-ss / (2 * c * c)));
 }
 
 // The voxels (in the box) where a fissure may be looked for: lung, away from what else is bright.
@@ -87,18 +94,32 @@ Mask find_fissures(const CtVolume& ct, const Mask& lungs, const Mask& airways, c
   std::vector<float> best(inside.size(), 0.0f);
   const int scales = int(s.lobes_scales);
   Progress progress("fissures", std::uint64_t(scales));
+  json contrasts = json::array();
+  double finest_background = 0;
   for (int q = 0; q < scales; ++q) {
     const double sigma = scales == 1 ? s.lobes_min_scale_mm
                                      : s.lobes_min_scale_mm * std::pow(s.lobes_max_scale_mm / s.lobes_min_scale_mm,
                                                                        double(q) / (scales - 1));
     const std::vector<float> img = hessian_image(ct, box, sigma);
+    // The background: the median Hessian norm over a sample of the candidates.
+    std::vector<double> norms;
+    const std::size_t stride = std::max<std::size_t>(1, inside.size() / kBackgroundSample);
+    for (std::size_t t = 0; t < inside.size(); t += stride) {
+      const auto h = hessian_at(img, cg, cg.unlinear(inside[t]), sigma * sigma);
+      const auto l = symmetric_eigenvalues(h[0], h[1], h[2], h[3], h[4], h[5]);
+      norms.push_back(std::sqrt(l[0] * l[0] + l[1] * l[1] + l[2] * l[2]));
+    }
+    const double background = norms.empty() ? 0.0 : upper_median(norms);
+    if (q == 0) finest_background = background;
+    const double c = std::max(kSheetC, kBackgroundC * finest_background);
+    contrasts.push_back({{"sigma_mm", sigma}, {"background_norm_hu", background}, {"c_hu", c}});
     parallel_for(
         0, std::int64_t(inside.size()),
         [&](std::int64_t b, std::int64_t e) {
           for (std::int64_t t = b; t < e; ++t) {
             const auto h = hessian_at(img, cg, cg.unlinear(inside[std::size_t(t)]), sigma * sigma);
             const auto l = symmetric_eigenvalues(h[0], h[1], h[2], h[3], h[4], h[5]);
-            double v = sheetness(l);
+            double v = sheetness(l, c);
             // The fissures run across the lung from side to side (the oblique ones lean forward,
             // the horizontal one lies flat), so their normal has little of the left-right axis;
             // the walls of vessels and airways face every way.
@@ -125,6 +146,7 @@ Mask find_fissures(const CtVolume& ct, const Mask& lungs, const Mask& airways, c
                              {"scales_mm", {s.lobes_min_scale_mm, s.lobes_max_scale_mm}},
                              {"scales", scales},
                              {"threshold", s.lobes_fissure_threshold},
+                             {"contrast", contrasts},
                              {"candidate_voxels", inside.size()},
                              {"sheet_ml", double(found) * g.voxel_volume_mm3() / 1000.0},
                              {"kept_ml", double(kept) * g.voxel_volume_mm3() / 1000.0}};

@@ -19,7 +19,8 @@ namespace lungplan::segmentation {
 // bump it in the commit that changes what the stage writes for the same input and settings, so
 // that workspaces made before it go stale (tests/golden/check.py fails when the stage's golden
 // digests change while it and every stage before it kept their versions).
-inline constexpr int kAlgorithmVersion = 1;
+// 2: the fissures' contrast follows the lung's own background (noisy, textured CTs).
+inline constexpr int kAlgorithmVersion = 2;
 
 struct Result {
   Mask lungs;        // 0 outside, 1.. = lungs or lobes (names in lung_labels)
