@@ -80,6 +80,39 @@ std::vector<std::size_t> fissure_candidates(const Mask& lungs_c, const Mask& air
   return out;
 }
 
+// The lung's background at a scale: the median Hessian norm over a sample of the candidates.
+double background_norm(const std::vector<float>& img, const Grid& cg, const std::vector<std::size_t>& inside,
+                       double sigma) {
+  std::vector<double> norms;
+  const std::size_t stride = std::max<std::size_t>(1, inside.size() / kBackgroundSample);
+  for (std::size_t t = 0; t < inside.size(); t += stride) {
+    const auto h = hessian_at(img, cg, cg.unlinear(inside[t]), sigma * sigma);
+    const auto l = symmetric_eigenvalues(h[0], h[1], h[2], h[3], h[4], h[5]);
+    norms.push_back(std::sqrt(l[0] * l[0] + l[1] * l[1] + l[2] * l[2]));
+  }
+  return norms.empty() ? 0.0 : upper_median(norms);
+}
+
+// best[t]: the larger of itself and the sheetness of candidate t at this scale.
+void keep_best_sheetness(const std::vector<float>& img, const Grid& cg, const std::vector<std::size_t>& inside,
+                         double sigma, double c, std::vector<float>& best) {
+  parallel_for(
+      0, std::int64_t(inside.size()),
+      [&](std::int64_t b, std::int64_t e) {
+        for (std::int64_t t = b; t < e; ++t) {
+          const auto h = hessian_at(img, cg, cg.unlinear(inside[std::size_t(t)]), sigma * sigma);
+          const auto l = symmetric_eigenvalues(h[0], h[1], h[2], h[3], h[4], h[5]);
+          double v = sheetness(l, c);
+          // The fissures run across the lung from side to side (the oblique ones lean forward,
+          // the horizontal one lies flat), so their normal has little of the left-right axis;
+          // the walls of vessels and airways face every way.
+          if (v > 0 && std::abs((cg.direction * eigenvector(h, l[2])).x()) > kMaxNormalX) v = 0;
+          best[std::size_t(t)] = std::max(best[std::size_t(t)], float(v));
+        }
+      },
+      4096);
+}
+
 }  // namespace
 
 Mask find_fissures(const CtVolume& ct, const Mask& lungs, const Mask& airways, const Mask& vessels,
@@ -101,33 +134,11 @@ Mask find_fissures(const CtVolume& ct, const Mask& lungs, const Mask& airways, c
                                      : s.lobes_min_scale_mm * std::pow(s.lobes_max_scale_mm / s.lobes_min_scale_mm,
                                                                        double(q) / (scales - 1));
     const std::vector<float> img = hessian_image(ct, box, sigma);
-    // The background: the median Hessian norm over a sample of the candidates.
-    std::vector<double> norms;
-    const std::size_t stride = std::max<std::size_t>(1, inside.size() / kBackgroundSample);
-    for (std::size_t t = 0; t < inside.size(); t += stride) {
-      const auto h = hessian_at(img, cg, cg.unlinear(inside[t]), sigma * sigma);
-      const auto l = symmetric_eigenvalues(h[0], h[1], h[2], h[3], h[4], h[5]);
-      norms.push_back(std::sqrt(l[0] * l[0] + l[1] * l[1] + l[2] * l[2]));
-    }
-    const double background = norms.empty() ? 0.0 : upper_median(norms);
+    const double background = background_norm(img, cg, inside, sigma);
     if (q == 0) finest_background = background;
     const double c = std::max(kSheetC, kBackgroundC * finest_background);
     contrasts.push_back({{"sigma_mm", sigma}, {"background_norm_hu", background}, {"c_hu", c}});
-    parallel_for(
-        0, std::int64_t(inside.size()),
-        [&](std::int64_t b, std::int64_t e) {
-          for (std::int64_t t = b; t < e; ++t) {
-            const auto h = hessian_at(img, cg, cg.unlinear(inside[std::size_t(t)]), sigma * sigma);
-            const auto l = symmetric_eigenvalues(h[0], h[1], h[2], h[3], h[4], h[5]);
-            double v = sheetness(l, c);
-            // The fissures run across the lung from side to side (the oblique ones lean forward,
-            // the horizontal one lies flat), so their normal has little of the left-right axis;
-            // the walls of vessels and airways face every way.
-            if (v > 0 && std::abs((cg.direction * eigenvector(h, l[2])).x()) > kMaxNormalX) v = 0;
-            best[std::size_t(t)] = std::max(best[std::size_t(t)], float(v));
-          }
-        },
-        4096);
+    keep_best_sheetness(img, cg, inside, sigma, c, best);
     progress.advance();
   }
   Mask sheet(cg, 0);
