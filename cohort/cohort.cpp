@@ -38,11 +38,6 @@ void check_keys(const YAML::Node& map, const std::vector<std::string>& known, co
   }
 }
 
-// A scan id or robot name names folders and Snakemake wildcards.
-void check_name(const std::string& name, const std::string& where, const std::string& what) {
-  pipeline::check_folder_name(name, where, what);
-}
-
 void check_input_files(const Scan& s) {
   const auto& sc = pipeline::schema();
   pipeline::input_mode(s.run, s.given, s.where, true);
@@ -117,7 +112,7 @@ Scan read_scan(const YAML::Node& item, std::size_t i, const YAML::Node& shared, 
   if (!item["id"] || !item["id"].IsScalar()) throw_usage(where_in(file, item) + ": " + s.where + " needs an id");
   s.id = item["id"].Scalar();
   s.where += " (id " + s.id + ")";
-  check_name(s.id, s.where, "the scan id");
+  pipeline::check_folder_name(s.id, s.where, "the scan id");  // it names folders and Snakemake wildcards
   if (!item["input"]) throw_usage(where_in(file, item) + ": " + s.where + " needs an input");
   if (!item["targets"]) throw_usage(where_in(file, item) + ": " + s.where + " needs targets");
   YAML::Node run(YAML::NodeType::Map);

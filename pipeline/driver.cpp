@@ -463,15 +463,11 @@ RunSummary run(const LoadedConfig& cfg, const RunOptions& options) {
   return summary;
 }
 
-ExitCode run_stage(const LoadedConfig& cfg, const std::string& name, const StageIo& io) {
-  const StageDef& def = find_stage(name);
-  const ThreadLimit limit(int(cfg.config.threads));
-  if (io.alone_out) {
-    fs::ensure_dir(*io.alone_out);
-    fs::lock_workspace(*io.alone_out, program_invocation_short_name);
-    return execute(cfg, def, stage_key(cfg, def, io), io);
-  }
-  if (!def.enabled(cfg)) throw_usage("stage '" + name + "' does not apply to this config's input");
+namespace {
+
+// Runs `def` now in the workspace, whatever its state (`why`: the reason its manifest records), its
+// upstream stages present unless `io` says they are not checked.
+ExitCode run_now(const LoadedConfig& cfg, const StageDef& def, const StageIo& io, const char* why) {
   const stdfs::path ws(cfg.config.workspace);
   if (!io.upstream_unchecked)
     for (const auto& up : def.upstream) {
@@ -483,29 +479,31 @@ ExitCode run_stage(const LoadedConfig& cfg, const std::string& name, const Stage
   prepare_workspace(cfg);
   const StageKey key = stage_key(cfg, def, io);
   Freshness f = check(read_manifest(ws / def.folders.front()), key, ws);
-  if (f.state == State::fresh) f.state = State::stale;  // the tool runs it whatever its state
-  if (f.reasons.empty()) f.reasons.push_back("its tool was run");
+  if (f.state == State::fresh) f.state = State::stale;  // it runs whatever its state
+  if (f.reasons.empty()) f.reasons.push_back(why);
   if (const auto problems = unsafe_to_clear(cfg, def, f, false); !problems.empty()) refuse(problems);
   return execute(cfg, def, key, io);
+}
+
+}  // namespace
+
+ExitCode run_stage(const LoadedConfig& cfg, const std::string& name, const StageIo& io) {
+  const StageDef& def = find_stage(name);
+  const ThreadLimit limit(int(cfg.config.threads));
+  if (io.alone_out) {
+    fs::ensure_dir(*io.alone_out);
+    fs::lock_workspace(*io.alone_out, program_invocation_short_name);
+    return execute(cfg, def, stage_key(cfg, def, io), io);
+  }
+  if (!def.enabled(cfg)) throw_usage("stage '" + name + "' does not apply to this config's input");
+  return run_now(cfg, def, io, "its tool was run");
 }
 
 ExitCode run_stage_with(const LoadedConfig& cfg, const std::string& name,
                         const std::function<void(StageContext&)>& body) {
   StageDef def = find_stage(name);
   def.run = body;
-  const stdfs::path ws(cfg.config.workspace);
-  for (const auto& up : def.upstream) {
-    const StageDef& u = find_stage(up);
-    if (u.enabled(cfg) && !read_manifest(ws / u.folders.front()))
-      throw_usage("workspace '" + ws.string() + "' has no completed '" + up + "' stage; run 'lungplan run' first");
-  }
-  prepare_workspace(cfg);
-  const StageKey key = stage_key(cfg, def);
-  Freshness f = check(read_manifest(ws / def.folders.front()), key, ws);
-  if (f.state == State::fresh) f.state = State::stale;
-  if (f.reasons.empty()) f.reasons.push_back("its results were replaced");
-  if (const auto problems = unsafe_to_clear(cfg, def, f, false); !problems.empty()) refuse(problems);
-  return execute(cfg, def, key);
+  return run_now(cfg, def, {}, "its results were replaced");
 }
 
 void status(const LoadedConfig& cfg, std::ostream& out) {

@@ -5,6 +5,7 @@
 #include <algorithm>
 #include <cstdio>
 #include <fstream>
+#include <functional>
 
 #include "core/error.hpp"
 #include "core/fs.hpp"
@@ -162,12 +163,19 @@ std::vector<planner::Target> config_targets(const Config& cfg) {
   return out;
 }
 
-std::vector<planner::Target> stage_targets(const StageContext& ctx) {
-  if (auto out = config_targets(ctx.config()); !out.empty()) return out;
-  // The nodules found upstream, in LPS.
+// The config's own targets, else the nodules found upstream (in LPS; `at`: where an upstream
+// artifact lies); empty when there are none.
+std::vector<planner::Target> targets_from(const Config& cfg, const std::function<stdfs::path(const Artifact&)>& at) {
+  if (auto out = config_targets(cfg); !out.empty()) return out;
   for (const auto& found : {a::phantom_targets, a::segmentation_targets})
-    if (std::filesystem::exists(ctx.input(found))) return planner::read_targets_csv(ctx.input(found), Frame::LPS);
-  throw_usage("no targets: give targets.file or targets.points");
+    if (const stdfs::path f = at(found); std::filesystem::exists(f)) return planner::read_targets_csv(f, Frame::LPS);
+  return {};
+}
+
+std::vector<planner::Target> stage_targets(const StageContext& ctx) {
+  auto out = targets_from(ctx.config(), [&](const Artifact& art) { return ctx.input(art); });
+  if (out.empty()) throw_usage("no targets: give targets.file or targets.points");
+  return out;
 }
 
 std::optional<stdfs::path> ct_of(const LoadedConfig& cfg, const Workspace& ws) {
@@ -202,11 +210,8 @@ void run_export(StageContext& ctx) {
 }  // namespace
 
 std::vector<planner::Target> plan_stage_targets(const LoadedConfig& cfg) {
-  if (auto out = config_targets(cfg.config); !out.empty()) return out;
   const Workspace ws(cfg.config.workspace);
-  for (const auto& found : {a::phantom_targets, a::segmentation_targets})
-    if (std::filesystem::exists(ws(found))) return planner::read_targets_csv(ws(found), Frame::LPS);
-  return {};
+  return targets_from(cfg.config, [&](const Artifact& art) { return ws(art); });
 }
 
 std::optional<stdfs::path> input_ct(const LoadedConfig& cfg) { return ct_of(cfg, Workspace(cfg.config.workspace)); }

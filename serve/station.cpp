@@ -138,6 +138,7 @@ PlanQuery parse_plan_query(const std::string& body) {
 }
 
 struct Station::Robot {
+  std::size_t index = 0;  // in robots_
   std::string name;
   pipeline::LoadedConfig cfg;  // the config with this robot and its workspace
   Provenance provenance;       // the plan stage's, for its plan files
@@ -192,6 +193,7 @@ Station::Station(const pipeline::LoadedConfig& cfg) : cfg_(cfg) {
       throw_usage("workspace '" + rc.config.workspace + "' (robot " + name +
                   ") has no completed reach stage; lungplan serve prepares it first");
     auto r = std::make_unique<Robot>();
+    r->index = robots_.size();
     r->name = name;
     r->cfg = std::move(rc);
     const auto key = pipeline::stage_key(r->cfg, pipeline::find_stage("plan"));
@@ -384,9 +386,7 @@ json Station::plan(const PlanQuery& query, const std::function<void(const json&)
     }
   }
   std::lock_guard<std::mutex> lock(mutex_);
-  const auto at = std::size_t(
-      std::find_if(robots_.begin(), robots_.end(), [&](const auto& x) { return x.get() == &r; }) - robots_.begin());
-  plans_[id] = {std::move(p), at};
+  plans_[id] = {std::move(p), r.index};
   order_.push_back(id);
   while (order_.size() > kKeptPlans) {
     plans_.erase(order_.front());
