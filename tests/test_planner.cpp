@@ -188,6 +188,18 @@ TEST(Kinematics, TwoArcNeedlesReachPointsInsideTheTurningCircle) {
 
 namespace {
 
+// B's cylinder down the z axis from `start` (tree edge 0), `length` long and `radius` wide.
+skeleton::Cylinder down_cylinder(const Vec3& start, double length, double radius) {
+  skeleton::Cylinder c;
+  c.edge = 0;
+  c.start = start;
+  c.direction = -Vec3::UnitZ();
+  c.length = length;
+  c.end = c.start + c.length * c.direction;
+  c.radius = radius;
+  return c;
+}
+
 // A small world: a vertical airway, one vessel, a B cylinder in the airway, and a valid plan
 // leaving it through the wall at 30 degrees and curving (radius 200 mm) to a target.
 struct World {
@@ -207,14 +219,7 @@ struct World {
         for (std::int64_t i = 0; i < 100; ++i)
           if (std::hypot(double(i) - 50, double(j) - 50) <= 6) airways(i, j, k) = 1;
     add_vessel(Vec3(20, 50, 40));
-    skeleton::Cylinder c;
-    c.edge = 0;
-    c.start = Vec3(50, 50, 159);
-    c.direction = -Vec3::UnitZ();
-    c.length = 70;
-    c.end = c.start + c.length * c.direction;
-    c.radius = 3;
-    reach.b = {c};
+    reach.b = {down_cylinder(Vec3(50, 50, 159), 70, 3)};
     robot = RobotSettings{};
     robot.needle_min_radius_mm = 100;
     // Bronchoscope down the axis to z = 95.
@@ -843,13 +848,7 @@ Environment bronchus_world() {
       for (std::int64_t i = 0; i < 100; ++i)
         if (std::hypot(double(i) - 50, double(j) - 50) <= 3)
           in.airways(i, j, k) = 1, in.obstacles(i, j, k) = obstacle::airway;
-  skeleton::Cylinder c;
-  c.edge = 0;
-  c.start = Vec3(50, 50, 100);
-  c.direction = -Vec3::UnitZ();
-  c.length = 40;
-  c.end = c.start + c.length * c.direction;
-  c.radius = 3;
+  const skeleton::Cylinder c = down_cylinder(Vec3(50, 50, 100), 40, 3);
   in.reach.b = {c};
   in.reach.p = {c};
   in.region_names = {{"1", "lung"}};
