@@ -70,6 +70,14 @@ def one(args, patient, noise, out):
     return tag, score
 
 
+def td_from(airways, radius):
+    """TD over the truth's branches of at least `radius` mm, as lungplan-eval scores it."""
+    for b in airways.get("by_radius", {}).get("from", []):
+        if abs(b["min_mm"] - radius) < 1e-9:
+            return f"{b['tree_length_detected']:.3f}"
+    return "-"
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--data", type=Path, required=True)
@@ -84,8 +92,8 @@ def main():
     args = ap.parse_args()
     args.work.mkdir(parents=True, exist_ok=True)
     args.out.mkdir(parents=True, exist_ok=True)
-    rows = ["| CT | regions found | lobe Dice mean | per lobe | airway TD | BD | precision | lung Dice | "
-            "segmentation (s, GB) | skeleton (s, GB) |", "|" + " --- |" * 10]
+    rows = ["| CT | regions found | lobe Dice mean | per lobe | airway TD | TD, radius >= 0.75 mm | BD | precision | "
+            "lung Dice | segmentation (s, GB) | skeleton (s, GB) |", "|" + " --- |" * 11]
     for p in args.patients.split(","):
         for n in args.noise.split(","):
             tag, s = one(args, int(p), int(n), args.out)
@@ -95,7 +103,8 @@ def main():
             mean = f"{lobes['dice_mean']:.3f}" if lobes else "(no lobes found)"
             label = f"P{p}, {n} HU" + (f", {args.render}" if args.render else "")
             rows.append(f"| {label} | {', '.join(s['run']['regions'])} | {mean} | {per} | "
-                        f"{a['tree_length_detected']:.3f} | {a['branches_detected']:.3f} | {a['precision']:.3f} | "
+                        f"{a['tree_length_detected']:.3f} | {td_from(a, 0.75)} | {a['branches_detected']:.3f} | "
+                        f"{a['precision']:.3f} | "
                         f"{s['dice']['lungs']:.3f} | {r['segmentation_s']:.0f}, {r['segmentation_peak_gb']:.2f} | "
                         f"{r['skeleton_s']:.0f}, {r['skeleton_peak_gb']:.2f} |")
             print(rows[-1], flush=True)

@@ -102,7 +102,11 @@ AirwayScore score_airways(const Mask& predicted, const Tree& truth, const Mask& 
   for (auto& v : lcc.data) v = v ? 1 : 0;
   keep_largest_component(lcc, Connectivity::full26);
   AirwayScore s;
+  for (std::size_t b = 0; b + 1 < std::size(kRadiusBinsMm); ++b)
+    s.by_radius.push_back({.min_mm = kRadiusBinsMm[b], .max_mm = kRadiusBinsMm[b + 1]});
   for (const auto& e : truth.edges) {
+    AirwayScore::Bin& bin = *std::find_if(s.by_radius.begin(), s.by_radius.end(),
+                                          [&](const AirwayScore::Bin& x) { return e.radius_mm < x.max_mm; });
     const auto w = point_weights(e);
     double inside = 0, total = 0;
     for (std::size_t i = 0; i < e.centreline.size(); ++i) {
@@ -111,8 +115,11 @@ AirwayScore score_airways(const Mask& predicted, const Tree& truth, const Mask& 
     }
     s.length_mm += total;
     s.length_detected_mm += inside;
+    bin.length_mm += total;
+    bin.length_detected_mm += inside;
+    bin.branch_ids.push_back(e.id);
     ++s.branches;
-    if (total > 0 && inside >= 0.8 * total) ++s.branches_detected;
+    if (total > 0 && inside >= 0.8 * total) ++s.branches_detected, bin.detected_ids.push_back(e.id);
   }
   std::uint64_t pred = 0, hit = 0;
   for (std::size_t n = 0; n < lcc.data.size(); ++n)
@@ -259,6 +266,28 @@ void score_lobes(const EvalInputs& in, const Mask& truth_labels, const Mask& tru
   out["lobes"]["fissure_truth_to_found_mm"] = mean_distance(truth, found);
 }
 
+// The airway measures per radius bin, then for radius at least each bin's lower edge, and the
+// detected branches' ids (to compare two segmentations branch by branch).
+json radius_bins(const AirwayScore& a) {
+  json bins = json::array(), from = json::array(), detected = json::array();
+  for (std::size_t b = 0; b < a.by_radius.size(); ++b) {
+    const AirwayScore::Bin& x = a.by_radius[b];
+    bins.push_back({{"min_mm", x.min_mm},
+                    {"max_mm", x.max_mm},
+                    {"length_mm", x.length_mm},
+                    {"tree_length_detected", x.length_mm > 0 ? x.length_detected_mm / x.length_mm : 0.0},
+                    {"branches", x.branch_ids.size()},
+                    {"branches_found", x.detected_ids.size()},
+                    {"branch_ids", x.branch_ids}});
+    double length = 0, found = 0;
+    for (std::size_t c = b; c < a.by_radius.size(); ++c)
+      length += a.by_radius[c].length_mm, found += a.by_radius[c].length_detected_mm;
+    from.push_back({{"min_mm", x.min_mm}, {"tree_length_detected", length > 0 ? found / length : 0.0}});
+    for (int id : x.detected_ids) detected.push_back(id);
+  }
+  return {{"bins", bins}, {"from", from}, {"detected_branch_ids", detected}};
+}
+
 }  // namespace
 
 json evaluate(const EvalInputs& in) {
@@ -284,6 +313,7 @@ json evaluate(const EvalInputs& in) {
                     {"branches_found", a.branches_detected},
                     {"length_mm", a.length_mm},
                     {"length_detected_mm", a.length_detected_mm}};
+  out["airways"]["by_radius"] = radius_bins(a);
   if (in.tree && stdfs::exists(*in.tree)) {
     const Tree ex = Tree::read(*in.tree);
     const TreeScore t = score_tree(ex, truth, labels, 1.0);
@@ -326,6 +356,11 @@ std::string format_table(const json& s) {
   os << "airway branches detected (BD)    " << a["branches_detected"].get<double>() << "  (" << a["branches_found"]
      << " of " << a["branches"] << ")\n";
   os << "airway precision                 " << a["precision"].get<double>() << "\n";
+  for (const auto& b : a["by_radius"]["from"])
+    if (b["min_mm"].get<double>() > 0)
+      os << "airway TD, radius >= " << std::left << std::setw(12)
+         << (std::to_string(b["min_mm"].get<double>()).substr(0, 4) + " mm") << b["tree_length_detected"].get<double>()
+         << "\n";
   if (s.contains("tree")) {
     const auto& t = s["tree"];
     os << "tree branches (r >= 1 mm) found  " << t["matched_fraction"].get<double>() << "  (" << t["matched"] << " of "

@@ -11,6 +11,7 @@
 #include <map>
 #include <optional>
 #include <string>
+#include <vector>
 
 #include "core/json.hpp"
 #include "core/tree.hpp"
@@ -22,7 +23,16 @@ struct AirwayScore {
   double td = 0, bd = 0, precision = 0;
   int branches = 0, branches_detected = 0;
   double length_mm = 0, length_detected_mm = 0;
+  // The same by the truth branch's radius: bins [kRadiusBinsMm[i], kRadiusBinsMm[i+1]) mm.
+  struct Bin {
+    double min_mm = 0, max_mm = 0, length_mm = 0, length_detected_mm = 0;
+    std::vector<int> branch_ids, detected_ids;
+  };
+  std::vector<Bin> by_radius;
 };
+// Radius bin edges (mm) of AirwayScore::by_radius: sub-millimetre branches, the 0.75 mm the
+// robustness goal counts from, and segmental to lobar sizes.
+inline constexpr double kRadiusBinsMm[] = {0.0, 0.75, 1.5, 3.0, 1e9};
 // ATM'22 measures of a predicted lumen against the truth tree and lumen.
 AirwayScore score_airways(const Mask& predicted, const Tree& truth, const Mask& truth_lumen);
 

@@ -174,6 +174,7 @@ TEST(Scoring, TruthIsPerfectAndARemovedLobeDropsByItsShare) {
   // What it should be: each centreline point weighs half of each segment next to it.
   double total = 0, kept = 0;
   int branches = 0, kept_branches = 0;
+  std::vector<double> bin_total(std::size(kRadiusBinsMm) - 1, 0.0), bin_kept(bin_total.size(), 0.0);
   for (const auto& e : truth.edges) {
     double t = 0, k = 0;
     for (std::size_t i = 0; i < e.centreline.size(); ++i) {
@@ -185,6 +186,9 @@ TEST(Scoring, TruthIsPerfectAndARemovedLobeDropsByItsShare) {
     }
     total += t, kept += k, ++branches;
     kept_branches += t > 0 && k >= 0.8 * t;
+    std::size_t b = 0;
+    while (e.radius_mm >= kRadiusBinsMm[b + 1]) ++b;
+    bin_total[b] += t, bin_kept[b] += k;
   }
   ASSERT_LT(kept / total, 0.95) << "the lobe holds too little of the tree for a meaningful test";
   const AirwayScore cut = score_airways(damaged, truth, lumen);
@@ -192,6 +196,16 @@ TEST(Scoring, TruthIsPerfectAndARemovedLobeDropsByItsShare) {
   EXPECT_DOUBLE_EQ(cut.bd, double(kept_branches) / branches);
   EXPECT_DOUBLE_EQ(cut.precision, 1.0);
   EXPECT_LT(dice(damaged, lumen), 1.0);
+  // By radius: each bin's share is what the lobe left of that bin's branches.
+  ASSERT_EQ(cut.by_radius.size(), bin_total.size());
+  int cut_bins = 0;
+  for (std::size_t b = 0; b < bin_total.size(); ++b) {
+    EXPECT_NEAR(cut.by_radius[b].length_mm, bin_total[b], 1e-9) << b;
+    EXPECT_NEAR(cut.by_radius[b].length_detected_mm, bin_kept[b], 1e-9) << b;
+    EXPECT_NEAR(whole.by_radius[b].length_detected_mm, bin_total[b], 1e-9) << b;
+    cut_bins += bin_kept[b] < bin_total[b] - 1e-9;
+  }
+  EXPECT_GE(cut_bins, 2) << "the lobe's bronchi should span more than one radius bin";
 }
 
 namespace {
