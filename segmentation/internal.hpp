@@ -31,8 +31,10 @@ struct LumenStats {
 LumenStats refine_airways(const CtVolume& ct, const Mask& low_density, Mask& airways, const Settings& s, json& log);
 // Tip tracking (segmentation/tracking.cpp): each end of the airway tree followed on while a disc
 // across the branch, averaged over 3 mm along it, is darker than a ring around it by the contrast
-// (segmentation.airway.track_contrast_hu, at least 1.2 sigma of the noise); the tracks are added
-// to `airways` as tubes inside the low-density region.
+// (segmentation.airway.track_contrast_hu, at least 1.2 sigma of the noise and the 95th percentile
+// of null tracks started in the parenchyma); the tracks are added to `airways` as tubes inside
+// the low-density region. First, thin subtrees with no dark core along most of their length are
+// erased from `airways`.
 void track_airway_tips(const CtVolume& ct, const Mask& low_density, Mask& airways, const LumenStats& lumen,
                        const Settings& s, json& log);
 // Lungs from the low-density region without the airways: left and right separated, closed,

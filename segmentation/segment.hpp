@@ -20,7 +20,9 @@ namespace lungplan::segmentation {
 // that workspaces made before it go stale (tests/golden/check.py fails when the stage's golden
 // digests change while it and every stage before it kept their versions).
 // 2: the fissures' contrast follows the lung's own background (noisy, textured CTs).
-inline constexpr int kAlgorithmVersion = 2;
+// 3: tip tracking's threshold beats null tracks started in the parenchyma (correlated noise), and
+// thin branches with no dark core along their length are pruned first.
+inline constexpr int kAlgorithmVersion = 3;
 
 struct Result {
   Mask lungs;        // 0 outside, 1.. = lungs or lobes (names in lung_labels)

@@ -107,7 +107,7 @@ config::Schema<Settings> declare_settings_schema() {
         LUNGPLAN_SETTING(airway_track));
   s.add({.key = "airway.track_contrast_hu",
          .help = "In tip tracking, a disc across the branch must be this much darker than the ring around it, "
-                 "over 3 mm (at least 1.2 sigma of the noise)",
+                 "over 3 mm (at least 1.2 sigma of the noise and what null tracks in the parenchyma reach)",
          .unit = "HU",
          .min = 5,
          .max = 500,

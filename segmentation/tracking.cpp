@@ -5,9 +5,11 @@
 // and over 3 mm along it, it is: the disc's mean is compared with the median of a ring around it.
 #include <algorithm>
 #include <cmath>
+#include <random>
 
 #include "core/error.hpp"
 #include "core/filters.hpp"
+#include "core/morphology.hpp"
 #include "core/progress.hpp"
 #include "core/stats.hpp"
 #include "core/tree.hpp"
@@ -34,7 +36,27 @@ constexpr double kTipDirectionMm = 3.0;   // the tip's direction over its last 3
 constexpr double kTrackTissueHu = -650;   // a disc brighter than this is tissue: stop
 constexpr double kNoiseFactor = 1.2;      // the contrast at least 1.2 sigma of the voxel noise
 constexpr int kAngles = 12;
-constexpr int kBorderVoxels = 2;  // thinning needs background around the mask
+// The threshold's null: tracks started in parenchyma away from every airway, in random directions,
+// with the real tips' radii. Their first window's mean contrast is what noise and texture alone
+// give a track that seeks the darkest path; a branch is followed only while its window beats the
+// null's 95th percentile (and the configured floor). Correlated noise and parenchymal texture raise
+// that percentile over the voxel sigma's 1.2 times, which counted independent voxels.
+constexpr int kNullTracks = 600;
+constexpr int kNullTries = 60;            // random draws per null track at most
+constexpr double kNullClearanceMm = 6.0;  // a null start has only non-airway lung this near (box):
+                                          // its ring and search never reach the tree or the chest wall
+constexpr int kMinNullTracks = 100;       // fewer (a small lung): no null threshold
+constexpr double kNullQuantile = 0.95;
+constexpr std::uint32_t kNullSeed = 43;  // fixed: the same CT gives the same threshold
+// Pruning: a branch thinner than kPruneMaxRadiusMm whose disc-ring contrast, averaged along its
+// centreline, is below the tracking threshold does not behave like a bronchus (a dark core inside a
+// wall) over its length: on the 60 HU, 1 mm-grain renders of Med-MPD P1 and P5 such branches are 2
+// to 8 % of the true thin branches' length and 36 to 40 % of the false ones' (noise the refinement
+// grew). A subtree mostly of such branches is erased before the tips are tracked (weak_branches).
+constexpr double kPruneMaxRadiusMm = 1.5;
+constexpr double kPruneWeakShare = 0.5;  // of a subtree's length weak: a bush, not a bronchus
+constexpr int kPruneMinPoints = 3;       // fewer centreline points past the parent's radius: not judged
+constexpr int kBorderVoxels = 2;         // thinning needs background around the mask
 
 struct Sampler {
   const CtVolume& ct;
@@ -85,12 +107,15 @@ struct Tip {
   double radius;
 };
 
-std::vector<Tip> tree_tips(const Tree& tree) {
+// The ends of the tree's branches, but those `removed`: a branch whose children are all removed
+// ends there.
+std::vector<Tip> tree_tips(const Tree& tree, const std::vector<char>& removed) {
   const auto kids = tree.children();
   std::vector<Tip> tips;
   for (std::size_t e = 0; e < tree.edges.size(); ++e) {
     const TreeEdge& edge = tree.edges[e];
-    if (!kids[e].empty() || edge.parent < 0 || edge.centreline.size() < 2) continue;
+    const bool end = std::all_of(kids[e].begin(), kids[e].end(), [&](int k) { return removed[std::size_t(k)] != 0; });
+    if (removed[e] || !end || edge.parent < 0 || edge.centreline.size() < 2) continue;
     const auto& c = edge.centreline;
     std::size_t back = c.size() - 2;
     double along = 0;
@@ -113,16 +138,18 @@ std::vector<Tip> tree_tips(const Tree& tree) {
 // The radius of the disc sampled across a tip's branch.
 double core_radius(const Tip& tip) { return std::max(kMinCoreRadiusMm, kCoreRadiusFactor * tip.radius); }
 
-// The points of one track that show a lumen (empty when none).
+// The points of one track that show a lumen (empty when none). With `contrasts`, the disc-ring
+// contrast of every step is also written there, and the track stops after `max_steps`.
 std::vector<Vec3> follow(const Sampler& hu, const Mask& low_density, const Mask& airways, const Tip& tip,
-                         double min_contrast) {
+                         double min_contrast, int max_steps = int(kMaxTrackMm / kStepMm),
+                         std::vector<double>* contrasts = nullptr) {
   const Grid& g = hu.ct.grid;
   const double disc = core_radius(tip);
   std::vector<Vec3> points;
   std::vector<double> contrast;
   Vec3 p = tip.position, d = tip.direction;
   bool left_tree = false;
-  for (int step = 0; step < int(kMaxTrackMm / kStepMm); ++step) {
+  for (int step = 0; step < max_steps; ++step) {
     const Vec3 c = p + kStepMm * d;
     const Plane plane(d);
     double best = 1e9;
@@ -149,6 +176,7 @@ std::vector<Vec3> follow(const Sampler& hu, const Mask& low_density, const Mask&
       if (mean / kWindowSteps < min_contrast) break;
     }
   }
+  if (contrasts) *contrasts = contrast;
   // The last window is where the lumen faded: drop it.
   points.resize(points.size() > std::size_t(kWindowSteps) ? points.size() - kWindowSteps : 0);
   return points;
@@ -193,6 +221,151 @@ std::size_t paint(Mask& airways, const Mask& low_density, const Vec3& from, cons
   return set;
 }
 
+// Whether every voxel within `clearance` (a box) of voxel c is low-density and none is airway.
+bool clear_of(const Mask& airways, const Mask& low_density, const Index3& c, double clearance) {
+  const Grid& g = airways.grid;
+  Index3 r;
+  for (int a = 0; a < 3; ++a) r[std::size_t(a)] = std::int64_t(std::ceil(clearance / g.spacing[a]));
+  for (int a = 0; a < 3; ++a)
+    if (c[a] - r[a] < 0 || c[a] + r[a] >= g.size[a]) return false;
+  for (std::int64_t k = c[2] - r[2]; k <= c[2] + r[2]; ++k)
+    for (std::int64_t j = c[1] - r[1]; j <= c[1] + r[1]; ++j)
+      for (std::int64_t i = c[0] - r[0]; i <= c[0] + r[0]; ++i)
+        if (const std::size_t n = g.linear(i, j, k); airways.data[n] || !low_density.data[n]) return false;
+  return true;
+}
+
+// The null's quantile of the first window's mean contrast (see kNullTracks); 0 when fewer than
+// kMinNullTracks could be started. `count` receives how many were.
+double null_contrast(const Sampler& hu, const Mask& low_density, const Mask& airways, const std::vector<Tip>& tips,
+                     int& count) {
+  const Grid& g = airways.grid;
+  std::mt19937 rng(kNullSeed);
+  std::uniform_int_distribution<std::size_t> voxel(0, g.voxel_count() - 1);
+  std::normal_distribution<double> normal(0.0, 1.0);
+  std::vector<double> means;
+  for (int t = 0; t < kNullTracks && !tips.empty(); ++t) {
+    for (int attempt = 0; attempt < kNullTries; ++attempt) {
+      const std::size_t n = voxel(rng);
+      if (!low_density.data[n]) continue;
+      const Index3 c = g.unlinear(n);
+      if (!clear_of(airways, low_density, c, kNullClearanceMm)) continue;
+      const Vec3 d(normal(rng), normal(rng), normal(rng));
+      if (d.norm() < 1e-6) continue;
+      const Tip tip{g.to_world(c[0], c[1], c[2]), d.normalized(), tips[std::size_t(t) % tips.size()].radius};
+      std::vector<double> contrast;
+      follow(hu, low_density, airways, tip, -1e9, kWindowSteps, &contrast);
+      if (int(contrast.size()) < kWindowSteps) continue;  // met tissue or left the lung: no window
+      double mean = 0;
+      for (double x : contrast) mean += x / kWindowSteps;
+      means.push_back(mean);
+      break;
+    }
+  }
+  count = int(means.size());
+  if (count < kMinNullTracks) return 0.0;
+  std::sort(means.begin(), means.end());
+  return means[std::min(means.size() - 1, std::size_t(kNullQuantile * double(means.size())))];
+}
+
+// The mean disc-ring contrast along a branch's centreline, from its parent's radius past its start
+// (nearer, the ring meets the parent's lumen); `points` receives how many points counted.
+double edge_contrast(const Sampler& hu, const Tree& tree, const TreeEdge& e, int& points) {
+  const auto& c = e.centreline;
+  const double skip = e.parent >= 0 ? tree.edges[std::size_t(e.parent)].radius_mm : 0.0;
+  double along = 0, sum = 0;
+  points = 0;
+  for (std::size_t i = 0; i < c.size(); ++i) {
+    if (i > 0) along += (c[i] - c[i - 1]).norm();
+    if (along < skip) continue;
+    const Vec3 d = c[std::min(c.size() - 1, i + 2)] - c[i >= 2 ? i - 2 : 0];
+    if (d.norm() < 1e-6) continue;
+    const Plane plane(d.normalized());
+    const double r = i < e.radius_profile.size() ? e.radius_profile[i] : e.radius_mm;
+    const double disc = std::max(kMinCoreRadiusMm, kCoreRadiusFactor * r);
+    sum += ring_median(hu, plane, c[i], disc + kRingGapMm) - disc_mean(hu, plane, c[i], disc);
+    ++points;
+  }
+  return points ? sum / points : 0.0;
+}
+
+// The branches to prune: a weak one (kPruneMaxRadiusMm) whose subtree is mostly weak
+// (kPruneWeakShare of its length), and all of that subtree. A true bronchus a vessel crosses is weak
+// there, but most of what lies below it is not; a noise bush may hold a strong-looking hair or two.
+std::vector<char> weak_branches(const Sampler& hu, const Tree& tree, double min_contrast) {
+  const auto kids = tree.children();
+  const std::size_t n = tree.edges.size();
+  std::vector<char> self(n, 0), judged(n, 1), weak(n, 0);
+  std::vector<double> total(n, 0), weak_length(n, 0);
+  for (const TreeEdge& e : tree.edges) {
+    if (e.parent < 0 || e.radius_mm >= kPruneMaxRadiusMm) continue;
+    int points = 0;
+    const double contrast = edge_contrast(hu, tree, e, points);
+    judged[std::size_t(e.id)] = points >= kPruneMinPoints;
+    self[std::size_t(e.id)] = judged[std::size_t(e.id)] && contrast < min_contrast;
+  }
+  // Subtree lengths, children before parents (a post-order walk from the roots).
+  std::vector<int> order, stack;
+  for (const TreeEdge& e : tree.edges)
+    if (e.parent < 0) stack.push_back(e.id);
+  while (!stack.empty()) {
+    const int q = stack.back();
+    stack.pop_back();
+    order.push_back(q);
+    for (int k : kids[std::size_t(q)]) stack.push_back(k);
+  }
+  for (auto it = order.rbegin(); it != order.rend(); ++it) {
+    const std::size_t u = std::size_t(*it);
+    const double own = judged[u] ? tree.edges[u].length_mm() : 0.0;  // too short to judge: neutral
+    total[u] = own;
+    weak_length[u] = self[u] ? own : 0.0;
+    for (int k : kids[u]) total[u] += total[std::size_t(k)], weak_length[u] += weak_length[std::size_t(k)];
+  }
+  // Top down: the first weak, mostly weak branch takes its subtree with it.
+  for (int q : order) {
+    const std::size_t u = std::size_t(q);
+    const int p = tree.edges[u].parent;
+    if ((p >= 0 && weak[std::size_t(p)]) || (self[u] && weak_length[u] >= kPruneWeakShare * total[u])) weak[u] = 1;
+  }
+  return weak;
+}
+
+// Erases the weak branches' lumen (within its radius and half a voxel of each centreline point
+// past the parent's radius), then what no longer joins the tree; returns the voxels erased.
+std::uint64_t erase_branches(Mask& airways, const Tree& tree, const std::vector<char>& weak) {
+  const Grid& g = airways.grid;
+  const double pad = 0.5 * g.spacing.maxCoeff();
+  std::uint64_t erased = 0;
+  for (const TreeEdge& e : tree.edges) {
+    if (!weak[std::size_t(e.id)]) continue;
+    const bool parent_kept = e.parent >= 0 && !weak[std::size_t(e.parent)];
+    const double skip = parent_kept ? tree.edges[std::size_t(e.parent)].radius_mm : 0.0;
+    double along = 0;
+    for (std::size_t i = 0; i < e.centreline.size(); ++i) {
+      if (i > 0) along += (e.centreline[i] - e.centreline[i - 1]).norm();
+      if (along < skip) continue;
+      const double r = (i < e.radius_profile.size() ? e.radius_profile[i] : e.radius_mm) + pad;
+      const Index3 c = g.nearest_index(e.centreline[i]);
+      Index3 h;
+      for (int a = 0; a < 3; ++a) h[std::size_t(a)] = std::int64_t(std::ceil(r / g.spacing[a]));
+      for (std::int64_t k = c[2] - h[2]; k <= c[2] + h[2]; ++k)
+        for (std::int64_t j = c[1] - h[1]; j <= c[1] + h[1]; ++j)
+          for (std::int64_t x = c[0] - h[0]; x <= c[0] + h[0]; ++x)
+            if (g.contains(x, j, k) && (g.to_world(x, j, k) - e.centreline[i]).norm() <= r) {
+              std::uint8_t& v = airways.data[g.linear(x, j, k)];
+              erased += v != 0;
+              v = 0;
+            }
+    }
+  }
+  if (erased) {
+    const auto before =
+        std::uint64_t(std::count_if(airways.data.begin(), airways.data.end(), [](std::uint8_t v) { return v != 0; }));
+    erased += before - keep_largest_component(airways, Connectivity::full26);
+  }
+  return erased;
+}
+
 }  // namespace
 
 void track_airway_tips(const CtVolume& ct, const Mask& low_density, Mask& airways, const LumenStats& lumen,
@@ -212,9 +385,14 @@ void track_airway_tips(const CtVolume& ct, const Mask& low_density, Mask& airway
     log["airway_tracking"] = {{"skipped", std::string("no tree to track from: ") + e.what()}};
     return;
   }
-  const std::vector<Tip> tips = tree_tips(tree);
-  const double min_contrast = std::max(s.airway_track_contrast_hu, kNoiseFactor * lumen.noise_hu);
   const Sampler hu(ct);
+  int null_tracks = 0;
+  const double null =
+      null_contrast(hu, low_density, airways, tree_tips(tree, std::vector<char>(tree.edges.size(), 0)), null_tracks);
+  const double min_contrast = std::max({s.airway_track_contrast_hu, kNoiseFactor * lumen.noise_hu, null});
+  const std::vector<char> weak = weak_branches(hu, tree, min_contrast);
+  const std::uint64_t pruned = erase_branches(airways, tree, weak);
+  const std::vector<Tip> tips = tree_tips(tree, weak);
   // Every track is followed in the tree as it was (it may end where it joins it), then all are
   // added: no copy of the mask is needed.
   std::vector<std::vector<Vec3>> tracks(tips.size());
@@ -228,11 +406,16 @@ void track_airway_tips(const CtVolume& ct, const Mask& low_density, Mask& airway
     added += paint(airways, low_density, tips[t].position, tracks[t],
                    std::max(core_radius(tips[t]), kPaintRadiusFactor * tips[t].radius));
   }
+  const double ml = g.voxel_volume_mm3() / 1000.0;
   log["airway_tracking"] = {{"tips", tips.size()},
                             {"tracks", kept},
                             {"length_mm", length},
                             {"min_contrast_hu", min_contrast},
-                            {"added_ml", double(added) * g.voxel_volume_mm3() / 1000.0}};
+                            {"null_contrast_hu", null},
+                            {"null_tracks", null_tracks},
+                            {"pruned_branches", std::count(weak.begin(), weak.end(), char(1))},
+                            {"pruned_ml", double(pruned) * ml},
+                            {"added_ml", double(added) * ml}};
 }
 
 }  // namespace lungplan::segmentation::detail

@@ -290,56 +290,137 @@ TEST(Segmentation, ThickSlicesGiveTrueLobesOrLungsWithTheReason) {
   EXPECT_NE(r.report.value("warning", "").find("lobes"), std::string::npos) << r.report.dump();
 }
 
+namespace tracking {
+
+// The distance from p to the segment from `from` along unit `dir` for `length` mm.
+double distance_to(const Vec3& p, const Vec3& from, const Vec3& dir, double length) {
+  const double t = std::clamp((p - from).dot(dir), 0.0, length);
+  return (p - (from + t * dir)).norm();
+}
+
+// A CT and an airway mask over a grid of 0.5 mm voxels, all of it low-density: `voxel(p, n)` gives
+// each voxel's HU and whether it is in the mask, in index order (so a random stream is consumed
+// the same way each run).
+struct Scene {
+  Grid g;
+  CtVolume ct;
+  Mask airways, low;
+  template <class F>
+  Scene(Index3 size, F voxel) : g(grid_of(size)), ct(g, 0), airways(g, 0), low(g, 1) {
+    for (std::int64_t k = 0; k < g.size[2]; ++k)
+      for (std::int64_t j = 0; j < g.size[1]; ++j)
+        for (std::int64_t i = 0; i < g.size[0]; ++i) {
+          const std::size_t n = g.linear(i, j, k);
+          const auto [hu, in_mask] = voxel(g.to_world(i, j, k), n);
+          ct.data[n] = std::int16_t(std::lround(hu));
+          airways.data[n] = in_mask ? 1 : 0;
+        }
+  }
+  static Grid grid_of(Index3 size) {
+    Grid g;
+    g.size = size;
+    g.spacing = Vec3(0.5, 0.5, 0.5);
+    return g;
+  }
+  // The share of points from t0 to t1 mm along the ray (from, dir), every 0.5 mm, now airway.
+  double share_on(const Vec3& from, const Vec3& dir, double t0, double t1) const {
+    int on = 0, all = 0;
+    for (double t = t0; t < t1; t += 0.5, ++all) {
+      const Index3 n = g.nearest_index(from + t * dir);
+      on += g.contains(n[0], n[1], n[2]) && airways.data[g.linear(n[0], n[1], n[2])];
+    }
+    return double(on) / all;
+  }
+  json track(double noise_hu) {
+    json log;
+    segmentation::detail::track_airway_tips(ct, low, airways, {noise_hu}, segmentation::Settings{}, log);
+    return log.value("airway_tracking", json::object());
+  }
+};
+
+}  // namespace tracking
+
 // A Y of segmented airway in noisy parenchyma: one branch runs on beyond the mask as a thin lumen
 // only 95 HU darker than the parenchyma under 50 HU of voxel noise (too faint for region growing,
 // voxel by voxel: refinement asks a top-hat of 120 HU and 4 sigma); the other ends. Tracking
 // follows the first and not the second.
 TEST(Segmentation, TipTrackingFollowsAFaintLumenAndStopsInParenchyma) {
-  Grid g;
-  g.size = {60, 30, 90};
-  g.spacing = Vec3(0.5, 0.5, 0.5);
-  CtVolume ct(g, 0);
-  Mask airways(g, 0), low(g, 0);
+  using tracking::distance_to;
   const Vec3 fork(15, 7.5, 30);  // mm; the trunk comes down from z = 44
   const Vec3 a = Vec3(-0.6, 0, -1).normalized(), b = Vec3(0.6, 0, -1).normalized();
-  auto distance_to = [](const Vec3& p, const Vec3& from, const Vec3& dir, double length) {
-    const double t = std::clamp((p - from).dot(dir), 0.0, length);
-    return (p - (from + t * dir)).norm();
-  };
   std::mt19937 rng(7);
   std::normal_distribution<double> noise(0.0, 50.0);
-  for (std::int64_t k = 0; k < g.size[2]; ++k)
-    for (std::int64_t j = 0; j < g.size[1]; ++j)
-      for (std::int64_t i = 0; i < g.size[0]; ++i) {
-        const Vec3 p = g.to_world(i, j, k);
-        const std::size_t n = g.linear(i, j, k);
-        const bool mask = distance_to(p, fork, Vec3(0, 0, 1), 14.0) < 2.0 || distance_to(p, fork, a, 8.0) < 1.2 ||
-                          distance_to(p, fork, b, 8.0) < 1.2;
-        const bool faint = distance_to(p, fork, a, 26.0) < 0.9;
-        double hu = mask ? -1000.0 : (faint ? -940.0 : -845.0);
-        hu += noise(rng);
-        ct.data[n] = std::int16_t(std::lround(hu));
-        airways.data[n] = mask ? 1 : 0;
-        low.data[n] = 1;
-      }
-  json log;
-  segmentation::Settings s;
-  segmentation::detail::track_airway_tips(ct, low, airways, {50.0}, s, log);
-  ASSERT_TRUE(log.contains("airway_tracking")) << log.dump();
+  tracking::Scene scene({60, 30, 90}, [&](const Vec3& p, std::size_t) {
+    const bool mask = distance_to(p, fork, Vec3(0, 0, 1), 14.0) < 2.0 || distance_to(p, fork, a, 8.0) < 1.2 ||
+                      distance_to(p, fork, b, 8.0) < 1.2;
+    const bool faint = distance_to(p, fork, a, 26.0) < 0.9;
+    const double hu = mask ? -1000.0 : (faint ? -940.0 : -845.0);
+    return std::pair{hu + noise(rng), mask};
+  });
+  const json t = scene.track(50.0);
+  ASSERT_TRUE(t.contains("tracks")) << t.dump();
   // Along a's faint continuation (8 to 26 mm from the fork), the share of centreline now airway.
-  int on_a = 0, along_a = 0;
-  for (double t = 9.0; t < 24.0; t += 0.5) {
-    const Index3 n = g.nearest_index(fork + t * a);
-    on_a += airways.data[g.linear(n[0], n[1], n[2])];
-    ++along_a;
-  }
-  EXPECT_GE(double(on_a) / along_a, 0.8) << log.dump();
+  EXPECT_GE(scene.share_on(fork, a, 9.0, 24.0), 0.8) << t.dump();
   // Beyond b's end nothing is added more than 2 mm on.
-  for (double t = 10.5; t < 24.0; t += 0.5) {
-    const Index3 n = g.nearest_index(fork + t * b);
-    if (g.contains(n[0], n[1], n[2])) {
-      EXPECT_EQ(airways.data[g.linear(n[0], n[1], n[2])], 0) << t << " " << log.dump();
-    }
-  }
-  EXPECT_LE(log["airway_tracking"]["added_ml"].get<double>(), 0.1);
+  EXPECT_EQ(scene.share_on(fork, b, 10.5, 24.0), 0.0) << t.dump();
+  EXPECT_LE(t["added_ml"].get<double>(), 0.1);
+}
+
+// The same Y under correlated noise (a 1.5 mm grain, 60 HU per voxel), passed the voxel sigma a
+// neighbour-difference estimate reads on such a scan (20 HU): the threshold comes from null tracks
+// in the parenchyma, well above the 40 HU floor and 1.2 x 20 HU, and yet branch a, running on as a
+// 1 mm lumen, is still followed, and nothing grows on from b's end.
+TEST(Segmentation, TipTrackingThresholdComesFromNullTracksUnderCorrelatedNoise) {
+  using tracking::distance_to;
+  const Index3 size{100, 80, 90};
+  const Vec3 fork(25, 20, 30);
+  const Vec3 a = Vec3(-0.6, 0, -1).normalized(), b = Vec3(0.6, 0, -1).normalized();
+  std::mt19937 rng(11);
+  std::normal_distribution<double> white(0.0, 1.0);
+  FloatVolume grain(tracking::Scene::grid_of(size), 0.0f);
+  for (auto& v : grain.data) v = float(white(rng));
+  const auto blurred = [&](std::size_t n) {  // a 3-voxel box each way: SD 1/sqrt(27) of the white noise
+    const Index3 c = grain.grid.unlinear(n);
+    float s = 0;
+    for (int dk = -1; dk <= 1; ++dk)
+      for (int dj = -1; dj <= 1; ++dj)
+        for (int di = -1; di <= 1; ++di)
+          if (grain.grid.contains(c[0] + di, c[1] + dj, c[2] + dk)) s += grain(c[0] + di, c[1] + dj, c[2] + dk);
+    return double(s) / std::sqrt(27.0);
+  };
+  tracking::Scene scene(size, [&](const Vec3& p, std::size_t n) {
+    const bool mask = distance_to(p, fork, Vec3(0, 0, 1), 14.0) < 2.0 || distance_to(p, fork, a, 8.0) < 1.2 ||
+                      distance_to(p, fork, b, 8.0) < 1.2;
+    const bool lumen = distance_to(p, fork, a, 26.0) < 1.0;
+    return std::pair{(mask || lumen ? -1000.0 : -845.0) + 60.0 * blurred(n), mask};
+  });
+  const json t = scene.track(20.0);
+  ASSERT_TRUE(t.contains("null_contrast_hu")) << t.dump();
+  EXPECT_GT(t["null_contrast_hu"].get<double>(), 55.0) << t.dump();
+  EXPECT_GE(t["null_tracks"].get<int>(), 300) << t.dump();
+  EXPECT_DOUBLE_EQ(t["min_contrast_hu"].get<double>(), t["null_contrast_hu"].get<double>());
+  EXPECT_GE(scene.share_on(fork, a, 9.0, 22.0), 0.8) << t.dump();
+  EXPECT_EQ(scene.share_on(fork, b, 10.5, 24.0), 0.0) << t.dump();
+}
+
+// A trunk forks into a: a bronchus in the mask and in the CT, and b: in the mask only (a branch
+// the refinement grew in noise; the CT shows parenchyma there). Tracking erases b (it is not darker
+// than its surroundings along its length) and keeps a.
+TEST(Segmentation, TrackingPrunesABranchWithNoLumenAndKeepsTheBronchus) {
+  using tracking::distance_to;
+  const Vec3 fork(25, 25, 40), top(25, 25, 58);
+  const Vec3 a = Vec3(-0.5, 0, -1).normalized(), b = Vec3(0.5, 0, -1).normalized();
+  std::mt19937 rng(5);
+  std::normal_distribution<double> noise(0.0, 30.0);
+  tracking::Scene scene({100, 100, 120}, [&](const Vec3& p, std::size_t) {
+    const bool trunk = distance_to(p, fork, (top - fork).normalized(), (top - fork).norm()) < 2.0;
+    const bool in_a = distance_to(p, fork, a, 24.0) < 1.4, in_b = distance_to(p, fork, b, 15.0) < 1.0;
+    return std::pair{(trunk || in_a ? -1000.0 : -845.0) + noise(rng), trunk || in_a || in_b};
+  });
+  const json t = scene.track(30.0);
+  ASSERT_TRUE(t.contains("pruned_branches")) << t.dump();
+  EXPECT_GE(t["pruned_branches"].get<int>(), 1) << t.dump();
+  EXPECT_GT(t["pruned_ml"].get<double>(), 0.02) << t.dump();  // b held 0.047 ml
+  EXPECT_LE(scene.share_on(fork, b, 4.0, 15.0), 0.1) << t.dump();
+  EXPECT_GE(scene.share_on(fork, a, 3.0, 24.0), 0.95) << t.dump();
 }
