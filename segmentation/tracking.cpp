@@ -182,6 +182,23 @@ std::vector<Vec3> follow(const Sampler& hu, const Mask& low_density, const Mask&
   return points;
 }
 
+// Calls f(i, j, k) for every voxel of the grid whose centre lies within `radius` of `centre`.
+template <class F>
+void for_each_voxel_within(const Grid& g, const Vec3& centre, double radius, F f) {
+  Index3 r;
+  for (int a = 0; a < 3; ++a) r[std::size_t(a)] = std::int64_t(std::ceil(radius / g.spacing[a]));
+  const Index3 c = g.nearest_index(centre);
+  for (std::int64_t k = c[2] - r[2]; k <= c[2] + r[2]; ++k)
+    for (std::int64_t j = c[1] - r[1]; j <= c[1] + r[1]; ++j)
+      for (std::int64_t i = c[0] - r[0]; i <= c[0] + r[0]; ++i)
+        if (g.contains(i, j, k) && (g.to_world(i, j, k) - centre).norm() <= radius) f(i, j, k);
+}
+
+// A branch's lumen radius at centreline point i: its profile's, else its mean.
+double radius_at(const TreeEdge& e, std::size_t i) {
+  return i < e.radius_profile.size() ? e.radius_profile[i] : e.radius_mm;
+}
+
 // Sets the voxels of a tube along a track (its points `radius` wide) that lie in the low-density
 // region: those within `radius` of each point, and a face-connected line of voxels through them,
 // so that however thin, the tube is face-connected to the tree it leaves.
@@ -196,8 +213,6 @@ std::size_t paint(Mask& airways, const Mask& low_density, const Vec3& from, cons
     airways.data[n] = 1;
     ++set;
   };
-  Index3 r;
-  for (int a = 0; a < 3; ++a) r[std::size_t(a)] = std::int64_t(std::ceil(radius / g.spacing[a]));
   const double fine = 0.5 * g.spacing.minCoeff();
   Vec3 prev = from;
   Index3 line = g.nearest_index(from);
@@ -211,11 +226,7 @@ std::size_t paint(Mask& airways, const Mask& low_density, const Vec3& from, cons
           mark(line[0], line[1], line[2]);
         }
     }
-    const Index3 c = g.nearest_index(next);
-    for (std::int64_t k = c[2] - r[2]; k <= c[2] + r[2]; ++k)
-      for (std::int64_t j = c[1] - r[1]; j <= c[1] + r[1]; ++j)
-        for (std::int64_t i = c[0] - r[0]; i <= c[0] + r[0]; ++i)
-          if (g.contains(i, j, k) && (g.to_world(i, j, k) - next).norm() <= radius) mark(i, j, k);
+    for_each_voxel_within(g, next, radius, mark);
     prev = next;
   }
   return set;
@@ -281,8 +292,7 @@ double edge_contrast(const Sampler& hu, const Tree& tree, const TreeEdge& e, int
     const Vec3 d = c[std::min(c.size() - 1, i + 2)] - c[i >= 2 ? i - 2 : 0];
     if (d.norm() < 1e-6) continue;
     const Plane plane(d.normalized());
-    const double r = i < e.radius_profile.size() ? e.radius_profile[i] : e.radius_mm;
-    const double disc = std::max(kMinCoreRadiusMm, kCoreRadiusFactor * r);
+    const double disc = std::max(kMinCoreRadiusMm, kCoreRadiusFactor * radius_at(e, i));
     sum += ring_median(hu, plane, c[i], disc + kRingGapMm) - disc_mean(hu, plane, c[i], disc);
     ++points;
   }
@@ -344,23 +354,16 @@ std::uint64_t erase_branches(Mask& airways, const Tree& tree, const std::vector<
     for (std::size_t i = 0; i < e.centreline.size(); ++i) {
       if (i > 0) along += (e.centreline[i] - e.centreline[i - 1]).norm();
       if (along < skip) continue;
-      const double r = (i < e.radius_profile.size() ? e.radius_profile[i] : e.radius_mm) + pad;
-      const Index3 c = g.nearest_index(e.centreline[i]);
-      Index3 h;
-      for (int a = 0; a < 3; ++a) h[std::size_t(a)] = std::int64_t(std::ceil(r / g.spacing[a]));
-      for (std::int64_t k = c[2] - h[2]; k <= c[2] + h[2]; ++k)
-        for (std::int64_t j = c[1] - h[1]; j <= c[1] + h[1]; ++j)
-          for (std::int64_t x = c[0] - h[0]; x <= c[0] + h[0]; ++x)
-            if (g.contains(x, j, k) && (g.to_world(x, j, k) - e.centreline[i]).norm() <= r) {
-              std::uint8_t& v = airways.data[g.linear(x, j, k)];
-              erased += v != 0;
-              v = 0;
-            }
+      for_each_voxel_within(g, e.centreline[i], radius_at(e, i) + pad,
+                            [&](std::int64_t x, std::int64_t j, std::int64_t k) {
+                              std::uint8_t& v = airways.data[g.linear(x, j, k)];
+                              erased += v != 0;
+                              v = 0;
+                            });
     }
   }
   if (erased) {
-    const auto before =
-        std::uint64_t(std::count_if(airways.data.begin(), airways.data.end(), [](std::uint8_t v) { return v != 0; }));
+    const std::uint64_t before = count_nonzero(airways);
     erased += before - keep_largest_component(airways, Connectivity::full26);
   }
   return erased;
