@@ -30,6 +30,8 @@ from pathlib import Path
 import nibabel as nib
 import numpy as np
 
+from from_masks import td_from  # bench/ is the script's folder, first on sys.path
+
 MARGIN_MM = 10.0
 LUNG_LABELS = (11, 12, 13, 14, 15, 16, 20, 21)  # parenchyma by lobe, fissure, airway lumen and wall
 
@@ -156,9 +158,8 @@ def one(args, name, phantom):
 def row(res, who):
     r = res[who]
     a, d = r["score"]["airways"], r["score"]["dice"]
-    big = next((b for b in a["by_radius"]["from"] if abs(b["min_mm"] - 0.75) < 1e-9), None)
-    td_big = f"{big['tree_length_detected']:.3f}" if big else "-"
-    return (f"| {res['case']} | {who} | {a['tree_length_detected']:.3f} | {td_big} | {a['branches_detected']:.3f} | "
+    return (f"| {res['case']} | {who} | {a['tree_length_detected']:.3f} | {td_from(a, 0.75)} | "
+            f"{a['branches_detected']:.3f} | "
             f"{a['precision']:.3f} | {d['large_vessels']:.3f} | {r['wall_s']:.0f} | {r['peak_gb']:.2f} |")
 
 
