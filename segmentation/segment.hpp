@@ -22,7 +22,8 @@ namespace lungplan::segmentation {
 // 2: the fissures' contrast follows the lung's own background (noisy, textured CTs).
 // 3: tip tracking's threshold beats null tracks started in the parenchyma (correlated noise), and
 // thin branches with no dark core along their length are pruned first.
-inline constexpr int kAlgorithmVersion = 3;
+// 4: a track ends at the change point of its contrast, crosses short gaps, and is smoothed.
+inline constexpr int kAlgorithmVersion = 4;
 
 struct Result {
   Mask lungs;        // 0 outside, 1.. = lungs or lobes (names in lung_labels)

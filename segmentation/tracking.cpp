@@ -3,6 +3,8 @@
 // bronchus under 1.5 mm wide in a noisy scan is not, voxel by voxel (its core is only 13-40 HU
 // darker than the parenchyma under about 50 HU of noise). Averaged over a disc across the branch
 // and over 3 mm along it, it is: the disc's mean is compared with the median of a ring around it.
+// A track ends where its lumen does (a change point of the contrast), and goes on past a short gap
+// where a bronchus narrows or passes under a vessel, if the lumen shows clearly beyond.
 #include <algorithm>
 #include <cmath>
 #include <random>
@@ -56,7 +58,15 @@ constexpr std::uint32_t kNullSeed = 43;  // fixed: the same CT gives the same th
 constexpr double kPruneMaxRadiusMm = 1.5;
 constexpr double kPruneWeakShare = 0.5;  // of a subtree's length weak: a bush, not a bronchus
 constexpr int kPruneMinPoints = 3;       // fewer centreline points past the parent's radius: not judged
-constexpr int kBorderVoxels = 2;         // thinning needs background around the mask
+// Bridging (follow_bridged): where a track fades, gaps of 1, 2 and 3 mm straight on are tried,
+// three times at most per track. Beyond a gap every window of the first 6 mm must beat the
+// threshold by as much as the null's 99th percentile beats its 95th (three gaps are tried where a
+// tip is tried once).
+constexpr double kBridgeGapsMm[] = {1.0, 2.0, 3.0};
+constexpr int kMaxBridges = 3;
+constexpr int kBridgeCheckSteps = 2 * kWindowSteps;
+constexpr int kSmoothSteps = 2;   // a track's points are averaged over 1 mm each way before painting
+constexpr int kBorderVoxels = 2;  // thinning needs background around the mask
 
 struct Sampler {
   const CtVolume& ct;
@@ -135,20 +145,38 @@ std::vector<Tip> tree_tips(const Tree& tree, const std::vector<char>& removed) {
   return tips;
 }
 
-// The radius of the disc sampled across a tip's branch.
+// The radius of the disc sampled across a tip's branch, and of the tube a track is painted as.
 double core_radius(const Tip& tip) { return std::max(kMinCoreRadiusMm, kCoreRadiusFactor * tip.radius); }
+double paint_radius(const Tip& tip) { return std::max(core_radius(tip), kPaintRadiusFactor * tip.radius); }
 
-// The points of one track that show a lumen (empty when none). With `contrasts`, the disc-ring
+struct Track {
+  std::vector<Vec3> points;       // those that show a lumen (none: no track)
+  Vec3 direction = Vec3::Zero();  // at the end, over its last kTipDirectionMm
+  bool faded = false;             // it ended where the lumen's contrast fell (not at tissue, a join, ...)
+};
+
+// The direction of a run of points over its last kTipDirectionMm (or all of it).
+Vec3 end_direction(const std::vector<Vec3>& points, const Vec3& fallback) {
+  if (points.size() < 2) return fallback;
+  const std::size_t back = points.size() - 1 - std::min(points.size() - 1, std::size_t(kTipDirectionMm / kStepMm));
+  const Vec3 d = points.back() - points[back];
+  return d.norm() < 1e-6 ? fallback : d.normalized();
+}
+
+// One track from a tip: each window must show a lumen, its mean contrast at least `first_contrast`
+// over the first kBridgeCheckSteps steps and `min_contrast` after. With `contrasts`, the disc-ring
 // contrast of every step is also written there, and the track stops after `max_steps`.
-std::vector<Vec3> follow(const Sampler& hu, const Mask& low_density, const Mask& airways, const Tip& tip,
-                         double min_contrast, int max_steps = int(kMaxTrackMm / kStepMm),
-                         std::vector<double>* contrasts = nullptr) {
+Track follow(const Sampler& hu, const Mask& low_density, const Mask& airways, const Tip& tip, double min_contrast,
+             double first_contrast, int max_steps = int(kMaxTrackMm / kStepMm),
+             std::vector<double>* contrasts = nullptr) {
   const Grid& g = hu.ct.grid;
   const double disc = core_radius(tip);
   std::vector<Vec3> points;
   std::vector<double> contrast;
   Vec3 p = tip.position, d = tip.direction;
   bool left_tree = false;
+  std::size_t passed = 0;  // steps taken when the last window passed
+  bool faded = false;
   for (int step = 0; step < max_steps; ++step) {
     const Vec3 c = p + kStepMm * d;
     const Plane plane(d);
@@ -164,7 +192,7 @@ std::vector<Vec3> follow(const Sampler& hu, const Mask& low_density, const Mask&
     const Index3 n = g.nearest_index(q);
     if (!g.contains(n[0], n[1], n[2]) || !low_density.data[g.linear(n[0], n[1], n[2])]) break;
     const bool in_tree = airways.data[g.linear(n[0], n[1], n[2])] != 0;
-    if (in_tree && left_tree) return points;  // joined another branch: what led there was lumen
+    if (in_tree && left_tree) return {points, end_direction(points, d), false};  // joined a branch: lumen led there
     left_tree = left_tree || !in_tree;
     contrast.push_back(ring_median(hu, plane, q, disc + kRingGapMm) - best);
     points.push_back(q);
@@ -173,13 +201,74 @@ std::vector<Vec3> follow(const Sampler& hu, const Mask& low_density, const Mask&
     if (int(contrast.size()) >= kWindowSteps) {
       double mean = 0;
       for (int w = 1; w <= kWindowSteps; ++w) mean += contrast[contrast.size() - std::size_t(w)];
-      if (mean / kWindowSteps < min_contrast) break;
+      if (mean / kWindowSteps < (int(contrast.size()) < kBridgeCheckSteps ? first_contrast : min_contrast)) {
+        faded = passed > 0;
+        break;
+      }
+      passed = contrast.size();
     }
   }
   if (contrasts) *contrasts = contrast;
-  // The last window is where the lumen faded: drop it.
-  points.resize(points.size() > std::size_t(kWindowSteps) ? points.size() - kWindowSteps : 0);
-  return points;
+  // The lumen ends within the last window that showed it or the one after: where the sum of the
+  // steps' contrast above the threshold, from the start of that window, is highest (a change point:
+  // every step before it gains, every step after it loses). None passed: no track.
+  std::size_t keep = 0;
+  if (passed > 0) {
+    double sum = 0, best = 0;
+    keep = passed - kWindowSteps;
+    for (std::size_t k = passed - kWindowSteps; k < contrast.size(); ++k) {
+      sum += contrast[k] - min_contrast;
+      if (sum > best) best = sum, keep = k + 1;
+    }
+  }
+  points.resize(keep);
+  return {points, end_direction(points, d), faded};
+}
+
+// A bronchus passes under a vessel, or narrows below the scan's resolution, for a millimetre or
+// two and shows again beyond. Where a track fades it is started again kBridgeGapsMm straight on
+// (the first gap whose window beats `bridge_contrast`), at most kMaxBridges times; the gap is part
+// of the track. `bridges` counts the gaps crossed.
+std::vector<Vec3> follow_bridged(const Sampler& hu, const Mask& low_density, const Mask& airways, const Tip& tip,
+                                 double min_contrast, double bridge_contrast, double tube_radius, int& bridges) {
+  const Grid& g = airways.grid;
+  Track t = follow(hu, low_density, airways, tip, min_contrast, min_contrast);
+  std::vector<Vec3> all = t.points;
+  for (int b = 0; b < kMaxBridges && t.faded && !all.empty(); ++b) {
+    const Vec3 from = all.back(), d = t.direction;
+    Track next;
+    double gap = 0;
+    for (double mm : kBridgeGapsMm) {
+      const Index3 n = g.nearest_index(from + mm * d);
+      if (!g.contains(n[0], n[1], n[2]) || !low_density.data[g.linear(n[0], n[1], n[2])]) break;
+      next = follow(hu, low_density, airways, {from + mm * d, d, tip.radius}, min_contrast, bridge_contrast);
+      gap = mm;
+      if (!next.points.empty()) break;
+    }
+    if (next.points.empty() || kStepMm * double(all.size()) + gap > kMaxTrackMm) break;
+    for (double mm = kStepMm; mm <= gap + 1e-9; mm += kStepMm) all.push_back(from + mm * d);
+    all.insert(all.end(), next.points.begin(), next.points.end());
+    t = next;
+    ++bridges;
+  }
+  // Where the lumen faded, the tube painted along the track (`tube_radius`) should end there, not a
+  // ball's radius past it: as many whole steps are dropped.
+  if (t.faded) all.resize(all.size() - std::min(all.size(), std::size_t(tube_radius / kStepMm)));
+  return all;
+}
+
+// A track's points averaged over kSmoothSteps to each side (fewer at its ends): each step's centre
+// is the darkest of a 3 x 3 search and jitters by up to kSearchMm; the bronchus is smooth.
+std::vector<Vec3> smoothed(const std::vector<Vec3>& track) {
+  std::vector<Vec3> out(track.size());
+  const auto n = std::ptrdiff_t(track.size());
+  for (std::ptrdiff_t i = 0; i < n; ++i) {
+    const std::ptrdiff_t h = std::min({std::ptrdiff_t(kSmoothSteps), i, n - 1 - i});
+    Vec3 sum = Vec3::Zero();
+    for (std::ptrdiff_t j = i - h; j <= i + h; ++j) sum += track[std::size_t(j)];
+    out[std::size_t(i)] = sum / double(2 * h + 1);
+  }
+  return out;
 }
 
 // Calls f(i, j, k) for every voxel of the grid whose centre lies within `radius` of `centre`.
@@ -246,10 +335,16 @@ bool clear_of(const Mask& airways, const Mask& low_density, const Index3& c, dou
   return true;
 }
 
-// The null's quantile of the first window's mean contrast (see kNullTracks); 0 when fewer than
-// kMinNullTracks could be started. `count` receives how many were.
-double null_contrast(const Sampler& hu, const Mask& low_density, const Mask& airways, const std::vector<Tip>& tips,
-                     int& count) {
+struct Null {
+  double threshold = 0;      // its kNullQuantile of the first window's mean contrast
+  double bridge_margin = 0;  // from that to its 99th percentile (see null_contrast)
+  int tracks = 0;            // how many were started
+};
+
+// The null (see kNullTracks); its figures are 0 when fewer than kMinNullTracks could be started.
+// The bridges' margin comes from the null's median and kNullQuantile as if it were normal: its
+// top few tracks may have met a real bronchus the tree does not hold yet.
+Null null_contrast(const Sampler& hu, const Mask& low_density, const Mask& airways, const std::vector<Tip>& tips) {
   const Grid& g = airways.grid;
   std::mt19937 rng(kNullSeed);
   std::uniform_int_distribution<std::size_t> voxel(0, g.voxel_count() - 1);
@@ -265,7 +360,7 @@ double null_contrast(const Sampler& hu, const Mask& low_density, const Mask& air
       if (d.norm() < 1e-6) continue;
       const Tip tip{g.to_world(c[0], c[1], c[2]), d.normalized(), tips[std::size_t(t) % tips.size()].radius};
       std::vector<double> contrast;
-      follow(hu, low_density, airways, tip, -1e9, kWindowSteps, &contrast);
+      follow(hu, low_density, airways, tip, -1e9, -1e9, kWindowSteps, &contrast);
       if (int(contrast.size()) < kWindowSteps) continue;  // met tissue or left the lung: no window
       double mean = 0;
       for (double x : contrast) mean += x / kWindowSteps;
@@ -273,10 +368,15 @@ double null_contrast(const Sampler& hu, const Mask& low_density, const Mask& air
       break;
     }
   }
-  count = int(means.size());
-  if (count < kMinNullTracks) return 0.0;
+  Null null;
+  null.tracks = int(means.size());
+  if (null.tracks < kMinNullTracks) return null;
   std::sort(means.begin(), means.end());
-  return means[std::min(means.size() - 1, std::size_t(kNullQuantile * double(means.size())))];
+  const auto at = [&](double q) { return means[std::min(means.size() - 1, std::size_t(q * double(means.size())))]; };
+  null.threshold = at(kNullQuantile);
+  const double z_threshold = 1.6449, z_bridge = 2.3263;  // the normal's 95th and 99th percentiles
+  null.bridge_margin = std::max(0.0, null.threshold - at(0.5)) * (z_bridge - z_threshold) / z_threshold;
+  return null;
 }
 
 // The mean disc-ring contrast along a branch's centreline, from its parent's radius past its start
@@ -389,33 +489,36 @@ void track_airway_tips(const CtVolume& ct, const Mask& low_density, Mask& airway
     return;
   }
   const Sampler hu(ct);
-  int null_tracks = 0;
-  const double null =
-      null_contrast(hu, low_density, airways, tree_tips(tree, std::vector<char>(tree.edges.size(), 0)), null_tracks);
-  const double min_contrast = std::max({s.airway_track_contrast_hu, kNoiseFactor * lumen.noise_hu, null});
+  const Null null = null_contrast(hu, low_density, airways, tree_tips(tree, std::vector<char>(tree.edges.size(), 0)));
+  const double min_contrast = std::max({s.airway_track_contrast_hu, kNoiseFactor * lumen.noise_hu, null.threshold});
+  const double bridge_contrast = min_contrast + null.bridge_margin;
   const std::vector<char> weak = weak_branches(hu, tree, min_contrast);
   const std::uint64_t pruned = erase_branches(airways, tree, weak);
   const std::vector<Tip> tips = tree_tips(tree, weak);
   // Every track is followed in the tree as it was (it may end where it joins it), then all are
   // added: no copy of the mask is needed.
   std::vector<std::vector<Vec3>> tracks(tips.size());
-  for (std::size_t t = 0; t < tips.size(); ++t) tracks[t] = follow(hu, low_density, airways, tips[t], min_contrast);
+  int bridges = 0;
+  for (std::size_t t = 0; t < tips.size(); ++t)
+    tracks[t] = smoothed(follow_bridged(hu, low_density, airways, tips[t], min_contrast, bridge_contrast,
+                                        paint_radius(tips[t]), bridges));
   std::size_t kept = 0, added = 0;
   double length = 0;
   for (std::size_t t = 0; t < tips.size(); ++t) {
     if (tracks[t].empty()) continue;
     ++kept;
     length += kStepMm * double(tracks[t].size());
-    added += paint(airways, low_density, tips[t].position, tracks[t],
-                   std::max(core_radius(tips[t]), kPaintRadiusFactor * tips[t].radius));
+    added += paint(airways, low_density, tips[t].position, tracks[t], paint_radius(tips[t]));
   }
   const double ml = g.voxel_volume_mm3() / 1000.0;
   log["airway_tracking"] = {{"tips", tips.size()},
                             {"tracks", kept},
                             {"length_mm", length},
                             {"min_contrast_hu", min_contrast},
-                            {"null_contrast_hu", null},
-                            {"null_tracks", null_tracks},
+                            {"null_contrast_hu", null.threshold},
+                            {"null_tracks", null.tracks},
+                            {"bridge_contrast_hu", bridge_contrast},
+                            {"bridges", bridges},
                             {"pruned_branches", std::count(weak.begin(), weak.end(), char(1))},
                             {"pruned_ml", double(pruned) * ml},
                             {"added_ml", double(added) * ml}};

@@ -338,6 +338,18 @@ struct Scene {
   }
 };
 
+// A scene of white noise (`sd` HU, seeded) over what `lumen_and_mask(p)` gives each point: whether
+// the CT shows lumen (-1000 HU) there, else parenchyma (-845 HU), and whether it is in the mask.
+template <class F>
+Scene noisy_scene(Index3 size, unsigned seed, double sd, F lumen_and_mask) {
+  std::mt19937 rng(seed);
+  std::normal_distribution<double> noise(0.0, sd);
+  return Scene(size, [&](const Vec3& p, std::size_t) {
+    const auto [lumen, mask] = lumen_and_mask(p);
+    return std::pair{(lumen ? -1000.0 : -845.0) + noise(rng), mask};
+  });
+}
+
 }  // namespace tracking
 
 // A Y of segmented airway in noisy parenchyma: one branch runs on beyond the mask as a thin lumen
@@ -410,12 +422,10 @@ TEST(Segmentation, TrackingPrunesABranchWithNoLumenAndKeepsTheBronchus) {
   using tracking::distance_to;
   const Vec3 fork(25, 25, 40), top(25, 25, 58);
   const Vec3 a = Vec3(-0.5, 0, -1).normalized(), b = Vec3(0.5, 0, -1).normalized();
-  std::mt19937 rng(5);
-  std::normal_distribution<double> noise(0.0, 30.0);
-  tracking::Scene scene({100, 100, 120}, [&](const Vec3& p, std::size_t) {
+  tracking::Scene scene = tracking::noisy_scene({100, 100, 120}, 5, 30.0, [&](const Vec3& p) {
     const bool trunk = distance_to(p, fork, (top - fork).normalized(), (top - fork).norm()) < 2.0;
     const bool in_a = distance_to(p, fork, a, 24.0) < 1.4, in_b = distance_to(p, fork, b, 15.0) < 1.0;
-    return std::pair{(trunk || in_a ? -1000.0 : -845.0) + noise(rng), trunk || in_a || in_b};
+    return std::pair{trunk || in_a, trunk || in_a || in_b};
   });
   const json t = scene.track(30.0);
   ASSERT_TRUE(t.contains("pruned_branches")) << t.dump();
@@ -423,4 +433,30 @@ TEST(Segmentation, TrackingPrunesABranchWithNoLumenAndKeepsTheBronchus) {
   EXPECT_GT(t["pruned_ml"].get<double>(), 0.02) << t.dump();  // b held 0.047 ml
   EXPECT_LE(scene.share_on(fork, b, 4.0, 15.0), 0.1) << t.dump();
   EXPECT_GE(scene.share_on(fork, a, 3.0, 24.0), 0.95) << t.dump();
+}
+
+// A trunk forks into a and b, each 6 mm in the mask. a runs on in the CT as a 1 mm lumen that
+// narrows out of sight for 3.5 mm (18 to 21.5 mm from the fork) and ends 34 mm from it; b ends
+// with the mask. Tracking follows a to its gap, crosses it, and stops where a's lumen ends, not a
+// window later; nothing grows on from b.
+TEST(Segmentation, TipTrackingCrossesAGapAndEndsWhereTheLumenEnds) {
+  using tracking::distance_to;
+  const Vec3 fork(22, 10, 50), up(0, 0, 1);
+  const Vec3 a = Vec3(-0.5, 0, -1).normalized(), b = Vec3(0.5, 0, -1).normalized();
+  tracking::Scene scene = tracking::noisy_scene({60, 40, 120}, 3, 30.0, [&](const Vec3& p) {
+    const bool mask =
+        distance_to(p, fork, up, 8.0) < 2.0 || distance_to(p, fork, a, 6.0) < 1.2 || distance_to(p, fork, b, 6.0) < 1.2;
+    const double along = (p - fork).dot(a);
+    const bool lumen = distance_to(p, fork, a, 34.0) < 1.0 && (along < 18.0 || along > 21.5);
+    return std::pair{mask || lumen, mask};
+  });
+  const json t = scene.track(30.0);
+  ASSERT_TRUE(t.contains("bridges")) << t.dump();
+  EXPECT_GE(t["bridges"].get<int>(), 1) << t.dump();
+  EXPECT_GT(t["bridge_contrast_hu"].get<double>(), t["min_contrast_hu"].get<double>() - 1e-9) << t.dump();
+  EXPECT_GE(scene.share_on(fork, a, 7.0, 17.5), 0.9) << t.dump();   // before the gap
+  EXPECT_GE(scene.share_on(fork, a, 18.0, 21.5), 0.9) << t.dump();  // the gap, bridged
+  EXPECT_GE(scene.share_on(fork, a, 22.0, 32.5), 0.9) << t.dump();  // beyond it, to 1.5 mm of the end
+  EXPECT_EQ(scene.share_on(fork, a, 35.5, 44.0), 0.0) << t.dump();  // nothing 1.5 mm past the end
+  EXPECT_EQ(scene.share_on(fork, b, 8.5, 20.0), 0.0) << t.dump();
 }
