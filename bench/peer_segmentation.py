@@ -144,6 +144,7 @@ def misses_by_radius(found, other):
 
 def one(args, name, phantom):
     work = args.work / name
+    work.mkdir(parents=True, exist_ok=True)  # with --workspace, lungplan's run makes no folder here
     res = {"case": name, "ct": str(phantom / "ct.nii.gz")}
     for who, fn in (("lungplan", run_lungplan), ("peer", run_peer)):
         res[who] = fn(args, name, phantom, work / who)
