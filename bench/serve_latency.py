@@ -64,18 +64,19 @@ def main():
     proc = subprocess.Popen([str(Path(a.bin) / "lungplan"), "serve", a.config, "--threads", "1", "--port", "0", "-q"],
                             stdout=subprocess.PIPE, stderr=log, text=True)
     line = proc.stdout.readline()
-    m = re.match(r"lungplan serve: listening on (http://[0-9.]+:\d+/)", line)
+    m = re.match(r"lungplan serve: listening on (http://[0-9.]+:\d+/)\?token=(\w+)", line)
     if not m:
         proc.kill()
         sys.exit(f"serve_latency.py: no ready line ({line!r}); see {out / 'serve.log'}")
     startup = time.time() - t_start
-    url = m.group(1).rstrip("/")
+    url, token = m.group(1).rstrip("/"), m.group(2)
     rows, served = [], {}
     try:
         for t in targets:
             body = json.dumps({"target": [float(t["x"]), float(t["y"]), float(t["z"])], "first_only": True, "seed": 1,
                                "time_limit": a.time_limit, "id": t["id"]}).encode()
-            req = urllib.request.Request(url + "/api/plan", data=body, method="POST")
+            req = urllib.request.Request(url + "/api/plan", data=body, method="POST",
+                                         headers={"Authorization": f"Bearer {token}", "Content-Type": "application/json"})
             t0 = time.perf_counter()
             with urllib.request.urlopen(req, timeout=600) as r:
                 plan = json.loads(r.read())

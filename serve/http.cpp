@@ -7,7 +7,11 @@
 #include <cmath>
 #include <condition_variable>
 #include <cstdlib>
-#include <ostream>
+#include <filesystem>
+#include <iostream>
+#include <memory>
+#include <mutex>
+#include <optional>
 #include <thread>
 
 #include <httplib.h>
@@ -16,6 +20,7 @@
 #include "core/error.hpp"
 #include "core/fs.hpp"
 #include "export/page.hpp"
+#include "serve/access.hpp"
 
 namespace lungplan::serve {
 
@@ -97,7 +102,7 @@ std::string stream_body(const httplib::Request& req) {
   if (req.has_param("seed")) j["seed"] = std::int64_t(query_number(req, "seed", 0));
   if (req.has_param("first_only")) j["first_only"] = req.get_param_value("first_only") == "true";
   for (const auto& [k, v] : req.params)
-    if (!j.contains(k)) throw BadRequest{400, "unknown parameter '" + k + "'"};
+    if (!j.contains(k) && k != "token") throw BadRequest{400, "unknown parameter '" + k + "'"};
   return j.dump();
 }
 
@@ -231,9 +236,82 @@ void add_api(httplib::Server& svr, Station& st) {
            }));
 }
 
+std::optional<std::string> header(const httplib::Request& req, const char* name) {
+  if (!req.has_header(name)) return std::nullopt;
+  return req.get_header_value(name);
+}
+
+RequestFacts facts_of(const httplib::Request& req) {
+  RequestFacts f;
+  f.method = req.method;
+  f.path = req.path;
+  f.host = header(req, "Host");
+  f.origin = header(req, "Origin");
+  f.sec_fetch_site = header(req, "Sec-Fetch-Site");
+  f.sec_fetch_mode = header(req, "Sec-Fetch-Mode");
+  f.content_type = header(req, "Content-Type");
+  f.cookie = header(req, "Cookie");
+  f.authorization = header(req, "Authorization");
+  if (req.has_param("token")) f.query_token = req.get_param_value("token");
+  return f;
+}
+
+// Every request passes check_request first (serve/access.hpp); a refusal is answered with its
+// status and reason, logged on stderr, and nothing else is done. Every answer also tells the
+// browser not to frame the page, sniff types or send the address (with its token) on.
+void guard(httplib::Server& svr, const AccessPolicy& policy) {
+  svr.set_pre_routing_handler([policy](const httplib::Request& req, httplib::Response& res) {
+    res.set_header("X-Content-Type-Options", "nosniff");
+    res.set_header("X-Frame-Options", "DENY");
+    res.set_header("Content-Security-Policy", "frame-ancestors 'none'");
+    res.set_header("Referrer-Policy", "no-referrer");
+    res.set_header("Cache-Control", "no-store");
+    const Verdict v = check_request(policy, facts_of(req));
+    if (v.status == 0) {
+      if (v.set_cookie) res.set_header("Set-Cookie", token_cookie(policy));
+      return httplib::Server::HandlerResponse::Unhandled;
+    }
+    static std::mutex log;
+    {
+      const std::lock_guard<std::mutex> lock(log);
+      std::cerr << "lungplan serve: refused " << req.method << " " << req.path << " from " << req.remote_addr << ": "
+                << v.status << " " << v.why << std::endl;
+    }
+    if (v.status == 401) res.set_header("WWW-Authenticate", "Bearer");
+    reply_error(res, v.status, v.why);
+    return httplib::Server::HandlerResponse::Handled;
+  });
+}
+
+bool tls_wanted(const ServeOptions& o) { return !o.tls_cert.empty() || !o.tls_key.empty(); }
+
 }  // namespace
 
+std::vector<std::string> check_options(const ServeOptions& o) {
+  std::vector<std::string> warnings;
+  if (!o.tls_cert.empty() != !o.tls_key.empty())
+    throw_usage("--tls-cert and --tls-key go together: the certificate and its private key (PEM files)");
+  for (const auto* f : {&o.tls_cert, &o.tls_key})
+    if (!f->empty() && !std::filesystem::is_regular_file(*f)) throw_usage("'" + *f + "': no such file (TLS)");
+  if (o.no_token && !o.token_file.empty()) throw_usage("--no-token and --token-file contradict each other");
+  if (!o.token_file.empty()) (void)read_token_file(o.token_file);
+  if (o.no_token) {
+    if (!is_loopback(o.host))
+      throw_usage("--no-token is refused with --host " + o.host +
+                  ": beyond loopback anyone on the network could read the patient's CT and change the plans");
+    warnings.push_back(
+        "--no-token: any program on this machine can read the patient's data and change the plans "
+        "(web pages still cannot: the Host and Origin checks hold)");
+  }
+  if (!is_loopback(o.host) && o.tls_cert.empty())
+    warnings.push_back("listening on " + o.host +
+                       " without TLS: the CT, the masks, the plans and the token cross the network in clear; give "
+                       "--tls-cert and --tls-key");
+  return warnings;
+}
+
 int serve(Station& station, const ServeOptions& options, std::ostream& out) {
+  (void)check_options(options);  // the tool printed its warnings before loading the workspace
   std::string why;
   const auto three = exporter::find_three(why);
   if (!three) throw_usage(why);
@@ -247,7 +325,17 @@ int serve(Station& station, const ServeOptions& options, std::ostream& out) {
   pthread_sigmask(SIG_BLOCK, &stop_signals, nullptr);
   signal(SIGPIPE, SIG_IGN);
 
-  httplib::Server svr;
+  const bool tls = tls_wanted(options);
+  std::unique_ptr<httplib::Server> server;
+  if (tls) {
+    server = std::make_unique<httplib::SSLServer>(options.tls_cert.c_str(), options.tls_key.c_str());
+    if (!server->is_valid())
+      throw_usage("--tls-cert '" + options.tls_cert + "' and --tls-key '" + options.tls_key +
+                  "': not a PEM certificate and its private key");
+  } else {
+    server = std::make_unique<httplib::Server>();
+  }
+  httplib::Server& svr = *server;
   const int threads = options.http_threads;
   svr.new_task_queue = [threads] { return new httplib::ThreadPool(std::size_t(threads)); };
   svr.set_payload_max_length(options.max_body);
@@ -271,6 +359,15 @@ int serve(Station& station, const ServeOptions& options, std::ostream& out) {
   if (port <= 0)
     throw_internal("cannot listen on " + options.host + ":" + std::to_string(options.port) +
                    " (in use, or not an address of this machine)");
+  AccessPolicy policy;
+  policy.token = options.no_token             ? std::string()
+                 : options.token_file.empty() ? random_token()
+                                              : read_token_file(options.token_file);
+  policy.bound_host = options.host;
+  policy.port = port;
+  policy.allowed_hosts = options.allowed_hosts;
+  policy.tls = tls;
+  guard(svr, policy);
   std::atomic<int> signal_number{0};
   std::thread waiter([&] {
     int sig = 0;
@@ -278,7 +375,9 @@ int serve(Station& station, const ServeOptions& options, std::ostream& out) {
     signal_number = sig;
     svr.stop();
   });
-  out << "lungplan serve: listening on http://" << options.host << ":" << port << "/" << std::endl;
+  const std::string shown = options.host.find(':') != std::string::npos ? "[" + options.host + "]" : options.host;
+  out << "lungplan serve: listening on " << (tls ? "https" : "http") << "://" << shown << ":" << port << "/"
+      << (policy.token.empty() ? "" : "?token=" + policy.token) << std::endl;
   svr.listen_after_bind();
   if (signal_number.load() == 0) pthread_kill(waiter.native_handle(), SIGTERM);  // it stopped by itself
   waiter.join();

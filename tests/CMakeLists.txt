@@ -61,6 +61,8 @@ lungplan_test(pipeline test_pipeline.cpp)
 lungplan_test(threads test_threads.cpp)
 lungplan_test(igtl test_igtl.cpp)
 target_link_libraries(test_igtl PRIVATE lungplan::igtl OpenIGTLink::OpenIGTLink)
+lungplan_test(serve test_serve.cpp)
+target_link_libraries(test_serve PRIVATE lungplan::serve)
 
 # What scripts/tsan builds: the threaded tests, the pipeline tests (a few of which it runs) and
 # every executable (the cohort's among them).
@@ -83,16 +85,25 @@ add_test(NAME Golden.PhantomArtifacts
 set_tests_properties(Golden.PhantomArtifacts PROPERTIES LABELS golden TIMEOUT 900 FIXTURES_SETUP golden_workspace)
 
 # The planning station (lungplan serve) on a copy of the small phantom's workspace: its page in
-# headless Chromium (click, plan, drag, save; tests/serve/page.py) and hostile clients
-# (tests/serve/hostile.py: 1000 malformed requests, 20 clients at once, dropped streams).
+# headless Chromium (click, plan, drag, save; tests/serve/page.py), hostile clients
+# (tests/serve/hostile.py: 1000 malformed requests, 20 clients at once, dropped streams), who may
+# ask it anything (tests/serve/security.py: token, Host, Origin, content type, TLS, the patient's
+# identifiers), other sites' pages in Chromium (tests/serve/cross_site.py) and SIGKILLs during
+# saves and a full disk (tests/serve/faults.py).
 add_test(NAME Serve.PageInChromium
   COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/serve/page.py --bin ${CMAKE_RUNTIME_OUTPUT_DIRECTORY}
           --workspace ${small_dir} --work ${CMAKE_BINARY_DIR}/test-tmp/serve-page)
 add_test(NAME Serve.HostileClients
   COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/serve/hostile.py --bin ${CMAKE_RUNTIME_OUTPUT_DIRECTORY}
           --workspace ${small_dir} --work ${CMAKE_BINARY_DIR}/test-tmp/serve-hostile)
-set_tests_properties(Serve.PageInChromium Serve.HostileClients PROPERTIES LABELS serve TIMEOUT 600
-  FIXTURES_REQUIRED small_workspace)
+add_test(NAME Serve.Security
+  COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/serve/security.py --bin ${CMAKE_RUNTIME_OUTPUT_DIRECTORY}
+          --workspace ${small_dir} --work ${CMAKE_BINARY_DIR}/test-tmp/serve-security)
+add_test(NAME Serve.CrossSiteInChromium
+  COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/serve/cross_site.py --bin ${CMAKE_RUNTIME_OUTPUT_DIRECTORY}
+          --workspace ${small_dir} --work ${CMAKE_BINARY_DIR}/test-tmp/serve-cross-site)
+set_tests_properties(Serve.PageInChromium Serve.HostileClients Serve.Security Serve.CrossSiteInChromium
+  PROPERTIES LABELS serve TIMEOUT 600 FIXTURES_REQUIRED small_workspace)
 
 # Review outputs (tests/review/check.py) on the golden run's workspace: every mesh file through
 # VTK's readers, the GLB through the Khronos glTF validator, the plan's pixels in the review

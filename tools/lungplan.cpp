@@ -172,6 +172,19 @@ int main(int argc, char** argv) {
     serve_cmd->add_option("--port", serve_options.port, "Port (0: any free one, which the ready line gives)")
         ->check(CLI::Range(0, 65535))
         ->capture_default_str();
+    serve_cmd
+        ->add_option("--token-file", serve_options.token_file,
+                     "Ask for the token in this file (its first line) instead of a random one drawn at start")
+        ->type_name("FILE");
+    serve_cmd->add_flag("--no-token", serve_options.no_token,
+                        "Ask for no token (loopback only, with a warning; the Host and Origin checks still hold)");
+    serve_cmd
+        ->add_option("--allow-host", serve_options.allowed_hosts,
+                     "Also answer requests that name the station so (a DNS name it is reached by); others get 403")
+        ->type_name("NAME");
+    serve_cmd->add_option("--tls-cert", serve_options.tls_cert, "Serve HTTPS with this certificate (PEM)")
+        ->type_name("FILE");
+    serve_cmd->add_option("--tls-key", serve_options.tls_key, "The certificate's private key (PEM)")->type_name("FILE");
     std::string serve_igtl;
     serve_cmd
         ->add_option("--igtl", serve_igtl,
@@ -225,6 +238,7 @@ int main(int argc, char** argv) {
     if (serve_cmd->parsed()) {
       const auto igtl_to = serve_igtl.empty() ? std::optional<igtlink::Endpoint>()
                                               : std::optional(igtlink::parse_endpoint(serve_igtl, "--igtl"));
+      for (const auto& w : serve::check_options(serve_options)) std::cerr << "warning: " << w << "\n";
       serve::prepare_workspaces(cfg);
       serve::Station station(cfg);
       if (igtl_to) station.send_plans_to(igtl_to->host, igtl_to->port);

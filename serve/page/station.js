@@ -10,6 +10,11 @@ const $ = (id) => document.getElementById(id);
 // What a test (or a curious user) can read: tests/serve/page.py waits on `done` and `plans`.
 const station = (window.station = { ready: false, plans: 0, done: 0, plan: null, target: null, errors: [] });
 
+// The address the page was opened with carries the token (?token=...); the server has set it as a
+// cookie, which every request below sends. The address bar loses it, so that it is not kept in
+// the history or shown on the screen.
+if (new URLSearchParams(location.search).has("token")) history.replaceState(null, "", location.pathname);
+
 const ws = await (await fetch("/api/workspace")).json();
 const A = ws.grid.index_to_lps;
 const M = [
@@ -279,7 +284,11 @@ function showNumbers(plan, robot) {
   $("numbers").innerHTML = rows.join("");
 }
 $("save").addEventListener("click", async () => {
-  const res = await fetch("/api/save", { method: "POST", body: JSON.stringify({ ids: made }) });
+  const res = await fetch("/api/save", {
+    method: "POST",
+    headers: { "Content-Type": "application/json" },
+    body: JSON.stringify({ ids: made }),
+  });
   const j = await res.json();
   $("saved").textContent = res.ok ? `saved ${j.saved} plan(s)` : j.error;
 });

@@ -76,8 +76,8 @@ def console_errors(events):
 class Browser:
     """A headless Chromium with one page, for a `with` block: navigate, evaluate, wait, click, shoot."""
 
-    def __init__(self, width=1280, height=800, chromium="chromium"):
-        self.width, self.height, self.chromium = width, height, chromium
+    def __init__(self, width=1280, height=800, chromium="chromium", args=()):
+        self.width, self.height, self.chromium, self.args = width, height, chromium, list(args)
 
     def __enter__(self):
         self.profile = tempfile.TemporaryDirectory()
@@ -92,7 +92,7 @@ class Browser:
         self.proc = subprocess.Popen(
             [self.chromium, "--headless=new", "--no-sandbox", "--disable-gpu", "--use-angle=swiftshader",
              "--enable-unsafe-swiftshader", "--remote-debugging-pipe", f"--user-data-dir={self.profile.name}",
-             f"--window-size={self.width},{self.height}", "--hide-scrollbars", "about:blank"],
+             f"--window-size={self.width},{self.height}", "--hide-scrollbars", *self.args, "about:blank"],
             preexec_fn=fds, pass_fds=(3, 4), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         os.close(to_r)
         os.close(from_w)

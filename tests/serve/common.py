@@ -3,6 +3,10 @@ free port, its ready line read, and stopped (SIGTERM, exit 143) at the end.
 
     with Served(bin_dir, small_workspace, work_dir) as s:
         s.get("/api/workspace"); s.post("/api/plan", {...})
+
+The token printed in the ready line is `s.token`; `s.url` is the address without it and `s.page_url`
+with it (what a user opens). Requests carry it as `Authorization: Bearer` unless told otherwise, and
+POSTs say their body is JSON.
 """
 
 import json
@@ -16,8 +20,11 @@ import urllib.request
 from pathlib import Path
 
 
+READY = re.compile(r"lungplan serve: listening on (https?://[0-9.]+:\d+/)(?:\?token=([0-9A-Za-z._~-]+))?$")
+
+
 class Served:
-    def __init__(self, bin_dir, workspace, work, config_text=None, args=()):
+    def __init__(self, bin_dir, workspace, work, config_text=None, args=(), ready_timeout=None):
         self.bin, self.src, self.work = Path(bin_dir), Path(workspace), Path(work)
         self.args = list(args)
         self.config_text = config_text
@@ -35,11 +42,12 @@ class Served:
         self.proc = subprocess.Popen([str(self.bin / "lungplan"), "serve", str(self.config), "--port", "0", "-q",
                                       *self.args], stdout=subprocess.PIPE, stderr=self.log, text=True)
         line = self.proc.stdout.readline()
-        m = re.match(r"lungplan serve: listening on (http://[0-9.]+:\d+/)", line)
+        m = READY.match(line)
         if not m:
             self.proc.kill()
             raise RuntimeError(f"no ready line from lungplan serve: {line!r}; log {self.work / 'serve.log'}")
-        self.url = m.group(1)
+        self.url, self.token = m.group(1), m.group(2) or ""
+        self.page_url = self.url + (f"?token={self.token}" if self.token else "")
         return self
 
     def stop(self):
@@ -57,10 +65,18 @@ class Served:
     def __exit__(self, *exc):
         self.stop()
 
-    def request(self, method, path, body=None, timeout=120):
-        """(status, body bytes, headers) of one request; a 4xx or 5xx is an answer, not an exception."""
+    def request(self, method, path, body=None, timeout=120, headers=None, token=True):
+        """(status, body bytes, headers) of one request; a 4xx or 5xx is an answer, not an exception.
+        `headers` are added (a value None leaves that header out); token=False sends no token."""
         data = body if isinstance(body, (bytes, type(None))) else json.dumps(body).encode()
-        req = urllib.request.Request(self.url.rstrip("/") + path, data=data, method=method)
+        send = {}
+        if token and self.token:
+            send["Authorization"] = f"Bearer {self.token}"
+        if method == "POST":
+            send["Content-Type"] = "application/json"
+        send.update(headers or {})
+        req = urllib.request.Request(self.url.rstrip("/") + path, data=data, method=method,
+                                     headers={k: v for k, v in send.items() if v is not None})
         try:
             with urllib.request.urlopen(req, timeout=timeout) as r:
                 return r.status, r.read(), dict(r.headers)

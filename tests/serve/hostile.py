@@ -153,7 +153,8 @@ def main():
                     host, port = s.url.split("//")[1].rstrip("/").split(":")
                     with socket.create_connection((host, int(port)), timeout=30) as c:
                         q = ",".join(str(x) for x in nodule)
-                        c.sendall(f"GET /api/plan/stream?target={q}&time_limit=5 HTTP/1.1\r\nHost: x\r\n\r\n".encode())
+                        c.sendall(f"GET /api/plan/stream?target={q}&time_limit=5 HTTP/1.1\r\nHost: {host}:{port}\r\n"
+                                  f"Authorization: Bearer {s.token}\r\n\r\n".encode())
                         head = c.recv(256)
                         st = int(head.split()[1]) if head.startswith(b"HTTP/1.1") else 0
                 with lock:

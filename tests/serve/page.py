@@ -117,7 +117,7 @@ def main():
         if nodule is None:
             return 1
         with Browser(1500, 900, a.chromium) as b:
-            b.navigate(s.url)
+            b.navigate(s.page_url)
             check(b.wait_for("window.station && window.station.ready === true", 90), "the page loads its slices")
             check(b.evaluate(f"document.querySelector('#nodules a[data-id=\"{nodule['id']}\"]') !== null"),
                   f"{nodule['id']} is in the page's list")
