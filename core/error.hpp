@@ -37,6 +37,17 @@ class Error : public std::runtime_error {
   std::vector<std::string> context_;
 };
 
+// A write that failed for want of room (ENOSPC, EDQUOT): an input error (exit 3) like any file that
+// cannot be written, told apart so that lungplan serve answers it with 507.
+class NoSpace : public Error {
+ public:
+  explicit NoSpace(const std::string& message) : Error(ExitCode::input, message) {}
+};
+
+// `path` could not be written, `err` the errno of the failed call: NoSpace when the disk is full,
+// an input error naming the cause otherwise.
+[[noreturn]] void throw_write_failed(const std::string& path, int err);
+
 [[noreturn]] inline void throw_usage(const std::string& message) { throw Error(ExitCode::usage, message); }
 [[noreturn]] inline void throw_input(const std::string& message) { throw Error(ExitCode::input, message); }
 [[noreturn]] inline void throw_internal(const std::string& message) { throw Error(ExitCode::internal, message); }

@@ -7,6 +7,7 @@
 #include <algorithm>
 #include <array>
 #include <atomic>
+#include <cerrno>
 #include <cstdio>
 #include <cstring>
 #include <ctime>
@@ -131,7 +132,7 @@ void lock_workspace(const stdfs::path& workspace, std::string_view tool) {
 void require_writable(const stdfs::path& dir) {
   const stdfs::path probe = temp_sibling(dir / "write-probe");
   const int fd = ::open(probe.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0644);
-  if (fd < 0) throw_input("cannot write in '" + dir.string() + "': " + std::strerror(errno));
+  if (fd < 0) throw_write_failed(dir.string(), errno);
   ::close(fd);
   ::unlink(probe.c_str());
 }
@@ -139,10 +140,13 @@ void require_writable(const stdfs::path& dir) {
 void write_text_atomic(const stdfs::path& path, std::string_view text) {
   AtomicFile file(path);
   {
+    errno = 0;
     std::ofstream out(file.path(), std::ios::binary);
     out.write(text.data(), static_cast<std::streamsize>(text.size()));
     out.flush();
-    if (!out) throw_input("cannot write '" + path.string() + "' (disk full or read-only?)");
+    if (!out) throw_write_failed(path.string(), errno);
+    out.close();
+    if (out.fail()) throw_write_failed(path.string(), errno);
   }
   file.commit();
 }

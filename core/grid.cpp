@@ -1,6 +1,8 @@
 #include "core/grid.hpp"
 
+#include <cerrno>
 #include <cmath>
+#include <cstring>
 #include <sstream>
 
 #include "core/error.hpp"
@@ -31,6 +33,13 @@ std::string message_number(double v) {
   os.precision(4);
   os << v;
   return os.str();
+}
+
+void throw_write_failed(const std::string& path, int err) {
+  if (err == ENOSPC || err == EDQUOT) throw NoSpace("cannot write '" + path + "': no space left on the disk");
+  throw Error(ExitCode::input,
+              "cannot write '" + path + "' (" +
+                  (err != 0 ? std::string(std::strerror(err)) : std::string("disk full or read-only?")) + ")");
 }
 
 std::string Error::full_message() const {

@@ -7,6 +7,7 @@
 
 #include <algorithm>
 #include <atomic>
+#include <cerrno>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
@@ -692,7 +693,7 @@ void write_nifti(const std::filesystem::path& path, const Grid& grid, NiftiType 
     for (const auto& p : parts) out.write(reinterpret_cast<const char*>(p.bytes.get()), std::streamsize(p.size));
   }
   out.flush();
-  if (!out) throw_input("cannot write '" + path.string() + "' (disk full or read-only?)");
+  if (!out) throw_write_failed(path.string(), errno);
 }
 
 }  // namespace lungplan::io

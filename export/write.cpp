@@ -4,6 +4,7 @@
 // back, for tests.
 #include "export/write.hpp"
 
+#include <cerrno>
 #include <cmath>
 #include <cstring>
 #include <fstream>
@@ -96,9 +97,11 @@ void write_obj(const stdfs::path& path, const std::vector<const Mesh*>& meshes, 
            "\nd " + fixed(m->opacity) + "\nillum 1\n";
   }
   fs::write_text_atomic(path, obj);
+  errno = 0;
   std::ofstream out(mtl_file.path(), std::ios::binary);
   out << mtl;
-  if (!out) throw_input("cannot write '" + mtl_file.final_path().string() + "' (disk full or read-only?)");
+  out.flush();
+  if (!out) throw_write_failed(mtl_file.final_path().string(), errno);
 }
 
 // Binary STL: triangles only (the format has no colours); the 80-byte header says LPS.

@@ -1,14 +1,19 @@
 #include "pipeline/driver.hpp"
 
 #include <errno.h>
+#include <fcntl.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <cstdio>
+#include <cstring>
 #include <fstream>
 #include <iomanip>
 #include <mutex>
 #include <set>
 #include <sstream>
+
+#include <stdio.h>
 
 #include "core/error.hpp"
 #include "core/fs.hpp"
@@ -23,17 +28,32 @@ namespace lungplan::pipeline {
 
 namespace stdfs = std::filesystem;
 
+namespace {
+
+// Where a stage swapped in whole (StageIo::swapped_in) is written first: beside its folder, on the
+// same file system, so that one rename puts it in place.
+constexpr std::string_view kSwapPrefix = ".tmp-commit-";
+
+stdfs::path swap_root(const stdfs::path& ws, const std::string& stage) {
+  return ws / (std::string(kSwapPrefix) + stage + "-" + std::to_string(::getpid()));
+}
+
+}  // namespace
+
 StageContext::StageContext(const LoadedConfig& c, const StageDef& def, StageIo io, Provenance provenance)
     : cfg(c),
       def_(def),
       io_(std::move(io)),
       ws_(c.config.workspace),
-      root_(io_.alone_out ? *io_.alone_out : ws_.root()),
+      root_(io_.alone_out    ? *io_.alone_out
+            : io_.swapped_in ? swap_root(ws_.root(), def.name)
+                             : ws_.root()),
       provenance_(std::move(provenance)) {}
 
 const std::string& StageContext::stage() const { return def_.name; }
 
 stdfs::path StageContext::folder(std::string_view f) const {
+  if (io_.swapped_in) return root_ / f;
   if (!io_.alone_out) return ws_.folder(f);
   return f == def_.folders.front() ? *io_.alone_out : *io_.alone_out / artifacts::alone_qc_dir;
 }
@@ -320,19 +340,51 @@ void refuse_inputs_in_stage_folders(const LoadedConfig& cfg) {
   }
 }
 
+// What a stage swapped in whole left when its process was killed (the new folder not yet swapped
+// in, or the old one swapped out): removed under the lock, so that no other process's is.
+void remove_unfinished_swaps(const stdfs::path& ws) {
+  std::error_code ec;
+  std::vector<stdfs::path> left;
+  for (const auto& e : stdfs::directory_iterator(ws, ec))
+    if (e.path().filename().string().rfind(kSwapPrefix, 0) == 0) left.push_back(e.path());
+  for (const auto& p : left) stdfs::remove_all(p, ec);
+}
+
 // Before a run writes anything: the lock, and inputs that a stage would clear.
 void prepare_workspace(const LoadedConfig& cfg) {
   refuse_inputs_in_stage_folders(cfg);
   check_config_targets(cfg);
   fs::lock_workspace(cfg.config.workspace, program_invocation_short_name);
+  remove_unfinished_swaps(cfg.config.workspace);
+}
+
+// Puts the stage's folder written at `staged` in place of the workspace's in one rename (the old
+// one, if any, is swapped out to `staged` and removed after).
+void swap_in(const stdfs::path& staged, const stdfs::path& target) {
+  std::error_code ec;
+  if (stdfs::exists(target, ec)) {
+    if (::renameat2(AT_FDCWD, staged.c_str(), AT_FDCWD, target.c_str(), RENAME_EXCHANGE) != 0)
+      throw_internal("cannot swap " + staged.string() + " in for " + target.string() + ": " + std::strerror(errno));
+  } else if (::rename(staged.c_str(), target.c_str()) != 0) {
+    throw_internal("cannot move " + staged.string() + " to " + target.string() + ": " + std::strerror(errno));
+  }
 }
 
 ExitCode execute(const LoadedConfig& cfg, const StageDef& def, const StageKey& key, const StageIo& io = {}) {
   const stdfs::path ws(cfg.config.workspace);
-  const stdfs::path dir = io.alone_out ? *io.alone_out : ws / def.folders.front();
+  const stdfs::path staged = io.swapped_in ? swap_root(ws, def.name) : stdfs::path();
+  const stdfs::path dir = io.alone_out    ? *io.alone_out
+                          : io.swapped_in ? staged / def.folders.front()
+                                          : ws / def.folders.front();
   std::optional<JournalScope> journal;
   std::error_code ec;
-  if (io.alone_out) {
+  if (io.swapped_in) {
+    if (def.folders.size() != 1)
+      throw_internal("stage '" + def.name + "' has several folders: it cannot be swapped in");
+    stdfs::remove_all(staged, ec);
+    fs::ensure_dir(dir);
+    fs::require_writable(dir);
+  } else if (io.alone_out) {
     stdfs::remove(dir / kManifestName, ec);
     fs::ensure_dir(dir);
     fs::require_writable(dir);
@@ -354,6 +406,15 @@ ExitCode execute(const LoadedConfig& cfg, const StageDef& def, const StageKey& k
   release_free_memory();  // what earlier stages freed, so that this one's peak is its own
   reset_peak_memory();
   const Stopwatch clock;
+  // A stage swapped in whole that fails leaves nothing: its folder was never in place.
+  struct Unstaged {
+    const stdfs::path& staged;
+    bool done = false;
+    ~Unstaged() {
+      std::error_code e;
+      if (!done && !staged.empty()) stdfs::remove_all(staged, e);
+    }
+  } unstaged{staged};
   with_context("running stage '" + def.name + "'", [&] { def.run(ctx); });
   Manifest m;
   m.stage = def.name;
@@ -374,6 +435,11 @@ ExitCode execute(const LoadedConfig& cfg, const StageDef& def, const StageKey& k
   if (!provenance.hand_edits.empty()) m.report["built_on_hand_edits"] = provenance.hand_edits;
   write_manifest(dir, m);
   if (journal) journal->finish();
+  if (io.swapped_in) {
+    swap_in(dir, ws / def.folders.front());
+    stdfs::remove_all(staged, ec);
+    unstaged.done = true;
+  }
   std::ostringstream os;
   os << "done in " << std::fixed << std::setprecision(1) << m.wall_time_s << " s, peak memory "
      << human_bytes(m.peak_memory_bytes);
@@ -503,7 +569,9 @@ ExitCode run_stage_with(const LoadedConfig& cfg, const std::string& name,
                         const std::function<void(StageContext&)>& body) {
   StageDef def = find_stage(name);
   def.run = body;
-  return run_now(cfg, def, {}, "its results were replaced");
+  StageIo io;
+  io.swapped_in = true;
+  return run_now(cfg, def, io, "its results were replaced");
 }
 
 void status(const LoadedConfig& cfg, std::ostream& out) {

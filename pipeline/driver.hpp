@@ -27,6 +27,10 @@ struct StageIo {
   std::optional<std::filesystem::path> alone_out;
   std::map<std::string, std::filesystem::path> given;  // artifact (workspace-relative) -> the file given
   bool upstream_unchecked = false;  // read upstream artifacts from the workspace even without their manifests
+  // Written whole beside the workspace's folder (WORKSPACE/.tmp-commit-STAGE-PID/FOLDER), manifest
+  // and all, then swapped in with one rename (renameat2 RENAME_EXCHANGE): a process killed at any
+  // point leaves the stage as it was or as it was written, never half. Stages of one folder only.
+  bool swapped_in = false;
 };
 
 // What a running stage sees: the config, where its inputs are, where it registers its outputs,
@@ -110,7 +114,8 @@ RunSummary run(const LoadedConfig& cfg, const RunOptions& options);
 ExitCode run_stage(const LoadedConfig& cfg, const std::string& stage, const StageIo& io = {});
 // Runs stage `stage` in the workspace with `body` in place of its own work (lungplan serve's save:
 // the plans picked in the browser written as the plan stage writes its own), under the workspace
-// lock, its journal and its manifest as `run_stage` would; the manifest's report is the body's.
+// lock and with its manifest as `run_stage` would, swapped in whole (StageIo::swapped_in); the
+// manifest's report is the body's.
 ExitCode run_stage_with(const LoadedConfig& cfg, const std::string& stage,
                         const std::function<void(StageContext&)>& body);
 // Lists each artifact as fresh, stale or missing, and why.

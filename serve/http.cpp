@@ -46,8 +46,9 @@ void reply_error(httplib::Response& res, int status, const std::string& message)
   reply_json(res, {{"error", message}}, status);
 }
 
-// Every handler's faults as answers: a BadRequest as its 4xx, an input error as 400, anything
-// else as 500 naming it; the server never dies of a request.
+// Every handler's faults as answers: a BadRequest as its 4xx, a full disk as 507 (Insufficient
+// Storage), an input error as 400, anything else as 500 naming it; the server never dies of a
+// request.
 template <class F>
 httplib::Server::Handler guarded(F f) {
   return [f](const httplib::Request& req, httplib::Response& res) {
@@ -55,6 +56,8 @@ httplib::Server::Handler guarded(F f) {
       f(req, res);
     } catch (const BadRequest& e) {
       reply_error(res, e.status, e.message);
+    } catch (const NoSpace& e) {
+      reply_error(res, 507, e.full_message());
     } catch (const Error& e) {
       reply_error(res, e.code() == ExitCode::input || e.code() == ExitCode::usage ? 400 : 500, e.what());
     } catch (const std::exception& e) {

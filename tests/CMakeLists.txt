@@ -102,8 +102,11 @@ add_test(NAME Serve.Security
 add_test(NAME Serve.CrossSiteInChromium
   COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/serve/cross_site.py --bin ${CMAKE_RUNTIME_OUTPUT_DIRECTORY}
           --workspace ${small_dir} --work ${CMAKE_BINARY_DIR}/test-tmp/serve-cross-site)
+add_test(NAME Serve.FaultsWhileSaving
+  COMMAND /usr/bin/python3 ${PROJECT_SOURCE_DIR}/tests/serve/faults.py --bin ${CMAKE_RUNTIME_OUTPUT_DIRECTORY}
+          --workspace ${small_dir} --work ${CMAKE_BINARY_DIR}/test-tmp/serve-faults)
 set_tests_properties(Serve.PageInChromium Serve.HostileClients Serve.Security Serve.CrossSiteInChromium
-  PROPERTIES LABELS serve TIMEOUT 600 FIXTURES_REQUIRED small_workspace)
+  Serve.FaultsWhileSaving PROPERTIES LABELS serve TIMEOUT 900 FIXTURES_REQUIRED small_workspace)
 
 # Review outputs (tests/review/check.py) on the golden run's workspace: every mesh file through
 # VTK's readers, the GLB through the Khronos glTF validator, the plan's pixels in the review
