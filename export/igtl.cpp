@@ -3,6 +3,7 @@
 #include "export/igtl.hpp"
 
 #include <sys/socket.h>
+#include <unistd.h>
 
 #include <algorithm>
 #include <atomic>
@@ -10,6 +11,7 @@
 #include <charconv>
 #include <cstdio>
 #include <cstring>
+#include <iostream>
 #include <list>
 #include <memory>
 #include <ostream>
@@ -26,8 +28,10 @@
 #include <igtlTrajectoryMessage.h>
 #include <igtlTransformMessage.h>
 #include <igtl_header.h>
+#include <igtl_polydata.h>
 #include <netdb.h>
 #include <netinet/in.h>
+#include <poll.h>
 
 #include "core/error.hpp"
 #include "core/json.hpp"
@@ -260,6 +264,44 @@ std::vector<MessageInfo> send(const Catalogue& catalogue, const Endpoint& to, do
 
 namespace {
 
+// The cells of a (N, i1, ..., iN)* array of `bytes` bytes; false when one runs past the end.
+bool cells(const igtl_uint32* data, igtl_uint32 bytes, std::vector<std::vector<std::uint32_t>>& out) {
+  const std::size_t n = bytes / sizeof(igtl_uint32);
+  for (std::size_t at = 0; at < n;) {
+    const std::size_t count = data[at];
+    if (at + 1 + count > n) return false;
+    out.emplace_back(data + at + 1, data + at + 1 + count);
+    at += 1 + count;
+  }
+  return true;
+}
+
+}  // namespace
+
+std::optional<PolyData> unpack_polydata(const void* body, std::uint64_t size) {
+  // igtl_polydata_unpack reads the body in place (converting its byte order): a copy of it.
+  std::vector<unsigned char> bytes(static_cast<const unsigned char*>(body),
+                                   static_cast<const unsigned char*>(body) + size);
+  igtl_polydata_info info;
+  igtl_polydata_init_info(&info);
+  struct Freed {
+    igtl_polydata_info& i;
+    ~Freed() { igtl_polydata_free_info(&i); }
+  } freed{info};
+  if (size < sizeof(igtl_polydata_header) ||
+      igtl_polydata_unpack(IGTL_TYPE_PREFIX_NONE, bytes.data(), &info, size) == 0)
+    return std::nullopt;
+  PolyData out;
+  for (igtl_uint32 i = 0; i < info.header.npoints; ++i)
+    out.points.emplace_back(info.points[3 * i], info.points[3 * i + 1], info.points[3 * i + 2]);
+  if ((info.lines && !cells(info.lines, info.header.size_lines, out.lines)) ||
+      (info.polygons && !cells(info.polygons, info.header.size_polygons, out.polygons)))
+    return std::nullopt;
+  return out;
+}
+
+namespace {
+
 // The library's server socket bound to one address (its own CreateServer binds every interface).
 class BoundServer : public igtl::ServerSocket {
  public:
@@ -268,6 +310,12 @@ class BoundServer : public igtl::ServerSocket {
   using Pointer = igtl::SmartPointer<Self>;
   igtlTypeMacro(BoundServer, igtl::ServerSocket);
   igtlNewMacro(BoundServer);
+
+  // The next client within `timeout_ms` (nullptr when none came), accepted here rather than by
+  // the library so that its address is known: a peer not in `allowed` (when it is not empty) is
+  // closed at once and nullptr returned, `refused` set to its address.
+  igtl::ClientSocket::Pointer next_client(int timeout_ms, const std::vector<std::string>& allowed,
+                                          std::string& refused);
 
   void listen_on(const std::string& host, int port) {
     addrinfo hints{};
@@ -287,6 +335,39 @@ class BoundServer : public igtl::ServerSocket {
       throw_internal("could not listen on " + host + ":" + std::to_string(port) + " (is the port in use?)");
   }
 };
+
+// A client socket over a descriptor accepted by BoundServer (the library's own ServerSocket is
+// the only other class that may set one).
+class AcceptedSocket : public igtl::ClientSocket {
+ public:
+  using Self = AcceptedSocket;
+  using Superclass = igtl::ClientSocket;
+  using Pointer = igtl::SmartPointer<Self>;
+  igtlTypeMacro(AcceptedSocket, igtl::ClientSocket);
+  igtlNewMacro(AcceptedSocket);
+  void adopt(int fd) { m_SocketDescriptor = fd; }
+};
+
+igtl::ClientSocket::Pointer BoundServer::next_client(int timeout_ms, const std::vector<std::string>& allowed,
+                                                     std::string& refused) {
+  refused.clear();
+  pollfd p{m_SocketDescriptor, POLLIN, 0};
+  if (::poll(&p, 1, timeout_ms) <= 0 || !(p.revents & POLLIN)) return nullptr;
+  sockaddr_in peer{};
+  socklen_t len = sizeof peer;
+  const int fd = ::accept4(m_SocketDescriptor, reinterpret_cast<sockaddr*>(&peer), &len, SOCK_CLOEXEC);
+  if (fd < 0) return nullptr;
+  char text[INET_ADDRSTRLEN] = {};
+  ::inet_ntop(AF_INET, &peer.sin_addr, text, sizeof text);
+  if (!allowed.empty() && std::find(allowed.begin(), allowed.end(), std::string(text)) == allowed.end()) {
+    ::close(fd);
+    refused = text;
+    return nullptr;
+  }
+  auto client = AcceptedSocket::New();
+  client->adopt(fd);
+  return client.GetPointer();
+}
 
 bool printable_type(const char* type) {
   const std::string t(type);
@@ -391,10 +472,15 @@ void serve(const Catalogue& catalogue, const ServeOptions& options, std::ostream
   ready << "lungplan igtl-serve: serving " << catalogue.plans() << " plans (" << catalogue.entries().size()
         << " messages) on " << options.host << ":" << server->GetServerPort() << std::endl;
   std::atomic<std::size_t> clients{0};
+  std::string refused;
   for (;;) {
-    igtl::ClientSocket::Pointer client = server->WaitForConnection(1000);
+    igtl::ClientSocket::Pointer client = server->next_client(1000, options.allowed_peers, refused);
+    if (!refused.empty())
+      std::cerr << "lungplan igtl-serve: refused a client from " << refused << " (not an --allow-peer)" << std::endl;
     if (!client) continue;
     if (clients.load() >= options.max_clients) {
+      std::cerr << "lungplan igtl-serve: refused a client: " << options.max_clients << " are connected (--max-clients)"
+                << std::endl;
       client->CloseSocket();
       continue;
     }

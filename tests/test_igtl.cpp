@@ -2,15 +2,18 @@
 // message classes) and served by `lungplan igtl-serve`, checked message by message against the
 // plan files; hostile clients dropped while the others are answered.
 #include <signal.h>
+#include <sys/socket.h>
 #include <sys/wait.h>
 #include <unistd.h>
 
 #include <atomic>
+#include <chrono>
 #include <cmath>
 #include <cstring>
 #include <map>
 #include <thread>
 
+#include <arpa/inet.h>
 #include <gtest/gtest.h>
 #include <igtlClientSocket.h>
 #include <igtlMessageHeader.h>
@@ -90,19 +93,15 @@ std::optional<Received> receive(igtl::Socket& s) {
     r.entry = vec(a), r.target = vec(b);
     r.element_name = e->GetName();
   } else if (r.type == "POLYDATA") {
-    auto m = body_of<igtl::PolyDataMessage>(s, header);
+    // The body CRC-checked by the library's base class, unpacked by lungplan's (the library's
+    // PolyDataMessage leaks what it unpacks: igtlink::unpack_polydata).
+    auto m = body_of<igtl::MessageBase>(s, header);
     if (!m) return std::nullopt;
-    for (int i = 0; i < m->GetPoints()->GetNumberOfPoints(); ++i) {
-      igtlFloat32 p[3];
-      m->GetPoints()->GetPoint(unsigned(i), p);
-      r.points.push_back(vec(p));
-    }
-    r.polygons = m->GetPolygons() ? m->GetPolygons()->GetNumberOfCells() : 0;
-    for (unsigned c = 0; m->GetLines() && c < m->GetLines()->GetNumberOfCells(); ++c) {
-      std::list<igtlUint32> cell;
-      m->GetLines()->GetCell(c, cell);
-      r.lines.push_back({cell.begin(), cell.end()});
-    }
+    const auto poly = igtlink::unpack_polydata(m->GetPackBodyPointer(), std::uint64_t(m->GetPackBodySize()));
+    if (!poly) return std::nullopt;
+    r.points = poly->points;
+    r.polygons = poly->polygons.size();
+    for (const auto& line : poly->lines) r.lines.push_back({line.begin(), line.end()});
   } else if (r.type == "TRANSFORM") {
     auto m = body_of<igtl::TransformMessage>(s, header);
     if (!m) return std::nullopt;
@@ -308,7 +307,7 @@ namespace {
 // `lungplan igtl-serve` on a free port, its ready line read; SIGTERM at the end.
 class Server {
  public:
-  explicit Server(const stdfs::path& workspace) {
+  explicit Server(const stdfs::path& workspace, std::vector<std::string> extra = {}) {
     int out[2];
     if (pipe(out) != 0) throw std::runtime_error("pipe");
     pid_ = fork();
@@ -316,7 +315,12 @@ class Server {
       dup2(out[1], 1);
       close(out[0]);
       const std::string bin = (test::bin_dir() / "lungplan").string(), ws = workspace.string();
-      execl(bin.c_str(), bin.c_str(), "igtl-serve", "--workspace", ws.c_str(), "--port", "0", (char*)nullptr);
+      std::vector<std::string> args{bin, "igtl-serve", "--workspace", ws, "--port", "0"};
+      args.insert(args.end(), extra.begin(), extra.end());
+      std::vector<char*> argv;
+      for (auto& a : args) argv.push_back(a.data());
+      argv.push_back(nullptr);
+      execv(bin.c_str(), argv.data());
       _exit(127);
     }
     close(out[1]);
@@ -443,5 +447,62 @@ TEST_F(Igtl, ServeAnswersQueriesAndDropsHostileClients) {
     ASSERT_TRUE(status) << "the server stopped answering";
     EXPECT_EQ(status->status, igtl::StatusMessage::STATUS_OK);
   }
+  EXPECT_EQ(server.stop(), 143);
+}
+
+namespace {
+
+// A GET_STATUS from a socket bound to `source` (a loopback address of this machine): whether a
+// STATUS came back, or the connection was closed without one.
+bool status_from(const char* source, int port) {
+  const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
+  sockaddr_in from{}, to{};
+  from.sin_family = to.sin_family = AF_INET;
+  inet_pton(AF_INET, source, &from.sin_addr);
+  inet_pton(AF_INET, "127.0.0.1", &to.sin_addr);
+  to.sin_port = htons(std::uint16_t(port));
+  timeval tv{5, 0};
+  setsockopt(fd, SOL_SOCKET, SO_RCVTIMEO, &tv, sizeof tv);
+  bool answered = false;
+  if (::bind(fd, reinterpret_cast<sockaddr*>(&from), sizeof from) == 0 &&
+      ::connect(fd, reinterpret_cast<sockaddr*>(&to), sizeof to) == 0) {
+    auto m = igtl::GetStatusMessage::New();
+    m->SetDeviceName("");
+    m->Pack();
+    if (::send(fd, m->GetPackPointer(), std::size_t(m->GetPackSize()), MSG_NOSIGNAL) == ssize_t(m->GetPackSize())) {
+      char head[IGTL_HEADER_SIZE];
+      std::size_t got = 0;
+      for (ssize_t n = 1; got < sizeof head && n > 0; got += std::size_t(std::max<ssize_t>(n, 0)))
+        n = ::recv(fd, head + got, sizeof head - got, 0);
+      answered = got == sizeof head && std::string(head + 2, 6) == "STATUS";
+    }
+  }
+  ::close(fd);
+  return answered;
+}
+
+}  // namespace
+
+// --allow-peer: a client from another address is closed without an answer (and logged), one from
+// the address allowed is answered; --max-clients 1: a second client at once is closed.
+TEST_F(Igtl, ServeTakesOnlyTheAllowedPeersAndBoundsItsClients) {
+  Server server(workspace(), {"--allow-peer", "127.0.0.2", "--max-clients", "1"});
+  EXPECT_FALSE(status_from("127.0.0.1", server.port())) << "a peer not allowed is answered";
+  EXPECT_TRUE(status_from("127.0.0.2", server.port())) << "the allowed peer is not answered";
+  // One client held open (once the one before has gone); a second at once is closed.
+  std::this_thread::sleep_for(std::chrono::milliseconds(1000));
+  const int held = ::socket(AF_INET, SOCK_STREAM, 0);
+  sockaddr_in from{}, to{};
+  from.sin_family = to.sin_family = AF_INET;
+  inet_pton(AF_INET, "127.0.0.2", &from.sin_addr);
+  inet_pton(AF_INET, "127.0.0.1", &to.sin_addr);
+  to.sin_port = htons(std::uint16_t(server.port()));
+  ASSERT_EQ(::bind(held, reinterpret_cast<sockaddr*>(&from), sizeof from), 0);
+  ASSERT_EQ(::connect(held, reinterpret_cast<sockaddr*>(&to), sizeof to), 0);
+  std::this_thread::sleep_for(std::chrono::milliseconds(1500));  // accepted (the server polls each second)
+  EXPECT_FALSE(status_from("127.0.0.2", server.port())) << "a client past --max-clients is answered";
+  ::close(held);
+  std::this_thread::sleep_for(std::chrono::milliseconds(1500));
+  EXPECT_TRUE(status_from("127.0.0.2", server.port())) << "the place is not freed when the client goes";
   EXPECT_EQ(server.stop(), 143);
 }

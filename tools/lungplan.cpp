@@ -20,6 +20,7 @@
 #include "export/igtl.hpp"
 #include "pipeline/config.hpp"
 #include "pipeline/driver.hpp"
+#include "serve/access.hpp"
 #include "serve/http.hpp"
 
 using namespace lungplan;
@@ -158,6 +159,14 @@ int main(int argc, char** argv) {
     igtl_cmd->add_option("--port", igtl.port, "Port (0: any free one, which the ready line gives)")
         ->check(CLI::Range(0, 65535))
         ->capture_default_str();
+    igtl_cmd->add_option("--max-clients", igtl.max_clients, "Clients served at once; one more is closed at once")
+        ->check(CLI::Range(1, 256))
+        ->capture_default_str();
+    igtl_cmd
+        ->add_option("--allow-peer", igtl.allowed_peers,
+                     "Serve only clients from these IPv4 addresses (any other is closed and logged)")
+        ->type_name("ADDR")
+        ->check(CLI::ValidIPV4);
 
     serve::ServeOptions serve_options;
     auto* serve_cmd = app.add_subcommand(
@@ -199,6 +208,10 @@ int main(int argc, char** argv) {
     if (cohort_cmd->parsed()) return run_cohort(cohort_file, launch);
     if (igtl_cmd->parsed()) {
       if (!std::filesystem::is_directory(igtl_workspace)) throw_input("no workspace at '" + igtl_workspace + "'");
+      if (!serve::is_loopback(igtl.host) && igtl.allowed_peers.empty())
+        std::cerr << "warning: igtl-serve on " << igtl.host
+                  << " with no --allow-peer: any machine that reaches it reads the plans (OpenIGTLink has no "
+                     "authentication)\n";
       const igtlink::Catalogue catalogue{Workspace(igtl_workspace)};
       igtlink::serve(catalogue, igtl, std::cout);
     }
