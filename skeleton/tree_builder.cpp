@@ -10,6 +10,8 @@
 #include "core/edt.hpp"
 #include "core/error.hpp"
 #include "core/filters.hpp"
+#include "core/json.hpp"
+#include "core/morphology.hpp"
 #include "core/progress.hpp"
 #include "core/stats.hpp"
 #include "skeleton/bronchi.hpp"
@@ -691,6 +693,21 @@ SkeletonResult skeletonize(const Mask& airways, const Settings& settings) {
   SkeletonResult out;
   ThinningStats st;
   out.skeleton = thin(airways, settings.thinning, &st);
+  // Lee et al.'s thinning, as ITK, Fiji and scikit-image run it, erases parts an even number of
+  // voxels wide whole: a mask of only such parts thins to nothing, which is not an empty mask.
+  if (std::none_of(out.skeleton.data.begin(), out.skeleton.data.end(), [](std::uint8_t v) { return v != 0; })) {
+    const std::size_t voxels = count_nonzero(airways);
+    if (voxels > 0) {
+      const std::size_t parts = connected_components(airways, Connectivity::full26).count();
+      throw_input("the thinning (skeleton.thinning: " + json(settings.thinning).get<std::string>() +
+                  ") left nothing of the airway mask's " + std::to_string(voxels) + " voxels in " +
+                  std::to_string(parts) + " part(s)" +
+                  (settings.thinning == ThinningMode::lee
+                       ? ": Lee et al.'s thinning erases whole every part an even number of voxels wide, as "
+                         "scikit-image's does; skeleton.thinning: default keeps them"
+                       : ""));
+    }
+  }
   out.tree = build_tree(out.skeleton, airways, settings, out.report);
   out.report["thinning"] = {{"mode", settings.thinning}, {"sweeps", st.sweeps}, {"removed", st.removed}};
   return out;

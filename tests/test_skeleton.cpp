@@ -395,6 +395,44 @@ TEST(SkeletonCli, EmptyMaskNoTubeAndDisjointBlobs) {
   EXPECT_TRUE(t.extra["stats"].contains("warning"));
 }
 
+// Three separate parts, each an even number of voxels wide (a 2 x 2 bar, a 4 x 4 bar, a 6-voxel
+// cube: 816 voxels in a 40^3 grid). Lee et al.'s thinning, as scikit-image runs it, erases them
+// all: --thinning lee is refused saying so (it said the mask held no object voxels), and the
+// default thinning keeps a skeleton in every part.
+TEST(SkeletonCli, SeveralEvenWidthPartsUnderLeeAreRefusedTruthfully) {
+  TempDir dir("skcli-parts");
+  Grid g;
+  g.size = {40, 40, 40};
+  Mask m(g, 0);
+  const auto box = [&](std::array<std::int64_t, 3> lo, std::array<std::int64_t, 3> hi) {
+    for (std::int64_t k = lo[2]; k < hi[2]; ++k)
+      for (std::int64_t j = lo[1]; j < hi[1]; ++j)
+        for (std::int64_t i = lo[0]; i < hi[0]; ++i) m(i, j, k) = 1;
+  };
+  box({5, 5, 5}, {7, 7, 35});
+  box({15, 15, 5}, {19, 19, 35});
+  box({28, 28, 10}, {34, 34, 16});
+  ASSERT_EQ(count_nonzero(m), 816u);
+  io::write(dir / "parts.nii.gz", m);
+  const std::string in = "--airways " + (dir / "parts.nii.gz").string();
+  auto r = test::run_tool("lungplan-skeleton", in + " --out " + (dir / "lee").string() + " --thinning lee");
+  EXPECT_EQ(r.exit_code, 3) << r.err;
+  EXPECT_EQ(r.err.find("holds no object voxels"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("816 voxels in 3 part(s)"), std::string::npos) << r.err;
+  EXPECT_NE(r.err.find("even number of voxels wide"), std::string::npos) << r.err;
+  EXPECT_FALSE(std::filesystem::exists(dir / "lee/airway_tree.json"));
+  r = test::run_tool("lungplan-skeleton", in + " --out " + (dir / "default").string());
+  EXPECT_EQ(r.exit_code, 0) << r.err;
+  const Mask skel = io::read_mask(dir / "default/skeleton.nii.gz");
+  for (const std::array<std::int64_t, 3> at : {std::array<std::int64_t, 3>{6, 6, 20}, {17, 17, 20}, {31, 31, 13}}) {
+    bool near = false;
+    for (std::int64_t k = at[2] - 12; k <= at[2] + 12 && !near; ++k)
+      for (std::int64_t j = at[1] - 3; j <= at[1] + 3 && !near; ++j)
+        for (std::int64_t i = at[0] - 3; i <= at[0] + 3 && !near; ++i) near = g.contains(i, j, k) && skel(i, j, k);
+    EXPECT_TRUE(near) << "no skeleton in the part at " << at[0] << "," << at[1] << "," << at[2];
+  }
+}
+
 TEST(TreeData, MedMpdAndRicordTreesAreRootedWithoutCycles) {
   LUNGPLAN_REQUIRE_DATA(p1, "med-mpd/Patient1/bronchialTree.nii.gz");
   LUNGPLAN_REQUIRE_DATA(p5, "med-mpd/Patient5/bronchialTree.nii.gz");
