@@ -64,8 +64,12 @@ struct Plans {
   }
 };
 
+// A workspace whose plan stage never ran (a config without targets: only the masks and the
+// anatomy are wanted) has no plans, and is exported without; one whose plan stage ran but whose
+// plan files are gone is refused.
 Plans read_plans(const Workspace& ws) {
   const auto files = ws.plan_files();
+  if (files.empty() && !stdfs::exists(ws.folder(a::plans_dir) / "manifest.json")) return {};
   if (files.empty())
     throw_input("no plan files in '" + ws.folder(a::plans_dir).string() +
                 "': run lungplan-plan first (the export draws the plans)");
@@ -582,6 +586,7 @@ ExportReport export_workspace(const Workspace& ws, const stdfs::path* ct_path, c
   out.summary = {{"triangles", counts},      {"plans", plans.found.size()},    {"files", out.files.size()},
                  {"nodules", nodule_counts}, {"review_panels", review_panels}, {"pages", pages},
                  {"dicom_seg", seg}};
+  if (plans.all.empty()) out.summary["no_plans"] = "the workspace has no plan stage (no targets): the anatomy alone";
   return out;
 }
 

@@ -252,8 +252,13 @@ std::string review_index_html(const std::string& workspace_name, const std::vect
     for (auto c = margin_end; c != columns.end(); ++c) h += cell(r, *c);
     h += "<td class=\"why\">" + markup_escape(r.reason) + "</td></tr>\n";
   }
-  h += "</table>\n</div>\n<p class=\"note\">Each linked page opens offline: three.js, the meshes and the slices are "
-       "in the file.</p>\n</body>\n</html>\n";
+  h += "</table>\n</div>\n";
+  if (rows.empty())
+    h += "<p id=\"no-plans\">No plans: this workspace was run without targets (no targets.file, targets.points or "
+         "nodules), so only the anatomy was exported: the meshes and the Slicer scene in meshes/, and for a DICOM CT "
+         "the masks as a DICOM SEG.</p>\n";
+  h += "<p class=\"note\">Each linked page opens offline: three.js, the meshes and the slices are in the file.</p>\n"
+       "</body>\n</html>\n";
   return h;
 }
 

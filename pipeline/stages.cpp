@@ -193,6 +193,26 @@ void run_plan(StageContext& ctx) {
   ctx.report = r.report;
 }
 
+// The CT a workspace's segmentation read, as its manifest records it (input.ct, input.series,
+// input.dicom_resample and the series read): for lungplan-export run on a workspace alone, with no
+// config, so that it exports what `lungplan run` would (the review images on the CT, the SEG).
+struct RecordedCt {
+  stdfs::path path;
+  std::optional<exporter::DicomSource> dicom;
+};
+std::optional<RecordedCt> recorded_ct(const Workspace& ws) {
+  const auto m = read_manifest(ws.folder(a::segmentation_dir));
+  if (!m || !m->settings.contains("input.ct") || !m->settings["input.ct"].is_string()) return std::nullopt;
+  RecordedCt r{m->settings["input.ct"].get<std::string>(), std::nullopt};
+  std::error_code ec;
+  if (!stdfs::exists(r.path, ec)) return std::nullopt;
+  const json ct = m->report.value("ct", json::object());
+  if (ct.value("format", std::string()) == "DICOM" && stdfs::is_directory(r.path, ec))
+    r.dicom = exporter::DicomSource{r.path, ct.value("series_uid", std::string()),
+                                    m->settings.value("input.dicom_resample", false)};
+  return r;
+}
+
 void run_export(StageContext& ctx) {
   std::optional<stdfs::path> ct = ctx.given(a::ct);  // lungplan-export --review-ct
   if (!ct && ctx.cfg.mode == InputMode::phantom) ct = ctx.input(a::ct);
@@ -201,6 +221,11 @@ void run_export(StageContext& ctx) {
   const auto& input = ctx.config().input;
   if (ctx.cfg.mode == InputMode::ct && stdfs::is_directory(*input.ct))
     dicom = exporter::DicomSource{*input.ct, input.series, input.dicom_resample};
+  if (ctx.cfg.mode == InputMode::masks && !ctx.config().input.masks.airways)  // a workspace alone, no config
+    if (const auto recorded = recorded_ct(ctx.ws())) {
+      if (!ct) ct = recorded->path;
+      dicom = recorded->dicom;
+    }
   const auto r = exporter::export_workspace(ctx.ws(), ct ? &*ct : nullptr, ctx.config().exporting, ctx.config().robot,
                                             ctx.provenance(), dicom ? &*dicom : nullptr);
   for (const auto& f : r.files) ctx.output(f);

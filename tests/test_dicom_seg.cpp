@@ -17,6 +17,7 @@
 #include <gtest/gtest.h>
 
 #include "core/dicom.hpp"
+#include "core/fs.hpp"
 #include "core/io.hpp"
 #include "core/json.hpp"
 #include "tests/helpers.hpp"
@@ -159,4 +160,53 @@ TEST(DicomSegData, RicordSegValidatesAndReadsBackAsTheMasks) {
   EXPECT_TRUE(bronchus);
 
   expect_pydicom_agrees(file, dicom, ws);
+}
+
+// A DICOM series of the small phantom's CT (tests/oracles/write_dicom.py, pydicom), run with no
+// targets: the export writes the anatomy, the SEG and an index saying there are no plans (it
+// stopped with "no plan files ... run lungplan-plan first"). Then the stage's own tool on a
+// workspace made from that series, with no config, writes the SEG as `lungplan run` does (it said
+// "not written: the CT was not read from a DICOM series").
+TEST(DicomSeg, NoTargetsStillExportsAndTheToolAloneWritesTheSeg) {
+  test::TempDir dir("dicom-seg-phantom");
+  test::write_text(dir / "phantom.yaml", "workspace: ph\ninput:\n  phantom: {seed: 3, preset: small}\n");
+  auto r = test::run_tool("lungplan", "run " + (dir / "phantom.yaml").string() + " --until phantom -q");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  int status = -1;
+  const std::string made =
+      output_of(test::python() + " " + (test::source_dir() / "tests/oracles/write_dicom.py").string() + " " +
+                    (dir / "ph/phantom/ct.nii.gz").string() + " " + (dir / "series").string() + " 2>&1",
+                status);
+  ASSERT_EQ(status, 0) << made;
+  test::write_text(dir / "run.yaml", "workspace: ws\ninput:\n  ct: " + (dir / "series").string() +
+                                         "\ntargets: {points: []}\nexport:\n  images: false\n  stl: false\n"
+                                         "  ply: false\n");
+  r = test::run_tool("lungplan", "run " + (dir / "run.yaml").string() + " -q");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const stdfs::path ws = dir / "ws";
+  EXPECT_FALSE(stdfs::exists(ws / "plans/manifest.json"));
+  EXPECT_TRUE(stdfs::exists(ws / "meshes/airways.obj"));
+  EXPECT_TRUE(stdfs::exists(ws / "meshes/scene.mrml"));
+  ASSERT_TRUE(stdfs::exists(ws / "meshes/segmentation.seg.dcm"));
+  const json report = read_json_file(ws / "meshes/manifest.json").at("report");
+  EXPECT_EQ(report.at("plans"), 0);
+  EXPECT_TRUE(report.contains("no_plans")) << report.dump();
+  EXPECT_NE(fs::read_text(ws / "qc/review/index.html").find("id=\"no-plans\""), std::string::npos);
+  std::string verdict = output_of("dciodvfy " + (ws / "meshes/segmentation.seg.dcm").string() + " 2>&1", status);
+  EXPECT_EQ(verdict.find("Error"), std::string::npos) << verdict;
+
+  // The same workspace without its export, exported by lungplan-export alone.
+  const stdfs::path alone = dir / "alone";
+  stdfs::create_directories(alone);
+  for (const char* f : {"segmentation", "skeleton", "reach", "qc"})
+    stdfs::copy(ws / f, alone / f, stdfs::copy_options::recursive);
+  stdfs::remove_all(alone / "qc/review");
+  r = test::run_tool("lungplan-export", "--workspace " + alone.string());
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const json seg = read_json_file(alone / "meshes/manifest.json").at("report").at("dicom_seg");
+  EXPECT_EQ(seg.value("file", std::string()), "meshes/segmentation.seg.dcm") << seg.dump();
+  ASSERT_TRUE(stdfs::exists(alone / "meshes/segmentation.seg.dcm")) << seg.dump();
+  verdict = output_of("dciodvfy " + (alone / "meshes/segmentation.seg.dcm").string() + " 2>&1", status);
+  EXPECT_NE(verdict.find("Segmentation"), std::string::npos) << verdict;
+  EXPECT_EQ(verdict.find("Error"), std::string::npos) << verdict;
 }
