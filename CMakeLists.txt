@@ -82,7 +82,6 @@ list(APPEND CMAKE_MODULE_PATH ${PROJECT_SOURCE_DIR}/cmake)
 find_package(OpenCVMinimal REQUIRED)
 find_package(ITK 5.2 REQUIRED COMPONENTS ITKCommon ITKIOImageBase ITKIOGDCM ITKIONIFTI
   ITKIONRRD ITKIOMeta ITKImageGrid)
-find_package(GDCM REQUIRED)  # ITK's DICOM library, also read directly for a folder's headers (core/dicom.cpp)
 find_package(CGAL REQUIRED)
 find_package(assimp REQUIRED)
 find_package(ompl REQUIRED)
@@ -93,7 +92,8 @@ find_library(OPENIGTLINK_LIBRARY OpenIGTLink REQUIRED)
 add_library(OpenIGTLink::OpenIGTLink INTERFACE IMPORTED)
 target_include_directories(OpenIGTLink::OpenIGTLink SYSTEM INTERFACE ${OPENIGTLINK_INCLUDE_DIR})
 target_link_libraries(OpenIGTLink::OpenIGTLink INTERFACE ${OPENIGTLINK_LIBRARY} Threads::Threads)
-# DCMTK 3.6.7 (Debian's libdcmtk-dev): the masks as a DICOM SEG (export/dicom_seg.cpp, dcmseg).
+# DCMTK 3.6.7 (Debian's libdcmtk-dev): a DICOM folder's headers (core/dicom.cpp, dcmdata) and the
+# masks as a DICOM SEG (export/dicom_seg.cpp, dcmseg).
 find_package(DCMTK REQUIRED CONFIG)
 # cpp-httplib 0.11 (Debian's libcpp-httplib-dev: a header and a shared library, with pkg-config):
 # lungplan serve's HTTP (serve/http.cpp).

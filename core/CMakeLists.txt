@@ -35,6 +35,5 @@ target_link_libraries(lungplan_itk_bridge PRIVATE lungplan_warnings ${ITK_LIBRAR
 add_library(lungplan_io STATIC io.cpp nifti.cpp headers.cpp dicom.cpp)
 add_library(lungplan::io ALIAS lungplan_io)
 target_link_libraries(lungplan_io PUBLIC lungplan::core PRIVATE lungplan_warnings lungplan_itk_bridge ZLIB::ZLIB TBB::tbb ${LIBDEFLATE_LIBRARY})
-# GDCM's scanner reads a DICOM folder's headers (dicom.cpp; ITK reads the chosen series' voxels).
-target_include_directories(lungplan_io SYSTEM PRIVATE ${GDCM_INCLUDE_DIRS})
-target_link_libraries(lungplan_io PRIVATE gdcmMSFF gdcmDSED gdcmCommon)
+# DCMTK parses a DICOM folder's headers (dicom.cpp); ITK (GDCM) reads the chosen series' voxels.
+target_link_libraries(lungplan_io PRIVATE DCMTK::dcmdata)

@@ -1,5 +1,8 @@
-// The DICOM folder's headers through GDCM's scanner (this file and core/itk_bridge.cpp are the
-// only ones that include GDCM or ITK).
+// The DICOM folder's headers through DCMTK (this file and core/itk_bridge.cpp, which reads the
+// chosen series' voxels through ITK and GDCM, are the only ones here that include a DICOM library).
+// DCMTK parses every file whole before GDCM sees any: GDCM allocates the length a data element
+// declares before it reads it, so a 2 kB file declaring 300 MB cost 300 MB (found by
+// fuzz/fuzz_dicom.cpp), while DCMTK refuses a length past the end of the file.
 #include "core/dicom.hpp"
 
 #include <algorithm>
@@ -10,9 +13,11 @@
 #include <sstream>
 
 #include <Eigen/Dense>
-#include <gdcmDirectory.h>
-#include <gdcmScanner.h>
-#include <gdcmTag.h>
+#include <dcmtk/config/osconfig.h>
+#include <dcmtk/dcmdata/dcdeftag.h>
+#include <dcmtk/dcmdata/dcfilefo.h>
+#include <dcmtk/dcmdata/dcmetinf.h>
+#include <dcmtk/oflog/oflog.h>
 
 #include "core/error.hpp"
 
@@ -23,10 +28,14 @@ namespace stdfs = std::filesystem;
 namespace {
 
 // The tags read from every file (headers only).
-const gdcm::Tag kMediaStorage(0x0002, 0x0002), kSopClass(0x0008, 0x0016), kSopInstance(0x0008, 0x0018),
-    kImageType(0x0008, 0x0008), kModality(0x0008, 0x0060), kDescription(0x0008, 0x103e), kThickness(0x0018, 0x0050),
-    kKernel(0x0018, 0x1210), kTilt(0x0018, 0x1120), kSeriesUid(0x0020, 0x000e), kPosition(0x0020, 0x0032),
-    kOrientation(0x0020, 0x0037), kFrameOfReference(0x0020, 0x0052), kPixelSpacing(0x0028, 0x0030);
+const DcmTagKey kMediaStorage = DCM_MediaStorageSOPClassUID, kSopClass = DCM_SOPClassUID,
+                kSopInstance = DCM_SOPInstanceUID, kImageType = DCM_ImageType, kModality = DCM_Modality,
+                kDescription = DCM_SeriesDescription, kThickness = DCM_SliceThickness, kKernel = DCM_ConvolutionKernel,
+                kTilt = DCM_GantryDetectorTilt, kSeriesUid = DCM_SeriesInstanceUID,
+                kPosition = DCM_ImagePositionPatient, kOrientation = DCM_ImageOrientationPatient,
+                kFrameOfReference = DCM_FrameOfReferenceUID, kPixelSpacing = DCM_PixelSpacing;
+// Values longer than this are left in the file while the header is parsed (the pixels among them).
+constexpr Uint32 kMaxHeaderValue = 4096;
 
 constexpr const char* kDicomDirClass = "1.2.840.10008.1.3.10";
 constexpr const char* kCtImageClass = "1.2.840.10008.5.1.4.1.1.2";
@@ -35,6 +44,43 @@ constexpr const char* kEnhancedCtClass = "1.2.840.10008.5.1.4.1.1.2.1";
 constexpr double kStepTolerance = 0.02;
 // A series is axial when its normal is within this of the body's long axis; tilted beyond this.
 constexpr double kAxialDeg = 30.0, kTiltDeg = 0.05;
+
+// One file's header as DCMTK parsed it: the values of the tags above (every value of a
+// multi-valued one, backslash-separated), or why it is no DICOM file.
+struct Header {
+  std::string not_dicom;  // empty: a DICOM file
+  std::map<DcmTagKey, std::string> values;
+  bool pixels = false;  // it holds pixel data
+};
+
+Header read_header(const std::string& file) {
+  // DCMTK's own log lines about a broken file: lungplan says what it skipped, and why.
+  static const bool quiet = [] {
+    OFLog::getLogger("dcmtk.dcmdata").setLogLevel(OFLogger::OFF_LOG_LEVEL);
+    return true;
+  }();
+  (void)quiet;
+  Header h;
+  DcmFileFormat ff;
+  const OFCondition c = ff.loadFile(file.c_str(), EXS_Unknown, EGL_noChange, kMaxHeaderValue, ERM_autoDetect);
+  if (c.bad()) {
+    h.not_dicom = std::string("its data elements do not parse (DCMTK: ") + c.text() + ")";
+    return h;
+  }
+  DcmDataset* ds = ff.getDataset();
+  DcmMetaInfo* meta = ff.getMetaInfo();
+  for (const DcmTagKey& t : {kMediaStorage, kSopClass, kSopInstance, kImageType, kModality, kDescription, kThickness,
+                             kKernel, kTilt, kSeriesUid, kPosition, kOrientation, kFrameOfReference, kPixelSpacing}) {
+    OFString v;
+    DcmItem* from = t.getGroup() == 0x0002 ? static_cast<DcmItem*>(meta) : static_cast<DcmItem*>(ds);
+    if (from && from->findAndGetOFStringArray(t, v).good()) h.values[t] = v.c_str();
+  }
+  h.pixels = ds && ds->tagExists(DCM_PixelData);
+  // A file without the DICOM preamble that names no SOP class is bytes DCMTK could read as a
+  // dataset (a text file can be), not a DICOM file.
+  if (!h.values.count(kSopClass) && !h.values.count(kMediaStorage)) h.not_dicom = "not a DICOM file";
+  return h;
+}
 
 std::string trimmed(const char* v) {
   std::string s = v ? v : "";
@@ -166,14 +212,13 @@ std::string DicomFolder::table() const {
 // Long because it reads every file's header once and sorts each into its series or the skipped
 // list, with the reason; the per-series checks are in order_and_check.
 DicomFolder scan_dicom_folder(const stdfs::path& folder) {
-  gdcm::Directory dir;
-  dir.Load(folder.string(), true);
-  const auto& files = dir.GetFilenames();
-  gdcm::Scanner scanner;
-  for (const auto& t : {kMediaStorage, kSopClass, kSopInstance, kImageType, kModality, kDescription, kThickness,
-                        kKernel, kTilt, kSeriesUid, kPosition, kOrientation, kFrameOfReference, kPixelSpacing})
-    scanner.AddTag(t);
-  if (!scanner.Scan(files)) throw_input("cannot scan DICOM folder '" + folder.string() + "'");
+  std::vector<std::string> files;
+  std::error_code ec;
+  for (auto it = stdfs::recursive_directory_iterator(folder, ec); !ec && it != stdfs::recursive_directory_iterator();
+       it.increment(ec))
+    if (it->is_regular_file(ec)) files.push_back(it->path().string());
+  if (ec) throw_input("cannot list DICOM folder '" + folder.string() + "': " + ec.message());
+  std::sort(files.begin(), files.end());
   DicomFolder out;
   out.folder = folder;
   std::map<std::string, std::vector<Slice>> by_series;
@@ -181,11 +226,17 @@ DicomFolder scan_dicom_folder(const stdfs::path& folder) {
   std::vector<std::string> uid_order;
   for (const auto& f : files) {
     const std::string name = name_of(folder, f);
-    if (!scanner.IsKey(f.c_str())) {
-      out.skipped.push_back(name + ": not a DICOM file");
+    const Header header = read_header(f);
+    if (!header.not_dicom.empty()) {
+      out.skipped.push_back(
+          name + ": " +
+          (header.not_dicom == "not a DICOM file" ? header.not_dicom : "not a DICOM file: " + header.not_dicom));
       continue;
     }
-    const auto value = [&](const gdcm::Tag& t) { return trimmed(scanner.GetValue(f.c_str(), t)); };
+    const auto value = [&](const DcmTagKey& t) {
+      const auto it = header.values.find(t);
+      return trimmed(it == header.values.end() ? nullptr : it->second.c_str());
+    };
     const std::string sop_class = value(kSopClass).empty() ? value(kMediaStorage) : value(kSopClass);
     if (sop_class == kDicomDirClass || stdfs::path(f).filename() == "DICOMDIR") {
       out.skipped.push_back(name + ": a DICOMDIR (an index of the files, not an image)");
@@ -199,6 +250,10 @@ DicomFolder scan_dicom_folder(const stdfs::path& folder) {
     if (position.size() != 3 || orientation.size() != 6) {
       out.skipped.push_back(name + ": not an image slice (SOP class " + sop_class + ", modality " + value(kModality) +
                             ": no image position and orientation)");
+      continue;
+    }
+    if (!header.pixels) {
+      out.skipped.push_back(name + ": an image slice without pixel data");
       continue;
     }
     const std::string uid = value(kSeriesUid);

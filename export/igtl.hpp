@@ -14,8 +14,8 @@
 // Coordinates are RAS millimetres, as Slicer's OpenIGTLinkIF reads them (the plan files are LPS:
 // x and y change sign).
 #include <cstddef>
-#include <filesystem>
 #include <cstdint>
+#include <filesystem>
 #include <iosfwd>
 #include <optional>
 #include <string>
@@ -70,7 +70,7 @@ class Catalogue {
 // never frees what its UnpackBody() allocates (OpenIGTLink 1.11: the points, lines and polygons of
 // every message received are lost), so lungplan unpacks POLYDATA here and frees it.
 struct PolyData {
-  std::vector<Vec3> points;                                  // as sent (RAS mm)
+  std::vector<Vec3> points;                                 // as sent (RAS mm)
   std::vector<std::vector<std::uint32_t>> lines, polygons;  // point indices of each cell
 };
 // nullopt when `body` (`size` bytes, a version 1 body: no extended header) is not POLYDATA's.
@@ -81,12 +81,12 @@ std::optional<PolyData> unpack_polydata(const void* body, std::uint64_t size);
 std::vector<MessageInfo> send(const Catalogue& catalogue, const Endpoint& to, double timeout_s = 10);
 
 struct ServeOptions {
-  std::string host = "127.0.0.1";  // loopback unless told: a robot's link is not the network's
-  int port = 18944;  // OpenIGTLink's registered port; 0: any free one (the ready line says which)
-  std::size_t max_clients = 8;           // one more is closed at once (and logged)
+  std::string host = "127.0.0.1";          // loopback unless told: a robot's link is not the network's
+  int port = 18944;                        // OpenIGTLink's registered port; 0: any free one (the ready line says which)
+  std::size_t max_clients = 8;             // one more is closed at once (and logged)
   std::vector<std::string> allowed_peers;  // IPv4 addresses; non-empty: any other client is closed (and logged)
-  double idle_timeout_s = 600;     // a client silent this long is dropped
-  std::size_t max_body = 1 << 20;  // a message announcing a larger body is refused (client dropped)
+  double idle_timeout_s = 600;             // a client silent this long is dropped
+  std::size_t max_body = 1 << 20;          // a message announcing a larger body is refused (client dropped)
 };
 
 // Answers, until a signal ends the process: GET_POINT, GET_TRAJ, GET_POLYDATA and GET_TRANS with

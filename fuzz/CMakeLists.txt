@@ -2,7 +2,7 @@
 # own with clang:
 #   cmake -S fuzz -B build-fuzz -DCMAKE_CXX_COMPILER=clang++ -DCMAKE_C_COMPILER=clang
 #   cmake --build build-fuzz -j2
-#   build-fuzz/fuzz_nifti -max_total_time=600 fuzz/corpus/nifti   (likewise fuzz_config, fuzz_plan)
+#   build-fuzz/fuzz_nifti -max_total_time=600 fuzz/corpus/nifti   (likewise fuzz_config, fuzz_plan, fuzz_dicom)
 # Each compiles only the sources its reader needs, so that the build stays small.
 cmake_minimum_required(VERSION 3.20)
 project(lungplan_fuzz LANGUAGES C CXX)
@@ -45,3 +45,24 @@ set(SETTINGS ${SRC}/core/robot.cpp ${SRC}/phantom/settings.cpp ${SRC}/segmentati
 lungplan_fuzzer(fuzz_config fuzz_config.cpp ${SRC}/core/config.cpp ${SRC}/pipeline/config.cpp ${SRC}/core/cli.cpp
   ${SETTINGS} ${CORE})
 lungplan_fuzzer(fuzz_plan fuzz_plan.cpp ${SRC}/planner/plan.cpp ${SRC}/planner/kinematics.cpp ${CORE})
+# The DICOM folder reader: DCMTK for the headers (core/dicom.cpp, with the sanitizers), ITK's
+# reader (GDCM) for the voxels (core/itk_bridge.cpp). Debian's ITK 5.2 headers refuse any compiler
+# but GCC (itk_compiler_detection.h), so the bridge is compiled by g++ without the sanitizers, as
+# the ITK and GDCM libraries are: only lungplan's own code around them is instrumented.
+find_package(ITK 5.2 REQUIRED COMPONENTS ITKCommon ITKIOImageBase ITKIOGDCM ITKIONIFTI ITKIONRRD ITKIOMeta ITKImageGrid)
+find_package(DCMTK REQUIRED CONFIG)
+find_program(LUNGPLAN_GXX g++ REQUIRED)
+set(bridge_flags -std=c++20 -O1 -g -fPIC -I${SRC})
+foreach(d ${ITK_INCLUDE_DIRS})
+  if(NOT d STREQUAL "/usr/include")  # g++'s own; as -isystem it breaks #include_next
+    list(APPEND bridge_flags -isystem ${d})
+  endif()
+endforeach()
+set(bridge ${CMAKE_BINARY_DIR}/itk_bridge_gxx.o)
+add_custom_command(OUTPUT ${bridge}
+  COMMAND ${LUNGPLAN_GXX} ${bridge_flags} -c ${SRC}/core/itk_bridge.cpp -o ${bridge}
+  DEPENDS ${SRC}/core/itk_bridge.cpp ${SRC}/core/itk_bridge.hpp
+  COMMENT "g++: core/itk_bridge.cpp (ITK's headers take GCC only)" VERBATIM)
+lungplan_fuzzer(fuzz_dicom fuzz_dicom.cpp ${SRC}/core/io.cpp ${SRC}/core/nifti.cpp ${SRC}/core/headers.cpp ${SRC}/core/provenance.cpp
+  ${SRC}/core/dicom.cpp ${bridge} ${CORE})
+target_link_libraries(fuzz_dicom PRIVATE ${ITK_LIBRARIES} DCMTK::dcmdata)
