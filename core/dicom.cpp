@@ -47,20 +47,20 @@ constexpr double kAxialDeg = 30.0, kTiltDeg = 0.05;
 
 // One file's header as DCMTK parsed it: the values of the tags above (every value of a
 // multi-valued one, backslash-separated), or why it is no DICOM file.
-struct Header {
+struct DicomHeader {
   std::string not_dicom;  // empty: a DICOM file
   std::map<DcmTagKey, std::string> values;
   bool pixels = false;  // it holds pixel data
 };
 
-Header read_header(const std::string& file) {
+DicomHeader read_dicom_header(const std::string& file) {
   // DCMTK's own log lines about a broken file: lungplan says what it skipped, and why.
   static const bool quiet = [] {
     OFLog::getLogger("dcmtk.dcmdata").setLogLevel(OFLogger::OFF_LOG_LEVEL);
     return true;
   }();
   (void)quiet;
-  Header h;
+  DicomHeader h;
   DcmFileFormat ff;
   const OFCondition c = ff.loadFile(file.c_str(), EXS_Unknown, EGL_noChange, kMaxHeaderValue, ERM_autoDetect);
   if (c.bad()) {
@@ -226,7 +226,7 @@ DicomFolder scan_dicom_folder(const stdfs::path& folder) {
   std::vector<std::string> uid_order;
   for (const auto& f : files) {
     const std::string name = name_of(folder, f);
-    const Header header = read_header(f);
+    const DicomHeader header = read_dicom_header(f);
     if (!header.not_dicom.empty()) {
       out.skipped.push_back(
           name + ": " +
