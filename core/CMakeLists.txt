@@ -15,6 +15,7 @@ add_library(lungplan_core STATIC
   progress.cpp
   provenance.cpp
   robot.cpp
+  tissue.cpp
   tree.cpp
 )
 add_library(lungplan::core ALIAS lungplan_core)

@@ -101,6 +101,12 @@ enum Code : std::uint8_t {
   vessel = 2,        // large vessel
   fissure = 3,       // fissure between lobes
   outside_lung = 4,  // everything outside the lungs
+  // soft tissue the CT shows and no mask holds (a missed vessel, an unsegmented airway's wall):
+  // blocks the needle and the tube as a large vessel does (segmentation/unmasked.cpp)
+  unmasked_tissue = 5,
+  // the same within a segmented airway's wall zone: its wall, which blocks the needle; the tube
+  // pierces it where it leaves the airway
+  airway_wall = 6,
 };
 }  // namespace obstacle
 

@@ -3,6 +3,7 @@
 #include <filesystem>
 #include <functional>
 #include <map>
+#include <memory>
 #include <optional>
 #include <ostream>
 #include <string>
@@ -10,6 +11,7 @@
 
 #include "core/artifacts.hpp"
 #include "core/error.hpp"
+#include "core/io.hpp"
 #include "core/provenance.hpp"
 #include "pipeline/config.hpp"
 #include "pipeline/workspace.hpp"
@@ -130,8 +132,21 @@ void adopt(const std::vector<std::filesystem::path>& files, std::ostream& out);
 // The targets the plan stage plans for: the config's own (a file, points), else the nodules found
 // upstream (the phantom's, the segmentation's); empty when there are none.
 std::vector<planner::Target> plan_stage_targets(const LoadedConfig& cfg);
-// The CT of the config's input (the phantom's, or input.ct: a volume file or a DICOM folder), if any.
-std::optional<std::filesystem::path> input_ct(const LoadedConfig& cfg);
+// The CT a config's masks are made from: the phantom's, input.ct (a volume file or a DICOM folder,
+// with input.series and input.dicom_resample), or for a stage tool run on a workspace alone (no
+// config) the one its segmentation's manifest records; nullopt for masks without a CT, or when
+// the CT is no longer there.
+struct CtSource {
+  std::filesystem::path path;
+  io::DicomOptions dicom;
+  bool dicom_folder = false;
+};
+std::optional<CtSource> input_ct(const LoadedConfig& cfg);
+// The CT a workspace was made from, from what it holds: its phantom's CT, or the one its
+// segmentation's manifest records (input.ct and the series read); nullopt when neither is there.
+std::optional<CtSource> recorded_ct(const Workspace& ws);
+// That CT read, to share (nullptr when there is none).
+std::shared_ptr<const CtVolume> read_input_ct(const LoadedConfig& cfg);
 
 // The key a stage would run under now.
 StageKey stage_key(const LoadedConfig& cfg, const StageDef& def, const StageIo& io = {});

@@ -178,54 +178,38 @@ std::vector<planner::Target> stage_targets(const StageContext& ctx) {
   return out;
 }
 
-std::optional<stdfs::path> ct_of(const LoadedConfig& cfg, const Workspace& ws) {
-  if (cfg.mode == InputMode::phantom) return ws(a::ct);
-  if (cfg.mode == InputMode::ct) return stdfs::path(*cfg.config.input.ct);
+std::optional<CtSource> ct_of(const LoadedConfig& cfg, const Workspace& ws) {
+  std::error_code ec;
+  if (cfg.mode == InputMode::phantom) return CtSource{ws(a::ct), {}, false};
+  if (cfg.mode == InputMode::ct) {
+    const stdfs::path p(*cfg.config.input.ct);
+    return CtSource{p, {cfg.config.input.series, cfg.config.input.dicom_resample}, stdfs::is_directory(p, ec)};
+  }
+  if (cfg.mode == InputMode::masks && !cfg.config.input.masks.airways) return recorded_ct(ws);  // a workspace alone
   return std::nullopt;
 }
 
 void run_plan(StageContext& ctx) {
   const auto& cfg = ctx.config();
+  // The CT the masks were made from: every plan is checked in it too.
+  std::shared_ptr<const CtVolume> ct;
+  if (const auto src = ct_of(ctx.cfg, ctx.ws()); src && ctx.cfg.config.segmentation.unmasked_tissue)
+    ct = with_context("reading the CT '" + src->path.string() + "' for the plans' CT check",
+                      [&] { return std::make_shared<const CtVolume>(io::read_ct(src->path, nullptr, src->dicom)); });
   const auto r = planner::plan_workspace(ctx.ws(), stage_targets(ctx), cfg.planner, cfg.robot, cfg.targets.frame,
-                                         threads(), ctx.folder(a::plans_dir), ctx.provenance());
+                                         threads(), ctx.folder(a::plans_dir), ctx.provenance(), ct);
   for (const auto& f : r.batch.files) ctx.output(rel(a::plans_dir, f));
   ctx.outcome = r.batch.exit_code();
   ctx.report = r.report;
 }
 
-// The CT a workspace's segmentation read, as its manifest records it (input.ct, input.series,
-// input.dicom_resample and the series read): for lungplan-export run on a workspace alone, with no
-// config, so that it exports what `lungplan run` would (the review images on the CT, the SEG).
-struct RecordedCt {
-  stdfs::path path;
-  std::optional<exporter::DicomSource> dicom;
-};
-std::optional<RecordedCt> recorded_ct(const Workspace& ws) {
-  const auto m = read_manifest(ws.folder(a::segmentation_dir));
-  if (!m || !m->settings.contains("input.ct") || !m->settings["input.ct"].is_string()) return std::nullopt;
-  RecordedCt r{m->settings["input.ct"].get<std::string>(), std::nullopt};
-  std::error_code ec;
-  if (!stdfs::exists(r.path, ec)) return std::nullopt;
-  const json ct = m->report.value("ct", json::object());
-  if (ct.value("format", std::string()) == "DICOM" && stdfs::is_directory(r.path, ec))
-    r.dicom = exporter::DicomSource{r.path, ct.value("series_uid", std::string()),
-                                    m->settings.value("input.dicom_resample", false)};
-  return r;
-}
-
 void run_export(StageContext& ctx) {
   std::optional<stdfs::path> ct = ctx.given(a::ct);  // lungplan-export --review-ct
   if (!ct && ctx.cfg.mode == InputMode::phantom) ct = ctx.input(a::ct);
-  if (!ct) ct = ct_of(ctx.cfg, ctx.ws());
+  const auto src = ct_of(ctx.cfg, ctx.ws());
+  if (!ct && src) ct = src->path;
   std::optional<exporter::DicomSource> dicom;
-  const auto& input = ctx.config().input;
-  if (ctx.cfg.mode == InputMode::ct && stdfs::is_directory(*input.ct))
-    dicom = exporter::DicomSource{*input.ct, input.series, input.dicom_resample};
-  if (ctx.cfg.mode == InputMode::masks && !ctx.config().input.masks.airways)  // a workspace alone, no config
-    if (const auto recorded = recorded_ct(ctx.ws())) {
-      if (!ct) ct = recorded->path;
-      dicom = recorded->dicom;
-    }
+  if (src && src->dicom_folder) dicom = exporter::DicomSource{src->path, src->dicom.series, src->dicom.resample};
   const auto r = exporter::export_workspace(ctx.ws(), ct ? &*ct : nullptr, ctx.config().exporting, ctx.config().robot,
                                             ctx.provenance(), dicom ? &*dicom : nullptr);
   for (const auto& f : r.files) ctx.output(f);
@@ -239,7 +223,38 @@ std::vector<planner::Target> plan_stage_targets(const LoadedConfig& cfg) {
   return targets_from(cfg.config, [&](const Artifact& art) { return ws(art); });
 }
 
-std::optional<stdfs::path> input_ct(const LoadedConfig& cfg) { return ct_of(cfg, Workspace(cfg.config.workspace)); }
+// The CT a workspace's segmentation read, as its manifest records it (input.ct, input.series,
+// input.dicom_resample and the series read): for a stage tool run on a workspace alone, with no
+// config, so that it does what `lungplan run` would (the export's review images and SEG, the plans'
+// CT check).
+std::optional<CtSource> recorded_ct(const Workspace& ws) {
+  std::error_code ec;
+  if (stdfs::exists(ws(a::ct), ec)) return CtSource{ws(a::ct), {}, false};
+  const auto m = read_manifest(ws.folder(a::segmentation_dir));
+  if (!m || !m->settings.contains("input.ct") || !m->settings["input.ct"].is_string()) return std::nullopt;
+  CtSource r{m->settings["input.ct"].get<std::string>(), {}, false};
+  if (!stdfs::exists(r.path, ec)) return std::nullopt;
+  const json ct = m->report.value("ct", json::object());
+  if (ct.value("format", std::string()) == "DICOM" && stdfs::is_directory(r.path, ec)) {
+    r.dicom_folder = true;
+    r.dicom = {ct.value("series_uid", std::string()), m->settings.value("input.dicom_resample", false)};
+  }
+  return r;
+}
+
+std::optional<CtSource> input_ct(const LoadedConfig& cfg) {
+  auto src = ct_of(cfg, Workspace(cfg.config.workspace));
+  std::error_code ec;
+  if (src && !stdfs::exists(src->path, ec)) return std::nullopt;
+  return src;
+}
+
+std::shared_ptr<const CtVolume> read_input_ct(const LoadedConfig& cfg) {
+  const auto src = input_ct(cfg);
+  if (!src) return nullptr;
+  return with_context("reading the CT '" + src->path.string() + "'",
+                      [&] { return std::make_shared<const CtVolume>(io::read_ct(src->path, nullptr, src->dicom)); });
+}
 
 void check_config_targets(const LoadedConfig& cfg) {
   if (cfg.mode != InputMode::none) config_targets(cfg.config);

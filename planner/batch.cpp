@@ -119,7 +119,7 @@ BatchResult reject_targets(const std::vector<Target>& targets, const std::vector
 
 StageResult plan_workspace(const Workspace& ws, const std::vector<Target>& targets, const Settings& settings,
                            const RobotSettings& robot, Frame frame, int threads, const std::filesystem::path& out_dir,
-                           const Provenance& provenance) {
+                           const Provenance& provenance, std::shared_ptr<const CtVolume> ct) {
   // Before the distance fields and the rest are built: when the lung and obstacle masks alone rule
   // out every target, say so at once.
   auto placement = Environment::read_placement(ws);
@@ -132,7 +132,9 @@ StageResult plan_workspace(const Workspace& ws, const std::vector<Target>& targe
   if (!all_invalid) {
     std::optional<NeedleStart> needle_start;
     if (start) needle_start = NeedleStart{*start, kStartClearanceWaivedMm};
-    env.emplace(Environment::load(ws, robot, settings.tube_rule(), &placement, needle_start));
+    EnvironmentInputs in = Environment::read(ws, &placement);
+    in.ct = std::move(ct);
+    env.emplace(std::move(in), robot, settings.tube_rule(), needle_start);
   }
   StageResult out;
   out.batch = all_invalid ? reject_targets(targets, problems, robot, settings.tube_rule(), out_dir, provenance)
@@ -145,6 +147,8 @@ StageResult plan_workspace(const Workspace& ws, const std::vector<Target>& targe
                 {"planner", settings.planner},
                 // Every target ruled out by the lung and obstacle masks alone: nothing else was loaded.
                 {"rejected_before_loading", all_invalid},
+                // Each plan checked in the CT itself too, at this soft-tissue threshold.
+                {"ct_check", env && env->tissue() ? env->tissue()->to_json() : json("off: no CT (masks alone)")},
                 // Distance fields mapped from reach/fields/ rather than built in this run.
                 {"distance_fields_mapped", env ? env->fields_mapped() : 0},
                 // The risk map mapped from reach/fields/risk.nii rather than decompressed.

@@ -1,6 +1,7 @@
 #pragma once
 // Planning for a list of targets: one plan file per target and plans/summary.csv.
 #include <filesystem>
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -19,7 +20,7 @@ namespace lungplan::planner {
 // digests change while it and every stage before it kept their versions).
 // 5: robust by default; first_only takes the first plan as it is. 6: a miss certified out of reach
 // ends at once (details.certificate).
-inline constexpr int kAlgorithmVersion = 6;
+inline constexpr int kAlgorithmVersion = 7;
 
 struct BatchResult {
   int targets = 0, found = 0, invalid = 0;
@@ -64,8 +65,10 @@ struct StageResult {
   BatchResult batch;
   json report;
 };
+// `ct`: the CT the workspace's masks were made from, when they were (nullptr: masks alone); every
+// plan is then also checked in it (planner/ct_check.hpp) before it is kept.
 StageResult plan_workspace(const Workspace& workspace, const std::vector<Target>& targets, const Settings& settings,
                            const RobotSettings& robot, Frame frame, int threads, const std::filesystem::path& out_dir,
-                           const Provenance& provenance);
+                           const Provenance& provenance, std::shared_ptr<const CtVolume> ct = nullptr);
 
 }  // namespace lungplan::planner

@@ -54,12 +54,13 @@ Box tube_box(const Mask& lungs) {
   return box;
 }
 
-// The tube's obstacles: large vessels, and fissures when the rule blocks them.
+// The tube's obstacles: large vessels and soft tissue no mask holds, and fissures when the rule
+// blocks them.
 Mask tube_obstacles(const Mask& vessels, const Mask& obstacles, bool fissures) {
-  if (!fissures) return vessels.clone();
   Mask blocked(vessels.grid, 0);
   for (std::size_t n = 0; n < blocked.data.size(); ++n)
-    blocked.data[n] = vessels.data[n] != 0 || obstacles.data[n] == obstacle::fissure;
+    blocked.data[n] = vessels.data[n] != 0 || obstacles.data[n] == obstacle::unmasked_tissue ||
+                      (fissures && obstacles.data[n] == obstacle::fissure);
   return blocked;
 }
 
@@ -214,6 +215,18 @@ EnvironmentInputs Environment::read(const Workspace& ws, PlacementMasks* preload
   return in;
 }
 
+std::optional<CtCheckInputs> Environment::ct_check() const {
+  if (!ct_) return std::nullopt;
+  CtCheckInputs c;
+  c.ct = ct_.get();
+  c.tissue = tissue_;
+  c.airways = &airways_;
+  c.airway_wall_mm = tube_rule_.airway_wall_mm;
+  c.needle_radius_mm = 0.5 * robot_.needle_diameter_mm;
+  c.tube_radius_mm = 0.5 * robot_.tube_diameter_mm;
+  return c;
+}
+
 Environment::Environment(EnvironmentInputs in, const RobotSettings& robot, const TubeRule& tube_rule,
                          std::optional<NeedleStart> start)
     : robot_(robot),
@@ -221,6 +234,7 @@ Environment::Environment(EnvironmentInputs in, const RobotSettings& robot, const
       airways_(std::move(in.airways)),
       vessels_(std::move(in.vessels)),
       obstacles_(std::move(in.obstacles)),
+      ct_(std::move(in.ct)),
       risk_(std::move(in.risk)),
       risk_mapped_(in.risk_mapped),
       tree_(std::move(in.tree)),
@@ -230,6 +244,7 @@ Environment::Environment(EnvironmentInputs in, const RobotSettings& robot, const
       region_names_(std::move(in.region_names)) {
   namespace a = artifacts;
   if (start) needle_start_ = start->pose, start_waived_mm_ = start->waived_mm;
+  if (ct_) tissue_ = tissue_stats_on(*ct_, lungs_, obstacles_, vessels_);
   if (risk_.data == nullptr) {  // no risk map given: zero everywhere
     const Box one{{0, 0, 0}, {0, 0, 0}};
     auto zero = std::make_shared<FloatVolume>(crop_grid(lungs_.grid, one), 0.0f);
@@ -351,6 +366,8 @@ std::string placement_problem(const Mask& lungs, const Mask& obstacles, const Ve
   if (o == obstacle::vessel) return "the target lies inside a large vessel";
   if (o == obstacle::airway) return "the target lies inside an airway";
   if (o == obstacle::fissure) return "the target lies on a fissure";
+  if (o == obstacle::unmasked_tissue) return "the target lies in soft tissue the CT shows and no mask holds";
+  if (o == obstacle::airway_wall) return "the target lies in an airway's wall";
   return "";
 }
 

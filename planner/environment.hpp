@@ -24,6 +24,7 @@
 #include "core/robot.hpp"
 #include "core/tree.hpp"
 #include "core/volume.hpp"
+#include "planner/ct_check.hpp"
 #include "planner/kinematics.hpp"
 #include "planner/settings.hpp"
 #include "planner/targets.hpp"
@@ -73,6 +74,10 @@ struct EnvironmentInputs {
   skeleton::Reach reach;
   json region_names = json::object();  // label -> name
   Workspace stored_fields;             // whose reach/fields/ are mapped when they fit; root "" = none
+  // The CT the masks were made from, on any grid (null: masks without a CT), shared with whoever
+  // else holds it (lungplan serve's slices): every plan is then also checked in the CT itself
+  // (planner/ct_check.hpp) before it is kept.
+  std::shared_ptr<const CtVolume> ct;
 };
 
 // The needle's given start (the needle-only problem): every needle obstacle voxel whose centre
@@ -191,6 +196,10 @@ class Environment {
   const Mask& airways() const { return airways_; }
   const Mask& vessels() const { return vessels_; }
   const Mask& obstacles() const { return obstacles_; }
+  // The CT check's inputs (planner/ct_check.hpp) when the environment has its CT: the scan's
+  // soft-tissue threshold measured once, over these masks' parenchyma.
+  std::optional<CtCheckInputs> ct_check() const;
+  const TissueStats* tissue() const { return ct_ ? &tissue_ : nullptr; }
   json region_names() const { return region_names_; }
   // How many distance fields were mapped from the workspace's reach/fields/ (not built) so far.
   int fields_mapped() const { return fields_mapped_->load(); }
@@ -200,6 +209,8 @@ class Environment {
  private:
   RobotSettings robot_;
   Mask lungs_, airways_, vessels_, obstacles_;
+  std::shared_ptr<const CtVolume> ct_;
+  TissueStats tissue_;
   RiskMap risk_;
   bool risk_mapped_ = false;
   Tree tree_;

@@ -42,12 +42,14 @@ std::string obstacle_near(const Environment& env, int region, const Vec3& p) {
         if (d >= best) continue;
         const std::uint8_t o = env.obstacles()(i, j, k);
         const int label = env.lungs()(i, j, k);
-        const char* what = o == obstacle::vessel    ? "a large vessel"
-                           : o == obstacle::airway  ? "an airway"
-                           : o == obstacle::fissure ? "a fissure"
-                           : label == 0             ? "the lung's edge"
-                           : label != region        ? "the lobe's boundary"
-                                                    : nullptr;
+        const char* what = o == obstacle::unmasked_tissue ? "soft tissue the CT shows (no mask holds it)"
+                           : o == obstacle::airway_wall   ? "an airway's wall (the CT's)"
+                           : o == obstacle::vessel        ? "a large vessel"
+                           : o == obstacle::airway        ? "an airway"
+                           : o == obstacle::fissure       ? "a fissure"
+                           : label == 0                   ? "the lung's edge"
+                           : label != region              ? "the lobe's boundary"
+                                                          : nullptr;
         if (what) best = d, kind = what;
       }
   return kind;

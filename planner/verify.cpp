@@ -92,9 +92,11 @@ class Checker {
     lengths_and_angle();
     curvature();
     needle_clearance();
+    if (in.depths) intrusions();
     tube();
     bronchoscope();
     pose_spacing();
+    in_the_ct();
     return v;
   }
 
@@ -118,7 +120,9 @@ class Checker {
     v.measures["start_clearance_waived_mm"] = plan.start_clearance_waived_mm();
     curvature();
     needle_clearance();
+    if (in.depths) intrusions();
     pose_spacing();
+    in_the_ct();
     return v;
   }
 
@@ -228,6 +232,39 @@ class Checker {
       }
     }
     v.measures["needle_clearance_mm"] = min_clear;
+  }
+
+  // The CT's word on the paths, when the plan came from a CT.
+  void in_the_ct() {
+    if (!in.ct) return;
+    const CtVerdict c = check_ct(plan, *in.ct);
+    for (const auto& what : c.violations) fail(what);
+    v.measures.update(c.measures);
+  }
+
+  // How far the needle's axis runs inside each kind of obstacle (mm, at 0.1 mm), and the tube's
+  // outside the lumen inside a large vessel: not a rule (the clearance above is), the depth of a
+  // violation, which a reviewer of plans checked against another set of masks wants.
+  void intrusions() {
+    double vessel = 0, airway = 0, fissure = 0, outside = 0, other_region = 0;
+    for (const Vec3& p : dense(plan.needle, 0.1)) {
+      const int label = in.lungs->at_world(p, 0);
+      const std::uint8_t o = in.obstacles->at_world(p, obstacle::outside_lung);
+      if (o == obstacle::vessel || in.vessels->at_world(p, 0) != 0) vessel += 0.1;
+      if (o == obstacle::airway || in.airways->at_world(p, 0) != 0) airway += 0.1;
+      if (o == obstacle::fissure) fissure += 0.1;
+      if (label == 0) outside += 0.1;
+      if (label != 0 && label != region) other_region += 0.1;
+    }
+    v.measures["needle_in"] = {{"vessel_mm", vessel},
+                               {"airway_mm", airway},
+                               {"fissure_mm", fissure},
+                               {"outside_lung_mm", outside},
+                               {"other_region_mm", other_region}};
+    double tube_vessel = 0;
+    for (const Vec3& p : dense(plan.tube, 0.1))
+      if (in.airways->at_world(p, 0) == 0 && in.vessels->at_world(p, 0) != 0) tube_vessel += 0.1;
+    v.measures["tube_in_vessel_mm"] = tube_vessel;
   }
 
   // The tube: out of the airway once, free of vessels; under the lobe rule inside the target's
@@ -431,8 +468,11 @@ MarginVerdict verify_margin(const Plan& plan, const VerifyInputs& in) {
 }
 
 Verdict verify_in_env(const Environment& env, const Plan& plan) {
-  return verify(plan, {&env.lungs(), &env.airways(), &env.vessels(), &env.obstacles(), &env.reach(), env.robot(),
-                       env.tube_rule().region, env.tube_rule().airway_wall_mm});
+  VerifyInputs in{&env.lungs(), &env.airways(), &env.vessels(),         &env.obstacles(),
+                  &env.reach(), env.robot(),    env.tube_rule().region, env.tube_rule().airway_wall_mm};
+  const auto ct = env.ct_check();
+  if (ct) in.ct = &*ct;
+  return verify(plan, in);
 }
 
 }  // namespace lungplan::planner

@@ -17,6 +17,7 @@
 #include "core/json.hpp"
 #include "core/robot.hpp"
 #include "core/volume.hpp"
+#include "planner/ct_check.hpp"
 #include "planner/plan.hpp"
 #include "skeleton/reach.hpp"
 
@@ -33,6 +34,11 @@ struct VerifyInputs {
   // own rule is enforced, with this wall thickness.
   TubeRegion tube_region = TubeRegion::lobe;
   double airway_wall_mm = kDefaultAirwayWallMm;
+  // Also measure how deep the needle runs inside each kind of obstacle and the tube inside large
+  // vessels (measures "needle_in", "tube_in_vessel_mm"): lungplan-verify's, not the planner's.
+  bool depths = false;
+  // The plan's paths in the CT itself (planner/ct_check.hpp), for plans made from a CT; none: skipped.
+  const CtCheckInputs* ct = nullptr;
 };
 
 struct Verdict {

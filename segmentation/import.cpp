@@ -297,4 +297,32 @@ Result import_masks(const ImportPaths& paths, const Settings& s, const std::file
   return r;
 }
 
+CheckMasks read_truth(const std::filesystem::path& dir, const Settings& settings) {
+  namespace stdfs = std::filesystem;
+  const auto file = [&](const char* name) { return dir / (std::string(name) + ".nii.gz"); };
+  if (!stdfs::is_regular_file(file("bronchialTree")) || !stdfs::is_regular_file(file("pleuralBoundary")))
+    throw_usage("--truth '" + dir.string() +
+                "': no bronchialTree.nii.gz and pleuralBoundary.nii.gz there (the Med-MPD layout: those two, and "
+                "vessels, fissures, nodule, lobes .nii.gz when there are)");
+  ImportPaths p;
+  p.airways = file("bronchialTree");
+  p.lung = file("pleuralBoundary");
+  const auto optional = [&](const char* name) {
+    return stdfs::is_regular_file(file(name)) ? std::optional<stdfs::path>(file(name)) : std::nullopt;
+  };
+  p.vessels = optional("vessels");
+  p.fissures = optional("fissures");
+  p.nodules = optional("nodule");
+  p.lobes = optional("lobes");
+  Settings quiet = settings;
+  quiet.qc_images = false;
+  Result r = import_masks(p, quiet, {});
+  Mask obstacles = obstacle_volume(r);
+  const Mask every = io::read_mask_on_grid(p.airways, r.airways.grid);
+  for (std::size_t n = 0; n < every.data.size(); ++n)
+    if (every.data[n]) r.airways.data[n] = 1, obstacles.data[n] = obstacle::airway;
+  return {std::move(r.lungs),   std::move(r.airways),     std::move(r.vessels),
+          std::move(obstacles), std::move(r.lung_labels), dir.string()};
+}
+
 }  // namespace lungplan::segmentation

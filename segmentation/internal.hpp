@@ -6,6 +6,7 @@
 
 #include "core/filters.hpp"
 #include "core/json.hpp"
+#include "core/tissue.hpp"
 #include "core/volume.hpp"
 #include "segmentation/segment.hpp"
 #include "segmentation/settings.hpp"
@@ -51,6 +52,18 @@ bool lobes_from_fissures(Mask& lungs, const Mask& fissures, std::vector<std::str
 // Large vessels inside the lungs (obstacles): bright, outside the airway walls, at least the
 // configured radius thick, not round lesions. `lesions` receives the round blobs set aside
 // (nodules are targets, not obstacles).
+// The zone round the airway lumen where its wall lies (1.1 mm, wider round wider airways: about a
+// quarter of the lumen radius more), kept out of the vessels and of the unmasked tissue alike.
+Mask airway_wall_zone(const Mask& airways);
+
+// Soft tissue the masks do not hold (segmentation/unmasked.cpp): CT voxels of the lungs above the
+// scan's own soft-tissue threshold (core/tissue.hpp) that lie in no large vessel (nor next to
+// one) and no nodule (nor within 2 mm); single voxels left out. kUnmaskedWall where they lie in
+// an airway's wall zone (that airway's wall), kUnmaskedTissue elsewhere: the planner's obstacle
+// map holds them (obstacle::airway_wall, obstacle::unmasked_tissue). `stats` gets the threshold.
+Mask find_unmasked_tissue(const CtVolume& ct, const Mask& lungs, const Mask& airways, const Mask& vessels,
+                          const Mask& nodules, TissueStats& stats, json& log);
+
 Mask find_large_vessels(const CtVolume& ct, const Mask& lung_core, const Mask& airways, const Settings& s, json& log,
                         Mask* lesions);
 // Multiscale Frangi vesselness (bright tubes) inside the lungs, in [0, 1].

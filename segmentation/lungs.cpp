@@ -177,6 +177,62 @@ Mask find_lungs(const CtVolume& ct, const Mask& body, const Mask& airways, const
   return out;
 }
 
+Mask airway_wall_zone(const Mask& air) {
+  // Airway walls are bright too: a zone around the lumen whose width grows with the airway (walls
+  // are about a fifth of the lumen radius thick, plus partial volume).
+  Mask zone = dilate(air, kWallZoneMm);
+  const FloatVolume depth = distance_transform(air, Feature::zero);
+  for (const double r : kWallLumenRadiiMm) {
+    Mask thick(air.grid, 0);
+    for (std::size_t n = 0; n < thick.data.size(); ++n) thick.data[n] = depth.data[n] >= r;
+    if (count_nonzero(thick) == 0) break;
+    const Mask part = dilate(thick, r + kWallFraction * r + 1.0);
+    for (std::size_t n = 0; n < zone.data.size(); ++n) zone.data[n] |= part.data[n];
+  }
+  return zone;
+}
+
+namespace {
+
+// Round lesions among the bright voxels `vessel` (`depth`: their distance to the outside): where a
+// ball of 2.5 mm fits, a compact core (no longer than it is wide) is a nodule, not a vessel.
+Mask round_lesions(const Mask& vessel, const FloatVolume& depth) {
+  const Grid& cg = vessel.grid;
+  Mask lesion(cg, 0);
+  const double r_blob = kLesionCoreMm;
+  Mask cores(cg, 0);
+  for (std::size_t n = 0; n < cores.data.size(); ++n) cores.data[n] = depth.data[n] >= r_blob;
+  const Components cc = connected_components(cores, Connectivity::full26);
+  struct Core {
+    Vec3 sum = Vec3::Zero();
+    double count = 0, depth = 0, extent = 0;
+  };
+  std::vector<Core> core(cc.count());
+  const std::int64_t cny = cg.size[1];
+  for (const auto& run : cc.runs)
+    for (std::int32_t i = run.i0; i < run.i1; ++i) {
+      Core& c = core[run.label];
+      c.sum += cg.to_world(i, run.row % cny, run.row / cny);
+      c.count += 1;
+      c.depth = std::max(c.depth, double(depth.data[std::size_t(run.row * cg.size[0] + i)]));
+    }
+  for (const auto& run : cc.runs)
+    for (std::int32_t i = run.i0; i < run.i1; ++i) {
+      Core& c = core[run.label];
+      c.extent = std::max(c.extent, (cg.to_world(i, run.row % cny, run.row / cny) - c.sum / c.count).norm());
+    }
+  const Mask blob_cores = paint_components(cg, cc, [&](std::uint32_t l) {
+    return core[l].extent <= kLesionElongation * std::max(0.0, core[l].depth - r_blob) + 2.0 * cg.spacing.maxCoeff();
+  });
+  // The lesion: the vessel voxels within its radius of a compact core.
+  const FloatVolume to_core = distance_transform(blob_cores, Feature::nonzero);
+  for (std::size_t n = 0; n < lesion.data.size(); ++n)
+    lesion.data[n] = vessel.data[n] && to_core.data[n] <= r_blob + 1.0;
+  return lesion;
+}
+
+}  // namespace
+
 // Long because its steps (airway-wall zone, lesions, the ball opening, sheets) share the candidate
 // mask and the Hessian over the lung; they are marked below.
 Mask find_large_vessels(const CtVolume& ct, const Mask& lung_core, const Mask& airways, const Settings& s, json& log,
@@ -187,20 +243,7 @@ Mask find_large_vessels(const CtVolume& ct, const Mask& lung_core, const Mask& a
   const Box box = bounding_box(lung_core).grown(2, g);
   if (box.empty()) return Mask(g, 0);
   const Grid cg = crop_grid(g, box);
-  const Mask air = crop(airways, box);
-  // Airway walls are bright too: keep out of a zone around the lumen whose width grows with the
-  // airway (walls are about a fifth of the lumen radius thick, plus partial volume).
-  Mask zone = dilate(air, kWallZoneMm);
-  {
-    const FloatVolume depth = distance_transform(air, Feature::zero);
-    for (const double r : kWallLumenRadiiMm) {
-      Mask thick(cg, 0);
-      for (std::size_t n = 0; n < thick.data.size(); ++n) thick.data[n] = depth.data[n] >= r;
-      if (count_nonzero(thick) == 0) break;
-      const Mask part = dilate(thick, r + kWallFraction * r + 1.0);
-      for (std::size_t n = 0; n < zone.data.size(); ++n) zone.data[n] |= part.data[n];
-    }
-  }
+  Mask zone = airway_wall_zone(crop(airways, box));
   Mask vessel(cg, 0);
   {
     const Mask lung_c = crop(lung_core, box);
@@ -210,35 +253,7 @@ Mask find_large_vessels(const CtVolume& ct, const Mask& lung_core, const Mask& a
   }
   zone = Mask();
   const FloatVolume depth = distance_transform(vessel, Feature::zero);
-  // Round lesions: where a ball of 2.5 mm fits, a compact core (no longer than it is wide) is a
-  // nodule, not a vessel.
-  Mask lesion(cg, 0);
-  {
-    const double r_blob = kLesionCoreMm;
-    Mask cores(cg, 0);
-    for (std::size_t n = 0; n < cores.data.size(); ++n) cores.data[n] = depth.data[n] >= r_blob;
-    const Components cc = connected_components(cores, Connectivity::full26);
-    std::vector<Vec3> sum(cc.count(), Vec3::Zero());
-    std::vector<double> cnt(cc.count(), 0), rmax(cc.count(), 0), extent(cc.count(), 0);
-    const std::int64_t cny = cg.size[1];
-    for (const auto& run : cc.runs)
-      for (std::int32_t i = run.i0; i < run.i1; ++i) {
-        sum[run.label] += cg.to_world(i, run.row % cny, run.row / cny);
-        cnt[run.label] += 1;
-        rmax[run.label] = std::max(rmax[run.label], double(depth.data[std::size_t(run.row * cg.size[0] + i)]));
-      }
-    for (const auto& run : cc.runs)
-      for (std::int32_t i = run.i0; i < run.i1; ++i)
-        extent[run.label] = std::max(
-            extent[run.label], (cg.to_world(i, run.row % cny, run.row / cny) - sum[run.label] / cnt[run.label]).norm());
-    const Mask blob_cores = paint_components(cg, cc, [&](std::uint32_t l) {
-      return extent[l] <= kLesionElongation * std::max(0.0, rmax[l] - r_blob) + 2.0 * cg.spacing.maxCoeff();
-    });
-    // The lesion: the vessel voxels within its radius of a compact core.
-    const FloatVolume to_core = distance_transform(blob_cores, Feature::nonzero);
-    for (std::size_t n = 0; n < lesion.data.size(); ++n)
-      lesion.data[n] = vessel.data[n] && to_core.data[n] <= r_blob + 1.0;
-  }
+  const Mask lesion = round_lesions(vessel, depth);
   // Opening by a ball of the large-vessel radius: what a ball that thick fits in.
   const double r = std::max(0.0, s.vessels_large_radius_mm - 0.5 * cg.spacing.minCoeff());
   Mask centre(cg, 0);

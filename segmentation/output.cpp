@@ -27,15 +27,20 @@ std::vector<std::string> write_result(const Result& r, const std::filesystem::pa
   if (!r.fissures.empty()) io::write(put(a::fissures), r.fissures, origin);
   json lungs = json::object();
   for (std::size_t i = 0; i < r.lung_labels.size(); ++i) lungs[std::to_string(i + 1)] = r.lung_labels[i];
-  const json labels = {
-      {"format", "lungplan.segmentation-labels/1"},
-      {"lungs", lungs},
-      {"planning_regions", r.planning_regions},
-      {"obstacles",
-       {{"0", "free lung"}, {"1", "airway"}, {"2", "large vessel"}, {"3", "fissure"}, {"4", "outside the lungs"}}},
-      {"airways", "0/1 lumen"},
-      {"vessels", "0/1 large vessels"},
-      {"risk", "float32 small-vessel risk in [0, 1]"}};
+  const json labels = {{"format", "lungplan.segmentation-labels/1"},
+                       {"lungs", lungs},
+                       {"planning_regions", r.planning_regions},
+                       {"obstacles",
+                        {{"0", "free lung"},
+                         {"1", "airway"},
+                         {"2", "large vessel"},
+                         {"3", "fissure"},
+                         {"4", "outside the lungs"},
+                         {"5", "soft tissue the CT shows and no mask holds"},
+                         {"6", "soft tissue the CT shows in an airway's wall zone (its wall)"}}},
+                       {"airways", "0/1 lumen"},
+                       {"vessels", "0/1 large vessels"},
+                       {"risk", "float32 small-vessel risk in [0, 1]"}};
   write_json_atomic(put(a::label_names), stamped(labels, origin));
   if (!r.targets.empty()) {
     std::ostringstream csv;
@@ -60,6 +65,16 @@ std::vector<std::string> rebuild_from_edits(const Workspace& ws, const std::vect
   r.airways = io::read_mask_on_grid(ws(a::airways), r.lungs.grid);
   r.vessels = io::read_mask_on_grid(ws(a::vessels), r.lungs.grid);
   if (std::filesystem::exists(ws(a::fissures))) r.fissures = io::read_mask_on_grid(ws(a::fissures), r.lungs.grid);
+  // The soft tissue the CT shows and no mask held stays an obstacle where the edited masks do not
+  // now say what it is.
+  {
+    const Mask before = io::read_mask_on_grid(ws(a::obstacles), r.lungs.grid);
+    r.unmasked = Mask(r.lungs.grid, 0);
+    for (std::size_t n = 0; n < before.data.size(); ++n)
+      r.unmasked.data[n] = before.data[n] == obstacle::unmasked_tissue ? kUnmaskedTissue
+                           : before.data[n] == obstacle::airway_wall   ? kUnmaskedWall
+                                                                       : 0;
+  }
   io::write(ws(a::obstacles), obstacle_volume(r), origin);
   return {a::obstacles.rel()};
 }

@@ -144,6 +144,10 @@ Result segment_ct(const CtVolume& ct, const Settings& s, const stdfs::path& qc_d
   lung_core = Mask();
   r.risk = detail::vesselness(ct, r.lungs, s, r.report);
   if (s.fissures.empty() && s.lobes_from_ct && !r.lung_labels.empty()) detail::lobes_from_ct(r, ct, s);
+  if (s.unmasked_tissue && !r.lung_labels.empty()) {
+    TissueStats stats;
+    r.unmasked = detail::find_unmasked_tissue(ct, r.lungs, r.airways, r.vessels, r.nodules, stats, r.report);
+  }
   if (!qc_dir.empty() && s.qc_images) {
     std::vector<std::pair<std::string, Vec3>> centres = {{"trachea", seed_world}};
     if (!r.lung_labels.empty()) centres.push_back({"right_lung", mask_centroid(r.lungs, 1)});
@@ -163,6 +167,8 @@ Mask obstacle_volume(const Result& r) {
       o.data[n] = obstacle::vessel;
     else if (!r.fissures.empty() && r.fissures.data[n])
       o.data[n] = obstacle::fissure;
+    else if (!r.unmasked.empty() && r.unmasked.data[n] && r.lungs.data[n])
+      o.data[n] = r.unmasked.data[n] == kUnmaskedWall ? obstacle::airway_wall : obstacle::unmasked_tissue;
     else if (r.lungs.data[n])
       o.data[n] = obstacle::free;
   }

@@ -23,7 +23,9 @@ namespace lungplan::segmentation {
 // 3: tip tracking's threshold beats null tracks started in the parenchyma (correlated noise), and
 // thin branches with no dark core along their length are pruned first.
 // 4: a track ends at the change point of its contrast, crosses short gaps, and is smoothed.
-inline constexpr int kAlgorithmVersion = 4;
+inline constexpr int kAlgorithmVersion = 5;
+
+inline constexpr std::uint8_t kUnmaskedTissue = 1, kUnmaskedWall = 2;
 
 struct Result {
   Mask lungs;        // 0 outside, 1.. = lungs or lobes (names in lung_labels)
@@ -32,6 +34,8 @@ struct Result {
   FloatVolume risk;  // small-vessel risk in [0, 1]
   Mask fissures;     // empty when unknown
   Mask nodules;      // round lesions (targets, not obstacles); empty when none
+  Mask unmasked;     // soft tissue in the CT no mask holds: kUnmaskedTissue, or kUnmaskedWall in an
+                     // airway's wall zone; empty without a CT
   std::vector<std::string> lung_labels;
   std::string planning_regions;                       // "lobes" or "lungs"
   std::vector<std::pair<std::string, Vec3>> targets;  // nodule centres (LPS) when nodules are known
@@ -54,6 +58,18 @@ Result import_masks(const ImportPaths& paths, const Settings& settings, const st
 
 // The obstacles mask (codes: obstacle::Code in core/artifacts.hpp).
 Mask obstacle_volume(const Result& r);
+
+// Another set of masks to check plans against (lungplan-verify --truth DIR): the Med-MPD layout
+// (bronchialTree, pleuralBoundary and, when there, vessels, fissures, nodule and lobes .nii.gz)
+// brought in by the importer, so that its regions and obstacle map are made as for any imported
+// masks; every airway voxel of the mask counts, not only the tree the importer keeps. A usage
+// error names a folder without the two masks needed.
+struct CheckMasks {
+  Mask lungs, airways, vessels, obstacles;
+  std::vector<std::string> lung_labels;
+  std::string source;
+};
+CheckMasks read_truth(const std::filesystem::path& dir, const Settings& settings);
 
 // After masks of a workspace's segmentation were edited by hand and adopted: the obstacle map is
 // made again from the lungs, airways, vessels and fissures as they now are (unless the edits

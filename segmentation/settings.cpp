@@ -147,6 +147,12 @@ config::Schema<Settings> declare_settings_schema() {
          .max = 12,
          .stages = seg},
         LUNGPLAN_SETTING(vessels_scales));
+  s.add({.key = "unmasked_tissue",
+         .help = "Soft tissue the CT shows that no mask holds (above a threshold measured on the scan: halfway "
+                 "from its parenchyma to its vessels, and at least 6 spreads of its parenchyma above it), outside "
+                 "the airways' wall zones and the nodules, is an obstacle to the needle and the tube",
+         .stages = seg},
+        LUNGPLAN_SETTING(unmasked_tissue));
   s.add({.key = "fissures",
          .help = "A fissure mask on the CT's grid; lobes are the parts between",
          .kind = config::Kind::path,

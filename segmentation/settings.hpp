@@ -36,6 +36,8 @@ struct Settings {
   double vessels_min_scale_mm = 0.5;     // vesselness scales
   double vessels_max_scale_mm = 3.0;
   std::int64_t vessels_scales = 4;
+  // Soft tissue the CT shows that no mask holds, as obstacles (segmentation/unmasked.cpp).
+  bool unmasked_tissue = true;
   std::string fissures;  // optional fissure mask (NIfTI); empty = none
   // Lobes from the CT when no fissure mask is given (segmentation/fissures.cpp).
   bool lobes_from_ct = true;

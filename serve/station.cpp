@@ -159,9 +159,13 @@ pipeline::LoadedConfig robot_config(const pipeline::LoadedConfig& cfg, const pip
 // The workspace's environment, each planning region's needle field made now rather than by the
 // region's first request (a station answers clicks; the plan stage builds only the fields its
 // targets need).
-std::unique_ptr<planner::Environment> load_environment(const pipeline::LoadedConfig& cfg) {
-  auto env = std::make_unique<planner::Environment>(
-      planner::Environment::load(Workspace(cfg.config.workspace), cfg.config.robot, cfg.config.planner.tube_rule()));
+// `ct`: the CT the masks were made from (shared with the slices), or null: each plan is checked in
+// it, as the plan stage checks its own.
+std::unique_ptr<planner::Environment> load_environment(const pipeline::LoadedConfig& cfg,
+                                                       std::shared_ptr<const CtVolume> ct) {
+  planner::EnvironmentInputs in = planner::Environment::read(Workspace(cfg.config.workspace));
+  if (cfg.config.segmentation.unmasked_tissue) in.ct = std::move(ct);
+  auto env = std::make_unique<planner::Environment>(std::move(in), cfg.config.robot, cfg.config.planner.tube_rule());
   const json regions = env->region_names();  // kept: items() refers into it
   for (const auto& [label, name] : regions.items()) {
     const int region = std::atoi(label.c_str());
@@ -200,10 +204,9 @@ Station::Station(const pipeline::LoadedConfig& cfg) : cfg_(cfg) {
     r->provenance = {"plan", key.fingerprint(), key.settings};
     robots_.push_back(std::move(r));
   }
-  robots_.front()->env = load_environment(cfg);
+  ct_ = pipeline::read_input_ct(cfg);
+  robots_.front()->env = load_environment(cfg, ct_);
   env_ = robots_.front()->env.get();
-  if (const auto ct = pipeline::input_ct(cfg); ct && stdfs::exists(*ct))
-    ct_ = io::read_ct(*ct, nullptr, {cfg.config.input.series, cfg.config.input.dicom_resample});
   if (stdfs::exists(ws(a::nodules))) nodules_ = io::read_mask(ws(a::nodules));
   if (!nodules_.empty() && nodules_.grid.size != env_->grid().size) nodules_ = Mask();
   targets_ = pipeline::plan_stage_targets(cfg);
@@ -246,7 +249,7 @@ json Station::workspace() const {
       {"workspace", cfg_.config.workspace},
       {"grid", {{"size", {g.size[0], g.size[1], g.size[2]}}, {"spacing", vec(g.spacing)}, {"index_to_lps", affine}}},
       {"views", views},
-      {"ct", ct_.has_value()},
+      {"ct", ct_ != nullptr},
       {"regions", env_->region_names()},
       {"nodules", nodules},
       {"robot", planner::Plan::robot_json(env_->robot())},
@@ -347,7 +350,7 @@ Station::Robot& Station::robot(const std::string& name) {
 
 const planner::Environment& Station::environment(Robot& r) {
   std::lock_guard<std::mutex> lock(r.loading);
-  if (!r.env) r.env = load_environment(r.cfg);
+  if (!r.env) r.env = load_environment(r.cfg, ct_);
   return *r.env;
 }
 

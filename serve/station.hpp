@@ -121,8 +121,8 @@ class Station {
   const pipeline::LoadedConfig& cfg_;
   std::vector<std::unique_ptr<Robot>> robots_;  // [0]: "default", the config's own
   const planner::Environment* env_ = nullptr;   // the config's robot's: the anatomy for slices and meshes
-  std::optional<CtVolume> ct_;
-  Mask nodules_;  // empty when the workspace has none
+  std::shared_ptr<const CtVolume> ct_;          // the CT the masks were made from, shared with the environments
+  Mask nodules_;                                // empty when the workspace has none
   std::vector<planner::Target> targets_;
   std::vector<View> views_;
   int threads_ = 1;

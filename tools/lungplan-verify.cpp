@@ -5,9 +5,11 @@
 #include "core/cli.hpp"
 #include "core/io.hpp"
 #include "pipeline/config.hpp"
+#include "pipeline/driver.hpp"
 #include "pipeline/workspace.hpp"
 #include "planner/plan.hpp"
 #include "planner/verify.hpp"
+#include "segmentation/segment.hpp"
 
 using namespace lungplan;
 
@@ -28,11 +30,41 @@ RobotSettings workspace_robot(const Workspace& ws, const pipeline::LoadedConfig&
   return from_ws.robot;
 }
 
+// The CT the plans are checked in, and the scan's soft-tissue threshold over the workspace's own
+// masks (as the planner measured it, so that the two agree): `given`, or the one the workspace was
+// made from; nullopt when it was made from masks alone.
+struct PlansCt {
+  std::string file;
+  std::shared_ptr<const CtVolume> ct;
+  TissueStats tissue;
+};
+std::optional<PlansCt> plans_ct(const Workspace& ws, const std::string& given) {
+  namespace a = artifacts;
+  std::optional<pipeline::CtSource> src;
+  if (!given.empty()) {
+    std::error_code ec;
+    if (!std::filesystem::exists(given, ec)) throw_usage("--ct '" + given + "': no such file or folder");
+    src = pipeline::CtSource{given, {}, std::filesystem::is_directory(given, ec)};
+  } else {
+    src = pipeline::recorded_ct(ws);
+  }
+  if (!src) return std::nullopt;
+  PlansCt out;
+  out.file = src->path.string();
+  out.ct = with_context("reading the CT '" + out.file + "'",
+                        [&] { return std::make_shared<const CtVolume>(io::read_ct(src->path, nullptr, src->dicom)); });
+  const Mask lungs = io::read_mask(ws(a::lungs));
+  const Mask vessels = io::read_mask_on_grid(ws(a::vessels), lungs.grid);
+  const Mask obstacles = io::read_mask_on_grid(ws(a::obstacles), lungs.grid);
+  out.tissue = planner::tissue_stats_on(*out.ct, lungs, obstacles, vessels);
+  return out;
+}
+
 // What is wrong with one plan file: a robot other than the workspace's, a plan the independent
 // checker refuses, stages in a file without a plan, or no plan file at all. `has_plan` is cleared
 // for a file whose status is not found.
 std::vector<std::string> check_file(const std::string& file, const json& robot_json, const planner::VerifyInputs& in,
-                                    bool& has_plan, std::string& margin) {
+                                    bool& has_plan, std::string& margin, json& measures) {
   std::vector<std::string> violations;
   planner::Verdict v;
   try {
@@ -61,6 +93,7 @@ std::vector<std::string> check_file(const std::string& file, const json& robot_j
     violations.push_back(std::string("not a plan file: ") + e.what());
   }
   violations.insert(violations.end(), v.violations.begin(), v.violations.end());
+  measures = v.measures;
   return violations;
 }
 
@@ -89,6 +122,22 @@ int main(int argc, char** argv) {
         ->type_name("DIR");
     app.add_option("plans", plans, "Plan files (default: every plan in WORKSPACE/plans)")->type_name("PLAN.json");
     app.add_flag("-q,--quiet", quiet, "Only the summary");
+    std::string truth, json_out;
+    app.add_option("--truth", truth,
+                   "Check the plans against these masks instead of the workspace's (the Med-MPD layout: "
+                   "bronchialTree, pleuralBoundary, vessels, fissures, nodule, lobes .nii.gz), with the same rules; "
+                   "the bronchoscope's B is the workspace's. Also measures how deep each needle runs inside "
+                   "each kind of obstacle")
+        ->type_name("DIR");
+    app.add_option("--json", json_out, "Also write every file's verdict (violations, measures) to this JSON file")
+        ->type_name("FILE");
+    std::string ct_file;
+    bool no_ct = false;
+    app.add_option("--ct", ct_file,
+                   "Check the plans in this CT (default: the one the workspace was made from, when it was made from "
+                   "one): soft tissue on a needle's or a tube's path refuses the plan, whatever the masks say")
+        ->type_name("PATH");
+    app.add_flag("--no-ct-check", no_ct, "Check the plans against the masks alone");
     // The tube rule every plan must meet, whatever the plan says of itself (the stricter of the
     // two is enforced).
     app.add_option_function<std::string>(
@@ -110,22 +159,52 @@ int main(int argc, char** argv) {
       for (const auto& f : ws.plan_files()) plans.push_back(f.string());
     std::sort(plans.begin(), plans.end());
     if (plans.empty()) throw_usage("no plan files given and none in " + ws.folder(a::plans_dir).string());
-    const Mask lungs = io::read_mask(ws(a::lungs));
-    const Mask airways = io::read_mask_on_grid(ws(a::airways), lungs.grid);
-    const Mask vessels = io::read_mask_on_grid(ws(a::vessels), lungs.grid);
-    const Mask obstacles = io::read_mask_on_grid(ws(a::obstacles), lungs.grid);
+    segmentation::CheckMasks masks;
+    if (!truth.empty()) {
+      masks = segmentation::read_truth(truth, cfg.config.segmentation);
+    } else {
+      masks.lungs = io::read_mask(ws(a::lungs));
+      masks.airways = io::read_mask_on_grid(ws(a::airways), masks.lungs.grid);
+      masks.vessels = io::read_mask_on_grid(ws(a::vessels), masks.lungs.grid);
+      masks.obstacles = io::read_mask_on_grid(ws(a::obstacles), masks.lungs.grid);
+    }
+    const Mask &lungs = masks.lungs, &airways = masks.airways, &vessels = masks.vessels, &obstacles = masks.obstacles;
     const auto reach = skeleton::Reach::read(ws(a::reach));
+    const auto ct = no_ct ? std::nullopt : plans_ct(ws, ct_file);
     const RobotSettings robot = workspace_robot(ws, cfg);
     const json robot_json = planner::Plan::robot_json(robot);
     int bad = 0, checked = 0, without = 0;
+    json report = {{"workspace", workspace}, {"truth", truth}, {"plans", json::array()}};
+    planner::VerifyInputs in{&lungs,
+                             &airways,
+                             &vessels,
+                             &obstacles,
+                             &reach,
+                             robot,
+                             cfg.config.planner.tube_region,
+                             cfg.config.planner.airway_wall_mm,
+                             !truth.empty()};
+    std::optional<planner::CtCheckInputs> ct_in;
+    if (ct) {
+      ct_in = planner::CtCheckInputs{ct->ct.get(),
+                                     ct->tissue,
+                                     &airways,
+                                     cfg.config.planner.airway_wall_mm,
+                                     0.5 * robot.needle_diameter_mm,
+                                     0.5 * robot.tube_diameter_mm};
+      in.ct = &*ct_in;
+      report["ct"] = {{"file", ct->file}, {"tissue", ct->tissue.to_json()}};
+      if (!quiet)
+        std::cout << "checking in the CT " << ct->file << " too (soft tissue above "
+                  << message_number(ct->tissue.threshold_hu) << " HU)\n";
+    }
     for (const auto& file : plans) {
       bool has_plan = true;
       std::string margin;
-      const std::vector<std::string> violations =
-          check_file(file, robot_json,
-                     {&lungs, &airways, &vessels, &obstacles, &reach, robot, cfg.config.planner.tube_region,
-                      cfg.config.planner.airway_wall_mm},
-                     has_plan, margin);
+      json measures = json::object();
+      const std::vector<std::string> violations = check_file(file, robot_json, in, has_plan, margin, measures);
+      report["plans"].push_back(
+          {{"file", file}, {"plan", has_plan}, {"violations", violations}, {"measures", measures}, {"margin", margin}});
       if (!has_plan) ++without;
       const bool ok = violations.empty();
       ++checked;
@@ -136,7 +215,9 @@ int main(int argc, char** argv) {
         for (const auto& m : violations) std::cout << "  " << m << "\n";
       }
     }
-    std::cout << checked << " plan file(s) checked, " << bad << " invalid, " << without << " without a plan\n";
+    std::cout << checked << " plan file(s) checked, " << bad << " invalid, " << without << " without a plan"
+              << (truth.empty() ? "" : " (against the masks in " + truth + ")") << "\n";
+    if (!json_out.empty()) write_json_atomic(json_out, report);
     return bad ? int(ExitCode::input) : 0;
   });
 }

@@ -1,0 +1,158 @@
+#include "planner/ct_check.hpp"
+
+#include <algorithm>
+#include <cmath>
+
+#include "core/error.hpp"
+
+namespace lungplan::planner {
+
+namespace {
+
+constexpr double kStepMm = 0.1;
+constexpr int kMinRunSamples = 3;       // 0.3 mm: shorter is a sample's noise, not tissue
+constexpr double kRimMm = 1.5;          // before the target's own tissue: a nodule's rim
+constexpr double kProfileStepMm = 0.5;  // the needle's HU profile kept for the review page
+constexpr int kRing = 8;
+
+std::vector<Vec3> points_every(const std::vector<Pose>& poses, double step) {
+  std::vector<Vec3> out;
+  if (poses.empty()) return out;
+  out.push_back(poses.front().p);
+  for (std::size_t i = 1; i < poses.size(); ++i) {
+    const Vec3 a = poses[i - 1].p, b = poses[i].p;
+    const int n = std::max(1, int(std::ceil((b - a).norm() / step)));
+    for (int q = 1; q <= n; ++q) out.push_back(a + (b - a) * (double(q) / n));
+  }
+  return out;
+}
+
+double hu_at(const CtVolume& ct, const Vec3& p) { return ct.interpolate(ct.grid.to_index(p)); }
+
+// The axis's HU and the highest over the axis and the ring round it, at each point.
+struct Samples {
+  std::vector<double> axis, most;
+};
+Samples sample(const CtVolume& ct, const std::vector<Vec3>& pts, double radius) {
+  Samples s;
+  for (std::size_t i = 0; i < pts.size(); ++i) {
+    const Vec3 t = (pts[std::min(i + 1, pts.size() - 1)] - pts[i == 0 ? 0 : i - 1]);
+    const Vec3 dir = t.norm() > 1e-9 ? Vec3(t.normalized()) : Vec3::UnitZ();
+    const Vec3 u = dir.unitOrthogonal(), v = dir.cross(u);
+    const double a = hu_at(ct, pts[i]);
+    double m = a;
+    for (int k = 0; k < kRing; ++k) {
+      const double th = 2.0 * M_PI * k / kRing;
+      m = std::max(m, hu_at(ct, pts[i] + radius * (std::cos(th) * u + std::sin(th) * v)));
+    }
+    s.axis.push_back(a);
+    s.most.push_back(m);
+  }
+  return s;
+}
+
+std::string at_text(const Vec3& p) {
+  return "(" + message_number(p.x()) + ", " + message_number(p.y()) + ", " + message_number(p.z()) + ")";
+}
+
+// The first stretch of kMinRunSamples or more flagged samples above the threshold: a violation
+// naming the instrument, its length, the highest HU and where it starts. The highest HU of the
+// samples not exempt goes to `highest`.
+void first_run(const std::vector<Vec3>& pts, const Samples& s, const std::vector<bool>& exempt, double threshold,
+               const std::string& what, CtVerdict& out, double& highest) {
+  highest = -INFINITY;
+  int run = 0;
+  std::size_t start = 0;
+  double run_max = -INFINITY;
+  bool reported = false;
+  for (std::size_t i = 0; i <= pts.size(); ++i) {
+    const bool above = i < pts.size() && !exempt[i] && s.most[i] > threshold;
+    if (i < pts.size() && !exempt[i]) highest = std::max(highest, s.most[i]);
+    if (above) {
+      if (run == 0) start = i, run_max = -INFINITY;
+      ++run;
+      run_max = std::max(run_max, s.most[i]);
+      continue;
+    }
+    if (run >= kMinRunSamples && !reported) {
+      reported = true;
+      out.violations.push_back("the CT shows soft tissue on the " + what + "'s path at " + at_text(pts[start]) +
+                               ": up to " + message_number(run_max) + " HU over " + message_number(run * kStepMm) +
+                               " mm, above the scan's soft-tissue threshold " + message_number(threshold) +
+                               " HU (a vessel or an airway wall no mask holds)");
+    }
+    run = 0;
+  }
+}
+
+}  // namespace
+
+// The scan's soft-tissue threshold over the masks' parenchyma (obstacles free) and the vessels'
+// cores, the CT resampled onto the masks' grid by nearest neighbour when it lies on another.
+TissueStats tissue_stats_on(const CtVolume& ct, const Mask& lungs, const Mask& obstacles, const Mask& vessels) {
+  if (ct.grid.same_as(lungs.grid)) return tissue_stats(ct, lungs, &obstacles, &vessels);
+  CtVolume on(lungs.grid, -1000);
+  for (std::size_t n = 0; n < on.data.size(); ++n) {
+    const Index3 p = lungs.grid.unlinear(n);
+    on.data[n] = ct.at_world(lungs.grid.to_world(p[0], p[1], p[2]), -1000);
+  }
+  return tissue_stats(on, lungs, &obstacles, &vessels);
+}
+
+// Long because it walks both instruments, each with its own exemptions (the target's tissue and a
+// given start for the needle, the wall it pierces for the tube), and keeps the needle's profile.
+CtVerdict check_ct(const Plan& plan, const CtCheckInputs& in) {
+  CtVerdict out;
+  if (!in.ct || in.ct->empty()) throw_internal("check_ct without a CT");
+  const CtVolume& ct = *in.ct;
+  const double half = 0.5 * ct.grid.spacing.minCoeff(), t = in.tissue.threshold_hu;
+  json m = {{"threshold_hu", t}, {"parenchyma_hu", in.tissue.parenchyma_hu}, {"soft_hu", in.tissue.soft_hu}};
+  // The needle.
+  const std::vector<Vec3> needle = points_every(plan.needle, kStepMm);
+  const Samples ns = sample(ct, needle, in.needle_radius_mm + half);
+  std::vector<bool> exempt(needle.size(), false);
+  if (!needle.empty() && ns.axis.back() > t) {
+    std::size_t j = needle.size();
+    while (j > 0 && ns.axis[j - 1] > t) --j;
+    const std::size_t rim = std::size_t(std::llround(kRimMm / kStepMm));
+    for (std::size_t i = j > rim ? j - rim : 0; i < needle.size(); ++i) exempt[i] = true;
+    m["needle_target_tissue_mm"] = double(needle.size() - j) * kStepMm;
+  }
+  if (const double waived = plan.start_clearance_waived_mm(); waived > 0)
+    for (std::size_t i = 0; i < needle.size(); ++i)
+      if ((needle[i] - needle.front()).norm() <= waived) exempt[i] = true;
+  double highest = -INFINITY;
+  first_run(needle, ns, exempt, t, "needle", out, highest);
+  m["needle_max_hu"] = std::isfinite(highest) ? highest : t;
+  json profile = json::array();
+  const std::size_t every = std::size_t(std::llround(kProfileStepMm / kStepMm));
+  for (std::size_t i = 0; i < needle.size(); i += every) profile.push_back(int(std::lround(ns.axis[i])));
+  m["needle_hu"] = profile;
+  m["profile_step_mm"] = kProfileStepMm;
+  // The tube, outside the lumen and beyond the wall it pierces.
+  if (!plan.tube.empty() && in.airways) {
+    const std::vector<Vec3> tube = points_every(plan.tube, kStepMm);
+    const Samples ts = sample(ct, tube, in.tube_radius_mm + half);
+    const Grid& ag = in.airways->grid;
+    const double allowance = in.airway_wall_mm + in.tube_radius_mm + half;
+    std::vector<bool> pierced(tube.size(), false);
+    for (std::size_t i = 0; i < tube.size(); ++i) {
+      const Vec3 c = ag.to_index(tube[i]);
+      std::int64_t r[3];
+      for (int d = 0; d < 3; ++d) r[d] = std::int64_t(std::ceil(allowance / ag.spacing[d])) + 1;
+      bool near = false;
+      for (std::int64_t k = std::llround(c.z()) - r[2]; k <= std::llround(c.z()) + r[2] && !near; ++k)
+        for (std::int64_t j = std::llround(c.y()) - r[1]; j <= std::llround(c.y()) + r[1] && !near; ++j)
+          for (std::int64_t q = std::llround(c.x()) - r[0]; q <= std::llround(c.x()) + r[0] && !near; ++q)
+            near =
+                ag.contains(q, j, k) && (*in.airways)(q, j, k) && (ag.to_world(q, j, k) - tube[i]).norm() <= allowance;
+      pierced[i] = near;
+    }
+    first_run(tube, ts, pierced, t, "tube", out, highest);
+    m["tube_max_hu"] = std::isfinite(highest) ? highest : t;
+  }
+  out.measures["ct"] = m;
+  return out;
+}
+
+}  // namespace lungplan::planner

@@ -1,0 +1,253 @@
+// The CT as the last word on a plan (planner/ct_check.hpp, core/tissue.hpp): soft tissue on a
+// path that no mask holds refuses the plan in lungplan-verify, and the planner routes round it;
+// lungplan-verify --truth checks plans against another set of masks.
+#include <cmath>
+
+#include <gtest/gtest.h>
+
+#include "core/artifacts.hpp"
+#include "core/io.hpp"
+#include "core/json.hpp"
+#include "core/tissue.hpp"
+#include "planner/batch.hpp"
+#include "planner/ct_check.hpp"
+#include "planner/plan.hpp"
+#include "tests/helpers.hpp"
+
+using namespace lungplan;
+using namespace lungplan::planner;
+namespace stdfs = std::filesystem;
+
+namespace {
+
+// Poses every 0.5 mm on the segment a -> b.
+std::vector<Pose> straight(const Vec3& a, const Vec3& b) {
+  std::vector<Pose> out;
+  const Vec3 t = (b - a).normalized();
+  const int n = int(std::ceil((b - a).norm() / 0.5));
+  for (int i = 0; i <= n; ++i) out.push_back({a + (b - a) * (double(i) / n), t});
+  return out;
+}
+
+// A 1 mm grid of parenchyma (-850 HU) holding a cylinder of blood (40 HU) of radius r round the
+// line through c along `axis`.
+CtVolume parenchyma_with_vessel(const Vec3& c, const Vec3& axis, double r) {
+  Grid g;
+  g.size = {60, 60, 60};
+  CtVolume ct(g, -850);
+  for (std::int64_t k = 0; k < 60; ++k)
+    for (std::int64_t j = 0; j < 60; ++j)
+      for (std::int64_t i = 0; i < 60; ++i) {
+        const Vec3 d = g.to_world(i, j, k) - c;
+        if ((d - d.dot(axis) * axis).norm() <= r) ct(i, j, k) = 40;
+      }
+  return ct;
+}
+
+TissueStats stats(double threshold) {
+  TissueStats s;
+  s.parenchyma_hu = -850;
+  s.soft_hu = 40;
+  s.threshold_hu = threshold;
+  return s;
+}
+
+bool names(const CtVerdict& v, const std::string& what) {
+  for (const auto& m : v.violations)
+    if (m.find(what) != std::string::npos) return true;
+  return false;
+}
+
+}  // namespace
+
+// A needle across a vessel the masks do not hold is refused, naming the needle and the HU; one
+// passing 3 mm from its axis (1.5 mm from its wall, beyond the needle's radius) is not; one ending
+// inside a nodule (the target's own tissue) is not; the tube is let through the wall it pierces
+// beside the lumen but refused across tissue beyond it.
+TEST(CtCheck, SoftTissueOnThePathIsRefusedButNotTheTargetsOwn) {
+  const CtVolume ct = parenchyma_with_vessel({30, 30, 30}, Vec3::UnitX(), 1.5);
+  CtCheckInputs in;
+  in.ct = &ct;
+  in.tissue = stats(-405);
+  in.needle_radius_mm = 0.5;
+  Plan across;
+  across.needle = straight({30, 30, 10}, {30, 30, 50});
+  across.target = across.needle.back().p;
+  const CtVerdict hit = check_ct(across, in);
+  ASSERT_FALSE(hit.violations.empty());
+  EXPECT_TRUE(names(hit, "soft tissue on the needle's path")) << hit.violations.front();
+  EXPECT_TRUE(names(hit, "40 HU")) << hit.violations.front();
+  Plan beside;
+  beside.needle = straight({30, 33, 10}, {30, 33, 50});
+  beside.target = beside.needle.back().p;
+  EXPECT_TRUE(check_ct(beside, in).violations.empty()) << check_ct(beside, in).violations.front();
+  // Into a nodule round the target (no vessel on the way): the nodule is soft tissue, the target's own.
+  CtVolume nodule = parenchyma_with_vessel({30, 30, 30}, Vec3::UnitX(), -1);
+  for (std::int64_t k = 0; k < 60; ++k)
+    for (std::int64_t j = 0; j < 60; ++j)
+      for (std::int64_t i = 0; i < 60; ++i)
+        if ((nodule.grid.to_world(i, j, k) - Vec3(30, 10, 30)).norm() <= 4) nodule(i, j, k) = 30;
+  in.ct = &nodule;
+  Plan into;
+  into.needle = straight({30, 45, 30.5}, {30, 10, 30.5});
+  into.target = into.needle.back().p;
+  const CtVerdict inside = check_ct(into, in);
+  EXPECT_TRUE(inside.violations.empty()) << inside.violations.front();
+  EXPECT_GT(inside.measures["ct"]["needle_target_tissue_mm"].get<double>(), 3.0);
+  EXPECT_FALSE(inside.measures["ct"]["needle_hu"].empty());
+  // The tube: a lumen along z at x = y = 15 (radius 2 mm) in a wall of 1 mm of 40 HU, and a vessel
+  // further out.
+  Grid g = ct.grid;
+  Mask lumen(g, 0);
+  CtVolume walled = ct.clone();
+  for (std::int64_t k = 0; k < 60; ++k)
+    for (std::int64_t j = 0; j < 60; ++j)
+      for (std::int64_t i = 0; i < 60; ++i) {
+        const double r = std::hypot(double(i) - 15, double(j) - 15);
+        if (r <= 2)
+          lumen(i, j, k) = 1, walled(i, j, k) = -1000;
+        else if (r <= 3)
+          walled(i, j, k) = 40;
+      }
+  in.ct = &walled;
+  in.airways = &lumen;
+  in.airway_wall_mm = 1.5;
+  in.tube_radius_mm = 0.5;
+  Plan pierce;
+  pierce.tube = straight({15, 15, 40}, {15, 24, 40});  // out of the lumen, through the wall, into parenchyma
+  EXPECT_TRUE(check_ct(pierce, in).violations.empty()) << check_ct(pierce, in).violations.front();
+  Plan through;
+  through.tube = straight({15, 15, 30}, {15, 40, 30});  // on across the vessel at y = 30
+  EXPECT_TRUE(names(check_ct(through, in), "soft tissue on the tube's path"));
+}
+
+// The scan's threshold follows the scan: halfway from its parenchyma to its vessels, and at least
+// six spreads of the parenchyma above it when the noise is high.
+TEST(CtCheck, TheThresholdIsTheScansOwn) {
+  Grid g;
+  g.size = {40, 40, 40};
+  CtVolume ct(g, -850);
+  Mask lungs(g, 1), vessels(g, 0);
+  for (std::int64_t k = 5; k < 35; ++k)
+    for (std::int64_t j = 14; j < 26; ++j)
+      for (std::int64_t i = 14; i < 26; ++i) ct(i, j, k) = 60, vessels(i, j, k) = 1;
+  TissueStats s = tissue_stats(ct, lungs, &vessels, &vessels);
+  EXPECT_NEAR(s.parenchyma_hu, -850, 1e-9);
+  EXPECT_NEAR(s.soft_hu, 60, 1e-9);
+  EXPECT_NEAR(s.threshold_hu, -395, 1e-9);
+  // Noisy parenchyma: a spread of about 100 HU puts the threshold near -250.
+  unsigned x = 12345;
+  for (std::size_t n = 0; n < ct.data.size(); ++n)
+    if (!vessels.data[n]) {
+      x = x * 1103515245u + 12345u;
+      ct.data[n] = std::int16_t(-850 + int((x >> 16) % 270) - 135);
+    }
+  s = tissue_stats(ct, lungs, &vessels, &vessels);
+  EXPECT_GT(s.noise_hu, 80);
+  EXPECT_NEAR(s.threshold_hu, s.parenchyma_hu + 6 * s.noise_hu, 1e-6);
+}
+
+namespace {
+
+// The small phantom's workspace planned for nodule1 (one thread, first plan): the plan's file.
+json plan_nodule1(const stdfs::path& ws, const std::shared_ptr<const CtVolume>& ct, const stdfs::path& out) {
+  Settings s;
+  s.time_limit = 5;
+  s.first_only = true;
+  s.seed = 1;
+  const auto targets = read_targets_csv(ws / "phantom/targets.csv", Frame::LPS);
+  std::vector<Target> one;
+  for (const auto& t : targets)
+    if (t.id == "nodule1") one.push_back(t);
+  stdfs::create_directories(out);
+  (void)plan_workspace(Workspace(ws), one, s, RobotSettings{}, Frame::LPS, 1, out, Provenance{}, ct);
+  return read_json_file(out / "nodule1.json");
+}
+
+// A copy of the CT with a cylinder of `hu` (radius 1.5 mm, 24 mm long) across the needle of `plan`
+// at its middle, perpendicular to it.
+CtVolume with_vessel_across(const CtVolume& ct, const json& plan, Vec3& centre, double hu) {
+  const json& needle = plan.at("stages").at("needle");
+  const json& mid = needle.at(needle.size() / 2);
+  centre = Vec3(mid[3].get<double>(), mid[7].get<double>(), mid[11].get<double>());
+  const Vec3 t(mid[2].get<double>(), mid[6].get<double>(), mid[10].get<double>());
+  const Vec3 u = t.cross(Vec3::UnitZ()).normalized();
+  CtVolume out = ct.clone();
+  const Grid& g = ct.grid;
+  for (std::int64_t k = 0; k < g.size[2]; ++k)
+    for (std::int64_t j = 0; j < g.size[1]; ++j)
+      for (std::int64_t i = 0; i < g.size[0]; ++i) {
+        const Vec3 d = g.to_world(i, j, k) - centre;
+        if (std::abs(d.dot(u)) <= 12 && (d - d.dot(u) * u).norm() <= 1.5) out(i, j, k) = std::int16_t(hu);
+      }
+  return out;
+}
+
+}  // namespace
+
+// The small phantom's nodule1 planned on its masks; a CT with a vessel across that needle, which
+// the masks do not hold: lungplan-verify passes the plan in the workspace's own CT and refuses it
+// in that one (--ct); --truth, masks holding the vessel, refuses it too and measures how deep the
+// needle runs in it. Segmented from that CT with large vessels taken from 2.5 mm (the vessel, 1.5
+// mm, is none of them), it is soft tissue no mask holds: the obstacle map has it, and the plan goes
+// round it and passes in that CT.
+// Long because it is one workspace's story: the plan, the vessel, the three verdicts, the replan.
+TEST(CtCheck, AVesselTheMasksMissButTheCtShowsIsRefusedAndAvoided) {
+  test::TempDir dir("ct-check");
+  test::copy_small_workspace(dir);
+  const stdfs::path ws = dir / "ws";
+  ASSERT_TRUE(stdfs::exists(ws / "reach/reach.json")) << "the small workspace fixture is missing";
+  const auto ct = std::make_shared<const CtVolume>(io::read_ct(ws / "phantom/ct.nii.gz"));
+  const json before = plan_nodule1(ws, ct, dir / "before");
+  ASSERT_EQ(before.at("status"), "found");
+  stdfs::create_directories(ws / "plans");
+  stdfs::copy_file(dir / "before/nodule1.json", ws / "plans/nodule1.json");
+  Vec3 centre;
+  const CtVolume vessel_ct = with_vessel_across(*ct, before, centre, 40);
+  io::write(dir / "vessel-ct.nii.gz", vessel_ct);
+  const std::string plan = (ws / "plans/nodule1.json").string();
+  auto r = test::run_tool("lungplan-verify", "--workspace " + ws.string() + " " + plan);
+  EXPECT_EQ(r.exit_code, 0) << r.out << r.err;
+  EXPECT_NE(r.out.find("checking in the CT"), std::string::npos) << r.out;
+  r = test::run_tool("lungplan-verify",
+                     "--workspace " + ws.string() + " --ct " + (dir / "vessel-ct.nii.gz").string() + " " + plan);
+  EXPECT_EQ(r.exit_code, 3) << r.out << r.err;
+  EXPECT_NE(r.out.find("the CT shows soft tissue on the needle's path"), std::string::npos) << r.out;
+  // The truth: the workspace's masks in the Med-MPD layout, the vessel in its vessel mask.
+  const stdfs::path truth = dir / "truth";
+  stdfs::create_directories(truth);
+  const Mask lungs = io::read_mask(ws / "segmentation/lungs.nii.gz");
+  Mask inside(lungs.grid, 0), vessels = io::read_mask(ws / "segmentation/vessels.nii.gz");
+  for (std::size_t n = 0; n < lungs.data.size(); ++n) {
+    inside.data[n] = lungs.data[n] != 0;
+    if (vessel_ct.data[n] != ct->data[n]) vessels.data[n] = 1;
+  }
+  io::write(truth / "pleuralBoundary.nii.gz", inside);
+  io::write(truth / "lobes.nii.gz", lungs);
+  io::write(truth / "vessels.nii.gz", vessels);
+  io::write(truth / "bronchialTree.nii.gz", io::read_mask(ws / "segmentation/airways.nii.gz"));
+  r = test::run_tool("lungplan-verify", "--workspace " + ws.string() + " --no-ct-check --truth " + truth.string() +
+                                            " --json " + (dir / "truth.json").string() + " " + plan);
+  EXPECT_EQ(r.exit_code, 3) << r.out << r.err;
+  const json verdict = read_json_file(dir / "truth.json").at("plans").at(0);
+  EXPECT_GT(verdict.at("measures").at("needle_in").at("vessel_mm").get<double>(), 1.0) << verdict.dump();
+  // The pipeline on that CT, the vessel too thin to be a large one: soft tissue no mask holds.
+  const Vec3 target(before.at("target")[0].get<double>(), before.at("target")[1].get<double>(),
+                    before.at("target")[2].get<double>());
+  test::write_text(dir / "ct.yaml",
+                   "workspace: ws-ct\nthreads: 1\ninput:\n  ct: " + (dir / "vessel-ct.nii.gz").string() +
+                       "\nsegmentation:\n  vessels:\n    large_radius_mm: 2.5\nplanner:\n  time_limit: 5\n"
+                       "  first_only: true\ntargets:\n  points: [[" +
+                       std::to_string(target.x()) + ", " + std::to_string(target.y()) + ", " +
+                       std::to_string(target.z()) + "]]\n");
+  r = test::run_tool("lungplan", "run " + (dir / "ct.yaml").string() + " --until plan -q");
+  ASSERT_EQ(r.exit_code, 0) << r.err;
+  const Mask obstacles = io::read_mask(dir / "ws-ct/segmentation/obstacles.nii.gz");
+  EXPECT_EQ(obstacles.at_world(centre, 0), obstacle::unmasked_tissue);
+  const json after = read_json_file(dir / "ws-ct/plans/point1.json");
+  ASSERT_EQ(after.at("status"), "found") << after.dump().substr(0, 600);
+  r = test::run_tool("lungplan-verify", "--workspace " + (dir / "ws-ct").string());
+  EXPECT_EQ(r.exit_code, 0) << r.out << r.err;
+  EXPECT_NE(r.out.find("checking in the CT"), std::string::npos) << r.out;
+  EXPECT_NE(after.at("stages").at("needle").dump(), before.at("stages").at("needle").dump());
+}
