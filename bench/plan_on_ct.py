@@ -92,9 +92,12 @@ def kinds(violations, measures):
     """What a plan touches in the truth: needle in/near a vessel, airway, fissure, out of the lung or
     its lobe; the tube near a vessel; the bronchoscope (the trachea's start apart)."""
     k = set()
+    short = {"a large vessel": "vessel", "an airway": "airway", "a fissure": "fissure", "the lung's edge": "outside_lung",
+             "another region (lobe or lung)": "other_region", "soft tissue the CT shows": "tissue"}
     for v in violations:
         if v.startswith("the needle passes"):
-            k.add("needle")
+            what = v.split("from an obstacle (", 1)[1].split(") at", 1)[0] if "from an obstacle (" in v else ""
+            k.add("needle_near_" + short.get(what, "obstacle"))
         elif "tube passes" in v and "large vessel" in v:
             k.add("tube_vessel")
         elif v.startswith("the tube"):
@@ -155,21 +158,28 @@ def one(args, p, name, keys, truth_dir, targets, expert_found, off=False):
     return result
 
 
+UNSAFE = {"needle_near_vessel", "needle_near_airway", "needle_near_fissure", "needle_near_outside_lung",
+          "needle_in_vessel", "needle_in_airway", "needle_in_fissure", "needle_in_outside_lung", "tube_vessel"}
+REGION = {"needle_near_other_region", "needle_in_other_region", "tube_other"}
+
+
 def summary_row(r):
+    """The issue's rules: no needle touches a true vessel, airway or fissure or leaves the lung, no tube
+    touches a true vessel outside the lumen (the contact rule); the lobe rule apart."""
     plans = r["plans"]
     found = [x for x in plans if x["found"]]
     expert = sum(1 for x in plans if x["found_on_masks"])
-    unsafe = [x for x in found if any(k not in ("margin", "bronchoscope") for k in x["truth"])]
-    def count(pred):
-        return sum(1 for x in found if pred(x))
-    in_vessel = count(lambda x: x["needle_in"].get("vessel_mm", 0) > 0)
-    near_vessel = count(lambda x: "needle" in x["truth"])
-    tube_vessel = count(lambda x: "tube_vessel" in x["truth"])
+    unsafe = [x for x in found if UNSAFE & set(x["truth"])]
+
+    def count(*kinds):
+        return sum(1 for x in found if set(kinds) & set(x["truth"]))
     deepest = max([x["needle_in"].get("vessel_mm", 0) for x in found] or [0])
-    scope = count(lambda x: "bronchoscope" in x["truth"])
     label = f"P{r['patient']} {r['render']}" + ("" if r["unmasked_tissue"] else " (masks alone)")
-    return (f"| {label} | {len(found)} / {len(plans)} | {expert} | {len(unsafe)} | {near_vessel} | {in_vessel} | "
-            f"{deepest:.1f} | {tube_vessel} | {scope} |")
+    return (f"| {label} | {len(found)} / {len(plans)} | {expert} | {len(unsafe)} | "
+            f"{count('needle_near_vessel', 'needle_in_vessel')} | {count('needle_in_vessel')} | {deepest:.1f} | "
+            f"{count('needle_near_airway', 'needle_in_airway')} | {count('needle_near_fissure', 'needle_in_fissure')} | "
+            f"{count('needle_near_outside_lung', 'needle_in_outside_lung')} | {count('tube_vessel')} | "
+            f"{sum(1 for x in found if REGION & set(x['truth']))} | {count('bronchoscope')} |")
 
 
 def main():
@@ -193,9 +203,10 @@ def main():
     family = renders(args.renders)
     only = [n for n in args.only.split(",") if n]
     baseline = [n for n in args.baseline.split(",") if n]
-    rows = ["| CT | found | found on the expert masks | plans unsafe on the truth | needles within the contact "
-            "distance of a true vessel | needles inside one | deepest (mm) | tubes near a true vessel | "
-            "bronchoscope room | ", "|" + " --- |" * 9]
+    rows = ["| CT | found | found on the expert masks | unsafe on the truth | needle touches a true vessel | "
+            "runs inside one | deepest (mm) | touches a true airway | touches a true fissure | leaves the lung | "
+            "tube touches a true vessel | lobe rule only (needle or tube in another expert lobe) | bronchoscope room |",
+            "|" + " --- |" * 13]
     for p in [int(x) for x in args.patients.split(",")]:
         truth_dir = args.data / "med-mpd" / f"Patient{p}"
         ws, targets = expert(args, p)
@@ -213,8 +224,11 @@ def main():
                 print(rows[-1], flush=True)
     text = ("# Plans from a CT alone, checked against the expert masks (bench/plan_on_ct.py)\n\n"
             f"{args.targets} random targets per patient, planner.time_limit {args.time_limit} s, {args.threads} "
-            "threads. Unsafe: any violation of the checker's rules on the expert masks other than the margin's "
-            "witnesses and the bronchoscope's room (listed apart: the render may cut the trachea).\n\n" +
+            "threads. Unsafe: a needle that touches a true vessel, airway or fissure or leaves the lung, or a tube "
+            "that touches a true vessel outside the lumen, by the checker's contact rule (half a voxel's diagonal "
+            "and the radius) on the expert masks. The lobe rule against the expert lobes is listed apart (the "
+            "importer's lobes run on across the gaps of incomplete fissures, where no pleura parts them), and so "
+            "are the bronchoscope's room (the render may cut the trachea) and the margins' witnesses.\n\n" +
             "\n".join(rows) + "\n")
     (args.out / "summary.md").write_text(text)
 

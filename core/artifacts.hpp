@@ -104,9 +104,6 @@ enum Code : std::uint8_t {
   // soft tissue the CT shows and no mask holds (a missed vessel, an unsegmented airway's wall):
   // blocks the needle and the tube as a large vessel does (segmentation/unmasked.cpp)
   unmasked_tissue = 5,
-  // the same within a segmented airway's wall zone: its wall, which blocks the needle; the tube
-  // pierces it where it leaves the airway
-  airway_wall = 6,
 };
 }  // namespace obstacle
 

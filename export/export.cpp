@@ -285,6 +285,15 @@ json write_pages(const Workspace& ws, const Plans& plans, const std::vector<std:
     page.id = plan.id;
     page.title = plan.id + (context.region.empty() ? "" : " in the " + context.region);
     page.numbers = plan_numbers(plan, context);
+    if (const json in_ct = plan.details.value("verification", json::object()).value("ct", json::object());
+        in_ct.contains("needle_hu")) {
+      HuProfile hu;
+      hu.step_mm = in_ct.value("profile_step_mm", 0.5);
+      hu.threshold_hu = in_ct.value("threshold_hu", 0.0);
+      hu.parenchyma_hu = in_ct.value("parenchyma_hu", 0.0);
+      for (const auto& v : in_ct["needle_hu"]) hu.hu.push_back(v.get<double>());
+      page.hu = std::move(hu);
+    }
     page.legend = page_legend();
     page.notice = notice;
     for (const auto& m : light) page.objects.push_back({m.name, object_label(m.name), "anatomy", &m});

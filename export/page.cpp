@@ -168,6 +168,37 @@ Mesh lighter(const Mesh& m, std::size_t max_triangles) {
   return out;
 }
 
+std::string hu_profile_svg(const HuProfile& p) {
+  constexpr double w = 300, h = 120, left = 34, right = 6, top = 6, bottom = 18;
+  double lo = std::min(p.parenchyma_hu, p.threshold_hu), hi = std::max(p.threshold_hu, 100.0);
+  for (double v : p.hu) lo = std::min(lo, v), hi = std::max(hi, v);
+  lo -= 50, hi += 50;
+  const double length = p.step_mm * double(std::max<std::size_t>(1, p.hu.size()) - 1);
+  const auto x = [&](std::size_t i) {
+    return left + (w - left - right) * (p.hu.size() > 1 ? double(i) / double(p.hu.size() - 1) : 0);
+  };
+  const auto y = [&](double v) { return top + (h - top - bottom) * (hi - v) / (hi - lo); };
+  const auto num = [](double v) { return std::to_string(int(std::lround(v))); };
+  std::string points;
+  for (std::size_t i = 0; i < p.hu.size(); ++i) points += num(x(i) * 10) + "," + num(y(p.hu[i]) * 10) + " ";
+  std::string s =
+      "<svg id=\"hu-profile\" viewBox=\"0 0 " + num(w) + " " + num(h) +
+      "\" width=\"100%\" role=\"img\" aria-label=\"HU along the needle\">\n"
+      "<g transform=\"scale(0.1)\"><polyline fill=\"none\" stroke=\"#ff4fa3\" stroke-width=\"15\" points=\"" +
+      points + "\"/></g>\n";
+  const auto hline = [&](double v, const char* dash, const char* label) {
+    return "<line x1=\"" + num(left) + "\" x2=\"" + num(w - right) + "\" y1=\"" + num(y(v)) + "\" y2=\"" + num(y(v)) +
+           "\" stroke=\"#aaa\" stroke-dasharray=\"" + dash + "\"/><text x=\"2\" y=\"" + num(y(v) + 3) +
+           "\" font-size=\"8\" fill=\"#ccc\">" + label + " " + num(v) + "</text>\n";
+  };
+  s += hline(p.threshold_hu, "4 2", "tissue");
+  s += hline(p.parenchyma_hu, "1 2", "lung");
+  s += "<text x=\"" + num(left) + "\" y=\"" + num(h - 4) + "\" font-size=\"8\" fill=\"#ccc\">start</text><text x=\"" +
+       num(w - right - 60) + "\" y=\"" + num(h - 4) + "\" font-size=\"8\" fill=\"#ccc\">target, " + num(length) +
+       " mm</text>\n</svg>\n";
+  return s;
+}
+
 std::string review_page_html(const ReviewPage& p, const ThreeJs& three) {
   json data = {{"title", p.title},
                {"numbers", p.numbers},
@@ -199,7 +230,13 @@ std::string review_page_html(const ReviewPage& p, const ThreeJs& three) {
   h += "<script type=\"importmap\">" + imports.dump() + "</script>\n</head>\n<body>\n<div id=\"view\"></div>\n";
   h += "<aside>\n<h1 id=\"title\"></h1>\n";
   if (!p.notice.empty()) h += "<p class=\"notice\" id=\"hand-edits\">" + markup_escape(p.notice) + "</p>\n";
-  h += "<table id=\"numbers\"></table>\n<h2>Legend</h2>\n<div id=\"legend\"></div>\n"
+  h += "<table id=\"numbers\"></table>\n";
+  if (p.hu)
+    h += "<h2>The CT along the needle</h2>\n" + hu_profile_svg(*p.hu) +
+         "<p class=\"note\">HU on the needle's axis from its start (left) to the target (right); dashed: the "
+         "scan's soft-tissue threshold, which no point of the needle or the ring round it may pass before the "
+         "target's own tissue.</p>\n";
+  h += "<h2>Legend</h2>\n<div id=\"legend\"></div>\n"
        "<h2>Objects</h2>\n<div id=\"objects\"></div>\n<h2>Slices through the target</h2>\n"
        "<div class=\"note\" id=\"slices-source\"></div>\n<div id=\"slices\"></div>\n"
        "<p class=\"note\">Drag to turn, scroll to zoom, right-drag to pan. The plan is drawn over the anatomy. "

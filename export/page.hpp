@@ -42,8 +42,19 @@ struct PageObject {
   const Mesh* mesh = nullptr;
 };
 
+// The CT's HU along the needle's axis, from its start to the target (planner/ct_check.hpp), with
+// the soft-tissue threshold the plan was checked against.
+struct HuProfile {
+  double step_mm = 0.5, threshold_hu = 0, parenchyma_hu = 0;
+  std::vector<double> hu;
+};
+// The profile as an inline SVG chart (no script): the HU line, the threshold dashed, the
+// parenchyma dotted, the target at the right end.
+std::string hu_profile_svg(const HuProfile& p);
+
 struct ReviewPage {
   std::string id, title;
+  std::optional<HuProfile> hu;                               // when the plan was checked in a CT
   std::vector<std::pair<std::string, std::string>> numbers;  // the plan's measures, as shown
   std::vector<PageObject> objects;
   std::optional<PageSlices> slices;

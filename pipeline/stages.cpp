@@ -128,9 +128,20 @@ void run_skeleton(StageContext& ctx) {
 void run_reach(StageContext& ctx) {
   const Tree tree = Tree::read(ctx.input(a::airway_tree));
   const Mask airways = io::read_mask(ctx.input(a::airways));
+  // The tree against the lungs it should serve (a workspace's: a tool alone on an airway mask has
+  // no lungs).
+  json tree_checks = json::object();
+  if (!ctx.given(a::airways) && std::filesystem::exists(ctx.input(a::lungs)) &&
+      std::filesystem::exists(ctx.input(a::label_names))) {
+    const Mask lungs = io::read_mask(ctx.input(a::lungs));
+    const json names = read_json_file(ctx.input(a::label_names)).value("lungs", json::object());
+    if (const std::string wrong = skeleton::check_tree_serves_lungs(tree, lungs, names, tree_checks); !wrong.empty())
+      throw_input("the airway tree fails a self-check: " + wrong);
+  }
   const auto reach = skeleton::compute_reach(tree, airways, ctx.config().robot, ctx.config().reach);
   write_json_atomic(ctx.output(a::reach), stamped(reach.to_json(ctx.config().robot), ctx.provenance()));
   ctx.report = reach.stats;
+  ctx.report["self_checks"] = tree_checks;
   if (reach.b.empty())
     throw_input("the bronchoscope (" + std::to_string(ctx.config().robot.bronchoscope_diameter_mm) +
                 " mm) fits in no airway branch: B is empty");

@@ -134,6 +134,7 @@ StageResult plan_workspace(const Workspace& ws, const std::vector<Target>& targe
     if (start) needle_start = NeedleStart{*start, kStartClearanceWaivedMm};
     EnvironmentInputs in = Environment::read(ws, &placement);
     in.ct = std::move(ct);
+    in.clearance_margin_mm = settings.clearance_margin_mm;
     env.emplace(std::move(in), robot, settings.tube_rule(), needle_start);
   }
   StageResult out;

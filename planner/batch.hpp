@@ -20,7 +20,7 @@ namespace lungplan::planner {
 // digests change while it and every stage before it kept their versions).
 // 5: robust by default; first_only takes the first plan as it is. 6: a miss certified out of reach
 // ends at once (details.certificate).
-inline constexpr int kAlgorithmVersion = 7;
+inline constexpr int kAlgorithmVersion = 8;
 
 struct BatchResult {
   int targets = 0, found = 0, invalid = 0;

@@ -10,10 +10,13 @@ namespace lungplan::planner {
 namespace {
 
 constexpr double kStepMm = 0.1;
-constexpr int kMinRunSamples = 3;       // 0.3 mm: shorter is a sample's noise, not tissue
+// One sample above the threshold is tissue: a path that grazes a vessel touches it for less than
+// 0.1 mm, and a sample of noise reaches the threshold (at least 6 spreads above the parenchyma)
+// about once in a hundred million.
+constexpr int kMinRunSamples = 1;
 constexpr double kRimMm = 1.5;          // before the target's own tissue: a nodule's rim
 constexpr double kProfileStepMm = 0.5;  // the needle's HU profile kept for the review page
-constexpr int kRing = 8;
+constexpr int kRing = 16;               // 22.5 degrees apart: 0.4 mm at 1 mm, where a voxel is wider
 
 std::vector<Vec3> points_every(const std::vector<Pose>& poses, double step) {
   std::vector<Vec3> out;
@@ -99,13 +102,37 @@ TissueStats tissue_stats_on(const CtVolume& ct, const Mask& lungs, const Mask& o
   return tissue_stats(on, lungs, &obstacles, &vessels);
 }
 
+// Whether each point lies within the wall allowance of the lumen (airway_wall_mm and `radius`
+// from a lumen voxel's centre): the wall there is its airway's, which the lumen accounts for.
+std::vector<bool> near_lumen(const std::vector<Vec3>& pts, const CtCheckInputs& in, double radius) {
+  std::vector<bool> out(pts.size(), false);
+  if (!in.airways) return out;
+  const Grid& ag = in.airways->grid;
+  const double allowance = in.airway_wall_mm + radius;
+  std::int64_t r[3];
+  for (int d = 0; d < 3; ++d) r[d] = std::int64_t(std::ceil(allowance / ag.spacing[d])) + 1;
+  for (std::size_t i = 0; i < pts.size(); ++i) {
+    const Vec3 c = ag.to_index(pts[i]);
+    const std::int64_t ci = std::llround(c.x()), cj = std::llround(c.y()), ck = std::llround(c.z());
+    bool near = false;
+    for (std::int64_t k = ck - r[2]; k <= ck + r[2] && !near; ++k)
+      for (std::int64_t j = cj - r[1]; j <= cj + r[1] && !near; ++j)
+        for (std::int64_t q = ci - r[0]; q <= ci + r[0] && !near; ++q)
+          near = ag.contains(q, j, k) && (*in.airways)(q, j, k) && (ag.to_world(q, j, k) - pts[i]).norm() <= allowance;
+    out[i] = near;
+  }
+  return out;
+}
+
 // Long because it walks both instruments, each with its own exemptions (the target's tissue and a
 // given start for the needle, the wall it pierces for the tube), and keeps the needle's profile.
 CtVerdict check_ct(const Plan& plan, const CtCheckInputs& in) {
   CtVerdict out;
   if (!in.ct || in.ct->empty()) throw_internal("check_ct without a CT");
   const CtVolume& ct = *in.ct;
-  const double half = 0.5 * ct.grid.spacing.minCoeff(), t = in.tissue.threshold_hu;
+  // The ring at the instrument's radius and half the CT voxel's diagonal: the contact rule the
+  // checker holds a path to against the masks (a voxel's tissue reaches that far from its centre).
+  const double half = ct.grid.half_diagonal() + in.margin_mm, t = in.tissue.threshold_hu;
   json m = {{"threshold_hu", t}, {"parenchyma_hu", in.tissue.parenchyma_hu}, {"soft_hu", in.tissue.soft_hu}};
   // The needle.
   const std::vector<Vec3> needle = points_every(plan.needle, kStepMm);
@@ -121,6 +148,9 @@ CtVerdict check_ct(const Plan& plan, const CtCheckInputs& in) {
   if (const double waived = plan.start_clearance_waived_mm(); waived > 0)
     for (std::size_t i = 0; i < needle.size(); ++i)
       if ((needle[i] - needle.front()).norm() <= waived) exempt[i] = true;
+  // A segmented airway's wall: its lumen keeps the needle clear of it by the masks' rule.
+  const std::vector<bool> wall = near_lumen(needle, in, in.needle_radius_mm + half);
+  for (std::size_t i = 0; i < needle.size(); ++i) exempt[i] = exempt[i] || wall[i];
   double highest = -INFINITY;
   first_run(needle, ns, exempt, t, "needle", out, highest);
   m["needle_max_hu"] = std::isfinite(highest) ? highest : t;
@@ -130,24 +160,10 @@ CtVerdict check_ct(const Plan& plan, const CtCheckInputs& in) {
   m["needle_hu"] = profile;
   m["profile_step_mm"] = kProfileStepMm;
   // The tube, outside the lumen and beyond the wall it pierces.
-  if (!plan.tube.empty() && in.airways) {
+  if (!plan.tube.empty()) {
     const std::vector<Vec3> tube = points_every(plan.tube, kStepMm);
     const Samples ts = sample(ct, tube, in.tube_radius_mm + half);
-    const Grid& ag = in.airways->grid;
-    const double allowance = in.airway_wall_mm + in.tube_radius_mm + half;
-    std::vector<bool> pierced(tube.size(), false);
-    for (std::size_t i = 0; i < tube.size(); ++i) {
-      const Vec3 c = ag.to_index(tube[i]);
-      std::int64_t r[3];
-      for (int d = 0; d < 3; ++d) r[d] = std::int64_t(std::ceil(allowance / ag.spacing[d])) + 1;
-      bool near = false;
-      for (std::int64_t k = std::llround(c.z()) - r[2]; k <= std::llround(c.z()) + r[2] && !near; ++k)
-        for (std::int64_t j = std::llround(c.y()) - r[1]; j <= std::llround(c.y()) + r[1] && !near; ++j)
-          for (std::int64_t q = std::llround(c.x()) - r[0]; q <= std::llround(c.x()) + r[0] && !near; ++q)
-            near =
-                ag.contains(q, j, k) && (*in.airways)(q, j, k) && (ag.to_world(q, j, k) - tube[i]).norm() <= allowance;
-      pierced[i] = near;
-    }
+    const std::vector<bool> pierced = near_lumen(tube, in, in.tube_radius_mm + half);
     first_run(tube, ts, pierced, t, "tube", out, highest);
     m["tube_max_hu"] = std::isfinite(highest) ? highest : t;
   }

@@ -19,6 +19,7 @@ struct CtCheckInputs {
   const Mask* airways = nullptr;  // the lumen the tube leaves: its wall is crossed on purpose
   double airway_wall_mm = 1.5;    // the wall crossed, beyond the lumen
   double needle_radius_mm = 0.5, tube_radius_mm = 1.0;
+  double margin_mm = 0;  // kept beyond the contact distance (the planner's clearance margin; 0 in lungplan-verify)
 };
 
 struct CtVerdict {
@@ -27,8 +28,8 @@ struct CtVerdict {
 };
 
 // Samples every 0.1 mm along the needle (and the tube): the highest HU (trilinear) over the axis and
-// eight points round it at the instrument's radius plus half the CT's smallest spacing. A stretch of
-// 0.3 mm or more above the threshold is soft tissue on the path, a violation, except where the
+// sixteen points round it at the instrument's radius plus half the CT voxel's diagonal (the masks'
+// contact rule). Any sample above the threshold is soft tissue on the path, a violation, except where the
 // needle ends inside the target's own tissue (the stretch that reaches the target, when the target
 // reads as soft tissue, and 1.5 mm before it: a nodule's rim), within the waived distance of a
 // given start, and for the tube within its wall allowance of the lumen (where it pierces out).

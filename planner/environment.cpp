@@ -224,6 +224,7 @@ std::optional<CtCheckInputs> Environment::ct_check() const {
   c.airway_wall_mm = tube_rule_.airway_wall_mm;
   c.needle_radius_mm = 0.5 * robot_.needle_diameter_mm;
   c.tube_radius_mm = 0.5 * robot_.tube_diameter_mm;
+  c.margin_mm = margin_mm_;
   return c;
 }
 
@@ -235,6 +236,7 @@ Environment::Environment(EnvironmentInputs in, const RobotSettings& robot, const
       vessels_(std::move(in.vessels)),
       obstacles_(std::move(in.obstacles)),
       ct_(std::move(in.ct)),
+      margin_mm_(in.clearance_margin_mm),
       risk_(std::move(in.risk)),
       risk_mapped_(in.risk_mapped),
       tree_(std::move(in.tree)),
@@ -367,7 +369,6 @@ std::string placement_problem(const Mask& lungs, const Mask& obstacles, const Ve
   if (o == obstacle::airway) return "the target lies inside an airway";
   if (o == obstacle::fissure) return "the target lies on a fissure";
   if (o == obstacle::unmasked_tissue) return "the target lies in soft tissue the CT shows and no mask holds";
-  if (o == obstacle::airway_wall) return "the target lies in an airway's wall";
   return "";
 }
 

@@ -78,6 +78,10 @@ struct EnvironmentInputs {
   // else holds it (lungplan serve's slices): every plan is then also checked in the CT itself
   // (planner/ct_check.hpp) before it is kept.
   std::shared_ptr<const CtVolume> ct;
+  // Clearance the planner keeps beyond the checker's contact distance (planner.clearance_margin_mm):
+  // the masks' edges are a voxel's guess, and a plan that grazes them at the contact distance
+  // grazes the anatomy.
+  double clearance_margin_mm = 0;
 };
 
 // The needle's given start (the needle-only problem): every needle obstacle voxel whose centre
@@ -118,8 +122,9 @@ class Environment {
 
   const Grid& grid() const { return lungs_.grid; }
   const RobotSettings& robot() const { return robot_; }
-  double r_voxel() const { return grid().half_diagonal() + 0.5 * robot_.needle_diameter_mm; }
-  double r_tube_voxel() const { return grid().half_diagonal() + 0.5 * robot_.tube_diameter_mm; }
+  double r_voxel() const { return grid().half_diagonal() + 0.5 * robot_.needle_diameter_mm + margin_mm_; }
+  double r_tube_voxel() const { return grid().half_diagonal() + 0.5 * robot_.tube_diameter_mm + margin_mm_; }
+  double clearance_margin_mm() const { return margin_mm_; }
 
   // The planning region (lung or lobe label) at a point, 0 outside.
   int region_at(const Vec3& p) const { return lungs_.at_world(p, 0); }
@@ -211,6 +216,7 @@ class Environment {
   Mask lungs_, airways_, vessels_, obstacles_;
   std::shared_ptr<const CtVolume> ct_;
   TissueStats tissue_;
+  double margin_mm_ = 0;
   RiskMap risk_;
   bool risk_mapped_ = false;
   Tree tree_;

@@ -131,6 +131,15 @@ config::Schema<Settings> declare_settings_schema() {
          .flag = "tube-region",
          .stages = pl},
         LUNGPLAN_SETTING(tube_region));
+  s.add({.key = "clearance_margin_mm",
+         .help = "Clearance the planner keeps from every obstacle beyond the checker's contact distance (half a "
+                 "voxel's diagonal and the instrument's radius): the masks' edges are a voxel's guess, and a plan "
+                 "that grazes them grazes the anatomy",
+         .unit = "mm",
+         .min = 0,
+         .max = 3,
+         .stages = pl},
+        LUNGPLAN_SETTING(clearance_margin_mm));
   s.add({.key = "airway_wall_mm",
          .help = "Under tube_region lobe: the bronchial wall round the lumen, where the tube may lie outside the "
                  "lung mask (segmental and lobar bronchi have walls of about 1-1.5 mm on CT)",

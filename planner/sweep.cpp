@@ -43,7 +43,6 @@ std::string obstacle_near(const Environment& env, int region, const Vec3& p) {
         const std::uint8_t o = env.obstacles()(i, j, k);
         const int label = env.lungs()(i, j, k);
         const char* what = o == obstacle::unmasked_tissue ? "soft tissue the CT shows (no mask holds it)"
-                           : o == obstacle::airway_wall   ? "an airway's wall (the CT's)"
                            : o == obstacle::vessel        ? "a large vessel"
                            : o == obstacle::airway        ? "an airway"
                            : o == obstacle::fissure       ? "a fissure"

@@ -226,12 +226,36 @@ class Checker {
       });
       min_clear = std::min(min_clear, d);
       if (d <= r_voxel) {
-        fail("the needle passes " + message_number(d) + " mm from an obstacle at (" + message_number(p.x()) + ", " +
-             message_number(p.y()) + ", " + message_number(p.z()) + "), within r_voxel " + message_number(r_voxel));
+        fail("the needle passes " + message_number(d) + " mm from an obstacle (" + nearest_kind(p, r_voxel) + ") at (" +
+             message_number(p.x()) + ", " + message_number(p.y()) + ", " + message_number(p.z()) +
+             "), within r_voxel " + message_number(r_voxel));
         break;
       }
     }
     v.measures["needle_clearance_mm"] = min_clear;
+  }
+
+  // What the needle's nearest obstacle voxel within `radius` of p is: "a large vessel", "an airway",
+  // "a fissure", "the lung's edge", "another lobe" (region), "soft tissue the CT shows".
+  std::string nearest_kind(const Vec3& p, double radius) const {
+    static const char* const names[] = {
+        "a large vessel",          "an airway", "a fissure", "the lung's edge", "another region (lobe or lung)",
+        "soft tissue the CT shows"};
+    const auto near = nearest_voxels<6>(g, p, radius, [&](std::size_t n) -> unsigned {
+      if (n == std::size_t(-1)) return 8u;
+      const std::uint8_t o = in.obstacles->data[n];
+      const int label = in.lungs->data[n];
+      unsigned bits = 0;
+      if (o == obstacle::vessel || in.vessels->data[n]) bits |= 1u;
+      if (o == obstacle::airway || in.airways->data[n]) bits |= 2u;
+      if (o == obstacle::fissure) bits |= 4u;
+      if (label == 0 && o != obstacle::airway) bits |= 8u;
+      if (label != 0 && label != region) bits |= 16u;
+      if (o == obstacle::unmasked_tissue) bits |= 32u;
+      return bits;
+    });
+    const auto at = std::min_element(near.begin(), near.end());
+    return names[at - near.begin()];
   }
 
   // The CT's word on the paths, when the plan came from a CT.

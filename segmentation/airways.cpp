@@ -31,6 +31,7 @@ constexpr int kOutsideAirHu = -960;      // below: outside air; parenchyma (abou
 constexpr double kCropFraction = 0.97;   // a body this much of the volume: a crop, with no outside air
 constexpr int kTissueHu = -500;          // above: tissue (skin, muscle, blankets)
 constexpr double kTorsoOpeningMm = 6.0;  // opens clothes and blankets away from the torso
+constexpr double kTorsoClosingMm = 8.0;  // closes gaps in the torso's ring up to twice this wide
 
 // The trachea (find_trachea): a round, dark, centred tube in the top of the body.
 constexpr std::int64_t kSliceProbeStep = 7;      // voxels skipped when asking whether a slice holds body
@@ -87,7 +88,7 @@ void check_is_ct(const CtVolume& ct) {
                 "); a chest CT in Hounsfield units shows air around the body and in the lungs");
 }
 
-Mask find_body(const CtVolume& ct) {
+Mask find_body(const CtVolume& ct, json* log) {
   const Grid& g = ct.grid;
   const std::int64_t nx = g.size[0], ny = g.size[1], nz = g.size[2];
   Progress progress("body", std::uint64_t(nz));
@@ -128,7 +129,25 @@ Mask find_body(const CtVolume& ct) {
     Mask torso = dilate(erode(tissue, kTorsoOpeningMm), kTorsoOpeningMm);
     tissue = Mask();
     keep_largest_component(torso, Connectivity::face6);
+    // The ring round the lungs must close for them to be filled in: where the volume's edge cuts
+    // the chest (a crop), the edge closes it; where the opening took a thin chest wall away, or
+    // a gap breaks it, a closing mends it (seen on a held-out lung: 21 slices of it lost).
+    std::uint64_t before = 0, after = 0;
+    {
+      Mask filled = torso.clone();
+      fill_holes_2d(filled);
+      before = count_nonzero(filled);
+    }
+    for (std::int64_t k = 0; k < nz; ++k)
+      for (std::int64_t j = 0; j < ny; ++j)
+        for (std::int64_t i = 0; i < nx; ++i)
+          if ((i == 0 || j == 0 || i == nx - 1 || j == ny - 1) && body(i, j, k)) torso(i, j, k) = 1;
+    torso = erode(dilate(torso, kTorsoClosingMm), kTorsoClosingMm);
     fill_holes_2d(torso);
+    after = count_nonzero(torso);
+    if (log)
+      (*log)["body"] = {
+          {"torso_mended_ml", double(after > before ? after - before : 0) * g.voxel_volume_mm3() / 1000.0}};
     for (std::size_t n = 0; n < body.data.size(); ++n) body.data[n] = body.data[n] && torso.data[n];
   }
   return body;

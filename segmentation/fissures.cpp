@@ -292,6 +292,10 @@ void keep_on_boundaries(Mask& fissures, const Mask& lobes) {
 bool lobes_from_ct(Result& r, const CtVolume& ct, const Settings& s) {
   json log = json::object();
   Mask fissures = find_fissures(ct, r.lungs, r.airways, r.vessels, r.risk, s, log);
+  // Kept whole as obstacles, whatever the lobes made of them (a needle must not cross a fissure
+  // the watershed did not use, nor one in a lung whose lobes were not found).
+  r.fissure_sheets = fissures.clone();
+  log["sheets_ml"] = double(count_nonzero(fissures)) * fissures.grid.voxel_volume_mm3() / 1000.0;
   Mask lobes = r.lungs.clone();
   std::vector<std::string> names = r.lung_labels;
   json lobe_log;

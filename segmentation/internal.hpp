@@ -16,7 +16,20 @@ namespace lungplan::segmentation::detail {
 // Throws an input error when the volume does not look like a CT in HU (or looks like a mask).
 void check_is_ct(const CtVolume& ct);
 // The body: everything not connected to the border through outside air, largest part, filled.
-Mask find_body(const CtVolume& ct);
+// The self-checks of the lungs found (recorded in `checks`): a band of axial slices with no lung
+// between slices with lung, and one lung spread over both sides of the body (more than a fifth of
+// it beyond the body's middle) where two are expected. Empty when they pass; else what is wrong
+// and where, which the segmentation refuses with (exit 3).
+std::string check_lungs(const Mask& lungs, const Mask& body, json& checks);
+
+// Where the two lungs (labels 1 and 2) touch, each one's voxels within 1.5 voxels of the other's:
+// the four layers of pleura between them, which no needle may cross and which the lung masks place
+// to within a voxel (on a render of Med-MPD P5 a needle kept clear of our boundary crossed the
+// expert's by 1 mm). Empty with one lung.
+Mask interlung_pleura(const Mask& lungs, json& log);
+
+// `log` gets what was mended ("body": the torso's ring found open in some slices).
+Mask find_body(const CtVolume& ct, json* log = nullptr);
 // The trachea: a round air-filled tube near the top of the body, centred left-right. Returns a
 // seed voxel (linear index) or nothing; `log` receives what was examined.
 std::optional<std::size_t> find_trachea(const CtVolume& ct, const Mask& body, json& log);
@@ -58,9 +71,9 @@ Mask airway_wall_zone(const Mask& airways);
 
 // Soft tissue the masks do not hold (segmentation/unmasked.cpp): CT voxels of the lungs above the
 // scan's own soft-tissue threshold (core/tissue.hpp) that lie in no large vessel (nor next to
-// one) and no nodule (nor within 2 mm); single voxels left out. kUnmaskedWall where they lie in
-// an airway's wall zone (that airway's wall), kUnmaskedTissue elsewhere: the planner's obstacle
-// map holds them (obstacle::airway_wall, obstacle::unmasked_tissue). `stats` gets the threshold.
+// one), no nodule (nor within 2 mm) and no airway's wall zone (that airway's wall, which its lumen
+// accounts for); single voxels left out. The planner's obstacle map holds them
+// (obstacle::unmasked_tissue). `stats` gets the threshold used.
 Mask find_unmasked_tissue(const CtVolume& ct, const Mask& lungs, const Mask& airways, const Mask& vessels,
                           const Mask& nodules, TissueStats& stats, json& log);
 

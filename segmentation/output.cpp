@@ -36,8 +36,7 @@ std::vector<std::string> write_result(const Result& r, const std::filesystem::pa
                          {"2", "large vessel"},
                          {"3", "fissure"},
                          {"4", "outside the lungs"},
-                         {"5", "soft tissue the CT shows and no mask holds"},
-                         {"6", "soft tissue the CT shows in an airway's wall zone (its wall)"}}},
+                         {"5", "soft tissue the CT shows and no mask holds"}}},
                        {"airways", "0/1 lumen"},
                        {"vessels", "0/1 large vessels"},
                        {"risk", "float32 small-vessel risk in [0, 1]"}};
@@ -70,10 +69,12 @@ std::vector<std::string> rebuild_from_edits(const Workspace& ws, const std::vect
   {
     const Mask before = io::read_mask_on_grid(ws(a::obstacles), r.lungs.grid);
     r.unmasked = Mask(r.lungs.grid, 0);
-    for (std::size_t n = 0; n < before.data.size(); ++n)
-      r.unmasked.data[n] = before.data[n] == obstacle::unmasked_tissue ? kUnmaskedTissue
-                           : before.data[n] == obstacle::airway_wall   ? kUnmaskedWall
-                                                                       : 0;
+    r.fissure_sheets = Mask(r.lungs.grid, 0);
+    for (std::size_t n = 0; n < before.data.size(); ++n) {
+      r.unmasked.data[n] = before.data[n] == obstacle::unmasked_tissue;
+      // The sheets found in the CT among them, unless the fissures themselves were edited.
+      r.fissure_sheets.data[n] = !was_edited(a::fissures) && before.data[n] == obstacle::fissure;
+    }
   }
   io::write(ws(a::obstacles), obstacle_volume(r), origin);
   return {a::obstacles.rel()};

@@ -15,6 +15,9 @@ namespace stdfs = std::filesystem;
 
 namespace {
 
+// A single lung with more than this share of it on the body's other side is two lungs unparted.
+constexpr double kBothSidesShare = 0.2;
+
 // Writes the QC images that show a failure, then throws the input error naming them.
 [[noreturn]] void fail_with_qc(const std::string& message, const stdfs::path& qc_dir, const CtVolume& ct,
                                const Result& partial, const std::vector<std::pair<std::string, Vec3>>& centres) {
@@ -50,6 +53,58 @@ Vec3 mask_centroid(const Mask& m, std::uint8_t label) {
 // Long because it is the segmentation's sequence of steps (seed, lumen, lungs, vessels, risk, qc),
 // each a call, with the log and working masks passed from one to the next; it reads as the method's
 // outline.
+namespace detail {
+
+// The self-checks of the lungs found (recorded in the report, `checks`): a band of axial slices
+// with no lung between slices with lung, and one lung spread over both sides of the body where two
+// are expected. Empty when they pass; else what is wrong and where.
+std::string check_lungs(const Mask& lungs, const Mask& body, json& checks) {
+  const Grid& g = lungs.grid;
+  const std::int64_t nxy = g.size[0] * g.size[1], nz = g.size[2];
+  std::vector<std::uint64_t> per_slice(std::size_t(nz), 0);
+  for (std::int64_t k = 0; k < nz; ++k)
+    for (std::int64_t n = k * nxy; n < (k + 1) * nxy; ++n) per_slice[std::size_t(k)] += lungs.data[std::size_t(n)] != 0;
+  std::int64_t first = -1, last = -1;
+  for (std::int64_t k = 0; k < nz; ++k)
+    if (per_slice[std::size_t(k)]) last = k, first = first < 0 ? k : first;
+  std::int64_t gap_from = -1, gap_to = -1, run_from = -1;
+  for (std::int64_t k = first; first >= 0 && k <= last; ++k) {
+    if (!per_slice[std::size_t(k)]) {
+      if (run_from < 0) run_from = k;
+      if (gap_from < 0 || k - run_from > gap_to - gap_from) gap_from = run_from, gap_to = k;
+    } else {
+      run_from = -1;
+    }
+  }
+  checks["lung_band"] = gap_from < 0 ? json("none") : json({{"slices", {gap_from, gap_to}}});
+  if (gap_from >= 0) {
+    const double z0 = g.to_world(0, 0, gap_from).z(), z1 = g.to_world(0, 0, gap_to).z();
+    return "no lung in axial slices " + std::to_string(gap_from) + " to " + std::to_string(gap_to) + " (z " +
+           message_number(z0) + " to " + message_number(z1) + " mm, " + std::to_string(gap_to - gap_from + 1) +
+           " slices) between slices with lung: the lungs were lost there (a chest wall the body outline did not "
+           "close?); give the lung mask (input.masks) or a CT whose body is whole";
+  }
+  // One lung over both sides of the body's middle, where a split should have made two.
+  const bool two = std::find(lungs.data.begin(), lungs.data.end(), 2) != lungs.data.end();
+  if (!two && first >= 0) {
+    double xs = 0, nb = 0;
+    for (std::size_t n = 0; n < body.data.size(); n += 7)
+      if (body.data[n]) xs += g.to_world(std::int64_t(n % std::size_t(g.size[0])), 0, 0).x(), nb += 1;
+    const double mid = nb > 0 ? xs / nb : 0;
+    double left = 0, right = 0;
+    for (std::size_t n = 0; n < lungs.data.size(); n += 7)
+      if (lungs.data[n]) (g.to_world(std::int64_t(n % std::size_t(g.size[0])), 0, 0).x() > mid ? left : right) += 1;
+    const double smaller = std::min(left, right) / std::max(1.0, left + right);
+    checks["one_lung_both_sides"] = smaller;
+    if (smaller > kBothSidesShare)
+      return "one lung was found, with " + std::to_string(int(std::lround(100 * smaller))) +
+             " % of it on the body's other side: the two lungs were not parted; give the lung mask (input.masks)";
+  }
+  return {};
+}
+
+}  // namespace detail
+
 Result segment_ct(const CtVolume& ct, const Settings& s, const stdfs::path& qc_dir) {
   const Grid& g = ct.grid;
   Result r;
@@ -59,7 +114,7 @@ Result segment_ct(const CtVolume& ct, const Settings& s, const stdfs::path& qc_d
   } catch (const Error& e) {
     fail_with_qc(std::string("not a CT: ") + e.what(), qc_dir, ct, r, {{"centre", grid_centre(g)}});
   }
-  const Mask body = detail::find_body(ct);
+  const Mask body = detail::find_body(ct, &r.report);
   r.report["body_ml"] = double(count_nonzero(body)) * g.voxel_volume_mm3() / 1000.0;
   // The trachea seed: given, or found.
   std::size_t seed = 0;
@@ -120,6 +175,11 @@ Result segment_ct(const CtVolume& ct, const Settings& s, const stdfs::path& qc_d
 
   Mask lung_core;
   r.lungs = detail::find_lungs(ct, body, r.airways, s, r.report, &lung_core);
+  json checks = json::object();
+  if (const std::string wrong = detail::check_lungs(r.lungs, body, checks); !wrong.empty())
+    fail_with_qc("the lungs found fail a self-check: " + wrong, qc_dir, ct, r, {{"centre", grid_centre(g)}});
+  r.report["self_checks"] = checks;
+  r.pleura = detail::interlung_pleura(r.lungs, r.report);
   const bool two = std::find(r.lungs.data.begin(), r.lungs.data.end(), 2) != r.lungs.data.end();
   if (count_nonzero(r.lungs) == 0) {
     r.lung_labels = {};
@@ -165,10 +225,12 @@ Mask obstacle_volume(const Result& r) {
       o.data[n] = obstacle::airway;
     else if (r.vessels.data[n])
       o.data[n] = obstacle::vessel;
-    else if (!r.fissures.empty() && r.fissures.data[n])
+    else if ((!r.fissures.empty() && r.fissures.data[n]) ||
+             (!r.fissure_sheets.empty() && r.fissure_sheets.data[n] && r.lungs.data[n]) ||
+             (!r.pleura.empty() && r.pleura.data[n] && r.lungs.data[n]))
       o.data[n] = obstacle::fissure;
     else if (!r.unmasked.empty() && r.unmasked.data[n] && r.lungs.data[n])
-      o.data[n] = r.unmasked.data[n] == kUnmaskedWall ? obstacle::airway_wall : obstacle::unmasked_tissue;
+      o.data[n] = obstacle::unmasked_tissue;
     else if (r.lungs.data[n])
       o.data[n] = obstacle::free;
   }

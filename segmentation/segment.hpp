@@ -23,9 +23,7 @@ namespace lungplan::segmentation {
 // 3: tip tracking's threshold beats null tracks started in the parenchyma (correlated noise), and
 // thin branches with no dark core along their length are pruned first.
 // 4: a track ends at the change point of its contrast, crosses short gaps, and is smoothed.
-inline constexpr int kAlgorithmVersion = 5;
-
-inline constexpr std::uint8_t kUnmaskedTissue = 1, kUnmaskedWall = 2;
+inline constexpr int kAlgorithmVersion = 6;
 
 struct Result {
   Mask lungs;        // 0 outside, 1.. = lungs or lobes (names in lung_labels)
@@ -33,9 +31,14 @@ struct Result {
   Mask vessels;      // large vessels (obstacles)
   FloatVolume risk;  // small-vessel risk in [0, 1]
   Mask fissures;     // empty when unknown
-  Mask nodules;      // round lesions (targets, not obstacles); empty when none
-  Mask unmasked;     // soft tissue in the CT no mask holds: kUnmaskedTissue, or kUnmaskedWall in an
-                     // airway's wall zone; empty without a CT
+  // Every fissure sheet the CT shows, on a lobe boundary or not (a fissure that parts no lobe in
+  // the watershed is a fissure still): obstacle::fissure in the map; empty unless found in the CT.
+  Mask fissure_sheets;
+  // Where the two lungs touch, the pleura between them (each lung's voxels within a voxel and a
+  // half of the other's): obstacle::fissure; empty with one lung or imported masks.
+  Mask pleura;
+  Mask nodules;   // round lesions (targets, not obstacles); empty when none
+  Mask unmasked;  // soft tissue in the CT no mask holds (obstacle::unmasked_tissue); empty without a CT
   std::vector<std::string> lung_labels;
   std::string planning_regions;                       // "lobes" or "lungs"
   std::vector<std::pair<std::string, Vec3>> targets;  // nodule centres (LPS) when nodules are known

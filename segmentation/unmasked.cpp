@@ -32,8 +32,7 @@ Mask find_unmasked_tissue(const CtVolume& ct, const Mask& lungs, const Mask& air
     stats = tissue_stats(ct, lungs, &exclude, &vessels);
   }
   const Grid cg = crop_grid(g, box);
-  const Mask wall_zone = airway_wall_zone(crop(airways, box));
-  Mask explained(cg, 0);
+  Mask explained = airway_wall_zone(crop(airways, box));
   {
     // Next to a large vessel: its own partial-volume shell, one voxel (the vessel explains it).
     const Mask near_vessel = dilate(crop(vessels, box), cg.spacing.maxCoeff() * 1.01);
@@ -54,15 +53,35 @@ Mask find_unmasked_tissue(const CtVolume& ct, const Mask& lungs, const Mask& air
   explained = Mask();
   const Components cc = connected_components(tissue, Connectivity::full26);
   tissue = paint_components(cg, cc, [&](std::uint32_t l) { return cc.sizes[l] >= kMinVoxels; });
-  // In an airway's wall zone it is that airway's wall: the needle's obstacle, not the tube's.
-  for (std::size_t n = 0; n < tissue.data.size(); ++n)
-    if (tissue.data[n]) tissue.data[n] = wall_zone.data[n] ? kUnmaskedWall : kUnmaskedTissue;
   paste(out, tissue, box);
   log["unmasked_tissue"] = {
       {"ml", double(count_nonzero(out)) * g.voxel_volume_mm3() / 1000.0},
       {"pieces", std::count_if(cc.sizes.begin(), cc.sizes.end(), [](std::uint64_t v) { return v >= kMinVoxels; })},
       {"ct", stats.to_json()}};
   return out;
+}
+
+Mask interlung_pleura(const Mask& lungs, json& log) {
+  const Grid& g = lungs.grid;
+  const bool two = std::find(lungs.data.begin(), lungs.data.end(), 2) != lungs.data.end();
+  if (!two) return Mask();
+  const double reach = 1.5 * g.spacing.maxCoeff();
+  Mask band(g, 0);
+  for (const std::uint8_t side : {std::uint8_t(1), std::uint8_t(2)}) {
+    Mask other(g, 0);
+    for (std::size_t n = 0; n < other.data.size(); ++n) other.data[n] = lungs.data[n] != 0 && lungs.data[n] != side;
+    const Box box = bounding_box(other).grown(std::int64_t(std::ceil(reach / g.spacing.minCoeff())) + 1, g);
+    const FloatVolume d = distance_transform(crop(other, box), Feature::nonzero);
+    const Grid cg = d.grid;
+    for (std::int64_t k = 0; k < cg.size[2]; ++k)
+      for (std::int64_t j = 0; j < cg.size[1]; ++j)
+        for (std::int64_t i = 0; i < cg.size[0]; ++i) {
+          const std::int64_t x = box.lo[0] + i, y = box.lo[1] + j, z = box.lo[2] + k;
+          if (lungs(x, y, z) == side && d(i, j, k) <= reach) band(x, y, z) = 1;
+        }
+  }
+  log["interlung_pleura_ml"] = double(count_nonzero(band)) * g.voxel_volume_mm3() / 1000.0;
+  return band;
 }
 
 }  // namespace lungplan::segmentation::detail

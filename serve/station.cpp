@@ -165,6 +165,7 @@ std::unique_ptr<planner::Environment> load_environment(const pipeline::LoadedCon
                                                        std::shared_ptr<const CtVolume> ct) {
   planner::EnvironmentInputs in = planner::Environment::read(Workspace(cfg.config.workspace));
   if (cfg.config.segmentation.unmasked_tissue) in.ct = std::move(ct);
+  in.clearance_margin_mm = cfg.config.planner.clearance_margin_mm;
   auto env = std::make_unique<planner::Environment>(std::move(in), cfg.config.robot, cfg.config.planner.tube_rule());
   const json regions = env->region_names();  // kept: items() refers into it
   for (const auto& [label, name] : regions.items()) {

@@ -303,4 +303,41 @@ std::vector<Vec3> bronchoscope_path(const Tree& tree, const Reach& reach, int cy
   return out;
 }
 
+std::string check_tree_serves_lungs(const Tree& tree, const Mask& lungs, const json& region_names, json& checks) {
+  constexpr double kMinPerLungMm = 10, kMinMmPerLitre = 30;
+  std::map<int, double> inside;  // region label -> centreline mm
+  double all = 0;
+  for (const auto& e : tree.edges)
+    for (std::size_t i = 1; i < e.centreline.size(); ++i) {
+      const Vec3 mid = 0.5 * (e.centreline[i] + e.centreline[i - 1]);
+      const int label = lungs.at_world(mid, 0);
+      if (label == 0) continue;
+      const double d = (e.centreline[i] - e.centreline[i - 1]).norm();
+      inside[label] += d, all += d;
+    }
+  std::map<std::string, double> side_mm;  // "right", "left"
+  std::map<std::string, bool> has_side;
+  std::vector<std::uint64_t> voxels(256, 0);
+  for (const auto v : lungs.data) ++voxels[v];
+  double litres = 0;
+  for (int l = 1; l < 256; ++l) litres += double(voxels[std::size_t(l)]) * lungs.grid.voxel_volume_mm3() / 1e6;
+  for (const auto& [key, name] : region_names.items()) {
+    const std::string n = name.is_string() ? name.get<std::string>() : "";
+    const std::string side = n.rfind("left", 0) == 0 || (!n.empty() && n[0] == 'L') ? "left" : "right";
+    const int label = std::atoi(key.c_str());
+    if (label <= 0 || label > 255 || voxels[std::size_t(label)] == 0) continue;
+    has_side[side] = true;
+    side_mm[side] += inside[label];
+  }
+  checks = {{"tree_in_lungs_mm", all}, {"lungs_litres", litres}, {"per_side_mm", side_mm}};
+  for (const auto& [side, present] : has_side)
+    if (present && side_mm[side] < kMinPerLungMm)
+      return "the airway tree does not reach the " + side + " lung (" + message_number(side_mm[side]) +
+             " mm of it there): the airways into it were lost (a band of slices, a cut tree?)";
+  if (litres > 0.5 && all < kMinMmPerLitre * litres)
+    return "the airway tree is " + message_number(all) + " mm long inside " + message_number(litres) +
+           " litres of lung, far shorter than a lung's tree (about 300 mm a litre): the airways were lost";
+  return {};
+}
+
 }  // namespace lungplan::skeleton

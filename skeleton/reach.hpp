@@ -25,7 +25,7 @@ namespace lungplan::skeleton {
 // bump it in the commit that changes what the stage writes for the same input and settings, so
 // that workspaces made before it go stale (tests/golden/check.py fails when the stage's golden
 // digests change while it and every stage before it kept their versions).
-inline constexpr int kReachAlgorithmVersion = 1;
+inline constexpr int kReachAlgorithmVersion = 2;
 
 inline constexpr const char* kReachFormat = "lungplan.reach/1";
 
@@ -82,5 +82,11 @@ bool inside(const Cylinder& c, const Vec3& p, double tolerance = 0);
 // Positions at most max_step apart.
 std::vector<Vec3> bronchoscope_path(const Tree& tree, const Reach& reach, int cylinder, const Vec3& tip,
                                     double max_step);
+
+// The self-check of the tree against the lungs it should serve: its centreline inside each lung
+// (regions named R... or L..., "right lung", "left lung") at least 10 mm, and inside the lungs in
+// all at least 30 mm per litre of lung (real trees give about 300: a tree cut off at a band of
+// lost slices, or rooted in a stub, gives a few). `checks` gets the lengths; the problem, or empty.
+std::string check_tree_serves_lungs(const Tree& tree, const Mask& lungs, const json& region_names, json& checks);
 
 }  // namespace lungplan::skeleton

@@ -21,6 +21,11 @@ namespace lungplan::skeleton {
 
 namespace {
 
+// A root edge at most this share of the widest edge it meets, at its widest, is a stub, not the
+// trachea; so many are dropped at most.
+constexpr double kRootStubShare = 0.5;
+constexpr int kMaxRootStubs = 4;
+
 struct GNode {
   Vec3 pos;
   std::vector<int> edges;  // incident edge ids
@@ -203,6 +208,14 @@ class Builder {
     for (auto v : ed.voxels) r += radius_at(v);
     ed.radius =
         ed.voxels.empty() ? 0.5 * (node_radius(gr, ed.a) + node_radius(gr, ed.b)) : r / double(ed.voxels.size());
+  }
+
+  // The widest the lumen gets along an edge (a trachea cut by the volume's edge is narrow only
+  // near the cut).
+  double widest(const Graph& gr, const GEdge& e) const {
+    double w = std::max(node_radius(gr, e.a), node_radius(gr, e.b));
+    for (auto v : e.voxels) w = std::max(w, radius_at(v));
+    return w;
   }
 
   double node_radius(const Graph& gr, int n) const {
@@ -531,6 +544,39 @@ int recentre_root_on_cut_trachea(const Builder& b, Graph& gr, int& root) {
   return pruned;
 }
 
+// A root whose edge is much narrower than the edges it meets is no trachea: a stub (an air pocket
+// or a spur above the trachea's top; seen on a held-out lung, 4 mm long and 0.84 mm wide above a
+// trachea of 5 mm) that made the scope fit nowhere. Drop it and root again at the top-most end,
+// at most a few times; `report` says what was dropped. Returns the edges dropped.
+int drop_narrow_root_stubs(Builder& b, Graph& gr, const Settings& s, int& root, json& report) {
+  int dropped = 0;
+  json stubs = json::array();
+  for (int guard = 0; guard < kMaxRootStubs; ++guard) {
+    const auto es = gr.live_edges(root);
+    if (es.size() != 1) break;
+    const GEdge& e = gr.edges[std::size_t(es[0])];
+    const int j = gr.other(es[0], root);
+    double widest = 0;
+    for (int f : gr.live_edges(j))
+      if (f != es[0]) widest = std::max(widest, gr.edges[std::size_t(f)].radius);
+    const double stub = b.widest(gr, e);
+    if (!(stub < kRootStubShare * widest)) break;
+    stubs.push_back({{"position", lungplan::to_json(gr.nodes[std::size_t(root)].pos)},
+                     {"radius_mm", stub},
+                     {"length_mm", e.length},
+                     {"below_it_mm", widest}});
+    gr.edges[std::size_t(es[0])].alive = false;
+    gr.nodes[std::size_t(root)].alive = false;
+    ++dropped;
+    b.merge_all(gr);
+    std::optional<Vec3> given;
+    root = find_root(gr, s, given);
+    dropped += recentre_root_on_cut_trachea(b, gr, root);
+  }
+  if (!stubs.empty()) report["root_stubs_dropped"] = stubs;
+  return dropped;
+}
+
 // The tree: edges directed away from the root, breadth first, with generations and each branch's
 // radius away from its junctions.
 Tree direct_edges(const Builder& b, const Graph& gr, int root) {
@@ -606,6 +652,23 @@ void require_tube_like(const Tree& t) {
 
 }  // namespace
 
+// The self-check of the tree's root: its edge, the trachea, is not much narrower than the edges
+// below it (a refusal naming both, exit 3, when it is: the scope would fit nowhere).
+void check_root(const Tree& t, json& report) {
+  const TreeEdge& top = t.edges.front();
+  double widest_child = 0, root_widest = top.radius_mm;
+  for (double r : top.radius_profile) root_widest = std::max(root_widest, r);
+  for (const auto& e : t.edges)
+    if (e.parent == top.id) widest_child = std::max(widest_child, e.radius_mm);
+  const bool ok = !(root_widest < kRootStubShare * widest_child);
+  report["self_checks"] = {{"root_radius_mm", root_widest}, {"widest_child_radius_mm", widest_child}, {"ok", ok}};
+  if (!ok)
+    throw_input("the airway tree's root is not the trachea: its edge from " +
+                lungplan::to_json(top.centreline.front()).dump() + " is at most " + message_number(root_widest) +
+                " mm in radius, under " + message_number(kRootStubShare) + " of the " + message_number(widest_child) +
+                " mm of the branch below it; give skeleton.root (a point in the trachea) or mend the airway mask");
+}
+
 // Section III-B's tree from the skeleton: parse the voxels into a graph, keep the largest
 // component, break cycles, prune spurs, root it in the trachea and direct it.
 Tree build_tree(const Mask& skeleton, const Mask& airways, const Settings& s, json& report) {
@@ -621,6 +684,7 @@ Tree build_tree(const Mask& skeleton, const Mask& airways, const Settings& s, js
   std::optional<Vec3> given;
   int root = find_root(gr, s, given);
   if (!given) pruned += recentre_root_on_cut_trachea(b, gr, root);
+  if (!given) pruned += drop_narrow_root_stubs(b, gr, s, root, report);
   report["spurs_pruned"] = pruned;
   report["junctions_split"] = s.split_junctions ? b.split_merged_junctions(gr, root) : 0;
   report["root"] = {{"position", lungplan::to_json(gr.nodes[std::size_t(root)].pos)},
@@ -628,6 +692,7 @@ Tree build_tree(const Mask& skeleton, const Mask& airways, const Settings& s, js
   Tree t = direct_edges(b, gr, root);
   if (t.edges.empty()) throw_input("the airway skeleton has no branch (the mask has no tube-like part)");
   trim_root_edge(t, report);
+  check_root(t, report);
   require_tube_like(t);
   int max_gen = 0;
   for (const auto& e : t.edges) max_gen = std::max(max_gen, e.generation);

@@ -17,7 +17,7 @@ namespace lungplan::skeleton {
 // bump it in the commit that changes what the stage writes for the same input and settings, so
 // that workspaces made before it go stale (tests/golden/check.py fails when the stage's golden
 // digests change while it and every stage before it kept their versions).
-inline constexpr int kSkeletonAlgorithmVersion = 1;
+inline constexpr int kSkeletonAlgorithmVersion = 2;
 
 // Throws an input error when the skeleton holds no branch at all. `report` receives the counts
 // (components, spurs pruned, cycles broken with where they were, the root's choice).

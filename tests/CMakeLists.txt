@@ -61,7 +61,7 @@ lungplan_test(pipeline test_pipeline.cpp)
 lungplan_test(threads test_threads.cpp)
 lungplan_test(igtl test_igtl.cpp)
 target_link_libraries(test_igtl PRIVATE lungplan::igtl OpenIGTLink::OpenIGTLink)
-lungplan_test(ctcheck test_ct_check.cpp)
+lungplan_test(ctcheck test_ct_check.cpp test_self_checks.cpp)
 lungplan_test(serve test_serve.cpp)
 target_link_libraries(test_serve PRIVATE lungplan::serve)
 

@@ -58,9 +58,9 @@ planner:
 """
 RUNS = {
     "backward": BASE,
-    # A target low in the left lung that the trees do not reach in 2000 iterations: the tube sweep
-    # runs and finds its plan (iterations, not seconds, decide when).
-    "sweep": BASE + "  sweep_after_iterations: 2000\ntargets:\n  points: [[60, 60, -100]]\n",
+    # A target low in the left lung that the trees do not reach in 50 iterations: the tube sweep runs
+    # (iterations, not seconds, decide when) and the plan is found (391 iterations).
+    "sweep": BASE + "  sweep_after_iterations: 50\ntargets:\n  points: [[50, 60, -100]]\n",
     # The forward baseline stops on iterations (one start of 20000), not on the clock: its time
     # limit is far above the 1 s that takes here and the 30 s it takes under the sanitizers.
     "forward": BASE.replace("time_limit: 30", "time_limit: 900") +

@@ -307,6 +307,10 @@ def check_pages(ws, chromium):
         _, _, ready = load(index, width=1100, height=800, ready_expr=fits, timeout=15, chromium=chromium)
         check(ready, "index.html runs off an 1100 px window")
     for page in pages:
+        # The phantom's plans come from its CT: each page draws the HU along the needle.
+        svg = re.search(r'<svg id="hu-profile".*?points="([^"]*)"', page.read_text(), re.S)
+        check(svg is not None and len(svg.group(1).split()) > 10,
+              f"{page.name}: no HU profile of the needle (#hu-profile) with its points")
         errors, png, ready = load(page, chromium=chromium)
         check(ready, f"{page.name}: the page never said it was ready (window.lungplanReady)")
         check(not errors, f"{page.name}: console errors {errors[:3]}")
