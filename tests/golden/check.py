@@ -59,8 +59,8 @@ planner:
 RUNS = {
     "backward": BASE,
     # A target low in the left lung that the trees do not reach in 50 iterations: the tube sweep runs
-    # (iterations, not seconds, decide when) and the plan is found (391 iterations).
-    "sweep": BASE + "  sweep_after_iterations: 50\ntargets:\n  points: [[50, 60, -100]]\n",
+    # (iterations, not seconds, decide when) and finds the plan (in 47 ms here).
+    "sweep": BASE + "  sweep_after_iterations: 50\ntargets:\n  points: [[50, 45, -85]]\n",
     # The forward baseline stops on iterations (one start of 20000), not on the clock: its time
     # limit is far above the 1 s that takes here and the 30 s it takes under the sanitizers.
     "forward": BASE.replace("time_limit: 30", "time_limit: 900") +
