@@ -35,6 +35,10 @@ std::string message_number(double v) {
   return os.str();
 }
 
+std::string point_text(const Vec3& p) {
+  return "(" + message_number(p.x()) + ", " + message_number(p.y()) + ", " + message_number(p.z()) + ")";
+}
+
 void throw_write_failed(const std::string& path, int err) {
   if (err == ENOSPC || err == EDQUOT) throw NoSpace("cannot write '" + path + "': no space left on the disk");
   throw Error(ExitCode::input,

@@ -16,6 +16,9 @@ using Vec3 = Eigen::Vector3d;
 using Mat3 = Eigen::Matrix3d;
 using Index3 = std::array<std::int64_t, 3>;
 
+// A point as messages give it: "(x, y, z)", each number as message_number gives it.
+std::string point_text(const Vec3& p);
+
 struct Grid {
   Index3 size{0, 0, 0};
   Vec3 spacing{1, 1, 1};

@@ -61,10 +61,6 @@ double angle_deg(const Vec3& a, const Vec3& b) {
   return std::acos(std::clamp(a.normalized().dot(b.normalized()), -1.0, 1.0)) * 180.0 / M_PI;
 }
 
-std::string at_text(const Vec3& p) {
-  return "(" + message_number(p.x()) + ", " + message_number(p.y()) + ", " + message_number(p.z()) + ")";
-}
-
 // The checks of one plan, each a method; the measures and violations gather in v.
 class Checker {
  public:
@@ -369,7 +365,7 @@ class Checker {
       return skeleton::inside(c, tip.p, 0.05) && angle_deg(c.direction, tip.t) <= 1.0;
     };
     if (std::none_of(in.reach->b.begin(), in.reach->b.end(), holds))
-      fail("the bronchoscope's tip at " + at_text(tip.p) + " does not lie in B along the axis of a cylinder of B");
+      fail("the bronchoscope's tip at " + point_text(tip.p) + " does not lie in B along the axis of a cylinder of B");
     const double radius = 0.5 * rb.bronchoscope_diameter_mm;
     const double need = radius - skeleton::scope_wall_tolerance(g);
     double room = INFINITY;
@@ -385,8 +381,8 @@ class Checker {
     v.measures["bronchoscope_min_clearance_mm"] = room;
     if (room < need)
       fail("bronchoscope pose " + std::to_string(cramped) + " of " + std::to_string(poses.size()) + " at " +
-           at_text(poses[cramped].p) + " has " + message_number(room) + " mm of room to the airway wall, under the " +
-           message_number(need) + " mm the scope's radius needs");
+           point_text(poses[cramped].p) + " has " + message_number(room) +
+           " mm of room to the airway wall, under the " + message_number(need) + " mm the scope's radius needs");
     std::vector<Vec3> points;
     for (const auto& q : poses) points.push_back(q.p);
     const auto radii = skeleton::bend_radii(points, tip.t);
@@ -394,7 +390,7 @@ class Checker {
     v.measures["bronchoscope_min_bend_radius_mm"] = std::min(*sharpest, 1e6);  // a straight path: 1e6
     if (*sharpest < rb.bronchoscope_min_radius_mm * (1 - 1e-6))
       fail("the bronchoscope's path bends with a radius of " + message_number(*sharpest) + " mm at pose " +
-           std::to_string(sharpest - radii.begin()) + " " + at_text(points[std::size_t(sharpest - radii.begin())]) +
+           std::to_string(sharpest - radii.begin()) + " " + point_text(points[std::size_t(sharpest - radii.begin())]) +
            ", under the minimum " + message_number(rb.bronchoscope_min_radius_mm) +
            " mm (robot.bronchoscope_min_radius_mm)");
   }
