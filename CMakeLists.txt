@@ -80,7 +80,7 @@ find_package(PNG REQUIRED)  # the QC and review images (segmentation/qc.cpp)
 find_library(LIBDEFLATE_LIBRARY deflate REQUIRED)  # whole-buffer gzip for NIfTI (core/nifti.cpp)
 list(APPEND CMAKE_MODULE_PATH ${PROJECT_SOURCE_DIR}/cmake)
 find_package(OpenCVMinimal REQUIRED)
-find_package(ITK 5.2 REQUIRED COMPONENTS ITKCommon ITKIOImageBase ITKIOGDCM ITKIONIFTI
+find_package(ITK 5.2 REQUIRED COMPONENTS ITKCommon ITKIOImageBase ITKIONIFTI
   ITKIONRRD ITKIOMeta ITKImageGrid)
 find_package(CGAL REQUIRED)
 find_package(assimp REQUIRED)
@@ -92,8 +92,9 @@ find_library(OPENIGTLINK_LIBRARY OpenIGTLink REQUIRED)
 add_library(OpenIGTLink::OpenIGTLink INTERFACE IMPORTED)
 target_include_directories(OpenIGTLink::OpenIGTLink SYSTEM INTERFACE ${OPENIGTLINK_INCLUDE_DIR})
 target_link_libraries(OpenIGTLink::OpenIGTLink INTERFACE ${OPENIGTLINK_LIBRARY} Threads::Threads)
-# DCMTK 3.6.7 (Debian's libdcmtk-dev): a DICOM folder's headers (core/dicom.cpp, dcmdata) and the
-# masks as a DICOM SEG (export/dicom_seg.cpp, dcmseg).
+# DCMTK 3.6.7 (Debian's libdcmtk-dev): a DICOM folder's headers and voxels (core/dicom.cpp: dcmdata,
+# with the JPEG and JPEG-LS decoders of dcmjpeg and dcmjpls) and the masks as a DICOM SEG
+# (export/dicom_seg.cpp, dcmseg).
 find_package(DCMTK REQUIRED CONFIG)
 # cpp-httplib 0.11 (Debian's libcpp-httplib-dev: a header and a shared library, with pkg-config):
 # lungplan serve's HTTP (serve/http.cpp).

@@ -36,5 +36,5 @@ target_link_libraries(lungplan_itk_bridge PRIVATE lungplan_warnings ${ITK_LIBRAR
 add_library(lungplan_io STATIC io.cpp nifti.cpp headers.cpp dicom.cpp)
 add_library(lungplan::io ALIAS lungplan_io)
 target_link_libraries(lungplan_io PUBLIC lungplan::core PRIVATE lungplan_warnings lungplan_itk_bridge ZLIB::ZLIB TBB::tbb ${LIBDEFLATE_LIBRARY})
-# DCMTK parses a DICOM folder's headers (dicom.cpp); ITK (GDCM) reads the chosen series' voxels.
-target_link_libraries(lungplan_io PRIVATE DCMTK::dcmdata)
+# DCMTK reads a DICOM folder, its headers and the chosen series' voxels (dicom.cpp).
+target_link_libraries(lungplan_io PRIVATE DCMTK::dcmdata DCMTK::dcmjpeg DCMTK::dcmjpls)

@@ -1,14 +1,16 @@
-// The DICOM folder's headers through DCMTK (this file and core/itk_bridge.cpp, which reads the
-// chosen series' voxels through ITK and GDCM, are the only ones here that include a DICOM library).
-// DCMTK parses every file whole before GDCM sees any: GDCM allocates the length a data element
-// declares before it reads it, so a 2 kB file declaring 300 MB cost 300 MB (found by
-// fuzz/fuzz_dicom.cpp), while DCMTK refuses a length past the end of the file.
+// DICOM folders through DCMTK, headers and voxels (this file is the only one here that reads
+// DICOM; export/dicom_seg.cpp writes it). DCMTK parses every file whole and refuses a data
+// element whose length runs past the end of the file. GDCM, which ITK reads DICOM through, was
+// dropped for both: it allocated the length a data element declares before reading it (a 2 kB
+// file declaring 300 MB cost 300 MB), and Debian builds it with assertions that abort the process
+// on a malformed file meta group or a SamplesPerPixel above 4 (both found by fuzz/fuzz_dicom.cpp).
 #include "core/dicom.hpp"
 
 #include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <map>
+#include <mutex>
 #include <set>
 #include <sstream>
 
@@ -17,6 +19,10 @@
 #include <dcmtk/dcmdata/dcdeftag.h>
 #include <dcmtk/dcmdata/dcfilefo.h>
 #include <dcmtk/dcmdata/dcmetinf.h>
+#include <dcmtk/dcmdata/dcrledrg.h>
+#include <dcmtk/dcmdata/dcxfer.h>
+#include <dcmtk/dcmjpeg/djdecode.h>
+#include <dcmtk/dcmjpls/djdecode.h>
 #include <dcmtk/oflog/oflog.h>
 
 #include "core/error.hpp"
@@ -347,6 +353,156 @@ DicomChoice choose_series(const DicomFolder& f, const std::optional<std::string>
   c.resample = !f.series[c.index].problem.empty();
   if (c.resample) c.why += "; resampled onto even steps (input.dicom_resample): " + f.series[c.index].problem;
   return c;
+}
+
+namespace {
+
+// Larger slices than this are refused before their pixels are decoded (CT slices are 512 or 1024
+// pixels a side).
+constexpr Uint16 kMaxSliceSide = 4096;
+constexpr double kMaxSeriesVoxels = 2e9;  // as for any volume (core/io.cpp)
+
+void register_decoders() {
+  static std::once_flag once;
+  std::call_once(once, [] {
+    DJDecoderRegistration::registerCodecs();
+    DJLSDecoderRegistration::registerCodecs();
+    DcmRLEDecoderRegistration::registerCodecs();
+  });
+}
+
+// The pixel format one slice declares.
+struct PixelFormat {
+  Uint16 rows = 0, columns = 0, samples = 1, allocated = 0, stored = 0, high_bit = 0, representation = 0;
+  Float64 slope = 1, intercept = 0;
+  std::string photometric;
+};
+
+PixelFormat pixel_format(DcmDataset& ds, const std::string& file) {
+  PixelFormat f;
+  const auto need = [&](const DcmTagKey& tag, Uint16& v, const char* name) {
+    if (ds.findAndGetUint16(tag, v).bad()) throw_input("DICOM file '" + file + "': it has no " + name);
+  };
+  need(DCM_Rows, f.rows, "Rows (0028,0010)");
+  need(DCM_Columns, f.columns, "Columns (0028,0011)");
+  need(DCM_BitsAllocated, f.allocated, "BitsAllocated (0028,0100)");
+  need(DCM_PixelRepresentation, f.representation, "PixelRepresentation (0028,0103)");
+  if (ds.findAndGetUint16(DCM_SamplesPerPixel, f.samples).bad()) f.samples = 1;
+  if (ds.findAndGetUint16(DCM_BitsStored, f.stored).bad()) f.stored = f.allocated;
+  if (ds.findAndGetUint16(DCM_HighBit, f.high_bit).bad()) f.high_bit = Uint16(f.stored - 1);
+  OFString photometric;
+  if (ds.findAndGetOFString(DCM_PhotometricInterpretation, photometric).good())
+    f.photometric = trimmed(photometric.c_str());
+  if (ds.findAndGetFloat64(DCM_RescaleSlope, f.slope).bad()) f.slope = 1;
+  if (ds.findAndGetFloat64(DCM_RescaleIntercept, f.intercept).bad()) f.intercept = 0;
+  Sint32 frames = 1;
+  if (ds.findAndGetSint32(DCM_NumberOfFrames, frames).bad()) frames = 1;
+  const std::string where = "DICOM file '" + file + "': ";
+  if (f.samples != 1 || (!f.photometric.empty() && f.photometric != "MONOCHROME2" && f.photometric != "MONOCHROME1"))
+    throw_input(where + "its pixels are " + std::to_string(f.samples) + " sample(s) of " +
+                (f.photometric.empty() ? std::string("no stated kind") : f.photometric) +
+                "; a CT slice is one grey sample per pixel (MONOCHROME2)");
+  if (frames != 1) throw_input(where + "it holds " + std::to_string(frames) + " frames; a CT slice holds one");
+  if (f.allocated != 8 && f.allocated != 16)
+    throw_input(where + "BitsAllocated is " + std::to_string(f.allocated) + "; lungplan reads 8 or 16");
+  if (f.stored < 1 || f.stored > f.allocated || f.high_bit >= f.allocated || f.high_bit + 1 < f.stored)
+    throw_input(where + "BitsStored " + std::to_string(f.stored) + " and HighBit " + std::to_string(f.high_bit) +
+                " do not fit in BitsAllocated " + std::to_string(f.allocated));
+  if (f.rows < 1 || f.columns < 1 || f.rows > kMaxSliceSide || f.columns > kMaxSliceSide)
+    throw_input(where + "it is " + std::to_string(f.rows) + " x " + std::to_string(f.columns) +
+                " pixels; lungplan reads slices of 1 to " + std::to_string(kMaxSliceSide) + " a side");
+  if (!std::isfinite(f.slope) || !std::isfinite(f.intercept) || f.slope == 0)
+    throw_input(where + "its rescale slope " + std::to_string(f.slope) + " and intercept " +
+                std::to_string(f.intercept) + " do not map stored values to HU");
+  return f;
+}
+
+// A stored value as the format says: the BitsStored bits ending at HighBit, two's complement when
+// PixelRepresentation is 1.
+double stored_value(std::uint32_t raw, const PixelFormat& f) {
+  const std::uint32_t mask = f.stored >= 32 ? 0xffffffffu : (1u << f.stored) - 1u;
+  const std::uint32_t v = (raw >> (f.high_bit + 1 - f.stored)) & mask;
+  if (f.representation == 1 && (v & (1u << (f.stored - 1))) != 0)
+    return double(std::int64_t(v) - (std::int64_t(1) << f.stored));
+  return double(v);
+}
+
+std::int16_t hu_of(double v) { return std::int16_t(std::clamp(std::round(v), -32768.0, 32767.0)); }
+
+// One slice's pixels as HU into dst (rows x columns of the first slice).
+void read_slice(const std::string& file, Uint16 rows, Uint16 columns, std::int16_t* dst) {
+  DcmFileFormat ff;
+  const OFCondition c = ff.loadFile(file.c_str());
+  if (c.bad()) throw_input("DICOM file '" + file + "': its data elements do not parse (DCMTK: " + c.text() + ")");
+  DcmDataset& ds = *ff.getDataset();
+  const PixelFormat f = pixel_format(ds, file);
+  if (f.rows != rows || f.columns != columns)
+    throw_input("DICOM file '" + file + "': it is " + std::to_string(f.rows) + " x " + std::to_string(f.columns) +
+                " pixels where the series' first slice is " + std::to_string(rows) + " x " + std::to_string(columns));
+  const DcmXfer xfer(ds.getOriginalXfer());
+  if (ds.chooseRepresentation(EXS_LittleEndianExplicit, nullptr).bad() || !ds.canWriteXfer(EXS_LittleEndianExplicit))
+    throw_input("DICOM file '" + file + "': its pixel data (transfer syntax " + xfer.getXferName() +
+                ") cannot be decoded");
+  const std::size_t count = std::size_t(f.rows) * f.columns;
+  unsigned long have = 0;
+  if (f.allocated == 16) {
+    const Uint16* px = nullptr;
+    if (ds.findAndGetUint16Array(DCM_PixelData, px, &have).bad() || !px || have < count)
+      throw_input("DICOM file '" + file + "': its pixel data holds " + std::to_string(have) + " of the " +
+                  std::to_string(count) + " 16-bit values its size needs");
+    for (std::size_t n = 0; n < count; ++n) dst[n] = hu_of(f.slope * stored_value(px[n], f) + f.intercept);
+  } else {
+    const Uint8* px = nullptr;
+    if (ds.findAndGetUint8Array(DCM_PixelData, px, &have).bad() || !px || have < count)
+      throw_input("DICOM file '" + file + "': its pixel data holds " + std::to_string(have) + " of the " +
+                  std::to_string(count) + " 8-bit values its size needs");
+    for (std::size_t n = 0; n < count; ++n) dst[n] = hu_of(f.slope * stored_value(px[n], f) + f.intercept);
+  }
+}
+
+}  // namespace
+
+Grid read_dicom_series(const DicomSeries& series, std::vector<std::int16_t>& hu) {
+  if (series.files.empty()) throw_internal("read_dicom_series: a series without files");
+  register_decoders();
+  // The geometry from the first slice's header (the scan checked that every slice shares it).
+  const DicomHeader h = read_dicom_header(series.files.front());
+  const auto value = [&](const DcmTagKey& t) {
+    const auto it = h.values.find(t);
+    return it == h.values.end() ? std::string() : trimmed(it->second.c_str());
+  };
+  const auto position = numbers(value(kPosition)), orientation = numbers(value(kOrientation)),
+             spacing = numbers(value(kPixelSpacing));
+  if (position.size() != 3 || orientation.size() != 6)
+    throw_input("DICOM file '" + series.files.front() + "': no image position and orientation");
+  if (spacing.size() != 2)
+    throw_input("DICOM file '" + series.files.front() + "': PixelSpacing (0028,0030) is not two numbers");
+  const Eigen::Vector3d row = Eigen::Vector3d(orientation[0], orientation[1], orientation[2]).normalized(),
+                        col = Eigen::Vector3d(orientation[3], orientation[4], orientation[5]).normalized();
+  PixelFormat f;
+  // The first slice sizes the volume; the rest must match it.
+  {
+    DcmFileFormat probe;
+    if (probe.loadFile(series.files.front().c_str(), EXS_Unknown, EGL_noChange, kMaxHeaderValue).bad())
+      throw_input("DICOM file '" + series.files.front() + "': its data elements do not parse");
+    f = pixel_format(*probe.getDataset(), series.files.front());
+  }
+  Grid g;
+  g.size = {std::int64_t(f.columns), std::int64_t(f.rows), std::int64_t(series.files.size())};
+  // PixelSpacing is (between rows, between columns): the step along a row (i) is its second value.
+  g.spacing = Eigen::Vector3d(spacing[1], spacing[0], series.files.size() > 1 ? series.step_mm : 1.0);
+  g.origin = Eigen::Vector3d(position[0], position[1], position[2]);
+  g.direction.col(0) = row;
+  g.direction.col(1) = col;
+  g.direction.col(2) = row.cross(col).normalized();
+  const std::size_t plane = std::size_t(f.rows) * f.columns;
+  if (double(plane) * double(series.files.size()) > kMaxSeriesVoxels)
+    throw_input("DICOM series '" + series.uid + "': " + std::to_string(series.files.size()) + " slices of " +
+                std::to_string(f.rows) + " x " + std::to_string(f.columns) + " pixels, more than lungplan reads");
+  hu.assign(plane * series.files.size(), 0);
+  for (std::size_t k = 0; k < series.files.size(); ++k)
+    read_slice(series.files[k], f.rows, f.columns, hu.data() + k * plane);
+  return g;
 }
 
 }  // namespace lungplan::io

@@ -2,13 +2,15 @@
 // DICOM folders as scanners and archives write them: several series in one folder (a scout, thick
 // and thin reconstructions, other kernels), objects that are not images (a DICOMDIR, structured
 // reports, presentation states), sometimes a missing slice or a gantry tilt. The folder's headers
-// are read first (GDCM's scanner, headers only), each series' slices sorted along its normal and
-// their steps checked, and one series chosen, saying which and why, before any voxel is read.
+// are read first (DCMTK, headers only), each series' slices sorted along its normal and their
+// steps checked, and one series chosen, saying which and why, before any voxel is read; then the
+// chosen series' voxels (DCMTK again, with its JPEG, JPEG-LS and RLE decoders).
 #include <filesystem>
 #include <optional>
 #include <string>
 #include <vector>
 
+#include "core/grid.hpp"
 #include "core/json.hpp"
 
 namespace lungplan::io {
@@ -51,5 +53,13 @@ struct DicomChoice {
 // ambiguous, names nothing, or finds no complete CT series; a missing slice or an uneven step is
 // an input error naming the gap unless `resample` allows mending it; a gantry tilt is refused.
 DicomChoice choose_series(const DicomFolder& folder, const std::optional<std::string>& wanted, bool resample);
+
+// The series' slices, in its order (lowest first), as HU (each slice's own rescale slope and
+// intercept, rounded and clamped to int16) into `hu`, one slice after another. The grid is the one
+// the headers give: origin at the first slice's position, axes its row and column directions and
+// their normal, spacing its pixel spacing and the series' step. An input error naming the file
+// for a slice that does not parse, is not one 16- or 8-bit grey sample per pixel, differs in size
+// from the first, or whose pixel data cannot be decoded or is short.
+Grid read_dicom_series(const DicomSeries& series, std::vector<std::int16_t>& hu);
 
 }  // namespace lungplan::io

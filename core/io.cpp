@@ -155,15 +155,9 @@ CtVolume read_dicom_folder(const stdfs::path& path, CtInfo* info, const DicomOpt
   const DicomChoice choice = choose_series(folder, options.series, options.resample);
   const DicomSeries& s = folder.series[choice.index];
   std::vector<std::int16_t> hu;
-  const Grid read = to_grid(bridge::read_dicom_files(s.files, hu), path.string());
   CtVolume ct;
-  ct.grid = read;
+  ct.grid = to_grid(to_bridge(read_dicom_series(s, hu)), path.string());  // the limits of any volume
   ct.data = std::move(hu);
-  // ITK's geometry must be the one the headers give: origin at the first slice, its third axis the
-  // normal the slices were sorted along, and (for an even series) the series' step.
-  if (!choice.resample && std::abs(read.spacing.z() - s.step_mm) > 0.01 * s.step_mm + 1e-3)
-    throw_input("DICOM folder '" + path.string() + "': the series was read with a slice step of " +
-                std::to_string(read.spacing.z()) + " mm but its headers step " + std::to_string(s.step_mm) + " mm");
   if (choice.resample) ct = resample_slices(ct, s);
   if (info) {
     info->format = "DICOM";

@@ -1,8 +1,8 @@
 #pragma once
-// Volume I/O (ITK, kept inside core/io.cpp): CT from a DICOM series folder (JPEG Lossless
-// included, through GDCM), NIfTI, NRRD or MetaImage, in Hounsfield units; masks and float maps
-// as NIfTI on the CT's grid. Geometry (origin, spacing, direction) is kept as ITK reports it,
-// in LPS. Every write is atomic (temporary sibling, then rename).
+// Volume I/O: CT from a DICOM series folder (DCMTK, core/dicom.cpp; JPEG Lossless, JPEG-LS and
+// RLE included), NIfTI, NRRD or MetaImage (ITK, kept inside core/itk_bridge.cpp), in Hounsfield
+// units; masks and float maps as NIfTI on the CT's grid. Geometry (origin, spacing, direction) is
+// in LPS, as DICOM and ITK give it. Every write is atomic (temporary sibling, then rename).
 #include <filesystem>
 #include <memory>
 #include <optional>

@@ -6,13 +6,10 @@
 #include <filesystem>
 #include <mutex>
 
-#include <itkGDCMImageIO.h>
-#include <itkGDCMImageIOFactory.h>
 #include <itkImage.h>
 #include <itkImageFileWriter.h>
 #include <itkImageIOBase.h>
 #include <itkImageIOFactory.h>
-#include <itkImageSeriesReader.h>
 #include <itkMetaImageIOFactory.h>
 #include <itkNiftiImageIOFactory.h>
 #include <itkNrrdImageIOFactory.h>
@@ -35,7 +32,6 @@ void register_factories() {
     itk::NiftiImageIOFactory::RegisterOneFactory();
     itk::NrrdImageIOFactory::RegisterOneFactory();
     itk::MetaImageIOFactory::RegisterOneFactory();
-    itk::GDCMImageIOFactory::RegisterOneFactory();
   });
 }
 
@@ -49,7 +45,6 @@ std::string format_name(const std::string& io_name) {
   if (io_name.find("Nifti") != std::string::npos) return "NIfTI";
   if (io_name.find("Nrrd") != std::string::npos) return "NRRD";
   if (io_name.find("Meta") != std::string::npos) return "MetaImage";
-  if (io_name.find("GDCM") != std::string::npos) return "DICOM";
   return io_name;
 }
 
@@ -225,35 +220,6 @@ void read_voxels(const std::string& path, Type type, void* buffer, std::size_t c
       break;
     }
   }
-}
-
-Geometry read_dicom_files(const std::vector<std::string>& files, std::vector<std::int16_t>& hu) {
-  register_factories();
-  using Image = itk::Image<float, 3>;
-  auto gdcm_io = itk::GDCMImageIO::New();
-  auto reader = itk::ImageSeriesReader<Image>::New();
-  reader->SetImageIO(gdcm_io);
-  reader->SetFileNames(files);
-  try {
-    reader->Update();
-  } catch (const itk::ExceptionObject& e) {
-    throw_input("cannot read DICOM series (" + files.front() + ", ...): " + describe_itk(e));
-  }
-  Image::Pointer img = reader->GetOutput();
-  Geometry g;
-  const auto region = img->GetLargestPossibleRegion();
-  std::size_t count = 1;
-  for (unsigned d = 0; d < 3; ++d) {
-    g.size[d] = std::int64_t(region.GetSize(d));
-    g.spacing[d] = img->GetSpacing()[d];
-    g.origin[d] = img->GetOrigin()[d];
-    for (unsigned r = 0; r < 3; ++r) g.direction[r * 3 + d] = img->GetDirection()(r, d);
-    count *= std::size_t(g.size[d]);
-  }
-  hu.resize(count);
-  const float* src = img->GetBufferPointer();
-  std::transform(src, src + count, hu.begin(), [](float v) { return to_hu(v); });
-  return g;
 }
 
 void write_volume(const std::string& path, const Geometry& g, Type type, const void* data) {

@@ -23,8 +23,6 @@ Geometry read_header(const std::string& path, std::string* format);
 // Reads its voxels converted to `type` (CT: rounded and clamped to int16; u8: values outside
 // the integers 0..255 set *out_of_range).
 void read_voxels(const std::string& path, Type type, void* buffer, std::size_t count, bool* out_of_range);
-// Reads the slices of one DICOM series, in the order given (sorted along their normal), as HU.
-Geometry read_dicom_files(const std::vector<std::string>& files, std::vector<std::int16_t>& hu);
 void write_volume(const std::string& path, const Geometry& g, Type type, const void* data);
 bool can_read(const std::string& path);
 

@@ -45,11 +45,11 @@ set(SETTINGS ${SRC}/core/robot.cpp ${SRC}/phantom/settings.cpp ${SRC}/segmentati
 lungplan_fuzzer(fuzz_config fuzz_config.cpp ${SRC}/core/config.cpp ${SRC}/pipeline/config.cpp ${SRC}/core/cli.cpp
   ${SETTINGS} ${CORE})
 lungplan_fuzzer(fuzz_plan fuzz_plan.cpp ${SRC}/planner/plan.cpp ${SRC}/planner/kinematics.cpp ${CORE})
-# The DICOM folder reader: DCMTK for the headers (core/dicom.cpp, with the sanitizers), ITK's
-# reader (GDCM) for the voxels (core/itk_bridge.cpp). Debian's ITK 5.2 headers refuse any compiler
-# but GCC (itk_compiler_detection.h), so the bridge is compiled by g++ without the sanitizers, as
-# the ITK and GDCM libraries are: only lungplan's own code around them is instrumented.
-find_package(ITK 5.2 REQUIRED COMPONENTS ITKCommon ITKIOImageBase ITKIOGDCM ITKIONIFTI ITKIONRRD ITKIOMeta ITKImageGrid)
+# The DICOM folder reader: DCMTK for the headers and the voxels (core/dicom.cpp, with the
+# sanitizers). core/io.cpp, round it, calls ITK (core/itk_bridge.cpp) for the other formats;
+# Debian's ITK 5.2 headers refuse any compiler but GCC (itk_compiler_detection.h), so the bridge is
+# compiled by g++ without the sanitizers, as the ITK libraries are.
+find_package(ITK 5.2 REQUIRED COMPONENTS ITKCommon ITKIOImageBase ITKIONIFTI ITKIONRRD ITKIOMeta ITKImageGrid)
 find_package(DCMTK REQUIRED CONFIG)
 find_program(LUNGPLAN_GXX g++ REQUIRED)
 set(bridge_flags -std=c++20 -O1 -g -fPIC -I${SRC})
@@ -65,4 +65,4 @@ add_custom_command(OUTPUT ${bridge}
   COMMENT "g++: core/itk_bridge.cpp (ITK's headers take GCC only)" VERBATIM)
 lungplan_fuzzer(fuzz_dicom fuzz_dicom.cpp ${SRC}/core/io.cpp ${SRC}/core/nifti.cpp ${SRC}/core/headers.cpp ${SRC}/core/provenance.cpp
   ${SRC}/core/dicom.cpp ${bridge} ${CORE})
-target_link_libraries(fuzz_dicom PRIVATE ${ITK_LIBRARIES} DCMTK::dcmdata)
+target_link_libraries(fuzz_dicom PRIVATE ${ITK_LIBRARIES} DCMTK::dcmdata DCMTK::dcmjpeg DCMTK::dcmjpls)

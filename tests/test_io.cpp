@@ -1,4 +1,5 @@
 // Volume I/O: round trips keep geometry, bad files are input errors, masks resample by world position.
+#include <cstdlib>
 #include <fstream>
 #include <random>
 
@@ -199,6 +200,59 @@ TEST(Io, GridsThatDoNotOverlapOrDisagreeInOrientationAreErrors) {
   io::write(dir / "tilted.nii.gz", Mask(tilted, 1));
   EXPECT_EQ(error_code_of([&] { io::read_mask_on_grid(dir / "tilted.nii.gz", ref); }, &msg), ExitCode::input);
   EXPECT_NE(msg.find("oriented differently"), std::string::npos) << msg;
+}
+
+// A DICOM series as pydicom writes it (tests/oracles/write_dicom.py) reads as the NIfTI it was made
+// from, voxel for voxel, on the same grid; so does it with one slice stored the ways scanners
+// differ (tests/oracles/vary_dicom.py: rescaled, 12 of 16 bits with junk above the high bit, big
+// endian). A slice that is not one grey sample per pixel of 8 or 16 bits, holds several frames or
+// has short pixel data is an input error naming it. SamplesPerPixel 5 aborted the process when
+// GDCM read the voxels (fuzz/fuzz_dicom.cpp found it); DCMTK reads them now.
+TEST(Io, DicomSeriesReadsAsWrittenAndOddSlicesAreReadOrRefusedByName) {
+  TempDir dir("io-dicom");
+  Grid g;
+  g.size = {14, 11, 6};
+  g.spacing = Vec3(0.7, 0.8, 1.25);
+  g.origin = Vec3(-20.5, 31.0, -140.0);
+  CtVolume ct = random_volume<std::int16_t>(g, -1024, 2000, 9);
+  for (auto& v : ct.data) v = std::int16_t(v - v % 2);  // even, for the rescaled slice
+  io::write(dir / "ct.nii.gz", ct);
+  const auto make_series = [&](const std::string& name) {
+    const std::string cmd = test::python() + " " + (test::source_dir() / "tests/oracles/write_dicom.py").string() +
+                            " " + (dir / "ct.nii.gz").string() + " " + (dir / name).string() + " >/dev/null";
+    EXPECT_EQ(std::system(cmd.c_str()), 0) << cmd;
+    return dir / name;
+  };
+  const auto vary = [&](const std::filesystem::path& file, const std::string& kind) {
+    const std::string cmd = test::python() + " " + (test::source_dir() / "tests/oracles/vary_dicom.py").string() + " " +
+                            file.string() + " " + kind;
+    EXPECT_EQ(std::system(cmd.c_str()), 0) << cmd;
+  };
+  const auto expect_as_written = [&](const std::filesystem::path& series) {
+    const CtVolume read = io::read_ct(series);
+    expect_same_grid(read.grid, ct.grid);
+    ASSERT_EQ(read.data.size(), ct.data.size());
+    std::size_t differ = 0;
+    for (std::size_t n = 0; n < ct.data.size(); ++n) differ += read.data[n] != ct.data[n];
+    EXPECT_EQ(differ, 0u) << series;
+  };
+  expect_as_written(make_series("plain"));
+  for (const char* kind : {"rescaled", "packed12", "bigendian"}) {
+    const auto series = make_series(kind);
+    vary(series / "slice-0002.dcm", kind);
+    expect_as_written(series);
+  }
+  for (const auto& [kind, says] : std::vector<std::pair<std::string, std::string>>{{"samples5", "5 sample(s)"},
+                                                                                   {"bits12", "BitsAllocated is 12"},
+                                                                                   {"short", "holds 77 of the 154"},
+                                                                                   {"frames3", "3 frames"}}) {
+    const auto series = make_series(kind);
+    vary(series / "slice-0003.dcm", kind);
+    std::string msg;
+    EXPECT_EQ(error_code_of([&] { io::read_ct(series); }, &msg), ExitCode::input) << kind;
+    EXPECT_NE(msg.find("slice-0003.dcm"), std::string::npos) << kind << ": " << msg;
+    EXPECT_NE(msg.find(says), std::string::npos) << kind << ": " << msg;
+  }
 }
 
 TEST(IoData, RicordDicomSeriesReadsAsHounsfieldUnits) {
