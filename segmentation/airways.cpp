@@ -88,6 +88,8 @@ void check_is_ct(const CtVolume& ct) {
                 "); a chest CT in Hounsfield units shows air around the body and in the lungs");
 }
 
+// Long because it is one pass per step of the body's outline (outside air per slice, the largest
+// part, then the torso and the mend of its ring), sharing the slices' loops.
 Mask find_body(const CtVolume& ct, json* log) {
   const Grid& g = ct.grid;
   const std::int64_t nx = g.size[0], ny = g.size[1], nz = g.size[2];
@@ -131,20 +133,24 @@ Mask find_body(const CtVolume& ct, json* log) {
     keep_largest_component(torso, Connectivity::face6);
     // The ring round the lungs must close for them to be filled in: where the volume's edge cuts
     // the chest (a crop), the edge closes it; where the opening took a thin chest wall away, or
-    // a gap breaks it, a closing mends it (seen on a held-out lung: 21 slices of it lost).
-    std::uint64_t before = 0, after = 0;
-    {
-      Mask filled = torso.clone();
-      fill_holes_2d(filled);
-      before = count_nonzero(filled);
-    }
+    // a gap breaks it, a closing mends it (seen on a held-out lung: 21 slices of it lost). Only
+    // what the mended ring encloses is added: the closing itself would join the arms to the torso
+    // where they lie close, widening the body that the trachea is looked for in the middle of (on
+    // the RICORD CT, a lung's apex then passed for the trachea).
+    Mask filled = torso.clone();
+    fill_holes_2d(filled);
+    const std::uint64_t before = count_nonzero(filled);
     for (std::int64_t k = 0; k < nz; ++k)
       for (std::int64_t j = 0; j < ny; ++j)
         for (std::int64_t i = 0; i < nx; ++i)
           if ((i == 0 || j == 0 || i == nx - 1 || j == ny - 1) && body(i, j, k)) torso(i, j, k) = 1;
     torso = erode(dilate(torso, kTorsoClosingMm), kTorsoClosingMm);
-    fill_holes_2d(torso);
-    after = count_nonzero(torso);
+    Mask enclosed = torso.clone();
+    fill_holes_2d(enclosed);
+    for (std::size_t n = 0; n < torso.data.size(); ++n) filled.data[n] |= enclosed.data[n] && !torso.data[n];
+    enclosed = Mask();
+    torso = std::move(filled);
+    const std::uint64_t after = count_nonzero(torso);
     if (log)
       (*log)["body"] = {
           {"torso_mended_ml", double(after > before ? after - before : 0) * g.voxel_volume_mm3() / 1000.0}};

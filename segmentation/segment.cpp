@@ -50,9 +50,6 @@ Vec3 mask_centroid(const Mask& m, std::uint8_t label) {
 
 }  // namespace
 
-// Long because it is the segmentation's sequence of steps (seed, lumen, lungs, vessels, risk, qc),
-// each a call, with the log and working masks passed from one to the next; it reads as the method's
-// outline.
 namespace detail {
 
 // The self-checks of the lungs found (recorded in the report, `checks`): a band of axial slices
@@ -105,6 +102,8 @@ std::string check_lungs(const Mask& lungs, const Mask& body, json& checks) {
 
 }  // namespace detail
 
+// Long because it is the segmentation's steps in order (docs/segmentation.md, "From a CT"), each a
+// call into its own file, with the failures that stop it and the self-checks between them.
 Result segment_ct(const CtVolume& ct, const Settings& s, const stdfs::path& qc_dir) {
   const Grid& g = ct.grid;
   Result r;
