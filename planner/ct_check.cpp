@@ -36,26 +36,30 @@ double hu_at(const CtVolume& ct, const Vec3& p) { return ct.interpolate(ct.grid.
 struct Samples {
   std::vector<double> axis, most;
 };
-Samples sample(const CtVolume& ct, const std::vector<Vec3>& pts, double radius) {
+// Points outside the lungs (when given) are left out: the masks say what is there (the chest
+// wall, the mediastinum), and the rules keep the paths off it or let them through the wall. A ring
+// at each radius: with a margin, the contact ring and the one the margin adds, so that what the
+// planner keeps passes lungplan-verify's ring (0 margin) too (the highest HU is not monotone in
+// the radius: a thin structure can lie between two rings).
+Samples sample(const CtVolume& ct, const std::vector<Vec3>& pts, const std::vector<double>& radii, const Mask* lungs) {
   Samples s;
+  const auto counted = [&](const Vec3& p) { return !lungs || lungs->at_world(p, 0) != 0; };
   for (std::size_t i = 0; i < pts.size(); ++i) {
     const Vec3 t = (pts[std::min(i + 1, pts.size() - 1)] - pts[i == 0 ? 0 : i - 1]);
     const Vec3 dir = t.norm() > 1e-9 ? Vec3(t.normalized()) : Vec3::UnitZ();
     const Vec3 u = dir.unitOrthogonal(), v = dir.cross(u);
     const double a = hu_at(ct, pts[i]);
-    double m = a;
-    for (int k = 0; k < kRing; ++k) {
-      const double th = 2.0 * M_PI * k / kRing;
-      m = std::max(m, hu_at(ct, pts[i] + radius * (std::cos(th) * u + std::sin(th) * v)));
-    }
+    double m = counted(pts[i]) ? a : -INFINITY;
+    for (const double radius : radii)
+      for (int k = 0; k < kRing; ++k) {
+        const double th = 2.0 * M_PI * k / kRing;
+        const Vec3 q = pts[i] + radius * (std::cos(th) * u + std::sin(th) * v);
+        if (counted(q)) m = std::max(m, hu_at(ct, q));
+      }
     s.axis.push_back(a);
     s.most.push_back(m);
   }
   return s;
-}
-
-std::string at_text(const Vec3& p) {
-  return "(" + message_number(p.x()) + ", " + message_number(p.y()) + ", " + message_number(p.z()) + ")";
 }
 
 // The first stretch of kMinRunSamples or more flagged samples above the threshold: a violation
@@ -79,7 +83,7 @@ void first_run(const std::vector<Vec3>& pts, const Samples& s, const std::vector
     }
     if (run >= kMinRunSamples && !reported) {
       reported = true;
-      out.violations.push_back("the CT shows soft tissue on the " + what + "'s path at " + at_text(pts[start]) +
+      out.violations.push_back("the CT shows soft tissue on the " + what + "'s path at " + point_text(pts[start]) +
                                ": up to " + message_number(run_max) + " HU over " + message_number(run * kStepMm) +
                                " mm, above the scan's soft-tissue threshold " + message_number(threshold) +
                                " HU (a vessel or an airway wall no mask holds)");
@@ -131,12 +135,18 @@ CtVerdict check_ct(const Plan& plan, const CtCheckInputs& in) {
   if (!in.ct || in.ct->empty()) throw_internal("check_ct without a CT");
   const CtVolume& ct = *in.ct;
   // The ring at the instrument's radius and half the CT voxel's diagonal: the contact rule the
-  // checker holds a path to against the masks (a voxel's tissue reaches that far from its centre).
-  const double half = ct.grid.half_diagonal() + in.margin_mm, t = in.tissue.threshold_hu;
+  // checker holds a path to against the masks (a voxel's tissue reaches that far from its centre);
+  // with a margin, a second ring that much farther out. The exemptions (an airway's wall) take the
+  // contact ring alone, so that a margin never exempts more.
+  const double half = ct.grid.half_diagonal(), t = in.tissue.threshold_hu;
+  const auto rings = [&](double radius) {
+    return in.margin_mm > 0 ? std::vector<double>{radius + half, radius + half + in.margin_mm}
+                            : std::vector<double>{radius + half};
+  };
   json m = {{"threshold_hu", t}, {"parenchyma_hu", in.tissue.parenchyma_hu}, {"soft_hu", in.tissue.soft_hu}};
   // The needle.
   const std::vector<Vec3> needle = points_every(plan.needle, kStepMm);
-  const Samples ns = sample(ct, needle, in.needle_radius_mm + half);
+  const Samples ns = sample(ct, needle, rings(in.needle_radius_mm), in.lungs);
   std::vector<bool> exempt(needle.size(), false);
   if (!needle.empty() && ns.axis.back() > t) {
     std::size_t j = needle.size();
@@ -162,7 +172,7 @@ CtVerdict check_ct(const Plan& plan, const CtCheckInputs& in) {
   // The tube, outside the lumen and beyond the wall it pierces.
   if (!plan.tube.empty()) {
     const std::vector<Vec3> tube = points_every(plan.tube, kStepMm);
-    const Samples ts = sample(ct, tube, in.tube_radius_mm + half);
+    const Samples ts = sample(ct, tube, rings(in.tube_radius_mm), in.lungs);
     const std::vector<bool> pierced = near_lumen(tube, in, in.tube_radius_mm + half);
     first_run(tube, ts, pierced, t, "tube", out, highest);
     m["tube_max_hu"] = std::isfinite(highest) ? highest : t;

@@ -17,6 +17,7 @@ struct CtCheckInputs {
   const CtVolume* ct = nullptr;  // on any grid (sampled in world coordinates)
   TissueStats tissue;
   const Mask* airways = nullptr;  // the lumen the tube leaves: its wall is crossed on purpose
+  const Mask* lungs = nullptr;    // outside them the masks say what is there: not sampled
   double airway_wall_mm = 1.5;    // the wall crossed, beyond the lumen
   double needle_radius_mm = 0.5, tube_radius_mm = 1.0;
   double margin_mm = 0;  // kept beyond the contact distance (the planner's clearance margin; 0 in lungplan-verify)

@@ -221,6 +221,7 @@ std::optional<CtCheckInputs> Environment::ct_check() const {
   c.ct = ct_.get();
   c.tissue = tissue_;
   c.airways = &airways_;
+  c.lungs = &lungs_;
   c.airway_wall_mm = tube_rule_.airway_wall_mm;
   c.needle_radius_mm = 0.5 * robot_.needle_diameter_mm;
   c.tube_radius_mm = 0.5 * robot_.tube_diameter_mm;

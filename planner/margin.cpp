@@ -170,10 +170,25 @@ std::optional<std::vector<Arc>> needle_to(const Environment& env, int region, co
   const RobotSettings& rb = env.robot();
   if (!env.needle_free(region, start.p)) return std::nullopt;
   if (shortest_needle(start, target, rb.needle_min_radius_mm) > rb.needle_max_length_mm) return std::nullopt;
+  // Clear of the masks, and, from a CT, of the tissue the CT shows (the checker's own test of a
+  // needle from a pose: planner/ct_check.hpp).
+  const auto ct = env.ct_check();
+  const auto clear = [&](const std::vector<Arc>& pieces) {
+    if (!pieces_free(env, region, pieces)) return false;
+    if (!ct) return true;
+    Plan alone;
+    alone.status = PlanStatus::found;
+    alone.given_start = GivenStart{};
+    alone.target = target;
+    for (const auto& piece : pieces)
+      if (piece.length > 0) append_arc(alone.needle, piece);
+    alone.needle.insert(alone.needle.begin(), start);
+    return check_ct(alone, *ct).violations.empty();
+  };
   for (auto& pieces : one_piece_needles(start, target, rb.needle_min_radius_mm, rb.needle_max_length_mm))
-    if (pieces_free(env, region, pieces)) return pieces;
+    if (clear(pieces)) return pieces;
   for (auto& pieces : two_arc_needles(start, target, rb.needle_min_radius_mm, rb.needle_max_length_mm))
-    if (pieces_free(env, region, pieces)) return pieces;
+    if (clear(pieces)) return pieces;
   return std::nullopt;
 }
 

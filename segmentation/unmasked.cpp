@@ -15,6 +15,10 @@ namespace {
 
 constexpr double kNoduleMarginMm = 2.0;  // a nodule's rim (partial volume, lobulation) is the nodule's
 constexpr std::size_t kMinVoxels = 2;    // single voxels above the threshold are noise
+// The lung's rim: the chest wall's and the mediastinum's partial volume, which "outside the lungs"
+// accounts for (on a render of Med-MPD P5, 84 % of the voxels above the threshold far from any
+// expert vessel lay within 1.5 mm of the lungs' edge, and blocked the tubes near the hilum).
+constexpr double kRimMm = 1.0;
 
 }  // namespace
 
@@ -37,6 +41,13 @@ Mask find_unmasked_tissue(const CtVolume& ct, const Mask& lungs, const Mask& air
     // Next to a large vessel: its own partial-volume shell, one voxel (the vessel explains it).
     const Mask near_vessel = dilate(crop(vessels, box), cg.spacing.maxCoeff() * 1.01);
     for (std::size_t n = 0; n < explained.data.size(); ++n) explained.data[n] |= near_vessel.data[n];
+  }
+  {
+    Mask inside(cg, 0);
+    const Mask lung_c = crop(lungs, box);
+    for (std::size_t n = 0; n < inside.data.size(); ++n) inside.data[n] = lung_c.data[n] != 0;
+    const FloatVolume to_outside = distance_transform(inside, Feature::zero);
+    for (std::size_t n = 0; n < explained.data.size(); ++n) explained.data[n] |= to_outside.data[n] <= kRimMm;
   }
   if (!nodules.empty()) {
     const Mask near_nodule = dilate(crop(nodules, box), kNoduleMarginMm);

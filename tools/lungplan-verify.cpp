@@ -189,9 +189,14 @@ int main(int argc, char** argv) {
       ct_in = planner::CtCheckInputs{ct->ct.get(),
                                      ct->tissue,
                                      &airways,
+                                     &lungs,
                                      cfg.config.planner.airway_wall_mm,
                                      0.5 * robot.needle_diameter_mm,
                                      0.5 * robot.tube_diameter_mm};
+      // The CT sampled as the planner sampled it: at its clearance margin beyond the contact
+      // distance (the plan stage's setting), so that what it kept the verifier keeps.
+      if (const auto m = pipeline::read_manifest(ws.folder(a::plans_dir)))
+        ct_in->margin_mm = m->settings.value("planner.clearance_margin_mm", 0.0);
       in.ct = &*ct_in;
       report["ct"] = {{"file", ct->file}, {"tissue", ct->tissue.to_json()}};
       if (!quiet)
