@@ -12,6 +12,9 @@ namespace lungplan::skeleton {
 
 namespace {
 
+// The trachea's top, where the bronchoscope comes in from above (compute_reach).
+constexpr double kEntryMm = 10.0;
+
 json cyl_json(const Cylinder& c) {
   return {{"edge", c.edge},
           {"piece", c.piece},
@@ -217,20 +220,42 @@ Reach compute_reach(const Tree& tree, const Mask& airways, const RobotSettings& 
     progress.advance();
   }
   // Depth first from the root's edges, piece by piece; an edge's children only when the
-  // bronchoscope gets through all of it.
+  // bronchoscope gets through all of it. Within the first kEntryMm of the tree (the trachea's top,
+  // where the volume's edge cuts it and a noisy scan roughens its wall) the scope comes in from
+  // above: a stretch it does not fit there is passed over, not an end (at 80 HU of noise on a
+  // render of Med-MPD P5 the trachea's top was too rough for a 6 mm scope in its first 2 mm, and B
+  // was empty).
   std::vector<int> stack;
+  std::vector<double> path_mm(tree.edges.size(), 0.0);  // the tree's length from the root to each edge's start
   for (auto it = tree.edges.rbegin(); it != tree.edges.rend(); ++it)
     if (it->parent < 0) stack.push_back(it->id);
+  double entry_skipped = 0;
   const double spacing = s.sphere_spacing_mm > 0 ? s.sphere_spacing_mm : r.r_voxel;
   while (!stack.empty()) {
     const int id = stack.back();
     stack.pop_back();
     const auto& corners = r.edge_axes[std::size_t(id)];
     bool through = true;
-    double reached = 0;
+    double reached = 0, along = path_mm[std::size_t(id)];
     for (std::size_t piece = 0; piece + 1 < corners.size() && through; ++piece) {
-      const Vec3 a = corners[piece], b = corners[piece + 1];
+      Vec3 a = corners[piece];
+      const Vec3 b = corners[piece + 1];
+      const double piece_len = (b - a).norm();
       profile(a, b, ts, radii);
+      std::size_t first = 0;
+      while (along + (first < ts.size() ? ts[first] : piece_len) < kEntryMm && first < radii.size() &&
+             radii[first] < half_bronch)
+        ++first;
+      if (first > 0 && along < kEntryMm) {
+        if (first == radii.size()) {  // the whole piece passed over, still at the entry
+          entry_skipped += piece_len, along += piece_len;
+          continue;
+        }
+        entry_skipped += ts[first];
+        a = a + ts[first] * (b - a).normalized();
+        profile(a, b, ts, radii);
+      }
+      along += piece_len;
       std::size_t reach = 0;
       while (reach < radii.size() && radii[reach] >= half_bronch) ++reach;
       if (reach == 0) {
@@ -259,8 +284,10 @@ Reach compute_reach(const Tree& tree, const Mask& airways, const RobotSettings& 
     }
     r.edge_reach[std::size_t(id)] = reached;
     if (through)
-      for (auto it = children[std::size_t(id)].rbegin(); it != children[std::size_t(id)].rend(); ++it)
+      for (auto it = children[std::size_t(id)].rbegin(); it != children[std::size_t(id)].rend(); ++it) {
+        path_mm[std::size_t(*it)] = along;
         stack.push_back(*it);
+      }
   }
   // Where the bronchoscope's bend lets its tip stop (skeleton/scope.hpp).
   const json bend = limit_by_bend(r, tree, LumenField::build(airways), robot, spacing);
@@ -270,6 +297,7 @@ Reach compute_reach(const Tree& tree, const Mask& airways, const RobotSettings& 
   for (double x : r.edge_reach) edges_reached += x > 0;
   r.stats = {{"edges", tree.edges.size()},
              {"edges_reached", edges_reached},
+             {"entry_passed_over_mm", entry_skipped},
              {"B_cylinders", r.b.size()},
              {"B_length_mm", total},
              {"spheres", r.spheres.size()},

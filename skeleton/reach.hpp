@@ -25,7 +25,7 @@ namespace lungplan::skeleton {
 // bump it in the commit that changes what the stage writes for the same input and settings, so
 // that workspaces made before it go stale (tests/golden/check.py fails when the stage's golden
 // digests change while it and every stage before it kept their versions).
-inline constexpr int kReachAlgorithmVersion = 2;
+inline constexpr int kReachAlgorithmVersion = 3;
 
 inline constexpr const char* kReachFormat = "lungplan.reach/1";
 
