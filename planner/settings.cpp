@@ -169,7 +169,8 @@ config::Schema<Settings> declare_settings_schema() {
          .stages = pl},
         LUNGPLAN_SETTING(local_optimisation));
   s.add({.key = "margin_time_limit",
-         .help = "Time for a found plan's robustness margin (moved tube bases and turned tubes); 0 = none",
+         .help = "Time cap for a found plan's robustness margin (moved tube bases and turned tubes; a margin it cuts "
+                 "says complete: false); 0 = none",
          .unit = "s",
          .min = 0,
          .max = 600,
@@ -216,7 +217,7 @@ void validate(const Settings& s, const std::string& where) {
   if (weighs_margin(s.cost) && s.margin_time_limit <= 0)
     throw_usage(where + ": planner.cost " + json(s.cost).get<std::string>() +
                 " weighs each plan by its robustness margin, which " +
-                "planner.margin_time_limit 0 turns off; give it time (the default is 1 s)");
+                "planner.margin_time_limit 0 turns off; give it time (the default is 5 s)");
   if (!needle_only && s.goal_tolerance_mm > 0)
     throw_usage(where + ": planner.goal_tolerance_mm is for planner.planner needle_only (--needle-only) alone");
 }

@@ -81,7 +81,7 @@ struct Settings {
   double airway_wall_mm = kDefaultAirwayWallMm;  // tube allowed beyond the lumen anywhere (TubeRule)
   double clearance_margin_mm = 0.25;             // kept beyond the checker's contact distance
   double forward_start_timeout = 3.0;            // s; forward planner: give up on a start after this
-  double margin_time_limit = 1.0;         // s for a found plan's robustness margin (planner/margin.hpp); 0 = none
+  double margin_time_limit = 5.0;         // s for a found plan's robustness margin (planner/margin.hpp); 0 = none
   double min_margin_mm = 3.0;             // cost robust: the least margin of every millimetre error
   double min_margin_deg = 3.0;            // cost robust: the least margin of the tube's direction
   double target_margin_mm = 0;            // extra clearance required at the target
