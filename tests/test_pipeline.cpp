@@ -28,6 +28,7 @@
 #include "planner/sweep.hpp"
 #include "planner/targets.hpp"
 #include "planner/verify.hpp"
+#include "skeleton/tree_builder.hpp"
 #include "tests/helpers.hpp"
 
 using namespace lungplan;
@@ -194,11 +195,13 @@ TEST(Pipeline, AnotherAlgorithmVersionOrOtherUpstreamResultsMakeStagesStale) {
   ASSERT_EQ(test::run_tool("lungplan", "run " + cfg + " --until reach").exit_code, 0);
   const auto manifest = dir / "ws/skeleton/manifest.json";
   json m = read_json_file(manifest);
-  ASSERT_EQ(m["algorithm"], 1);
-  m["algorithm"] = 2;  // made by a lungplan whose skeleton was at version 2
+  ASSERT_EQ(m["algorithm"], skeleton::kSkeletonAlgorithmVersion);
+  m["algorithm"] = 9;  // made by a lungplan whose skeleton was at version 9
   write_json_atomic(manifest, m);
   auto status = test::run_tool("lungplan", "status " + cfg);
-  EXPECT_NE(status.out.find("skeleton: stale\n  because algorithm 1, the workspace has 2"), std::string::npos)
+  EXPECT_NE(status.out.find("skeleton: stale\n  because algorithm " +
+                            std::to_string(skeleton::kSkeletonAlgorithmVersion) + ", the workspace has 9"),
+            std::string::npos)
       << status.out;
   EXPECT_NE(status.out.find("segmentation: fresh"), std::string::npos) << status.out;
   EXPECT_NE(status.out.find("reach: stale"), std::string::npos) << status.out;
@@ -588,7 +591,11 @@ TEST(NeedleFree, IsTheVerifiersVoxelTestWhereTheFieldCannotTell) {
 TEST(Margin, MovedStartsItCountsHaveNeedlesTheVerifierPasses) {
   TempDir dir("margin");
   ASSERT_EQ(test::run_tool("lungplan", "run " + small_run(dir) + " --until plan").exit_code, 0);
-  const auto env = planner::Environment::load(Workspace(dir / "ws"), RobotSettings{});
+  // The environment the plan stage planned in: its CT checked, its clearance margin kept.
+  planner::EnvironmentInputs inputs = planner::Environment::read(Workspace(dir / "ws"));
+  inputs.ct = std::make_shared<const CtVolume>(io::read_ct(dir / "ws/phantom/ct.nii.gz"));
+  inputs.clearance_margin_mm = planner::Settings{}.clearance_margin_mm;
+  const planner::Environment env(std::move(inputs), RobotSettings{});
   int checked = 0, with_margin = 0;
   for (const auto& e : std::filesystem::directory_iterator(dir / "ws/plans")) {
     if (e.path().extension() != ".json" || e.path().filename() == "manifest.json") continue;

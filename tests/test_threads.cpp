@@ -135,11 +135,11 @@ TEST(Threads, TwoThreadPlannersSolveWhatOneSolvesAndEveryPlanIsVerified) {
       {"margin", "  seed: 3\n  iteration_limit: 6000\n  time_limit: 900\n  cost: margin\n"},
       {"forward",
        "  seed: 3\n  planner: forward\n  iteration_limit: 20000\n  time_limit: 900\n  forward_start_timeout: 3600\n"},
-      // The golden run's target low in the left lung, which the trees do not reach in 2000
+      // The golden run's target low in the left lung, which the trees do not reach in 50
       // iterations: the first search sweeps the tubes while the second grows its trees.
       {"sweep",
-       "  seed: 7\n  first_only: true\n  iteration_limit: 6000\n  time_limit: 900\n  sweep_after_iterations: 2000\n"
-       "targets:\n  points: [[60, 60, -100]]\n"},
+       "  seed: 7\n  first_only: true\n  iteration_limit: 6000\n  time_limit: 900\n  sweep_after_iterations: 50\n"
+       "targets:\n  points: [[50, 45, -85]]\n"},
   };
   for (const auto& [name, planner] : variants) {
     std::set<std::string> solved[2];

@@ -353,7 +353,7 @@ def trust_cases(work):
         j["algorithm"] = 7
         m.write_text(json.dumps(j))
 
-    d, code, se = run_case(work, "algorithm_version", ws_cfg, 0, ["[skeleton] stale: algorithm 1, the workspace has 7"],
+    d, code, se = run_case(work, "algorithm_version", ws_cfg, 0, ["[skeleton] stale: algorithm 2, the workspace has 7"],
                            args=("--until", "reach"), prepare=other_version)
     check("run/algorithm_version: the segmentation stays", "[segmentation] fresh, skipped" in se, se[-400:])
 
