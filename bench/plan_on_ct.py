@@ -154,7 +154,8 @@ def one(args, p, name, keys, truth_dir, targets, expert_found, off=False):
     result = {"patient": p, "render": name, "keys": keys, "unmasked_tissue": not off, "exit": code, "wall_s": wall,
               "segmentation": {k: seg.get("report", {}).get(k) for k in ("unmasked_tissue", "vessels", "airway_ml")},
               "plans": rows}
-    (args.out / f"{tag}.json").write_text(json.dumps(result, indent=1) + "\n")
+    if rows or not args.report_only:
+        (args.out / f"{tag}.json").write_text(json.dumps(result, indent=1) + "\n")
     return result
 
 
@@ -220,6 +221,12 @@ def main():
                 continue
             for off in ([False, True] if name in baseline else [False]):
                 r = one(args, p, name, keys, truth_dir, targets, expert_found, off)
+                if not r["plans"]:  # not run (--report-only), or it stopped before planning
+                    if not args.report_only:
+                        label = f"P{p} {name}" + (" (masks alone)" if off else "")
+                        rows.append(f"| {label} | stopped before planning (exit {r['exit']}) |" + " |" * 11)
+                        print(rows[-1], flush=True)
+                    continue
                 rows.append(summary_row(r))
                 print(rows[-1], flush=True)
     text = ("# Plans from a CT alone, checked against the expert masks (bench/plan_on_ct.py)\n\n"
