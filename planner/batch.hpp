@@ -20,7 +20,8 @@ namespace lungplan::planner {
 // digests change while it and every stage before it kept their versions).
 // 5: robust by default; first_only takes the first plan as it is. 6: a miss certified out of reach
 // ends at once (details.certificate).
-inline constexpr int kAlgorithmVersion = 8;
+// 7-8: the CT check, the clearance margin. 9: the CT check's highest HU counts a lumen's wall.
+inline constexpr int kAlgorithmVersion = 9;
 
 struct BatchResult {
   int targets = 0, found = 0, invalid = 0;

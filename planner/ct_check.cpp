@@ -1,7 +1,11 @@
 #include "planner/ct_check.hpp"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
+#include <limits>
+#include <optional>
+#include <utility>
 
 #include "core/error.hpp"
 
@@ -30,37 +34,87 @@ std::vector<Vec3> points_every(const std::vector<Pose>& poses, double step) {
   return out;
 }
 
-double hu_at(const CtVolume& ct, const Vec3& p) { return ct.interpolate(ct.grid.to_index(p)); }
+// World to continuous index for one grid, its matrix inverted once (Grid::to_index inverts it at
+// every call, which was most of the check's time).
+struct ToIndex {
+  Mat3 inverse;
+  Vec3 origin;
+  explicit ToIndex(const Grid& g) : inverse(g.index_to_world_matrix().inverse()), origin(g.origin) {}
+  Vec3 operator()(const Vec3& p) const { return inverse * (p - origin); }
+};
+
+// The ring's directions, kRing of them evenly round.
+const std::array<std::pair<double, double>, kRing>& ring_angles() {
+  static const auto table = [] {
+    std::array<std::pair<double, double>, kRing> t{};
+    for (int k = 0; k < kRing; ++k) t[std::size_t(k)] = {std::cos(2.0 * M_PI * k / kRing), std::sin(2.0 * M_PI * k / kRing)};
+    return t;
+  }();
+  return table;
+}
 
 // The axis's HU and the highest over the axis and the ring round it, at each point.
 struct Samples {
   std::vector<double> axis, most;
 };
+
 // Points outside the lungs (when given) are left out: the masks say what is there (the chest
 // wall, the mediastinum), and the rules keep the paths off it or let them through the wall. A ring
 // at each radius: with a margin, the contact ring and the one the margin adds, so that what the
 // planner keeps passes lungplan-verify's ring (0 margin) too (the highest HU is not monotone in
 // the radius: a thin structure can lie between two rings).
-Samples sample(const CtVolume& ct, const std::vector<Vec3>& pts, const std::vector<double>& radii, const Mask* lungs) {
-  Samples s;
-  const auto counted = [&](const Vec3& p) { return !lungs || lungs->at_world(p, 0) != 0; };
-  for (std::size_t i = 0; i < pts.size(); ++i) {
+class RingSampler {
+ public:
+  RingSampler(const CtVolume& ct, std::vector<double> radii, const Mask* lungs, const CtBlocks* blocks,
+              double threshold)
+      : ct_(ct), radii_(std::move(radii)), lungs_(lungs), blocks_(blocks), threshold_(threshold), ct_index_(ct.grid) {
+    widest_ = radii_.empty() ? 0.0 : *std::max_element(radii_.begin(), radii_.end());
+    if (lungs) lung_index_.emplace(lungs->grid);
+  }
+  double axis(const Vec3& p) const { return ct_.interpolate(ct_index_(p)); }
+  // The axis's HU at point i of pts and the highest HU counted there (the axis and the rings).
+  std::pair<double, double> at(const std::vector<Vec3>& pts, std::size_t i) const {
+    const Vec3 x = ct_index_(pts[i]);
+    const double a = ct_.interpolate(x);
+    double m = counted(pts[i]) ? a : -INFINITY;
+    // No sample round it can reach the threshold: its ring is not needed (`most` is then the axis).
+    if (blocks_ && blocks_->bound(ct_.grid, x, widest_) <= threshold_) return {a, m};
     const Vec3 t = (pts[std::min(i + 1, pts.size() - 1)] - pts[i == 0 ? 0 : i - 1]);
     const Vec3 dir = t.norm() > 1e-9 ? Vec3(t.normalized()) : Vec3::UnitZ();
     const Vec3 u = dir.unitOrthogonal(), v = dir.cross(u);
-    const double a = hu_at(ct, pts[i]);
-    double m = counted(pts[i]) ? a : -INFINITY;
-    for (const double radius : radii)
-      for (int k = 0; k < kRing; ++k) {
-        const double th = 2.0 * M_PI * k / kRing;
-        const Vec3 q = pts[i] + radius * (std::cos(th) * u + std::sin(th) * v);
-        if (counted(q)) m = std::max(m, hu_at(ct, q));
+    for (const double radius : radii_)
+      for (const auto& [c, sn] : ring_angles()) {
+        const Vec3 q = pts[i] + radius * (c * u + sn * v);
+        const double h = ct_.interpolate(ct_index_(q));
+        if (h > m && counted(q)) m = h;
       }
-    s.axis.push_back(a);
-    s.most.push_back(m);
+    return {a, m};
   }
-  return s;
-}
+  Samples all(const std::vector<Vec3>& pts) const {
+    Samples s;
+    for (std::size_t i = 0; i < pts.size(); ++i) {
+      const auto [a, m] = at(pts, i);
+      s.axis.push_back(a);
+      s.most.push_back(m);
+    }
+    return s;
+  }
+
+ private:
+  bool counted(const Vec3& p) const {
+    if (!lungs_) return true;
+    const Vec3 c = (*lung_index_)(p);
+    const std::int64_t i = std::llround(c.x()), j = std::llround(c.y()), k = std::llround(c.z());
+    return lungs_->grid.contains(i, j, k) && (*lungs_)(i, j, k) != 0;
+  }
+  const CtVolume& ct_;
+  std::vector<double> radii_;
+  const Mask* lungs_;
+  const CtBlocks* blocks_;
+  double threshold_, widest_ = 0;
+  ToIndex ct_index_;
+  std::optional<ToIndex> lung_index_;
+};
 
 // The first stretch of kMinRunSamples or more flagged samples above the threshold: a violation
 // naming the instrument, its length, the highest HU and where it starts. The highest HU of the
@@ -106,27 +160,74 @@ TissueStats tissue_stats_on(const CtVolume& ct, const Mask& lungs, const Mask& o
   return tissue_stats(on, lungs, &obstacles, &vessels);
 }
 
-// Whether each point lies within the wall allowance of the lumen (airway_wall_mm and `radius`
-// from a lumen voxel's centre): the wall there is its airway's, which the lumen accounts for.
-std::vector<bool> near_lumen(const std::vector<Vec3>& pts, const CtCheckInputs& in, double radius) {
-  std::vector<bool> out(pts.size(), false);
-  if (!in.airways) return out;
+// Whether a point lies within the wall allowance of the lumen (airway_wall_mm and `radius` from a
+// lumen voxel's centre): the wall there is its airway's, which the lumen accounts for. Asked only
+// where a sample reads above the threshold (elsewhere there is nothing to exempt): the search
+// visits some thousand voxels a point.
+bool near_lumen(const Vec3& p, const CtCheckInputs& in, double radius) {
+  if (!in.airways) return false;
   const Grid& ag = in.airways->grid;
   const double allowance = in.airway_wall_mm + radius;
   std::int64_t r[3];
   for (int d = 0; d < 3; ++d) r[d] = std::int64_t(std::ceil(allowance / ag.spacing[d])) + 1;
-  for (std::size_t i = 0; i < pts.size(); ++i) {
-    const Vec3 c = ag.to_index(pts[i]);
-    const std::int64_t ci = std::llround(c.x()), cj = std::llround(c.y()), ck = std::llround(c.z());
-    bool near = false;
-    for (std::int64_t k = ck - r[2]; k <= ck + r[2] && !near; ++k)
-      for (std::int64_t j = cj - r[1]; j <= cj + r[1] && !near; ++j)
-        for (std::int64_t q = ci - r[0]; q <= ci + r[0] && !near; ++q)
-          near = ag.contains(q, j, k) && (*in.airways)(q, j, k) && (ag.to_world(q, j, k) - pts[i]).norm() <= allowance;
-    out[i] = near;
-  }
+  const Vec3 c = ag.to_index(p);
+  const std::int64_t ci = std::llround(c.x()), cj = std::llround(c.y()), ck = std::llround(c.z());
+  for (std::int64_t k = ck - r[2]; k <= ck + r[2]; ++k)
+    for (std::int64_t j = cj - r[1]; j <= cj + r[1]; ++j)
+      for (std::int64_t q = ci - r[0]; q <= ci + r[0]; ++q)
+        if (ag.contains(q, j, k) && (*in.airways)(q, j, k) && (ag.to_world(q, j, k) - p).norm() <= allowance)
+          return true;
+  return false;
+}
+
+std::vector<bool> near_lumen(const std::vector<Vec3>& pts, const CtCheckInputs& in, double radius, const Samples& s,
+                             double threshold) {
+  std::vector<bool> out(pts.size(), false);
+  for (std::size_t i = 0; i < pts.size(); ++i) out[i] = s.most[i] > threshold && near_lumen(pts[i], in, radius);
   return out;
 }
+
+std::shared_ptr<const CtBlocks> CtBlocks::build(const CtVolume& ct) {
+  auto b = std::make_shared<CtBlocks>();
+  const Index3& n = ct.grid.size;
+  for (std::size_t d = 0; d < 3; ++d) b->size[d] = (n[d] + kSide - 1) / kSide;
+  b->max.assign(std::size_t(b->size[0] * b->size[1] * b->size[2]), std::numeric_limits<std::int16_t>::min());
+  for (std::int64_t k = 0; k < n[2]; ++k)
+    for (std::int64_t j = 0; j < n[1]; ++j) {
+      const std::int16_t* row = &ct(0, j, k);
+      std::int16_t* out = &b->max[std::size_t((k / kSide * b->size[1] + j / kSide) * b->size[0])];
+      for (std::int64_t i = 0; i < n[0]; ++i) out[i / kSide] = std::max(out[i / kSide], row[i]);
+    }
+  return b;
+}
+
+double CtBlocks::bound(const Grid& g, const Vec3& x, double radius) const {
+  std::int64_t lo[3], hi[3];
+  for (int d = 0; d < 3; ++d) {
+    // A world step of r moves index d by at most r over its spacing; a sample reads the voxels at
+    // the floor of its index and one beyond, held at the grid's edge.
+    const double r = radius / g.spacing[d];
+    const std::int64_t last = g.size[std::size_t(d)] - 1;
+    if (!std::isfinite(x[d])) return INFINITY;
+    lo[d] = std::clamp<std::int64_t>(std::int64_t(std::floor(x[d] - r)), 0, last) / kSide;
+    hi[d] = std::clamp<std::int64_t>(std::int64_t(std::floor(x[d] + r)) + 1, 0, last) / kSide;
+  }
+  std::int16_t m = std::numeric_limits<std::int16_t>::min();
+  for (std::int64_t k = lo[2]; k <= hi[2]; ++k)
+    for (std::int64_t j = lo[1]; j <= hi[1]; ++j)
+      for (std::int64_t i = lo[0]; i <= hi[0]; ++i) m = std::max(m, max[std::size_t((k * size[1] + j) * size[0] + i)]);
+  return double(m);
+}
+
+namespace {
+
+// The rings' radii round an instrument of `radius`: the contact ring, and the margin's beyond it.
+std::vector<double> ring_radii(const CtCheckInputs& in, double radius, double half) {
+  return in.margin_mm > 0 ? std::vector<double>{radius + half, radius + half + in.margin_mm}
+                          : std::vector<double>{radius + half};
+}
+
+}  // namespace
 
 // Long because it walks both instruments, each with its own exemptions (the target's tissue and a
 // given start for the needle, the wall it pierces for the tube), and keeps the needle's profile.
@@ -139,14 +240,11 @@ CtVerdict check_ct(const Plan& plan, const CtCheckInputs& in) {
   // with a margin, a second ring that much farther out. The exemptions (an airway's wall) take the
   // contact ring alone, so that a margin never exempts more.
   const double half = ct.grid.half_diagonal(), t = in.tissue.threshold_hu;
-  const auto rings = [&](double radius) {
-    return in.margin_mm > 0 ? std::vector<double>{radius + half, radius + half + in.margin_mm}
-                            : std::vector<double>{radius + half};
-  };
+  const auto rings = [&](double radius) { return ring_radii(in, radius, half); };
   json m = {{"threshold_hu", t}, {"parenchyma_hu", in.tissue.parenchyma_hu}, {"soft_hu", in.tissue.soft_hu}};
   // The needle.
   const std::vector<Vec3> needle = points_every(plan.needle, kStepMm);
-  const Samples ns = sample(ct, needle, rings(in.needle_radius_mm), in.lungs);
+  const Samples ns = RingSampler(ct, rings(in.needle_radius_mm), in.lungs, in.blocks, t).all(needle);
   std::vector<bool> exempt(needle.size(), false);
   if (!needle.empty() && ns.axis.back() > t) {
     std::size_t j = needle.size();
@@ -159,7 +257,7 @@ CtVerdict check_ct(const Plan& plan, const CtCheckInputs& in) {
     for (std::size_t i = 0; i < needle.size(); ++i)
       if ((needle[i] - needle.front()).norm() <= waived) exempt[i] = true;
   // A segmented airway's wall: its lumen keeps the needle clear of it by the masks' rule.
-  const std::vector<bool> wall = near_lumen(needle, in, in.needle_radius_mm + half);
+  const std::vector<bool> wall = near_lumen(needle, in, in.needle_radius_mm + half, ns, t);
   for (std::size_t i = 0; i < needle.size(); ++i) exempt[i] = exempt[i] || wall[i];
   double highest = -INFINITY;
   first_run(needle, ns, exempt, t, "needle", out, highest);
@@ -172,13 +270,44 @@ CtVerdict check_ct(const Plan& plan, const CtCheckInputs& in) {
   // The tube, outside the lumen and beyond the wall it pierces.
   if (!plan.tube.empty()) {
     const std::vector<Vec3> tube = points_every(plan.tube, kStepMm);
-    const Samples ts = sample(ct, tube, rings(in.tube_radius_mm), in.lungs);
-    const std::vector<bool> pierced = near_lumen(tube, in, in.tube_radius_mm + half);
+    const Samples ts = RingSampler(ct, rings(in.tube_radius_mm), in.lungs, in.blocks, t).all(tube);
+    const std::vector<bool> pierced = near_lumen(tube, in, in.tube_radius_mm + half, ts, t);
     first_run(tube, ts, pierced, t, "tube", out, highest);
     m["tube_max_hu"] = std::isfinite(highest) ? highest : t;
   }
   out.measures["ct"] = m;
   return out;
+}
+
+// check_ct's verdict alone, sampled in order and stopped at the first sample that is a violation
+// there (one suffices: kMinRunSamples is 1): the same exemptions, decided point by point.
+bool ct_clear(const Plan& plan, const CtCheckInputs& in) {
+  static_assert(kMinRunSamples == 1, "ct_clear stops at the first flagged sample");
+  if (!in.ct || in.ct->empty()) throw_internal("ct_clear without a CT");
+  const CtVolume& ct = *in.ct;
+  const double half = ct.grid.half_diagonal(), t = in.tissue.threshold_hu;
+  const std::vector<Vec3> needle = points_every(plan.needle, kStepMm);
+  const RingSampler ns(ct, ring_radii(in, in.needle_radius_mm, half), in.lungs, in.blocks, t);
+  // The target's tissue: the last stretch whose axis reads above the threshold, and the rim before.
+  std::size_t exempt_from = needle.size();
+  if (!needle.empty() && ns.axis(needle.back()) > t) {
+    std::size_t j = needle.size();
+    while (j > 0 && ns.axis(needle[j - 1]) > t) --j;
+    const std::size_t rim = std::size_t(std::llround(kRimMm / kStepMm));
+    exempt_from = j > rim ? j - rim : 0;
+  }
+  const double waived = plan.start_clearance_waived_mm();
+  for (std::size_t i = 0; i < exempt_from; ++i) {
+    if (waived > 0 && (needle[i] - needle.front()).norm() <= waived) continue;
+    if (ns.at(needle, i).second > t && !near_lumen(needle[i], in, in.needle_radius_mm + half)) return false;
+  }
+  if (!plan.tube.empty()) {
+    const std::vector<Vec3> tube = points_every(plan.tube, kStepMm);
+    const RingSampler ts(ct, ring_radii(in, in.tube_radius_mm, half), in.lungs, in.blocks, t);
+    for (std::size_t i = 0; i < tube.size(); ++i)
+      if (ts.at(tube, i).second > t && !near_lumen(tube[i], in, in.tube_radius_mm + half)) return false;
+  }
+  return true;
 }
 
 }  // namespace lungplan::planner

@@ -3,6 +3,7 @@
 // paths sampled in the CT itself, so that soft tissue no mask holds (a vessel the segmentation
 // missed, the wall of an airway it did not keep) refuses the plan. The threshold is the scan's own
 // (core/tissue.hpp). Used by the independent checker (verify.cpp) when the plan came from a CT.
+#include <memory>
 #include <string>
 #include <vector>
 
@@ -13,6 +14,20 @@
 
 namespace lungplan::planner {
 
+// The highest HU in each 4 x 4 x 4 block of a CT's voxels: a bound on any trilinear sample near a
+// point, so that the check samples the ring round a point only where a sample could reach the
+// threshold (most of a path runs through parenchyma some 450 HU below it). Exact: a sample never
+// exceeds its eight voxels, and the bound covers every voxel a sample within the radius reads.
+struct CtBlocks {
+  static constexpr std::int64_t kSide = 4;
+  Index3 size{0, 0, 0};
+  std::vector<std::int16_t> max;
+  static std::shared_ptr<const CtBlocks> build(const CtVolume& ct);
+  // The highest voxel any trilinear sample within `radius` mm of a point reads, the point given
+  // as its continuous index `x` on the CT's grid `g`.
+  double bound(const Grid& g, const Vec3& x, double radius) const;
+};
+
 struct CtCheckInputs {
   const CtVolume* ct = nullptr;  // on any grid (sampled in world coordinates)
   TissueStats tissue;
@@ -21,6 +36,7 @@ struct CtCheckInputs {
   double airway_wall_mm = 1.5;    // the wall crossed, beyond the lumen
   double needle_radius_mm = 0.5, tube_radius_mm = 1.0;
   double margin_mm = 0;  // kept beyond the contact distance (the planner's clearance margin; 0 in lungplan-verify)
+  const CtBlocks* blocks = nullptr;  // the CT's block bounds (none: every ring is sampled)
 };
 
 struct CtVerdict {
@@ -35,6 +51,9 @@ struct CtVerdict {
 // reads as soft tissue, and 1.5 mm before it: a nodule's rim), within the waived distance of a
 // given start, and for the tube within its wall allowance of the lumen (where it pierces out).
 CtVerdict check_ct(const Plan& plan, const CtCheckInputs& in);
+// Whether check_ct finds no violation, stopped at the first (no measures): for the planner's
+// candidates, most of which fail.
+bool ct_clear(const Plan& plan, const CtCheckInputs& in);
 
 // The scan's soft-tissue threshold for the check, over the masks' parenchyma (obstacles free) and
 // the large vessels' cores; the CT taken at each mask voxel's centre when it lies on another grid.

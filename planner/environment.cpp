@@ -226,6 +226,7 @@ std::optional<CtCheckInputs> Environment::ct_check() const {
   c.needle_radius_mm = 0.5 * robot_.needle_diameter_mm;
   c.tube_radius_mm = 0.5 * robot_.tube_diameter_mm;
   c.margin_mm = margin_mm_;
+  c.blocks = ct_blocks_.get();
   return c;
 }
 
@@ -247,7 +248,10 @@ Environment::Environment(EnvironmentInputs in, const RobotSettings& robot, const
       region_names_(std::move(in.region_names)) {
   namespace a = artifacts;
   if (start) needle_start_ = start->pose, start_waived_mm_ = start->waived_mm;
-  if (ct_) tissue_ = tissue_stats_on(*ct_, lungs_, obstacles_, vessels_);
+  if (ct_) {
+    tissue_ = tissue_stats_on(*ct_, lungs_, obstacles_, vessels_);
+    ct_blocks_ = CtBlocks::build(*ct_);
+  }
   if (risk_.data == nullptr) {  // no risk map given: zero everywhere
     const Box one{{0, 0, 0}, {0, 0, 0}};
     auto zero = std::make_shared<FloatVolume>(crop_grid(lungs_.grid, one), 0.0f);

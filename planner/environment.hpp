@@ -216,6 +216,7 @@ class Environment {
   Mask lungs_, airways_, vessels_, obstacles_;
   std::shared_ptr<const CtVolume> ct_;
   TissueStats tissue_;
+  std::shared_ptr<const CtBlocks> ct_blocks_;  // the CT check's block bounds (planner/ct_check.hpp)
   double margin_mm_ = 0;
   RiskMap risk_;
   bool risk_mapped_ = false;

@@ -183,7 +183,7 @@ std::optional<std::vector<Arc>> needle_to(const Environment& env, int region, co
     for (const auto& piece : pieces)
       if (piece.length > 0) append_arc(alone.needle, piece);
     alone.needle.insert(alone.needle.begin(), start);
-    return check_ct(alone, *ct).violations.empty();
+    return ct_clear(alone, *ct);
   };
   for (auto& pieces : one_piece_needles(start, target, rb.needle_min_radius_mm, rb.needle_max_length_mm))
     if (clear(pieces)) return pieces;
