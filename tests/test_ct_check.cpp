@@ -2,6 +2,7 @@
 // path that no mask holds refuses the plan in lungplan-verify, and the planner routes round it;
 // lungplan-verify --truth checks plans against another set of masks.
 #include <cmath>
+#include <random>
 
 #include <gtest/gtest.h>
 
@@ -119,6 +120,60 @@ TEST(CtCheck, SoftTissueOnThePathIsRefusedButNotTheTargetsOwn) {
   Plan through;
   through.tube = straight({15, 15, 30}, {15, 40, 30});  // on across the vessel at y = 30
   EXPECT_TRUE(names(check_ct(through, in), "soft tissue on the tube's path"));
+}
+
+// The planner's shortcuts give the checker's verdict: on 400 random straight needles and tubes
+// through a noisy CT (0.8 x 0.8 x 1.25 mm, oblique) with vessels, a lumen and its wall, ct_clear (it
+// stops at the first violation) agrees with check_ct, with and without the block bounds and a
+// margin; the block bounds never change check_ct's verdict. About half the paths are refused,
+// so that both answers are asked.
+TEST(CtCheck, TheShortcutsGiveTheFullChecksVerdict) {
+  Grid g;
+  g.size = {50, 50, 36};
+  g.spacing = Vec3(0.8, 0.8, 1.25);
+  g.direction = Eigen::AngleAxisd(0.2, Vec3(1, 1, 0).normalized()).toRotationMatrix();
+  CtVolume ct(g, -850);
+  Mask lumen(g, 0);
+  std::mt19937 rng(11);
+  std::normal_distribution<double> noise(0, 25);
+  for (std::size_t n = 0; n < ct.data.size(); ++n) {
+    const Index3 q = g.unlinear(n);
+    const Vec3 x = g.to_world(q[0], q[1], q[2]);
+    double hu = -850 + noise(rng);
+    if ((x - Vec3(x.x(), 14, 20)).norm() <= 1.2 || (x - Vec3(24, x.y(), 26)).norm() <= 0.7) hu = 40 + noise(rng);
+    const double r = std::hypot(x.x() - 30, x.y() - 28);
+    if (r <= 2)
+      lumen.data[n] = 1, hu = -1000;
+    else if (r <= 3)
+      hu = 30;
+    ct.data[n] = std::int16_t(std::lround(hu));
+  }
+  const auto blocks = CtBlocks::build(ct);
+  std::uniform_real_distribution<double> at(2, 38);
+  int refused = 0;
+  for (int trial = 0; trial < 400; ++trial) {
+    CtCheckInputs in;
+    in.ct = &ct;
+    in.tissue = stats(-405);
+    in.airways = &lumen;
+    in.margin_mm = trial % 2 ? 0.25 : 0.0;
+    const Vec3 a(at(rng), at(rng), at(rng)), b(at(rng), at(rng), at(rng));
+    Plan plan;
+    if (trial % 3 == 0) {
+      plan.tube = straight(Vec3(30, 28, a.z()), b);
+    } else {
+      plan.needle = straight(a, b);
+      plan.target = b;
+    }
+    const bool full = check_ct(plan, in).violations.empty();
+    EXPECT_EQ(ct_clear(plan, in), full) << "trial " << trial << " without block bounds";
+    in.blocks = blocks.get();
+    EXPECT_EQ(check_ct(plan, in).violations.empty(), full) << "trial " << trial << " with block bounds";
+    EXPECT_EQ(ct_clear(plan, in), full) << "trial " << trial << " with block bounds";
+    refused += !full;
+  }
+  EXPECT_GT(refused, 80);
+  EXPECT_LT(refused, 320);
 }
 
 // The scan's threshold follows the scan: halfway from its parenchyma to its vessels, and at least
