@@ -47,7 +47,8 @@ struct ToIndex {
 const std::array<std::pair<double, double>, kRing>& ring_angles() {
   static const auto table = [] {
     std::array<std::pair<double, double>, kRing> t{};
-    for (int k = 0; k < kRing; ++k) t[std::size_t(k)] = {std::cos(2.0 * M_PI * k / kRing), std::sin(2.0 * M_PI * k / kRing)};
+    for (int k = 0; k < kRing; ++k)
+      t[std::size_t(k)] = {std::cos(2.0 * M_PI * k / kRing), std::sin(2.0 * M_PI * k / kRing)};
     return t;
   }();
   return table;
