@@ -465,11 +465,15 @@ void read_slice(const std::string& file, Uint16 rows, Uint16 columns, std::int16
 Grid read_dicom_series(const DicomSeries& series, std::vector<std::int16_t>& hu) {
   if (series.files.empty()) throw_internal("read_dicom_series: a series without files");
   register_decoders();
-  // The geometry from the first slice's header (the scan checked that every slice shares it).
-  const DicomHeader h = read_dicom_header(series.files.front());
+  // The first slice's header, read once: its geometry (the scan checked that every slice shares it)
+  // and its pixel format, which sizes the volume (the rest must match it).
+  DcmFileFormat probe;
+  if (probe.loadFile(series.files.front().c_str(), EXS_Unknown, EGL_noChange, kMaxHeaderValue).bad())
+    throw_input("DICOM file '" + series.files.front() + "': its data elements do not parse");
+  DcmDataset& first = *probe.getDataset();
   const auto value = [&](const DcmTagKey& t) {
-    const auto it = h.values.find(t);
-    return it == h.values.end() ? std::string() : trimmed(it->second.c_str());
+    OFString v;
+    return first.findAndGetOFStringArray(t, v).good() ? trimmed(v.c_str()) : std::string();
   };
   const auto position = numbers(value(kPosition)), orientation = numbers(value(kOrientation)),
              spacing = numbers(value(kPixelSpacing));
@@ -479,14 +483,7 @@ Grid read_dicom_series(const DicomSeries& series, std::vector<std::int16_t>& hu)
     throw_input("DICOM file '" + series.files.front() + "': PixelSpacing (0028,0030) is not two numbers");
   const Eigen::Vector3d row = Eigen::Vector3d(orientation[0], orientation[1], orientation[2]).normalized(),
                         col = Eigen::Vector3d(orientation[3], orientation[4], orientation[5]).normalized();
-  PixelFormat f;
-  // The first slice sizes the volume; the rest must match it.
-  {
-    DcmFileFormat probe;
-    if (probe.loadFile(series.files.front().c_str(), EXS_Unknown, EGL_noChange, kMaxHeaderValue).bad())
-      throw_input("DICOM file '" + series.files.front() + "': its data elements do not parse");
-    f = pixel_format(*probe.getDataset(), series.files.front());
-  }
+  const PixelFormat f = pixel_format(first, series.files.front());
   Grid g;
   g.size = {std::int64_t(f.columns), std::int64_t(f.rows), std::int64_t(series.files.size())};
   // PixelSpacing is (between rows, between columns): the step along a row (i) is its second value.
