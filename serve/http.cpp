@@ -372,16 +372,22 @@ int serve(Station& station, const ServeOptions& options, std::ostream& out) {
   policy.tls = tls;
   guard(svr, policy);
   std::atomic<int> signal_number{0};
+  std::atomic<bool> listen_ended{false};
   std::thread waiter([&] {
     int sig = 0;
     sigwait(&stop_signals, &sig);
     signal_number = sig;
+    // httplib's stop() does nothing before listen_after_bind() has marked the server running: a
+    // signal that came just after the ready line would be lost, and the server would run on.
+    while (!svr.is_running() && !listen_ended.load())
+      std::this_thread::sleep_for(std::chrono::milliseconds(1));
     svr.stop();
   });
   const std::string shown = options.host.find(':') != std::string::npos ? "[" + options.host + "]" : options.host;
   out << "lungplan serve: listening on " << (tls ? "https" : "http") << "://" << shown << ":" << port << "/"
       << (policy.token.empty() ? "" : "?token=" + policy.token) << std::endl;
   svr.listen_after_bind();
+  listen_ended = true;
   if (signal_number.load() == 0) pthread_kill(waiter.native_handle(), SIGTERM);  // it stopped by itself
   waiter.join();
   return 128 + signal_number.load();

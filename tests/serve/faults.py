@@ -14,6 +14,7 @@ and a second server on the same workspace.
 - A full disk (a tmpfs just large enough, then filled): the save answers 507 naming the cause,
   the plan stage is as it was and no temporary file is left; with room again the same save is 200.
 - A second server on a workspace a server holds: exit 2, naming the holder.
+- SIGTERM at once after the ready line, again and again: every server ends with 143.
 Under a sanitizer (LUNGPLAN_SANITIZED) 40 kills. Exits 1 on any failure.
 """
 
@@ -245,6 +246,30 @@ def second_server_case(a, work):
               "it names the server holding the workspace", second.stderr[-300:])
 
 
+def prompt_stop_case(a, work, rounds):
+    """SIGTERM at once after the ready line: every server ends with 143 (httplib's stop() before its
+    listen loop has started is a no-op, and a server once ran on past such a signal)."""
+    d = work / "prompt"
+    shutil.rmtree(d, ignore_errors=True)
+    d.mkdir(parents=True)
+    shutil.copytree(a.workspace, d / "ws", ignore=shutil.ignore_patterns(".lock"))
+    config = d / "serve.yaml"
+    config.write_text(CONFIG)
+    log = open(d / "serve.log", "w")
+    codes = []
+    for _ in range(rounds):
+        s = Server(a.bin, config, log)
+        s.proc.send_signal(signal.SIGTERM)
+        try:
+            codes.append(s.proc.wait(timeout=20))
+        except subprocess.TimeoutExpired:
+            codes.append("still running after 20 s")
+            s.kill()
+    log.close()
+    late = [c for c in codes if c != 143]
+    check(not late, f"{rounds} servers sent SIGTERM right after their ready line all end with 143", str(late))
+
+
 def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--bin", required=True)
@@ -259,6 +284,7 @@ def main():
     t0 = time.time()
     kill_cases(a, work, a.kills)
     print(f"kills: {time.time() - t0:.0f} s", flush=True)
+    prompt_stop_case(a, work, 10 if os.environ.get("LUNGPLAN_SANITIZED") else 30)
     full_disk_case(a, work)
     second_server_case(a, work)
     print(f"{len(FAILURES)} failure(s)")
