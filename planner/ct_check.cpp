@@ -7,7 +7,9 @@
 #include <optional>
 #include <utility>
 
+#include "core/edt.hpp"
 #include "core/error.hpp"
+#include "core/filters.hpp"
 
 namespace lungplan::planner {
 
@@ -70,6 +72,8 @@ class RingSampler {
               double threshold)
       : ct_(ct), radii_(std::move(radii)), lungs_(lungs), blocks_(blocks), threshold_(threshold), ct_index_(ct.grid) {
     widest_ = radii_.empty() ? 0.0 : *std::max_element(radii_.begin(), radii_.end());
+    half_ = ct.grid.half_diagonal();
+    hot_ = blocks && !blocks->hot.empty() && blocks->hot_hu == threshold;
     if (lungs) lung_index_.emplace(lungs->grid);
   }
   double axis(const Vec3& p) const { return ct_.interpolate(ct_index_(p)); }
@@ -91,6 +95,38 @@ class RingSampler {
       }
     return {a, m};
   }
+  // Whether a counted sample at point i of pts (the axis or a ring) reads above the threshold:
+  // at's verdict alone, the rings stepped in index space and stopped at the first sample that does.
+  //
+  // A sample reads above the threshold only if a voxel of its cell does, within a voxel diagonal
+  // (2 half) of it: a ring of radius r round a point is clear where the point lies farther than
+  // r + 2 half from any such voxel (clear_run), and one sample where its cell's lowest corner lies
+  // farther than 2 half.
+  bool over(const std::vector<Vec3>& pts, std::size_t i) const {
+    const Vec3 x = ct_index_(pts[i]);
+    if (hot_) return over_hot(pts, i, x);
+    if (hu(x) > threshold_ && counted(pts[i])) return true;
+    if (blocks_ && blocks_->bound(ct_.grid, x, widest_) <= threshold_) return false;
+    const Vec3 t = (pts[std::min(i + 1, pts.size() - 1)] - pts[i == 0 ? 0 : i - 1]);
+    const Vec3 dir = t.norm() > 1e-9 ? Vec3(t.normalized()) : Vec3::UnitZ();
+    const Vec3 u = dir.unitOrthogonal(), v = dir.cross(u);
+    const Vec3 iu = ct_index_.inverse * u, iv = ct_index_.inverse * v;
+    for (const double radius : radii_)
+      for (const auto& [c, sn] : ring_angles())
+        if (hu(x + radius * (c * iu + sn * iv)) > threshold_ && counted(pts[i] + radius * (c * u + sn * v)))
+          return true;
+    return false;
+  }
+  // How many points from i on (at most kStepMm apart) are certainly clear: their rings lie farther
+  // than a voxel diagonal from any voxel above the threshold. 0 when point i is not.
+  std::size_t clear_run(const std::vector<Vec3>& pts, std::size_t i) const {
+    if (!hot_) return 0;
+    const Vec3 x = ct_index_(pts[i]);
+    const std::int64_t a = round_down(x[0] + 0.5), b = round_down(x[1] + 0.5), c = round_down(x[2] + 0.5);
+    const double off = (pts[i] - ct_.grid.to_world(a, b, c)).norm();
+    const double spare = blocks_->hot_distance(a, b, c) - off - (widest_ + 2 * half_);
+    return spare > 0 ? std::size_t(std::ceil(spare / kStepMm)) : 0;
+  }
   Samples all(const std::vector<Vec3>& pts) const {
     Samples s;
     for (std::size_t i = 0; i < pts.size(); ++i) {
@@ -102,6 +138,43 @@ class RingSampler {
   }
 
  private:
+  // The CT's trilinear HU at a continuous index: CtVolume::interpolate, its corners read by
+  // stride away from the grid's edge (where it holds the edge values, as interpolate does).
+  double hu(const Vec3& x) const {
+    const Index3& n = ct_.grid.size;
+    const double fi = std::floor(x[0]), fj = std::floor(x[1]), fk = std::floor(x[2]);
+    if (!(fi >= 0 && fj >= 0 && fk >= 0 && fi < double(n[0] - 1) && fj < double(n[1] - 1) && fk < double(n[2] - 1)))
+      return ct_.interpolate(x);
+    const std::int64_t sj = n[0], sk = n[0] * n[1];
+    const std::int16_t* c = &ct_.data[std::size_t(std::int64_t(fi) + sj * std::int64_t(fj) + sk * std::int64_t(fk))];
+    const double ax = x[0] - fi, ay = x[1] - fj, az = x[2] - fk;
+    const double y0 = (1 - ay) * ((1 - ax) * c[0] + ax * c[1]) + ay * ((1 - ax) * c[sj] + ax * c[sj + 1]);
+    const double y1 =
+        (1 - ay) * ((1 - ax) * c[sk] + ax * c[sk + 1]) + ay * ((1 - ax) * c[sk + sj] + ax * c[sk + sj + 1]);
+    return (1 - az) * y0 + az * y1;
+  }
+  static std::int64_t round_down(double v) {
+    const auto t = std::int64_t(v);
+    return double(t) > v ? t - 1 : t;
+  }
+  // Whether the sample at continuous index x can read above the threshold: a voxel of its cell,
+  // each within a voxel diagonal of the cell's lowest corner, does.
+  bool may_be_over(const Vec3& x) const {
+    return blocks_->hot_distance(round_down(x[0]), round_down(x[1]), round_down(x[2])) <= 2 * half_;
+  }
+  bool over_hot(const std::vector<Vec3>& pts, std::size_t i, const Vec3& x) const {
+    if (may_be_over(x) && hu(x) > threshold_ && counted(pts[i])) return true;
+    const Vec3 t = (pts[std::min(i + 1, pts.size() - 1)] - pts[i == 0 ? 0 : i - 1]);
+    const Vec3 dir = t.norm() > 1e-9 ? Vec3(t.normalized()) : Vec3::UnitZ();
+    const Vec3 u = dir.unitOrthogonal(), v = dir.cross(u);
+    const Vec3 iu = ct_index_.inverse * u, iv = ct_index_.inverse * v;
+    for (const double radius : radii_)
+      for (const auto& [c, sn] : ring_angles()) {
+        const Vec3 xq = x + radius * (c * iu + sn * iv);
+        if (may_be_over(xq) && hu(xq) > threshold_ && counted(pts[i] + radius * (c * u + sn * v))) return true;
+      }
+    return false;
+  }
   bool counted(const Vec3& p) const {
     if (!lungs_) return true;
     const Vec3 c = (*lung_index_)(p);
@@ -112,7 +185,8 @@ class RingSampler {
   std::vector<double> radii_;
   const Mask* lungs_;
   const CtBlocks* blocks_;
-  double threshold_, widest_ = 0;
+  double threshold_, widest_ = 0, half_ = 0;
+  bool hot_ = false;  // the blocks hold distances to this threshold's voxels
   ToIndex ct_index_;
   std::optional<ToIndex> lung_index_;
 };
@@ -188,7 +262,10 @@ std::vector<bool> near_lumen(const std::vector<Vec3>& pts, const CtCheckInputs& 
   return out;
 }
 
-std::shared_ptr<const CtBlocks> CtBlocks::build(const CtVolume& ct) {
+namespace {
+
+std::shared_ptr<CtBlocks> block_maxima(const CtVolume& ct) {
+  constexpr std::int64_t kSide = CtBlocks::kSide;
   auto b = std::make_shared<CtBlocks>();
   const Index3& n = ct.grid.size;
   for (std::size_t d = 0; d < 3; ++d) b->size[d] = (n[d] + kSide - 1) / kSide;
@@ -200,6 +277,70 @@ std::shared_ptr<const CtBlocks> CtBlocks::build(const CtVolume& ct) {
       for (std::int64_t i = 0; i < n[0]; ++i) out[i / kSide] = std::max(out[i / kSide], row[i]);
     }
   return b;
+}
+
+}  // namespace
+
+std::shared_ptr<const CtBlocks> CtBlocks::build(const CtVolume& ct) { return block_maxima(ct); }
+
+std::shared_ptr<const CtBlocks> CtBlocks::build(const CtVolume& ct, double threshold_hu, const Mask& lungs,
+                                                std::int64_t slab) {
+  const std::shared_ptr<CtBlocks> made = block_maxima(ct);
+  CtBlocks& b = *made;
+  const Box in_lungs = bounding_box(lungs);
+  if (in_lungs.empty()) return made;
+  // The lungs' box on the CT's grid, from its corners.
+  Vec3 lo = Vec3::Constant(INFINITY), hi = Vec3::Constant(-INFINITY);
+  for (int c = 0; c < 8; ++c) {
+    const Vec3 x = ct.grid.to_index(lungs.grid.to_world(c & 1 ? in_lungs.hi[0] : in_lungs.lo[0],
+                                                        c & 2 ? in_lungs.hi[1] : in_lungs.lo[1],
+                                                        c & 4 ? in_lungs.hi[2] : in_lungs.lo[2]));
+    lo = lo.cwiseMin(x), hi = hi.cwiseMax(x);
+  }
+  // The distances are kept over that box and a cap round it, and computed a slab of slices at a
+  // time, each with a cap of voxels round it: a voxel above the threshold beyond lies more than a
+  // cap from every voxel kept, so the distance capped is exact, and one slab's floats are held.
+  Box trusted;
+  Index3 halo{0, 0, 0};
+  for (std::size_t d = 0; d < 3; ++d) {
+    const std::int64_t last = ct.grid.size[d] - 1;
+    halo[d] = std::int64_t(std::ceil(kHotCapMm / ct.grid.spacing[int(d)])) + 1;
+    // (rounding of the corners' mapping aside)
+    const std::int64_t a = std::int64_t(std::floor(lo[int(d)] + 1e-6)), z = std::int64_t(std::ceil(hi[int(d)] - 1e-6));
+    trusted.lo[d] = std::clamp<std::int64_t>(a - halo[d], 0, last);
+    trusted.hi[d] = std::clamp<std::int64_t>(z + halo[d], 0, last);
+  }
+  if (trusted.empty() || slab < 1) return made;
+  b.hot_hu = threshold_hu;
+  b.hot_lo = trusted.lo;
+  for (std::size_t d = 0; d < 3; ++d) b.hot_size[d] = trusted.hi[d] - trusted.lo[d] + 1;
+  b.hot.assign(std::size_t(b.hot_size[0] * b.hot_size[1] * b.hot_size[2]), 0);
+  const double most = std::floor(kHotCapMm / kHotStepMm);
+  for (std::int64_t z0 = trusted.lo[2]; z0 <= trusted.hi[2]; z0 += slab) {
+    const std::int64_t z1 = std::min(z0 + slab - 1, trusted.hi[2]);
+    Box part;
+    for (std::size_t d = 0; d < 3; ++d) {
+      const std::int64_t from = d == 2 ? z0 : trusted.lo[d], to = d == 2 ? z1 : trusted.hi[d];
+      part.lo[d] = std::max<std::int64_t>(from - halo[d], 0);
+      part.hi[d] = std::min<std::int64_t>(to + halo[d], ct.grid.size[d] - 1);
+    }
+    Mask above(crop_grid(ct.grid, part), 0);
+    for (std::int64_t k = 0; k < above.grid.size[2]; ++k)
+      for (std::int64_t j = 0; j < above.grid.size[1]; ++j) {
+        const std::int16_t* row = &ct(part.lo[0], part.lo[1] + j, part.lo[2] + k);
+        std::uint8_t* out = &above(0, j, k);
+        for (std::int64_t i = 0; i < above.grid.size[0]; ++i) out[i] = double(row[i]) > threshold_hu;
+      }
+    const FloatVolume dist = distance_transform(above);
+    for (std::int64_t k = z0; k <= z1; ++k)
+      for (std::int64_t j = trusted.lo[1]; j <= trusted.hi[1]; ++j)
+        for (std::int64_t i = trusted.lo[0]; i <= trusted.hi[0]; ++i) {
+          const float mm = dist(i - part.lo[0], j - part.lo[1], k - part.lo[2]);
+          b.hot[std::size_t(((k - trusted.lo[2]) * b.hot_size[1] + j - trusted.lo[1]) * b.hot_size[0] + i -
+                            trusted.lo[0])] = std::uint8_t(std::min(most, std::floor(double(mm) / kHotStepMm)));
+        }
+  }
+  return made;
 }
 
 double CtBlocks::bound(const Grid& g, const Vec3& x, double radius) const {
@@ -299,14 +440,23 @@ bool ct_clear(const Plan& plan, const CtCheckInputs& in) {
   }
   const double waived = plan.start_clearance_waived_mm();
   for (std::size_t i = 0; i < exempt_from; ++i) {
+    if (const std::size_t run = ns.clear_run(needle, i); run > 0) {
+      i += run - 1;
+      continue;
+    }
     if (waived > 0 && (needle[i] - needle.front()).norm() <= waived) continue;
-    if (ns.at(needle, i).second > t && !near_lumen(needle[i], in, in.needle_radius_mm + half)) return false;
+    if (ns.over(needle, i) && !near_lumen(needle[i], in, in.needle_radius_mm + half)) return false;
   }
   if (!plan.tube.empty()) {
     const std::vector<Vec3> tube = points_every(plan.tube, kStepMm);
     const RingSampler ts(ct, ring_radii(in, in.tube_radius_mm, half), in.lungs, in.blocks, t);
-    for (std::size_t i = 0; i < tube.size(); ++i)
-      if (ts.at(tube, i).second > t && !near_lumen(tube[i], in, in.tube_radius_mm + half)) return false;
+    for (std::size_t i = 0; i < tube.size(); ++i) {
+      if (const std::size_t run = ts.clear_run(tube, i); run > 0) {
+        i += run - 1;
+        continue;
+      }
+      if (ts.over(tube, i) && !near_lumen(tube[i], in, in.tube_radius_mm + half)) return false;
+    }
   }
   return true;
 }

@@ -3,6 +3,7 @@
 // paths sampled in the CT itself, so that soft tissue no mask holds (a vessel the segmentation
 // missed, the wall of an airway it did not keep) refuses the plan. The threshold is the scan's own
 // (core/tissue.hpp). Used by the independent checker (verify.cpp) when the plan came from a CT.
+#include <cstdint>
 #include <memory>
 #include <string>
 #include <vector>
@@ -18,14 +19,33 @@ namespace lungplan::planner {
 // point, so that the check samples the ring round a point only where a sample could reach the
 // threshold (most of a path runs through parenchyma some 450 HU below it). Exact: a sample never
 // exceeds its eight voxels, and the bound covers every voxel a sample within the radius reads.
+//
+// With a threshold and the lungs, also each voxel's distance to the nearest voxel above the
+// threshold (the exact distance transform, floored to 0.1 mm and capped at 12 mm), over the lungs'
+// box and 12 mm round it: a path's points farther than a ring and a voxel diagonal from any such
+// voxel need no sample at all, and the check steps over them (ct_clear).
 struct CtBlocks {
   static constexpr std::int64_t kSide = 4;
+  static constexpr double kHotStepMm = 0.1, kHotCapMm = 12.0;
   Index3 size{0, 0, 0};
   std::vector<std::int16_t> max;
+  double hot_hu = 0;                          // the threshold the distances are to (with `hot` not empty)
+  Index3 hot_lo{0, 0, 0}, hot_size{0, 0, 0};  // the distances' box on the CT's grid
+  std::vector<std::uint8_t> hot;              // tenths of a mm; 0 (nothing known) beyond the trusted box
   static std::shared_ptr<const CtBlocks> build(const CtVolume& ct);
+  // `slab`: the slices whose distances are computed at once (its floats are what is held).
+  static std::shared_ptr<const CtBlocks> build(const CtVolume& ct, double threshold_hu, const Mask& lungs,
+                                               std::int64_t slab = 48);
   // The highest voxel any trilinear sample within `radius` mm of a point reads, the point given
   // as its continuous index `x` on the CT's grid `g`.
   double bound(const Grid& g, const Vec3& x, double radius) const;
+  // A lower bound (mm) on the distance from voxel (i, j, k) of the CT to a voxel above hot_hu (0
+  // where nothing is known).
+  double hot_distance(std::int64_t i, std::int64_t j, std::int64_t k) const {
+    i -= hot_lo[0], j -= hot_lo[1], k -= hot_lo[2];
+    if (i < 0 || j < 0 || k < 0 || i >= hot_size[0] || j >= hot_size[1] || k >= hot_size[2]) return 0;
+    return kHotStepMm * hot[std::size_t((k * hot_size[1] + j) * hot_size[0] + i)];
+  }
 };
 
 struct CtCheckInputs {

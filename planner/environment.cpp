@@ -250,7 +250,7 @@ Environment::Environment(EnvironmentInputs in, const RobotSettings& robot, const
   if (start) needle_start_ = start->pose, start_waived_mm_ = start->waived_mm;
   if (ct_) {
     tissue_ = tissue_stats_on(*ct_, lungs_, obstacles_, vessels_);
-    ct_blocks_ = CtBlocks::build(*ct_);
+    ct_blocks_ = CtBlocks::build(*ct_, tissue_.threshold_hu, lungs_);
   }
   if (risk_.data == nullptr) {  // no risk map given: zero everywhere
     const Box one{{0, 0, 0}, {0, 0, 0}};

@@ -379,8 +379,7 @@ int serve(Station& station, const ServeOptions& options, std::ostream& out) {
     signal_number = sig;
     // httplib's stop() does nothing before listen_after_bind() has marked the server running: a
     // signal that came just after the ready line would be lost, and the server would run on.
-    while (!svr.is_running() && !listen_ended.load())
-      std::this_thread::sleep_for(std::chrono::milliseconds(1));
+    while (!svr.is_running() && !listen_ended.load()) std::this_thread::sleep_for(std::chrono::milliseconds(1));
     svr.stop();
   });
   const std::string shown = options.host.find(':') != std::string::npos ? "[" + options.host + "]" : options.host;

@@ -149,8 +149,43 @@ TEST(CtCheck, TheShortcutsGiveTheFullChecksVerdict) {
     ct.data[n] = std::int16_t(std::lround(hu));
   }
   const auto blocks = CtBlocks::build(ct);
+  // The lungs a box inside the grid, so that the distances' box ends inside it too.
+  Mask lungs(g, 0);
+  for (std::int64_t k = 14; k < 24; ++k)
+    for (std::int64_t j = 0; j < 50; ++j)
+      for (std::int64_t i = 12; i < 46; ++i) lungs(i, j, k) = 1;
+  const auto hot = CtBlocks::build(ct, -405, lungs);
+  ASSERT_FALSE(hot->hot.empty());
+  // Computed five slices at a time (each with its margin of slices), the distances are the same.
+  EXPECT_EQ(CtBlocks::build(ct, -405, lungs, 5)->hot, hot->hot);
+  EXPECT_GT(hot->hot_lo[2], 0);  // the box trusted (the lungs' and 12 mm) stops inside the grid
+  EXPECT_LT(hot->hot_lo[2] + hot->hot_size[2], 36);
+  // The distances are lower bounds within a step of the truth (or the cap), and 0 beyond their box.
+  std::vector<Vec3> above;
+  for (std::size_t n = 0; n < ct.data.size(); ++n)
+    if (ct.data[n] > -405) {
+      const Index3 q = g.unlinear(n);
+      above.push_back(g.to_world(q[0], q[1], q[2]));
+    }
+  std::uniform_int_distribution<std::int64_t> pick_i(0, 49), pick_k(0, 35);
+  int inside = 0;
+  for (int trial = 0; trial < 300; ++trial) {
+    const std::int64_t i = pick_i(rng), j = pick_i(rng), k = pick_k(rng);
+    const Vec3 x = g.to_world(i, j, k);
+    double truth = INFINITY;
+    for (const Vec3& y : above) truth = std::min(truth, (y - x).norm());
+    const double d = hot->hot_distance(i, j, k);
+    EXPECT_LE(d, truth + 1e-6) << i << " " << j << " " << k;
+    if (k < hot->hot_lo[2] || k >= hot->hot_lo[2] + hot->hot_size[2]) {
+      EXPECT_EQ(d, 0.0);
+    } else {
+      ++inside;
+      EXPECT_GE(d, std::min(truth, CtBlocks::kHotCapMm) - CtBlocks::kHotStepMm - 1e-6) << i << " " << j << " " << k;
+    }
+  }
+  EXPECT_GT(inside, 100);
   std::uniform_real_distribution<double> at(2, 38);
-  int refused = 0;
+  int refused = 0, refused_in_lungs = 0;
   for (int trial = 0; trial < 400; ++trial) {
     CtCheckInputs in;
     in.ct = &ct;
@@ -171,7 +206,16 @@ TEST(CtCheck, TheShortcutsGiveTheFullChecksVerdict) {
     EXPECT_EQ(check_ct(plan, in).violations.empty(), full) << "trial " << trial << " with block bounds";
     EXPECT_EQ(ct_clear(plan, in), full) << "trial " << trial << " with block bounds";
     refused += !full;
+    // In the lungs alone, the distances to the voxels above the threshold give the full verdict.
+    in.lungs = &lungs;
+    in.blocks = nullptr;
+    const bool in_lungs = check_ct(plan, in).violations.empty();
+    in.blocks = hot.get();
+    EXPECT_EQ(check_ct(plan, in).violations.empty(), in_lungs) << "trial " << trial << " with distances";
+    EXPECT_EQ(ct_clear(plan, in), in_lungs) << "trial " << trial << " with distances";
+    refused_in_lungs += !in_lungs;
   }
+  EXPECT_GT(refused_in_lungs, 40);
   EXPECT_GT(refused, 80);
   EXPECT_LT(refused, 320);
 }
