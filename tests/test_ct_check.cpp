@@ -122,45 +122,47 @@ TEST(CtCheck, SoftTissueOnThePathIsRefusedButNotTheTargetsOwn) {
   EXPECT_TRUE(names(check_ct(through, in), "soft tissue on the tube's path"));
 }
 
-// The planner's shortcuts give the checker's verdict: on 400 random straight needles and tubes
-// through a noisy CT (0.8 x 0.8 x 1.25 mm, oblique) with vessels, a lumen and its wall, ct_clear (it
-// stops at the first violation) agrees with check_ct, with and without the block bounds and a
-// margin; the block bounds never change check_ct's verdict. About half the paths are refused,
-// so that both answers are asked.
-TEST(CtCheck, TheShortcutsGiveTheFullChecksVerdict) {
-  Grid g;
-  g.size = {50, 50, 36};
-  g.spacing = Vec3(0.8, 0.8, 1.25);
-  g.direction = Eigen::AngleAxisd(0.2, Vec3(1, 1, 0).normalized()).toRotationMatrix();
-  CtVolume ct(g, -850);
-  Mask lumen(g, 0);
-  std::mt19937 rng(11);
-  std::normal_distribution<double> noise(0, 25);
-  for (std::size_t n = 0; n < ct.data.size(); ++n) {
-    const Index3 q = g.unlinear(n);
-    const Vec3 x = g.to_world(q[0], q[1], q[2]);
-    double hu = -850 + noise(rng);
-    if ((x - Vec3(x.x(), 14, 20)).norm() <= 1.2 || (x - Vec3(24, x.y(), 26)).norm() <= 0.7) hu = 40 + noise(rng);
-    const double r = std::hypot(x.x() - 30, x.y() - 28);
-    if (r <= 2)
-      lumen.data[n] = 1, hu = -1000;
-    else if (r <= 3)
-      hu = 30;
-    ct.data[n] = std::int16_t(std::lround(hu));
+// A noisy CT (0.8 x 0.8 x 1.25 mm, oblique) with two vessels, a lumen and its wall, and lungs
+// that are a box inside the grid (so that the distances' box ends inside it too).
+struct ShortcutScene {
+  CtVolume ct;
+  Mask lumen, lungs;
+  explicit ShortcutScene(std::mt19937& rng) {
+    Grid g;
+    g.size = {50, 50, 36};
+    g.spacing = Vec3(0.8, 0.8, 1.25);
+    g.direction = Eigen::AngleAxisd(0.2, Vec3(1, 1, 0).normalized()).toRotationMatrix();
+    ct = CtVolume(g, -850), lumen = Mask(g, 0), lungs = Mask(g, 0);
+    std::normal_distribution<double> noise(0, 25);
+    for (std::size_t n = 0; n < ct.data.size(); ++n) {
+      const Index3 q = g.unlinear(n);
+      const Vec3 x = g.to_world(q[0], q[1], q[2]);
+      double hu = -850 + noise(rng);
+      if ((x - Vec3(x.x(), 14, 20)).norm() <= 1.2 || (x - Vec3(24, x.y(), 26)).norm() <= 0.7) hu = 40 + noise(rng);
+      const double r = std::hypot(x.x() - 30, x.y() - 28);
+      if (r <= 2)
+        lumen.data[n] = 1, hu = -1000;
+      else if (r <= 3)
+        hu = 30;
+      ct.data[n] = std::int16_t(std::lround(hu));
+      lungs.data[n] = q[2] >= 14 && q[2] < 24 && q[0] >= 12 && q[0] < 46;
+    }
   }
-  const auto blocks = CtBlocks::build(ct);
-  // The lungs a box inside the grid, so that the distances' box ends inside it too.
-  Mask lungs(g, 0);
-  for (std::int64_t k = 14; k < 24; ++k)
-    for (std::int64_t j = 0; j < 50; ++j)
-      for (std::int64_t i = 12; i < 46; ++i) lungs(i, j, k) = 1;
-  const auto hot = CtBlocks::build(ct, -405, lungs);
+};
+
+// The distances to the voxels above the threshold: lower bounds within a step of the brute-force
+// distance (or the cap) over the lungs' box and 12 mm round it, 0 beyond it, the same computed
+// five slices at a time as in one pass.
+TEST(CtCheck, TheDistancesToTissueAreLowerBoundsWithinAStep) {
+  std::mt19937 rng(11);
+  const ShortcutScene scene(rng);
+  const CtVolume& ct = scene.ct;
+  const Grid& g = ct.grid;
+  const auto hot = CtBlocks::build(ct, -405, scene.lungs);
   ASSERT_FALSE(hot->hot.empty());
-  // Computed five slices at a time (each with its margin of slices), the distances are the same.
-  EXPECT_EQ(CtBlocks::build(ct, -405, lungs, 5)->hot, hot->hot);
-  EXPECT_GT(hot->hot_lo[2], 0);  // the box trusted (the lungs' and 12 mm) stops inside the grid
+  EXPECT_EQ(CtBlocks::build(ct, -405, scene.lungs, 5)->hot, hot->hot);
+  EXPECT_GT(hot->hot_lo[2], 0);  // the box trusted stops inside the grid
   EXPECT_LT(hot->hot_lo[2] + hot->hot_size[2], 36);
-  // The distances are lower bounds within a step of the truth (or the cap), and 0 beyond their box.
   std::vector<Vec3> above;
   for (std::size_t n = 0; n < ct.data.size(); ++n)
     if (ct.data[n] > -405) {
@@ -184,13 +186,24 @@ TEST(CtCheck, TheShortcutsGiveTheFullChecksVerdict) {
     }
   }
   EXPECT_GT(inside, 100);
+}
+
+// The planner's shortcuts give the checker's verdict: on 400 random straight needles and tubes
+// through that CT, ct_clear (it stops at the first violation) agrees with check_ct, with and
+// without the block bounds and a margin, and in the lungs alone with the distances; neither
+// changes check_ct's verdict. About half the paths are refused, so that both answers are asked.
+TEST(CtCheck, TheShortcutsGiveTheFullChecksVerdict) {
+  std::mt19937 rng(11);
+  const ShortcutScene scene(rng);
+  const auto blocks = CtBlocks::build(scene.ct);
+  const auto hot = CtBlocks::build(scene.ct, -405, scene.lungs);
   std::uniform_real_distribution<double> at(2, 38);
   int refused = 0, refused_in_lungs = 0;
   for (int trial = 0; trial < 400; ++trial) {
     CtCheckInputs in;
-    in.ct = &ct;
+    in.ct = &scene.ct;
     in.tissue = stats(-405);
-    in.airways = &lumen;
+    in.airways = &scene.lumen;
     in.margin_mm = trial % 2 ? 0.25 : 0.0;
     const Vec3 a(at(rng), at(rng), at(rng)), b(at(rng), at(rng), at(rng));
     Plan plan;
@@ -206,8 +219,7 @@ TEST(CtCheck, TheShortcutsGiveTheFullChecksVerdict) {
     EXPECT_EQ(check_ct(plan, in).violations.empty(), full) << "trial " << trial << " with block bounds";
     EXPECT_EQ(ct_clear(plan, in), full) << "trial " << trial << " with block bounds";
     refused += !full;
-    // In the lungs alone, the distances to the voxels above the threshold give the full verdict.
-    in.lungs = &lungs;
+    in.lungs = &scene.lungs;
     in.blocks = nullptr;
     const bool in_lungs = check_ct(plan, in).violations.empty();
     in.blocks = hot.get();
@@ -215,9 +227,9 @@ TEST(CtCheck, TheShortcutsGiveTheFullChecksVerdict) {
     EXPECT_EQ(ct_clear(plan, in), in_lungs) << "trial " << trial << " with distances";
     refused_in_lungs += !in_lungs;
   }
-  EXPECT_GT(refused_in_lungs, 40);
   EXPECT_GT(refused, 80);
   EXPECT_LT(refused, 320);
+  EXPECT_GT(refused_in_lungs, 40);
 }
 
 // The scan's threshold follows the scan: halfway from its parenchyma to its vessels, and at least
