@@ -104,17 +104,17 @@ class RingSampler {
   // farther than 2 half.
   bool over(const std::vector<Vec3>& pts, std::size_t i) const {
     const Vec3 x = ct_index_(pts[i]);
-    if (hot_) return over_hot(pts, i, x);
-    if (hu(x) > threshold_ && counted(pts[i])) return true;
-    if (blocks_ && blocks_->bound(ct_.grid, x, widest_) <= threshold_) return false;
+    if (may_be_over(x) && hu(x) > threshold_ && counted(pts[i])) return true;
+    if (!hot_ && blocks_ && blocks_->bound(ct_.grid, x, widest_) <= threshold_) return false;
     const Vec3 t = (pts[std::min(i + 1, pts.size() - 1)] - pts[i == 0 ? 0 : i - 1]);
     const Vec3 dir = t.norm() > 1e-9 ? Vec3(t.normalized()) : Vec3::UnitZ();
     const Vec3 u = dir.unitOrthogonal(), v = dir.cross(u);
     const Vec3 iu = ct_index_.inverse * u, iv = ct_index_.inverse * v;
     for (const double radius : radii_)
-      for (const auto& [c, sn] : ring_angles())
-        if (hu(x + radius * (c * iu + sn * iv)) > threshold_ && counted(pts[i] + radius * (c * u + sn * v)))
-          return true;
+      for (const auto& [c, sn] : ring_angles()) {
+        const Vec3 xq = x + radius * (c * iu + sn * iv);
+        if (may_be_over(xq) && hu(xq) > threshold_ && counted(pts[i] + radius * (c * u + sn * v))) return true;
+      }
     return false;
   }
   // How many points from i on (at most kStepMm apart) are certainly clear: their rings lie farther
@@ -157,23 +157,10 @@ class RingSampler {
     const auto t = std::int64_t(v);
     return double(t) > v ? t - 1 : t;
   }
-  // Whether the sample at continuous index x can read above the threshold: a voxel of its cell,
-  // each within a voxel diagonal of the cell's lowest corner, does.
+  // Whether the sample at continuous index x can read above the threshold (without the distances,
+  // always): a voxel of its cell, each within a voxel diagonal of the cell's lowest corner, does.
   bool may_be_over(const Vec3& x) const {
-    return blocks_->hot_distance(round_down(x[0]), round_down(x[1]), round_down(x[2])) <= 2 * half_;
-  }
-  bool over_hot(const std::vector<Vec3>& pts, std::size_t i, const Vec3& x) const {
-    if (may_be_over(x) && hu(x) > threshold_ && counted(pts[i])) return true;
-    const Vec3 t = (pts[std::min(i + 1, pts.size() - 1)] - pts[i == 0 ? 0 : i - 1]);
-    const Vec3 dir = t.norm() > 1e-9 ? Vec3(t.normalized()) : Vec3::UnitZ();
-    const Vec3 u = dir.unitOrthogonal(), v = dir.cross(u);
-    const Vec3 iu = ct_index_.inverse * u, iv = ct_index_.inverse * v;
-    for (const double radius : radii_)
-      for (const auto& [c, sn] : ring_angles()) {
-        const Vec3 xq = x + radius * (c * iu + sn * iv);
-        if (may_be_over(xq) && hu(xq) > threshold_ && counted(pts[i] + radius * (c * u + sn * v))) return true;
-      }
-    return false;
+    return !hot_ || blocks_->hot_distance(round_down(x[0]), round_down(x[1]), round_down(x[2])) <= 2 * half_;
   }
   bool counted(const Vec3& p) const {
     if (!lungs_) return true;
