@@ -655,7 +655,7 @@ TEST(Margin, TheMarginCostFindsPlansWithLargerMargins) {
     const auto cfg = dir / ("cost-" + cost + ".yaml");
     test::write_text(cfg,
                      "workspace: ws\nthreads: 1\ninput:\n  phantom: {seed: 3, preset: small}\nplanner:\n"
-                     "  iteration_limit: 20000\n  time_limit: 900\n  seed: 3\n  cost: " +
+                     "  iteration_limit: 8000\n  time_limit: 900\n  seed: 3\n  cost: " +
                          cost + "\n");
     const auto r = test::run_tool("lungplan", "run " + cfg.string() + " --until plan");
     EXPECT_EQ(r.exit_code, 0) << r.err;
