@@ -3,7 +3,7 @@
 
     /usr/bin/python3 bench/plan_on_ct.py --data ../shared/data --bin build/bin --work /tmp/poc \\
         [--patients 5,1] [--targets 60] [--time-limit 2] [--renders NAME:KEY=V,...;...] [--baseline NAME,...]
-        [--out bench/results/plan-on-ct] [--report-only]
+        [--out bench/results/plan-on-ct] [--report-only] [--planner KEY=V,... --tag NAME]
 
 Per Med-MPD patient:
 1. The expert masks as a workspace (input.masks), random targets in it (`lungplan-bench targets`,
@@ -16,12 +16,16 @@ Per Med-MPD patient:
 3. Every plan checked by `lungplan-verify`: on its own masks (and its CT), and with --truth against
    the expert masks (no CT check: the anatomy alone), measuring how deep each needle runs inside a
    true vessel, airway, fissure or outside the lung.
+With --planner (planner keys, for example clearance_margin_mm=0.5) the renders are planned again
+with those keys, in workspaces named with --tag (copied from the render's own, so that only the
+plan stage runs), and written as OUT/PATIENT-RENDER-TAG.json.
 Writes OUT/PATIENT-RENDER[-off].json (per plan: found on the CT, found on the masks, the truth's
 violations by kind, depths) and OUT/summary.md. Exits 1 when a step fails.
 """
 import argparse
 import csv
 import json
+import shutil
 import subprocess
 import sys
 import time
@@ -53,8 +57,9 @@ def renders(text):
     return out
 
 
-def planner_yaml(args, extra=""):
-    return (f"threads: {args.threads}\nplanner:\n  time_limit: {args.time_limit}\n  seed: 1\n" + extra)
+def planner_yaml(args, extra="", keys=""):
+    more = "".join(f"  {k}: {v}\n" for k, v in (kv.split("=", 1) for kv in keys.split(",") if kv))
+    return (f"threads: {args.threads}\nplanner:\n  time_limit: {args.time_limit}\n  seed: 1\n" + more + extra)
 
 
 def expert(args, p):
@@ -116,8 +121,12 @@ def kinds(violations, measures):
 
 
 def one(args, p, name, keys, truth_dir, targets, expert_found, off=False):
-    tag = f"p{p}-{name}" + ("-off" if off else "")
+    variant = "-" + args.tag if args.planner and not off else ""
+    tag = f"p{p}-{name}" + ("-off" if off else "") + variant
     phantom, ws, cfg = args.work / f"p{p}-{name}-ct", args.work / f"ws-{tag}", args.work / f"{tag}.yaml"
+    base_ws = args.work / f"ws-p{p}-{name}"
+    if variant and not args.report_only and not ws.exists() and base_ws.is_dir():
+        shutil.copytree(base_ws, ws, ignore=shutil.ignore_patterns(".lock", "plans"))
     noise = keys.get("noise_hu", "25")
     if not args.report_only and not (phantom / "ct.nii.gz").exists():
         rcfg = args.work / f"render-p{p}-{name}.yaml"
@@ -128,7 +137,8 @@ def one(args, p, name, keys, truth_dir, targets, expert_found, off=False):
              "--config", rcfg], args.work / f"render-{tag}.log")
     extra = "segmentation:\n  unmasked_tissue: false\n" if off else ""
     cfg.write_text(f"workspace: {ws}\ninput:\n  ct: {phantom / 'ct.nii.gz'}\n"
-                   f"targets:\n  file: {targets}\n  frame: LPS\n" + planner_yaml(args) + extra)
+                   f"targets:\n  file: {targets}\n  frame: LPS\n" +
+                   planner_yaml(args, keys=args.planner if variant else "") + extra)
     t0 = time.time()
     code = 0
     if not args.report_only:
@@ -152,6 +162,7 @@ def one(args, p, name, keys, truth_dir, targets, expert_found, off=False):
                          "ct": plan.get("details", {}).get("verification", {}).get("ct", {}).get("needle_max_hu")})
     seg = json.loads((ws / "segmentation" / "manifest.json").read_text()) if (ws / "segmentation/manifest.json").exists() else {}
     result = {"patient": p, "render": name, "keys": keys, "unmasked_tissue": not off, "exit": code, "wall_s": wall,
+              "planner": args.planner if variant else "", "tag": args.tag if variant else "",
               "segmentation": {k: seg.get("report", {}).get(k) for k in ("unmasked_tissue", "vessels", "airway_ml")},
               "plans": rows}
     if rows or not args.report_only:
@@ -176,6 +187,8 @@ def summary_row(r):
         return sum(1 for x in found if set(kinds) & set(x["truth"]))
     deepest = max([x["needle_in"].get("vessel_mm", 0) for x in found] or [0])
     label = f"P{r['patient']} {r['render']}" + ("" if r["unmasked_tissue"] else " (masks alone)")
+    if r.get("planner"):
+        label += f" ({r['planner'].replace(',', ', ')})"
     return (f"| {label} | {len(found)} / {len(plans)} | {expert} | {len(unsafe)} | "
             f"{count('needle_near_vessel', 'needle_in_vessel')} | {count('needle_in_vessel')} | {deepest:.1f} | "
             f"{count('needle_near_airway', 'needle_in_airway')} | {count('needle_near_fissure', 'needle_in_fissure')} | "
@@ -197,7 +210,11 @@ def main():
     ap.add_argument("--baseline", default="r25,r60g05", help="renders also planned with unmasked_tissue off")
     ap.add_argument("--out", type=Path, default=Path("bench/results/plan-on-ct"))
     ap.add_argument("--report-only", action="store_true")
+    ap.add_argument("--planner", default="", help="planner keys for a variant: KEY=V,...")
+    ap.add_argument("--tag", default="", help="the variant's name (with --planner)")
     args = ap.parse_args()
+    if bool(args.planner) != bool(args.tag):
+        sys.exit("plan_on_ct.py: --planner and --tag go together")
     args.work, args.data, args.bin = args.work.resolve(), args.data.resolve(), args.bin.resolve()
     args.work.mkdir(parents=True, exist_ok=True)
     args.out.mkdir(parents=True, exist_ok=True)
