@@ -198,7 +198,7 @@ int main(int argc, char** argv) {
       // distance (the plan stage's setting), so that what it kept the verifier keeps.
       if (const auto m = pipeline::read_manifest(ws.folder(a::plans_dir)))
         ct_in->margin_mm = m->settings.value("planner.clearance_margin_mm", 0.0);
-      blocks = planner::CtBlocks::build(*ct->ct, ct->tissue.threshold_hu, lungs);
+      blocks = planner::CtBlocks::build(*ct->ct);  // the block bounds: check_ct reads no distances
       ct_in->blocks = blocks.get();
       in.ct = &*ct_in;
       report["ct"] = {{"file", ct->file}, {"tissue", ct->tissue.to_json()}};

@@ -124,14 +124,19 @@ def wholly_new(bin_dir, config, ws, ids):
     return None
 
 
-def kill_cases(a, work, kills):
-    d = work / "kills"
+def own_workspace(a, work, name):
+    """A fresh folder WORK/NAME with a copy of the workspace, the serve config and a log open."""
+    d = work / name
     shutil.rmtree(d, ignore_errors=True)
     d.mkdir(parents=True)
     shutil.copytree(a.workspace, d / "ws", ignore=shutil.ignore_patterns(".lock"))
     config = d / "serve.yaml"
     config.write_text(CONFIG)
-    log = open(d / "serve.log", "w")
+    return d, config, open(d / "serve.log", "w")
+
+
+def kill_cases(a, work, kills):
+    d, config, log = own_workspace(a, work, "kills")
     # A save's time, from three saves not killed.
     s = Server(a.bin, config, log)
     ids = plan_all(s, 1)
@@ -249,13 +254,7 @@ def second_server_case(a, work):
 def prompt_stop_case(a, work, rounds):
     """SIGTERM at once after the ready line: every server ends with 143 (httplib's stop() before its
     listen loop has started is a no-op, and a server once ran on past such a signal)."""
-    d = work / "prompt"
-    shutil.rmtree(d, ignore_errors=True)
-    d.mkdir(parents=True)
-    shutil.copytree(a.workspace, d / "ws", ignore=shutil.ignore_patterns(".lock"))
-    config = d / "serve.yaml"
-    config.write_text(CONFIG)
-    log = open(d / "serve.log", "w")
+    _, config, log = own_workspace(a, work, "prompt")
     codes = []
     for _ in range(rounds):
         s = Server(a.bin, config, log)
