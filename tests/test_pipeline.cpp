@@ -590,7 +590,10 @@ TEST(NeedleFree, IsTheVerifiersVoxelTestWhereTheFieldCannotTell) {
 // level some direction has none.
 TEST(Margin, MovedStartsItCountsHaveNeedlesTheVerifierPasses) {
   TempDir dir("margin");
-  ASSERT_EQ(test::run_tool("lungplan", "run " + small_run(dir) + " --until plan").exit_code, 0);
+  // One thread and a seed: the same first plans each time (on two threads, which plan came first
+  // depended on the machine's load, and on a loaded CI run none had a margin).
+  ASSERT_EQ(test::run_tool("lungplan", "run " + small_run(dir, "  seed: 3\nthreads: 1\n") + " --until plan").exit_code,
+            0);
   // The environment the plan stage planned in: its CT checked, its clearance margin kept.
   planner::EnvironmentInputs inputs = planner::Environment::read(Workspace(dir / "ws"));
   inputs.ct = std::make_shared<const CtVolume>(io::read_ct(dir / "ws/phantom/ct.nii.gz"));
