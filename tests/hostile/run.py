@@ -6,7 +6,10 @@
 Every case checks the exit code, that the message names the file, key or field at fault, and that
 nothing outside the workspace (or already in it) was touched. The volume cases go through
 `lungplan-skeleton --airways FILE --out DIR`, the quickest tool that reads a mask; the run cases
-through `lungplan run` on the small phantom prepared once. Ends with the line 'N passed, N failed'.
+through `lungplan run` on the small phantom prepared once. A failed check prints at once, a passed
+one only with --verbose; each group ends with its count and time, and the run with every failure
+again and the line 'N passed, N failed' (so that a log cut to its first and last lines still shows
+what failed).
 """
 
 import argparse
@@ -21,6 +24,7 @@ import struct
 import subprocess
 import sys
 import time
+import traceback
 import zlib
 from pathlib import Path
 
@@ -28,14 +32,16 @@ import nibabel as nib
 import numpy as np
 
 RESULTS = []
+VERBOSE = False
 # Set by scripts/sanitize: the executables run under ASan, slower and larger, so the checks of
 # time and memory are left out (everything else holds).
 SANITIZED = os.environ.get("LUNGPLAN_SANITIZED") == "1"
 
 
 def check(name, ok, detail=""):
-    RESULTS.append((name, bool(ok)))
-    print(f"{'ok  ' if ok else 'FAIL'} {name}" + ("" if ok else f": {detail}"), flush=True)
+    RESULTS.append((name, bool(ok), "" if ok else str(detail)))
+    if VERBOSE or not ok:
+        print(f"{'ok  ' if ok else 'FAIL'} {name}" + ("" if ok else f": {detail}"), flush=True)
 
 
 def run(args, timeout=120, cwd=None):
@@ -355,7 +361,9 @@ def trust_cases(work):
 
     d, code, se = run_case(work, "algorithm_version", ws_cfg, 0, ["[skeleton] stale: algorithm 2, the workspace has 7"],
                            args=("--until", "reach"), prepare=other_version)
-    check("run/algorithm_version: the segmentation stays", "[segmentation] fresh, skipped" in se, se[-400:])
+    # Fresh, so not rerun: its manifest is still the one copied from the prepared workspace.
+    kept = (d / "ws/segmentation/manifest.json").read_bytes() == (work / "base/ws/segmentation/manifest.json").read_bytes()
+    check("run/algorithm_version: the segmentation stays", kept, se[-400:])
 
     # NRRD and MetaImage headers claiming 1.9e9 short voxels (under the 2e9 cap) in files of a few
     # hundred bytes, the data inline or detached: exit 3 naming the file and both sizes, before
@@ -786,24 +794,33 @@ def masks_cases(work):
 
 
 def main():
-    global BIN
+    global BIN, VERBOSE
     ap = argparse.ArgumentParser()
     ap.add_argument("--bin", default="build/bin")
     ap.add_argument("--work", default="build/test-tmp/hostile")
     ap.add_argument("--only", default="", help="volumes, masks, dicom, runs, trust, verify, faults, disk or cohort")
+    ap.add_argument("--verbose", action="store_true", help="print the passed checks too")
     a = ap.parse_args()
     BIN = Path(a.bin).resolve()
+    VERBOSE = a.verbose
     work = Path(a.work).resolve()
     work.mkdir(parents=True, exist_ok=True)
     groups = {"volumes": volume_cases, "masks": masks_cases, "dicom": dicom_cases, "runs": run_cases, "trust": trust_cases,
               "verify": verify_cases, "faults": fault_cases, "disk": disk_cases, "cohort": cohort_cases}
     for name, fn in groups.items():
         if not a.only or a.only == name:
-            fn(work)
-    passed = sum(1 for _, ok in RESULTS if ok)
-    failed = len(RESULTS) - passed
-    print(f"{passed} passed, {failed} failed")
-    return 1 if failed else 0
+            first, t0 = len(RESULTS), time.time()
+            try:
+                fn(work)
+            except Exception:  # a case that raised: the other groups still run, and the trace is kept
+                check(f"{name}: the group ran to its end", False, traceback.format_exc())
+            bad = sum(1 for r in RESULTS[first:] if not r[1])
+            print(f"{name}: {len(RESULTS) - first - bad} passed, {bad} failed in {time.time() - t0:.1f} s", flush=True)
+    failures = [r for r in RESULTS if not r[1]]
+    for name, _, detail in failures:
+        print(f"FAIL {name}: {detail[-300:]}")
+    print(f"{len(RESULTS) - len(failures)} passed, {len(failures)} failed")
+    return 1 if failures else 0
 
 
 if __name__ == "__main__":
