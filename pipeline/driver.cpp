@@ -96,6 +96,21 @@ const std::vector<StageDef>& stages() {
   return all;
 }
 
+json stage_table() {
+  json out = {{"stages", json::array()}};
+  for (const auto& def : stages()) {
+    json folders = json::array(), outputs = json::array();
+    for (const auto f : def.folders) folders.push_back(std::string(f));
+    for (const auto& a : def.expected_outputs) outputs.push_back(a.rel());
+    out["stages"].push_back({{"name", def.name},
+                             {"algorithm", def.algorithm},
+                             {"folders", folders},
+                             {"upstream", def.upstream},
+                             {"outputs", outputs}});
+  }
+  return out;
+}
+
 const StageDef& find_stage(const std::string& name) {
   std::string names;
   for (const auto& s : stages()) {
@@ -574,9 +589,40 @@ ExitCode run_stage_with(const LoadedConfig& cfg, const std::string& name,
   return run_now(cfg, def, io, "its results were replaced");
 }
 
-void status(const LoadedConfig& cfg, std::ostream& out) {
+namespace {
+
+// One artifact's line of the status: its state ("fresh", "stale", "missing", or "edited": edited
+// by hand and not adopted) and what the text form says of it.
+json artifact_status(const stdfs::path& ws, const StageDef& def, const std::optional<Manifest>& manifest,
+                     const std::string& rel, State stage_state) {
+  json a = {{"path", rel}, {"state", state_name(stage_state)}, {"detail", state_name(stage_state)}};
+  if (!manifest) {
+    if (hash_file_or_absent(ws / rel) != "absent")
+      a.update({{"state", "stale"}, {"detail", "stale (no manifest: an interrupted or foreign run)"}});
+    return a;
+  }
+  const std::string now = hash_file_or_absent(ws / rel);
+  if (now == "absent") {
+    a.update({{"state", "missing"}, {"detail", "missing"}});
+  } else if (now != manifest->outputs.at(rel)) {
+    a.update({{"state", "edited"},
+              {"detail", "edited by hand, not adopted ('lungplan adopt " + (ws / rel).string() +
+                             "' keeps it, --force " + def.name + " recomputes it)"}});
+  } else if (manifest->edited_by_hand.contains(rel)) {
+    const json& e = manifest->edited_by_hand[rel];
+    a["adopted_at"] = e.value("adopted_at", "");
+    a["detail"] = a["detail"].get<std::string>() +
+                  (e.contains("derived_from") ? " (rebuilt from the hand edits, " : " (edited by hand, adopted ") +
+                  e.value("adopted_at", "") + ")";
+  }
+  return a;
+}
+
+}  // namespace
+
+json status_report(const LoadedConfig& cfg) {
   const stdfs::path ws(cfg.config.workspace);
-  out << "workspace " << ws.string() << "\n";
+  json report = {{"workspace", ws.string()}, {"stages", json::array()}};
   std::map<std::string, State> states;
   for (const StageDef* def : active_stages(cfg)) {
     const auto manifest = read_manifest(ws / def->folders.front());
@@ -589,33 +635,29 @@ void status(const LoadedConfig& cfg, std::ostream& out) {
       }
     }
     states[def->name] = f.state;
-    out << "\n" << def->name << ": " << state_name(f.state) << "\n";
-    for (const auto& r : f.reasons) out << "  because " << r << "\n";
-    std::vector<std::string> artifacts;
+    std::vector<std::string> rels;
     if (manifest) {
-      for (const auto& [rel, hash] : manifest->outputs) artifacts.push_back(rel);
+      for (const auto& [rel, hash] : manifest->outputs) rels.push_back(rel);
     } else {
-      for (const auto& a : def->expected_outputs) artifacts.push_back(a.rel());
+      for (const auto& a : def->expected_outputs) rels.push_back(a.rel());
     }
-    for (const auto& rel : artifacts) {
-      std::string st = state_name(f.state);
-      if (manifest) {
-        const std::string now = hash_file_or_absent(ws / rel);
-        if (now == "absent") {
-          st = "missing";
-        } else if (now != manifest->outputs.at(rel)) {
-          st = "edited by hand, not adopted ('lungplan adopt " + (ws / rel).string() + "' keeps it, --force " +
-               def->name + " recomputes it)";
-        } else if (manifest->edited_by_hand.contains(rel)) {
-          const json& e = manifest->edited_by_hand[rel];
-          st += e.contains("derived_from") ? " (rebuilt from the hand edits, " : " (edited by hand, adopted ";
-          st += e.value("adopted_at", "") + ")";
-        }
-      } else if (hash_file_or_absent(ws / rel) != "absent") {
-        st = "stale (no manifest: an interrupted or foreign run)";
-      }
-      out << "  " << std::left << std::setw(44) << rel << " " << st << "\n";
-    }
+    json artifacts = json::array();
+    for (const auto& rel : rels) artifacts.push_back(artifact_status(ws, *def, manifest, rel, f.state));
+    report["stages"].push_back(
+        {{"name", def->name}, {"state", state_name(f.state)}, {"reasons", f.reasons}, {"artifacts", artifacts}});
+  }
+  return report;
+}
+
+void status(const LoadedConfig& cfg, std::ostream& out) {
+  const json report = status_report(cfg);
+  out << "workspace " << report["workspace"].get<std::string>() << "\n";
+  for (const auto& st : report["stages"]) {
+    out << "\n" << st["name"].get<std::string>() << ": " << st["state"].get<std::string>() << "\n";
+    for (const auto& r : st["reasons"]) out << "  because " << r.get<std::string>() << "\n";
+    for (const auto& a : st["artifacts"])
+      out << "  " << std::left << std::setw(44) << a["path"].get<std::string>() << " " << a["detail"].get<std::string>()
+          << "\n";
   }
 }
 

@@ -89,6 +89,10 @@ struct StageDef {
 
 // The stages in run order.
 const std::vector<StageDef>& stages();
+// The stage table as one JSON object (`lungplan stages --json`, docs/interfaces.md): {"stages":
+// [{"name", "algorithm", "folders", "upstream", "outputs"}]} in run order; outputs are the
+// workspace-relative artifacts `lungplan status` lists before the stage has run.
+json stage_table();
 // The stage of that name, or a usage error listing the valid names.
 const StageDef& find_stage(const std::string& name);
 // Whether a stage's results depend on the robot (some robot.* key names the stage).
@@ -122,6 +126,11 @@ ExitCode run_stage_with(const LoadedConfig& cfg, const std::string& stage,
                         const std::function<void(StageContext&)>& body);
 // Lists each artifact as fresh, stale or missing, and why.
 void status(const LoadedConfig& cfg, std::ostream& out);
+// The same as one JSON object (`lungplan status --json`, docs/interfaces.md): {"workspace",
+// "stages": [{"name", "state", "reasons", "artifacts": [{"path", "state", "detail"}]}]}, the
+// stages in run order; an artifact's state is its stage's, or "missing", or "edited" (edited by
+// hand and not adopted), and an adopted edit adds "adopted_at".
+json status_report(const LoadedConfig& cfg);
 
 // `lungplan adopt FILE...`: keeps artifacts edited by hand. Each file is found in the workspace
 // whose stage manifest lists it; its new hash is recorded there with `edited_by_hand` (the old

@@ -42,17 +42,21 @@ std::string demo_config(const TempDir& dir, const std::string& extra = "") {
   return path.string();
 }
 
-std::vector<std::string> ran_stages(const std::string& err) {
-  std::vector<std::string> out;
-  std::size_t pos = 0;
-  while ((pos = err.find("] ", pos)) != std::string::npos) {
-    const std::size_t open = err.rfind('[', pos);
-    const std::size_t eol = err.find('\n', pos);
-    const std::string text = err.substr(pos + 2, eol - pos - 2);
-    if (text.rfind("done in", 0) == 0) out.push_back(err.substr(open + 1, pos - open - 1));
-    pos = eol == std::string::npos ? err.size() : eol;
-  }
-  return out;
+// `lungplan run ARGS --json`: its summary on stdout says which stages ran.
+test::CommandResult run_json(const std::string& args) { return test::run_tool("lungplan", "run " + args + " --json"); }
+
+// The stages a `run_json` ran, from its summary (empty when it printed none: it failed).
+std::vector<std::string> ran_stages(const test::CommandResult& r) {
+  const auto eol = r.out.find_last_of('{');
+  if (eol == std::string::npos) return {};
+  return json::parse(r.out.substr(eol))["ran"].get<std::vector<std::string>>();
+}
+
+// The stages it found fresh and skipped.
+std::vector<std::string> skipped_stages(const test::CommandResult& r) {
+  const auto eol = r.out.find_last_of('{');
+  if (eol == std::string::npos) return {};
+  return json::parse(r.out.substr(eol))["skipped"].get<std::vector<std::string>>();
 }
 
 }  // namespace
@@ -60,16 +64,27 @@ std::vector<std::string> ran_stages(const std::string& err) {
 TEST(Pipeline, SecondRunDoesNoStageWork) {
   TempDir dir("pipe");
   const std::string cfg = demo_config(dir);
-  const auto first = test::run_tool("lungplan", "run " + cfg + " --until phantom");
+  const auto first = run_json(cfg + " --until phantom");
   ASSERT_EQ(first.exit_code, 0) << first.err;
-  EXPECT_EQ(ran_stages(first.err), std::vector<std::string>{"phantom"}) << first.err;
-  const auto second = test::run_tool("lungplan", "run " + cfg + " --until phantom");
+  EXPECT_EQ(ran_stages(first), std::vector<std::string>{"phantom"}) << first.err;
+  const auto second = run_json(cfg + " --until phantom");
   ASSERT_EQ(second.exit_code, 0) << second.err;
-  EXPECT_TRUE(ran_stages(second.err).empty()) << second.err;
-  EXPECT_NE(second.err.find("[phantom] fresh, skipped"), std::string::npos) << second.err;
+  EXPECT_TRUE(ran_stages(second).empty()) << second.err;
+  EXPECT_EQ(skipped_stages(second), std::vector<std::string>{"phantom"}) << second.out;
   const auto status = test::run_tool("lungplan", "status " + cfg);
   EXPECT_EQ(status.exit_code, 0);
   EXPECT_NE(status.out.find("phantom: fresh"), std::string::npos) << status.out;
+  // The same as JSON: the phantom stage and each of its artifacts fresh, the next stage missing.
+  const auto machine = test::run_tool("lungplan", "status --json " + cfg);
+  ASSERT_EQ(machine.exit_code, 0) << machine.err;
+  const json report = json::parse(machine.out);
+  ASSERT_GE(report["stages"].size(), 2u) << machine.out;
+  EXPECT_EQ(report["stages"][0]["name"], "phantom");
+  EXPECT_EQ(report["stages"][0]["state"], "fresh");
+  EXPECT_FALSE(report["stages"][0]["artifacts"].empty());
+  for (const auto& a : report["stages"][0]["artifacts"]) EXPECT_EQ(a["state"], "fresh") << a.dump();
+  EXPECT_EQ(report["stages"][1]["name"], "segmentation");
+  EXPECT_EQ(report["stages"][1]["state"], "missing");
   const json manifest = read_json_file(dir / "ws/phantom/manifest.json");
   EXPECT_EQ(manifest["stage"], "phantom");
   EXPECT_GT(manifest["peak_memory_bytes"].get<double>(), 0);
@@ -84,8 +99,8 @@ TEST(Pipeline, ChangedSettingMakesItsStageStale) {
   const auto status = test::run_tool("lungplan", "status " + changed);
   EXPECT_NE(status.out.find("phantom: stale"), std::string::npos) << status.out;
   EXPECT_NE(status.out.find("setting input.phantom.seed changed from 3 to 4"), std::string::npos) << status.out;
-  const auto rerun = test::run_tool("lungplan", "run " + changed + " --until phantom");
-  EXPECT_EQ(ran_stages(rerun.err), std::vector<std::string>{"phantom"}) << rerun.err;
+  const auto rerun = run_json(changed + " --until phantom");
+  EXPECT_EQ(ran_stages(rerun), std::vector<std::string>{"phantom"}) << rerun.err;
 }
 
 // An artifact edited since its stage wrote it is never overwritten by a run: the run stops with
@@ -98,6 +113,11 @@ TEST(Pipeline, ModifiedArtifactIsKeptUntilForced) {
   const auto status = test::run_tool("lungplan", "status " + cfg);
   EXPECT_NE(status.out.find("output phantom/targets.csv was modified"), std::string::npos) << status.out;
   EXPECT_NE(status.out.find("edited by hand, not adopted"), std::string::npos) << status.out;
+  const json report = json::parse(test::run_tool("lungplan", "status --json " + cfg).out);
+  std::map<std::string, std::string> states;
+  for (const auto& a : report["stages"][0]["artifacts"]) states[a["path"]] = a["state"];
+  EXPECT_EQ(states["phantom/targets.csv"], "edited") << report.dump();
+  EXPECT_EQ(states["phantom/ct.nii.gz"], "stale") << report.dump();
   const auto run = test::run_tool("lungplan", "run " + cfg + " --until phantom");
   EXPECT_EQ(run.exit_code, 2) << run.err;
   EXPECT_NE(run.err.find("phantom/targets.csv"), std::string::npos) << run.err;
@@ -129,9 +149,9 @@ TEST(Pipeline, KilledStageIsRedoneAndNoPartialFileRemains) {
   EXPECT_FALSE(std::filesystem::exists(dir / "ws/phantom/manifest.json"));
   const auto st = test::run_tool("lungplan", "status " + cfg.string());
   EXPECT_NE(st.out.find("phantom: missing"), std::string::npos) << st.out;
-  const auto rerun = test::run_tool("lungplan", "run " + cfg.string() + " --until phantom");
+  const auto rerun = run_json(cfg.string() + " --until phantom");
   ASSERT_EQ(rerun.exit_code, 0) << rerun.err;
-  EXPECT_EQ(ran_stages(rerun.err), std::vector<std::string>{"phantom"});
+  EXPECT_EQ(ran_stages(rerun), std::vector<std::string>{"phantom"});
   for (const auto& e : std::filesystem::recursive_directory_iterator(dir / "ws"))
     EXPECT_EQ(e.path().filename().string().rfind(".tmp-", 0), std::string::npos) << e.path();
 }
@@ -205,9 +225,9 @@ TEST(Pipeline, AnotherAlgorithmVersionOrOtherUpstreamResultsMakeStagesStale) {
       << status.out;
   EXPECT_NE(status.out.find("segmentation: fresh"), std::string::npos) << status.out;
   EXPECT_NE(status.out.find("reach: stale"), std::string::npos) << status.out;
-  auto rerun = test::run_tool("lungplan", "run " + cfg + " --until reach");
+  auto rerun = run_json(cfg + " --until reach");
   ASSERT_EQ(rerun.exit_code, 0) << rerun.err;
-  EXPECT_EQ(ran_stages(rerun.err), (std::vector<std::string>{"skeleton", "reach"})) << rerun.err;
+  EXPECT_EQ(ran_stages(rerun), (std::vector<std::string>{"skeleton", "reach"})) << rerun.err;
   // Same settings and code, other results: the segmentation's lungs replaced as another build might
   // have made them, its manifest recording them.
   const auto lungs = dir / "ws/segmentation/lungs.nii.gz";
@@ -223,9 +243,9 @@ TEST(Pipeline, AnotherAlgorithmVersionOrOtherUpstreamResultsMakeStagesStale) {
   EXPECT_NE(status.out.find("upstream stage 'segmentation' has other results than this stage was made from"),
             std::string::npos)
       << status.out;
-  rerun = test::run_tool("lungplan", "run " + cfg + " --until reach");
+  rerun = run_json(cfg + " --until reach");
   ASSERT_EQ(rerun.exit_code, 0) << rerun.err;
-  EXPECT_EQ(ran_stages(rerun.err), (std::vector<std::string>{"skeleton", "reach"})) << rerun.err;
+  EXPECT_EQ(ran_stages(rerun), (std::vector<std::string>{"skeleton", "reach"})) << rerun.err;
 }
 
 // Files of the user's in a stage folder (notes in segmentation/, a liver mesh from another tool in
@@ -241,12 +261,12 @@ TEST(Pipeline, UserFilesInStageFoldersAreNeverDeleted) {
   test::write_text(dir / "ws/meshes/other/liver.stl", "solid liver\nendsolid liver\n");
   // Only the stages that would run matter: the segmentation is fresh unless forced.
   for (const std::string force : {"", " --force segmentation", " --force all"}) {
-    const auto r = test::run_tool("lungplan", "run " + cfg + force);
+    const auto r = run_json(cfg + force);
     EXPECT_EQ(r.exit_code, 2) << force << ": " << r.err;
     EXPECT_EQ(r.err.find("segmentation/notes.txt") != std::string::npos, !force.empty()) << r.err;
     EXPECT_NE(r.err.find("meshes/other/liver.stl"), std::string::npos) << r.err;
     EXPECT_NE(r.err.find("move them out of the workspace, or choose another workspace"), std::string::npos) << r.err;
-    EXPECT_TRUE(ran_stages(r.err).empty()) << r.err;
+    EXPECT_TRUE(ran_stages(r).empty()) << r.err;
   }
   EXPECT_EQ(test::read_text(dir / "ws/segmentation/notes.txt"), "leak at the left B6, fixed by hand");
   EXPECT_EQ(test::read_text(dir / "ws/meshes/other/liver.stl"), "solid liver\nendsolid liver\n");
@@ -308,9 +328,9 @@ TEST(Pipeline, AHandEditedAirwayMaskIsKeptAdoptedAndPlannedOn) {
   EXPECT_NE(status.out.find("segmentation: fresh"), std::string::npos) << status.out;
   EXPECT_NE(status.out.find("edited by hand, adopted"), std::string::npos) << status.out;
   EXPECT_NE(status.out.find("skeleton: stale"), std::string::npos) << status.out;
-  r = test::run_tool("lungplan", "run " + cfg);
+  r = run_json(cfg);
   EXPECT_EQ(r.exit_code % 4, 0) << r.err;
-  EXPECT_EQ(ran_stages(r.err), (std::vector<std::string>{"skeleton", "reach", "plan", "export"})) << r.err;
+  EXPECT_EQ(ran_stages(r), (std::vector<std::string>{"skeleton", "reach", "plan", "export"})) << r.err;
   EXPECT_EQ(test::read_text(airways), edited);
   const auto provenance = io::read_provenance(dir / "ws/skeleton/airway_tree.json");
   ASSERT_TRUE(provenance);
@@ -351,9 +371,9 @@ TEST(Pipeline, AHandEditedAirwayMaskIsKeptAdoptedAndPlannedOn) {
 TEST(Pipeline, EveryStageOnTheSmallPhantomAndOnlyWhatChangedReruns) {
   TempDir dir("full");
   const std::string cfg = small_run(dir, "", true);
-  const auto first = test::run_tool("lungplan", "run " + cfg);
+  const auto first = run_json(cfg);
   ASSERT_EQ(first.exit_code, 0) << first.err;
-  EXPECT_EQ(ran_stages(first.err),
+  EXPECT_EQ(ran_stages(first),
             (std::vector<std::string>{"phantom", "segmentation", "skeleton", "reach", "plan", "export"}))
       << first.err;
   const auto verify = test::run_tool("lungplan-verify", "--workspace " + (dir / "ws").string());
@@ -398,18 +418,18 @@ TEST(Pipeline, EveryStageOnTheSmallPhantomAndOnlyWhatChangedReruns) {
   EXPECT_TRUE(std::filesystem::exists(dir / "ws/qc/skeleton/airway_lobes.png"));
   // A planner setting: the plan and what comes after it.
   test::write_text(cfg, test::read_text(cfg) + "  seed: 9\n");
-  auto again = test::run_tool("lungplan", "run " + cfg);
+  auto again = run_json(cfg);
   ASSERT_EQ(again.exit_code, 0) << again.err;
-  EXPECT_EQ(ran_stages(again.err), (std::vector<std::string>{"plan", "export"})) << again.err;
+  EXPECT_EQ(ran_stages(again), (std::vector<std::string>{"plan", "export"})) << again.err;
   // A skeleton setting: the skeleton and everything after it; phantom and segmentation stay.
   test::write_text(cfg, test::read_text(cfg) + "skeleton:\n  min_spur_length_mm: 2.5\n");
-  again = test::run_tool("lungplan", "run " + cfg);
-  EXPECT_EQ(ran_stages(again.err), (std::vector<std::string>{"skeleton", "reach", "plan", "export"})) << again.err;
-  again = test::run_tool("lungplan", "run " + cfg);
-  EXPECT_TRUE(ran_stages(again.err).empty()) << again.err;
+  again = run_json(cfg);
+  EXPECT_EQ(ran_stages(again), (std::vector<std::string>{"skeleton", "reach", "plan", "export"})) << again.err;
+  again = run_json(cfg);
+  EXPECT_TRUE(ran_stages(again).empty()) << again.err;
   // --force reruns a stage and those after it.
-  again = test::run_tool("lungplan", "run " + cfg + " --force reach");
-  EXPECT_EQ(ran_stages(again.err), (std::vector<std::string>{"reach", "plan", "export"})) << again.err;
+  again = run_json(cfg + " --force reach");
+  EXPECT_EQ(ran_stages(again), (std::vector<std::string>{"reach", "plan", "export"})) << again.err;
 }
 
 // The stored distance fields are a cache of what the masks give: a broken one is built again from

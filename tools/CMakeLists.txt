@@ -4,7 +4,12 @@ function(lungplan_tool name)
   target_link_libraries(${name} PRIVATE lungplan::pipeline lungplan_warnings ${ARGN})
 endfunction()
 
-lungplan_tool(lungplan lungplan::cohort lungplan::igtl lungplan::serve)
+# lungplan: one file per subcommand (tools/lungplan/subcommand.hpp).
+add_executable(lungplan lungplan/main.cpp lungplan/run.cpp lungplan/status.cpp lungplan/stages.cpp
+               lungplan/config_reference.cpp lungplan/provenance.cpp lungplan/adopt.cpp lungplan/cohort.cpp
+               lungplan/igtl_serve.cpp lungplan/serve.cpp)
+target_link_libraries(lungplan PRIVATE lungplan::pipeline lungplan::cohort lungplan::igtl lungplan::serve
+                      lungplan_warnings)
 lungplan_tool(lungplan-cohort lungplan::cohort)
 lungplan_tool(lungplan-phantom)
 lungplan_tool(lungplan-segment)

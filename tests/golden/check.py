@@ -69,8 +69,20 @@ RUNS = {
 RUN_STAGES = {"backward": None, "sweep": "plan", "forward": "plan"}
 # The runs that change only the planner start from the backward run's stages before plan (copied;
 # the same settings), and must find them fresh: their digests are still compared, and one-thread
-# runs of those stages under the sanitizers take most of a minute each.
-SHARED_STAGES = ("phantom", "segmentation", "skeleton", "reach", "qc/segmentation", "qc/skeleton")
+# runs of those stages under the sanitizers take most of a minute each. Which stages those are, and
+# which folders each stage writes, come from the tool's own stage table (`lungplan stages --json`).
+STAGES = []  # [{"name", "folders", "upstream", ...}] in run order, filled by main()
+
+
+def shared_stages():
+    """The stages before plan."""
+    names = [st["name"] for st in STAGES]
+    return names[: names.index("plan")]
+
+
+def folder_stage():
+    """The stage that writes each folder (workspace-relative, e.g. "plans" or "qc/skeleton")."""
+    return {f: st["name"] for st in STAGES for f in st["folders"]}
 
 
 def is_timing(key):
@@ -99,11 +111,6 @@ def digest(path):
     return hashlib.sha256(data).hexdigest()
 
 
-# The stage that writes each folder (the first part of a workspace-relative path).
-FOLDER_STAGE = {"phantom": "phantom", "segmentation": "segmentation", "skeleton": "skeleton", "reach": "reach",
-                "plans": "plan", "meshes": "export"}
-
-
 def provenance_problems(ws):
     """What is wrong with the provenance the artifacts carry, and nibabel's reading of the volumes."""
     import nibabel
@@ -111,8 +118,8 @@ def provenance_problems(ws):
     problems = []
     for p in sorted(ws.rglob("*")):
         rel = p.relative_to(ws)
-        stage = FOLDER_STAGE.get(rel.parts[0])
-        if not p.is_file() or stage is None or p.name == "manifest.json":
+        stage = stage_of(rel)
+        if not p.is_file() or stage is None or p.name == "manifest.json" or rel.parts[0] == "qc":
             continue
         origin = None
         if p.name.endswith(".nii.gz"):
@@ -134,9 +141,8 @@ def provenance_problems(ws):
 
 def stage_of(rel):
     parts = Path(rel).parts
-    if parts[0] == "qc" and len(parts) > 1:
-        return {"segmentation": "segmentation", "skeleton": "skeleton", "review": "export"}.get(parts[1])
-    return FOLDER_STAGE.get(parts[0])
+    folders = folder_stage()
+    return folders.get("/".join(parts[:2])) or folders.get(parts[0])
 
 
 def stage_fingerprints(ws):
@@ -171,6 +177,8 @@ def main():
     ap.add_argument("--only", choices=sorted(RUNS))
     args = ap.parse_args()
     args.bin = args.bin.resolve()
+    table = subprocess.run([str(args.bin / "lungplan"), "stages", "--json"], capture_output=True, text=True, check=True)
+    STAGES.extend(json.loads(table.stdout)["stages"])
     got = {}
     fingerprints = {}
     bad_provenance = 0
@@ -183,16 +191,19 @@ def main():
         (d / "run.yaml").write_text(text)
         shared = RUN_STAGES[name] == "plan" and "backward" in got
         if shared:
-            for rel in SHARED_STAGES:
-                shutil.copytree(args.work / "backward" / "ws" / rel, d / "ws" / rel)
-        cmd = [str(args.bin / "lungplan"), "run", "run.yaml"]
+            for st in STAGES:
+                if st["name"] in shared_stages():
+                    for rel in st["folders"]:
+                        shutil.copytree(args.work / "backward" / "ws" / rel, d / "ws" / rel)
+        cmd = [str(args.bin / "lungplan"), "run", "run.yaml", "--json"]
         if RUN_STAGES[name]:
             cmd += ["--until", RUN_STAGES[name]]
         r = subprocess.run(cmd, cwd=d, capture_output=True, text=True, timeout=600)
         if r.returncode not in (0, 4):
             print(f"FAIL {name}: lungplan exited {r.returncode}\n{r.stderr[-3000:]}")
             return 1
-        if shared and "[reach] fresh, skipped" not in r.stderr:
+        summary = json.loads(r.stdout.strip().splitlines()[-1])  # `lungplan run --json`
+        if shared and not set(shared_stages()) <= set(summary["skipped"]):
             print(f"FAIL {name}: the stages copied from the backward run were not fresh\n{r.stderr[-2000:]}")
             return 1
         got[name] = digests(d / "ws")
