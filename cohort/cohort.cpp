@@ -233,18 +233,38 @@ Cohort load(const stdfs::path& path) {
       if (c.scans[j].id == c.scans.back().id) throw_usage(c.scans.back().where + ": the id is given twice");
   }
   read_robots(doc["robots"], c);
+  validate_jobs(c);
   return c;
 }
 
-json run_config(const Cohort& c, const Scan& scan, const Robot& robot) {
+namespace {
+
+// One job's config: the scan's, the robot variant's keys over it, its workspace and threads.
+pipeline::Config job_config(const Cohort& c, const Scan& scan, const Robot& robot, config::Provenance& given) {
   pipeline::Config cfg = scan.run;
-  config::Provenance given = scan.given;
+  given = scan.given;
   YAML::Node wrap(YAML::NodeType::Map);
   wrap["robot"] = robot.overrides;
   pipeline::schema().apply_yaml(cfg, wrap, c.file.string(), c.file.parent_path(), given);
   cfg.workspace = (c.output / scan.id / robot.name).string();
   cfg.threads = c.settings.threads_per_job;
   given.given.insert({"workspace", "threads"});
+  return cfg;
+}
+
+}  // namespace
+
+void validate_jobs(const Cohort& c) {
+  for (const auto& s : c.scans)
+    for (const auto& r : c.robots) {
+      config::Provenance given;
+      pipeline::schema().validate(job_config(c, s, r, given), s.where + ", robot " + r.name);
+    }
+}
+
+json run_config(const Cohort& c, const Scan& scan, const Robot& robot) {
+  config::Provenance given;
+  const pipeline::Config cfg = job_config(c, scan, robot, given);
   json out = json::object();
   const auto& sc = pipeline::schema();
   // Sections given without keys (`input: {phantom: {}}`) stay in, as empty mappings.

@@ -61,10 +61,15 @@ struct Cohort {
 // Reads and checks a cohort config. Every problem is a usage error (exit 2) naming the file, the
 // entry and the key, raised before anything is written or submitted: an unknown or misspelt key
 // (in the cohort's own keys, a scan's input, a robot variant or a shared section), an input file
-// that does not exist, a target file without targets, a duplicate scan id or robot name.
+// that does not exist, a target file without targets, a duplicate scan id or robot name, a rule
+// between keys that a job's config would break (validate_jobs).
 Cohort load(const std::filesystem::path& file);
 
 // The run config of one scan with one robot, as `lungplan run` reads it (JSON, which is YAML).
+// Every job's config (each scan with each robot variant) through the rules `lungplan run` applies
+// (pipeline::schema().validate()): a rule broken is a usage error naming the scan and the robot,
+// before any job runs. load() calls it.
+void validate_jobs(const Cohort& c);
 json run_config(const Cohort& c, const Scan& scan, const Robot& robot);
 
 // Writes OUTPUT/.cohort/configs/<scan>-<robot>.yaml and OUTPUT/.cohort/workflow.json; each file is

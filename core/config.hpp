@@ -133,6 +133,20 @@ class Schema : public SpecTable {
       get_.push_back([access, get](const Root& r) { return get(access(const_cast<Root&>(r))); });
       set_.push_back([access, set](Root& r, const json& j) { set(access(r), j); });
     }
+    for (const auto& rule : sub.rules())
+      rules_.push_back(
+          [access, rule](const Root& r, const std::string& where) { rule(access(const_cast<Root&>(r)), where); });
+  }
+
+  // A rule between keys (or on one key beyond its range): it throws a usage error naming `where`
+  // (the config) and the keys. Registered beside the keys it reads (a library's settings.cpp) and
+  // mounted with them, so that every reader of a config runs the same rules (validate()).
+  using Rule = std::function<void(const Root&, const std::string& where)>;
+  void rule(Rule r) { rules_.push_back(std::move(r)); }
+  const std::vector<Rule>& rules() const { return rules_; }
+  // Every rule, in the order they were registered and mounted.
+  void validate(const Root& root, const std::string& where) const {
+    for (const auto& r : rules_) r(root, where);
   }
   const std::function<json(const Root&)>& getter(std::size_t i) const { return get_.at(i); }
   const std::function<void(Root&, const json&)>& setter(std::size_t i) const { return set_.at(i); }
@@ -236,6 +250,7 @@ class Schema : public SpecTable {
 
   std::vector<std::function<json(const Root&)>> get_;
   std::vector<std::function<void(Root&, const json&)>> set_;
+  std::vector<Rule> rules_;
 };
 
 [[noreturn]] void throw_unknown_key(const SpecTable& table, const std::string& key, const std::string& where);

@@ -76,7 +76,11 @@ config::Schema<RobotSettings> declare_robot_schema() {
 }  // namespace
 
 const config::Schema<RobotSettings>& robot_schema() {
-  static const config::Schema<RobotSettings> s = declare_robot_schema();
+  static const config::Schema<RobotSettings> s = [] {
+    auto out = declare_robot_schema();
+    out.rule([](const RobotSettings& settings, const std::string& where) { validate(settings, where); });
+    return out;
+  }();
   return s;
 }
 

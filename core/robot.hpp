@@ -22,7 +22,7 @@ struct RobotSettings {
 
 // The keys of robot.*, relative to the section (robot.cpp), and what the numbers must meet
 // together (each key's range is the schema's): the bronchoscope bends no tighter than its own
-// radius. Exit 2 naming `where`, the config.
+// radius. Exit 2 naming `where`, the config; registered with the schema (its validate() runs it).
 const config::Schema<RobotSettings>& robot_schema();
 void validate(const RobotSettings& robot, const std::string& where);
 

@@ -221,15 +221,14 @@ LoadedConfig load_config(const std::optional<std::filesystem::path>& file, const
     if (std::filesystem::exists(ws, ec) && !std::filesystem::is_directory(ws, ec))
       throw_usage(where + ": workspace '" + out.config.workspace + "' exists and is not a folder");
   }
-  validate(out.config.robot, where);
+  // Every section's rules (robot, segmentation, planner: each registered with its keys).
+  sc.validate(out.config, where);
   if (robots) {
     out.robots = read_robot_variants(*robots, out.config, out.file, where);
     for (const auto& r : out.robots)
       if (r.name == "default")
         throw_usage(where + ", robots.default: 'default' names the config's own robot; give the variant another name");
   }
-  segmentation::validate(out.config.segmentation, where);
-  planner::validate(out.config.planner, where);
   return out;
 }
 

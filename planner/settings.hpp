@@ -91,7 +91,7 @@ struct Settings {
 };
 
 // The keys of planner.*, relative to the section (settings.cpp), and the rules between them (exit
-// 2 naming `where`, the config).
+// 2 naming `where`, the config), registered with the schema (its validate() runs them).
 const config::Schema<Settings>& settings_schema();
 void validate(const Settings& settings, const std::string& where);
 

@@ -203,7 +203,11 @@ config::Schema<Settings> declare_settings_schema() {
 }  // namespace
 
 const config::Schema<Settings>& settings_schema() {
-  static const config::Schema<Settings> s = declare_settings_schema();
+  static const config::Schema<Settings> s = [] {
+    auto out = declare_settings_schema();
+    out.rule([](const Settings& settings, const std::string& where) { validate(settings, where); });
+    return out;
+  }();
   return s;
 }
 

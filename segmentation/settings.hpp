@@ -50,7 +50,7 @@ struct Settings {
 };
 
 // The keys of segmentation.*, relative to the section; and the rules between them (exit 2 naming
-// `where`, the config).
+// `where`, the config), registered with the schema (its validate() runs them).
 const config::Schema<Settings>& settings_schema();
 void validate(const Settings& settings, const std::string& where);
 

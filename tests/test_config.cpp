@@ -160,6 +160,43 @@ TEST(Config, ALibrarysSectionIsMountedAndItsKeysAreItsMembersNames) {
   EXPECT_NE(pipeline::schema().find("export.decimator"), nullptr);
 }
 
+// A library's rule between its keys comes with its section when mounted: the root's validate()
+// runs it on the mounted member, naming the config; and the run config holds every section's.
+TEST(Config, ALibrarysRulesAreMountedWithItsSection) {
+  config::Schema<Inner> lib;
+  lib.add({.key = "step_mm", .help = "a step", .unit = "mm", .min = 0.5, .max = 5}, LUNGPLAN_SETTING(step_mm));
+  lib.rule([](const Inner& in, const std::string& where) {
+    if (in.step_mm > 2 && in.refine) throw_usage(where + ": step_mm above 2 cannot refine");
+  });
+  config::Schema<Outer> root;
+  root.mount(
+      "sec.inner", lib, [](Outer & o) -> auto& { return o.inner; });
+  ASSERT_EQ(root.rules().size(), 1U);
+  Outer o;
+  EXPECT_NO_THROW(root.validate(o, "config 'x.yaml'"));
+  o.inner.step_mm = 3;
+  try {
+    root.validate(o, "config 'x.yaml'");
+    ADD_FAILURE() << "the mounted rule did not run";
+  } catch (const Error& e) {
+    EXPECT_EQ(e.code(), ExitCode::usage);
+    EXPECT_EQ(std::string(e.what()), "config 'x.yaml': step_mm above 2 cannot refine");
+  }
+  o.inner.refine = false;
+  EXPECT_NO_THROW(root.validate(o, "config 'x.yaml'"));
+  // The run config: the robot's, the segmentation's and the planner's rules, each registered by
+  // its library.
+  EXPECT_GE(pipeline::schema().rules().size(), 3U);
+  pipeline::Config c;
+  EXPECT_NO_THROW(pipeline::schema().validate(c, "defaults"));
+  c.segmentation.vessels_min_scale_mm = 3;
+  c.segmentation.vessels_max_scale_mm = 1;
+  EXPECT_THROW(pipeline::schema().validate(c, "defaults"), Error);
+  c = {};
+  c.robot.bronchoscope_min_radius_mm = 0.1;
+  EXPECT_THROW(pipeline::schema().validate(c, "defaults"), Error);
+}
+
 TEST(Config, StageSettingsListOnlyThatStagesParameters) {
   pipeline::Config c;
   const json plan = pipeline::schema().settings_for_stage(c, "plan");

@@ -623,6 +623,11 @@ def cohort_cases(work):
     cohort_case(work, "scan_id_path", one.replace("id: p1", "id: ../p1"), ["scans[0]", "../p1", "folder"])
     cohort_case(work, "scans_empty", "output: out\nscans: []\n", ["scans", "at least one"])
     cohort_case(work, "output_missing", one.replace("output: out\n", ""), ["output", "required"])
+    # Rules between keys, checked for every scan and robot before the first job (not inside it).
+    cohort_case(work, "planner_rule", one + "planner: {cost: margin, margin_time_limit: 0}\n",
+                ["scans[0]", "robot paper", "planner.cost margin", "planner.margin_time_limit"])
+    cohort_case(work, "segmentation_rule", one + "segmentation: {vessels: {min_scale_mm: 3, max_scale_mm: 1}}\n",
+                ["scans[0]", "robot paper", "segmentation.vessels.min_scale_mm"])
     cohort_case(work, "needle_only", one + "planner: {planner: needle_only, start_pose: p.txt}\n",
                 ["needle_only"], files={"p.txt": "1 0 0 0\n0 1 0 0\n0 0 1 0\n0 0 0 1\n"})
 
