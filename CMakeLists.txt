@@ -106,6 +106,7 @@ find_library(XXHASH_LIBRARY xxhash REQUIRED)
 configure_file(core/version.hpp.in ${CMAKE_BINARY_DIR}/generated/core/version.hpp @ONLY)
 
 add_subdirectory(core)
+add_subdirectory(draw)
 add_subdirectory(phantom)
 add_subdirectory(segmentation)
 add_subdirectory(skeleton)

@@ -13,8 +13,8 @@
 #include "core/error.hpp"
 #include "core/fs.hpp"
 #include "core/io.hpp"
+#include "draw/draw.hpp"
 #include "planner/targets.hpp"
-#include "segmentation/qc.hpp"
 
 namespace lungplan::cohort {
 
@@ -351,8 +351,7 @@ void write_lobe_views(const AtlasRequest& req, const Mask& atlas, const Mask& lu
     const std::string title = req.scan + ", robot " + req.robot + ", " + name + ": " +
                               fixed(100.0 * r["reached_share"].get<double>(), 0) + " % of " + std::to_string(n) +
                               " reached, green reached, orange out of reach, red walled in, blue not plannable";
-    segmentation::write_png(req.out / file,
-                            segmentation::titled(lobe_view(atlas, lungs, r["label"].get<int>()), title));
+    draw::write_png(req.out / file, draw::titled(lobe_view(atlas, lungs, r["label"].get<int>()), title));
     r["png"] = file;
   }
 }

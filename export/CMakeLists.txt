@@ -14,8 +14,8 @@ add_library(lungplan::export ALIAS lungplan_export)
 # three.js as scripts/setup vendors it from npm (found at run time; $LUNGPLAN_THREE_DIR overrides).
 target_compile_definitions(lungplan_export PRIVATE
   LUNGPLAN_THREE_DIR="${PROJECT_SOURCE_DIR}/third_party/npm/node_modules/three")
-target_link_libraries(lungplan_export PUBLIC lungplan::core lungplan::planner lungplan::segmentation lungplan::skeleton
-  PRIVATE lungplan_warnings CGAL::CGAL assimp::assimp DCMTK::dcmseg OpenCVMinimal::OpenCVMinimal TBB::tbb)
+target_link_libraries(lungplan_export PUBLIC lungplan::core lungplan::planner lungplan::skeleton OpenCVMinimal::OpenCVMinimal
+  PRIVATE lungplan::draw lungplan_warnings CGAL::CGAL assimp::assimp DCMTK::dcmseg TBB::tbb)
 
 # OpenIGTLink (igtl.cpp): only lungplan-export, lungplan igtl-serve and their tests link it.
 add_library(lungplan_igtl STATIC igtl.cpp)

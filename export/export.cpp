@@ -13,12 +13,12 @@
 #include "core/morphology.hpp"
 #include "core/progress.hpp"
 #include "core/version.hpp"
+#include "draw/draw.hpp"
 #include "export/dicom_seg.hpp"
 #include "export/page.hpp"
 #include "export/scene.hpp"
 #include "export/surface.hpp"
 #include "export/write.hpp"
-#include "segmentation/qc.hpp"
 
 namespace lungplan::exporter {
 
@@ -39,8 +39,7 @@ std::vector<std::pair<Format, std::string>> formats(const Settings& s) {
 
 namespace {
 
-void draw_path(segmentation::SliceView& v, const std::vector<planner::Pose>& poses, std::array<float, 3> c,
-               int thickness) {
+void draw_path(draw::SliceView& v, const std::vector<planner::Pose>& poses, std::array<float, 3> c, int thickness) {
   if (poses.size() < 2) return;
   std::vector<cv::Point> pts;
   for (const auto& q : poses) pts.push_back(v.project(q.p));
@@ -169,21 +168,21 @@ std::vector<std::pair<std::string, std::array<float, 3>>> legend_before_needle()
 // The review sheet of one plan: slices through the target (plan projected), two 3D close-ups
 // with the plan drawn over the anatomy, a legend and the caption.
 cv::Mat review_sheet(const planner::Plan& plan, const std::vector<Mesh>& plan_set,
-                     const std::vector<const Mesh*>& anatomy, const segmentation::SliceLayers& layers, const Grid& g,
+                     const std::vector<const Mesh*>& anatomy, const draw::SliceLayers& layers, const Grid& g,
                      const std::string& caption, json& panel_boxes) {
   std::vector<cv::Mat> slices;
   const std::pair<const char*, std::pair<Vec3, Vec3>> planes[] = {{"axial", {Vec3::UnitX(), Vec3::UnitY()}},
                                                                   {"coronal", {Vec3::UnitX(), -Vec3::UnitZ()}},
                                                                   {"sagittal", {Vec3::UnitY(), -Vec3::UnitZ()}}};
   for (const auto& [name, axes] : planes) {
-    auto v = segmentation::render_slice(layers, g, plan.target, axes.first, axes.second);
+    auto v = draw::render_slice(layers, g, plan.target, axes.first, axes.second);
     draw_path(v, plan.bronchoscope, palette::bronchoscope, 3);
     draw_path(v, plan.tube, palette::tube, 2);
     draw_path(v, plan.needle, palette::needle, 2);
     cv::circle(v.image, v.project(plan.target), 5,
                cv::Scalar(255 * palette::target[2], 255 * palette::target[1], 255 * palette::target[0]), 2,
                cv::LINE_AA);
-    slices.push_back(segmentation::titled(v.image, plan.id + " " + name + " (plan projected)"));
+    slices.push_back(draw::titled(v.image, plan.id + " " + name + " (plan projected)"));
   }
   RenderOptions ro;
   ro.frame = review_frame(plan);
@@ -195,8 +194,8 @@ cv::Mat review_sheet(const planner::Plan& plan, const std::vector<Mesh>& plan_se
                   plan.tube.empty() ? "the needle" : "the tube and needle", ro.frame_margin_mm);
     panels.push_back(render(anatomy, view.direction, view.up, title, ro));
   }
-  const cv::Mat renders = segmentation::side_by_side(panels);
-  const cv::Mat row = segmentation::side_by_side(slices);
+  const cv::Mat renders = draw::side_by_side(panels);
+  const cv::Mat row = draw::side_by_side(slices);
   const int width = std::max(row.cols, renders.cols);
   auto entries = legend_before_needle();
   entries.push_back({"needle, low risk", palette::needle_at_risk(0)});
@@ -207,7 +206,7 @@ cv::Mat review_sheet(const planner::Plan& plan, const std::vector<Mesh>& plan_se
   row.copyTo(sheet(cv::Rect(0, 0, row.cols, row.rows)));
   renders.copyTo(sheet(cv::Rect(0, row.rows + 4, renders.cols, renders.rows)));
   key.copyTo(sheet(cv::Rect(0, row.rows + renders.rows + 8, key.cols, key.rows)));
-  cv::Mat out = segmentation::titled(sheet, caption);
+  cv::Mat out = draw::titled(sheet, caption);
   // Where the 3D images are on the sheet (x, y, width, height), for tests that count the plan's
   // pixels in them.
   panel_boxes = json::array();
@@ -507,7 +506,7 @@ json write_review_images(const Workspace& ws, const Plans& plans, const std::vec
   Progress progress("review images", plans.found.size());
   const stdfs::path review = ws.folder(a::review_dir);
   fs::ensure_dir(review);
-  segmentation::SliceLayers layers;
+  draw::SliceLayers layers;
   layers.ct = ct.empty() ? nullptr : &ct;
   layers.lungs = &an.lungs;
   layers.airways = &an.airways;
@@ -517,8 +516,8 @@ json write_review_images(const Workspace& ws, const Plans& plans, const std::vec
     const auto& plan = plans.all[plans.found[k]];
     CaptionContext context{plan.details.value("region", std::string()), plans.cost_kinds[plans.found[k]]};
     json& boxes = panels[plan.id];
-    segmentation::write_png(review / (plan.id + ".png"),
-                            review_sheet(plan, plan_sets[k], scene, layers, g, review_caption(plan, context), boxes));
+    draw::write_png(review / (plan.id + ".png"),
+                    review_sheet(plan, plan_sets[k], scene, layers, g, review_caption(plan, context), boxes));
     files.push_back(rel(a::review_dir, plan.id + ".png"));
     progress.advance();
   }

@@ -6,9 +6,9 @@
 
 #include <opencv2/imgproc.hpp>
 
+#include "draw/draw.hpp"
 #include "export/scene.hpp"
 #include "planner/margin.hpp"
-#include "segmentation/qc.hpp"
 
 namespace lungplan::exporter {
 
@@ -148,7 +148,7 @@ cv::Mat render(const std::vector<const Mesh*>& meshes, const Vec3& view, const V
     orientation_letters(img, pr);
     scale_bar(img, pr.scale);
   }
-  return segmentation::titled(img, title);
+  return draw::titled(img, title);
 }
 
 cv::Mat legend(const std::vector<std::pair<std::string, std::array<float, 3>>>& entries, int width) {

@@ -3,4 +3,4 @@ add_library(lungplan_pipeline STATIC config.cpp workspace.cpp driver.cpp stages.
 add_library(lungplan::pipeline ALIAS lungplan_pipeline)
 target_link_libraries(lungplan_pipeline PUBLIC lungplan::core lungplan::io lungplan::phantom lungplan::segmentation
   lungplan::skeleton lungplan::planner lungplan::export
-  PRIVATE lungplan_warnings)
+  PRIVATE lungplan::draw lungplan_warnings)

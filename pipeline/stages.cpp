@@ -12,10 +12,10 @@
 #include "core/io.hpp"
 #include "core/parallel.hpp"
 #include "core/progress.hpp"
+#include "draw/draw.hpp"
 #include "export/scene.hpp"
 #include "phantom/phantom.hpp"
 #include "planner/batch.hpp"
-#include "segmentation/qc.hpp"
 #include "segmentation/segment.hpp"
 #include "skeleton/reach.hpp"
 #include "skeleton/tree_builder.hpp"
@@ -120,8 +120,8 @@ void run_skeleton(StageContext& ctx) {
   // QC: the tree coloured by the lobes its bronchi were named for.
   const std::string title = "airway tree by lobe: " + std::to_string(r.report.value("lobar_bronchi_found", 0)) +
                             " of 5 lobar bronchi, " + std::to_string(r.report.value("segmental_bronchi_found", 0)) +
-                            " of 18 segmental, " + segmentation::lobe_colour_legend();
-  segmentation::write_png(ctx.output(a::airway_lobes_qc), segmentation::tree_by_lobe(r.tree, airways.grid, title));
+                            " of 18 segmental, " + draw::lobe_colour_legend();
+  draw::write_png(ctx.output(a::airway_lobes_qc), draw::tree_by_lobe(r.tree, airways.grid, title));
   ctx.report = std::move(r.report);
 }
 

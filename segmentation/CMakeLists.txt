@@ -2,5 +2,5 @@
 add_library(lungplan_segmentation STATIC settings.cpp airways.cpp lungs.cpp segment.cpp import.cpp output.cpp qc.cpp fissures.cpp tracking.cpp unmasked.cpp)
 add_library(lungplan::segmentation ALIAS lungplan_segmentation)
 lungplan_tsan_uninstrumented(lungplan_segmentation)
-target_link_libraries(lungplan_segmentation PUBLIC lungplan::core lungplan::io OpenCVMinimal::OpenCVMinimal
-  PRIVATE lungplan::skeleton lungplan_warnings PNG::PNG ZLIB::ZLIB)
+target_link_libraries(lungplan_segmentation PUBLIC lungplan::core lungplan::io
+  PRIVATE lungplan::draw lungplan::skeleton lungplan_warnings)

@@ -313,6 +313,51 @@ std::vector<std::string> check_options(const ServeOptions& o) {
   return warnings;
 }
 
+namespace {
+
+// The server, over TLS when asked, with its pool of request threads, its limits and its error
+// replies (JSON, as every other answer).
+std::unique_ptr<httplib::Server> make_server(const ServeOptions& options, bool tls) {
+  std::unique_ptr<httplib::Server> server;
+  if (tls) {
+    server = std::make_unique<httplib::SSLServer>(options.tls_cert.c_str(), options.tls_key.c_str());
+    if (!server->is_valid())
+      throw_usage("--tls-cert '" + options.tls_cert + "' and --tls-key '" + options.tls_key +
+                  "': not a PEM certificate and its private key");
+  } else {
+    server = std::make_unique<httplib::Server>();
+  }
+  const int threads = options.http_threads;
+  server->new_task_queue = [threads] { return new httplib::ThreadPool(std::size_t(threads)); };
+  server->set_payload_max_length(options.max_body);
+  server->set_read_timeout(10, 0);
+  server->set_write_timeout(10, 0);
+  server->set_error_handler([](const httplib::Request& req, httplib::Response& res) {
+    if (!res.body.empty()) return;
+    const std::string what = res.status == 404   ? "no such path '" + req.path + "'"
+                             : res.status == 413 ? "the request body is too large"
+                             : res.status == 405 ? "method not allowed on '" + req.path + "'"
+                                                 : "bad request";
+    reply_error(res, res.status, what);
+  });
+  return server;
+}
+
+// Binds the address; the port bound (any free one for port 0).
+int bind_port(httplib::Server& svr, const ServeOptions& options) {
+  int port = options.port;
+  if (port == 0)
+    port = svr.bind_to_any_port(options.host);
+  else if (!svr.bind_to_port(options.host, port))
+    port = -1;
+  if (port <= 0)
+    throw_internal("cannot listen on " + options.host + ":" + std::to_string(options.port) +
+                   " (in use, or not an address of this machine)");
+  return port;
+}
+
+}  // namespace
+
 int serve(Station& station, const ServeOptions& options, std::ostream& out) {
   (void)check_options(options);  // the tool printed its warnings before loading the workspace
   std::string why;
@@ -329,39 +374,11 @@ int serve(Station& station, const ServeOptions& options, std::ostream& out) {
   signal(SIGPIPE, SIG_IGN);
 
   const bool tls = tls_wanted(options);
-  std::unique_ptr<httplib::Server> server;
-  if (tls) {
-    server = std::make_unique<httplib::SSLServer>(options.tls_cert.c_str(), options.tls_key.c_str());
-    if (!server->is_valid())
-      throw_usage("--tls-cert '" + options.tls_cert + "' and --tls-key '" + options.tls_key +
-                  "': not a PEM certificate and its private key");
-  } else {
-    server = std::make_unique<httplib::Server>();
-  }
+  const std::unique_ptr<httplib::Server> server = make_server(options, tls);
   httplib::Server& svr = *server;
-  const int threads = options.http_threads;
-  svr.new_task_queue = [threads] { return new httplib::ThreadPool(std::size_t(threads)); };
-  svr.set_payload_max_length(options.max_body);
-  svr.set_read_timeout(10, 0);
-  svr.set_write_timeout(10, 0);
-  svr.set_error_handler([](const httplib::Request& req, httplib::Response& res) {
-    if (!res.body.empty()) return;
-    const std::string what = res.status == 404   ? "no such path '" + req.path + "'"
-                             : res.status == 413 ? "the request body is too large"
-                             : res.status == 405 ? "method not allowed on '" + req.path + "'"
-                                                 : "bad request";
-    reply_error(res, res.status, what);
-  });
   add_page(svr, js);
   add_api(svr, station);
-  int port = options.port;
-  if (port == 0)
-    port = svr.bind_to_any_port(options.host);
-  else if (!svr.bind_to_port(options.host, port))
-    port = -1;
-  if (port <= 0)
-    throw_internal("cannot listen on " + options.host + ":" + std::to_string(options.port) +
-                   " (in use, or not an address of this machine)");
+  const int port = bind_port(svr, options);
   AccessPolicy policy;
   policy.token = options.no_token             ? std::string()
                  : options.token_file.empty() ? random_token()

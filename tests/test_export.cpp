@@ -15,12 +15,12 @@
 #include "core/io.hpp"
 #include "core/json.hpp"
 #include "core/parallel.hpp"
+#include "draw/draw.hpp"
 #include "export/page.hpp"
 #include "export/scene.hpp"
 #include "export/surface.hpp"
 #include "export/write.hpp"
 #include "planner/plan.hpp"
-#include "segmentation/qc.hpp"
 #include "tests/helpers.hpp"
 
 using namespace lungplan;
@@ -216,9 +216,9 @@ TEST(Export, ReviewCaptionSaysWhatTheReviewerChecks) {
 
 TEST(Export, LongTitlesWrapAfterCommas) {
   const cv::Mat img(50, 200, CV_8UC3, cv::Scalar(0, 0, 0));
-  EXPECT_EQ(segmentation::titled(img, "t7: tube 20.0 mm").rows, 50 + 24);
+  EXPECT_EQ(draw::titled(img, "t7: tube 20.0 mm").rows, 50 + 24);
   const std::string caption = "t7: tube 20.0 mm, needle 30.0 mm, piercing 22 deg, cost 0.31";
-  const cv::Mat wrapped = segmentation::titled(img, caption);
+  const cv::Mat wrapped = draw::titled(img, caption);
   EXPECT_GT(wrapped.rows, 50 + 24 + 22);  // three lines at least in 200 pixels
   EXPECT_EQ(wrapped.cols, 200);
 }

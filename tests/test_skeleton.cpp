@@ -8,9 +8,9 @@
 #include "core/filters.hpp"
 #include "core/io.hpp"
 #include "core/morphology.hpp"
+#include "draw/draw.hpp"
 #include "phantom/eval.hpp"
 #include "phantom/phantom.hpp"
-#include "segmentation/qc.hpp"
 #include "skeleton/bronchi.hpp"
 #include "skeleton/reach.hpp"
 #include "skeleton/thinning.hpp"
@@ -310,7 +310,7 @@ TEST(Tree, LobarAndSegmentalBronchiAreNamedByTopologyAndDirection) {
   Grid g;
   g.size = {200, 200, 300};
   g.origin = Vec3(-100, -100, -250);
-  const cv::Mat img = segmentation::tree_by_lobe(t, g, "test");
+  const cv::Mat img = draw::tree_by_lobe(t, g, "test");
   for (const auto& [lobe, bgr] : std::vector<std::pair<std::string, cv::Vec3b>>{{"RUL", {60, 60, 230}},
                                                                                 {"RML", {0, 165, 255}},
                                                                                 {"RLL", {0, 220, 220}},

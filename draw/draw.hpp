@@ -1,13 +1,23 @@
 #pragma once
-// Slice rendering for QC and review images (OpenCV).
+// The drawing kit of every stage that draws (OpenCV): slices of a volume with its masks
+// overlaid, the airway tree by lobe, titles, panels side by side and PNG files. Stage QC images
+// (segmentation/qc.cpp), the review sheets (export/) and the atlas's lobe views (cohort/) use it.
 #include <filesystem>
+#include <string>
+#include <vector>
 
 #include <opencv2/core.hpp>
 
 #include "core/tree.hpp"
 #include "core/volume.hpp"
 
-namespace lungplan::segmentation {
+namespace lungplan::draw {
+
+// A grid's extent in world coordinates (the box around its voxel centres).
+struct WorldBox {
+  Vec3 lo, hi;
+};
+WorldBox world_box(const Grid& g);
 
 // What a slice shows; null layers are left out.
 struct SliceLayers {
@@ -42,4 +52,4 @@ cv::Mat titled(const cv::Mat& img, const std::string& title);
 cv::Mat side_by_side(const std::vector<cv::Mat>& panels);
 void write_png(const std::filesystem::path& path, const cv::Mat& img);
 
-}  // namespace lungplan::segmentation
+}  // namespace lungplan::draw
