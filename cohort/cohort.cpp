@@ -42,7 +42,7 @@ void check_input_files(const Scan& s) {
   const auto& sc = pipeline::schema();
   pipeline::input_mode(s.run, s.given, s.where, true);
   for (const auto& spec : sc.specs()) {
-    if (spec.kind != config::Kind::path || spec.key.rfind("input.", 0) != 0 || !s.given.given.count(spec.key)) continue;
+    if (spec.kind != config::Kind::path || spec.key.rfind("input.", 0) != 0 || !s.given.keys.count(spec.key)) continue;
     const json v = sc.get(s.run, spec.key);
     std::error_code ec;
     if (v.is_string() && !stdfs::exists(v.get<std::string>(), ec))
@@ -80,7 +80,7 @@ ScanTargets read_targets(const YAML::Node& node, const Scan& s, const std::strin
     t.kind = TargetKind::nodules;
     if (!node["nodules"].IsScalar() || node["nodules"].as<std::string>() != "true")
       throw_usage(where_in(file, node["nodules"]) + ": " + s.where + ": targets.nodules is 'true' or absent");
-    if (!s.run.input.masks.nodules && !s.given.given.count("input.phantom"))
+    if (!s.run.input.masks.nodules && !s.given.keys.count("input.phantom"))
       throw_usage(s.where +
                   ": targets.nodules needs input.masks.nodules (or the phantom's nodules): the target list "
                   "is empty");
@@ -220,9 +220,9 @@ Cohort load(const stdfs::path& path) {
     else if (std::find(kListKeys.begin(), kListKeys.end(), k) == kListKeys.end())
       own[k] = kv.second;
   }
-  config::Provenance prov;
+  config::GivenKeys prov;
   schema().apply_yaml(c.settings, own, file, c.file.parent_path(), prov);
-  if (!prov.given.count("output")) throw_usage("cohort '" + file + "': key 'output' is required");
+  if (!prov.keys.count("output")) throw_usage("cohort '" + file + "': key 'output' is required");
   c.output = stdfs::absolute(c.settings.output).lexically_normal();
   const YAML::Node scans = doc["scans"];
   if (!scans || !scans.IsSequence() || scans.size() == 0)
@@ -240,7 +240,7 @@ Cohort load(const stdfs::path& path) {
 namespace {
 
 // One job's config: the scan's, the robot variant's keys over it, its workspace and threads.
-pipeline::Config job_config(const Cohort& c, const Scan& scan, const Robot& robot, config::Provenance& given) {
+pipeline::Config job_config(const Cohort& c, const Scan& scan, const Robot& robot, config::GivenKeys& given) {
   pipeline::Config cfg = scan.run;
   given = scan.given;
   YAML::Node wrap(YAML::NodeType::Map);
@@ -248,7 +248,7 @@ pipeline::Config job_config(const Cohort& c, const Scan& scan, const Robot& robo
   pipeline::schema().apply_yaml(cfg, wrap, c.file.string(), c.file.parent_path(), given);
   cfg.workspace = (c.output / scan.id / robot.name).string();
   cfg.threads = c.settings.threads_per_job;
-  given.given.insert({"workspace", "threads"});
+  given.keys.insert({"workspace", "threads"});
   return cfg;
 }
 
@@ -257,21 +257,21 @@ pipeline::Config job_config(const Cohort& c, const Scan& scan, const Robot& robo
 void validate_jobs(const Cohort& c) {
   for (const auto& s : c.scans)
     for (const auto& r : c.robots) {
-      config::Provenance given;
+      config::GivenKeys given;
       pipeline::schema().validate(job_config(c, s, r, given), s.where + ", robot " + r.name);
     }
 }
 
 json run_config(const Cohort& c, const Scan& scan, const Robot& robot) {
-  config::Provenance given;
+  config::GivenKeys given;
   const pipeline::Config cfg = job_config(c, scan, robot, given);
   json out = json::object();
   const auto& sc = pipeline::schema();
   // Sections given without keys (`input: {phantom: {}}`) stay in, as empty mappings.
-  for (const auto& k : given.given)
+  for (const auto& k : given.keys)
     if (!sc.find(k) && sc.is_section(k)) set_nested(out, k, json::object());
   for (const auto& spec : sc.specs())
-    if (given.given.count(spec.key)) set_nested(out, spec.key, sc.get(cfg, spec.key));
+    if (given.keys.count(spec.key)) set_nested(out, spec.key, sc.get(cfg, spec.key));
   return out;
 }
 

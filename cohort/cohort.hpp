@@ -40,9 +40,9 @@ struct ScanTargets {
 
 struct Scan {
   std::string id;
-  std::string where;         // "cohort 'c.yaml', scans[1] (id p5)", for messages
-  pipeline::Config run;      // input and the shared sections, resolved
-  config::Provenance given;  // keys the cohort config gave for this scan
+  std::string where;        // "cohort 'c.yaml', scans[1] (id p5)", for messages
+  pipeline::Config run;     // input and the shared sections, resolved
+  config::GivenKeys given;  // keys the cohort config gave for this scan
   ScanTargets targets;
 };
 

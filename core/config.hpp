@@ -90,9 +90,10 @@ class SpecTable {
   std::vector<Spec> specs_;
 };
 
-// What a YAML file or a flag set, beyond the defaults.
-struct Provenance {
-  std::set<std::string> given;  // keys and sections present in the file or on the command line
+// Which keys a YAML file or a flag set, beyond the defaults (not to be confused with
+// lungplan::Provenance, core/provenance.hpp: what made an artifact file).
+struct GivenKeys {
+  std::set<std::string> keys;  // keys and sections present in the file or on the command line
 };
 
 // A settings struct's declarations use its members' own names: LUNGPLAN_SETTING(airway_seed) names
@@ -178,11 +179,11 @@ class Schema : public SpecTable {
 
   // Validates a whole YAML document and applies it to `root`. Paths resolve against base_dir.
   void apply_yaml(Root& root, const YAML::Node& doc, const std::string& file, const std::filesystem::path& base_dir,
-                  Provenance& prov) const {
+                  GivenKeys& prov) const {
     walk(root, doc, "", file, base_dir, prov);
   }
   // One command-line override, `text` parsed as a YAML value; paths resolve against the CWD.
-  void apply_override(Root& root, const std::string& key, const std::string& text, Provenance& prov) const {
+  void apply_override(Root& root, const std::string& key, const std::string& text, GivenKeys& prov) const {
     const Spec* spec = find(key);
     if (!spec) throw_unknown(key, "command line");
     YAML::Node node;
@@ -193,7 +194,7 @@ class Schema : public SpecTable {
     }
     set_value(root, *spec,
               convert(*spec, node, "command line, " + flag_or_key(*spec), std::filesystem::current_path()));
-    prov.given.insert(key);
+    prov.keys.insert(key);
   }
   json get(const Root& root, const std::string& key) const { return get_[index_of(key)](root); }
   // Resolved settings of every parameter a stage depends on, for its manifest.
@@ -216,7 +217,7 @@ class Schema : public SpecTable {
   void set_value(Root& root, const Spec& spec, const json& value) const { set_[index_of(spec.key)](root, value); }
   [[noreturn]] void throw_unknown(const std::string& key, const std::string& where) const;
   void walk(Root& root, const YAML::Node& node, const std::string& prefix, const std::string& file,
-            const std::filesystem::path& base_dir, Provenance& prov) const {
+            const std::filesystem::path& base_dir, GivenKeys& prov) const {
     if (!node.IsMap()) {
       const std::string what = prefix.empty() ? "the document" : "section '" + prefix + "'";
       throw_config(file, node.Mark(), what + " must be a mapping of keys to values");
@@ -236,9 +237,9 @@ class Schema : public SpecTable {
       const std::string where = location(file, kv.first.Mark()) + ", key '" + key + "'";
       if (const Spec* spec = find(key)) {
         set_value(root, *spec, convert(*spec, kv.second, where, base_dir));
-        prov.given.insert(key);
+        prov.keys.insert(key);
       } else if (is_section(key)) {
-        prov.given.insert(key);
+        prov.keys.insert(key);
         if (!kv.second.IsNull()) walk(root, kv.second, key, file, base_dir, prov);
       } else {
         throw_unknown(key, location(file, kv.first.Mark()));

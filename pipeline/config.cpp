@@ -122,15 +122,15 @@ config::Schema<Config> declare_all() {
   return s;
 }
 
-bool given_under(const config::Provenance& p, const std::string& prefix) {
-  for (const auto& k : p.given)
+bool given_under(const config::GivenKeys& p, const std::string& prefix) {
+  for (const auto& k : p.keys)
     if (k == prefix || k.rfind(prefix + ".", 0) == 0) return true;
   return false;
 }
 
 }  // namespace
 
-InputMode input_mode(const Config& config, const config::Provenance& given, const std::string& where,
+InputMode input_mode(const Config& config, const config::GivenKeys& given, const std::string& where,
                      bool require_input) {
   const bool ct = config.input.ct.has_value();
   const bool masks = given_under(given, "input.masks");
@@ -171,7 +171,7 @@ std::vector<RobotVariant> read_robot_variants(const YAML::Node& robots, const Co
     YAML::Node wrap(YAML::NodeType::Map);
     wrap["robot"] = r.overrides;
     Config probe = base;
-    config::Provenance prov;
+    config::GivenKeys prov;
     with_context("reading " + where + " (a variant gives robot.* keys)",
                  [&] { schema().apply_yaml(probe, wrap, f, file.parent_path(), prov); });
     r.robot = probe.robot;
@@ -202,15 +202,15 @@ LoadedConfig load_config(const std::optional<std::filesystem::path>& file, const
       robots = YAML::Clone(d["robots"]);
       doc.remove("robots");
     }
-    sc.apply_yaml(out.config, doc, file->string(), out.file.parent_path(), out.provenance);
-    if (!given_under(out.provenance, "workspace"))
+    sc.apply_yaml(out.config, doc, file->string(), out.file.parent_path(), out.given);
+    if (!given_under(out.given, "workspace"))
       throw_usage("config '" + file->string() + "': key 'workspace' is required (the folder this run writes)");
   } else {
     out.config.workspace = std::filesystem::absolute(out.config.workspace).string();
   }
-  for (const auto& [key, text] : overrides) sc.apply_override(out.config, key, text, out.provenance);
+  for (const auto& [key, text] : overrides) sc.apply_override(out.config, key, text, out.given);
   const std::string where = file ? "config '" + file->string() + "'" : "command line";
-  out.mode = input_mode(out.config, out.provenance, where, require_input);
+  out.mode = input_mode(out.config, out.given, where, require_input);
   // The workspace: a folder of its own, never the file system's root, never a file.
   {
     const std::filesystem::path ws = std::filesystem::absolute(out.config.workspace).lexically_normal();

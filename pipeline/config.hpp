@@ -71,7 +71,7 @@ struct RobotVariant {
 
 struct LoadedConfig {
   Config config;
-  config::Provenance provenance;
+  config::GivenKeys given;     // the keys the file or the command line set
   std::filesystem::path file;  // empty when built from flags alone
   InputMode mode = InputMode::none;
   // The config's `robots` over its `robot` (lungplan serve plans for any of them; lungplan run
@@ -87,7 +87,7 @@ const config::Schema<Config>& schema();
 // Which input the settings give: exactly one of input.ct, input.masks (with at least airways) and
 // input.phantom, or none when !require_input; exit 2 naming `where` otherwise. load_config and the
 // cohort's scans both ask it.
-InputMode input_mode(const Config& config, const config::Provenance& given, const std::string& where,
+InputMode input_mode(const Config& config, const config::GivenKeys& given, const std::string& where,
                      bool require_input);
 
 // Refuses (exit 2, naming `where` and `what`) a name that names a folder unless it is 1-64 letters,

@@ -149,7 +149,7 @@ TEST(Config, ALibrarysSectionIsMountedAndItsKeysAreItsMembersNames) {
   EXPECT_TRUE(root.is_section("sec"));
   EXPECT_EQ(spec->default_value.get<double>(), 2.0);
   Outer o;
-  config::Provenance prov;
+  config::GivenKeys prov;
   root.apply_override(o, "sec.inner.step_mm", "4.5", prov);
   EXPECT_EQ(o.inner.step_mm, 4.5);
   EXPECT_EQ(root.get(o, "sec.inner.step_mm").get<double>(), 4.5);

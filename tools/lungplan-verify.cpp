@@ -21,11 +21,11 @@ namespace {
 RobotSettings workspace_robot(const Workspace& ws, const pipeline::LoadedConfig& cfg) {
   namespace a = artifacts;
   pipeline::Config from_ws = cfg.config;
-  config::Provenance given;
+  config::GivenKeys given;
   for (const auto folder : {a::reach_dir, a::plans_dir})
     if (const auto m = pipeline::read_manifest(ws.folder(folder)))
       for (const auto& [key, value] : m->settings.items())
-        if (key.rfind("robot.", 0) == 0 && !cfg.provenance.given.count(key) && value.is_number())
+        if (key.rfind("robot.", 0) == 0 && !cfg.given.keys.count(key) && value.is_number())
           pipeline::schema().apply_override(from_ws, key, value.dump(), given);
   return from_ws.robot;
 }
