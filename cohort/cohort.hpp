@@ -65,11 +65,11 @@ struct Cohort {
 // between keys that a job's config would break (validate_jobs).
 Cohort load(const std::filesystem::path& file);
 
-// The run config of one scan with one robot, as `lungplan run` reads it (JSON, which is YAML).
 // Every job's config (each scan with each robot variant) through the rules `lungplan run` applies
 // (pipeline::schema().validate()): a rule broken is a usage error naming the scan and the robot,
 // before any job runs. load() calls it.
 void validate_jobs(const Cohort& c);
+// The run config of one scan with one robot, as `lungplan run` reads it (JSON, which is YAML).
 json run_config(const Cohort& c, const Scan& scan, const Robot& robot);
 
 // Writes OUTPUT/.cohort/configs/<scan>-<robot>.yaml and OUTPUT/.cohort/workflow.json; each file is

@@ -63,6 +63,9 @@ lungplan_test(igtl test_igtl.cpp)
 target_link_libraries(test_igtl PRIVATE lungplan::igtl OpenIGTLink::OpenIGTLink)
 lungplan_test(ctcheck test_ct_check.cpp test_self_checks.cpp)
 lungplan_test(serve test_serve.cpp)
+# The cohort's expansion (its Snakemake and Slurm runs: tests/cohort/check.py, Cohort.* below).
+lungplan_test(cohort_expansion test_cohort.cpp)
+target_link_libraries(test_cohort_expansion PRIVATE lungplan::cohort)
 target_link_libraries(test_serve PRIVATE lungplan::serve)
 
 # What scripts/tsan builds: the threaded tests, the pipeline tests (a few of which it runs) and
