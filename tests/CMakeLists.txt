@@ -22,9 +22,10 @@ if(NOT EXISTS ${cost_file} AND EXISTS ${LUNGPLAN_TEST_COSTS})
   file(WRITE ${cost_file} "${cost_text}\n---\n")
 endif()
 
-# The small phantom's workspace through reach, made once per ctest run for the pipeline tests
-# (test_pipeline.cpp copies it instead of running the phantom, segmentation, skeleton and reach
-# again in each test; under the sanitizers those take most of a minute). It is made afresh each
+# The small phantom's workspace through reach, made once per ctest run for the tests on the small
+# phantom (test::small_run in test_pipeline.cpp, test_plan_stage.cpp and others copies it instead
+# of running the phantom, segmentation, skeleton and reach again in each test; under the
+# sanitizers those take most of a minute). It is made afresh each
 # time, so a new build never plans on an older build's masks.
 set(small_dir ${CMAKE_BINARY_DIR}/test-tmp/small-phantom)
 file(WRITE ${small_dir}.yaml "workspace: small-phantom\ninput:\n  phantom: {seed: 3, preset: small}\n")
@@ -41,7 +42,7 @@ function(lungplan_test label)
   target_link_libraries(${target} PRIVATE lungplan_test_helpers GTest::gtest_main lungplan_warnings
     lungplan::pipeline)
   set(extra)
-  if(label STREQUAL "pipeline" OR label STREQUAL "threads" OR label STREQUAL "igtl" OR label STREQUAL "ctcheck")
+  if(label STREQUAL "pipeline" OR label STREQUAL "plan" OR label STREQUAL "threads" OR label STREQUAL "igtl" OR label STREQUAL "ctcheck")
     set(extra FIXTURES_REQUIRED small_workspace ENVIRONMENT LUNGPLAN_SMALL_WORKSPACE=${small_dir})
   endif()
   gtest_discover_tests(${target} PROPERTIES LABELS ${label} ${extra} DISCOVERY_TIMEOUT 60)
@@ -58,6 +59,7 @@ lungplan_test(planner test_planner.cpp)
 lungplan_test(export test_export.cpp test_dicom_seg.cpp)
 target_link_libraries(test_export PRIVATE DCMTK::dcmseg)
 lungplan_test(pipeline test_pipeline.cpp)
+lungplan_test(plan test_plan_stage.cpp)
 lungplan_test(threads test_threads.cpp)
 lungplan_test(igtl test_igtl.cpp)
 target_link_libraries(test_igtl PRIVATE lungplan::igtl OpenIGTLink::OpenIGTLink)
@@ -71,7 +73,7 @@ target_link_libraries(test_serve PRIVATE lungplan::serve)
 # What scripts/tsan builds: the threaded tests, the pipeline tests (a few of which it runs) and
 # every executable (the cohort's among them).
 add_custom_target(lungplan_threaded_tests)
-add_dependencies(lungplan_threaded_tests test_threads test_pipeline lungplan-cohort)
+add_dependencies(lungplan_threaded_tests test_threads test_pipeline test_plan lungplan-cohort)
 
 # Hostile inputs and faults (tests/hostile/run.py): broken volumes, configs, targets and plan
 # files, two runs on one workspace, signals, each thrown at the real executables.

@@ -74,6 +74,16 @@ void copy_small_workspace(const TempDir& dir, const std::string& name) {
   stdfs::copy(shared, dir / name, stdfs::copy_options::recursive);
 }
 
+std::string small_run(const TempDir& dir, const std::string& extra, bool fresh) {
+  if (!fresh) copy_small_workspace(dir);
+  const auto path = dir / "small.yaml";
+  write_text(path,
+             "workspace: ws\ninput:\n  phantom: {seed: 3, preset: small}\nplanner:\n  time_limit: 1\n  first_only: "
+             "true\n" +
+                 extra);
+  return path.string();
+}
+
 Mask random_mask(const Grid& g, double density, unsigned seed) {
   Mask m(g, 0);
   std::mt19937 rng(seed);

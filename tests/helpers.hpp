@@ -57,6 +57,12 @@ DataDir data_dir();
 // LUNGPLAN_SMALL_WORKSPACE) copied to dir/name; nothing when there is none (the run then makes
 // its stages itself).
 void copy_small_workspace(const TempDir& dir, const std::string& name = "ws");
+// A config for the small phantom in dir (dir/small.yaml, its path returned): workspace dir/ws,
+// copied from the fixture's unless `fresh`, so that a run finds its stages up to reach fresh
+// (their outputs depend on neither the thread count nor the planner's settings) and only plans;
+// the planner's time limit 1 s, first plan only, then `extra` (YAML lines, the planner section
+// open).
+std::string small_run(const TempDir& dir, const std::string& extra = "", bool fresh = false);
 
 // A mask of g whose voxels are 1 with probability `density`, seeded.
 Mask random_mask(const Grid& g, double density, unsigned seed);
