@@ -277,14 +277,15 @@ json run_config(const Cohort& c, const Scan& scan, const Robot& robot) {
 
 // The pipeline's stage table as the Snakefile needs it, taken from pipeline::stages() and the
 // schema rather than written out again there: each stage's folders (the first holds its
-// manifest) and whether its results depend on the robot (some robot.* key names the stage).
+// manifest), its upstream stages, and whether its results depend on the robot (some robot.* key
+// names the stage). The Snakefile's one stage rule runs every stage before plan from it.
 json stage_table() {
   json out = json::object();
   for (const auto& def : pipeline::stages()) {
     const bool robot = pipeline::depends_on_robot(def);
     json folders = json::array();
     for (const auto f : def.folders) folders.push_back(std::string(f));
-    out[def.name] = {{"folders", folders}, {"robot", robot}};
+    out[def.name] = {{"folders", folders}, {"robot", robot}, {"upstream", def.upstream}};
   }
   return out;
 }

@@ -98,6 +98,9 @@ TEST(CohortExpansion, PrepareWritesEveryJobsConfigAndTheStageTable) {
   EXPECT_TRUE(w["stages"]["reach"]["robot"].get<bool>());
   EXPECT_FALSE(w["stages"]["skeleton"]["robot"].get<bool>());
   EXPECT_EQ(w["stages"]["plan"]["folders"][0], "plans");
+  // Its upstream stages, from which the Snakefile's one stage rule orders the jobs.
+  EXPECT_EQ(w["stages"]["skeleton"]["upstream"], json::array({"segmentation"}));
+  EXPECT_TRUE(w["stages"]["phantom"]["upstream"].empty());
   // The thickest needle of the variants sets the atlas targets' clearance.
   EXPECT_DOUBLE_EQ(w["scans"]["a"]["targets"]["clearance_mm"].get<double>(),
                    0.5 * std::max(c.robots[0].robot.needle_diameter_mm, c.robots[1].robot.needle_diameter_mm));

@@ -34,8 +34,8 @@
 #include "tests/helpers.hpp"
 
 using namespace lungplan;
-using lungplan::test::TempDir;
 using lungplan::test::small_run;
+using lungplan::test::TempDir;
 
 // The stored distance fields are a cache of what the masks give: a broken one is built again from
 // the masks, not taken for a fault of the target or of the run.

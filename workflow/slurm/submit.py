@@ -1,7 +1,8 @@
 #!/usr/bin/python3
 """Snakemake's --cluster command for Slurm (lungplan cohort --slurm): submits one job script with
 the rule's threads, memory (resources.mem_mb) and time (resources.runtime, minutes) and prints
-Slurm's job id, which status.py then follows. Logs go to .cohort/slurm/<rule>-<jobid>.log."""
+Slurm's job id, which status.py then follows. Logs go to .cohort/slurm/<rule>-<jobid>.log (a pipeline
+stage's job: <stage>-<jobid>)."""
 import subprocess
 import sys
 from pathlib import Path
@@ -13,7 +14,9 @@ def main():
     script = sys.argv[-1]
     job = read_job_properties(script)
     res = job.get("resources", {})
-    rule = job.get("rule", "job")
+    # The pipeline stages share one generic rule: their jobs are named by the stage it runs.
+    rule = job.get("wildcards", {}).get("stage") if job.get("rule") == "stage" else None
+    rule = rule or job.get("rule", "job")
     logs = Path(".cohort/slurm")
     logs.mkdir(parents=True, exist_ok=True)
     cmd = ["sbatch", "--parsable", f"--job-name=lungplan-{rule}", f"--cpus-per-task={job.get('threads', 1)}",
