@@ -281,11 +281,12 @@ json run_config(const Cohort& c, const Scan& scan, const Robot& robot) {
 // names the stage). The Snakefile's one stage rule runs every stage before plan from it.
 json stage_table() {
   json out = json::object();
-  for (const auto& def : pipeline::stages()) {
-    const bool robot = pipeline::depends_on_robot(def);
-    json folders = json::array();
-    for (const auto f : def.folders) folders.push_back(std::string(f));
-    out[def.name] = {{"folders", folders}, {"robot", robot}, {"upstream", def.upstream}};
+  const json table = pipeline::stage_table();
+  for (const auto& st : table["stages"]) {
+    const std::string name = st["name"];
+    out[name] = {{"folders", st["folders"]},
+                 {"robot", pipeline::depends_on_robot(pipeline::find_stage(name))},
+                 {"upstream", st["upstream"]}};
   }
   return out;
 }

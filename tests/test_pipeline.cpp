@@ -34,6 +34,7 @@
 using namespace lungplan;
 using lungplan::test::small_run;
 using lungplan::test::TempDir;
+
 namespace {
 
 std::string demo_config(const TempDir& dir, const std::string& extra = "") {
@@ -45,19 +46,19 @@ std::string demo_config(const TempDir& dir, const std::string& extra = "") {
 // `lungplan run ARGS --json`: its summary on stdout says which stages ran.
 test::CommandResult run_json(const std::string& args) { return test::run_tool("lungplan", "run " + args + " --json"); }
 
-// The stages a `run_json` ran, from its summary (empty when it printed none: it failed).
-std::vector<std::string> ran_stages(const test::CommandResult& r) {
-  const auto eol = r.out.find_last_of('{');
-  if (eol == std::string::npos) return {};
-  return json::parse(r.out.substr(eol))["ran"].get<std::vector<std::string>>();
+// What a `run_json` did, from the summary on its last line (`lungplan run --json`): the stages it
+// ran (`what` "ran") or found fresh ("skipped"); empty when it printed none (it failed).
+std::vector<std::string> run_summary(const test::CommandResult& r, const std::string& what) {
+  std::istringstream lines(r.out);
+  std::string line, last;
+  while (std::getline(lines, line))
+    if (!line.empty()) last = line;
+  if (last.empty() || last.front() != '{') return {};
+  return json::parse(last)[what].get<std::vector<std::string>>();
 }
 
-// The stages it found fresh and skipped.
-std::vector<std::string> skipped_stages(const test::CommandResult& r) {
-  const auto eol = r.out.find_last_of('{');
-  if (eol == std::string::npos) return {};
-  return json::parse(r.out.substr(eol))["skipped"].get<std::vector<std::string>>();
-}
+std::vector<std::string> ran_stages(const test::CommandResult& r) { return run_summary(r, "ran"); }
+std::vector<std::string> skipped_stages(const test::CommandResult& r) { return run_summary(r, "skipped"); }
 
 }  // namespace
 

@@ -71,18 +71,19 @@ RUN_STAGES = {"backward": None, "sweep": "plan", "forward": "plan"}
 # the same settings), and must find them fresh: their digests are still compared, and one-thread
 # runs of those stages under the sanitizers take most of a minute each. Which stages those are, and
 # which folders each stage writes, come from the tool's own stage table (`lungplan stages --json`).
-STAGES = []  # [{"name", "folders", "upstream", ...}] in run order, filled by main()
+# Both filled by main() from the table:
+SHARED_STAGES = []  # the stages before plan, in run order
+FOLDER_STAGE = {}  # the stage that writes each folder (workspace-relative: "plans", "qc/skeleton")
+SHARED_FOLDERS = []  # the folders of the stages before plan
 
 
-def shared_stages():
-    """The stages before plan."""
-    names = [st["name"] for st in STAGES]
-    return names[: names.index("plan")]
-
-
-def folder_stage():
-    """The stage that writes each folder (workspace-relative, e.g. "plans" or "qc/skeleton")."""
-    return {f: st["name"] for st in STAGES for f in st["folders"]}
+def read_stage_table(bin_dir):
+    table = subprocess.run([str(bin_dir / "lungplan"), "stages", "--json"], capture_output=True, text=True, check=True)
+    stages = json.loads(table.stdout)["stages"]
+    names = [st["name"] for st in stages]
+    SHARED_STAGES.extend(names[: names.index("plan")])
+    FOLDER_STAGE.update({f: st["name"] for st in stages for f in st["folders"]})
+    SHARED_FOLDERS.extend(f for st in stages if st["name"] in SHARED_STAGES for f in st["folders"])
 
 
 def is_timing(key):
@@ -141,8 +142,7 @@ def provenance_problems(ws):
 
 def stage_of(rel):
     parts = Path(rel).parts
-    folders = folder_stage()
-    return folders.get("/".join(parts[:2])) or folders.get(parts[0])
+    return FOLDER_STAGE.get("/".join(parts[:2])) or FOLDER_STAGE.get(parts[0])
 
 
 def stage_fingerprints(ws):
@@ -177,8 +177,7 @@ def main():
     ap.add_argument("--only", choices=sorted(RUNS))
     args = ap.parse_args()
     args.bin = args.bin.resolve()
-    table = subprocess.run([str(args.bin / "lungplan"), "stages", "--json"], capture_output=True, text=True, check=True)
-    STAGES.extend(json.loads(table.stdout)["stages"])
+    read_stage_table(args.bin)
     got = {}
     fingerprints = {}
     bad_provenance = 0
@@ -191,10 +190,8 @@ def main():
         (d / "run.yaml").write_text(text)
         shared = RUN_STAGES[name] == "plan" and "backward" in got
         if shared:
-            for st in STAGES:
-                if st["name"] in shared_stages():
-                    for rel in st["folders"]:
-                        shutil.copytree(args.work / "backward" / "ws" / rel, d / "ws" / rel)
+            for rel in SHARED_FOLDERS:
+                shutil.copytree(args.work / "backward" / "ws" / rel, d / "ws" / rel)
         cmd = [str(args.bin / "lungplan"), "run", "run.yaml", "--json"]
         if RUN_STAGES[name]:
             cmd += ["--until", RUN_STAGES[name]]
@@ -203,7 +200,7 @@ def main():
             print(f"FAIL {name}: lungplan exited {r.returncode}\n{r.stderr[-3000:]}")
             return 1
         summary = json.loads(r.stdout.strip().splitlines()[-1])  # `lungplan run --json`
-        if shared and not set(shared_stages()) <= set(summary["skipped"]):
+        if shared and not set(SHARED_STAGES) <= set(summary["skipped"]):
             print(f"FAIL {name}: the stages copied from the backward run were not fresh\n{r.stderr[-2000:]}")
             return 1
         got[name] = digests(d / "ws")
