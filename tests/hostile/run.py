@@ -235,8 +235,10 @@ PREPARED = set()
 
 def case_dir(work, name):
     base = prepared(work)
+    # The earlier cases are checked and done: their folders go, so that the copies (110 MB each,
+    # the reach fields) do not pile up to gigabytes and fill the disk (CI's sanitized run did).
+    shutil.rmtree(work / "runs", ignore_errors=True)
     d = work / "runs" / name
-    shutil.rmtree(d, ignore_errors=True)
     d.mkdir(parents=True)
     shutil.copytree(base / "ws", d / "ws", symlinks=True)
     return d
